@@ -38,15 +38,16 @@ import casadi as ca
 import numpy as np
 from scipy.interpolate import BSpline
 
-from .errors import InputError
-from .model import N_Q, N_S, VehicleModel
-from .parameters import SENSOR_NAMES, VehicleParameters
-from .results import read_csv_columns
-from .sensors import ideal_readings, sensor_function
-from .simulation import Simulator, SolverOptions
-from .splines import SplineBasis
-from .track import Track
-from .track_files import atomic_write_text
+from ..errors import InputError
+from ..model import N_Q, N_S, VehicleModel
+from ..parameters import SENSOR_NAMES, VehicleParameters
+from ..results import read_csv_columns
+from ..sensors import ideal_readings, sensor_function
+from ..simulation import Simulator, SolverOptions
+from ..splines import SplineBasis
+from ..track import Track
+from ..track_files import atomic_write_text
+from .measurements import Measurements
 
 N_X = N_Q + N_S
 N_W = 3 * N_X + 16          # (x, v, a, λ)
@@ -93,31 +94,6 @@ class IdentificationOptions:
     encoder_spacing: float = 0.1
     workers: int = field(default_factory=lambda: min(2, os.cpu_count() or 1))
     verbose: bool = True
-
-
-@dataclass
-class Measurements:
-    """Sensor readings: time ``t`` and the nine channels by name."""
-
-    t: np.ndarray
-    channels: dict
-
-    @classmethod
-    def from_csv(cls, path: str | Path) -> Measurements:
-        """Read ``t`` and the nine sensor columns (other columns are ignored)."""
-        cols = read_csv_columns(path, required=("t",) + SENSOR_NAMES)
-        t = cols["t"]
-        dt = np.diff(t)
-        if len(t) < 10:
-            raise InputError("too few rows to identify anything", path)
-        bad = np.flatnonzero(dt <= 0)
-        if bad.size:
-            raise InputError("t must increase strictly", path, line=int(bad[0]) + 3)
-        if np.abs(dt - dt[0]).max() > 1e-6 * max(dt[0], 1e-9) + 1e-9:
-            i = int(np.argmax(np.abs(dt - dt[0])))
-            raise InputError(f"t must be uniformly sampled (step {dt[0]:.6g} s, then {dt[i]:.6g} s)", path,
-                             line=i + 3)
-        return cls(t=t, channels={k: cols[k] for k in SENSOR_NAMES})
 
 
 @dataclass
@@ -583,8 +559,8 @@ def identify(measurements: str | Path | Measurements, track: str | Path, start: 
     IdentificationResult
         Irregularities on a 1 cm grid; ``to_csv(path)`` writes ``s,alignment,cross_level,gauge,vertical``.
     """
-    from .parameters import load_vehicle
-    from .track_files import TRACK_INPUT, read_track_input
+    from ..parameters import load_vehicle
+    from ..track_files import TRACK_INPUT, read_track_input
 
     vehicle = vehicle or load_vehicle()
     meas = measurements if isinstance(measurements, Measurements) else Measurements.from_csv(measurements)
