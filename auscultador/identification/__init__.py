@@ -1,6 +1,15 @@
-"""Irregularity identification: the four irregularities estimated from the nine sensor channels."""
+"""Irregularity identification: alignment, cross level, gauge and vertical profile estimated from the nine
+sensor channels of a run, as one estimation problem over the whole record on the model's own graph.
 
+Modules, in the order the data flows: ``measurements`` (the sensor record), ``prior`` (track-shaped
+Gaussian-process priors), ``linearization`` (sensitivities of sensors and slip dynamics by AD),
+``problem`` (the banded least-squares problem), ``banded`` (its factorization and selected inversion),
+``estimator`` (Gauss–Newton, :func:`identify`), ``result`` (the estimate, its files and comparison with a truth).
+"""
+
+from .estimator import FIT_CHANNELS, IdentificationOptions, Identifier, identify
 from .measurements import Measurements
-from .windowed import IdentificationOptions, IdentificationResult, band_pass, compare, identify
+from .result import OUTPUT_COLUMNS, IdentificationResult, band_pass, compare
 
-__all__ = ["IdentificationOptions", "IdentificationResult", "Measurements", "band_pass", "compare", "identify"]
+__all__ = ["FIT_CHANNELS", "OUTPUT_COLUMNS", "IdentificationOptions", "IdentificationResult", "Identifier",
+           "Measurements", "band_pass", "compare", "identify"]

@@ -1,0 +1,87 @@
+"""Symmetric positive-definite systems banded in arc length with a dense border: the whole-run normal
+equations [[A, B], [Bᵀ, D]] of the identification, A banded (slip states and irregularity coefficients ordered
+along the track), B and D the few global unknowns (sensor biases).
+
+Solved by LAPACK's banded Cholesky (``scipy.linalg.cholesky_banded``) and a Schur complement for the border, so
+time and memory grow linearly with the run. The posterior covariance within the band — what the irregularities'
+standard deviations need — comes from the banded factor by the Takahashi recursion (selected inversion), plus the
+border's low-rank correction; nothing is sampled.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve, cho_solve_banded, cholesky_banded
+
+
+class BorderedBandedSystem:
+    """``[[A, B], [Bᵀ, D]] [x; y] = [g; h]`` with A (n × n) given by its lower band.
+
+    Parameters
+    ----------
+    band
+        (bw + 1, n) lower band of A: ``band[i - j, j] = A[i, j]`` for i ≥ j.
+    border
+        (n, m) B.
+    corner
+        (m, m) D.
+    """
+
+    def __init__(self, band: np.ndarray, border: np.ndarray, corner: np.ndarray):
+        self.factor = cholesky_banded(band, lower=True, check_finite=False)
+        self.n, self.m = band.shape[1], border.shape[1]
+        self.B = border
+        self.X = cho_solve_banded((self.factor, True), border, check_finite=False) if self.m else border
+        self.schur = cho_factor(corner - border.T @ self.X) if self.m else None
+
+    def solve(self, g: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The solution (x, y) for right-hand sides g (n,) and h (m,)."""
+        u = cho_solve_banded((self.factor, True), g, check_finite=False)
+        if not self.m:
+            return u, np.zeros(0)
+        y = cho_solve(self.schur, h - self.B.T @ u)
+        return u - self.X @ y, y
+
+    def corner_covariance(self) -> np.ndarray:
+        """(m, m) block of the inverse that belongs to the border unknowns (their posterior covariance)."""
+        return cho_solve(self.schur, np.eye(self.m)) if self.m else np.zeros((0, 0))
+
+    def inverse_band(self) -> np.ndarray:
+        """(bw + 1, n) lower band of the top-left block of the inverse, ``out[d, j] = inv[j + d, j]``.
+
+        The Takahashi recursion on the banded factor L (A = L Lᵀ), from the last column back: with l the
+        sub-diagonal part of column j of L and Z the inverse's band already known below and right of j,
+        Z[j+1:, j] = −Z[j+1:, j+1:] l / L_jj and Z_jj = 1/L_jj² − lᵀ Z[j+1:, j] / L_jj. Cost O(n bw²), in a
+        sliding dense window of 2 bw + 2 rows so memory stays O(n bw). The border adds X S⁻¹ Xᵀ.
+        """
+        L = self.factor
+        bw, n = L.shape[0] - 1, L.shape[1]
+        out = np.zeros_like(L)
+        size = min(n, 2 * bw + 2)
+        lo = n - size
+        W = np.zeros((size, size))
+        for j in range(n - 1, -1, -1):
+            if j < lo:
+                new_lo = max(0, j + bw + 1 - size)
+                keep = new_lo + size - lo
+                W2 = np.zeros((size, size))
+                W2[lo - new_lo:, lo - new_lo:] = W[:keep, :keep]
+                W, lo = W2, new_lo
+            i = j - lo
+            m = min(bw, n - 1 - j)
+            ljj = L[0, j]
+            if m:
+                lcol = L[1:m + 1, j]
+                col = -(W[i + 1:i + 1 + m, i + 1:i + 1 + m] @ lcol) / ljj
+                W[i + 1:i + 1 + m, i] = col
+                W[i, i + 1:i + 1 + m] = col
+                W[i, i] = 1.0 / ljj**2 - (lcol @ col) / ljj
+                out[1:m + 1, j] = col
+            else:
+                W[i, i] = 1.0 / ljj**2
+            out[0, j] = W[i, i]
+        if self.m:
+            XS = cho_solve(self.schur, self.X.T).T          # X S⁻¹
+            for d in range(bw + 1):
+                out[d, :n - d] += np.einsum("ij,ij->i", XS[d:], self.X[:n - d])
+        return out

@@ -1,0 +1,414 @@
+"""The identification as one estimation problem over the whole record, solved by Gauss–Newton.
+
+Each iteration: a nominal run on the current estimate (IDAS, the advance driven by the encoder), its
+linearization by AD on the model's graph (:mod:`.linearization`), the whole-run regularized least-squares
+problem (:mod:`.problem`) solved in one banded factorization (:mod:`.banded`), and an empirical-Bayes update of
+each channel's prior amplitude (:mod:`.prior`). Iterations stop when the estimate moves less than
+``tolerance``; the last factorization gives the posterior standard deviations.
+
+The run starts at rest at a known mark (``start``, the arc length of G2 at t = 0), and the first
+``calibration_length`` metres ahead of it are a calibration section where the irregularities are zero: that,
+with the samples at rest, makes the sensor biases observable. A constant offset and slope of alignment and
+vertical profile are invisible to inertial sensors; they fall back to the prior, and their σ says so.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import AuscultadorError, InputError, SimulationError
+from ..model import VehicleModel
+from ..parameters import SENSOR_NAMES, VehicleParameters
+from ..simulation import Simulator, SolverOptions
+from ..splines import SplineBasis
+from ..track import Track
+from ..trackbuilder.irregularities import blend_weight
+from .banded import BorderedBandedSystem
+from .linearization import N_CHANNELS, N_Y, linearizer_for
+from .measurements import Measurements
+from .prior import CHANNELS, track_class_prior
+from .problem import (
+    DEGREE,
+    CardinalBasis,
+    Layout,
+    NormalEquations,
+    dynamics_blocks,
+    sensor_blocks,
+    value_blocks,
+)
+from .result import IdentificationResult
+
+logger = logging.getLogger(__name__)
+
+#: Channels fitted (the encoder drives the run instead).
+FIT_CHANNELS = SENSOR_NAMES[:N_Y]
+#: Channels with an estimated constant bias, and the bias index of each fitted channel (−1: none).
+BIAS_CHANNELS = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "inclinometer")
+BIAS_OF_CHANNEL = np.array([BIAS_CHANNELS.index(c) if c in BIAS_CHANNELS else -1 for c in FIT_CHANNELS])
+MARGIN = 0.3        # m of basis beyond the contacts' range (prior only), faded out in nominal runs
+
+
+@dataclass(frozen=True)
+class IdentificationOptions:
+    """Settings of :func:`identify`.
+
+    Attributes
+    ----------
+    knot_spacing
+        Knot spacing of the estimated irregularities' B-splines, m.
+    prior
+        Track-quality class of the Gaussian-process prior (:data:`.prior.CLASSES`).
+    prior_scale
+        N of the 1:N track the class is scaled to.
+    prior_amplitude
+        Fixed amplitude factor of the prior (all channels); ``None``: estimated from the data per channel
+        (empirical Bayes).
+    calibration_length
+        Arc length ahead of the start mark where the irregularities are zero, m (0: none).
+    calibration_sigma
+        How exactly that section is known to be zero, m.
+    process_sigma
+        Unmodelled acceleration of the support wheel's slip, m/s² (what vehicle mismatch leaves).
+    estimate_biases
+        Estimate a constant bias on each IMU channel and the inclinometer.
+    bias_sigma
+        Prior standard deviation of the biases: accelerometers m/s², gyroscopes rad/s, inclinometer rad.
+    max_iterations, tolerance
+        Gauss–Newton stops when the estimate moves less than ``tolerance`` (m, largest change) or after
+        ``max_iterations`` linearizations.
+    uncertainty
+        Compute the posterior standard deviations.
+    encoder_spacing
+        Knot spacing in time of the smoothed advance, s.
+    compiled
+        Compile the linearization to C once per vehicle (cached on disk).
+    verbose
+        Log one line per iteration (logger ``auscultador``, level INFO).
+    """
+
+    knot_spacing: float = 0.05
+    prior: str = "erri_b176_high"
+    prior_scale: float = 10.0
+    prior_amplitude: float | None = None
+    calibration_length: float = 1.0
+    calibration_sigma: float = 2e-6
+    process_sigma: float = 0.05
+    estimate_biases: bool = True
+    bias_sigma: tuple[float, float, float] = (0.5, 0.05, 0.02)
+    max_iterations: int = 6
+    tolerance: float = 2e-6
+    uncertainty: bool = True
+    encoder_spacing: float = 0.1
+    compiled: bool = True
+    verbose: bool = True
+
+
+def _advance_profile(meas: Measurements, s0: float, spacing: float) -> np.ndarray:
+    """velProfile columns from the encoder: a smooth s_V(t) = S0 + encoder(t) and its derivatives."""
+    t, enc = meas.t, meas.channels["encoder"]
+    basis = SplineBasis(t[0], t[-1], spacing)
+    c = basis.fit(t, enc)
+    sv = np.column_stack([basis.evaluate(c, t, nu)[:, 0] for nu in range(3)])
+    sv[:, 0] += s0
+    return np.column_stack([sv[:, 0], sv[:, 1], sv[:, 2], t])
+
+
+def footprint(vehicle: VehicleParameters) -> tuple[float, float]:
+    """How far the contacts reach behind and ahead of G2 on a straight (m), from the vehicle's geometry."""
+    front_left = vehicle.G2G3[0] + vehicle.G3G5[0] + vehicle.G5G4_xz[0] + vehicle.G4O3[0]
+    front_right = vehicle.G2G3[0] + vehicle.G3G5[0] + vehicle.G5O4[0]
+    rear = min(vehicle.G2O1[0], vehicle.G2O2[0])
+    return float(-rear), float(max(front_left, front_right))
+
+
+@dataclass
+class _State:
+    """The current iterate."""
+
+    coeffs: np.ndarray          # (n_b, 4)
+    biases: np.ndarray          # (7,)
+    amplitude: np.ndarray       # (4,) prior amplitude factors
+
+
+class Identifier:
+    """Whole-run Gauss–Newton identification (see the module docstring).
+
+    Parameters
+    ----------
+    vehicle
+        Nominal vehicle parameters.
+    design
+        trackInput columns of the design geometry.
+    start
+        Arc length of G2 at t = 0 (the run starts at rest at a known mark), m.
+    measurements
+        Sensor readings.
+    options
+        :class:`IdentificationOptions`.
+    source
+        Where the design came from, for messages.
+    """
+
+    def __init__(self, vehicle: VehicleParameters, design: np.ndarray, start: float, measurements: Measurements,
+                 options: IdentificationOptions | None = None, source: Path | None = None):
+        self.vehicle = vehicle
+        self.design = design
+        self.start = float(start)
+        self.meas = measurements
+        self.options = o = options or IdentificationOptions()
+        self.source = source
+        if not (np.isfinite(o.knot_spacing) and 0.01 <= o.knot_spacing <= 0.5):
+            raise InputError(f"knot spacing must be within 0.01 .. 0.5 m, got {o.knot_spacing}")
+        if not np.isfinite(self.start):
+            raise InputError(f"the start mark must be a finite arc length, got {start}")
+        self.profile = _advance_profile(measurements, self.start, o.encoder_spacing)
+        lo, hi = design[0, 0] - Track.extension, design[-1, 0] + Track.extension   # rails continue (Track)
+        behind, ahead = footprint(vehicle)
+        s_v = self.profile[:, 0]
+        if s_v.min() - behind - 0.05 < lo or s_v.max() + ahead + 0.05 > hi:
+            raise InputError(f"the run (G2 from s = {s_v.min():.4g} to {s_v.max():.4g} m) does not fit the track "
+                             f"[{lo:.4g}, {hi:.4g}] m (check --start and the encoder)", source)
+        noise = [vehicle.noise[c] for c in FIT_CHANNELS]
+        self.weights = np.array([1.0 / np.hypot(nz.sigma, nz.quantization / np.sqrt(12))
+                                 if (nz.sigma or nz.quantization) else 1e3 for nz in noise])
+        self.y_meas = np.column_stack([measurements.channels[c] for c in FIT_CHANNELS])
+        self.prior = track_class_prior(o.prior, o.prior_scale)
+        sig = np.array(o.bias_sigma, dtype=float)
+        self.bias_precision = 1.0 / np.r_[sig[[0, 0, 0, 1, 1, 1, 2]]] ** 2
+        self.timing = {"nominal": 0.0, "linearize": 0.0, "assemble": 0.0, "solve": 0.0, "uncertainty": 0.0}
+
+    # ---- pieces of an iteration ---------------------------------------------------------------------------
+    def _irregularity_samples(self, basis: CardinalBasis | None, coeffs: np.ndarray | None) -> np.ndarray | None:
+        """trackIrr columns of the current estimate on the design grid, faded out beyond the basis."""
+        if basis is None:
+            return None
+        s = self.design[:, 0]
+        a, b = basis.s0 + DEGREE * basis.h, basis.s0 + (basis.n - 1) * basis.h
+        fade = blend_weight(s, a, MARGIN) * (1.0 - blend_weight(s, b - MARGIN, MARGIN))
+        return np.column_stack([s, basis.evaluate(coeffs, s) * fade[:, None]])
+
+    def _nominal(self, irregularities: np.ndarray | None):
+        t0 = time.perf_counter()
+        track = Track.from_arrays(self.design, irregularities, self.profile, blend=False, source=self.source)
+        model = VehicleModel(self.vehicle, track)
+        t = self.meas.t
+        dt = t[1] - t[0]
+        res = Simulator(model, SolverOptions(compiled=False, rtol=1e-6, atol=1e-8)).run(
+            t_end=t[0] + dt * (len(t) - 1) + 1e-12, dt=dt)
+        self.timing["nominal"] += time.perf_counter() - t0
+        if len(res) != len(t):
+            raise SimulationError(f"the nominal run has {len(res)} rows for {len(t)} measurements")
+        return model, res
+
+    def _cost(self, residual: np.ndarray, state: _State, layout: Layout) -> float:
+        """−2 log posterior (up to a constant) of an iterate whose nominal run left ``residual``."""
+        data = float(np.sum((residual * self.weights) ** 2))
+        prior = sum(float(state.coeffs[:, c] @ (self._Q[c] @ state.coeffs[:, c])) / state.amplitude[c] ** 2
+                    for c in range(N_CHANNELS))
+        bias = float(np.sum(self.bias_precision * state.biases**2)) if self.options.estimate_biases else 0.0
+        return data + prior + bias
+
+    def _assemble(self, layout: Layout, lin, residual: np.ndarray, state: _State, dt: float):
+        o = self.options
+        blocks = [sensor_blocks(layout, lin, residual, self.weights, BIAS_OF_CHANNEL if o.estimate_biases
+                                else np.full(N_Y, -1)),
+                  dynamics_blocks(layout, lin, dt, o.process_sigma)]
+        if self._calibration.size:
+            blocks.append(value_blocks(layout, self._calibration, state.coeffs, o.calibration_sigma))
+        neq = NormalEquations(layout, NormalEquations.bandwidth(layout, blocks) + 2 * N_CHANNELS + 2)
+        for b in blocks:
+            neq.add(b)
+        for c in range(N_CHANNELS):
+            neq.add_precision(layout.coeff_id(np.arange(layout.basis.n), c), self._Q[c] / state.amplitude[c] ** 2,
+                              state.coeffs[:, c])
+        # the slip starts at rest as the nominal run does: a weak pin of δz_0
+        z0 = np.zeros((2, 2))
+        z0[[0, 1], [0, 1]] = 1.0 / np.array([1e-4, 1e-3]) ** 2
+        import scipy.sparse as sps
+
+        neq.add_precision(np.array([0, 1]), sps.csr_matrix(z0), np.zeros(2))
+        prec = self.bias_precision if o.estimate_biases else np.ones(len(BIAS_CHANNELS))
+        neq.add_corner_prior(prec, state.biases)
+        return neq
+
+    # ---- the loop -------------------------------------------------------------------------------------------
+    def run(self) -> IdentificationResult:
+        """Estimate the irregularities; returns them on a 1 cm grid over the surveyed arc length (the arc
+        length the instrumented guide's front wheels P and Q ran over).
+
+        If a nominal run fails after the first iteration, the best estimate so far is returned (with a
+        warning in the log and ``stats["stopped"]``).
+        """
+        o = self.options
+        wall0 = time.perf_counter()
+        dt = float(self.meas.t[1] - self.meas.t[0])
+        model, res = self._nominal(None)
+        lin_f = linearizer_for(model, o.compiled)
+        contacts = res.s[:, 2:]
+        basis = CardinalBasis.covering(contacts.min(), contacts.max(), o.knot_spacing, MARGIN)
+        behind, _ = footprint(self.vehicle)
+        lo_cal = self.start - behind
+        hi_cal = self.start + o.calibration_length
+        self._calibration = np.arange(lo_cal, hi_cal + 1e-9, 0.01) if o.calibration_length > 0 else np.zeros(0)
+        self._Q = [self.prior[ch].precision(basis.n, basis.h) for ch in CHANNELS]
+        amp0 = 1.0 if o.prior_amplitude is None else float(o.prior_amplitude)
+        state = _State(coeffs=np.zeros((basis.n, N_CHANNELS)), biases=np.zeros(len(BIAS_CHANNELS)),
+                       amplitude=np.full(N_CHANNELS, amp0))
+        survey = (res.s[:, 2:4].min(), res.s[:, 2:4].max())
+        s_out = np.arange(np.ceil(survey[0] * 100) / 100, survey[1] + 1e-9, 0.01)
+        stats: dict = {"iterations": [], "converged": False}
+        best = None
+        system = layout = None
+        for it in range(o.max_iterations):
+            if it > 0:
+                try:
+                    model, res = self._nominal(self._irregularity_samples(basis, state.coeffs))
+                except (SimulationError, AuscultadorError, RuntimeError) as exc:
+                    logger.warning("iteration %d: the nominal run failed (%s); keeping the previous estimate",
+                                   it + 1, exc)
+                    stats["stopped"] = str(exc)
+                    state = best[1]
+                    break
+            t0 = time.perf_counter()
+            lin = lin_f(model, res)
+            self.timing["linearize"] += time.perf_counter() - t0
+            z_keys = _z_keys(basis, lin.contacts)
+            layout = Layout(len(res), basis, z_keys, len(BIAS_CHANNELS))
+            residual = self.y_meas - lin.y - (state.biases[BIAS_OF_CHANNEL] * (BIAS_OF_CHANNEL >= 0))
+            cost = self._cost(residual, state, layout)
+            chan = np.sqrt(np.mean((residual * self.weights) ** 2, axis=0))
+            if best is not None and cost > best[0] * (1 + 1e-6):
+                logger.info("iteration %d: cost %.6g rose above %.6g; keeping the previous estimate",
+                            it + 1, cost, best[0])
+                state = best[1]
+                break
+            best = (cost, state)
+            t0 = time.perf_counter()
+            neq = self._assemble(layout, lin, residual, state, dt)
+            band, border, corner, g, h = neq.matrices()
+            self.timing["assemble"] += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            system = BorderedBandedSystem(band, border, corner)
+            d_pos, d_bias = system.solve(g, h)
+            _, d_c, _ = layout.split(d_pos, d_bias)
+            self.timing["solve"] += time.perf_counter() - t0
+            step = float(np.abs(basis.evaluate(d_c, s_out)).max())
+            new = _State(coeffs=state.coeffs + d_c, biases=state.biases + (d_bias if o.estimate_biases else 0.0),
+                         amplitude=state.amplitude)
+            record = {"cost": cost, "residual_rms": dict(zip(FIT_CHANNELS, chan.round(3).tolist(), strict=True)),
+                      "step": step, "bandwidth": neq.bw, "unknowns": layout.n_A + layout.n_bias}
+            if o.prior_amplitude is None or (o.uncertainty and step < o.tolerance):
+                t0 = time.perf_counter()
+                zb = system.inverse_band()
+                self.timing["uncertainty"] += time.perf_counter() - t0
+                if o.prior_amplitude is None:
+                    new.amplitude = self._em_amplitude(layout, zb, new.coeffs, state.amplitude)
+                self._zb = zb
+            record["amplitude"] = new.amplitude.round(3).tolist()
+            stats["iterations"].append(record)
+            logger.info("iteration %d: cost %.6g, weighted residual RMS %s, step %.3g mm, prior amplitude %s",
+                        it + 1, cost, " ".join(f"{c} {v:.2f}" for c, v in zip(FIT_CHANNELS, chan, strict=True)),
+                        step * 1e3, np.round(new.amplitude, 2).tolist())
+            state = new
+            if step < o.tolerance:
+                stats["converged"] = True
+                break
+        sigma = None
+        if o.uncertainty and system is not None:
+            if getattr(self, "_zb", None) is None or not stats["converged"]:
+                t0 = time.perf_counter()
+                self._zb = system.inverse_band()
+                self.timing["uncertainty"] += time.perf_counter() - t0
+            sigma = self._sigma(layout, self._zb, s_out)
+        irr = basis.evaluate(state.coeffs, s_out)
+        stats["wall_time"] = time.perf_counter() - wall0
+        stats["timing"] = dict(self.timing)
+        stats["surveyed_length"] = float(survey[1] - survey[0])
+        stats["time_per_metre"] = stats["wall_time"] / max(stats["surveyed_length"], 1e-9)
+        v = self.profile[:, 1]
+        stats["cruise_speed"] = float(np.median(v[v > 0.5 * v.max()])) if v.max() > 0 else 0.0
+        stats["prior_amplitude"] = dict(zip(CHANNELS, state.amplitude.tolist(), strict=True))
+        biases = dict(zip(BIAS_CHANNELS, state.biases.tolist(), strict=True)) if o.estimate_biases else {}
+        stats["biases"] = biases
+        return IdentificationResult(s=s_out, irregularities=irr, stats=stats, sigma=sigma, biases=biases)
+
+    def _coeff_cov(self, layout: Layout, zb: np.ndarray, ja: np.ndarray, jb: np.ndarray, c: int) -> np.ndarray:
+        """Posterior covariances of coefficient pairs (ja, jb) of channel c, from the inverse's band."""
+        pa = layout.position[layout.coeff_id(ja, c)]
+        pb = layout.position[layout.coeff_id(jb, c)]
+        hi, lo = np.maximum(pa, pb), np.minimum(pa, pb)
+        d = hi - lo
+        if d.max(initial=0) >= zb.shape[0]:
+            raise AuscultadorError("internal: a covariance outside the band was asked for")
+        return zb[d, lo]
+
+    def _em_amplitude(self, layout: Layout, zb: np.ndarray, coeffs: np.ndarray, amplitude: np.ndarray) -> np.ndarray:
+        """EM update of each channel's prior amplitude: α² = (cᵀQc + tr(QΣ)) / n."""
+        out = amplitude.copy()
+        for c in range(N_CHANNELS):
+            Q = self._Q[c].tocoo()
+            tr = float(np.sum(Q.data * self._coeff_cov(layout, zb, Q.row, Q.col, c)))
+            a2 = (coeffs[:, c] @ (self._Q[c] @ coeffs[:, c]) + tr) / layout.basis.n
+            out[c] = float(np.clip(np.sqrt(max(a2, 0.0)), 0.05, 20.0))
+        return out
+
+    def _sigma(self, layout: Layout, zb: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """Posterior standard deviation of each irregularity at ``s``: σ² = b(s)ᵀ Σ_c b(s)."""
+        i0, vals = layout.basis.local(s)
+        out = np.zeros((len(s), N_CHANNELS))
+        m = np.arange(DEGREE + 1)
+        ja = (i0[:, None, None] + m[None, :, None]) * np.ones((1, 1, DEGREE + 1), dtype=int)
+        jb = (i0[:, None, None] + m[None, None, :]) * np.ones((1, DEGREE + 1, 1), dtype=int)
+        w = vals[:, :, None] * vals[:, None, :]
+        for c in range(N_CHANNELS):
+            cov = self._coeff_cov(layout, zb, ja.ravel(), jb.ravel(), c).reshape(ja.shape)
+            out[:, c] = np.sqrt(np.maximum(np.sum(w * cov, axis=(1, 2)), 0.0))
+        return out
+
+
+def _z_keys(basis: CardinalBasis, contacts: np.ndarray) -> np.ndarray:
+    """Where each sample's slip state goes in the track ordering: the centre of its coefficient window."""
+    i0, _ = basis.local(contacts)
+    return 0.5 * (i0.min(axis=1) + i0.max(axis=1) + DEGREE)
+
+
+def identify(measurements: str | Path | Measurements, track: str | Path, start: float,
+             vehicle: VehicleParameters | None = None, options: IdentificationOptions | None = None
+             ) -> IdentificationResult:
+    """Estimate alignment, cross level, gauge and vertical profile from a run's sensor channels.
+
+    Parameters
+    ----------
+    measurements
+        A CSV with ``t`` and the nine sensor columns (others ignored), or :class:`Measurements`.
+    track
+        A folder holding the design geometry ``trackInput.txt`` (other files ignored).
+    start
+        Arc length of G2 at t = 0, m: the run starts at rest at this mark, and the first
+        ``options.calibration_length`` metres ahead of it have no irregularities.
+    vehicle
+        Nominal vehicle (default: the thesis's).
+    options
+        :class:`IdentificationOptions`.
+
+    Returns
+    -------
+    IdentificationResult
+        Irregularities on a 1 cm grid with their posterior σ and the estimated sensor biases;
+        ``to_csv(path)`` writes ``s,alignment,cross_level,gauge,vertical``.
+    """
+    from ..parameters import load_vehicle
+    from ..track_files import TRACK_INPUT, read_track_input
+
+    vehicle = vehicle or load_vehicle()
+    meas = measurements if isinstance(measurements, Measurements) else Measurements.from_csv(measurements)
+    folder = Path(track)
+    if not folder.is_dir():
+        raise InputError("track folder not found", folder)
+    design = read_track_input(folder / TRACK_INPUT)
+    return Identifier(vehicle, design, start, meas, options, source=folder).run()

@@ -1,0 +1,104 @@
+"""Gaussian-process priors of the irregularities, shaped like track: ERRI B176 and FRA spectra as
+Gauss–Markov processes in arc length, with banded precision on the B-spline coefficients.
+
+Each spectrum of the track builder (:mod:`auscultador.trackbuilder.irregularities`, scaled to the 1:N track)
+is, to the accuracy a prior needs, rational with two poles: S(Ω) = G / ((Ω² + p₁²)(Ω² + p₂²)) — exactly so
+for the ERRI vertical and alignment forms and the FRA cross-level and gauge forms; the ERRI cross-level and
+gauge forms drop their zero at Ω = 0 and the pole at Ω_r (they matter only at wavelengths far beyond the
+estimate's band); the FRA vertical and alignment forms get a pole at p₁ = Ω_c/100 instead of their pole at
+zero, which keeps the prior proper. G matches the class's spectrum at a 1 m wavelength.
+
+Such a process is x = L⁻¹ξ with L = (d/ds + p₁)(d/ds + p₂) and ξ white of intensity q = πG (one-sided PSD
+per rad/m), so −log p(c) = (h/2q)·Σ_j ((Lc)_j)² on coefficients c_j spaced h, L by central differences:
+a pentadiagonal precision, which keeps the whole-run problem banded. An amplitude factor α per channel
+(precision / α²) is estimated from the data by empirical Bayes (EM on the marginal likelihood).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sps
+
+from ..trackbuilder.irregularities import (
+    ERRI_OMEGA_C,
+    ERRI_OMEGA_R,
+    ERRI_OMEGA_S,
+    FRA_OMEGA_C,
+    FRA_TABLE,
+    ChannelSpec,
+    target_psd,
+)
+
+#: The estimated irregularities, in the order of trackIrr.txt's columns and of every array here.
+CHANNELS = ("alignment", "cross_level", "gauge", "vertical")
+#: Track-quality classes a prior can take.
+CLASSES = ("erri_b176_low", "erri_b176_high") + tuple(f"fra_{k}" for k in range(1, 7))
+
+
+@dataclass(frozen=True)
+class ChannelPrior:
+    """One channel's Gauss–Markov prior: S(Ω) = gain / ((Ω² + p₁²)(Ω² + p₂²)), one-sided, m²/(rad/m)."""
+
+    gain: float
+    poles: tuple[float, float]
+
+    def psd(self, omega: np.ndarray) -> np.ndarray:
+        """The spectrum at angular wavenumbers ``omega`` (rad/m)."""
+        w2 = np.asarray(omega, dtype=float) ** 2
+        return self.gain / ((w2 + self.poles[0] ** 2) * (w2 + self.poles[1] ** 2))
+
+    @property
+    def variance(self) -> float:
+        """∫₀^∞ S dΩ = π G / (2 p₁ p₂ (p₁ + p₂)), m²."""
+        p1, p2 = self.poles
+        return np.pi * self.gain / (2 * p1 * p2 * (p1 + p2))
+
+    def precision(self, n: int, h: float) -> sps.csr_matrix:
+        """(n, n) pentadiagonal precision (sparse) of n coefficients spaced ``h`` (m)."""
+        p1, p2 = self.poles
+        # rows of L = D2 + (p1 + p2) D1 + p1 p2 I on the stencil (j-1, j, j+1)
+        stencil = [1 / h**2 - (p1 + p2) / (2 * h), -2 / h**2 + p1 * p2, 1 / h**2 + (p1 + p2) / (2 * h)]
+        L = sps.diags(stencil, [0, 1, 2], shape=(max(n - 2, 0), n))
+        q = np.pi * self.gain
+        ends = np.zeros(n)
+        ends[np.r_[0:min(2, n), max(n - 2, 0):n]] = 1.0 / self.variance   # the two end directions L leaves free
+        return ((h / q) * (L.T @ L) + sps.diags(ends)).tocsr()
+
+
+def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0) -> dict[str, ChannelPrior]:
+    """The prior of each channel for a track-quality class on a 1:``scale`` track.
+
+    Parameters
+    ----------
+    name
+        One of :data:`CLASSES`.
+    scale
+        N of the 1:N track (amplitudes and wavelengths / N).
+
+    Raises
+    ------
+    ValueError
+        For an unknown class.
+    """
+    if name not in CLASSES:
+        raise ValueError(f"unknown prior class {name!r}; expected one of {', '.join(CLASSES)}")
+    n = float(scale)
+    if name.startswith("erri"):
+        spec = ChannelSpec(kind="psd", spectrum="erri_b176", level=name.rsplit("_", 1)[1], scale=n)
+        poles = {"alignment": (ERRI_OMEGA_R, ERRI_OMEGA_C), "vertical": (ERRI_OMEGA_R, ERRI_OMEGA_C),
+                 "cross_level": (ERRI_OMEGA_S, ERRI_OMEGA_C), "gauge": (ERRI_OMEGA_S, ERRI_OMEGA_C)}
+    else:
+        k = int(name.rsplit("_", 1)[1])
+        spec = ChannelSpec(kind="psd", spectrum="fra", fra_class=k, scale=n)
+        os_ = FRA_TABLE[k][2]
+        poles = {"alignment": (FRA_OMEGA_C / 100, FRA_OMEGA_C), "vertical": (FRA_OMEGA_C / 100, FRA_OMEGA_C),
+                 "cross_level": (os_, FRA_OMEGA_C), "gauge": (os_, FRA_OMEGA_C)}
+    out = {}
+    omega0 = 2 * np.pi / 1.0        # match at a 1 m wavelength on the scale track
+    for ch in CHANNELS:
+        p = (poles[ch][0] * n, poles[ch][1] * n)
+        s0 = float(target_psd(spec, ch)(np.array([omega0]))[0])
+        out[ch] = ChannelPrior(gain=s0 * (omega0**2 + p[0] ** 2) * (omega0**2 + p[1] ** 2), poles=p)
+    return out

@@ -1,0 +1,263 @@
+"""The whole-run estimation problem, linearized: one sparse regularized least-squares problem in the slip
+state z = (yS, ẏS) at every sample, the irregularity coefficients and the sensor biases.
+
+Residuals (each weighted by its standard deviation, so the cost is −2 log of the posterior):
+
+- sensors, every sample: y_meas − y_nom − β − H_z δz − H_p δc (the linearized model, :mod:`.linearization`);
+- slip dynamics, every interval: the trapezoidal collocation of ż = (ẏS, ÿS) with ÿS linearized
+  (F_z δz + F_p δc), the dynamics written once on the model's graph; an acceleration σ_proc absorbs what
+  the nominal vehicle does not model (mass, friction mismatch);
+- the irregularities' Gaussian-process prior (:mod:`.prior`), the calibration section (irregularities zero),
+  and weak priors on the biases and the initial slip state.
+
+The irregularities are B-splines on a uniform (cardinal) basis, so every contact sees six coefficients per
+channel. Unknowns are ordered along the track (each slip state next to the coefficients under the vehicle at
+that sample), which makes the normal matrix banded; the biases are its dense border
+(:class:`.banded.BorderedBandedSystem`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import BSpline
+
+from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, Sensitivities
+
+DEGREE = 5
+_CARDINAL = BSpline.basis_element(np.arange(DEGREE + 2), extrapolate=False)
+_CARDINAL_D = [_CARDINAL] + [_CARDINAL.derivative(k) for k in (1, 2)]
+
+
+@dataclass(frozen=True)
+class CardinalBasis:
+    """Quintic B-splines B_j(s) = N((s − s0)/h − j), j = 0 … n − 1, N the cardinal B-spline on [0, 6]."""
+
+    s0: float
+    h: float
+    n: int
+
+    @classmethod
+    def covering(cls, lo: float, hi: float, h: float, margin: float) -> CardinalBasis:
+        """A basis whose every function seen on [lo, hi] is a full interior one, ``margin`` m beyond both ends."""
+        s0 = lo - margin - DEGREE * h
+        return cls(s0=s0, h=h, n=int(np.ceil((hi + margin - s0) / h)) + 1)
+
+    def local(self, s: np.ndarray, nu: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """First coefficient index (…,) and the six basis values' ``nu``-th derivative (…, 6) at ``s``."""
+        u = (np.asarray(s, dtype=float) - self.s0) / self.h
+        i = np.floor(u).astype(int)
+        f = u - i
+        vals = np.stack([_CARDINAL_D[nu](f + DEGREE - m) for m in range(DEGREE + 1)], axis=-1)
+        return i - DEGREE, np.nan_to_num(vals) / self.h**nu
+
+    def evaluate(self, coeffs: np.ndarray, s: np.ndarray, nu: int = 0) -> np.ndarray:
+        """The splines (…, channels) with ``coeffs`` (n, channels) at ``s``; zero where ``s`` leaves the basis."""
+        i0, vals = self.local(s, nu)
+        idx = i0[..., None] + np.arange(DEGREE + 1)
+        ok = (idx >= 0) & (idx < self.n)
+        c = coeffs[np.clip(idx, 0, self.n - 1)] * ok[..., None]
+        return np.einsum("...m,...mc->...c", vals, c)
+
+    @property
+    def centres(self) -> np.ndarray:
+        """Arc length of the centre of each function's support."""
+        return self.s0 + self.h * (np.arange(self.n) + 0.5 * (DEGREE + 1))
+
+
+@dataclass
+class Blocks:
+    """Residual blocks: ``rows`` weighted residuals r and Jacobians J (r − J δ is what remains), each block on
+    its own few unknowns ``cols`` (global unknown ids)."""
+
+    J: np.ndarray       # (n_blocks, rows, cols)
+    r: np.ndarray       # (n_blocks, rows)
+    cols: np.ndarray    # (n_blocks, cols) int
+
+
+class Layout:
+    """Unknown ids and their order along the track.
+
+    Ids: z_k → 2k, 2k + 1 (k = 0 … n_t − 1); coefficient (j, channel) → 2 n_t + 4 j + channel; bias b →
+    n_A + b (the border). ``position[id]`` is the id's row in the banded system.
+    """
+
+    def __init__(self, n_t: int, basis: CardinalBasis, z_keys: np.ndarray, n_bias: int):
+        self.n_t, self.basis, self.n_bias = n_t, basis, n_bias
+        self.n_A = 2 * n_t + N_CHANNELS * basis.n
+        keys = np.concatenate([np.repeat(z_keys, 2), np.repeat(np.arange(basis.n, dtype=float), N_CHANNELS)])
+        order = np.argsort(keys, kind="stable")
+        self.position = np.empty(self.n_A + n_bias, dtype=np.int64)
+        self.position[order] = np.arange(self.n_A)
+        self.position[self.n_A:] = np.arange(self.n_A, self.n_A + n_bias)
+        self.order = order
+
+    def coeff_id(self, j: np.ndarray, channel: int | np.ndarray) -> np.ndarray:
+        return 2 * self.n_t + N_CHANNELS * np.asarray(j) + channel
+
+    def split(self, delta_pos: np.ndarray, bias: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(δz (n_t, 2), δc (n_b, 4), δβ) from the banded system's solution in position order."""
+        d = np.empty(self.n_A)
+        d[self.order] = delta_pos
+        return d[:2 * self.n_t].reshape(-1, 2), d[2 * self.n_t:].reshape(-1, N_CHANNELS), bias
+
+
+def coefficient_window(basis: CardinalBasis, contacts: np.ndarray) -> tuple[np.ndarray, int]:
+    """First coefficient under each sample's contacts (n,) and a window width (knots) holding all of them."""
+    i0, _ = basis.local(contacts)
+    lo = i0.min(axis=1)
+    width = int((i0.max(axis=1) - lo).max()) + DEGREE + 1
+    return lo, width
+
+
+def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.ndarray, width: int,
+                          HG: np.ndarray) -> np.ndarray:
+    """Sensitivities to the coefficients of each sample's window: (n, rows, width, 4) from (n, rows, 60) jets."""
+    n, rows = HG.shape[0], HG.shape[1]
+    HG = HG.reshape(n, rows, N_CONTACTS, N_ORDERS, N_CHANNELS)
+    out = np.zeros((n, rows, width, N_CHANNELS))
+    ar = np.arange(n)
+    for k in range(N_CONTACTS):
+        for o in range(N_ORDERS):
+            i0, vals = basis.local(contacts[:, k], o)
+            for m in range(DEGREE + 1):
+                out[ar, :, i0 - lo + m, :] += vals[:, m, None, None] * HG[:, :, k, o, :]
+    return out
+
+
+def sensor_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weights: np.ndarray,
+                  bias_of_channel: np.ndarray) -> Blocks:
+    """One block per sample: the 8 weighted sensor residuals on (z_k, the window's coefficients, biases)."""
+    n = len(residual)
+    lo, width = coefficient_window(layout.basis, lin.contacts)
+    Jp = irregularity_jacobian(layout.basis, lin.contacts, lo, width, lin.HG)
+    nb = layout.n_bias
+    J = np.zeros((n, N_Y, 2 + width * N_CHANNELS + nb))
+    J[:, :, :2] = lin.Hz
+    J[:, :, 2:2 + width * N_CHANNELS] = Jp.reshape(n, N_Y, -1)
+    for y, b in enumerate(bias_of_channel):
+        if b >= 0:
+            J[:, y, 2 + width * N_CHANNELS + b] = 1.0
+    J *= weights[None, :, None]
+    k = np.arange(n)
+    win = lo[:, None] + np.arange(width)[None, :]
+    cols = np.concatenate([2 * k[:, None] + np.arange(2), layout.coeff_id(win[:, :, None], np.arange(N_CHANNELS))
+                           .reshape(n, -1), np.broadcast_to(layout.n_A + np.arange(nb), (n, nb))], axis=1)
+    return Blocks(J=J, r=residual * weights[None, :], cols=cols)
+
+
+def dynamics_blocks(layout: Layout, lin: Sensitivities, dt: float, sigma_acc: float) -> Blocks:
+    """One block per interval: trapezoidal collocation of (yS, ẏS) with ÿS = a_nom + F_z δz + F_p δc.
+
+    Weights: the velocity row by σ_acc·dt (an unmodelled acceleration σ_acc over a step), the position row by
+    σ_acc·dt²/2.
+    """
+    n = len(lin.z) - 1
+    lo, w0 = coefficient_window(layout.basis, lin.contacts)
+    lo_k = np.minimum(lo[:-1], lo[1:])
+    width = w0 + int(np.abs(lo[1:] - lo[:-1]).max())
+    z, a = lin.z, lin.a
+    e1 = z[1:, 0] - z[:-1, 0] - 0.5 * dt * (z[1:, 1] + z[:-1, 1])
+    e2 = z[1:, 1] - z[:-1, 1] - 0.5 * dt * (a[1:] + a[:-1])
+    J = np.zeros((n, 2, 4 + width * N_CHANNELS))
+    # e(δ) = e_nom + J δ; as "r − J δ": r = −e_nom and J = −∂e/∂δ
+    J[:, 0, 0], J[:, 0, 1], J[:, 0, 2], J[:, 0, 3] = 1.0, 0.5 * dt, -1.0, 0.5 * dt
+    J[:, 1, 1], J[:, 1, 3] = 1.0, -1.0
+    J[:, 1, 0:2] += 0.5 * dt * lin.Fz[:-1]
+    J[:, 1, 2:4] += 0.5 * dt * lin.Fz[1:]
+    Jc = J[:, 1, 4:].reshape(n, width, N_CHANNELS)
+    for part in (slice(None, -1), slice(1, None)):
+        Fp = irregularity_jacobian(layout.basis, lin.contacts[part], lo[part], w0, lin.FG[part][:, None, :])[:, 0]
+        shift = lo[part] - lo_k
+        for sh in np.unique(shift):
+            sel = shift == sh
+            Jc[sel, sh:sh + w0] += 0.5 * dt * Fp[sel]
+    w = np.array([1.0 / (0.5 * sigma_acc * dt**2), 1.0 / (sigma_acc * dt)])
+    J *= w[None, :, None]
+    r = -np.column_stack([e1, e2]) * w[None, :]
+    k = np.arange(n)
+    win = lo_k[:, None] + np.arange(width)[None, :]
+    cols = np.concatenate([2 * k[:, None] + np.arange(4), layout.coeff_id(win[:, :, None], np.arange(N_CHANNELS))
+                           .reshape(n, -1)], axis=1)
+    return Blocks(J=J, r=r, cols=cols)
+
+
+def value_blocks(layout: Layout, s: np.ndarray, current: np.ndarray, sigma: float) -> Blocks:
+    """Pins of the irregularities' values at arc lengths ``s`` to zero, σ ``sigma`` (one block per point)."""
+    basis = layout.basis
+    i0, vals = basis.local(s)
+    n = len(s)
+    J = np.zeros((n, N_CHANNELS, DEGREE + 1, N_CHANNELS))
+    for c in range(N_CHANNELS):
+        J[:, c, :, c] = vals / sigma
+    idx = i0[:, None] + np.arange(DEGREE + 1)
+    cols = layout.coeff_id(idx[:, :, None], np.arange(N_CHANNELS)).reshape(n, -1)
+    r = -basis.evaluate(current, s) / sigma
+    return Blocks(J=J.reshape(n, N_CHANNELS, -1), r=r, cols=cols)
+
+
+class NormalEquations:
+    """Accumulates JᵀJ and Jᵀr of residual blocks into a banded matrix with a dense border."""
+
+    def __init__(self, layout: Layout, bandwidth: int):
+        self.layout = layout
+        self.bw = bandwidth
+        nA, nb = layout.n_A, layout.n_bias
+        self.band = np.zeros((bandwidth + 1) * nA)
+        self.border = np.zeros(nA * nb)
+        self.corner = np.zeros((nb, nb))
+        self.g = np.zeros(nA + nb)
+
+    @staticmethod
+    def bandwidth(layout: Layout, blocks: list[Blocks]) -> int:
+        """The band the blocks need (largest position spread of a block's band unknowns)."""
+        bw = 0
+        for b in blocks:
+            pos = layout.position[b.cols]
+            pos = np.where(b.cols < layout.n_A, pos, -1)
+            hi = pos.max(axis=1)
+            lo = np.where(pos >= 0, pos, np.iinfo(np.int64).max).min(axis=1)
+            bw = max(bw, int((hi - lo).max()))
+        return bw
+
+    def add(self, blocks: Blocks, chunk: int = 1500) -> None:
+        """Add the blocks' JᵀJ and Jᵀr (chunked, so memory stays bounded)."""
+        lay = self.layout
+        nA, nb = lay.n_A, lay.n_bias
+        for i in range(0, len(blocks.r), chunk):
+            J, r, cols = blocks.J[i:i + chunk], blocks.r[i:i + chunk], blocks.cols[i:i + chunk]
+            pos = lay.position[cols]
+            self.g += np.bincount(pos.ravel(), np.einsum("nrc,nr->nc", J, r).ravel(), minlength=nA + nb)
+            P = np.einsum("nra,nrb->nab", J, J)
+            pi = np.broadcast_to(pos[:, :, None], P.shape).ravel()
+            pj = np.broadcast_to(pos[:, None, :], P.shape).ravel()
+            v = P.ravel()
+            m = (pi < nA) & (pj < nA) & (pi >= pj)
+            self.band += np.bincount((pi[m] - pj[m]) * nA + pj[m], v[m], minlength=self.band.size)
+            m = (pi < nA) & (pj >= nA)
+            if m.any():
+                self.border += np.bincount(pi[m] * nb + (pj[m] - nA), v[m], minlength=self.border.size)
+            m = (pi >= nA) & (pj >= nA)
+            if m.any():
+                self.corner += np.bincount((pi[m] - nA) * nb + (pj[m] - nA), v[m], minlength=nb * nb).reshape(nb, nb)
+
+    def add_precision(self, ids: np.ndarray, Q, current: np.ndarray) -> None:
+        """A Gaussian prior ½ (x + δ)ᵀ Q (x + δ) on unknowns ``ids`` (band only; Q sparse) at values ``current``."""
+        lay = self.layout
+        pos = lay.position[ids]
+        Qc = Q.tocoo()
+        pi, pj, v = pos[Qc.row], pos[Qc.col], Qc.data
+        m = pi >= pj
+        self.band += np.bincount((pi[m] - pj[m]) * lay.n_A + pj[m], v[m], minlength=self.band.size)
+        self.g -= np.bincount(pos, Q @ current, minlength=len(self.g))
+
+    def add_corner_prior(self, precision: np.ndarray, current: np.ndarray) -> None:
+        """A Gaussian prior on the border unknowns (diagonal ``precision``) at current values."""
+        self.corner += np.diag(precision)
+        self.g[self.layout.n_A:] -= precision * current
+
+    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        nA, nb = self.layout.n_A, self.layout.n_bias
+        return (self.band.reshape(self.bw + 1, nA), self.border.reshape(nA, nb), self.corner,
+                self.g[:nA], self.g[nA:])

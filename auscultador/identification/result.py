@@ -1,0 +1,104 @@
+"""What identification returns and how it is judged: the estimate on a regular grid with its posterior
+standard deviation, its files, and band-limited comparison against a known truth."""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..results import read_csv_columns
+from ..track_files import atomic_write_text
+
+OUTPUT_COLUMNS = ("s", "alignment", "cross_level", "gauge", "vertical")
+
+
+@dataclass
+class IdentificationResult:
+    """Estimated irregularities on a regular grid, with run statistics."""
+
+    s: np.ndarray
+    irregularities: np.ndarray      # (n, 4): alignment, cross_level, gauge, vertical
+    stats: dict
+    sigma: np.ndarray | None = None  # (n, 4): posterior standard deviation (1σ) of each irregularity
+    biases: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_csv(cls, path: str | Path) -> IdentificationResult:
+        """Read an estimate written by :meth:`to_csv` (statistics are not stored)."""
+        cols = read_csv_columns(path, required=OUTPUT_COLUMNS)
+        return cls(s=cols["s"], irregularities=np.column_stack([cols[c] for c in OUTPUT_COLUMNS[1:]]), stats={})
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write ``s,alignment,cross_level,gauge,vertical`` (atomically)."""
+        return _write_table(path, self.s, self.irregularities)
+
+    def sigma_to_csv(self, path: str | Path) -> Path:
+        """Write the posterior standard deviations with the same header and grid as :meth:`to_csv`.
+
+        Raises
+        ------
+        ValueError
+            If the result carries no uncertainty.
+        """
+        if self.sigma is None:
+            raise ValueError("this estimate has no posterior standard deviations")
+        return _write_table(path, self.s, self.sigma)
+
+
+def _write_table(path: str | Path, s: np.ndarray, values: np.ndarray) -> Path:
+    buf = io.StringIO()
+    buf.write(",".join(OUTPUT_COLUMNS) + "\n")
+    np.savetxt(buf, np.column_stack([s, values]), delimiter=",", fmt="%.12g")
+    atomic_write_text(path, buf.getvalue())
+    return Path(path)
+
+
+
+def band_pass(s: np.ndarray, y: np.ndarray, band: tuple[float, float] = (0.3, 2.5)) -> np.ndarray:
+    """Zero-phase band-pass of ``y(s)`` (regular grid) keeping wavelengths in ``band`` (m), per column.
+
+    An FFT mask with cosine tapers over ±10 % of each cut-off, after removing the mean and a linear trend
+    (the usual detrending of EN 13848 style band-limited comparisons). Pass the record already trimmed to
+    the part to compare: the filter spreads each sample over about a wavelength.
+    """
+    y = np.asarray(y, dtype=float)
+    y2 = y.reshape(len(s), -1)
+    ds = s[1] - s[0]
+    n = len(s)
+    trend = np.polynomial.polynomial.polyfit(s, y2, 1)
+    yd = y2 - np.polynomial.polynomial.polyval(s, trend).T
+    nfft = 2 * n
+    k = np.fft.rfftfreq(nfft, ds)                     # cycles per metre
+    lo, hi = 1.0 / band[1], 1.0 / band[0]
+    mask = np.clip((k - 0.9 * lo) / (0.2 * lo), 0, 1) * np.clip((1.1 * hi - k) / (0.2 * hi), 0, 1)
+    mask = 0.5 - 0.5 * np.cos(np.pi * mask)
+    out = np.fft.irfft(np.fft.rfft(yd, nfft, axis=0) * mask[:, None], nfft, axis=0)[:n]
+    return out.reshape(y.shape)
+
+
+def compare(estimate: IdentificationResult, truth: np.ndarray, band: tuple[float, float] = (0.3, 2.5),
+            trim: tuple[float, float] = (0.5, 0.3)) -> dict:
+    """Errors of an estimate against the true irregularities (``truth`` on ``estimate.s``), per channel.
+
+    Alignment and vertical profile are compared in the wavelength ``band`` (band-passed both), gauge and
+    cross level unfiltered. ``trim`` drops that much arc length at the start and the end (the run starts at
+    rest and the last metres are seen by the front contacts only). Returns RMS and max errors and the
+    correlation with the truth, in metres.
+    """
+    s = estimate.s
+    keep = (s >= s[0] + trim[0]) & (s <= s[-1] - trim[1])
+    s = s[keep]
+    out = {}
+    for i, name in enumerate(("alignment", "cross_level", "gauge", "vertical")):
+        e, t = estimate.irregularities[keep, i], truth[keep, i]
+        if name in ("alignment", "vertical"):
+            e, t = band_pass(s, e, band), band_pass(s, t, band)
+        err = e - t
+        out[name] = {"rms": float(np.sqrt(np.mean(err**2))), "max": float(np.abs(err).max()),
+                     "correlation": float(np.corrcoef(e, t)[0, 1]),
+                     "truth_rms": float(np.sqrt(np.mean(t**2))),
+                     "filtered": name in ("alignment", "vertical")}
+    return out
