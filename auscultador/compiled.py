@@ -37,9 +37,9 @@ def compiler_available() -> str | None:
     return None
 
 
-def compile_function(f: ca.Function, forward: bool = False, flags: tuple[str, ...] = DEFAULT_FLAGS,
-                     folder: Path | None = None) -> ca.Function:
-    """Compile ``f`` (and its first forward derivative if ``forward``) and load it as an external Function.
+def compile_library(f: ca.Function, forward: bool = False, flags: tuple[str, ...] = DEFAULT_FLAGS,
+                    folder: Path | None = None) -> Path:
+    """Compile ``f`` (and its first forward derivative if ``forward``) to a shared library in the cache.
 
     Parameters
     ----------
@@ -54,8 +54,8 @@ def compile_function(f: ca.Function, forward: bool = False, flags: tuple[str, ..
 
     Returns
     -------
-    casadi.Function
-        ``casadi.external(f.name(), library)``, same inputs and outputs as ``f``.
+    Path
+        The shared library, exporting CasADi's C API for ``f.name()``.
 
     Raises
     ------
@@ -89,4 +89,10 @@ def compile_function(f: ca.Function, forward: bool = False, flags: tuple[str, ..
             if proc.returncode != 0:
                 raise CompilationError(f"{cc} failed on {name}: {proc.stderr.strip()[-2000:]}")
             os.replace(out, lib)
-    return ca.external(name, str(lib))
+    return lib
+
+
+def compile_function(f: ca.Function, forward: bool = False, flags: tuple[str, ...] = DEFAULT_FLAGS,
+                     folder: Path | None = None) -> ca.Function:
+    """:func:`compile_library`, loaded as ``casadi.external(f.name(), library)`` (same inputs and outputs)."""
+    return ca.external(f.name(), str(compile_library(f, forward, flags, folder)))

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sps
 
 from ..errors import AuscultadorError, InputError, SimulationError
 from ..model import VehicleModel
@@ -37,8 +38,7 @@ from .problem import (
     CardinalBasis,
     Layout,
     NormalEquations,
-    dynamics_blocks,
-    sensor_blocks,
+    sample_blocks,
     value_blocks,
 )
 from .result import IdentificationResult
@@ -65,6 +65,8 @@ class IdentificationOptions:
         Track-quality class of the Gaussian-process prior (:data:`.prior.CLASSES`).
     prior_scale
         N of the 1:N track the class is scaled to.
+    prior_wavelength_max
+        Longest wavelength the prior allows for, m on the scale track (see :func:`.prior.track_class_prior`).
     prior_amplitude
         Fixed amplitude factor of the prior (all channels); ``None``: estimated from the data per channel
         (empirical Bayes).
@@ -78,9 +80,13 @@ class IdentificationOptions:
         Estimate a constant bias on each IMU channel and the inclinometer.
     bias_sigma
         Prior standard deviation of the biases: accelerometers m/s², gyroscopes rad/s, inclinometer rad.
-    max_iterations, tolerance
-        Gauss–Newton stops when the estimate moves less than ``tolerance`` (m, largest change) or after
-        ``max_iterations`` linearizations.
+    max_iterations, tolerance, cost_tolerance
+        Gauss–Newton stops when the estimate moves less than ``tolerance`` (m, largest change), when an
+        iteration lowers the cost by less than the fraction ``cost_tolerance``, or after ``max_iterations``
+        linearizations.
+    amplitude_iterations
+        Iterations that update the prior amplitudes (empirical Bayes); later ones keep them, so that
+        Gauss–Newton converges on a fixed problem.
     uncertainty
         Compute the posterior standard deviations.
     encoder_spacing
@@ -94,6 +100,7 @@ class IdentificationOptions:
     knot_spacing: float = 0.05
     prior: str = "erri_b176_high"
     prior_scale: float = 10.0
+    prior_wavelength_max: float | None = 20.0
     prior_amplitude: float | None = None
     calibration_length: float = 1.0
     calibration_sigma: float = 2e-6
@@ -102,6 +109,8 @@ class IdentificationOptions:
     bias_sigma: tuple[float, float, float] = (0.5, 0.05, 0.02)
     max_iterations: int = 6
     tolerance: float = 2e-6
+    cost_tolerance: float = 5e-3
+    amplitude_iterations: int = 2
     uncertainty: bool = True
     encoder_spacing: float = 0.1
     compiled: bool = True
@@ -177,7 +186,7 @@ class Identifier:
         self.weights = np.array([1.0 / np.hypot(nz.sigma, nz.quantization / np.sqrt(12))
                                  if (nz.sigma or nz.quantization) else 1e3 for nz in noise])
         self.y_meas = np.column_stack([measurements.channels[c] for c in FIT_CHANNELS])
-        self.prior = track_class_prior(o.prior, o.prior_scale)
+        self.prior = track_class_prior(o.prior, o.prior_scale, o.prior_wavelength_max)
         sig = np.array(o.bias_sigma, dtype=float)
         self.bias_precision = 1.0 / np.r_[sig[[0, 0, 0, 1, 1, 1, 2]]] ** 2
         self.timing = {"nominal": 0.0, "linearize": 0.0, "assemble": 0.0, "solve": 0.0, "uncertainty": 0.0}
@@ -215,9 +224,8 @@ class Identifier:
 
     def _assemble(self, layout: Layout, lin, residual: np.ndarray, state: _State, dt: float):
         o = self.options
-        blocks = [sensor_blocks(layout, lin, residual, self.weights, BIAS_OF_CHANNEL if o.estimate_biases
-                                else np.full(N_Y, -1)),
-                  dynamics_blocks(layout, lin, dt, o.process_sigma)]
+        blocks = [sample_blocks(layout, lin, residual, self.weights, BIAS_OF_CHANNEL if o.estimate_biases
+                                else np.full(N_Y, -1), dt, o.process_sigma)]
         if self._calibration.size:
             blocks.append(value_blocks(layout, self._calibration, state.coeffs, o.calibration_sigma))
         neq = NormalEquations(layout, NormalEquations.bandwidth(layout, blocks) + 2 * N_CHANNELS + 2)
@@ -226,12 +234,8 @@ class Identifier:
         for c in range(N_CHANNELS):
             neq.add_precision(layout.coeff_id(np.arange(layout.basis.n), c), self._Q[c] / state.amplitude[c] ** 2,
                               state.coeffs[:, c])
-        # the slip starts at rest as the nominal run does: a weak pin of δz_0
-        z0 = np.zeros((2, 2))
-        z0[[0, 1], [0, 1]] = 1.0 / np.array([1e-4, 1e-3]) ** 2
-        import scipy.sparse as sps
-
-        neq.add_precision(np.array([0, 1]), sps.csr_matrix(z0), np.zeros(2))
+        # the slip starts at rest as the nominal run does: a weak pin of δyS at the first two samples
+        neq.add_precision(np.array([0, 1]), sps.identity(2, format="csr") / 1e-4**2, np.zeros(2))
         prec = self.bias_precision if o.estimate_biases else np.ones(len(BIAS_CHANNELS))
         neq.add_corner_prior(prec, state.biases)
         return neq
@@ -302,29 +306,27 @@ class Identifier:
                          amplitude=state.amplitude)
             record = {"cost": cost, "residual_rms": dict(zip(FIT_CHANNELS, chan.round(3).tolist(), strict=True)),
                       "step": step, "bandwidth": neq.bw, "unknowns": layout.n_A + layout.n_bias}
-            if o.prior_amplitude is None or (o.uncertainty and step < o.tolerance):
+            update_amplitude = o.prior_amplitude is None and it < o.amplitude_iterations
+            if update_amplitude:
                 t0 = time.perf_counter()
                 zb = system.inverse_band()
                 self.timing["uncertainty"] += time.perf_counter() - t0
-                if o.prior_amplitude is None:
-                    new.amplitude = self._em_amplitude(layout, zb, new.coeffs, state.amplitude)
-                self._zb = zb
+                new.amplitude = self._em_amplitude(layout, zb, new.coeffs, state.amplitude)
             record["amplitude"] = new.amplitude.round(3).tolist()
             stats["iterations"].append(record)
             logger.info("iteration %d: cost %.6g, weighted residual RMS %s, step %.3g mm, prior amplitude %s",
                         it + 1, cost, " ".join(f"{c} {v:.2f}" for c, v in zip(FIT_CHANNELS, chan, strict=True)),
                         step * 1e3, np.round(new.amplitude, 2).tolist())
             state = new
-            if step < o.tolerance:
+            if step < o.tolerance or (len(stats["iterations"]) > 1 and not update_amplitude
+                                      and stats["iterations"][-2]["cost"] - cost < o.cost_tolerance * cost):
                 stats["converged"] = True
                 break
         sigma = None
         if o.uncertainty and system is not None:
-            if getattr(self, "_zb", None) is None or not stats["converged"]:
-                t0 = time.perf_counter()
-                self._zb = system.inverse_band()
-                self.timing["uncertainty"] += time.perf_counter() - t0
-            sigma = self._sigma(layout, self._zb, s_out)
+            t0 = time.perf_counter()
+            sigma = self._sigma(layout, system.inverse_band(), s_out)
+            self.timing["uncertainty"] += time.perf_counter() - t0
         irr = basis.evaluate(state.coeffs, s_out)
         stats["wall_time"] = time.perf_counter() - wall0
         stats["timing"] = dict(self.timing)

@@ -18,6 +18,7 @@ vehicle (:func:`auscultador.compiled.compile_function`, cached on disk) and eval
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import warnings
 from dataclasses import dataclass
@@ -25,6 +26,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..compiled import CompilationError, compile_library
 from ..model import N_Q, N_S, VehicleModel
 from ..sensors import sensor_function
 
@@ -101,17 +103,21 @@ class Linearizer:
         Jw = Jw + ca.horzcat(ca.SX(N_R, N_Q + 2), *cols, ca.SX(N_R, N_W - N_X))
         irr = ca.vertcat(*[G[6 + c, 3 * k + o] for k in range(N_CONTACTS) for o in range(N_ORDERS)
                            for c in range(N_CHANNELS)])
+        JG = ca.jacobian(R, irr)
+        # the Jacobians leave as dense columns of their structural nonzeros: converting a sparse DM to numpy
+        # costs more than evaluating it
+        self.patterns = [(np.array(M.sparsity().get_triplet()[0]), np.array(M.sparsity().get_triplet()[1]))
+                         for M in (Jw, JG)]
         lin = ca.Function("identification_linearization", [t, x, v, a, lam, tau, adv, sig, G, G3],
-                          [Jw, ca.jacobian(R, irr)],
-                          ["t", "x", "v", "a", "lam", "tau", "adv", "sig", "G", "G3"], ["J_w", "J_G"])
+                          [ca.densify(ca.vertcat(*M.nonzeros())) for M in (Jw, JG)],
+                          ["t", "x", "v", "a", "lam", "tau", "adv", "sig", "G", "G3"], ["J_w_nz", "J_G_nz"])
         ys = sensor_function(model.vehicle)
         q, dq, ddq, s = (ca.SX.sym(n, k) for n, k in (("q", N_Q), ("dq", N_Q), ("ddq", N_Q), ("s", N_S)))
         y = ys(q, dq, ddq, s)
-        sens = ca.Function("sensor_jacobian", [q, dq, ddq, s], [y, ca.jacobian(y, ca.vertcat(q, dq, ddq))],
-                           ["q", "dq", "ddq", "s"], ["y", "J_y"])
-        self.lin, self.sens = lin, sens
-        if compiled:
-            self.lin, self.sens = _compiled(lin), _compiled(sens)
+        sens = ca.Function("sensor_jacobian", [q, dq, ddq, s],
+                           [y, ca.densify(ca.jacobian(y, ca.vertcat(q, dq, ddq)))], ["q", "dq", "ddq", "s"],
+                           ["y", "J_y"])
+        self.lin, self.sens = _Batched(lin, CHUNK, compiled), _Batched(sens, CHUNK, compiled)
 
     def __call__(self, model: VehicleModel, res) -> Sensitivities:
         """Linearize ``model`` (the nominal track) about its run ``res``; chunked over samples."""
@@ -127,37 +133,61 @@ class Linearizer:
         t = res.t[rows]
         n = len(t)
         qs = np.hstack([res.q[rows], res.s[rows]])
-        x, v = qs.T, np.hstack([res.dq[rows], res.ds[rows]]).T
-        a = np.hstack([res.ddq[rows], res.dds[rows]]).T
         adv, G = jets.map(n)(t, res.s[rows].T, np.zeros((0, n)))
-        sig = res.s[rows, 2:].T
-        g3 = jet3.map(N_CONTACTS * n)(sig.T.ravel())
-        Jw, JG = self.lin.map(n)(t, x, v, a, res.lam[rows].T, t, adv, sig, G, g3)
-        Jw = np.asarray(Jw).reshape(N_R, n, N_W).transpose(1, 0, 2)
-        JG = np.asarray(JG).reshape(N_R, n, N_G).transpose(1, 0, 2)
-        y, Jy = self.sens.map(n)(res.q[rows].T, res.dq[rows].T, res.ddq[rows].T, res.s[rows].T)
-        y = np.asarray(y).T
-        Jy = np.asarray(Jy).reshape(N_Y, n, 3 * N_Q).transpose(1, 0, 2)
+        sig = res.s[rows, 2:]
+        g3 = np.asarray(jet3.map(N_CONTACTS * n)(sig.ravel()))         # (10, 5n), contact-major per sample
+        # per-sample inputs as rows, matrices flattened column-major (CasADi's layout)
+        G = np.asarray(G).reshape(10, n, 3 * N_CONTACTS).transpose(1, 2, 0).reshape(n, -1)
+        g3 = g3.reshape(10, n, N_CONTACTS).transpose(1, 2, 0).reshape(n, -1)
+        v = np.hstack([res.dq[rows], res.ds[rows]])
+        a = np.hstack([res.ddq[rows], res.dds[rows]])
+        nz = self.lin(t[:, None], qs, v, a, res.lam[rows], t[:, None], np.asarray(adv).T, sig, G, g3)
+        Jw, JG = (_scatter(v_, pat, shape) for v_, pat, shape in zip(nz, self.patterns, ((N_R, N_W), (N_R, N_G)),
+                                                                       strict=True))
+        y, Jy = self.sens(res.q[rows], res.dq[rows], res.ddq[rows], res.s[rows])
+        Jy = Jy.reshape(n, 3 * N_Q, N_Y).transpose(0, 2, 1)
         Hz, HG, Fz, FG = reduce(Jw, JG, Jy)
         z = np.column_stack([res.s[rows, 0], res.ds[rows, 0]])
         return y, Hz, HG, Fz, FG, z, res.dds[rows, 0], res.s[rows, 2:]
 
 
+def _scatter(nonzeros: np.ndarray, pattern: tuple[np.ndarray, np.ndarray], shape: tuple[int, int]) -> np.ndarray:
+    """(n, *shape) dense matrices from their nonzeros (n, n_nz) in ``pattern`` (rows, cols)."""
+    out = np.zeros((len(nonzeros),) + shape)
+    out[:, pattern[0], pattern[1]] = nonzeros
+    return out
+
+
 def reduce(Jw: np.ndarray, JG: np.ndarray, Jy: np.ndarray) -> tuple[np.ndarray, ...]:
     """Eliminate everything but z = (yS, ẏS) by the implicit-function theorem, per sample.
 
-    Returns H_z (n, 8, 2), H_G (n, 8, 60), F_z (n, 2), F_G (n, 60).
+    The equations are block lower-triangular in (x, v, (a, λ)) — positions do not depend on velocities,
+    velocity constraints not on accelerations — so three small solves (16, 16 and 33 unknowns) replace one of
+    65. Returns H_z (n, 8, 2), H_G (n, 8, 60), F_z (n, 2), F_G (n, 60).
     """
-    free = [I_YS, I_VYS]
-    rest = np.setdiff1d(np.arange(N_W), free)
-    # δw_rest = −J_rest⁻¹ (J_free δz + J_G δG): one batched LU for both right-hand sides
-    M = -np.linalg.solve(Jw[:, :, rest], np.concatenate([Jw[:, :, free], JG], axis=2))
-    # sensors depend on (q, dq, ddq): w indices 0:10, 17:27, 34:44; none of them is free
-    sel = np.r_[0:N_Q, N_X:N_X + N_Q, 2 * N_X:2 * N_X + N_Q]
-    rows = np.searchsorted(rest, sel)
-    Hw = np.einsum("nyk,nkj->nyj", Jy, M[:, rows, :])
-    a_row = int(np.searchsorted(rest, I_AYS))
-    return Hw[:, :, :2], Hw[:, :, 2:], M[:, a_row, :2], M[:, a_row, 2:]
+    n = len(Jw)
+    ys = I_YS
+    dep = np.r_[0:ys, ys + 1:N_X]                               # x (or v) but the free slip
+    rC, rCd, rD = slice(0, 16), slice(16, 32), slice(32, N_R)
+    Jx, Jv, Jal = Jw[:, :, :N_X], Jw[:, :, N_X:2 * N_X], Jw[:, :, 2 * N_X:]
+    # right-hand sides over (δyS, δẏS, δG): 2 + 60 columns
+    dX = np.zeros((n, N_X, 2 + N_G))
+    dX[:, ys, 0] = 1.0
+    rhs = np.concatenate([Jx[:, rC, ys:ys + 1], np.zeros((n, 16, 1)), JG[:, rC]], axis=2)
+    dX[:, dep] = -np.linalg.solve(Jx[:, rC][:, :, dep], rhs)
+    dV = np.zeros((n, N_X, 2 + N_G))
+    dV[:, ys, 1] = 1.0
+    rhs = np.einsum("nrk,nkj->nrj", Jx[:, rCd], dX)
+    rhs[:, :, 1] += Jv[:, rCd, ys]
+    rhs[:, :, 2:] += JG[:, rCd]
+    dV[:, dep] = -np.linalg.solve(Jv[:, rCd][:, :, dep], rhs)
+    rhs = np.einsum("nrk,nkj->nrj", Jx[:, rD], dX) + np.einsum("nrk,nkj->nrj", Jv[:, rD], dV)
+    rhs[:, :, 2:] += JG[:, rD]
+    dAL = -np.linalg.solve(Jal[:, rD], rhs)
+    H = (np.einsum("nyk,nkj->nyj", Jy[:, :, :N_Q], dX[:, :N_Q]) + np.einsum("nyk,nkj->nyj", Jy[:, :, N_Q:2 * N_Q],
+         dV[:, :N_Q]) + np.einsum("nyk,nkj->nyj", Jy[:, :, 2 * N_Q:], dAL[:, :N_Q]))
+    F = dAL[:, ys]
+    return H[:, :, :2], H[:, :, 2:], F[:, :2], F[:, 2:]
 
 
 _LINEARIZERS: dict[tuple, Linearizer] = {}
@@ -175,12 +205,61 @@ def linearizer_for(model: VehicleModel, compiled: bool = True) -> Linearizer:
     return _LINEARIZERS[key]
 
 
-def _compiled(f: ca.Function) -> ca.Function:
-    """``f`` compiled to C (on disk by its code's hash), or ``f`` itself with a warning if that fails."""
-    from ..compiled import CompilationError, compile_function
+class _Batched:
+    """A Function of one sample evaluated on many: inputs and outputs are numpy arrays with one row per sample
+    (matrices flattened column-major), all outputs dense.
 
-    try:
-        return compile_function(f)
-    except CompilationError as exc:
-        warnings.warn(f"identification runs interpreted (slower): {exc}", RuntimeWarning, stacklevel=3)
-        return f
+    Compiled: ``f.map(chunk)`` is compiled to C once (cached on disk) and called through ``ctypes`` on numpy
+    buffers, one call per chunk — converting CasADi's DM results to numpy would cost more than the evaluation.
+    Interpreted (or when compiling fails, with a warning): ``f.map`` on the CasADi virtual machine.
+    """
+
+    def __init__(self, f: ca.Function, chunk: int, compiled: bool):
+        self.f, self.chunk = f, chunk
+        self.n_in = [f.numel_in(i) for i in range(f.n_in())]
+        self.n_out = [f.numel_out(i) for i in range(f.n_out())]
+        self._c = None
+        if compiled:
+            try:
+                self._c = self._load(f.map(chunk))
+            except CompilationError as exc:
+                warnings.warn(f"identification runs interpreted (slower): {exc}", RuntimeWarning, stacklevel=3)
+
+    @staticmethod
+    def _load(fm: ca.Function):
+        lib = ctypes.CDLL(str(compile_library(fm)))
+        fn, work = getattr(lib, fm.name()), getattr(lib, fm.name() + "_work")
+        fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
+        fn.restype = ctypes.c_int
+        sz = [ctypes.c_longlong() for _ in range(4)]
+        work(*[ctypes.byref(v) for v in sz])
+        iw = np.zeros(max(sz[2].value, 1), dtype=np.int64)
+        w = np.zeros(max(sz[3].value, 1))
+        return fn, [v.value for v in sz], iw, w, lib
+
+    def __call__(self, *inputs: np.ndarray) -> list[np.ndarray]:
+        n = len(inputs[0])
+        args = [np.asarray(a, dtype=float).reshape(n, k) for a, k in zip(inputs, self.n_in, strict=True)]
+        if self._c is None:
+            shapes = [self.f.size_in(i) for i in range(self.f.n_in())]
+            out = self.f.map(n)(*[a.reshape(n, c, r).transpose(2, 0, 1).reshape(r, n * c)
+                                  for a, (r, c) in zip(args, shapes, strict=True)])
+            out = out if isinstance(out, tuple) else (out,)
+            return [np.asarray(o).reshape(r, n, c).transpose(1, 2, 0).reshape(n, r * c)
+                    for o, (r, c) in zip(out, [self.f.size_out(i) for i in range(self.f.n_out())], strict=True)]
+        fn, sz, iw, w, _ = self._c
+        outs = [np.zeros((n, k)) for k in self.n_out]
+        P = ctypes.POINTER(ctypes.c_double)
+        for i in range(0, n, self.chunk):
+            m = min(self.chunk, n - i)
+            # the library is mapped over exactly `chunk` samples: pad the last chunk with its last sample
+            blk = [np.ascontiguousarray(a[i:i + m] if m == self.chunk else np.vstack([a[i:i + m]] + [a[i + m - 1:i + m]]
+                   * (self.chunk - m))) for a in args]
+            res = [np.zeros((self.chunk, k)) for k in self.n_out]
+            argp = (P * max(sz[0], len(blk)))(*[b.ctypes.data_as(P) for b in blk])
+            resp = (P * max(sz[1], len(res)))(*[r.ctypes.data_as(P) for r in res])
+            if fn(argp, resp, iw.ctypes.data, w.ctypes.data, 0) != 0:
+                raise RuntimeError(f"{self.f.name()} failed in compiled code")
+            for o, r in zip(outs, res, strict=True):
+                o[i:i + m] = r[:m]
+        return outs

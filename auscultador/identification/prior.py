@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sps
+from scipy.integrate import quad
+from scipy.optimize import brentq
 
 from ..trackbuilder.irregularities import (
     ERRI_OMEGA_C,
@@ -67,7 +69,8 @@ class ChannelPrior:
         return ((h / q) * (L.T @ L) + sps.diags(ends)).tocsr()
 
 
-def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0) -> dict[str, ChannelPrior]:
+def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0,
+                      wavelength_max: float | None = 20.0) -> dict[str, ChannelPrior]:
     """The prior of each channel for a track-quality class on a 1:``scale`` track.
 
     Parameters
@@ -76,6 +79,11 @@ def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0) -> dict
         One of :data:`CLASSES`.
     scale
         N of the 1:N track (amplitudes and wavelengths / N).
+    wavelength_max
+        Longest wavelength of the irregularities, m on the scale track (EN 13848's D3 band ends at 200 m full
+        size): the low pole is raised until the prior's variance is the class's variance over wavelengths up
+        to this one, so that the prior does not claim more unobservable long-wave content than the track
+        holds. ``None``: the class's own low pole.
 
     Raises
     ------
@@ -98,7 +106,18 @@ def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0) -> dict
     out = {}
     omega0 = 2 * np.pi / 1.0        # match at a 1 m wavelength on the scale track
     for ch in CHANNELS:
-        p = (poles[ch][0] * n, poles[ch][1] * n)
-        s0 = float(target_psd(spec, ch)(np.array([omega0]))[0])
-        out[ch] = ChannelPrior(gain=s0 * (omega0**2 + p[0] ** 2) * (omega0**2 + p[1] ** 2), poles=p)
+        psd = target_psd(spec, ch)
+        s0 = float(psd(np.array([omega0]))[0])
+
+        def prior(p1: float, ch=ch, s0=s0) -> ChannelPrior:
+            p2 = poles[ch][1] * n
+            return ChannelPrior(gain=s0 * (omega0**2 + p1**2) * (omega0**2 + p2**2), poles=(p1, p2))
+
+        p1 = poles[ch][0] * n
+        if wavelength_max is not None:
+            w_lo = 2 * np.pi / wavelength_max
+            target, _ = quad(psd, w_lo, np.inf, limit=200)
+            if prior(p1).variance > target and prior(omega0).variance < target:
+                p1 = brentq(lambda p, v=target: prior(p).variance - v, p1, omega0, xtol=1e-6)
+        out[ch] = prior(p1)
     return out

@@ -1,12 +1,12 @@
 """The whole-run estimation problem, linearized: one sparse regularized least-squares problem in the slip
-state z = (yS, ẏS) at every sample, the irregularity coefficients and the sensor biases.
+yS at every sample (its rate by central differences), the irregularity coefficients and the sensor biases.
 
 Residuals (each weighted by its standard deviation, so the cost is −2 log of the posterior):
 
 - sensors, every sample: y_meas − y_nom − β − H_z δz − H_p δc (the linearized model, :mod:`.linearization`);
-- slip dynamics, every interval: the trapezoidal collocation of ż = (ẏS, ÿS) with ÿS linearized
-  (F_z δz + F_p δc), the dynamics written once on the model's graph; an acceleration σ_proc absorbs what
-  the nominal vehicle does not model (mass, friction mismatch);
+- slip dynamics, every sample: second differences of yS against ÿS linearized (F_z δz + F_p δc), the
+  dynamics written once on the model's graph; an acceleration σ_proc absorbs what the nominal vehicle does
+  not model (mass, friction mismatch);
 - the irregularities' Gaussian-process prior (:mod:`.prior`), the calibration section (irregularities zero),
   and weak priors on the biases and the initial slip state.
 
@@ -79,14 +79,14 @@ class Blocks:
 class Layout:
     """Unknown ids and their order along the track.
 
-    Ids: z_k → 2k, 2k + 1 (k = 0 … n_t − 1); coefficient (j, channel) → 2 n_t + 4 j + channel; bias b →
-    n_A + b (the border). ``position[id]`` is the id's row in the banded system.
+    Ids: yS_k → k (k = 0 … n_t − 1); coefficient (j, channel) → n_t + 4 j + channel; bias b → n_A + b (the
+    border). ``position[id]`` is the id's row in the banded system.
     """
 
     def __init__(self, n_t: int, basis: CardinalBasis, z_keys: np.ndarray, n_bias: int):
         self.n_t, self.basis, self.n_bias = n_t, basis, n_bias
-        self.n_A = 2 * n_t + N_CHANNELS * basis.n
-        keys = np.concatenate([np.repeat(z_keys, 2), np.repeat(np.arange(basis.n, dtype=float), N_CHANNELS)])
+        self.n_A = n_t + N_CHANNELS * basis.n
+        keys = np.concatenate([z_keys, np.repeat(np.arange(basis.n, dtype=float), N_CHANNELS)])
         order = np.argsort(keys, kind="stable")
         self.position = np.empty(self.n_A + n_bias, dtype=np.int64)
         self.position[order] = np.arange(self.n_A)
@@ -94,13 +94,13 @@ class Layout:
         self.order = order
 
     def coeff_id(self, j: np.ndarray, channel: int | np.ndarray) -> np.ndarray:
-        return 2 * self.n_t + N_CHANNELS * np.asarray(j) + channel
+        return self.n_t + N_CHANNELS * np.asarray(j) + channel
 
     def split(self, delta_pos: np.ndarray, bias: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(δz (n_t, 2), δc (n_b, 4), δβ) from the banded system's solution in position order."""
+        """(δyS (n_t,), δc (n_b, 4), δβ) from the banded system's solution in position order."""
         d = np.empty(self.n_A)
         d[self.order] = delta_pos
-        return d[:2 * self.n_t].reshape(-1, 2), d[2 * self.n_t:].reshape(-1, N_CHANNELS), bias
+        return d[:self.n_t], d[self.n_t:].reshape(-1, N_CHANNELS), bias
 
 
 def coefficient_window(basis: CardinalBasis, contacts: np.ndarray) -> tuple[np.ndarray, int]:
@@ -126,60 +126,48 @@ def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.nda
     return out
 
 
-def sensor_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weights: np.ndarray,
-                  bias_of_channel: np.ndarray) -> Blocks:
-    """One block per sample: the 8 weighted sensor residuals on (z_k, the window's coefficients, biases)."""
+def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weights: np.ndarray,
+                  bias_of_channel: np.ndarray, dt: float, sigma_acc: float) -> Blocks:
+    """One block per sample k on (yS at k − 1, k, k + 1; the coefficients under the vehicle; the biases).
+
+    Rows: the 8 weighted sensor residuals, with δẏS_k = (δyS_k+1 − δyS_k−1) / 2dt (one-sided at the ends),
+    and the slip dynamics at interior samples, δyS'' − F_z (δyS, δẏS) − F_p δc = a_nom − yS''_nom (second
+    differences), weighted by an unmodelled acceleration ``sigma_acc``.
+    """
     n = len(residual)
     lo, width = coefficient_window(layout.basis, lin.contacts)
-    Jp = irregularity_jacobian(layout.basis, lin.contacts, lo, width, lin.HG)
+    rows = np.concatenate([lin.HG, lin.FG[:, None, :]], axis=1)
+    Jp = irregularity_jacobian(layout.basis, lin.contacts, lo, width, rows).reshape(n, N_Y + 1, -1)
     nb = layout.n_bias
-    J = np.zeros((n, N_Y, 2 + width * N_CHANNELS + nb))
-    J[:, :, :2] = lin.Hz
-    J[:, :, 2:2 + width * N_CHANNELS] = Jp.reshape(n, N_Y, -1)
+    k = np.arange(n)
+    km, kp = np.maximum(k - 1, 0), np.minimum(k + 1, n - 1)
+    inv = 1.0 / ((kp - km) * dt)
+    # δyS at (k−1, k, k+1) → (δyS_k, δẏS_k)
+    D = np.zeros((n, 2, 3))
+    D[:, 0, 1] = 1.0
+    D[:, 1, 0], D[:, 1, 2] = -inv, inv
+    J = np.zeros((n, N_Y + 1, 3 + width * N_CHANNELS + nb))
+    J[:, :N_Y, :3] = np.einsum("nyz,nzk->nyk", lin.Hz, D)
+    J[:, :N_Y, 3:3 + width * N_CHANNELS] = Jp[:, :N_Y]
     for y, b in enumerate(bias_of_channel):
         if b >= 0:
-            J[:, y, 2 + width * N_CHANNELS + b] = 1.0
-    J *= weights[None, :, None]
-    k = np.arange(n)
+            J[:, y, 3 + width * N_CHANNELS + b] = 1.0
+    J[:, :N_Y] *= weights[None, :, None]
+    r = np.zeros((n, N_Y + 1))
+    r[:, :N_Y] = residual * weights[None, :]
+    inner = (k > 0) & (k < n - 1)
+    z, a = lin.z[:, 0], lin.a
+    e = np.zeros(n)
+    e[1:-1] = (z[2:] - 2 * z[1:-1] + z[:-2]) / dt**2 - a[1:-1]
+    wd = inner / sigma_acc
+    # residual of the dynamics: (second difference − ÿS_lin) = 0, as "r − J δ"
+    J[:, N_Y, :3] = -(np.array([1.0, -2.0, 1.0]) / dt**2)[None, :] + np.einsum("nz,nzk->nk", lin.Fz, D)
+    J[:, N_Y, 3:3 + width * N_CHANNELS] = Jp[:, N_Y]
+    J[:, N_Y] *= wd[:, None]
+    r[:, N_Y] = e * wd
     win = lo[:, None] + np.arange(width)[None, :]
-    cols = np.concatenate([2 * k[:, None] + np.arange(2), layout.coeff_id(win[:, :, None], np.arange(N_CHANNELS))
+    cols = np.concatenate([np.column_stack([km, k, kp]), layout.coeff_id(win[:, :, None], np.arange(N_CHANNELS))
                            .reshape(n, -1), np.broadcast_to(layout.n_A + np.arange(nb), (n, nb))], axis=1)
-    return Blocks(J=J, r=residual * weights[None, :], cols=cols)
-
-
-def dynamics_blocks(layout: Layout, lin: Sensitivities, dt: float, sigma_acc: float) -> Blocks:
-    """One block per interval: trapezoidal collocation of (yS, ẏS) with ÿS = a_nom + F_z δz + F_p δc.
-
-    Weights: the velocity row by σ_acc·dt (an unmodelled acceleration σ_acc over a step), the position row by
-    σ_acc·dt²/2.
-    """
-    n = len(lin.z) - 1
-    lo, w0 = coefficient_window(layout.basis, lin.contacts)
-    lo_k = np.minimum(lo[:-1], lo[1:])
-    width = w0 + int(np.abs(lo[1:] - lo[:-1]).max())
-    z, a = lin.z, lin.a
-    e1 = z[1:, 0] - z[:-1, 0] - 0.5 * dt * (z[1:, 1] + z[:-1, 1])
-    e2 = z[1:, 1] - z[:-1, 1] - 0.5 * dt * (a[1:] + a[:-1])
-    J = np.zeros((n, 2, 4 + width * N_CHANNELS))
-    # e(δ) = e_nom + J δ; as "r − J δ": r = −e_nom and J = −∂e/∂δ
-    J[:, 0, 0], J[:, 0, 1], J[:, 0, 2], J[:, 0, 3] = 1.0, 0.5 * dt, -1.0, 0.5 * dt
-    J[:, 1, 1], J[:, 1, 3] = 1.0, -1.0
-    J[:, 1, 0:2] += 0.5 * dt * lin.Fz[:-1]
-    J[:, 1, 2:4] += 0.5 * dt * lin.Fz[1:]
-    Jc = J[:, 1, 4:].reshape(n, width, N_CHANNELS)
-    for part in (slice(None, -1), slice(1, None)):
-        Fp = irregularity_jacobian(layout.basis, lin.contacts[part], lo[part], w0, lin.FG[part][:, None, :])[:, 0]
-        shift = lo[part] - lo_k
-        for sh in np.unique(shift):
-            sel = shift == sh
-            Jc[sel, sh:sh + w0] += 0.5 * dt * Fp[sel]
-    w = np.array([1.0 / (0.5 * sigma_acc * dt**2), 1.0 / (sigma_acc * dt)])
-    J *= w[None, :, None]
-    r = -np.column_stack([e1, e2]) * w[None, :]
-    k = np.arange(n)
-    win = lo_k[:, None] + np.arange(width)[None, :]
-    cols = np.concatenate([2 * k[:, None] + np.arange(4), layout.coeff_id(win[:, :, None], np.arange(N_CHANNELS))
-                           .reshape(n, -1)], axis=1)
     return Blocks(J=J, r=r, cols=cols)
 
 
