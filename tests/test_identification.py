@@ -1,4 +1,5 @@
-"""Identification: a twin experiment against a known truth, and the command's input checks."""
+"""Identification: a twin experiment against a known truth (biases included), the banded solver and the prior
+against dense linear algebra, and the command's files and input checks."""
 
 import shutil
 import subprocess
@@ -9,31 +10,45 @@ import pytest
 
 import auscultador as au
 from auscultador.identification import IdentificationOptions, Measurements, band_pass, compare, identify
+from auscultador.identification.banded import BorderedBandedSystem
+from auscultador.identification.prior import CLASSES, track_class_prior
+from auscultador.identification.problem import CardinalBasis
 from auscultador.sensors import add_sensor_columns, write_measurements
+from auscultador.track_files import write_track
+from auscultador.trackbuilder.irregularities import blend_weight
 
-from .synthetic import write_test_track
+from .synthetic import curved_design, sine_irregularities, smooth_start_profile
+
+BIASES = {"imu_ax": 0.03, "imu_ay": -0.02, "imu_az": 0.04, "imu_wx": 0.004, "imu_wy": -0.003, "imu_wz": 0.002,
+          "inclinometer": 3e-4}
 
 
 @pytest.fixture(scope="module")
 def twin(tmp_path_factory, vehicle):
-    """A noisy run on a straight 5 m track with sinusoidal irregularities, and only what `identify` may see."""
+    """A noisy, biased run on a straight 6 m track: sinusoidal irregularities after a calibration section
+    (zero up to 1.5 m, the run starts at rest at 0.5 m), and only what `identify` may see."""
     root = tmp_path_factory.mktemp("twin")
-    track_dir = write_test_track(root / "track", length=5.0, curve=False, t_end=5.0, v=0.9)
-    model = au.VehicleModel(vehicle, au.load_track(track_dir, blend=False))
+    design = curved_design(6.0, s_curve=7.0)
+    s = design[:, 0]
+    irr = sine_irregularities(s)
+    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
+    write_track(root / "track", design, irr, smooth_start_profile(4.5, 0.9, 1.5, 0.5))
+    model = au.VehicleModel(vehicle, au.load_track(root / "track", blend=False))
     res = au.simulate(model, options=au.SolverOptions(rtol=1e-8, atol=1e-10, compiled=False))
     add_sensor_columns(model, res, noise=True, seed=5)
+    for name, b in BIASES.items():
+        res.extra[name] = res.extra[name] + b
     meas = root / "measurements.csv"
     write_measurements(res, meas)
-    design = root / "design"
-    design.mkdir()
-    shutil.copy(track_dir / "trackInput.txt", design / "trackInput.txt")
-    return {"meas": meas, "design": design, "track": model.track, "res": res}
+    (root / "design").mkdir()
+    shutil.copy(root / "track" / "trackInput.txt", root / "design" / "trackInput.txt")
+    return {"meas": meas, "design": root / "design", "track": model.track, "res": res}
 
 
 @pytest.fixture(scope="module")
 def estimate(twin, vehicle):
     return identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
-                    options=IdentificationOptions(iterations=1, verbose=False))
+                    options=IdentificationOptions(verbose=False, compiled=False, max_iterations=3))
 
 
 def test_twin_experiment_recovers_the_irregularities(twin, estimate):
@@ -41,21 +56,103 @@ def test_twin_experiment_recovers_the_irregularities(twin, estimate):
     assert s[0] == pytest.approx(0.67, abs=0.01)          # from the front wheels' start
     assert np.allclose(np.diff(s), 0.01)
     truth = twin["track"].irregularities_at(s)
-    c = compare(estimate, truth)
-    assert c["gauge"]["rms"] < 2e-5 and c["cross_level"]["rms"] < 2e-5      # LVDT and inclinometer
-    assert c["vertical"]["rms"] < 1e-4 and c["vertical"]["correlation"] > 0.98
-    assert c["alignment"]["rms"] < 2e-4 and c["alignment"]["correlation"] > 0.9
+    c = compare(estimate, truth, trim=(1.0, 0.3))
+    assert c["gauge"]["rms"] < 1e-5 and c["cross_level"]["rms"] < 1e-5      # LVDT and inclinometer
+    assert c["vertical"]["rms"] < 5e-5 and c["vertical"]["correlation"] > 0.99
+    assert c["alignment"]["rms"] < 1e-4 and c["alignment"]["correlation"] > 0.97
     # the estimate is not just the prior: without the data the error would be the truth itself
-    assert c["alignment"]["rms"] < 0.3 * c["alignment"]["truth_rms"]
+    assert c["alignment"]["rms"] < 0.2 * c["alignment"]["truth_rms"]
 
 
-def test_output_file_has_the_fixed_columns(estimate, tmp_path):
+def test_biases_are_estimated(estimate, vehicle):
+    for name, b in BIASES.items():
+        sigma = vehicle.noise[name].sigma
+        assert estimate.biases[name] == pytest.approx(b, abs=0.25 * sigma), name
+
+
+def test_gauss_newton_converges(estimate):
+    it = estimate.stats["iterations"]
+    assert len(it) >= 2
+    assert it[-1]["cost"] < 0.2 * it[0]["cost"]
+    # after the first step the residual is at the noise level on every channel
+    assert max(it[-1]["residual_rms"].values()) < 1.5
+
+
+def test_posterior_sigma_covers_the_error(twin, estimate):
+    assert estimate.sigma is not None and estimate.sigma.shape == estimate.irregularities.shape
+    truth = twin["track"].irregularities_at(estimate.s)
+    inside = np.abs(estimate.irregularities - truth) <= 2 * estimate.sigma
+    assert np.all(inside.mean(axis=0) > 0.85), inside.mean(axis=0)
+    # directly measured channels are known far better than the inertially seen ones
+    med = np.median(estimate.sigma, axis=0)
+    assert med[1] < 0.1 * med[0] and med[2] < 0.1 * med[3]
+
+
+def test_output_files_have_the_fixed_columns(estimate, tmp_path):
     path = estimate.to_csv(tmp_path / "est.csv")
     lines = path.read_text().splitlines()
     assert lines[0] == "s,alignment,cross_level,gauge,vertical"
     assert len(lines) == len(estimate.s) + 1
     back = type(estimate).from_csv(path)
     np.testing.assert_allclose(back.irregularities, estimate.irregularities, rtol=1e-11, atol=1e-15)
+    sig = estimate.sigma_to_csv(tmp_path / "sigma.csv")
+    assert sig.read_text().splitlines()[0] == lines[0]
+    np.testing.assert_allclose(type(estimate).from_csv(sig).s, estimate.s)
+
+
+def test_bordered_banded_system_matches_dense_algebra(rng):
+    n, bw, m = 240, 9, 4
+    A = np.zeros((n, n))
+    for d in range(bw + 1):
+        v = rng.standard_normal(n - d) * 0.3
+        A[np.arange(d, n), np.arange(n - d)] = v
+        A[np.arange(n - d), np.arange(d, n)] = v
+    A += np.eye(n) * 6
+    B = rng.standard_normal((n, m)) * 0.2
+    D = np.eye(m) * 5 + 0.1
+    band = np.array([np.r_[np.diag(A, -d), np.zeros(d)] for d in range(bw + 1)])
+    system = BorderedBandedSystem(band, B, D)
+    full = np.block([[A, B], [B.T, D]])
+    g, h = rng.standard_normal(n), rng.standard_normal(m)
+    x, y = system.solve(g, h)
+    np.testing.assert_allclose(np.r_[x, y], np.linalg.solve(full, np.r_[g, h]), rtol=1e-10, atol=1e-12)
+    inv = np.linalg.inv(full)
+    zb = system.inverse_band()
+    for d in range(bw + 1):
+        np.testing.assert_allclose(zb[d, :n - d], np.diag(inv[:n, :n], -d), rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(system.corner_covariance(), inv[n:, n:], rtol=1e-10, atol=1e-13)
+
+
+@pytest.mark.parametrize("name", CLASSES)
+def test_prior_precision_has_the_spectrum_variance(name):
+    h, n = 0.05, 1200
+    for prior in track_class_prior(name).values():
+        cov = np.linalg.inv(prior.precision(n, h).toarray())
+        # the discrete Gauss-Markov chain's stationary variance is the spectrum's integral
+        assert cov[n // 2, n // 2] == pytest.approx(prior.variance, rel=0.08)
+        # and its correlation decays as the spectrum's lowest pole says
+        lag = int(round(1.0 / prior.poles[0] / h))
+        assert 0.05 < cov[n // 2, n // 2 + lag] / cov[n // 2, n // 2] < 0.8
+
+
+def test_prior_limited_to_long_wavelengths_has_less_variance():
+    free, limited = track_class_prior(wavelength_max=None), track_class_prior(wavelength_max=20.0)
+    assert limited["vertical"].variance < 0.6 * free["vertical"].variance
+    # at a 1 m wavelength both are the class's spectrum
+    w = np.array([2 * np.pi])
+    assert limited["vertical"].psd(w)[0] == pytest.approx(free["vertical"].psd(w)[0], rel=1e-9)
+
+
+def test_cardinal_basis_reproduces_polynomials_and_derivatives():
+    basis = CardinalBasis.covering(0.0, 2.0, 0.05, 0.3)
+    c = basis.centres
+    # quintic B-splines reproduce cubics exactly when the coefficients are the polynomial at the
+    # (shifted) Greville points corrected by the second-derivative term; linear functions need no correction
+    coeffs = np.column_stack([2.0 + 3.0 * c])
+    s = np.linspace(0.1, 1.9, 57)
+    np.testing.assert_allclose(basis.evaluate(coeffs, s)[:, 0], 2.0 + 3.0 * s, atol=1e-12)
+    np.testing.assert_allclose(basis.evaluate(coeffs, s, 1)[:, 0], 3.0, atol=1e-9)
+    np.testing.assert_allclose(basis.evaluate(coeffs, s, 2)[:, 0], 0.0, atol=1e-6)
 
 
 def test_band_pass_keeps_the_band_only():

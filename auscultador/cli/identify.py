@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -14,15 +15,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("identify", help="estimate the irregularities from measured sensor channels",
                        description="Estimate alignment, cross level, gauge and vertical profile from the nine "
                                    "sensor columns of a run (t, imu_ax..imu_wz, lvdt, inclinometer, encoder), "
-                                   "given the design geometry (DIR/trackInput.txt) and G2's arc length at t=0.")
+                                   "given the design geometry (DIR/trackInput.txt) and G2's arc length at t=0. "
+                                   "The run must start at rest at the --start mark, and the first metre ahead of "
+                                   "that mark (--calibration-length) must be a calibration section without "
+                                   "irregularities: that is what makes the sensor biases, estimated jointly, "
+                                   "observable.")
     p.add_argument("--measurements", type=Path, required=True, help="CSV with t and the nine sensor columns")
     p.add_argument("--track", type=Path, required=True, help="folder holding the design trackInput.txt")
     p.add_argument("--start", type=float, default=None,
                    help="arc length S0 of G2 at t = 0, m (default: the profile's first s if DIR has one)")
     p.add_argument("--out", type=Path, default=Path("est.csv"), help="output CSV (default est.csv)")
     p.add_argument("--vehicle", type=Path, default=None, help="nominal vehicle file")
+    p.add_argument("--uncertainty", type=Path, default=None,
+                   help="also write each irregularity's posterior standard deviation (1 sigma), same header and "
+                        "grid as --out")
     p.add_argument("--knot-spacing", type=float, default=None, help="B-spline knot spacing of the estimate, m")
-    p.add_argument("--iterations", type=int, default=None, help="Gauss-Newton iterations")
+    p.add_argument("--prior", default=None,
+                   help="track class of the prior: erri_b176_low, erri_b176_high (default), fra_1 .. fra_6")
+    p.add_argument("--prior-amplitude", type=float, default=None,
+                   help="fixed factor on the prior's amplitude (default: estimated from the data)")
+    p.add_argument("--calibration-length", type=float, default=None,
+                   help="arc length ahead of --start known to be free of irregularities, m (default 1)")
+    p.add_argument("--max-iterations", type=int, default=None, help="most Gauss-Newton iterations (default 6)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 
@@ -32,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from ..identification import IdentificationOptions, identify
+    from ..identification.prior import CLASSES
     from ..parameters import load_vehicle
     from ..track_files import VEL_PROFILE, read_vel_profile
 
@@ -44,24 +59,58 @@ def run(args: argparse.Namespace) -> int:
             start = float(read_vel_profile(prof)[0, 0])
         opts = IdentificationOptions(verbose=not args.quiet)
         if args.knot_spacing is not None:
-            if args.knot_spacing <= 0:
-                raise InputError(f"--knot-spacing must be positive, got {args.knot_spacing}")
+            if not (0.01 <= args.knot_spacing <= 0.5):
+                raise InputError(f"--knot-spacing must be within 0.01 .. 0.5 m, got {args.knot_spacing}")
             opts = replace(opts, knot_spacing=args.knot_spacing)
-        if args.iterations is not None:
-            if args.iterations < 1:
-                raise InputError(f"--iterations must be at least 1, got {args.iterations}")
-            opts = replace(opts, iterations=args.iterations)
+        if args.max_iterations is not None:
+            if args.max_iterations < 1:
+                raise InputError(f"--max-iterations must be at least 1, got {args.max_iterations}")
+            opts = replace(opts, max_iterations=args.max_iterations)
+        if args.prior is not None:
+            if args.prior not in CLASSES:
+                raise InputError(f"--prior must be one of {', '.join(CLASSES)}, got {args.prior!r}")
+            opts = replace(opts, prior=args.prior)
+        if args.prior_amplitude is not None:
+            if not (args.prior_amplitude > 0 and math.isfinite(args.prior_amplitude)):
+                raise InputError(f"--prior-amplitude must be positive, got {args.prior_amplitude}")
+            opts = replace(opts, prior_amplitude=args.prior_amplitude)
+        if args.calibration_length is not None:
+            if not (0 <= args.calibration_length <= 100):
+                raise InputError(f"--calibration-length must be within 0 .. 100 m, got {args.calibration_length}")
+            opts = replace(opts, calibration_length=args.calibration_length)
+        opts = replace(opts, uncertainty=args.uncertainty is not None)
         vehicle = load_vehicle(args.vehicle)
+        if not args.quiet:
+            _log_to_stderr()
         result = identify(args.measurements, args.track, start, vehicle=vehicle, options=opts)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     result.to_csv(args.out)
+    if args.uncertainty is not None:
+        result.sigma_to_csv(args.uncertainty)
     st = result.stats
-    print(f"{len(result.s)} rows, s = {result.s[0]:.3f} .. {result.s[-1]:.3f} m -> {args.out}")
-    print(f"wall time {st['wall_time']:.1f} s ({st['time_per_metre']:.2f} s per metre), {st['windows']} windows")
+    print(f"{len(result.s)} rows, s = {result.s[0]:.3f} .. {result.s[-1]:.3f} m -> {args.out}"
+          + (f" (1 sigma -> {args.uncertainty})" if args.uncertainty is not None else ""))
+    print(f"wall time {st['wall_time']:.1f} s ({st['time_per_metre']:.2f} s per metre), "
+          f"{len(st['iterations'])} Gauss-Newton iterations" + ("" if st["converged"] else " (not converged)"))
+    if result.biases:
+        print("estimated sensor biases: " + ", ".join(f"{k} {v:+.4g}" for k, v in result.biases.items())
+              + " (SI units)")
     _print_trust(vehicle, st.get("cruise_speed"))
     return 0
+
+
+def _log_to_stderr() -> None:
+    """Progress lines of the library (logger ``auscultador``) on stderr."""
+    import logging
+
+    logger = logging.getLogger("auscultador")
+    if not logger.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
 
 
 def _print_trust(vehicle, speed) -> None:

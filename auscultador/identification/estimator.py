@@ -104,7 +104,7 @@ class IdentificationOptions:
     prior_amplitude: float | None = None
     calibration_length: float = 1.0
     calibration_sigma: float = 2e-6
-    process_sigma: float = 0.05
+    process_sigma: float = 1e-3
     estimate_biases: bool = True
     bias_sigma: tuple[float, float, float] = (0.5, 0.05, 0.02)
     max_iterations: int = 6
@@ -314,7 +314,7 @@ class Identifier:
                 new.amplitude = self._em_amplitude(layout, zb, new.coeffs, state.amplitude)
             record["amplitude"] = new.amplitude.round(3).tolist()
             stats["iterations"].append(record)
-            logger.info("iteration %d: cost %.6g, weighted residual RMS %s, step %.3g mm, prior amplitude %s",
+            (logger.info if o.verbose else logger.debug)("iteration %d: cost %.6g, weighted residual RMS %s, step %.3g mm, prior amplitude %s",
                         it + 1, cost, " ".join(f"{c} {v:.2f}" for c, v in zip(FIT_CHANNELS, chan, strict=True)),
                         step * 1e3, np.round(new.amplitude, 2).tolist())
             state = new
