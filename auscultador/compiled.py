@@ -1,32 +1,63 @@
-"""Ahead-of-time compilation of CasADi Functions to C, cached on disk so each build is paid once.
+"""Ahead-of-time compilation of CasADi Functions to C, in an on-disk cache that checks what it loads.
 
-``compile_function(f)`` generates C for ``f`` (and, on request, its forward derivative so that AD
-Jacobians stay exact and compiled), hashes the source, compiles it with the system C compiler into
-``cache_dir()/compiled/<name>-<hash>.so`` (via a temporary file and a rename, so concurrent builds never see
-half a library) and returns ``casadi.external`` on it. The hash covers the generated code, which embeds the
-track's spline data, so a change of vehicle, track or package code gives a new library.
+``compile_library(functions, key=...)`` generates C for a set of Functions (plus any hand-written C),
+compiles it with the system C compiler into ``<cache>/compiled/<name>-<key>.so`` (via a temporary file and
+a rename, so concurrent builds never see half a library) and records the library's SHA-256 beside it in
+``<name>-<key>.json``. Before a cached library is loaded its hash is checked: a truncated or garbled file
+(which would crash the process in ``dlopen``) is rebuilt with a warning instead. Each compilation prints
+one line on stderr (what, why, how long) and is added to :data:`EVENTS`.
+
+The cache is ``resources.cache_dir()/compiled``; if that cannot be written (read-only, or
+``AUSCULTADOR_CACHE`` names a file) a per-user temporary folder is used, with a warning. After each new
+library the least recently used entries are removed until the folder is below :func:`max_cache_bytes`
+(``AUSCULTADOR_CACHE_MAX_MB``, default 512 MB). :func:`cache_info` and :func:`clear_cache` back the
+``auscultador cache`` command.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
+import time
+import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
 
 from .errors import AuscultadorError
-from .resources import cache_dir
 
 #: -O1 is the sweet spot for CasADi's straight-line code: -O2 compiles several times slower for ~10 % speed.
 DEFAULT_FLAGS = ("-O1", "-fPIC", "-shared")
+DEFAULT_MAX_MB = 512.0
 
 
 class CompilationError(AuscultadorError):
     """No C compiler, or the compiler failed."""
+
+
+class CacheWarning(UserWarning):
+    """The compiled cache was damaged, full or unwritable, and something was done about it."""
+
+
+@dataclass(frozen=True)
+class CompileEvent:
+    """One compilation: the library, why it was needed and its wall time (code generation included)."""
+
+    what: str
+    why: str
+    seconds: float
+    path: Path
+
+
+#: Every compilation of this process, in order (the CLI reports their total as "compile" time).
+EVENTS: list[CompileEvent] = []
+_FALLBACK_WARNED: set[str] = set()
 
 
 def compiler_available() -> str | None:
@@ -37,20 +68,181 @@ def compiler_available() -> str | None:
     return None
 
 
+def max_cache_bytes() -> int:
+    """Size bound of the compiled cache: ``AUSCULTADOR_CACHE_MAX_MB`` (MB) or 512 MB."""
+    try:
+        mb = float(os.environ.get("AUSCULTADOR_CACHE_MAX_MB", DEFAULT_MAX_MB))
+    except ValueError:
+        mb = DEFAULT_MAX_MB
+    return int(max(mb, 0.0) * 2**20)
+
+
+def _writable(folder: Path) -> bool:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".probe-"):
+            pass
+        return True
+    except OSError:
+        return False
+
+
+def cache_folder() -> Path:
+    """The folder of compiled libraries: ``cache_dir()/compiled``, or a temporary one if that is unwritable."""
+    from .resources import cache_dir
+
+    reason = None
+    try:
+        folder = cache_dir() / "compiled"
+        if _writable(folder):
+            return folder
+        reason = f"{folder} is not writable"
+    except OSError as exc:
+        reason = f"the cache folder cannot be used ({exc})"
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    fallback = Path(tempfile.gettempdir()) / f"auscultador-{uid}" / "compiled"
+    if not _writable(fallback):
+        raise CompilationError(f"{reason}, and neither is the temporary folder {fallback}")
+    if reason not in _FALLBACK_WARNED:
+        _FALLBACK_WARNED.add(reason)
+        warnings.warn(f"compiled cache: {reason}; using {fallback} instead (set AUSCULTADOR_CACHE to a "
+                      "writable folder)", CacheWarning, stacklevel=3)
+    return fallback
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _verified(lib: Path) -> str | None:
+    """``None`` if ``lib`` and its record agree; else what is wrong (missing record, size, hash)."""
+    rec = lib.with_suffix(".json")
+    try:
+        meta = json.loads(rec.read_text())
+        size, digest = int(meta["size"]), str(meta["sha256"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return "its record is missing or unreadable"
+    try:
+        if lib.stat().st_size != size:
+            return f"its size is {lib.stat().st_size} bytes, {size} recorded"
+        if _sha256(lib) != digest:
+            return "its SHA-256 differs from the recorded one"
+    except OSError as exc:
+        return f"it cannot be read ({exc.strerror})"
+    return None
+
+
+def _touch(path: Path) -> None:
+    try:
+        os.utime(path)
+    except OSError:
+        pass
+
+
+def _generate(functions: list[ca.Function], forward: tuple[str, ...], folder: Path, stem: str) -> str:
+    cg = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
+    for f in functions:
+        cg.add(f)
+        if f.name() in forward:
+            cg.add(f.forward(1))
+    cwd = os.getcwd()
+    try:
+        os.chdir(folder)
+        cg.generate()
+    finally:
+        os.chdir(cwd)
+    return (folder / f"{stem}.c").read_text()
+
+
+def compile_library(build, name: str, key: str, *, why: str = "not in the cache",
+                    extra_source: str = "", flags: tuple[str, ...] = DEFAULT_FLAGS,
+                    folder: Path | None = None, quiet: bool = False) -> Path:
+    """The path of a verified compiled library, built if absent or damaged.
+
+    Parameters
+    ----------
+    build
+        Called only when a build is needed: returns ``(functions, forward)``, the Functions to generate and
+        the names of those whose first forward derivative is generated too (CasADi then takes exact
+        Jacobians of the external from it).
+    name
+        Library name (what it holds, e.g. ``"vehicle-thesis"``).
+    key
+        Hex digest of everything the code depends on (the caller's choice; the compiler, flags and
+        CasADi version are added here).
+    why
+        Printed reason of a build.
+    extra_source
+        Hand-written C appended to the generated code (e.g. functions the generated code calls).
+    quiet
+        No line on stderr.
+
+    Raises
+    ------
+    CompilationError
+        No compiler, or the compiler failed.
+    """
+    cc = compiler_available()
+    full = hashlib.sha256(f"{key}|{cc}|{' '.join(flags)}|{ca.__version__}".encode()).hexdigest()[:20]
+    folder = Path(folder) if folder is not None else cache_folder()
+    folder.mkdir(parents=True, exist_ok=True)
+    lib = folder / f"{name}-{full}.so"
+    if lib.exists():
+        problem = _verified(lib)
+        if problem is None:
+            _touch(lib.with_suffix(".json"))
+            return lib
+        warnings.warn(f"compiled library {lib} is damaged ({problem}); rebuilding it", CacheWarning, stacklevel=2)
+        why = "the cached copy was damaged"
+        for p in (lib, lib.with_suffix(".json")):
+            try:
+                p.unlink()
+            except OSError:
+                pass
+    if cc is None:
+        raise CompilationError("no C compiler found (set CC, or install gcc)")
+    if not quiet:
+        print(f"compiling {name} ({why}) ...", end="", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    functions, forward = build()
+    with tempfile.TemporaryDirectory(dir=folder, prefix=".gen-") as tmp:
+        tmp = Path(tmp)
+        code = _generate(functions, tuple(forward), tmp, "lib")
+        src = tmp / "lib.c"
+        if extra_source:
+            src.write_text(code + "\n" + extra_source)
+        out = tmp / "lib.so"
+        proc = subprocess.run([cc, *flags, str(src), "-o", str(out), "-lm"], capture_output=True, text=True)
+        if proc.returncode != 0:
+            if not quiet:
+                print(" failed", file=sys.stderr)
+            raise CompilationError(f"{cc} failed on {name}: {proc.stderr.strip()[-2000:]}")
+        meta = {"name": name, "why": why, "sha256": _sha256(out), "size": out.stat().st_size,
+                "created": time.time(), "casadi": ca.__version__, "compiler": cc, "flags": list(flags),
+                "functions": [f.name() for f in functions]}
+        rec_tmp = tmp / "lib.json"
+        rec_tmp.write_text(json.dumps(meta, indent=1))
+        # the record first: a library without one is treated as damaged, never trusted
+        os.replace(rec_tmp, lib.with_suffix(".json"))
+        os.replace(out, lib)
+    seconds = time.perf_counter() - t0
+    EVENTS.append(CompileEvent(name, why, seconds, lib))
+    if not quiet:
+        print(f" {seconds:.1f} s -> {lib}", file=sys.stderr, flush=True)
+    prune(folder, keep=lib)
+    return lib
+
+
 def compile_function(f: ca.Function, forward: bool = False, flags: tuple[str, ...] = DEFAULT_FLAGS,
                      folder: Path | None = None) -> ca.Function:
     """Compile ``f`` (and its first forward derivative if ``forward``) and load it as an external Function.
 
-    Parameters
-    ----------
-    f
-        The Function; its name names the library.
-    forward
-        Also generate ``fwd1_<name>``, which CasADi then uses for exact Jacobians of the external.
-    flags
-        Compiler flags.
-    folder
-        Cache folder (default ``cache_dir()/compiled``).
+    The library is keyed by the hash of the generated code (so this generates the code every call; for a
+    key known beforehand use :func:`compile_library`).
 
     Returns
     -------
@@ -62,31 +254,70 @@ def compile_function(f: ca.Function, forward: bool = False, flags: tuple[str, ..
     CompilationError
         If no compiler is found or compilation fails.
     """
-    cc = compiler_available()
-    if cc is None:
-        raise CompilationError("no C compiler found (set CC, or install gcc)")
-    folder = Path(folder) if folder is not None else cache_dir() / "compiled"
-    folder.mkdir(parents=True, exist_ok=True)
-    name = f.name()
-    with tempfile.TemporaryDirectory(dir=folder, prefix=".gen-") as tmp:
-        src = Path(tmp) / f"{name}.c"
-        cg = ca.CodeGenerator(src.name, {"with_header": False})
-        cg.add(f)
-        if forward:
-            cg.add(f.forward(1))
-        cwd = os.getcwd()
+    with tempfile.TemporaryDirectory() as tmp:
+        code = _generate([f], (f.name(),) if forward else (), Path(tmp), "probe")
+    key = hashlib.sha256(code.encode()).hexdigest()
+    lib = compile_library(lambda: ([f], (f.name(),) if forward else ()), f.name(), key, flags=flags,
+                          folder=folder)
+    return ca.external(f.name(), str(lib))
+
+
+# ---- the cache as a whole ---------------------------------------------------------------------------------
+def _entries(folder: Path) -> list[dict]:
+    out = []
+    for lib in sorted(folder.glob("*.so")):
+        rec = lib.with_suffix(".json")
         try:
-            os.chdir(tmp)
-            cg.generate()
-        finally:
-            os.chdir(cwd)
-        code = src.read_bytes()
-        digest = hashlib.sha256(code + " ".join((cc,) + tuple(flags)).encode() + ca.__version__.encode())
-        lib = folder / f"{name}-{digest.hexdigest()[:16]}.so"
-        if not lib.exists():
-            out = Path(tmp) / "lib.so"
-            proc = subprocess.run([cc, *flags, str(src), "-o", str(out)], capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise CompilationError(f"{cc} failed on {name}: {proc.stderr.strip()[-2000:]}")
-            os.replace(out, lib)
-    return ca.external(name, str(lib))
+            meta = json.loads(rec.read_text())
+            used = rec.stat().st_mtime
+        except (OSError, ValueError):
+            meta, used = {}, lib.stat().st_mtime
+        out.append({"path": lib, "name": meta.get("name", lib.stem), "bytes": lib.stat().st_size,
+                    "created": meta.get("created", lib.stat().st_mtime), "used": used,
+                    "recorded": bool(meta)})
+    return out
+
+
+def cache_info(folder: Path | None = None) -> dict:
+    """Entries of the compiled cache (name, bytes, created, last used, recorded) and the totals."""
+    folder = Path(folder) if folder is not None else cache_folder()
+    entries = _entries(folder) if folder.is_dir() else []
+    return {"folder": folder, "entries": entries, "bytes": sum(e["bytes"] for e in entries),
+            "max_bytes": max_cache_bytes()}
+
+
+def clear_cache(folder: Path | None = None) -> int:
+    """Remove every compiled library (and record) of the cache; returns how many libraries were removed."""
+    folder = Path(folder) if folder is not None else cache_folder()
+    n = 0
+    for lib in list(folder.glob("*.so")):
+        for p in (lib, lib.with_suffix(".json")):
+            try:
+                p.unlink()
+            except FileNotFoundError:
+                pass
+        n += 1
+    for rec in folder.glob("*.json"):
+        rec.unlink(missing_ok=True)
+    return n
+
+
+def prune(folder: Path, keep: Path | None = None, max_bytes: int | None = None) -> list[Path]:
+    """Remove least recently used libraries until the folder holds at most ``max_bytes``; never ``keep``."""
+    max_bytes = max_cache_bytes() if max_bytes is None else max_bytes
+    entries = sorted(_entries(folder), key=lambda e: e["used"])
+    total = sum(e["bytes"] for e in entries)
+    removed = []
+    for e in entries:
+        if total <= max_bytes:
+            break
+        if keep is not None and e["path"] == keep:
+            continue
+        for p in (e["path"], e["path"].with_suffix(".json")):
+            try:
+                p.unlink()
+            except OSError:
+                pass
+        total -= e["bytes"]
+        removed.append(e["path"])
+    return removed

@@ -104,35 +104,8 @@ class VehicleModel:
         kin = build_kinematics(self.vehicle, q=q, s=s, dq=dq)
         dyn = build_dynamics(self.vehicle, kin)
         self.kin, self.dyn = kin, dyn
-        rail_geometry = self.track.rail_geometry(self.vehicle.L)
-        dt = t - tau
-        sV = adv[0] + adv[1] * dt + adv[2] * dt**2 / 2
-        parts = [s[5] - (sV + self.sT_offset)] if self.driven else []
-        for k, name in enumerate(CONTACTS):
-            sx = s[CONTACT_S_INDEX[name]]
-            d = sx - sig[k]
-            g = G[:, 3 * k] + G[:, 3 * k + 1] * d + G[:, 3 * k + 2] * d**2 / 2
-            left, right = rail_geometry(sx, g)
-            parts.append(kin.contact[name] - (left if CONTACT_RAIL[name] == "left" else right))
-        C = ca.vertcat(*parts)
-        x = ca.vertcat(q, s)
-        dx = ca.vertcat(dq, ds)
-        C_x = ca.jacobian(C, x)
-        C_q, C_s = C_x[:, :N_Q], C_x[:, N_Q:]
-        C_t = ca.jacobian(C, t)
-        Cdot = C_x @ dx + C_t
-        # C̈ = C_x ẍ + ∂Ċ/∂x ẋ + ∂Ċ/∂t, so the acceleration constraints read C_x ẍ = −(∂Ċ/∂x ẋ + ∂Ċ/∂t).
-        gamma = -(ca.jtimes(Cdot, x, dx) + ca.jacobian(Cdot, t))
-        A = ca.blockcat([[dyn.M, ca.SX(N_Q, N_S), C_q.T],
-                         [ca.SX(N_S, N_Q), ca.SX(N_S, N_S), C_s.T],
-                         [C_q, C_s, ca.SX(self.n_c, self.n_c)]])
-        Q = dyn.Q_g + dyn.Q_k + dyn.Q_roz + dyn.Q_v
-        b = ca.vertcat(Q, ca.SX(N_S, 1), gamma)
-
-        pcore = ca.Function("position_core", [t, q, s, tau, adv, sig, G], [C, C_q, C_s, C_t],
-                            ["t", "q", "s", "tau", "adv", "sig", "G"], ["C", "C_q", "C_s", "C_t"])
-        core = ca.Function("model_core", [t, q, s, dq, ds, tau, adv, sig, G], [C, Cdot, gamma, A, b],
-                           ["t", "q", "s", "dq", "ds", "tau", "adv", "sig", "G"], ["C", "Cdot", "gamma", "A", "b"])
+        self._core_symbols = (t, q, s, dq, ds, tau, adv, sig, G)
+        pcore, core = self._cores(self.track.rail_geometry(self.vehicle.L))
 
         # MX wrapper: spline jets at the current arguments, then the SX core.
         mt, mq, ms = ca.MX.sym("t"), ca.MX.sym("q", N_Q), ca.MX.sym("s", N_S)
@@ -165,6 +138,79 @@ class VehicleModel:
         # Everything a DAE residual needs from one spline-jet evaluation and one SX core call.
         f["dae_terms"] = ca.Function("dae_terms", full, [oC2, oCdot, ddq, dds, lam], full_n,
                                      ["C", "Cdot", "ddq", "dds", "lam"])
+
+    def _cores(self, rail_geometry: ca.Function) -> tuple[ca.Function, ca.Function]:
+        """``position_core`` and ``model_core`` (SX) with the rails given by ``rail_geometry(s, g)``."""
+        t, q, s, dq, ds, tau, adv, sig, G = self._core_symbols
+        kin, dyn = self.kin, self.dyn
+        dt = t - tau
+        sV = adv[0] + adv[1] * dt + adv[2] * dt**2 / 2
+        parts = [s[5] - (sV + self.sT_offset)] if self.driven else []
+        for k, name in enumerate(CONTACTS):
+            sx = s[CONTACT_S_INDEX[name]]
+            d = sx - sig[k]
+            g = G[:, 3 * k] + G[:, 3 * k + 1] * d + G[:, 3 * k + 2] * d**2 / 2
+            left, right = rail_geometry(sx, g)
+            parts.append(kin.contact[name] - (left if CONTACT_RAIL[name] == "left" else right))
+        C = ca.vertcat(*parts)
+        x = ca.vertcat(q, s)
+        dx = ca.vertcat(dq, ds)
+        C_x = ca.jacobian(C, x)
+        C_q, C_s = C_x[:, :N_Q], C_x[:, N_Q:]
+        C_t = ca.jacobian(C, t)
+        Cdot = C_x @ dx + C_t
+        # C̈ = C_x ẍ + ∂Ċ/∂x ẋ + ∂Ċ/∂t, so the acceleration constraints read C_x ẍ = −(∂Ċ/∂x ẋ + ∂Ċ/∂t).
+        gamma = -(ca.jtimes(Cdot, x, dx) + ca.jacobian(Cdot, t))
+        A = ca.blockcat([[dyn.M, ca.SX(N_Q, N_S), C_q.T],
+                         [ca.SX(N_S, N_Q), ca.SX(N_S, N_S), C_s.T],
+                         [C_q, C_s, ca.SX(self.n_c, self.n_c)]])
+        Q = dyn.Q_g + dyn.Q_k + dyn.Q_roz + dyn.Q_v
+        b = ca.vertcat(Q, ca.SX(N_S, 1), gamma)
+
+        pcore = ca.Function("position_core", [t, q, s, tau, adv, sig, G], [C, C_q, C_s, C_t],
+                            ["t", "q", "s", "tau", "adv", "sig", "G"], ["C", "C_q", "C_s", "C_t"])
+        core = ca.Function("model_core", [t, q, s, dq, ds, tau, adv, sig, G], [C, Cdot, gamma, A, b],
+                           ["t", "q", "s", "dq", "ds", "tau", "adv", "sig", "G"], ["C", "Cdot", "gamma", "A", "b"])
+        return pcore, core
+
+    @cached_property
+    def vehicle_cores(self) -> tuple[ca.Function, ca.Function]:
+        """``(position_core, model_core)`` free of any track: the start blend is left to the caller's jets.
+
+        Same signatures as ``functions["position_core"]`` / ``["model_core"]``, but the irregularity
+        channels of ``G`` must already include the start blend (as :mod:`auscultador.track_tables` gives
+        them), so the graph depends on the vehicle only and is compiled once per vehicle.
+        """
+        return self._cores(self.track.rail_geometry(self.vehicle.L, blend=False))
+
+    @cached_property
+    def reference_core(self) -> ca.Function:
+        """``reference_core(adv, J) -> (x_ref, v_ref, a_ref)`` (SX): :attr:`reference_motion` from jets.
+
+        ``adv`` = [s_V, v_V, a_V] at t and ``J`` the ``(6, 3)`` jet [g, g', g''] of the design channels
+        [Rx, Ry, Rz, φt, θt, ψt] at s_V. As in the model core, the design is seen through its local Taylor
+        polynomial about s_V, so values and derivatives are exact (and exact again under AD of a caller
+        whose jets come with their own derivatives).
+        """
+        adv, J, s0 = ca.SX.sym("adv", 3), ca.SX.sym("J", 6, 3), ca.SX.sym("s0")
+        d = s0 - adv[0]
+        g = J[:, 0] + J[:, 1] * d + J[:, 2] * d**2 / 2
+        x0 = self._start_configuration_expr(s0, g[:3], g[3:])
+        dx = ca.jacobian(x0, s0)
+        ddx = ca.jacobian(dx, s0)
+        x, dx, ddx = (ca.substitute(e, s0, adv[0]) for e in (x0, dx, ddx))
+        return ca.Function("reference_core", [adv, J], [x, dx * adv[1], ddx * adv[1] ** 2 + dx * adv[2]],
+                           ["adv", "J"], ["x_ref", "v_ref", "a_ref"])
+
+    def _start_configuration_expr(self, s0, R0, ang):
+        v = self.vehicle
+        At = euler_rotation(ang[0], ang[1], ang[2])
+        rG2 = R0 + At @ ca.DM([0.0, v.L - v.G2O1[1], v.R[0] - v.G2O1[2]])
+        w0 = 2 * v.L - v.G4O3[1] + v.G5O4[1]
+        xP = v.G2G3[0] + v.G3G5[0] + v.G5G4_xz[0] + v.G4O3[0]
+        xQ = v.G2G3[0] + v.G3G5[0] + v.G5O4[0]
+        xS = v.G2G3[0] + v.G3G5[0] + v.G5G4_xz[0] + v.G4O5[0]
+        return ca.vertcat(rG2, ang, ang, w0, 0, 0, s0 + xP, s0 + xQ, s0 + xS, s0 + v.G2O1[0], s0 + v.G2O2[0])
 
     # ---- numpy API ---------------------------------------------------------------------------------------
     @property
@@ -227,16 +273,9 @@ class VehicleModel:
         On a straight, level, irregularity-free start along X it is exact (C = 0); elsewhere it is the
         initial guess of :meth:`initial_state` and the moving reference of the simulator.
         """
-        v = self.vehicle
         s0 = ca.MX.sym("s0")
         R0, ang = self.track.centre_line(s0)
-        At = euler_rotation(ang[0], ang[1], ang[2])
-        rG2 = R0 + At @ ca.DM([0.0, v.L - v.G2O1[1], v.R[0] - v.G2O1[2]])
-        w0 = 2 * v.L - v.G4O3[1] + v.G5O4[1]
-        xP = v.G2G3[0] + v.G3G5[0] + v.G5G4_xz[0] + v.G4O3[0]
-        xQ = v.G2G3[0] + v.G3G5[0] + v.G5O4[0]
-        xS = v.G2G3[0] + v.G3G5[0] + v.G5G4_xz[0] + v.G4O5[0]
-        x = ca.vertcat(rG2, ang, ang, w0, 0, 0, s0 + xP, s0 + xQ, s0 + xS, s0 + v.G2O1[0], s0 + v.G2O2[0])
+        x = self._start_configuration_expr(s0, R0, ang)
         return ca.Function("start_configuration", [s0], [x], ["s0"], ["x"])
 
     @cached_property

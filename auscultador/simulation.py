@@ -22,16 +22,23 @@ per call (no Python in the right-hand side), the time offset of the chunk being 
 
 from __future__ import annotations
 
+import hashlib
 import sys
 import time
+import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from . import compiled
 from .errors import InputError, SimulationError
+from .kinematics import CONTACT_S_INDEX, CONTACTS
 from .model import N_Q, N_S, VehicleModel
 from .results import SimulationResult
+from .track_tables import C_SOURCE as TABLES_C
+from .track_tables import TrackTable
 
 N_X = N_Q + N_S
 
@@ -58,7 +65,17 @@ class SolverOptions:
     compiled
         Compile the DAE residual, its forward derivative (exact AD Jacobians) and the output
         post-processing to C, cached on disk (:mod:`auscultador.compiled`). ``None``: when a C compiler
-        is available. The first build of a (vehicle, track) pair costs a few seconds of compilation.
+        is available. Compiled once per vehicle (and package version), never per track: the track enters as
+        a data table (:mod:`auscultador.track_tables`).
+    physical_check
+        ``"error"`` (default): a wheel lifting off (a vertical contact force, from the multipliers, turning
+        tensile) or the support wheel slipping more than ``max_slip`` stops the run with a
+        :class:`~auscultador.errors.SimulationError`; ``"warn"``: a :class:`PhysicalWarning` and the run goes
+        on; ``"off"``.
+    max_slip
+        Bound of the support wheel's lateral slip |yS|, m.
+    force_tolerance
+        A vertical contact force below ``−force_tolerance`` (N) is a lift-off.
     """
 
     rtol: float = 1e-5
@@ -70,6 +87,9 @@ class SolverOptions:
     max_num_steps: int = 200000
     nonlin_conv_coeff: float = 0.33
     compiled: bool | None = None
+    physical_check: str = "error"
+    max_slip: float = 0.02
+    force_tolerance: float = 1e-6
 
 
 class Simulator:
@@ -81,6 +101,14 @@ class Simulator:
         The model (its track's profile drives the run).
     options
         :class:`SolverOptions`.
+
+    Notes
+    -----
+    Compiled (the default when a C compiler exists), the residual and the output post-processing are one
+    library per vehicle (:func:`vehicle_library`), reading the track from a :class:`TrackTable` whose
+    address is a parameter: a new track, or new irregularities ``p``, need no compiler. Interpreted
+    (``compiled=False``), the same graph runs through CasADi's MX virtual machine with the model's own
+    spline functions.
     """
 
     def __init__(self, model: VehicleModel, options: SolverOptions | None = None):
@@ -89,18 +117,49 @@ class Simulator:
         self.ind = list(self.options.independent or model.independent)
         self.dep = np.array([i for i in range(N_X) if i not in self.ind])
         self._integrators: dict[tuple, ca.Function] = {}
-        self._dae = self._build_dae()
-        self._post = None
+        self._compiled = False
+        self._tables: dict[bytes, object] = {}
+        t0 = time.perf_counter()
+        n_events = len(compiled.EVENTS)
+        self._dae, self._post = self._build()
+        self.build_time = time.perf_counter() - t0
+        self.compile_time = sum(e.seconds for e in compiled.EVENTS[n_events:])
 
-    def _build_dae(self) -> dict:
-        m, ind, dep = self.model, self.ind, self.dep
+    # ---- construction ---------------------------------------------------------------------------------
+    def _build(self) -> tuple[dict, ca.Function]:
+        if self._want_compiled():
+            try:
+                F, post = self._build_compiled()
+                self._compiled = True
+                return self._dae_dict(F), post
+            except compiled.CompilationError as exc:
+                if self.options.compiled:
+                    raise
+                warnings.warn(f"running interpreted: {exc}", RuntimeWarning, stacklevel=3)
+        F, post = self._functions(_InterpretedTerms(self.model))
+        return self._dae_dict(F), post
+
+    def _want_compiled(self) -> bool:
+        c = self.options.compiled
+        return bool(compiled.compiler_available()) if c is None else bool(c)
+
+    def _dae_dict(self, F: ca.Function) -> dict:
+        ni = len(self.ind)
+        sx, sz = ca.MX.sym("x", 2 * ni), ca.MX.sym("z", F.size1_in(1))
+        sp, st = ca.MX.sym("p", F.size1_in(2)), ca.MX.sym("t")
+        ode, alg = F(sx, sz, sp, st)
+        return {"x": sx, "z": sz, "p": sp, "t": st, "ode": ode, "alg": alg}
+
+    def _functions(self, terms) -> tuple[ca.Function, ca.Function]:
+        """``vehicle_dae(x, z, p, t) -> (ode, alg)`` and ``vehicle_post(t, x, v, P)`` on a terms backend."""
+        ind, dep = self.ind, [int(i) for i in self.dep]
         ni, nd = len(ind), len(dep)
         xd = ca.MX.sym("x", 2 * ni)             # [x_ind, v_ind]
         z = ca.MX.sym("z", 2 * nd)              # [x_dep, v_dep]
-        par = ca.MX.sym("p", 1 + m.n_p)         # [t_offset, p]
+        par = ca.MX.sym("p", 1 + terms.n_P)     # [t_offset, P]
         t_rel = ca.MX.sym("t")
         t = par[0] + t_rel
-        p = par[1:]
+        P = par[1:]
         x = [None] * N_X
         v = [None] * N_X
         for k, i in enumerate(ind):
@@ -108,41 +167,47 @@ class Simulator:
         for k, i in enumerate(dep):
             x[i], v[i] = z[k], z[nd + k]
         # Unknowns are deviations from the moving reference (see VehicleModel.reference_motion).
-        x_ref, v_ref, a_ref = m.reference_motion(t)
+        x_ref, v_ref, a_ref = terms.reference(t, P)
         x, v = ca.vertcat(*x) + x_ref, ca.vertcat(*v) + v_ref
-        q, s, dq, ds = x[:N_Q], x[N_Q:], v[:N_Q], v[N_Q:]
-        C, Cdot, ddq, dds, _ = m.functions["dae_terms"](t, q, s, dq, ds, p)
+        C, Cdot, ddq, dds, _ = terms.dae_terms(t, x[:N_Q], x[N_Q:], v[:N_Q], v[N_Q:], P)
         acc = ca.vertcat(ddq, dds)
         F = ca.Function("vehicle_dae", [xd, z, par, t_rel], [ca.vertcat(xd[ni:], acc[ind] - a_ref[ind]),
                                                           ca.vertcat(C, Cdot)],
                         ["x", "z", "p", "t"], ["ode", "alg"])
-        self._compiled = False
-        if self._want_compiled():
-            F = self._compile(F, forward=True)
-        sx, sz, sp, st = ca.MX.sym("x", 2 * ni), ca.MX.sym("z", z.numel()), ca.MX.sym("p", par.numel()), ca.MX.sym("t")
-        ode, alg = F(sx, sz, sp, st)
-        return {"x": sx, "z": sz, "p": sp, "t": st, "ode": ode, "alg": alg}
+        # Output rows: IDAS's steps satisfy the constraints to its Newton tolerance, but output times between
+        # steps are interpolated, which leaves a residual of the order of the local error. One Newton step on
+        # the position constraints (x_j held) and an exact solve of the velocity constraints (v_j held) put
+        # each row back on the constraint manifold (|C| ~ 1e-14); the integration itself is not altered.
+        tt, xx, vv = ca.MX.sym("t"), ca.MX.sym("x", N_X), ca.MX.sym("v", N_X)
+        PP = ca.MX.sym("P", terms.n_P)
+        E = ca.DM.zeros(N_X, nd)
+        for k, i in enumerate(dep):
+            E[i, k] = 1
+        C, C_q, C_s, _ = terms.jacobians(tt, xx[:N_Q], xx[N_Q:], PP)
+        xk = xx - E @ ca.solve(ca.horzcat(C_q, C_s)[:, dep], C, "qr")
+        _, C_q, C_s, C_t = terms.jacobians(tt, xk[:N_Q], xk[N_Q:], PP)
+        Cx = ca.horzcat(C_q, C_s)
+        vk = vv - E @ ca.solve(Cx[:, dep], Cx @ vv + C_t, "qr")
+        C, Cdot, ddq, dds, lam = terms.dae_terms(tt, xk[:N_Q], xk[N_Q:], vk[:N_Q], vk[N_Q:], PP)
+        post = ca.Function("vehicle_post", [tt, xx, vv, PP], [xk, vk, ddq, dds, lam, C, Cdot],
+                           ["t", "x", "v", "p"], ["x_out", "v_out", "ddq", "dds", "lam", "C", "Cdot"])
+        return F, post
 
-    def _want_compiled(self) -> bool:
-        from .compiled import compiler_available
+    def _build_compiled(self) -> tuple[ca.Function, ca.Function]:
+        lib = vehicle_library(self.model, self.ind)
+        return ca.external("vehicle_dae", str(lib)), ca.external("vehicle_post", str(lib))
 
-        c = self.options.compiled
-        return bool(compiler_available()) if c is None else bool(c)
-
-    def _compile(self, F: ca.Function, forward: bool = False) -> ca.Function:
-        from .compiled import CompilationError, compile_function
-
-        try:
-            out = compile_function(F, forward=forward)
-            self._compiled = True
-            return out
-        except CompilationError as exc:
-            if self.options.compiled:
-                raise
-            import warnings
-
-            warnings.warn(f"running interpreted: {exc}", RuntimeWarning, stacklevel=3)
-            return F
+    def _track_parameter(self, p: np.ndarray) -> tuple[np.ndarray, object]:
+        """The ``P`` of the residual for irregularity coefficients ``p``, and the object to keep alive."""
+        if not self._compiled:
+            return p, None
+        key = p.tobytes()
+        if key not in self._tables:
+            if len(self._tables) > 8:
+                self._tables.clear()
+            self._tables[key] = TrackTable(self.model.track, p if self.model.parametric else None)
+        table = self._tables[key]
+        return np.array([table.address]), table
 
     def integrator(self, n_out: int, dt: float) -> ca.Function:
         """The IDAS integrator over the relative grid ``0, dt, …, n_out·dt`` (built once, cached)."""
@@ -165,33 +230,13 @@ class Simulator:
         return self._integrators[key]
 
     def postprocessor(self) -> ca.Function:
-        """``post(t, x, v, p) -> (x, v, ddq, dds, lam, C, Cdot)`` for one output row (compiled if enabled).
+        """``post(t, x, v, P) -> (x, v, ddq, dds, lam, C, Cdot)`` for one output row (compiled if enabled).
 
-        IDAS's steps satisfy the constraints to its Newton tolerance, but output times between steps are
-        interpolated, which leaves a residual of the order of the local error. One Newton step on the
-        position constraints (x_j held) and an exact solve of the velocity constraints (v_j held) put each
-        output row back on the constraint manifold (|C| ~ 1e-14); the integration itself is not altered.
-        Then the accelerations and multipliers of the row, and its residuals.
+        ``P`` is the irregularity coefficients ``p`` (interpreted) or the track table's address (compiled).
         """
-        if self._post is None:
-            f = self.model.functions
-            t, x, v = ca.MX.sym("t"), ca.MX.sym("x", N_X), ca.MX.sym("v", N_X)
-            p = ca.MX.sym("p", self.model.n_p)
-            dep = [int(i) for i in self.dep]
-            E = ca.DM.zeros(N_X, len(dep))
-            for k, i in enumerate(dep):
-                E[i, k] = 1
-            C, C_q, C_s, _ = f["constraint_jacobians"](t, x[:N_Q], x[N_Q:], p)
-            xk = x - E @ ca.solve(ca.horzcat(C_q, C_s)[:, dep], C, "qr")
-            _, C_q, C_s, C_t = f["constraint_jacobians"](t, xk[:N_Q], xk[N_Q:], p)
-            Cx = ca.horzcat(C_q, C_s)
-            vk = v - E @ ca.solve(Cx[:, dep], Cx @ v + C_t, "qr")
-            C, Cdot, ddq, dds, lam = f["dae_terms"](t, xk[:N_Q], xk[N_Q:], vk[:N_Q], vk[N_Q:], p)
-            post = ca.Function("vehicle_post", [t, x, v, p], [xk, vk, ddq, dds, lam, C, Cdot],
-                               ["t", "x", "v", "p"], ["x_out", "v_out", "ddq", "dds", "lam", "C", "Cdot"])
-            self._post = self._compile(post) if self._want_compiled() else post
         return self._post
 
+    # ---- running ------------------------------------------------------------------------------------------
     def run(self, t_end: float | None = None, dt: float = 0.01, p: np.ndarray | None = None,
             initial: tuple | None = None, progress: bool = False, t_start: float | None = None
             ) -> SimulationResult:
@@ -209,18 +254,24 @@ class Simulator:
             ``(q0, s0, dq0, ds0)``; default :meth:`VehicleModel.initial_state`.
         progress
             Draw a progress bar on stderr.
+        t_start
+            Start time (default the profile's first).
 
         Raises
         ------
         SimulationError
-            If IDAS fails; ``partial`` holds the rows computed before the failing chunk.
+            If IDAS fails (``t_fail`` the time IDAS reports, ``partial`` every output row before it) or, unless
+            ``SolverOptions.physical_check`` says otherwise, if a wheel lifts off or the support wheel slips
+            beyond ``max_slip`` (``partial`` up to that row).
         """
         m = self.model
         t0, t_last = m.track.t_range
         t0 = t0 if t_start is None else float(t_start)
         t_end = t_last if t_end is None else float(t_end)
-        if not dt > 0:
+        if not (np.isfinite(dt) and dt > 0):
             raise InputError(f"dt must be positive, got {dt}")
+        if not np.isfinite(t_end):
+            raise InputError(f"t_end must be a finite time, got {t_end}")
         if t_end > t_last + 1e-9:
             raise InputError(f"t_end = {t_end} s is past the velocity profile's last time {t_last} s",
                              m.track.source)
@@ -228,67 +279,370 @@ class Simulator:
             raise InputError(f"t_end = {t_end} s is not after the profile's first time {t0} s", m.track.source)
         p = m.p0 if p is None else np.asarray(p, float)
         wall0 = time.perf_counter()
+        P, _keep = self._track_parameter(p)
         q0, s0, dq0, ds0 = m.initial_state(t0, p) if initial is None else initial
         n_total = int(np.floor((t_end - t0) / dt + 1e-9))
-        ind, dep = self.ind, self.dep
         x0, v0 = np.r_[q0, s0], np.r_[dq0, ds0]
-        ref = self.model.reference_motion
-        xr, vr, _ = (np.asarray(o).ravel() for o in ref(t0))
-        xd = np.r_[x0[ind] - xr[ind], v0[ind] - vr[ind]]
-        z = np.r_[x0[dep] - xr[dep], v0[dep] - vr[dep]]
-        X, V, T = [x0[None, :]], [v0[None, :]], [np.array([t0])]
-        steps, done, t_start = 0, 0, t0
+        rows = [self._post_rows(np.array([t0]), x0[None, :], v0[None, :], P)]
+        state = self._reduced(x0, v0, t0)
+        timing = {"integrate": 0.0, "post": 0.0}
+        steps, done, t_chunk = 0, 0, t0
         chunk = self.options.chunk
+        warned: set[str] = set()
+
+        def fail(message, t_fail, hint, extra=None):
+            partial = _concat(rows + ([extra] if extra is not None else []))
+            partial.stats.update(wall_time=time.perf_counter() - wall0, steps=steps, failed=True,
+                                 t_fail=t_fail, compiled=self._compiled)
+            return SimulationError(message, t_fail=t_fail, partial=partial, hint=hint)
+
         while done < n_total:
             n = min(chunk, n_total - done)
             F = self.integrator(n, dt)
+            ti = time.perf_counter()
             try:
-                out = F(x0=xd, z0=z, p=np.r_[t_start, p])
+                out = F(x0=state[0], z0=state[1], p=np.r_[t_chunk, P])
             except RuntimeError as exc:
-                partial = self._assemble(np.concatenate(T), np.vstack(X), np.vstack(V), p)
-                partial.stats.update(wall_time=time.perf_counter() - wall0, steps=steps, failed=True)
-                raise SimulationError(_idas_reason(str(exc)), t_fail=t_start, partial=partial,
-                                      hint="the track may be too rough for the vehicle (check curvature and "
-                                           "irregularities), or tighten/loosen rtol; the rows computed "
-                                           "before this time are in the error's 'partial' result") from None
+                timing["integrate"] += time.perf_counter() - ti
+                t_fail = _idas_time(str(exc))
+                t_fail_known = t_fail is not None
+                salvage = self._salvage(state, t_chunk, dt, n, P, t_fail)
+                if salvage is not None:
+                    rows.append(salvage)
+                last = _concat(rows)
+                if t_fail is None:
+                    t_fail = float(last.t[-1])
+                reason = _idas_reason(str(exc))
+                where = "IDAS's own failure time" if t_fail_known else "last output time reached"
+                message = (f"{reason}; {where}; last good row t = {last.t[-1]:.6g} s: "
+                           f"{_state_summary(last)}")
+                raise fail(message, t_fail, _likely_cause(m, last, t_fail)) from None
+            timing["integrate"] += time.perf_counter() - ti
             steps += int(F.stats().get("nsteps", 0))
-            xf, zf = np.asarray(out["xf"]), np.asarray(out["zf"])
-            tc = t_start + np.arange(1, n + 1) * dt
-            xr, vr, _ = (np.asarray(o).T for o in ref.map(n)(tc))
-            Xc, Vc = xr.copy(), vr.copy()
-            ni, nd = len(ind), len(dep)
-            Xc[:, ind] += xf[:ni].T
-            Vc[:, ind] += xf[ni:].T
-            Xc[:, dep] += zf[:nd].T
-            Vc[:, dep] += zf[nd:].T
-            X.append(Xc)
-            V.append(Vc)
-            T.append(tc)
+            tc = t_chunk + np.arange(1, n + 1) * dt
+            tp = time.perf_counter()
+            X, V = self._full(np.asarray(out["xf"]), np.asarray(out["zf"]), tc)
+            part = self._post_rows(tc, X, V, P)
+            timing["post"] += time.perf_counter() - tp
+            violation = _physical_violation(part, self.options, m)
+            if violation is not None:
+                i, message = violation
+                if self.options.physical_check == "error":
+                    head = _slice(part, i + 1)
+                    raise fail(message, float(part.t[i]),
+                               "the run is not physically possible as modelled (bilateral contacts cannot "
+                               "pull); the rows up to that time are in the error's 'partial' result; "
+                               "SolverOptions(physical_check='warn') (CLI: --allow-lift-off) continues",
+                               extra=head)
+                if self.options.physical_check == "warn" and message.split(" ")[0] not in warned:
+                    warned.add(message.split(" ")[0])
+                    warnings.warn(message, PhysicalWarning, stacklevel=2)
+            rows.append(part)
             # restart from the chunk's last row put back on the constraint manifold (IDAS output between
             # steps is interpolated); a consistent start needs no IDACalcIC, which can fail in a curve
-            xe, ve = (np.asarray(o).ravel() for o in self.postprocessor()(tc[-1], Xc[-1], Vc[-1], p)[:2])
-            xd = np.r_[xe[ind] - xr[-1, ind], ve[ind] - vr[-1, ind]]
-            z = np.r_[xe[dep] - xr[-1, dep], ve[dep] - vr[-1, dep]]
-            t_start += n * dt
+            state = self._reduced(np.r_[part.q[-1], part.s[-1]], np.r_[part.dq[-1], part.ds[-1]], tc[-1])
+            t_chunk += n * dt
             done += n
             if progress:
                 _progress(done, n_total, time.perf_counter() - wall0)
         if progress:
             sys.stderr.write("\n")
-        result = self._assemble(np.concatenate(T), np.vstack(X), np.vstack(V), p)
-        result.stats.update(wall_time=time.perf_counter() - wall0, steps=steps, failed=False)
+        result = _concat(rows)
+        result.stats.update(wall_time=time.perf_counter() - wall0, steps=steps, failed=False,
+                            integrate_time=timing["integrate"], post_time=timing["post"],
+                            build_time=self.build_time, compile_time=self.compile_time)
         return result
 
-    def _assemble(self, t: np.ndarray, X: np.ndarray, V: np.ndarray, p: np.ndarray) -> SimulationResult:
+    def _reduced(self, x: np.ndarray, v: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """IDAS's (x, z) of a full state: deviations from the reference motion at ``t``."""
+        xr, vr, _ = (np.asarray(o).ravel() for o in self._reference(t))
+        ind, dep = self.ind, self.dep
+        return np.r_[x[ind] - xr[ind], v[ind] - vr[ind]], np.r_[x[dep] - xr[dep], v[dep] - vr[dep]]
+
+    def _reference(self, t):
+        return self.model.reference_motion(t)
+
+    def _full(self, xf: np.ndarray, zf: np.ndarray, tc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ind, dep = self.ind, self.dep
+        ni, nd = len(ind), len(dep)
+        xr, vr, _ = (np.asarray(o).T for o in self.model.reference_motion.map(len(tc))(tc))
+        X, V = xr.copy(), vr.copy()
+        X[:, ind] += xf[:ni].T
+        V[:, ind] += xf[ni:].T
+        X[:, dep] += zf[:nd].T
+        V[:, dep] += zf[nd:].T
+        return X, V
+
+    def _post_rows(self, t: np.ndarray, X: np.ndarray, V: np.ndarray, P: np.ndarray) -> SimulationResult:
         n = len(t)
-        P = np.tile(p.reshape(-1, 1), (1, n))
-        out = self.postprocessor().map(n)(t, X.T, V.T, P)
+        Pm = np.tile(P.reshape(-1, 1), (1, n))
+        out = self._post.map(n)(t, X.T, V.T, Pm)
         X, V, ddq, dds, lam, C, Cdot = (np.asarray(o).T for o in out)
         stats = {"max_position_residual": float(np.abs(C).max()) if n else 0.0,
                  "max_velocity_residual": float(np.abs(Cdot).max()) if n else 0.0,
                  "compiled": self._compiled}
-        return SimulationResult(t=t, q=X[:, :N_Q], s=X[:, N_Q:], dq=V[:, :N_Q], ds=V[:, N_Q:], ddq=ddq,
-                                dds=dds, lam=lam, stats=stats)
+        return SimulationResult(t=np.asarray(t, float), q=X[:, :N_Q], s=X[:, N_Q:], dq=V[:, :N_Q], ds=V[:, N_Q:],
+                                ddq=ddq, dds=dds, lam=lam, stats=stats)
+
+    def _salvage(self, state, t_chunk: float, dt: float, n: int, P: np.ndarray,
+                 t_fail: float | None) -> SimulationResult | None:
+        """The output rows of a failed chunk before the failure, by integrating the chunk again that far.
+
+        IDAS is deterministic, so the same steps are taken up to the failure; when its failure time is not
+        known, the largest successful number of rows is found by bisection.
+        """
+        def attempt(k):
+            if k <= 0:
+                return None
+            try:
+                out = self.integrator(k, dt)(x0=state[0], z0=state[1], p=np.r_[t_chunk, P])
+            except RuntimeError:
+                return False
+            tc = t_chunk + np.arange(1, k + 1) * dt
+            X, V = self._full(np.asarray(out["xf"]), np.asarray(out["zf"]), tc)
+            return self._post_rows(tc, X, V, P)
+
+        hi = n - 1
+        if t_fail is not None:
+            hi = min(hi, int(np.floor((t_fail - t_chunk) / dt - 1e-9)))
+            got = attempt(hi)
+            if got is not False:
+                return got
+            hi -= 1
+        lo, best = 0, None
+        while lo < hi:          # largest k in (lo, hi] that succeeds
+            mid = (lo + hi + 1) // 2
+            got = attempt(mid)
+            if got is False:
+                hi = mid - 1
+            else:
+                lo, best = mid, got
+        return best
+
+
+class _InterpretedTerms:
+    """The model's own MX functions (splines through CasADi ``bspline``): ``P`` is the irregularity ``p``."""
+
+    def __init__(self, model: VehicleModel):
+        self.model = model
+        self.n_P = model.n_p
+
+    def reference(self, t, P):
+        return self.model.reference_motion(t)
+
+    def jacobians(self, t, q, s, P):
+        return self.model.functions["constraint_jacobians"](t, q, s, P)
+
+    def dae_terms(self, t, q, s, dq, ds, P):
+        return self.model.functions["dae_terms"](t, q, s, dq, ds, P)
+
+
+class _TableTerms:
+    """The vehicle's track-free cores fed by the C track tables: ``P`` is a :class:`TrackTable` address."""
+
+    n_P = 1
+
+    def __init__(self, model: VehicleModel, adv: ca.Function, chan: ca.Function):
+        self.model = model
+        self.adv, self.chan = adv, chan
+        self.pcore, self.core = model.vehicle_cores
+
+    def _jets(self, t, s, P):
+        adv = self.adv(t, P)
+        G = ca.horzcat(*[self.chan(s[CONTACT_S_INDEX[c]], P) for c in CONTACTS])
+        return adv, G
+
+    def reference(self, t, P):
+        adv = self.adv(t, P)
+        J = self.chan(adv[0], P)
+        return self.model.reference_core(adv, J[:6, :])
+
+    def jacobians(self, t, q, s, P):
+        adv, G = self._jets(t, s, P)
+        return self.pcore(t, q, s, t, adv, s[2:], G)
+
+    def dae_terms(self, t, q, s, dq, ds, P):
+        adv, G = self._jets(t, s, P)
+        C, Cdot, _, A, b = self.core(t, q, s, dq, ds, t, adv, s[2:], G)
+        sol = ca.solve(A, b, self.model.linear_solver)
+        lam = -sol[N_Q + N_S:]
+        if not self.model.driven:
+            lam = ca.vertcat(0, lam)
+        return C, Cdot, sol[:N_Q], sol[N_Q:N_Q + N_S], lam
+
+
+# ---- the compiled library ---------------------------------------------------------------------------------
+_CODE_MODULES = ("kinematics", "dynamics", "rotations", "model", "track", "simulation", "track_tables",
+                 "parameters", "compiled")
+
+
+def _fingerprint(obj) -> str:
+    """A text that changes with every value of ``obj`` (numbers in full precision)."""
+    import dataclasses
+    from collections.abc import Mapping
+
+    if dataclasses.is_dataclass(obj):
+        return "{" + ",".join(f"{f.name}={_fingerprint(getattr(obj, f.name))}" for f in dataclasses.fields(obj)
+                              if f.name != "source") + "}"
+    if isinstance(obj, Mapping):
+        return "{" + ",".join(f"{k!r}:{_fingerprint(v)}" for k, v in sorted(obj.items(), key=lambda kv: str(kv[0])))\
+            + "}"
+    if isinstance(obj, np.ndarray):
+        return f"a{obj.shape}{obj.astype(float).tobytes().hex()}"
+    if isinstance(obj, (list, tuple)):
+        return "[" + ",".join(_fingerprint(v) for v in obj) + "]"
+    if isinstance(obj, float):
+        return float(obj).hex()
+    return repr(obj)
+
+
+def _code_digest() -> str:
+    from importlib import import_module
+
+    h = hashlib.sha256()
+    for name in _CODE_MODULES:
+        mod = import_module(f"auscultador.{name}")
+        h.update(Path(mod.__file__).read_bytes())
+    return h.hexdigest()
+
+
+def vehicle_key(model: VehicleModel, independent) -> str:
+    """The compiled library's key: the vehicle's values, the formulation and the package's code, no track."""
+    text = "|".join([_fingerprint(model.vehicle), f"driven={model.driven}", f"solver={model.linear_solver}",
+                     f"ind={list(independent)}", _code_digest()])
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _table_functions() -> tuple[ca.Function, ca.Function]:
+    key = hashlib.sha256(TABLES_C.encode()).hexdigest()
+    lib = compiled.compile_library(lambda: ([], ()), "track-tables", key, extra_source=TABLES_C,
+                                   why="first use of this package version")
+    return ca.external("au_adv", str(lib)), ca.external("au_chan", str(lib))
+
+
+def vehicle_library(model: VehicleModel, independent=None) -> Path:
+    """The compiled library of ``model``'s vehicle (DAE residual, its forward derivative, output rows).
+
+    Keyed by :func:`vehicle_key`: built once per vehicle and package version, whatever the track. Prints a
+    line when it compiles.
+    """
+    ind = list(independent if independent is not None else model.independent)
+    key = vehicle_key(model, ind)
+    import re
+
+    label = re.sub(r"[^A-Za-z0-9]+", "_", model.vehicle.name.encode("ascii", "ignore").decode()).strip("_")
+    name = f"vehicle-{label[:40] or 'vehicle'}"
+    adv, chan = _table_functions()
+
+    def build():
+        sim = Simulator.__new__(Simulator)
+        sim.model, sim.ind = model, ind
+        sim.dep = np.array([i for i in range(N_X) if i not in ind])
+        F, post = sim._functions(_TableTerms(model, adv, chan))
+        return [F, post], ("vehicle_dae",)
+
+    return compiled.compile_library(build, name, key, extra_source=TABLES_C,
+                                    why="first run of this vehicle with this package version")
+
+
+# ---- physical checks and failure diagnosis ----------------------------------------------------------------
+class PhysicalWarning(UserWarning):
+    """A run went on through a lift-off or a large slip because ``physical_check='warn'``."""
+
+
+#: Index in ``lam`` (0-based) of the vertical (global z) multiplier of each contact: λ1 drives, then x, y, z.
+VERTICAL_FORCE = {c: 3 + 3 * k for k, c in enumerate(CONTACTS)}
+
+
+def _physical_violation(part: SimulationResult, options: SolverOptions, model: VehicleModel):
+    """``(row, message)`` of the first lift-off or excessive slip in ``part``, or ``None``."""
+    if options.physical_check == "off" or len(part) == 0:
+        return None
+    first = None
+    for c, j in VERTICAL_FORCE.items():
+        bad = np.flatnonzero(part.lam[:, j] < -options.force_tolerance)
+        if bad.size and (first is None or bad[0] < first[0]):
+            i = int(bad[0])
+            first = (i, f"contact {c} lifts off at t = {part.t[i]:.6g} s: its vertical force "
+                        f"lambda{j + 1} = {part.lam[i, j]:.4g} N is tensile (a wheel can only push)")
+    slip = np.flatnonzero(np.abs(part.s[:, 0]) > options.max_slip)
+    if slip.size and (first is None or slip[0] < first[0]):
+        i = int(slip[0])
+        first = (i, f"support wheel S slips yS = {part.s[i, 0]:.4g} m at t = {part.t[i]:.6g} s, beyond "
+                    f"max_slip = {options.max_slip:g} m")
+    return first
+
+
+def _state_summary(res: SimulationResult) -> str:
+    vert = {c: res.lam[-1, j] for c, j in VERTICAL_FORCE.items()}
+    forces = ", ".join(f"{c} {f:.3g}" for c, f in vert.items())
+    return (f"yS = {res.s[-1, 0]:.4g} m, dyS = {res.ds[-1, 0]:.4g} m/s, sT = {res.s[-1, 5]:.6g} m, "
+            f"vertical contact forces [N] {forces}")
+
+
+def _likely_cause(model: VehicleModel, res: SimulationResult, t_fail: float) -> str:
+    """A hint naming the likely cause of a failure: a wheel unloading, a jump in a track column, or none."""
+    from .track_files import TRACK_INPUT, TRACK_IRR
+
+    causes = []
+    if len(res) > 1:
+        for c, j in VERTICAL_FORCE.items():
+            f = res.lam[:, j]
+            if f[-1] < 0.05 * max(np.abs(f).max(), 1e-12):
+                causes.append(f"contact {c}'s vertical force fell to {f[-1]:.3g} N (a wheel lifting off)")
+    tr = model.track
+    s_here = res.s[-1, 2:]
+    lo, hi = s_here.min() - 0.5, s_here.max() + 0.5
+    cols = [(TRACK_INPUT, tr.design, ("s", "phi_t", "theta_t", "psi_t", "rho_h", "rho_v", "rho_t", "?", "Rx",
+                                      "Ry", "Rz")),
+            (TRACK_IRR, tr.irregularities, ("s", "alignment", "cross_level", "gauge", "vertical"))]
+    for fname, data, names in cols:
+        near = (data[:, 0] >= lo) & (data[:, 0] <= hi)
+        if near.sum() < 3:
+            continue
+        d = np.abs(np.diff(data[:, 1:], axis=0))
+        typical = np.median(d, axis=0) + 1e-12
+        for k in range(d.shape[1]):
+            dn = d[near[1:] & near[:-1], k]
+            if dn.size and dn.max() > 50 * typical[k] and dn.max() > 1e-4:
+                i = int(np.flatnonzero(near[1:] & near[:-1])[np.argmax(dn)])
+                name = names[k + 1] if k + 1 < len(names) else f"column {k + 2}"
+                causes.append(f"a jump of {dn.max():.3g} in {fname} column {k + 2} ({name}) at s = "
+                              f"{data[i, 0]:.6g} m, under the vehicle")
+    if not causes:
+        return ("no single cause found: the track may be too rough for the vehicle (check curvature and "
+                "irregularities), or the vehicle's values out of range; the rows computed before this time are "
+                "in the error's 'partial' result")
+    return "likely cause: " + "; ".join(causes[:3]) + "; the rows computed before this time are in the " \
+        "error's 'partial' result"
+
+
+def _concat(parts: list[SimulationResult]) -> SimulationResult:
+    cat = {k: np.concatenate([getattr(p, k) for p in parts]) for k in ("t", "q", "s", "dq", "ds", "ddq", "dds",
+                                                                       "lam")}
+    stats = {"max_position_residual": max(p.stats["max_position_residual"] for p in parts),
+             "max_velocity_residual": max(p.stats["max_velocity_residual"] for p in parts),
+             "compiled": parts[0].stats.get("compiled", False)}
+    return SimulationResult(**cat, stats=stats)
+
+
+def _slice(res: SimulationResult, n: int) -> SimulationResult:
+    part = SimulationResult(t=res.t[:n], q=res.q[:n], s=res.s[:n], dq=res.dq[:n], ds=res.ds[:n], ddq=res.ddq[:n],
+                            dds=res.dds[:n], lam=res.lam[:n], stats=dict(res.stats))
+    return part
+
+
+def _idas_time(text: str) -> float | None:
+    """The failure time in an IDAS message ("At t = 2.198 and h = ..."), if there is one."""
+    import re
+
+    found = re.findall(r"t\s*=\s*([-+0-9.eE]+)", text)
+    for tok in reversed(found):
+        try:
+            return float(tok)
+        except ValueError:
+            continue
+    return None
 
 
 def _idas_reason(text: str) -> str:

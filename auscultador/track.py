@@ -302,16 +302,18 @@ class Track:
             f = ca.if_else(x <= 0.2, 0, ca.if_else(x >= 0.5, 1, ramp))
         return ca.Function("start_blend", [s], [f], ["s"], ["f"])
 
-    def rail_geometry(self, half_gauge: float) -> ca.Function:
+    def rail_geometry(self, half_gauge: float, blend: bool = True) -> ca.Function:
         """``rail_geometry(s, g) -> (r_left, r_right)`` (SX): eq. 3.9 from the spline channels ``g``.
 
         ``g`` = [Rx, Ry, Rz, φt, θt, ψt, alignment, cross_level, gauge, vertical] at ``s`` (irregularities
-        before the start blend, which is applied here).
+        before the start blend, which is applied here; with ``blend=False`` they must include it already,
+        and the function depends on no track data).
         """
         s = ca.SX.sym("s")
         g = ca.SX.sym("g", 10)
         R, ang = g[:3], g[3:6]
-        al, cl, ga, vp = ca.vertsplit(g[6:] * self.start_blend(s))
+        irr = g[6:] * self.start_blend(s) if blend else g[6:]
+        al, cl, ga, vp = ca.vertsplit(irr)
         At = euler_rotation(ang[0], ang[1], ang[2])
         L = half_gauge
         left = R + At @ ca.vertcat(0, L + al + ga / 2, vp + cl / 2)
