@@ -22,7 +22,9 @@ per call (no Python in the right-hand side), the time offset of the chunk being 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import io
 import sys
 import time
 import warnings
@@ -300,11 +302,14 @@ class Simulator:
             n = min(chunk, n_total - done)
             F = self.integrator(n, dt)
             ti = time.perf_counter()
+            said = io.StringIO()
             try:
-                out = F(x0=state[0], z0=state[1], p=np.r_[t_chunk, P])
+                with contextlib.redirect_stderr(said):     # IDAS's own messages carry its failure time
+                    out = F(x0=state[0], z0=state[1], p=np.r_[t_chunk, P])
             except RuntimeError as exc:
                 timing["integrate"] += time.perf_counter() - ti
-                t_fail = _idas_time(str(exc))
+                t_rel = _idas_time(said.getvalue())
+                t_fail = None if t_rel is None else t_chunk + t_rel
                 t_fail_known = t_fail is not None
                 salvage = self._salvage(state, t_chunk, dt, n, P, t_fail)
                 if salvage is not None:
@@ -312,7 +317,7 @@ class Simulator:
                 last = _concat(rows)
                 if t_fail is None:
                     t_fail = float(last.t[-1])
-                reason = _idas_reason(str(exc))
+                reason = _idas_reason(str(exc) + said.getvalue())
                 where = "IDAS's own failure time" if t_fail_known else "last output time reached"
                 message = (f"{reason}; {where}; last good row t = {last.t[-1]:.6g} s: "
                            f"{_state_summary(last)}")
@@ -395,7 +400,8 @@ class Simulator:
             if k <= 0:
                 return None
             try:
-                out = self.integrator(k, dt)(x0=state[0], z0=state[1], p=np.r_[t_chunk, P])
+                with contextlib.redirect_stderr(io.StringIO()):
+                    out = self.integrator(k, dt)(x0=state[0], z0=state[1], p=np.r_[t_chunk, P])
             except RuntimeError:
                 return False
             tc = t_chunk + np.arange(1, k + 1) * dt
@@ -636,7 +642,7 @@ def _idas_time(text: str) -> float | None:
     """The failure time in an IDAS message ("At t = 2.198 and h = ..."), if there is one."""
     import re
 
-    found = re.findall(r"t\s*=\s*([-+0-9.eE]+)", text)
+    found = re.findall(r"\bt\s*=\s*([-+0-9.eE]+)", text)
     for tok in reversed(found):
         try:
             return float(tok)

@@ -1,9 +1,9 @@
 """The ``auscultador`` command line: a thin layer over the package's public API.
 
 Subcommands live one per module in this package, each with ``register(subparsers)``:
-``simulate`` (:mod:`.simulate`), ``plot`` (:mod:`.plot`), ``track`` (:mod:`.track`), ``identify`` (:mod:`.identify`) and
-``observability`` (:mod:`.observability`). Every handler returns an exit code: 0 success, 2 refused input,
-3 a run that failed part-way (what was computed is saved).
+``simulate`` (:mod:`.simulate`), ``plot`` (:mod:`.plot`), ``track`` (:mod:`.track`), ``identify``
+(:mod:`.identify`), ``observability`` (:mod:`.observability`) and ``cache`` (:mod:`.cache`). Every handler
+returns an exit code: 0 success, 2 refused input, 3 a run that failed part-way (what was computed is saved).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import argparse
 import importlib
 import sys
 
-_COMMANDS = ("simulate", "plot", "track", "identify", "observability")
+_COMMANDS = ("simulate", "plot", "track", "identify", "observability", "cache")
 
 
 def build_parser() -> argparse.ArgumentParser:

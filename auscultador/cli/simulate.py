@@ -23,6 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sensors", action="store_true", help="add the nine virtual sensor columns")
     p.add_argument("--noise", action="store_true", help="add the vehicle file's sensor noise (with --sensors)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the sensor noise")
+    p.add_argument("--allow-lift-off", action="store_true",
+                   help="go on (with a warning) when a wheel lifts off or the support wheel slips too far, "
+                        "instead of stopping")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -33,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
 
     from .. import load_track, load_vehicle
     from ..model import VehicleModel
-    from ..simulation import simulate
+    from ..simulation import SolverOptions, simulate
 
     if args.dt <= 0:
         return _fail(f"--dt must be positive, got {args.dt}")
@@ -51,16 +54,21 @@ def run(args: argparse.Namespace) -> int:
         track = load_track(track_dir)
         model = VehicleModel(vehicle, track)
         build = time.perf_counter() - wall0
-        result = simulate(model, t_end=args.t_end, dt=args.dt, progress=not args.quiet and sys.stderr.isatty())
+        options = SolverOptions(physical_check="warn" if args.allow_lift_off else "error")
+        result = simulate(model, t_end=args.t_end, dt=args.dt, options=options,
+                          progress=not args.quiet and sys.stderr.isatty())
     except InputError as exc:
         return _fail(str(exc))
     except SimulationError as exc:
-        if exc.partial is not None:
-            exc.partial.to_csv(args.out)
-            print(f"partial run ({len(exc.partial)} rows, up to t = {exc.partial.t[-1]:.3f} s) written to "
-                  f"{args.out}", file=sys.stderr)
+        if exc.partial is not None and len(exc.partial):
+            # never over --out: a good earlier result there stays
+            partial_path = partial_path_for(args.out)
+            exc.partial.to_csv(partial_path)
+            print(f"partial run ({len(exc.partial)} rows, t = {exc.partial.t[0]:.3f} .. {exc.partial.t[-1]:.3f} s) "
+                  f"written to {partial_path}; {args.out} was not written", file=sys.stderr)
         print(f"error: {exc}", file=sys.stderr)
         return 3
+    tw = time.perf_counter()
     if args.sensors:
         from ..sensors import add_sensor_columns
 
@@ -68,11 +76,23 @@ def run(args: argparse.Namespace) -> int:
     result.to_csv(args.out)
     if args.mat:
         result.to_mat(args.mat)
+    write = time.perf_counter() - tw
     st = result.stats
+    compile_s = st.get("compile_time", 0.0)
+    setup = st.get("build_time", 0.0) - compile_s
     print(f"track {track_dir}: {len(result)} rows, t = {result.t[0]:.3f} .. {result.t[-1]:.3f} s -> {args.out}")
-    print(f"wall time {st['wall_time']:.2f} s (+ {build:.2f} s model build), IDAS steps {st['steps']}, "
-          f"max |C| {st['max_position_residual']:.2e} m, max |dC/dt| {st['max_velocity_residual']:.2e} m/s")
+    print(f"wall time {build + setup + compile_s + st['wall_time'] + write:.2f} s: build {build + setup:.2f} s, "
+          f"compile {compile_s:.2f} s, integrate {st['wall_time']:.2f} s, write {write:.2f} s; "
+          f"IDAS steps {st['steps']}, max |C| {st['max_position_residual']:.2e} m, "
+          f"max |dC/dt| {st['max_velocity_residual']:.2e} m/s")
     return 0
+
+
+def partial_path_for(out: Path) -> Path:
+    """Where a failed run's rows go: ``<name>.partial.csv`` next to ``out`` (``run.csv`` -> ``run.partial.csv``)."""
+    out = Path(out)
+    stem = out.name[:-4] if out.name.lower().endswith(".csv") else out.name
+    return out.with_name(f"{stem}.partial.csv")
 
 
 def _fail(message: str) -> int:
