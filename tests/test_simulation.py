@@ -122,6 +122,7 @@ def test_cli_simulate_writes_the_run(curved_track_dir, tmp_path):
     proc = _cli("simulate", "--track", str(curved_track_dir), "--out", str(out), "--t-end", "1.0", "--dt", "0.05")
     assert proc.returncode == 0, proc.stderr
     assert "max |C|" in proc.stdout and "IDAS steps" in proc.stdout
+    assert all(w in proc.stdout for w in ("build", "compile", "integrate", "write"))
     back = SimulationResult.from_csv(out)
     assert len(back) == 21
 
@@ -146,3 +147,66 @@ def test_cli_simulate_default_track_in_the_working_folder(tmp_path):
     back = SimulationResult.from_csv(tmp_path / "run.csv")
     assert len(back) == 51 and back.stats == {}
     assert "default" in proc.stdout
+
+
+def test_idas_failure_keeps_rows_up_to_its_own_failure_time(model):
+    # too few steps allowed per output interval: IDAS gives up mid-run, inside the first (5000-row) chunk
+    sim = Simulator(model, SolverOptions(max_num_steps=12))
+    with pytest.raises(au.SimulationError) as err:
+        sim.run(t_end=6.0)
+    e = err.value
+    assert 0.05 < e.t_fail < 6.0 and abs(e.t_fail / 0.01 - round(e.t_fail / 0.01)) > 1e-6   # IDAS's, not a row's
+    assert e.partial.t[-1] <= e.t_fail < e.partial.t[-1] + 0.01 + 1e-12
+    assert len(e.partial) == int(np.floor(e.t_fail / 0.01 + 1e-9)) + 1
+    assert "IDA_TOO_MUCH_WORK" in str(e) and "yS =" in str(e)
+    assert e.partial.stats["max_position_residual"] < 1e-9
+
+
+@pytest.fixture(scope="session")
+def lift_off_track_dir(tmp_path_factory):
+    # 4 m/s into an R = 3 m curve: the inner rear wheel is pulled, not pushed, at t ~ 2.5 s
+    from .synthetic import write_test_track
+
+    return write_test_track(tmp_path_factory.mktemp("liftoff"), length=40.0, v=4.0, radius=3.0, t_end=9.0)
+
+
+def test_lift_off_stops_the_run_naming_contact_time_and_force(vehicle, lift_off_track_dir):
+    model = au.VehicleModel(vehicle, au.load_track(lift_off_track_dir))
+    with pytest.raises(au.SimulationError, match=r"contact [PQSTU] lifts off at t = [0-9.]+ s.*lambda\d+ = -") as err:
+        au.simulate(model, t_end=4.0)
+    e = err.value
+    part = e.partial
+    assert part.t[-1] == pytest.approx(e.t_fail) and len(part) > 100
+    vertical = part.lam[:, [3, 6, 9, 12, 15]]
+    assert (vertical[:-1] > 0).all() and (vertical[-1] < 0).any()     # compressive until the last row
+    with pytest.warns(au.simulation.PhysicalWarning, match="lifts off"):
+        res = au.simulate(model, t_end=3.0, options=SolverOptions(physical_check="warn"))
+    assert res.t[-1] == pytest.approx(3.0)
+
+
+def test_cli_failed_run_writes_partial_next_to_out_and_keeps_out(lift_off_track_dir, tmp_path):
+    out = tmp_path / "good.csv"
+    out.write_text("an earlier good result\n")
+    proc = _cli("simulate", "--track", str(lift_off_track_dir), "--out", str(out), "--t-end", "4", "--quiet")
+    assert proc.returncode == 3 and "lifts off" in proc.stderr and "Traceback" not in proc.stderr
+    assert out.read_text() == "an earlier good result\n"
+    partial = SimulationResult.from_csv(tmp_path / "good.partial.csv")
+    assert 2.0 < partial.t[-1] < 4.0 and "good.partial.csv" in proc.stderr
+    proc = _cli("simulate", "--track", str(lift_off_track_dir), "--out", str(out), "--t-end", "3", "--quiet",
+                "--allow-lift-off")
+    assert proc.returncode == 0 and len(SimulationResult.from_csv(out)) == 301
+
+
+def test_cli_cache_info_and_clear(tmp_path):
+    import os
+
+    env = {**os.environ, "AUSCULTADOR_CACHE": str(tmp_path)}
+    (tmp_path / "compiled").mkdir()
+    (tmp_path / "compiled" / "x-1.so").write_bytes(b"\0" * 2048)
+    info = subprocess.run([sys.executable, "-m", "auscultador", "cache", "info"], capture_output=True, text=True,
+                          env=env)
+    assert info.returncode == 0 and "1 entries" in info.stdout and "x-1.so" in info.stdout
+    clear = subprocess.run([sys.executable, "-m", "auscultador", "cache", "clear"], capture_output=True, text=True,
+                           env=env)
+    assert clear.returncode == 0 and "removed 1" in clear.stdout
+    assert not list((tmp_path / "compiled").glob("*.so"))

@@ -1,0 +1,136 @@
+"""The compiled simulator: once per vehicle (tracks as data), exact track tables, and a cache that heals."""
+
+import warnings
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import auscultador as au
+from auscultador import compiled
+from auscultador.simulation import Simulator, SolverOptions
+
+from .synthetic import write_test_track
+
+
+@pytest.fixture(scope="session")
+def other_track(tmp_path_factory):
+    # a track never seen by the session's compiled library: sharper curve, other length and speed
+    return au.load_track(write_test_track(tmp_path_factory.mktemp("other"), length=10.0, radius=8.0, t_end=6.0,
+                                          v=1.2, s_start=0.6))
+
+
+def test_track_tables_are_the_splines_themselves(model):
+    from auscultador.simulation import _table_functions
+    from auscultador.track_tables import TrackTable
+
+    adv, chan = _table_functions()
+    tr = model.track
+    table = TrackTable(tr)
+    jet = tr.channel_jet(False)
+    lo, hi = tr.s_range
+    for s in np.linspace(lo + 1e-3, hi - 1e-3, 97):
+        J = np.asarray(chan(s, table.address))
+        ref = np.column_stack([np.asarray(o).ravel() for o in jet(s, [])])
+        b = float(tr.start_blend(s))
+        if b not in (0.0, 1.0):
+            continue            # inside the blend ramp the product rule applies (checked below through AD)
+        ref[6:] *= b
+        np.testing.assert_allclose(J, ref, rtol=1e-9, atol=1e-12)
+    t = np.linspace(*tr.t_range, 41)
+    A = np.array([np.asarray(adv(ti, table.address)).ravel() for ti in t])
+    np.testing.assert_allclose(A, tr.advance_at(t), rtol=1e-9, atol=1e-10)
+    # forward derivative (hand-written C) against a central difference, across the blend ramp too
+    S, T = ca.MX.sym("s"), ca.MX.sym("T")
+    dJ = ca.Function("dJ", [S, T], [ca.jacobian(ca.vec(chan(S, T)), S)])
+    for s in (0.85, 0.93, 2.3, 5.0):      # not on the ramp's ends, where the blend is only C1
+        h = 1e-6
+        fd = (np.asarray(chan(s + h, table.address)) - np.asarray(chan(s - h, table.address))).ravel("F") / (2 * h)
+        np.testing.assert_allclose(np.asarray(dJ(s, table.address)).ravel(), fd, rtol=1e-5, atol=1e-6)
+
+
+def test_a_bad_table_address_is_refused_not_crashed():
+    from auscultador.simulation import _table_functions
+
+    _, chan = _table_functions()
+    buf = np.zeros(64)          # readable memory without the magic number
+    with pytest.raises(RuntimeError):
+        chan(1.0, float(buf.ctypes.data))
+
+
+def test_new_track_runs_compiled_without_compiler_and_matches_interpreted(model, other_track, vehicle):
+    au.simulate(model, t_end=0.5, dt=0.05)              # the vehicle's library exists from here on
+    n = len(compiled.EVENTS)
+    m2 = au.VehicleModel(vehicle, other_track)
+    fast = Simulator(m2, SolverOptions(rtol=1e-9, atol=1e-11))
+    assert fast._compiled and len(compiled.EVENTS) == n and fast.compile_time == 0.0
+    ref = Simulator(m2, SolverOptions(rtol=1e-9, atol=1e-11, compiled=False))
+    a, b = fast.run(t_end=4.0, dt=0.02), ref.run(t_end=4.0, dt=0.02)
+    np.testing.assert_allclose(np.c_[a.q, a.s], np.c_[b.q, b.s], atol=1e-8)
+    assert np.abs(a.lam - b.lam).max() < 1e-5 * np.abs(b.lam).max()
+    for i in range(0, len(a), 25):
+        assert np.abs(m2.constraints(a.t[i], a.q[i], a.s[i])).max() < 1e-9
+
+
+def test_parametric_model_runs_compiled_with_its_p(vehicle, model, rng):
+    track = model.track
+    mp = au.VehicleModel(vehicle, track, parametric=True)
+    p = track.p0 * 1.5 + 2e-4 * rng.standard_normal(track.n_p) * (np.abs(track.p0).max() > 0)
+    fast = Simulator(mp, SolverOptions(rtol=1e-9, atol=1e-11))
+    ref = Simulator(mp, SolverOptions(rtol=1e-9, atol=1e-11, compiled=False))
+    a, b = fast.run(t_end=3.0, dt=0.05, p=p), ref.run(t_end=3.0, dt=0.05, p=p)
+    assert fast._compiled
+    np.testing.assert_allclose(np.c_[a.q, a.s], np.c_[b.q, b.s], atol=1e-8)
+    nominal = fast.run(t_end=3.0, dt=0.05)
+    assert np.abs(nominal.q - a.q).max() > 1e-5        # p really reaches the compiled residual
+
+
+def _tiny():
+    x = ca.SX.sym("x", 2)
+    return ca.Function("tiny_cache_probe", [x], [ca.sin(x) * 3])
+
+
+def test_damaged_library_is_rebuilt_with_a_warning(tmp_path, monkeypatch):
+    monkeypatch.setenv("AUSCULTADOR_CACHE", str(tmp_path / "c"))
+    # built but not loaded here: a library mapped by this process must not be truncated under it
+    lib = compiled.compile_library(lambda: ([_tiny()], ()), "tiny_cache_probe", "k1", quiet=True)
+    data = lib.read_bytes()
+    lib.write_bytes(data[: len(data) // 3])             # truncated, as after a full disk
+    with pytest.warns(compiled.CacheWarning, match="damaged"):
+        again = compiled.compile_library(lambda: ([_tiny()], ()), "tiny_cache_probe", "k1", quiet=True)
+    assert again == lib and len(lib.read_bytes()) > len(data) // 2
+    g = ca.external("tiny_cache_probe", str(lib))
+    np.testing.assert_allclose(np.asarray(g([0.3, 0.4])).ravel(), 3 * np.sin([0.3, 0.4]))
+    lib.with_suffix(".json").unlink()                    # a library without its record is not trusted either
+    with pytest.warns(compiled.CacheWarning, match="record"):
+        compiled.compile_library(lambda: ([_tiny()], ()), "tiny_cache_probe", "k1", quiet=True)
+    assert compiled._verified(lib) is None
+
+
+def test_unusable_cache_falls_back_to_a_temporary_folder(tmp_path, monkeypatch):
+    afile = tmp_path / "not_a_folder"
+    afile.write_text("x")
+    monkeypatch.setenv("AUSCULTADOR_CACHE", str(afile))
+    compiled._FALLBACK_WARNED.clear()
+    with pytest.warns(compiled.CacheWarning, match="instead"):
+        folder = compiled.cache_folder()
+    assert folder.is_dir() and afile.read_text() == "x"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", compiled.CacheWarning)
+        f = compiled.compile_function(_tiny())
+    assert float(np.asarray(f([0.5, 0.0]))[0, 0]) == pytest.approx(3 * np.sin(0.5))
+
+
+def test_cache_is_bounded_and_cleared(tmp_path, monkeypatch):
+    folder = tmp_path / "c"
+    folder.mkdir()
+    for i, size in enumerate((3000, 2000, 1000)):
+        (folder / f"old{i}.so").write_bytes(b"\0" * size)
+        import os
+
+        os.utime(folder / f"old{i}.so", (1e9 + i, 1e9 + i))
+    removed = compiled.prune(folder, max_bytes=3500)
+    assert [p.name for p in removed] == ["old0.so"]       # least recently used first, down to the bound
+    info = compiled.cache_info(folder)
+    assert info["bytes"] == 3000 and len(info["entries"]) == 2
+    assert compiled.clear_cache(folder) == 2 and not list(folder.glob("*.so"))
