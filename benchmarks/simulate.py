@@ -7,15 +7,17 @@ Usage::
 Sections (each one guarded: a failure is printed and the next section runs):
 
 1. build    import, default-track build and load, model build, first ``au.simulate`` (compilation included,
-            from an empty compiled-library cache), warm 50 s runs (best of 3) compiled and interpreted.
+            from an empty compiled-library cache: the first run ever), warm 50 s runs (best of 3) compiled
+            (split IDAS / output rows) and interpreted (the MX formulation, no compiler), and the first 50 s
+            run on a new track (other irregularities) with the vehicle already compiled (compilations: 0).
 2. accuracy max coordinate difference (q and s, 10 s) of several tolerance pairs against a tight reference
             ``SolverOptions(rtol=1e-10, atol=1e-12)``, with warm wall times and steps.
 3. scipy    the seed's formulation (index-1, eq. 4.45, no stabilization: y = [q, s, dq, ds], 34 states)
             integrated by ``scipy.integrate.solve_ivp(method="BDF")``, rtol 1e-6, atol 1e-8, t_eval every
             0.01 s, over the same 50 s; wall time, nfev, constraint drift, ratio to the warm IDAS run. If it
             would take more than ``--scipy-budget`` seconds it stops there and is extrapolated linearly.
-4. long     a ~1050 m track (written to a temp TOML, built with ``build_track``): warm 50 s and 500 s runs,
-            time per simulated second.
+4. long     a ~1050 m track (written to a temp TOML, built with ``build_track``): first 50 s run (a new
+            track: no compilation), warm 50 s and 500 s runs, time per simulated second.
 5. memory   peak RSS (``resource.getrusage``).
 
 The compiled-library cache is a fresh temporary folder (``AUSCULTADOR_CACHE`` is set before auscultador is
@@ -287,6 +289,25 @@ def main(argv=None) -> int:
         rep.add("build", "output_rows", int(len(r.t)), "", "output rows")
         rep.add("build", "max_position_residual", r.stats["max_position_residual"], "m", "max |C|")
         rep.add("build", "max_velocity_residual", r.stats["max_velocity_residual"], "m/s", "max |Cdot|")
+        rep.add("build", "warm_integrate_s", r.stats["integrate_time"], "s", "  of which IDAS")
+        rep.add("build", "warm_post_s", r.stats["post_time"], "s", "  of which output rows (projection, lambda)")
+        from auscultador import compiled
+        rep.add("build", "compilations", len(compiled.EVENTS), "", "compilations so far (vehicle + track tables)")
+        rep.add("build", "compile_s", sum(e.seconds for e in compiled.EVENTS), "s", "  their wall time")
+        # A track never seen: the default design with other irregularities (shifted, scaled): the vehicle's
+        # library is reused, no compiler call (issue 10's "first run on a new track").
+        n_ev = len(compiled.EVENTS)
+        t0 = time.perf_counter()
+        irr = track.irregularities.copy()
+        irr[:, 1:] = 0.8 * np.roll(irr[:, 1:], 137, axis=0)
+        new_track = au.Track.from_arrays(track.design, irr, track.profile, blend=True, source=None)
+        new_model = au.VehicleModel(vehicle, new_track)
+        r_new = au.simulate(new_model, T_RUN, 0.01)
+        dt_new = time.perf_counter() - t0
+        rep.add("build", "new_track_first_50s_s", dt_new, "s", "new track: fit + model + first 50 s run")
+        rep.add("build", "new_track_extra_over_warm_s", dt_new - best, "s", "  more than a warm run (target <= 1 s)")
+        rep.add("build", "new_track_compilations", len(compiled.EVENTS) - n_ev, "", "  compilations (target 0)")
+        rep.add("build", "new_track_max_position_residual", r_new.stats["max_position_residual"], "m", "  max |C|")
         opts = au.SolverOptions(compiled=False)
         dt_i, ri = timed(au.simulate, model, T_RUN, 0.01, options=opts)
         rep.add("build", "interpreted_first_s", dt_i, "s", "interpreted: first 50 s run (no compilation)")
@@ -412,10 +433,15 @@ def main(argv=None) -> int:
         rep.add("long", "track_load_s", dt_l, "s", "track load (splines)")
         dt_m, model = timed(au.VehicleModel, state.get("vehicle") or au.load_vehicle(), track)
         rep.add("long", "model_build_s", dt_m, "s", "model build (CasADi graphs)")
+        from auscultador import compiled
+        n_ev = len(compiled.EVENTS)
         dt_f, r = timed(au.simulate, model, 50.0, 0.01)
-        rep.add("long", "first_50s_s", dt_f, "s", "first 50 s run (compiles for this track)")
+        rep.add("long", "first_50s_s", dt_f, "s", "first 50 s run on this new track")
+        rep.add("long", "first_50s_compilations", len(compiled.EVENTS) - n_ev, "", "  compilations (target 0)")
         best50, _, r50 = best_of(2, au.simulate, model, 50.0, 0.01)
         rep.add("long", "warm_50s_s", best50, "s", "warm 50 s (best of 2)")
+        rep.add("long", "new_track_extra_over_warm_s", dt_f + dt_l + dt_m - best50, "s",
+                "load + model + first run, more than warm (target <= 1 s)")
         rep.add("long", "steps_50s", int(r50.stats["steps"]), "", "50 s: IDAS steps")
         rep.add("long", "per_sim_second_50s_ms", 1e3 * best50 / 50.0, "ms/s", "50 s: wall per simulated second")
         if quick:
