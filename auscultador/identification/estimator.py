@@ -314,7 +314,8 @@ class Identifier:
                 new.amplitude = self._em_amplitude(layout, zb, new.coeffs, state.amplitude)
             record["amplitude"] = new.amplitude.round(3).tolist()
             stats["iterations"].append(record)
-            (logger.info if o.verbose else logger.debug)("iteration %d: cost %.6g, weighted residual RMS %s, step %.3g mm, prior amplitude %s",
+            log = logger.info if o.verbose else logger.debug
+            log("iteration %d: cost %.6g, weighted residual RMS %s, step %.3g mm, prior amplitude %s",
                         it + 1, cost, " ".join(f"{c} {v:.2f}" for c, v in zip(FIT_CHANNELS, chan, strict=True)),
                         step * 1e3, np.round(new.amplitude, 2).tolist())
             state = new

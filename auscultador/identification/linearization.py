@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..compiled import CompilationError, compile_library
+from ..compiled import CompilationError, function_library
 from ..model import N_Q, N_S, VehicleModel
 from ..sensors import sensor_function
 
@@ -227,7 +227,7 @@ class _Batched:
 
     @staticmethod
     def _load(fm: ca.Function):
-        lib = ctypes.CDLL(str(compile_library(fm)))
+        lib = ctypes.CDLL(str(function_library(fm, why="first identification with this vehicle")))
         fn, work = getattr(lib, fm.name()), getattr(lib, fm.name() + "_work")
         fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
         fn.restype = ctypes.c_int
