@@ -207,7 +207,9 @@ class Identifier:
         model = VehicleModel(self.vehicle, track)
         t = self.meas.t
         dt = t[1] - t[0]
-        res = Simulator(model, SolverOptions(compiled=False, rtol=1e-6, atol=1e-8)).run(
+        # compiled once per vehicle (tracks enter as data); a Gauss-Newton iterate may be unphysical on the way
+        res = Simulator(model, SolverOptions(compiled=self.options.compiled, rtol=1e-6, atol=1e-8,
+                                             physical_check="off")).run(
             t_end=t[0] + dt * (len(t) - 1) + 1e-12, dt=dt)
         self.timing["nominal"] += time.perf_counter() - t0
         if len(res) != len(t):
