@@ -25,6 +25,7 @@ import scipy.sparse as sps
 from ..errors import AuscultadorError, InputError, SimulationError
 from ..model import VehicleModel
 from ..parameters import SENSOR_NAMES, VehicleParameters
+from ..sensors import ideal_readings
 from ..simulation import Simulator, SolverOptions
 from ..splines import SplineBasis
 from ..track import Track
@@ -216,7 +217,7 @@ class Identifier:
             raise SimulationError(f"the nominal run has {len(res)} rows for {len(t)} measurements")
         return model, res
 
-    def _cost(self, residual: np.ndarray, state: _State, layout: Layout) -> float:
+    def _cost(self, residual: np.ndarray, state: _State) -> float:
         """−2 log posterior (up to a constant) of an iterate whose nominal run left ``residual``."""
         data = float(np.sum((residual * self.weights) ** 2))
         prior = sum(float(state.coeffs[:, c] @ (self._Q[c] @ state.coeffs[:, c])) / state.amplitude[c] ** 2
@@ -270,6 +271,7 @@ class Identifier:
         stats: dict = {"iterations": [], "converged": False}
         best = None
         system = layout = None
+        halvings = 0
         for it in range(o.max_iterations):
             if it > 0:
                 try:
@@ -280,20 +282,31 @@ class Identifier:
                     stats["stopped"] = str(exc)
                     state = best[1]
                     break
+            ideal = ideal_readings(self.vehicle, res)
+            y_nom = np.column_stack([ideal[c] for c in FIT_CHANNELS])
+            residual = self.y_meas - y_nom - (state.biases[BIAS_OF_CHANNEL] * (BIAS_OF_CHANNEL >= 0))
+            cost = self._cost(residual, state)
+            chan = np.sqrt(np.mean((residual * self.weights) ** 2, axis=0))
+            if best is not None and cost > best[0] * (1 + 1e-6):
+                if halvings < 2:
+                    # the full step overshot: try half of it from the best iterate (a backtracking line search)
+                    halvings += 1
+                    logger.info("iteration %d: cost %.6g rose above %.6g; halving the step", it + 1, cost, best[0])
+                    b = best[1]
+                    state = _State(coeffs=0.5 * (b.coeffs + state.coeffs), biases=0.5 * (b.biases + state.biases),
+                                   amplitude=state.amplitude)
+                    continue
+                logger.info("iteration %d: cost %.6g rose above %.6g; keeping the previous estimate",
+                            it + 1, cost, best[0])
+                state = best[1]
+                break
+            halvings = 0
+            best = (cost, state)
             t0 = time.perf_counter()
             lin = lin_f(model, res)
             self.timing["linearize"] += time.perf_counter() - t0
             z_keys = _z_keys(basis, lin.contacts)
             layout = Layout(len(res), basis, z_keys, len(BIAS_CHANNELS))
-            residual = self.y_meas - lin.y - (state.biases[BIAS_OF_CHANNEL] * (BIAS_OF_CHANNEL >= 0))
-            cost = self._cost(residual, state, layout)
-            chan = np.sqrt(np.mean((residual * self.weights) ** 2, axis=0))
-            if best is not None and cost > best[0] * (1 + 1e-6):
-                logger.info("iteration %d: cost %.6g rose above %.6g; keeping the previous estimate",
-                            it + 1, cost, best[0])
-                state = best[1]
-                break
-            best = (cost, state)
             t0 = time.perf_counter()
             neq = self._assemble(layout, lin, residual, state, dt)
             band, border, corner, g, h = neq.matrices()
@@ -325,6 +338,8 @@ class Identifier:
                                       and stats["iterations"][-2]["cost"] - cost < o.cost_tolerance * cost):
                 stats["converged"] = True
                 break
+        if halvings and best is not None:          # the iterations ran out on an unverified half step
+            state = best[1]
         sigma = None
         if o.uncertainty and system is not None:
             t0 = time.perf_counter()

@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import ctypes
 import logging
+import os
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import casadi as ca
@@ -118,6 +120,8 @@ class Linearizer:
                            [y, ca.densify(ca.jacobian(y, ca.vertcat(q, dq, ddq)))], ["q", "dq", "ddq", "s"],
                            ["y", "J_y"])
         self.lin, self.sens = _Batched(lin, CHUNK, compiled), _Batched(sens, CHUNK, compiled)
+        # threads only around compiled code and numpy (CasADi's virtual machine is not shared across threads)
+        self.threads = min(2, os.cpu_count() or 1) if self.lin.compiled and self.sens.compiled else 1
 
     def __call__(self, model: VehicleModel, res) -> Sensitivities:
         """Linearize ``model`` (the nominal track) about its run ``res``; chunked over samples."""
@@ -125,11 +129,15 @@ class Linearizer:
         jet = model.track.channel_jet(False)
         ms = ca.MX.sym("s")
         jet3 = ca.Function("channel_jet3", [ms], [ca.jacobian(jet(ms, ca.MX(0, 1))[2], ms)])
-        parts = [self._chunk(jets, jet3, res, slice(i, min(i + CHUNK, len(res))))
-                 for i in range(0, len(res), CHUNK)]
+        chunks = [slice(i, min(i + CHUNK, len(res))) for i in range(0, len(res), CHUNK)]
+        # CasADi's (track-dependent) jets here, in order; compiled Jacobians and numpy reductions in threads
+        # (both release the GIL), so the two cores share the work
+        inputs = [self._inputs(jets, jet3, res, rows) for rows in chunks]
+        with ThreadPoolExecutor(max_workers=min(self.threads, len(chunks))) as pool:
+            parts = list(pool.map(lambda a: self._chunk(*a), inputs))
         return Sensitivities(*(np.concatenate(p, axis=0) for p in zip(*parts, strict=True)))
 
-    def _chunk(self, jets, jet3, res, rows):
+    def _inputs(self, jets, jet3, res, rows):
         t = res.t[rows]
         n = len(t)
         qs = np.hstack([res.q[rows], res.s[rows]])
@@ -141,11 +149,14 @@ class Linearizer:
         g3 = g3.reshape(10, n, N_CONTACTS).transpose(1, 2, 0).reshape(n, -1)
         v = np.hstack([res.dq[rows], res.ds[rows]])
         a = np.hstack([res.ddq[rows], res.dds[rows]])
-        nz = self.lin(t[:, None], qs, v, a, res.lam[rows], t[:, None], np.asarray(adv).T, sig, G, g3)
+        return res, rows, (t[:, None], qs, v, a, res.lam[rows], t[:, None], np.asarray(adv).T, sig, G, g3)
+
+    def _chunk(self, res, rows, args):
+        nz = self.lin(*args)
         Jw, JG = (_scatter(v_, pat, shape) for v_, pat, shape in zip(nz, self.patterns, ((N_R, N_W), (N_R, N_G)),
                                                                        strict=True))
         y, Jy = self.sens(res.q[rows], res.dq[rows], res.ddq[rows], res.s[rows])
-        Jy = Jy.reshape(n, 3 * N_Q, N_Y).transpose(0, 2, 1)
+        Jy = Jy.reshape(len(Jw), 3 * N_Q, N_Y).transpose(0, 2, 1)
         Hz, HG, Fz, FG = reduce(Jw, JG, Jy)
         z = np.column_stack([res.s[rows, 0], res.ds[rows, 0]])
         return y, Hz, HG, Fz, FG, z, res.dds[rows, 0], res.s[rows, 2:]
@@ -233,9 +244,11 @@ class _Batched:
         fn.restype = ctypes.c_int
         sz = [ctypes.c_longlong() for _ in range(4)]
         work(*[ctypes.byref(v) for v in sz])
-        iw = np.zeros(max(sz[2].value, 1), dtype=np.int64)
-        w = np.zeros(max(sz[3].value, 1))
-        return fn, [v.value for v in sz], iw, w, lib
+        return fn, [v.value for v in sz], lib
+
+    @property
+    def compiled(self) -> bool:
+        return self._c is not None
 
     def __call__(self, *inputs: np.ndarray) -> list[np.ndarray]:
         n = len(inputs[0])
@@ -247,7 +260,8 @@ class _Batched:
             out = out if isinstance(out, tuple) else (out,)
             return [np.asarray(o).reshape(r, n, c).transpose(1, 2, 0).reshape(n, r * c)
                     for o, (r, c) in zip(out, [self.f.size_out(i) for i in range(self.f.n_out())], strict=True)]
-        fn, sz, iw, w, _ = self._c
+        fn, sz, _ = self._c
+        iw, w = np.zeros(max(sz[2], 1), dtype=np.int64), np.zeros(max(sz[3], 1))     # per call: thread-safe
         outs = [np.zeros((n, k)) for k in self.n_out]
         P = ctypes.POINTER(ctypes.c_double)
         for i in range(0, n, self.chunk):
