@@ -184,3 +184,14 @@ def test_cli_identify_errors_are_clear(twin, tmp_path):
                            "--track", str(tmp_path / "none"), "--start", "0.5", "--out", str(tmp_path / "e.csv")],
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "not found" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_prior_on_coefficients_gives_the_spline_values_the_process_variance():
+    prior = track_class_prior()["vertical"]
+    n, h = 800, 0.05
+    cov = np.linalg.inv(prior.coefficient_precision(n, h).toarray())
+    basis = CardinalBasis(0.0, h, n)
+    for offset in (3.0, 3.37, 3.81):
+        i0, vals = basis.local(np.array([h * (n // 2 + offset)]))
+        idx = i0[0] + np.arange(6)
+        assert vals[0] @ cov[np.ix_(idx, idx)] @ vals[0] == pytest.approx(prior.variance, rel=0.03)

@@ -9,9 +9,10 @@ estimate's band); the FRA vertical and alignment forms get a pole at p₁ = Ω_c
 zero, which keeps the prior proper. G matches the class's spectrum at a 1 m wavelength.
 
 Such a process is x = L⁻¹ξ with L = (d/ds + p₁)(d/ds + p₂) and ξ white of intensity q = πG (one-sided PSD
-per rad/m), so −log p(c) = (h/2q)·Σ_j ((Lc)_j)² on coefficients c_j spaced h, L by central differences:
-a pentadiagonal precision, which keeps the whole-run problem banded. An amplitude factor α per channel
-(precision / α²) is estimated from the data by empirical Bayes (EM on the marginal likelihood).
+per rad/m), so −log p(v) = (h/2q)·Σ_j ((Lv)_j)² on values v_j spaced h, L by central differences: a
+pentadiagonal precision on the spline's values at the knots, hence a banded one (bandwidth 6) on its
+coefficients, which keeps the whole-run problem banded. An amplitude factor α per channel (precision / α²) is
+estimated from the data by empirical Bayes (EM on the marginal likelihood).
 """
 
 from __future__ import annotations
@@ -67,6 +68,20 @@ class ChannelPrior:
         ends = np.zeros(n)
         ends[np.r_[0:min(2, n), max(n - 2, 0):n]] = 1.0 / self.variance   # the two end directions L leaves free
         return ((h / q) * (L.T @ L) + sps.diags(ends)).tocsr()
+
+    def coefficient_precision(self, n: int, h: float) -> sps.csr_matrix:
+        """(n, n) precision of the coefficients of n cardinal quintic B-splines spaced ``h``: the process's
+        precision (:meth:`precision`) on the spline's values at the functions' centres, v = M c with M the
+        banded collocation matrix [1, 26, 66, 26, 1] / 120. A B-spline smooths short waves (by 0.53 at 4 h),
+        so its coefficients must be larger than the values they make; a prior on the coefficients themselves
+        would call a track of the class too rough."""
+        M = sps.diags([np.full(n - k, w / 120.0) for k, w in zip((0, 1, 2, 3, 4), (1, 26, 66, 26, 1),
+                                                                strict=True)], [0, 1, 2, 3, 4],
+                      shape=(max(n - 4, 0), n))
+        Q = self.precision(max(n - 4, 0), h)
+        ends = np.zeros(n)
+        ends[np.r_[0:min(2, n), max(n - 2, 0):n]] = 1.0 / self.variance    # the four end coefficients M leaves free
+        return (M.T @ Q @ M + sps.diags(ends)).tocsr()
 
 
 def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0,
