@@ -98,7 +98,7 @@ class IdentificationOptions:
         Log one line per iteration (logger ``auscultador``, level INFO).
     """
 
-    knot_spacing: float = 0.05
+    knot_spacing: float = 0.025
     prior: str = "erri_b176_high"
     prior_scale: float = 10.0
     prior_wavelength_max: float | None = 20.0
@@ -109,7 +109,7 @@ class IdentificationOptions:
     estimate_biases: bool = True
     bias_sigma: tuple[float, float, float] = (0.5, 0.05, 0.02)
     max_iterations: int = 6
-    tolerance: float = 2e-6
+    tolerance: float = 2e-5
     cost_tolerance: float = 5e-3
     amplitude_iterations: int = 2
     uncertainty: bool = True
@@ -208,8 +208,9 @@ class Identifier:
         model = VehicleModel(self.vehicle, track)
         t = self.meas.t
         dt = t[1] - t[0]
-        # compiled once per vehicle (tracks enter as data); a Gauss-Newton iterate may be unphysical on the way
-        res = Simulator(model, SolverOptions(compiled=self.options.compiled, rtol=1e-6, atol=1e-8,
+        # compiled once per vehicle (tracks enter as data); a Gauss-Newton iterate may be unphysical on the way.
+        # rtol 1e-5 keeps the sensors within 0.06 σ of an rtol 1e-8 run (yaw rate; the others 1e-3 σ)
+        res = Simulator(model, SolverOptions(compiled=self.options.compiled, rtol=1e-5, atol=1e-7,
                                              physical_check="off")).run(
             t_end=t[0] + dt * (len(t) - 1) + 1e-12, dt=dt)
         self.timing["nominal"] += time.perf_counter() - t0
@@ -217,10 +218,11 @@ class Identifier:
             raise SimulationError(f"the nominal run has {len(res)} rows for {len(t)} measurements")
         return model, res
 
-    def _cost(self, residual: np.ndarray, state: _State) -> float:
-        """−2 log posterior (up to a constant) of an iterate whose nominal run left ``residual``."""
+    def _cost(self, residual: np.ndarray, state: _State, amplitude: np.ndarray) -> float:
+        """−2 log posterior (up to a constant) of an iterate whose nominal run left ``residual``, with the prior
+        amplitudes ``amplitude`` (iterates are compared under the same ones)."""
         data = float(np.sum((residual * self.weights) ** 2))
-        prior = sum(float(state.coeffs[:, c] @ (self._Q[c] @ state.coeffs[:, c])) / state.amplitude[c] ** 2
+        prior = sum(float(state.coeffs[:, c] @ (self._Q[c] @ state.coeffs[:, c])) / amplitude[c] ** 2
                     for c in range(N_CHANNELS))
         bias = float(np.sum(self.bias_precision * state.biases**2)) if self.options.estimate_biases else 0.0
         return data + prior + bias
@@ -285,23 +287,24 @@ class Identifier:
             ideal = ideal_readings(self.vehicle, res)
             y_nom = np.column_stack([ideal[c] for c in FIT_CHANNELS])
             residual = self.y_meas - y_nom - (state.biases[BIAS_OF_CHANNEL] * (BIAS_OF_CHANNEL >= 0))
-            cost = self._cost(residual, state)
+            cost = self._cost(residual, state, state.amplitude)
             chan = np.sqrt(np.mean((residual * self.weights) ** 2, axis=0))
-            if best is not None and cost > best[0] * (1 + 1e-6):
+            best_cost = None if best is None else self._cost(best[2], best[1], state.amplitude)
+            if best is not None and cost > best_cost * (1 + 1e-6):
                 if halvings < 2:
                     # the full step overshot: try half of it from the best iterate (a backtracking line search)
                     halvings += 1
-                    logger.info("iteration %d: cost %.6g rose above %.6g; halving the step", it + 1, cost, best[0])
+                    logger.info("iteration %d: cost %.6g rose above %.6g; halving the step", it + 1, cost, best_cost)
                     b = best[1]
                     state = _State(coeffs=0.5 * (b.coeffs + state.coeffs), biases=0.5 * (b.biases + state.biases),
                                    amplitude=state.amplitude)
                     continue
                 logger.info("iteration %d: cost %.6g rose above %.6g; keeping the previous estimate",
-                            it + 1, cost, best[0])
+                            it + 1, cost, best_cost)
                 state = best[1]
                 break
             halvings = 0
-            best = (cost, state)
+            best = (cost, state, residual)
             t0 = time.perf_counter()
             lin = lin_f(model, res)
             self.timing["linearize"] += time.perf_counter() - t0
@@ -334,7 +337,9 @@ class Identifier:
                         it + 1, cost, " ".join(f"{c} {v:.2f}" for c, v in zip(FIT_CHANNELS, chan, strict=True)),
                         step * 1e3, np.round(new.amplitude, 2).tolist())
             state = new
-            if step < o.tolerance or (len(stats["iterations"]) > 1 and not update_amplitude
+            # costs are comparable once the amplitudes have stopped changing
+            fixed = o.prior_amplitude is not None or it > o.amplitude_iterations
+            if step < o.tolerance or (len(stats["iterations"]) > 1 and fixed
                                       and stats["iterations"][-2]["cost"] - cost < o.cost_tolerance * cost):
                 stats["converged"] = True
                 break

@@ -61,8 +61,10 @@ def band_pass(s: np.ndarray, y: np.ndarray, band: tuple[float, float] = (0.3, 2.
     """Zero-phase band-pass of ``y(s)`` (regular grid) keeping wavelengths in ``band`` (m), per column.
 
     An FFT mask with cosine tapers over ±10 % of each cut-off, after removing the mean and a linear trend
-    (the usual detrending of EN 13848 style band-limited comparisons). Pass the record already trimmed to
-    the part to compare: the filter spreads each sample over about a wavelength.
+    (the usual detrending of EN 13848 style band-limited comparisons), on the record extended by its mirror
+    image: the extension is continuous at both ends, so a long wave that ends away from zero does not ring
+    into the band as a zero-padded record's step would. Pass the record already trimmed to the part to
+    compare: the filter spreads each sample over about a wavelength.
     """
     y = np.asarray(y, dtype=float)
     y2 = y.reshape(len(s), -1)
@@ -75,7 +77,8 @@ def band_pass(s: np.ndarray, y: np.ndarray, band: tuple[float, float] = (0.3, 2.
     lo, hi = 1.0 / band[1], 1.0 / band[0]
     mask = np.clip((k - 0.9 * lo) / (0.2 * lo), 0, 1) * np.clip((1.1 * hi - k) / (0.2 * hi), 0, 1)
     mask = 0.5 - 0.5 * np.cos(np.pi * mask)
-    out = np.fft.irfft(np.fft.rfft(yd, nfft, axis=0) * mask[:, None], nfft, axis=0)[:n]
+    mirrored = np.concatenate([yd, yd[::-1]], axis=0)
+    out = np.fft.irfft(np.fft.rfft(mirrored, axis=0) * mask[:, None], nfft, axis=0)[:n]
     return out.reshape(y.shape)
 
 
