@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+from scipy.integrate import quad
 
 import auscultador as au
 from auscultador.identification import IdentificationOptions, Measurements, band_pass, compare, identify
@@ -130,9 +131,11 @@ def test_prior_precision_has_the_spectrum_variance(name):
         cov = np.linalg.inv(prior.precision(n, h).toarray())
         # the discrete Gauss-Markov chain's stationary variance is the spectrum's integral
         assert cov[n // 2, n // 2] == pytest.approx(prior.variance, rel=0.08)
-        # and its correlation decays as the spectrum's lowest pole says
+        # and its correlation decays as the spectrum's (cosine transform) says
         lag = int(round(1.0 / prior.poles[0] / h))
-        assert 0.05 < cov[n // 2, n // 2 + lag] / cov[n // 2, n // 2] < 0.8
+        tau = lag * h
+        rho, _ = quad(lambda w, p=prior, t=tau: p.psd(w) * np.cos(w * t), 0, np.inf, limit=400)
+        assert cov[n // 2, n // 2 + lag] / cov[n // 2, n // 2] == pytest.approx(rho / prior.variance, abs=0.08)
 
 
 def test_prior_limited_to_long_wavelengths_has_less_variance():

@@ -12,6 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve, cho_solve_banded, cholesky_banded
+from threadpoolctl import threadpool_limits
+
+# One BLAS thread: OpenBLAS's threads make the banded factorization (small blocks) and the recursion's
+# matrix-vector products 50-100x slower, more so on a busy machine.
+_ONE_THREAD = {"limits": 1, "user_api": "blas"}
 
 
 class BorderedBandedSystem:
@@ -28,6 +33,10 @@ class BorderedBandedSystem:
     """
 
     def __init__(self, band: np.ndarray, border: np.ndarray, corner: np.ndarray):
+        with threadpool_limits(**_ONE_THREAD):
+            self._factorize(band, border, corner)
+
+    def _factorize(self, band: np.ndarray, border: np.ndarray, corner: np.ndarray) -> None:
         self.factor = cholesky_banded(band, lower=True, check_finite=False)
         self.n, self.m = band.shape[1], border.shape[1]
         self.B = border
@@ -36,6 +45,10 @@ class BorderedBandedSystem:
 
     def solve(self, g: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The solution (x, y) for right-hand sides g (n,) and h (m,)."""
+        with threadpool_limits(**_ONE_THREAD):
+            return self._solve(g, h)
+
+    def _solve(self, g: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         u = cho_solve_banded((self.factor, True), g, check_finite=False)
         if not self.m:
             return u, np.zeros(0)
@@ -54,6 +67,10 @@ class BorderedBandedSystem:
         Z[j+1:, j] = −Z[j+1:, j+1:] l / L_jj and Z_jj = 1/L_jj² − lᵀ Z[j+1:, j] / L_jj. Cost O(n bw²), in a
         sliding dense window of 2 bw + 2 rows so memory stays O(n bw). The border adds X S⁻¹ Xᵀ.
         """
+        with threadpool_limits(**_ONE_THREAD):
+            return self._inverse_band()
+
+    def _inverse_band(self) -> np.ndarray:
         L = self.factor
         bw, n = L.shape[0] - 1, L.shape[1]
         out = np.zeros_like(L)

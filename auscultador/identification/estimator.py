@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sps
+from threadpoolctl import threadpool_limits
 
 from ..errors import AuscultadorError, InputError, SimulationError
 from ..model import VehicleModel
@@ -66,8 +67,9 @@ class IdentificationOptions:
         Track-quality class of the Gaussian-process prior (:data:`.prior.CLASSES`).
     prior_scale
         N of the 1:N track the class is scaled to.
-    prior_wavelength_max
-        Longest wavelength the prior allows for, m on the scale track (see :func:`.prior.track_class_prior`).
+    prior_wavelength_max, prior_wavelength_min
+        Longest and shortest wavelengths the prior allows for, m on the scale track (see
+        :func:`.prior.track_class_prior`).
     prior_amplitude
         Fixed amplitude factor of the prior (all channels); ``None``: estimated from the data per channel
         (empirical Bayes).
@@ -102,6 +104,7 @@ class IdentificationOptions:
     prior: str = "erri_b176_high"
     prior_scale: float = 10.0
     prior_wavelength_max: float | None = 20.0
+    prior_wavelength_min: float | None = 0.1
     prior_amplitude: float | None = None
     calibration_length: float = 1.0
     calibration_sigma: float = 2e-6
@@ -187,7 +190,7 @@ class Identifier:
         self.weights = np.array([1.0 / np.hypot(nz.sigma, nz.quantization / np.sqrt(12))
                                  if (nz.sigma or nz.quantization) else 1e3 for nz in noise])
         self.y_meas = np.column_stack([measurements.channels[c] for c in FIT_CHANNELS])
-        self.prior = track_class_prior(o.prior, o.prior_scale, o.prior_wavelength_max)
+        self.prior = track_class_prior(o.prior, o.prior_scale, o.prior_wavelength_max, o.prior_wavelength_min)
         sig = np.array(o.bias_sigma, dtype=float)
         self.bias_precision = 1.0 / np.r_[sig[[0, 0, 0, 1, 1, 1, 2]]] ** 2
         self.timing = {"nominal": 0.0, "linearize": 0.0, "assemble": 0.0, "solve": 0.0, "uncertainty": 0.0}
@@ -233,7 +236,11 @@ class Identifier:
                                 else np.full(N_Y, -1), dt, o.process_sigma)]
         if self._calibration.size:
             blocks.append(value_blocks(layout, self._calibration, state.coeffs, o.calibration_sigma))
-        neq = NormalEquations(layout, NormalEquations.bandwidth(layout, blocks) + 2 * N_CHANNELS + 2)
+        # the band must hold the blocks and the prior's couplings (coefficients up to 8 knots apart)
+        j = np.arange(layout.basis.n - 8)
+        prior_span = int(np.abs(layout.position[layout.coeff_id(j + 8, 0)] - layout.position[layout.coeff_id(j, 0)])
+                         .max(initial=0)) + N_CHANNELS
+        neq = NormalEquations(layout, max(NormalEquations.bandwidth(layout, blocks), prior_span) + N_CHANNELS)
         for b in blocks:
             neq.add(b)
         for c in range(N_CHANNELS):
@@ -253,6 +260,12 @@ class Identifier:
         If a nominal run fails after the first iteration, the best estimate so far is returned (with a
         warning in the log and ``stats["stopped"]``).
         """
+        # one BLAS thread throughout: the work is many small factorizations, which OpenBLAS's threads only
+        # slow down; the linearization uses both cores through its own threads
+        with threadpool_limits(limits=1, user_api="blas"):
+            return self._run()
+
+    def _run(self) -> IdentificationResult:
         o = self.options
         wall0 = time.perf_counter()
         dt = float(self.meas.t[1] - self.meas.t[0])

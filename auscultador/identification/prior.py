@@ -42,21 +42,28 @@ CLASSES = ("erri_b176_low", "erri_b176_high") + tuple(f"fra_{k}" for k in range(
 
 @dataclass(frozen=True)
 class ChannelPrior:
-    """One channel's Gauss–Markov prior: S(Ω) = gain / ((Ω² + p₁²)(Ω² + p₂²)), one-sided, m²/(rad/m)."""
+    """One channel's Gauss–Markov prior: S(Ω) = gain / ((Ω² + p₁²)(Ω² + p₂²)(Ω² + p₃²)), one-sided,
+    m²/(rad/m); the third pole ``cutoff`` (p₃, rad/m) is optional."""
 
     gain: float
     poles: tuple[float, float]
+    cutoff: float | None = None
 
     def psd(self, omega: np.ndarray) -> np.ndarray:
         """The spectrum at angular wavenumbers ``omega`` (rad/m)."""
         w2 = np.asarray(omega, dtype=float) ** 2
-        return self.gain / ((w2 + self.poles[0] ** 2) * (w2 + self.poles[1] ** 2))
+        extra = 1.0 if self.cutoff is None else w2 + self.cutoff**2
+        return self.gain / ((w2 + self.poles[0] ** 2) * (w2 + self.poles[1] ** 2) * extra)
 
     @property
     def variance(self) -> float:
-        """∫₀^∞ S dΩ = π G / (2 p₁ p₂ (p₁ + p₂)), m²."""
+        """∫₀^∞ S dΩ, m²: π G / (2 p₁ p₂ (p₁ + p₂)), or with p₃
+        π G (p₁ + p₂ + p₃) / (2 p₁ p₂ p₃ (p₁ + p₂)(p₁ + p₃)(p₂ + p₃))."""
         p1, p2 = self.poles
-        return np.pi * self.gain / (2 * p1 * p2 * (p1 + p2))
+        if self.cutoff is None:
+            return np.pi * self.gain / (2 * p1 * p2 * (p1 + p2))
+        p3 = self.cutoff
+        return np.pi * self.gain * (p1 + p2 + p3) / (2 * p1 * p2 * p3 * (p1 + p2) * (p1 + p3) * (p2 + p3))
 
     def precision(self, n: int, h: float) -> sps.csr_matrix:
         """(n, n) pentadiagonal precision (sparse) of n coefficients spaced ``h`` (m)."""
@@ -64,9 +71,14 @@ class ChannelPrior:
         # rows of L = D2 + (p1 + p2) D1 + p1 p2 I on the stencil (j-1, j, j+1)
         stencil = [1 / h**2 - (p1 + p2) / (2 * h), -2 / h**2 + p1 * p2, 1 / h**2 + (p1 + p2) / (2 * h)]
         L = sps.diags(stencil, [0, 1, 2], shape=(max(n - 2, 0), n))
+        k = 2
+        if self.cutoff is not None:
+            # (d/ds + p₃) by backward differences: no null mode at the grid's Nyquist wavenumber
+            L = sps.diags([-1 / h, 1 / h + self.cutoff], [0, 1], shape=(max(n - 3, 0), max(n - 2, 0))) @ L
+            k = 3
         q = np.pi * self.gain
         ends = np.zeros(n)
-        ends[np.r_[0:min(2, n), max(n - 2, 0):n]] = 1.0 / self.variance   # the two end directions L leaves free
+        ends[np.r_[0:min(k, n), max(n - k, 0):n]] = 1.0 / self.variance    # the end directions L leaves free
         return ((h / q) * (L.T @ L) + sps.diags(ends)).tocsr()
 
     def coefficient_precision(self, n: int, h: float) -> sps.csr_matrix:
@@ -80,12 +92,12 @@ class ChannelPrior:
                       shape=(max(n - 4, 0), n))
         Q = self.precision(max(n - 4, 0), h)
         ends = np.zeros(n)
-        ends[np.r_[0:min(2, n), max(n - 2, 0):n]] = 1.0 / self.variance    # the four end coefficients M leaves free
+        ends[np.r_[0:min(2, n), max(n - 2, 0):n]] = 1.0 / self.variance    # the end coefficients M leaves free
         return (M.T @ Q @ M + sps.diags(ends)).tocsr()
 
 
-def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0,
-                      wavelength_max: float | None = 20.0) -> dict[str, ChannelPrior]:
+def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0, wavelength_max: float | None = 20.0,
+                      wavelength_min: float | None = 0.1) -> dict[str, ChannelPrior]:
     """The prior of each channel for a track-quality class on a 1:``scale`` track.
 
     Parameters
@@ -99,6 +111,10 @@ def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0,
         size): the low pole is raised until the prior's variance is the class's variance over wavelengths up
         to this one, so that the prior does not claim more unobservable long-wave content than the track
         holds. ``None``: the class's own low pole.
+    wavelength_min
+        Shortest wavelength of the irregularities, m on the scale track (1 m full size): a third pole at
+        2π/λ_min rolls the spectrum off below it, so that the estimate does not follow sensor noise into
+        wavelengths the track does not have (nor make the nominal runs stiff). ``None``: no roll-off.
 
     Raises
     ------
@@ -124,9 +140,13 @@ def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0,
         psd = target_psd(spec, ch)
         s0 = float(psd(np.array([omega0]))[0])
 
-        def prior(p1: float, ch=ch, s0=s0) -> ChannelPrior:
+        p3 = None if wavelength_min is None else 2 * np.pi / wavelength_min
+
+        def prior(p1: float, ch=ch, s0=s0, p3=p3) -> ChannelPrior:
             p2 = poles[ch][1] * n
-            return ChannelPrior(gain=s0 * (omega0**2 + p1**2) * (omega0**2 + p2**2), poles=(p1, p2))
+            extra = 1.0 if p3 is None else omega0**2 + p3**2
+            return ChannelPrior(gain=s0 * (omega0**2 + p1**2) * (omega0**2 + p2**2) * extra, poles=(p1, p2),
+                                cutoff=p3)
 
         p1 = poles[ch][0] * n
         if wavelength_max is not None:

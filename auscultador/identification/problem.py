@@ -140,12 +140,13 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     Jp = irregularity_jacobian(layout.basis, lin.contacts, lo, width, rows).reshape(n, N_Y + 1, -1)
     nb = layout.n_bias
     k = np.arange(n)
-    km, kp = np.maximum(k - 1, 0), np.minimum(k + 1, n - 1)
-    inv = 1.0 / ((kp - km) * dt)
-    # δyS at (k−1, k, k+1) → (δyS_k, δẏS_k)
-    D = np.zeros((n, 2, 3))
-    D[:, 0, 1] = 1.0
-    D[:, 1, 0], D[:, 1, 2] = -inv, inv
+    # three distinct neighbours (k−1, k, k+1), shifted inwards at the ends, where the rate is one-sided
+    mid = np.clip(k, 1, n - 2)
+    D = np.zeros((n, 2, 3))            # δyS at (mid − 1, mid, mid + 1) → (δyS_k, δẏS_k)
+    D[:, 0, 1 + (k - mid)] = 1.0
+    D[1:-1, 1, 0], D[1:-1, 1, 2] = -0.5 / dt, 0.5 / dt
+    D[0, 1, :2] = -1.0 / dt, 1.0 / dt
+    D[-1, 1, 1:] = -1.0 / dt, 1.0 / dt
     J = np.zeros((n, N_Y + 1, 3 + width * N_CHANNELS + nb))
     J[:, :N_Y, :3] = np.einsum("nyz,nzk->nyk", lin.Hz, D)
     J[:, :N_Y, 3:3 + width * N_CHANNELS] = Jp[:, :N_Y]
@@ -166,8 +167,9 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     J[:, N_Y] *= wd[:, None]
     r[:, N_Y] = e * wd
     win = lo[:, None] + np.arange(width)[None, :]
-    cols = np.concatenate([np.column_stack([km, k, kp]), layout.coeff_id(win[:, :, None], np.arange(N_CHANNELS))
-                           .reshape(n, -1), np.broadcast_to(layout.n_A + np.arange(nb), (n, nb))], axis=1)
+    coeff_cols = layout.coeff_id(win[:, :, None], np.arange(N_CHANNELS)).reshape(n, -1)
+    cols = np.concatenate([np.column_stack([mid - 1, mid, mid + 1]), coeff_cols,
+                           np.broadcast_to(layout.n_A + np.arange(nb), (n, nb))], axis=1)
     return Blocks(J=J, r=r, cols=cols)
 
 
@@ -210,25 +212,30 @@ class NormalEquations:
         return bw
 
     def add(self, blocks: Blocks, chunk: int = 1500) -> None:
-        """Add the blocks' JᵀJ and Jᵀr (chunked, so memory stays bounded)."""
+        """Add the blocks' JᵀJ and Jᵀr (chunked, so memory stays bounded).
+
+        A block's unknowns must be distinct; its border unknowns (biases) come last in ``cols``.
+        """
         lay = self.layout
         nA, nb = lay.n_A, lay.n_bias
+        n_band = int((blocks.cols[0] < nA).sum())
+        if np.any(blocks.cols[:, :n_band] >= nA) or np.any(blocks.cols[:, n_band:] < nA):
+            raise ValueError("internal: a block's border unknowns must come last")
+        ia, ib = np.triu_indices(n_band)
         for i in range(0, len(blocks.r), chunk):
             J, r, cols = blocks.J[i:i + chunk], blocks.r[i:i + chunk], blocks.cols[i:i + chunk]
             pos = lay.position[cols]
             self.g += np.bincount(pos.ravel(), np.einsum("nrc,nr->nc", J, r).ravel(), minlength=nA + nb)
-            P = np.einsum("nra,nrb->nab", J, J)
-            pi = np.broadcast_to(pos[:, :, None], P.shape).ravel()
-            pj = np.broadcast_to(pos[:, None, :], P.shape).ravel()
-            v = P.ravel()
-            m = (pi < nA) & (pj < nA) & (pi >= pj)
-            self.band += np.bincount((pi[m] - pj[m]) * nA + pj[m], v[m], minlength=self.band.size)
-            m = (pi < nA) & (pj >= nA)
-            if m.any():
-                self.border += np.bincount(pi[m] * nb + (pj[m] - nA), v[m], minlength=self.border.size)
-            m = (pi >= nA) & (pj >= nA)
-            if m.any():
-                self.corner += np.bincount((pi[m] - nA) * nb + (pj[m] - nA), v[m], minlength=nb * nb).reshape(nb, nb)
+            JA, JB = J[:, :, :n_band], J[:, :, n_band:]
+            P = np.einsum("nra,nrb->nab", JA, JA)[:, ia, ib]
+            pa, pb = pos[:, ia], pos[:, ib]
+            hi, lo = np.maximum(pa, pb), np.minimum(pa, pb)
+            self.band += np.bincount(((hi - lo) * nA + lo).ravel(), P.ravel(), minlength=self.band.size)
+            if n_band < J.shape[2]:
+                X = np.einsum("nra,nrb->nab", JA, JB)                       # (n, n_band, n_border)
+                idx = pos[:, :n_band, None] * nb + (pos[:, None, n_band:] - nA)
+                self.border += np.bincount(idx.ravel(), X.ravel(), minlength=self.border.size)
+                self.corner += np.einsum("nra,nrb->ab", JB, JB)
 
     def add_precision(self, ids: np.ndarray, Q, current: np.ndarray) -> None:
         """A Gaussian prior ½ (x + δ)ᵀ Q (x + δ) on unknowns ``ids`` (band only; Q sparse) at values ``current``."""
