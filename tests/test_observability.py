@@ -134,3 +134,84 @@ def test_yaw_mode_stiffness_grows_with_speed(vehicle):
     # stiffness mostly from the support wheel's friction as the guide advances (∝ V), plus a small static part
     assert 0.95 * np.sqrt(1.8 / 0.7) < w2 / w1 < np.sqrt(1.8 / 0.7)
     assert 0 < z2 < z1 < 1 and l2 > l1
+
+
+# ---- Wiener bound ----------------------------------------------------------------------------------------------
+def _with_noise(vehicle, factor=1.0, only=None, huge=1e6):
+    """The vehicle with every σ times ``factor``; with ``only``, every other sensor made useless (σ = ``huge``)."""
+    from types import MappingProxyType
+
+    from auscultador.parameters import SensorNoise
+
+    noise = {}
+    for name, nz in vehicle.noise.items():
+        sigma = nz.sigma * factor if (only is None or name == only) else huge
+        noise[name] = SensorNoise(sigma=sigma, bias=nz.bias, quantization=nz.quantization if name == only else 0.0)
+    return vehicle.replace(noise=MappingProxyType(noise))
+
+
+@pytest.fixture(scope="module")
+def bound(vehicle):
+    return ob.wiener_bound(vehicle, 1.2)
+
+
+def test_bound_is_below_the_prior_and_informative(vehicle, bound):
+    for name, rows in bound["irregularities"].items():
+        for r in rows:
+            assert 0 < r["bound"] < r["prior"], (name, r)
+        # the D1 band is well observed: every irregularity to within a quarter of its prior RMS
+        assert rows[0]["ratio"] < 0.25, (name, rows[0])
+    # all sensors useless: the posterior is the prior
+    blind = ob.wiener_bound(_with_noise(vehicle, only="encoder"), 1.2)
+    for rows in blind["irregularities"].values():
+        for r in rows:
+            assert r["ratio"] == pytest.approx(1.0, abs=1e-3)
+
+
+def test_bound_decreases_with_the_noise(vehicle, bound):
+    quiet = ob.wiener_bound(_with_noise(vehicle, 0.5), 1.2)
+    for name in ob.IRREGULARITY_NAMES:
+        for loud, q in zip(bound["irregularities"][name], quiet["irregularities"][name], strict=True):
+            assert q["bound"] < 0.9 * loud["bound"], (name, q, loud)
+
+
+def test_gauge_bound_matches_the_scalar_wiener_filter(vehicle):
+    from scipy.integrate import quad
+
+    V, dt = 1.2, 0.01
+    only_lvdt = _with_noise(vehicle, only="lvdt")
+    got = ob.wiener_bound(only_lvdt, V, dt=dt, points=400)["irregularities"]["gauge"]
+    S = ob.prior_psd("erri_b176_high", "gauge")
+    N = vehicle.noise["lvdt"].sigma ** 2 * dt * V / np.pi        # one-sided, per rad/m; the LVDT's gain is 1
+    for row in got:
+        lo, hi = row["band"]
+        var = quad(lambda w: S(w) * N / (S(w) + N), 2 * np.pi / hi, 2 * np.pi / lo, limit=200)[0]
+        assert row["bound"] == pytest.approx(np.sqrt(var), rel=0.01)
+        assert row["bound"] < 0.5 * row["prior"]          # the case is not trivial: the data matter
+
+
+def test_prior_classes_and_bad_input(vehicle):
+    for prior in ob.PRIOR_CLASSES:
+        for name in ob.IRREGULARITY_NAMES:
+            assert np.all(ob.prior_psd(prior, name)(np.array([2.0, 10.0])) > 0)
+    # 1:10 scale: S_N(Ω) = S(Ω/N)/N³ (the track builder's)
+    from auscultador.trackbuilder.irregularities import ERRI_A, erri_b176
+
+    assert ob.prior_psd("erri_b176_low", "vertical")(5.0) == pytest.approx(erri_b176(0.5, ERRI_A["low"]["vertical"])
+                                                                          / 1000)
+    with pytest.raises(au.InputError, match="prior class"):
+        ob.wiener_bound(vehicle, 1.0, prior="erri_medium")
+    with pytest.raises(au.InputError, match="band"):
+        ob.wiener_bound(vehicle, 1.0, bands=[(2.5, 0.3)])
+
+
+def test_cli_bound(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert _run_cli(["observability", "--speed", "0.7", "--bound", "--prior", "fra_6"]) == 0
+    text = capsys.readouterr().out
+    assert "Wiener error bound" in text and "fra_6" in text and "0.3-2.5 m" in text and "2.5-7 m" in text
+    for name in ob.IRREGULARITY_NAMES:
+        assert name in text
+    assert not (tmp_path / "observability.png").exists()        # no plot unless --out
+    assert _run_cli(["observability", "--speed", "0.7", "--bound", "--prior", "fra_9"]) == 2
+    assert "prior class" in capsys.readouterr().err
