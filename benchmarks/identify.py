@@ -1,36 +1,44 @@
-"""Benchmark of the irregularity identification (issue 5, item 4), against the issue's targets.
+"""Benchmark of the irregularity identification against issue 9's targets, with a baseline and the Wiener bound.
 
 Usage::
 
-    python benchmarks/identify.py [--quick] [--json PATH] [--length L] [--speeds 0.7,1.8] [--seeds 1,2]
-                                  [--amplitude-factor 2.0] [--verbose] [--keep]
+    python benchmarks/identify.py [--quick] [--json PATH] [--cases NAME,...] [--no-identify] [--verbose] [--keep]
 
-For each speed and seed (a twin experiment with model mismatch):
+Cases (:mod:`benchmarks.cases`, ``hard_cases``): 40 m tracks with an S-bend, ERRI B176 high × 2 irregularities over
+0.1–20 m (1:10), speeds 0.7, 1.2 and 1.8 m/s, data from a vehicle off the nominal by up to ±5 % (masses, inertias,
+spring, friction), the vehicle file's noise plus constant biases of a few σ on every IMU channel and on the
+inclinometer, a 1 mm vertical dip and a 0.8 mm lateral kink; the run starts at rest at ``start`` and the first
+metre ahead is a calibration section (no irregularities). ``--quick``: the 0.7 and 1.8 m/s hard cases. The full
+list adds a case without biases, one without biases or defects, and a same-vehicle noise-free sanity case.
 
-1. a track definition (TOML, in a temp folder): 2 m straight, clothoid, R = 15 m left arc, clothoid, straight,
-   total ``--length`` (12 m; ``--quick``: 6 m); ERRI B176 high-level irregularities scaled 1:10 in 0.3-10 m
-   as tracks/default.toml (amplitude factor 2, the given seed, zero up to s = 1 m, full size from 1.5 m); a
-   run from rest at s = 0.5 m to the cruise speed (1.5 s smooth ramp), held until ~1 m before the end;
-   built with ``build_track``;
-2. the TRUE vehicle = nominal ``scaled(mass=1.03, inertia=0.97, spring=1.04, friction=0.96)``, simulated with
-   ``SolverOptions(rtol=1e-8, atol=1e-10)``; NOISY sensors (the vehicle file's default noise, the seed);
-3. only ``t`` and the nine sensor columns written to a CSV, only ``trackInput.txt`` copied to a design folder;
-4. ``identify`` with the NOMINAL vehicle (default :class:`IdentificationOptions`);
-5. the truth ``load_track(track_dir, blend=False).irregularities_at(result.s)``; ``compare`` (alignment and
-   vertical band-passed 0.3-2.5 m, gauge and cross level unfiltered, 0.5 m / 0.3 m trimmed): RMS, max,
-   correlation; also the unfiltered (detrended only) error of alignment and vertical, where along s the
-   errors sit (per track segment), and the solve time per metre; PASS/MISS per target.
+Per case, ``au.identify`` (the NOMINAL vehicle, default options) is given only ``t`` and the nine sensor columns,
+the design ``trackInput.txt`` and ``start``; the inertial baseline
+(:func:`auscultador.identification.inertial.inertial_estimate`) the same. Against the truth (the true track's
+splines, defects included), with 0.5 m / 0.3 m trimmed at the start / end:
 
-Plus one sanity case: the same vehicle for data and inverse and no noise (first speed and seed).
+- per irregularity and band (0.3–2.5 m, 2.5–7 m; ``band_pass``): identify's error RMS and max, the baseline's
+  RMS, identify / baseline, the Wiener bound (:func:`auscultador.observability.wiener_bound`, straight track at
+  the case's speed, prior ERRI B176 high × the case's amplitude factor) and achieved / bound; gauge and cross level
+  also unfiltered (``compare``'s figure, the target's);
+- the error spectrum's largest peak over its neighbours' median (Welch, 10 m Hann segments; a bin's lobe against
+  the median of those 3–6 bins away on both sides, 0.8–5 cycles/m; white noise gives 1.9, 99 % below 2.9), so
+  that a window seam cannot hide;
+- the fraction of samples whose error lies within ±2σ, each irregularity unfiltered, when the result has
+  ``sigma`` (``(n, 4)`` like ``irregularities``);
+- the error at each isolated defect (both signals detrended on a line fitted 0.6–1 m either side);
+- the wall time of ``identify`` per metre surveyed (the function call in this process: model build included,
+  interpreter start-up not);
+- PASS/MISS against issue 9's targets (below). ``--json`` dumps everything.
 
-Targets (issue 5): alignment and vertical in the band RMS <= 0.1 mm and max <= 0.3 mm; gauge and cross level
-RMS <= 0.05 mm; identification <= 1.4 s per metre of track. Everything goes to ``--json``.
+Targets (issue 9): alignment and vertical 0.3–2.5 m RMS ≤ 0.05 mm, max ≤ 0.2 mm; gauge and cross level RMS
+≤ 0.01 mm; within 3× the Wiener bound in 0.3–2.5 m; 2.5–7 m alignment and vertical RMS ≤ 0.25 mm; ≥ 3× better
+than the baseline on alignment and vertical (0.3–2.5 m), ≥ 2× on gauge and cross level; no error-spectrum peak
+above 3× its neighbours' median; 90–99.5 % of samples within ±2σ; ≤ 0.5 s per metre at 0.7 m/s.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import platform
@@ -45,95 +53,23 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from benchmarks.cases import CaseSpec, build_case, hard_cases  # noqa: E402
+
 CHANNELS = ("alignment", "cross_level", "gauge", "vertical")
-TARGETS = {  # (metric, limit in m)
-    "alignment": [("rms", 0.1e-3), ("max", 0.3e-3)],
-    "vertical": [("rms", 0.1e-3), ("max", 0.3e-3)],
-    "gauge": [("rms", 0.05e-3)],
-    "cross_level": [("rms", 0.05e-3)],
+BANDS = ((0.3, 2.5), (2.5, 7.0))
+TRIM = (0.5, 0.3)
+PRIOR = "erri_b176_high"
+TARGETS = {
+    "band_rms": 0.05e-3, "band_max": 0.2e-3, "gauge_cross_rms": 0.01e-3, "bound_ratio": 3.0, "band2_rms": 0.25e-3,
+    "baseline_ratio_av": 1 / 3, "baseline_ratio_gc": 1 / 2, "peak_ratio": 3.0, "within_2sigma": (0.90, 0.995),
+    "time_per_metre_0.7": 0.5,
 }
-TIME_TARGET = 1.4          # s per metre
-MISMATCH = dict(mass=1.03, inertia=0.97, spring=1.04, friction=0.96)
-START = 0.5
-RAMP_TIME = 1.5
-RADIUS = 15.0
-
-TOML = """\
-# benchmarks/identify.py: {length:g} m at 1:10 scale, 2 m straight, clothoid, R = {radius:g} m left arc, clothoid,
-# straight; ERRI B176 high x {amp:g} scaled 1:10 (0.3-10 m), seed {seed}; from rest to {speed:g} m/s.
-name = "bench_identify"
-description = "identification benchmark, seed {seed}, {speed:g} m/s"
-ds = 0.01
-min_radius = 10.0
-
-[[plan]]
-type = "straight"
-length = 2.0
-
-[[plan]]
-type = "clothoid"
-length = {clothoid:.6g}
-
-[[plan]]
-type = "arc"
-radius = {radius:g}
-turn = "left"
-length = {arc:.6g}
-
-[[plan]]
-type = "clothoid"
-length = {clothoid:.6g}
-
-[[plan]]
-type = "straight"
-length = {straight:.6g}
-
-[irregularities]
-type = "psd"
-spectrum = "erri_b176"
-level = "high"
-scale = 10.0
-amplitude_factor = {amp:g}
-wavelength_min = 0.3
-wavelength_max = 10.0
-seed = {seed}
-blend_start = 1.0
-blend_length = 0.5
-
-[velocity]
-start = {start:g}
-dt = 0.01
-
-[[velocity.phases]]
-type = "ramp"
-to = {speed:g}
-duration = {ramp:g}
-
-[[velocity.phases]]
-type = "hold"
-duration = {hold:.6g}
-"""
 
 
-def segments(length: float) -> list[tuple[str, float, float]]:
-    """The plan's segments (name, s0, s1)."""
-    rest = length - 2.0
-    c, a = 0.2 * rest, 0.2 * rest
-    edges = np.cumsum([0.0, 2.0, c, a, c, rest - 2 * c - a])
-    names = ["start", "clo_in", "arc", "clo_out", "end"]
-    return [(n, float(edges[i]), float(edges[i + 1])) for i, n in enumerate(names)]
-
-
-def track_toml(length: float, speed: float, seed: int, amp: float) -> str:
-    rest = length - 2.0
-    if rest <= 1.0:
-        raise SystemExit("--length must exceed 3 m")
-    ramp_dist = 0.5 * speed * RAMP_TIME
-    hold = (length - 1.0 - START - ramp_dist) / speed
-    if hold <= 0:
-        raise SystemExit(f"track of {length} m too short for a ramp to {speed} m/s")
-    return TOML.format(length=length, radius=RADIUS, amp=amp, seed=seed, speed=speed, clothoid=0.2 * rest,
-                       arc=0.2 * rest, straight=rest - 0.6 * rest, start=START, ramp=RAMP_TIME, hold=hold)
+def band_label(band: tuple[float, float]) -> str:
+    return f"{band[0]:g}-{band[1]:g}"
 
 
 def machine_info() -> dict:
@@ -169,182 +105,311 @@ def machine_info() -> dict:
     return info
 
 
-def write_measurements(path: Path, t: np.ndarray, readings: dict, names) -> None:
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["t", *names])
-        data = np.column_stack([t] + [readings[n] for n in names])
-        for row in data:
-            w.writerow([f"{v:.15g}" for v in row])
+# ---- metrics -----------------------------------------------------------------------------------------------
+def trimmed(s: np.ndarray) -> np.ndarray:
+    return (s >= s[0] + TRIM[0]) & (s <= s[-1] - TRIM[1])
 
 
-def where_errors(s, est, truth, segs, trim=(0.5, 0.3)):
-    """Per channel: the band-limited (alignment, vertical) or raw error's RMS per segment and its argmax."""
+def band_errors(s: np.ndarray, est: np.ndarray, truth: np.ndarray) -> dict:
+    """Per channel and band: error RMS and max of the band-passed estimate against the band-passed truth."""
     from auscultador.identification import band_pass
 
-    keep = (s >= s[0] + trim[0]) & (s <= s[-1] - trim[1])
+    keep = trimmed(s)
+    ss = s[keep]
     out = {}
     for i, name in enumerate(CHANNELS):
-        e, t = est[:, i], truth[:, i]
-        if name in ("alignment", "vertical"):
-            e, t = band_pass(s, e), band_pass(s, t)
-        err = e - t
-        per = {}
-        for sn, a, b in segs:
-            m = keep & (s >= a) & (s < b)
-            if m.any():
-                per[sn] = float(np.sqrt(np.mean(err[m] ** 2)))
-        k = np.flatnonzero(keep)
-        j = k[np.argmax(np.abs(err[k]))]
-        out[name] = {"segment_rms": per, "s_of_max": float(s[j]),
-                     "rms_untrimmed": float(np.sqrt(np.mean(err**2))), "max_untrimmed": float(np.abs(err).max()),
-                     "s_of_max_untrimmed": float(s[np.argmax(np.abs(err))])}
+        out[name] = {}
+        for band in BANDS:
+            e, t = band_pass(ss, est[keep, i], band), band_pass(ss, truth[keep, i], band)
+            err = e - t
+            out[name][band_label(band)] = {"rms": float(np.sqrt(np.mean(err**2))), "max": float(np.abs(err).max()),
+                                           "truth_rms": float(np.sqrt(np.mean(t**2))),
+                                           "correlation": float(np.corrcoef(e, t)[0, 1]) if np.std(e) > 0 else 0.0}
     return out
 
 
-def unfiltered(s, est, truth, trim=(0.5, 0.3)):
-    """Errors of alignment and vertical without the band-pass (mean and linear trend of the error removed)."""
-    keep = (s >= s[0] + trim[0]) & (s <= s[-1] - trim[1])
+def spectrum_peak(s: np.ndarray, err: np.ndarray, segment: float = 10.0, f_range=(0.5, 5.0), near=(3, 6)) -> dict:
+    """The error spectrum's largest peak over the median of its neighbours.
+
+    Welch's estimate of the unfiltered error (``segment`` m Hann segments, 75 % overlap, linear detrend: 0.1
+    cycle/m bins), summed over each bin's main lobe (±1 bin, so that a spectral line counts whole); each bin in
+    ``f_range`` (cycles/m; a 1 m window's seams sit at 1, 2, 3 cycles/m) against the median of the lobe sums
+    ``near`` bins away on BOTH sides (symmetric, so that a steep but smooth spectrum gives ≈ 1; bins without a
+    full neighbourhood are skipped, so the lowest frequency judged is (near[1] + 2) bins). On 38 m of white noise
+    the ratio is 1.9 (median), 2.3 (90 %), 2.9 (99 %): a ratio above 3 is a line.
+    """
+    from scipy.signal import welch
+
+    ds = float(s[1] - s[0])
+    nper = min(int(round(segment / ds)), len(err))
+    f, p = welch(err, fs=1.0 / ds, window="hann", nperseg=nper, noverlap=(3 * nper) // 4, detrend="linear")
+    q = np.convolve(p, np.ones(3), mode="same")
+    best = {"ratio": 0.0, "frequency": float("nan"), "wavelength": float("nan")}
+    a, b = near
+    for i in np.flatnonzero((f >= f_range[0]) & (f <= f_range[1])):
+        if i - b - 1 < 1 or i + b + 1 >= len(f):
+            continue
+        nb = [i + d for d in range(a, b + 1)] + [i - d for d in range(a, b + 1)]
+        med = float(np.median(q[nb]))
+        if med > 0 and q[i] / med > best["ratio"]:
+            best = {"ratio": float(q[i] / med), "frequency": float(f[i]), "wavelength": float(1.0 / f[i])}
+    best["resolution"] = float(f[1] - f[0])
+    return best
+
+
+def within_2sigma(s: np.ndarray, est: np.ndarray, truth: np.ndarray, sigma) -> dict | None:
+    if sigma is None:
+        return None
+    sigma = np.asarray(sigma, dtype=float)
+    keep = trimmed(s)
     out = {}
     for i, name in enumerate(CHANNELS):
-        err = (est[:, i] - truth[:, i])[keep]
-        raw = {"rms": float(np.sqrt(np.mean(err**2))), "max": float(np.abs(err).max())}
-        ss = s[keep]
-        c = np.polyfit(ss, err, 1)
-        d = err - np.polyval(c, ss)
-        raw["detrended_rms"] = float(np.sqrt(np.mean(d**2)))
-        raw["detrended_max"] = float(np.abs(d).max())
-        out[name] = raw
+        err = np.abs(est[keep, i] - truth[keep, i])
+        out[name] = float(np.mean(err <= 2.0 * sigma[keep, i]))
     return out
 
 
-def run_case(au, args, work: Path, speed: float, seed: int, mismatch: bool, noise: bool) -> dict:
-    from auscultador.identification import IdentificationOptions, compare, identify
-    from auscultador.parameters import SENSOR_NAMES, load_vehicle
-    from auscultador.sensors import add_sensor_columns
-    from auscultador.trackbuilder import build_track
+def defect_errors(s: np.ndarray, est: np.ndarray, truth: np.ndarray, defects) -> list[dict]:
+    """At each defect: truth and estimate (detrended locally) at the truth's extreme, and the max error near it."""
+    out = []
+    for d in defects:
+        i = CHANNELS.index(d.channel)
+        x = s - d.position
+        near, ref = np.abs(x) <= 0.6, (np.abs(x) >= 0.6) & (np.abs(x) <= 1.0)
+        if near.sum() < 5 or ref.sum() < 5:
+            continue
+        sig = {}
+        for key, y in (("truth", truth[:, i]), ("estimate", est[:, i])):
+            c = np.polyfit(x[ref], y[ref], 1)
+            sig[key] = y[near] - np.polyval(c, x[near])
+        j = int(np.argmax(np.abs(sig["truth"])))
+        out.append({"channel": d.channel, "shape": d.shape, "position": d.position, "depth": d.depth,
+                    "truth_peak": float(sig["truth"][j]), "estimate_at_peak": float(sig["estimate"][j]),
+                    "max_error": float(np.abs(sig["estimate"] - sig["truth"]).max())})
+    return out
 
-    label = f"v{speed:g}_seed{seed}" + ("" if mismatch else "_same") + ("" if noise else "_clean")
-    case = work / label
-    case.mkdir(parents=True, exist_ok=True)
-    rec = {"label": label, "speed": speed, "seed": seed, "mismatch": MISMATCH if mismatch else None,
-           "noise": noise, "length": args.length}
-    toml = case / "track.toml"
-    toml.write_text(track_toml(args.length, speed, seed, args.amplitude_factor))
-    t0 = time.perf_counter()
-    track_dir = build_track(toml, case / "track")
-    rec["build_time"] = time.perf_counter() - t0
 
-    nominal = load_vehicle()
-    true_vehicle = nominal.scaled(**MISMATCH) if mismatch else nominal
-    t0 = time.perf_counter()
-    track = au.load_track(track_dir)
-    model = au.VehicleModel(true_vehicle, track)
-    result = au.simulate(model, options=au.SolverOptions(rtol=1e-8, atol=1e-10))
-    rec["simulate_time"] = time.perf_counter() - t0
-    rec["rows"] = len(result)
-    readings = add_sensor_columns(model, result, noise=noise, seed=seed)
-    meas_csv = case / "measurements.csv"
-    write_measurements(meas_csv, result.t, readings, SENSOR_NAMES)
-    design = case / "design"
-    design.mkdir(exist_ok=True)
-    shutil.copy2(track_dir / "trackInput.txt", design / "trackInput.txt")
-    print(f"[{label}] built {rec['build_time']:.1f} s, simulated {rec['simulate_time']:.1f} s ({len(result)} rows, "
-          f"t_end {result.t[-1]:.2f} s); identifying ...", flush=True)
+def segment_errors(s: np.ndarray, est: np.ndarray, truth: np.ndarray, segments) -> dict:
+    """0.3–2.5 m band error RMS per plan element, per channel (where along the track the errors sit)."""
+    from auscultador.identification import band_pass
 
-    opts = IdentificationOptions(verbose=args.verbose)
-    t0 = time.perf_counter()
-    est = identify(meas_csv, design, START, vehicle=nominal, options=opts)
-    rec["identify_wall_outer"] = time.perf_counter() - t0
-    rec["stats"] = {k: (v if not isinstance(v, np.generic) else v.item()) for k, v in est.stats.items()}
+    keep = trimmed(s)
+    ss = s[keep]
+    out = {}
+    for i, name in enumerate(CHANNELS):
+        err = band_pass(ss, est[keep, i]) - band_pass(ss, truth[keep, i])
+        out[name] = {n: float(np.sqrt(np.mean(err[(ss >= a) & (ss < b)] ** 2)))
+                     for n, a, b in segments if np.any((ss >= a) & (ss < b))}
+    return out
 
-    truth_track = au.load_track(track_dir, blend=False)
-    truth = truth_track.irregularities_at(est.s)
-    rec["truth_blend_difference_max"] = float(np.abs(track.irregularities_at(est.s) - truth).max())
-    rec["s_range"] = [float(est.s[0]), float(est.s[-1])]
-    rec["compare"] = compare(est, truth)
-    rec["unfiltered"] = unfiltered(est.s, est.irregularities, truth)
-    segs = segments(args.length)
-    rec["segments"] = segs
-    rec["where"] = where_errors(est.s, est.irregularities, truth, segs)
+
+def evaluate(est, truth: np.ndarray, defects, segments) -> dict:
+    """Every metric of one estimate against the truth on its grid."""
+    from auscultador.identification import compare
+
+    s, x = est.s, est.irregularities
+    keep = trimmed(s)
+    rec = {"s_range": [float(s[0]), float(s[-1])], "compare": compare(est, truth, trim=TRIM),
+           "bands": band_errors(s, x, truth),
+           "peaks": {n: spectrum_peak(s[keep], x[keep, i] - truth[keep, i]) for i, n in enumerate(CHANNELS)},
+           "within_2sigma": within_2sigma(s, x, truth, getattr(est, "sigma", None)),
+           "defects": defect_errors(s, x, truth, defects), "segments": segment_errors(s, x, truth, segments)}
+    return rec
+
+
+def check_targets(rec: dict, speed: float) -> dict:
+    """PASS/MISS of every issue 9 target for one case (identify's figures)."""
+    T = TARGETS
+    idf, base, bound = rec["identify"], rec["baseline"], rec["bound"]
+    b1, b2 = band_label(BANDS[0]), band_label(BANDS[1])
     checks = {}
-    for name, lims in TARGETS.items():
-        for metric, lim in lims:
-            val = rec["compare"][name][metric]
-            checks[f"{name}_{metric}"] = {"value": val, "limit": lim, "pass": bool(val <= lim)}
-    tpm = rec["stats"]["time_per_metre"]
-    checks["time_per_metre"] = {"value": tpm, "limit": TIME_TARGET, "pass": bool(tpm <= TIME_TARGET)}
-    rec["targets"] = checks
-    np.savetxt(case / "estimate_truth.csv", np.column_stack([est.s, est.irregularities, truth]), delimiter=",",
-               header="s," + ",".join(CHANNELS) + "," + ",".join(f"true_{c}" for c in CHANNELS), comments="")
+
+    def put(key, value, limit, ok):
+        checks[key] = {"value": value, "limit": limit, "pass": bool(ok)}
+
+    for n in ("alignment", "vertical"):
+        r = idf["bands"][n][b1]
+        put(f"{n}_{b1}_rms", r["rms"], T["band_rms"], r["rms"] <= T["band_rms"])
+        put(f"{n}_{b1}_max", r["max"], T["band_max"], r["max"] <= T["band_max"])
+        r2 = idf["bands"][n][b2]["rms"]
+        put(f"{n}_{b2}_rms", r2, T["band2_rms"], r2 <= T["band2_rms"])
+        ratio = r["rms"] / max(base["bands"][n][b1]["rms"], 1e-300)
+        put(f"{n}_vs_baseline", ratio, T["baseline_ratio_av"], ratio <= T["baseline_ratio_av"])
+    for n in ("gauge", "cross_level"):
+        v = idf["compare"][n]["rms"]
+        put(f"{n}_rms", v, T["gauge_cross_rms"], v <= T["gauge_cross_rms"])
+        ratio = v / max(base["compare"][n]["rms"], 1e-300)
+        put(f"{n}_vs_baseline", ratio, T["baseline_ratio_gc"], ratio <= T["baseline_ratio_gc"])
+    for n in CHANNELS:
+        ratio = idf["bands"][n][b1]["rms"] / bound[n][b1]
+        put(f"{n}_{b1}_vs_bound", ratio, T["bound_ratio"], ratio <= T["bound_ratio"])
+        pk = idf["peaks"][n]["ratio"]
+        put(f"{n}_spectrum_peak", pk, T["peak_ratio"], pk <= T["peak_ratio"])
+        w = idf["within_2sigma"]
+        lo, hi = T["within_2sigma"]
+        if w is None:
+            put(f"{n}_within_2sigma", None, [lo, hi], False)
+        else:
+            put(f"{n}_within_2sigma", w[n], [lo, hi], lo <= w[n] <= hi)
+    if abs(speed - 0.7) < 1e-9:
+        tpm = rec["identify_time_per_metre"]
+        put("time_per_metre", tpm, T["time_per_metre_0.7"], tpm <= T["time_per_metre_0.7"])
+    return checks
+
+
+# ---- one case ------------------------------------------------------------------------------------------------
+def run_case(au, spec: CaseSpec, work: Path, args) -> dict:
+    from auscultador.identification import IdentificationOptions, identify
+    from auscultador.identification.inertial import inertial_estimate
+    from auscultador.observability import wiener_bound
+
+    label = spec.name
+    case = build_case(spec, work / label)
+    tr = case.truth
+    rec = {"label": label, "case": tr.describe(), "segments": spec.segments()}
+    print(f"[{label}] built {tr.build_time:.1f} s, simulated {tr.simulate_time:.1f} s ({tr.rows} rows, t_end "
+          f"{tr.extra['t_end']:.2f} s, G2 to s = {tr.extra['s_end']:.2f} m)", flush=True)
+
+    bound = wiener_bound(case.nominal_vehicle, spec.speed, PRIOR, amplitude_factor=spec.amplitude_factor)
+    rec["bound"] = {n: {band_label(r["band"]): r["bound"] for r in rows} for n, rows in bound["irregularities"].items()}
+    rec["prior_rms"] = {n: {band_label(r["band"]): r["prior"] for r in rows}
+                        for n, rows in bound["irregularities"].items()}
+
+    t0 = time.perf_counter()
+    base = inertial_estimate(case.measurements_csv, case.track_dir, case.start, case.nominal_vehicle)
+    rec["baseline_wall"] = time.perf_counter() - t0
+    rec["baseline"] = evaluate(base, tr.at(base.s), tr.defects, spec.segments())
+    rec["baseline_stats"] = base.stats
+
+    if args.no_identify:
+        print_case(rec)
+        return rec
+    print(f"[{label}] identifying ...", flush=True)
+    t0 = time.perf_counter()
+    est = identify(case.measurements_csv, case.track_dir, case.start, vehicle=case.nominal_vehicle,
+                   options=IdentificationOptions(verbose=args.verbose))
+    wall = time.perf_counter() - t0
+    rec["identify_wall"] = wall
+    rec["identify_time_per_metre"] = wall / max(est.s[-1] - est.s[0], 1e-9)
+    rec["identify_stats"] = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in est.stats.items()}
+    rec["identify_has_sigma"] = getattr(est, "sigma", None) is not None
+    rec["identify"] = evaluate(est, tr.at(est.s), tr.defects, spec.segments())
+    rec["targets"] = check_targets(rec, spec.speed)
+    rec["pass"] = all(c["pass"] for c in rec["targets"].values())
+    out = np.column_stack([est.s, est.irregularities, tr.at(est.s)])
+    np.savetxt(work / label / "estimate_truth.csv", out, delimiter=",", comments="",
+               header="s," + ",".join(CHANNELS) + "," + ",".join(f"true_{c}" for c in CHANNELS))
     print_case(rec)
     return rec
 
 
+def _mm(v) -> str:
+    return f"{v * 1e3:8.4f}" if v is not None and np.isfinite(v) else f"{'-':>8s}"
+
+
 def print_case(rec: dict) -> None:
-    c, u, w = rec["compare"], rec["unfiltered"], rec["where"]
-    st = rec["stats"]
-    print(f"[{rec['label']}] s = {rec['s_range'][0]:.2f}..{rec['s_range'][1]:.2f} m, identify "
-          f"{st['wall_time']:.1f} s = {st['time_per_metre']:.2f} s/m ({st.get('windows')} windows, "
-          f"{st.get('ipopt_iterations')} IPOPT iterations)")
-    print(f"  {'channel':16s} {'RMS mm':>8s} {'max mm':>8s} {'corr':>7s} {'truth RMS':>9s} | "
-          f"{'raw RMS':>8s} {'raw max':>8s} {'detr RMS':>8s} | where (segment RMS mm; s of max)")
-    for name in CHANNELS:
-        r = c[name]
-        seg = " ".join(f"{k}={v * 1e3:.3f}" for k, v in w[name]["segment_rms"].items())
-        print(f"  {name + (' (band)' if r['filtered'] else ''):16s} {r['rms'] * 1e3:8.4f} {r['max'] * 1e3:8.4f} "
-              f"{r['correlation']:7.4f} {r['truth_rms'] * 1e3:9.4f} | {u[name]['rms'] * 1e3:8.4f} "
-              f"{u[name]['max'] * 1e3:8.4f} {u[name]['detrended_rms'] * 1e3:8.4f} | {seg}; "
-              f"s={w[name]['s_of_max']:.2f} (untrimmed max {w[name]['max_untrimmed'] * 1e3:.3f} at "
-              f"s={w[name]['s_of_max_untrimmed']:.2f})")
-    print("  targets: " + ", ".join(f"{k} {v['value'] * (1e3 if k != 'time_per_metre' else 1):.4g}"
-                                    f"{' mm' if k != 'time_per_metre' else ' s/m'} "
-                                    f"{'PASS' if v['pass'] else 'MISS'}" for k, v in rec["targets"].items()),
-          flush=True)
-    for k in sorted(st):
-        if k.startswith("residual_rms"):
-            print(f"  {k}: " + ", ".join(f"{a} {b:.2f}" for a, b in st[k].items()))
+    has_id = "identify" in rec
+    idf, base = rec.get("identify"), rec["baseline"]
+    if has_id:
+        print(f"[{rec['label']}] identify {rec['identify_wall']:.1f} s = {rec['identify_time_per_metre']:.3f} s/m; "
+              f"baseline {rec['baseline_wall']:.2f} s (mm; ratios)")
+    else:
+        print(f"[{rec['label']}] baseline only, {rec['baseline_wall']:.2f} s (mm)")
+    print(f"  {'irregularity':12s} {'band m':>8s} {'id RMS':>8s} {'id max':>8s} {'base RMS':>8s} {'base max':>8s} "
+          f"{'id/base':>7s} {'bound':>8s} {'id/bnd':>7s} {'base/bnd':>8s} {'truth':>8s}")
+    for n in CHANNELS:
+        rows = [(band_label(b), (idf["bands"][n][band_label(b)] if has_id else None), base["bands"][n][band_label(b)],
+                 rec["bound"][n][band_label(b)]) for b in BANDS]
+        if n in ("gauge", "cross_level"):
+            rows.append(("all", idf["compare"][n] if has_id else None, base["compare"][n], None))
+        for lab, r, b, bd in rows:
+            idr = r["rms"] if r else None
+            ratio = f"{idr / b['rms']:7.3f}" if r else f"{'-':>7s}"
+            idb = f"{idr / bd:7.2f}" if (r and bd) else f"{'-':>7s}"
+            bb = f"{b['rms'] / bd:8.2f}" if bd else f"{'-':>8s}"
+            print(f"  {n:12s} {lab:>8s} {_mm(idr)} {_mm(r['max'] if r else None)} {_mm(b['rms'])} {_mm(b['max'])} "
+                  f"{ratio} {_mm(bd)} {idb} {bb} {_mm(b['truth_rms'])}")
+    for who, r in (("identify", idf), ("baseline", base)):
+        if r is None:
+            continue
+        pk = ", ".join(f"{n} {p['ratio']:.1f} at {p['wavelength']:.2f} m" for n, p in r["peaks"].items())
+        print(f"  {who} error-spectrum peak / neighbours' median: {pk}")
+        w = r["within_2sigma"]
+        if who == "identify":
+            print("  identify within ±2σ: " + (", ".join(f"{n} {100 * v:.1f} %" for n, v in w.items()) if w
+                                               else "no sigma in the result"))
+        for d in r["defects"]:
+            print(f"  {who} {d['shape']} on {d['channel']} at s = {d['position']:g}: truth "
+                  f"{d['truth_peak'] * 1e3:.3f} mm, estimate {d['estimate_at_peak'] * 1e3:.3f} mm, "
+                  f"max error near it {d['max_error'] * 1e3:.3f} mm")
+    if has_id:
+        miss = [k for k, c in rec["targets"].items() if not c["pass"]]
+        print(f"  targets: {len(rec['targets']) - len(miss)}/{len(rec['targets'])} PASS; MISS: "
+              + (", ".join(miss) if miss else "none"), flush=True)
+        for k in sorted(rec["identify_stats"]):
+            if k.startswith("residual_rms"):
+                print(f"  {k}: " + ", ".join(f"{a} {b:.2f}" for a, b in rec["identify_stats"][k].items()))
+
+
+def print_summary(out: dict) -> None:
+    b1 = band_label(BANDS[0])
+    print("\nSummary, 0.3-2.5 m band for alignment and vertical, unfiltered for gauge and cross level (mm); "
+          "identify / baseline / bound:")
+    print(f"  {'case':34s} " + " ".join(f"{n[:11]:>26s}" for n in CHANNELS) + "    s/m  targets")
+    for rec in out["cases"]:
+        cells = []
+        for n in CHANNELS:
+            if n in ("alignment", "vertical"):
+                i = rec["identify"]["bands"][n][b1]["rms"] if "identify" in rec else None
+                b = rec["baseline"]["bands"][n][b1]["rms"]
+            else:
+                i = rec["identify"]["compare"][n]["rms"] if "identify" in rec else None
+                b = rec["baseline"]["compare"][n]["rms"]
+            cells.append(f"{_mm(i)}/{_mm(b)}/{_mm(rec['bound'][n][b1])}")
+        if "identify" in rec:
+            npass = sum(c["pass"] for c in rec["targets"].values())
+            tail = f"{rec['identify_time_per_metre']:6.3f}  {npass}/{len(rec['targets'])} " \
+                   f"{'PASS' if rec['pass'] else 'MISS'}"
+        else:
+            tail = f"{'-':>6s}  -"
+        print(f"  {rec['label']:34s} " + " ".join(cells) + f"  {tail}")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="6 m tracks (unless --length)")
+    ap.add_argument("--quick", action="store_true", help="the 0.7 and 1.8 m/s hard cases only")
+    ap.add_argument("--cases", default=None, help="comma-separated case names to run (of the full list)")
     ap.add_argument("--json", type=Path, default=None)
-    ap.add_argument("--length", type=float, default=None, help="track length, m (12; --quick 6)")
-    ap.add_argument("--speeds", default="0.7,1.8")
-    ap.add_argument("--seeds", default="1,2")
-    ap.add_argument("--amplitude-factor", type=float, default=2.0, help="ERRI B176 high x this (default 2)")
-    ap.add_argument("--no-sanity", action="store_true", help="skip the same-vehicle, no-noise case")
+    ap.add_argument("--no-identify", action="store_true", help="baseline and bound only (fast)")
     ap.add_argument("--verbose", action="store_true", help="identify's progress lines")
-    ap.add_argument("--keep", action="store_true", help="keep the temp folder")
+    ap.add_argument("--keep", action="store_true", help="keep the temp folder (cases, estimates)")
     args = ap.parse_args(argv)
-    if args.length is None:
-        args.length = 6.0 if args.quick else 12.0
-    speeds = [float(v) for v in args.speeds.split(",") if v.strip()]
-    seeds = [int(v) for v in args.seeds.split(",") if v.strip()]
+    specs = hard_cases(quick=args.quick)
+    if args.cases:
+        want = [c.strip() for c in args.cases.split(",") if c.strip()]
+        known = {s.name: s for s in hard_cases()}
+        bad = [w for w in want if w not in known]
+        if bad:
+            raise SystemExit(f"unknown case(s) {bad}; known: {', '.join(known)}")
+        specs = [known[w] for w in want]
 
-    tmp_root = tempfile.mkdtemp(prefix="bid_")
-    os.environ.setdefault("AUSCULTADOR_CACHE", str(Path(tmp_root) / "cache"))
+    tmp_root = Path(tempfile.mkdtemp(prefix="bid_"))
+    os.environ.setdefault("AUSCULTADOR_CACHE", str(tmp_root / "cache"))
     t_import = time.perf_counter()
     import auscultador as au
-    out = {"machine": machine_info(), "args": {k: (str(v) if isinstance(v, Path) else v)
-                                                 for k, v in vars(args).items()},
-           "targets": {"band_rms_max_mm": [0.1, 0.3], "gauge_cross_level_rms_mm": 0.05,
-                       "time_per_metre": TIME_TARGET},
-           "import_time": time.perf_counter() - t_import, "cases": [], "failures": []}
+    out = {"machine": machine_info(),
+           "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+           "targets": TARGETS, "bands": BANDS, "prior": PRIOR, "import_time": time.perf_counter() - t_import,
+           "cases": [], "failures": []}
     print(f"temp folder {tmp_root}; machine {out['machine'].get('cpu')} x{out['machine'].get('nproc')}, "
-          f"load {out['machine'].get('loadavg_start')}", flush=True)
-    plan = [(v, s, True, True) for v in speeds for s in seeds]
-    if not args.no_sanity:
-        plan.append((speeds[0], seeds[0], False, False))
+          f"load {out['machine'].get('loadavg_start')}; cases: {', '.join(s.name for s in specs)}", flush=True)
     t_all = time.perf_counter()
-    for speed, seed, mismatch, noise in plan:
+    for spec in specs:
         try:
-            out["cases"].append(run_case(au, args, Path(tmp_root), speed, seed, mismatch, noise))
+            out["cases"].append(run_case(au, spec, tmp_root, args))
         except Exception as exc:  # noqa: BLE001 - a benchmark reports and carries on
             traceback.print_exc()
-            out["failures"].append({"speed": speed, "seed": seed, "mismatch": mismatch, "noise": noise,
-                                    "error": f"{type(exc).__name__}: {exc}"})
+            out["failures"].append({"case": spec.name, "error": f"{type(exc).__name__}: {exc}"})
         if args.json:
             args.json.parent.mkdir(parents=True, exist_ok=True)
             args.json.write_text(json.dumps(out, indent=1, default=float))
@@ -353,29 +418,9 @@ def main(argv=None) -> int:
         out["machine"]["loadavg_end"] = os.getloadavg()
     except OSError:
         pass
-
-    # summary
-    print("\nSummary (mm; time s/m):")
-    head = "  case                     " + " ".join(f"{n[:5]:>7s}{m:>4s}" for n, lims in TARGETS.items()
-                                                    for m, _ in lims) + "    s/m  result"
-    print(head)
-    all_pass = True
-    for rec in out["cases"]:
-        cells = []
-        ok = True
-        for n, lims in TARGETS.items():
-            for m, _ in lims:
-                chk = rec["targets"][f"{n}_{m}"]
-                cells.append(f"{chk['value'] * 1e3:8.4f}{'' if chk['pass'] else '*':3s}")
-                ok &= chk["pass"]
-        tp = rec["targets"]["time_per_metre"]
-        ok &= tp["pass"]
-        if rec["mismatch"] is not None and rec["noise"]:
-            all_pass &= ok
-        print(f"  {rec['label']:24s} " + "".join(cells) + f" {tp['value']:6.2f}{'' if tp['pass'] else '*'}  "
-              f"{'PASS' if ok else 'MISS'}")
-    print("  (* = misses its target; the sanity case is not part of the verdict)")
-    out["all_targets_met"] = bool(all_pass and not out["failures"] and out["cases"])
+    print_summary(out)
+    judged = [r for r in out["cases"] if "identify" in r]
+    out["all_targets_met"] = bool(judged and all(r["pass"] for r in judged) and not out["failures"])
     print(f"verdict: {'all targets met' if out['all_targets_met'] else 'targets MISSED'}"
           + (f"; {len(out['failures'])} case(s) FAILED" if out["failures"] else "")
           + f"; total {out['total_time']:.0f} s")

@@ -86,7 +86,7 @@ def _double_integral(s: np.ndarray, curvature: np.ndarray, longest_wavelength: f
 
 def inertial_estimate(measurements: str | Path | Measurements, design: str | Path | np.ndarray, start: float,
                       vehicle: VehicleParameters | None = None, *, calibration: float = 1.0,
-                      longest_wavelength: float = 10.0, ds: float = 0.01):
+                      longest_wavelength: float = 7.0, ds: float = 0.01):
     """Estimate the four irregularities by the classical inertial method (see the module docstring).
 
     Parameters
@@ -103,7 +103,9 @@ def inertial_estimate(measurements: str | Path | Measurements, design: str | Pat
         Length of the calibration section ahead of ``start`` where the irregularities are zero, m; sensor
         offsets are averaged while the guide's wheels are on it.
     longest_wavelength
-        High-pass cut-off of the double integration, m (full gain below it, zero above 1.4 × it).
+        High-pass cut-off of the double integration, m (full gain below it, zero above 1.4 × it). The default,
+        7 m, is the end of EN 13848's D2 band at 1:10: a recording car reports no longer waves, and the double
+        integral of the accelerometers' noise (∝ λ²) would swamp them at the scale vehicle's speeds.
     ds
         Output grid step, m.
 
