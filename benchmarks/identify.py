@@ -26,6 +26,7 @@ splines, defects included), with 0.5 m / 0.3 m trimmed at the start / end:
 - the fraction of samples whose error lies within ±2σ, each irregularity unfiltered, when the result has
   ``sigma`` (``(n, 4)`` like ``irregularities``);
 - the error at each isolated defect (both signals detrended on a line fitted 0.6–1 m either side);
+- the sensor biases identify estimated (``result.biases``, when it has them) against the true ones;
 - the wall time of ``identify`` per metre surveyed (the function call in this process: model build included,
   interpreter start-up not);
 - PASS/MISS against issue 9's targets (below). ``--json`` dumps everything.
@@ -294,6 +295,8 @@ def run_case(au, spec: CaseSpec, work: Path, args) -> dict:
     rec["identify_stats"] = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in est.stats.items()}
     rec["identify_has_sigma"] = getattr(est, "sigma", None) is not None
     rec["identify"] = evaluate(est, tr.at(est.s), tr.defects, spec.segments())
+    est_biases = getattr(est, "biases", None) or {}
+    rec["biases"] = {k: {"true": tr.biases.get(k, 0.0), "estimated": float(v)} for k, v in est_biases.items()}
     rec["targets"] = check_targets(rec, spec.speed)
     rec["pass"] = all(c["pass"] for c in rec["targets"].values())
     out = np.column_stack([est.s, est.irregularities, tr.at(est.s)])
@@ -342,6 +345,9 @@ def print_case(rec: dict) -> None:
             print(f"  {who} {d['shape']} on {d['channel']} at s = {d['position']:g}: truth "
                   f"{d['truth_peak'] * 1e3:.3f} mm, estimate {d['estimate_at_peak'] * 1e3:.3f} mm, "
                   f"max error near it {d['max_error'] * 1e3:.3f} mm")
+    if rec.get("biases"):
+        print("  biases true / estimated: " + ", ".join(f"{k} {b['true']:.3g} / {b['estimated']:.3g}"
+                                                       for k, b in rec["biases"].items()))
     if has_id:
         miss = [k for k, c in rec["targets"].items() if not c["pass"]]
         print(f"  targets: {len(rec['targets']) - len(miss)}/{len(rec['targets'])} PASS; MISS: "
