@@ -240,6 +240,30 @@ class Case(NamedTuple):
     truth: Truth
 
 
+def build_track_files(spec: CaseSpec, folder: str | Path) -> Path:
+    """Write the case's track definition and build it into ``folder/track``, defects added; returns that folder."""
+    from auscultador.track_files import TRACK_IRR, atomic_write_text, read_track_irr, write_table
+    from auscultador.trackbuilder import build_track
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    toml = folder / "track.toml"
+    atomic_write_text(toml, track_toml(spec))
+    track_dir = build_track(toml, folder / "track")
+    defects = spec.defect_list()
+    if defects:
+        irr = read_track_irr(track_dir / TRACK_IRR)
+        for d in defects:
+            irr[:, 1 + CHANNELS.index(d.channel)] += d.profile(irr[:, 0])
+        write_table(track_dir / TRACK_IRR, irr)
+        note = track_dir / "README.txt"
+        old = note.read_text() if note.exists() else ""
+        atomic_write_text(note, old + "trackIrr.txt has isolated defects added by benchmarks/cases.py: "
+                          + "; ".join(f"{d.shape} of {d.depth * 1e3:g} mm on {d.channel} at s = {d.position:g} m "
+                                      f"over {d.length:g} m" for d in defects) + "\n")
+    return track_dir
+
+
 def build_case(spec: CaseSpec, folder: str | Path, nominal=None, options=None) -> Case:
     """Build a case folder: track, run, sensor columns with noise and biases.
 
@@ -264,26 +288,12 @@ def build_case(spec: CaseSpec, folder: str | Path, nominal=None, options=None) -
     import auscultador as au
     from auscultador.parameters import load_vehicle
     from auscultador.sensors import add_sensor_columns, write_measurements
-    from auscultador.track_files import TRACK_INPUT, TRACK_IRR, atomic_write_text, read_track_irr, write_table
-    from auscultador.trackbuilder import build_track
+    from auscultador.track_files import TRACK_INPUT
 
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    toml = folder / "track.toml"
-    atomic_write_text(toml, track_toml(spec))
-    track_dir = build_track(toml, folder / "track")
+    track_dir = build_track_files(spec, folder)
     defects = spec.defect_list()
-    if defects:
-        irr = read_track_irr(track_dir / TRACK_IRR)
-        for d in defects:
-            irr[:, 1 + CHANNELS.index(d.channel)] += d.profile(irr[:, 0])
-        write_table(track_dir / TRACK_IRR, irr)
-        note = track_dir / "README.txt"
-        old = note.read_text() if note.exists() else ""
-        atomic_write_text(note, old + "trackIrr.txt has isolated defects added by benchmarks/cases.py: "
-                          + "; ".join(f"{d.shape} of {d.depth * 1e3:g} mm on {d.channel} at s = {d.position:g} m "
-                                      f"over {d.length:g} m" for d in defects) + "\n")
     build_time = time.perf_counter() - t0
 
     nominal = nominal or load_vehicle()

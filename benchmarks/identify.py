@@ -25,7 +25,8 @@ splines, defects included), with 0.5 m / 0.3 m trimmed at the start / end:
   that a window seam cannot hide;
 - the fraction of samples whose error lies within ±2σ, each irregularity unfiltered, when the result has
   ``sigma`` (``(n, 4)`` like ``irregularities``);
-- the error at each isolated defect (both signals detrended on a line fitted 0.6–1 m either side);
+- the error at each isolated defect, at its centre and the largest within ±0.6 m (unfiltered, less the error's
+  line fitted 0.6–1 m either side);
 - the sensor biases identify estimated (``result.biases``, when it has them) against the true ones;
 - the wall time of ``identify`` per metre surveyed (the function call in this process: model build included,
   interpreter start-up not);
@@ -171,7 +172,8 @@ def within_2sigma(s: np.ndarray, est: np.ndarray, truth: np.ndarray, sigma) -> d
 
 
 def defect_errors(s: np.ndarray, est: np.ndarray, truth: np.ndarray, defects) -> list[dict]:
-    """At each defect: truth and estimate (detrended locally) at the truth's extreme, and the max error near it."""
+    """At each defect: the error at its centre and the largest within ±0.6 m, unfiltered, less the error's line
+    fitted 0.6–1 m either side (the background's long waves are another metric's business)."""
     out = []
     for d in defects:
         i = CHANNELS.index(d.channel)
@@ -179,14 +181,10 @@ def defect_errors(s: np.ndarray, est: np.ndarray, truth: np.ndarray, defects) ->
         near, ref = np.abs(x) <= 0.6, (np.abs(x) >= 0.6) & (np.abs(x) <= 1.0)
         if near.sum() < 5 or ref.sum() < 5:
             continue
-        sig = {}
-        for key, y in (("truth", truth[:, i]), ("estimate", est[:, i])):
-            c = np.polyfit(x[ref], y[ref], 1)
-            sig[key] = y[near] - np.polyval(c, x[near])
-        j = int(np.argmax(np.abs(sig["truth"])))
+        err = est[:, i] - truth[:, i]
+        e = err[near] - np.polyval(np.polyfit(x[ref], err[ref], 1), x[near])
         out.append({"channel": d.channel, "shape": d.shape, "position": d.position, "depth": d.depth,
-                    "truth_peak": float(sig["truth"][j]), "estimate_at_peak": float(sig["estimate"][j]),
-                    "max_error": float(np.abs(sig["estimate"] - sig["truth"]).max())})
+                    "error_at_centre": float(e[np.argmin(np.abs(x[near]))]), "max_error": float(np.abs(e).max())})
     return out
 
 
@@ -342,9 +340,8 @@ def print_case(rec: dict) -> None:
             print("  identify within ±2σ: " + (", ".join(f"{n} {100 * v:.1f} %" for n, v in w.items()) if w
                                                else "no sigma in the result"))
         for d in r["defects"]:
-            print(f"  {who} {d['shape']} on {d['channel']} at s = {d['position']:g}: truth "
-                  f"{d['truth_peak'] * 1e3:.3f} mm, estimate {d['estimate_at_peak'] * 1e3:.3f} mm, "
-                  f"max error near it {d['max_error'] * 1e3:.3f} mm")
+            print(f"  {who} {d['depth'] * 1e3:g} mm {d['shape']} on {d['channel']} at s = {d['position']:g}: error "
+                  f"at its centre {d['error_at_centre'] * 1e3:.3f} mm, max within 0.6 m {d['max_error'] * 1e3:.3f} mm")
     if rec.get("biases"):
         print("  biases true / estimated: " + ", ".join(f"{k} {b['true']:.3g} / {b['estimated']:.3g}"
                                                        for k, b in rec["biases"].items()))

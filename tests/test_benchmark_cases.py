@@ -1,0 +1,55 @@
+"""The identification benchmark's cases (benchmarks/cases.py): what the tracks hold, without simulating."""
+
+import numpy as np
+import pytest
+
+from auscultador.track_files import read_track_input, read_track_irr
+from benchmarks.cases import CALIBRATION_LENGTH, CaseSpec, build_track_files, hard_cases
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    spec = CaseSpec(speed=1.2, seed=7)
+    return spec, build_track_files(spec, tmp_path_factory.mktemp("case"))
+
+
+def test_calibration_metre_is_flat_and_the_defects_are_there(built):
+    spec, folder = built
+    irr = read_track_irr(folder / "trackIrr.txt")
+    s = irr[:, 0]
+    assert s[-1] >= 40.0 - 1e-9
+    flat = s <= spec.start + CALIBRATION_LENGTH
+    assert np.abs(irr[flat, 1:]).max() == 0.0
+    after = s > spec.start + CALIBRATION_LENGTH + 0.6
+    rms = np.sqrt(np.mean(irr[after, 1:] ** 2, axis=0))
+    assert 0.6e-3 < rms[3] < 3e-3            # vertical of ERRI high x 2 over 0.1-20 m: about 1 mm RMS
+    assert np.all(rms > 0.03e-3)
+    # the defects: the difference from the same case without them (same seed, same background)
+    from dataclasses import replace
+
+    plain = read_track_irr(build_track_files(replace(spec, defects=False), folder.parent / "plain") / "trackIrr.txt")
+    diff = irr[:, 1:] - plain[:, 1:]
+    for d in spec.defect_list():
+        j = ("alignment", "cross_level", "gauge", "vertical").index(d.channel)
+        at = np.argmin(np.abs(s - d.position))
+        assert diff[at, j] == pytest.approx(d.depth, rel=0.05)
+        assert np.all(diff[np.abs(s - d.position) > 0.5 * d.length + 0.06, j] == 0.0)
+    assert np.abs(diff).max() <= 1e-3 + 1e-12
+
+
+def test_s_bend_and_case_list(built):
+    _, folder = built
+    design = read_track_input(folder / "trackInput.txt")
+    rho = design[:, 4]
+    assert rho.max() == pytest.approx(1 / 15.0, rel=1e-3) and rho.min() == pytest.approx(-1 / 12.0, rel=1e-3)
+    assert np.all(rho[design[:, 0] < 3.0] == 0.0)       # the start is straight
+    specs = hard_cases()
+    assert {s.speed for s in specs} == {0.7, 1.2, 1.8}
+    assert len({s.name for s in specs}) == len(specs)
+    hard = [s for s in specs if s.mismatch and s.biases and s.defects]
+    assert {s.speed for s in hard} == {0.7, 1.2, 1.8}
+    for s in hard:
+        assert all(0.95 <= f <= 1.05 for f in s.mismatch_factors().values())
+        assert max(abs(f - 1) for f in s.mismatch_factors().values()) > 0.02
+        b = s.bias_values()
+        assert 0.015 <= abs(b["imu_az"]) <= 0.03 and 1.5e-4 <= abs(b["inclinometer"]) <= 3e-4
