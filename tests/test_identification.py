@@ -49,7 +49,7 @@ def twin(tmp_path_factory, vehicle):
 @pytest.fixture(scope="module")
 def estimate(twin, vehicle):
     return identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
-                    options=IdentificationOptions(verbose=False, compiled=False, max_iterations=3))
+                    options=IdentificationOptions(verbose=False))
 
 
 def test_twin_experiment_recovers_the_irregularities(twin, estimate):
@@ -73,7 +73,7 @@ def test_biases_are_estimated(estimate, vehicle):
 
 def test_gauss_newton_converges(estimate):
     it = estimate.stats["iterations"]
-    assert len(it) >= 2
+    assert estimate.stats["converged"] and len(it) >= 2
     assert it[-1]["cost"] < 0.2 * it[0]["cost"]
     # after the first step the residual is at the noise level on every channel
     assert max(it[-1]["residual_rms"].values()) < 1.5
@@ -82,7 +82,8 @@ def test_gauss_newton_converges(estimate):
 def test_posterior_sigma_covers_the_error(twin, estimate):
     assert estimate.sigma is not None and estimate.sigma.shape == estimate.irregularities.shape
     truth = twin["track"].irregularities_at(estimate.s)
-    inside = np.abs(estimate.irregularities - truth) <= 2 * estimate.sigma
+    keep = estimate.s <= estimate.s[-1] - 0.3        # the last stretch only the front wheels saw, as compare trims
+    inside = np.abs(estimate.irregularities - truth)[keep] <= 2 * estimate.sigma[keep]
     assert np.all(inside.mean(axis=0) > 0.85), inside.mean(axis=0)
     # directly measured channels are known far better than the inertially seen ones
     med = np.median(estimate.sigma, axis=0)

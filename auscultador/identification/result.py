@@ -61,10 +61,10 @@ def band_pass(s: np.ndarray, y: np.ndarray, band: tuple[float, float] = (0.3, 2.
     """Zero-phase band-pass of ``y(s)`` (regular grid) keeping wavelengths in ``band`` (m), per column.
 
     An FFT mask with cosine tapers over ±10 % of each cut-off, after removing the mean and a linear trend
-    (the usual detrending of EN 13848 style band-limited comparisons), on the record extended by its mirror
-    image: the extension is continuous at both ends, so a long wave that ends away from zero does not ring
-    into the band as a zero-padded record's step would. Pass the record already trimmed to the part to
-    compare: the filter spreads each sample over about a wavelength.
+    (the usual detrending of EN 13848 style band-limited comparisons), on the record extended at both ends by
+    its odd reflection (as ``scipy.signal.filtfilt`` pads): value and slope stay continuous there, so a long
+    wave that ends away from zero does not ring into the band as a zero-padded record's step would. Pass the
+    record already trimmed to the part to compare: the filter spreads each sample over about a wavelength.
     """
     y = np.asarray(y, dtype=float)
     y2 = y.reshape(len(s), -1)
@@ -72,13 +72,16 @@ def band_pass(s: np.ndarray, y: np.ndarray, band: tuple[float, float] = (0.3, 2.
     n = len(s)
     trend = np.polynomial.polynomial.polyfit(s, y2, 1)
     yd = y2 - np.polynomial.polynomial.polyval(s, trend).T
-    nfft = 2 * n
+    pad = min(n - 1, int(np.ceil(3 * band[1] / ds)))          # three of the longest wavelengths kept
+    head = 2 * yd[:1] - yd[pad:0:-1]
+    tail = 2 * yd[-1:] - yd[-2:-pad - 2:-1]
+    ext = np.concatenate([head, yd, tail], axis=0)
+    nfft = 2 * len(ext)
     k = np.fft.rfftfreq(nfft, ds)                     # cycles per metre
     lo, hi = 1.0 / band[1], 1.0 / band[0]
     mask = np.clip((k - 0.9 * lo) / (0.2 * lo), 0, 1) * np.clip((1.1 * hi - k) / (0.2 * hi), 0, 1)
     mask = 0.5 - 0.5 * np.cos(np.pi * mask)
-    mirrored = np.concatenate([yd, yd[::-1]], axis=0)
-    out = np.fft.irfft(np.fft.rfft(mirrored, axis=0) * mask[:, None], nfft, axis=0)[:n]
+    out = np.fft.irfft(np.fft.rfft(ext, nfft, axis=0) * mask[:, None], nfft, axis=0)[pad:pad + n]
     return out.reshape(y.shape)
 
 
