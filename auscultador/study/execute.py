@@ -1,0 +1,198 @@
+"""Running a study's cases on Dask (``dask.distributed``): the cluster, the submission, resume and progress.
+
+With no client and no scheduler address a ``LocalCluster`` is started on this machine (worker processes, one
+thread each, one per core by default); with an address (``tcp://host:8786``) the cases go to a running
+``dask scheduler``. Each case is one task, :func:`auscultador.study.run.run_case`; its inputs (vehicle file and
+track definition texts) travel with the task, and the worker writes its files under the study's output folder,
+which every worker must therefore reach at the same path (this machine, or a shared file system). A track
+given as a built folder must be readable by the workers at its path too.
+
+Cases whose folder holds the completion marker (``done.json``) are not run again: a killed study resumes where
+it stopped. A case that fails (in its steps, or because its worker died) is recorded with its error and the
+others go on; it is run again by the next invocation.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from .cases import resolve_cases
+from .run import DONE, case_dir, run_case
+from .spec import StudySpec
+from .summary import summary_frame, write_summary
+
+
+def completed_rows(cases: list[dict], out: Path) -> dict[str, dict]:
+    """The rows of the cases already complete in ``out`` (their marker read), by id."""
+    rows = {}
+    for c in cases:
+        marker = case_dir(out, c["id"]) / DONE
+        try:
+            row = json.loads(marker.read_text())
+        except (OSError, ValueError):
+            continue
+        if row.get("case") == c["id"] and row.get("status") == "done":
+            rows[c["id"]] = row
+    return rows
+
+
+class Progress:
+    """Live count of cases done / failed / running and an ETA, on a stream (a line per change off a tty)."""
+
+    def __init__(self, total: int, skipped: int, stream=None, enabled: bool = True):
+        self.total, self.skipped = total, skipped
+        self.stream = stream or sys.stderr
+        self.enabled = enabled
+        self.tty = getattr(self.stream, "isatty", lambda: False)()
+        self.t0 = time.perf_counter()
+        self.last = None
+
+    def message(self, text: str) -> None:
+        if self.enabled:
+            print(text, file=self.stream, flush=True)
+
+    def update(self, done: int, failed: int, running: int, final: bool = False) -> None:
+        if not self.enabled:
+            return
+        todo = self.total - self.skipped
+        finished = done + failed
+        elapsed = time.perf_counter() - self.t0
+        eta = "" if not finished or finished == todo else f", ETA {elapsed / finished * (todo - finished):.0f} s"
+        line = (f"cases: {self.skipped + done}/{self.total} done ({self.skipped} from before), {failed} failed, "
+                f"{running} running, {todo - finished - running} waiting, {elapsed:.0f} s{eta}")
+        state = (done, failed, running)
+        if self.tty:
+            self.stream.write("\r" + line.ljust(100) + ("\n" if final else ""))
+            self.stream.flush()
+        elif state != self.last or final:
+            print(line, file=self.stream, flush=True)
+        self.last = state
+
+
+def _dashboard(client) -> str | None:
+    try:
+        port = client.scheduler_info().get("services", {}).get("dashboard")
+    except Exception:  # noqa: BLE001 - the address is a courtesy
+        return None
+    return client.dashboard_link if port else None
+
+
+def start_client(scheduler: str | None = None, workers: int | None = None):
+    """A Dask client: on ``scheduler`` (an address), else on a new ``LocalCluster`` of ``workers`` processes.
+
+    Returns ``(client, cluster)``; ``cluster`` is ``None`` for an external scheduler. Close both when done.
+    """
+    import importlib.util
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler, timeout="20s"), None
+    n = workers or os.cpu_count() or 1
+    dashboard = ":0" if importlib.util.find_spec("bokeh") else None
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=dashboard,
+                           silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def run_study(spec: StudySpec, out: str | Path, client=None, scheduler: str | None = None,
+              workers: int | None = None, progress: bool = True,
+              on_row: Callable[[dict], None] | None = None):
+    """Run every case of ``spec`` not yet complete in ``out``; returns the summary DataFrame.
+
+    Parameters
+    ----------
+    spec
+        The study.
+    out
+        Output folder (``summary.csv``, ``summary.parquet``, ``cases/<id>/``), created if needed.
+    client
+        A ``distributed.Client`` to use; if ``None``, one is made (see :func:`start_client`) when there is
+        anything to run, and closed at the end.
+    scheduler, workers
+        For the client made here.
+    progress
+        Print the live counts (and the dashboard address) on stderr.
+    on_row
+        Called with each new summary row as its case finishes.
+    """
+    out = Path(out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    cases = resolve_cases(spec)
+    axes = list(spec.axes)
+    rows = completed_rows(cases, out)
+    todo = [c for c in cases if c["id"] not in rows]
+    prog = Progress(len(cases), len(rows), enabled=progress)
+
+    def flush():
+        write_summary(summary_frame(list(rows.values()), axes, cases), out, axes)
+
+    if not todo:
+        prog.message(f"all {len(cases)} cases already complete in {out}")
+        flush()
+        return summary_frame(list(rows.values()), axes, cases)
+    own = client is None
+    cluster = None
+    if own:
+        client, cluster = start_client(scheduler, workers)
+    try:
+        link = _dashboard(client)
+        nworkers = len(client.scheduler_info().get("workers", {}))
+        prog.message(f"study '{spec.name}': {len(todo)} of {len(cases)} cases to run on {nworkers} Dask workers"
+                     + (f"; dashboard {link}" if link else ""))
+        futures = {client.submit(run_case, c, str(out), key=f"case-{c['id']}-{time.time_ns()}", pure=False): c
+                   for c in todo}
+        _collect(client, futures, rows, out, prog, flush, on_row)
+    finally:
+        if own:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    return summary_frame(list(rows.values()), axes, cases)
+
+
+def _collect(client, futures: dict, rows: dict, out: Path, prog: Progress, flush, on_row) -> None:
+    from distributed import wait
+
+    pending = set(futures)
+    done = failed = 0
+    keys = {f.key for f in futures}
+    while pending:
+        try:
+            finished, pending = wait(pending, timeout=1.0, return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            finished = set()
+        for fut in finished:
+            case = futures[fut]
+            try:
+                row = fut.result()
+            except Exception as exc:  # noqa: BLE001 - the worker died or the task could not run
+                row = {"case": case["id"], "status": "failed", "error": f"{type(exc).__name__}: {exc}",
+                       "wall_s": None}
+                marker = case_dir(out, case["id"]) / "failed.json"
+                try:
+                    from ..track_files import atomic_write_text
+
+                    atomic_write_text(marker, json.dumps(row, indent=2) + "\n")
+                except OSError:
+                    pass
+            rows[case["id"]] = row
+            if row["status"] == "done":
+                done += 1
+            else:
+                failed += 1
+            if on_row is not None:
+                on_row(row)
+        if finished:
+            flush()
+        try:
+            running = sum(1 for ks in client.processing().values() for k in ks if k in keys)
+        except Exception:  # noqa: BLE001
+            running = 0
+        prog.update(done, failed, min(running, len(pending)), final=not pending)

@@ -1,0 +1,206 @@
+"""One case of a study, run where it is scheduled (a Dask worker, or this process): its steps and its files.
+
+``run_case(case, out)`` writes under ``out/cases/<id>/``: ``case.json`` (the resolved inputs and seeds),
+``vehicle.toml`` (the vehicle as run), ``identify_vehicle.toml``, ``track.toml`` and ``track/`` (a definition
+built), ``run.csv`` (simulate, with the sensor columns after ``sensors``), ``est.csv`` (identify),
+``compare.json`` (compare), and last the completion marker ``done.json`` (the case's summary row) or
+``failed.json`` (the row with its error). Every file is written atomically; a failing step keeps what the
+steps before it wrote (a partial run.csv included).
+
+The simulation is the one ``auscultador simulate --track T --vehicle vehicle.toml --t-end .. --dt .. --sensors
+--noise --seed N`` makes: the same vehicle file read by :func:`~auscultador.load_vehicle`, the same
+:func:`~auscultador.simulate` call and :func:`auscultador.sensors.add_sensor_columns`, so their ``run.csv``
+agree.
+
+Models are kept in a small per-process cache keyed by the vehicle file text and the track files, so a worker
+builds (and compiles or loads from the disk cache) each vehicle on each track once, not once per case.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import socket
+import time
+import traceback
+from collections import OrderedDict
+from pathlib import Path
+
+from ..track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE, atomic_write_text
+
+#: Completion marker of a case (its summary row), written last.
+DONE = "done.json"
+#: Marker of a failed case (its row, with the error).
+FAILED = "failed.json"
+#: Models kept per worker process.
+MODEL_CACHE_SIZE = 4
+CHANNELS = ("alignment", "cross_level", "gauge", "vertical")
+
+_MODELS: OrderedDict = OrderedDict()
+_STATS = {"built": 0, "reused": 0}
+
+
+def case_dir(out: str | Path, case_id: str) -> Path:
+    """The folder of a case: ``out/cases/<id>``."""
+    return Path(out) / "cases" / case_id
+
+
+def _track_digest(folder: Path) -> str:
+    h = hashlib.sha256()
+    for name in (TRACK_INPUT, TRACK_IRR, VEL_PROFILE):
+        h.update((folder / name).read_bytes())
+    return h.hexdigest()
+
+
+def _model(vehicle_file: Path, vehicle_text: str, track_dir: Path):
+    """The cached model of (vehicle file text, track files), built on first use in this process."""
+    import auscultador as au
+
+    key = (hashlib.sha256(vehicle_text.encode()).hexdigest(), _track_digest(track_dir))
+    if key in _MODELS:
+        _MODELS.move_to_end(key)
+        _STATS["reused"] += 1
+        return _MODELS[key], True
+    model = au.VehicleModel(au.load_vehicle(vehicle_file), au.load_track(track_dir))
+    _MODELS[key] = model
+    while len(_MODELS) > MODEL_CACHE_SIZE:
+        _MODELS.popitem(last=False)
+    _STATS["built"] += 1
+    return model, False
+
+
+def _json(path: Path, data) -> None:
+    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False, default=_plain) + "\n")
+
+
+def _plain(v):
+    if hasattr(v, "tolist"):
+        return v.tolist()
+    return str(v)
+
+
+def case_record(case: dict) -> dict:
+    """What ``case.json`` holds: the resolved axis values, seeds, times, steps and options of a case."""
+    seeds = {"noise": case["noise"]["seed"]}
+    if case.get("track_toml"):
+        from ..tomlfile import tomllib
+
+        irr = tomllib.loads(case["track_toml"]).get("irregularities", {})
+        seeds["irregularities"] = irr.get("seed", 0) if isinstance(irr, dict) else 0
+    return {k: case[k] for k in ("id", "index", "study", "axes", "noise", "identify", "t_end", "dt", "start",
+                                 "steps", "track_kind", "track_source", "vehicle_source")} | {"seeds": seeds}
+
+
+def run_case(case: dict, out: str) -> dict:
+    """Run one case's steps and write its files; returns its summary row (also in the marker file).
+
+    Never raises for a failure of the case itself: the row's ``status`` is ``"failed"`` and ``error`` says why.
+
+    Parameters
+    ----------
+    case
+        A case from :func:`~auscultador.study.cases.resolve_cases`.
+    out
+        The study's output folder (shared by every worker).
+
+    Returns
+    -------
+    dict
+        ``case``, ``status``, ``error``, ``wall_s`` and the figures of the steps.
+    """
+    wall0 = time.perf_counter()
+    folder = case_dir(out, case["id"])
+    folder.mkdir(parents=True, exist_ok=True)
+    for marker in (DONE, FAILED):
+        (folder / marker).unlink(missing_ok=True)
+    figures: dict = {"worker": f"{socket.gethostname()}:{os.getpid()}"}
+    error = ""
+    try:
+        _json(folder / "case.json", case_record(case))
+        if case["error"]:
+            raise _Refused(case["error"])
+        _steps(case, folder, figures)
+    except _Refused as exc:
+        error = str(exc)
+    except Exception as exc:  # noqa: BLE001 - a case's failure is recorded, the study goes on
+        error = f"{type(exc).__name__}: {exc}".strip()
+        atomic_write_text(folder / "traceback.txt", traceback.format_exc())
+    row = {"case": case["id"], "status": "failed" if error else "done", "error": " | ".join(error.splitlines()),
+           "wall_s": time.perf_counter() - wall0, **figures}
+    _json(folder / (FAILED if error else DONE), row)
+    return row
+
+
+class _Refused(Exception):
+    pass
+
+
+def _steps(case: dict, folder: Path, figures: dict) -> None:
+    import auscultador as au
+    from auscultador.errors import SimulationError
+    from auscultador.sensors import add_sensor_columns
+
+    steps = case["steps"]
+    vehicle_file = folder / "vehicle.toml"
+    atomic_write_text(vehicle_file, case["vehicle_toml"])
+    atomic_write_text(folder / "identify_vehicle.toml", case["identify_vehicle_toml"])
+    if case["track_kind"] == "definition":
+        from auscultador.trackbuilder import build_track
+
+        atomic_write_text(folder / "track.toml", case["track_toml"])
+        track_dir = folder / "track"
+        if "build-track" in steps:
+            t0 = time.perf_counter()
+            build_track(folder / "track.toml", track_dir)
+            figures["build_s"] = time.perf_counter() - t0
+    else:
+        track_dir = Path(case["track_folder"])
+    result = None
+    if "simulate" in steps:
+        t0 = time.perf_counter()
+        model, reused = _model(vehicle_file, case["vehicle_toml"], track_dir)
+        figures["model_reused"] = reused
+        figures["model_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        try:
+            result = au.simulate(model, t_end=case["t_end"], dt=case["dt"])
+        except SimulationError as exc:
+            if exc.partial is not None:
+                exc.partial.to_csv(folder / "run.csv")
+            raise
+        figures["simulate_s"] = time.perf_counter() - t0
+        st = result.stats
+        figures.update(rows=len(result), t_final=float(result.t[-1]), idas_steps=int(st["steps"]),
+                       max_position_residual=st["max_position_residual"],
+                       max_velocity_residual=st["max_velocity_residual"])
+        if "sensors" in steps:
+            t0 = time.perf_counter()
+            add_sensor_columns(model, result, noise=bool(case["noise"]["enabled"]), seed=int(case["noise"]["seed"]))
+            figures["sensors_s"] = time.perf_counter() - t0
+        result.to_csv(folder / "run.csv")
+    if "identify" in steps:
+        from auscultador.identification import compare
+        from auscultador.study.spec import identification_options
+        from auscultador.track_files import read_vel_profile
+
+        start = case["start"]
+        if start is None:
+            start = float(read_vel_profile(track_dir / VEL_PROFILE)[0, 0])
+        nominal = au.load_vehicle(folder / "identify_vehicle.toml")
+        t0 = time.perf_counter()
+        est = au.identify(folder / "run.csv", track_dir, start, vehicle=nominal,
+                          options=identification_options(case["identify"]))
+        figures["identify_s"] = time.perf_counter() - t0
+        est.to_csv(folder / "est.csv")
+        for k in ("time_per_metre", "windows"):
+            if k in est.stats:
+                figures[f"identify_{k}"] = est.stats[k]
+        if "compare" in steps:
+            truth = au.load_track(track_dir, blend=False).irregularities_at(est.s)
+            cmp = compare(est, truth)
+            _json(folder / "compare.json", cmp)
+            for name in CHANNELS:
+                c = cmp[name]
+                figures.update({f"{name}_band_rms": c["rms"], f"{name}_band_max": c["max"],
+                                f"{name}_correlation": c["correlation"], f"{name}_truth_rms": c["truth_rms"]})

@@ -1,0 +1,168 @@
+"""The study's summary table (``summary.csv``, ``summary.parquet``) and its figures (``batch plot``).
+
+One row per case: ``case`` (the id), one column per axis named as in the study, ``status`` (``done`` or
+``failed``), ``error`` (empty when done), ``wall_s``, then the figures of the steps, e.g.
+``<irregularity>_band_rms`` and ``<irregularity>_band_max`` (m) of ``compare``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+from ..errors import InputError
+from ..track_files import atomic_write_text
+
+SUMMARY_CSV = "summary.csv"
+SUMMARY_PARQUET = "summary.parquet"
+#: The study's axes, in order, so that ``batch plot`` knows which columns were swept.
+AXES_FILE = "axes.json"
+_FIXED = ("case",)
+_AFTER_AXES = ("status", "error", "wall_s")
+
+
+def _cell(v):
+    # Vector-valued axes (e.g. a vehicle-file vector) become JSON text: one type per column for Parquet.
+    if isinstance(v, (list, dict, tuple)):
+        return json.dumps(v)
+    return v
+
+
+def summary_frame(rows: list[dict], axes: list[str], cases: list[dict]):
+    """The summary as a pandas DataFrame (rows in case order; ``cases`` give each row's axis values)."""
+    import pandas as pd
+
+    by_id = {r["case"]: r for r in rows}
+    figure_cols: list[str] = []
+    for r in rows:
+        for k in r:
+            if k not in _FIXED and k not in _AFTER_AXES and k not in figure_cols:
+                figure_cols.append(k)
+    if "worker" in figure_cols:          # provenance, not a figure: last
+        figure_cols.remove("worker")
+        figure_cols.append("worker")
+    records = []
+    for c in cases:
+        r = by_id.get(c["id"])
+        if r is None:
+            continue
+        rec = {"case": c["id"]}
+        rec.update({a: _cell(c["axes"][a]) for a in axes})
+        rec.update({k: r.get(k, "" if k == "error" else None) for k in _AFTER_AXES})
+        rec["error"] = rec["error"] or ""
+        rec.update({k: r.get(k) for k in figure_cols})
+        records.append(rec)
+    columns = list(_FIXED) + list(axes) + list(_AFTER_AXES) + figure_cols
+    return pd.DataFrame.from_records(records, columns=columns)
+
+
+def write_summary(df, out: str | Path, axes: list[str]) -> tuple[Path, Path]:
+    """Write ``summary.csv`` and ``summary.parquet`` (and ``axes.json``) into ``out``, atomically."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / SUMMARY_CSV, df.to_csv(index=False))
+    atomic_write_text(out / AXES_FILE, json.dumps(list(axes)) + "\n")
+    parquet = out / SUMMARY_PARQUET
+    fd, tmp = tempfile.mkstemp(dir=out, prefix=f".{SUMMARY_PARQUET}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        df.to_parquet(tmp, index=False)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, parquet)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out / SUMMARY_CSV, parquet
+
+
+def read_summary(out: str | Path):
+    """The summary of a study folder (Parquet if present, else CSV) and its axes."""
+    import pandas as pd
+
+    out = Path(out)
+    if (out / SUMMARY_PARQUET).is_file():
+        df = pd.read_parquet(out / SUMMARY_PARQUET)
+    elif (out / SUMMARY_CSV).is_file():
+        df = pd.read_csv(out / SUMMARY_CSV, keep_default_na=False, na_values=[""])
+    else:
+        raise InputError(f"no {SUMMARY_CSV} here: is it the --out folder of `auscultador batch`?", out)
+    try:
+        axes = json.loads((out / AXES_FILE).read_text())
+    except (OSError, ValueError):
+        axes = [c for c in df.columns[1:] if c not in _AFTER_AXES][: max(0, list(df.columns).index("status") - 1)]
+    return df, axes
+
+
+def plot_summary(out: str | Path, figures: list[str] | None = None, axis: str | None = None,
+                 folder: str | Path | None = None) -> list[Path]:
+    """Figures of the study in ``out``: each figure against each swept axis, one line per other-axes value.
+
+    Parameters
+    ----------
+    out
+        The study's output folder (holding the summary).
+    figures
+        Columns to plot (default: the ``*_band_rms`` and ``*_band_max`` columns, else every numeric figure).
+    axis
+        Only against this axis (default: every axis with more than one value).
+    folder
+        Where the PNGs go (default ``out/plots``).
+
+    Returns
+    -------
+    list of pathlib.Path
+        The PNG files, ``<figure>_vs_<axis>.png``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from ..plotting import save_figure
+
+    df, axes = read_summary(out)
+    done = df[df["status"] == "done"]
+    if done.empty:
+        raise InputError("no case is done yet: nothing to plot", Path(out) / SUMMARY_CSV)
+    numeric = [c for c in df.columns if c not in axes and c not in ("case", "status", "error", "worker")
+               and pd.api.types.is_numeric_dtype(df[c]) and not pd.api.types.is_bool_dtype(df[c])]
+    if figures:
+        unknown = [f for f in figures if f not in df.columns]
+        if unknown:
+            raise InputError(f"no column {unknown[0]!r} (figures: {', '.join(numeric)})", Path(out) / SUMMARY_CSV)
+    else:
+        figures = [c for c in numeric if c.endswith(("_band_rms", "_band_max"))] or numeric
+    if axis is not None and axis not in axes:
+        raise InputError(f"no axis {axis!r} (axes: {', '.join(axes) or 'none'})", Path(out) / SUMMARY_CSV)
+    xs = [axis] if axis else [a for a in axes if df[a].nunique() > 1]
+    if not xs:
+        raise InputError("the study sweeps no axis with more than one value", Path(out) / SUMMARY_CSV)
+    folder = Path(folder) if folder is not None else Path(out) / "plots"
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    for x in xs:
+        others = [a for a in axes if a != x and done[a].nunique() > 1]
+        groups = done.groupby(others, sort=True) if others else [((), done)]
+        for fig_name in figures:
+            fig, ax = plt.subplots(figsize=(6, 4))
+            for key, g in groups:
+                g = g.sort_values(x)
+                key = key if isinstance(key, tuple) else (key,)
+                label = ", ".join(f"{a} = {v}" for a, v in zip(others, key, strict=True)) or None
+                scale = 1e3 if fig_name.endswith(("_rms", "_max")) and "band" in fig_name else 1.0
+                ax.plot(g[x], g[fig_name] * scale, "o-", label=label)
+            ax.set_xlabel(x)
+            unit = " [mm]" if fig_name.endswith(("_band_rms", "_band_max")) else ""
+            ax.set_ylabel(fig_name + unit)
+            ax.grid(True, alpha=0.3)
+            if others:
+                ax.legend(fontsize=7)
+            ax.set_title(f"{fig_name} vs {x}", fontsize=9)
+            path = folder / f"{fig_name}_vs_{x}.png"
+            save_figure(fig, path)
+            plt.close(fig)
+            written.append(path)
+    return written
