@@ -2,8 +2,9 @@
 
 Subcommands live one per module in this package, each with ``register(subparsers)``:
 ``simulate`` (:mod:`.simulate`), ``plot`` (:mod:`.plot`), ``track`` (:mod:`.track`), ``identify``
-(:mod:`.identify`), ``observability`` (:mod:`.observability`) and ``cache`` (:mod:`.cache`). Every handler
-returns an exit code: 0 success, 2 refused input, 3 a run that failed part-way (what was computed is saved).
+(:mod:`.identify`), ``observability`` (:mod:`.observability`), ``cache`` (:mod:`.cache`) and ``batch``
+(:mod:`.batch`). Every handler returns an exit code: 0 success, 2 refused input, 3 a run that failed part-way
+(what was computed is saved).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import argparse
 import importlib
 import sys
 
-_COMMANDS = ("simulate", "plot", "track", "identify", "observability", "cache")
+_COMMANDS = ("simulate", "plot", "track", "identify", "observability", "cache", "batch")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -50,7 +50,7 @@ class Study:
         return resolve_cases(self.spec)
 
     def run(self, client=None, out: str | Path | None = None, scheduler: str | None = None,
-            workers: int | None = None, progress: bool = False):
+            workers: int | None = None, progress: bool = False, retry_failed: bool = False):
         """Run the cases not yet complete in ``out`` and return the summary as a pandas DataFrame.
 
         Parameters
@@ -66,6 +66,8 @@ class Study:
             Worker processes of the ``LocalCluster`` (default one per core).
         progress
             Print live counts on stderr.
+        retry_failed
+            Run again the cases that failed in their own steps (by default a recorded failure is final).
 
         Returns
         -------
@@ -75,4 +77,5 @@ class Study:
         from .execute import run_study
 
         return run_study(self.spec, out if out is not None else self.default_out, client=client,
-                         scheduler=scheduler, workers=workers, progress=progress)
+                         scheduler=scheduler, workers=workers, progress=progress,
+                         retry_failed=retry_failed)

@@ -22,22 +22,29 @@ from collections.abc import Callable
 from pathlib import Path
 
 from .cases import resolve_cases
-from .run import DONE, case_dir, run_case
+from .run import DONE, FAILED, case_dir, run_case
 from .spec import StudySpec
 from .summary import summary_frame, write_summary
 
 
-def completed_rows(cases: list[dict], out: Path) -> dict[str, dict]:
-    """The rows of the cases already complete in ``out`` (their marker read), by id."""
+def completed_rows(cases: list[dict], out: Path, retry_failed: bool = False) -> dict[str, dict]:
+    """The rows of the cases already complete in ``out`` (their marker read), by id.
+
+    A case is complete when its folder holds ``done.json``, or ``failed.json`` (its own steps failed: the
+    same inputs and seeds fail again) unless ``retry_failed``. A case whose worker died has no marker.
+    """
     rows = {}
     for c in cases:
-        marker = case_dir(out, c["id"]) / DONE
-        try:
-            row = json.loads(marker.read_text())
-        except (OSError, ValueError):
-            continue
-        if row.get("case") == c["id"] and row.get("status") == "done":
-            rows[c["id"]] = row
+        for marker, status in ((DONE, "done"), (FAILED, "failed")):
+            if status == "failed" and retry_failed:
+                continue
+            try:
+                row = json.loads((case_dir(out, c["id"]) / marker).read_text())
+            except (OSError, ValueError):
+                continue
+            if row.get("case") == c["id"] and row.get("status") == status:
+                rows[c["id"]] = row
+                break
     return rows
 
 
@@ -63,7 +70,7 @@ class Progress:
         finished = done + failed
         elapsed = time.perf_counter() - self.t0
         eta = "" if not finished or finished == todo else f", ETA {elapsed / finished * (todo - finished):.0f} s"
-        line = (f"cases: {self.skipped + done}/{self.total} done ({self.skipped} from before), {failed} failed, "
+        line = (f"cases: {self.skipped + done}/{self.total} complete ({self.skipped} from before), {failed} failed, "
                 f"{running} running, {todo - finished - running} waiting, {elapsed:.0f} s{eta}")
         state = (done, failed, running)
         if self.tty:
@@ -97,12 +104,12 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
     n = workers or os.cpu_count() or 1
     dashboard = ":0" if importlib.util.find_spec("bokeh") else None
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=dashboard,
-                           silence_logs=logging.ERROR)
+                           silence_logs=logging.CRITICAL)
     return Client(cluster), cluster
 
 
 def run_study(spec: StudySpec, out: str | Path, client=None, scheduler: str | None = None,
-              workers: int | None = None, progress: bool = True,
+              workers: int | None = None, progress: bool = True, retry_failed: bool = False,
               on_row: Callable[[dict], None] | None = None):
     """Run every case of ``spec`` not yet complete in ``out``; returns the summary DataFrame.
 
@@ -119,6 +126,9 @@ def run_study(spec: StudySpec, out: str | Path, client=None, scheduler: str | No
         For the client made here.
     progress
         Print the live counts (and the dashboard address) on stderr.
+    retry_failed
+        Run again the cases that failed in their own steps last time (by default they are complete: their
+        inputs and seeds are the same, so is their failure).
     on_row
         Called with each new summary row as its case finishes.
     """
@@ -126,15 +136,17 @@ def run_study(spec: StudySpec, out: str | Path, client=None, scheduler: str | No
     out.mkdir(parents=True, exist_ok=True)
     cases = resolve_cases(spec)
     axes = list(spec.axes)
-    rows = completed_rows(cases, out)
+    rows = completed_rows(cases, out, retry_failed)
     todo = [c for c in cases if c["id"] not in rows]
     prog = Progress(len(cases), len(rows), enabled=progress)
+    failed_before = sum(1 for r in rows.values() if r["status"] != "done")
 
     def flush():
         write_summary(summary_frame(list(rows.values()), axes, cases), out, axes)
 
     if not todo:
-        prog.message(f"all {len(cases)} cases already complete in {out}")
+        prog.message(f"all {len(cases)} cases already complete in {out}"
+                     + (f" ({failed_before} failed; --retry-failed runs them again)" if failed_before else ""))
         flush()
         return summary_frame(list(rows.values()), axes, cases)
     own = client is None
@@ -173,15 +185,9 @@ def _collect(client, futures: dict, rows: dict, out: Path, prog: Progress, flush
             try:
                 row = fut.result()
             except Exception as exc:  # noqa: BLE001 - the worker died or the task could not run
+                # no marker: the next invocation runs it again
                 row = {"case": case["id"], "status": "failed", "error": f"{type(exc).__name__}: {exc}",
                        "wall_s": None}
-                marker = case_dir(out, case["id"]) / "failed.json"
-                try:
-                    from ..track_files import atomic_write_text
-
-                    atomic_write_text(marker, json.dumps(row, indent=2) + "\n")
-                except OSError:
-                    pass
             rows[case["id"]] = row
             if row["status"] == "done":
                 done += 1

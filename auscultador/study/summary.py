@@ -36,7 +36,7 @@ def summary_frame(rows: list[dict], axes: list[str], cases: list[dict]):
 
     by_id = {r["case"]: r for r in rows}
     figure_cols: list[str] = []
-    for r in rows:
+    for r in sorted(rows, key=lambda r: r.get("status") != "done"):   # a done row has every figure
         for k in r:
             if k not in _FIXED and k not in _AFTER_AXES and k not in figure_cols:
                 figure_cols.append(k)
@@ -55,7 +55,14 @@ def summary_frame(rows: list[dict], axes: list[str], cases: list[dict]):
         rec.update({k: r.get(k) for k in figure_cols})
         records.append(rec)
     columns = list(_FIXED) + list(axes) + list(_AFTER_AXES) + figure_cols
-    return pd.DataFrame.from_records(records, columns=columns)
+    df = pd.DataFrame.from_records(records, columns=columns)
+    for col in figure_cols:
+        vals = [r[col] for r in records if r[col] is not None]
+        if vals and all(isinstance(v, int) and not isinstance(v, bool) for v in vals):
+            df[col] = df[col].astype("Int64")      # counts stay integers next to a failed case's blanks
+        elif vals and all(isinstance(v, bool) for v in vals):
+            df[col] = df[col].astype("boolean")
+    return df
 
 
 def write_summary(df, out: str | Path, axes: list[str]) -> tuple[Path, Path]:
