@@ -94,7 +94,6 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
 
     Returns ``(client, cluster)``; ``cluster`` is ``None`` for an external scheduler. Close both when done.
     """
-    import importlib.util
     import logging
 
     from distributed import Client, LocalCluster
@@ -102,7 +101,7 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
     if scheduler:
         return Client(scheduler, timeout="20s"), None
     n = workers or os.cpu_count() or 1
-    dashboard = ":0" if importlib.util.find_spec("bokeh") else None
+    dashboard = ":0"       # a free port: other clusters may run on this machine
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=dashboard,
                            silence_logs=logging.CRITICAL)
     return Client(cluster), cluster

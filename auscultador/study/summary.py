@@ -144,7 +144,7 @@ def plot_summary(out: str | Path, figures: list[str] | None = None, axis: str | 
         figures = [c for c in numeric if c.endswith(("_band_rms", "_band_max"))] or numeric
     if axis is not None and axis not in axes:
         raise InputError(f"no axis {axis!r} (axes: {', '.join(axes) or 'none'})", Path(out) / SUMMARY_CSV)
-    xs = [axis] if axis else [a for a in axes if df[a].nunique() > 1]
+    xs = [axis] if axis else [a for a in axes if done[a].nunique() > 1]
     if not xs:
         raise InputError("the study sweeps no axis with more than one value", Path(out) / SUMMARY_CSV)
     folder = Path(folder) if folder is not None else Path(out) / "plots"
