@@ -14,6 +14,6 @@ from .simulation import SolverOptions, simulate
 from .study import Study
 from .track import Track, load_track
 
-__all__ = ["AuscultadorError", "IdentificationOptions", "InputError", "SimulationError", "SolverOptions", "Study", "Track",
-           "VehicleModel", "VehicleParameters", "identify", "load_track", "load_vehicle", "simulate"]
+__all__ = ["AuscultadorError", "IdentificationOptions", "InputError", "SimulationError", "SolverOptions", "Study",
+           "Track", "VehicleModel", "VehicleParameters", "identify", "load_track", "load_vehicle", "simulate"]
 __version__ = "0.1.0"

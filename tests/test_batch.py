@@ -238,7 +238,7 @@ def external_scheduler(tmp_path):
 def test_four_cases_on_external_scheduler(tmp_path, external_scheduler, capsys):
     path = _write(tmp_path, "four.toml", STUDY_4)
     out = tmp_path / "out"
-    assert main(["batch", str(path), "--out", str(out), "--scheduler", external_scheduler]) == 1   # a case failed
+    assert main(["batch", str(path), "--out", str(out), "--scheduler", external_scheduler]) == 3   # a case failed
     df = pd.read_csv(out / "summary.csv", keep_default_na=False)
     assert list(df["status"]) == ["done", "failed", "done", "failed"]
     assert df[df.status == "done"]["worker"].nunique() >= 1

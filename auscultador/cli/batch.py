@@ -2,7 +2,7 @@
 
 ``auscultador batch STUDY.toml --out DIR [--scheduler ADDRESS] [--workers N]`` runs the study's cases not yet
 complete in DIR (a ``LocalCluster`` by default, or a running ``dask scheduler``); ``auscultador batch plot DIR``
-draws each figure of the summary against each swept axis. Exit codes: 0 every case done, 1 some case failed
+draws each figure of the summary against each swept axis. Exit codes: 0 every case done, 3 some case failed
 (recorded in the summary), 2 refused input.
 """
 
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"{len(df) - len(failed)} of {len(df)} cases done -> {Path(out) / 'summary.csv'}")
     for _, r in failed.iterrows():
         print(f"failed {r['case']}: {r['error']}", file=sys.stderr)
-    return 1 if len(failed) else 0
+    return 3 if len(failed) else 0
 
 
 def _plot(args: argparse.Namespace) -> int:

@@ -9,7 +9,6 @@ same inputs give the same id (and the same folder) on every run, and any change 
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import itertools
 import json

@@ -119,9 +119,9 @@ def run_case(case: dict, out: str) -> dict:
     try:
         _json(folder / "case.json", case_record(case))
         if case["error"]:
-            raise _Refused(case["error"])
+            raise _RefusedError(case["error"])
         _steps(case, folder, figures)
-    except _Refused as exc:
+    except _RefusedError as exc:
         error = str(exc)
     except Exception as exc:  # noqa: BLE001 - a case's failure is recorded, the study goes on
         error = f"{type(exc).__name__}: {exc}".strip()
@@ -132,7 +132,7 @@ def run_case(case: dict, out: str) -> dict:
     return row
 
 
-class _Refused(Exception):
+class _RefusedError(Exception):
     pass
 
 
