@@ -70,6 +70,11 @@ def _model(vehicle_file: Path, vehicle_text: str, track_dir: Path):
     return model, False
 
 
+def clear_model_cache() -> None:
+    """Forget the models this process keeps (the next case builds its model again)."""
+    _MODELS.clear()
+
+
 def _json(path: Path, data) -> None:
     atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False, default=_plain) + "\n")
 
@@ -107,9 +112,10 @@ def run_case(case: dict, out: str) -> dict:
     Returns
     -------
     dict
-        ``case``, ``status``, ``error``, ``wall_s`` and the figures of the steps.
+        ``case``, ``status``, ``error``, ``wall_s``, ``cpu_s`` (this process's CPU time during the case: on a
+        shared machine the wall time also counts the waits for a core) and the figures of the steps.
     """
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     folder = case_dir(out, case["id"])
     folder.mkdir(parents=True, exist_ok=True)
     for marker in (DONE, FAILED):
@@ -127,7 +133,7 @@ def run_case(case: dict, out: str) -> dict:
         error = f"{type(exc).__name__}: {exc}".strip()
         atomic_write_text(folder / "traceback.txt", traceback.format_exc())
     row = {"case": case["id"], "status": "failed" if error else "done", "error": " | ".join(error.splitlines()),
-           "wall_s": time.perf_counter() - wall0, **figures}
+           "wall_s": time.perf_counter() - wall0, "cpu_s": time.process_time() - cpu0, **figures}
     _json(folder / (FAILED if error else DONE), row)
     return row
 
