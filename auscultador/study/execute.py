@@ -174,6 +174,10 @@ def _collect(client, futures: dict, rows: dict, out: Path, prog: Progress, flush
     pending = set(futures)
     done = failed = 0
     keys = {f.key for f in futures}
+    try:
+        threads = dict(client.nthreads())
+    except Exception:  # noqa: BLE001
+        threads = {}
     while pending:
         try:
             finished, pending = wait(pending, timeout=1.0, return_when="FIRST_COMPLETED")
@@ -197,7 +201,9 @@ def _collect(client, futures: dict, rows: dict, out: Path, prog: Progress, flush
         if finished:
             flush()
         try:
-            running = sum(1 for ks in client.processing().values() for k in ks if k in keys)
-        except Exception:  # noqa: BLE001
+            # "processing" counts the tasks sent to a worker, queued ones too: at most a task per thread runs
+            running = sum(min(sum(1 for k in ks if k in keys), threads.get(w, 1))
+                          for w, ks in client.processing().items())
+        except Exception:  # noqa: BLE001 - the count is a courtesy
             running = 0
         prog.update(done, failed, min(running, len(pending)), final=not pending)
