@@ -49,7 +49,8 @@ def completed_rows(cases: list[dict], out: Path, retry_failed: bool = False) -> 
 
 
 class Progress:
-    """Live count of cases done / failed / running and an ETA, on a stream (a line per change off a tty)."""
+    """Live count of cases done / failed / running and an ETA, on a stream (off a tty: a line per change, and
+    every 30 s)."""
 
     def __init__(self, total: int, skipped: int, stream=None, enabled: bool = True):
         self.total, self.skipped = total, skipped
@@ -58,6 +59,7 @@ class Progress:
         self.tty = getattr(self.stream, "isatty", lambda: False)()
         self.t0 = time.perf_counter()
         self.last = None
+        self.printed = self.t0
 
     def message(self, text: str) -> None:
         if self.enabled:
@@ -76,8 +78,9 @@ class Progress:
         if self.tty:
             self.stream.write("\r" + line.ljust(100) + ("\n" if final else ""))
             self.stream.flush()
-        elif state != self.last or final:
+        elif state != self.last or final or time.perf_counter() - self.printed > 30:
             print(line, file=self.stream, flush=True)
+            self.printed = time.perf_counter()
         self.last = state
 
 
