@@ -29,9 +29,10 @@ dt = 0.01
 steps = ["build-track", "simulate", "sensors"]
 
 [sweep]
-mode = "product"
-"noise.seed" = [3, 4]
-"track.velocity.cruise" = [1.5, 9.5]     # 9.5 m/s runs past the track's end: that case fails
+mode = "zip"
+"noise.seed" = [3, 4, 5, 6]
+"noise.scale" = [1.0, 1.0, 2.0, 2.0]
+"track.velocity.cruise" = [1.5, 9.5, 1.5, 9.5]     # 9.5 m/s runs past the track's end: those cases fail
 """
 
 
@@ -116,7 +117,8 @@ def test_four_cases_on_local_cluster(tmp_path, local_client):
     study = au.Study.from_toml(_write(tmp_path, "four.toml", STUDY_4))
     out = tmp_path / "out"
     df = study.run(client=local_client, out=out)
-    assert list(df.columns[:6]) == ["case", "noise.seed", "track.velocity.cruise", "status", "error", "wall_s"]
+    assert list(df.columns[:7]) == ["case", "noise.seed", "noise.scale", "track.velocity.cruise", "status", "error",
+                                    "wall_s"]
     assert len(df) == 4
     assert list(df["status"]) == ["done", "failed", "done", "failed"]
     failed = df[df.status == "failed"]
@@ -137,10 +139,14 @@ def test_four_cases_on_local_cluster(tmp_path, local_client):
                      "--t-end", "1.0", "--dt", "0.01", "--sensors", "--noise", "--seed", str(r["noise.seed"]),
                      "--out", str(alone), "--quiet"]) == 0
         assert alone.read_bytes() == (folder / "run.csv").read_bytes()
-    # the two seeds give different noise on the same run
+    # the same run, another seed and twice the noise: same motion, noise twice as large
     a, b = (au.results.SimulationResult.from_csv(out / "cases" / c / "run.csv") for c in df[df.status == "done"].case)
     np.testing.assert_array_equal(a.q, b.q)
-    assert not np.array_equal(a.extra["imu_ax"], b.extra["imu_ax"])
+    from auscultador.sensors import ideal_readings
+
+    ideal = ideal_readings(au.load_vehicle(), a)
+    sa, sb = (np.std(r.extra["imu_ax"] - ideal["imu_ax"]) for r in (a, b))
+    assert sa == pytest.approx(0.02, rel=0.25) and sb == pytest.approx(0.04, rel=0.25)
     # a second run skips every complete case (markers untouched) and gives the same table
     stamps = {p: p.stat().st_mtime_ns for p in out.glob("cases/*/*.json")}
     again = study.run(client=local_client, out=out)
@@ -148,7 +154,8 @@ def test_four_cases_on_local_cluster(tmp_path, local_client):
     pd.testing.assert_frame_equal(again, df)
     # `batch plot` draws the figures against the axes
     assert main(["batch", "plot", str(out), "--figure", "simulate_s"]) == 0
-    assert sorted(p.name for p in (out / "plots").glob("*.png")) == ["simulate_s_vs_noise.seed.png"]
+    assert sorted(p.name for p in (out / "plots").glob("*.png")) == ["simulate_s_vs_noise.scale.png",
+                                                                   "simulate_s_vs_noise.seed.png"]
 
 
 def test_identify_and_compare_steps(tmp_path):

@@ -10,10 +10,13 @@ steps before it wrote (a partial run.csv included).
 The simulation is the one ``auscultador simulate --track T --vehicle vehicle.toml --t-end .. --dt .. --sensors
 --noise --seed N`` makes: the same vehicle file read by :func:`~auscultador.load_vehicle`, the same
 :func:`~auscultador.simulate` call and :func:`auscultador.sensors.add_sensor_columns`, so their ``run.csv``
-agree.
+agree byte for byte.
 
-Models are kept in a small per-process cache keyed by the vehicle file text and the track files, so a worker
-builds (and compiles or loads from the disk cache) each vehicle on each track once, not once per case.
+Models are kept in a small per-process cache keyed by the vehicle file (without its sensor noise, which the
+model does not use) and the track files, so a worker builds (and compiles or loads from the disk cache) each
+vehicle on each track once, not once per case; the sensor channels are computed with the case's own vehicle
+(:func:`auscultador.sensors.ideal_readings` and :func:`~auscultador.sensors.add_noise`, what
+:func:`~auscultador.sensors.add_sensor_columns` does).
 """
 
 from __future__ import annotations
@@ -53,16 +56,30 @@ def _track_digest(folder: Path) -> str:
     return h.hexdigest()
 
 
-def _model(vehicle_file: Path, vehicle_text: str, track_dir: Path):
-    """The cached model of (vehicle file text, track files), built on first use in this process."""
+def _model_key(vehicle_text: str, track_dir: Path) -> tuple[str, str]:
+    """Cache key of a model: the vehicle file without its sensor noise (the model does not depend on it), and
+    the track files."""
+    from ..tomlfile import tomllib
+
+    data = tomllib.loads(vehicle_text)
+    data.get("sensors", {}).pop("noise", None)
+    blob = json.dumps(data, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest(), _track_digest(track_dir)
+
+
+def _model(vehicle, vehicle_text: str, track_dir: Path):
+    """The cached model of (vehicle file text without noise, track files), built on first use in this process.
+
+    Returns ``(model, reused)``.
+    """
     import auscultador as au
 
-    key = (hashlib.sha256(vehicle_text.encode()).hexdigest(), _track_digest(track_dir))
+    key = _model_key(vehicle_text, track_dir)
     if key in _MODELS:
         _MODELS.move_to_end(key)
         _STATS["reused"] += 1
         return _MODELS[key], True
-    model = au.VehicleModel(au.load_vehicle(vehicle_file), au.load_track(track_dir))
+    model = au.VehicleModel(vehicle, au.load_track(track_dir))
     _MODELS[key] = model
     while len(_MODELS) > MODEL_CACHE_SIZE:
         _MODELS.popitem(last=False)
@@ -145,7 +162,7 @@ class _RefusedError(Exception):
 def _steps(case: dict, folder: Path, figures: dict) -> None:
     import auscultador as au
     from auscultador.errors import SimulationError
-    from auscultador.sensors import add_sensor_columns
+    from auscultador.sensors import add_noise, ideal_readings
 
     steps = case["steps"]
     vehicle_file = folder / "vehicle.toml"
@@ -165,7 +182,8 @@ def _steps(case: dict, folder: Path, figures: dict) -> None:
     result = None
     if "simulate" in steps:
         t0 = time.perf_counter()
-        model, reused = _model(vehicle_file, case["vehicle_toml"], track_dir)
+        vehicle = au.load_vehicle(vehicle_file)
+        model, reused = _model(vehicle, case["vehicle_toml"], track_dir)
         figures["model_reused"] = reused
         figures["model_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -182,7 +200,12 @@ def _steps(case: dict, folder: Path, figures: dict) -> None:
                        max_velocity_residual=st["max_velocity_residual"])
         if "sensors" in steps:
             t0 = time.perf_counter()
-            add_sensor_columns(model, result, noise=bool(case["noise"]["enabled"]), seed=int(case["noise"]["seed"]))
+            # add_sensor_columns(model, ...) of `simulate --sensors --noise --seed`, with this case's vehicle: the
+            # cached model may carry another case's sensor noise
+            readings = ideal_readings(vehicle, result)
+            if case["noise"]["enabled"]:
+                readings = add_noise(readings, vehicle, int(case["noise"]["seed"]))
+            result.extra.update(readings)
             figures["sensors_s"] = time.perf_counter() - t0
         result.to_csv(folder / "run.csv")
     if "identify" in steps:

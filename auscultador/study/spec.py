@@ -200,7 +200,7 @@ def _check_axis_name(r, spec_path: Path, text: str, axis: str, vehicle_data: dic
     raise fail("an axis is 'vehicle.…', 'noise.…', 'identify.…' or 'track.…'")
 
 
-def _check_axis_values(spec_path: Path, text: str, axis: str, values: Any) -> list:
+def _check_axis_values(spec_path: Path, text: str, axis: str, values: Any, mode: str) -> list:
     def fail(message: str):
         return InputError(message, spec_path, line=_axis_line(text, axis), key=f"sweep.{axis}")
 
@@ -219,8 +219,8 @@ def _check_axis_values(spec_path: Path, text: str, axis: str, values: Any) -> li
         bad = [v for v in values if not isinstance(v, bool)]
         if bad:
             raise fail(f"expected true or false, got {bad[0]!r}")
-    if len({repr(v) for v in values}) != len(values):
-        raise fail("a value appears twice")
+    if mode == "product" and len({repr(v) for v in values}) != len(values):
+        raise fail("a value appears twice (the product would run the same cases twice)")
     return list(values)
 
 
@@ -320,7 +320,7 @@ def load_study(path: str | Path) -> StudySpec:
     axes = {}
     for axis, values in _flatten({k: v for k, v in sweep.items() if k != "mode"}).items():
         _check_axis_name(r, path, text, axis, vehicle_data, track_kind, track_data)
-        axes[axis] = _check_axis_values(path, text, axis, values)
+        axes[axis] = _check_axis_values(path, text, axis, values, mode)
         if axis.startswith("identify."):
             for v in axes[axis]:
                 _identification_options({**ident, axis.split(".", 1)[1]: v}, path, r, axis)
