@@ -258,9 +258,14 @@ def test_four_cases_on_external_scheduler(tmp_path, external_scheduler, capsys):
 
 # ---- resume after killing the batch ------------------------------------------------------------------------
 def test_resume_after_kill(tmp_path, local_client):
-    path = _write(tmp_path, "six.toml", STUDY_4.replace('"track.velocity.cruise" = [1.5, 9.5]', "")
-                  .replace('"noise.seed" = [3, 4]', '"noise.seed" = [1, 2, 3, 4, 5, 6]')
-                  .replace("t_end = 1.0", "t_end = 10.0"))
+    path = _write(tmp_path, "six.toml", """\
+[base]
+track = "straight"
+t_end = 10.0
+steps = ["build-track", "simulate", "sensors"]
+[sweep]
+"noise.seed" = [1, 2, 3, 4, 5, 6]
+""")
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "auscultador", "batch", str(path), "--out", str(out),
                              "--workers", "1", "--quiet"], start_new_session=True,
