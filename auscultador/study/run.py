@@ -30,6 +30,8 @@ import traceback
 from collections import OrderedDict
 from pathlib import Path
 
+import numpy as np
+
 from ..track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE, atomic_write_text
 
 #: Completion marker of a case (its summary row), written last.
@@ -222,9 +224,9 @@ def _steps(case: dict, folder: Path, figures: dict) -> None:
                           options=identification_options(case["identify"]))
         figures["identify_s"] = time.perf_counter() - t0
         est.to_csv(folder / "est.csv")
-        for k in ("time_per_metre", "windows"):
-            if k in est.stats:
-                figures[f"identify_{k}"] = est.stats[k]
+        for k, v in est.stats.items():        # its scalar statistics (time per metre, convergence, ...)
+            if isinstance(v, (bool, int, float, np.integer, np.floating)) and k != "wall_time":
+                figures[f"identify_{k}"] = v.item() if hasattr(v, "item") else v
         if "compare" in steps:
             truth = au.load_track(track_dir, blend=False).irregularities_at(est.s)
             cmp = compare(est, truth)

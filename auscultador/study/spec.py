@@ -20,7 +20,7 @@ Schema (paths relative to the study file; SI units)::
 
     [identify]                           # optional: IdentificationOptions fields, and which vehicle inverts
     vehicle = "nominal"                  # "nominal" (the base vehicle, the case's noise) or "case"
-    knot_spacing = 0.05                  # ... any IdentificationOptions field; workers defaults to 1
+    knot_spacing = 0.05                  # ... any IdentificationOptions field but verbose (checked by type)
 
     [sweep]
     mode = "product"                     # or "zip"
@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -311,7 +312,8 @@ def load_study(path: str | Path) -> StudySpec:
     r.check_keys(ident, _IDENTIFY_KEYS, "identify")
     r.choice(ident, "vehicle", "identify", ("nominal", "case"), "nominal")
     ident.setdefault("vehicle", "nominal")
-    ident.setdefault("workers", 1)     # a case is one task: the study's parallelism is across cases
+    if "workers" in _IDENTIFY_FIELDS:
+        ident.setdefault("workers", 1)     # a case is one task: the study's parallelism is across cases
     _identification_options(ident, path, r)
 
     sweep = r.table(data.get("sweep", {}), "sweep")
@@ -332,23 +334,51 @@ def load_study(path: str | Path) -> StudySpec:
                      noise=noise, identify=ident, mode=mode, axes=axes)
 
 
+def _option_defaults() -> dict[str, Any]:
+    """Default value of every IdentificationOptions field (but ``verbose``): their types are the schema."""
+    defaults = IdentificationOptions()
+    return {f.name: getattr(defaults, f.name) for f in dataclasses.fields(IdentificationOptions)
+            if f.name != "verbose"}
+
+
+def _option_value(name: str, value: Any, default: Any) -> tuple[Any, str | None]:
+    """The option's value converted to its field's type, or an error message."""
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if isinstance(default, bool):
+        return (value, None) if isinstance(value, bool) else (None, f"expected true or false, got {value!r}")
+    if isinstance(default, int):
+        ok = isinstance(value, int) and not isinstance(value, bool) and value >= 0
+        return (value, None) if ok else (None, f"expected an integer >= 0, got {value!r}")
+    if isinstance(default, str):
+        return (value, None) if isinstance(value, str) else (None, f"expected a string, got {value!r}")
+    if isinstance(default, tuple):
+        ok = isinstance(value, list) and len(value) == len(default) and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+        return (tuple(float(v) for v in value), None) if ok else (
+            None, f"expected a list of {len(default)} numbers, got {value!r}")
+    if number and math.isfinite(value):          # float fields, and the optional ones (default None)
+        return float(value), None
+    return None, f"expected a finite number, got {value!r}"
+
+
 def _identification_options(ident: dict, path: Path, r, axis: str | None = None) -> IdentificationOptions:
     """``IdentificationOptions`` from the ``[identify]`` table (and a swept value), checked."""
+    defaults = _option_defaults()
     kwargs = {}
     for k, v in ident.items():
+        where = axis or f"identify.{k}"
         if k == "vehicle":
             if v not in ("nominal", "case"):
-                raise _where(r, path, axis or "identify.vehicle", f"must be 'nominal' or 'case', got {v!r}", axis)
+                raise _where(r, path, where, f"must be 'nominal' or 'case', got {v!r}", axis)
             continue
-        where = axis or f"identify.{k}"
-        kind = type(getattr(IdentificationOptions(workers=1), k))
-        if kind is int:
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise _where(r, path, where, f"expected an integer >= 1, got {v!r}", axis)
-        elif isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 or v == float("inf"):
-            raise _where(r, path, where, f"expected a positive finite number, got {v!r}", axis)
-        kwargs[k] = kind(v)
-    return IdentificationOptions(verbose=False, **kwargs)
+        value, problem = _option_value(k, v, defaults[k])
+        if problem:
+            raise _where(r, path, where, problem, axis)
+        kwargs[k] = value
+    try:
+        return IdentificationOptions(verbose=False, **kwargs)
+    except (TypeError, ValueError) as exc:
+        raise _where(r, path, axis or "identify", f"refused by IdentificationOptions: {exc}", axis) from None
 
 
 def _where(r, path: Path, key: str, message: str, axis: str | None) -> InputError:
@@ -358,6 +388,7 @@ def _where(r, path: Path, key: str, message: str, axis: str | None) -> InputErro
 
 
 def identification_options(ident: dict) -> IdentificationOptions:
-    """The :class:`~auscultador.identification.IdentificationOptions` of a case's ``identify`` table."""
-    kinds = {k: type(getattr(IdentificationOptions(workers=1), k)) for k in _IDENTIFY_FIELDS}
-    return IdentificationOptions(verbose=False, **{k: kinds[k](v) for k, v in ident.items() if k != "vehicle"})
+    """The :class:`~auscultador.identification.IdentificationOptions` of a case's (checked) ``identify`` table."""
+    defaults = _option_defaults()
+    return IdentificationOptions(verbose=False, **{k: _option_value(k, v, defaults[k])[0]
+                                                   for k, v in ident.items() if k != "vehicle"})
