@@ -76,6 +76,8 @@ def test_vehicle_file_round_trips(tmp_path):
      "sweep.mode", "same length"),
     ("[base]\ntrack = 'straight'\nsteps = ['build-track', 'sensors', 'simulate']\n", 3, "base.steps", "order"),
     ("[base]\ntrack = 'straight'\n[sweep]\nnoise.seed = [1.5]\n", 4, "sweep.noise.seed", "integers"),
+    ("[base]\ntrack = 'straight'\n[sweep]\n\n'vehicle.scale.mass' = [1.0, 0.0]\n", 5, "sweep.vehicle.scale.mass",
+     "> 0"),
     ("[base]\ntrack = 'straight'\n[sweep]\n\"track.velocity.cruse\" = [1.0]\n", 4, "sweep.track.velocity.cruse",
      "not a value of the base track definition"),
 ])

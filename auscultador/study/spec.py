@@ -212,10 +212,12 @@ def _check_axis_values(spec_path: Path, text: str, axis: str, values: Any, mode:
         if bad:
             raise fail(f"seeds are integers >= 0, got {bad[0]!r}")
     elif axis.startswith("vehicle.scale.") or axis == "noise.scale":
-        bad = [v for v in values if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0
-               or v == float("inf")]
+        least = 0.0 if axis == "noise.scale" else None      # no noise is a case; a massless vehicle is not
+        bad = [v for v in values if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+               or (v < 0 if least == 0.0 else v <= 0)]
         if bad:
-            raise fail(f"scale factors are finite numbers >= 0, got {bad[0]!r}")
+            rule = ">= 0" if least == 0.0 else "> 0"
+            raise fail(f"scale factors are finite numbers {rule}, got {bad[0]!r}")
     elif axis == "noise.enabled":
         bad = [v for v in values if not isinstance(v, bool)]
         if bad:
