@@ -131,8 +131,9 @@ def run_case(case: dict, out: str) -> dict:
     Returns
     -------
     dict
-        ``case``, ``status``, ``error``, ``wall_s``, ``cpu_s`` (this process's CPU time during the case: on a
-        shared machine the wall time also counts the waits for a core) and the figures of the steps.
+        ``case``, ``status``, ``error``, ``wall_s``, ``cpu_s`` (this process's CPU time during the case, the C
+        compiler's excluded: on a shared machine the wall time also counts the waits for a core) and the
+        figures of the steps.
     """
     wall0, cpu0 = time.perf_counter(), time.process_time()
     folder = case_dir(out, case["id"])
