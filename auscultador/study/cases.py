@@ -143,10 +143,10 @@ def resolve_cases(spec: StudySpec) -> list[dict]:
         ident = dict(spec.identify)
         ident.update({k.split(".", 1)[1]: v for k, v in values.items() if k.startswith("identify.")})
         case = {"index": index, "axes": values, "noise": noise, "identify": ident, "t_end": spec.t_end,
-                "dt": spec.dt, "start": spec.start, "steps": list(spec.steps), "track_kind": spec.track_kind,
-                "track_source": str(spec.track), "vehicle_source": str(spec.vehicle), "study": spec.name,
-                "vehicle_toml": None, "identify_vehicle_toml": None, "track_toml": None, "track_folder": None,
-                "track_digest": folder_digest, "error": None}
+                "dt": spec.dt, "start": spec.start, "allow_lift_off": spec.allow_lift_off, "steps": list(spec.steps),
+                "track_kind": spec.track_kind, "track_source": str(spec.track), "vehicle_source": str(spec.vehicle),
+                "study": spec.name, "vehicle_toml": None, "identify_vehicle_toml": None, "track_toml": None,
+                "track_folder": None, "track_digest": folder_digest, "error": None}
         try:
             vehicle = case_vehicle(spec, values, float(noise["scale"]))
             case["vehicle_toml"] = vehicle_to_toml(vehicle, header=f"vehicle as run: {spec.vehicle.name} with "
@@ -169,9 +169,9 @@ def resolve_cases(spec: StudySpec) -> list[dict]:
                 case["track_folder"] = str(spec.track)
         except InputError as exc:
             case["error"] = f"InputError: {exc}"
-        ident_inputs = {k: case[k] for k in ("axes", "noise", "identify", "t_end", "dt", "start", "steps",
-                                             "track_kind", "vehicle_toml", "identify_vehicle_toml", "track_toml",
-                                             "track_digest", "error")}
+        ident_inputs = {k: case[k] for k in ("axes", "noise", "identify", "t_end", "dt", "start", "allow_lift_off",
+                                             "steps", "track_kind", "vehicle_toml", "identify_vehicle_toml",
+                                             "track_toml", "track_digest", "error")}
         if case["error"] is not None:
             ident_inputs.update(track_source=case["track_source"], vehicle_source=case["vehicle_source"])
         case["id"] = case_id(ident_inputs)

@@ -2,13 +2,14 @@
 
 ``run_case(case, out)`` writes under ``out/cases/<id>/``: ``case.json`` (the resolved inputs and seeds),
 ``vehicle.toml`` (the vehicle as run), ``identify_vehicle.toml``, ``track.toml`` and ``track/`` (a definition
-built), ``run.csv`` (simulate, with the sensor columns after ``sensors``), ``est.csv`` (identify),
+built), ``run.csv`` (simulate, with the sensor columns after ``sensors``; ``run.partial.csv`` the rows of a run
+that failed), ``est.csv`` (identify),
 ``compare.json`` (compare), and last the completion marker ``done.json`` (the case's summary row) or
 ``failed.json`` (the row with its error). Every file is written atomically; a failing step keeps what the
 steps before it wrote (a partial run.csv included).
 
 The simulation is the one ``auscultador simulate --track T --vehicle vehicle.toml --t-end .. --dt .. --sensors
---noise --seed N`` makes: the same vehicle file read by :func:`~auscultador.load_vehicle`, the same
+--noise --seed N [--allow-lift-off]`` makes: the same vehicle file read by :func:`~auscultador.load_vehicle`, the same
 :func:`~auscultador.simulate` call and :func:`auscultador.sensors.add_sensor_columns`, so their ``run.csv``
 agree byte for byte.
 
@@ -112,8 +113,9 @@ def case_record(case: dict) -> dict:
 
         irr = tomllib.loads(case["track_toml"]).get("irregularities", {})
         seeds["irregularities"] = irr.get("seed", 0) if isinstance(irr, dict) else 0
-    return {k: case[k] for k in ("id", "index", "study", "axes", "noise", "identify", "t_end", "dt", "start",
-                                 "steps", "track_kind", "track_source", "vehicle_source")} | {"seeds": seeds}
+    keys = ("id", "index", "study", "axes", "noise", "identify", "t_end", "dt", "start", "allow_lift_off", "steps",
+            "track_kind", "track_source", "vehicle_source")
+    return {k: case.get(k) for k in keys} | {"seeds": seeds}
 
 
 def run_case(case: dict, out: str) -> dict:
@@ -190,11 +192,13 @@ def _steps(case: dict, folder: Path, figures: dict) -> None:
         figures["model_reused"] = reused
         figures["model_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
+        # the options `simulate` uses (--allow-lift-off: "warn")
+        options = au.SolverOptions(physical_check="warn" if case.get("allow_lift_off") else "error")
         try:
-            result = au.simulate(model, t_end=case["t_end"], dt=case["dt"])
+            result = au.simulate(model, t_end=case["t_end"], dt=case["dt"], options=options)
         except SimulationError as exc:
-            if exc.partial is not None:
-                exc.partial.to_csv(folder / "run.csv")
+            if exc.partial is not None and len(exc.partial):
+                exc.partial.to_csv(folder / "run.partial.csv")     # as `simulate` does: never as run.csv
             raise
         figures["simulate_s"] = time.perf_counter() - t0
         st = result.stats

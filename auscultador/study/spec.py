@@ -12,6 +12,7 @@ Schema (paths relative to the study file; SI units)::
     dt = 0.01                            # optional, s
     steps = ["build-track", "simulate", "sensors", "identify", "compare"]
     start = 0.5                          # optional: identify's S0 (default the profile's first s)
+    allow_lift_off = false               # optional: as `simulate --allow-lift-off` (a wheel lifting off warns)
 
     [noise]                              # optional: the sensors step's noise (defaults of the noise.* axes)
     enabled = true
@@ -57,7 +58,7 @@ STEPS = ("build-track", "simulate", "sensors", "identify", "compare")
 #: What each step needs before it.
 _NEEDS = {"sensors": "simulate", "identify": "sensors", "compare": "identify"}
 _TOP_KEYS = {"name", "description", "base", "noise", "identify", "sweep"}
-_BASE_KEYS = {"track", "vehicle", "t_end", "dt", "steps", "start"}
+_BASE_KEYS = {"track", "vehicle", "t_end", "dt", "steps", "start", "allow_lift_off"}
 _NOISE_KEYS = {"enabled", "seed", "scale"}
 _SCALES = ("mass", "inertia", "spring", "friction")
 _IDENTIFY_FIELDS = {f.name for f in dataclasses.fields(IdentificationOptions)} - {"verbose"}
@@ -94,6 +95,7 @@ class StudySpec:
     vehicle: Path
     t_end: float | None
     dt: float
+    allow_lift_off: bool
     steps: tuple[str, ...]
     start: float | None
     noise: dict
@@ -280,6 +282,9 @@ def load_study(path: str | Path) -> StudySpec:
     t_end = r.number(base, "t_end", "base", "positive", None)
     dt = r.number(base, "dt", "base", "positive", 0.01)
     start = r.number(base, "start", "base", "any", None)
+    lift_off = base.get("allow_lift_off", False)
+    if not isinstance(lift_off, bool):
+        raise r.error(f"expected true or false, got {lift_off!r}", "base.allow_lift_off")
     default_steps = list(STEPS) if track_kind == "definition" else list(STEPS[1:])
     steps = base.get("steps", default_steps)
     if not isinstance(steps, list) or not steps or not all(isinstance(s, str) for s in steps):
@@ -332,7 +337,8 @@ def load_study(path: str | Path) -> StudySpec:
         lengths = ", ".join(f"{k}: {len(v)}" for k, v in axes.items())
         raise r.error(f"zip needs lists of the same length ({lengths})", "sweep.mode")
     return StudySpec(path=path, text=text, name=name, description=description, track_kind=track_kind,
-                     track=track, vehicle=vehicle_path, t_end=t_end, dt=dt, steps=tuple(steps), start=start,
+                     track=track, vehicle=vehicle_path, t_end=t_end, dt=dt, allow_lift_off=lift_off,
+                     steps=tuple(steps), start=start,
                      noise=noise, identify=ident, mode=mode, axes=axes)
 
 
