@@ -69,7 +69,10 @@ class IdentificationOptions:
         N of the 1:N track the class is scaled to.
     prior_wavelength_max, prior_wavelength_min
         Longest and shortest wavelengths the prior allows for, m on the scale track (see
-        :func:`.prior.track_class_prior`).
+        :func:`.prior.track_class_prior`). 10 m (100 m full size, inside EN 13848's D3 band) rather than the
+        20 m of D3's end: the unobservable long waves of a survey of a few tens of metres are then covered by
+        ±2σ in 93–97 % of the samples in twin runs with irregularities up to 20 m, against 98–100 % (σ too
+        wide) with 20 m; the estimate in the 0.3–7 m bands does not change.
     prior_amplitude
         Fixed amplitude factor of the prior (all channels); ``None``: estimated from the data per channel
         (empirical Bayes).
@@ -87,9 +90,10 @@ class IdentificationOptions:
         Gauss–Newton stops when the estimate moves less than ``tolerance`` (m, largest change), when an
         iteration lowers the cost by less than the fraction ``cost_tolerance``, or after ``max_iterations``
         linearizations.
-    amplitude_iterations
-        Iterations that update the prior amplitudes (empirical Bayes); later ones keep them, so that
-        Gauss–Newton converges on a fixed problem.
+    amplitude_iterations, amplitude_sweeps
+        Iterations that estimate the prior amplitudes (empirical Bayes: up to ``amplitude_sweeps`` EM updates
+        on the iteration's linearization, each a refactorization); later ones keep them, so that Gauss–Newton
+        converges on a fixed problem.
     uncertainty
         Compute the posterior standard deviations.
     encoder_spacing
@@ -103,7 +107,7 @@ class IdentificationOptions:
     knot_spacing: float = 0.025
     prior: str = "erri_b176_high"
     prior_scale: float = 10.0
-    prior_wavelength_max: float | None = 20.0
+    prior_wavelength_max: float | None = 10.0
     prior_wavelength_min: float | None = 0.1
     prior_amplitude: float | None = None
     calibration_length: float = 1.0
@@ -114,7 +118,8 @@ class IdentificationOptions:
     max_iterations: int = 6
     tolerance: float = 2e-5
     cost_tolerance: float = 5e-3
-    amplitude_iterations: int = 2
+    amplitude_iterations: int = 1
+    amplitude_sweeps: int = 6
     uncertainty: bool = True
     encoder_spacing: float = 0.1
     compiled: bool = True
@@ -243,14 +248,24 @@ class Identifier:
         neq = NormalEquations(layout, max(NormalEquations.bandwidth(layout, blocks), prior_span) + N_CHANNELS)
         for b in blocks:
             neq.add(b)
-        for c in range(N_CHANNELS):
-            neq.add_precision(layout.coeff_id(np.arange(layout.basis.n), c), self._Q[c] / state.amplitude[c] ** 2,
-                              state.coeffs[:, c])
         # the slip starts at rest as the nominal run does: a weak pin of δyS at the first two samples
         neq.add_precision(np.array([0, 1]), sps.identity(2, format="csr") / 1e-4**2, np.zeros(2))
         prec = self.bias_precision if o.estimate_biases else np.ones(len(BIAS_CHANNELS))
         neq.add_corner_prior(prec, state.biases)
         return neq
+
+    def _solve(self, neq: NormalEquations, layout: Layout, state: _State, amplitude: np.ndarray):
+        """The Gauss–Newton step with the irregularities' prior at ``amplitude`` added to the data's normal
+        equations (which are kept, so the amplitudes can be re-estimated without relinearizing)."""
+        full = neq.copy()
+        for c in range(N_CHANNELS):
+            full.add_precision(layout.coeff_id(np.arange(layout.basis.n), c), self._Q[c] / amplitude[c] ** 2,
+                               state.coeffs[:, c])
+        band, border, corner, g, h = full.matrices()
+        system = BorderedBandedSystem(band, border, corner)
+        d_pos, d_bias = system.solve(g, h)
+        _, d_c, _ = layout.split(d_pos, d_bias)
+        return system, d_c, d_bias
 
     # ---- the loop -------------------------------------------------------------------------------------------
     def run(self) -> IdentificationResult:
@@ -325,24 +340,33 @@ class Identifier:
             layout = Layout(len(res), basis, z_keys, len(BIAS_CHANNELS))
             t0 = time.perf_counter()
             neq = self._assemble(layout, lin, residual, state, dt)
-            band, border, corner, g, h = neq.matrices()
             self.timing["assemble"] += time.perf_counter() - t0
             t0 = time.perf_counter()
-            system = BorderedBandedSystem(band, border, corner)
-            d_pos, d_bias = system.solve(g, h)
-            _, d_c, _ = layout.split(d_pos, d_bias)
+            amplitude = state.amplitude
+            system, d_c, d_bias = self._solve(neq, layout, state, amplitude)
             self.timing["solve"] += time.perf_counter() - t0
-            step = float(np.abs(basis.evaluate(d_c, s_out)).max())
-            new = _State(coeffs=state.coeffs + d_c, biases=state.biases + (d_bias if o.estimate_biases else 0.0),
-                         amplitude=state.amplitude)
-            record = {"cost": cost, "residual_rms": dict(zip(FIT_CHANNELS, chan.round(3).tolist(), strict=True)),
-                      "step": step, "bandwidth": neq.bw, "unknowns": layout.n_A + layout.n_bias}
             update_amplitude = o.prior_amplitude is None and it < o.amplitude_iterations
-            if update_amplitude:
+            sweeps = 0
+            while update_amplitude and sweeps < o.amplitude_sweeps:
+                # empirical Bayes (EM) on this linearization: refactorize with the new amplitudes until they settle
                 t0 = time.perf_counter()
                 zb = system.inverse_band()
                 self.timing["uncertainty"] += time.perf_counter() - t0
-                new.amplitude = self._em_amplitude(layout, zb, new.coeffs, state.amplitude)
+                new_amp = self._em_amplitude(layout, zb, state.coeffs + d_c, amplitude)
+                sweeps += 1
+                settled = np.abs(new_amp / amplitude - 1).max() < 0.02
+                amplitude = new_amp
+                t0 = time.perf_counter()
+                system, d_c, d_bias = self._solve(neq, layout, state, amplitude)
+                self.timing["solve"] += time.perf_counter() - t0
+                if settled:
+                    break
+            step = float(np.abs(basis.evaluate(d_c, s_out)).max())
+            new = _State(coeffs=state.coeffs + d_c, biases=state.biases + (d_bias if o.estimate_biases else 0.0),
+                         amplitude=amplitude)
+            record = {"cost": cost, "residual_rms": dict(zip(FIT_CHANNELS, chan.round(3).tolist(), strict=True)),
+                      "step": step, "bandwidth": neq.bw, "unknowns": layout.n_A + layout.n_bias,
+                      "amplitude_sweeps": sweeps}
             record["amplitude"] = new.amplitude.round(3).tolist()
             stats["iterations"].append(record)
             log = logger.info if o.verbose else logger.debug

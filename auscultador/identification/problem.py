@@ -199,6 +199,13 @@ class NormalEquations:
         self.corner = np.zeros((nb, nb))
         self.g = np.zeros(nA + nb)
 
+    def copy(self) -> NormalEquations:
+        """An independent copy (the accumulated arrays copied)."""
+        out = NormalEquations.__new__(NormalEquations)
+        out.layout, out.bw = self.layout, self.bw
+        out.band, out.border, out.corner, out.g = (a.copy() for a in (self.band, self.border, self.corner, self.g))
+        return out
+
     @staticmethod
     def bandwidth(layout: Layout, blocks: list[Blocks]) -> int:
         """The band the blocks need (largest position spread of a block's band unknowns)."""
