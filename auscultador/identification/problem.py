@@ -1,12 +1,12 @@
 """The whole-run estimation problem, linearized: one sparse regularized least-squares problem in the slip
-yS at every sample (its rate by central differences), the irregularity coefficients and the sensor biases.
+state z = (yS, ẏS) at every sample, the irregularity coefficients and the sensor biases.
 
 Residuals (each weighted by its standard deviation, so the cost is −2 log of the posterior):
 
 - sensors, every sample: y_meas − y_nom − β − H_z δz − H_p δc (the linearized model, :mod:`.linearization`);
-- slip dynamics, every sample: second differences of yS against ÿS linearized (F_z δz + F_p δc), the
-  dynamics written once on the model's graph; an acceleration σ_proc absorbs what the nominal vehicle does
-  not model (mass, friction mismatch);
+- slip dynamics, every interval: the linearized dynamics ż = A z + [0, 1]ᵀ F_p δc of z = (yS, ẏS)
+  (A from F_z, the dynamics written once on the model's graph) discretized exactly by the matrix
+  exponential; an acceleration σ_proc absorbs what the nominal vehicle does not model (mass, friction);
 - the irregularities' Gaussian-process prior (:mod:`.prior`), the calibration section (irregularities zero),
   and weak priors on the biases and the initial slip state.
 
@@ -79,14 +79,14 @@ class Blocks:
 class Layout:
     """Unknown ids and their order along the track.
 
-    Ids: yS_k → k (k = 0 … n_t − 1); coefficient (j, channel) → n_t + 4 j + channel; bias b → n_A + b (the
-    border). ``position[id]`` is the id's row in the banded system.
+    Ids: z_k = (yS_k, ẏS_k) → 2k, 2k + 1 (k = 0 … n_t − 1); coefficient (j, channel) → 2 n_t + 4 j + channel;
+    bias b → n_A + b (the border). ``position[id]`` is the id's row in the banded system.
     """
 
     def __init__(self, n_t: int, basis: CardinalBasis, z_keys: np.ndarray, n_bias: int):
         self.n_t, self.basis, self.n_bias = n_t, basis, n_bias
-        self.n_A = n_t + N_CHANNELS * basis.n
-        keys = np.concatenate([z_keys, np.repeat(np.arange(basis.n, dtype=float), N_CHANNELS)])
+        self.n_A = 2 * n_t + N_CHANNELS * basis.n
+        keys = np.concatenate([np.repeat(z_keys, 2), np.repeat(np.arange(basis.n, dtype=float), N_CHANNELS)])
         order = np.argsort(keys, kind="stable")
         self.position = np.empty(self.n_A + n_bias, dtype=np.int64)
         self.position[order] = np.arange(self.n_A)
@@ -94,13 +94,13 @@ class Layout:
         self.order = order
 
     def coeff_id(self, j: np.ndarray, channel: int | np.ndarray) -> np.ndarray:
-        return self.n_t + N_CHANNELS * np.asarray(j) + channel
+        return 2 * self.n_t + N_CHANNELS * np.asarray(j) + channel
 
     def split(self, delta_pos: np.ndarray, bias: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(δyS (n_t,), δc (n_b, 4), δβ) from the banded system's solution in position order."""
+        """(δz (n_t, 2), δc (n_b, 4), δβ) from the banded system's solution in position order."""
         d = np.empty(self.n_A)
         d[self.order] = delta_pos
-        return d[:self.n_t], d[self.n_t:].reshape(-1, N_CHANNELS), bias
+        return d[:2 * self.n_t].reshape(-1, 2), d[2 * self.n_t:].reshape(-1, N_CHANNELS), bias
 
 
 def coefficient_window(basis: CardinalBasis, contacts: np.ndarray) -> tuple[np.ndarray, int]:
@@ -128,48 +128,72 @@ def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.nda
 
 def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weights: np.ndarray,
                   bias_of_channel: np.ndarray, dt: float, sigma_acc: float) -> Blocks:
-    """One block per sample k on (yS at k − 1, k, k + 1; the coefficients under the vehicle; the biases).
+    """One block per sample k on (z_k, z_k+1; the coefficients under the vehicle then; the biases).
 
-    Rows: the 8 weighted sensor residuals, with δẏS_k = (δyS_k+1 − δyS_k−1) / 2dt (one-sided at the ends),
-    and the slip dynamics at interior samples, δyS'' − F_z (δyS, δẏS) − F_p δc = a_nom − yS''_nom (second
-    differences), weighted by an unmodelled acceleration ``sigma_acc``.
+    Rows: the 8 weighted sensor residuals on z_k = (δyS_k, δẏS_k), and the slip dynamics over the interval
+    to k + 1 discretized exactly: z_k+1 = E_k z_k + Γ_k u_k, E_k = exp(A_k dt) with A = [[0, 1], F_z] and
+    u_k = F_p δc averaged over the interval (Γ_k = ∫ exp(A τ) dτ [0, 1]ᵀ). The slip is stiff (its friction
+    relaxes in a few ms, less than a sample), so finite differences of yS would misstate ẏS and with it the
+    yaw rate; the exponential is exact for the linearized dynamics. The rows are weighted by an unmodelled
+    acceleration ``sigma_acc`` over a step. The last sample's block holds (z_n−2, z_n−1) and no dynamics.
     """
+    from scipy.linalg import expm
+
     n = len(residual)
-    lo, width = coefficient_window(layout.basis, lin.contacts)
-    rows = np.concatenate([lin.HG, lin.FG[:, None, :]], axis=1)
-    Jp = irregularity_jacobian(layout.basis, lin.contacts, lo, width, rows).reshape(n, N_Y + 1, -1)
+    basis = layout.basis
+    lo, w0 = coefficient_window(basis, lin.contacts)
+    nxt = np.minimum(np.arange(n) + 1, n - 1)
+    lo_b = np.minimum(lo, lo[nxt])
+    width = w0 + int(np.abs(lo[nxt] - lo).max())
     nb = layout.n_bias
-    k = np.arange(n)
-    # three distinct neighbours (k−1, k, k+1), shifted inwards at the ends, where the rate is one-sided
-    mid = np.clip(k, 1, n - 2)
-    D = np.zeros((n, 2, 3))            # δyS at (mid − 1, mid, mid + 1) → (δyS_k, δẏS_k)
-    D[:, 0, 1 + (k - mid)] = 1.0
-    D[1:-1, 1, 0], D[1:-1, 1, 2] = -0.5 / dt, 0.5 / dt
-    D[0, 1, :2] = -1.0 / dt, 1.0 / dt
-    D[-1, 1, 1:] = -1.0 / dt, 1.0 / dt
-    J = np.zeros((n, N_Y + 1, 3 + width * N_CHANNELS + nb))
-    J[:, :N_Y, :3] = np.einsum("nyz,nzk->nyk", lin.Hz, D)
-    J[:, :N_Y, 3:3 + width * N_CHANNELS] = Jp[:, :N_Y]
+    ncoef = width * N_CHANNELS
+    J = np.zeros((n, N_Y + 2, 4 + ncoef + nb))
+    r = np.zeros((n, N_Y + 2))
+    # sensors on z_k: local columns 0, 1 (2, 3 in the last block, which is (z_n−2, z_n−1))
+    last = np.arange(n) == n - 1
+    Jc = J[:, :, 4:4 + ncoef].reshape(n, N_Y + 2, width, N_CHANNELS)
+    J[~last, :N_Y, 0:2] = lin.Hz[~last]
+    J[last, :N_Y, 2:4] = lin.Hz[last]
+    rows = np.concatenate([lin.HG, lin.FG[:, None, :]], axis=1)
+    Jp = irregularity_jacobian(basis, lin.contacts, lo, w0, rows)          # (n, 9, w0, 4)
+    shift = lo - lo_b
+    shift[last] = lo[last] - lo_b[np.maximum(n - 2, 0)] if n > 1 else 0
+    for sh in np.unique(shift):
+        sel = shift == sh
+        Jc[sel, :N_Y, sh:sh + w0] = Jp[sel, :N_Y]
     for y, b in enumerate(bias_of_channel):
         if b >= 0:
-            J[:, y, 3 + width * N_CHANNELS + b] = 1.0
+            J[:, y, 4 + ncoef + b] = 1.0
     J[:, :N_Y] *= weights[None, :, None]
-    r = np.zeros((n, N_Y + 1))
     r[:, :N_Y] = residual * weights[None, :]
-    inner = (k > 0) & (k < n - 1)
-    z, a = lin.z[:, 0], lin.a
-    e = np.zeros(n)
-    e[1:-1] = (z[2:] - 2 * z[1:-1] + z[:-2]) / dt**2 - a[1:-1]
-    wd = inner / sigma_acc
-    # residual of the dynamics: (second difference − ÿS_lin) = 0, as "r − J δ"
-    J[:, N_Y, :3] = -(np.array([1.0, -2.0, 1.0]) / dt**2)[None, :] + np.einsum("nz,nzk->nk", lin.Fz, D)
-    J[:, N_Y, 3:3 + width * N_CHANNELS] = Jp[:, N_Y]
-    J[:, N_Y] *= wd[:, None]
-    r[:, N_Y] = e * wd
-    win = lo[:, None] + np.arange(width)[None, :]
+    # dynamics over each interval k -> k + 1 (not in the last block)
+    k = np.arange(n - 1)
+    Fz = 0.5 * (lin.Fz[k] + lin.Fz[k + 1])
+    M = np.zeros((n - 1, 3, 3))
+    M[:, 0, 1] = 1.0
+    M[:, 1, :2] = Fz
+    M[:, 1, 2] = 1.0
+    X = expm(M * dt)
+    E, G = X[:, :2, :2], X[:, :2, 2]
+    w = np.array([1.0 / (0.5 * sigma_acc * dt**2), 1.0 / (sigma_acc * dt)])
+    Jd = J[k, N_Y:]                                   # copies; written back below
+    Jd[:, :, 0:2] = E
+    Jd[:, :, 2:4] = -np.eye(2)[None]
+    Jdc = Jd[:, :, 4:4 + ncoef].reshape(n - 1, 2, width, N_CHANNELS)
+    for part in (k, k + 1):
+        sh_part = lo[part] - lo_b[k]
+        for sh in np.unique(sh_part):
+            sel = sh_part == sh
+            Jdc[sel, :, sh:sh + w0] += 0.5 * G[sel][:, :, None, None] * Jp[part[sel], N_Y][:, None]
+    Jd *= w[None, :, None]
+    J[k, N_Y:] = Jd
+    z_first = np.where(last, np.maximum(np.arange(n) - 1, 0), np.arange(n))
+    win = lo_b[:, None] + np.arange(width)[None, :]
+    if n > 1:
+        win[last] = lo_b[n - 2] + np.arange(width)
     coeff_cols = layout.coeff_id(win[:, :, None], np.arange(N_CHANNELS)).reshape(n, -1)
-    cols = np.concatenate([np.column_stack([mid - 1, mid, mid + 1]), coeff_cols,
-                           np.broadcast_to(layout.n_A + np.arange(nb), (n, nb))], axis=1)
+    zc = np.column_stack([2 * z_first, 2 * z_first + 1, 2 * z_first + 2, 2 * z_first + 3])
+    cols = np.concatenate([zc, coeff_cols, np.broadcast_to(layout.n_A + np.arange(nb), (n, nb))], axis=1)
     return Blocks(J=J, r=r, cols=cols)
 
 
