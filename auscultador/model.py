@@ -73,6 +73,9 @@ class VehicleModel:
 
     def __init__(self, vehicle: VehicleParameters, track: Track, linear_solver: str = "qr",
                  parametric: bool = False, driven: bool = True):
+        from .feasibility import check_vehicle_on_track
+
+        check_vehicle_on_track(vehicle, track)  # a curve below min_curve_radius, a speed lifting a wheel
         self.vehicle = vehicle
         self.track = track
         self.parametric = parametric

@@ -12,9 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
 from .resources import default_vehicle_file
-from .tomlfile import read_toml
+from .tomlfile import TomlReader, read_toml
 
 SENSOR_NAMES = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "lvdt", "inclinometer", "encoder")
 
@@ -90,53 +89,142 @@ class VehicleParameters:
             k=self.k * spring, mu=self.mu * friction)
 
 
-class _Reader:
-    def __init__(self, path: Path, data: dict):
-        self.path = path
-        self.data = data
+#: The vehicle file's schema: table -> allowed keys (``sensors.noise`` entries are the sensor names).
+_SCHEMA = {
+    "": {"name", "geometry", "spring", "inertia", "environment", "friction", "limits", "sensors"},
+    "geometry": {"G2G3", "G3G5", "G5G4", "G2O1", "G2O2", "G4O3", "G5O4", "G4O5", "wheel_radii", "uC", "uD"},
+    "spring": {"k", "l0"},
+    "inertia": {"m2", "m3", "m4", "m5", "I2", "I3", "I4", "I5"},
+    "environment": {"g", "half_gauge"},
+    "friction": {"mu", "normal_force", "v_lim"},
+    "limits": {"min_curve_radius"},
+    "sensors": {"imu_position", "noise"},
+    "sensors.noise": set(SENSOR_NAMES),
+}
 
+#: Plausible ranges for the 1:10 scale vehicle (SI). They are wide (a factor ~10-100 around the thesis's
+#: values) but catch unit slips: a length in mm is 1000 times too large, a mass in g likewise.
+MAX_LENGTH = 1.0          # m, any geometry vector component (the vehicle is ~0.3 m long)
+WHEEL_RADIUS = (1e-3, 0.2)
+HALF_GAUGE = (0.01, 0.5)  # m; the 1:10 track's is 0.0675
+SPRING_K = (1e-3, 1e5)    # N/m
+SPRING_L0 = (0.0, 0.3)    # m
+MASS = (1e-3, 100.0)      # kg per body
+GRAVITY = (0.0, 30.0)     # m/s^2
+MU = (0.0, 2.0)
+V_LIM = (1e-5, 10.0)      # m/s
+#: Largest mismatch (m) of a contact point with its rail at the straight start (angles 0): the initial
+#: position solve starts there and only absorbs small inconsistencies.
+START_TOLERANCE = 1e-3
+
+
+class _Reader(TomlReader):
     def get(self, dotted: str, default: Any = ...):
         node: Any = self.data
         for part in dotted.split("."):
             if not isinstance(node, dict) or part not in node:
                 if default is not ...:
                     return default
-                raise InputError("missing entry", self.path, key=dotted)
+                raise self.error("missing entry", dotted)
             node = node[part]
         return node
 
-    def number(self, dotted: str, positive: bool = True, default: Any = ...) -> float:
+    def number(self, dotted: str, lo: float = 0.0, hi: float = np.inf, default: Any = ..., *,
+               unit: str = "", open_lo: bool = True) -> float:
         value = self.get(dotted, default)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise InputError(f"expected a number, got {value!r}", self.path, key=dotted)
+            raise self.error(f"expected a number, got {value!r}", dotted)
         value = float(value)
-        if not np.isfinite(value) or (positive and value <= 0):
-            raise InputError(f"expected a positive finite number, got {value!r}", self.path, key=dotted)
+        if not np.isfinite(value):
+            raise self.error(f"expected a finite number, got {value!r}", dotted)
+        if (value <= lo if open_lo else value < lo) or value > hi:
+            rng = f"{'>' if open_lo else '>='} {lo:g}" + ("" if hi == np.inf else f" and <= {hi:g}")
+            raise self.error(f"{value!r}{unit} is out of range: must be {rng}{unit}{_unit_hint(value, lo, hi)}",
+                             dotted)
         return value
 
-    def vector(self, dotted: str, n: int = 3, default: Any = ...) -> np.ndarray:
+    def vector(self, dotted: str, n: int = 3, default: Any = ..., bound: float = MAX_LENGTH) -> np.ndarray:
         value = self.get(dotted, default)
         ok = isinstance(value, list) and len(value) == n and all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
         if not ok or not np.all(np.isfinite(np.asarray(value, dtype=float))):
-            raise InputError(f"expected a list of {n} finite numbers, got {value!r}", self.path, key=dotted)
-        return _frozen(value)
+            raise self.error(f"expected a list of {n} finite numbers, got {value!r}", dotted)
+        arr = np.asarray(value, dtype=float)
+        if np.abs(arr).max() > bound:
+            raise self.error(f"{value!r} m has a component larger than {bound:g} m, implausible for the scale "
+                             "vehicle (~0.3 m long): is it in mm?", dotted)
+        return _frozen(arr)
 
 
-def _inertia_tensor(r: _Reader, key: str) -> np.ndarray:
-    xx, xy, xz, yy, yz, zz = r.vector(key, 6)
+def _unit_hint(value: float, lo: float, hi: float) -> str:
+    if hi < np.inf and lo < value / 1000 <= hi:
+        return " (is it in mm or g? 1/1000 of it would be in range)"
+    return ""
+
+
+def _inertia_tensor(r: _Reader, key: str, mass: float) -> np.ndarray:
+    xx, xy, xz, yy, yz, zz = r.vector(key, 6, bound=np.inf)
     tensor = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
     eig = np.linalg.eigvalsh(tensor)
     if eig.min() <= 0:
-        raise InputError(f"inertia tensor is not positive definite (eigenvalues {eig})", r.path, key=key)
+        raise r.error(f"inertia tensor is not positive definite (eigenvalues {eig})", key)
     srt = np.sort(eig)
     if srt[0] + srt[1] < srt[2] * (1 - 1e-9):
-        raise InputError(f"principal moments {eig} violate the triangle inequality", r.path, key=key)
+        raise r.error(f"principal moments {eig} violate the triangle inequality", key)
+    # The radius of gyration sqrt(I/m) of a body of the scale vehicle is centimetres, never metres.
+    gyration = float(np.sqrt(srt[2] / mass))
+    if gyration > MAX_LENGTH:
+        raise r.error(f"radius of gyration sqrt(I/m) = {gyration:.3g} m (mass {mass:g} kg) is larger than the "
+                      f"vehicle: check the units (kg m^2) and the mass", key)
     return _frozen(tensor)
+
+
+def _check_keys(r: _Reader) -> None:
+    for table, allowed in _SCHEMA.items():
+        node = r.get(table, {}) if table else r.data
+        if table and not isinstance(node, dict):
+            raise r.error(f"expected a table, got {node!r}", table)
+        r.check_keys(node, allowed, table)
+
+
+def _check_straight_start(r: _Reader, geo: dict, L: float) -> None:
+    """The spec's straight-start configuration (angles 0, G2 over s0) must put every contact on its rail."""
+    R1, R2, R3, R4, R5 = geo["wheel_radii"]
+    zero = np.zeros(3)
+    rG2 = np.array([0.0, L - geo["G2O1"][1], R1 - geo["G2O1"][2]])
+    w0 = 2 * L - geo["G4O3"][1] + geo["G5O4"][1]
+    rG5 = rG2 + geo["G2G3"] + geo["G3G5"]
+    rG4 = rG5 + np.array([geo["G5G4"][0], w0, geo["G5G4"][1]])
+    # contact: (position, rail side, whether its lateral slip absorbs y, keys involved)
+    down = lambda R: np.array([0.0, 0.0, -R])  # noqa: E731
+    contacts = {
+        "P (wheel 3)": (rG4 + geo["G4O3"] + down(R3), 1, False, "geometry.G4O3"),
+        "Q (wheel 4)": (rG5 + geo["G5O4"] + down(R4), -1, False, "geometry.G5O4"),
+        "S (wheel 5)": (rG4 + geo["G4O5"] + down(R5), 1, True, "geometry.G4O5"),
+        "U (wheel 2)": (rG2 + geo["G2O2"] + down(R2) + zero, -1, False, "geometry.G2O2"),
+    }
+    for name, (pos, side, slips, key) in contacts.items():
+        dy = 0.0 if slips else pos[1] - side * L
+        dz = pos[2]
+        if max(abs(dy), abs(dz)) > START_TOLERANCE:
+            rail = "left" if side > 0 else "right"
+            extra = ""
+            if name.startswith("U") and abs(dy) > START_TOLERANCE:
+                extra = (f"; the rear wheels are {geo['G2O1'][1] - geo['G2O2'][1]:.6g} m apart (G2O1.y - G2O2.y), "
+                         f"which needs half_gauge = {(geo['G2O1'][1] - geo['G2O2'][1]) / 2:.6g} m")
+            raise r.error(f"the straight-start configuration (all angles 0) puts contact {name} off the {rail} "
+                          f"rail by {dy * 1e3:.4g} mm sideways and {dz * 1e3:.4g} mm vertically (half_gauge = {L:g} "
+                          f"m): the geometry, the wheel radii and the half gauge do not fit together{extra}",
+                          key if abs(dz) > START_TOLERANCE or not name.startswith("U") else
+                          "environment.half_gauge")
 
 
 def load_vehicle(path: str | Path | None = None) -> VehicleParameters:
     """Read a vehicle file (TOML) into validated, immutable parameters.
+
+    Every key is checked: unknown keys are refused (with the closest known one suggested), every number
+    must be finite and within a plausible range for the 1:10 scale vehicle (catching mm/g slips), and the
+    spec's straight-start configuration must put every wheel on its rail.
 
     Parameters
     ----------
@@ -150,47 +238,58 @@ def load_vehicle(path: str | Path | None = None) -> VehicleParameters:
     Raises
     ------
     InputError
-        If the file is missing, is not valid TOML, or an entry is missing or malformed (the message names
-        the file and the key).
+        If the file is missing, is not valid TOML, or an entry is missing, unknown, malformed or out of range
+        (the message names the file, the key and, where it can be found, the line).
     """
     path = Path(path) if path is not None else default_vehicle_file()
-    data, _ = read_toml(path, "vehicle file")
-    r = _Reader(path, data)
+    data, text = read_toml(path, "vehicle file")
+    r = _Reader(path, text)
+    r.data = data
+    _check_keys(r)
     radii = r.vector("geometry.wheel_radii", 5)
-    if np.any(radii <= 0):
-        raise InputError("wheel radii must be positive", path, key="geometry.wheel_radii")
+    if np.any(radii < WHEEL_RADIUS[0]) or np.any(radii > WHEEL_RADIUS[1]):
+        raise r.error(f"wheel radii must be within {WHEEL_RADIUS[0]:g}..{WHEEL_RADIUS[1]:g} m, got "
+                      f"{list(radii)}", "geometry.wheel_radii")
     noise = {}
     for name in SENSOR_NAMES:
-        entry = r.get(f"sensors.noise.{name}", {})
+        key = f"sensors.noise.{name}"
+        entry = r.get(key, {})
         if not isinstance(entry, dict):
-            raise InputError("expected a table {sigma, bias, quantization}", path, key=f"sensors.noise.{name}")
-        unknown = set(entry) - {"sigma", "bias", "quantization"}
-        if unknown:
-            raise InputError(f"unknown fields {sorted(unknown)}", path, key=f"sensors.noise.{name}")
+            raise r.error("expected a table {sigma, bias, quantization}", key)
+        r.check_keys(entry, {"sigma", "bias", "quantization"}, key)
         vals = {}
         for f in ("sigma", "bias", "quantization"):
             v = entry.get(f, 0.0)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or (
                     f != "bias" and v < 0):
-                raise InputError(f"expected a finite number{'' if f == 'bias' else ' >= 0'}, got {v!r}",
-                                 path, key=f"sensors.noise.{name}.{f}")
+                raise r.error(f"expected a finite number{'' if f == 'bias' else ' >= 0'}, got {v!r}", f"{key}.{f}")
             vals[f] = float(v)
         noise[name] = SensorNoise(**vals)
     name = r.get("name", path.stem)
     if not isinstance(name, str):
-        raise InputError("expected a string", path, key="name")
+        raise r.error("expected a string", "name")
+    geo = {k: r.vector(f"geometry.{k}") for k in ("G2G3", "G3G5", "G2O1", "G2O2", "G4O3", "G5O4", "G4O5", "uC",
+                                                  "uD")}
+    geo["G5G4"] = r.vector("geometry.G5G4", 2)
+    geo["wheel_radii"] = radii
+    L = r.number("environment.half_gauge", *HALF_GAUGE, unit=" m")
+    _check_straight_start(r, geo, L)
+    masses = {i: r.number(f"inertia.m{i}", *MASS, unit=" kg") for i in (2, 3, 4, 5)}
+    total_weight = sum(masses.values()) * GRAVITY[1]
     return VehicleParameters(
         name=name,
-        G2G3=r.vector("geometry.G2G3"), G3G5=r.vector("geometry.G3G5"), G5G4_xz=r.vector("geometry.G5G4", 2),
-        G2O1=r.vector("geometry.G2O1"), G2O2=r.vector("geometry.G2O2"), G4O3=r.vector("geometry.G4O3"),
-        G5O4=r.vector("geometry.G5O4"), G4O5=r.vector("geometry.G4O5"), wheel_radii=radii,
-        uC=r.vector("geometry.uC"), uD=r.vector("geometry.uD"),
-        k=r.number("spring.k"), l0=r.number("spring.l0"),
-        masses=MappingProxyType({i: r.number(f"inertia.m{i}") for i in (2, 3, 4, 5)}),
-        inertia=MappingProxyType({i: _inertia_tensor(r, f"inertia.I{i}") for i in (2, 3, 4, 5)}),
-        g=r.number("environment.g"), L=r.number("environment.half_gauge"),
-        mu=r.number("friction.mu", positive=False), normal_force=r.number("friction.normal_force", False),
-        v_lim=r.number("friction.v_lim"),
-        min_curve_radius=r.number("limits.min_curve_radius", default=2.0),
+        G2G3=geo["G2G3"], G3G5=geo["G3G5"], G5G4_xz=geo["G5G4"],
+        G2O1=geo["G2O1"], G2O2=geo["G2O2"], G4O3=geo["G4O3"],
+        G5O4=geo["G5O4"], G4O5=geo["G4O5"], wheel_radii=radii,
+        uC=geo["uC"], uD=geo["uD"],
+        k=r.number("spring.k", *SPRING_K, unit=" N/m"), l0=r.number("spring.l0", *SPRING_L0, unit=" m"),
+        masses=MappingProxyType(masses),
+        inertia=MappingProxyType({i: _inertia_tensor(r, f"inertia.I{i}", masses[i]) for i in (2, 3, 4, 5)}),
+        g=r.number("environment.g", *GRAVITY, unit=" m/s^2"), L=L,
+        mu=r.number("friction.mu", *MU, open_lo=False),
+        # A normal force of more than ten times the vehicle's weight is a unit slip, not a vehicle.
+        normal_force=r.number("friction.normal_force", 0.0, 10 * total_weight, unit=" N", open_lo=False),
+        v_lim=r.number("friction.v_lim", *V_LIM, unit=" m/s"),
+        min_curve_radius=r.number("limits.min_curve_radius", 0.5, 1e4, default=2.0, unit=" m", open_lo=False),
         imu_position=r.vector("sensors.imu_position", default=[0.0, 0.0, 0.0]),
         noise=MappingProxyType(noise), source=path)

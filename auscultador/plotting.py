@@ -23,8 +23,6 @@ Figures (names of the PNG files written by :func:`plot_run`):
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -34,6 +32,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .errors import InputError
+from .outputs import atomic_write
 from .results import SimulationResult
 from .track import Track
 
@@ -425,7 +424,7 @@ def multipliers_figure(result: SimulationResult) -> Figure:
 
 # ---- writing -----------------------------------------------------------------------------------------------
 def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
-    """Write a figure as PNG atomically (a temporary file in the same folder, then ``os.replace``).
+    """Write a figure as PNG atomically (:func:`auscultador.outputs.atomic_write`).
 
     Parameters
     ----------
@@ -441,15 +440,7 @@ def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
     pathlib.Path
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png.tmp")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format="png", dpi=dpi)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi), suffix=".png.tmp")
     return path
 
 
@@ -668,15 +659,7 @@ def animate_run(result: SimulationResult, model: VehicleModel, path: str | Path,
     fig.canvas.draw()
     fig.set_layout_engine("none")  # lay out once: constrained layout on every frame would triple the cost
     anim = animation.FuncAnimation(fig, draw, frames=rows, blit=False, cache_frame_data=False)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".gif")
-    os.close(fd)
-    try:
-        anim.save(tmp, writer=animation.PillowWriter(fps=fps), dpi=80)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_write(path, lambda tmp: anim.save(tmp, writer=animation.PillowWriter(fps=fps), dpi=80), suffix=".gif")
     return path
 
 

@@ -7,8 +7,6 @@ accelerations ``ddxG2 … ddsU``; ``lambda1 … lambda16`` (seed's sign); then a
 from __future__ import annotations
 
 import io
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,7 +14,7 @@ import numpy as np
 
 from .errors import InputError
 from .kinematics import Q_NAMES, S_NAMES
-from .track_files import atomic_write_text
+from .outputs import atomic_write, atomic_write_text
 
 COORDINATES = Q_NAMES + S_NAMES
 RUN_COLUMNS = (("t",) + COORDINATES + tuple("d" + c for c in COORDINATES)
@@ -86,14 +84,12 @@ class SimulationResult:
         path = Path(path)
         content = {k: v for k, v in self.columns().items()}
         content.update(q=self.q, s=self.s, dq=self.dq, ds=self.ds, ddq=self.ddq, dds=self.dds, lambda_=self.lam)
-        fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", suffix=".mat.tmp")
-        os.close(fd)
-        try:
-            savemat(tmp, content, do_compression=True)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+
+        def write(tmp: Path) -> None:
+            with open(tmp, "wb") as fh:
+                savemat(fh, content, do_compression=True)
+
+        atomic_write(path, write, suffix=".mat.tmp")
         return path
 
     @classmethod
@@ -122,9 +118,18 @@ def read_csv_columns(path: str | Path, required: tuple[str, ...] = ()) -> dict[s
         lines = path.read_text(encoding="utf-8").splitlines()
     except OSError as exc:
         raise InputError(f"cannot read file ({exc.strerror})", path) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not a UTF-8 text file (byte {exc.start}): is it a CSV?", path) from None
     if not lines:
         raise InputError("empty file", path)
     header = [h.strip() for h in lines[0].split(",")]
+    seen = set()
+    for j, h in enumerate(header):
+        if h in seen:
+            raise InputError(f"column '{h}' appears twice in the header (column {j + 1})", path, line=1)
+        if not h:
+            raise InputError(f"column {j + 1} has an empty name in the header", path, line=1)
+        seen.add(h)
     missing = [c for c in required if c not in header]
     if missing:
         raise InputError(f"missing column(s) {', '.join(missing)}", path, line=1)

@@ -11,13 +11,12 @@ Every refusal is an :class:`~auscultador.errors.InputError` naming the file, the
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
+from .outputs import atomic_write_text
 
 TRACK_INPUT = "trackInput.txt"
 TRACK_IRR = "trackIrr.txt"
@@ -114,7 +113,79 @@ def read_track_input(path: str | Path) -> np.ndarray:
         i = bad[0] + 1
         raise InputError(f"the centre line moves {dr[i - 1]:.6g} m while s advances {ds[i - 1]:.6g}: "
                          "positions and arc length disagree (units?)", path, line=int(lines[i]))
+    _check_units(a, lines, path)
     return a
+
+
+#: Coarsest sample step (m) of a track file: the vehicle's wheels are 0.27 m apart, so a coarser table cannot
+#: describe the track it runs on; a file written in mm has steps of 10 "m".
+MAX_STEP = 0.5
+#: Largest |phi_t| and |theta_t| (rad) accepted: 14 and 8.6 degrees, beyond any railway's cant and grade.
+MAX_CANT = 0.25
+MAX_PITCH = 0.15
+#: Largest angle (rad) between the centre line's chord direction and A_t [1, 0, 0] between two rows.
+MAX_DIRECTION_ERROR = 0.02
+
+
+def _check_units(a: np.ndarray, lines: np.ndarray, path: Path) -> None:
+    """Unit mistakes found from the columns' mutual consistency (mm, degrees, a wrapped psi)."""
+    s = a[:, 0]
+    ds = np.diff(s)
+    step = float(np.median(ds))
+    if step > MAX_STEP:
+        raise InputError(f"column 1 (s) advances {step:.6g} m per row, coarser than {MAX_STEP} m (the vehicle's "
+                         "wheels are 0.27 m apart): is the whole file in mm? (s, Rx, Ry, Rz in m, rho in 1/m)",
+                         path, line=int(lines[1]))
+    for col, lim in ((1, MAX_CANT), (2, MAX_PITCH)):
+        big = np.flatnonzero(np.abs(a[:, col]) > lim)
+        if big.size:
+            i = big[0]
+            hint = " (is it in degrees?)" if abs(np.radians(a[i, col])) <= lim else ""
+            raise InputError(f"column {col + 1} ({TRACK_INPUT_COLUMNS[col]}) = {a[i, col]:.6g} rad exceeds {lim} rad"
+                             f"{hint}: angles are in radians", path, line=int(lines[i]))
+    dpsi = np.diff(a[:, 3])
+    jump = np.flatnonzero(np.abs(dpsi) > np.pi)
+    if jump.size:
+        i = jump[0] + 1
+        turns = dpsi[i - 1] / (2 * np.pi)
+        what = (f"by {dpsi[i - 1]:.6g} rad ({turns:.3g} turns): a wrapped angle; psi_t must be continuous "
+                "(numpy.unwrap)") if abs(turns - round(turns)) < 0.05 else (
+                f"by {dpsi[i - 1]:.6g} rad between two rows: angles are in radians (degrees?)")
+        raise InputError(f"column 4 (psi_t) jumps {what}", path, line=int(lines[i]))
+    # dR/ds = A_t [1, 0, 0] = [cos psi cos theta, sin psi cos theta, -sin theta] (A_t = Rz Ry Rx).
+    chord = np.diff(a[:, 8:11], axis=0) / ds[:, None]
+
+    def direction(psi, theta):
+        pm, tm = 0.5 * (psi[1:] + psi[:-1]), 0.5 * (theta[1:] + theta[:-1])
+        return np.column_stack([np.cos(pm) * np.cos(tm), np.sin(pm) * np.cos(tm), -np.sin(tm)])
+
+    err = np.linalg.norm(chord / np.linalg.norm(chord, axis=1)[:, None] - direction(a[:, 3], a[:, 2]), axis=1)
+    bad = np.flatnonzero(err > MAX_DIRECTION_ERROR)
+    if bad.size:
+        i = bad[0] + 1
+        hint = ""
+        for col, name in ((3, "psi_t"), (2, "theta_t")):
+            ang = a[:, [3, 2]].copy()
+            ang[:, 0 if col == 3 else 1] = np.radians(a[:, col])
+            if np.linalg.norm(chord / np.linalg.norm(chord, axis=1)[:, None] - direction(ang[:, 0], ang[:, 1]),
+                              axis=1).max() <= MAX_DIRECTION_ERROR:
+                hint = f": column {col + 1} ({name}) is in degrees, angles must be in radians"
+                break
+        if not hint:
+            hint = (": the centre line (columns 9-11, Rx Ry Rz) does not run along A_t [1, 0, 0] of the angles "
+                    "(columns 3-4, theta_t psi_t); check the angles' units and signs (A_t = Rz(psi) Ry(theta) "
+                    "Rx(phi), theta > 0 pitches X down)")
+        raise InputError(f"at s = {s[i]:.6g} m the centre line heads {np.degrees(err[i - 1]):.3g} degrees away from "
+                         f"the frame's X axis{hint}", path, line=int(lines[i]))
+    # Each angle's change against its curvature column: a ratio of 180/pi is an angle written in degrees.
+    for col, rcol in ((3, 4), (2, 5), (1, 6)):
+        change = float(np.abs(np.diff(a[:, col])).sum())
+        integral = float(np.sum(0.5 * np.abs(a[1:, rcol] + a[:-1, rcol]) * ds))
+        if change > 1e-3 and integral > 1e-6 and abs(change / integral / np.degrees(1.0) - 1) < 0.1:
+            i = int(np.argmax(np.abs(a[:, col])))
+            raise InputError(f"column {col + 1} ({TRACK_INPUT_COLUMNS[col]}) changes 57.3 times as much as column "
+                             f"{rcol + 1} ({TRACK_INPUT_COLUMNS[rcol]}) integrates to: the angle is in degrees, it "
+                             "must be in radians", path, line=int(lines[i]))
 
 
 def read_track_irr(path: str | Path) -> np.ndarray:
@@ -151,28 +222,6 @@ def read_vel_profile(path: str | Path, return_lines: bool = False):
             raise InputError(f"{VEL_PROFILE_COLUMNS[col]} = {a[i, col]:.6g} exceeds {lim} {what}: "
                              "is the file in mm?", path, line=int(lines[i]))
     return (a, lines) if return_lines else a
-
-
-def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename, so no reader sees half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def write_table(path: str | Path, data: np.ndarray, header: str | None = None) -> None:

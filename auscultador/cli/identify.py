@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
+from ._args import finite_float, track_inputs
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,14 +23,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "observable.")
     p.add_argument("--measurements", type=Path, required=True, help="CSV with t and the nine sensor columns")
     p.add_argument("--track", type=Path, required=True, help="folder holding the design trackInput.txt")
-    p.add_argument("--start", type=float, default=None,
+    p.add_argument("--start", type=finite_float, default=None,
                    help="arc length S0 of G2 at t = 0, m (default: the profile's first s if DIR has one)")
     p.add_argument("--out", type=Path, default=Path("est.csv"), help="output CSV (default est.csv)")
     p.add_argument("--vehicle", type=Path, default=None, help="nominal vehicle file")
     p.add_argument("--uncertainty", type=Path, default=None,
                    help="also write each irregularity's posterior standard deviation (1 sigma), same header and "
                         "grid as --out")
-    p.add_argument("--knot-spacing", type=float, default=None, help="B-spline knot spacing of the estimate, m")
+    p.add_argument("--knot-spacing", type=float, default=None,
+                   help="B-spline knot spacing of the estimate, m (0.01 .. 0.5)")
     p.add_argument("--prior", default=None,
                    help="track class of the prior: erri_b176_low, erri_b176_high (default), fra_1 .. fra_6")
     p.add_argument("--prior-amplitude", type=float, default=None,
@@ -47,15 +49,24 @@ def run(args: argparse.Namespace) -> int:
 
     from ..identification import IdentificationOptions, identify
     from ..identification.prior import CLASSES
+    from ..outputs import check_output
     from ..parameters import load_vehicle
-    from ..track_files import VEL_PROFILE, read_vel_profile
+    from ..track_files import TRACK_INPUT, VEL_PROFILE, read_vel_profile
 
     try:
+        if not args.track.is_dir():
+            raise InputError("--track: track folder not found", args.track)
+        if not (args.track / TRACK_INPUT).is_file():
+            raise InputError(f"--track: the folder has no {TRACK_INPUT} (the design geometry)", args.track)
+        if not args.measurements.is_file():
+            raise InputError("--measurements: file not found", args.measurements)
+        check_output(args.out, "--out", [args.measurements, args.vehicle, *track_inputs(args.track)])
         start = args.start
         if start is None:
             prof = args.track / VEL_PROFILE
             if not prof.exists():
-                raise InputError("--start is required (the arc length of G2 at t = 0)")
+                raise InputError(f"--start is required: {args.track} has no {VEL_PROFILE} to take G2's arc "
+                                 "length at t = 0 from")
             start = float(read_vel_profile(prof)[0, 0])
         opts = IdentificationOptions(verbose=not args.quiet)
         if args.knot_spacing is not None:

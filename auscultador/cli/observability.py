@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
+from ..track_files import MAX_SPEED
 
 
 def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -36,7 +37,8 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
                     "the gain from each irregularity (alignment, cross level, gauge, vertical profile) to each "
                     "sensor against the wavelength with each sensor's noise floor, and print the wavelength band "
                     "each irregularity is resolved in.")
-    p.add_argument("--speed", type=float, required=True, metavar="V", help="cruise speed, m/s")
+    p.add_argument("--speed", type=float, required=True, metavar="V",
+                   help=f"cruise speed, m/s (up to {MAX_SPEED:g})")
     p.add_argument("--out", type=Path, default=None, metavar="PNG",
                    help="plot to write (default: observability.png; with --bound, no plot unless given)")
     p.add_argument("--vehicle", type=Path, default=None, metavar="FILE",
@@ -80,10 +82,15 @@ def handler(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None or bound else Path("observability.png")
     path = None
     try:
-        if not (args.speed > 0 and args.speed < float("inf")):
-            raise InputError(f"--speed must be a positive number of m/s, got {args.speed}")
-        if not threshold > 0:
+        if not (args.speed > 0 and args.speed <= MAX_SPEED):
+            raise InputError(f"--speed must be a positive number of m/s up to {MAX_SPEED:g}, got {args.speed}")
+        if not (threshold > 0 and threshold < float("inf")):
             raise InputError(f"--threshold must be positive, got {threshold}")
+        from ..outputs import check_image_name, check_output
+
+        if out is not None:
+            check_image_name(out)
+            check_output(out, "--out", [args.vehicle])
         vehicle = load_vehicle(args.vehicle)
         if bound:
             prior = args.prior

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ._args import track_inputs
 
 
 def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -60,17 +61,20 @@ def handler(args: argparse.Namespace) -> int:
     """
     from .. import load_track, load_vehicle
     from ..model import VehicleModel
-    from ..plotting import constraint_residuals, plot_run
+    from ..outputs import check_output_dir
+    from ..plotting import FIGURES, constraint_residuals, plot_run
     from ..results import SimulationResult
 
     try:
-        result = SimulationResult.from_csv(args.run)
         if args.track is None:
             from ..trackbuilder import default_track_dir
 
             track_dir = default_track_dir()
         else:
             track_dir = args.track
+        names = [f"{n}.png" for n in FIGURES] + (["vehicle.gif"] if args.animate else [])
+        check_output_dir(args.out, names, "--out", [args.run, args.vehicle, *track_inputs(track_dir)])
+        result = SimulationResult.from_csv(args.run)
         track = load_track(track_dir)
         model = VehicleModel(load_vehicle(args.vehicle), track)
         files = plot_run(result, track, args.out, model=model, animate=args.animate)

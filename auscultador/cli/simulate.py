@@ -7,6 +7,10 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError, SimulationError
+from ._args import bounded_int, track_inputs
+
+#: Bytes per value of the run CSV (``%.15g`` and a comma), measured on the default track's run.
+CSV_BYTES_PER_VALUE = 21
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -16,13 +20,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "trackIrr.txt and velProfile.txt; with no --track, the shipped default track.")
     p.add_argument("--track", type=Path, default=None, help="track folder (default: the shipped default track)")
     p.add_argument("--out", type=Path, default=Path("run.csv"), help="output CSV (default: run.csv)")
-    p.add_argument("--t-end", type=float, default=None, help="end time, s (default: the profile's last time)")
+    p.add_argument("--t-end", type=float, default=None,
+                   help="end time, s (default: the profile's last time)")
     p.add_argument("--dt", type=float, default=0.01, help="output interval, s (default 0.01)")
     p.add_argument("--vehicle", type=Path, default=None, help="vehicle file (default: the thesis's vehicle)")
     p.add_argument("--mat", type=Path, default=None, help="also write a MATLAB .mat file")
     p.add_argument("--sensors", action="store_true", help="add the nine virtual sensor columns")
     p.add_argument("--noise", action="store_true", help="add the vehicle file's sensor noise (with --sensors)")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the sensor noise")
+    p.add_argument("--seed", type=bounded_int(0, 2**63 - 1), default=0, help="random seed of the sensor noise")
+    p.add_argument("--force", action="store_true",
+                   help="write outputs larger than the size limit (AUSCULTADOR_MAX_OUTPUT, default 2 GB)")
     p.add_argument("--allow-lift-off", action="store_true",
                    help="go on (with a warning) when a wheel lifts off or the support wheel slips too far, "
                         "instead of stopping")
@@ -32,16 +39,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``simulate``."""
+    import math
     import time
 
     from .. import load_track, load_vehicle
     from ..model import VehicleModel
     from ..simulation import SolverOptions, simulate
 
-    if args.dt <= 0:
-        return _fail(f"--dt must be positive, got {args.dt}")
-    if args.t_end is not None and args.t_end <= 0:
-        return _fail(f"--t-end must be positive, got {args.t_end}")
+    if not (args.dt > 0 and math.isfinite(args.dt)):
+        return _fail(f"--dt must be positive and finite, got {args.dt}")
+    if args.t_end is not None and not (args.t_end > 0 and math.isfinite(args.t_end)):
+        return _fail(f"--t-end must be positive and finite, got {args.t_end}")
     try:
         if args.track is None:
             from ..trackbuilder import default_track_dir
@@ -49,9 +57,11 @@ def run(args: argparse.Namespace) -> int:
             track_dir = default_track_dir()
         else:
             track_dir = args.track
+        _check_outputs(args, track_dir)
         wall0 = time.perf_counter()
         vehicle = load_vehicle(args.vehicle)
         track = load_track(track_dir)
+        _check_size(args, track)
         model = VehicleModel(vehicle, track)
         build = time.perf_counter() - wall0
         options = SolverOptions(physical_check="warn" if args.allow_lift_off else "error")
@@ -93,6 +103,32 @@ def partial_path_for(out: Path) -> Path:
     out = Path(out)
     stem = out.name[:-4] if out.name.lower().endswith(".csv") else out.name
     return out.with_name(f"{stem}.partial.csv")
+
+
+def _check_outputs(args: argparse.Namespace, track_dir: Path) -> None:
+    """Before any work: --out and --mat writable, distinct, and none of the inputs."""
+    from ..outputs import check_output
+
+    inputs = [args.vehicle, *track_inputs(track_dir)]
+    out = check_output(args.out, "--out", inputs)
+    if args.mat is not None:
+        mat = check_output(args.mat, "--mat", inputs)
+        if mat == out:
+            raise InputError("--mat and --out are the same file", args.mat)
+
+
+def _check_size(args: argparse.Namespace, track) -> None:
+    """Refuse a run whose CSV would exceed the size limit (unless --force), before it starts."""
+    from ..outputs import check_size
+    from ..results import RUN_COLUMNS
+
+    t0, t1 = track.t_range
+    # A t_end past the profile is the simulator's refusal, with its own message.
+    t_end = t1 if args.t_end is None else min(args.t_end, t1)
+    rows = max(t_end - t0, 0.0) / args.dt + 1
+    columns = len(RUN_COLUMNS) + (9 if args.sensors else 0)
+    check_size(rows * columns * CSV_BYTES_PER_VALUE, f"--dt {args.dt:g} s over {t_end - t0:.6g} s ({rows:.3g} rows)",
+               args.force, "use a larger --dt or a smaller --t-end")
 
 
 def _fail(message: str) -> int:

@@ -9,10 +9,8 @@ rather than committed.
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import os
-import re
 import shutil
 import tempfile
 from dataclasses import dataclass, field
@@ -22,7 +20,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..tomlfile import read_toml
+from ..outputs import check_output_dir
+from ..tomlfile import TomlReader, read_toml
 from ..track_files import (
     MAX_ACCEL,
     MAX_IRREGULARITY,
@@ -31,6 +30,7 @@ from ..track_files import (
     TRACK_INPUT,
     TRACK_IRR,
     TRACK_IRR_COLUMNS,
+    TRACK_NOTE,
     VEL_PROFILE,
     atomic_write_text,
     write_track,
@@ -101,99 +101,8 @@ class BuiltTrack:
     vel_profile: np.ndarray
 
 
-class _Reader:
-    """Typed access to the TOML data with messages naming the file, the entry (and its line) and the rule."""
-
-    def __init__(self, path: Path, text: str):
-        self.path = path
-        self.text = text
-
-    def error(self, message: str, key: str) -> InputError:
-        return InputError(message, self.path, line=self._line(key), key=key)
-
-    def _line(self, key: str) -> int | None:
-        # The line of the n-th [[table]] header, or of "name =" inside the file, when it can be found.
-        m = re.match(r"^([\w.]+)\[(\d+)\](?:\.(\w+))?", key)
-        lines = self.text.splitlines()
-        if m:
-            table, idx, sub = m.group(1), int(m.group(2)), m.group(3)
-            pat = re.compile(r"^\s*\[\[\s*" + re.escape(table) + r"\s*\]\]")
-            hits = [i for i, ln in enumerate(lines) if pat.match(ln)]
-            if idx < len(hits):
-                start = hits[idx]
-                if sub:
-                    for j in range(start + 1, len(lines)):
-                        if lines[j].lstrip().startswith("["):
-                            break
-                        if re.match(r"^\s*" + re.escape(sub) + r"\s*=", lines[j]):
-                            return j + 1
-                return start + 1
-            return None
-        leaf = key.rsplit(".", 1)[-1]
-        parent = key.rsplit(".", 1)[0] if "." in key else ""
-        section = None if not parent else re.compile(r"^\s*\[\s*" + re.escape(parent) + r"\s*\]")
-        inside = section is None
-        for i, ln in enumerate(lines):
-            if section is not None and section.match(ln):
-                inside = True
-                continue
-            if inside and section is not None and re.match(r"^\s*\[", ln):
-                inside = False
-            if inside and re.match(r"^\s*" + re.escape(leaf) + r"\s*=", ln):
-                return i + 1
-        return None
-
-    def table(self, data: Any, key: str) -> dict:
-        if not isinstance(data, dict):
-            raise self.error(f"expected a table, got {data!r}", key)
-        return data
-
-    def check_keys(self, data: dict, allowed: set[str], key: str) -> None:
-        for k in data:
-            if k not in allowed:
-                close = difflib.get_close_matches(k, sorted(allowed), n=1)
-                hint = f"; did you mean '{close[0]}'?" if close else ""
-                where = f"{key}.{k}" if key else k
-                raise self.error(f"unknown key '{k}' (allowed here: {', '.join(sorted(allowed))}){hint}", where)
-
-    def number(self, data: dict, name: str, key: str, rule: str = "positive", default: Any = ...) -> float:
-        where = f"{key}.{name}" if key else name
-        if name not in data:
-            if default is ...:
-                raise self.error("missing entry", where)
-            return default
-        v = data[name]
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.error(f"expected a number, got {v!r}", where)
-        v = float(v)
-        if rule == "nonneg_or_inf":
-            if np.isnan(v) or v < 0:
-                raise self.error(f"must be >= 0, got {v!r}", where)
-            return v
-        if not np.isfinite(v):
-            raise self.error(f"must be finite, got {v!r}", where)
-        if rule == "positive" and v <= 0:
-            raise self.error(f"must be > 0, got {v!r}", where)
-        if rule == "nonneg" and v < 0:
-            raise self.error(f"must be >= 0, got {v!r}", where)
-        return v
-
-    def choice(self, data: dict, name: str, key: str, options: tuple, default: Any = ...) -> Any:
-        where = f"{key}.{name}" if key else name
-        if name not in data:
-            if default is ...:
-                raise self.error(f"missing entry (one of {', '.join(map(repr, options))})", where)
-            return default
-        v = data[name]
-        if v not in options or isinstance(v, bool):
-            raise self.error(f"must be one of {', '.join(map(repr, options))}, got {v!r}", where)
-        return v
-
-    def array_of_tables(self, data: dict, name: str) -> list[dict]:
-        v = data.get(name, [])
-        if not isinstance(v, list) or not all(isinstance(e, dict) for e in v):
-            raise self.error("expected an array of tables ([[...]] blocks)", name)
-        return v
+class _Reader(TomlReader):
+    """The definition's reader (the shared :class:`~auscultador.tomlfile.TomlReader`)."""
 
 
 def _parse_plan(r: _Reader, data: dict) -> list[PlanElement]:
@@ -419,6 +328,10 @@ def load_definition(path: str | Path) -> TrackDefinition:
         raise r.error(f"ds = {ds!r} m must be within 1e-4..0.1 m", "ds")
     vehicle = load_vehicle()
     min_radius = r.number(data, "min_radius", "", "positive", vehicle.min_curve_radius)
+    if min_radius < vehicle.min_curve_radius:
+        raise r.error(f"min_radius = {min_radius!r} m is below the vehicle's min_curve_radius "
+                      f"{vehicle.min_curve_radius:g} m ({vehicle.source}): the vehicle is not allowed on tighter "
+                      "curves", "min_radius")
     if min_radius < MIN_RADIUS:
         raise r.error(f"min_radius = {min_radius!r} m is below {MIN_RADIUS} m, the smallest radius a track file "
                       "may contain", "min_radius")
@@ -514,7 +427,12 @@ def build_arrays(definition: TrackDefinition) -> BuiltTrack:
             raise InputError(f"the {ch} irregularity reaches {peak * 1e3:.4g} mm, above the "
                              f"{MAX_IRREGULARITY * 1e3:g} mm a track file may hold: lower amplitude_factor or "
                              "check the scale", d.path, key=f"irregularities.{ch}")
-    return BuiltTrack(track_input, track_irr, d.velocity.table(d.dt))
+    from ..feasibility import check_speed
+    from ..parameters import load_vehicle
+
+    vel = d.velocity.table(d.dt)
+    check_speed(track_input, track_irr, vel, load_vehicle(), d.path, key="velocity")
+    return BuiltTrack(track_input, track_irr, vel)
 
 
 def _note(d: TrackDefinition, digest: str) -> str:
@@ -533,6 +451,10 @@ def _digest(d: TrackDefinition) -> str:
 
 
 def _write(d: TrackDefinition, out_dir: str | Path, digest: str) -> Path:
+    # Before the build: the folder must take the files, and none of them may be the definition or a
+    # measured irregularity file it reads.
+    check_output_dir(out_dir, (TRACK_INPUT, TRACK_IRR, VEL_PROFILE, TRACK_NOTE, DEFINITION_COPY), "out",
+                     [d.path, *d.files])
     built = build_arrays(d)
     folder = write_track(out_dir, built.track_input, built.track_irr, built.vel_profile, _note(d, digest[:16]))
     atomic_write_text(Path(folder) / DEFINITION_COPY, d.text)

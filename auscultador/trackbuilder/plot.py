@@ -12,6 +12,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..outputs import atomic_write, check_image_name, check_output, check_output_dir  # noqa: E402
 from ..track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE, read_track_input, read_track_irr, read_vel_profile  # noqa: E402
 
 #: Separate figures written when ``out`` is a folder, named after the thesis's figures.
@@ -100,9 +101,13 @@ def plot_track(folder: str | Path, out: str | Path | None = None) -> list[Path]:
     vp = read_vel_profile(folder / VEL_PROFILE)
     out = Path(out) if out is not None else folder / "track.png"
     written = []
+    inputs = [folder / TRACK_INPUT, folder / TRACK_IRR, folder / VEL_PROFILE]
     if out.suffix and not out.is_dir():
         overview = out
+        check_image_name(overview, "out")
+        check_output(overview, "out", inputs)
     else:
+        check_output_dir(out, [f"{n}.png" for n in FIGURES] + ["track.png"], "out", inputs)
         out.mkdir(parents=True, exist_ok=True)
         overview = out / "track.png"
         for name in FIGURES:
@@ -120,7 +125,7 @@ def plot_track(folder: str | Path, out: str | Path | None = None) -> list[Path]:
                 _velocity(fig.add_subplot(), vp)
             fig.tight_layout()
             path = out / f"{name}.png"
-            fig.savefig(path, dpi=110)
+            atomic_write(path, lambda tmp, fig=fig: fig.savefig(tmp, dpi=110), suffix=".tmp.png")
             plt.close(fig)
             written.append(path)
     fig = plt.figure(figsize=(15, 13))
@@ -142,8 +147,8 @@ def plot_track(folder: str | Path, out: str | Path | None = None) -> list[Path]:
     _velocity(fig.add_subplot(4, 3, 12), vp)
     fig.suptitle(f"track {_title(folder)}: {ti[-1, 0]:.4g} m, run {vp[-1, 3]:.4g} s")
     fig.tight_layout(rect=(0, 0, 1, 0.97))
-    overview.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(overview, dpi=90)
+    atomic_write(overview, lambda tmp: fig.savefig(tmp, dpi=90, format=overview.suffix[1:].lower() or "png"),
+                 suffix=".tmp")
     plt.close(fig)
     written.append(overview)
     return written

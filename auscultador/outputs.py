@@ -1,0 +1,311 @@
+"""Safe output files: every output path checked before a run, written atomically, never over an input.
+
+This module owns how the package writes files. :func:`atomic_write` (and :func:`atomic_write_text`) write
+through a temporary file in the destination's folder and a rename, so a reader never sees half a file and an
+interrupted write (an exception, Ctrl-C, SIGTERM) leaves the old file intact and no temporary behind. A
+symlink is written through to its target; any other non-regular file (FIFO, device, socket, directory) is
+refused rather than replaced. New files get the usual permissions (``0666 & ~umask``, i.e. 0644), a replaced
+file keeps its own.
+
+:func:`check_output` is what commands call *before* a run: the path must be writable, not a directory, not a
+special file and not one of the run's inputs (compared by resolved path and by inode). :func:`check_size`
+refuses an output estimated above a limit unless forced.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import stat
+import tempfile
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+from .errors import InputError
+
+#: Largest output (bytes) a command writes without ``--force``; ``AUSCULTADOR_MAX_OUTPUT`` overrides it.
+DEFAULT_SIZE_LIMIT = 2e9
+
+# Temporary files being written, removed on interruption even if the writer's frame never resumes.
+_PENDING: set[str] = set()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a device"),
+                       (stat.S_ISBLK, "a device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def write_target(path: str | Path) -> Path:
+    """The file a write to ``path`` replaces: ``path`` with symlinks resolved.
+
+    Raises
+    ------
+    InputError
+        If the target exists and is not a regular file (directory, FIFO, device, socket).
+    """
+    path = Path(path)
+    target = Path(os.path.realpath(path))
+    try:
+        st = os.stat(target)
+    except FileNotFoundError:
+        return target
+    except OSError as exc:
+        raise InputError(f"cannot write ({exc.strerror})", path) from None
+    if not stat.S_ISREG(st.st_mode):
+        via = f" (through the link to {target})" if target != path.absolute() else ""
+        raise InputError(f"is {_kind(st.st_mode)}{via}: refusing to write over it; give a regular file name",
+                         path)
+    return target
+
+
+def atomic_write(path: str | Path, write: Callable[[Path], None], suffix: str = ".tmp") -> Path:
+    """Write a file atomically: ``write(tmp)`` fills a temporary file, which then replaces ``path``.
+
+    Parameters
+    ----------
+    path
+        Destination (its folder is created if needed). A symlink is written through to its target.
+    write
+        Called with the temporary file's path; it writes the whole content there.
+    suffix
+        End of the temporary file's name (some writers choose the format by extension, e.g. ``".gif"``).
+
+    Returns
+    -------
+    pathlib.Path
+        The file written (the symlink's target for a symlink).
+
+    Raises
+    ------
+    InputError
+        If the destination is a directory or another non-regular file.
+    """
+    target = write_target(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        mode = stat.S_IMODE(os.stat(target).st_mode)
+    except FileNotFoundError:
+        mode = 0o666 & ~_umask()  # mkstemp makes 0600; give a new file the usual permissions
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=suffix)
+    _PENDING.add(tmp)
+    try:
+        os.close(fd)
+        write(Path(tmp))
+        os.chmod(tmp, mode)
+        os.replace(tmp, target)
+    finally:
+        _PENDING.discard(tmp)
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
+    return target
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically (see :func:`atomic_write`)."""
+    def write(tmp: Path) -> None:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text)
+
+    atomic_write(path, write)
+
+
+def remove_pending() -> None:
+    """Remove the temporary files of writes still under way (called on interruption)."""
+    for tmp in list(_PENDING):
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        _PENDING.discard(tmp)
+
+
+class Terminated(BaseException):
+    """Raised in the main thread by SIGTERM, so that ``finally`` blocks (temporary files) run."""
+
+
+def install_termination_handler():
+    """Turn SIGTERM into :class:`Terminated` (main thread only; a no-op elsewhere).
+
+    Returns
+    -------
+    The previous handler (for :func:`restore_termination_handler`), or ``None`` if none was installed.
+    """
+    def handler(signum, frame):  # noqa: ARG001
+        raise Terminated()
+
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        return None
+
+
+def restore_termination_handler(previous) -> None:
+    """Put back the SIGTERM handler that :func:`install_termination_handler` replaced."""
+    if previous is not None:
+        try:
+            signal.signal(signal.SIGTERM, previous)
+        except ValueError:
+            pass
+
+
+def _identity(path: Path) -> tuple[Path, tuple[int, int] | None]:
+    resolved = Path(os.path.realpath(path))
+    try:
+        st = os.stat(resolved)
+        return resolved, (st.st_dev, st.st_ino)
+    except OSError:
+        return resolved, None
+
+
+def _writable_folder(folder: Path, shown: Path) -> None:
+    """Refuse unless files can be created in ``folder`` (or it can be created)."""
+    probe = folder
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise InputError(f"cannot write: {probe} is not a folder", shown)
+    if probe == folder:
+        # A real probe: os.access is wrong for root and for read-only file systems.
+        try:
+            fd, tmp = tempfile.mkstemp(dir=folder, prefix=".auscultador-probe-")
+        except OSError as exc:
+            raise InputError(f"cannot write in {folder} ({exc.strerror})", shown) from None
+        os.close(fd)
+        os.unlink(tmp)
+    elif not os.access(probe, os.W_OK | os.X_OK):
+        raise InputError(f"cannot create the folder: {probe} is not writable", shown)
+
+
+def check_output(path: str | Path, what: str = "--out", inputs: Iterable[str | Path | None] = ()) -> Path:
+    """Check, before any work, that ``path`` can be written as an output file.
+
+    Parameters
+    ----------
+    path
+        The output file.
+    what
+        The argument or entry it comes from, for messages (``"--out"``, ``"--mat"``).
+    inputs
+        Files the run reads (``None`` entries are skipped); the output must be none of them.
+
+    Returns
+    -------
+    pathlib.Path
+        The file that will be written (symlinks resolved).
+
+    Raises
+    ------
+    InputError
+        If ``path`` is a directory or a special file, is one of the inputs (by resolved path or inode), or
+        its folder is not writable.
+    """
+    shown = Path(path)
+    try:
+        target = write_target(shown)
+    except InputError as exc:
+        raise InputError(f"{what} {exc.reason}", shown) from None
+    out_id = _identity(target)
+    for inp in inputs:
+        if inp is None:
+            continue
+        in_id = _identity(Path(inp))
+        if in_id[0] == out_id[0] or (in_id[1] is not None and in_id[1] == out_id[1]):
+            raise InputError(f"{what} is the input {inp}: refusing to overwrite an input; choose another name",
+                             shown)
+    try:
+        _writable_folder(target.parent, shown)
+    except InputError as exc:
+        raise InputError(f"{what}: {exc.reason}", shown) from None
+    return target
+
+
+def check_output_dir(folder: str | Path, names: Iterable[str], what: str = "--out",
+                     inputs: Iterable[str | Path | None] = ()) -> Path:
+    """Check an output folder and the files ``names`` that will be written in it (see :func:`check_output`).
+
+    Raises
+    ------
+    InputError
+        If ``folder`` exists and is not a folder, or any of its files fails :func:`check_output`.
+    """
+    folder = Path(folder)
+    real = Path(os.path.realpath(folder))
+    if real.exists() and not real.is_dir():
+        raise InputError(f"{what} must be a folder, but it is a file", folder)
+    inputs = list(inputs)
+    for name in names:
+        check_output(folder / name, what, inputs)
+    if not real.exists():
+        _writable_folder(real, folder)
+    return folder
+
+
+def size_limit() -> float:
+    """The output size limit in bytes (``AUSCULTADOR_MAX_OUTPUT`` if set and valid, else the default)."""
+    text = os.environ.get("AUSCULTADOR_MAX_OUTPUT")
+    try:
+        value = float(text) if text else DEFAULT_SIZE_LIMIT
+    except ValueError:
+        value = DEFAULT_SIZE_LIMIT
+    return value if value > 0 else DEFAULT_SIZE_LIMIT
+
+
+def human_bytes(n: float) -> str:
+    """``n`` bytes as ``~2.6 GB``."""
+    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            return f"~{n / scale:.3g} {unit}"
+    return f"~{n:.0f} B"
+
+
+def check_size(estimate: float, what: str, force: bool = False, hint: str = "") -> None:
+    """Refuse an output estimated at more than :func:`size_limit` bytes, unless ``force``.
+
+    Parameters
+    ----------
+    estimate
+        Estimated size, bytes.
+    what
+        What would be written and why it is that large (e.g. ``"run.csv (5e7 rows)"``).
+    force
+        Write anyway.
+    hint
+        How to make it smaller.
+
+    Raises
+    ------
+    InputError
+        If the estimate exceeds the limit and ``force`` is false.
+    """
+    limit = size_limit()
+    if estimate > limit and not force:
+        raise InputError(f"{what} would write {human_bytes(estimate)}, above the {human_bytes(limit)} limit"
+                         f"{'; ' + hint if hint else ''} (or pass --force, or set AUSCULTADOR_MAX_OUTPUT)")
+
+
+def check_image_name(path: str | Path, what: str = "--out") -> None:
+    """Refuse an image file name whose extension matplotlib cannot write (no extension means PNG).
+
+    Raises
+    ------
+    InputError
+        Naming the path, the extension and the formats available.
+    """
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    fmt = Path(path).suffix[1:].lower()
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if fmt and fmt not in formats:
+        raise InputError(f"{what}: '.{fmt}' is not an image format matplotlib writes (use one of "
+                         f"{', '.join(sorted(formats))})", path)
