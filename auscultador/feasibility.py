@@ -10,11 +10,13 @@ This module owns two refusals that need both the vehicle and the track tables (n
   chassis, the light guide bodies on their spring) adds about as much again; at 10 m/s on the default track the
   quasi-static demands are ~0.8 of the limits and the simulated vertical contact forces turn negative.
 
-The run-time lift-off check (contact forces from the multipliers) belongs to the simulator.
+The builder refuses such a speed; for track files (which may come from a study of exactly that) it is a warning
+when a model is built, and the simulator's run-time lift-off check (contact forces from the multipliers) decides.
 """
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -134,15 +136,22 @@ def check_speed(track_input: np.ndarray, track_irr: np.ndarray | None, vel_profi
                          "transfer adds about as much)", path, key=key)
 
 
+class FeasibilityWarning(UserWarning):
+    """A track file's speed profile that would likely lift a wheel (the run-time check decides)."""
+
+
 def check_vehicle_on_track(vehicle: VehicleParameters, track) -> None:
     """Both checks for a :class:`~auscultador.track.Track` (called when a model is built on it).
 
-    The messages name the track's files and, for a curve, the line of ``trackInput.txt``.
+    A curve below the vehicle's ``min_curve_radius`` is refused; a speed above :data:`SAFETY_FACTOR` of the
+    quasi-static limits is a :class:`FeasibilityWarning` only, because track files may come from studies of
+    exactly that, and the simulator's run-time lift-off check (contact forces from the multipliers) decides.
+    The builder (:func:`auscultador.trackbuilder.build_arrays`) refuses such speeds outright.
 
     Raises
     ------
     InputError
-        A curve below the vehicle's ``min_curve_radius`` or a speed that would lift a wheel.
+        A curve below the vehicle's ``min_curve_radius``, naming the file, the line and the column.
     """
     from . import track_files as tf
 
@@ -155,5 +164,8 @@ def check_vehicle_on_track(vehicle: VehicleParameters, track) -> None:
             _, lines = tf.read_table(folder / tf.TRACK_INPUT, 11, tf.TRACK_INPUT_COLUMNS)
     check_curvature(track.design, vehicle, None if folder is None else folder / tf.TRACK_INPUT, lines)
     if track.profile is not None:
-        check_speed(track.design, track.irregularities, track.profile, vehicle,
-                    None if folder is None else folder / tf.VEL_PROFILE)
+        try:
+            check_speed(track.design, track.irregularities, track.profile, vehicle,
+                        None if folder is None else folder / tf.VEL_PROFILE)
+        except InputError as exc:
+            warnings.warn(f"{exc} (the run stops if a wheel does lift off)", FeasibilityWarning, stacklevel=3)

@@ -86,8 +86,9 @@ def _check_clean(code: int, err: str, names: list[str], inputs_before: dict) -> 
     assert code in (0, 2, 3), (code, err)
     if code != 0:
         assert "error" in err, err
-        assert any(n in err for n in names), (names, err)
         assert "unexpected failure" not in err, err
+    if code == 2:  # a refused input names it; a failed computation (3) names the time and the cause instead
+        assert any(n in err for n in names), (names, err)
     assert _digest(inputs_before) == inputs_before, "an input file changed"
 
 
@@ -116,7 +117,8 @@ def interpreted_and_quick_identify():
         design = read_track_input(folder / TRACK_INPUT)
         s = np.arange(max(start, design[0, 0]), min(start + 0.1, design[-1, 0]), 0.01)
         return IdentificationResult(s=s, irregularities=np.zeros((len(s), 4)),
-                                    stats={"wall_time": 0.0, "time_per_metre": 0.0, "windows": 0})
+                                    stats={"wall_time": 0.0, "time_per_metre": 0.0, "windows": 0,
+                                           "iterations": [], "converged": True})
 
     mp = pytest.MonkeyPatch()
     mp.setattr(auscultador.compiled, "compiler_available", lambda: None)

@@ -286,12 +286,14 @@ def test_size_limit(monkeypatch):
     (["simulate", "--dt", "1e-6"], 2, "would write ~71.4 GB"),
     (["identify", "--measurements", "m.csv", "--track", "/nonexistent", "--knot-spacing", "0.05"], 2,
      "track folder not found"),
-    (["identify", "--measurements", "m.csv", "--track", ".", "--knot-spacing", "nan"], 2, "--knot-spacing"),
-    (["identify", "--measurements", "m.csv", "--track", ".", "--knot-spacing", "1e-5"], 2, "--knot-spacing"),
+    (["identify", "--measurements", "m.csv", "--track", "TRACK", "--knot-spacing", "nan"], 2, "--knot-spacing"),
+    (["identify", "--measurements", "m.csv", "--track", "TRACK", "--knot-spacing", "1e-5"], 2, "--knot-spacing"),
     (["observability", "--speed", "1", "--out", "x.csv"], 2, "not an image format"),
 ])
-def test_cli_refusals(tmp_path, monkeypatch, argv, code, words):
+def test_cli_refusals(tmp_path, monkeypatch, built, argv, code, words):
     monkeypatch.chdir(tmp_path)
+    (tmp_path / "m.csv").write_text("t\n0\n")
+    argv = [str(built) if a == "TRACK" else a for a in argv]
     got, err = _run(argv)
     assert got == code and words in err and "Traceback" not in err, err
 
@@ -325,3 +327,21 @@ def test_unexpected_error_is_one_line_and_exit_3(monkeypatch, tmp_path):
     assert got == 3 and "ZeroDivisionError: deep inside" in err and "Traceback" not in err
     got, err = _run(["--verbose", *parser_argv])
     assert got == 3 and "Traceback" in err
+
+
+def test_wheel_lifting_speed_in_track_files_warns_when_the_model_is_built(built):
+    from auscultador.feasibility import FeasibilityWarning
+    from auscultador.track import Track
+
+    design = tf.read_track_input(built / tf.TRACK_INPUT)
+    t = np.linspace(0.0, 0.6, 61)
+    fast = np.column_stack([0.5 + 7.0 * t, np.full_like(t, 7.0), np.zeros_like(t), t])  # 7 m/s into R = 10 m
+    with pytest.warns(FeasibilityWarning, match="would lift a wheel"):
+        au.model.VehicleModel(au.load_vehicle(), Track.from_arrays(design, None, fast, source=built))
+    slow = fast * np.array([1.0, 1 / 7, 1.0, 1.0])
+    slow[:, 0] = 0.5 + t
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FeasibilityWarning)
+        au.model.VehicleModel(au.load_vehicle(), Track.from_arrays(design, None, slow, source=built))

@@ -60,7 +60,10 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--track: the folder has no {TRACK_INPUT} (the design geometry)", args.track)
         if not args.measurements.is_file():
             raise InputError("--measurements: file not found", args.measurements)
-        check_output(args.out, "--out", [args.measurements, args.vehicle, *track_inputs(args.track)])
+        inputs = [args.measurements, args.vehicle, *track_inputs(args.track)]
+        out = check_output(args.out, "--out", inputs)
+        if args.uncertainty is not None and check_output(args.uncertainty, "--uncertainty", inputs) == out:
+            raise InputError("--uncertainty and --out are the same file", args.uncertainty)
         start = args.start
         if start is None:
             prof = args.track / VEL_PROFILE

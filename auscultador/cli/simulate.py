@@ -111,6 +111,7 @@ def _check_outputs(args: argparse.Namespace, track_dir: Path) -> None:
 
     inputs = [args.vehicle, *track_inputs(track_dir)]
     out = check_output(args.out, "--out", inputs)
+    check_output(partial_path_for(args.out), "--out (its .partial.csv, written if the run fails)", inputs)
     if args.mat is not None:
         mat = check_output(args.mat, "--mat", inputs)
         if mat == out:
