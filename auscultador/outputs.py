@@ -1,11 +1,13 @@
-"""Safe output files: every output path checked before a run, written atomically, never over an input.
+"""Safe files: inputs read only if they are regular files, every output path checked before a run and written
+atomically, never over an input.
 
-This module owns how the package writes files. :func:`atomic_write` (and :func:`atomic_write_text`) write
-through a temporary file in the destination's folder and a rename, so a reader never sees half a file and an
-interrupted write (an exception, Ctrl-C, SIGTERM) leaves the old file intact and no temporary behind. A
-symlink is written through to its target; any other non-regular file (FIFO, device, socket, directory) is
-refused rather than replaced. New files get the usual permissions (``0666 & ~umask``, i.e. 0644), a replaced
-file keeps its own.
+This module owns how the package opens files. :func:`read_input_text` reads an input only if it is a regular
+file (a FIFO would block the command forever, a device could be endless). :func:`atomic_write` (and
+:func:`atomic_write_text`) write through a temporary file in the destination's folder and a rename, so a reader
+never sees half a file and an interrupted write (an exception, Ctrl-C, SIGTERM) leaves the old file intact and
+no temporary behind. A symlink is written through to its target; any other non-regular file (FIFO, device,
+socket, directory) is refused rather than replaced. New files get the usual permissions (``0666 & ~umask``,
+i.e. 0644), a replaced file keeps its own.
 
 :func:`check_output` is what commands call *before* a run: the path must be writable, not a directory, not a
 special file and not one of the run's inputs (compared by resolved path and by inode). :func:`check_size`
@@ -42,6 +44,41 @@ def _kind(mode: int) -> str:
         if test(mode):
             return name
     return "not a regular file"
+
+
+def read_input_text(path: str | Path, what: str = "file", errors: str = "strict") -> str:
+    """The UTF-8 text of an input file, which must be a regular file.
+
+    Parameters
+    ----------
+    path
+        The file.
+    what
+        What it is, for messages ("vehicle file", "track definition").
+    errors
+        How undecodable bytes are handled (``"strict"`` refuses the file, ``"replace"`` lets the parser name
+        the line).
+
+    Raises
+    ------
+    InputError
+        Missing, unreadable, a directory or a special file, or (with ``errors="strict"``) not UTF-8.
+    """
+    path = Path(path)
+    try:
+        st = os.stat(path)
+    except OSError as exc:
+        raise InputError(f"cannot read {what} ({exc.strerror})", path) from None
+    if stat.S_ISDIR(st.st_mode):
+        raise InputError(f"cannot read {what} (Is a directory)", path)
+    if not stat.S_ISREG(st.st_mode):
+        raise InputError(f"cannot read {what}: it is {_kind(st.st_mode)}, only regular files are read", path)
+    try:
+        return path.read_text(encoding="utf-8", errors=errors)
+    except OSError as exc:
+        raise InputError(f"cannot read {what} ({exc.strerror})", path) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{what} is not a UTF-8 text file (byte {exc.start})", path) from None
 
 
 def write_target(path: str | Path) -> Path:

@@ -14,7 +14,7 @@ import numpy as np
 
 from .errors import InputError
 from .kinematics import Q_NAMES, S_NAMES
-from .outputs import atomic_write, atomic_write_text
+from .outputs import atomic_write, atomic_write_text, read_input_text
 
 COORDINATES = Q_NAMES + S_NAMES
 RUN_COLUMNS = (("t",) + COORDINATES + tuple("d" + c for c in COORDINATES)
@@ -114,12 +114,7 @@ def read_csv_columns(path: str | Path, required: tuple[str, ...] = ()) -> dict[s
         Missing file, missing required columns, or a non-numeric entry (naming the line and column).
     """
     path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except OSError as exc:
-        raise InputError(f"cannot read file ({exc.strerror})", path) from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not a UTF-8 text file (byte {exc.start}): is it a CSV?", path) from None
+    lines = read_input_text(path, "file").splitlines()
     if not lines:
         raise InputError("empty file", path)
     header = [h.strip() for h in lines[0].split(",")]

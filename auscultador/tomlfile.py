@@ -38,12 +38,9 @@ def read_toml(path: str | Path, what: str) -> tuple[dict, str]:
         If the file cannot be read or is not valid TOML (with its line).
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"cannot read {what} ({exc.strerror})", path) from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not a UTF-8 text file (byte {exc.start}): is it a TOML {what}?", path) from None
+    from .outputs import read_input_text
+
+    text = read_input_text(path, what)
     try:
         return tomllib.loads(text), text
     except tomllib.TOMLDecodeError as exc:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .outputs import atomic_write_text
+from .outputs import atomic_write_text, read_input_text
 
 TRACK_INPUT = "trackInput.txt"
 TRACK_IRR = "trackIrr.txt"
@@ -56,10 +56,7 @@ def read_table(path: str | Path, ncols: int, names: tuple[str, ...]) -> tuple[np
         The 1-based file line of each row, for messages.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8", errors="replace")
-    except OSError as exc:
-        raise InputError(f"cannot read file ({exc.strerror})", path) from None
+    text = read_input_text(path, "file", errors="replace")
     rows = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         body = line.strip()

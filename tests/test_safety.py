@@ -345,3 +345,14 @@ def test_wheel_lifting_speed_in_track_files_warns_when_the_model_is_built(built)
     with warnings.catch_warnings():
         warnings.simplefilter("error", FeasibilityWarning)
         au.model.VehicleModel(au.load_vehicle(), Track.from_arrays(design, None, slow, source=built))
+
+
+def test_special_input_files_are_refused_not_read(tmp_path):
+    """A FIFO as an input would block the command forever: it is refused without being opened."""
+    fifo = tmp_path / "in.toml"
+    os.mkfifo(fifo)
+    for read in (au.load_vehicle, au.results.read_csv_columns, lambda p: tf.read_table(p, 4, tf.VEL_PROFILE_COLUMNS)):
+        with pytest.raises(InputError, match="FIFO"):
+            read(fifo)
+    with pytest.raises(InputError, match="Is a directory"):
+        au.load_vehicle(tmp_path)

@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
             raise InputError("--track: track folder not found", args.track)
         if not (args.track / TRACK_INPUT).is_file():
             raise InputError(f"--track: the folder has no {TRACK_INPUT} (the design geometry)", args.track)
-        if not args.measurements.is_file():
+        if not args.measurements.exists():
             raise InputError("--measurements: file not found", args.measurements)
         inputs = [args.measurements, args.vehicle, *track_inputs(args.track)]
         out = check_output(args.out, "--out", inputs)
