@@ -17,6 +17,7 @@ import importlib
 import os
 import sys
 import traceback
+import warnings
 
 _COMMANDS = ("simulate", "plot", "track", "identify", "observability", "cache", "batch")
 
@@ -67,6 +68,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     previous = install_termination_handler()
+    # Warnings as one "warning: ..." line (the user's concern is the message, not our source line).
+    formatwarning = warnings.formatwarning
+    warnings.formatwarning = _format_warning
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
@@ -92,7 +96,12 @@ def main(argv: list[str] | None = None) -> int:
         return _report(f"error: unexpected failure in '{args.command}': {type(exc).__name__}"
                        f"{': ' + text if text else ''} (rerun with --verbose for the traceback)", 3, verbose)
     finally:
+        warnings.formatwarning = formatwarning
         restore_termination_handler(previous)
+
+
+def _format_warning(message, category, filename, lineno, line=None) -> str:  # noqa: ARG001
+    return f"warning: {message}\n"
 
 
 def _report(message: str, code: int, verbose: bool) -> int:
