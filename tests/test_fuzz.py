@@ -3,7 +3,7 @@
 Every case runs the command line in-process (``auscultador.cli.main``) and must end in success (0) or a clean
 refusal (2) / failed computation (3) with an ``error:`` message naming the file or the argument concerned,
 never a traceback, and never with an input file changed. A few cases run a subprocess to check signals.
-Generation is derandomized so CI sees the same ~250 cases on every run; runs are tiny (t_end 0.05 s).
+Generation is derandomized so CI sees the same 260 cases on every run; runs are tiny (t_end 0.05 s).
 """
 
 from __future__ import annotations
@@ -110,7 +110,8 @@ def interpreted_and_quick_identify():
     from auscultador.track_files import read_track_input
 
     def quick_identify(measurements, track, start, vehicle=None, options=None):
-        Measurements.from_csv(measurements)
+        if not isinstance(measurements, Measurements):
+            Measurements.from_csv(measurements)
         folder = Path(track)
         if not folder.is_dir():
             raise InputError("track folder not found", folder)
@@ -139,7 +140,8 @@ def fuzz_track(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def fuzz_measurements(fuzz_track, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("meas") / "run.csv"
-    code, err = _run(["simulate", "--track", fuzz_track, "--t-end", "0.3", "--out", out, "--sensors", "--quiet"])
+    # 2.5 s: the encoder covers ~0.8 m, more than the 0.5 m identify requires.
+    code, err = _run(["simulate", "--track", fuzz_track, "--t-end", "2.5", "--out", out, "--sensors", "--quiet"])
     assert code == 0, err
     return out
 
@@ -334,7 +336,6 @@ def test_fuzz_measurement_files(fuzz_track, fuzz_measurements, mutation):
         meas = work / "meas.csv"
         meas.write_bytes(_mutate_csv(fuzz_measurements.read_text(), *mutation))
         inputs = _digest([meas, *fuzz_track.iterdir()])
-        # Two Gauss-Newton windows at most: the file's 0.3 s at 0.4 m/s cover ~0.1 m.
         code, err = _run(["identify", "--measurements", meas, "--track", fuzz_track, "--quiet",
                           "--out", work / "est.csv"])
         _check_clean(code, err, [str(meas), "--measurements"], inputs)

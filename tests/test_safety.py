@@ -356,3 +356,11 @@ def test_special_input_files_are_refused_not_read(tmp_path):
             read(fifo)
     with pytest.raises(InputError, match="Is a directory"):
         au.load_vehicle(tmp_path)
+
+
+def test_identify_refuses_a_run_that_barely_moves(tmp_path, built):
+    meas = tmp_path / "m.csv"
+    code, err = _run(["simulate", "--track", built, "--t-end", "0.3", "--sensors", "--quiet", "--out", meas])
+    assert code == 0, err
+    code, err = _run(["identify", "--measurements", meas, "--track", built, "--out", tmp_path / "e.csv", "--quiet"])
+    assert code == 2 and "'encoder'" in err and "advances only" in err and str(meas) in err, err

@@ -10,6 +10,9 @@ from pathlib import Path
 from ..errors import InputError
 from ._args import finite_float, track_inputs
 
+#: Shortest run (arc length the encoder covers, m) the command accepts.
+MIN_ADVANCE = 0.5
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``identify`` subcommand."""
@@ -47,7 +50,9 @@ def run(args: argparse.Namespace) -> int:
     """Handler of ``identify``."""
     from dataclasses import replace
 
-    from ..identification import IdentificationOptions, identify
+    import numpy as np
+
+    from ..identification import IdentificationOptions, Measurements, identify
     from ..identification.prior import CLASSES
     from ..outputs import check_output
     from ..parameters import load_vehicle
@@ -96,7 +101,14 @@ def run(args: argparse.Namespace) -> int:
         vehicle = load_vehicle(args.vehicle)
         if not args.quiet:
             _log_to_stderr()
-        result = identify(args.measurements, args.track, start, vehicle=vehicle, options=opts)
+        meas = Measurements.from_csv(args.measurements)
+        advance = float(np.ptp(meas.channels["encoder"]))
+        if advance < MIN_ADVANCE:
+            # Measured: runs covering <= 0.39 m failed inside the estimator, >= 0.49 m worked (issue 11 notes).
+            raise InputError(f"the encoder column advances only {advance:.3g} m: identification needs a run over at "
+                             f"least {MIN_ADVANCE} m of track (is the encoder in m? did the vehicle move?)",
+                             args.measurements, key="encoder")
+        result = identify(meas, args.track, start, vehicle=vehicle, options=opts)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
