@@ -8,12 +8,10 @@ One row per case: ``case`` (the id), one column per axis named as in the study, 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 from ..errors import InputError
-from ..track_files import atomic_write_text
+from ..outputs import atomic_write, atomic_write_text
 
 SUMMARY_CSV = "summary.csv"
 SUMMARY_PARQUET = "summary.parquet"
@@ -72,15 +70,7 @@ def write_summary(df, out: str | Path, axes: list[str]) -> tuple[Path, Path]:
     atomic_write_text(out / SUMMARY_CSV, df.to_csv(index=False))
     atomic_write_text(out / AXES_FILE, json.dumps(list(axes)) + "\n")
     parquet = out / SUMMARY_PARQUET
-    fd, tmp = tempfile.mkstemp(dir=out, prefix=f".{SUMMARY_PARQUET}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        df.to_parquet(tmp, index=False)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, parquet)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_write(parquet, lambda tmp: df.to_parquet(tmp, index=False))
     return out / SUMMARY_CSV, parquet
 
 
