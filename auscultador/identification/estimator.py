@@ -100,6 +100,10 @@ class IdentificationOptions:
         Knot spacing in time of the smoothed advance, s.
     compiled
         Compile the linearization to C once per vehicle (cached on disk).
+    simulation
+        Options of the nominal runs (:class:`~auscultador.simulation.SolverOptions`, passed to IDAS); default:
+        rtol 1e-5, atol 1e-7, compiled as ``compiled``, no lift-off check (an iterate may be unphysical on the
+        way). rtol 1e-5 keeps the sensors within 0.06 σ of an rtol 1e-8 run (yaw rate; the others 1e-3 σ).
     verbose
         Log one line per iteration (logger ``auscultador``, level INFO).
     """
@@ -123,6 +127,7 @@ class IdentificationOptions:
     uncertainty: bool = True
     encoder_spacing: float = 0.1
     compiled: bool = True
+    simulation: SolverOptions | None = None
     verbose: bool = True
 
 
@@ -216,10 +221,9 @@ class Identifier:
         model = VehicleModel(self.vehicle, track)
         t = self.meas.t
         dt = t[1] - t[0]
-        # compiled once per vehicle (tracks enter as data); a Gauss-Newton iterate may be unphysical on the way.
-        # rtol 1e-5 keeps the sensors within 0.06 σ of an rtol 1e-8 run (yaw rate; the others 1e-3 σ)
-        res = Simulator(model, SolverOptions(compiled=self.options.compiled, rtol=1e-5, atol=1e-7,
-                                             physical_check="off")).run(
+        opts = self.options.simulation or SolverOptions(compiled=self.options.compiled, rtol=1e-5, atol=1e-7,
+                                                        physical_check="off")
+        res = Simulator(model, opts).run(
             t_end=t[0] + dt * (len(t) - 1) + 1e-12, dt=dt)
         self.timing["nominal"] += time.perf_counter() - t0
         if len(res) != len(t):
