@@ -375,7 +375,7 @@ def load_definition(path: str | Path) -> TrackDefinition:
     seed = irr.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise r.error(f"seed must be an integer >= 0, got {seed!r}", "irregularities.seed")
-    blend_start = r.number(irr, "blend_start", "irregularities", "positive", prof.start + 0.5)
+    blend_start = r.number(irr, "blend_start", "irregularities", "positive", prof.start + 1.0)
     blend_length = r.number(irr, "blend_length", "irregularities", "positive", 0.5)
     if blend_start < b - 1e-12:
         raise r.error(f"blend_start = {blend_start:.6g} m is inside the vehicle's initial span (its front "
