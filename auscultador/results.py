@@ -14,7 +14,7 @@ import numpy as np
 
 from .errors import InputError
 from .kinematics import Q_NAMES, S_NAMES
-from .outputs import atomic_write, atomic_write_text, read_input_text
+from .outputs import atomic_write, atomic_write_text
 
 COORDINATES = Q_NAMES + S_NAMES
 RUN_COLUMNS = (("t",) + COORDINATES + tuple("d" + c for c in COORDINATES)
@@ -106,55 +106,19 @@ class SimulationResult:
 
 
 def read_csv_columns(path: str | Path, required: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
-    """Read a numeric CSV with a header row into ``{column: array}``.
+    """Read a numeric CSV with a header row into ``{column: array}`` (delimiter ``,``, ``;`` or tab).
 
     Raises
     ------
     InputError
-        Missing file, missing required columns, or a non-numeric entry (naming the line and column).
+        Missing or unreadable file, a duplicate or empty column name, missing required columns, or a
+        non-numeric entry (naming the line and column).
     """
+    from .columnfiles import csv_header, read_columns
+
     path = Path(path)
-    lines = read_input_text(path, "file").splitlines()
-    if not lines:
-        raise InputError("empty file", path)
-    header = [h.strip() for h in lines[0].split(",")]
-    seen = set()
-    for j, h in enumerate(header):
-        if h in seen:
-            raise InputError(f"column '{h}' appears twice in the header (column {j + 1})", path, line=1)
-        if not h:
-            raise InputError(f"column {j + 1} has an empty name in the header", path, line=1)
-        seen.add(h)
+    header = csv_header(path)
     missing = [c for c in required if c not in header]
     if missing:
         raise InputError(f"missing column(s) {', '.join(missing)}", path, line=1)
-    rows = []
-    for lineno, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
-        fields = line.split(",")
-        if len(fields) != len(header):
-            raise InputError(f"expected {len(header)} fields, found {len(fields)}", path, line=lineno)
-        try:
-            row = [float(f) for f in fields]
-        except ValueError:
-            bad = next(i for i, f in enumerate(fields) if not _is_float(f))
-            raise InputError(f"column '{header[bad]}': '{fields[bad].strip()}' is not a number", path,
-                             line=lineno) from None
-        rows.append(row)
-    if not rows:
-        raise InputError("no data rows", path)
-    data = np.array(rows)
-    bad = np.argwhere(~np.isfinite(data))
-    if bad.size:
-        i, j = bad[0]
-        raise InputError(f"column '{header[j]}' is not finite", path, line=int(i) + 2)
-    return {h: data[:, j] for j, h in enumerate(header)}
-
-
-def _is_float(text: str) -> bool:
-    try:
-        float(text)
-        return True
-    except ValueError:
-        return False
+    return read_columns(path, header).data
