@@ -173,6 +173,26 @@ def _channel(path: Path, name: str, table) -> ChannelMap:
     return ChannelMap(name, column.strip(), unit, float(sign), float(offset))
 
 
+def logger_columns(t: np.ndarray, channels: dict, lmap: LoggerMap) -> dict[str, np.ndarray]:
+    """The columns a logger described by ``lmap`` would have written for SI channels sampled at ``t``."""
+    t = np.asarray(t, dtype=float)
+    offsets = [lmap[c].offset for c in CHANNELS[1:]]
+    tol = 1e-9 * max(abs(t[-1]), 1.0)
+    # a row at time t carries channel c's value at t + offset_c: keep rows where every one is inside the run
+    keep = (t + min(offsets) >= t[0] - tol) & (t + max(offsets) <= t[-1] + tol)
+    tr = t[keep]
+    tm = lmap["t"]
+    out = {tm.column: tm.from_si(tr - tm.offset)}
+    for c in CHANNELS[1:]:
+        m = lmap[c]
+        y = np.asarray(channels[c], dtype=float)
+        y = y[keep] if m.offset == 0.0 else np.interp(tr + m.offset, t, y)
+        if m.column in out:
+            raise InputError(f"two channels map to the column '{m.column}'", lmap.source, key=f"{c}.column")
+        out[m.column] = m.from_si(y)
+    return out
+
+
 def load_map(map: str | Path | LoggerMap | None) -> LoggerMap:
     """A :class:`LoggerMap` from a path, a map, or ``None`` (the identity map)."""
     if map is None:

@@ -424,23 +424,25 @@ def multipliers_figure(result: SimulationResult) -> Figure:
 
 # ---- writing -----------------------------------------------------------------------------------------------
 def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
-    """Write a figure as PNG atomically (:func:`auscultador.outputs.atomic_write`).
+    """Write a figure atomically (:func:`auscultador.outputs.atomic_write`) in the format of the path's suffix
+    (``.png``, ``.pdf``, ``.svg``).
 
     Parameters
     ----------
     fig
         The figure.
     path
-        Destination ``.png``.
+        Destination; its suffix chooses the format.
     dpi
-        Resolution.
+        Resolution (of the raster parts for PDF and SVG).
 
     Returns
     -------
     pathlib.Path
     """
     path = Path(path)
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi), suffix=".png.tmp")
+    fmt = path.suffix.lstrip(".").lower() or "png"
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=dpi), suffix=f".{fmt}.tmp")
     return path
 
 
@@ -488,8 +490,8 @@ def run_figures(result: SimulationResult, track: Track, model: VehicleModel | No
 
 
 def plot_run(result: SimulationResult, track: Track, out_dir: str | Path, model: VehicleModel | None = None, *,
-             animate: bool = False, dpi: int = 120, max_frames: int = 120) -> list[Path]:
-    """Write every figure of a run as ``<out_dir>/<name>.png`` (and, on request, ``vehicle.gif``).
+             animate: bool = False, dpi: int = 120, max_frames: int = 120, fmt: str = "png") -> list[Path]:
+    """Write every figure of a run as ``<out_dir>/<name>.<fmt>`` (and, on request, ``vehicle.gif``).
 
     Parameters
     ----------
@@ -505,9 +507,11 @@ def plot_run(result: SimulationResult, track: Track, out_dir: str | Path, model:
         Also write the animation :func:`animate_run` as ``vehicle.gif`` (needs ``model`` and pillow; skipped
         with a message on stdout otherwise).
     dpi
-        Resolution of the PNGs.
+        Resolution of the figures.
     max_frames
         Frames of the animation at most.
+    fmt
+        ``"png"``, ``"pdf"`` or ``"svg"``.
 
     Returns
     -------
@@ -517,7 +521,7 @@ def plot_run(result: SimulationResult, track: Track, out_dir: str | Path, model:
     out_dir = Path(out_dir)
     paths = []
     for name, fig in run_figures(result, track, model).items():
-        paths.append(save_figure(fig, out_dir / f"{name}.png", dpi=dpi))
+        paths.append(save_figure(fig, out_dir / f"{name}.{fmt}", dpi=dpi))
     if animate:
         if model is None:
             print("animation skipped: it needs the vehicle model")

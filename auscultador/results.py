@@ -20,6 +20,49 @@ COORDINATES = Q_NAMES + S_NAMES
 RUN_COLUMNS = (("t",) + COORDINATES + tuple("d" + c for c in COORDINATES)
                + tuple("dd" + c for c in COORDINATES) + tuple(f"lambda{i}" for i in range(1, 17)))
 
+_ANGLES = ("phi2", "theta2", "psi2", "phi3", "theta3", "psi3")
+_MEANING = {
+    "xG2": "x of the chassis's centre of gravity G2 (global)", "yG2": "y of G2 (global)",
+    "zG2": "z of G2 (global)", "phi2": "chassis roll angle", "theta2": "chassis pitch angle",
+    "psi2": "chassis yaw angle", "phi3": "guide roll angle", "theta3": "guide pitch angle",
+    "psi3": "guide yaw angle", "w": "distance between the suspensions (the LVDT's reading)",
+    "yS": "support wheel S's lateral slip on its rail", "yT": "rear wheel T's lateral slip on its rail",
+    "sP": "arc length of contact P (front, guide)", "sQ": "arc length of contact Q (front, guide)",
+    "sS": "arc length of contact S (support wheel)", "sT": "arc length of contact T (rear left wheel)",
+    "sU": "arc length of contact U (rear right wheel)",
+}
+
+
+def run_column_info(names) -> dict[str, dict]:
+    """``{column: {"unit", "description"}}`` for columns of a run table (coordinates, rates, multipliers, sensors).
+
+    Raises
+    ------
+    KeyError
+        For a column the package does not know (every written column must be described).
+    """
+    from .sensors import SENSOR_DESCRIPTIONS, SENSOR_UNITS
+
+    out = {}
+    for name in names:
+        if name == "t":
+            out[name] = {"unit": "s", "description": "time"}
+        elif name in SENSOR_UNITS:
+            out[name] = {"unit": SENSOR_UNITS[name], "description": SENSOR_DESCRIPTIONS[name]}
+        elif name.startswith("lambda"):
+            i = int(name[6:])
+            what = "the driving force" if i == 1 else "a contact force"
+            out[name] = {"unit": "N", "description": f"constraint multiplier {i}, the thesis's sign: {what}"}
+        else:
+            order = 2 if name.startswith("dd") else 1 if name.startswith("d") and name[1:] in COORDINATES else 0
+            base = name[order:]
+            if base not in COORDINATES:
+                raise KeyError(name)
+            unit = ("rad" if base in _ANGLES else "m") + ("", "/s", "/s^2")[order]
+            prefix = ("", "rate of ", "second derivative of ")[order]
+            out[name] = {"unit": unit, "description": prefix + _MEANING[base]}
+    return out
+
 
 @dataclass
 class SimulationResult:
@@ -67,27 +110,82 @@ class SimulationResult:
         cols.update(self.extra)
         return cols
 
-    def to_csv(self, path: str | Path) -> Path:
-        """Write the run as CSV with a header row (atomic: a reader never sees half a file)."""
+    def __repr__(self) -> str:
+        n = len(self.t)
+        if n == 0:
+            return "SimulationResult(0 rows)"
+        span = f"t = {self.t[0]:.4g} .. {self.t[-1]:.4g} s"
+        extra = f", extra: {', '.join(self.extra)}" if self.extra else ""
+        res = self.stats.get("max_position_residual")
+        res = f", max |C| {res:.2e} m" if res is not None else ""
+        return f"SimulationResult({n} rows, {span}{res}{extra})"
+
+    def _repr_html_(self) -> str:
+        from html import escape
+
+        return f"<pre>{escape(repr(self))}</pre>"
+
+    def column_info(self) -> dict[str, dict]:
+        """Unit and meaning of every column (see :func:`run_column_info`)."""
+        return run_column_info(self.columns())
+
+    def to_dataframe(self):
+        """The run as a pandas DataFrame (CSV columns), units in ``df.attrs["units"]``, meanings in
+        ``df.attrs["descriptions"]``."""
+        import pandas as pd
+
+        df = pd.DataFrame(self.columns())
+        info = self.column_info()
+        df.attrs["units"] = {k: v["unit"] for k, v in info.items()}
+        df.attrs["descriptions"] = {k: v["description"] for k, v in info.items()}
+        return df
+
+    def to_xarray(self):
+        """The run as an xarray Dataset along ``t``; each variable's ``units`` and ``long_name`` as attributes.
+
+        Raises
+        ------
+        ImportError
+            If xarray is not installed.
+        """
+        import xarray as xr
+
+        info = self.column_info()
+        data = {k: ("t", v, {"units": info[k]["unit"], "long_name": info[k]["description"]})
+                for k, v in self.columns().items() if k != "t"}
+        return xr.Dataset(data, coords={"t": ("t", self.t, {"units": "s", "long_name": "time"})},
+                          attrs={k: v for k, v in self.stats.items() if isinstance(v, int | float | str)})
+
+    def to_csv(self, path: str | Path, provenance: dict | None = None) -> Path:
+        """Write the run as CSV with a header row (atomic: a reader never sees half a file), and its sidecar
+        ``<path>.json`` (columns with units, package version, ``provenance``: ``inputs``, ``options``,
+        ``seeds``; see :mod:`auscultador.sidecar`)."""
+        from .sidecar import write_sidecar
+
         cols = self.columns()
         data = np.column_stack(list(cols.values()))
         buf = io.StringIO()
         buf.write(",".join(cols) + "\n")
         np.savetxt(buf, data, delimiter=",", fmt="%.15g")
         atomic_write_text(path, buf.getvalue())
+        stats = {k: v for k, v in self.stats.items() if isinstance(v, int | float | str)}
+        write_sidecar(path, self.column_info(), kind="simulation run", extra={"stats": stats},
+                      **(provenance or {}))
         return Path(path)
 
     def to_mat(self, path: str | Path) -> Path:
-        """Write the run as a MATLAB ``.mat`` file (scipy.io), one variable per column plus q, s, … blocks."""
+        """Write the run as a MATLAB ``.mat`` file (scipy.io, v5) as the thesis's MATLAB code holds it: one
+        column vector per CSV column and the (n, k) blocks ``q, s, dq, ds, ddq, dds`` and ``lambda``."""
         from scipy.io import savemat
 
         path = Path(path)
-        content = {k: v for k, v in self.columns().items()}
-        content.update(q=self.q, s=self.s, dq=self.dq, ds=self.ds, ddq=self.ddq, dds=self.dds, lambda_=self.lam)
+        content = {k: np.asarray(v, dtype=float).reshape(-1, 1) for k, v in self.columns().items()}
+        content.update(q=self.q, s=self.s, dq=self.dq, ds=self.ds, ddq=self.ddq, dds=self.dds)
+        content["lambda"] = self.lam
 
         def write(tmp: Path) -> None:
             with open(tmp, "wb") as fh:
-                savemat(fh, content, do_compression=True)
+                savemat(fh, content, do_compression=True, oned_as="column")
 
         atomic_write(path, write, suffix=".mat.tmp")
         return path

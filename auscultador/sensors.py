@@ -100,20 +100,44 @@ def add_sensor_columns(model, result, noise: bool = False, seed: int = 0) -> dic
     return readings
 
 
-def write_measurements(result, path) -> None:
-    """Write ``t`` and the nine sensor channels of ``result.extra`` as a CSV (what ``identify`` reads).
+def write_measurements(result, path, map=None, provenance: dict | None = None) -> None:
+    """Write ``t`` and the nine sensor channels of ``result.extra`` as a CSV (what ``identify`` reads), and its
+    sidecar ``<path>.json``.
+
+    Parameters
+    ----------
+    result
+        A run with the sensor channels (see :func:`add_sensor_columns`).
+    path
+        The CSV to write.
+    map
+        A logger map (path or :class:`~auscultador.logmap.LoggerMap`): write the channels the way that logger
+        would (its column names, units, signs, time offsets and delimiter); ``None``: SI, the package's names.
+    provenance
+        ``inputs``, ``options``, ``seeds`` for the sidecar (see :func:`auscultador.sidecar.write_sidecar`).
 
     Raises
     ------
     KeyError
         If the result has no sensor channels (call :func:`add_sensor_columns` first).
     """
-    import io
+    from .columnfiles import write_csv
+    from .logmap import load_map, logger_columns
+    from .sidecar import write_sidecar
 
-    from .track_files import atomic_write_text
-
-    cols = [result.t] + [result.extra[name] for name in SENSORS]
-    buf = io.StringIO()
-    buf.write(",".join(("t",) + SENSORS) + "\n")
-    np.savetxt(buf, np.column_stack(cols), delimiter=",", fmt="%.15g")
-    atomic_write_text(path, buf.getvalue())
+    lmap = load_map(map)
+    channels = {name: result.extra[name] for name in SENSORS}
+    cols = logger_columns(result.t, channels, lmap)
+    write_csv(path, cols, delimiter=lmap.delimiter)
+    info = {}
+    for c in ("t",) + SENSORS:
+        m = lmap[c]
+        desc = "time" if c == "t" else SENSOR_DESCRIPTIONS[c]
+        entry = {"unit": m.unit, "description": desc, "channel": c}
+        if m.sign != 1.0 or m.offset != 0.0:
+            entry.update(sign=m.sign, offset=m.offset)
+        info[m.column] = entry
+    prov = dict(provenance or {})
+    if lmap.source is not None:
+        prov.setdefault("inputs", {})["map"] = lmap.source
+    write_sidecar(path, info, kind="sensor record" if lmap.is_identity else "sensor record (logger map)", **prov)

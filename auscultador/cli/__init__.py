@@ -2,9 +2,9 @@
 
 Subcommands live one per module in this package, each with ``register(subparsers)``:
 ``simulate`` (:mod:`.simulate`), ``plot`` (:mod:`.plot`), ``track`` (:mod:`.track`), ``identify``
-(:mod:`.identify`), ``observability`` (:mod:`.observability`), ``cache`` (:mod:`.cache`) and ``batch``
-(:mod:`.batch`). Every handler returns an exit code: 0 success, 2 refused input, 3 a run that failed part-way
-(what was computed is saved).
+(:mod:`.identify`), ``report`` (:mod:`.report`), ``observability`` (:mod:`.observability`), ``cache``
+(:mod:`.cache`) and ``batch`` (:mod:`.batch`). Every handler returns an exit code: 0 success, 2 refused input,
+3 a run that failed part-way (what was computed is saved).
 :func:`main` guards every command: a known error is one ``error:`` line and its exit code, anything unexpected
 one line and exit 3, its traceback only with ``--verbose`` (anywhere on the command line) or
 ``AUSCULTADOR_TRACEBACK=1``.
@@ -19,7 +19,7 @@ import sys
 import traceback
 import warnings
 
-_COMMANDS = ("simulate", "plot", "track", "identify", "observability", "cache", "batch")
+_COMMANDS = ("simulate", "plot", "track", "identify", "report", "observability", "cache", "batch")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -7,7 +7,7 @@ import math
 import sys
 from pathlib import Path
 
-from ..errors import InputError
+from ..errors import AuscultadorError, InputError
 from ._args import finite_float, track_inputs
 
 #: Shortest run (arc length the encoder covers, m) the command accepts.
@@ -24,7 +24,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "that mark (--calibration-length) must be a calibration section without "
                                    "irregularities: that is what makes the sensor biases, estimated jointly, "
                                    "observable.")
-    p.add_argument("--measurements", type=Path, required=True, help="CSV with t and the nine sensor columns")
+    p.add_argument("--measurements", type=Path, required=True,
+                   help="sensor record: CSV (',' ';' or tab), MATLAB .mat (v5, v7.3) or HDF5; without --map the "
+                        "columns t, imu_ax..imu_wz, lvdt, inclinometer, encoder in SI units")
+    p.add_argument("--map", type=Path, default=None, metavar="MAP.toml",
+                   help="logger map: source column, unit, sign and time offset of each channel "
+                        "(example: models/logger_map_example.toml)")
+    p.add_argument("--resample", nargs="?", const=True, default=False, type=float, metavar="HZ",
+                   help="interpolate a non-uniform or gapped record onto a uniform grid (at HZ; default: the "
+                        "median step)")
     p.add_argument("--track", type=Path, required=True, help="folder holding the design trackInput.txt")
     p.add_argument("--start", type=finite_float, default=None,
                    help="arc length S0 of G2 at t = 0, m (default: the profile's first s if DIR has one)")
@@ -42,13 +50,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--calibration-length", type=float, default=None,
                    help="arc length ahead of --start known to be free of irregularities, m (default 1)")
     p.add_argument("--max-iterations", type=int, default=None, help="most Gauss-Newton iterations (default 6)")
+    p.add_argument("--report", type=Path, default=None, metavar="DIR",
+                   help="also write a survey report (figures, EN 13848-style indices, index.html) into DIR")
+    from .report import add_report_options
+
+    add_report_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``identify``."""
-    from dataclasses import replace
+    from dataclasses import asdict, replace
 
     import numpy as np
 
@@ -65,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--track: the folder has no {TRACK_INPUT} (the design geometry)", args.track)
         if not args.measurements.exists():
             raise InputError("--measurements: file not found", args.measurements)
-        inputs = [args.measurements, args.vehicle, *track_inputs(args.track)]
+        inputs = [args.measurements, args.map, args.vehicle, *track_inputs(args.track)]
         out = check_output(args.out, "--out", inputs)
         if args.uncertainty is not None and check_output(args.uncertainty, "--uncertainty", inputs) == out:
             raise InputError("--uncertainty and --out are the same file", args.uncertainty)
@@ -97,11 +110,21 @@ def run(args: argparse.Namespace) -> int:
             if not (0 <= args.calibration_length <= 100):
                 raise InputError(f"--calibration-length must be within 0 .. 100 m, got {args.calibration_length}")
             opts = replace(opts, calibration_length=args.calibration_length)
-        opts = replace(opts, uncertainty=args.uncertainty is not None)
+        # the report draws the ±2σ band
+        opts = replace(opts, uncertainty=args.uncertainty is not None or args.report is not None)
+        if args.report is not None:
+            from ..report import parse_formats
+
+            parse_formats(args.format)
+            if args.dpi <= 0:
+                raise InputError(f"--dpi must be positive, got {args.dpi}")
         vehicle = load_vehicle(args.vehicle)
         if not args.quiet:
             _log_to_stderr()
-        meas = Measurements.from_csv(args.measurements)
+        meas = Measurements.from_file(args.measurements, map=args.map, resample=args.resample)
+        if args.resample and meas.source["largest_step"] > 5 * meas.source["median_step"]:
+            print(f"warning: {args.measurements}: resampling bridges a gap of {meas.source['largest_step']:.4g} s "
+                  "by linear interpolation", file=sys.stderr)
         advance = float(np.ptp(meas.channels["encoder"]))
         if advance < MIN_ADVANCE:
             # Measured: runs covering <= 0.39 m failed inside the estimator, >= 0.49 m worked (issue 11 notes).
@@ -112,9 +135,13 @@ def run(args: argparse.Namespace) -> int:
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    result.to_csv(args.out)
+    provenance = {"inputs": {"measurements": args.measurements, "map": args.map,
+                             "design": args.track / TRACK_INPUT, "vehicle": vehicle.source},
+                  "options": {**asdict(opts), "start": start, "resample": args.resample,
+                              "measurements_source": meas.source}}
+    result.to_csv(args.out, provenance=provenance)
     if args.uncertainty is not None:
-        result.sigma_to_csv(args.uncertainty)
+        result.sigma_to_csv(args.uncertainty, provenance=provenance)
     st = result.stats
     print(f"{len(result.s)} rows, s = {result.s[0]:.3f} .. {result.s[-1]:.3f} m -> {args.out}"
           + (f" (1 sigma -> {args.uncertainty})" if args.uncertainty is not None else ""))
@@ -124,6 +151,20 @@ def run(args: argparse.Namespace) -> int:
         print("estimated sensor biases: " + ", ".join(f"{k} {v:+.4g}" for k, v in result.biases.items())
               + " (SI units)")
     _print_trust(vehicle, st.get("cruise_speed"))
+    if args.report is not None:
+        from ..report import write_report
+
+        try:
+            page = write_report(result, args.report, vehicle=vehicle, design=args.track, measurements=meas,
+                                start=start, limits=args.limits, formats=args.format, dpi=args.dpi,
+                                estimate_path=args.out)
+        except InputError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except AuscultadorError as exc:      # e.g. the residuals' nominal run failed: the estimate is saved
+            print(f"error: the report failed ({exc}); the estimate is in {args.out}", file=sys.stderr)
+            return 3
+        print(f"report: {page}")
     return 0
 
 

@@ -29,7 +29,7 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     argparse.ArgumentParser
         The ``plot`` parser.
     """
-    p = subparsers.add_parser("plot", help="draw a simulated run (figures 5.9-5.18 of the thesis) as PNG",
+    p = subparsers.add_parser("plot", help="draw a simulated run (figures 5.9-5.18 of the thesis) as PNG, PDF or SVG",
                               description="Draw a run CSV written by 'auscultador simulate': G2's trajectory, "
                                           "the angles of bodies 2 and 3, w against the gauge, phi3 against the "
                                           "cross level, the guide's yaw and pitch deviations, the constraint "
@@ -40,6 +40,8 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="track folder the run was simulated on (default: the shipped default track)")
     p.add_argument("--vehicle", type=Path, default=None, metavar="FILE",
                    help="vehicle file the run was simulated with (default: the thesis's vehicle)")
+    p.add_argument("--format", choices=("png", "pdf", "svg"), default="png", help="figure format (default png)")
+    p.add_argument("--dpi", type=int, default=120, help="figure resolution (default 120)")
     p.add_argument("--animate", action="store_true",
                    help="also write vehicle.gif, the vehicle seen from above and from behind (needs pillow)")
     p.set_defaults(func=handler)
@@ -66,18 +68,21 @@ def handler(args: argparse.Namespace) -> int:
     from ..results import SimulationResult
 
     try:
+        if args.dpi <= 0:
+            raise InputError(f"--dpi must be positive, got {args.dpi}")
         if args.track is None:
             from ..trackbuilder import default_track_dir
 
             track_dir = default_track_dir()
         else:
             track_dir = args.track
-        names = [f"{n}.png" for n in FIGURES] + (["vehicle.gif"] if args.animate else [])
+        names = [f"{n}.{args.format}" for n in FIGURES] + (["vehicle.gif"] if args.animate else [])
         check_output_dir(args.out, names, "--out", [args.run, args.vehicle, *track_inputs(track_dir)])
         result = SimulationResult.from_csv(args.run)
         track = load_track(track_dir)
         model = VehicleModel(load_vehicle(args.vehicle), track)
-        files = plot_run(result, track, args.out, model=model, animate=args.animate)
+        files = plot_run(result, track, args.out, model=model, animate=args.animate, dpi=args.dpi,
+                         fmt=args.format)
         worst = float(np.abs(constraint_residuals(result, model)[0]).max())
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -28,6 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sensors", action="store_true", help="add the nine virtual sensor columns")
     p.add_argument("--noise", action="store_true", help="add the vehicle file's sensor noise (with --sensors)")
     p.add_argument("--seed", type=bounded_int(0, 2**63 - 1), default=0, help="random seed of the sensor noise")
+    p.add_argument("--map", type=Path, default=None, metavar="MAP.toml",
+                   help="with --sensors: write --out as that logger would (t and the nine channels under the "
+                        "map's column names, units, signs and time offsets) instead of the full run")
     p.add_argument("--force", action="store_true",
                    help="write outputs larger than the size limit (AUSCULTADOR_MAX_OUTPUT, default 2 GB)")
     p.add_argument("--allow-lift-off", action="store_true",
@@ -50,6 +53,9 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"--dt must be positive and finite, got {args.dt}")
     if args.t_end is not None and not (args.t_end > 0 and math.isfinite(args.t_end)):
         return _fail(f"--t-end must be positive and finite, got {args.t_end}")
+    if args.map is not None and not args.sensors:
+        return _fail("--map writes sensor channels: add --sensors")
+    lmap = None
     try:
         if args.track is None:
             from ..trackbuilder import default_track_dir
@@ -63,6 +69,10 @@ def run(args: argparse.Namespace) -> int:
         track = load_track(track_dir)
         _check_size(args, track)
         model = VehicleModel(vehicle, track)
+        if args.map is not None:
+            from ..logmap import LoggerMap
+
+            lmap = LoggerMap.load(args.map)
         build = time.perf_counter() - wall0
         options = SolverOptions(physical_check="warn" if args.allow_lift_off else "error")
         result = simulate(model, t_end=args.t_end, dt=args.dt, options=options,
@@ -79,11 +89,20 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 3
     tw = time.perf_counter()
+    from ..track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE
+
+    provenance = {"inputs": {"track_input": track_dir / TRACK_INPUT, "track_irregularities": track_dir / TRACK_IRR,
+                             "velocity_profile": track_dir / VEL_PROFILE, "vehicle": vehicle.source},
+                  "options": {"t_end": args.t_end, "dt": args.dt, "sensors": args.sensors, "noise": args.noise},
+                  "seeds": {"sensor_noise": args.seed} if args.noise else {}}
     if args.sensors:
-        from ..sensors import add_sensor_columns
+        from ..sensors import add_sensor_columns, write_measurements
 
         add_sensor_columns(model, result, noise=args.noise, seed=args.seed)
-    result.to_csv(args.out)
+        if lmap is not None:
+            write_measurements(result, args.out, map=lmap, provenance=provenance)
+    if lmap is None:
+        result.to_csv(args.out, provenance=provenance)
     if args.mat:
         result.to_mat(args.mat)
     write = time.perf_counter() - tw
@@ -109,7 +128,7 @@ def _check_outputs(args: argparse.Namespace, track_dir: Path) -> None:
     """Before any work: --out and --mat writable, distinct, and none of the inputs."""
     from ..outputs import check_output
 
-    inputs = [args.vehicle, *track_inputs(track_dir)]
+    inputs = [args.vehicle, args.map, *track_inputs(track_dir)]
     out = check_output(args.out, "--out", inputs)
     check_output(partial_path_for(args.out), "--out (its .partial.csv, written if the run fails)", inputs)
     if args.mat is not None:

@@ -14,6 +14,35 @@ from ..track_files import atomic_write_text
 
 OUTPUT_COLUMNS = ("s", "alignment", "cross_level", "gauge", "vertical")
 
+#: Unit and meaning of the estimate's columns (``sigma_<name>``: that irregularity's posterior std, m).
+ESTIMATE_COLUMN_INFO = {
+    "s": {"unit": "m", "description": "arc length along the design centre line (the scaled track)"},
+    "alignment": {"unit": "m", "description": "estimated alignment (lateral irregularity of the centre line)"},
+    "cross_level": {"unit": "m", "description": "estimated cross level (height difference of the rails)"},
+    "gauge": {"unit": "m", "description": "estimated gauge irregularity (deviation from the nominal gauge)"},
+    "vertical": {"unit": "m", "description": "estimated vertical profile (longitudinal level)"},
+}
+
+
+def estimate_column_info(names, sigma: bool = False) -> dict[str, dict]:
+    """``{column: {"unit", "description"}}`` for the columns of an estimate table (``sigma``: of the table of
+    posterior standard deviations, same header).
+
+    Raises
+    ------
+    KeyError
+        For a column the package does not know.
+    """
+    out = {}
+    for name in names:
+        base = name[6:] if name.startswith("sigma_") else name
+        if base not in ESTIMATE_COLUMN_INFO:
+            raise KeyError(name)
+        out[name] = dict(ESTIMATE_COLUMN_INFO[base])
+        if (sigma and base != "s") or base != name:
+            out[name]["description"] = f"posterior standard deviation (1 sigma) of the {base} estimate"
+    return out
+
 
 @dataclass
 class IdentificationResult:
@@ -31,21 +60,97 @@ class IdentificationResult:
         cols = read_csv_columns(path, required=OUTPUT_COLUMNS)
         return cls(s=cols["s"], irregularities=np.column_stack([cols[c] for c in OUTPUT_COLUMNS[1:]]), stats={})
 
-    def to_csv(self, path: str | Path) -> Path:
-        """Write ``s,alignment,cross_level,gauge,vertical`` (atomically)."""
-        return _write_table(path, self.s, self.irregularities)
+    def to_csv(self, path: str | Path, provenance: dict | None = None) -> Path:
+        """Write ``s,alignment,cross_level,gauge,vertical`` (atomically) and the sidecar ``<path>.json``: each
+        column's unit and meaning, the package version, the statistics and ``provenance`` (``inputs``,
+        ``options``, ``seeds``; see :func:`auscultador.sidecar.write_sidecar`)."""
+        from ..sidecar import write_sidecar
 
-    def sigma_to_csv(self, path: str | Path) -> Path:
-        """Write the posterior standard deviations with the same header and grid as :meth:`to_csv`.
+        _write_table(path, self.s, self.irregularities)
+        write_sidecar(path, estimate_column_info(OUTPUT_COLUMNS), kind="identification estimate",
+                      extra={"stats": self.stats, "biases": self.biases}, **(provenance or {}))
+        return Path(path)
+
+    def sigma_to_csv(self, path: str | Path, provenance: dict | None = None) -> Path:
+        """Write the posterior standard deviations with the same header and grid as :meth:`to_csv` (and its
+        sidecar).
 
         Raises
         ------
         ValueError
             If the result carries no uncertainty.
         """
+        from ..sidecar import write_sidecar
+
         if self.sigma is None:
             raise ValueError("this estimate has no posterior standard deviations")
-        return _write_table(path, self.s, self.sigma)
+        _write_table(path, self.s, self.sigma)
+        write_sidecar(path, estimate_column_info(OUTPUT_COLUMNS, sigma=True),
+                      kind="posterior standard deviation of an identification estimate", **(provenance or {}))
+        return Path(path)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """``s``, the four irregularities and, if known, their posterior std ``sigma_<name>``, by name."""
+        cols = {"s": self.s}
+        cols.update({name: self.irregularities[:, i] for i, name in enumerate(OUTPUT_COLUMNS[1:])})
+        if self.sigma is not None:
+            cols.update({f"sigma_{name}": self.sigma[:, i] for i, name in enumerate(OUTPUT_COLUMNS[1:])})
+        return cols
+
+    def to_dataframe(self):
+        """The estimate as a pandas DataFrame; units in ``df.attrs["units"]``, meanings in
+        ``df.attrs["descriptions"]``, statistics and biases in ``df.attrs["stats"]``, ``df.attrs["biases"]``."""
+        import pandas as pd
+
+        cols = self.columns()
+        info = estimate_column_info(cols)
+        df = pd.DataFrame(cols)
+        df.attrs["units"] = {k: v["unit"] for k, v in info.items()}
+        df.attrs["descriptions"] = {k: v["description"] for k, v in info.items()}
+        df.attrs["stats"] = dict(self.stats)
+        df.attrs["biases"] = dict(self.biases)
+        return df
+
+    def to_xarray(self):
+        """The estimate as an xarray Dataset along ``s``, with ``units`` and ``long_name`` attributes.
+
+        Raises
+        ------
+        ImportError
+            If xarray is not installed.
+        """
+        import xarray as xr
+
+        cols = self.columns()
+        info = estimate_column_info(cols)
+        data = {k: ("s", v, {"units": info[k]["unit"], "long_name": info[k]["description"]})
+                for k, v in cols.items() if k != "s"}
+        attrs = {k: v for k, v in self.stats.items() if isinstance(v, int | float | str | bool)}
+        attrs.update({f"bias_{k}": v for k, v in self.biases.items()})
+        return xr.Dataset(data, coords={"s": ("s", self.s, {"units": "m", "long_name": info["s"]["description"]})},
+                          attrs=attrs)
+
+    def __repr__(self) -> str:
+        n = len(self.s)
+        if n == 0:
+            return "IdentificationResult(0 rows)"
+        peak = np.abs(self.irregularities).max(axis=0) * 1e3
+        parts = [f"{n} rows, s = {self.s[0]:.4g} .. {self.s[-1]:.4g} m",
+                 "max |" + ", ".join(f"{c} {p:.3g}" for c, p in zip(OUTPUT_COLUMNS[1:], peak, strict=True)) + "| mm"]
+        if self.sigma is not None:
+            parts.append(f"median sigma {np.median(self.sigma) * 1e3:.3g} mm")
+        its = self.stats.get("iterations") or []
+        if its and its[-1].get("residual_rms"):
+            worst = max(its[-1]["residual_rms"].items(), key=lambda kv: kv[1])
+            parts.append(f"{len(its)} iterations, max weighted channel residual {worst[0]} {worst[1]:.3g}")
+        if "wall_time" in self.stats:
+            parts.append(f"{self.stats['wall_time']:.1f} s")
+        return "IdentificationResult(" + "; ".join(parts) + ")"
+
+    def _repr_html_(self) -> str:
+        from html import escape
+
+        return f"<pre>{escape(repr(self))}</pre>"
 
 
 def _write_table(path: str | Path, s: np.ndarray, values: np.ndarray) -> Path:

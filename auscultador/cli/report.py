@@ -1,0 +1,55 @@
+"""``auscultador report est.csv --out DIR [--truth trackIrr.txt]``: the survey report of an estimate (issue 13).
+
+The estimate's sidecar (``est.csv.json``, written by ``identify``) names the measurements, map, design and
+vehicle it came from; the handler returns 0 on success and 2 for a refused input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..errors import InputError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``report`` subcommand."""
+    p = sub.add_parser("report", help="survey report of an estimate: figures, EN 13848-style indices, HTML",
+                       description="Write the survey report of an estimate CSV (auscultador identify --out): "
+                                   "the irregularities along the track with their trustworthy band, the sensor "
+                                   "residuals, EN 13848-style indices on the 1:N track, and index.html. The "
+                                   "inputs are found through the estimate's sidecar (est.csv.json).")
+    p.add_argument("estimate", metavar="EST.csv", type=Path, help="estimate CSV written by identify")
+    p.add_argument("--out", "-o", type=Path, default=Path("report"), metavar="DIR",
+                   help="folder to write (default ./report)")
+    p.add_argument("--truth", type=Path, default=None, metavar="trackIrr.txt",
+                   help="true irregularities: adds the error band by band")
+    p.add_argument("--limits", type=Path, default=None, metavar="LIMITS.toml",
+                   help="track scale and alert/intervention limits (example: models/survey_limits_example.toml)")
+    p.add_argument("--track", type=Path, default=None, metavar="DIR",
+                   help="design folder (default: the one in the estimate's sidecar)")
+    p.add_argument("--format", default="png,pdf", help="figure formats: png, pdf, svg, comma-separated "
+                                                       "(default png,pdf)")
+    p.add_argument("--dpi", type=int, default=150, help="figure resolution (default 150)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``report``."""
+    from ..report import parse_formats, report_from_csv
+
+    try:
+        if args.dpi <= 0:
+            raise InputError(f"--dpi must be positive, got {args.dpi}")
+        parse_formats(args.format)
+        page = report_from_csv(args.estimate, args.out, truth=args.truth, limits=args.limits, formats=args.format,
+                               dpi=args.dpi, design=args.track)
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"error: {exc.filename or args.out}: cannot write ({exc.strerror})", file=sys.stderr)
+        return 2
+    print(f"wrote {page}")
+    return 0
