@@ -159,11 +159,14 @@ def _read_csv(path: Path, names: list[str]) -> Columns:
 
 
 def _read_mat(path: Path, names: list[str]) -> Columns:
+    import h5py
     from scipy.io import loadmat
 
+    if h5py.is_hdf5(path):                # v7.3 files are HDF5 (with a 512-byte MATLAB header)
+        return _read_hdf5(path, names, "mat-v7.3")
     try:
         content = loadmat(path, simplify_cells=True)
-    except NotImplementedError:           # scipy's answer to a v7.3 file: it is HDF5
+    except NotImplementedError:           # scipy's answer to a v7.3 file h5py did not recognize
         return _read_hdf5(path, names, "mat-v7.3")
     except (OSError, ValueError, TypeError) as exc:
         raise InputError(f"not a readable MATLAB file ({exc})", path) from None

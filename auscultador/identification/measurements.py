@@ -72,7 +72,8 @@ class Measurements:
             ``None`` for the columns ``t, imu_ax … encoder`` in SI units.
         resample
             ``False``: the time stamps must be uniform (any rate). ``True``: interpolate (linearly) onto a
-            uniform grid at the record's median step; a number: onto a grid of that rate, Hz.
+            uniform grid at the record's median step; a number: onto a grid of that rate, Hz. The grid's
+            times are whole multiples of its step.
 
         Returns
         -------
@@ -120,7 +121,9 @@ class Measurements:
                 h = step if resample is True else 1.0 / float(resample)
                 if not np.isfinite(h) or h <= 0:
                     raise InputError(f"resample rate must be positive, got {resample}", path)
-                grid = lo + h * np.arange(int(np.floor((hi - lo) / h * (1 + 1e-12))) + 1)
+                # whole multiples of the step: records resampled alike share their grid
+                k0, k1 = int(np.ceil(lo / h - 1e-9)), int(np.floor(hi / h + 1e-9))
+                grid = h * np.arange(k0, k1 + 1)
             else:
                 keep = (t >= lo - 1e-9 * step) & (t <= hi + 1e-9 * step)
                 grid = t[keep]

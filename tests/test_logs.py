@@ -1,0 +1,360 @@
+"""Issue 13: logger maps and file formats in, self-describing files and a survey report out.
+
+One short noisy run is simulated at 200 Hz by the command line, written twice: as the full run (SI, the
+package's names) and through a logger map (other names, g, deg/s, mm, deg, ms, ';', swapped and reversed IMU
+axes, a 5 ms IMU clock offset). The SI record at 100 Hz and the logger file resampled to 100 Hz must give the
+same Measurements and the same estimate.
+"""
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import auscultador as au
+from auscultador.identification import IdentificationOptions, IdentificationResult, Measurements, identify
+from auscultador.logmap import LoggerMap
+from auscultador.results import SimulationResult
+from auscultador.sensors import SENSORS, write_measurements
+
+from .synthetic import write_test_track
+
+MAP = """
+delimiter = ";"
+[t]
+column = "Time_ms"
+unit = "ms"
+[imu_ax]
+column = "AccY"
+unit = "g"
+sign = -1
+offset = 0.005
+[imu_ay]
+column = "AccX"
+unit = "g"
+offset = 0.005
+[imu_az]
+column = "AccZ"
+unit = "g"
+offset = 0.005
+[imu_wx]
+column = "GyrY"
+unit = "deg/s"
+sign = -1
+offset = 0.005
+[imu_wy]
+column = "GyrX"
+unit = "deg/s"
+offset = 0.005
+[imu_wz]
+column = "GyrZ"
+unit = "deg/s"
+offset = 0.005
+[lvdt]
+column = "LVDT_mm"
+unit = "mm"
+[inclinometer]
+column = "Incl_deg"
+unit = "deg"
+[encoder]
+column = "Enc_mm"
+unit = "mm"
+sign = -1
+"""
+START = 0.5
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "auscultador", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    """The run at 200 Hz written by `simulate` in SI and through the map; the 100 Hz SI record; a design folder."""
+    root = tmp_path_factory.mktemp("logs")
+    track = write_test_track(root / "track", length=3.6, curve=False, t_end=3.0, v=0.9, s_start=START)
+    design = root / "design"
+    design.mkdir()
+    shutil.copy(track / "trackInput.txt", design / "trackInput.txt")
+    (root / "logger.toml").write_text(MAP)
+    common = ("simulate", "--track", track, "--sensors", "--noise", "--seed", 7, "--dt", 0.005, "--quiet")
+    p1 = _cli(*common, "--out", root / "run200.csv")
+    p2 = _cli(*common, "--map", root / "logger.toml", "--out", root / "log.csv")
+    assert p1.returncode == 0 and p2.returncode == 0, p1.stderr + p2.stderr
+    return {"root": root, "track": track, "design": design, "map": root / "logger.toml", "log": root / "log.csv",
+            "run": root / "run200.csv"}
+
+
+@pytest.fixture(scope="module")
+def cli_estimate(logs):
+    """`identify` on the logger file through the map, resampled to 100 Hz, with a report: est.csv and report/."""
+    est_path, report = logs["root"] / "est.csv", logs["root"] / "report"
+    p = _cli("identify", "--measurements", logs["log"], "--map", logs["map"], "--resample", 100,
+             "--track", logs["design"], "--start", START, "--out", est_path, "--report", report, "--quiet")
+    assert p.returncode == 0, p.stderr
+    return {"csv": est_path, "report": report, "estimate": IdentificationResult.from_csv(est_path)}
+
+
+def _umask_is_022() -> bool:
+    old = os.umask(0o022)
+    os.umask(old)
+    return old == 0o022
+
+
+@pytest.fixture(scope="module")
+def mapped(logs):
+    return Measurements.from_file(logs["log"], map=logs["map"], resample=100.0)
+
+
+@pytest.fixture(scope="module")
+def si_record(logs, mapped):
+    """The same run's sensor channels in SI at 100 Hz, over the span the logger's channels share."""
+    run = SimulationResult.from_csv(logs["run"])
+    keep = np.isin(np.round(run.t / 0.005).astype(int), np.round(mapped.t / 0.005).astype(int))
+    sub = SimpleNamespace(t=run.t[keep], extra={k: run.extra[k][keep] for k in SENSORS})
+    path = logs["root"] / "si100.csv"
+    write_measurements(sub, path)
+    return path
+
+
+def test_logger_file_is_written_as_the_map_says(logs):
+    lines = logs["log"].read_text().splitlines()
+    assert lines[0] == "Time_ms;AccY;AccX;AccZ;GyrY;GyrX;GyrZ;LVDT_mm;Incl_deg;Enc_mm"
+    row = np.array(lines[10].split(";"), dtype=float)
+    assert row[0] == pytest.approx(9 * 5.0)                        # ms, 200 Hz (line 10 is the 10th row)
+    assert row[3] == pytest.approx(1.0, abs=0.01)                   # imu_az ≈ +1 g at rest
+    assert 130 < row[7] < 145                                       # w ≈ 0.137 m in mm
+    meta = json.loads((logs["log"].parent / "log.csv.json").read_text())
+    assert meta["columns"]["AccZ"]["unit"] == "g" and meta["columns"]["AccY"]["channel"] == "imu_ax"
+    assert meta["seeds"] == {"sensor_noise": 7}
+
+
+def test_mapped_record_equals_the_si_one(mapped, si_record):
+    si = Measurements.from_file(si_record)
+    assert abs(si.dt - 0.01) < 1e-12 and abs(mapped.dt - 0.01) < 1e-12
+    np.testing.assert_allclose(mapped.t, si.t, atol=1e-12)
+    for name in SENSORS:
+        a, b = mapped.channels[name], si.channels[name]
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * np.abs(b).max() + 1e-15, err_msg=name)
+
+
+def test_same_estimate_in_si_and_through_the_map(logs, cli_estimate, si_record, vehicle):
+    """The literal check of issue 13: the CLI on the logger file, the library on the SI file."""
+    est_path, report, cli = cli_estimate["csv"], cli_estimate["report"], cli_estimate["estimate"]
+    lib = identify(si_record, logs["design"], start=START, vehicle=vehicle,
+                   options=IdentificationOptions(verbose=False))
+    assert cli.irregularities.shape == lib.irregularities.shape
+    np.testing.assert_allclose(cli.s, lib.s, atol=1e-9)
+    for i in range(4):
+        rms = np.sqrt(np.mean(lib.irregularities[:, i] ** 2))
+        assert np.abs(cli.irregularities[:, i] - lib.irregularities[:, i]).max() < 1e-3 * rms
+    # est.csv.json: every column with its unit; inputs hashed as they are on disk
+    meta = json.loads((logs["root"] / "est.csv.json").read_text())
+    header = est_path.read_text().splitlines()[0].split(",")
+    assert set(meta["columns"]) == set(header) and all(meta["columns"][c]["unit"] == "m" for c in header)
+    assert meta["version"] == au.__version__ and meta["options"]["start"] == START
+    for role, path in (("measurements", logs["log"]), ("map", logs["map"]),
+                       ("design", logs["design"] / "trackInput.txt")):
+        assert meta["inputs"][role]["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest(), role
+        assert os.path.samefile(meta["inputs"][role]["path"], path)
+    # the report: at least one PNG, one PDF and the page, files 0644
+    names = {f.name for f in report.iterdir()}
+    assert {"index.html", "irregularities.png", "irregularities.pdf", "residuals.png", "indices.pdf"} <= names
+    page = (report / "index.html").read_text()
+    assert "irregularities.png" in page and "residuals.png" in page and "Indices" in page
+    assert (report / "irregularities.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (report / "indices.pdf").read_bytes()[:5] == b"%PDF-"
+    if _umask_is_022():
+        for f in [est_path, logs["root"] / "est.csv.json", *report.iterdir()]:
+            assert f.stat().st_mode & 0o777 == 0o644, f
+
+
+def test_report_command_with_truth(logs, cli_estimate, tmp_path):
+    """`auscultador report est.csv --truth` finds the inputs through the sidecar and adds the error by band."""
+    est_path = cli_estimate["csv"]
+    out = tmp_path / "rep"
+    p = _cli("report", est_path, "--truth", logs["track"] / "trackIrr.txt", "--out", out, "--format", "svg,png",
+             "--dpi", 60)
+    assert p.returncode == 0, p.stderr
+    assert "note:" not in p.stderr                       # inputs found and unchanged
+    assert {"truth.svg", "error_by_band.png", "residuals.svg", "error_by_band.csv", "error_by_band.csv.json"} <= {
+        f.name for f in out.iterdir()}
+    rows = (out / "error_by_band.csv").read_text().splitlines()
+    assert rows[0] == "band,irregularity,rms,max,truth_rms,correlation"
+    gauge = next(r.split(",") for r in rows if ",gauge," in r)
+    assert float(gauge[2]) < 3e-5 and float(gauge[5]) > 0.99       # the LVDT sees the gauge directly
+    assert _cli("report", est_path, "--out", out, "--format", "jpg").returncode == 2
+
+
+def test_report_figures_have_axis_labels_with_units(logs, cli_estimate, mapped, vehicle):
+    from auscultador.report import figures
+    from auscultador.report.indices import SurveyLimits, section_indices
+    from auscultador.report.residuals import sensor_residuals
+
+    est = cli_estimate["estimate"]
+    lim = SurveyLimits.load(au.resources.data_dir("models") / "survey_limits_example.toml")
+    figs = [figures.irregularities_figure(est.s, est.irregularities, sigma=np.full_like(est.irregularities, 1e-5),
+                                          design=np.loadtxt(logs["design"] / "trackInput.txt"), limits=lim),
+            figures.residuals_figure(sensor_residuals(est, mapped, logs["design"], START, vehicle)),
+            figures.indices_figure(section_indices(est.s, est.irregularities, lim), lim)]
+    unit = re.compile(r"\((mm|m|1/m|m/s²|mrad/s|mrad|number)\)$")
+    for fig in figs:
+        axes = [ax for ax in fig.axes if ax.get_visible()]
+        assert axes
+        for ax in axes:
+            assert unit.search(ax.get_ylabel()), ax.get_ylabel()
+        assert any(unit.search(ax.get_xlabel()) for ax in axes)
+
+
+def test_resampling_corrects_an_off_grid_offset(logs, tmp_path):
+    """An IMU offset of 2.3 ms (not a sample): after resampling, within linear interpolation error."""
+    run = SimulationResult.from_csv(logs["run"])
+    text = MAP.replace("offset = 0.005", "offset = 0.0023")
+    (tmp_path / "m.toml").write_text(text)
+    lmap = LoggerMap.load(tmp_path / "m.toml")
+    write_measurements(run, tmp_path / "log.csv", map=lmap)
+    got = Measurements.from_file(tmp_path / "log.csv", map=lmap, resample=100.0)
+    ref = {k: np.interp(got.t, run.t, run.extra[k]) for k in SENSORS}
+    for k in ("imu_az", "imu_wy", "lvdt", "encoder"):
+        err = np.abs(got.channels[k] - ref[k]).max()
+        # noisy channels: the interpolation mixes neighbouring samples, bounded by their difference
+        assert err <= np.abs(np.diff(run.extra[k])).max() + 1e-12, k
+    np.testing.assert_allclose(got.channels["encoder"], ref["encoder"], atol=1e-6)   # smooth: near exact
+
+
+def test_mat_v5_v73_and_hdf5_inputs(logs, mapped, tmp_path):
+    import h5py
+    from scipy.io import savemat
+
+    from auscultador.columnfiles import read_columns
+
+    raw = read_columns(logs["log"], LoggerMap.load(logs["map"]).columns).data
+    # MATLAB v5, the channels as fields of a struct "log"
+    savemat(tmp_path / "v5.mat", {"log": {k: v.reshape(-1, 1) for k, v in raw.items()}})
+    # MATLAB v7.3: HDF5 with a 512-byte user block, column vectors stored as (1, n)
+    with h5py.File(tmp_path / "v73.mat", "w", userblock_size=512) as f:
+        for k, v in raw.items():
+            f.create_dataset(k, data=v.reshape(1, -1))
+    with open(tmp_path / "v73.mat", "r+b") as fh:                 # MATLAB's text header in the user block
+        fh.write(b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Tue Dec 15 20:00:00 2026 HDF5 schema 1.00 .")
+    # HDF5 with the channels in a group
+    with h5py.File(tmp_path / "log.h5", "w") as f:
+        g = f.create_group("logger")
+        for k, v in raw.items():
+            g.create_dataset(k, data=v)
+    maps = {"v5.mat": MAP.replace('column = "', 'column = "log.'), "v73.mat": MAP,
+            "log.h5": MAP.replace('column = "', 'column = "logger/')}
+    for name, text in maps.items():
+        (tmp_path / f"{name}.toml").write_text(text)
+        got = Measurements.from_file(tmp_path / name, map=tmp_path / f"{name}.toml", resample=100.0)
+        assert got.source["format"] == {"v5.mat": "mat", "v73.mat": "mat-v7.3", "log.h5": "hdf5"}[name]
+        for k in SENSORS:
+            np.testing.assert_allclose(got.channels[k], mapped.channels[k], rtol=1e-12, atol=1e-15, err_msg=name)
+    with pytest.raises(au.InputError, match="no dataset 'Time_ms' .the file has: logger/AccX"):
+        Measurements.from_file(tmp_path / "log.h5", map=logs["map"])
+
+
+def test_gapped_timestamps_are_refused_with_the_row(logs, tmp_path):
+    lines = logs["log"].read_text().splitlines()
+    del lines[101]                                      # file line 102: one sample lost
+    bad = tmp_path / "gap.csv"
+    bad.write_text("\n".join(lines) + "\n")
+    with pytest.raises(au.InputError, match=r"gap\.csv, line 102.*not uniformly sampled.*a gap.*--resample"):
+        Measurements.from_file(bad, map=logs["map"])
+    p = _cli("identify", "--measurements", bad, "--map", logs["map"], "--track", logs["design"], "--start", START,
+             "--out", tmp_path / "e.csv")
+    assert p.returncode == 2 and "line 102" in p.stderr and "Traceback" not in p.stderr
+    fixed = Measurements.from_file(bad, map=logs["map"], resample=True)
+    assert np.allclose(np.diff(fixed.t), 0.005)
+    # jitter in an HDF5 record: the row is named
+    import h5py
+
+    raw = np.loadtxt(logs["log"], delimiter=";", skiprows=1)
+    raw[50, 0] += 1.0                                   # 1 ms late
+    with h5py.File(tmp_path / "j.h5", "w") as f:
+        for j, k in enumerate(lines[0].split(";")):
+            f.create_dataset(k, data=raw[:, j])
+    with pytest.raises(au.InputError, match=r"irregular step.*\(row 51\)"):
+        Measurements.from_file(tmp_path / "j.h5", map=logs["map"])
+    with pytest.raises(au.InputError, match="increase strictly"):
+        raw[50, 0] = raw[49, 0]
+        with h5py.File(tmp_path / "j.h5", "w") as f:
+            for j, k in enumerate(lines[0].split(";")):
+                f.create_dataset(k, data=raw[:, j])
+        Measurements.from_file(tmp_path / "j.h5", map=logs["map"])
+
+
+def test_csv_delimiters(logs, tmp_path):
+    lmap = LoggerMap.load(logs["map"])
+    ref = Measurements.from_file(logs["log"], map=lmap)
+    text = logs["log"].read_text()
+    (tmp_path / "tab.txt").write_text(text.replace(";", "\t"))
+    (tmp_path / "comma.csv").write_text(text.replace(";", ","))
+    (tmp_path / "decimal_comma.csv").write_text(text.replace(".", ","))      # ';' with decimal commas
+    for name in ("tab.txt", "comma.csv", "decimal_comma.csv"):
+        got = Measurements.from_file(tmp_path / name, map=lmap)
+        np.testing.assert_array_equal(got.channels["imu_az"], ref.channels["imu_az"])
+
+
+@pytest.mark.parametrize("edit, key", [
+    (lambda m: m.replace('unit = "g"', 'unit = "G"', 1), "imu_ax.unit"),
+    (lambda m: m.replace("sign = -1", "sign = 2", 1), "imu_ax.sign"),
+    (lambda m: m.replace("[lvdt]", "[lvdt_mm]"), "lvdt_mm"),
+    (lambda m: m.replace('unit = "mm"\n[inclinometer]', 'unit = "mm"\nscale = 2\n[inclinometer]'), "lvdt.scale"),
+    (lambda m: m.replace("offset = 0.005", 'offset = "5 ms"', 1), "imu_ax.offset"),
+])
+def test_bad_maps_name_the_key(tmp_path, edit, key):
+    (tmp_path / "m.toml").write_text(edit(MAP))
+    with pytest.raises(au.InputError, match=re.escape(f"'{key}'")):
+        LoggerMap.load(tmp_path / "m.toml")
+
+
+def test_shipped_example_map_reads_the_shipped_example_file():
+    models = au.resources.data_dir("models")
+    got = Measurements.from_file(models / "logger_example.csv", map=models / "logger_map_example.toml")
+    assert got.dt == pytest.approx(0.005)
+    assert np.median(got.channels["imu_az"]) == pytest.approx(9.81, abs=0.1)
+    assert np.median(got.channels["lvdt"]) == pytest.approx(0.137, abs=2e-3)
+
+
+def test_run_tables_describe_themselves(logs, tmp_path):
+    run = SimulationResult.from_csv(logs["run"])
+    meta = json.loads((logs["run"].parent / "run200.csv.json").read_text())
+    header = logs["run"].read_text().splitlines()[0].split(",")
+    assert list(meta["columns"]) == header
+    assert meta["columns"]["psi3"]["unit"] == "rad" and meta["columns"]["ddw"]["unit"] == "m/s^2"
+    assert meta["columns"]["imu_wz"]["unit"] == "rad/s" and meta["columns"]["lambda1"]["unit"] == "N"
+    assert meta["inputs"]["track_irregularities"]["sha256"] == hashlib.sha256(
+        (logs["track"] / "trackIrr.txt").read_bytes()).hexdigest()
+    df = run.to_dataframe()
+    assert list(df.columns) == header and df.attrs["units"]["dpsi3"] == "rad/s"
+    ds = run.to_xarray()
+    assert ds["imu_ax"].attrs["units"] == "m/s^2" and ds["t"].attrs["units"] == "s"
+    assert len(repr(run)) < 200 and "rows" in repr(run)
+    from scipy.io import loadmat
+
+    run.to_mat(tmp_path / "run.mat")
+    m = loadmat(tmp_path / "run.mat")
+    assert m["lambda"].shape == (len(run), 16) and m["t"].shape == (len(run), 1)
+    assert m["psi3"].shape == (len(run), 1)
+    if _umask_is_022():
+        assert (tmp_path / "run.mat").stat().st_mode & 0o777 == 0o644
+
+
+def test_estimate_frames_and_repr(cli_estimate):
+    est = cli_estimate["estimate"]
+    df = est.to_dataframe()
+    assert list(df.columns) == ["s", "alignment", "cross_level", "gauge", "vertical"]
+    assert df.attrs["units"] == dict.fromkeys(df.columns, "m")
+    ds = est.to_xarray()
+    assert ds["gauge"].attrs["units"] == "m" and ds.sizes["s"] == len(est.s)
+    r = repr(est)
+    assert r.startswith("IdentificationResult(") and len(r) < 300 and "\n" not in r
