@@ -99,6 +99,7 @@ _INDEX_INFO = {
     "section": {"unit": "1", "description": "section number from the start of the survey"},
     "start": {"unit": "m", "description": "arc length of the section's first sample"},
     "end": {"unit": "m", "description": "arc length of the section's last sample"},
+    "coverage": {"unit": "1", "description": "fraction of the section's length surveyed (1: a full section)"},
     "irregularity": {"unit": "", "description": "alignment, cross_level, gauge or vertical"},
     "mean": {"unit": "m", "description": "mean over the section"},
     "std": {"unit": "m", "description": "standard deviation over the section (EN 13848-6 style)"},
@@ -292,7 +293,8 @@ def _html(estimate, written, rows, over, band_rows, lim, bands, notes, estimate_
                  "<th>std</th><th>|peak|</th><th>at s (m)</th><th>std over limit</th></tr>")
     for r in rows:
         flag = "" if r["std_exceeds"] is None else ("yes" if r["std_exceeds"] else "no")
-        parts.append(f"<tr><td>{r['section']}</td><td>{r['start']:.2f}-{r['end']:.2f}</td>"
+        part = "" if r["coverage"] > 0.99 else f" ({100 * r['coverage']:.0f} % of a section)"
+        parts.append(f"<tr><td>{r['section']}</td><td>{r['start']:.2f}-{r['end']:.2f}{part}</td>"
                      f"<td>{r['irregularity']}</td><td>{1e3 * r['std']:.3f}</td><td>{1e3 * abs(r['peak']):.3f}</td>"
                      f"<td>{r['peak_position']:.2f}</td><td>{flag}</td></tr>")
     parts.append("</table><p><a href='indices.csv'>indices.csv</a></p>")

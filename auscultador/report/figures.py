@@ -28,10 +28,11 @@ def trusted_part(s: np.ndarray, y: np.ndarray, band) -> tuple[np.ndarray, str]:
     from ..identification import band_pass
 
     if band is None or not np.isfinite(band.lo):
-        return y, "estimate"
+        return y, "estimate (no trustworthy band)"
+    lo = f"{'≤' if band.open_lo else ''}{band.lo:.2g}"
     if band.open_hi:
-        return y, f"estimate (trustworthy above {band.lo:.2g} m wavelength)"
-    return band_pass(s, y, (band.lo, band.hi)), f"estimate, trustworthy wavelengths {band.lo:.2g}-{band.hi:.3g} m"
+        return y, f"estimate (trustworthy wavelengths {lo} to ≥{band.hi:.3g} m)"
+    return band_pass(s, y, (band.lo, band.hi)), f"estimate, trustworthy wavelengths {lo}-{band.hi:.3g} m"
 
 
 def irregularities_figure(s: np.ndarray, irregularities: np.ndarray, *, sigma: np.ndarray | None = None,
@@ -129,13 +130,14 @@ def indices_figure(rows: list[dict], limits: SurveyLimits) -> Figure:
             vals = np.array([abs(r[key]) for r in mine]) * 1e3
             ax.bar(x, vals, width, color=f"C{i}", label=_LABELS[name])
             lim = limits.limit(name, lim_key)
-            if lim is not None:
-                ax.hlines(1e3 * lim, x.min() - width / 2, x.max() + width / 2, colors=f"C{i}", linestyles="--")
+            if lim is not None:      # black over the bar it belongs to, so that it shows on the bar
+                ax.hlines(np.full(len(x), 1e3 * lim), x - width / 2, x + width / 2, colors="k", linestyles="--",
+                          lw=1.2)
     a, b = limits.wavelength_band
     axes[0].set_ylabel("std per section (mm)")
     axes[0].set_title(f"EN 13848-style indices on the 1:{limits.scale:g} track: sections of "
                       f"{limits.section_length:.3g} m; alignment and vertical in {a:.3g}-{b:.3g} m "
-                      "(dashed: limits)", fontsize="medium")
+                      "(black dashed: limits)", fontsize="medium")
     axes[1].set_ylabel("|peak| per section (mm)")
     for ax in axes:
         ax.set_xticks(sections)

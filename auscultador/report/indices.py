@@ -131,8 +131,9 @@ def section_indices(s: np.ndarray, irregularities: np.ndarray, limits: SurveyLim
     Returns
     -------
     list of dict
-        One row per (section, irregularity): ``section, start, end, irregularity, mean, std, peak,
-        peak_position, std_exceeds`` (lengths and values in m).
+        One row per (section, irregularity): ``section, start, end, coverage`` (the fraction of the section
+        surveyed: a short survey gives one partial section, whose std is not comparable with a full one's),
+        ``irregularity, mean, std, peak, peak_position, std_exceeds`` (lengths and values in m).
     """
     y = evaluated(s, irregularities, limits)
     L = limits.section_length
@@ -146,7 +147,8 @@ def section_indices(s: np.ndarray, irregularities: np.ndarray, limits: SurveyLim
             j = int(np.argmax(np.abs(v)))
             std = float(np.std(v))
             lim = limits.limit(name, "std_alert")
-            rows.append({"section": k + 1, "start": float(s[m][0]), "end": float(s[m][-1]), "irregularity": name,
+            rows.append({"section": k + 1, "start": float(s[m][0]), "end": float(s[m][-1]),
+                         "coverage": float((s[m][-1] - s[m][0]) / L), "irregularity": name,
                          "mean": float(np.mean(v)), "std": std, "peak": float(v[j]),
                          "peak_position": float(s[m][j]),
                          "std_exceeds": None if lim is None else bool(std > lim)})
