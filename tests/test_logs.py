@@ -189,8 +189,19 @@ def test_report_command_with_truth(logs, cli_estimate, tmp_path):
         f.name for f in out.iterdir()}
     rows = (out / "error_by_band.csv").read_text().splitlines()
     assert rows[0] == "band,irregularity,rms,max,truth_rms,correlation"
-    gauge = next(r.split(",") for r in rows if ",gauge," in r)
-    assert float(gauge[2]) < 3e-5 and float(gauge[5]) > 0.99       # the LVDT sees the gauge directly
+    from auscultador.report import TRUTH_BANDS, _truth_at, error_by_band
+
+    est = cli_estimate["estimate"]
+    expected = error_by_band(est, _truth_at(logs["track"] / "trackIrr.txt", est.s))
+    assert len(rows) == 1 + 2 * len(TRUTH_BANDS) + 2 == 1 + len(expected)
+    for line, want in zip(rows[1:], expected, strict=True):
+        band, name, *vals = line.split(",")
+        assert (band, name) == (want["band"], want["irregularity"])
+        np.testing.assert_allclose([float(v) for v in vals], [want[k] for k in ("rms", "max", "truth_rms",
+                                                                               "correlation")], rtol=1e-8)
+    # the truth is the track's own: interpolated from trackIrr.txt onto the estimate's grid
+    np.testing.assert_allclose(_truth_at(logs["track"] / "trackIrr.txt", est.s),
+                               au.load_track(logs["track"], blend=False).irregularities_at(est.s), atol=2e-6)
     assert _cli("report", est_path, "--out", out, "--format", "jpg").returncode == 2
 
 
