@@ -369,3 +369,42 @@ def test_estimate_frames_and_repr(cli_estimate):
     assert ds["gauge"].attrs["units"] == "m" and ds.sizes["s"] == len(est.s)
     r = repr(est)
     assert r.startswith("IdentificationResult(") and len(r) < 300 and "\n" not in r
+
+
+def test_figures_in_every_format(tmp_path):
+    from auscultador.plotting import _figure, save_figure
+
+    fig, axes = _figure(1)
+    axes[0].plot([0, 1], [0, 1])
+    magic = {"png": b"\x89PNG", "pdf": b"%PDF", "svg": b"<?xml"}
+    for fmt, head in magic.items():
+        path = save_figure(fig, tmp_path / f"f.{fmt}", dpi=50)
+        assert path.read_bytes()[:len(head)] == head, fmt
+        if _umask_is_022():
+            assert path.stat().st_mode & 0o777 == 0o644
+    assert not list(tmp_path.glob(".*"))                 # no temporary files left
+
+
+def test_cli_refuses_map_without_sensors_and_bad_formats(tmp_path):
+    (tmp_path / "m.toml").write_text(MAP)
+    p = _cli("simulate", "--map", tmp_path / "m.toml", "--out", tmp_path / "x.csv")
+    assert p.returncode == 2 and "--sensors" in p.stderr and not (tmp_path / "x.csv").exists()
+    p = _cli("plot", tmp_path / "run.csv", "--out", tmp_path, "--format", "jpg")
+    assert p.returncode == 2 and "invalid choice" in p.stderr
+
+
+def test_estimate_with_sigma_describes_itself(cli_estimate, tmp_path):
+    e = cli_estimate["estimate"]
+    est = IdentificationResult(e.s, e.irregularities, {"iterations": [{"residual_rms": {"imu_ax": 1.2, "lvdt": 0.9}}],
+                                                        "wall_time": 2.0}, sigma=np.full_like(e.irregularities, 1e-5),
+                               biases={"imu_ax": 0.01})
+    r = repr(est)
+    assert "median sigma 0.01 mm" in r and "imu_ax 1.2" in r and len(r) < 300
+    df = est.to_dataframe()
+    assert df.attrs["units"]["sigma_gauge"] == "m" and df.attrs["biases"] == {"imu_ax": 0.01}
+    assert est.to_xarray().attrs["bias_imu_ax"] == 0.01
+    est.sigma_to_csv(tmp_path / "sigma.csv")
+    meta = json.loads((tmp_path / "sigma.csv.json").read_text())
+    assert meta["columns"]["gauge"]["unit"] == "m" and "standard deviation" in meta["columns"]["gauge"]["description"]
+    est.to_csv(tmp_path / "est.csv")
+    assert json.loads((tmp_path / "est.csv.json").read_text())["biases"] == {"imu_ax": 0.01}

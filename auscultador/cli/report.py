@@ -1,7 +1,7 @@
 """``auscultador report est.csv --out DIR [--truth trackIrr.txt]``: the survey report of an estimate (issue 13).
 
 The estimate's sidecar (``est.csv.json``, written by ``identify``) names the measurements, map, design and
-vehicle it came from; the handler returns 0 on success and 2 for a refused input.
+vehicle it came from; the handler returns 0 on success, 2 for a refused input, 3 if a computation failed.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..errors import InputError
+from ..errors import AuscultadorError, InputError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,6 +48,9 @@ def run(args: argparse.Namespace) -> int:
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except AuscultadorError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 3
     except OSError as exc:
         print(f"error: {exc.filename or args.out}: cannot write ({exc.strerror})", file=sys.stderr)
         return 2

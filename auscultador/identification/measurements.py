@@ -133,6 +133,7 @@ class Measurements:
             t = grid
         source = {"path": str(path), "format": cols.kind, "map": str(lmap.source) if lmap.source else None,
                   "resampled": bool(resample), "rate": 1.0 / float(t[1] - t[0]),
+                  "largest_step": float(dt.max()), "median_step": step,
                   "rows_read": len(cols.data[tm.column])}
         return cls(t=t, channels={k: values[k] for k in SENSOR_NAMES}, source=source)
 
