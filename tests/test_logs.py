@@ -356,6 +356,8 @@ def test_run_tables_describe_themselves(logs, tmp_path):
     m = loadmat(tmp_path / "run.mat")
     assert m["lambda"].shape == (len(run), 16) and m["t"].shape == (len(run), 1)
     assert m["psi3"].shape == (len(run), 1)
+    back = Measurements.from_file(tmp_path / "run.mat")          # identify reads the package's own .mat
+    np.testing.assert_array_equal(back.channels["imu_wz"], run.extra["imu_wz"])
     if _umask_is_022():
         assert (tmp_path / "run.mat").stat().st_mode & 0o777 == 0o644
 
