@@ -132,13 +132,9 @@ class SimulationResult:
     def to_dataframe(self):
         """The run as a pandas DataFrame (CSV columns), units in ``df.attrs["units"]``, meanings in
         ``df.attrs["descriptions"]``."""
-        import pandas as pd
+        from .sidecar import to_dataframe
 
-        df = pd.DataFrame(self.columns())
-        info = self.column_info()
-        df.attrs["units"] = {k: v["unit"] for k, v in info.items()}
-        df.attrs["descriptions"] = {k: v["description"] for k, v in info.items()}
-        return df
+        return to_dataframe(self.columns(), self.column_info())
 
     def to_xarray(self):
         """The run as an xarray Dataset along ``t``; each variable's ``units`` and ``long_name`` as attributes.
@@ -148,13 +144,9 @@ class SimulationResult:
         ImportError
             If xarray is not installed.
         """
-        import xarray as xr
+        from .sidecar import to_xarray
 
-        info = self.column_info()
-        data = {k: ("t", v, {"units": info[k]["unit"], "long_name": info[k]["description"]})
-                for k, v in self.columns().items() if k != "t"}
-        return xr.Dataset(data, coords={"t": ("t", self.t, {"units": "s", "long_name": "time"})},
-                          attrs={k: v for k, v in self.stats.items() if isinstance(v, int | float | str)})
+        return to_xarray(self.columns(), self.column_info(), "t", self.stats)
 
     def to_csv(self, path: str | Path, provenance: dict | None = None) -> Path:
         """Write the run as CSV with a header row (atomic: a reader never sees half a file), and its sidecar

@@ -129,6 +129,34 @@ def read_sidecar(data_path: str | Path) -> dict | None:
         raise InputError(f"unreadable sidecar ({exc})", path) from None
 
 
+def to_dataframe(columns: dict[str, np.ndarray], info: dict[str, dict], **attrs):
+    """A pandas DataFrame of named columns with ``attrs["units"]``, ``attrs["descriptions"]`` and ``attrs``."""
+    import pandas as pd
+
+    df = pd.DataFrame(columns)
+    df.attrs["units"] = {k: v["unit"] for k, v in info.items()}
+    df.attrs["descriptions"] = {k: v["description"] for k, v in info.items()}
+    df.attrs.update(attrs)
+    return df
+
+
+def to_xarray(columns: dict[str, np.ndarray], info: dict[str, dict], dim: str, attrs: dict | None = None):
+    """An xarray Dataset along the column ``dim``; each variable's ``units`` and ``long_name`` as attributes;
+    the scalar entries of ``attrs`` as the dataset's attributes.
+
+    Raises
+    ------
+    ImportError
+        If xarray is not installed.
+    """
+    import xarray as xr
+
+    var = {k: (dim, v, {"units": info[k]["unit"], "long_name": info[k]["description"]}) for k, v in columns.items()}
+    coord = var.pop(dim)
+    keep = {k: v for k, v in (attrs or {}).items() if isinstance(v, int | float | str | bool)}
+    return xr.Dataset(var, coords={dim: coord}, attrs=keep)
+
+
 def changed_inputs(meta: dict) -> list[str]:
     """The roles of a sidecar's inputs whose file is gone or whose content no longer matches its hash."""
     bad = []

@@ -25,14 +25,20 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="folder to write (default ./report)")
     p.add_argument("--truth", type=Path, default=None, metavar="trackIrr.txt",
                    help="true irregularities: adds the error band by band")
-    p.add_argument("--limits", type=Path, default=None, metavar="LIMITS.toml",
-                   help="track scale and alert/intervention limits (example: models/survey_limits_example.toml)")
     p.add_argument("--track", type=Path, default=None, metavar="DIR",
                    help="design folder (default: the one in the estimate's sidecar)")
-    p.add_argument("--format", default="png,pdf", help="figure formats: png, pdf, svg, comma-separated "
-                                                       "(default png,pdf)")
-    p.add_argument("--dpi", type=int, default=150, help="figure resolution (default 150)")
+    add_report_options(p)
     p.set_defaults(func=run)
+
+
+def add_report_options(p: argparse.ArgumentParser) -> None:
+    """``--limits``, ``--format``, ``--dpi``: shared by ``report`` and ``identify --report``."""
+    p.add_argument("--limits", type=Path, default=None, metavar="LIMITS.toml",
+                   help="report: track scale and alert/intervention limits "
+                        "(example: models/survey_limits_example.toml)")
+    p.add_argument("--format", default="png,pdf", help="report figure formats: png, pdf, svg, comma-separated "
+                                                       "(default png,pdf)")
+    p.add_argument("--dpi", type=int, default=150, help="report figure resolution (default 150)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -100,35 +100,25 @@ class IdentificationResult:
     def to_dataframe(self):
         """The estimate as a pandas DataFrame; units in ``df.attrs["units"]``, meanings in
         ``df.attrs["descriptions"]``, statistics and biases in ``df.attrs["stats"]``, ``df.attrs["biases"]``."""
-        import pandas as pd
+        from ..sidecar import to_dataframe
 
         cols = self.columns()
-        info = estimate_column_info(cols)
-        df = pd.DataFrame(cols)
-        df.attrs["units"] = {k: v["unit"] for k, v in info.items()}
-        df.attrs["descriptions"] = {k: v["description"] for k, v in info.items()}
-        df.attrs["stats"] = dict(self.stats)
-        df.attrs["biases"] = dict(self.biases)
-        return df
+        return to_dataframe(cols, estimate_column_info(cols), stats=dict(self.stats), biases=dict(self.biases))
 
     def to_xarray(self):
-        """The estimate as an xarray Dataset along ``s``, with ``units`` and ``long_name`` attributes.
+        """The estimate as an xarray Dataset along ``s``, with ``units`` and ``long_name`` attributes (biases as
+        ``bias_<channel>``).
 
         Raises
         ------
         ImportError
             If xarray is not installed.
         """
-        import xarray as xr
+        from ..sidecar import to_xarray
 
         cols = self.columns()
-        info = estimate_column_info(cols)
-        data = {k: ("s", v, {"units": info[k]["unit"], "long_name": info[k]["description"]})
-                for k, v in cols.items() if k != "s"}
-        attrs = {k: v for k, v in self.stats.items() if isinstance(v, int | float | str | bool)}
-        attrs.update({f"bias_{k}": v for k, v in self.biases.items()})
-        return xr.Dataset(data, coords={"s": ("s", self.s, {"units": "m", "long_name": info["s"]["description"]})},
-                          attrs=attrs)
+        attrs = {**self.stats, **{f"bias_{k}": v for k, v in self.biases.items()}}
+        return to_xarray(cols, estimate_column_info(cols), "s", attrs)
 
     def __repr__(self) -> str:
         n = len(self.s)
