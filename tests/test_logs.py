@@ -3,7 +3,9 @@
 One short noisy run is simulated at 200 Hz by the command line, written twice: as the full run (SI, the
 package's names) and through a logger map (other names, g, deg/s, mm, deg, ms, ';', swapped and reversed IMU
 axes, a 5 ms IMU clock offset). The SI record at 100 Hz and the logger file resampled to 100 Hz must give the
-same Measurements and the same estimate.
+same Measurements and the same estimate. The short test track has irregularities inside the estimator's
+calibration section (the metre after the start mark), so the estimate itself is poor there: these tests check
+files, conversions and reports, not the estimator's accuracy.
 """
 
 import hashlib
