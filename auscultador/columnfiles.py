@@ -231,7 +231,7 @@ def write_csv(path: str | Path, columns: dict[str, np.ndarray], delimiter: str =
     """Write named columns as a delimited text file with a header row (atomically, 0644 under umask 022)."""
     import io
 
-    from .track_files import atomic_write_text
+    from .outputs import atomic_write_text
 
     buf = io.StringIO()
     buf.write(delimiter.join(columns) + "\n")

@@ -92,7 +92,7 @@ def write_sidecar(data_path: str | Path, columns: dict[str, dict], *, kind: str,
         The sidecar's path.
     """
     from . import __version__
-    from .track_files import atomic_write_text
+    from .outputs import atomic_write_text
 
     meta = {
         "file": Path(data_path).name,

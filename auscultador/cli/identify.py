@@ -113,11 +113,13 @@ def run(args: argparse.Namespace) -> int:
         # the report draws the ±2σ band
         opts = replace(opts, uncertainty=args.uncertainty is not None or args.report is not None)
         if args.report is not None:
-            from ..report import parse_formats
+            from ..outputs import check_output_dir
+            from ..report import parse_formats, report_files
 
             parse_formats(args.format)
             if args.dpi <= 0:
                 raise InputError(f"--dpi must be positive, got {args.dpi}")
+            check_output_dir(args.report, report_files(args.format), "--report", [*inputs, args.limits])
         vehicle = load_vehicle(args.vehicle)
         if not args.quiet:
             _log_to_stderr()

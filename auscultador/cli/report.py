@@ -43,12 +43,15 @@ def add_report_options(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``report``."""
-    from ..report import parse_formats, report_from_csv
+    from ..outputs import check_output_dir
+    from ..report import parse_formats, report_files, report_from_csv
 
     try:
         if args.dpi <= 0:
             raise InputError(f"--dpi must be positive, got {args.dpi}")
         parse_formats(args.format)
+        check_output_dir(args.out, report_files(args.format, args.truth is not None), "--out",
+                         [args.estimate, args.truth, args.limits])
         page = report_from_csv(args.estimate, args.out, truth=args.truth, limits=args.limits, formats=args.format,
                                dpi=args.dpi, design=args.track)
     except InputError as exc:

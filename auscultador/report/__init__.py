@@ -30,7 +30,7 @@ FORMATS = ("png", "pdf", "svg")
 #: Wavelength bands of the error-by-band table (m), as notebook 03.
 TRUTH_BANDS = ((0.1, 0.3), (0.3, 0.6), (0.6, 1.2), (1.2, 2.5), (0.3, 2.5))
 
-__all__ = ["FORMATS", "SurveyLimits", "parse_formats", "report_from_csv", "write_report"]
+__all__ = ["FORMATS", "SurveyLimits", "parse_formats", "report_files", "report_from_csv", "write_report"]
 
 
 def parse_formats(formats: str | tuple | list) -> tuple[str, ...]:
@@ -47,6 +47,14 @@ def parse_formats(formats: str | tuple | list) -> tuple[str, ...]:
     if bad or not items:
         raise InputError(f"--format must be png, pdf or svg (comma-separated), got {formats!r}")
     return tuple(dict.fromkeys(items))
+
+
+def report_files(formats, truth: bool = False) -> list[str]:
+    """The names :func:`write_report` may write (to check the folder before any work)."""
+    figs = ["irregularities", "residuals", "indices"] + (["truth", "error_by_band"] if truth else [])
+    tables = ["indices.csv", "exceedances.csv"] + (["error_by_band.csv"] if truth else [])
+    return (["index.html"] + [f"{f}.{x}" for f in figs for x in parse_formats(formats)] + tables
+            + [t + ".json" for t in tables])
 
 
 def _truth_at(path: str | Path, s: np.ndarray) -> np.ndarray:
@@ -82,8 +90,8 @@ def _errors(c: dict) -> dict:
 
 def _write_table(path: Path, rows: list[dict], info: dict, kind: str, extra: dict | None = None) -> Path:
     """A CSV of dict rows (text and numbers) and its sidecar."""
+    from ..outputs import atomic_write_text
     from ..sidecar import write_sidecar
-    from ..track_files import atomic_write_text
 
     names = list(info)
     lines = [",".join(names)]
@@ -210,7 +218,7 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
     for name, fig in figs.items():
         written[name] = [save_figure(fig, out / f"{name}.{f}", dpi=dpi) for f in fmts]
     page = out / "index.html"
-    from ..track_files import atomic_write_text
+    from ..outputs import atomic_write_text
 
     atomic_write_text(page, _html(estimate, written, rows, over, band_rows, lim, bands, notes, estimate_path))
     return page
