@@ -25,6 +25,23 @@ from .parameters import SENSOR_NAMES, VehicleParameters
 #: The nine sensor channels, in this order in every array and file.
 SENSORS = SENSOR_NAMES
 
+#: SI unit of each channel (what the model sees and the package writes).
+SENSOR_UNITS = {"imu_ax": "m/s^2", "imu_ay": "m/s^2", "imu_az": "m/s^2", "imu_wx": "rad/s", "imu_wy": "rad/s",
+                "imu_wz": "rad/s", "lvdt": "m", "inclinometer": "rad", "encoder": "m"}
+
+#: What each channel measures (for the files' sidecars and the report's labels).
+SENSOR_DESCRIPTIONS = {
+    "imu_ax": "IMU specific force along the guide's x axis (A3^T (r'' - g))",
+    "imu_ay": "IMU specific force along the guide's y axis",
+    "imu_az": "IMU specific force along the guide's z axis (+9.81 at rest)",
+    "imu_wx": "angular velocity of the guide about its x axis (roll rate)",
+    "imu_wy": "angular velocity of the guide about its y axis (pitch rate)",
+    "imu_wz": "angular velocity of the guide about its z axis (yaw rate)",
+    "lvdt": "LVDT: w, the distance between the suspensions",
+    "inclinometer": "angle of the guide's y axis above the horizontal, asin(cos theta3 sin phi3)",
+    "encoder": "rear left wheel's advance sT(t) - sT(0)",
+}
+
 
 def sensor_function(vehicle: VehicleParameters) -> ca.Function:
     """``sensors(q, dq, ddq, s) -> y``: the first eight channels (all but the encoder) at one instant.
@@ -83,20 +100,44 @@ def add_sensor_columns(model, result, noise: bool = False, seed: int = 0) -> dic
     return readings
 
 
-def write_measurements(result, path) -> None:
-    """Write ``t`` and the nine sensor channels of ``result.extra`` as a CSV (what ``identify`` reads).
+def write_measurements(result, path, map=None, provenance: dict | None = None) -> None:
+    """Write ``t`` and the nine sensor channels of ``result.extra`` as a CSV (what ``identify`` reads), and its
+    sidecar ``<path>.json``.
+
+    Parameters
+    ----------
+    result
+        A run with the sensor channels (see :func:`add_sensor_columns`).
+    path
+        The CSV to write.
+    map
+        A logger map (path or :class:`~auscultador.logmap.LoggerMap`): write the channels the way that logger
+        would (its column names, units, signs, time offsets and delimiter); ``None``: SI, the package's names.
+    provenance
+        ``inputs``, ``options``, ``seeds`` for the sidecar (see :func:`auscultador.sidecar.write_sidecar`).
 
     Raises
     ------
     KeyError
         If the result has no sensor channels (call :func:`add_sensor_columns` first).
     """
-    import io
+    from .columnfiles import write_csv
+    from .logmap import load_map, logger_columns
+    from .sidecar import write_sidecar
 
-    from .track_files import atomic_write_text
-
-    cols = [result.t] + [result.extra[name] for name in SENSORS]
-    buf = io.StringIO()
-    buf.write(",".join(("t",) + SENSORS) + "\n")
-    np.savetxt(buf, np.column_stack(cols), delimiter=",", fmt="%.15g")
-    atomic_write_text(path, buf.getvalue())
+    lmap = load_map(map)
+    channels = {name: result.extra[name] for name in SENSORS}
+    cols = logger_columns(result.t, channels, lmap)
+    write_csv(path, cols, delimiter=lmap.delimiter)
+    info = {}
+    for c in ("t",) + SENSORS:
+        m = lmap[c]
+        desc = "time" if c == "t" else SENSOR_DESCRIPTIONS[c]
+        entry = {"unit": m.unit, "description": desc, "channel": c}
+        if m.sign != 1.0 or m.offset != 0.0:
+            entry.update(sign=m.sign, offset=m.offset)
+        info[m.column] = entry
+    prov = dict(provenance or {})
+    if lmap.source is not None:
+        prov.setdefault("inputs", {})["map"] = lmap.source
+    write_sidecar(path, info, kind="sensor record" if lmap.is_identity else "sensor record (logger map)", **prov)
