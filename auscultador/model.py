@@ -9,7 +9,7 @@
 Constraints (thesis eq. 3.10–3.17): C = [C_mov; C_P; C_Q; C_S; C_T; C_U] with C_mov = sT − sT_exp(t),
 sT_exp(t) = s_V(t) + G2O1_x: the profile's s is the arc length of G2 at the straight start, where the rear
 left contact T sits G2O1_x = −0.1 m behind it (spec, "Initial state"). Multipliers are reported with the
-seed's sign, λ = −x (PostProceso.m).
+the thesis's sign, λ = −x (PostProceso.m).
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ class VehicleModel:
     ``augmented_system(t, q, s, dq, ds, p) -> (A, b)``
         The 33×33 matrix and right-hand side of eq. 4.45.
     ``accelerations(t, q, s, dq, ds, p) -> (ddq, dds, lam)``
-        Its solution, λ with the seed's sign.
+        Its solution, λ with the thesis's sign.
     ``dae_terms(t, q, s, dq, ds, p) -> (C, Cdot, ddq, dds, lam)``
         All of the above from one evaluation of the graph (what a DAE residual needs).
     ``mass_matrix``, ``transformation``, ``velocity_product``, ``generalized_forces``, ``energies``,
@@ -253,7 +253,7 @@ class VehicleModel:
         dds : numpy.ndarray
             ``(7,)`` accelerations of the non-generalized coordinates.
         lam : numpy.ndarray
-            ``(16,)`` multipliers with the seed's sign (λ = −x): λ1 the driving force, λ2..16 contact forces.
+            ``(16,)`` multipliers with the thesis's sign (λ = −x): λ1 the driving force, λ2..16 contact forces.
         """
         self._check_in_track(s)
         p = self.p0 if p is None else p

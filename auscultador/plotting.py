@@ -18,7 +18,7 @@ Figures (names of the PNG files written by :func:`plot_run`):
 - ``phi3_cross_level``: φ3 against φt + cross level/(2L) at sP;
 - ``guide_deviation``: ψ3 − ψt(s_V) and θ3 − θt(s_V), s_V = G2's arc length = sT − G2O1x;
 - ``constraint_residuals``: |C| and |Ċ| per constraint group, recomputed with the model (only with a model);
-- ``multipliers``: λ1 (driving force) and the contact forces λ2..λ16 (seed's sign).
+- ``multipliers``: λ1 (driving force) and the contact forces λ2..λ16 (the thesis's sign).
 """
 
 from __future__ import annotations
@@ -386,7 +386,7 @@ def constraint_residuals_figure(result: SimulationResult, model: VehicleModel) -
 
 
 def multipliers_figure(result: SimulationResult) -> Figure:
-    """The multipliers (seed's sign): λ1, the driving force, and the contact forces λ2..λ16.
+    """The multipliers (the thesis's sign): λ1, the driving force, and the contact forces λ2..λ16.
 
     The contact forces are drawn by component in global axes: vertical (λ of the Z rows of C_P … C_U) and
     lateral (Y rows); the longitudinal ones are small and left out.
@@ -405,7 +405,7 @@ def multipliers_figure(result: SimulationResult) -> Figure:
     fig, (ax1, ax2, ax3) = _figure(3, 1, height=2.6)
     ax1.plot(t, result["lambda1"], "k", lw=1, gid="lambda1")
     ax1.set_ylabel(r"$\lambda_1$ (N)")
-    ax1.set_title(r"Driving force $\lambda_1$ and contact forces (seed's sign, global axes)")
+    ax1.set_title(r"Driving force $\lambda_1$ and contact forces (the thesis's sign, global axes)")
     for k, c in enumerate("PQSTU"):
         base = 2 + 3 * k  # lambda index of the contact's X row
         ax2.plot(t, result[f"lambda{base + 2}"], color=_CONTACT_COLOURS[c], lw=0.9,

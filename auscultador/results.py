@@ -1,7 +1,7 @@
 """Simulation results: named arrays, and their CSV (the run format fixed by issue 4) and MATLAB files.
 
 CSV columns, in order: ``t``; the coordinates ``xG2 … sU``; their velocities ``dxG2 … dsU``; their
-accelerations ``ddxG2 … ddsU``; ``lambda1 … lambda16`` (seed's sign); then any extra columns (sensors).
+accelerations ``ddxG2 … ddsU``; ``lambda1 … lambda16`` (the thesis's sign); then any extra columns (sensors).
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ class SimulationResult:
     t : (n,) array
     q, dq, ddq : (n, 10) arrays
     s, ds, dds : (n, 7) arrays
-    lam : (n, 16) array, seed's sign
+    lam : (n, 16) array, the thesis's sign
     extra : dict of name -> (n,) array (e.g. sensor channels)
     stats : dict of run statistics (wall time, steps, residuals)
     """

@@ -1,4 +1,4 @@
-"""Track geometry: the seed's files turned into smooth rails r_left(s, p), r_right(s, p) and the advance s_V(t).
+"""Track geometry: the thesis's files turned into smooth rails r_left(s, p), r_right(s, p) and the advance s_V(t).
 
 The design geometry (centre line R(s) and frame angles φt, θt, ψt) and the four irregularities are fitted by
 quintic least-squares B-splines on uniform knots; the rails are then (thesis eq. 3.9)
@@ -47,7 +47,7 @@ def _fade(u: np.ndarray) -> np.ndarray:
 
 
 def seed_blend(s: np.ndarray, s_start: float) -> np.ndarray:
-    """The seed's start blend (eq. 5.5), shifted to the vehicle's start ``s_start``.
+    """The thesis's start blend (eq. 5.5), shifted to the vehicle's start ``s_start``.
 
     0 up to ``s_start + 0.2``, the thesis's cubic up to ``s_start + 0.5``, then 1.
     """
@@ -91,7 +91,7 @@ class Track:
     def from_arrays(cls, design: np.ndarray, irregularities: np.ndarray | None = None,
                     profile: np.ndarray | None = None, *, blend: bool = True, source: Path | None = None,
                     **spacings: float) -> Track:
-        """Build a track from the three tables (same columns as the seed files).
+        """Build a track from the three tables (same columns as the thesis's files).
 
         Parameters
         ----------
@@ -102,7 +102,7 @@ class Track:
         profile
             velProfile columns ``(k, 4)``; ``None`` for a track without a run.
         blend
-            Apply the seed's start blend (eq. 5.5) relative to the profile's first s, so that the vehicle
+            Apply the thesis's start blend (eq. 5.5) relative to the profile's first s, so that the vehicle
             starts on a track free of irregularities.
         spacings
             ``design_spacing``, ``irregularity_spacing``, ``profile_spacing`` overrides (defaults: 0.05 m,
@@ -292,7 +292,7 @@ class Track:
 
     @cached_property
     def start_blend(self) -> ca.Function:
-        """``start_blend(s) -> f``: the seed's blend (eq. 5.5) from :attr:`blend_start`, or 1 (SX)."""
+        """``start_blend(s) -> f``: the thesis's blend (eq. 5.5) from :attr:`blend_start`, or 1 (SX)."""
         s = ca.SX.sym("s")
         if self.blend_start is None:
             f = ca.SX(1)
@@ -411,7 +411,7 @@ class Track:
 
 def load_track(folder: str | Path, *, blend: bool = True, require_profile: bool = True,
                **spacings: float) -> Track:
-    """Read a track folder holding the seed's files ``trackInput.txt``, ``trackIrr.txt``, ``velProfile.txt``.
+    """Read a track folder holding the thesis's files ``trackInput.txt``, ``trackIrr.txt``, ``velProfile.txt``.
 
     Parameters
     ----------
@@ -419,7 +419,7 @@ def load_track(folder: str | Path, *, blend: bool = True, require_profile: bool 
         The folder. ``trackIrr.txt`` may be missing (no irregularities); ``velProfile.txt`` may be missing
         only if ``require_profile`` is false.
     blend
-        Apply the seed's start blend (eq. 5.5) from the profile's first position.
+        Apply the thesis's start blend (eq. 5.5) from the profile's first position.
     spacings
         Knot spacings (``design_spacing``, ``irregularity_spacing``, ``profile_spacing``), m or s.
 

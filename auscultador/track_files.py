@@ -1,4 +1,4 @@
-"""The seed's three track files: reading with validation, and atomic writing.
+"""The thesis's three track files: reading with validation, and atomic writing.
 
 Formats (whitespace-separated numbers, SI units, no header; ``%`` or ``#`` start a comment line):
 
@@ -222,7 +222,7 @@ def read_vel_profile(path: str | Path, return_lines: bool = False):
 
 
 def write_table(path: str | Path, data: np.ndarray, header: str | None = None) -> None:
-    """Write a numeric table in the seed's format (``%.12g``, space-separated), atomically.
+    """Write a numeric table in the thesis's format (``%.12g``, space-separated), atomically.
 
     ``header`` becomes ``%``-comment lines, which the reader skips (MATLAB's ``load`` skips them too).
     """
@@ -242,7 +242,7 @@ def write_track(folder: str | Path, track_input: np.ndarray, track_irr: np.ndarr
                 vel_profile: np.ndarray, note: str | None = None) -> Path:
     """Write the three seed files into ``folder`` (created if needed); returns the folder.
 
-    The files are headerless numbers, exactly the seed's format (any reader, ``load`` or
+    The files are headerless numbers, exactly the thesis's format (any reader, ``load`` or
     ``numpy.loadtxt``, takes them as they are); ``note`` goes to a side file ``README.txt``.
     """
     folder = Path(folder)

@@ -12,7 +12,7 @@ Sections (each one guarded: a failure is printed and the next section runs):
             run on a new track (other irregularities) with the vehicle already compiled (compilations: 0).
 2. accuracy max coordinate difference (q and s, 10 s) of several tolerance pairs against a tight reference
             ``SolverOptions(rtol=1e-10, atol=1e-12)``, with warm wall times and steps.
-3. scipy    the seed's formulation (index-1, eq. 4.45, no stabilization: y = [q, s, dq, ds], 34 states)
+3. scipy    the thesis's formulation (index-1, eq. 4.45, no stabilization: y = [q, s, dq, ds], 34 states)
             integrated by ``scipy.integrate.solve_ivp(method="BDF")``, rtol 1e-6, atol 1e-8, t_eval every
             0.01 s, over the same 50 s; wall time, nfev, constraint drift, ratio to the warm IDAS run. If it
             would take more than ``--scipy-budget`` seconds it stops there and is extrapolated linearly.

@@ -115,7 +115,7 @@ def test_constraints_and_accelerations_match_thesis(straight_model, thesis, vehi
         q, s, dq, ds = _random_state(rng, model, t)
         args = (q, s, dq, ds, sTexp)
         np.testing.assert_allclose(model.constraints(t, q, s), np.ravel(thesis["C"](*args)), atol=1e-12)
-        # eq. 4.45 assembled and solved the seed's way (EcsMovimiento.m)
+        # eq. 4.45 assembled and solved the thesis's way (EcsMovimiento.m)
         M = thesis["M"](*args)
         Cx = np.asarray(thesis["Cx"](*args), float)
         dCx = np.asarray(thesis["dCx"](*args), float)

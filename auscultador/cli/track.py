@@ -64,7 +64,7 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """
     track = subparsers.add_parser("track", help="build and plot track definitions",
                                   description="Build a track definition (TOML, see tracks/README.md) into the "
-                                              "seed's three track files, or plot a built track.")
+                                              "thesis's three track files, or plot a built track.")
     sub = track.add_subparsers(dest="track_command", metavar="{build,plot}")
     sub.required = True
     b = sub.add_parser("build", help="build DEF.toml into trackInput.txt, trackIrr.txt, velProfile.txt",

@@ -1,4 +1,4 @@
-"""Track builder: a TOML track definition read, validated and built into the seed's three track files.
+"""Track builder: a TOML track definition read, validated and built into the thesis's three track files.
 
 This package owns the track definition schema (documented in ``tracks/README.md``), its validation (every
 refusal is an :class:`~auscultador.errors.InputError` naming the file, the entry and the rule), the build

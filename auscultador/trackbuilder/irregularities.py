@@ -6,7 +6,7 @@ the thesis's meaning: see ``../shared/spec/model.md``), where each comes from:
 - ``psd``: a random realization of a published spectrum by harmonic superposition with random phases
   (Shinozuka's method, as GENSYS and SIMPACK use), reproducible from a seed;
 - ``sinusoids``: a hand-made sum of sinusoids;
-- ``file``: measured irregularities in the seed's ``trackIrr.txt`` format;
+- ``file``: measured irregularities in the thesis's ``trackIrr.txt`` format;
 - ``none``: zero;
 
 and the start blend that makes all four vanish under the vehicle's initial position.
