@@ -201,3 +201,59 @@ def test_prior_on_coefficients_gives_the_spline_values_the_process_variance():
         i0, vals = basis.local(np.array([h * (n // 2 + offset)]))
         idx = i0[0] + np.arange(6)
         assert vals[0] @ cov[np.ix_(idx, idx)] @ vals[0] == pytest.approx(prior.variance, rel=0.03)
+
+
+def test_linearization_predicts_the_sensors_response_to_a_small_irregularity(vehicle):
+    """The estimator's linear model against the nonlinear one: implicit-function sensitivities of the sensors
+    and of the slip dynamics (AD on the model's graph), the slip propagated by the exact discretization,
+    predict the sensors' response to 10 µm of alignment and vertical profile that two IDAS runs give."""
+    from auscultador.identification.linearization import Linearizer
+    from auscultador.identification.problem import slip_transition
+    from auscultador.sensors import ideal_readings
+    from auscultador.simulation import Simulator, SolverOptions
+    from auscultador.track import Track
+
+    design = curved_design(6.0, s_curve=2.5, l_clothoid=1.5, radius=15.0)
+    s = design[:, 0]
+    weight = blend_weight(s, 1.3, 0.3)
+
+    def irregularities(amplitude):
+        out = np.zeros((len(s), 5))
+        out[:, 0] = s
+        out[:, 1] = amplitude * weight * np.sin(2 * np.pi * s / 0.6)
+        out[:, 4] = amplitude * weight * np.cos(2 * np.pi * s / 0.9)
+        return out
+
+    profile = smooth_start_profile(3.5, 1.2, 1.0, 0.5)
+    runs = []
+    for amplitude in (0.0, 1e-5):
+        track = Track.from_arrays(design, irregularities(amplitude), profile, blend=False)
+        model = au.VehicleModel(vehicle, track)
+        res = Simulator(model, SolverOptions(rtol=1e-10, atol=1e-12, compiled=False)).run(t_end=3.5, dt=0.01)
+        runs.append((track, model, res))
+    (_, model0, res0), (track1, _, res1) = runs
+    names = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "lvdt", "inclinometer")
+    y0, y1 = (np.column_stack([ideal_readings(vehicle, r)[k] for k in names]) for r in (res0, res1))
+    lin = Linearizer(model0, compiled=False)(model0, res0)
+    coeffs = track1.p0.reshape(-1, 4)
+    # jets of the perturbation at the nominal contacts, ordered [contact, order, channel] as the linearization
+    dG = np.stack([np.stack([track1.irregularity_basis.evaluate(coeffs, lin.contacts[:, k], o) for o in range(3)],
+                            axis=1) for k in range(5)], axis=1).reshape(len(res0), -1)
+    u = np.einsum("ng,ng->n", lin.FG, dG)
+    E, G = slip_transition(lin.Fz, 0.01)
+    z = np.zeros((len(res0), 2))
+    for k in range(len(res0) - 1):
+        z[k + 1] = E[k] @ z[k] + G[k] * 0.5 * (u[k] + u[k + 1])
+    predicted = np.einsum("nyz,nz->ny", lin.Hz, z) + np.einsum("nyg,ng->ny", lin.HG, dG)
+    actual = y1 - y0
+    for j, name in enumerate(names):
+        scale = np.sqrt(np.mean(actual[:, j] ** 2))
+        miss = np.sqrt(np.mean((predicted[:, j] - actual[:, j]) ** 2))
+        sigma = vehicle.noise[name].sigma
+        if scale > 0.01 * sigma:          # a response the sensor sees: predicted to 1 % (0.01-0.4 % here)
+            assert miss < 0.01 * scale, (name, miss / scale)
+        else:                             # cross-couplings far below the noise (LVDT, inclinometer here)
+            assert miss < 1e-3 * sigma, (name, miss, sigma)
+    # the slip itself responds, and the prediction follows it
+    dz = res1.s[:, 0] - res0.s[:, 0]
+    assert np.sqrt(np.mean((z[:, 0] - dz) ** 2)) < 0.05 * np.sqrt(np.mean(dz**2))

@@ -137,8 +137,6 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     yaw rate; the exponential is exact for the linearized dynamics. The rows are weighted by an unmodelled
     acceleration ``sigma_acc`` over a step. The last sample's block holds (z_n−2, z_n−1) and no dynamics.
     """
-    from scipy.linalg import expm
-
     n = len(residual)
     basis = layout.basis
     lo, w0 = coefficient_window(basis, lin.contacts)
@@ -168,13 +166,7 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     r[:, :N_Y] = residual * weights[None, :]
     # dynamics over each interval k -> k + 1 (not in the last block)
     k = np.arange(n - 1)
-    Fz = 0.5 * (lin.Fz[k] + lin.Fz[k + 1])
-    M = np.zeros((n - 1, 3, 3))
-    M[:, 0, 1] = 1.0
-    M[:, 1, :2] = Fz
-    M[:, 1, 2] = 1.0
-    X = expm(M * dt)
-    E, G = X[:, :2, :2], X[:, :2, 2]
+    E, G = slip_transition(lin.Fz, dt)
     w = np.array([1.0 / (0.5 * sigma_acc * dt**2), 1.0 / (sigma_acc * dt)])
     Jd = J[k, N_Y:]                                   # copies; written back below
     Jd[:, :, 0:2] = E
@@ -195,6 +187,20 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     zc = np.column_stack([2 * z_first, 2 * z_first + 1, 2 * z_first + 2, 2 * z_first + 3])
     cols = np.concatenate([zc, coeff_cols, np.broadcast_to(layout.n_A + np.arange(nb), (n, nb))], axis=1)
     return Blocks(J=J, r=r, cols=cols)
+
+
+def slip_transition(Fz: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact discretization of δż = A δz + [0, 1]ᵀ u over each interval, A = [[0, 1], F_z] averaged over its
+    two samples: E (n − 1, 2, 2) = exp(A dt) and Γ (n − 1, 2) = ∫₀^dt exp(A τ) dτ [0, 1]ᵀ (u held constant),
+    from one 3×3 matrix exponential per interval."""
+    from scipy.linalg import expm
+
+    M = np.zeros((len(Fz) - 1, 3, 3))
+    M[:, 0, 1] = 1.0
+    M[:, 1, :2] = 0.5 * (Fz[:-1] + Fz[1:])
+    M[:, 1, 2] = 1.0
+    X = expm(M * dt)
+    return X[:, :2, :2], X[:, :2, 2]
 
 
 def value_blocks(layout: Layout, s: np.ndarray, current: np.ndarray, sigma: float) -> Blocks:
