@@ -6,11 +6,14 @@ is, to the accuracy a prior needs, rational with two poles: S(Ω) = G / ((Ω² +
 for the ERRI vertical and alignment forms and the FRA cross-level and gauge forms; the ERRI cross-level and
 gauge forms drop their zero at Ω = 0 and the pole at Ω_r (they matter only at wavelengths far beyond the
 estimate's band); the FRA vertical and alignment forms get a pole at p₁ = Ω_c/100 instead of their pole at
-zero, which keeps the prior proper. G matches the class's spectrum at a 1 m wavelength.
+zero, which keeps the prior proper. G matches the class's spectrum at a 1 m wavelength. Two refinements
+limit the class to the wavelengths a track has (:func:`track_class_prior`): the low pole is raised until the
+long-wave variance up to ``wavelength_max`` is the class's, and a third pole at 2π/``wavelength_min`` rolls
+off the short waves (then L has a third factor, by backward differences).
 
 Such a process is x = L⁻¹ξ with L = (d/ds + p₁)(d/ds + p₂) and ξ white of intensity q = πG (one-sided PSD
 per rad/m), so −log p(v) = (h/2q)·Σ_j ((Lv)_j)² on values v_j spaced h, L by central differences: a
-pentadiagonal precision on the spline's values at the knots, hence a banded one (bandwidth 6) on its
+banded precision on the spline's values at the knots (5 or 7 diagonals), hence a banded one on its
 coefficients, which keeps the whole-run problem banded. An amplitude factor α per channel (precision / α²) is
 estimated from the data by empirical Bayes (EM on the marginal likelihood).
 """
