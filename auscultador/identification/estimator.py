@@ -292,8 +292,9 @@ class Identifier:
         lin_f = linearizer_for(model, o.compiled)
         contacts = res.s[:, 2:]
         basis = CardinalBasis.covering(contacts.min(), contacts.max(), o.knot_spacing, MARGIN)
-        behind, _ = footprint(self.vehicle)
-        lo_cal = self.start - behind
+        # only ahead of the mark, as the calibration section is defined: the rear wheels stand behind it, on
+        # track the run says nothing about beforehand (pinning it would bias the biases if it is not flat)
+        lo_cal = self.start
         hi_cal = self.start + o.calibration_length
         self._calibration = np.arange(lo_cal, hi_cal + 1e-9, 0.01) if o.calibration_length > 0 else np.zeros(0)
         self._Q = [self.prior[ch].coefficient_precision(basis.n, basis.h) for ch in CHANNELS]
