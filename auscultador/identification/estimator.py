@@ -69,10 +69,10 @@ class IdentificationOptions:
         N of the 1:N track the class is scaled to.
     prior_wavelength_max, prior_wavelength_min
         Longest and shortest wavelengths the prior allows for, m on the scale track (see
-        :func:`.prior.track_class_prior`). 10 m (100 m full size, inside EN 13848's D3 band) rather than the
-        20 m of D3's end: the unobservable long waves of a survey of a few tens of metres are then covered by
-        ±2σ in 93–97 % of the samples in twin runs with irregularities up to 20 m, against 98–100 % (σ too
-        wide) with 20 m; the estimate in the 0.3–7 m bands does not change.
+        :func:`.prior.track_class_prior`). 15 m (150 m full size, in EN 13848's D3 band): on a 500 m twin
+        run with irregularities up to 20 m it puts 91 / 95 / 95 / 99 % of the samples within ±2σ (alignment,
+        cross level, gauge, vertical), against 78 / 95 / 95 / 95 % with 10 m and 97 / 95 / 95 / 99.7 % with
+        20 m; the estimate in the 0.3–7 m bands does not change.
     prior_amplitude
         Fixed amplitude factor of the prior (all channels); ``None``: estimated from the data per channel
         (empirical Bayes).
@@ -111,7 +111,7 @@ class IdentificationOptions:
     knot_spacing: float = 0.025
     prior: str = "erri_b176_high"
     prior_scale: float = 10.0
-    prior_wavelength_max: float | None = 10.0
+    prior_wavelength_max: float | None = 15.0
     prior_wavelength_min: float | None = 0.1
     prior_amplitude: float | None = None
     calibration_length: float = 1.0
