@@ -123,7 +123,7 @@ class IdentificationOptions:
     tolerance: float = 2e-5
     cost_tolerance: float = 5e-3
     amplitude_iterations: int = 1
-    amplitude_sweeps: int = 6
+    amplitude_sweeps: int = 3
     uncertainty: bool = True
     encoder_spacing: float = 0.1
     compiled: bool = True
@@ -359,7 +359,7 @@ class Identifier:
                 self.timing["uncertainty"] += time.perf_counter() - t0
                 new_amp = self._em_amplitude(layout, zb, state.coeffs + d_c, amplitude)
                 sweeps += 1
-                settled = np.abs(new_amp / amplitude - 1).max() < 0.02
+                settled = np.abs(new_amp / amplitude - 1).max() < 0.03
                 amplitude = new_amp
                 t0 = time.perf_counter()
                 system, d_c, d_bias = self._solve(neq, layout, state, amplitude)
