@@ -267,12 +267,23 @@ class NormalEquations:
             P = np.einsum("nra,nrb->nab", JA, JA)[:, ia, ib]
             pa, pb = pos[:, ia], pos[:, ib]
             hi, lo = np.maximum(pa, pb), np.minimum(pa, pb)
-            self.band += np.bincount(((hi - lo) * nA + lo).ravel(), P.ravel(), minlength=self.band.size)
+            self._add_band((lo * (self.bw + 1) + (hi - lo)).ravel(), P.ravel())
             if n_band < J.shape[2]:
                 X = np.einsum("nra,nrb->nab", JA, JB)                       # (n, n_band, n_border)
                 idx = pos[:, :n_band, None] * nb + (pos[:, None, n_band:] - nA)
                 self.border += np.bincount(idx.ravel(), X.ravel(), minlength=self.border.size)
                 self.corner += np.einsum("nra,nrb->ab", JB, JB)
+
+    def _add_band(self, idx: np.ndarray, values: np.ndarray) -> None:
+        """Accumulate into the band, stored column by column (entry (lo + d, lo) at lo (bw + 1) + d), so that
+        a chunk of samples along the track touches one short stretch of it."""
+        if not idx.size:
+            return
+        if idx.max() >= self.band.size or idx.min() < 0:
+            raise ValueError("internal: an entry outside the band")
+        start = int(idx.min())
+        acc = np.bincount(idx - start, values)
+        self.band[start:start + len(acc)] += acc
 
     def add_precision(self, ids: np.ndarray, Q, current: np.ndarray) -> None:
         """A Gaussian prior ½ (x + δ)ᵀ Q (x + δ) on unknowns ``ids`` (band only; Q sparse) at values ``current``."""
@@ -281,7 +292,7 @@ class NormalEquations:
         Qc = Q.tocoo()
         pi, pj, v = pos[Qc.row], pos[Qc.col], Qc.data
         m = pi >= pj
-        self.band += np.bincount((pi[m] - pj[m]) * lay.n_A + pj[m], v[m], minlength=self.band.size)
+        self._add_band(pj[m] * (self.bw + 1) + (pi[m] - pj[m]), v[m])
         self.g -= np.bincount(pos, Q @ current, minlength=len(self.g))
 
     def add_corner_prior(self, precision: np.ndarray, current: np.ndarray) -> None:
@@ -291,5 +302,6 @@ class NormalEquations:
 
     def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         nA, nb = self.layout.n_A, self.layout.n_bias
-        return (self.band.reshape(self.bw + 1, nA), self.border.reshape(nA, nb), self.corner,
+        # column-major storage: its transpose is LAPACK's (bw + 1, n) lower band, already in Fortran order
+        return (self.band.reshape(nA, self.bw + 1).T, self.border.reshape(nA, nb), self.corner,
                 self.g[:nA], self.g[nA:])
