@@ -103,7 +103,7 @@ class Linearizer:
             nxt = ca.horzcat(G[:, 3 * k + 1], G[:, 3 * k + 2], G3[:, k])
             cols.append(ca.jacobian(R, sig[k]) + ca.jtimes(R, ca.vec(jet), ca.vec(nxt)))
         Jw = Jw + ca.horzcat(ca.SX(N_R, N_Q + 2), *cols, ca.SX(N_R, N_W - N_X))
-        irr = ca.vertcat(*[G[6 + c, 3 * k + o] for k in range(N_CONTACTS) for o in range(N_ORDERS)
+        irr = ca.vertcat(*[G[IRREGULARITY_ROWS.start + c, 3 * k + o] for k in range(N_CONTACTS) for o in range(N_ORDERS)
                            for c in range(N_CHANNELS)])
         JG = ca.jacobian(R, irr)
         # the Jacobians leave as dense columns of their structural nonzeros: converting a sparse DM to numpy
