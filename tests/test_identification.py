@@ -161,6 +161,22 @@ def test_cardinal_basis_reproduces_polynomials_and_derivatives():
     np.testing.assert_allclose(basis.evaluate(coeffs, s, 2)[:, 0], 0.0, atol=1e-6)
 
 
+def test_low_pass_of_the_coefficients_filters_the_spline():
+    # a cardinal spline is its coefficients convolved with N: filtering them filters the function, and the
+    # odd-reflection padding keeps a trend and a long wave intact up to the ends
+    basis = CardinalBasis.covering(0.0, 10.0, 0.025, 0.3)
+    c = basis.centres
+    long_wave = 1e-3 * np.sin(2 * np.pi * c / 2.0) + 2e-4 * c
+    coeffs = np.column_stack([long_wave + 1e-4 * np.sin(2 * np.pi * c / 0.1), long_wave])
+    out = basis.low_pass(coeffs, 0.2)
+    s = np.linspace(0.0, 10.0, 1001)
+    kept = basis.evaluate(np.column_stack([long_wave, long_wave]), s)
+    inner = (s > 0.5) & (s < 9.5)      # near the ends the reflected short wave leaks by < 10 %
+    np.testing.assert_allclose(basis.evaluate(out, s)[inner], kept[inner], atol=2e-6)
+    np.testing.assert_allclose(basis.evaluate(out, s), kept, atol=1.2e-5)
+    assert np.abs(basis.evaluate(coeffs, s)[:, 0] - kept[:, 0]).max() > 5e-5    # the short wave was there
+
+
 def test_band_pass_keeps_the_band_only():
     s = np.arange(0, 20, 0.01)
     inside, outside = np.sin(2 * np.pi * s / 1.0), np.sin(2 * np.pi * s / 8.0) + 0.5 * s

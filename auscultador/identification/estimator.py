@@ -100,6 +100,12 @@ class IdentificationOptions:
         Knot spacing in time of the smoothed advance, s.
     compiled
         Compile the linearization to C once per vehicle (cached on disk).
+    nominal_wavelength_min
+        The nominal runs (the linearization points) see the current estimate without its waves shorter than
+        this, m; the step is still solved for every wavelength, so the iteration converges to the same
+        estimate. The shortest waves of an estimate follow the sensor noise at the µm level, which changes no
+        sensor's linearization but doubles IDAS's steps and their cost (11 400 steps against 3 000 on a 40 m
+        run). ``None``: the estimate as it is.
     simulation
         Options of the nominal runs (:class:`~auscultador.simulation.SolverOptions`, passed to IDAS); default:
         rtol 1e-5, atol 1e-7, compiled as ``compiled``, no lift-off check (an iterate may be unphysical on the
@@ -127,6 +133,7 @@ class IdentificationOptions:
     uncertainty: bool = True
     encoder_spacing: float = 0.1
     compiled: bool = True
+    nominal_wavelength_min: float | None = 0.2
     simulation: SolverOptions | None = None
     verbose: bool = True
 
@@ -307,8 +314,15 @@ class Identifier:
         best = None
         system = layout = None
         halvings = 0
+        previous = state.coeffs
+        last_step = 0.0
         for it in range(o.max_iterations):
             if it > 0:
+                if o.nominal_wavelength_min:
+                    # linearize about the iterate less its shortest waves (see nominal_wavelength_min): the
+                    # step below is solved from there, so nothing of the estimate is lost
+                    state = _State(coeffs=basis.low_pass(state.coeffs, o.nominal_wavelength_min),
+                                   biases=state.biases, amplitude=state.amplitude)
                 try:
                     model, res = self._nominal(self._irregularity_samples(basis, state.coeffs))
                 except (SimulationError, AuscultadorError, RuntimeError) as exc:
@@ -366,9 +380,11 @@ class Identifier:
                 self.timing["solve"] += time.perf_counter() - t0
                 if settled:
                     break
-            step = float(np.abs(basis.evaluate(d_c, s_out)).max())
             new = _State(coeffs=state.coeffs + d_c, biases=state.biases + (d_bias if o.estimate_biases else 0.0),
                          amplitude=amplitude)
+            # how far the estimate moved since the last iteration's (not from the smoothed linearization point)
+            step = float(np.abs(basis.evaluate(new.coeffs - previous, s_out)).max())
+            previous = new.coeffs
             record = {"cost": cost, "residual_rms": dict(zip(FIT_CHANNELS, chan.round(3).tolist(), strict=True)),
                       "step": step, "bandwidth": neq.bw, "unknowns": layout.n_A + layout.n_bias,
                       "amplitude_sweeps": sweeps}
@@ -381,7 +397,15 @@ class Identifier:
             state = new
             # costs are comparable once the amplitudes have stopped changing
             fixed = o.prior_amplitude is not None or it > o.amplitude_iterations
-            if step < o.tolerance or (len(stats["iterations"]) > 1 and fixed
+            # what the remaining iterations would still move, from the contraction rate seen (as SUNDIALS's
+            # Newton iterations judge convergence), the rate never taken below 0.1: about the smoothed
+            # linearization point Gauss–Newton contracts by 0.03–0.06 here (a second step of 35–80 µm, a third
+            # of 2 µm on the benchmark's runs), so a further nominal run, Jacobian and factorization would only
+            # confirm what the tolerance already accepts
+            rate = max(step / last_step, 0.1) if last_step > 0 else 1.0
+            last_step = step
+            predicted = step * rate / (1.0 - rate) if rate < 0.5 else np.inf
+            if step < o.tolerance or predicted < o.tolerance or (len(stats["iterations"]) > 1 and fixed
                                       and stats["iterations"][-2]["cost"] - cost < o.cost_tolerance * cost):
                 stats["converged"] = True
                 break

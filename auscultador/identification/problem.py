@@ -65,6 +65,28 @@ class CardinalBasis:
         """Arc length of the centre of each function's support."""
         return self.s0 + self.h * (np.arange(self.n) + 0.5 * (DEGREE + 1))
 
+    def low_pass(self, coeffs: np.ndarray, wavelength: float) -> np.ndarray:
+        """Coefficients (n, channels) of the splines without their waves shorter than ``wavelength`` (m).
+
+        A cardinal spline is its coefficient sequence convolved with N, so a zero-phase filter of the
+        coefficients filters the function itself. FFT mask with a cosine taper from 1.3 ``wavelength`` down to
+        ``wavelength``, on the sequence extended by its odd reflection at both ends (value and slope stay
+        continuous there, so the ends do not ring).
+        """
+        c = np.asarray(coeffs, dtype=float)
+        n = c.shape[0]
+        pad = min(n - 1, int(np.ceil(3.0 * wavelength / self.h)))
+        if pad < 1:
+            return c.copy()
+        head = 2 * c[:1] - c[pad:0:-1]
+        tail = 2 * c[-1:] - c[-2:-pad - 2:-1]
+        ext = np.concatenate([head, c, tail], axis=0)
+        nfft = 2 * len(ext)
+        k = np.fft.rfftfreq(nfft, self.h)                  # cycles per metre
+        hi, lo = 1.0 / wavelength, 1.0 / (1.3 * wavelength)
+        mask = 0.5 + 0.5 * np.cos(np.pi * np.clip((k - lo) / (hi - lo), 0.0, 1.0))
+        return np.fft.irfft(np.fft.rfft(ext, nfft, axis=0) * mask[:, None], nfft, axis=0)[pad:pad + n]
+
 
 @dataclass
 class Blocks:
