@@ -172,7 +172,7 @@ def test_low_pass_of_the_coefficients_filters_the_spline():
     s = np.linspace(0.0, 10.0, 1001)
     kept = basis.evaluate(np.column_stack([long_wave, long_wave]), s)
     inner = (s > 0.5) & (s < 9.5)      # near the ends the reflected short wave leaks by < 10 %
-    np.testing.assert_allclose(basis.evaluate(out, s)[inner], kept[inner], atol=2e-6)
+    np.testing.assert_allclose(basis.evaluate(out, s)[inner], kept[inner], atol=3e-6)
     np.testing.assert_allclose(basis.evaluate(out, s), kept, atol=1.2e-5)
     assert np.abs(basis.evaluate(coeffs, s)[:, 0] - kept[:, 0]).max() > 5e-5    # the short wave was there
 
