@@ -153,7 +153,7 @@ def check_vehicle_on_track(vehicle: VehicleParameters, track) -> None:
     InputError
         A curve below the vehicle's ``min_curve_radius``, naming the file, the line and the column.
     """
-    from . import track_files as tf
+    from .io import track_files as tf
 
     folder = Path(track.source) if track.source is not None else None
     lines = None

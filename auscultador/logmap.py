@@ -19,7 +19,7 @@ value logged in the row stamped ``t`` belongs to the instant ``t + offset`` (for
 whole record). An optional top-level ``delimiter`` (``","``, ``";"`` or ``"\\t"``) is used when writing.
 
 This module owns the map's format, its validation and the unit conversions in both directions; reading
-the files themselves is :mod:`auscultador.columnfiles`.
+the files themselves is :mod:`auscultador.io.columnfiles`.
 """
 
 from __future__ import annotations
@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .io.tomlfile import read_toml
 from .parameters import SENSOR_NAMES
-from .tomlfile import read_toml
 
 #: The ten mapped channels, in file order.
 CHANNELS = ("t",) + SENSOR_NAMES

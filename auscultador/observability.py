@@ -724,7 +724,7 @@ def plot_observability(vehicle: VehicleParameters, speed: float, out_path: str |
     fig.legend([handles[n][0] for n in order], [handles[n][1] for n in order], loc="outside right center",
                fontsize=8)
     fig.suptitle(f"What each sensor sees at {speed:g} m/s (vehicle {vehicle.name})")
-    from .outputs import atomic_write
+    from .io.outputs import atomic_write
 
     fmt = out_path.suffix[1:].lower() or "png"
     atomic_write(out_path, lambda tmp: fig.savefig(tmp, dpi=110, format=fmt), suffix=".tmp")

@@ -32,7 +32,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .errors import InputError
-from .outputs import atomic_write
+from .io.outputs import atomic_write
 from .results import SimulationResult
 from .track import Track
 
@@ -424,7 +424,7 @@ def multipliers_figure(result: SimulationResult) -> Figure:
 
 # ---- writing -----------------------------------------------------------------------------------------------
 def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
-    """Write a figure atomically (:func:`auscultador.outputs.atomic_write`) in the format of the path's suffix
+    """Write a figure atomically (:func:`auscultador.io.outputs.atomic_write`) in the format of the path's suffix
     (``.png``, ``.pdf``, ``.svg``).
 
     Parameters

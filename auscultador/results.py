@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .io.outputs import atomic_write, atomic_write_text
 from .kinematics import Q_NAMES, S_NAMES
-from .outputs import atomic_write, atomic_write_text
 
 COORDINATES = Q_NAMES + S_NAMES
 RUN_COLUMNS = (("t",) + COORDINATES + tuple("d" + c for c in COORDINATES)
@@ -132,7 +132,7 @@ class SimulationResult:
     def to_dataframe(self):
         """The run as a pandas DataFrame (CSV columns), units in ``df.attrs["units"]``, meanings in
         ``df.attrs["descriptions"]``."""
-        from .sidecar import to_dataframe
+        from .io.sidecar import to_dataframe
 
         return to_dataframe(self.columns(), self.column_info())
 
@@ -144,15 +144,15 @@ class SimulationResult:
         ImportError
             If xarray is not installed.
         """
-        from .sidecar import to_xarray
+        from .io.sidecar import to_xarray
 
         return to_xarray(self.columns(), self.column_info(), "t", self.stats)
 
     def to_csv(self, path: str | Path, provenance: dict | None = None) -> Path:
         """Write the run as CSV with a header row (atomic: a reader never sees half a file), and its sidecar
         ``<path>.json`` (columns with units, package version, ``provenance``: ``inputs``, ``options``,
-        ``seeds``; see :mod:`auscultador.sidecar`)."""
-        from .sidecar import write_sidecar
+        ``seeds``; see :mod:`auscultador.io.sidecar`)."""
+        from .io.sidecar import write_sidecar
 
         cols = self.columns()
         data = np.column_stack(list(cols.values()))
@@ -204,7 +204,7 @@ def read_csv_columns(path: str | Path, required: tuple[str, ...] = ()) -> dict[s
         Missing or unreadable file, a duplicate or empty column name, missing required columns, or a
         non-numeric entry (naming the line and column).
     """
-    from .columnfiles import csv_header, read_columns
+    from .io.columnfiles import csv_header, read_columns
 
     path = Path(path)
     header = csv_header(path)

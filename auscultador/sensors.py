@@ -114,16 +114,16 @@ def write_measurements(result, path, map=None, provenance: dict | None = None) -
         A logger map (path or :class:`~auscultador.logmap.LoggerMap`): write the channels the way that logger
         would (its column names, units, signs, time offsets and delimiter); ``None``: SI, the package's names.
     provenance
-        ``inputs``, ``options``, ``seeds`` for the sidecar (see :func:`auscultador.sidecar.write_sidecar`).
+        ``inputs``, ``options``, ``seeds`` for the sidecar (see :func:`auscultador.io.sidecar.write_sidecar`).
 
     Raises
     ------
     KeyError
         If the result has no sensor channels (call :func:`add_sensor_columns` first).
     """
-    from .columnfiles import write_csv
+    from .io.columnfiles import write_csv
+    from .io.sidecar import write_sidecar
     from .logmap import load_map, logger_columns
-    from .sidecar import write_sidecar
 
     lmap = load_map(map)
     channels = {name: result.extra[name] for name in SENSORS}

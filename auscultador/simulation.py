@@ -588,7 +588,7 @@ def _state_summary(res: SimulationResult) -> str:
 
 def _likely_cause(model: VehicleModel, res: SimulationResult, t_fail: float) -> str:
     """A hint naming the likely cause of a failure: a wheel unloading, a jump in a track column, or none."""
-    from .track_files import TRACK_INPUT, TRACK_IRR
+    from .io.track_files import TRACK_INPUT, TRACK_IRR
 
     causes = []
     if len(res) > 1:

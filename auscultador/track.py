@@ -28,8 +28,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from . import track_files as tf
 from .errors import InputError
+from .io import track_files as tf
 from .rotations import euler_rotation
 from .splines import SplineBasis
 

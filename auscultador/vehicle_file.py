@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .io.tomlwrite import dumps
+from .io.track_files import atomic_write_text
 from .parameters import SENSOR_NAMES, VehicleParameters
-from .tomlwrite import dumps
-from .track_files import atomic_write_text
 
 
 def _floats(a) -> list[float]:

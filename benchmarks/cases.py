@@ -242,7 +242,7 @@ class Case(NamedTuple):
 
 def build_track_files(spec: CaseSpec, folder: str | Path) -> Path:
     """Write the case's track definition and build it into ``folder/track``, defects added; returns that folder."""
-    from auscultador.track_files import TRACK_IRR, atomic_write_text, read_track_irr, write_table
+    from auscultador.io.track_files import TRACK_IRR, atomic_write_text, read_track_irr, write_table
     from auscultador.trackbuilder import build_track
 
     folder = Path(folder)
@@ -286,9 +286,9 @@ def build_case(spec: CaseSpec, folder: str | Path, nominal=None, options=None) -
     import shutil
 
     import auscultador as au
+    from auscultador.io.track_files import TRACK_INPUT
     from auscultador.parameters import load_vehicle
     from auscultador.sensors import add_sensor_columns, write_measurements
-    from auscultador.track_files import TRACK_INPUT
 
     folder = Path(folder)
     t0 = time.perf_counter()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from auscultador.track_files import write_track
+from auscultador.io.track_files import write_track
 
 
 def smooth_start_profile(t_end: float, v_cruise: float, t_ramp: float, s_start: float, dt: float = 0.01):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from auscultador.track_files import read_track_input, read_track_irr
+from auscultador.io.track_files import read_track_input, read_track_irr
 from benchmarks.cases import CALIBRATION_LENGTH, CaseSpec, build_track_files, hard_cases
 
 

@@ -27,8 +27,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from auscultador.cli import main
+from auscultador.io.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE
 from auscultador.resources import default_vehicle_file
-from auscultador.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE
 
 
 def fuzz(n: int) -> settings:
@@ -107,7 +107,7 @@ def interpreted_and_quick_identify():
     import auscultador.identification as ident
     from auscultador.errors import InputError
     from auscultador.identification import IdentificationResult, Measurements
-    from auscultador.track_files import read_track_input
+    from auscultador.io.track_files import read_track_input
 
     def quick_identify(measurements, track, start, vehicle=None, options=None):
         if not isinstance(measurements, Measurements):

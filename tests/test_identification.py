@@ -14,8 +14,8 @@ from auscultador.identification import IdentificationOptions, Measurements, band
 from auscultador.identification.banded import BorderedBandedSystem
 from auscultador.identification.prior import CLASSES, track_class_prior
 from auscultador.identification.problem import CardinalBasis
+from auscultador.io.track_files import write_track
 from auscultador.sensors import add_sensor_columns, write_measurements
-from auscultador.track_files import write_track
 from auscultador.trackbuilder.irregularities import blend_weight
 
 from .synthetic import curved_design, sine_irregularities, smooth_start_profile

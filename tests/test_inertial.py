@@ -7,8 +7,8 @@ import auscultador as au
 from auscultador.errors import InputError
 from auscultador.identification import Measurements, band_pass
 from auscultador.identification.inertial import inertial_estimate
+from auscultador.io.track_files import write_track
 from auscultador.sensors import add_sensor_columns
-from auscultador.track_files import write_track
 
 from .synthetic import curved_design, smooth_start_profile
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import auscultador as au
-from auscultador import track_files as tf
+from auscultador.io import track_files as tf
 from auscultador.resources import default_vehicle_file
 
 

@@ -247,7 +247,7 @@ def test_mat_v5_v73_and_hdf5_inputs(logs, mapped, tmp_path):
     import h5py
     from scipy.io import savemat
 
-    from auscultador.columnfiles import read_columns
+    from auscultador.io.columnfiles import read_columns
 
     raw = read_columns(logs["log"], LoggerMap.load(logs["map"]).columns).data
     # MATLAB v5, the channels as fields of a struct "log"

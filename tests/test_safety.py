@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 import auscultador as au
-from auscultador import track_files as tf
 from auscultador.cli import main
 from auscultador.errors import InputError
-from auscultador.outputs import atomic_write_text, check_output, check_size
+from auscultador.io import track_files as tf
+from auscultador.io.outputs import atomic_write_text, check_output, check_size
 from auscultador.resources import default_vehicle_file
 
 VEHICLE = default_vehicle_file().read_text(encoding="utf-8")
@@ -71,7 +71,7 @@ def test_thesis_vehicle_still_loads():
 
 def test_track_definition_and_vehicle_share_the_key_checker():
     from auscultador import parameters, trackbuilder
-    from auscultador.tomlfile import TomlReader
+    from auscultador.io.tomlfile import TomlReader
 
     assert issubclass(parameters._Reader, TomlReader) and issubclass(trackbuilder._Reader, TomlReader)
 
@@ -255,7 +255,7 @@ def test_output_equal_to_an_input_refused(tmp_path):
 
 
 def test_interrupted_write_leaves_old_file_and_no_temp(tmp_path):
-    from auscultador.outputs import atomic_write
+    from auscultador.io.outputs import atomic_write
 
     out = tmp_path / "run.csv"
     out.write_text("old")

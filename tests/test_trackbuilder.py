@@ -11,7 +11,7 @@ import pytest
 from scipy.signal import welch
 
 from auscultador.errors import InputError
-from auscultador.track_files import (
+from auscultador.io.track_files import (
     TRACK_INPUT,
     TRACK_IRR,
     VEL_PROFILE,

@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
         refusals exit 2 through ``SystemExit``).
     """
     from ..errors import InputError, SimulationError
-    from ..outputs import Terminated, install_termination_handler, remove_pending, restore_termination_handler
+    from ..io.outputs import Terminated, install_termination_handler, remove_pending, restore_termination_handler
 
     argv = list(sys.argv[1:] if argv is None else argv)
     verbose = "--verbose" in argv or os.environ.get("AUSCULTADOR_TRACEBACK", "") not in ("", "0")

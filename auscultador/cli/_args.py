@@ -8,7 +8,7 @@ import argparse
 import math
 from pathlib import Path
 
-from ..track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE
+from ..io.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE
 
 
 def _number(text: str) -> float:

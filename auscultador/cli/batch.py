@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         study = Study.from_toml(args.study)
         out = args.out or study.default_out
-        from ..outputs import check_output_dir
+        from ..io.outputs import check_output_dir
 
         check_output_dir(out, ["summary.csv", "summary.parquet"], "--out", [args.study, study.spec.vehicle])
         df = study.run(out=out, scheduler=args.scheduler, workers=args.workers, progress=not args.quiet,

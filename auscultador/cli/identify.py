@@ -67,9 +67,9 @@ def run(args: argparse.Namespace) -> int:
 
     from ..identification import IdentificationOptions, Measurements, identify
     from ..identification.prior import CLASSES
-    from ..outputs import check_output
+    from ..io.outputs import check_output
+    from ..io.track_files import TRACK_INPUT, VEL_PROFILE, read_vel_profile
     from ..parameters import load_vehicle
-    from ..track_files import TRACK_INPUT, VEL_PROFILE, read_vel_profile
 
     try:
         if not args.track.is_dir():
@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         # the report draws the ±2σ band
         opts = replace(opts, uncertainty=args.uncertainty is not None or args.report is not None)
         if args.report is not None:
-            from ..outputs import check_output_dir
+            from ..io.outputs import check_output_dir
             from ..report import parse_formats, report_files
 
             parse_formats(args.format)

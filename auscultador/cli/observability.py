@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
-from ..track_files import MAX_SPEED
+from ..io.track_files import MAX_SPEED
 
 
 def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -86,7 +86,7 @@ def handler(args: argparse.Namespace) -> int:
             raise InputError(f"--speed must be a positive number of m/s up to {MAX_SPEED:g}, got {args.speed}")
         if not (threshold > 0 and threshold < float("inf")):
             raise InputError(f"--threshold must be positive, got {threshold}")
-        from ..outputs import check_image_name, check_output
+        from ..io.outputs import check_image_name, check_output
 
         if out is not None:
             check_image_name(out)

@@ -62,8 +62,8 @@ def handler(args: argparse.Namespace) -> int:
         0 on success, 2 for a refused input.
     """
     from .. import load_track, load_vehicle
+    from ..io.outputs import check_output_dir
     from ..model import VehicleModel
-    from ..outputs import check_output_dir
     from ..plotting import FIGURES, constraint_residuals, plot_run
     from ..results import SimulationResult
 

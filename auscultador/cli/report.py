@@ -43,7 +43,7 @@ def add_report_options(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``report``."""
-    from ..outputs import check_output_dir
+    from ..io.outputs import check_output_dir
     from ..report import parse_formats, report_files, report_from_csv
 
     try:

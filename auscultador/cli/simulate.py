@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 3
     tw = time.perf_counter()
-    from ..track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE
+    from ..io.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE
 
     provenance = {"inputs": {"track_input": track_dir / TRACK_INPUT, "track_irregularities": track_dir / TRACK_IRR,
                              "velocity_profile": track_dir / VEL_PROFILE, "vehicle": vehicle.source},
@@ -126,7 +126,7 @@ def partial_path_for(out: Path) -> Path:
 
 def _check_outputs(args: argparse.Namespace, track_dir: Path) -> None:
     """Before any work: --out and --mat writable, distinct, and none of the inputs."""
-    from ..outputs import check_output
+    from ..io.outputs import check_output
 
     inputs = [args.vehicle, args.map, *track_inputs(track_dir)]
     out = check_output(args.out, "--out", inputs)
@@ -139,7 +139,7 @@ def _check_outputs(args: argparse.Namespace, track_dir: Path) -> None:
 
 def _check_size(args: argparse.Namespace, track) -> None:
     """Refuse a run whose CSV would exceed the size limit (unless --force), before it starts."""
-    from ..outputs import check_size
+    from ..io.outputs import check_size
     from ..results import RUN_COLUMNS
 
     t0, t1 = track.t_range

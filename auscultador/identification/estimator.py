@@ -493,8 +493,8 @@ def identify(measurements: str | Path | Measurements, track: str | Path, start: 
         Irregularities on a 1 cm grid with their posterior σ and the estimated sensor biases;
         ``to_csv(path)`` writes ``s,alignment,cross_level,gauge,vertical``.
     """
+    from ..io.track_files import TRACK_INPUT, read_track_input
     from ..parameters import load_vehicle
-    from ..track_files import TRACK_INPUT, read_track_input
 
     vehicle = vehicle or load_vehicle()
     meas = measurements if isinstance(measurements, Measurements) else Measurements.from_csv(measurements)

@@ -118,8 +118,8 @@ def inertial_estimate(measurements: str | Path | Measurements, design: str | Pat
     """
     import time
 
+    from ..io.track_files import TRACK_INPUT, read_track_input
     from ..parameters import load_vehicle
-    from ..track_files import TRACK_INPUT, read_track_input
     from . import IdentificationResult
 
     wall0 = time.perf_counter()

@@ -87,7 +87,7 @@ class Measurements:
             Bad map, missing column or variable, non-numeric entry, time not strictly increasing, or (without
             ``resample``) a non-uniform step, naming the file and the first bad line (CSV) or row.
         """
-        from ..columnfiles import read_columns
+        from ..io.columnfiles import read_columns
         from ..logmap import CHANNELS, load_map
 
         lmap = load_map(map)
@@ -144,7 +144,7 @@ class Measurements:
         ``offset`` is interpolated at ``t + offset`` (rows where some channel would need extrapolation are
         dropped).
         """
-        from ..columnfiles import write_csv
+        from ..io.columnfiles import write_csv
         from ..logmap import load_map, logger_columns
 
         lmap = load_map(map)

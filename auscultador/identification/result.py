@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io.track_files import atomic_write_text
 from ..results import read_csv_columns
-from ..track_files import atomic_write_text
 
 OUTPUT_COLUMNS = ("s", "alignment", "cross_level", "gauge", "vertical")
 
@@ -64,7 +64,7 @@ class IdentificationResult:
         """Write ``s,alignment,cross_level,gauge,vertical`` (atomically) and the sidecar ``<path>.json``: each
         column's unit and meaning, the package version, the statistics and ``provenance`` (``inputs``,
         ``options``, ``seeds``; see :func:`auscultador.sidecar.write_sidecar`)."""
-        from ..sidecar import write_sidecar
+        from ..io.sidecar import write_sidecar
 
         _write_table(path, self.s, self.irregularities)
         write_sidecar(path, estimate_column_info(OUTPUT_COLUMNS), kind="identification estimate",
@@ -80,7 +80,7 @@ class IdentificationResult:
         ValueError
             If the result carries no uncertainty.
         """
-        from ..sidecar import write_sidecar
+        from ..io.sidecar import write_sidecar
 
         if self.sigma is None:
             raise ValueError("this estimate has no posterior standard deviations")
@@ -100,7 +100,7 @@ class IdentificationResult:
     def to_dataframe(self):
         """The estimate as a pandas DataFrame; units in ``df.attrs["units"]``, meanings in
         ``df.attrs["descriptions"]``, statistics and biases in ``df.attrs["stats"]``, ``df.attrs["biases"]``."""
-        from ..sidecar import to_dataframe
+        from ..io.sidecar import to_dataframe
 
         cols = self.columns()
         return to_dataframe(cols, estimate_column_info(cols), stats=dict(self.stats), biases=dict(self.biases))
@@ -114,7 +114,7 @@ class IdentificationResult:
         ImportError
             If xarray is not installed.
         """
-        from ..sidecar import to_xarray
+        from ..io.sidecar import to_xarray
 
         cols = self.columns()
         attrs = {**self.stats, **{f"bias_{k}": v for k, v in self.biases.items()}}

@@ -58,7 +58,7 @@ def report_files(formats, truth: bool = False) -> list[str]:
 
 
 def _truth_at(path: str | Path, s: np.ndarray) -> np.ndarray:
-    from ..track_files import read_track_irr
+    from ..io.track_files import read_track_irr
 
     irr = read_track_irr(path)
     if s[0] < irr[0, 0] - 1e-9 or s[-1] > irr[-1, 0] + 1e-9:
@@ -90,8 +90,8 @@ def _errors(c: dict) -> dict:
 
 def _write_table(path: Path, rows: list[dict], info: dict, kind: str, extra: dict | None = None) -> Path:
     """A CSV of dict rows (text and numbers) and its sidecar."""
-    from ..outputs import atomic_write_text
-    from ..sidecar import write_sidecar
+    from ..io.outputs import atomic_write_text
+    from ..io.sidecar import write_sidecar
 
     names = list(info)
     lines = [",".join(names)]
@@ -170,9 +170,9 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
     -------
     pathlib.Path
     """
+    from ..io.track_files import TRACK_INPUT, read_track_input
     from ..parameters import load_vehicle
     from ..plotting import save_figure
-    from ..track_files import TRACK_INPUT, read_track_input
     from . import figures
 
     fmts = parse_formats(formats)
@@ -218,7 +218,7 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
     for name, fig in figs.items():
         written[name] = [save_figure(fig, out / f"{name}.{f}", dpi=dpi) for f in fmts]
     page = out / "index.html"
-    from ..outputs import atomic_write_text
+    from ..io.outputs import atomic_write_text
 
     atomic_write_text(page, _html(estimate, written, rows, over, band_rows, lim, bands, notes, estimate_path))
     return page
@@ -230,8 +230,8 @@ def report_from_csv(estimate_csv: str | Path, out_dir: str | Path, *, truth: str
     sidecar ``<estimate_csv>.json``; residuals are left out, with a note, when those inputs are gone or
     changed since (their SHA-256 differs)."""
     from ..identification import IdentificationResult, Measurements
+    from ..io.sidecar import changed_inputs, read_sidecar
     from ..parameters import load_vehicle
-    from ..sidecar import changed_inputs, read_sidecar
 
     est = IdentificationResult.from_csv(estimate_csv)
     meta = read_sidecar(estimate_csv) or {}

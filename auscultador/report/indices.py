@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..tomlfile import read_toml
+from ..io.tomlfile import read_toml
 
 IRREGULARITIES = ("alignment", "cross_level", "gauge", "vertical")
 #: Irregularities evaluated in the scaled D1 band (the others as they are).

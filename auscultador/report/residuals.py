@@ -39,8 +39,8 @@ def sensor_residuals(estimate, measurements, design: str | Path, start: float,
     """
     from ..identification import FIT_CHANNELS, IdentificationOptions, Identifier
     from ..identification.estimator import MARGIN
+    from ..io.track_files import TRACK_INPUT, read_track_input
     from ..sensors import ideal_readings
-    from ..track_files import TRACK_INPUT, read_track_input
     from ..trackbuilder.irregularities import blend_weight
 
     folder = Path(design)

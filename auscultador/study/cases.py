@@ -18,10 +18,10 @@ from types import MappingProxyType
 from typing import Any
 
 from ..errors import InputError
+from ..io.tomlfile import read_toml
+from ..io.tomlwrite import dumps
+from ..io.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE
 from ..parameters import SensorNoise, VehicleParameters, load_vehicle
-from ..tomlfile import read_toml
-from ..tomlwrite import dumps
-from ..track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE
 from ..vehicle_file import vehicle_to_toml
 from .spec import StudySpec
 

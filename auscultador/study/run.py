@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE, atomic_write_text
+from ..io.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE, atomic_write_text
 
 #: Completion marker of a case (its summary row), written last.
 DONE = "done.json"
@@ -62,7 +62,7 @@ def _track_digest(folder: Path) -> str:
 def _model_key(vehicle_text: str, track_dir: Path) -> tuple[str, str]:
     """Cache key of a model: the vehicle file without its sensor noise (the model does not depend on it), and
     the track files."""
-    from ..tomlfile import tomllib
+    from ..io.tomlfile import tomllib
 
     data = tomllib.loads(vehicle_text)
     data.get("sensors", {}).pop("noise", None)
@@ -109,7 +109,7 @@ def case_record(case: dict) -> dict:
     """What ``case.json`` holds: the resolved axis values, seeds, times, steps and options of a case."""
     seeds = {"noise": case["noise"]["seed"]}
     if case.get("track_toml"):
-        from ..tomlfile import tomllib
+        from ..io.tomlfile import tomllib
 
         irr = tomllib.loads(case["track_toml"]).get("irregularities", {})
         seeds["irregularities"] = irr.get("seed", 0) if isinstance(irr, dict) else 0
@@ -217,8 +217,8 @@ def _steps(case: dict, folder: Path, figures: dict) -> None:
         result.to_csv(folder / "run.csv")
     if "identify" in steps:
         from auscultador.identification import compare
+        from auscultador.io.track_files import read_vel_profile
         from auscultador.study.spec import identification_options
-        from auscultador.track_files import read_vel_profile
 
         start = case["start"]
         if start is None:

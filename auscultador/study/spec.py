@@ -51,7 +51,7 @@ from typing import Any
 
 from ..errors import InputError
 from ..identification import IdentificationOptions
-from ..tomlfile import read_toml
+from ..io.tomlfile import read_toml
 
 #: The steps a case can take, in the only order they can run.
 STEPS = ("build-track", "simulate", "sensors", "identify", "compare")

@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 
 from ..errors import InputError
-from ..outputs import atomic_write, atomic_write_text
+from ..io.outputs import atomic_write, atomic_write_text
 
 SUMMARY_CSV = "summary.csv"
 SUMMARY_PARQUET = "summary.parquet"

@@ -3,7 +3,7 @@
 This package owns the track definition schema (documented in ``tracks/README.md``), its validation (every
 refusal is an :class:`~auscultador.errors.InputError` naming the file, the entry and the rule), the build
 (``geometry`` -> trackInput.txt, ``irregularities`` -> trackIrr.txt, ``velocity`` -> velProfile.txt, written by
-:func:`auscultador.track_files.write_track`), and the cache of the shipped tracks, which are built on first use
+:func:`auscultador.io.track_files.write_track`), and the cache of the shipped tracks, which are built on first use
 rather than committed.
 """
 
@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..outputs import check_output_dir
-from ..tomlfile import TomlReader, read_toml
-from ..track_files import (
+from ..io.outputs import check_output_dir
+from ..io.tomlfile import TomlReader, read_toml
+from ..io.track_files import (
     MAX_ACCEL,
     MAX_IRREGULARITY,
     MAX_SPEED,
@@ -102,7 +102,7 @@ class BuiltTrack:
 
 
 class _Reader(TomlReader):
-    """The definition's reader (the shared :class:`~auscultador.tomlfile.TomlReader`)."""
+    """The definition's reader (the shared :class:`~auscultador.io.tomlfile.TomlReader`)."""
 
 
 def _parse_plan(r: _Reader, data: dict) -> list[PlanElement]:

@@ -43,7 +43,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from ..errors import InputError
-from ..track_files import TRACK_IRR_COLUMNS, read_track_irr
+from ..io.track_files import TRACK_IRR_COLUMNS, read_track_irr
 
 #: The four channels, in the order of trackIrr.txt's columns 2..5.
 CHANNELS = ("alignment", "cross_level", "gauge", "vertical")

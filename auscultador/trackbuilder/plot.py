@@ -1,6 +1,6 @@
 """Plots of a built track, as the thesis's figures 5.1-5.8 show it (matplotlib, Agg backend, no screen).
 
-This module owns the drawing only: it reads the three files with :mod:`auscultador.track_files` and draws the
+This module owns the drawing only: it reads the three files with :mod:`auscultador.io.track_files` and draws the
 centre line (plan view, elevation and 3-D), the frame angles psi_t, theta_t, phi_t against s, the four
 irregularities against s in mm, and the velocity profile.
 """
@@ -12,8 +12,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..outputs import atomic_write, check_image_name, check_output, check_output_dir  # noqa: E402
-from ..track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE, read_track_input, read_track_irr, read_vel_profile  # noqa: E402
+from ..io.outputs import atomic_write, check_image_name, check_output, check_output_dir  # noqa: E402
+from ..io.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE, read_track_input, read_track_irr, read_vel_profile  # noqa: E402
 
 #: Separate figures written when ``out`` is a folder, named after the thesis's figures.
 FIGURES = ("fig5_1_centre_line", "fig5_2_yaw", "fig5_3_pitch", "fig5_4_roll", "fig5_5_cross_level",
@@ -35,7 +35,7 @@ _ANG = {  # column of trackInput.txt, label
 def _title(folder: Path) -> str:
     """The definition's name if the builder left a copy of it, else the folder's name."""
     from ..errors import InputError
-    from ..tomlfile import read_toml
+    from ..io.tomlfile import read_toml
 
     try:
         name = read_toml(folder / "definition.toml", "track definition")[0].get("name")

@@ -1,6 +1,6 @@
 """Writing TOML: the small subset the package's data files use (tables, arrays of tables, scalars, arrays).
 
-Reading is :mod:`auscultador.tomlfile`'s (the standard library's ``tomllib``); the standard library has no
+Reading is :mod:`auscultador.io.tomlfile`'s (the standard library's ``tomllib``); the standard library has no
 writer, and this one only needs to produce what ``tomllib`` reads back to the same values: floats are written
 with ``repr`` (exact round trip), strings as JSON strings (a subset of TOML's basic strings).
 """

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 _DELIMITERS = (",", ";", "\t")
 MAT_SUFFIXES = (".mat",)

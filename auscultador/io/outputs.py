@@ -23,7 +23,7 @@ import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from .errors import InputError
+from ..errors import InputError
 
 #: Largest output (bytes) a command writes without ``--force``; ``AUSCULTADOR_MAX_OUTPUT`` overrides it.
 DEFAULT_SIZE_LIMIT = 2e9

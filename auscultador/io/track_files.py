@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 from .outputs import atomic_write_text, read_input_text
 
 TRACK_INPUT = "trackInput.txt"

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 #: Suffix appended to the data file's name.
 SUFFIX = ".json"
@@ -91,7 +91,7 @@ def write_sidecar(data_path: str | Path, columns: dict[str, dict], *, kind: str,
     pathlib.Path
         The sidecar's path.
     """
-    from . import __version__
+    from .. import __version__
     from .outputs import atomic_write_text
 
     meta = {
