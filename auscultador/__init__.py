@@ -9,10 +9,10 @@ Layers, bottom up: ``rotations`` → ``kinematics`` → ``dynamics`` (vehicle on
 from .errors import AuscultadorError, InputError, SimulationError
 from .identification import IdentificationOptions, identify
 from .model import VehicleModel
-from .parameters import VehicleParameters, load_vehicle
 from .simulation import SolverOptions, simulate
 from .study import Study
 from .track import Track, load_track
+from .vehicle.parameters import VehicleParameters, load_vehicle
 
 __all__ = ["AuscultadorError", "IdentificationOptions", "InputError", "SimulationError", "SolverOptions", "Study",
            "Track", "VehicleModel", "VehicleParameters", "identify", "load_track", "load_vehicle", "simulate"]

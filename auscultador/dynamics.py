@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from .kinematics import BODIES, KinematicsGraph
-from .parameters import VehicleParameters
+from .vehicle.parameters import VehicleParameters
 
 
 @dataclass

@@ -32,7 +32,7 @@ import numpy as np
 
 from .errors import InputError
 from .io.tomlfile import read_toml
-from .parameters import SENSOR_NAMES
+from .vehicle.parameters import SENSOR_NAMES
 
 #: The ten mapped channels, in file order.
 CHANNELS = ("t",) + SENSOR_NAMES

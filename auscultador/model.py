@@ -22,9 +22,9 @@ import numpy as np
 from .dynamics import build_dynamics
 from .errors import InputError
 from .kinematics import CONTACT_RAIL, CONTACT_S_INDEX, CONTACTS, Q_NAMES, S_NAMES, build_kinematics
-from .parameters import VehicleParameters
 from .rotations import euler_rotation
 from .track import Track
+from .vehicle.parameters import VehicleParameters
 
 N_Q, N_S, N_C = 10, 7, 16
 
@@ -73,7 +73,7 @@ class VehicleModel:
 
     def __init__(self, vehicle: VehicleParameters, track: Track, linear_solver: str = "qr",
                  parametric: bool = False, driven: bool = True):
-        from .feasibility import check_vehicle_on_track
+        from .vehicle.feasibility import check_vehicle_on_track
 
         check_vehicle_on_track(vehicle, track)  # a curve below min_curve_radius, a speed lifting a wheel
         self.vehicle = vehicle

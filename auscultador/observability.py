@@ -63,8 +63,8 @@ import numpy as np
 
 from .errors import InputError
 from .kinematics import CONTACT_S_INDEX, CONTACTS
-from .parameters import VehicleParameters
 from .track import IRREGULARITY_NAMES
+from .vehicle.parameters import VehicleParameters
 
 #: The eight sensor channels the transfer functions cover (all but the encoder), in sensor_function's order.
 SENSOR_CHANNELS = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "lvdt", "inclinometer")

@@ -20,7 +20,7 @@ import casadi as ca
 import numpy as np
 
 from .kinematics import build_kinematics
-from .parameters import SENSOR_NAMES, VehicleParameters
+from .vehicle.parameters import SENSOR_NAMES, VehicleParameters
 
 #: The nine sensor channels, in this order in every array and file.
 SENSORS = SENSOR_NAMES

@@ -287,8 +287,8 @@ def build_case(spec: CaseSpec, folder: str | Path, nominal=None, options=None) -
 
     import auscultador as au
     from auscultador.io.track_files import TRACK_INPUT
-    from auscultador.parameters import load_vehicle
     from auscultador.sensors import add_sensor_columns, write_measurements
+    from auscultador.vehicle.parameters import load_vehicle
 
     folder = Path(folder)
     t0 = time.perf_counter()

@@ -18,7 +18,7 @@ import pytest
 import auscultador as au
 from auscultador.cli import main
 from auscultador.errors import InputError
-from auscultador.vehicle_file import vehicle_to_dict, write_vehicle
+from auscultador.vehicle.writer import vehicle_to_dict, write_vehicle
 
 STUDY_4 = """\
 name = "four"

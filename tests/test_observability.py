@@ -141,7 +141,7 @@ def _with_noise(vehicle, factor=1.0, only=None, huge=1e6):
     """The vehicle with every σ times ``factor``; with ``only``, every other sensor made useless (σ = ``huge``)."""
     from types import MappingProxyType
 
-    from auscultador.parameters import SensorNoise
+    from auscultador.vehicle.parameters import SensorNoise
 
     noise = {}
     for name, nz in vehicle.noise.items():

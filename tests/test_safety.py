@@ -70,8 +70,9 @@ def test_thesis_vehicle_still_loads():
 
 
 def test_track_definition_and_vehicle_share_the_key_checker():
-    from auscultador import parameters, trackbuilder
+    from auscultador import trackbuilder
     from auscultador.io.tomlfile import TomlReader
+    from auscultador.vehicle import parameters
 
     assert issubclass(parameters._Reader, TomlReader) and issubclass(trackbuilder._Reader, TomlReader)
 
@@ -192,8 +193,8 @@ def test_curve_below_min_curve_radius_refused_by_builder(tmp_path):
 
 
 def test_wheel_lifting_speed_refused_by_builder_and_thesis_speed_accepted(tmp_path):
-    from auscultador.feasibility import speed_demands
     from auscultador.trackbuilder import build_arrays, load_definition
+    from auscultador.vehicle.feasibility import speed_demands
 
     text = (Path(au.__file__).parent.parent / "tracks" / "default.toml").read_text()
     fast = text.replace("cruise = 2.0", "cruise = 10.0").replace("duration = 50.0", "duration = 9.0")
@@ -330,8 +331,8 @@ def test_unexpected_error_is_one_line_and_exit_3(monkeypatch, tmp_path):
 
 
 def test_wheel_lifting_speed_in_track_files_warns_when_the_model_is_built(built):
-    from auscultador.feasibility import FeasibilityWarning
     from auscultador.track import Track
+    from auscultador.vehicle.feasibility import FeasibilityWarning
 
     design = tf.read_track_input(built / tf.TRACK_INPUT)
     t = np.linspace(0.0, 0.6, 61)

@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     from ..identification.prior import CLASSES
     from ..io.outputs import check_output
     from ..io.track_files import TRACK_INPUT, VEL_PROFILE, read_vel_profile
-    from ..parameters import load_vehicle
+    from ..vehicle.parameters import load_vehicle
 
     try:
         if not args.track.is_dir():

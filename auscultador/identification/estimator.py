@@ -25,12 +25,12 @@ from threadpoolctl import threadpool_limits
 
 from ..errors import AuscultadorError, InputError, SimulationError
 from ..model import VehicleModel
-from ..parameters import SENSOR_NAMES, VehicleParameters
 from ..sensors import ideal_readings
 from ..simulation import Simulator, SolverOptions
 from ..splines import SplineBasis
 from ..track import Track
 from ..trackbuilder.irregularities import blend_weight
+from ..vehicle.parameters import SENSOR_NAMES, VehicleParameters
 from .banded import BorderedBandedSystem
 from .linearization import N_CHANNELS, N_Y, linearizer_for
 from .measurements import Measurements
@@ -494,7 +494,7 @@ def identify(measurements: str | Path | Measurements, track: str | Path, start: 
         ``to_csv(path)`` writes ``s,alignment,cross_level,gauge,vertical``.
     """
     from ..io.track_files import TRACK_INPUT, read_track_input
-    from ..parameters import load_vehicle
+    from ..vehicle.parameters import load_vehicle
 
     vehicle = vehicle or load_vehicle()
     meas = measurements if isinstance(measurements, Measurements) else Measurements.from_csv(measurements)

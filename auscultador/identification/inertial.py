@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..parameters import VehicleParameters
+from ..vehicle.parameters import VehicleParameters
 from .measurements import Measurements
 
 #: Irregularity channels of the result, in its column order.
@@ -119,7 +119,7 @@ def inertial_estimate(measurements: str | Path | Measurements, design: str | Pat
     import time
 
     from ..io.track_files import TRACK_INPUT, read_track_input
-    from ..parameters import load_vehicle
+    from ..vehicle.parameters import load_vehicle
     from . import IdentificationResult
 
     wall0 = time.perf_counter()

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..parameters import SENSOR_NAMES
+from ..vehicle.parameters import SENSOR_NAMES
 
 #: Relative tolerance on the time step of a "uniform" record (timestamps written with 6+ digits pass).
 UNIFORM_RTOL = 1e-4

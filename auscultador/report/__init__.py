@@ -171,8 +171,8 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
     pathlib.Path
     """
     from ..io.track_files import TRACK_INPUT, read_track_input
-    from ..parameters import load_vehicle
     from ..plotting import save_figure
+    from ..vehicle.parameters import load_vehicle
     from . import figures
 
     fmts = parse_formats(formats)
@@ -231,7 +231,7 @@ def report_from_csv(estimate_csv: str | Path, out_dir: str | Path, *, truth: str
     changed since (their SHA-256 differs)."""
     from ..identification import IdentificationResult, Measurements
     from ..io.sidecar import changed_inputs, read_sidecar
-    from ..parameters import load_vehicle
+    from ..vehicle.parameters import load_vehicle
 
     est = IdentificationResult.from_csv(estimate_csv)
     meta = read_sidecar(estimate_csv) or {}

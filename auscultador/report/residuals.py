@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..parameters import VehicleParameters
+from ..vehicle.parameters import VehicleParameters
 
 
 def sensor_residuals(estimate, measurements, design: str | Path, start: float,

@@ -21,8 +21,8 @@ from ..errors import InputError
 from ..io.tomlfile import read_toml
 from ..io.tomlwrite import dumps
 from ..io.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE
-from ..parameters import SensorNoise, VehicleParameters, load_vehicle
-from ..vehicle_file import vehicle_to_toml
+from ..vehicle.parameters import SensorNoise, VehicleParameters, load_vehicle
+from ..vehicle.writer import vehicle_to_toml
 from .spec import StudySpec
 
 #: Bumped when the same inputs would be run differently; part of every case id.

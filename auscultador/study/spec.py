@@ -271,7 +271,7 @@ def load_study(path: str | Path) -> StudySpec:
         raise r.error(f"expected a vehicle file's path, got {vehicle!r}", "base.vehicle")
     else:
         vehicle_path = (folder / vehicle).expanduser().resolve()
-    from ..parameters import load_vehicle
+    from ..vehicle.parameters import load_vehicle
 
     try:
         load_vehicle(vehicle_path)

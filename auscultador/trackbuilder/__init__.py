@@ -312,7 +312,7 @@ def load_definition(path: str | Path) -> TrackDefinition:
     InputError
         For any impossible or malformed entry; the message names the file, the entry and the rule.
     """
-    from ..parameters import load_vehicle
+    from ..vehicle.parameters import load_vehicle
 
     path = Path(path)
     data, text = read_toml(path, "track definition")
@@ -427,8 +427,8 @@ def build_arrays(definition: TrackDefinition) -> BuiltTrack:
             raise InputError(f"the {ch} irregularity reaches {peak * 1e3:.4g} mm, above the "
                              f"{MAX_IRREGULARITY * 1e3:g} mm a track file may hold: lower amplitude_factor or "
                              "check the scale", d.path, key=f"irregularities.{ch}")
-    from ..feasibility import check_speed
-    from ..parameters import load_vehicle
+    from ..vehicle.feasibility import check_speed
+    from ..vehicle.parameters import load_vehicle
 
     vel = d.velocity.table(d.dt)
     check_speed(track_input, track_irr, vel, load_vehicle(), d.path, key="velocity")

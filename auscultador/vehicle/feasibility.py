@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 from .parameters import VehicleParameters
 
 #: Fraction of a quasi-static limit (overturning, or g for vertical following) a track may demand.
@@ -153,7 +153,7 @@ def check_vehicle_on_track(vehicle: VehicleParameters, track) -> None:
     InputError
         A curve below the vehicle's ``min_curve_radius``, naming the file, the line and the column.
     """
-    from .io import track_files as tf
+    from ..io import track_files as tf
 
     folder = Path(track.source) if track.source is not None else None
     lines = None

@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from .io.tomlfile import TomlReader, read_toml
-from .resources import default_vehicle_file
+from ..io.tomlfile import TomlReader, read_toml
+from ..resources import default_vehicle_file
 
 SENSOR_NAMES = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "lvdt", "inclinometer", "encoder")
 

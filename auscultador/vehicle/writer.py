@@ -1,5 +1,5 @@
-"""Writing a vehicle file: :class:`~auscultador.parameters.VehicleParameters` back to the TOML that
-:func:`~auscultador.parameters.load_vehicle` reads (same schema as ``models/thesis_vehicle.toml``).
+"""Writing a vehicle file: :class:`~auscultador.vehicle.parameters.VehicleParameters` back to the TOML that
+:func:`~auscultador.vehicle.parameters.load_vehicle` reads (same schema as ``models/thesis_vehicle.toml``).
 
 Every number is written with ``repr``, so ``load_vehicle(write_vehicle(v, path))`` gives parameters equal to
 ``v`` bit for bit: a study's ``vehicle.toml`` is the vehicle exactly as run.
@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .io.tomlwrite import dumps
-from .io.track_files import atomic_write_text
+from ..io.tomlwrite import dumps
+from ..io.track_files import atomic_write_text
 from .parameters import SENSOR_NAMES, VehicleParameters
 
 
