@@ -181,7 +181,7 @@ class VehicleModel:
         """``(position_core, model_core)`` free of any track: the start blend is left to the caller's jets.
 
         Same signatures as ``functions["position_core"]`` / ``["model_core"]``, but the irregularity
-        channels of ``G`` must already include the start blend (as :mod:`auscultador.track_tables` gives
+        channels of ``G`` must already include the start blend (as :mod:`auscultador.track.tables` gives
         them), so the graph depends on the vehicle only and is compiled once per vehicle.
         """
         return self._cores(self.track.rail_geometry(self.vehicle.L, blend=False))

@@ -1,7 +1,7 @@
 """Figures of a simulated run, as the thesis's figures 5.9-5.18 show it, and an animation of the vehicle.
 
 This module owns the drawing of a run only (the track's own figures are :mod:`auscultador.trackbuilder.plot`).
-It reads a :class:`~auscultador.results.SimulationResult`, the :class:`~auscultador.track.Track` it ran on and,
+It reads a :class:`~auscultador.results.SimulationResult`, the :class:`~auscultador.track.geometry.Track` it ran on and,
 where a figure needs the vehicle's geometry (constraint residuals, animation), the
 :class:`~auscultador.model.VehicleModel`; nothing in the model or the results imports it.
 

@@ -39,8 +39,8 @@ from .errors import InputError, SimulationError
 from .kinematics import CONTACT_S_INDEX, CONTACTS
 from .model import N_Q, N_S, VehicleModel
 from .results import SimulationResult
-from .track_tables import C_SOURCE as TABLES_C
-from .track_tables import TrackTable
+from .track.tables import C_SOURCE as TABLES_C
+from .track.tables import TrackTable
 
 N_X = N_Q + N_S
 
@@ -68,7 +68,7 @@ class SolverOptions:
         Compile the DAE residual, its forward derivative (exact AD Jacobians) and the output
         post-processing to C, cached on disk (:mod:`auscultador.compiled`). ``None``: when a C compiler
         is available. Compiled once per vehicle (and package version), never per track: the track enters as
-        a data table (:mod:`auscultador.track_tables`).
+        a data table (:mod:`auscultador.track.tables`).
     physical_check
         ``"error"`` (default): a wheel lifting off (a vertical contact force, from the multipliers, turning
         tensile) or the support wheel slipping more than ``max_slip`` stops the run with a
@@ -478,8 +478,9 @@ class _TableTerms:
 
 
 # ---- the compiled library ---------------------------------------------------------------------------------
-_CODE_MODULES = ("kinematics", "dynamics", "rotations", "model", "track", "simulation", "track_tables",
-                 "parameters", "compiled")
+#: The modules (below ``auscultador``) whose source is part of the compiled library's key.
+_CODE_MODULES = ("kinematics", "dynamics", "rotations", "model", "track.geometry", "track.checks", "simulation",
+                 "track.tables", "vehicle.parameters", "compiled")
 
 
 def _fingerprint(obj) -> str:

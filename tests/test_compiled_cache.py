@@ -22,7 +22,7 @@ def other_track(tmp_path_factory):
 
 def test_track_tables_are_the_splines_themselves(model):
     from auscultador.simulation import _table_functions
-    from auscultador.track_tables import TrackTable
+    from auscultador.track.tables import TrackTable
 
     adv, chan = _table_functions()
     tr = model.track

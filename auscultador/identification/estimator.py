@@ -27,8 +27,8 @@ from ..errors import AuscultadorError, InputError, SimulationError
 from ..model import VehicleModel
 from ..sensors import ideal_readings
 from ..simulation import Simulator, SolverOptions
-from ..splines import SplineBasis
 from ..track import Track
+from ..track.splines import SplineBasis
 from ..trackbuilder.irregularities import blend_weight
 from ..vehicle.parameters import SENSOR_NAMES, VehicleParameters
 from .banded import BorderedBandedSystem

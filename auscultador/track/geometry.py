@@ -20,7 +20,6 @@ derivatives. The file's a column is only compared with S̈ (a warning if they di
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
@@ -28,16 +27,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .errors import InputError
-from .io import track_files as tf
-from .rotations import euler_rotation
+from ..errors import InputError
+from ..rotations import euler_rotation
+from .checks import consistency_warnings
 from .splines import SplineBasis
 
 IRREGULARITY_NAMES = ("alignment", "cross_level", "gauge", "vertical")
-
-
-class TrackWarning(UserWarning):
-    """Track data that is usable but inconsistent (e.g. the profile's v column is not ds/dt)."""
 
 
 def _fade(u: np.ndarray) -> np.ndarray:
@@ -60,7 +55,8 @@ def seed_blend(s: np.ndarray, s_start: float) -> np.ndarray:
 class Track:
     """Track data (design, irregularities, advance profile) and its smooth CasADi functions.
 
-    Build with :func:`load_track` or :meth:`from_arrays`. The CasADi functions are built once, on first use.
+    Build with :func:`~auscultador.track.loading.load_track` or :meth:`from_arrays`. The CasADi functions are
+    built once, on first use.
 
     Attributes
     ----------
@@ -123,7 +119,7 @@ class Track:
                                                        float(np.median(np.diff(np.asarray(profile)[:, 3])))))
         track = cls(design=design, irregularities=irr, profile=None if profile is None else np.asarray(profile),
                     source=source, blend_start=blend_start, **spacings)
-        object.__setattr__(track, "warnings_issued", tuple(track._check_consistency()))
+        object.__setattr__(track, "warnings_issued", tuple(consistency_warnings(track)))
         return track
 
     def with_profile(self, profile: np.ndarray | None) -> Track:
@@ -374,86 +370,3 @@ class Track:
         """``(n, 3)`` [s_V, v_V, a_V] of the smooth advance at times ``t``."""
         c = self.profile_coefficients
         return np.column_stack([self.profile_basis.evaluate(c, np.asarray(t), nu)[..., 0] for nu in range(3)])
-
-    # ---- checks ------------------------------------------------------------------------------------------
-    def _check_consistency(self) -> list[str]:
-        issued = []
-
-        def warn(msg: str) -> None:
-            issued.append(msg)
-            warnings.warn(msg, TrackWarning, stacklevel=4)
-
-        d = self.design
-        where = f"{self.source}: " if self.source else ""
-        if len(d) > 10:
-            dpsi = np.gradient(np.unwrap(d[:, 3]), d[:, 0])
-            scale = max(np.abs(d[:, 4]).max(), 1e-3)
-            err = np.abs(dpsi - d[:, 4])[2:-2].max()
-            if err > 0.05 * scale + 1e-4:
-                warn(f"{where}{tf.TRACK_INPUT}: rho_h differs from dpsi_t/ds by up to {err:.3g} 1/m; "
-                     "the angles are used, the curvature column is ignored")
-        if self.profile is not None:
-            pr = self.profile
-            sm = self.advance_at(pr[:, 3])
-            vmax = max(np.abs(pr[:, 1]).max(), 1e-3)
-            ev = np.abs(sm[:, 1] - pr[:, 1]).max()
-            es = np.abs(sm[:, 0] - pr[:, 0]).max()
-            ea = np.abs(sm[:, 2] - pr[:, 2])[5:-5].max() if len(pr) > 10 else 0.0
-            if es > 1e-3:
-                warn(f"{where}{tf.VEL_PROFILE}: the smooth advance departs from the s column by {es:.3g} m")
-            if ev > 0.02 * vmax:
-                warn(f"{where}{tf.VEL_PROFILE}: the v column disagrees with ds/dt by up to {ev:.3g} m/s")
-            amax = max(np.abs(pr[:, 2]).max(), 0.05)
-            if ea > 0.1 * amax:
-                warn(f"{where}{tf.VEL_PROFILE}: the a column disagrees with dv/dt by up to {ea:.3g} m/s^2")
-        return issued
-
-
-def load_track(folder: str | Path, *, blend: bool = True, require_profile: bool = True,
-               **spacings: float) -> Track:
-    """Read a track folder holding the thesis's files ``trackInput.txt``, ``trackIrr.txt``, ``velProfile.txt``.
-
-    Parameters
-    ----------
-    folder
-        The folder. ``trackIrr.txt`` may be missing (no irregularities); ``velProfile.txt`` may be missing
-        only if ``require_profile`` is false.
-    blend
-        Apply the thesis's start blend (eq. 5.5) from the profile's first position.
-    spacings
-        Knot spacings (``design_spacing``, ``irregularity_spacing``, ``profile_spacing``), m or s.
-
-    Returns
-    -------
-    Track
-
-    Raises
-    ------
-    InputError
-        A missing or malformed file (naming the file, the line and the problem), or a profile that leaves
-        the track.
-    """
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise InputError("track folder not found", folder)
-    design = tf.read_track_input(folder / tf.TRACK_INPUT)
-    irr_path = folder / tf.TRACK_IRR
-    irr = tf.read_track_irr(irr_path) if irr_path.exists() else None
-    prof_path = folder / tf.VEL_PROFILE
-    profile = None
-    if prof_path.exists() or require_profile:
-        profile, lines = tf.read_vel_profile(prof_path, return_lines=True)
-        lo, hi = design[0, 0], design[-1, 0]
-        if irr is not None:
-            lo, hi = max(lo, irr[0, 0]), min(hi, irr[-1, 0])
-        ext = float(spacings.get("extension", Track.extension))
-        lo, hi = lo - ext, hi + ext
-        # The vehicle reaches 0.1 m behind and 0.17 m ahead of G2 (spec's straight start).
-        bad = np.flatnonzero((profile[:, 0] - 0.1 < lo) | (profile[:, 0] + 0.17 > hi))
-        if bad.size:
-            i = bad[0]
-            raise InputError(f"the profile puts the vehicle at s = {profile[i, 0]:.6g} m, outside the track "
-                             f"[{lo:.6g}, {hi:.6g}] m (the data continued by {ext:g} m at both ends; the vehicle "
-                             "needs 0.1 m behind and 0.17 m ahead)",
-                             prof_path, line=int(lines[i]))
-    return Track.from_arrays(design, irr, profile, blend=blend, source=folder, **spacings)

@@ -35,7 +35,7 @@ _HEADER = 32          # doubles: magic, version, length, blend flag, blend start
 _DEGREE = 5
 
 C_SOURCE = r"""
-/* auscultador track tables: piecewise Taylor polynomials on uniform knots (see track_tables.py). */
+/* auscultador track tables: piecewise Taylor polynomials on uniform knots (see track/tables.py). */
 #include <math.h>
 #ifndef casadi_real
 #define casadi_real double
