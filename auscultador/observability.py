@@ -62,7 +62,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import InputError
-from .kinematics import CONTACT_S_INDEX, CONTACTS
+from .model.kinematics import CONTACT_S_INDEX, CONTACTS
 from .track import IRREGULARITY_NAMES
 from .vehicle.parameters import VehicleParameters
 

@@ -3,7 +3,7 @@
 This module owns the drawing of a run only (the track's own figures are :mod:`auscultador.trackbuilder.plot`).
 It reads a :class:`~auscultador.results.SimulationResult`, the :class:`~auscultador.track.geometry.Track` it ran on and,
 where a figure needs the vehicle's geometry (constraint residuals, animation), the
-:class:`~auscultador.model.VehicleModel`; nothing in the model or the results imports it.
+:class:`~auscultador.model.vehicle_model.VehicleModel`; nothing in the model or the results imports it.
 
 Every figure function returns a ``matplotlib.figure.Figure`` built on the Agg canvas, without pyplot: no
 window, no global figure registry, safe in threads and notebooks. Lines whose data the tests check carry a

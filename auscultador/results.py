@@ -14,7 +14,7 @@ import numpy as np
 
 from .errors import InputError
 from .io.outputs import atomic_write, atomic_write_text
-from .kinematics import Q_NAMES, S_NAMES
+from .model.kinematics import Q_NAMES, S_NAMES
 
 COORDINATES = Q_NAMES + S_NAMES
 RUN_COLUMNS = (("t",) + COORDINATES + tuple("d" + c for c in COORDINATES)

@@ -19,7 +19,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .kinematics import build_kinematics
+from .model.kinematics import build_kinematics
 from .vehicle.parameters import SENSOR_NAMES, VehicleParameters
 
 #: The nine sensor channels, in this order in every array and file.

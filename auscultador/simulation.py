@@ -36,8 +36,8 @@ import numpy as np
 
 from . import compiled
 from .errors import InputError, SimulationError
-from .kinematics import CONTACT_S_INDEX, CONTACTS
 from .model import N_Q, N_S, VehicleModel
+from .model.kinematics import CONTACT_S_INDEX, CONTACTS
 from .results import SimulationResult
 from .track.tables import C_SOURCE as TABLES_C
 from .track.tables import TrackTable
@@ -95,7 +95,7 @@ class SolverOptions:
 
 
 class Simulator:
-    """Builds and caches the IDAS integrator of a :class:`~auscultador.model.VehicleModel`.
+    """Builds and caches the IDAS integrator of a :class:`~auscultador.model.vehicle_model.VehicleModel`.
 
     Parameters
     ----------
@@ -479,8 +479,8 @@ class _TableTerms:
 
 # ---- the compiled library ---------------------------------------------------------------------------------
 #: The modules (below ``auscultador``) whose source is part of the compiled library's key.
-_CODE_MODULES = ("kinematics", "dynamics", "rotations", "model", "track.geometry", "track.checks", "simulation",
-                 "track.tables", "vehicle.parameters", "compiled")
+_CODE_MODULES = ("model.kinematics", "model.dynamics", "rotations", "model.vehicle_model", "track.geometry",
+                 "track.checks", "simulation", "track.tables", "vehicle.parameters", "compiled")
 
 
 def _fingerprint(obj) -> str:

@@ -19,12 +19,12 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from ..errors import InputError
+from ..rotations import euler_rotation
+from ..track import Track
+from ..vehicle.parameters import VehicleParameters
 from .dynamics import build_dynamics
-from .errors import InputError
 from .kinematics import CONTACT_RAIL, CONTACT_S_INDEX, CONTACTS, Q_NAMES, S_NAMES, build_kinematics
-from .rotations import euler_rotation
-from .track import Track
-from .vehicle.parameters import VehicleParameters
 
 N_Q, N_S, N_C = 10, 7, 16
 
@@ -65,7 +65,7 @@ class VehicleModel:
         All of the above from one evaluation of the graph (what a DAE residual needs).
     ``mass_matrix``, ``transformation``, ``velocity_product``, ``generalized_forces``, ``energies``,
     ``body_frames``, ``contact_points``, ``spring_ends``, ``angular_velocities``
-        Vehicle-only SX functions (see :mod:`auscultador.kinematics`, :mod:`auscultador.dynamics`).
+        Vehicle-only SX functions (see :mod:`auscultador.model.kinematics`, :mod:`auscultador.model.dynamics`).
     """
 
     q_names = Q_NAMES
@@ -73,7 +73,7 @@ class VehicleModel:
 
     def __init__(self, vehicle: VehicleParameters, track: Track, linear_solver: str = "qr",
                  parametric: bool = False, driven: bool = True):
-        from .vehicle.feasibility import check_vehicle_on_track
+        from ..vehicle.feasibility import check_vehicle_on_track
 
         check_vehicle_on_track(vehicle, track)  # a curve below min_curve_radius, a speed lifting a wheel
         self.vehicle = vehicle

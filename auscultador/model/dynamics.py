@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from ..vehicle.parameters import VehicleParameters
 from .kinematics import BODIES, KinematicsGraph
-from .vehicle.parameters import VehicleParameters
 
 
 @dataclass

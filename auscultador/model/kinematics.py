@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .rotations import euler_rotation, local_angular_velocity
-from .vehicle.parameters import VehicleParameters
+from ..rotations import euler_rotation, local_angular_velocity
+from ..vehicle.parameters import VehicleParameters
 
 Q_NAMES = ("xG2", "yG2", "zG2", "phi2", "theta2", "psi2", "phi3", "theta3", "psi3", "w")
 S_NAMES = ("yS", "yT", "sP", "sQ", "sS", "sT", "sU")

@@ -1,0 +1,15 @@
+"""The vehicle on the track as CasADi graphs: coordinates, kinematics, dynamics and the DAE of the run.
+
+- :mod:`.kinematics`: positions, orientations and velocities of the four bodies and the five contact points as
+  functions of the coordinates q (10) and the contact parameters s (7) (thesis ch. 3), and the names of both;
+- :mod:`.dynamics`: mass matrix, gravity and spring forces (thesis ch. 4);
+- :mod:`.vehicle_model`: :class:`VehicleModel`, the vehicle on a :class:`~auscultador.track.Track`: contact
+  constraints, their Jacobians, the index-1 DAE and the initial state.
+
+May import :mod:`auscultador.vehicle`, :mod:`auscultador.track`, :mod:`auscultador.rotations` and
+:mod:`auscultador.errors`; it knows nothing of the integrator, the sensors or plotting.
+"""
+
+from .vehicle_model import N_Q, N_S, VehicleModel
+
+__all__ = ["N_Q", "N_S", "VehicleModel"]
