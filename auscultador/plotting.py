@@ -1,9 +1,9 @@
 """Figures of a simulated run, as the thesis's figures 5.9-5.18 show it, and an animation of the vehicle.
 
 This module owns the drawing of a run only (the track's own figures are :mod:`auscultador.trackbuilder.plot`).
-It reads a :class:`~auscultador.results.SimulationResult`, the :class:`~auscultador.track.geometry.Track` it ran on and,
+It reads a :class:`~auscultador.simulation.SimulationResult`, the :class:`~auscultador.track.Track` it ran on and,
 where a figure needs the vehicle's geometry (constraint residuals, animation), the
-:class:`~auscultador.model.vehicle_model.VehicleModel`; nothing in the model or the results imports it.
+:class:`~auscultador.model.VehicleModel`; nothing in the model or the results imports it.
 
 Every figure function returns a ``matplotlib.figure.Figure`` built on the Agg canvas, without pyplot: no
 window, no global figure registry, safe in threads and notebooks. Lines whose data the tests check carry a
@@ -33,7 +33,7 @@ from matplotlib.figure import Figure
 
 from .errors import InputError
 from .io.outputs import atomic_write
-from .results import SimulationResult
+from .simulation import SimulationResult
 from .track import Track
 
 if TYPE_CHECKING:  # the model is only needed by two figures; importing it costs nothing at run time

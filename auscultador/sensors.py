@@ -68,7 +68,7 @@ def _sensor_function(vehicle: VehicleParameters) -> ca.Function:
 
 
 def ideal_readings(vehicle: VehicleParameters, result) -> dict[str, np.ndarray]:
-    """Noise-free sensor channels of a run (a :class:`~auscultador.results.SimulationResult`)."""
+    """Noise-free sensor channels of a run (a :class:`~auscultador.simulation.SimulationResult`)."""
     n = len(result)
     f = sensor_function(vehicle).map(n)
     y = np.asarray(f(result.q.T, result.dq.T, result.ddq.T, result.s.T)).T

@@ -291,7 +291,7 @@ def main(argv=None) -> int:
         rep.add("build", "max_velocity_residual", r.stats["max_velocity_residual"], "m/s", "max |Cdot|")
         rep.add("build", "warm_integrate_s", r.stats["integrate_time"], "s", "  of which IDAS")
         rep.add("build", "warm_post_s", r.stats["post_time"], "s", "  of which output rows (projection, lambda)")
-        from auscultador import compiled
+        from auscultador.simulation import compiled
         rep.add("build", "compilations", len(compiled.EVENTS), "", "compilations so far (vehicle + track tables)")
         rep.add("build", "compile_s", sum(e.seconds for e in compiled.EVENTS), "s", "  their wall time")
         # A track never seen: the default design with other irregularities (shifted, scaled): the vehicle's
@@ -433,7 +433,7 @@ def main(argv=None) -> int:
         rep.add("long", "track_load_s", dt_l, "s", "track load (splines)")
         dt_m, model = timed(au.VehicleModel, state.get("vehicle") or au.load_vehicle(), track)
         rep.add("long", "model_build_s", dt_m, "s", "model build (CasADi graphs)")
-        from auscultador import compiled
+        from auscultador.simulation import compiled
         n_ev = len(compiled.EVENTS)
         dt_f, r = timed(au.simulate, model, 50.0, 0.01)
         rep.add("long", "first_50s_s", dt_f, "s", "first 50 s run on this new track")

@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 import auscultador as au
-from auscultador import compiled
-from auscultador.simulation import Simulator, SolverOptions
+from auscultador.simulation import Simulator, SolverOptions, compiled
 
 from .synthetic import write_test_track
 
@@ -21,7 +20,7 @@ def other_track(tmp_path_factory):
 
 
 def test_track_tables_are_the_splines_themselves(model):
-    from auscultador.simulation import _table_functions
+    from auscultador.simulation.library import _table_functions
     from auscultador.track.tables import TrackTable
 
     adv, chan = _table_functions()
@@ -50,7 +49,7 @@ def test_track_tables_are_the_splines_themselves(model):
 
 
 def test_a_bad_table_address_is_refused_not_crashed():
-    from auscultador.simulation import _table_functions
+    from auscultador.simulation.library import _table_functions
 
     _, chan = _table_functions()
     buf = np.zeros(64)          # readable memory without the magic number

@@ -103,8 +103,8 @@ def interpreted_and_quick_identify():
       measurements, the track folder and the design geometry, then return a zero estimate that the command
       writes through its real writer.
     """
-    import auscultador.compiled
     import auscultador.identification as ident
+    import auscultador.simulation.compiled
     from auscultador.errors import InputError
     from auscultador.identification import IdentificationResult, Measurements
     from auscultador.io.track_files import read_track_input
@@ -122,7 +122,7 @@ def interpreted_and_quick_identify():
                                            "iterations": [], "converged": True})
 
     mp = pytest.MonkeyPatch()
-    mp.setattr(auscultador.compiled, "compiler_available", lambda: None)
+    mp.setattr(auscultador.simulation.compiled, "compiler_available", lambda: None)
     mp.setattr(ident, "identify", quick_identify)
     yield
     mp.undo()

@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 import auscultador as au
-from auscultador.results import RUN_COLUMNS, SimulationResult
-from auscultador.simulation import Simulator, SolverOptions
+from auscultador.simulation import RUN_COLUMNS, SimulationResult, Simulator, SolverOptions
 
 
 @pytest.fixture(scope="session")

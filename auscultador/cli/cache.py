@@ -25,7 +25,7 @@ def _age(seconds: float) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``cache``."""
-    from ..compiled import CompilationError, cache_info, clear_cache
+    from ..simulation.compiled import CompilationError, cache_info, clear_cache
 
     try:
         info = cache_info()

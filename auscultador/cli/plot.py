@@ -65,7 +65,7 @@ def handler(args: argparse.Namespace) -> int:
     from ..io.outputs import check_output_dir
     from ..model import VehicleModel
     from ..plotting import FIGURES, constraint_residuals, plot_run
-    from ..results import SimulationResult
+    from ..simulation import SimulationResult
 
     try:
         if args.dpi <= 0:

@@ -140,7 +140,7 @@ def _check_outputs(args: argparse.Namespace, track_dir: Path) -> None:
 def _check_size(args: argparse.Namespace, track) -> None:
     """Refuse a run whose CSV would exceed the size limit (unless --force), before it starts."""
     from ..io.outputs import check_size
-    from ..results import RUN_COLUMNS
+    from ..simulation import RUN_COLUMNS
 
     t0, t1 = track.t_range
     # A t_end past the profile is the simulator's refusal, with its own message.

@@ -28,9 +28,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..compiled import CompilationError, function_library
 from ..model import N_Q, N_S, VehicleModel
 from ..sensors import sensor_function
+from ..simulation.compiled import CompilationError, function_library
 
 logger = logging.getLogger(__name__)
 

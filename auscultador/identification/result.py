@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io.track_files import atomic_write_text
-from ..results import read_csv_columns
+from ..simulation.results import read_csv_columns
 
 OUTPUT_COLUMNS = ("s", "alignment", "cross_level", "gauge", "vertical")
 

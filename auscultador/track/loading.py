@@ -1,4 +1,4 @@
-"""Reading a track folder (the thesis's three files) into a :class:`~auscultador.track.geometry.Track`, with the
+"""Reading a track folder (the thesis's three files) into a :class:`~auscultador.track.Track`, with the
 check that the advance profile keeps the whole vehicle on the track data."""
 
 from __future__ import annotations

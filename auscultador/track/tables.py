@@ -1,6 +1,6 @@
 """A track as data for compiled code: piecewise-polynomial tables and the C that evaluates them.
 
-The compiled simulator (:mod:`auscultador.simulation`) is built once per vehicle, so it cannot embed a track.
+The compiled simulator (:mod:`auscultador.simulation.simulator`) is built once per vehicle, so it cannot embed a track.
 Instead every spline of a track (design channels, irregularities, advance) is converted here to its local
 Taylor coefficients per knot interval (exact: a B-spline is a polynomial on each interval), packed in one
 flat float64 array, and evaluated by a small C function that receives the array's address as a number.

@@ -141,7 +141,7 @@ class FeasibilityWarning(UserWarning):
 
 
 def check_vehicle_on_track(vehicle: VehicleParameters, track) -> None:
-    """Both checks for a :class:`~auscultador.track.geometry.Track` (called when a model is built on it).
+    """Both checks for a :class:`~auscultador.track.Track` (called when a model is built on it).
 
     A curve below the vehicle's ``min_curve_radius`` is refused; a speed above :data:`SAFETY_FACTOR` of the
     quasi-static limits is a :class:`FeasibilityWarning` only, because track files may come from studies of

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from .errors import AuscultadorError
+from ..errors import AuscultadorError
 
 #: -O1 is the sweet spot for CasADi's straight-line code: -O2 compiles several times slower for ~10 % speed.
 DEFAULT_FLAGS = ("-O1", "-fPIC", "-shared")
@@ -89,7 +89,7 @@ def _writable(folder: Path) -> bool:
 
 def cache_folder() -> Path:
     """The folder of compiled libraries: ``cache_dir()/compiled``, or a temporary one if that is unwritable."""
-    from .resources import cache_dir
+    from ..resources import cache_dir
 
     reason = None
     try:

@@ -23,75 +23,25 @@ per call (no Python in the right-hand side), the time offset of the chunk being 
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import io
 import sys
 import time
 import warnings
-from dataclasses import dataclass
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from ..errors import InputError, SimulationError
+from ..model import N_Q, N_S, VehicleModel
+from ..track.tables import TrackTable
 from . import compiled
-from .errors import InputError, SimulationError
-from .model import N_Q, N_S, VehicleModel
-from .model.kinematics import CONTACT_S_INDEX, CONTACTS
-from .results import SimulationResult
-from .track.tables import C_SOURCE as TABLES_C
-from .track.tables import TrackTable
+from .diagnosis import PhysicalWarning, idas_failure_time, idas_reason, likely_cause, physical_violation, state_summary
+from .library import vehicle_library
+from .options import SolverOptions
+from .results import SimulationResult, concat_results, first_rows
+from .terms import InterpretedTerms
 
 N_X = N_Q + N_S
-
-
-@dataclass(frozen=True)
-class SolverOptions:
-    """Integration settings.
-
-    Attributes
-    ----------
-    rtol, atol
-        IDAS tolerances of the differential states (atol in m and m/s). The defaults keep the
-        coordinates within ~4e-6 m/rad of a run at rtol 1e-9 (benchmarks/simulate.py measures it); the
-        constraints hold to ~1e-13 whatever the tolerance.
-    atol_algebraic
-        Tolerance of the algebraic states: the position/velocity residual level.
-    chunk
-        Output rows per integrator call: a failure loses at most one chunk.
-    independent
-        Indices in x = [q; s] of the coordinates integrated as differential states (default: the model's
-        ``independent``, i.e. yS, plus sT for an undriven model).
-    max_order
-        Maximum BDF order.
-    compiled
-        Compile the DAE residual, its forward derivative (exact AD Jacobians) and the output
-        post-processing to C, cached on disk (:mod:`auscultador.compiled`). ``None``: when a C compiler
-        is available. Compiled once per vehicle (and package version), never per track: the track enters as
-        a data table (:mod:`auscultador.track.tables`).
-    physical_check
-        ``"error"`` (default): a wheel lifting off (a vertical contact force, from the multipliers, turning
-        tensile) or the support wheel slipping more than ``max_slip`` stops the run with a
-        :class:`~auscultador.errors.SimulationError`; ``"warn"``: a :class:`PhysicalWarning` and the run goes
-        on; ``"off"``.
-    max_slip
-        Bound of the support wheel's lateral slip |yS|, m.
-    force_tolerance
-        A vertical contact force below ``−force_tolerance`` (N) is a lift-off.
-    """
-
-    rtol: float = 1e-5
-    atol: float = 1e-7
-    atol_algebraic: float = 1e-11
-    chunk: int = 5000
-    independent: tuple[int, ...] | None = None
-    max_order: int = 5
-    max_num_steps: int = 200000
-    nonlin_conv_coeff: float = 0.33
-    compiled: bool | None = None
-    physical_check: str = "error"
-    max_slip: float = 0.02
-    force_tolerance: float = 1e-6
 
 
 class Simulator:
@@ -138,7 +88,7 @@ class Simulator:
                 if self.options.compiled:
                     raise
                 warnings.warn(f"running interpreted: {exc}", RuntimeWarning, stacklevel=3)
-        F, post = self._functions(_InterpretedTerms(self.model))
+        F, post = self._functions(InterpretedTerms(self.model))
         return self._dae_dict(F), post
 
     def _want_compiled(self) -> bool:
@@ -293,7 +243,7 @@ class Simulator:
         warned: set[str] = set()
 
         def fail(message, t_fail, hint, extra=None):
-            partial = _concat(rows + ([extra] if extra is not None else []))
+            partial = concat_results(rows + ([extra] if extra is not None else []))
             partial.stats.update(wall_time=time.perf_counter() - wall0, steps=steps, failed=True,
                                  t_fail=t_fail, compiled=self._compiled)
             return SimulationError(message, t_fail=t_fail, partial=partial, hint=hint)
@@ -308,20 +258,20 @@ class Simulator:
                     out = F(x0=state[0], z0=state[1], p=np.r_[t_chunk, P])
             except RuntimeError as exc:
                 timing["integrate"] += time.perf_counter() - ti
-                t_rel = _idas_time(said.getvalue())
+                t_rel = idas_failure_time(said.getvalue())
                 t_fail = None if t_rel is None else t_chunk + t_rel
                 t_fail_known = t_fail is not None
                 salvage = self._salvage(state, t_chunk, dt, n, P, t_fail)
                 if salvage is not None:
                     rows.append(salvage)
-                last = _concat(rows)
+                last = concat_results(rows)
                 if t_fail is None:
                     t_fail = float(last.t[-1])
-                reason = _idas_reason(str(exc) + said.getvalue())
+                reason = idas_reason(str(exc) + said.getvalue())
                 where = "IDAS's own failure time" if t_fail_known else "last output time reached"
                 message = (f"{reason}; {where}; last good row t = {last.t[-1]:.6g} s: "
-                           f"{_state_summary(last)}")
-                raise fail(message, t_fail, _likely_cause(m, last, t_fail)) from None
+                           f"{state_summary(last)}")
+                raise fail(message, t_fail, likely_cause(m, last, t_fail)) from None
             timing["integrate"] += time.perf_counter() - ti
             steps += int(F.stats().get("nsteps", 0))
             tc = t_chunk + np.arange(1, n + 1) * dt
@@ -329,11 +279,11 @@ class Simulator:
             X, V = self._full(np.asarray(out["xf"]), np.asarray(out["zf"]), tc)
             part = self._post_rows(tc, X, V, P)
             timing["post"] += time.perf_counter() - tp
-            violation = _physical_violation(part, self.options, m)
+            violation = physical_violation(part, self.options, m)
             if violation is not None:
                 i, message = violation
                 if self.options.physical_check == "error":
-                    head = _slice(part, i + 1)
+                    head = first_rows(part, i + 1)
                     raise fail(message, float(part.t[i]),
                                "the run is not physically possible as modelled (bilateral contacts cannot "
                                "pull); the rows up to that time are in the error's 'partial' result; "
@@ -352,7 +302,7 @@ class Simulator:
                 _progress(done, n_total, time.perf_counter() - wall0)
         if progress:
             sys.stderr.write("\n")
-        result = _concat(rows)
+        result = concat_results(rows)
         result.stats.update(wall_time=time.perf_counter() - wall0, steps=steps, failed=False,
                             integrate_time=timing["integrate"], post_time=timing["post"],
                             build_time=self.build_time, compile_time=self.compile_time)
@@ -424,244 +374,6 @@ class Simulator:
             else:
                 lo, best = mid, got
         return best
-
-
-class _InterpretedTerms:
-    """The model's own MX functions (splines through CasADi ``bspline``): ``P`` is the irregularity ``p``."""
-
-    def __init__(self, model: VehicleModel):
-        self.model = model
-        self.n_P = model.n_p
-
-    def reference(self, t, P):
-        return self.model.reference_motion(t)
-
-    def jacobians(self, t, q, s, P):
-        return self.model.functions["constraint_jacobians"](t, q, s, P)
-
-    def dae_terms(self, t, q, s, dq, ds, P):
-        return self.model.functions["dae_terms"](t, q, s, dq, ds, P)
-
-
-class _TableTerms:
-    """The vehicle's track-free cores fed by the C track tables: ``P`` is a :class:`TrackTable` address."""
-
-    n_P = 1
-
-    def __init__(self, model: VehicleModel, adv: ca.Function, chan: ca.Function):
-        self.model = model
-        self.adv, self.chan = adv, chan
-        self.pcore, self.core = model.vehicle_cores
-
-    def _jets(self, t, s, P):
-        adv = self.adv(t, P)
-        G = ca.horzcat(*[self.chan(s[CONTACT_S_INDEX[c]], P) for c in CONTACTS])
-        return adv, G
-
-    def reference(self, t, P):
-        adv = self.adv(t, P)
-        J = self.chan(adv[0], P)
-        return self.model.reference_core(adv, J[:6, :])
-
-    def jacobians(self, t, q, s, P):
-        adv, G = self._jets(t, s, P)
-        return self.pcore(t, q, s, t, adv, s[2:], G)
-
-    def dae_terms(self, t, q, s, dq, ds, P):
-        adv, G = self._jets(t, s, P)
-        C, Cdot, _, A, b = self.core(t, q, s, dq, ds, t, adv, s[2:], G)
-        sol = ca.solve(A, b, self.model.linear_solver)
-        lam = -sol[N_Q + N_S:]
-        if not self.model.driven:
-            lam = ca.vertcat(0, lam)
-        return C, Cdot, sol[:N_Q], sol[N_Q:N_Q + N_S], lam
-
-
-# ---- the compiled library ---------------------------------------------------------------------------------
-#: The modules (below ``auscultador``) whose source is part of the compiled library's key.
-_CODE_MODULES = ("model.kinematics", "model.dynamics", "rotations", "model.vehicle_model", "track.geometry",
-                 "track.checks", "simulation", "track.tables", "vehicle.parameters", "compiled")
-
-
-def _fingerprint(obj) -> str:
-    """A text that changes with every value of ``obj`` (numbers in full precision)."""
-    import dataclasses
-    from collections.abc import Mapping
-
-    if dataclasses.is_dataclass(obj):
-        return "{" + ",".join(f"{f.name}={_fingerprint(getattr(obj, f.name))}" for f in dataclasses.fields(obj)
-                              if f.name != "source") + "}"
-    if isinstance(obj, Mapping):
-        return "{" + ",".join(f"{k!r}:{_fingerprint(v)}" for k, v in sorted(obj.items(), key=lambda kv: str(kv[0])))\
-            + "}"
-    if isinstance(obj, np.ndarray):
-        return f"a{obj.shape}{obj.astype(float).tobytes().hex()}"
-    if isinstance(obj, (list, tuple)):
-        return "[" + ",".join(_fingerprint(v) for v in obj) + "]"
-    if isinstance(obj, float):
-        return float(obj).hex()
-    return repr(obj)
-
-
-def _code_digest() -> str:
-    from importlib import import_module
-
-    h = hashlib.sha256()
-    for name in _CODE_MODULES:
-        mod = import_module(f"auscultador.{name}")
-        h.update(Path(mod.__file__).read_bytes())
-    return h.hexdigest()
-
-
-def vehicle_key(model: VehicleModel, independent) -> str:
-    """The compiled library's key: the vehicle's values, the formulation and the package's code, no track."""
-    text = "|".join([_fingerprint(model.vehicle), f"driven={model.driven}", f"solver={model.linear_solver}",
-                     f"ind={list(independent)}", _code_digest()])
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-def _table_functions() -> tuple[ca.Function, ca.Function]:
-    key = hashlib.sha256(TABLES_C.encode()).hexdigest()
-    lib = compiled.compile_library(lambda: ([], ()), "track-tables", key, extra_source=TABLES_C,
-                                   why="first use of this package version")
-    return ca.external("au_adv", str(lib)), ca.external("au_chan", str(lib))
-
-
-def vehicle_library(model: VehicleModel, independent=None) -> Path:
-    """The compiled library of ``model``'s vehicle (DAE residual, its forward derivative, output rows).
-
-    Keyed by :func:`vehicle_key`: built once per vehicle and package version, whatever the track. Prints a
-    line when it compiles.
-    """
-    ind = list(independent if independent is not None else model.independent)
-    key = vehicle_key(model, ind)
-    import re
-
-    label = re.sub(r"[^A-Za-z0-9]+", "_", model.vehicle.name.encode("ascii", "ignore").decode()).strip("_")
-    name = f"vehicle-{label[:40] or 'vehicle'}"
-    adv, chan = _table_functions()
-
-    def build():
-        sim = Simulator.__new__(Simulator)
-        sim.model, sim.ind = model, ind
-        sim.dep = np.array([i for i in range(N_X) if i not in ind])
-        F, post = sim._functions(_TableTerms(model, adv, chan))
-        return [F, post], ("vehicle_dae",)
-
-    return compiled.compile_library(build, name, key, extra_source=TABLES_C,
-                                    why="first run of this vehicle with this package version")
-
-
-# ---- physical checks and failure diagnosis ----------------------------------------------------------------
-class PhysicalWarning(UserWarning):
-    """A run went on through a lift-off or a large slip because ``physical_check='warn'``."""
-
-
-#: Index in ``lam`` (0-based) of the vertical (global z) multiplier of each contact: λ1 drives, then x, y, z.
-VERTICAL_FORCE = {c: 3 + 3 * k for k, c in enumerate(CONTACTS)}
-
-
-def _physical_violation(part: SimulationResult, options: SolverOptions, model: VehicleModel):
-    """``(row, message)`` of the first lift-off or excessive slip in ``part``, or ``None``."""
-    if options.physical_check == "off" or len(part) == 0:
-        return None
-    first = None
-    for c, j in VERTICAL_FORCE.items():
-        bad = np.flatnonzero(part.lam[:, j] < -options.force_tolerance)
-        if bad.size and (first is None or bad[0] < first[0]):
-            i = int(bad[0])
-            first = (i, f"contact {c} lifts off at t = {part.t[i]:.6g} s: its vertical force "
-                        f"lambda{j + 1} = {part.lam[i, j]:.4g} N is tensile (a wheel can only push)")
-    slip = np.flatnonzero(np.abs(part.s[:, 0]) > options.max_slip)
-    if slip.size and (first is None or slip[0] < first[0]):
-        i = int(slip[0])
-        first = (i, f"support wheel S slips yS = {part.s[i, 0]:.4g} m at t = {part.t[i]:.6g} s, beyond "
-                    f"max_slip = {options.max_slip:g} m")
-    return first
-
-
-def _state_summary(res: SimulationResult) -> str:
-    vert = {c: res.lam[-1, j] for c, j in VERTICAL_FORCE.items()}
-    forces = ", ".join(f"{c} {f:.3g}" for c, f in vert.items())
-    return (f"yS = {res.s[-1, 0]:.4g} m, dyS = {res.ds[-1, 0]:.4g} m/s, sT = {res.s[-1, 5]:.6g} m, "
-            f"vertical contact forces [N] {forces}")
-
-
-def _likely_cause(model: VehicleModel, res: SimulationResult, t_fail: float) -> str:
-    """A hint naming the likely cause of a failure: a wheel unloading, a jump in a track column, or none."""
-    from .io.track_files import TRACK_INPUT, TRACK_IRR
-
-    causes = []
-    if len(res) > 1:
-        for c, j in VERTICAL_FORCE.items():
-            f = res.lam[:, j]
-            if f[-1] < 0.05 * max(np.abs(f).max(), 1e-12):
-                causes.append(f"contact {c}'s vertical force fell to {f[-1]:.3g} N (a wheel lifting off)")
-    tr = model.track
-    s_here = res.s[-1, 2:]
-    lo, hi = s_here.min() - 0.5, s_here.max() + 0.5
-    cols = [(TRACK_INPUT, tr.design, ("s", "phi_t", "theta_t", "psi_t", "rho_h", "rho_v", "rho_t", "?", "Rx",
-                                      "Ry", "Rz")),
-            (TRACK_IRR, tr.irregularities, ("s", "alignment", "cross_level", "gauge", "vertical"))]
-    for fname, data, names in cols:
-        near = (data[:, 0] >= lo) & (data[:, 0] <= hi)
-        if near.sum() < 3:
-            continue
-        d = np.abs(np.diff(data[:, 1:], axis=0))
-        typical = np.median(d, axis=0) + 1e-12
-        for k in range(d.shape[1]):
-            dn = d[near[1:] & near[:-1], k]
-            if dn.size and dn.max() > 50 * typical[k] and dn.max() > 1e-4:
-                i = int(np.flatnonzero(near[1:] & near[:-1])[np.argmax(dn)])
-                name = names[k + 1] if k + 1 < len(names) else f"column {k + 2}"
-                causes.append(f"a jump of {dn.max():.3g} in {fname} column {k + 2} ({name}) at s = "
-                              f"{data[i, 0]:.6g} m, under the vehicle")
-    if not causes:
-        return ("no single cause found: the track may be too rough for the vehicle (check curvature and "
-                "irregularities), or the vehicle's values out of range; the rows computed before this time are "
-                "in the error's 'partial' result")
-    return "likely cause: " + "; ".join(causes[:3]) + "; the rows computed before this time are in the " \
-        "error's 'partial' result"
-
-
-def _concat(parts: list[SimulationResult]) -> SimulationResult:
-    cat = {k: np.concatenate([getattr(p, k) for p in parts]) for k in ("t", "q", "s", "dq", "ds", "ddq", "dds",
-                                                                       "lam")}
-    stats = {"max_position_residual": max(p.stats["max_position_residual"] for p in parts),
-             "max_velocity_residual": max(p.stats["max_velocity_residual"] for p in parts),
-             "compiled": parts[0].stats.get("compiled", False)}
-    return SimulationResult(**cat, stats=stats)
-
-
-def _slice(res: SimulationResult, n: int) -> SimulationResult:
-    part = SimulationResult(t=res.t[:n], q=res.q[:n], s=res.s[:n], dq=res.dq[:n], ds=res.ds[:n], ddq=res.ddq[:n],
-                            dds=res.dds[:n], lam=res.lam[:n], stats=dict(res.stats))
-    return part
-
-
-def _idas_time(text: str) -> float | None:
-    """The failure time in an IDAS message ("At t = 2.198 and h = ..."), if there is one."""
-    import re
-
-    found = re.findall(r"\bt\s*=\s*([-+0-9.eE]+)", text)
-    for tok in reversed(found):
-        try:
-            return float(tok)
-        except ValueError:
-            continue
-    return None
-
-
-def _idas_reason(text: str) -> str:
-    for key, why in (("IDA_CONV_FAIL", "the Newton iteration failed to converge repeatedly"),
-                     ("IDA_ERR_FAIL", "the error test failed repeatedly"),
-                     ("IDA_TOO_MUCH_WORK", "too many steps (max_num_steps)"),
-                     ("IDA_RES_FAIL", "the residual could not be evaluated (NaN: a contact left the track?)"),
-                     ("IDA_LSETUP_FAIL", "the DAE Jacobian is singular (a degenerate configuration)"),
-                     ("IDA_NO_RECOVERY", "the residual failed and IDAS could not recover")):
-        if key in text:
-            return f"{why} [{key}]"
-    return text.strip().splitlines()[-1] if text.strip() else "IDAS failed"
 
 
 def _progress(done: int, total: int, wall: float) -> None:

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .io.outputs import atomic_write, atomic_write_text
-from .model.kinematics import Q_NAMES, S_NAMES
+from ..errors import InputError
+from ..io.outputs import atomic_write, atomic_write_text
+from ..model.kinematics import Q_NAMES, S_NAMES
 
 COORDINATES = Q_NAMES + S_NAMES
 RUN_COLUMNS = (("t",) + COORDINATES + tuple("d" + c for c in COORDINATES)
@@ -41,7 +41,7 @@ def run_column_info(names) -> dict[str, dict]:
     KeyError
         For a column the package does not know (every written column must be described).
     """
-    from .sensors import SENSOR_DESCRIPTIONS, SENSOR_UNITS
+    from ..sensors import SENSOR_DESCRIPTIONS, SENSOR_UNITS
 
     out = {}
     for name in names:
@@ -132,7 +132,7 @@ class SimulationResult:
     def to_dataframe(self):
         """The run as a pandas DataFrame (CSV columns), units in ``df.attrs["units"]``, meanings in
         ``df.attrs["descriptions"]``."""
-        from .io.sidecar import to_dataframe
+        from ..io.sidecar import to_dataframe
 
         return to_dataframe(self.columns(), self.column_info())
 
@@ -144,7 +144,7 @@ class SimulationResult:
         ImportError
             If xarray is not installed.
         """
-        from .io.sidecar import to_xarray
+        from ..io.sidecar import to_xarray
 
         return to_xarray(self.columns(), self.column_info(), "t", self.stats)
 
@@ -152,7 +152,7 @@ class SimulationResult:
         """Write the run as CSV with a header row (atomic: a reader never sees half a file), and its sidecar
         ``<path>.json`` (columns with units, package version, ``provenance``: ``inputs``, ``options``,
         ``seeds``; see :mod:`auscultador.io.sidecar`)."""
-        from .io.sidecar import write_sidecar
+        from ..io.sidecar import write_sidecar
 
         cols = self.columns()
         data = np.column_stack(list(cols.values()))
@@ -204,7 +204,7 @@ def read_csv_columns(path: str | Path, required: tuple[str, ...] = ()) -> dict[s
         Missing or unreadable file, a duplicate or empty column name, missing required columns, or a
         non-numeric entry (naming the line and column).
     """
-    from .io.columnfiles import csv_header, read_columns
+    from ..io.columnfiles import csv_header, read_columns
 
     path = Path(path)
     header = csv_header(path)
@@ -212,3 +212,20 @@ def read_csv_columns(path: str | Path, required: tuple[str, ...] = ()) -> dict[s
     if missing:
         raise InputError(f"missing column(s) {', '.join(missing)}", path, line=1)
     return read_columns(path, header).data
+
+
+def concat_results(parts: list[SimulationResult]) -> SimulationResult:
+    """The rows of ``parts`` one after another, with the worst residuals of all."""
+    cat = {k: np.concatenate([getattr(p, k) for p in parts]) for k in ("t", "q", "s", "dq", "ds", "ddq", "dds",
+                                                                       "lam")}
+    stats = {"max_position_residual": max(p.stats["max_position_residual"] for p in parts),
+             "max_velocity_residual": max(p.stats["max_velocity_residual"] for p in parts),
+             "compiled": parts[0].stats.get("compiled", False)}
+    return SimulationResult(**cat, stats=stats)
+
+
+def first_rows(res: SimulationResult, n: int) -> SimulationResult:
+    """The first ``n`` rows of ``res``."""
+    part = SimulationResult(t=res.t[:n], q=res.q[:n], s=res.s[:n], dq=res.dq[:n], ds=res.ds[:n], ddq=res.ddq[:n],
+                            dds=res.dds[:n], lam=res.lam[:n], stats=dict(res.stats))
+    return part

@@ -1,0 +1,54 @@
+"""The integration settings of a run: :class:`SolverOptions`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Integration settings.
+
+    Attributes
+    ----------
+    rtol, atol
+        IDAS tolerances of the differential states (atol in m and m/s). The defaults keep the
+        coordinates within ~4e-6 m/rad of a run at rtol 1e-9 (benchmarks/simulate.py measures it); the
+        constraints hold to ~1e-13 whatever the tolerance.
+    atol_algebraic
+        Tolerance of the algebraic states: the position/velocity residual level.
+    chunk
+        Output rows per integrator call: a failure loses at most one chunk.
+    independent
+        Indices in x = [q; s] of the coordinates integrated as differential states (default: the model's
+        ``independent``, i.e. yS, plus sT for an undriven model).
+    max_order
+        Maximum BDF order.
+    compiled
+        Compile the DAE residual, its forward derivative (exact AD Jacobians) and the output
+        post-processing to C, cached on disk (:mod:`auscultador.simulation.compiled`). ``None``: when a C compiler
+        is available. Compiled once per vehicle (and package version), never per track: the track enters as
+        a data table (:mod:`auscultador.track.tables`).
+    physical_check
+        ``"error"`` (default): a wheel lifting off (a vertical contact force, from the multipliers, turning
+        tensile) or the support wheel slipping more than ``max_slip`` stops the run with a
+        :class:`~auscultador.errors.SimulationError`; ``"warn"``: a :class:`PhysicalWarning` and the run goes
+        on; ``"off"``.
+    max_slip
+        Bound of the support wheel's lateral slip |yS|, m.
+    force_tolerance
+        A vertical contact force below ``−force_tolerance`` (N) is a lift-off.
+    """
+
+    rtol: float = 1e-5
+    atol: float = 1e-7
+    atol_algebraic: float = 1e-11
+    chunk: int = 5000
+    independent: tuple[int, ...] | None = None
+    max_order: int = 5
+    max_num_steps: int = 200000
+    nonlin_conv_coeff: float = 0.33
+    compiled: bool | None = None
+    physical_check: str = "error"
+    max_slip: float = 0.02
+    force_tolerance: float = 1e-6
