@@ -22,8 +22,8 @@ import pytest
 
 import auscultador as au
 from auscultador.identification import IdentificationOptions, IdentificationResult, Measurements, identify
-from auscultador.logmap import LoggerMap
 from auscultador.sensors import SENSORS, write_measurements
+from auscultador.sensors.logmap import LoggerMap
 from auscultador.simulation import SimulationResult
 
 from .synthetic import write_test_track

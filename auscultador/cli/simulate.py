@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         _check_size(args, track)
         model = VehicleModel(vehicle, track)
         if args.map is not None:
-            from ..logmap import LoggerMap
+            from ..sensors.logmap import LoggerMap
 
             lmap = LoggerMap.load(args.map)
         build = time.perf_counter() - wall0

@@ -88,7 +88,7 @@ class Measurements:
             ``resample``) a non-uniform step, naming the file and the first bad line (CSV) or row.
         """
         from ..io.columnfiles import read_columns
-        from ..logmap import CHANNELS, load_map
+        from ..sensors.logmap import CHANNELS, load_map
 
         lmap = load_map(map)
         path = Path(path)
@@ -145,7 +145,7 @@ class Measurements:
         dropped).
         """
         from ..io.columnfiles import write_csv
-        from ..logmap import load_map, logger_columns
+        from ..sensors.logmap import load_map, logger_columns
 
         lmap = load_map(map)
         return write_csv(path, logger_columns(self.t, self.channels, lmap), delimiter=lmap.delimiter)

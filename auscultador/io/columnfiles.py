@@ -2,7 +2,7 @@
 (v5 through scipy.io, v7.3 through h5py) and HDF5.
 
 This module owns the file formats only: which column means what, and in which unit, is the business of
-:mod:`auscultador.logmap`. Errors name the file and the line (CSV) or the variable and row (MATLAB, HDF5).
+:mod:`auscultador.sensors.logmap`. Errors name the file and the line (CSV) or the variable and row (MATLAB, HDF5).
 """
 
 from __future__ import annotations

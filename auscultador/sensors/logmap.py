@@ -30,9 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .io.tomlfile import read_toml
-from .vehicle.parameters import SENSOR_NAMES
+from ..errors import InputError
+from ..io.tomlfile import read_toml
+from ..vehicle.parameters import SENSOR_NAMES
 
 #: The ten mapped channels, in file order.
 CHANNELS = ("t",) + SENSOR_NAMES

@@ -19,8 +19,8 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .model.kinematics import build_kinematics
-from .vehicle.parameters import SENSOR_NAMES, VehicleParameters
+from ..model.kinematics import build_kinematics
+from ..vehicle.parameters import SENSOR_NAMES, VehicleParameters
 
 #: The nine sensor channels, in this order in every array and file.
 SENSORS = SENSOR_NAMES
@@ -111,7 +111,7 @@ def write_measurements(result, path, map=None, provenance: dict | None = None) -
     path
         The CSV to write.
     map
-        A logger map (path or :class:`~auscultador.logmap.LoggerMap`): write the channels the way that logger
+        A logger map (path or :class:`~auscultador.sensors.logmap.LoggerMap`): write the channels the way that logger
         would (its column names, units, signs, time offsets and delimiter); ``None``: SI, the package's names.
     provenance
         ``inputs``, ``options``, ``seeds`` for the sidecar (see :func:`auscultador.io.sidecar.write_sidecar`).
@@ -121,8 +121,8 @@ def write_measurements(result, path, map=None, provenance: dict | None = None) -
     KeyError
         If the result has no sensor channels (call :func:`add_sensor_columns` first).
     """
-    from .io.columnfiles import write_csv
-    from .io.sidecar import write_sidecar
+    from ..io.columnfiles import write_csv
+    from ..io.sidecar import write_sidecar
     from .logmap import load_map, logger_columns
 
     lmap = load_map(map)
