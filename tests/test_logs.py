@@ -376,7 +376,7 @@ def test_estimate_frames_and_repr(cli_estimate):
 
 
 def test_figures_in_every_format(tmp_path):
-    from auscultador.plotting import _figure, save_figure
+    from auscultador.plotting.base import _figure, save_figure
 
     fig, axes = _figure(1)
     axes[0].plot([0, 1], [0, 1])

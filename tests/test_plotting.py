@@ -140,6 +140,21 @@ def test_multipliers_data(plot_run_result):
         assert np.all(_line(fig, f"lambda{4 + 3 * k}").get_ydata() != 0)
 
 
+def test_figures_draw_into_the_callers_axes_and_figure(plot_run_result, plot_model):
+    # a one-axes figure draws in the given axes; a several-axes one fills the given (empty) figure; both return it
+    from matplotlib.figure import Figure
+
+    track = plot_model.track
+    host = Figure()
+    left, right = host.subplots(1, 2)
+    assert plotting.w_gauge_figure(plot_run_result, track, ax=right) is host
+    assert _line(host, "w_deviation") in right.get_lines() and not left.get_lines()
+    empty = Figure()
+    assert plotting.body_angles_figure(plot_run_result, track, 3, fig=empty) is empty
+    assert len(empty.axes) == 3 and _line(empty, "psi3") is not None
+    assert plotting.multipliers_figure(plot_run_result, fig=Figure()).axes
+
+
 def test_run_on_another_track_is_refused(plot_run_result, tmp_path):
     other = au.load_track(write_test_track(tmp_path / "short", length=1.0, t_end=0.5))
     with pytest.raises(InputError, match="outside the track"):

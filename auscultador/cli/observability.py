@@ -76,6 +76,7 @@ def handler(args: argparse.Namespace) -> int:
     """
     from .. import load_vehicle
     from .. import observability as ob
+    from ..plotting.observability import plot_observability
 
     threshold = ob.DEFAULT_THRESHOLD if args.threshold is None else args.threshold
     bound = args.bound
@@ -105,7 +106,7 @@ def handler(args: argparse.Namespace) -> int:
         else:
             text = ob.summary(vehicle, args.speed, threshold=threshold)
         if out is not None:
-            path = ob.plot_observability(vehicle, args.speed, out, threshold=threshold)
+            path = plot_observability(vehicle, args.speed, out, threshold=threshold)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..plotting import _figure
+from ..plotting.base import _figure
 from .indices import IRREGULARITIES, SurveyLimits
 
 _LABELS = {"alignment": "alignment", "cross_level": "cross level", "gauge": "gauge", "vertical": "vertical profile"}
