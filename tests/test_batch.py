@@ -142,7 +142,8 @@ def test_four_cases_on_local_cluster(tmp_path, local_client):
                      "--out", str(alone), "--quiet"]) == 0
         assert alone.read_bytes() == (folder / "run.csv").read_bytes()
     # the same run, another seed and twice the noise: same motion, noise twice as large
-    a, b = (au.results.SimulationResult.from_csv(out / "cases" / c / "run.csv") for c in df[df.status == "done"].case)
+    a, b = (au.simulation.SimulationResult.from_csv(out / "cases" / c / "run.csv")
+            for c in df[df.status == "done"].case)
     np.testing.assert_array_equal(a.q, b.q)
     from auscultador.sensors import ideal_readings
 

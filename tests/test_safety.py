@@ -74,7 +74,7 @@ def test_track_definition_and_vehicle_share_the_key_checker():
     from auscultador.io.tomlfile import TomlReader
     from auscultador.vehicle import parameters
 
-    assert issubclass(parameters._Reader, TomlReader) and issubclass(trackbuilder._Reader, TomlReader)
+    assert issubclass(parameters._Reader, TomlReader) and issubclass(trackbuilder.definition._Reader, TomlReader)
 
 
 # ---- track files: units and curves ---------------------------------------------------------------------------
@@ -313,7 +313,7 @@ def test_duplicated_csv_column(tmp_path):
     path = tmp_path / "m.csv"
     path.write_text("t,imu_ax,imu_ax\n0,1,2\n")
     with pytest.raises(InputError, match="'imu_ax' appears twice"):
-        au.results.read_csv_columns(path)
+        au.simulation.results.read_csv_columns(path)
 
 
 def test_unexpected_error_is_one_line_and_exit_3(monkeypatch, tmp_path):
@@ -352,7 +352,8 @@ def test_special_input_files_are_refused_not_read(tmp_path):
     """A FIFO as an input would block the command forever: it is refused without being opened."""
     fifo = tmp_path / "in.toml"
     os.mkfifo(fifo)
-    for read in (au.load_vehicle, au.results.read_csv_columns, lambda p: tf.read_table(p, 4, tf.VEL_PROFILE_COLUMNS)):
+    for read in (au.load_vehicle, au.simulation.results.read_csv_columns,
+                 lambda p: tf.read_table(p, 4, tf.VEL_PROFILE_COLUMNS)):
         with pytest.raises(InputError, match="FIFO"):
             read(fifo)
     with pytest.raises(InputError, match="Is a directory"):

@@ -106,7 +106,7 @@ class StudySpec:
 
 def _reader(path: Path, text: str):
     # The track builder's reader: the same file/line/key messages as the track definitions.
-    from ..trackbuilder import _Reader
+    from ..trackbuilder.definition import _Reader
 
     return _Reader(path, text)
 

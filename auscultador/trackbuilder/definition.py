@@ -1,0 +1,372 @@
+"""The track definition: its TOML schema (``tracks/README.md``), read and validated into a
+:class:`TrackDefinition`; every refusal an :class:`~auscultador.errors.InputError` naming the file, the entry and
+the rule."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..io.tomlfile import TomlReader, read_toml
+from ..io.track_files import (
+    MAX_ACCEL,
+    MAX_SPEED,
+    MIN_RADIUS,
+    TRACK_IRR_COLUMNS,
+)
+from . import geometry, irregularities, velocity
+from .geometry import CantElement, PlanElement, VerticalElement
+from .irregularities import CHANNELS, ChannelSpec
+from .velocity import Phase, VelocityProfile
+
+#: Track the vehicle needs beyond its position (its front contacts sit 0.17 m ahead), m.
+END_MARGIN = 0.2
+
+_TOP_KEYS = {"name", "description", "ds", "min_radius", "allow_curvature_jumps", "plan", "vertical", "cant",
+             "irregularities", "velocity"}
+_PLAN_KEYS = {"straight": {"type", "length"}, "arc": {"type", "length", "angle", "radius", "turn"},
+              "clothoid": {"type", "length", "start_curvature", "end_curvature"}}
+_VERTICAL_KEYS = {"grade": {"type", "length", "grade"}, "curve": {"type", "length", "radius"}}
+_CANT_KEYS = {"constant": {"type", "length", "phi"}, "ramp": {"type", "length"}}
+_CHANNEL_KEYS = {"type", "spectrum", "level", "class", "A", "omega_c", "omega_r", "omega_s", "sided", "scale",
+                 "amplitude_factor", "wavelength_min", "wavelength_max", "components", "path", "column"}
+_IRR_KEYS = _CHANNEL_KEYS - {"components", "path", "column"} | {"seed", "blend_start", "blend_length"} | set(
+    CHANNELS)
+_VEL_KEYS = {"start", "dt", "phases", "cruise", "duration", "ramp_time"}
+_PHASE_KEYS = {"ramp": {"type", "duration", "to"}, "hold": {"type", "duration"}}
+
+
+@dataclass(frozen=True)
+class TrackDefinition:
+    """A validated track definition (SI units).
+
+    ``plan``, ``vertical``, ``cant`` are the element lists; ``channels`` the irregularity sources; the
+    ``velocity`` profile starts at ``velocity.start``. ``files`` lists the files the definition refers to
+    (measured irregularities), which are part of its cache key.
+    """
+
+    path: Path
+    text: str
+    name: str
+    description: str
+    ds: float
+    min_radius: float
+    allow_curvature_jumps: bool
+    plan: list[PlanElement]
+    vertical: list[VerticalElement]
+    cant: list[CantElement]
+    channels: dict[str, ChannelSpec]
+    seed: int
+    blend_start: float
+    blend_length: float
+    velocity: VelocityProfile
+    dt: float
+    files: list[Path] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class BuiltTrack:
+    """The three tables of a built track: ``track_input`` (n, 11), ``track_irr`` (n, 5), ``vel_profile`` (m, 4)."""
+
+    track_input: np.ndarray
+    track_irr: np.ndarray
+    vel_profile: np.ndarray
+
+
+class _Reader(TomlReader):
+    """The definition's reader (the shared :class:`~auscultador.io.tomlfile.TomlReader`)."""
+
+
+def _parse_plan(r: _Reader, data: dict) -> list[PlanElement]:
+    out = []
+    items = r.array_of_tables(data, "plan")
+    if not items:
+        raise r.error("at least one [[plan]] element is required", "plan")
+    for i, e in enumerate(items):
+        key = f"plan[{i}]"
+        kind = r.choice(e, "type", key, tuple(_PLAN_KEYS))
+        r.check_keys(e, _PLAN_KEYS[kind], key)
+        if kind == "straight":
+            out.append(PlanElement("straight", r.number(e, "length", key), key=key))
+        elif kind == "arc":
+            radius = r.number(e, "radius", key)
+            turn = r.choice(e, "turn", key, ("left", "right"))
+            if ("length" in e) == ("angle" in e):
+                raise r.error("give exactly one of 'length' (m) and 'angle' (degrees)", key)
+            length = r.number(e, "length", key) if "length" in e else radius * np.radians(
+                r.number(e, "angle", key))
+            out.append(PlanElement("arc", length, (1.0 if turn == "left" else -1.0) / radius, key=key))
+        else:
+            k0 = r.number(e, "start_curvature", key, "any", None)
+            k1 = r.number(e, "end_curvature", key, "any", None)
+            out.append(PlanElement("clothoid", r.number(e, "length", key), start_curvature=k0, end_curvature=k1,
+                                   key=key))
+    return out
+
+
+def _parse_vertical(r: _Reader, data: dict) -> list[VerticalElement]:
+    out = []
+    for i, e in enumerate(r.array_of_tables(data, "vertical")):
+        key = f"vertical[{i}]"
+        kind = r.choice(e, "type", key, tuple(_VERTICAL_KEYS))
+        r.check_keys(e, _VERTICAL_KEYS[kind], key)
+        if kind == "grade":
+            grade = r.number(e, "grade", key, "any")
+            if abs(grade) > 0.1:
+                raise r.error(f"grade {grade!r} is steeper than 0.1 (100 per mille): a grade is rise over run, "
+                              "not per mille or percent", f"{key}.grade")
+            out.append(VerticalElement("grade", r.number(e, "length", key), grade=grade, key=key))
+        else:
+            if ("length" in e) == ("radius" in e):
+                raise r.error("give exactly one of 'length' (m) and 'radius' (m)", key)
+            length = r.number(e, "length", key) if "length" in e else None
+            radius = r.number(e, "radius", key) if "radius" in e else None
+            out.append(VerticalElement("curve", length, radius=radius, key=key))
+    return out
+
+
+def _parse_cant(r: _Reader, data: dict) -> list[CantElement]:
+    out = []
+    for i, e in enumerate(r.array_of_tables(data, "cant")):
+        key = f"cant[{i}]"
+        kind = r.choice(e, "type", key, tuple(_CANT_KEYS))
+        r.check_keys(e, _CANT_KEYS[kind], key)
+        phi = r.number(e, "phi", key, "any", 0.0) if kind == "constant" else 0.0
+        if abs(phi) > 0.2:
+            raise r.error(f"cant angle {phi!r} rad exceeds 0.2 rad (11 degrees): phi is in radians",
+                          f"{key}.phi")
+        out.append(CantElement(kind, r.number(e, "length", key), phi=phi, key=key))
+    return out
+
+
+def _parse_channel(r: _Reader, tbl: dict, base: dict, key: str, ds: float, length: float) -> ChannelSpec:
+    """One channel's spec: its own keys over the [irregularities] defaults in ``base``."""
+    merged = {k: v for k, v in base.items() if k in _CHANNEL_KEYS}
+    merged.update(tbl)
+
+    def where(name: str) -> str:
+        return f"{key}.{name}" if name in tbl else f"irregularities.{name}"
+
+    def num(name: str, rule: str, default: Any) -> Any:
+        k = where(name)
+        return r.number({name: merged[name]} if name in merged else {}, name, k.rsplit(".", 1)[0], rule,
+                        default)
+
+    kind = r.choice(merged, "type", where("type").rsplit(".", 1)[0], ("none", "psd", "sinusoids", "file"), "none")
+    amplitude_factor = num("amplitude_factor", "nonneg", 1.0)
+    if kind == "none":
+        return ChannelSpec("none", key=key)
+    if kind == "psd":
+        spectrum = r.choice(merged, "spectrum", where("spectrum").rsplit(".", 1)[0], irregularities.SPECTRA,
+                            "erri_b176")
+        level = r.choice(merged, "level", where("level").rsplit(".", 1)[0], ("low", "high"), "high")
+        fra_class = r.choice(merged, "class", where("class").rsplit(".", 1)[0], (1, 2, 3, 4, 5, 6), 4)
+        A = num("A", "nonneg", None)
+        wmin = num("wavelength_min", "positive", 0.3)
+        wmax = num("wavelength_max", "positive", 10.0)
+        if wmin >= wmax:
+            raise r.error(f"wavelength_min ({wmin:.6g} m) must be smaller than wavelength_max ({wmax:.6g} m)",
+                          where("wavelength_min"))
+        if wmin < 4 * ds:
+            raise r.error(f"wavelength_min ({wmin:.6g} m) must be at least 4 samples (4 ds = {4 * ds:.6g} m)",
+                          where("wavelength_min"))
+        if wmax > 2 * length:
+            raise r.error(f"wavelength_max ({wmax:.6g} m) exceeds twice the track length ({2 * length:.6g} m)",
+                          where("wavelength_max"))
+        return ChannelSpec(
+            "psd", spectrum=spectrum, level=level, fra_class=fra_class, A=A,
+            omega_c=num("omega_c", "positive", None), omega_r=num("omega_r", "positive", None),
+            omega_s=num("omega_s", "positive", None),
+            sided=r.choice(merged, "sided", where("sided").rsplit(".", 1)[0], ("one", "two"), "one"),
+            scale=num("scale", "positive", 1.0), amplitude_factor=amplitude_factor,
+            wavelength_min=wmin, wavelength_max=wmax, key=key)
+    if kind == "sinusoids":
+        comps = tbl.get("components")
+        if not isinstance(comps, list) or not comps:
+            raise r.error("a 'sinusoids' channel needs components = [{amplitude, wavelength, phase}, ...] "
+                          "(m, m, rad)", f"{key}.components")
+        out = []
+        for j, c in enumerate(comps):
+            ck = f"{key}.components[{j}]"
+            if isinstance(c, list):
+                if len(c) != 3:
+                    raise r.error("expected [amplitude, wavelength, phase] (m, m, rad)", ck)
+                c = dict(zip(("amplitude", "wavelength", "phase"), c, strict=True))
+            c = r.table(c, ck)
+            r.check_keys(c, {"amplitude", "wavelength", "phase"}, ck)
+            a = r.number(c, "amplitude", ck, "any")
+            lam = r.number(c, "wavelength", ck)
+            if lam < 4 * ds:
+                raise r.error(f"wavelength {lam:.6g} m is shorter than 4 samples (4 ds = {4 * ds:.6g} m)",
+                              f"{ck}.wavelength")
+            out.append((a, lam, r.number(c, "phase", ck, "any", 0.0)))
+        return ChannelSpec("sinusoids", amplitude_factor=amplitude_factor, components=tuple(out), key=key)
+    p = merged.get("path")
+    if not isinstance(p, str):
+        raise r.error("a 'file' channel needs path = \"...\" (a trackIrr.txt, relative to this file)",
+                      f"{key}.path")
+    fpath = (r.path.parent / p).resolve()
+    if not fpath.is_file():
+        raise r.error(f"measured irregularity file {fpath} does not exist", where("path"))
+    column = r.choice(merged, "column", where("column").rsplit(".", 1)[0], TRACK_IRR_COLUMNS[1:], None)
+    return ChannelSpec("file", amplitude_factor=amplitude_factor, path=fpath, column=column, key=key)
+
+
+def _parse_velocity(r: _Reader, data: dict) -> tuple[VelocityProfile, float]:
+    v = r.table(data.get("velocity", None), "velocity") if "velocity" in data else None
+    if v is None:
+        raise r.error("missing [velocity] table (the run's advance profile)", "velocity")
+    r.check_keys(v, _VEL_KEYS, "velocity")
+    start = r.number(v, "start", "velocity", "positive", 0.5)
+    dt = r.number(v, "dt", "velocity", "positive", 0.01)
+    if not 1e-4 <= dt <= 0.1:
+        raise r.error(f"dt = {dt!r} s must be within 1e-4..0.1 s", "velocity.dt")
+    if "phases" in v:
+        if {"cruise", "duration", "ramp_time"} & set(v):
+            raise r.error("give either [[velocity.phases]] or cruise/duration/ramp_time, not both", "velocity")
+        items = v["phases"]
+        if not isinstance(items, list) or not items or not all(isinstance(e, dict) for e in items):
+            raise r.error("expected a non-empty array of tables ([[velocity.phases]])", "velocity.phases")
+        phases = []
+        for i, e in enumerate(items):
+            key = f"velocity.phases[{i}]"
+            kind = r.choice(e, "type", key, tuple(_PHASE_KEYS))
+            r.check_keys(e, _PHASE_KEYS[kind], key)
+            to = r.number(e, "to", key, "nonneg") if kind == "ramp" else 0.0
+            if to > MAX_SPEED:
+                raise r.error(f"speed {to!r} m/s exceeds {MAX_SPEED} m/s", f"{key}.to")
+            phases.append(Phase(kind, r.number(e, "duration", key), to, key))
+    else:
+        cruise = r.number(v, "cruise", "velocity")
+        if cruise > MAX_SPEED:
+            raise r.error(f"speed {cruise!r} m/s exceeds {MAX_SPEED} m/s", "velocity.cruise")
+        duration = r.number(v, "duration", "velocity")
+        ramp = r.number(v, "ramp_time", "velocity", "positive", 2.0)
+        if duration <= ramp:
+            raise r.error(f"duration ({duration:.6g} s) must be longer than ramp_time ({ramp:.6g} s)",
+                          "velocity.duration")
+        phases = velocity.cruise_phases(cruise, duration, ramp)
+    prof = VelocityProfile(start, phases)
+    for p, dv in zip(phases, prof.speed_changes, strict=True):
+        acc = abs(dv) * 1.875 / p.duration
+        if acc > MAX_ACCEL:
+            raise r.error(f"the speed change of {dv:.6g} m/s in {p.duration:.6g} s peaks at {acc:.6g} m/s^2, "
+                          f"above {MAX_ACCEL} m/s^2: make it longer", f"{p.key}.duration" if "[" in p.key
+                          else p.key)
+    return prof, dt
+
+
+def _check_flat_zero(r: _Reader, f: geometry.PiecewiseLinear, a: float, b: float, what: str, key: str) -> None:
+    """Refuse unless ``f`` is identically 0 on [a, b]."""
+    pts = np.concatenate([[a, b], f.breaks[(f.breaks > a) & (f.breaks < b)]])
+    left = np.clip(pts - 1e-12, a, b)
+    if np.any(np.abs(f(pts)) > 1e-15) or np.any(np.abs(f(left)) > 1e-15) or np.any(
+            np.abs(f.derivative(pts)) > 1e-15):
+        raise r.error(f"the vehicle's initial span s = {a:.6g}..{b:.6g} m must lie on {what}, so its initial "
+                      "state (at rest, all angles 0) satisfies the constraints; lengthen the first element or "
+                      "move velocity.start", key)
+
+
+def load_definition(path: str | Path) -> TrackDefinition:
+    """Read and validate a track definition (TOML; schema in ``tracks/README.md``).
+
+    Parameters
+    ----------
+    path
+        The definition file.
+
+    Returns
+    -------
+    TrackDefinition
+
+    Raises
+    ------
+    InputError
+        For any impossible or malformed entry; the message names the file, the entry and the rule.
+    """
+    from ..vehicle.parameters import load_vehicle
+
+    path = Path(path)
+    data, text = read_toml(path, "track definition")
+    r = _Reader(path, text)
+    r.check_keys(data, _TOP_KEYS, "")
+    name = data.get("name", path.stem)
+    description = data.get("description", "")
+    for k, val in (("name", name), ("description", description)):
+        if not isinstance(val, str):
+            raise r.error(f"expected a string, got {val!r}", k)
+    ds = r.number(data, "ds", "", "positive", 0.01)
+    if not 1e-4 <= ds <= 0.1:
+        raise r.error(f"ds = {ds!r} m must be within 1e-4..0.1 m", "ds")
+    vehicle = load_vehicle()
+    min_radius = r.number(data, "min_radius", "", "positive", vehicle.min_curve_radius)
+    if min_radius < vehicle.min_curve_radius:
+        raise r.error(f"min_radius = {min_radius!r} m is below the vehicle's min_curve_radius "
+                      f"{vehicle.min_curve_radius:g} m ({vehicle.source}): the vehicle is not allowed on tighter "
+                      "curves", "min_radius")
+    if min_radius < MIN_RADIUS:
+        raise r.error(f"min_radius = {min_radius!r} m is below {MIN_RADIUS} m, the smallest radius a track file "
+                      "may contain", "min_radius")
+    jumps = data.get("allow_curvature_jumps", False)
+    if not isinstance(jumps, bool):
+        raise r.error(f"expected true or false, got {jumps!r}", "allow_curvature_jumps")
+
+    plan = _parse_plan(r, data)
+    vertical = _parse_vertical(r, data)
+    cant = _parse_cant(r, data)
+    length = float(sum(e.length for e in plan))
+    # Resolving here reports joining errors at load time.
+    try:
+        rho_h = geometry.resolve_plan(plan, min_radius, jumps, path)
+        theta = geometry.resolve_vertical(vertical, length, min_radius, path)
+        phi = geometry.resolve_cant(cant, length, path)
+    except InputError as exc:
+        if exc.key is None or exc.line is not None:
+            raise
+        raise r.error(exc.reason, exc.key) from None
+
+    prof, dt = _parse_velocity(r, data)
+    # The vehicle's contact points, relative to its position s_V (= xG2 on the straight start), from its geometry.
+    front = max(vehicle.G2G3[0] + vehicle.G3G5[0] + vehicle.G5G4_xz[0] + vehicle.G4O3[0],
+                vehicle.G2G3[0] + vehicle.G3G5[0] + vehicle.G5O4[0])
+    rear = min(vehicle.G2O1[0], vehicle.G2O2[0])
+    a, b = prof.start + rear, prof.start + front
+    if a < 0:
+        raise r.error(f"velocity.start = {prof.start:.6g} m puts the rear wheels at s = {a:.6g} m, before the "
+                      f"track's start: it must be >= {-rear:.6g} m", "velocity.start")
+    _check_flat_zero(r, rho_h, a, b, "a straight", "plan[0]")
+    _check_flat_zero(r, theta, a, b, "level track", "vertical[0]" if vertical else "vertical")
+    _check_flat_zero(r, phi, a, b, "uncanted track", "cant[0]" if cant else "cant")
+    if prof.end + END_MARGIN > length + 1e-9:
+        raise r.error(f"the run ends at s = {prof.end:.6g} m but the track is {length:.6g} m long and the vehicle "
+                      f"needs {END_MARGIN} m beyond its position: shorten the run or lengthen the track",
+                      "velocity")
+
+    irr = r.table(data.get("irregularities", {}), "irregularities")
+    r.check_keys(irr, _IRR_KEYS, "irregularities")
+    seed = irr.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise r.error(f"seed must be an integer >= 0, got {seed!r}", "irregularities.seed")
+    blend_start = r.number(irr, "blend_start", "irregularities", "positive", prof.start + 1.0)
+    blend_length = r.number(irr, "blend_length", "irregularities", "positive", 0.5)
+    if blend_start < b - 1e-12:
+        raise r.error(f"blend_start = {blend_start:.6g} m is inside the vehicle's initial span (its front "
+                      f"contacts are at s = {b:.6g} m): the irregularities must be zero under the vehicle at the "
+                      "start", "irregularities.blend_start")
+    channels = {}
+    files = []
+    for ch in CHANNELS:
+        tbl = r.table(irr.get(ch, {}), f"irregularities.{ch}")
+        r.check_keys(tbl, _CHANNEL_KEYS, f"irregularities.{ch}")
+        spec = _parse_channel(r, tbl, irr, f"irregularities.{ch}", ds, length)
+        channels[ch] = spec
+        if spec.path is not None:
+            files.append(spec.path)
+    return TrackDefinition(path=path, text=text, name=name, description=description, ds=ds, min_radius=min_radius,
+                           allow_curvature_jumps=jumps, plan=plan, vertical=vertical, cant=cant, channels=channels,
+                           seed=seed, blend_start=blend_start, blend_length=blend_length, velocity=prof, dt=dt,
+                           files=files)
