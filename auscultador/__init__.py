@@ -1,9 +1,10 @@
 """auscultador: multibody model, simulation and track-irregularity identification of a scale
 track-inspection vehicle, written once as CasADi graphs (thesis: Rodríguez Gómez, Univ. of Seville, 2021).
 
-Layers, bottom up: ``rotations`` → ``kinematics`` → ``dynamics`` (vehicle only); ``splines`` →
-``track_files`` → ``track`` (track only); ``model`` (vehicle on track); ``simulation``, ``sensors``,
-``identification``; ``plotting``; ``cli``.
+Layers, bottom up, each a subpackage that imports only from those below it: ``io`` (files) ← ``vehicle``,
+``track``, ``trackbuilder`` ← ``model`` (vehicle on track) ← ``simulation`` ← ``sensors`` ← ``observability``,
+``identification`` ← ``plotting``, ``report`` ← ``study`` ← ``cli``; ``errors``, ``resources`` and ``rotations``
+are the foundations every layer may use.
 """
 
 from .errors import AuscultadorError, InputError, SimulationError
@@ -12,7 +13,7 @@ from .model import VehicleModel
 from .simulation import SolverOptions, simulate
 from .study import Study
 from .track import Track, load_track
-from .vehicle.parameters import VehicleParameters, load_vehicle
+from .vehicle import VehicleParameters, load_vehicle
 
 __all__ = ["AuscultadorError", "IdentificationOptions", "InputError", "SimulationError", "SolverOptions", "Study",
            "Track", "VehicleModel", "VehicleParameters", "identify", "load_track", "load_vehicle", "simulate"]

@@ -8,17 +8,9 @@ May import :mod:`auscultador.model` (the kinematics), :mod:`auscultador.vehicle`
 a run enters as a :class:`~auscultador.simulation.SimulationResult`.
 """
 
+from ..vehicle.parameters import SENSOR_DESCRIPTIONS, SENSOR_UNITS
 from .logmap import LoggerMap
-from .virtual import (
-                      SENSOR_DESCRIPTIONS,
-                      SENSOR_UNITS,
-                      SENSORS,
-                      add_noise,
-                      add_sensor_columns,
-                      ideal_readings,
-                      sensor_function,
-                      write_measurements,
-)
+from .virtual import SENSORS, add_noise, add_sensor_columns, ideal_readings, sensor_function, write_measurements
 
 __all__ = ["SENSORS", "SENSOR_DESCRIPTIONS", "SENSOR_UNITS", "LoggerMap", "add_noise", "add_sensor_columns",
            "ideal_readings", "sensor_function", "write_measurements"]

@@ -20,28 +20,10 @@ import casadi as ca
 import numpy as np
 
 from ..model.kinematics import build_kinematics
-from ..vehicle.parameters import SENSOR_NAMES, VehicleParameters
+from ..vehicle.parameters import SENSOR_DESCRIPTIONS, SENSOR_NAMES, VehicleParameters
 
 #: The nine sensor channels, in this order in every array and file.
 SENSORS = SENSOR_NAMES
-
-#: SI unit of each channel (what the model sees and the package writes).
-SENSOR_UNITS = {"imu_ax": "m/s^2", "imu_ay": "m/s^2", "imu_az": "m/s^2", "imu_wx": "rad/s", "imu_wy": "rad/s",
-                "imu_wz": "rad/s", "lvdt": "m", "inclinometer": "rad", "encoder": "m"}
-
-#: What each channel measures (for the files' sidecars and the report's labels).
-SENSOR_DESCRIPTIONS = {
-    "imu_ax": "IMU specific force along the guide's x axis (A3^T (r'' - g))",
-    "imu_ay": "IMU specific force along the guide's y axis",
-    "imu_az": "IMU specific force along the guide's z axis (+9.81 at rest)",
-    "imu_wx": "angular velocity of the guide about its x axis (roll rate)",
-    "imu_wy": "angular velocity of the guide about its y axis (pitch rate)",
-    "imu_wz": "angular velocity of the guide about its z axis (yaw rate)",
-    "lvdt": "LVDT: w, the distance between the suspensions",
-    "inclinometer": "angle of the guide's y axis above the horizontal, asin(cos theta3 sin phi3)",
-    "encoder": "rear left wheel's advance sT(t) - sT(0)",
-}
-
 
 def sensor_function(vehicle: VehicleParameters) -> ca.Function:
     """``sensors(q, dq, ddq, s) -> y``: the first eight channels (all but the encoder) at one instant.

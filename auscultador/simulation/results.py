@@ -15,6 +15,7 @@ import numpy as np
 from ..errors import InputError
 from ..io.outputs import atomic_write, atomic_write_text
 from ..model.kinematics import Q_NAMES, S_NAMES
+from ..vehicle.parameters import SENSOR_DESCRIPTIONS, SENSOR_UNITS
 
 COORDINATES = Q_NAMES + S_NAMES
 RUN_COLUMNS = (("t",) + COORDINATES + tuple("d" + c for c in COORDINATES)
@@ -41,8 +42,6 @@ def run_column_info(names) -> dict[str, dict]:
     KeyError
         For a column the package does not know (every written column must be described).
     """
-    from ..sensors import SENSOR_DESCRIPTIONS, SENSOR_UNITS
-
     out = {}
     for name in names:
         if name == "t":

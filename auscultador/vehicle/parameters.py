@@ -17,6 +17,23 @@ from ..resources import default_vehicle_file
 
 SENSOR_NAMES = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "lvdt", "inclinometer", "encoder")
 
+#: SI unit of each sensor channel (what the model sees and the package writes).
+SENSOR_UNITS = {"imu_ax": "m/s^2", "imu_ay": "m/s^2", "imu_az": "m/s^2", "imu_wx": "rad/s", "imu_wy": "rad/s",
+                "imu_wz": "rad/s", "lvdt": "m", "inclinometer": "rad", "encoder": "m"}
+
+#: What each channel measures (for the files' sidecars and the report's labels).
+SENSOR_DESCRIPTIONS = {
+    "imu_ax": "IMU specific force along the guide's x axis (A3^T (r'' - g))",
+    "imu_ay": "IMU specific force along the guide's y axis",
+    "imu_az": "IMU specific force along the guide's z axis (+9.81 at rest)",
+    "imu_wx": "angular velocity of the guide about its x axis (roll rate)",
+    "imu_wy": "angular velocity of the guide about its y axis (pitch rate)",
+    "imu_wz": "angular velocity of the guide about its z axis (yaw rate)",
+    "lvdt": "LVDT: w, the distance between the suspensions",
+    "inclinometer": "angle of the guide's y axis above the horizontal, asin(cos theta3 sin phi3)",
+    "encoder": "rear left wheel's advance sT(t) - sT(0)",
+}
+
 
 def _frozen(a) -> np.ndarray:
     arr = np.array(a, dtype=float)
