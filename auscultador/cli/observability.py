@@ -1,6 +1,6 @@
 """``auscultador observability --speed V``: what each sensor can see, by wavelength (issue 5, item 3).
 
-Writes the gain / noise-floor plot of :func:`auscultador.observability.plot_observability` and prints, per
+Writes the gain / noise-floor plot of :func:`auscultador.plotting.plot_observability` and prints, per
 irregularity, the trustworthy wavelength band and which sensor dominates where, and why a constant offset and
 slope of the alignment and of the vertical profile are not observable from the inertial sensors.
 With ``--bound`` it prints instead the Wiener (posterior) error bound per band of every irregularity

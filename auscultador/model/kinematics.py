@@ -2,7 +2,7 @@
 contact points and spring ends (thesis ch. 2–4.1; spec "Rotations and positions", "Constraints").
 
 Coordinates: q = [xG2, yG2, zG2, φ2, θ2, ψ2, φ3, θ3, ψ3, w] (10), s = [yS, yT, sP, sQ, sS, sT, sU] (7).
-Everything here depends on the vehicle only; the track enters in :mod:`auscultador.constraints`.
+Everything here depends on the vehicle only; the track enters in :mod:`auscultador.model.vehicle_model`.
 """
 
 from __future__ import annotations

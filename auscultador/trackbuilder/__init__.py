@@ -3,8 +3,8 @@
 - :mod:`.definition`: the definition schema (documented in ``tracks/README.md``) and its validation, every
   refusal an :class:`~auscultador.errors.InputError` naming the file, the entry and the rule
   (:func:`load_definition`);
-- :mod:`.geometry`, :mod:`.irregularities`, :mod:`.velocity`: the plan, vertical and cant elements, the
-  synthesized or measured irregularities, the advance profile;
+- :mod:`.elements`, :mod:`.geometry`: the plan, vertical and cant elements and the centre line they build;
+- :mod:`.irregularities`, :mod:`.velocity`: the synthesized or measured irregularities, the advance profile;
 - :mod:`.build`: :func:`build_arrays` and :func:`build_track` (``geometry`` -> trackInput.txt,
   ``irregularities`` -> trackIrr.txt, ``velocity`` -> velProfile.txt, written by
   :func:`auscultador.io.track_files.write_track`);

@@ -19,7 +19,7 @@ from ..io.track_files import (
     TRACK_IRR_COLUMNS,
 )
 from . import geometry, irregularities, velocity
-from .geometry import CantElement, PlanElement, VerticalElement
+from .elements import CantElement, PiecewiseLinear, PlanElement, VerticalElement
 from .irregularities import CHANNELS, ChannelSpec
 from .velocity import Phase, VelocityProfile
 
@@ -260,7 +260,7 @@ def _parse_velocity(r: _Reader, data: dict) -> tuple[VelocityProfile, float]:
     return prof, dt
 
 
-def _check_flat_zero(r: _Reader, f: geometry.PiecewiseLinear, a: float, b: float, what: str, key: str) -> None:
+def _check_flat_zero(r: _Reader, f: PiecewiseLinear, a: float, b: float, what: str, key: str) -> None:
     """Refuse unless ``f`` is identically 0 on [a, b]."""
     pts = np.concatenate([[a, b], f.breaks[(f.breaks > a) & (f.breaks < b)]])
     left = np.clip(pts - 1e-12, a, b)
