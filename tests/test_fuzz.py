@@ -428,6 +428,8 @@ def test_interrupted_run_keeps_old_output_and_no_temp_files(tmp_path, sig, code)
     assert proc.returncode in (code, 3), text  # 3: IDAS reported the interruption as a failed step
     assert "Traceback" not in text, text
     assert proc.returncode >= 0  # ended by its own exit, not killed by the signal
-    # No temporary file left; a partial result, if any, is kept beside --out, never over it.
-    assert {p.name for p in tmp_path.iterdir()} <= {"run.csv", "run.partial.csv"}, list(tmp_path.iterdir())
+    # No temporary file left; a partial result (with its sidecar, as every CSV written), if any, is kept beside
+    # --out, never over it.
+    assert {p.name for p in tmp_path.iterdir()} <= {"run.csv", "run.partial.csv", "run.partial.csv.json"}, \
+        list(tmp_path.iterdir())
     assert out.read_text() == "old\n"
