@@ -150,7 +150,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"wall time {st['wall_time']:.1f} s ({st['time_per_metre']:.2f} s per metre), "
           f"{len(st['iterations'])} Gauss-Newton iterations" + ("" if st["converged"] else " (not converged)"))
     if result.biases:
-        print("estimated sensor biases: " + ", ".join(f"{k} {v:+.4g}" for k, v in result.biases.items())
+        sd = result.stats.get("bias_sigma", {})
+        print("estimated sensor biases (± 1σ): " + ", ".join(
+            f"{k} {v:+.4g}" + (f" ± {sd[k]:.2g}" if k in sd else "") for k, v in result.biases.items())
               + " (SI units)")
     _print_trust(vehicle, st.get("cruise_speed"))
     if args.report is not None:

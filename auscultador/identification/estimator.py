@@ -38,6 +38,7 @@ from .prior import CHANNELS, track_class_prior
 from .problem import (
     DEGREE,
     CardinalBasis,
+    IntegratedBasis,
     Layout,
     NormalEquations,
     sample_blocks,
@@ -69,10 +70,14 @@ class IdentificationOptions:
         N of the 1:N track the class is scaled to.
     prior_wavelength_max, prior_wavelength_min
         Longest and shortest wavelengths the prior allows for, m on the scale track (see
-        :func:`.prior.track_class_prior`). 15 m (150 m full size, in EN 13848's D3 band): on a 500 m twin
-        run with irregularities up to 20 m it puts 91 / 95 / 95 / 99 % of the samples within ±2σ (alignment,
-        cross level, gauge, vertical), against 78 / 95 / 95 / 95 % with 10 m and 97 / 95 / 95 / 99.7 % with
-        20 m; the estimate in the 0.3–7 m bands does not change.
+        :func:`.prior.track_class_prior`). 20 m (200 m full size, where EN 13848's D3 band ends).
+    prior_highpass
+        Limit the prior's long waves by a high-pass (no power as λ → ∞: a track has no offset or trend beyond
+        its longest wave) instead of by a raised low pole (flat below it). With it the vertical profile's
+        long-wave error falls (0.43 → 0.23–0.33 mm unfiltered on the worst 40 m benchmark runs) and its σ is
+        calibrated: over eleven 40 m twin runs the pooled RMS error / RMS σ is 1.03 for vertical, 0.84
+        alignment, 1.00 cross level, 1.02 gauge (0.66 / 0.79 / 1.0 / 1.0 with the raised pole, whose σ
+        claimed a trend the data cannot see nor the track has).
     prior_amplitude
         Fixed amplitude factor of the prior (all channels); ``None``: estimated from the data per channel
         (empirical Bayes).
@@ -117,8 +122,9 @@ class IdentificationOptions:
     knot_spacing: float = 0.025
     prior: str = "erri_b176_high"
     prior_scale: float = 10.0
-    prior_wavelength_max: float | None = 15.0
+    prior_wavelength_max: float | None = 20.0
     prior_wavelength_min: float | None = 0.1
+    prior_highpass: bool = True
     prior_amplitude: float | None = None
     calibration_length: float = 1.0
     calibration_sigma: float = 2e-6
@@ -207,7 +213,8 @@ class Identifier:
         self.weights = np.array([1.0 / np.hypot(nz.sigma, nz.quantization / np.sqrt(12))
                                  if (nz.sigma or nz.quantization) else 1e3 for nz in noise])
         self.y_meas = np.column_stack([measurements.channels[c] for c in FIT_CHANNELS])
-        self.prior = track_class_prior(o.prior, o.prior_scale, o.prior_wavelength_max, o.prior_wavelength_min)
+        self.prior = track_class_prior(o.prior, o.prior_scale, o.prior_wavelength_max, o.prior_wavelength_min,
+                                       highpass=o.prior_highpass)
         sig = np.array(o.bias_sigma, dtype=float)
         self.bias_precision = 1.0 / np.r_[sig[[0, 0, 0, 1, 1, 1, 2]]] ** 2
         self.timing = {"nominal": 0.0, "linearize": 0.0, "assemble": 0.0, "solve": 0.0, "uncertainty": 0.0}
@@ -252,10 +259,11 @@ class Identifier:
                                 else np.full(N_Y, -1), dt, o.process_sigma)]
         if self._calibration.size:
             blocks.append(value_blocks(layout, self._calibration, state.coeffs, o.calibration_sigma))
-        # the band must hold the blocks and the prior's couplings (coefficients up to 8 knots apart)
-        j = np.arange(layout.basis.n - 8)
-        prior_span = int(np.abs(layout.position[layout.coeff_id(j + 8, 0)] - layout.position[layout.coeff_id(j, 0)])
-                         .max(initial=0)) + N_CHANNELS
+        # the band must hold the blocks and the prior's couplings (coefficients up to `reach` knots apart)
+        reach = max(int(np.abs(Q.tocoo().row - Q.tocoo().col).max(initial=0)) for Q in self._Q)
+        j = np.arange(max(layout.basis.n - reach, 0))
+        prior_span = int(np.abs(layout.position[layout.coeff_id(j + reach, 0)]
+                                - layout.position[layout.coeff_id(j, 0)]).max(initial=0)) + N_CHANNELS
         neq = NormalEquations(layout, max(NormalEquations.bandwidth(layout, blocks), prior_span) + N_CHANNELS)
         for b in blocks:
             neq.add(b)
@@ -298,7 +306,8 @@ class Identifier:
         model, res = self._nominal(None)
         lin_f = linearizer_for(model, o.compiled)
         contacts = res.s[:, 2:]
-        basis = CardinalBasis.covering(contacts.min(), contacts.max(), o.knot_spacing, MARGIN)
+        kind = IntegratedBasis if o.prior_highpass else CardinalBasis
+        basis = kind.covering(contacts.min(), contacts.max(), o.knot_spacing, MARGIN)
         # only ahead of the mark, as the calibration section is defined: the rear wheels stand behind it, on
         # track the run says nothing about beforehand (pinning it would bias the biases if it is not flat)
         lo_cal = self.start
@@ -426,6 +435,9 @@ class Identifier:
         stats["prior_amplitude"] = dict(zip(CHANNELS, state.amplitude.tolist(), strict=True))
         biases = dict(zip(BIAS_CHANNELS, state.biases.tolist(), strict=True)) if o.estimate_biases else {}
         stats["biases"] = biases
+        if o.estimate_biases and system is not None:
+            sd = np.sqrt(np.maximum(np.diag(system.corner_covariance()), 0.0))
+            stats["bias_sigma"] = dict(zip(BIAS_CHANNELS, sd.tolist(), strict=True))
         return IdentificationResult(s=s_out, irregularities=irr, stats=stats, sigma=sigma, biases=biases)
 
     def _coeff_cov(self, layout: Layout, zb: np.ndarray, ja: np.ndarray, jb: np.ndarray, c: int) -> np.ndarray:
@@ -452,9 +464,10 @@ class Identifier:
         """Posterior standard deviation of each irregularity at ``s``: σ² = b(s)ᵀ Σ_c b(s)."""
         i0, vals = layout.basis.local(s)
         out = np.zeros((len(s), N_CHANNELS))
-        m = np.arange(DEGREE + 1)
-        ja = (i0[:, None, None] + m[None, :, None]) * np.ones((1, 1, DEGREE + 1), dtype=int)
-        jb = (i0[:, None, None] + m[None, None, :]) * np.ones((1, DEGREE + 1, 1), dtype=int)
+        w = layout.basis.width
+        m = np.arange(w)
+        ja = (i0[:, None, None] + m[None, :, None]) * np.ones((1, 1, w), dtype=int)
+        jb = (i0[:, None, None] + m[None, None, :]) * np.ones((1, w, 1), dtype=int)
         w = vals[:, :, None] * vals[:, None, :]
         for c in range(N_CHANNELS):
             cov = self._coeff_cov(layout, zb, ja.ravel(), jb.ravel(), c).reshape(ja.shape)
@@ -465,7 +478,7 @@ class Identifier:
 def _z_keys(basis: CardinalBasis, contacts: np.ndarray) -> np.ndarray:
     """Where each sample's slip state goes in the track ordering: the centre of its coefficient window."""
     i0, _ = basis.local(contacts)
-    return 0.5 * (i0.min(axis=1) + i0.max(axis=1) + DEGREE)
+    return 0.5 * (i0.min(axis=1) + i0.max(axis=1) + basis.width - 1)
 
 
 def identify(measurements: str | Path | Measurements, track: str | Path, start: float,

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sps
 from scipy.integrate import quad
+from scipy.interpolate import BSpline
 from scipy.optimize import brentq
 
 from ..trackbuilder.irregularities import (
@@ -51,37 +52,52 @@ class ChannelPrior:
     gain: float
     poles: tuple[float, float]
     cutoff: float | None = None
+    highpass: float | None = None
 
     def psd(self, omega: np.ndarray) -> np.ndarray:
         """The spectrum at angular wavenumbers ``omega`` (rad/m)."""
         w2 = np.asarray(omega, dtype=float) ** 2
         extra = 1.0 if self.cutoff is None else w2 + self.cutoff**2
-        return self.gain / ((w2 + self.poles[0] ** 2) * (w2 + self.poles[1] ** 2) * extra)
+        hp = 1.0 if self.highpass is None else w2 / (w2 + self.highpass**2)
+        return hp * self.gain / ((w2 + self.poles[0] ** 2) * (w2 + self.poles[1] ** 2) * extra)
 
     @property
     def variance(self) -> float:
         """∫₀^∞ S dΩ, m²: π G / (2 p₁ p₂ (p₁ + p₂)), or with p₃
-        π G (p₁ + p₂ + p₃) / (2 p₁ p₂ p₃ (p₁ + p₂)(p₁ + p₃)(p₂ + p₃))."""
+        π G (p₁ + p₂ + p₃) / (2 p₁ p₂ p₃ (p₁ + p₂)(p₁ + p₃)(p₂ + p₃)); by quadrature with a high-pass."""
         p1, p2 = self.poles
+        if self.highpass is not None:
+            return _integral(self.psd)
         if self.cutoff is None:
             return np.pi * self.gain / (2 * p1 * p2 * (p1 + p2))
         p3 = self.cutoff
         return np.pi * self.gain * (p1 + p2 + p3) / (2 * p1 * p2 * p3 * (p1 + p2) * (p1 + p3) * (p2 + p3))
 
+    @property
+    def integral_variance(self) -> float:
+        """Variance of u = ∫x (m² m²), whose coefficients a high-pass prior is put on: ∫ S/Ω² dΩ."""
+        return _integral(lambda w: self.psd(w) / np.maximum(w, 1e-300) ** 2)
+
     def precision(self, n: int, h: float) -> sps.csr_matrix:
-        """(n, n) pentadiagonal precision (sparse) of n coefficients spaced ``h`` (m)."""
+        """(n, n) banded precision (sparse) of n values spaced ``h`` (m): of x, or with a high-pass of u = ∫x,
+        whose operator has the factor (d/ds + a) more (a the high-pass corner)."""
         p1, p2 = self.poles
+        m = n if self.highpass is None else n - 1
         # rows of L = D2 + (p1 + p2) D1 + p1 p2 I on the stencil (j-1, j, j+1)
         stencil = [1 / h**2 - (p1 + p2) / (2 * h), -2 / h**2 + p1 * p2, 1 / h**2 + (p1 + p2) / (2 * h)]
-        L = sps.diags(stencil, [0, 1, 2], shape=(max(n - 2, 0), n))
+        L = sps.diags(stencil, [0, 1, 2], shape=(max(m - 2, 0), m))
         k = 2
         if self.cutoff is not None:
             # (d/ds + p₃) by backward differences: no null mode at the grid's Nyquist wavenumber
-            L = sps.diags([-1 / h, 1 / h + self.cutoff], [0, 1], shape=(max(n - 3, 0), max(n - 2, 0))) @ L
+            L = sps.diags([-1 / h, 1 / h + self.cutoff], [0, 1], shape=(max(m - 3, 0), max(m - 2, 0))) @ L
             k = 3
+        if self.highpass is not None:
+            L = L @ sps.diags([-1 / h, 1 / h + self.highpass], [0, 1], shape=(max(m, 0), n))
+            k += 1
         q = np.pi * self.gain
         ends = np.zeros(n)
-        ends[np.r_[0:min(k, n), max(n - k, 0):n]] = 1.0 / self.variance    # the end directions L leaves free
+        var = self.variance if self.highpass is None else self.integral_variance
+        ends[np.r_[0:min(k, n), max(n - k, 0):n]] = 1.0 / var    # the end directions L leaves free
         return ((h / q) * (L.T @ L) + sps.diags(ends)).tocsr()
 
     def coefficient_precision(self, n: int, h: float) -> sps.csr_matrix:
@@ -90,17 +106,47 @@ class ChannelPrior:
         banded collocation matrix [1, 26, 66, 26, 1] / 120. A B-spline smooths short waves (by 0.53 at 4 h),
         so its coefficients must be larger than the values they make; a prior on the coefficients themselves
         would call a track of the class too rough."""
-        M = sps.diags([np.full(n - k, w / 120.0) for k, w in zip((0, 1, 2, 3, 4), (1, 26, 66, 26, 1),
-                                                                strict=True)], [0, 1, 2, 3, 4],
-                      shape=(max(n - 4, 0), n))
-        Q = self.precision(max(n - 4, 0), h)
+        if self.highpass is not None:
+            # coefficients of u = ∫x on :class:`.problem.IntegratedBasis`: degree-6 B-splines collocated
+            # midway between knots (at the knots their 6-tap kernel vanishes at the grid's Nyquist wavenumber
+            # and would leave that mode without a prior)
+            w, var, den = _SEXTIC_MIDPOINTS, self.integral_variance, 1.0
+        else:
+            w, var, den = (1, 26, 66, 26, 1), self.variance, 120.0
+        r = len(w) - 1
+        M = sps.diags([np.full(max(n - r, 0), wk / den) for wk in w], list(range(len(w))),
+                      shape=(max(n - r, 0), n))
+        Q = self.precision(max(n - r, 0), h)
         ends = np.zeros(n)
-        ends[np.r_[0:min(2, n), max(n - 2, 0):n]] = 1.0 / self.variance    # the end coefficients M leaves free
-        return (M.T @ Q @ M + sps.diags(ends)).tocsr()
+        e = (r + 1) // 2
+        ends[np.r_[0:min(e, n), max(n - e, 0):n]] = 1.0 / var    # the end coefficients M leaves free
+        out = M.T @ Q @ M + sps.diags(ends)
+        if self.highpass is not None and n > 1:
+            # near the ends the operator leaves u's derivatives as free as u itself, whose variance is
+            # orders of magnitude larger than x's: hold x = u′ (differences of d) there to x's own variance
+            k = min(r + 6, n - 1)
+            rows = np.r_[0:k, n - 1 - k:n - 1]
+            D = sps.csr_matrix((np.r_[-np.ones(len(rows)), np.ones(len(rows))] / h,
+                                (np.r_[np.arange(len(rows)), np.arange(len(rows))], np.r_[rows, rows + 1])),
+                               shape=(len(rows), n))
+            out = out + (D.T @ D) / self.variance
+        return out.tocsr()
+
+
+#: The degree-6 cardinal B-spline at the midpoints 0.5 … 6.5 of its knot intervals.
+_SEXTIC_MIDPOINTS = tuple(float(v) for v in
+                          BSpline.basis_element(np.arange(8.0), extrapolate=False)(np.arange(7) + 0.5))
+
+
+def _integral(f) -> float:
+    """∫₀^∞ f dΩ of a spectrum, split where its features are."""
+    edges = [0.0, 0.01, 0.1, 1.0, 10.0, 100.0, 1000.0]
+    total = sum(quad(f, a, b, limit=200)[0] for a, b in zip(edges[:-1], edges[1:], strict=True))
+    return total + quad(f, edges[-1], np.inf, limit=200)[0]
 
 
 def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0, wavelength_max: float | None = 20.0,
-                      wavelength_min: float | None = 0.1) -> dict[str, ChannelPrior]:
+                      wavelength_min: float | None = 0.1, highpass: bool = False) -> dict[str, ChannelPrior]:
     """The prior of each channel for a track-quality class on a 1:``scale`` track.
 
     Parameters
@@ -118,6 +164,12 @@ def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0, wavelen
         Shortest wavelength of the irregularities, m on the scale track (1 m full size): a third pole at
         2π/λ_min rolls the spectrum off below it, so that the estimate does not follow sensor noise into
         wavelengths the track does not have (nor make the nominal runs stiff). ``None``: no roll-off.
+    highpass
+        Limit the long waves by a high-pass factor Ω²/(Ω² + a²) (a zero at Ω = 0) instead of by raising the low
+        pole, a chosen so that the prior's variance is the class's up to ``wavelength_max``: a track whose
+        irregularities end at λ_max has no offset or trend, and a prior that is flat below its low pole
+        claims one, with a σ that grows with the distance from the calibration section. The coefficients are
+        then those of :class:`.problem.IntegratedBasis`.
 
     Raises
     ------
@@ -145,13 +197,20 @@ def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0, wavelen
 
         p3 = None if wavelength_min is None else 2 * np.pi / wavelength_min
 
-        def prior(p1: float, ch=ch, s0=s0, p3=p3) -> ChannelPrior:
+        def prior(p1: float, ch=ch, s0=s0, p3=p3, a=None) -> ChannelPrior:
             p2 = poles[ch][1] * n
             extra = 1.0 if p3 is None else omega0**2 + p3**2
-            return ChannelPrior(gain=s0 * (omega0**2 + p1**2) * (omega0**2 + p2**2) * extra, poles=(p1, p2),
-                                cutoff=p3)
+            hp = 1.0 if a is None else (omega0**2 + a**2) / omega0**2
+            return ChannelPrior(gain=s0 * (omega0**2 + p1**2) * (omega0**2 + p2**2) * extra * hp, poles=(p1, p2),
+                                cutoff=p3, highpass=a)
 
         p1 = poles[ch][0] * n
+        if highpass:
+            w_lo = 2 * np.pi / (wavelength_max or 20.0)
+            target, _ = quad(psd, w_lo, np.inf, limit=200)
+            a = brentq(lambda a, v=target, p1=p1: prior(p1, a=a).variance - v, 1e-3 * w_lo, omega0, xtol=1e-7)
+            out[ch] = prior(p1, a=a)
+            continue
         if wavelength_max is not None:
             w_lo = 2 * np.pi / wavelength_max
             target, _ = quad(psd, w_lo, np.inf, limit=200)

@@ -38,6 +38,9 @@ class CardinalBasis:
     h: float
     n: int
 
+    #: Functions nonzero at a point.
+    width = DEGREE + 1
+
     @classmethod
     def covering(cls, lo: float, hi: float, h: float, margin: float) -> CardinalBasis:
         """A basis whose every function seen on [lo, hi] is a full interior one, ``margin`` m beyond both ends."""
@@ -55,7 +58,7 @@ class CardinalBasis:
     def evaluate(self, coeffs: np.ndarray, s: np.ndarray, nu: int = 0) -> np.ndarray:
         """The splines (…, channels) with ``coeffs`` (n, channels) at ``s``; zero where ``s`` leaves the basis."""
         i0, vals = self.local(s, nu)
-        idx = i0[..., None] + np.arange(DEGREE + 1)
+        idx = i0[..., None] + np.arange(self.width)
         ok = (idx >= 0) & (idx < self.n)
         c = coeffs[np.clip(idx, 0, self.n - 1)] * ok[..., None]
         return np.einsum("...m,...mc->...c", vals, c)
@@ -86,6 +89,38 @@ class CardinalBasis:
         hi, lo = 1.0 / wavelength, 1.0 / (1.3 * wavelength)
         mask = 0.5 + 0.5 * np.cos(np.pi * np.clip((k - lo) / (hi - lo), 0.0, 1.0))
         return np.fft.irfft(np.fft.rfft(ext, nfft, axis=0) * mask[:, None], nfft, axis=0)[pad:pad + n]
+
+
+@dataclass(frozen=True)
+class IntegratedBasis(CardinalBasis):
+    """Derivatives of degree-6 B-splines: x(s) = Σ_k d_k U_k′(s), U_k(s) = N₆((s − s0)/h − k + 1), k = 0 … n − 1.
+
+    Each x is a quintic spline on the knots of :class:`CardinalBasis` (s0, h): U_k′ = (B_k−1 − B_k)/h with B
+    the quintic B-splines, so x's quintic coefficients are the differences of d. The coefficients d are those
+    of u = ∫x, which is what a prior with no power at the longest wavelengths needs: x = u′ has the spectrum
+    Ω² S_u, zero at Ω = 0, while u stays a Gauss–Markov process with a banded precision (:mod:`.prior`).
+    """
+
+    width = DEGREE + 2
+
+    @classmethod
+    def covering(cls, lo: float, hi: float, h: float, margin: float) -> IntegratedBasis:
+        """The basis over the knots of :meth:`CardinalBasis.covering` (one function more)."""
+        q = CardinalBasis.covering(lo, hi, h, margin)
+        return cls(s0=q.s0, h=q.h, n=q.n + 1)
+
+    def local(self, s: np.ndarray, nu: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """First coefficient index (…,) and the seven functions' ``nu``-th derivative (…, 7) at ``s``."""
+        i0, v = CardinalBasis.local(self, s, nu)
+        zero = np.zeros_like(v[..., :1])
+        # U_k′ = (B_k−1 − B_k)/h: the functions i0 … i0 + 6 from the quintic ones i0 … i0 + 5
+        vals = (np.concatenate([zero, v], axis=-1) - np.concatenate([v, zero], axis=-1)) / self.h
+        return i0, vals
+
+    @property
+    def centres(self) -> np.ndarray:
+        """Arc length of the centre of each function's support."""
+        return self.s0 + self.h * (np.arange(self.n) - 1 + 0.5 * (DEGREE + 2))
 
 
 @dataclass
@@ -129,7 +164,7 @@ def coefficient_window(basis: CardinalBasis, contacts: np.ndarray) -> tuple[np.n
     """First coefficient under each sample's contacts (n,) and a window width (knots) holding all of them."""
     i0, _ = basis.local(contacts)
     lo = i0.min(axis=1)
-    width = int((i0.max(axis=1) - lo).max()) + DEGREE + 1
+    width = int((i0.max(axis=1) - lo).max()) + basis.width
     return lo, width
 
 
@@ -143,7 +178,7 @@ def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.nda
     for k in range(N_CONTACTS):
         for o in range(N_ORDERS):
             i0, vals = basis.local(contacts[:, k], o)
-            for m in range(DEGREE + 1):
+            for m in range(basis.width):
                 out[ar, :, i0 - lo + m, :] += vals[:, m, None, None] * HG[:, :, k, o, :]
     return out
 
@@ -230,10 +265,10 @@ def value_blocks(layout: Layout, s: np.ndarray, current: np.ndarray, sigma: floa
     basis = layout.basis
     i0, vals = basis.local(s)
     n = len(s)
-    J = np.zeros((n, N_CHANNELS, DEGREE + 1, N_CHANNELS))
+    J = np.zeros((n, N_CHANNELS, basis.width, N_CHANNELS))
     for c in range(N_CHANNELS):
         J[:, c, :, c] = vals / sigma
-    idx = i0[:, None] + np.arange(DEGREE + 1)
+    idx = i0[:, None] + np.arange(basis.width)
     cols = layout.coeff_id(idx[:, :, None], np.arange(N_CHANNELS)).reshape(n, -1)
     r = -basis.evaluate(current, s) / sigma
     return Blocks(J=J.reshape(n, N_CHANNELS, -1), r=r, cols=cols)
