@@ -13,7 +13,7 @@ runs through the expansion point and the jets too: dR/ds_k = ∂R/∂s_k + ∂R/
 with the third arc-length derivative of the channels from the spline (AD) as an input.
 
 The Jacobian graph depends on the vehicle only (the track enters as jets), so it is compiled to C once per
-vehicle (:func:`auscultador.compiled.compile_function`, cached on disk) and evaluated in chunks of samples.
+vehicle (:func:`auscultador.simulation.compiled.function_library`, cached on disk) and evaluated in chunks of samples.
 """
 
 from __future__ import annotations

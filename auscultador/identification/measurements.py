@@ -1,7 +1,7 @@
 """Sensor records read for identification: time and the nine channels, in SI units, on a uniform grid.
 
 :meth:`Measurements.from_file` reads a CSV (``,`` ``;`` or tab), a MATLAB ``.mat`` (v5 or v7.3) or an HDF5 file,
-through a logger map (:mod:`auscultador.logmap`: source names, units, signs, per-channel time offsets) or, with
+through a logger map (:mod:`auscultador.sensors.logmap`: source names, units, signs, per-channel time offsets) or, with
 no map, the package's own column names in SI units. The grid must be uniform: a gap or a jittered
 timestamp is refused naming its row, unless ``resample`` asks for linear interpolation onto a uniform grid.
 """
@@ -68,7 +68,7 @@ class Measurements:
         path
             CSV (any of ``,`` ``;`` tab, header row), ``.mat`` (v5 or v7.3) or HDF5 (``.h5``, ``.hdf5``).
         map
-            A map file (TOML, see :mod:`auscultador.logmap`), a :class:`~auscultador.logmap.LoggerMap`, or
+            A map file (TOML, see :mod:`auscultador.sensors.logmap`), a :class:`~auscultador.sensors.logmap.LoggerMap`, or
             ``None`` for the columns ``t, imu_ax … encoder`` in SI units.
         resample
             ``False``: the time stamps must be uniform (any rate). ``True``: interpolate (linearly) onto a

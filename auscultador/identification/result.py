@@ -63,7 +63,7 @@ class IdentificationResult:
     def to_csv(self, path: str | Path, provenance: dict | None = None) -> Path:
         """Write ``s,alignment,cross_level,gauge,vertical`` (atomically) and the sidecar ``<path>.json``: each
         column's unit and meaning, the package version, the statistics and ``provenance`` (``inputs``,
-        ``options``, ``seeds``; see :func:`auscultador.sidecar.write_sidecar`)."""
+        ``options``, ``seeds``; see :func:`auscultador.io.sidecar.write_sidecar`)."""
         from ..io.sidecar import write_sidecar
 
         _write_table(path, self.s, self.irregularities)
