@@ -68,7 +68,8 @@ class Measurements:
         path
             CSV (any of ``,`` ``;`` tab, header row), ``.mat`` (v5 or v7.3) or HDF5 (``.h5``, ``.hdf5``).
         map
-            A map file (TOML, see :mod:`auscultador.sensors.logmap`), a :class:`~auscultador.sensors.logmap.LoggerMap`, or
+            A map file (TOML, see :mod:`auscultador.sensors.logmap`), a
+            :class:`~auscultador.sensors.logmap.LoggerMap`, or
             ``None`` for the columns ``t, imu_ax … encoder`` in SI units.
         resample
             ``False``: the time stamps must be uniform (any rate). ``True``: interpolate (linearly) onto a
