@@ -14,7 +14,8 @@ Method (what a track geometry car does with an accelerometer, an inclinometer an
    design cant φt), the rails being at ±L (``vehicle.L``).
 4. Vertical and lateral acceleration of the IMU point from its specific force f = A3ᵀ(r̈ − g)
    (:mod:`auscultador.sensors.virtual`): gravity projects exactly as g·sin(inclinometer) on the guide's y
-   axis and g·cos φ cos θ on its z axis; the design's centripetal acceleration v²ρh (horizontal, towards the curve's centre) projects as v²ρh cos φ and
+   axis and g·cos φ cos θ on its z axis; the design's centripetal acceleration v²ρh (horizontal, towards the
+   curve's centre) projects as v²ρh cos φ and
    −v²ρh sin φ, a vertical curve's as −v²ρv on z. So ÿ = f_y − g sin φ − v²ρh cos φ and
    z̈ = f_z − g cos φ cos θt + v²ρh sin φ + v²ρv, with φ the inclinometer's angle (bias removed).
 5. Resampled to arc length and divided by v² (y'' = ÿ/v², the term in the slow acceleration of the run
