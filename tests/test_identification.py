@@ -131,6 +131,17 @@ def test_bordered_banded_system_matches_dense_algebra(rng):
     np.testing.assert_allclose(system.corner_covariance(), inv[n:, n:], rtol=1e-10, atol=1e-13)
 
 
+@pytest.mark.parametrize("n, bw, m, block", [(50, 7, 2, 5), (301, 40, 3, 64), (257, 37, 0, 16), (90, 12, 1, 200)])
+def test_blocked_selected_inversion_matches_the_column_recursion(rng, n, bw, m, block):
+    band = np.zeros((bw + 1, n))
+    band[0] = 4.0 * bw + rng.random(n)
+    for d in range(1, bw + 1):
+        band[d, :n - d] = 0.5 * rng.normal(size=n - d)
+    system = BorderedBandedSystem(band, 0.1 * rng.normal(size=(n, m)), 50.0 * n * np.eye(m))
+    ref = system._inverse_band_columns()
+    np.testing.assert_allclose(system._inverse_band(block=block), ref, rtol=0, atol=1e-13 * np.abs(ref).max())
+
+
 @pytest.mark.parametrize("name", CLASSES)
 def test_prior_precision_has_the_spectrum_variance(name):
     h, n = 0.05, 1200

@@ -11,7 +11,7 @@ border's low-rank correction; nothing is sampled.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve, cho_solve_banded, cholesky_banded
+from scipy.linalg import cho_factor, cho_solve, cho_solve_banded, cholesky_banded, solve_triangular
 from threadpoolctl import threadpool_limits
 
 # One BLAS thread: OpenBLAS's threads make the banded factorization (small blocks) and the recursion's
@@ -70,7 +70,60 @@ class BorderedBandedSystem:
         with threadpool_limits(**_ONE_THREAD):
             return self._inverse_band()
 
-    def _inverse_band(self) -> np.ndarray:
+    def _inverse_band(self, block: int | None = None) -> np.ndarray:
+        """Blocked Takahashi recursion: b columns J at a time, K the bw rows below them,
+        Z[K, J] = −Z[K, K] L_KJ L_JJ⁻¹ and Z[J, J] = (L_JJ⁻ᵀ − Z[J, K] L_KJ) L_JJ⁻¹, in matrix products
+        and triangular solves (BLAS 3) instead of one matrix-vector product per column."""
+        L = self.factor
+        bw, n = L.shape[0] - 1, L.shape[1]
+        # 64 columns: BLAS-3 sized products without a window much wider than the band (0.6× the column
+        # recursion's time on 8 000 × 300 and 17 500 × 400 bands, one BLAS thread)
+        b = max(1, min(n, block or 64))
+        out = np.zeros_like(L)
+        # Z on the columns/rows [j0, j0 + b + bw) (dense, valid within the band), slid back block by block
+        win = b + bw
+        W = np.zeros((win, win))
+        r = np.arange(win)[:, None]
+        c = np.arange(b)[None, :]
+        d = r - c
+        band_ok = (d >= 0) & (d <= bw)
+        dd = np.clip(d, 0, bw)
+        out_d = np.arange(bw + 1)[:, None]
+        for j1 in range(n, 0, -b):
+            j0 = max(0, j1 - b)
+            nb = j1 - j0
+            m = min(bw, n - j1)                       # rows K below the block
+            cols = j0 + c[:, :nb]
+            ok = band_ok[:nb + m, :nb] & (j0 + r[:nb + m] < n)
+            B = np.where(ok, L[dd[:nb + m, :nb], np.minimum(cols, n - 1)], 0.0)
+            Ljj, Lkj = B[:nb], B[nb:]
+            Ljj_inv = solve_triangular(Ljj, np.eye(nb), lower=True, check_finite=False)
+            # shift the window so that it starts at j0: the old window started at j1
+            W2 = np.zeros((win, win))
+            keep = min(win - nb, win)
+            W2[nb:nb + keep, nb:nb + keep] = W[:keep, :keep]
+            W = W2
+            if m:
+                Zkk = W[nb:nb + m, nb:nb + m]
+                Zkj = -(Zkk @ Lkj) @ Ljj_inv
+                W[nb:nb + m, :nb] = Zkj
+                W[:nb, nb:nb + m] = Zkj.T
+                Zjj = (Ljj_inv.T - Zkj.T @ Lkj) @ Ljj_inv
+            else:
+                Zjj = Ljj_inv.T @ Ljj_inv
+            W[:nb, :nb] = 0.5 * (Zjj + Zjj.T)
+            # out[d, j] = Z[j + d, j] for the block's columns
+            rows = c[:, :nb] + out_d
+            valid = (rows < nb + m)
+            out[:, j0:j1] = np.where(valid, W[np.minimum(rows, win - 1), c[:, :nb]], 0.0)
+        if self.m:
+            XS = cho_solve(self.schur, self.X.T).T          # X S⁻¹
+            for dg in range(bw + 1):
+                out[dg, :n - dg] += np.einsum("ij,ij->i", XS[dg:], self.X[:n - dg])
+        return out
+
+    def _inverse_band_columns(self) -> np.ndarray:
+        """The column-by-column recursion (the reference for :meth:`_inverse_band`)."""
         L = self.factor
         bw, n = L.shape[0] - 1, L.shape[1]
         out = np.zeros_like(L)
