@@ -4,7 +4,8 @@ sensor channels of a run, as one estimation problem over the whole record on the
 Modules, in the order the data flows: ``measurements`` (the sensor record), ``prior`` (track-shaped
 Gaussian-process priors), ``linearization`` (sensitivities of sensors and slip dynamics by AD),
 ``problem`` (the banded least-squares problem), ``banded`` (its factorization and selected inversion),
-``estimator`` (Gauss–Newton, :func:`identify`), ``result`` (the estimate, its files and comparison with a truth).
+``posterior`` (σ and the amplitudes' EM from it), ``options`` (the settings), ``estimator`` (Gauss–Newton,
+:func:`identify`), ``result`` (the estimate, its files and comparison with a truth).
 """
 
 from .estimator import FIT_CHANNELS, IdentificationOptions, Identifier, identify

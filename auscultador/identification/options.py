@@ -1,0 +1,98 @@
+"""Settings of the identification (:class:`IdentificationOptions`): basis, prior, calibration, biases,
+Gauss–Newton's stopping rules and the nominal runs' solver options. Imports nothing of the package but the
+simulator's options, so that the command line and studies can build them without the estimator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..simulation import SolverOptions
+
+
+@dataclass(frozen=True)
+class IdentificationOptions:
+    """Settings of :func:`identify`.
+
+    Attributes
+    ----------
+    knot_spacing
+        Knot spacing of the estimated irregularities' B-splines, m.
+    prior
+        Track-quality class of the Gaussian-process prior (:data:`.prior.CLASSES`).
+    prior_scale
+        N of the 1:N track the class is scaled to.
+    prior_wavelength_max, prior_wavelength_min
+        Longest and shortest wavelengths the prior allows for, m on the scale track (see
+        :func:`.prior.track_class_prior`). 20 m (200 m full size, where EN 13848's D3 band ends).
+    prior_highpass
+        Limit the prior's long waves by a high-pass (no power as λ → ∞: a track has no offset or trend beyond
+        its longest wave) instead of by a raised low pole (flat below it). With it the vertical profile's
+        long-wave error falls (0.43 → 0.23–0.33 mm unfiltered on the worst 40 m benchmark runs) and its σ is
+        calibrated: over eleven 40 m twin runs the pooled RMS error / RMS σ is 1.03 for vertical, 0.84
+        alignment, 1.00 cross level, 1.02 gauge (0.66 / 0.79 / 1.0 / 1.0 with the raised pole, whose σ
+        claimed a trend the data cannot see nor the track has).
+    prior_amplitude
+        Fixed amplitude factor of the prior (all channels); ``None``: estimated from the data per channel
+        (empirical Bayes).
+    calibration_length
+        Arc length ahead of the start mark where the irregularities are zero, m (0: none).
+    calibration_sigma
+        How exactly that section is known to be zero, m.
+    process_sigma
+        Unmodelled acceleration of the support wheel's slip, m/s² (what vehicle mismatch leaves).
+    estimate_biases
+        Estimate a constant bias on each IMU channel and the inclinometer.
+    bias_sigma
+        Prior standard deviation of the biases: accelerometers m/s², gyroscopes rad/s, inclinometer rad.
+    max_iterations, tolerance, cost_tolerance
+        Gauss–Newton stops when the estimate moves less than ``tolerance`` (m, largest change), when an
+        iteration lowers the cost by less than the fraction ``cost_tolerance``, or after ``max_iterations``
+        linearizations.
+    amplitude_iterations, amplitude_sweeps
+        Iterations that estimate the prior amplitudes (empirical Bayes: up to ``amplitude_sweeps`` EM updates
+        on the iteration's linearization, each a refactorization); later ones keep them, so that Gauss–Newton
+        converges on a fixed problem.
+    uncertainty
+        Compute the posterior standard deviations.
+    encoder_spacing
+        Knot spacing in time of the smoothed advance, s.
+    compiled
+        Compile the linearization to C once per vehicle (cached on disk).
+    nominal_wavelength_min
+        The nominal runs (the linearization points) see the current estimate without its waves shorter than
+        this, m; the step is still solved for every wavelength, so the iteration converges to the same
+        estimate. The shortest waves of an estimate follow the sensor noise at the µm level, which changes no
+        sensor's linearization but doubles IDAS's steps and their cost (11 400 steps against 3 000 on a 40 m
+        run). ``None``: the estimate as it is.
+    simulation
+        Options of the nominal runs (:class:`~auscultador.simulation.SolverOptions`, passed to IDAS); default:
+        rtol 1e-5, atol 1e-7, compiled as ``compiled``, no lift-off check (an iterate may be unphysical on the
+        way). rtol 1e-5 keeps the sensors within 0.06 σ of an rtol 1e-8 run (yaw rate; the others 1e-3 σ).
+    verbose
+        Log one line per iteration (logger ``auscultador``, level INFO).
+    """
+
+    knot_spacing: float = 0.025
+    prior: str = "erri_b176_high"
+    prior_scale: float = 10.0
+    prior_wavelength_max: float | None = 20.0
+    prior_wavelength_min: float | None = 0.1
+    prior_highpass: bool = True
+    prior_amplitude: float | None = None
+    calibration_length: float = 1.0
+    calibration_sigma: float = 2e-6
+    process_sigma: float = 1e-3
+    estimate_biases: bool = True
+    bias_sigma: tuple[float, float, float] = (0.5, 0.05, 0.02)
+    max_iterations: int = 6
+    tolerance: float = 2e-5
+    cost_tolerance: float = 5e-3
+    amplitude_iterations: int = 1
+    amplitude_sweeps: int = 3
+    uncertainty: bool = True
+    encoder_spacing: float = 0.1
+    compiled: bool = True
+    nominal_wavelength_min: float | None = 0.2
+    simulation: SolverOptions | None = None
+    verbose: bool = True

@@ -1,0 +1,55 @@
+"""What the posterior covariance gives, from the band of its inverse
+(:meth:`.banded.BorderedBandedSystem.inverse_band`): the covariances of coefficient pairs, each
+irregularity's standard deviation along the track, and the empirical-Bayes (EM) update of the prior amplitudes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sps
+
+from ..errors import AuscultadorError
+from .linearization import N_CHANNELS
+from .problem import Layout
+
+
+def coefficient_covariance(layout: Layout, zb: np.ndarray, ja: np.ndarray, jb: np.ndarray,
+                           channel: int) -> np.ndarray:
+    """Posterior covariances of the coefficient pairs (``ja``, ``jb``) of ``channel``, from the inverse's band
+    ``zb`` (``zb[d, j]`` = Σ[j + d, j] in the banded system's order)."""
+    pa = layout.position[layout.coeff_id(ja, channel)]
+    pb = layout.position[layout.coeff_id(jb, channel)]
+    hi, lo = np.maximum(pa, pb), np.minimum(pa, pb)
+    d = hi - lo
+    if d.max(initial=0) >= zb.shape[0]:
+        raise AuscultadorError("internal: a covariance outside the band was asked for")
+    return zb[d, lo]
+
+
+def em_amplitudes(layout: Layout, zb: np.ndarray, precisions: list[sps.spmatrix], coeffs: np.ndarray,
+                  amplitude: np.ndarray) -> np.ndarray:
+    """EM update of each channel's prior amplitude α (precision Q/α²): α² = (cᵀQc + tr(QΣ)) / n, clipped to
+    0.05 … 20, with ``coeffs`` (n, 4) the posterior mean and Σ from ``zb``."""
+    out = np.asarray(amplitude, dtype=float).copy()
+    for c in range(N_CHANNELS):
+        Q = precisions[c].tocoo()
+        tr = float(np.sum(Q.data * coefficient_covariance(layout, zb, Q.row, Q.col, c)))
+        a2 = (coeffs[:, c] @ (precisions[c] @ coeffs[:, c]) + tr) / layout.basis.n
+        out[c] = float(np.clip(np.sqrt(max(a2, 0.0)), 0.05, 20.0))
+    return out
+
+
+def posterior_sigma(layout: Layout, zb: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """(len(s), 4) posterior standard deviation of each irregularity at ``s``: σ² = b(s)ᵀ Σ_c b(s), b the basis
+    functions' values there."""
+    i0, vals = layout.basis.local(s)
+    out = np.zeros((len(s), N_CHANNELS))
+    width = layout.basis.width
+    m = np.arange(width)
+    ja = (i0[:, None, None] + m[None, :, None]) * np.ones((1, 1, width), dtype=int)
+    jb = (i0[:, None, None] + m[None, None, :]) * np.ones((1, width, 1), dtype=int)
+    weights = vals[:, :, None] * vals[:, None, :]
+    for c in range(N_CHANNELS):
+        cov = coefficient_covariance(layout, zb, ja.ravel(), jb.ravel(), c).reshape(ja.shape)
+        out[:, c] = np.sqrt(np.maximum(np.sum(weights * cov, axis=(1, 2)), 0.0))
+    return out
