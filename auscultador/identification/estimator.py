@@ -214,6 +214,9 @@ class Identifier:
             return self._run()
 
     def _run(self) -> IdentificationResult:
+        """The Gauss–Newton loop. Longer than the rest (≈ 100 lines) on purpose: the backtracking line search,
+        the amplitudes' schedule and the stopping rule all read the iterates' history, which one loop keeps in
+        plain sight; each stage (nominal run, cost, linearization, assembly, solve, EM, result) is a method."""
         o = self.options
         wall0 = time.perf_counter()
         dt = float(self.meas.t[1] - self.meas.t[0])
@@ -287,22 +290,10 @@ class Identifier:
             amplitude = state.amplitude
             system, d_c, d_bias = self._solve(neq, layout, state, amplitude)
             self.timing["solve"] += time.perf_counter() - t0
-            update_amplitude = o.prior_amplitude is None and it < o.amplitude_iterations
             sweeps = 0
-            while update_amplitude and sweeps < o.amplitude_sweeps:
-                # empirical Bayes (EM) on this linearization: refactorize with the new amplitudes until they settle
-                t0 = time.perf_counter()
-                zb = system.inverse_band()
-                self.timing["uncertainty"] += time.perf_counter() - t0
-                new_amp = em_amplitudes(layout, zb, self._Q, state.coeffs + d_c, amplitude)
-                sweeps += 1
-                settled = np.abs(new_amp / amplitude - 1).max() < 0.03
-                amplitude = new_amp
-                t0 = time.perf_counter()
-                system, d_c, d_bias = self._solve(neq, layout, state, amplitude)
-                self.timing["solve"] += time.perf_counter() - t0
-                if settled:
-                    break
+            if o.prior_amplitude is None and it < o.amplitude_iterations:
+                system, d_c, d_bias, amplitude, sweeps = self._amplitude_sweeps(neq, layout, state, system, d_c,
+                                                                                d_bias)
             new = _State(coeffs=state.coeffs + d_c, biases=state.biases + (d_bias if o.estimate_biases else 0.0),
                          amplitude=amplitude)
             # how far the estimate moved since the last iteration's (not from the smoothed linearization point)
@@ -334,6 +325,33 @@ class Identifier:
                 break
         if halvings and best is not None:          # the iterations ran out on an unverified half step
             state = best[1]
+        return self._result(state, basis, layout, system, s_out, survey, stats, wall0)
+
+    def _amplitude_sweeps(self, neq: NormalEquations, layout: Layout, state: _State, system, d_c, d_bias):
+        """Empirical Bayes (EM) on one linearization: re-estimate the amplitudes from the posterior, refactorize,
+        until they settle to 3 % or ``amplitude_sweeps`` run out. Returns the last system, step, amplitudes and
+        the number of sweeps."""
+        amplitude = state.amplitude
+        sweeps = 0
+        while sweeps < self.options.amplitude_sweeps:
+            t0 = time.perf_counter()
+            zb = system.inverse_band()
+            self.timing["uncertainty"] += time.perf_counter() - t0
+            new_amp = em_amplitudes(layout, zb, self._Q, state.coeffs + d_c, amplitude)
+            sweeps += 1
+            settled = np.abs(new_amp / amplitude - 1).max() < 0.03
+            amplitude = new_amp
+            t0 = time.perf_counter()
+            system, d_c, d_bias = self._solve(neq, layout, state, amplitude)
+            self.timing["solve"] += time.perf_counter() - t0
+            if settled:
+                break
+        return system, d_c, d_bias, amplitude, sweeps
+
+    def _result(self, state: _State, basis, layout, system, s_out: np.ndarray, survey: tuple[float, float],
+                stats: dict, wall0: float) -> IdentificationResult:
+        """The estimate on the output grid with its σ (from the last factorization), biases and statistics."""
+        o = self.options
         sigma = None
         if o.uncertainty and system is not None:
             t0 = time.perf_counter()
