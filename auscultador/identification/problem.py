@@ -321,12 +321,13 @@ class NormalEquations:
             pos = lay.position[cols]
             self.g += np.bincount(pos.ravel(), np.einsum("nrc,nr->nc", J, r).ravel(), minlength=nA + nb)
             JA, JB = J[:, :, :n_band], J[:, :, n_band:]
-            P = np.einsum("nra,nrb->nab", JA, JA)[:, ia, ib]
+            JAt = JA.transpose(0, 2, 1)
+            P = np.matmul(JAt, JA)[:, ia, ib]                  # batched BLAS: ~2x einsum's loop
             pa, pb = pos[:, ia], pos[:, ib]
             hi, lo = np.maximum(pa, pb), np.minimum(pa, pb)
             self._add_band((lo * (self.bw + 1) + (hi - lo)).ravel(), P.ravel())
             if n_band < J.shape[2]:
-                X = np.einsum("nra,nrb->nab", JA, JB)                       # (n, n_band, n_border)
+                X = np.matmul(JAt, JB)                                      # (n, n_band, n_border)
                 idx = pos[:, :n_band, None] * nb + (pos[:, None, n_band:] - nA)
                 self.border += np.bincount(idx.ravel(), X.ravel(), minlength=self.border.size)
                 self.corner += np.einsum("nra,nrb->ab", JB, JB)
