@@ -188,15 +188,16 @@ def reduce(Jw: np.ndarray, JG: np.ndarray, Jy: np.ndarray) -> tuple[np.ndarray, 
     dX[:, dep] = -np.linalg.solve(Jx[:, rC][:, :, dep], rhs)
     dV = np.zeros((n, N_X, 2 + N_G))
     dV[:, ys, 1] = 1.0
-    rhs = np.einsum("nrk,nkj->nrj", Jx[:, rCd], dX)
+    rhs = np.matmul(Jx[:, rCd], dX)
     rhs[:, :, 1] += Jv[:, rCd, ys]
     rhs[:, :, 2:] += JG[:, rCd]
     dV[:, dep] = -np.linalg.solve(Jv[:, rCd][:, :, dep], rhs)
-    rhs = np.einsum("nrk,nkj->nrj", Jx[:, rD], dX) + np.einsum("nrk,nkj->nrj", Jv[:, rD], dV)
+    rhs = np.matmul(Jx[:, rD], dX) + np.matmul(Jv[:, rD], dV)
     rhs[:, :, 2:] += JG[:, rD]
     dAL = -np.linalg.solve(Jal[:, rD], rhs)
-    H = (np.einsum("nyk,nkj->nyj", Jy[:, :, :N_Q], dX[:, :N_Q]) + np.einsum("nyk,nkj->nyj", Jy[:, :, N_Q:2 * N_Q],
-         dV[:, :N_Q]) + np.einsum("nyk,nkj->nyj", Jy[:, :, 2 * N_Q:], dAL[:, :N_Q]))
+    # batched BLAS (np.matmul), several times faster than einsum's loop on these (n, r, k) stacks
+    H = (np.matmul(Jy[:, :, :N_Q], dX[:, :N_Q]) + np.matmul(Jy[:, :, N_Q:2 * N_Q], dV[:, :N_Q])
+         + np.matmul(Jy[:, :, 2 * N_Q:], dAL[:, :N_Q]))
     F = dAL[:, ys]
     return H[:, :, :2], H[:, :, 2:], F[:, :2], F[:, 2:]
 
