@@ -14,6 +14,7 @@ others go on; it is run again by the next invocation.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -25,6 +26,9 @@ from .cases import resolve_cases
 from .run import DONE, FAILED, case_dir, run_case
 from .spec import StudySpec
 from .summary import summary_frame, write_summary
+
+#: Least time between two rewrites of the summary while cases finish, s.
+FLUSH_EVERY = 5.0
 
 
 def completed_rows(cases: list[dict], out: Path, retry_failed: bool = False) -> dict[str, dict]:
@@ -92,21 +96,43 @@ def _dashboard(client) -> str | None:
     return client.dashboard_link if port else None
 
 
+def start_method() -> str:
+    """How the ``LocalCluster`` started here makes its worker processes: ``"fork"`` on Linux, else ``"spawn"``.
+
+    A forked worker starts with this process's imports (``auscultador``, CasADi, NumPy: about 1 s of CPU per
+    worker when spawned) and its per-process model cache, and needs no ``if __name__ == "__main__"`` guard in
+    the calling script; Dask's default, ``spawn``, starts a fresh interpreter. macOS keeps ``spawn``
+    (forking a process that has used its system frameworks is unsafe there). Only the start of the
+    ``LocalCluster`` made by :func:`start_client` is concerned: a client or a scheduler of yours keeps its own.
+    """
+    import multiprocessing
+
+    return "fork" if sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods() \
+        else "spawn"
+
+
+def _local_config() -> dict:
+    return {"distributed.worker.multiprocessing-method": start_method()}
+
+
 def start_client(scheduler: str | None = None, workers: int | None = None):
     """A Dask client: on ``scheduler`` (an address), else on a new ``LocalCluster`` of ``workers`` processes.
 
+    The worker processes of the ``LocalCluster`` are started as :func:`start_method` says (forked on Linux).
     Returns ``(client, cluster)``; ``cluster`` is ``None`` for an external scheduler. Close both when done.
     """
     import logging
 
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler:
         return Client(scheduler, timeout="20s"), None
     n = workers or os.cpu_count() or 1
     dashboard = ":0"       # a free port: other clusters may run on this machine
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=dashboard,
-                           silence_logs=logging.CRITICAL)
+    with dask.config.set(_local_config()):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=dashboard,
+                               silence_logs=logging.CRITICAL)
     return Client(cluster), cluster
 
 
@@ -152,10 +178,15 @@ def run_study(spec: StudySpec, out: str | Path, client=None, scheduler: str | No
         flush()
         return summary_frame(list(rows.values()), axes, cases)
     own = client is None
-    cluster = None
-    if own:
-        client, cluster = start_client(scheduler, workers)
-    try:
+    with contextlib.ExitStack() as stack:
+        if own:
+            if not scheduler:
+                import dask
+
+                # for the whole run: a worker the nanny restarts (a case crashed it) is started the same way
+                stack.enter_context(dask.config.set(_local_config()))
+            client, cluster = start_client(scheduler, workers)
+            stack.callback(_close, client, cluster)
         link = _dashboard(client)
         nworkers = len(client.scheduler_info().get("workers", {}))
         prog.message(f"study '{spec.name}': {len(todo)} of {len(cases)} cases to run on {nworkers} Dask workers"
@@ -163,12 +194,13 @@ def run_study(spec: StudySpec, out: str | Path, client=None, scheduler: str | No
         futures = {client.submit(run_case, c, str(out), key=f"case-{c['id']}-{time.time_ns()}", pure=False): c
                    for c in todo}
         _collect(client, futures, rows, out, prog, flush, on_row)
-    finally:
-        if own:
-            client.close()
-            if cluster is not None:
-                cluster.close()
     return summary_frame(list(rows.values()), axes, cases)
+
+
+def _close(client, cluster) -> None:
+    client.close()
+    if cluster is not None:
+        cluster.close()
 
 
 def _collect(client, futures: dict, rows: dict, out: Path, prog: Progress, flush, on_row) -> None:
@@ -176,6 +208,7 @@ def _collect(client, futures: dict, rows: dict, out: Path, prog: Progress, flush
 
     pending = set(futures)
     done = failed = 0
+    flushed = time.perf_counter()
     keys = {f.key for f in futures}
     try:
         threads = dict(client.nthreads())
@@ -201,8 +234,12 @@ def _collect(client, futures: dict, rows: dict, out: Path, prog: Progress, flush
                 failed += 1
             if on_row is not None:
                 on_row(row)
-        if finished:
+        # The summary is rewritten at most every FLUSH_EVERY s and at the end (a rewrite costs the parent tens of
+        # ms while the workers need the cores); each case's marker is already on disk, so a killed batch loses
+        # nothing: the next invocation rebuilds the summary from the markers.
+        if finished and (not pending or time.perf_counter() - flushed >= FLUSH_EVERY):
             flush()
+            flushed = time.perf_counter()
         try:
             # "processing" counts the tasks sent to a worker, queued ones too: at most a task per thread runs
             running = sum(min(sum(1 for k in ks if k in keys), threads.get(w, 1))

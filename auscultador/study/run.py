@@ -41,10 +41,13 @@ DONE = "done.json"
 FAILED = "failed.json"
 #: Models kept per worker process.
 MODEL_CACHE_SIZE = 4
+#: Built tracks (their files' bytes) kept per worker process.
+TRACK_CACHE_SIZE = 4
 CHANNELS = ("alignment", "cross_level", "gauge", "vertical")
 
 _MODELS: OrderedDict = OrderedDict()
-_STATS = {"built": 0, "reused": 0}
+_TRACKS: OrderedDict = OrderedDict()
+_STATS = {"built": 0, "reused": 0, "tracks_built": 0, "tracks_reused": 0}
 
 
 def case_dir(out: str | Path, case_id: str) -> Path:
@@ -91,8 +94,41 @@ def _model(vehicle, vehicle_text: str, track_dir: Path):
 
 
 def clear_model_cache() -> None:
-    """Forget the models this process keeps (the next case builds its model again)."""
+    """Forget the models and built tracks this process keeps (the next case builds them again)."""
     _MODELS.clear()
+    _TRACKS.clear()
+
+
+def _build_track(definition: Path, out_dir: Path) -> bool:
+    """``build_track(definition, out_dir)``, or the same files written again when this process has built the
+    same definition before (same text, same measured files, same builder: :func:`definition_digest`).
+
+    The build is deterministic (its seeds are in the text), so the files are those a build would write, byte
+    for byte; the cases of a study mostly share their track and the build costs as much as a fifth of a 20 s
+    run. Returns whether the files came from the cache.
+    """
+    from ..io.outputs import atomic_write
+    from ..io.track_files import TRACK_NOTE
+    from ..trackbuilder import build_track
+    from ..trackbuilder.build import DEFINITION_COPY, definition_digest
+    from ..trackbuilder.definition import load_definition
+
+    key = definition_digest(load_definition(definition))
+    names = (TRACK_INPUT, TRACK_IRR, VEL_PROFILE, TRACK_NOTE, DEFINITION_COPY)
+    files = _TRACKS.get(key)
+    if files is None:
+        build_track(definition, out_dir)
+        _TRACKS[key] = {n: (out_dir / n).read_bytes() for n in names if (out_dir / n).is_file()}
+        while len(_TRACKS) > TRACK_CACHE_SIZE:
+            _TRACKS.popitem(last=False)
+        _STATS["tracks_built"] += 1
+        return False
+    _TRACKS.move_to_end(key)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for name, data in files.items():
+        atomic_write(out_dir / name, lambda tmp, data=data: tmp.write_bytes(data))
+    _STATS["tracks_reused"] += 1
+    return True
 
 
 def _json(path: Path, data) -> None:
@@ -174,13 +210,11 @@ def _steps(case: dict, folder: Path, figures: dict) -> None:
     atomic_write_text(vehicle_file, case["vehicle_toml"])
     atomic_write_text(folder / "identify_vehicle.toml", case["identify_vehicle_toml"])
     if case["track_kind"] == "definition":
-        from auscultador.trackbuilder import build_track
-
         atomic_write_text(folder / "track.toml", case["track_toml"])
         track_dir = folder / "track"
         if "build-track" in steps:
             t0 = time.perf_counter()
-            build_track(folder / "track.toml", track_dir)
+            figures["track_reused"] = _build_track(folder / "track.toml", track_dir)
             figures["build_s"] = time.perf_counter() - t0
     else:
         track_dir = Path(case["track_folder"])
