@@ -300,3 +300,37 @@ steps = ["build-track", "simulate", "sensors"]
     rerun = df[df.case.isin(set(after) - set(before))]
     assert all(rerun.groupby("worker")["model_reused"].apply(lambda r: (~r).sum() <= 1))
     assert rerun["model_reused"].sum() >= len(rerun) - rerun["worker"].nunique()
+
+
+# ---- per-process caches and the LocalCluster made by the study ----------------------------------------------
+def test_track_built_once_per_process_same_files(tmp_path):
+    from auscultador.study.run import clear_model_cache, run_case
+    from auscultador.trackbuilder import build_track
+
+    study = au.Study.from_toml(_write(tmp_path, "two.toml", "[base]\ntrack = 'straight'\nsteps = ['build-track']\n"
+                                                            "[sweep]\n'noise.seed' = [1, 2]\n"))
+    clear_model_cache()
+    rows = [run_case(c, str(tmp_path / "out")) for c in study.cases()]
+    assert [r["status"] for r in rows] == ["done", "done"]
+    assert [r["track_reused"] for r in rows] == [False, True]
+    fresh = build_track(tmp_path / "out" / "cases" / rows[0]["case"] / "track.toml", tmp_path / "fresh")
+    for r in rows:        # the reused build writes the files a build writes, byte for byte
+        folder = tmp_path / "out" / "cases" / r["case"] / "track"
+        assert sorted(p.name for p in folder.iterdir()) == sorted(p.name for p in fresh.iterdir())
+        for f in fresh.iterdir():
+            assert (folder / f.name).read_bytes() == f.read_bytes(), f.name
+
+
+def test_own_local_cluster_leaves_dask_config_as_it_was(tmp_path):
+    import dask
+    import distributed  # noqa: F401 - its configuration defaults
+
+    from auscultador.study.execute import start_method
+
+    before = dask.config.get("distributed.worker.multiprocessing-method")
+    study = au.Study.from_toml(_write(tmp_path, "one.toml", "[base]\ntrack = 'straight'\nsteps = ['build-track']\n"))
+    df = study.run(out=tmp_path / "out", workers=1)
+    assert list(df["status"]) == ["done"]
+    assert dask.config.get("distributed.worker.multiprocessing-method") == before
+    assert dask.config.get("distributed.comm.timeouts.connect")      # the defaults of distributed are still there
+    assert start_method() == ("fork" if sys.platform.startswith("linux") else "spawn")

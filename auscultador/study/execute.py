@@ -1,15 +1,17 @@
 """Running a study's cases on Dask (``dask.distributed``): the cluster, the submission, resume and progress.
 
 With no client and no scheduler address a ``LocalCluster`` is started on this machine (worker processes, one
-thread each, one per core by default); with an address (``tcp://host:8786``) the cases go to a running
-``dask scheduler``. Each case is one task, :func:`auscultador.study.run.run_case`; its inputs (vehicle file and
-track definition texts) travel with the task, and the worker writes its files under the study's output folder,
-which every worker must therefore reach at the same path (this machine, or a shared file system). A track
-given as a built folder must be readable by the workers at its path too.
+thread each, one per core by default, forked from this process on Linux: see :func:`start_method`); with an
+address (``tcp://host:8786``) the cases go to a running ``dask scheduler``. Each case is one task,
+:func:`auscultador.study.run.run_case`; its inputs (vehicle file and track definition texts) travel with the
+task, and the worker writes its files under the study's output folder, which every worker must therefore reach
+at the same path (this machine, or a shared file system). A track given as a built folder must be readable by
+the workers at its path too.
 
 Cases whose folder holds the completion marker (``done.json``) are not run again: a killed study resumes where
 it stopped. A case that fails (in its steps, or because its worker died) is recorded with its error and the
-others go on; it is run again by the next invocation.
+others go on; it is run again by the next invocation. The summary is rewritten from the rows as cases finish
+(at most every :data:`FLUSH_EVERY` s, and at the end): the markers are the record, the summary their table.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from .spec import StudySpec
 from .summary import summary_frame, write_summary
 
 #: Least time between two rewrites of the summary while cases finish, s.
-FLUSH_EVERY = 5.0
+FLUSH_EVERY = 15.0
 
 
 def completed_rows(cases: list[dict], out: Path, retry_failed: bool = False) -> dict[str, dict]:
@@ -111,8 +113,12 @@ def start_method() -> str:
         else "spawn"
 
 
-def _local_config() -> dict:
-    return {"distributed.worker.multiprocessing-method": start_method()}
+def _local_config():
+    """The Dask configuration of the ``LocalCluster`` made here (a context manager)."""
+    import dask
+    import distributed  # noqa: F401 - its defaults first: leaving the context would otherwise drop them all
+
+    return dask.config.set({"distributed.worker.multiprocessing-method": start_method()})
 
 
 def start_client(scheduler: str | None = None, workers: int | None = None):
@@ -123,14 +129,13 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
     """
     import logging
 
-    import dask
     from distributed import Client, LocalCluster
 
     if scheduler:
         return Client(scheduler, timeout="20s"), None
     n = workers or os.cpu_count() or 1
     dashboard = ":0"       # a free port: other clusters may run on this machine
-    with dask.config.set(_local_config()):
+    with _local_config():
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=dashboard,
                                silence_logs=logging.CRITICAL)
     return Client(cluster), cluster
@@ -181,10 +186,8 @@ def run_study(spec: StudySpec, out: str | Path, client=None, scheduler: str | No
     with contextlib.ExitStack() as stack:
         if own:
             if not scheduler:
-                import dask
-
                 # for the whole run: a worker the nanny restarts (a case crashed it) is started the same way
-                stack.enter_context(dask.config.set(_local_config()))
+                stack.enter_context(_local_config())
             client, cluster = start_client(scheduler, workers)
             stack.callback(_close, client, cluster)
         link = _dashboard(client)
