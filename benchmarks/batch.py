@@ -185,16 +185,19 @@ def one_length(t_end: float, n: int, workers: int, work: Path, commands: bool) -
 
     # -- what an idle machine would give: the workers' case walls replaced by their CPU times (a case is one
     # thread: on an idle core its wall is its CPU time), the phases around them kept as measured (upper bounds)
-    cpu_busy = float(per_worker["cpu_s"].sum().max())
+    # the cases spread evenly over the workers (on a loaded machine one worker may take more than its share)
+    cpu_busy = out["batch"]["cases_cpu_s"] / workers
     seq_idle = out["sequential_cpu_s"]
-    fixed = cases_phase - float(busy.max()) + sum(v for k, v in phases.items() if not k.startswith("cases"))
+    fixed = max(cases_phase - float(busy.max()), 0.0) + sum(v for k, v in phases.items() if not k.startswith("cases"))
     batch_idle = fixed + cpu_busy
     mean_case = out["sequential"]["cases_cpu_s"] / len(cases)
     out["idle_estimate"] = {"sequential_s": seq_idle, "batch_s": batch_idle, "ratio": batch_idle / seq_idle,
-                            "fixed_s": fixed, "mean_case_cpu_s": mean_case}
+                            "fixed_s": fixed, "mean_case_cpu_s": mean_case,
+                            "batch_cases_cpu_s": out["batch"]["cases_cpu_s"]}
     print(f"idle-machine estimate (CPU times): sequential {seq_idle:.2f} s, batch at most {batch_idle:.2f} s -> "
           f"ratio {batch_idle / seq_idle:.2f}; the batch's fixed cost {fixed:.2f} s (phases around the cases, and "
-          f"the cases phase beyond its busiest worker), mean case {mean_case:.2f} s CPU")
+          f"the cases phase beyond its busiest worker) + its cases' CPU {out['batch']['cases_cpu_s']:.2f} s / "
+          f"{workers} workers; mean case {mean_case:.2f} s CPU")
 
     # -- resume: every case complete
     t0 = time.perf_counter()

@@ -20,6 +20,7 @@ import contextlib
 import json
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -175,13 +176,14 @@ def run_study(spec: StudySpec, out: str | Path, client=None, scheduler: str | No
     failed_before = sum(1 for r in rows.values() if r["status"] != "done")
 
     def flush():
-        write_summary(summary_frame(list(rows.values()), axes, cases), out, axes)
+        df = summary_frame(list(rows.values()), axes, cases)
+        write_summary(df, out, axes)
+        return df
 
     if not todo:
         prog.message(f"all {len(cases)} cases already complete in {out}"
                      + (f" ({failed_before} failed; --retry-failed runs them again)" if failed_before else ""))
-        flush()
-        return summary_frame(list(rows.values()), axes, cases)
+        return flush()
     own = client is None
     with contextlib.ExitStack() as stack:
         if own:
@@ -196,8 +198,19 @@ def run_study(spec: StudySpec, out: str | Path, client=None, scheduler: str | No
                      + (f"; dashboard {link}" if link else ""))
         futures = {client.submit(run_case, c, str(out), key=f"case-{c['id']}-{time.time_ns()}", pure=False): c
                    for c in todo}
+        # The summary's libraries (pandas, pyarrow: ~0.4 s of CPU) are imported while the first cases run, not
+        # after the last one, where they would add to the study's wall time.
+        threading.Thread(target=_import_summary_libraries, name="auscultador-summary-imports", daemon=True).start()
         _collect(client, futures, rows, out, prog, flush, on_row)
     return summary_frame(list(rows.values()), axes, cases)
+
+
+def _import_summary_libraries() -> None:
+    try:
+        import pandas  # noqa: F401
+        import pyarrow.parquet  # noqa: F401
+    except ImportError:        # write_summary says so itself, at the end
+        pass
 
 
 def _close(client, cluster) -> None:
