@@ -263,8 +263,10 @@ def main(argv=None) -> int:
     ap.add_argument("--commands", action="store_true", help="also time both sides as fresh commands")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
-    from auscultador.study.execute import start_method
+    from auscultador.study import execute
 
+    # (getattr: the benchmark also measures the code before the LocalCluster forked its workers)
+    start_method = getattr(execute, "start_method", lambda: "spawn")
     work = Path(tempfile.mkdtemp(prefix="bbatch_"))
     res = {"nproc": os.cpu_count(), "start_method": start_method(),
            "lengths": [one_length(t, args.cases, args.workers, work / f"t{t:g}", args.commands)
