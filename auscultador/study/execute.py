@@ -1,22 +1,26 @@
 """Running a study's cases on Dask (``dask.distributed``): the cluster, the submission, resume and progress.
 
 With no client and no scheduler address a ``LocalCluster`` is started on this machine (worker processes, one
-thread each, one per core by default); with an address (``tcp://host:8786``) the cases go to a running
-``dask scheduler``. Each case is one task, :func:`auscultador.study.run.run_case`; its inputs (vehicle file and
-track definition texts) travel with the task, and the worker writes its files under the study's output folder,
-which every worker must therefore reach at the same path (this machine, or a shared file system). A track
-given as a built folder must be readable by the workers at its path too.
+thread each, one per core by default, forked from this process on Linux: see :func:`start_method`); with an
+address (``tcp://host:8786``) the cases go to a running ``dask scheduler``. Each case is one task,
+:func:`auscultador.study.run.run_case`; its inputs (vehicle file and track definition texts) travel with the
+task, and the worker writes its files under the study's output folder, which every worker must therefore reach
+at the same path (this machine, or a shared file system). A track given as a built folder must be readable by
+the workers at its path too.
 
 Cases whose folder holds the completion marker (``done.json``) are not run again: a killed study resumes where
 it stopped. A case that fails (in its steps, or because its worker died) is recorded with its error and the
-others go on; it is run again by the next invocation.
+others go on; it is run again by the next invocation. The summary is rewritten from the rows as cases finish
+(at most every :data:`FLUSH_EVERY` s, and at the end): the markers are the record, the summary their table.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -25,6 +29,9 @@ from .cases import resolve_cases
 from .run import DONE, FAILED, case_dir, run_case
 from .spec import StudySpec
 from .summary import summary_frame, write_summary
+
+#: Least time between two rewrites of the summary while cases finish, s.
+FLUSH_EVERY = 15.0
 
 
 def completed_rows(cases: list[dict], out: Path, retry_failed: bool = False) -> dict[str, dict]:
@@ -92,9 +99,33 @@ def _dashboard(client) -> str | None:
     return client.dashboard_link if port else None
 
 
+def start_method() -> str:
+    """How the ``LocalCluster`` started here makes its worker processes: ``"fork"`` on Linux, else ``"spawn"``.
+
+    A forked worker starts with this process's imports (``auscultador``, CasADi, NumPy: about 1 s of CPU per
+    worker when spawned) and its per-process model cache, and needs no ``if __name__ == "__main__"`` guard in
+    the calling script; Dask's default, ``spawn``, starts a fresh interpreter. macOS keeps ``spawn``
+    (forking a process that has used its system frameworks is unsafe there). Only the start of the
+    ``LocalCluster`` made by :func:`start_client` is concerned: a client or a scheduler of yours keeps its own.
+    """
+    import multiprocessing
+
+    return "fork" if sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods() \
+        else "spawn"
+
+
+def _local_config():
+    """The Dask configuration of the ``LocalCluster`` made here (a context manager)."""
+    import dask
+    import distributed  # noqa: F401 - its defaults first: leaving the context would otherwise drop them all
+
+    return dask.config.set({"distributed.worker.multiprocessing-method": start_method()})
+
+
 def start_client(scheduler: str | None = None, workers: int | None = None):
     """A Dask client: on ``scheduler`` (an address), else on a new ``LocalCluster`` of ``workers`` processes.
 
+    The worker processes of the ``LocalCluster`` are started as :func:`start_method` says (forked on Linux).
     Returns ``(client, cluster)``; ``cluster`` is ``None`` for an external scheduler. Close both when done.
     """
     import logging
@@ -105,8 +136,9 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
         return Client(scheduler, timeout="20s"), None
     n = workers or os.cpu_count() or 1
     dashboard = ":0"       # a free port: other clusters may run on this machine
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=dashboard,
-                           silence_logs=logging.CRITICAL)
+    with _local_config():
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=dashboard,
+                               silence_logs=logging.CRITICAL)
     return Client(cluster), cluster
 
 
@@ -144,31 +176,47 @@ def run_study(spec: StudySpec, out: str | Path, client=None, scheduler: str | No
     failed_before = sum(1 for r in rows.values() if r["status"] != "done")
 
     def flush():
-        write_summary(summary_frame(list(rows.values()), axes, cases), out, axes)
+        df = summary_frame(list(rows.values()), axes, cases)
+        write_summary(df, out, axes)
+        return df
 
     if not todo:
         prog.message(f"all {len(cases)} cases already complete in {out}"
                      + (f" ({failed_before} failed; --retry-failed runs them again)" if failed_before else ""))
-        flush()
-        return summary_frame(list(rows.values()), axes, cases)
+        return flush()
     own = client is None
-    cluster = None
-    if own:
-        client, cluster = start_client(scheduler, workers)
-    try:
+    with contextlib.ExitStack() as stack:
+        if own:
+            if not scheduler:
+                # for the whole run: a worker the nanny restarts (a case crashed it) is started the same way
+                stack.enter_context(_local_config())
+            client, cluster = start_client(scheduler, workers)
+            stack.callback(_close, client, cluster)
         link = _dashboard(client)
         nworkers = len(client.scheduler_info().get("workers", {}))
         prog.message(f"study '{spec.name}': {len(todo)} of {len(cases)} cases to run on {nworkers} Dask workers"
                      + (f"; dashboard {link}" if link else ""))
         futures = {client.submit(run_case, c, str(out), key=f"case-{c['id']}-{time.time_ns()}", pure=False): c
                    for c in todo}
+        # The summary's libraries (pandas, pyarrow: ~0.4 s of CPU) are imported while the first cases run, not
+        # after the last one, where they would add to the study's wall time.
+        threading.Thread(target=_import_summary_libraries, name="auscultador-summary-imports", daemon=True).start()
         _collect(client, futures, rows, out, prog, flush, on_row)
-    finally:
-        if own:
-            client.close()
-            if cluster is not None:
-                cluster.close()
     return summary_frame(list(rows.values()), axes, cases)
+
+
+def _import_summary_libraries() -> None:
+    try:
+        import pandas  # noqa: F401
+        import pyarrow.parquet  # noqa: F401
+    except ImportError:        # write_summary says so itself, at the end
+        pass
+
+
+def _close(client, cluster) -> None:
+    client.close()
+    if cluster is not None:
+        cluster.close()
 
 
 def _collect(client, futures: dict, rows: dict, out: Path, prog: Progress, flush, on_row) -> None:
@@ -176,6 +224,7 @@ def _collect(client, futures: dict, rows: dict, out: Path, prog: Progress, flush
 
     pending = set(futures)
     done = failed = 0
+    flushed = time.perf_counter()
     keys = {f.key for f in futures}
     try:
         threads = dict(client.nthreads())
@@ -201,8 +250,12 @@ def _collect(client, futures: dict, rows: dict, out: Path, prog: Progress, flush
                 failed += 1
             if on_row is not None:
                 on_row(row)
-        if finished:
+        # The summary is rewritten at most every FLUSH_EVERY s and at the end (a rewrite costs the parent tens of
+        # ms while the workers need the cores); each case's marker is already on disk, so a killed batch loses
+        # nothing: the next invocation rebuilds the summary from the markers.
+        if finished and (not pending or time.perf_counter() - flushed >= FLUSH_EVERY):
             flush()
+            flushed = time.perf_counter()
         try:
             # "processing" counts the tasks sent to a worker, queued ones too: at most a task per thread runs
             running = sum(min(sum(1 for k in ks if k in keys), threads.get(w, 1))
