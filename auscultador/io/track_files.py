@@ -57,6 +57,9 @@ def read_table(path: str | Path, ncols: int, names: tuple[str, ...]) -> tuple[np
     """
     path = Path(path)
     text = read_input_text(path, "file", errors="replace")
+    fast = _read_table_fast(text, ncols)
+    if fast is not None:
+        return fast
     rows = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         body = line.strip()
@@ -80,6 +83,34 @@ def read_table(path: str | Path, ncols: int, names: tuple[str, ...]) -> tuple[np
     if len(rows) < 6:
         raise InputError(f"needs at least 6 data lines, found {len(rows)}", path)
     return np.array([r for _, r in rows]), np.array([n for n, _ in rows])
+
+
+def _read_table_fast(text: str, ncols: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`read_table`'s result for a plain table (no comments, no commas), parsed by pandas' C reader;
+    ``None`` when anything is unusual or wrong, so that the line-by-line reader handles it and says where.
+
+    A 1 km track has 10^5 lines: ``float()`` per field took seconds, this takes a tenth of one.
+    """
+    import io
+
+    import pandas as pd
+
+    if "%" in text or "#" in text or "," in text:
+        return None
+    try:
+        data = pd.read_csv(io.StringIO(text), sep=r"\s+", header=None, dtype=float, engine="c").to_numpy()
+    except (ValueError, pd.errors.ParserError):
+        return None
+    lines = text.splitlines()
+    if len(data) == len(lines):        # pandas skips blank lines: none here
+        linenos = np.arange(1, len(lines) + 1)
+    else:
+        linenos = np.array([i for i, line in enumerate(lines, start=1) if line.strip()])
+    if len(linenos) < 6:
+        return None
+    if data.shape != (len(linenos), ncols) or not np.isfinite(data).all():
+        return None
+    return np.ascontiguousarray(data), linenos
 
 
 def _strictly_increasing(arr: np.ndarray, lines: np.ndarray, col: int, name: str, path: Path) -> None:

@@ -4,6 +4,7 @@ track) and its build through :mod:`auscultador.simulation.compiled`.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 from pathlib import Path
 
@@ -14,6 +15,26 @@ from ..model import VehicleModel
 from ..track.tables import C_SOURCE as TABLES_C
 from . import compiled
 from .terms import TableTerms
+
+#: A loop evaluating one generated function on many rows of contiguous buffers (input ``i`` of row ``k`` at
+#: ``in[i] + k * in_step[i]``, a step 0 giving every row the same input), so that the simulator's output rows
+#: cost one call from Python instead of a ``Function.map`` and its DM conversions. Returns 0, or 1 + the first
+#: row whose evaluation failed.
+ROWS_C = r"""
+typedef int (*au_fun_t)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);
+AU_EXPORT int au_rows(void* fp, casadi_int n, casadi_int n_in, const casadi_real** in, const casadi_int* in_step,
+                      casadi_int n_out, casadi_real** out, const casadi_int* out_step,
+                      const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w) {
+  au_fun_t f = (au_fun_t) fp;
+  casadi_int k, i;
+  for (k = 0; k < n; ++k) {
+    for (i = 0; i < n_in; ++i) arg[i] = in[i] + k * in_step[i];
+    for (i = 0; i < n_out; ++i) res[i] = out[i] + k * out_step[i];
+    if (f(arg, res, iw, w, 0)) return (int) (k + 1);
+  }
+  return 0;
+}
+"""
 
 #: The modules (below ``auscultador``) whose source is part of the compiled library's key.
 _CODE_MODULES = ("model.kinematics", "model.dynamics", "rotations", "model.vehicle_model", "track.geometry",
@@ -85,8 +106,75 @@ def vehicle_library(model: VehicleModel, independent=None) -> Path:
         sim = Simulator.__new__(Simulator)
         sim.model, sim.ind = model, ind
         sim.dep = np.array([i for i in range(N_X) if i not in ind])
-        F, post = sim._functions(TableTerms(model, adv, chan))
-        return [F, post], ("vehicle_dae",)
+        return list(sim._functions(TableTerms(model, adv, chan))), ("vehicle_dae",)
 
-    return compiled.compile_library(build, name, key, extra_source=TABLES_C,
+    return compiled.compile_library(build, name, key, extra_source=TABLES_C + ROWS_C,
                                     why="first run of this vehicle with this package version")
+
+
+class RowKernel:
+    """A function of a compiled library evaluated on many rows of numpy buffers through :data:`ROWS_C`.
+
+    Parameters
+    ----------
+    library
+        The compiled library (built with :data:`ROWS_C`).
+    f
+        The function as ``casadi.external`` (for its name and sizes; every input and output dense).
+
+    Notes
+    -----
+    Calling compiled code on numpy buffers through ``ctypes`` costs one call per batch; ``Function.map`` on
+    DM inputs and outputs costs more in conversions than the evaluation itself. The GIL is released during
+    the call.
+    """
+
+    def __init__(self, library: Path, f: ca.Function):
+        lib = ctypes.CDLL(str(library))
+        name = f.name()
+        self._lib = lib
+        self._fn = ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
+        self._rows = lib.au_rows
+        self._rows.restype = ctypes.c_int
+        self._rows.argtypes = [ctypes.c_void_p, ctypes.c_longlong, ctypes.c_longlong, ctypes.c_void_p,
+                               ctypes.c_void_p, ctypes.c_longlong, ctypes.c_void_p, ctypes.c_void_p,
+                               ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+        work = getattr(lib, name + "_work")
+        sz = [ctypes.c_longlong() for _ in range(4)]
+        work(*[ctypes.byref(v) for v in sz])
+        self._sizes = [max(int(v.value), 1) for v in sz]
+        self.name = name
+        self.n_in = [f.numel_in(i) for i in range(f.n_in())]
+        self.n_out = [f.numel_out(i) for i in range(f.n_out())]
+
+    def __call__(self, n: int, *inputs: np.ndarray) -> list[np.ndarray]:
+        """Outputs ``(n, numel)`` for inputs ``(n, numel)`` (row ``k`` the ``k``-th evaluation) or ``(numel,)``
+        (the same for every row).
+
+        Raises
+        ------
+        RuntimeError
+            If an evaluation fails (the row is named).
+        """
+        ins, steps = [], []
+        for a, k in zip(inputs, self.n_in, strict=True):
+            a = np.ascontiguousarray(a, dtype=float)
+            if a.shape == (n, k) or (k == 1 and a.shape == (n,)):
+                steps.append(k)
+            elif a.shape == (k,):
+                steps.append(0)
+            else:
+                raise ValueError(f"{self.name}: input of shape {a.shape}, expected ({n}, {k}) or ({k},)")
+            ins.append(a)
+        outs = [np.empty((n, k)) for k in self.n_out]
+        in_p = np.array([a.ctypes.data for a in ins], dtype=np.uint64)
+        out_p = np.array([o.ctypes.data for o in outs], dtype=np.uint64)
+        in_s, out_s = np.array(steps, dtype=np.int64), np.array(self.n_out, dtype=np.int64)
+        n_arg, n_res, n_iw, n_w = self._sizes
+        arg, res = np.zeros(n_arg, dtype=np.uint64), np.zeros(n_res, dtype=np.uint64)
+        iw, w = np.zeros(n_iw, dtype=np.int64), np.zeros(n_w)
+        bad = self._rows(self._fn, n, len(ins), in_p.ctypes.data, in_s.ctypes.data, len(outs), out_p.ctypes.data,
+                         out_s.ctypes.data, arg.ctypes.data, res.ctypes.data, iw.ctypes.data, w.ctypes.data)
+        if bad:
+            raise RuntimeError(f"{self.name} failed in compiled code at row {bad - 1}")
+        return outs

@@ -36,7 +36,7 @@ from ..model import N_Q, N_S, VehicleModel
 from ..track.tables import TrackTable
 from . import compiled
 from .diagnosis import PhysicalWarning, idas_failure_time, idas_reason, likely_cause, physical_violation, state_summary
-from .library import vehicle_library
+from .library import RowKernel, vehicle_library
 from .options import SolverOptions
 from .results import SimulationResult, concat_results, first_rows
 from .terms import InterpretedTerms
@@ -73,23 +73,23 @@ class Simulator:
         self._tables: dict[bytes, object] = {}
         t0 = time.perf_counter()
         n_events = len(compiled.EVENTS)
-        self._dae, self._post = self._build()
+        self._dae, self._post, self._rows = self._build()
         self.build_time = time.perf_counter() - t0
         self.compile_time = sum(e.seconds for e in compiled.EVENTS[n_events:])
 
     # ---- construction ---------------------------------------------------------------------------------
-    def _build(self) -> tuple[dict, ca.Function]:
+    def _build(self) -> tuple[dict, ca.Function, object]:
         if self._want_compiled():
             try:
-                F, post = self._build_compiled()
+                F, post, rows = self._build_compiled()
                 self._compiled = True
-                return self._dae_dict(F), post
+                return self._dae_dict(F), post, rows
             except compiled.CompilationError as exc:
                 if self.options.compiled:
                     raise
                 warnings.warn(f"running interpreted: {exc}", RuntimeWarning, stacklevel=3)
-        F, post = self._functions(InterpretedTerms(self.model))
-        return self._dae_dict(F), post
+        F, post, rows = self._functions(InterpretedTerms(self.model))
+        return self._dae_dict(F), post, rows
 
     def _want_compiled(self) -> bool:
         c = self.options.compiled
@@ -102,8 +102,9 @@ class Simulator:
         ode, alg = F(sx, sz, sp, st)
         return {"x": sx, "z": sz, "p": sp, "t": st, "ode": ode, "alg": alg}
 
-    def _functions(self, terms) -> tuple[ca.Function, ca.Function]:
-        """``vehicle_dae(x, z, p, t) -> (ode, alg)`` and ``vehicle_post(t, x, v, P)`` on a terms backend."""
+    def _functions(self, terms) -> tuple[ca.Function, ca.Function, ca.Function]:
+        """``vehicle_dae(x, z, p, t) -> (ode, alg)``, ``vehicle_post(t, x, v, P)`` and
+        ``vehicle_rows(t, x, z, P) -> row`` (the post-processing of IDAS's states) on a terms backend."""
         ind, dep = self.ind, [int(i) for i in self.dep]
         ni, nd = len(ind), len(dep)
         xd = ca.MX.sym("x", 2 * ni)             # [x_ind, v_ind]
@@ -143,11 +144,23 @@ class Simulator:
         C, Cdot, ddq, dds, lam = terms.dae_terms(tt, xk[:N_Q], xk[N_Q:], vk[:N_Q], vk[N_Q:], PP)
         post = ca.Function("vehicle_post", [tt, xx, vv, PP], [xk, vk, ddq, dds, lam, C, Cdot],
                            ["t", "x", "v", "p"], ["x_out", "v_out", "ddq", "dds", "lam", "C", "Cdot"])
-        return F, post
+        # The same from IDAS's own states (deviations from the reference motion, which is evaluated here, in
+        # the same graph), all outputs in one row: what the simulator evaluates for every output time.
+        xr_, vr_, _ = terms.reference(tt, PP)
+        xs, zs = ca.MX.sym("x", 2 * ni), ca.MX.sym("z", 2 * nd)
+        xa, va = [None] * N_X, [None] * N_X
+        for k, i in enumerate(ind):
+            xa[i], va[i] = xs[k], xs[ni + k]
+        for k, i in enumerate(dep):
+            xa[i], va[i] = zs[k], zs[nd + k]
+        row = ca.vertcat(*post(tt, ca.vertcat(*xa) + xr_, ca.vertcat(*va) + vr_, PP))
+        rows = ca.Function("vehicle_rows", [tt, xs, zs, PP], [row], ["t", "x", "z", "p"], ["row"])
+        return F, post, rows
 
-    def _build_compiled(self) -> tuple[ca.Function, ca.Function]:
+    def _build_compiled(self) -> tuple[ca.Function, ca.Function, RowKernel]:
         lib = vehicle_library(self.model, self.ind)
-        return ca.external("vehicle_dae", str(lib)), ca.external("vehicle_post", str(lib))
+        rows = RowKernel(lib, ca.external("vehicle_rows", str(lib)))
+        return ca.external("vehicle_dae", str(lib)), ca.external("vehicle_post", str(lib)), rows
 
     def _track_parameter(self, p: np.ndarray) -> tuple[np.ndarray, object]:
         """The ``P`` of the residual for irregularity coefficients ``p``, and the object to keep alive."""
@@ -176,9 +189,15 @@ class Simulator:
             }
             try:
                 self._integrators[key] = ca.integrator("vehicle_run", "idas", self._dae, 0.0, grid, opts)
-            except RuntimeError:
-                opts.pop("abstolv")
-                self._integrators[key] = ca.integrator("vehicle_run", "idas", self._dae, 0.0, grid, opts)
+            except RuntimeError as exc:
+                # No retry without the per-component tolerance: the algebraic states would then be solved to
+                # atol only, and the constraints would drift far above atol_algebraic.
+                if "Unknown option" in str(exc):
+                    raise SimulationError(
+                        f"CasADi {ca.__version__}'s IDAS refuses an option of the simulator "
+                        f"({str(exc).splitlines()[0].split(': ')[-1]})",
+                        hint="auscultador needs casadi >= 3.6.5 (per-component tolerances 'abstolv')") from exc
+                raise
         return self._integrators[key]
 
     def postprocessor(self) -> ca.Function:
@@ -235,8 +254,8 @@ class Simulator:
         q0, s0, dq0, ds0 = m.initial_state(t0, p) if initial is None else initial
         n_total = int(np.floor((t_end - t0) / dt + 1e-9))
         x0, v0 = np.r_[q0, s0], np.r_[dq0, ds0]
-        rows = [self._post_rows(np.array([t0]), x0[None, :], v0[None, :], P)]
         state = self._reduced(x0, v0, t0)
+        rows = [self._post_rows(np.array([t0]), state[0][None, :], state[1][None, :], P)]
         timing = {"integrate": 0.0, "post": 0.0}
         steps, done, t_chunk = 0, 0, t0
         chunk = self.options.chunk
@@ -276,8 +295,7 @@ class Simulator:
             steps += int(F.stats().get("nsteps", 0))
             tc = t_chunk + np.arange(1, n + 1) * dt
             tp = time.perf_counter()
-            X, V = self._full(np.asarray(out["xf"]), np.asarray(out["zf"]), tc)
-            part = self._post_rows(tc, X, V, P)
+            part = self._post_rows(tc, np.asarray(out["xf"]).T, np.asarray(out["zf"]).T, P)
             timing["post"] += time.perf_counter() - tp
             violation = physical_violation(part, self.options, m)
             if violation is not None:
@@ -317,26 +335,24 @@ class Simulator:
     def _reference(self, t):
         return self.model.reference_motion(t)
 
-    def _full(self, xf: np.ndarray, zf: np.ndarray, tc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        ind, dep = self.ind, self.dep
-        ni, nd = len(ind), len(dep)
-        xr, vr, _ = (np.asarray(o).T for o in self.model.reference_motion.map(len(tc))(tc))
-        X, V = xr.copy(), vr.copy()
-        X[:, ind] += xf[:ni].T
-        V[:, ind] += xf[ni:].T
-        X[:, dep] += zf[:nd].T
-        V[:, dep] += zf[nd:].T
-        return X, V
+    def _post_rows(self, t: np.ndarray, xs: np.ndarray, zs: np.ndarray, P: np.ndarray) -> SimulationResult:
+        """Output rows from IDAS's states ``xs`` ``(n, 2 n_ind)``, ``zs`` ``(n, 2 n_dep)`` at times ``t``.
 
-    def _post_rows(self, t: np.ndarray, X: np.ndarray, V: np.ndarray, P: np.ndarray) -> SimulationResult:
+        Compiled: one call of ``vehicle_rows`` over all rows on numpy buffers (:class:`RowKernel`);
+        interpreted: ``vehicle_rows.map``.
+        """
         n = len(t)
-        Pm = np.tile(P.reshape(-1, 1), (1, n))
-        out = self._post.map(n)(t, X.T, V.T, Pm)
-        X, V, ddq, dds, lam, C, Cdot = (np.asarray(o).T for o in out)
+        t = np.asarray(t, float)
+        if isinstance(self._rows, RowKernel):
+            (out,) = self._rows(n, t, xs, zs, P)
+        else:
+            out = np.asarray(self._rows.map(n)(t, xs.T, zs.T, np.tile(P.reshape(-1, 1), (1, n)))).T
+        k = np.cumsum([0, N_X, N_X, N_Q, N_S, 16, self.model.n_c, self.model.n_c])
+        X, V, ddq, dds, lam, C, Cdot = (np.ascontiguousarray(out[:, a:b]) for a, b in zip(k[:-1], k[1:], strict=True))
         stats = {"max_position_residual": float(np.abs(C).max()) if n else 0.0,
                  "max_velocity_residual": float(np.abs(Cdot).max()) if n else 0.0,
                  "compiled": self._compiled}
-        return SimulationResult(t=np.asarray(t, float), q=X[:, :N_Q], s=X[:, N_Q:], dq=V[:, :N_Q], ds=V[:, N_Q:],
+        return SimulationResult(t=t, q=X[:, :N_Q], s=X[:, N_Q:], dq=V[:, :N_Q], ds=V[:, N_Q:],
                                 ddq=ddq, dds=dds, lam=lam, stats=stats)
 
     def _salvage(self, state, t_chunk: float, dt: float, n: int, P: np.ndarray,
@@ -355,8 +371,7 @@ class Simulator:
             except RuntimeError:
                 return False
             tc = t_chunk + np.arange(1, k + 1) * dt
-            X, V = self._full(np.asarray(out["xf"]), np.asarray(out["zf"]), tc)
-            return self._post_rows(tc, X, V, P)
+            return self._post_rows(tc, np.asarray(out["xf"]).T, np.asarray(out["zf"]).T, P)
 
         hi = n - 1
         if t_fail is not None:
