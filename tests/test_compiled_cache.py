@@ -133,3 +133,62 @@ def test_cache_is_bounded_and_cleared(tmp_path, monkeypatch):
     info = compiled.cache_info(folder)
     assert info["bytes"] == 3000 and len(info["entries"]) == 2
     assert compiled.clear_cache(folder) == 2 and not list(folder.glob("*.so"))
+
+
+def test_finite_difference_iteration_matrix_gives_the_same_run(model):
+    # the iteration matrix only steers Newton: forward differences (default) and AD give the same run
+    fd = Simulator(model, SolverOptions()).run(t_end=2.0)
+    ad = Simulator(model, SolverOptions(jacobian="ad")).run(t_end=2.0)
+    assert max(np.abs(fd.q - ad.q).max(), np.abs(fd.s - ad.s).max()) < 1e-7
+    assert fd.stats["max_position_residual"] < 1e-10 and fd.stats["max_velocity_residual"] < 1e-10
+    with pytest.raises(au.InputError, match="jacobian"):
+        Simulator(model, SolverOptions(jacobian="exact"))
+
+
+def test_output_rows_shared_by_threads_are_those_of_one(model):
+    sim = Simulator(model)
+    res = sim.run(t_end=1.0)
+    P, _keep = sim._track_parameter(model.p0)
+    states = [sim._reduced(np.r_[res.q[i], res.s[i]], np.r_[res.dq[i], res.ds[i]], res.t[i]) for i in range(len(res))]
+    xs, zs = np.array([a for a, _ in states]), np.array([b for _, b in states])
+    sim._rows.threads = 1
+    (one,) = sim._rows(len(res), res.t, xs, zs, P)
+    sim._rows.threads = 2
+    (two,) = sim._rows(len(res), res.t, xs, zs, P)
+    np.testing.assert_array_equal(one, two)
+    # the rows are the run's own (projected again: already on the constraints)
+    np.testing.assert_allclose(one[:, :10], res.q, atol=1e-12)
+    np.testing.assert_allclose(one[:, 34:44], res.ddq, rtol=1e-9, atol=1e-9)
+
+
+def test_independent_accelerations_solve_the_augmented_system(model, running_state):
+    from auscultador.simulation.terms import independent_accelerations
+
+    r = running_state
+    t, q, s, dq, ds = r.t[-1], r.q[-1], r.s[-1], r.dq[-1], r.ds[-1]
+    A_, b_ = ca.MX.sym("A", 33, 33), ca.MX.sym("b", 33)
+    ind, dep = [10], [i for i in range(17) if i != 10]
+    f = ca.Function("f", [A_, b_], [independent_accelerations(A_, b_, ind, dep)])
+    A, b = model.functions["augmented_system"](t, q, s, dq, ds, [])
+    full = np.linalg.solve(np.asarray(A), np.asarray(b).ravel())
+    assert float(f(A, b)) == pytest.approx(full[10], rel=1e-10, abs=1e-12)
+
+
+def test_integrator_build_errors_are_not_retried(model, monkeypatch):
+    from auscultador.simulation import simulator
+
+    def unknown(*args, **kwargs):
+        raise RuntimeError("options.cpp:255: Unknown option: abstolv\n\nDid you mean ...")
+
+    monkeypatch.setattr(simulator.ca, "integrator", unknown)
+    sim = Simulator(model)
+    with pytest.raises(au.SimulationError, match="abstolv") as err:
+        sim.integrator(7, 0.01)
+    assert "casadi >= 3.6.5" in err.value.hint
+
+    def other(*args, **kwargs):
+        raise RuntimeError("something else")
+
+    monkeypatch.setattr(simulator.ca, "integrator", other)
+    with pytest.raises(RuntimeError, match="something else"):
+        sim.integrator(8, 0.01)

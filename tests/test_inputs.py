@@ -112,3 +112,23 @@ def test_advance_is_one_smooth_function_and_its_derivatives(straight_model):
     h = 1e-4
     num = (track.advance_at(t + h)[:, 0] - track.advance_at(t - h)[:, 0]) / (2 * h)
     np.testing.assert_allclose(num, sva[:, 1], atol=1e-7)
+
+
+def test_plain_and_annotated_tables_read_the_same(straight_track_dir, tmp_path):
+    from auscultador.io import track_files as tf
+
+    path = straight_track_dir / tf.TRACK_IRR
+    fast, lines = tf.read_table(path, 5, tf.TRACK_IRR_COLUMNS)
+    text = path.read_text().splitlines()
+    annotated = tmp_path / "irr.txt"    # a comment, a blank line and commas: the line-by-line reader
+    annotated.write_text("% header\n" + "\n".join(text[:3]) + "\n\n" + "\n".join(t.replace(" ", ",", 1)
+                                                                               for t in text[3:]) + "\n")
+    slow, slow_lines = tf.read_table(annotated, 5, tf.TRACK_IRR_COLUMNS)
+    np.testing.assert_array_equal(fast, slow)
+    np.testing.assert_array_equal(lines, np.arange(1, len(text) + 1))
+    assert slow_lines[0] == 2 and slow_lines[3] == 6
+    blank = tmp_path / "blank.txt"      # blank lines only: still the fast reader, lines counted
+    blank.write_text("\n".join(text[:3]) + "\n\n" + "\n".join(text[3:]) + "\n")
+    data, blank_lines = tf.read_table(blank, 5, tf.TRACK_IRR_COLUMNS)
+    np.testing.assert_array_equal(data, fast)
+    assert blank_lines[3] == 5

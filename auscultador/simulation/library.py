@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import casadi as ca
@@ -121,6 +123,9 @@ class RowKernel:
         The compiled library (built with :data:`ROWS_C`).
     f
         The function as ``casadi.external`` (for its name and sizes; every input and output dense).
+    threads
+        Threads sharing the rows (default: 2, or 1 on a single core). The generated code is re-entrant
+        with its own work buffers, and ctypes releases the GIL.
 
     Notes
     -----
@@ -129,7 +134,8 @@ class RowKernel:
     the call.
     """
 
-    def __init__(self, library: Path, f: ca.Function):
+    def __init__(self, library: Path, f: ca.Function, threads: int | None = None):
+        self.threads = max(1, min(2, os.cpu_count() or 1) if threads is None else int(threads))
         lib = ctypes.CDLL(str(library))
         name = f.name()
         self._lib = lib
@@ -167,14 +173,26 @@ class RowKernel:
                 raise ValueError(f"{self.name}: input of shape {a.shape}, expected ({n}, {k}) or ({k},)")
             ins.append(a)
         outs = [np.empty((n, k)) for k in self.n_out]
-        in_p = np.array([a.ctypes.data for a in ins], dtype=np.uint64)
-        out_p = np.array([o.ctypes.data for o in outs], dtype=np.uint64)
+        parts = min(self.threads, max(1, n // 256))
+        bounds = np.linspace(0, n, parts + 1).astype(int)
+        if parts == 1:
+            bad = [self._call(0, n, ins, steps, outs)]
+        else:
+            with ThreadPoolExecutor(max_workers=parts) as pool:
+                bad = list(pool.map(lambda ab: self._call(ab[0], ab[1], ins, steps, outs),
+                                    zip(bounds[:-1], bounds[1:], strict=True)))
+        for a, b in zip(bounds[:-1], bad, strict=True):
+            if b:
+                raise RuntimeError(f"{self.name} failed in compiled code at row {a + b - 1}")
+        return outs
+
+    def _call(self, a: int, b: int, ins, steps, outs) -> int:
+        """Rows ``a`` to ``b`` (own work buffers: thread-safe); 0 or 1 + the failed row's offset from ``a``."""
+        in_p = np.array([x.ctypes.data + 8 * a * st for x, st in zip(ins, steps, strict=True)], dtype=np.uint64)
+        out_p = np.array([o.ctypes.data + 8 * a * k for o, k in zip(outs, self.n_out, strict=True)], dtype=np.uint64)
         in_s, out_s = np.array(steps, dtype=np.int64), np.array(self.n_out, dtype=np.int64)
         n_arg, n_res, n_iw, n_w = self._sizes
         arg, res = np.zeros(n_arg, dtype=np.uint64), np.zeros(n_res, dtype=np.uint64)
         iw, w = np.zeros(n_iw, dtype=np.int64), np.zeros(n_w)
-        bad = self._rows(self._fn, n, len(ins), in_p.ctypes.data, in_s.ctypes.data, len(outs), out_p.ctypes.data,
-                         out_s.ctypes.data, arg.ctypes.data, res.ctypes.data, iw.ctypes.data, w.ctypes.data)
-        if bad:
-            raise RuntimeError(f"{self.name} failed in compiled code at row {bad - 1}")
-        return outs
+        return self._rows(self._fn, b - a, len(ins), in_p.ctypes.data, in_s.ctypes.data, len(outs), out_p.ctypes.data,
+                          out_s.ctypes.data, arg.ctypes.data, res.ctypes.data, iw.ctypes.data, w.ctypes.data)

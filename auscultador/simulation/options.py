@@ -29,6 +29,12 @@ class SolverOptions:
         post-processing to C, cached on disk (:mod:`auscultador.simulation.compiled`). ``None``: when a C compiler
         is available. Compiled once per vehicle (and package version), never per track: the track enters as
         a data table (:mod:`auscultador.track.tables`).
+    jacobian
+        How IDAS's iteration matrix is formed when compiled: ``"fd"`` (default) by forward differences of the
+        compiled residual (one residual evaluation per state), ``"ad"`` by forward AD through the compiled
+        derivative (one derivative evaluation per state, each about three residuals: the linear solves are
+        differentiated). The matrix only drives Newton's iteration, so the solution and its accuracy are the
+        same (benchmarks/simulate.py); interpreted runs always use AD.
     physical_check
         ``"error"`` (default): a wheel lifting off (a vertical contact force, from the multipliers, turning
         tensile) or the support wheel slipping more than ``max_slip`` stops the run with a
@@ -49,6 +55,7 @@ class SolverOptions:
     max_num_steps: int = 200000
     nonlin_conv_coeff: float = 0.33
     compiled: bool | None = None
+    jacobian: str = "fd"
     physical_check: str = "error"
     max_slip: float = 0.02
     force_tolerance: float = 1e-6

@@ -39,7 +39,7 @@ from .diagnosis import PhysicalWarning, idas_failure_time, idas_reason, likely_c
 from .library import RowKernel, vehicle_library
 from .options import SolverOptions
 from .results import SimulationResult, concat_results, first_rows
-from .terms import InterpretedTerms
+from .terms import InterpretedTerms, independent_accelerations
 
 N_X = N_Q + N_S
 
@@ -66,6 +66,8 @@ class Simulator:
     def __init__(self, model: VehicleModel, options: SolverOptions | None = None):
         self.model = model
         self.options = options or SolverOptions()
+        if self.options.jacobian not in ("fd", "ad"):
+            raise InputError(f"SolverOptions.jacobian must be 'fd' or 'ad', got {self.options.jacobian!r}")
         self.ind = list(self.options.independent or model.independent)
         self.dep = np.array([i for i in range(N_X) if i not in self.ind])
         self._integrators: dict[tuple, ca.Function] = {}
@@ -122,9 +124,9 @@ class Simulator:
         # Unknowns are deviations from the moving reference (see VehicleModel.reference_motion).
         x_ref, v_ref, a_ref = terms.reference(t, P)
         x, v = ca.vertcat(*x) + x_ref, ca.vertcat(*v) + v_ref
-        C, Cdot, ddq, dds, _ = terms.dae_terms(t, x[:N_Q], x[N_Q:], v[:N_Q], v[N_Q:], P)
-        acc = ca.vertcat(ddq, dds)
-        F = ca.Function("vehicle_dae", [xd, z, par, t_rel], [ca.vertcat(xd[ni:], acc[ind] - a_ref[ind]),
+        C, Cdot, A, b = terms.system(t, x[:N_Q], x[N_Q:], v[:N_Q], v[N_Q:], P)
+        acc = independent_accelerations(A, b, ind, dep)
+        F = ca.Function("vehicle_dae", [xd, z, par, t_rel], [ca.vertcat(xd[ni:], acc - a_ref[ind]),
                                                           ca.vertcat(C, Cdot)],
                         ["x", "z", "p", "t"], ["ode", "alg"])
         # Output rows: IDAS's steps satisfy the constraints to its Newton tolerance, but output times between
@@ -160,7 +162,11 @@ class Simulator:
     def _build_compiled(self) -> tuple[ca.Function, ca.Function, RowKernel]:
         lib = vehicle_library(self.model, self.ind)
         rows = RowKernel(lib, ca.external("vehicle_rows", str(lib)))
-        return ca.external("vehicle_dae", str(lib)), ca.external("vehicle_post", str(lib)), rows
+        # "fd": CasADi differentiates the external by forward differences instead of its fwd1_ derivative
+        fd = {"enable_fd": True, "enable_forward": False, "fd_method": "forward"} if self.options.jacobian == "fd" \
+            else {}
+        F = ca.external("vehicle_dae", str(lib), fd)
+        return F, ca.external("vehicle_post", str(lib)), rows
 
     def _track_parameter(self, p: np.ndarray) -> tuple[np.ndarray, object]:
         """The ``P`` of the residual for irregularity coefficients ``p``, and the object to keep alive."""

@@ -1,7 +1,7 @@
 """The two backends of the simulator's DAE: the model's own spline functions (interpreted) or the vehicle's
-track-free cores fed by the C track tables (compiled). Both give the reference motion, the constraint Jacobians
-and the DAE terms in the same signature, so :class:`~auscultador.simulation.simulator.Simulator` builds one graph
-on either.
+track-free cores fed by the C track tables (compiled). Both give the reference motion, the constraint Jacobians,
+the augmented system (eq. 4.45: ``system -> (C, Cdot, A, b)``) and the DAE terms in the same signature, so
+:class:`~auscultador.simulation.simulator.Simulator` builds one graph on either.
 """
 
 from __future__ import annotations
@@ -28,6 +28,12 @@ class InterpretedTerms:
     def dae_terms(self, t, q, s, dq, ds, P):
         return self.model.functions["dae_terms"](t, q, s, dq, ds, P)
 
+    def system(self, t, q, s, dq, ds, P):
+        f = self.model.functions
+        adv, G = f["track_jets"](t, s, P)
+        C, Cdot, _, A, b = f["model_core"](t, q, s, dq, ds, t, adv, s[2:], G)
+        return C, Cdot, A, b
+
 
 class TableTerms:
     """The vehicle's track-free cores fed by the C track tables: ``P`` is a :class:`TrackTable` address."""
@@ -53,6 +59,11 @@ class TableTerms:
         adv, G = self._jets(t, s, P)
         return self.pcore(t, q, s, t, adv, s[2:], G)
 
+    def system(self, t, q, s, dq, ds, P):
+        adv, G = self._jets(t, s, P)
+        C, Cdot, _, A, b = self.core(t, q, s, dq, ds, t, adv, s[2:], G)
+        return C, Cdot, A, b
+
     def dae_terms(self, t, q, s, dq, ds, P):
         adv, G = self._jets(t, s, P)
         C, Cdot, _, A, b = self.core(t, q, s, dq, ds, t, adv, s[2:], G)
@@ -61,3 +72,28 @@ class TableTerms:
         if not self.model.driven:
             lam = ca.vertcat(0, lam)
         return C, Cdot, sol[:N_Q], sol[N_Q:N_Q + N_S], lam
+
+
+def independent_accelerations(A, b, ind, dep):
+    """The accelerations of the independent coordinates ``ind`` that solve the augmented system ``A, b``.
+
+    Equivalent to ``solve(A, b)[ind]`` (eq. 4.45) by projection onto the null space of the constraint
+    Jacobian (Maggi's equations): the acceleration constraints C_x ẍ = γ give ẍ = N ẍ_ind + g with
+    ``N[ind] = I``, ``N[dep] = −C_dep⁻¹ C_ind``, ``g[dep] = C_dep⁻¹ γ``; as Nᵀ C_xᵀ = 0, the multipliers drop out
+    of Nᵀ (M ẍ − Q) = 0, leaving an ``n_ind``-square system. One 16×16 factorization (the one IDAS's Newton
+    needs anyway to be regular: cond ≈ 75 for yS) replaces the 33×33 one; the residual costs about half.
+    """
+    n_x = N_Q + N_S
+    M, Cx = A[:N_Q, :N_Q], A[n_x:, :n_x]
+    Q, gamma = b[:N_Q], b[n_x:]
+    ni = len(ind)
+    sol = ca.solve(Cx[:, dep], ca.horzcat(Cx[:, ind], gamma), "qr")
+    E_ind, E_dep = ca.DM.zeros(n_x, ni), ca.DM.zeros(n_x, len(dep))
+    for k, i in enumerate(ind):
+        E_ind[i, k] = 1
+    for k, i in enumerate(dep):
+        E_dep[i, k] = 1
+    N = (E_ind - E_dep @ sol[:, :ni])[:N_Q, :]     # only q carries mass: the s rows of M and Q are zero
+    g = (E_dep @ sol[:, ni])[:N_Q]
+    Mr, r = N.T @ M @ N, N.T @ (Q - M @ g)
+    return r / Mr if ni == 1 else ca.solve(Mr, r, "qr")
