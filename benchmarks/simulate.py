@@ -139,8 +139,9 @@ def machine() -> dict:
                 break
     except OSError:
         pass
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
     return {"nproc": os.cpu_count(), "cpu": cpu, "python": platform.python_version(),
-            "platform": platform.platform()}
+            "platform": platform.platform(), "load_average_start": load}
 
 
 class Report:
@@ -258,7 +259,7 @@ def main(argv=None) -> int:
     def s_build():
         t0 = time.perf_counter()
         import casadi as ca
-        import numpy as np  # noqa: F401
+        import numpy as np
 
         import auscultador as au
         from auscultador.trackbuilder import default_track_dir
@@ -291,6 +292,14 @@ def main(argv=None) -> int:
         rep.add("build", "max_velocity_residual", r.stats["max_velocity_residual"], "m/s", "max |Cdot|")
         rep.add("build", "warm_integrate_s", r.stats["integrate_time"], "s", "  of which IDAS")
         rep.add("build", "warm_post_s", r.stats["post_time"], "s", "  of which output rows (projection, lambda)")
+        # the same run with the iteration matrix by AD (the fwd1 derivative) instead of forward differences
+        ad = au.SolverOptions(jacobian="ad")
+        au.simulate(model, T_RUN, 0.01, options=ad)
+        best_ad, _, r_ad = best_of(N_BEST, au.simulate, model, T_RUN, 0.01, options=ad)
+        rep.add("build", "warm_50s_ad_s", best_ad, "s", f"warm 50 s, iteration matrix by AD (best of {N_BEST})")
+        rep.add("build", "warm_50s_ad_integrate_s", r_ad.stats["integrate_time"], "s", "  of which IDAS")
+        rep.add("build", "warm_50s_ad_max_dx", max(np.abs(r_ad.q - r.q).max(), np.abs(r_ad.s - r.s).max()),
+                "m/rad", "  max |dx| from the forward-difference run")
         from auscultador.simulation import compiled
         rep.add("build", "compilations", len(compiled.EVENTS), "", "compilations so far (vehicle + track tables)")
         rep.add("build", "compile_s", sum(e.seconds for e in compiled.EVENTS), "s", "  their wall time")
@@ -478,6 +487,9 @@ def main(argv=None) -> int:
     print("\n== memory")
     rep.add("memory", "peak_rss_mb", peak_rss_mb(), "MiB", "peak RSS (getrusage ru_maxrss)")
     rep.add("memory", "total_benchmark_s", time.perf_counter() - t_all, "s", "whole benchmark wall time")
+    if hasattr(os, "getloadavg"):
+        rep.add("memory", "load_average", " ".join(f"{x:.1f}" for x in os.getloadavg()), "",
+                f"load average (1, 5, 15 min) at the end; at the start {rep.data['meta'].get('load_average_start')}")
 
     print("\n" + "=" * 78)
     print("Summary" + (" (--quick)" if quick else ""))

@@ -39,7 +39,7 @@ from .diagnosis import PhysicalWarning, idas_failure_time, idas_reason, likely_c
 from .library import RowKernel, vehicle_library
 from .options import SolverOptions
 from .results import SimulationResult, concat_results, first_rows
-from .terms import InterpretedTerms, independent_accelerations
+from .terms import InterpretedTerms, augmented_solution, independent_accelerations
 
 N_X = N_Q + N_S
 
@@ -143,7 +143,11 @@ class Simulator:
         _, C_q, C_s, C_t = terms.jacobians(tt, xk[:N_Q], xk[N_Q:], PP)
         Cx = ca.horzcat(C_q, C_s)
         vk = vv - E @ ca.solve(Cx[:, dep], Cx @ vv + C_t, "qr")
-        C, Cdot, ddq, dds, lam = terms.dae_terms(tt, xk[:N_Q], xk[N_Q:], vk[:N_Q], vk[N_Q:], PP)
+        C, Cdot, A, b = terms.system(tt, xk[:N_Q], xk[N_Q:], vk[:N_Q], vk[N_Q:], PP)
+        ddx, mu = augmented_solution(A, b, ind, dep)
+        ddq, dds, lam = ddx[:N_Q], ddx[N_Q:], -mu        # λ with the thesis's sign
+        if not self.model.driven:
+            lam = ca.vertcat(0, lam)   # no driving force: λ1..λ16 numbered as in the thesis
         post = ca.Function("vehicle_post", [tt, xx, vv, PP], [xk, vk, ddq, dds, lam, C, Cdot],
                            ["t", "x", "v", "p"], ["x_out", "v_out", "ddq", "dds", "lam", "C", "Cdot"])
         # The same from IDAS's own states (deviations from the reference motion, which is evaluated here, in

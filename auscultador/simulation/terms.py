@@ -74,15 +74,8 @@ class TableTerms:
         return C, Cdot, sol[:N_Q], sol[N_Q:N_Q + N_S], lam
 
 
-def independent_accelerations(A, b, ind, dep):
-    """The accelerations of the independent coordinates ``ind`` that solve the augmented system ``A, b``.
-
-    Equivalent to ``solve(A, b)[ind]`` (eq. 4.45) by projection onto the null space of the constraint
-    Jacobian (Maggi's equations): the acceleration constraints C_x ẍ = γ give ẍ = N ẍ_ind + g with
-    ``N[ind] = I``, ``N[dep] = −C_dep⁻¹ C_ind``, ``g[dep] = C_dep⁻¹ γ``; as Nᵀ C_xᵀ = 0, the multipliers drop out
-    of Nᵀ (M ẍ − Q) = 0, leaving an ``n_ind``-square system. One 16×16 factorization (the one IDAS's Newton
-    needs anyway to be regular: cond ≈ 75 for yS) replaces the 33×33 one; the residual costs about half.
-    """
+def _null_space_projection(A, b, ind, dep):
+    """``(M, Q, Cx, N, g, a_ind)`` of eq. 4.45's system ``A, b`` (see :func:`independent_accelerations`)."""
     n_x = N_Q + N_S
     M, Cx = A[:N_Q, :N_Q], A[n_x:, :n_x]
     Q, gamma = b[:N_Q], b[n_x:]
@@ -93,7 +86,33 @@ def independent_accelerations(A, b, ind, dep):
         E_ind[i, k] = 1
     for k, i in enumerate(dep):
         E_dep[i, k] = 1
-    N = (E_ind - E_dep @ sol[:, :ni])[:N_Q, :]     # only q carries mass: the s rows of M and Q are zero
-    g = (E_dep @ sol[:, ni])[:N_Q]
-    Mr, r = N.T @ M @ N, N.T @ (Q - M @ g)
-    return r / Mr if ni == 1 else ca.solve(Mr, r, "qr")
+    N, g = E_ind - E_dep @ sol[:, :ni], E_dep @ sol[:, ni]
+    Nq, gq = N[:N_Q, :], g[:N_Q]      # only q carries mass: the s rows of M and Q are zero
+    Mr, r = Nq.T @ M @ Nq, Nq.T @ (Q - M @ gq)
+    a_ind = r / Mr if ni == 1 else ca.solve(Mr, r, "qr")
+    return M, Q, Cx, N, g, a_ind
+
+
+def independent_accelerations(A, b, ind, dep):
+    """The accelerations of the independent coordinates ``ind`` that solve the augmented system ``A, b``.
+
+    Equivalent to ``solve(A, b)[ind]`` (eq. 4.45) by projection onto the null space of the constraint
+    Jacobian (Maggi's equations): the acceleration constraints C_x ẍ = γ give ẍ = N ẍ_ind + g with
+    ``N[ind] = I``, ``N[dep] = −C_dep⁻¹ C_ind``, ``g[dep] = C_dep⁻¹ γ``; as Nᵀ C_xᵀ = 0, the multipliers drop out
+    of Nᵀ (M ẍ − Q) = 0, leaving an ``n_ind``-square system. One 16×16 factorization (the one IDAS's Newton
+    needs anyway to be regular: cond ≈ 75 for yS) replaces the 33×33 one.
+    """
+    return _null_space_projection(A, b, ind, dep)[-1]
+
+
+def augmented_solution(A, b, ind, dep):
+    """``(ddx, mu)``: the whole solution of the augmented system (eq. 4.45) through the same projection.
+
+    ẍ = N ẍ_ind + g, then the multipliers from the dependent rows of C_xᵀ μ = [Q − M q̈; 0] (a transposed
+    16×16 solve): two small factorizations instead of the 33×33 one, same solution up to rounding.
+    """
+    M, Q, Cx, N, g, a_ind = _null_space_projection(A, b, ind, dep)
+    ddx = N @ a_ind + g
+    f = ca.vertcat(Q - M @ ddx[:N_Q], ca.MX.zeros(N_S, 1))
+    mu = ca.solve(Cx[:, dep].T, f[dep], "qr")
+    return ddx, mu
