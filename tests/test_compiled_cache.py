@@ -192,3 +192,17 @@ def test_integrator_build_errors_are_not_retried(model, monkeypatch):
     monkeypatch.setattr(simulator.ca, "integrator", other)
     with pytest.raises(RuntimeError, match="something else"):
         sim.integrator(8, 0.01)
+
+
+def test_compiled_run_builds_no_interpreted_track_graph(vehicle, other_track):
+    model = au.VehicleModel(vehicle, other_track)
+    assert not dict.__contains__(model.functions, "constraints")      # lazy: not built yet
+    sim = Simulator(model)
+    res = sim.run(t_end=0.5)
+    assert not dict.__contains__(model.functions, "constraints")      # the compiled run did not need it
+    # its start is the model's own rule, and the public functions still work (built on first use)
+    for a, b in zip(sim._initial_state(0.0 + other_track.t_range[0], sim._track_parameter(model.p0)[0]),
+                    model.initial_state(), strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-12)
+    assert np.abs(model.constraints(res.t[-1], res.q[-1], res.s[-1])).max() < 1e-9
+    assert "accelerations" in model.functions and len(model.functions) == 20

@@ -84,7 +84,6 @@ class VehicleModel:
         self.n_p = track.n_p if parametric else 0
         self.linear_solver = linear_solver
         self.sT_offset = float(vehicle.G2O1[0])
-        self.functions: dict[str, ca.Function] = {}
         self._build_graphs()
 
     # ---- graph construction ----------------------------------------------------------------------------
@@ -109,7 +108,13 @@ class VehicleModel:
         self.kin, self.dyn = kin, dyn
         self._core_symbols = (t, q, s, dq, ds, tau, adv, sig, G)
         pcore, core = self._cores(self.track.rail_geometry(self.vehicle.L))
+        # The MX wrappers of the track's splines cost more than the rest on a long track, and the compiled
+        # simulator never needs them: built on the first use of one of them.
+        self.functions = _LazyFunctions({**kin.functions, **dyn.functions, "model_core": core,
+                                         "position_core": pcore}, lambda: self._track_functions(pcore, core))
 
+    def _track_functions(self, pcore: ca.Function, core: ca.Function) -> dict[str, ca.Function]:
+        """The track-dependent functions of :attr:`functions` (MX: spline jets, then the SX cores)."""
         # MX wrapper: spline jets at the current arguments, then the SX core.
         mt, mq, ms = ca.MX.sym("t"), ca.MX.sym("q", N_Q), ca.MX.sym("s", N_S)
         mdq, mds, mp = ca.MX.sym("dq", N_Q), ca.MX.sym("ds", N_S), ca.MX.sym("p", self.n_p)
@@ -127,7 +132,7 @@ class VehicleModel:
         if not self.driven:
             lam = ca.vertcat(0, lam)   # no driving force: keep λ1..λ16 numbered as in the thesis
 
-        f = self.functions = {**kin.functions, **dyn.functions, "model_core": core, "position_core": pcore}
+        f = {}
         pos, pos_n = [mt, mq, ms, mp], ["t", "q", "s", "p"]
         full, full_n = [mt, mq, ms, mdq, mds, mp], ["t", "q", "s", "dq", "ds", "p"]
         f["track_jets"] = ca.Function("track_jets", [mt, ms, mp], [madv, mG], ["t", "s", "p"], ["adv", "G"])
@@ -141,6 +146,7 @@ class VehicleModel:
         # Everything a DAE residual needs from one spline-jet evaluation and one SX core call.
         f["dae_terms"] = ca.Function("dae_terms", full, [oC2, oCdot, ddq, dds, lam], full_n,
                                      ["C", "Cdot", "ddq", "dds", "lam"])
+        return f
 
     def _cores(self, rail_geometry: ca.Function) -> tuple[ca.Function, ca.Function]:
         """``position_core`` and ``model_core`` (SX) with the rails given by ``rail_geometry(s, g)``."""
@@ -366,3 +372,57 @@ class VehicleModel:
         if np.abs(rhs).max() > 0:
             dx[dep] = np.linalg.solve(Cx[:, dep], rhs)
         return q0, s0, dx[:N_Q], dx[N_Q:]
+
+
+class _LazyFunctions(dict):
+    """``VehicleModel.functions``: a dict whose track-dependent entries are built on first access.
+
+    Any read that needs them (a missing key, iteration, ``len``, ``in``) builds them once and adds them.
+    """
+
+    def __init__(self, eager: dict, build):
+        super().__init__(eager)
+        self._build = build
+
+    def _fill(self) -> None:
+        if self._build is not None:
+            build, self._build = self._build, None
+            super().update(build())
+
+    def __missing__(self, key):
+        self._fill()
+        if dict.__contains__(self, key):
+            return dict.__getitem__(self, key)
+        raise KeyError(key)
+
+    def __contains__(self, key) -> bool:
+        if not dict.__contains__(self, key):
+            self._fill()
+        return dict.__contains__(self, key)
+
+    def get(self, key, default=None):
+        return self[key] if key in self else default
+
+    def __iter__(self):
+        self._fill()
+        return super().__iter__()
+
+    def __len__(self) -> int:
+        self._fill()
+        return super().__len__()
+
+    def keys(self):
+        self._fill()
+        return super().keys()
+
+    def values(self):
+        self._fill()
+        return super().values()
+
+    def items(self):
+        self._fill()
+        return super().items()
+
+    def copy(self) -> dict:
+        self._fill()
+        return dict(super().items())

@@ -150,6 +150,10 @@ class RowKernel:
         work(*[ctypes.byref(v) for v in sz])
         self._sizes = [max(int(v.value), 1) for v in sz]
         self.name = name
+        dense = all(f.sparsity_in(i).is_dense() for i in range(f.n_in())) and \
+            all(f.sparsity_out(i).is_dense() for i in range(f.n_out()))
+        if not dense:
+            raise ValueError(f"{name}: RowKernel needs dense inputs and outputs (densify them)")
         self.n_in = [f.numel_in(i) for i in range(f.n_in())]
         self.n_out = [f.numel_out(i) for i in range(f.n_out())]
 

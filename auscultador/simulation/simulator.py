@@ -90,7 +90,7 @@ class Simulator:
                 if self.options.compiled:
                     raise
                 warnings.warn(f"running interpreted: {exc}", RuntimeWarning, stacklevel=3)
-        F, post, rows = self._functions(InterpretedTerms(self.model))
+        F, post, rows, _, _ = self._functions(InterpretedTerms(self.model))
         return self._dae_dict(F), post, rows
 
     def _want_compiled(self) -> bool:
@@ -104,9 +104,11 @@ class Simulator:
         ode, alg = F(sx, sz, sp, st)
         return {"x": sx, "z": sz, "p": sp, "t": st, "ode": ode, "alg": alg}
 
-    def _functions(self, terms) -> tuple[ca.Function, ca.Function, ca.Function]:
-        """``vehicle_dae(x, z, p, t) -> (ode, alg)``, ``vehicle_post(t, x, v, P)`` and
-        ``vehicle_rows(t, x, z, P) -> row`` (the post-processing of IDAS's states) on a terms backend."""
+    def _functions(self, terms) -> tuple[ca.Function, ...]:
+        """``vehicle_dae(x, z, p, t) -> (ode, alg)``, ``vehicle_post(t, x, v, P)``,
+        ``vehicle_rows(t, x, z, P) -> row`` (the post-processing of IDAS's states),
+        ``vehicle_position(t, x, P) -> [C; vec(C_x); C_t]`` and ``vehicle_reference(t, P) -> [x_ref; v_ref]``
+        on a terms backend."""
         ind, dep = self.ind, [int(i) for i in self.dep]
         ni, nd = len(ind), len(dep)
         xd = ca.MX.sym("x", 2 * ni)             # [x_ind, v_ind]
@@ -159,13 +161,21 @@ class Simulator:
             xa[i], va[i] = xs[k], xs[ni + k]
         for k, i in enumerate(dep):
             xa[i], va[i] = zs[k], zs[nd + k]
-        row = ca.vertcat(*post(tt, ca.vertcat(*xa) + xr_, ca.vertcat(*va) + vr_, PP))
+        row = ca.densify(ca.vertcat(*post(tt, ca.vertcat(*xa) + xr_, ca.vertcat(*va) + vr_, PP)))
         rows = ca.Function("vehicle_rows", [tt, xs, zs, PP], [row], ["t", "x", "z", "p"], ["row"])
-        return F, post, rows
+        # What a run's start needs (the guess, Newton on the positions, the velocities), so that a compiled
+        # run evaluates no interpreted graph of the model.
+        C, C_q, C_s, C_t = terms.jacobians(tt, xx[:N_Q], xx[N_Q:], PP)
+        pos_out = ca.densify(ca.vertcat(C, ca.vec(ca.horzcat(C_q, C_s)), C_t))
+        position = ca.Function("vehicle_position", [tt, xx, PP], [pos_out], ["t", "x", "p"], ["C_Cx_Ct"])
+        reference = ca.Function("vehicle_reference", [tt, PP], [ca.densify(ca.vertcat(xr_, vr_))], ["t", "p"], ["x_v"])
+        return F, post, rows, position, reference
 
     def _build_compiled(self) -> tuple[ca.Function, ca.Function, RowKernel]:
         lib = vehicle_library(self.model, self.ind)
         rows = RowKernel(lib, ca.external("vehicle_rows", str(lib)))
+        self._position = RowKernel(lib, ca.external("vehicle_position", str(lib)), threads=1)
+        self._reference_kernel = RowKernel(lib, ca.external("vehicle_reference", str(lib)), threads=1)
         # "fd": CasADi differentiates the external by forward differences instead of its fwd1_ derivative
         fd = {"enable_fd": True, "enable_forward": False, "fd_method": "forward"} if self.options.jacobian == "fd" \
             else {}
@@ -261,10 +271,12 @@ class Simulator:
         p = m.p0 if p is None else np.asarray(p, float)
         wall0 = time.perf_counter()
         P, _keep = self._track_parameter(p)
-        q0, s0, dq0, ds0 = m.initial_state(t0, p) if initial is None else initial
+        if initial is None:
+            initial = self._initial_state(t0, P) if self._compiled else m.initial_state(t0, p)
+        q0, s0, dq0, ds0 = initial
         n_total = int(np.floor((t_end - t0) / dt + 1e-9))
         x0, v0 = np.r_[q0, s0], np.r_[dq0, ds0]
-        state = self._reduced(x0, v0, t0)
+        state = self._reduced(x0, v0, t0, P)
         rows = [self._post_rows(np.array([t0]), state[0][None, :], state[1][None, :], P)]
         timing = {"integrate": 0.0, "post": 0.0}
         steps, done, t_chunk = 0, 0, t0
@@ -323,7 +335,7 @@ class Simulator:
             rows.append(part)
             # restart from the chunk's last row put back on the constraint manifold (IDAS output between
             # steps is interpolated); a consistent start needs no IDACalcIC, which can fail in a curve
-            state = self._reduced(np.r_[part.q[-1], part.s[-1]], np.r_[part.dq[-1], part.ds[-1]], tc[-1])
+            state = self._reduced(np.r_[part.q[-1], part.s[-1]], np.r_[part.dq[-1], part.ds[-1]], tc[-1], P)
             t_chunk += n * dt
             done += n
             if progress:
@@ -336,14 +348,58 @@ class Simulator:
                             build_time=self.build_time, compile_time=self.compile_time)
         return result
 
-    def _reduced(self, x: np.ndarray, v: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    def _reduced(self, x: np.ndarray, v: np.ndarray, t: float, P: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
         """IDAS's (x, z) of a full state: deviations from the reference motion at ``t``."""
-        xr, vr, _ = (np.asarray(o).ravel() for o in self._reference(t))
+        xr, vr = self._reference(t, P)
         ind, dep = self.ind, self.dep
         return np.r_[x[ind] - xr[ind], v[ind] - vr[ind]], np.r_[x[dep] - xr[dep], v[dep] - vr[dep]]
 
-    def _reference(self, t):
-        return self.model.reference_motion(t)
+    def _reference(self, t: float, P: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(x_ref, v_ref)`` at ``t``: compiled from the track table ``P`` when there is one."""
+        if self._compiled and P is not None:
+            (xv,) = self._reference_kernel(1, np.array([float(t)]), P)
+            return xv[0, :N_X], xv[0, N_X:]
+        xr, vr, _ = (np.asarray(o).ravel() for o in self.model.reference_motion(t))
+        return xr, vr
+
+    def _initial_state(self, t0: float, P: np.ndarray) -> tuple[np.ndarray, ...]:
+        """:meth:`VehicleModel.initial_state` (driven or undriven at rest) in compiled code.
+
+        The same rule: from the straight-start guess at s_V(t0) (the reference motion's position), Newton on
+        the position constraints with the independent coordinates held, then the velocity constraints with
+        their rates zero.
+        """
+        m = self.model
+        xg, _ = self._reference(t0, P)
+        x = xg.copy()
+        dep, n_c = np.array([i for i in range(N_X) if i not in m.independent]), m.n_c   # the model's rule
+        tt = np.array([float(t0)])
+
+        def evaluate(x):
+            (out,) = self._position(1, tt, x, P)
+            out = out[0]
+            return out[:n_c], out[n_c:n_c + n_c * N_X].reshape(N_X, n_c).T, out[n_c + n_c * N_X:]
+
+        for _ in range(50):
+            C, Cx, Ct = evaluate(x)
+            if not np.all(np.isfinite(C)) or np.abs(C).max() <= 1e-14:
+                break
+            step = np.linalg.solve(Cx[:, dep], C)
+            x[dep] -= step
+            if np.abs(step).max() <= 1e-16:
+                break
+        C, Cx, Ct = evaluate(x)
+        res = np.abs(C).max()
+        if not np.isfinite(res) or res > 1e-10:
+            sV = float(m.track.advance_at(np.array([t0]))[0, 0])
+            raise InputError(f"no consistent initial position near the straight-start guess at s = {sV:.6g} m "
+                             f"(residual {res:.3g}); is the start too close to a curve or the track's end?",
+                             m.track.source)
+        dx = np.zeros(N_X)
+        if np.abs(Ct).max() > 0:
+            dx[dep] = np.linalg.solve(Cx[:, dep], -Ct)
+        return x[:N_Q], x[N_Q:], dx[:N_Q], dx[N_Q:]
 
     def _post_rows(self, t: np.ndarray, xs: np.ndarray, zs: np.ndarray, P: np.ndarray) -> SimulationResult:
         """Output rows from IDAS's states ``xs`` ``(n, 2 n_ind)``, ``zs`` ``(n, 2 n_dep)`` at times ``t``.
