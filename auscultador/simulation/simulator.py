@@ -6,7 +6,7 @@ coordinate x_j (default: the support wheel's lateral slip yS, well conditioned e
 at the start) and its velocity v_j are the differential states; the other 16 coordinates and 16 velocities
 are algebraic states defined by the constraints themselves:
 
-    ẋ_j = v_j,   v̇_j = ẍ_j(t, x, ẋ)         (eq. 4.45 solved for all accelerations, j-th component)
+    ẋ_j = v_j,   v̇_j = ẍ_j(t, x, ẋ)         (eq. 4.45 projected on the constraints' null space: Maggi)
     0   = C(t, x)                              (16 position constraints)
     0   = C_x(t, x) ẋ + C_t(t)                 (16 velocity constraints)
 
@@ -17,7 +17,10 @@ unlike index-1 + Baumgarte, nothing is integrated that the constraints already d
 (``suppress_algebraic``) since their accuracy is that of the constraint solve.
 
 The integrator is built once per (model, chunk grid) and cached; it integrates one chunk of output times
-per call (no Python in the right-hand side), the time offset of the chunk being a parameter.
+per call (no Python in the right-hand side), the time offset of the chunk being a parameter. Compiled, the
+residual needs one 16×16 factorization (:func:`~auscultador.simulation.terms.independent_accelerations`), IDAS's
+iteration matrix comes from forward differences of it (``SolverOptions.jacobian``), and the output rows of a
+chunk are one call of compiled code on numpy buffers (:class:`~auscultador.simulation.library.RowKernel`).
 """
 
 from __future__ import annotations
