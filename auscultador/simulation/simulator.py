@@ -6,7 +6,7 @@ coordinate x_j (default: the support wheel's lateral slip yS, well conditioned e
 at the start) and its velocity v_j are the differential states; the other 16 coordinates and 16 velocities
 are algebraic states defined by the constraints themselves:
 
-    ẋ_j = v_j,   v̇_j = ẍ_j(t, x, ẋ)         (eq. 4.45 solved for all accelerations, j-th component)
+    ẋ_j = v_j,   v̇_j = ẍ_j(t, x, ẋ)         (eq. 4.45 projected on the constraints' null space: Maggi)
     0   = C(t, x)                              (16 position constraints)
     0   = C_x(t, x) ẋ + C_t(t)                 (16 velocity constraints)
 
@@ -17,7 +17,10 @@ unlike index-1 + Baumgarte, nothing is integrated that the constraints already d
 (``suppress_algebraic``) since their accuracy is that of the constraint solve.
 
 The integrator is built once per (model, chunk grid) and cached; it integrates one chunk of output times
-per call (no Python in the right-hand side), the time offset of the chunk being a parameter.
+per call (no Python in the right-hand side), the time offset of the chunk being a parameter. Compiled, the
+residual needs one 16×16 factorization (:func:`~auscultador.simulation.terms.independent_accelerations`), IDAS's
+iteration matrix comes from forward differences of it (``SolverOptions.jacobian``), and the output rows of a
+chunk are one call of compiled code on numpy buffers (:class:`~auscultador.simulation.library.RowKernel`).
 """
 
 from __future__ import annotations
@@ -36,10 +39,10 @@ from ..model import N_Q, N_S, VehicleModel
 from ..track.tables import TrackTable
 from . import compiled
 from .diagnosis import PhysicalWarning, idas_failure_time, idas_reason, likely_cause, physical_violation, state_summary
-from .library import vehicle_library
+from .library import RowKernel, vehicle_library
 from .options import SolverOptions
 from .results import SimulationResult, concat_results, first_rows
-from .terms import InterpretedTerms
+from .terms import InterpretedTerms, augmented_solution, independent_accelerations
 
 N_X = N_Q + N_S
 
@@ -66,6 +69,8 @@ class Simulator:
     def __init__(self, model: VehicleModel, options: SolverOptions | None = None):
         self.model = model
         self.options = options or SolverOptions()
+        if self.options.jacobian not in ("fd", "ad"):
+            raise InputError(f"SolverOptions.jacobian must be 'fd' or 'ad', got {self.options.jacobian!r}")
         self.ind = list(self.options.independent or model.independent)
         self.dep = np.array([i for i in range(N_X) if i not in self.ind])
         self._integrators: dict[tuple, ca.Function] = {}
@@ -73,23 +78,23 @@ class Simulator:
         self._tables: dict[bytes, object] = {}
         t0 = time.perf_counter()
         n_events = len(compiled.EVENTS)
-        self._dae, self._post = self._build()
+        self._dae, self._post, self._rows = self._build()
         self.build_time = time.perf_counter() - t0
         self.compile_time = sum(e.seconds for e in compiled.EVENTS[n_events:])
 
     # ---- construction ---------------------------------------------------------------------------------
-    def _build(self) -> tuple[dict, ca.Function]:
+    def _build(self) -> tuple[dict, ca.Function, object]:
         if self._want_compiled():
             try:
-                F, post = self._build_compiled()
+                F, post, rows = self._build_compiled()
                 self._compiled = True
-                return self._dae_dict(F), post
+                return self._dae_dict(F), post, rows
             except compiled.CompilationError as exc:
                 if self.options.compiled:
                     raise
                 warnings.warn(f"running interpreted: {exc}", RuntimeWarning, stacklevel=3)
-        F, post = self._functions(InterpretedTerms(self.model))
-        return self._dae_dict(F), post
+        F, post, rows, _, _ = self._functions(InterpretedTerms(self.model))
+        return self._dae_dict(F), post, rows
 
     def _want_compiled(self) -> bool:
         c = self.options.compiled
@@ -102,8 +107,11 @@ class Simulator:
         ode, alg = F(sx, sz, sp, st)
         return {"x": sx, "z": sz, "p": sp, "t": st, "ode": ode, "alg": alg}
 
-    def _functions(self, terms) -> tuple[ca.Function, ca.Function]:
-        """``vehicle_dae(x, z, p, t) -> (ode, alg)`` and ``vehicle_post(t, x, v, P)`` on a terms backend."""
+    def _functions(self, terms) -> tuple[ca.Function, ...]:
+        """``vehicle_dae(x, z, p, t) -> (ode, alg)``, ``vehicle_post(t, x, v, P)``,
+        ``vehicle_rows(t, x, z, P) -> row`` (the post-processing of IDAS's states),
+        ``vehicle_position(t, x, P) -> [C; vec(C_x); C_t]`` and ``vehicle_reference(t, P) -> [x_ref; v_ref]``
+        on a terms backend."""
         ind, dep = self.ind, [int(i) for i in self.dep]
         ni, nd = len(ind), len(dep)
         xd = ca.MX.sym("x", 2 * ni)             # [x_ind, v_ind]
@@ -121,9 +129,9 @@ class Simulator:
         # Unknowns are deviations from the moving reference (see VehicleModel.reference_motion).
         x_ref, v_ref, a_ref = terms.reference(t, P)
         x, v = ca.vertcat(*x) + x_ref, ca.vertcat(*v) + v_ref
-        C, Cdot, ddq, dds, _ = terms.dae_terms(t, x[:N_Q], x[N_Q:], v[:N_Q], v[N_Q:], P)
-        acc = ca.vertcat(ddq, dds)
-        F = ca.Function("vehicle_dae", [xd, z, par, t_rel], [ca.vertcat(xd[ni:], acc[ind] - a_ref[ind]),
+        C, Cdot, A, b = terms.system(t, x[:N_Q], x[N_Q:], v[:N_Q], v[N_Q:], P)
+        acc = independent_accelerations(A, b, ind, dep)
+        F = ca.Function("vehicle_dae", [xd, z, par, t_rel], [ca.vertcat(xd[ni:], acc - a_ref[ind]),
                                                           ca.vertcat(C, Cdot)],
                         ["x", "z", "p", "t"], ["ode", "alg"])
         # Output rows: IDAS's steps satisfy the constraints to its Newton tolerance, but output times between
@@ -140,14 +148,42 @@ class Simulator:
         _, C_q, C_s, C_t = terms.jacobians(tt, xk[:N_Q], xk[N_Q:], PP)
         Cx = ca.horzcat(C_q, C_s)
         vk = vv - E @ ca.solve(Cx[:, dep], Cx @ vv + C_t, "qr")
-        C, Cdot, ddq, dds, lam = terms.dae_terms(tt, xk[:N_Q], xk[N_Q:], vk[:N_Q], vk[N_Q:], PP)
+        C, Cdot, A, b = terms.system(tt, xk[:N_Q], xk[N_Q:], vk[:N_Q], vk[N_Q:], PP)
+        ddx, mu = augmented_solution(A, b, ind, dep)
+        ddq, dds, lam = ddx[:N_Q], ddx[N_Q:], -mu        # λ with the thesis's sign
+        if not self.model.driven:
+            lam = ca.vertcat(0, lam)   # no driving force: λ1..λ16 numbered as in the thesis
         post = ca.Function("vehicle_post", [tt, xx, vv, PP], [xk, vk, ddq, dds, lam, C, Cdot],
                            ["t", "x", "v", "p"], ["x_out", "v_out", "ddq", "dds", "lam", "C", "Cdot"])
-        return F, post
+        # The same from IDAS's own states (deviations from the reference motion, which is evaluated here, in
+        # the same graph), all outputs in one row: what the simulator evaluates for every output time.
+        xr_, vr_, _ = terms.reference(tt, PP)
+        xs, zs = ca.MX.sym("x", 2 * ni), ca.MX.sym("z", 2 * nd)
+        xa, va = [None] * N_X, [None] * N_X
+        for k, i in enumerate(ind):
+            xa[i], va[i] = xs[k], xs[ni + k]
+        for k, i in enumerate(dep):
+            xa[i], va[i] = zs[k], zs[nd + k]
+        row = ca.densify(ca.vertcat(*post(tt, ca.vertcat(*xa) + xr_, ca.vertcat(*va) + vr_, PP)))
+        rows = ca.Function("vehicle_rows", [tt, xs, zs, PP], [row], ["t", "x", "z", "p"], ["row"])
+        # What a run's start needs (the guess, Newton on the positions, the velocities), so that a compiled
+        # run evaluates no interpreted graph of the model.
+        C, C_q, C_s, C_t = terms.jacobians(tt, xx[:N_Q], xx[N_Q:], PP)
+        pos_out = ca.densify(ca.vertcat(C, ca.vec(ca.horzcat(C_q, C_s)), C_t))
+        position = ca.Function("vehicle_position", [tt, xx, PP], [pos_out], ["t", "x", "p"], ["C_Cx_Ct"])
+        reference = ca.Function("vehicle_reference", [tt, PP], [ca.densify(ca.vertcat(xr_, vr_))], ["t", "p"], ["x_v"])
+        return F, post, rows, position, reference
 
-    def _build_compiled(self) -> tuple[ca.Function, ca.Function]:
+    def _build_compiled(self) -> tuple[ca.Function, ca.Function, RowKernel]:
         lib = vehicle_library(self.model, self.ind)
-        return ca.external("vehicle_dae", str(lib)), ca.external("vehicle_post", str(lib))
+        rows = RowKernel(lib, ca.external("vehicle_rows", str(lib)))
+        self._position = RowKernel(lib, ca.external("vehicle_position", str(lib)), threads=1)
+        self._reference_kernel = RowKernel(lib, ca.external("vehicle_reference", str(lib)), threads=1)
+        # "fd": CasADi differentiates the external by forward differences instead of its fwd1_ derivative
+        fd = {"enable_fd": True, "enable_forward": False, "fd_method": "forward"} if self.options.jacobian == "fd" \
+            else {}
+        F = ca.external("vehicle_dae", str(lib), fd)
+        return F, ca.external("vehicle_post", str(lib)), rows
 
     def _track_parameter(self, p: np.ndarray) -> tuple[np.ndarray, object]:
         """The ``P`` of the residual for irregularity coefficients ``p``, and the object to keep alive."""
@@ -176,9 +212,15 @@ class Simulator:
             }
             try:
                 self._integrators[key] = ca.integrator("vehicle_run", "idas", self._dae, 0.0, grid, opts)
-            except RuntimeError:
-                opts.pop("abstolv")
-                self._integrators[key] = ca.integrator("vehicle_run", "idas", self._dae, 0.0, grid, opts)
+            except RuntimeError as exc:
+                # No retry without the per-component tolerance: the algebraic states would then be solved to
+                # atol only, and the constraints would drift far above atol_algebraic.
+                if "Unknown option" in str(exc):
+                    raise SimulationError(
+                        f"CasADi {ca.__version__}'s IDAS refuses an option of the simulator "
+                        f"({str(exc).splitlines()[0].split(': ')[-1]})",
+                        hint="auscultador needs casadi >= 3.6.5 (per-component tolerances 'abstolv')") from exc
+                raise
         return self._integrators[key]
 
     def postprocessor(self) -> ca.Function:
@@ -232,11 +274,13 @@ class Simulator:
         p = m.p0 if p is None else np.asarray(p, float)
         wall0 = time.perf_counter()
         P, _keep = self._track_parameter(p)
-        q0, s0, dq0, ds0 = m.initial_state(t0, p) if initial is None else initial
+        if initial is None:
+            initial = self._initial_state(t0, P) if self._compiled else m.initial_state(t0, p)
+        q0, s0, dq0, ds0 = initial
         n_total = int(np.floor((t_end - t0) / dt + 1e-9))
         x0, v0 = np.r_[q0, s0], np.r_[dq0, ds0]
-        rows = [self._post_rows(np.array([t0]), x0[None, :], v0[None, :], P)]
-        state = self._reduced(x0, v0, t0)
+        state = self._reduced(x0, v0, t0, P)
+        rows = [self._post_rows(np.array([t0]), state[0][None, :], state[1][None, :], P)]
         timing = {"integrate": 0.0, "post": 0.0}
         steps, done, t_chunk = 0, 0, t0
         chunk = self.options.chunk
@@ -276,8 +320,7 @@ class Simulator:
             steps += int(F.stats().get("nsteps", 0))
             tc = t_chunk + np.arange(1, n + 1) * dt
             tp = time.perf_counter()
-            X, V = self._full(np.asarray(out["xf"]), np.asarray(out["zf"]), tc)
-            part = self._post_rows(tc, X, V, P)
+            part = self._post_rows(tc, np.asarray(out["xf"]).T, np.asarray(out["zf"]).T, P)
             timing["post"] += time.perf_counter() - tp
             violation = physical_violation(part, self.options, m)
             if violation is not None:
@@ -295,7 +338,7 @@ class Simulator:
             rows.append(part)
             # restart from the chunk's last row put back on the constraint manifold (IDAS output between
             # steps is interpolated); a consistent start needs no IDACalcIC, which can fail in a curve
-            state = self._reduced(np.r_[part.q[-1], part.s[-1]], np.r_[part.dq[-1], part.ds[-1]], tc[-1])
+            state = self._reduced(np.r_[part.q[-1], part.s[-1]], np.r_[part.dq[-1], part.ds[-1]], tc[-1], P)
             t_chunk += n * dt
             done += n
             if progress:
@@ -308,35 +351,77 @@ class Simulator:
                             build_time=self.build_time, compile_time=self.compile_time)
         return result
 
-    def _reduced(self, x: np.ndarray, v: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    def _reduced(self, x: np.ndarray, v: np.ndarray, t: float, P: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
         """IDAS's (x, z) of a full state: deviations from the reference motion at ``t``."""
-        xr, vr, _ = (np.asarray(o).ravel() for o in self._reference(t))
+        xr, vr = self._reference(t, P)
         ind, dep = self.ind, self.dep
         return np.r_[x[ind] - xr[ind], v[ind] - vr[ind]], np.r_[x[dep] - xr[dep], v[dep] - vr[dep]]
 
-    def _reference(self, t):
-        return self.model.reference_motion(t)
+    def _reference(self, t: float, P: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(x_ref, v_ref)`` at ``t``: compiled from the track table ``P`` when there is one."""
+        if self._compiled and P is not None:
+            (xv,) = self._reference_kernel(1, np.array([float(t)]), P)
+            return xv[0, :N_X], xv[0, N_X:]
+        xr, vr, _ = (np.asarray(o).ravel() for o in self.model.reference_motion(t))
+        return xr, vr
 
-    def _full(self, xf: np.ndarray, zf: np.ndarray, tc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        ind, dep = self.ind, self.dep
-        ni, nd = len(ind), len(dep)
-        xr, vr, _ = (np.asarray(o).T for o in self.model.reference_motion.map(len(tc))(tc))
-        X, V = xr.copy(), vr.copy()
-        X[:, ind] += xf[:ni].T
-        V[:, ind] += xf[ni:].T
-        X[:, dep] += zf[:nd].T
-        V[:, dep] += zf[nd:].T
-        return X, V
+    def _initial_state(self, t0: float, P: np.ndarray) -> tuple[np.ndarray, ...]:
+        """:meth:`VehicleModel.initial_state` (driven or undriven at rest) in compiled code.
 
-    def _post_rows(self, t: np.ndarray, X: np.ndarray, V: np.ndarray, P: np.ndarray) -> SimulationResult:
+        The same rule: from the straight-start guess at s_V(t0) (the reference motion's position), Newton on
+        the position constraints with the independent coordinates held, then the velocity constraints with
+        their rates zero.
+        """
+        m = self.model
+        xg, _ = self._reference(t0, P)
+        x = xg.copy()
+        dep, n_c = np.array([i for i in range(N_X) if i not in m.independent]), m.n_c   # the model's rule
+        tt = np.array([float(t0)])
+
+        def evaluate(x):
+            (out,) = self._position(1, tt, x, P)
+            out = out[0]
+            return out[:n_c], out[n_c:n_c + n_c * N_X].reshape(N_X, n_c).T, out[n_c + n_c * N_X:]
+
+        for _ in range(50):
+            C, Cx, Ct = evaluate(x)
+            if not np.all(np.isfinite(C)) or np.abs(C).max() <= 1e-14:
+                break
+            step = np.linalg.solve(Cx[:, dep], C)
+            x[dep] -= step
+            if np.abs(step).max() <= 1e-16:
+                break
+        C, Cx, Ct = evaluate(x)
+        res = np.abs(C).max()
+        if not np.isfinite(res) or res > 1e-10:
+            sV = float(m.track.advance_at(np.array([t0]))[0, 0])
+            raise InputError(f"no consistent initial position near the straight-start guess at s = {sV:.6g} m "
+                             f"(residual {res:.3g}); is the start too close to a curve or the track's end?",
+                             m.track.source)
+        dx = np.zeros(N_X)
+        if np.abs(Ct).max() > 0:
+            dx[dep] = np.linalg.solve(Cx[:, dep], -Ct)
+        return x[:N_Q], x[N_Q:], dx[:N_Q], dx[N_Q:]
+
+    def _post_rows(self, t: np.ndarray, xs: np.ndarray, zs: np.ndarray, P: np.ndarray) -> SimulationResult:
+        """Output rows from IDAS's states ``xs`` ``(n, 2 n_ind)``, ``zs`` ``(n, 2 n_dep)`` at times ``t``.
+
+        Compiled: one call of ``vehicle_rows`` over all rows on numpy buffers (:class:`RowKernel`);
+        interpreted: ``vehicle_rows.map``.
+        """
         n = len(t)
-        Pm = np.tile(P.reshape(-1, 1), (1, n))
-        out = self._post.map(n)(t, X.T, V.T, Pm)
-        X, V, ddq, dds, lam, C, Cdot = (np.asarray(o).T for o in out)
+        t = np.asarray(t, float)
+        if isinstance(self._rows, RowKernel):
+            (out,) = self._rows(n, t, xs, zs, P)
+        else:
+            out = np.asarray(self._rows.map(n)(t, xs.T, zs.T, np.tile(P.reshape(-1, 1), (1, n)))).T
+        k = np.cumsum([0, N_X, N_X, N_Q, N_S, 16, self.model.n_c, self.model.n_c])
+        X, V, ddq, dds, lam, C, Cdot = (np.ascontiguousarray(out[:, a:b]) for a, b in zip(k[:-1], k[1:], strict=True))
         stats = {"max_position_residual": float(np.abs(C).max()) if n else 0.0,
                  "max_velocity_residual": float(np.abs(Cdot).max()) if n else 0.0,
                  "compiled": self._compiled}
-        return SimulationResult(t=np.asarray(t, float), q=X[:, :N_Q], s=X[:, N_Q:], dq=V[:, :N_Q], ds=V[:, N_Q:],
+        return SimulationResult(t=t, q=X[:, :N_Q], s=X[:, N_Q:], dq=V[:, :N_Q], ds=V[:, N_Q:],
                                 ddq=ddq, dds=dds, lam=lam, stats=stats)
 
     def _salvage(self, state, t_chunk: float, dt: float, n: int, P: np.ndarray,
@@ -355,8 +440,7 @@ class Simulator:
             except RuntimeError:
                 return False
             tc = t_chunk + np.arange(1, k + 1) * dt
-            X, V = self._full(np.asarray(out["xf"]), np.asarray(out["zf"]), tc)
-            return self._post_rows(tc, X, V, P)
+            return self._post_rows(tc, np.asarray(out["xf"]).T, np.asarray(out["zf"]).T, P)
 
         hi = n - 1
         if t_fail is not None:
