@@ -6,6 +6,7 @@ Convention of the thesis (eq. 3.7, 4.2): A(φ, θ, ψ) = Rz(ψ) Ry(θ) Rx(φ), r
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
 
 def rot_x(a):
@@ -29,6 +30,16 @@ def rot_z(a):
 def euler_rotation(phi, theta, psi):
     """A = Rz(ψ) Ry(θ) Rx(φ): roll φ, pitch θ, yaw ψ (thesis eq. 3.7 and 4.2)."""
     return rot_z(psi) @ rot_y(theta) @ rot_x(phi)
+
+
+def euler_rotation_np(phi, theta, psi) -> np.ndarray:
+    """:func:`euler_rotation` in numpy, vectorized: ``(..., 3, 3)`` matrices for angle arrays of shape ``(...)``."""
+    cf, sf = np.cos(phi), np.sin(phi)
+    ct, st = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(psi), np.sin(psi)
+    return np.stack([np.stack([cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf], axis=-1),
+                     np.stack([sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf], axis=-1),
+                     np.stack([-st, ct * sf, ct * cf], axis=-1)], axis=-2)
 
 
 def unskew(S):

@@ -79,8 +79,9 @@ def handler(args: argparse.Namespace) -> int:
         names = [f"{n}.{args.format}" for n in FIGURES] + (["vehicle.gif"] if args.animate else [])
         check_output_dir(args.out, names, "--out", [args.run, args.vehicle, *track_inputs(track_dir)])
         result = SimulationResult.from_csv(args.run)
-        track = load_track(track_dir)
-        model = VehicleModel(load_vehicle(args.vehicle), track)
+        vehicle = load_vehicle(args.vehicle)
+        track = load_track(track_dir, vehicle=vehicle)
+        model = VehicleModel(vehicle, track)
         files = plot_run(result, track, args.out, model=model, animate=args.animate, dpi=args.dpi,
                          fmt=args.format)
         worst = float(np.abs(constraint_residuals(result, model)[0]).max())

@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         _check_outputs(args, track_dir)
         wall0 = time.perf_counter()
         vehicle = load_vehicle(args.vehicle)
-        track = load_track(track_dir)
+        track = load_track(track_dir, vehicle=vehicle)
         _check_size(args, track)
         model = VehicleModel(vehicle, track)
         if args.map is not None:

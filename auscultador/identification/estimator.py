@@ -70,10 +70,7 @@ def _advance_profile(meas: Measurements, s0: float, spacing: float) -> np.ndarra
 
 def footprint(vehicle: VehicleParameters) -> tuple[float, float]:
     """How far the contacts reach behind and ahead of G2 on a straight (m), from the vehicle's geometry."""
-    front_left = vehicle.G2G3[0] + vehicle.G3G5[0] + vehicle.G5G4_xz[0] + vehicle.G4O3[0]
-    front_right = vehicle.G2G3[0] + vehicle.G3G5[0] + vehicle.G5O4[0]
-    rear = min(vehicle.G2O1[0], vehicle.G2O2[0])
-    return float(-rear), float(max(front_left, front_right))
+    return vehicle.footprint()
 
 
 @dataclass

@@ -7,7 +7,7 @@ observability figure. One module per family:
 - :mod:`.animation`: the vehicle seen from above and from behind (GIF);
 - :mod:`.run`: all of a run's figures by name, and their writing to a folder (the ``plot`` command);
 - :mod:`.track_frame`: where a run is relative to its track (numbers for the figures);
-- :mod:`.base`: the Agg figure every function builds, the thesis's dimensions assumed without a model, and
+- :mod:`.base`: the Agg figure every function builds, the vehicle a figure uses (the thesis's without one), and
   :func:`save_figure`.
 
 Plotting is the top of the computing layers: it may import anything below it (io, track, model, simulation,
@@ -28,7 +28,7 @@ Figures (names of the PNG files written by :func:`plot_run`):
 - ``g2_trajectory``: G2 over the centre line (plan view) and G2's lateral offset from it against s;
 - ``body2_angles``, ``body3_angles``: φ, θ, ψ of the chassis and of the guide against t, with the track's
   design angles under G2;
-- ``w_gauge``: w − 0.137 m against the gauge deviation at the front contact sP;
+- ``w_gauge``: w − w_nominal (0.137 m for the thesis's vehicle) against the gauge deviation at the front contact sP;
 - ``phi3_cross_level``: φ3 against φt + cross level/(2L) at sP;
 - ``guide_deviation``: ψ3 − ψt(s_V) and θ3 − θt(s_V), s_V = G2's arc length = sT − G2O1x;
 - ``constraint_residuals``: |C| and |Ċ| per constraint group, recomputed with the model (only with a model);

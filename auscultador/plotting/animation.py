@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -9,8 +10,10 @@ import numpy as np
 
 from ..io.outputs import atomic_write
 from ..simulation import SimulationResult
-from .base import _figure
+from .base import new_figure
 from .track_frame import frame_at, g2_arc_length
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from ..model import VehicleModel
@@ -53,8 +56,14 @@ def vehicle_points(result: SimulationResult, model: VehicleModel) -> dict[str, n
     return pts
 
 
+def _from_behind(track, sV: np.ndarray, pts: dict[str, np.ndarray]) -> np.ndarray:
+    """The points in the track frame at G2's arc length, mm: ``(n_points, n, 3)``."""
+    R, A = frame_at(track, sV)
+    return np.stack([1e3 * np.einsum("nji,nj->ni", A, v - R) for v in pts.values()])
+
+
 def animate_run(result: SimulationResult, model: VehicleModel, path: str | Path, *, max_frames: int = 120,
-                fps: int = 20, window: float = 0.35) -> Path | None:
+                fps: int = 20, window: float | None = None) -> Path | None:
     """Animate the vehicle on the track from above and from behind, saved as a GIF (pillow).
 
     The bodies are line segments between their centres of gravity, contact points and spring ends. The plan
@@ -74,23 +83,26 @@ def animate_run(result: SimulationResult, model: VehicleModel, path: str | Path,
     fps
         Frames per second of the GIF.
     window
-        Half width of the plan view around G2, m.
+        Half width of the plan view around G2, m (default 1.3 times the vehicle's length, 0.35 m for the
+        thesis's).
 
     Returns
     -------
     pathlib.Path or None
-        The file written, or ``None`` (with a message on stdout) when pillow is not available.
+        The file written, or ``None`` (with a logged warning) when pillow is not available.
     """
     from matplotlib import animation
 
     if not animation.writers.is_available("pillow"):
-        print("animation skipped: pillow is not installed (pip install pillow)")
+        log.warning("animation skipped: pillow is not installed (pip install pillow)")
         return None
     path = Path(path)
-    track, L = model.track, float(model.vehicle.L)
+    track, L = model.track, model.vehicle.half_gauge
+    if window is None:
+        window = 1.3 * sum(model.vehicle.footprint())
     rows = np.unique(np.linspace(0, len(result) - 1, max(2, min(max_frames, len(result)))).astype(int))
     pts = vehicle_points(result, model)
-    sV = g2_arc_length(result, -float(model.vehicle.G2O1[0]))
+    sV = g2_arc_length(result, model.vehicle)
     lo, hi = track.s_range
     s_rail = np.linspace(max(lo, sV.min() - window - 0.3), min(hi, sV.max() + window + 0.3),
                          max(200, int((sV.max() - sV.min() + 2 * window) / 0.005)))
@@ -98,7 +110,7 @@ def animate_run(result: SimulationResult, model: VehicleModel, path: str | Path,
     left, right = (np.asarray(r).T for r in rails(s_rail[None, :], np.zeros((0, len(s_rail)))))
     rail_fn = track.rails(L)
 
-    fig, (ax_top, ax_back) = _figure(1, 2, sharex=False, width=10.0, height=4.6)
+    fig, (ax_top, ax_back) = new_figure(1, 2, sharex=False, width=10.0, height=4.6)
     ax_top.plot(left[:, 0], left[:, 1], "k", lw=1.5)
     ax_top.plot(right[:, 0], right[:, 1], "k", lw=1.5)
     ax_top.set_aspect("equal")
@@ -109,8 +121,11 @@ def animate_run(result: SimulationResult, model: VehicleModel, path: str | Path,
     ax_back.set_xlabel("lateral, track frame (mm, left +)")
     ax_back.set_ylabel("vertical, track frame (mm)")
     ax_back.set_title("from behind")
-    ax_back.set_xlim(110, -110)  # looking forward along +X: left (+Y) on the left
-    ax_back.set_ylim(-30, 150)
+    # The view from behind spans the rails and the vehicle's height over the run (points in the track frame).
+    back = _from_behind(track, sV, pts)
+    half_width = 1e3 * L + 40.0
+    ax_back.set_xlim(half_width, -half_width)  # looking forward along +X: left (+Y) on the left
+    ax_back.set_ylim(min(-30.0, back[..., 2].min() - 20.0), max(150.0, back[..., 2].max() + 20.0))
     ax_back.grid(alpha=0.3)
     top_lines, back_lines = {}, {}
     for body, segs in _SEGMENTS.items():

@@ -1,5 +1,5 @@
-"""What every figure of the package shares: a figure on the Agg canvas (no pyplot, no window), the vehicle
-dimensions of the thesis assumed when no model is given, and the atomic writing of a figure."""
+"""What every figure of the package shares: a figure on the Agg canvas (no pyplot, no window), the vehicle whose
+geometry a figure uses (the thesis's when none is given), and the atomic writing of a figure."""
 
 from __future__ import annotations
 
@@ -11,16 +11,15 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ..io.outputs import atomic_write
-
-#: Design half gauge L of the thesis, m (the vehicle file's ``environment.half_gauge``).
-HALF_GAUGE = 0.0675
-#: Nominal w of the straight start, m (2L − G4O3y + G5O4y).
-W_NOMINAL = 0.137
-#: Arc length of G2 minus that of the rear left contact T at the straight start, m (−G2O1x).
-G2_AHEAD_OF_T = 0.1
+from ..vehicle import VehicleParameters, load_vehicle
 
 
-def _figure(nrows: int = 1, ncols: int = 1, *, height: float = 3.2, width: float = 8.0, sharex: bool = True,
+def vehicle_or_default(vehicle: VehicleParameters | None) -> VehicleParameters:
+    """``vehicle``, or the thesis's (:func:`~auscultador.load_vehicle`) for a figure drawn without one."""
+    return vehicle if vehicle is not None else load_vehicle()
+
+
+def new_figure(nrows: int = 1, ncols: int = 1, *, height: float = 3.2, width: float = 8.0, sharex: bool = True,
             fig: Figure | None = None) -> tuple[Figure, np.ndarray]:
     """A figure and its grid of axes (flattened): a new figure on the Agg canvas, or the grid added to ``fig``
     (an empty figure of the caller's: a pyplot or notebook figure, a subfigure)."""
@@ -31,11 +30,11 @@ def _figure(nrows: int = 1, ncols: int = 1, *, height: float = 3.2, width: float
     return fig, axes.ravel()
 
 
-def _single_axes(ax: Axes | None = None, *, height: float = 3.2, width: float = 8.0) -> tuple[Figure, Axes]:
+def single_axes(ax: Axes | None = None, *, height: float = 3.2, width: float = 8.0) -> tuple[Figure, Axes]:
     """``ax`` and its figure, or a new one-axes figure on the Agg canvas."""
     if ax is not None:
         return ax.figure, ax
-    fig, (ax,) = _figure(1, 1, height=height, width=width)
+    fig, (ax,) = new_figure(1, 1, height=height, width=width)
     return fig, ax
 
 

@@ -9,12 +9,13 @@ from matplotlib.figure import Figure
 
 from ..simulation import SimulationResult
 from ..track import Track
-from .base import G2_AHEAD_OF_T, HALF_GAUGE, W_NOMINAL, _figure, _single_axes
+from ..vehicle import VehicleParameters
+from .base import new_figure, single_axes, vehicle_or_default
 from .track_frame import centre_line_offset, g2_arc_length
 
 
 def g2_trajectory_figure(result: SimulationResult, track: Track, *,
-                         g2_ahead_of_t: float = G2_AHEAD_OF_T, fig: Figure | None = None) -> Figure:
+                         vehicle: VehicleParameters | None = None, fig: Figure | None = None) -> Figure:
     """G2's trajectory over the centre line: plan view (m) and lateral offset from the centre line (mm) vs s.
 
     Parameters
@@ -23,8 +24,9 @@ def g2_trajectory_figure(result: SimulationResult, track: Track, *,
         The run.
     track
         The track it ran on.
-    g2_ahead_of_t
-        −G2O1x, m: G2's lead over the rear left contact T (gives the first guess of G2's arc length).
+    vehicle
+        The vehicle that ran (G2's lead over the rear left contact T gives the first guess of G2's arc length);
+        default the thesis's.
 
     fig
         An empty figure to draw in (default: a new one on the Agg canvas).
@@ -35,12 +37,12 @@ def g2_trajectory_figure(result: SimulationResult, track: Track, *,
         Lines with gid ``"centre_line"``, ``"g2_plan"`` and ``"g2_lateral_offset"`` (mm).
     """
     rG2 = result.q[:, :3]
-    s_g2, off = centre_line_offset(track, rG2, g2_arc_length(result, g2_ahead_of_t))
+    s_g2, off = centre_line_offset(track, rG2, g2_arc_length(result, vehicle))
     lo, hi = track.s_range
     margin = 0.5
     s_line = np.linspace(max(lo, s_g2.min() - margin), min(hi, s_g2.max() + margin), 800)
     R = track.centre(s_line)
-    fig, (ax1, ax2) = _figure(2, 1, sharex=False, height=3.4, fig=fig)
+    fig, (ax1, ax2) = new_figure(2, 1, sharex=False, height=3.4, fig=fig)
     ax1.plot(R[:, 0], R[:, 1], "k--", lw=1, label="centre line", gid="centre_line")
     ax1.plot(rG2[:, 0], rG2[:, 1], "C0", lw=1.5, label="G2", gid="g2_plan")
     ax1.plot(rG2[0, 0], rG2[0, 1], "o", color="C0", ms=4)
@@ -59,7 +61,7 @@ def g2_trajectory_figure(result: SimulationResult, track: Track, *,
 
 
 def body_angles_figure(result: SimulationResult, track: Track | None = None, body: int = 2, *,
-                       g2_ahead_of_t: float = G2_AHEAD_OF_T, fig: Figure | None = None) -> Figure:
+                       vehicle: VehicleParameters | None = None, fig: Figure | None = None) -> Figure:
     """The angles φ, θ, ψ of body 2 (chassis) or 3 (guide) against time.
 
     φ and θ are drawn in mrad, ψ in rad; with a track, the design angles φt, θt, ψt at G2's arc length are
@@ -73,8 +75,8 @@ def body_angles_figure(result: SimulationResult, track: Track | None = None, bod
         The track it ran on (optional: the design angles for reference).
     body
         2 or 3.
-    g2_ahead_of_t
-        −G2O1x, m.
+    vehicle
+        The vehicle that ran (G2's lead over the rear left contact T); default the thesis's.
 
     fig
         An empty figure to draw in (default: a new one on the Agg canvas).
@@ -87,8 +89,8 @@ def body_angles_figure(result: SimulationResult, track: Track | None = None, bod
     if body not in (2, 3):
         raise ValueError(f"body must be 2 or 3, got {body}")
     t = result.t
-    design = None if track is None else np.atleast_2d(track.design_angles(g2_arc_length(result, g2_ahead_of_t)))
-    fig, axes = _figure(3, 1, height=2.4, fig=fig)
+    design = None if track is None else np.atleast_2d(track.design_angles(g2_arc_length(result, vehicle)))
+    fig, axes = new_figure(3, 1, height=2.4, fig=fig)
     what = "chassis" if body == 2 else "guide"
     specs = ((f"phi{body}", rf"roll $\varphi_{{{body}}}$ (mrad)", 1e3, r"$\varphi_t$", 0),
              (f"theta{body}", rf"pitch $\theta_{{{body}}}$ (mrad)", 1e3, r"$\theta_t$", 1),
@@ -105,9 +107,10 @@ def body_angles_figure(result: SimulationResult, track: Track | None = None, bod
     return fig
 
 
-def w_gauge_figure(result: SimulationResult, track: Track, *, w_nominal: float = W_NOMINAL,
+def w_gauge_figure(result: SimulationResult, track: Track, *, vehicle: VehicleParameters | None = None,
                    ax: Axes | None = None) -> Figure:
-    """w − 0.137 m against the gauge deviation at the front contact sP, both in mm, against time.
+    """w − w_nominal (0.137 m for the thesis's vehicle) against the gauge deviation at the front contact sP, both
+    in mm, against time.
 
     Parameters
     ----------
@@ -115,8 +118,9 @@ def w_gauge_figure(result: SimulationResult, track: Track, *, w_nominal: float =
         The run.
     track
         The track it ran on.
-    w_nominal
-        w at the nominal gauge, m.
+    vehicle
+        The vehicle that ran (its w at the nominal gauge, :attr:`~VehicleParameters.w_nominal`); default the
+        thesis's.
 
     ax
         The axes to draw in (default: a new figure on the Agg canvas).
@@ -128,18 +132,30 @@ def w_gauge_figure(result: SimulationResult, track: Track, *, w_nominal: float =
     """
     t = result.t
     gauge = track.irregularities_at(result["sP"])[:, 2]
-    fig, ax = _single_axes(ax, height=3.6)
-    ax.plot(t, 1e3 * gauge, "k--", lw=1, label="gauge deviation at $s_P$", gid="gauge_at_sP")
-    ax.plot(t, 1e3 * (result["w"] - w_nominal), "C0", lw=1.2, label=f"w − {w_nominal:g} m", gid="w_deviation")
+    w_nominal = vehicle_or_default(vehicle).w_nominal
+    return _reference_and_response(
+        ax, t, (1e3 * gauge, "gauge deviation at $s_P$", "gauge_at_sP"),
+        (1e3 * (result["w"] - w_nominal), f"w − {w_nominal:.4g} m", "w_deviation"),
+        "(mm)", "Suspension opening w against the gauge deviation")
+
+
+def _reference_and_response(ax: Axes | None, t: np.ndarray, reference: tuple, response: tuple, ylabel: str,
+                            title: str) -> Figure:
+    """A one-axes figure of a track quantity (dashed) and the vehicle's response to it against time; each of
+    ``reference`` and ``response`` is ``(values, label, gid)``."""
+    fig, ax = single_axes(ax, height=3.6)
+    for (y, label, gid), style in zip((reference, response), (dict(color="k", ls="--", lw=1),
+                                                              dict(color="C0", lw=1.2)), strict=True):
+        ax.plot(t, y, label=label, gid=gid, **style)
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("(mm)")
-    ax.set_title("Suspension opening w against the gauge deviation")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(loc="best")
     return fig
 
 
-def phi3_cross_level_figure(result: SimulationResult, track: Track, *, half_gauge: float = HALF_GAUGE,
+def phi3_cross_level_figure(result: SimulationResult, track: Track, *, vehicle: VehicleParameters | None = None,
                             ax: Axes | None = None) -> Figure:
     """The guide's roll φ3 against φt + cross level/(2L) at the front contact sP, in mrad, against time.
 
@@ -149,8 +165,8 @@ def phi3_cross_level_figure(result: SimulationResult, track: Track, *, half_gaug
         The run.
     track
         The track it ran on.
-    half_gauge
-        L, m.
+    vehicle
+        The vehicle that ran (its half gauge L); default the thesis's.
 
     ax
         The axes to draw in (default: a new figure on the Agg canvas).
@@ -161,20 +177,15 @@ def phi3_cross_level_figure(result: SimulationResult, track: Track, *, half_gaug
         Lines with gid ``"phi3"`` and ``"cross_level_roll"`` (mrad).
     """
     t, sP = result.t, result["sP"]
+    half_gauge = vehicle_or_default(vehicle).half_gauge
     roll = np.atleast_2d(track.design_angles(sP))[:, 0] + track.irregularities_at(sP)[:, 1] / (2 * half_gauge)
-    fig, ax = _single_axes(ax, height=3.6)
-    ax.plot(t, 1e3 * roll, "k--", lw=1, label=r"$\varphi_t$ + cross level / (2L) at $s_P$", gid="cross_level_roll")
-    ax.plot(t, 1e3 * result["phi3"], "C0", lw=1.2, label=r"$\varphi_3$", gid="phi3")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("roll (mrad)")
-    ax.set_title("Roll of the guide against the cross level")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best")
-    return fig
+    return _reference_and_response(
+        ax, t, (1e3 * roll, r"$\varphi_t$ + cross level / (2L) at $s_P$", "cross_level_roll"),
+        (1e3 * result["phi3"], r"$\varphi_3$", "phi3"), "roll (mrad)", "Roll of the guide against the cross level")
 
 
 def guide_deviation_figure(result: SimulationResult, track: Track, *, station: str = "sV",
-                           g2_ahead_of_t: float = G2_AHEAD_OF_T, fig: Figure | None = None) -> Figure:
+                           vehicle: VehicleParameters | None = None, fig: Figure | None = None) -> Figure:
     """The guide's yaw and pitch deviations from the track's design angles, ψ3 − ψt and θ3 − θt (mrad).
 
     Parameters
@@ -186,8 +197,8 @@ def guide_deviation_figure(result: SimulationResult, track: Track, *, station: s
     station
         Where the design angles are taken: ``"sV"`` (G2's arc length, as the thesis) or ``"sP"`` (the front
         contact, under the guide; in a curve of radius R the two differ by about 0.27 m / R).
-    g2_ahead_of_t
-        −G2O1x, m.
+    vehicle
+        The vehicle that ran (G2's lead over the rear left contact T); default the thesis's.
 
     fig
         An empty figure to draw in (default: a new one on the Agg canvas).
@@ -198,14 +209,14 @@ def guide_deviation_figure(result: SimulationResult, track: Track, *, station: s
         Lines with gid ``"psi3_deviation"`` and ``"theta3_deviation"`` (mrad).
     """
     if station == "sV":
-        s, where = g2_arc_length(result, g2_ahead_of_t), "s_V"
+        s, where = g2_arc_length(result, vehicle), "s_V"
     elif station == "sP":
         s, where = result["sP"], "s_P"
     else:
         raise ValueError(f"station must be 'sV' or 'sP', got {station!r}")
     design = np.atleast_2d(track.design_angles(s))
     t = result.t
-    fig, (ax1, ax2) = _figure(2, 1, height=2.8, fig=fig)
+    fig, (ax1, ax2) = new_figure(2, 1, height=2.8, fig=fig)
     ax1.plot(t, 1e3 * (result["psi3"] - design[:, 2]), "C0", gid="psi3_deviation")
     ax1.set_ylabel(rf"$\psi_3 - \psi_t({where})$ (mrad)")
     ax1.set_title("Yaw and pitch of the guide relative to the track's design frame")

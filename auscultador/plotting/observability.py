@@ -19,7 +19,7 @@ from ..observability import (
     trustworthy_band,
 )
 from ..vehicle import VehicleParameters
-from .base import _figure, save_figure
+from .base import new_figure, save_figure
 
 
 def observability_figure(vehicle: VehicleParameters, speed: float, *, wavelengths=DEFAULT_WAVELENGTHS,
@@ -52,7 +52,7 @@ def observability_figure(vehicle: VehicleParameters, speed: float, *, wavelength
     lam = nf["wavelengths"]
     amp = np.abs(nf["gains"])
     colors = matplotlib.colormaps["tab10"].colors
-    fig, flat = _figure(2, 4, width=19.0, height=4.0, fig=fig)
+    fig, flat = new_figure(2, 4, width=19.0, height=4.0, fig=fig)
     axes = flat.reshape(2, 4)
     for r, name in enumerate(IRREGULARITY_NAMES):
         top, bot = axes[0, r], axes[1, r]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -9,8 +10,9 @@ from matplotlib.figure import Figure
 
 from ..simulation import SimulationResult
 from ..track import Track
+from ..vehicle import VehicleParameters
 from .animation import animate_run
-from .base import G2_AHEAD_OF_T, HALF_GAUGE, W_NOMINAL, save_figure
+from .base import save_figure, vehicle_or_default
 from .motion import (
     body_angles_figure,
     g2_trajectory_figure,
@@ -21,6 +23,8 @@ from .motion import (
 from .solver import constraint_residuals_figure, multipliers_figure
 from .track_frame import check_run_on_track
 
+log = logging.getLogger(__name__)
+
 if TYPE_CHECKING:
     from ..model import VehicleModel
 
@@ -29,7 +33,8 @@ FIGURES = ("g2_trajectory", "body2_angles", "body3_angles", "w_gauge", "phi3_cro
            "constraint_residuals", "multipliers")
 
 
-def run_figures(result: SimulationResult, track: Track, model: VehicleModel | None = None) -> dict[str, Figure]:
+def run_figures(result: SimulationResult, track: Track, model: VehicleModel | None = None, *,
+                vehicle: VehicleParameters | None = None) -> dict[str, Figure]:
     """All the run's figures by name (see :data:`FIGURES`), without writing them.
 
     Parameters
@@ -39,8 +44,10 @@ def run_figures(result: SimulationResult, track: Track, model: VehicleModel | No
     track
         The track it ran on.
     model
-        The vehicle on that track; without it the constraint residuals are omitted and the thesis's vehicle
-        dimensions (L, G2O1x) are assumed.
+        The vehicle on that track; without it the constraint residuals are omitted.
+    vehicle
+        The vehicle whose geometry (L, w at the straight start, G2O1x) the figures use, when no ``model`` is
+        given (default the thesis's).
 
     Returns
     -------
@@ -52,19 +59,14 @@ def run_figures(result: SimulationResult, track: Track, model: VehicleModel | No
         If the run's contact arc lengths leave the track (a run plotted against another track).
     """
     check_run_on_track(result, track)
-    L, ahead = HALF_GAUGE, G2_AHEAD_OF_T
-    w_nominal = W_NOMINAL
-    if model is not None:
-        v = model.vehicle
-        L, ahead = float(v.L), -float(v.G2O1[0])
-        w_nominal = float(2 * v.L - v.G4O3[1] + v.G5O4[1])
+    vehicle = model.vehicle if model is not None else vehicle_or_default(vehicle)
     figs = {
-        "g2_trajectory": g2_trajectory_figure(result, track, g2_ahead_of_t=ahead),
-        "body2_angles": body_angles_figure(result, track, 2, g2_ahead_of_t=ahead),
-        "body3_angles": body_angles_figure(result, track, 3, g2_ahead_of_t=ahead),
-        "w_gauge": w_gauge_figure(result, track, w_nominal=w_nominal),
-        "phi3_cross_level": phi3_cross_level_figure(result, track, half_gauge=L),
-        "guide_deviation": guide_deviation_figure(result, track, g2_ahead_of_t=ahead),
+        "g2_trajectory": g2_trajectory_figure(result, track, vehicle=vehicle),
+        "body2_angles": body_angles_figure(result, track, 2, vehicle=vehicle),
+        "body3_angles": body_angles_figure(result, track, 3, vehicle=vehicle),
+        "w_gauge": w_gauge_figure(result, track, vehicle=vehicle),
+        "phi3_cross_level": phi3_cross_level_figure(result, track, vehicle=vehicle),
+        "guide_deviation": guide_deviation_figure(result, track, vehicle=vehicle),
     }
     if model is not None:
         figs["constraint_residuals"] = constraint_residuals_figure(result, model)
@@ -73,7 +75,8 @@ def run_figures(result: SimulationResult, track: Track, model: VehicleModel | No
 
 
 def plot_run(result: SimulationResult, track: Track, out_dir: str | Path, model: VehicleModel | None = None, *,
-             animate: bool = False, dpi: int = 120, max_frames: int = 120, fmt: str = "png") -> list[Path]:
+             vehicle: VehicleParameters | None = None, animate: bool = False, dpi: int = 120, max_frames: int = 120,
+             fmt: str = "png") -> list[Path]:
     """Write every figure of a run as ``<out_dir>/<name>.<fmt>`` (and, on request, ``vehicle.gif``).
 
     Parameters
@@ -86,9 +89,11 @@ def plot_run(result: SimulationResult, track: Track, out_dir: str | Path, model:
         Folder to write (created if needed).
     model
         The vehicle on that track: adds the constraint residuals (and is needed for the animation).
+    vehicle
+        Without a model, the vehicle whose geometry the figures use (default the thesis's).
     animate
         Also write the animation :func:`animate_run` as ``vehicle.gif`` (needs ``model`` and pillow; skipped
-        with a message on stdout otherwise).
+        with a logged warning otherwise).
     dpi
         Resolution of the figures.
     max_frames
@@ -103,11 +108,11 @@ def plot_run(result: SimulationResult, track: Track, out_dir: str | Path, model:
     """
     out_dir = Path(out_dir)
     paths = []
-    for name, fig in run_figures(result, track, model).items():
+    for name, fig in run_figures(result, track, model, vehicle=vehicle).items():
         paths.append(save_figure(fig, out_dir / f"{name}.{fmt}", dpi=dpi))
     if animate:
         if model is None:
-            print("animation skipped: it needs the vehicle model")
+            log.warning("animation skipped: it needs the vehicle model")
         else:
             gif = animate_run(result, model, out_dir / "vehicle.gif", max_frames=max_frames)
             if gif is not None:

@@ -9,7 +9,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..simulation import SimulationResult
-from .base import _figure
+from .base import new_figure
 from .track_frame import check_run_on_track
 
 if TYPE_CHECKING:  # the figures only call the model's functions
@@ -67,7 +67,7 @@ def constraint_residuals_figure(result: SimulationResult, model: VehicleModel, *
     """
     C, Cdot = constraint_residuals(result, model)
     t = result.t
-    fig, (ax1, ax2) = _figure(2, 1, height=3.0, fig=fig)
+    fig, (ax1, ax2) = new_figure(2, 1, height=3.0, fig=fig)
     for ax, R, tag in ((ax1, C, "C"), (ax2, Cdot, "Cdot")):
         for k, (name, sl) in enumerate(_GROUPS):
             norm = np.maximum(np.linalg.norm(R[:, sl], axis=1), 1e-18)
@@ -103,7 +103,7 @@ def multipliers_figure(result: SimulationResult, *, fig: Figure | None = None) -
         Lines with gid ``"lambda1"`` and ``"lambda<i>"`` for the drawn contact components (N).
     """
     t = result.t
-    fig, (ax1, ax2, ax3) = _figure(3, 1, height=2.6, fig=fig)
+    fig, (ax1, ax2, ax3) = new_figure(3, 1, height=2.6, fig=fig)
     ax1.plot(t, result["lambda1"], "k", lw=1, gid="lambda1")
     ax1.set_ylabel(r"$\lambda_1$ (N)")
     ax1.set_title(r"Driving force $\lambda_1$ and contact forces (the thesis's sign, global axes)")

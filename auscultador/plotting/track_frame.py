@@ -6,39 +6,36 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
+from ..rotations import euler_rotation_np
 from ..simulation import SimulationResult
 from ..track import Track
-from .base import G2_AHEAD_OF_T
+from ..vehicle import VehicleParameters
+from .base import vehicle_or_default
 
 
-def g2_arc_length(result: SimulationResult, g2_ahead_of_t: float = G2_AHEAD_OF_T) -> np.ndarray:
+def g2_arc_length(result: SimulationResult, vehicle: VehicleParameters | None = None) -> np.ndarray:
     """The arc length s_V of G2 along the run: sT plus G2's lead over the rear left contact T.
 
     Parameters
     ----------
     result
         The run.
-    g2_ahead_of_t
-        −G2O1x, m (0.1 for the thesis's vehicle).
+    vehicle
+        The vehicle that ran (its :attr:`~VehicleParameters.g2_ahead_of_t`, −G2O1x); default the thesis's.
 
     Returns
     -------
     numpy.ndarray
         ``(n,)`` arc lengths, m.
     """
-    return result["sT"] + g2_ahead_of_t
+    return result["sT"] + vehicle_or_default(vehicle).g2_ahead_of_t
 
 
 def frame_at(track: Track, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Centre-line points ``(n, 3)`` and frames ``(n, 3, 3)`` A_t = Rz(ψ) Ry(θ) Rx(φ) at ``s``."""
     ang = np.atleast_2d(track.design_angles(s))
     R = np.atleast_2d(track.centre(s))
-    ph, th, ps = ang[:, 0], ang[:, 1], ang[:, 2]
-    cf, sf, ct, st, cp, sp = np.cos(ph), np.sin(ph), np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
-    A = np.empty((len(s), 3, 3))
-    A[:, 0] = np.column_stack([cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf])
-    A[:, 1] = np.column_stack([sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf])
-    A[:, 2] = np.column_stack([-st, ct * sf, ct * cf])
+    A = euler_rotation_np(ang[:, 0], ang[:, 1], ang[:, 2])
     return R, A
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..plotting.base import _figure
+from ..plotting.base import new_figure
 from .indices import IRREGULARITIES, SurveyLimits
 
 _LABELS = {"alignment": "alignment", "cross_level": "cross level", "gauge": "gauge", "vertical": "vertical profile"}
@@ -54,7 +54,7 @@ def irregularities_figure(s: np.ndarray, irregularities: np.ndarray, *, sigma: n
     limits
         Alert and intervention limits drawn as dashed lines (they apply to the indices' signals).
     """
-    fig, axes = _figure(5, height=2.0, width=10.0)
+    fig, axes = new_figure(5, height=2.0, width=10.0)
     ax = axes[0]
     if design is not None:
         k = (design[:, 0] >= s[0] - 0.5) & (design[:, 0] <= s[-1] + 0.5)
@@ -98,7 +98,7 @@ def residuals_figure(resid: dict) -> Figure:
         :func:`~auscultador.report.residuals.sensor_residuals` result.
     """
     names = list(resid["residuals"])
-    fig, axes = _figure(int(np.ceil(len(names) / 2)), 2, height=2.0, width=11.0)
+    fig, axes = new_figure(int(np.ceil(len(names) / 2)), 2, height=2.0, width=11.0)
     s = resid["s"]
     for ax, name in zip(axes, names, strict=False):
         label, unit, f = _SENSOR_LABELS.get(name, (name, "SI", 1.0))
@@ -120,7 +120,7 @@ def residuals_figure(resid: dict) -> Figure:
 
 def indices_figure(rows: list[dict], limits: SurveyLimits) -> Figure:
     """Standard deviation and peak per section and irregularity (bars, mm), with the user's limits."""
-    fig, axes = _figure(2, height=2.8, width=10.0, sharex=False)
+    fig, axes = new_figure(2, height=2.8, width=10.0, sharex=False)
     sections = sorted({r["section"] for r in rows})
     width = 0.8 / len(IRREGULARITIES)
     for i, name in enumerate(IRREGULARITIES):
@@ -152,7 +152,7 @@ def truth_figure(s: np.ndarray, irregularities: np.ndarray, truth: np.ndarray,
     """Estimate against the truth: alignment and vertical band-passed to ``band``, the others as they are."""
     from ..identification import band_pass
 
-    fig, axes = _figure(4, height=2.3, width=10.0)
+    fig, axes = new_figure(4, height=2.3, width=10.0)
     for i, (ax, name) in enumerate(zip(axes, IRREGULARITIES, strict=True)):
         e, t = irregularities[:, i], truth[:, i]
         if name in ("alignment", "vertical"):
@@ -171,7 +171,7 @@ def truth_figure(s: np.ndarray, irregularities: np.ndarray, truth: np.ndarray,
 
 def error_by_band_figure(table: list[dict]) -> Figure:
     """RMS error and truth RMS of alignment and vertical profile per wavelength band (mm)."""
-    fig, axes = _figure(1, height=3.2, width=10.0)
+    fig, axes = new_figure(1, height=3.2, width=10.0)
     ax = axes[0]
     rows = [r for r in table if r["irregularity"] in ("alignment", "vertical")]
     bands = list(dict.fromkeys(r["band"] for r in rows))

@@ -7,8 +7,9 @@
 - :mod:`.splines`: :class:`SplineBasis`, least-squares B-splines on uniform knots (numpy and CasADi);
 - :mod:`.tables`: the same splines as piecewise Taylor tables in C, for the compiled simulator.
 
-May import :mod:`auscultador.io`, :mod:`auscultador.rotations` and :mod:`auscultador.errors`. The track knows
-nothing of the vehicle's dynamics, of simulation or of plotting.
+May import :mod:`auscultador.io`, :mod:`auscultador.rotations`, :mod:`auscultador.errors` and, for the footprint
+check only, :mod:`auscultador.vehicle` (its parameters and feasibility checks). The track knows nothing of the
+vehicle's dynamics, of simulation or of plotting.
 """
 
 from .checks import TrackWarning

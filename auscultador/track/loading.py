@@ -1,19 +1,19 @@
 """Reading a track folder (the thesis's three files) into a :class:`~auscultador.track.Track`, with the
-check that the advance profile keeps the whole vehicle on the track data."""
+check that the advance profile keeps the whole vehicle (the one given, the thesis's by default) on the data."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from ..errors import InputError
 from ..io import track_files as tf
+from ..vehicle import VehicleParameters, load_vehicle
+from ..vehicle.feasibility import check_footprint
 from .geometry import Track
 
 
 def load_track(folder: str | Path, *, blend: bool = True, require_profile: bool = True,
-               **spacings: float) -> Track:
+               vehicle: VehicleParameters | None = None, **spacings: float) -> Track:
     """Read a track folder holding the thesis's files ``trackInput.txt``, ``trackIrr.txt``, ``velProfile.txt``.
 
     Parameters
@@ -21,6 +21,10 @@ def load_track(folder: str | Path, *, blend: bool = True, require_profile: bool 
     folder
         The folder. ``trackIrr.txt`` may be missing (no irregularities); ``velProfile.txt`` may be missing
         only if ``require_profile`` is false.
+    vehicle
+        The vehicle whose footprint (:meth:`~auscultador.VehicleParameters.footprint`) the profile must keep on
+        the track; default the thesis's (:func:`~auscultador.load_vehicle`). A model built on the track checks
+        its own vehicle again.
     blend
         Apply the thesis's start blend (eq. 5.5) from the profile's first position.
     spacings
@@ -50,13 +54,6 @@ def load_track(folder: str | Path, *, blend: bool = True, require_profile: bool 
         if irr is not None:
             lo, hi = max(lo, irr[0, 0]), min(hi, irr[-1, 0])
         ext = float(spacings.get("extension", Track.extension))
-        lo, hi = lo - ext, hi + ext
-        # The vehicle reaches 0.1 m behind and 0.17 m ahead of G2 (spec's straight start).
-        bad = np.flatnonzero((profile[:, 0] - 0.1 < lo) | (profile[:, 0] + 0.17 > hi))
-        if bad.size:
-            i = bad[0]
-            raise InputError(f"the profile puts the vehicle at s = {profile[i, 0]:.6g} m, outside the track "
-                             f"[{lo:.6g}, {hi:.6g}] m (the data continued by {ext:g} m at both ends; the vehicle "
-                             "needs 0.1 m behind and 0.17 m ahead)",
-                             prof_path, line=int(lines[i]))
+        check_footprint(profile[:, 0], (lo - ext, hi + ext), vehicle if vehicle is not None else load_vehicle(),
+                        prof_path, lines, extension=ext)
     return Track.from_arrays(design, irr, profile, blend=blend, source=folder, **spacings)

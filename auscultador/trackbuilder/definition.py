@@ -23,8 +23,9 @@ from .elements import CantElement, PiecewiseLinear, PlanElement, VerticalElement
 from .irregularities import CHANNELS, ChannelSpec
 from .velocity import Phase, VelocityProfile
 
-#: Track the vehicle needs beyond its position (its front contacts sit 0.17 m ahead), m.
-END_MARGIN = 0.2
+#: Track kept beyond the vehicle's front contacts at the run's end (``VehicleParameters.footprint`` gives how
+#: far they sit ahead of its position), m: the splines' end knots stay clear of the contacts.
+END_MARGIN = 0.031  # 0.2 m beyond G2 for the thesis vehicle, as before
 
 _TOP_KEYS = {"name", "description", "ds", "min_radius", "allow_curvature_jumps", "plan", "vertical", "cant",
              "irregularities", "velocity"}
@@ -331,20 +332,18 @@ def load_definition(path: str | Path) -> TrackDefinition:
 
     prof, dt = _parse_velocity(r, data)
     # The vehicle's contact points, relative to its position s_V (= xG2 on the straight start), from its geometry.
-    front = max(vehicle.G2G3[0] + vehicle.G3G5[0] + vehicle.G5G4_xz[0] + vehicle.G4O3[0],
-                vehicle.G2G3[0] + vehicle.G3G5[0] + vehicle.G5O4[0])
-    rear = min(vehicle.G2O1[0], vehicle.G2O2[0])
-    a, b = prof.start + rear, prof.start + front
+    behind, ahead = vehicle.footprint()
+    a, b = prof.start - behind, prof.start + ahead
     if a < 0:
         raise r.error(f"velocity.start = {prof.start:.6g} m puts the rear wheels at s = {a:.6g} m, before the "
-                      f"track's start: it must be >= {-rear:.6g} m", "velocity.start")
+                      f"track's start: it must be >= {behind:.6g} m", "velocity.start")
     _check_flat_zero(r, rho_h, a, b, "a straight", "plan[0]")
     _check_flat_zero(r, theta, a, b, "level track", "vertical[0]" if vertical else "vertical")
     _check_flat_zero(r, phi, a, b, "uncanted track", "cant[0]" if cant else "cant")
-    if prof.end + END_MARGIN > length + 1e-9:
+    if prof.end + ahead + END_MARGIN > length + 1e-9:
         raise r.error(f"the run ends at s = {prof.end:.6g} m but the track is {length:.6g} m long and the vehicle "
-                      f"needs {END_MARGIN} m beyond its position: shorten the run or lengthen the track",
-                      "velocity")
+                      f"needs {ahead + END_MARGIN:.6g} m beyond its position (its front contacts {ahead:.6g} m ahead "
+                      f"of G2, plus {END_MARGIN:g} m): shorten the run or lengthen the track", "velocity")
 
     irr = r.table(data.get("irregularities", {}), "irregularities")
     r.check_keys(irr, _IRR_KEYS, "irregularities")

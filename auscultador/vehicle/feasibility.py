@@ -1,7 +1,8 @@
 """Whether a vehicle can run on a track at all: quasi-static checks made before a model is built or a run starts.
 
-This module owns two refusals that need both the vehicle and the track tables (numpy only, no CasADi):
+This module owns the refusals that need both the vehicle and the track tables (numpy only, no CasADi):
 
+- an advance profile that takes the vehicle's footprint (:meth:`VehicleParameters.footprint`) off the rails;
 - a horizontal curve tighter than the vehicle file's ``limits.min_curve_radius``;
 - an advance speed at which a wheel would lift: the lateral acceleration v² ρ_h (less the cant's g φ) against
   the overturning limit g·(L ± y_G)/h_G of the vehicle's centre of mass at the straight start, and the vertical
@@ -140,22 +141,63 @@ class FeasibilityWarning(UserWarning):
     """A track file's speed profile that would likely lift a wheel (the run-time check decides)."""
 
 
-def check_vehicle_on_track(vehicle: VehicleParameters, track) -> None:
-    """Both checks for a :class:`~auscultador.track.Track` (called when a model is built on it).
+def check_footprint(positions: np.ndarray, s_range: tuple[float, float], vehicle: VehicleParameters,
+                    path: str | Path | None = None, lines: np.ndarray | None = None, *,
+                    extension: float | None = None) -> None:
+    """Refuse a position of G2 that puts one of the vehicle's contacts off the rails' arc-length domain.
 
-    A curve below the vehicle's ``min_curve_radius`` is refused; a speed above :data:`SAFETY_FACTOR` of the
-    quasi-static limits is a :class:`FeasibilityWarning` only, because track files may come from studies of
-    exactly that, and the simulator's run-time lift-off check (contact forces from the multipliers) decides.
+    Parameters
+    ----------
+    positions
+        Arc lengths of G2 (the velProfile's first column), m.
+    s_range
+        Where the rails are defined (the data continued at both ends), m.
+    vehicle
+        The vehicle, whose :meth:`~VehicleParameters.footprint` is checked.
+    path, lines
+        The profile file and the 1-based line of each row, for the message.
+    extension
+        How far the data are continued at each end (m), for the message.
+
+    Raises
+    ------
+    InputError
+        At the first position whose footprint leaves ``s_range``.
+    """
+    behind, ahead = vehicle.footprint()
+    lo, hi = s_range
+    positions = np.asarray(positions, dtype=float)
+    bad = np.flatnonzero((positions - behind < lo) | (positions + ahead > hi))
+    if bad.size:
+        i = bad[0]
+        cont = "" if extension is None else f"the data continued by {extension:g} m at both ends; "
+        raise InputError(f"the profile puts the vehicle at s = {positions[i]:.6g} m, outside the track "
+                         f"[{lo:.6g}, {hi:.6g}] m ({cont}the vehicle needs {behind:.6g} m behind and {ahead:.6g} m "
+                         "ahead)", path, line=None if lines is None else int(lines[i]))
+
+
+def check_vehicle_on_track(vehicle: VehicleParameters, track) -> None:
+    """The checks for a :class:`~auscultador.track.Track` (called when a model is built on it).
+
+    A profile that takes the vehicle's footprint off the rails is refused (:func:`check_footprint`: a track
+    loaded for another vehicle), and so is a curve below the vehicle's ``min_curve_radius``; a speed above
+    :data:`SAFETY_FACTOR` of the quasi-static limits is a :class:`FeasibilityWarning` only, because track files
+    may come from studies of exactly that, and the simulator's run-time lift-off check (contact forces from the
+    multipliers) decides.
     The builder (:func:`auscultador.trackbuilder.build_arrays`) refuses such speeds outright.
 
     Raises
     ------
     InputError
-        A curve below the vehicle's ``min_curve_radius``, naming the file, the line and the column.
+        A curve below the vehicle's ``min_curve_radius``, naming the file, the line and the column; a profile
+        off the rails.
     """
     from ..io import track_files as tf
 
     folder = Path(track.source) if track.source is not None else None
+    if track.profile is not None:
+        check_footprint(track.profile[:, 0], track.s_range, vehicle,
+                        None if folder is None else folder / tf.VEL_PROFILE, extension=track.extension)
     lines = None
     if folder is not None and (folder / tf.TRACK_INPUT).is_file():
         rho = np.abs(track.design[:, 4])

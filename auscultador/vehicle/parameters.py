@@ -91,6 +91,36 @@ class VehicleParameters:
         """Wheel radii R1..R5 as an array indexed 0..4."""
         return self.wheel_radii
 
+    @property
+    def half_gauge(self) -> float:
+        """L, m: the design distance from the centre line to each rail (the file's ``environment.half_gauge``)."""
+        return float(self.L)
+
+    @property
+    def w_nominal(self) -> float:
+        """w at the straight start (the LVDT's reading at rest on a straight), m: 2L − G4O3y + G5O4y."""
+        return float(2 * self.L - self.G4O3[1] + self.G5O4[1])
+
+    @property
+    def g2_ahead_of_t(self) -> float:
+        """Arc length of G2 minus that of the rear left contact T at the straight start, m (−G2O1x)."""
+        return float(-self.G2O1[0])
+
+    def footprint(self) -> tuple[float, float]:
+        """How far the contacts reach behind and ahead of G2 along the track at the straight start, m.
+
+        Returns
+        -------
+        tuple of float
+            ``(behind, ahead)``: the rear wheels' distance behind G2 and the farthest front contact's (P, Q or S)
+            ahead of it, from the geometry with all angles 0 (every body's x along the track).
+        """
+        to_g5 = self.G2G3[0] + self.G3G5[0]
+        to_g4 = to_g5 + self.G5G4_xz[0]
+        ahead = max(to_g4 + self.G4O3[0], to_g5 + self.G5O4[0], to_g4 + self.G4O5[0])
+        behind = -min(self.G2O1[0], self.G2O2[0])
+        return float(behind), float(ahead)
+
     def replace(self, **changes: Any) -> VehicleParameters:
         """A copy with some fields changed (e.g. a perturbed vehicle for a twin experiment)."""
         from dataclasses import replace
