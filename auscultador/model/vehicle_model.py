@@ -208,12 +208,9 @@ class VehicleModel:
     def _start_configuration_expr(self, s0, R0, ang):
         v = self.vehicle
         At = euler_rotation(ang[0], ang[1], ang[2])
-        rG2 = R0 + At @ ca.DM([0.0, v.L - v.G2O1[1], v.R[0] - v.G2O1[2]])
-        w0 = 2 * v.L - v.G4O3[1] + v.G5O4[1]
-        xP = v.G2G3[0] + v.G3G5[0] + v.G5G4_xz[0] + v.G4O3[0]
-        xQ = v.G2G3[0] + v.G3G5[0] + v.G5O4[0]
-        xS = v.G2G3[0] + v.G3G5[0] + v.G5G4_xz[0] + v.G4O5[0]
-        return ca.vertcat(rG2, ang, ang, w0, 0, 0, s0 + xP, s0 + xQ, s0 + xS, s0 + v.G2O1[0], s0 + v.G2O2[0])
+        rG2 = R0 + At @ ca.DM(v.g2_start_offset)
+        x = v.contact_offsets()
+        return ca.vertcat(rG2, ang, ang, v.w_nominal, 0, 0, *(s0 + x[c] for c in "PQSTU"))
 
     # ---- numpy API ---------------------------------------------------------------------------------------
     @property

@@ -33,10 +33,10 @@ def centre_of_mass(vehicle: VehicleParameters) -> tuple[float, float]:
     """Lateral position y_G and height h_G (m) of the whole vehicle's centre of mass above the rails' plane,
     at the spec's straight start (all angles 0)."""
     v = vehicle
-    rG2 = np.array([0.0, v.L - v.G2O1[1], v.R[0] - v.G2O1[2]])
+    rG2 = v.g2_start_offset
     rG3 = rG2 + v.G2G3
     rG5 = rG3 + v.G3G5
-    rG4 = rG5 + np.array([v.G5G4_xz[0], 2 * v.L - v.G4O3[1] + v.G5O4[1], v.G5G4_xz[1]])
+    rG4 = rG5 + np.array([v.G5G4_xz[0], v.w_nominal, v.G5G4_xz[1]])
     m = np.array([v.masses[i] for i in (2, 3, 4, 5)])
     r = np.array([rG2, rG3, rG4, rG5])
     g = (m[:, None] * r).sum(axis=0) / m.sum()

@@ -106,6 +106,22 @@ class VehicleParameters:
         """Arc length of G2 minus that of the rear left contact T at the straight start, m (−G2O1x)."""
         return float(-self.G2O1[0])
 
+    @property
+    def g2_start_offset(self) -> np.ndarray:
+        """G2 relative to the centre line at the straight start (all angles 0, wheel 1 on the left rail), m."""
+        return np.array([0.0, self.L - self.G2O1[1], self.R[0] - self.G2O1[2]])
+
+    def contact_offsets(self) -> dict[str, float]:
+        """Arc length of each contact point P, Q, S (front), T, U (rear) minus G2's at the straight start, m.
+
+        With all angles 0 every body's x axis runs along the track, so these are sums of the geometry's x
+        components (the initial-state guess and the footprint both use them).
+        """
+        to_g5 = self.G2G3[0] + self.G3G5[0]
+        to_g4 = to_g5 + self.G5G4_xz[0]
+        return {"P": float(to_g4 + self.G4O3[0]), "Q": float(to_g5 + self.G5O4[0]), "S": float(to_g4 + self.G4O5[0]),
+                "T": float(self.G2O1[0]), "U": float(self.G2O2[0])}
+
     def footprint(self) -> tuple[float, float]:
         """How far the contacts reach behind and ahead of G2 along the track at the straight start, m.
 
@@ -113,13 +129,10 @@ class VehicleParameters:
         -------
         tuple of float
             ``(behind, ahead)``: the rear wheels' distance behind G2 and the farthest front contact's (P, Q or S)
-            ahead of it, from the geometry with all angles 0 (every body's x along the track).
+            ahead of it (:meth:`contact_offsets`).
         """
-        to_g5 = self.G2G3[0] + self.G3G5[0]
-        to_g4 = to_g5 + self.G5G4_xz[0]
-        ahead = max(to_g4 + self.G4O3[0], to_g5 + self.G5O4[0], to_g4 + self.G4O5[0])
-        behind = -min(self.G2O1[0], self.G2O2[0])
-        return float(behind), float(ahead)
+        x = self.contact_offsets()
+        return -min(x["T"], x["U"]), max(x["P"], x["Q"], x["S"])
 
     def replace(self, **changes: Any) -> VehicleParameters:
         """A copy with some fields changed (e.g. a perturbed vehicle for a twin experiment)."""
