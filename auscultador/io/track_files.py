@@ -23,7 +23,9 @@ TRACK_IRR = "trackIrr.txt"
 VEL_PROFILE = "velProfile.txt"
 
 TRACK_INPUT_COLUMNS = ("s", "phi_t", "theta_t", "psi_t", "rho_h", "rho_v", "rho_tw", "drho_h", "Rx", "Ry", "Rz")
-TRACK_IRR_COLUMNS = ("s", "alignment", "cross_level", "gauge", "vertical")
+#: The four irregularities, in the order of trackIrr.txt's columns 2..5 and of every array of them in the package.
+IRREGULARITY_NAMES = ("alignment", "cross_level", "gauge", "vertical")
+TRACK_IRR_COLUMNS = ("s", *IRREGULARITY_NAMES)
 VEL_PROFILE_COLUMNS = ("s", "v", "a", "t")
 
 #: Largest irregularity accepted, m. A scale track's irregularities are millimetres; larger values are

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
+from ..ramps import smoothstep_parts
 from ..vehicle.parameters import VehicleParameters
 from .linearization import SENSOR_CHANNELS
 
@@ -58,10 +59,9 @@ def simulated_response(vehicle: VehicleParameters, speed: float, wavelengths: tu
     design = np.column_stack([s, z, z, z, z, z, z, z, s, z, z])
     irr = np.column_stack([s] + [amplitude * np.cos(2 * np.pi * s / L) for L in lam])
     t = np.arange(0.0, t_end + 1e-9, dt)
-    u = np.clip(t / t_ramp, 0, 1)
-    vel = V * u**3 * (10 - 15 * u + 6 * u**2)
-    acc = V / t_ramp * 30 * u**2 * (1 - u) ** 2
-    sv = np.where(t < t_ramp, V * t_ramp * (2.5 * u**4 - 3 * u**5 + u**6), V * (t - t_ramp / 2))
+    S, iS, dS = smoothstep_parts(t / t_ramp)
+    vel, acc = V * S, V / t_ramp * dS
+    sv = np.where(t < t_ramp, V * t_ramp * iS, V * (t - t_ramp / 2))
     profile = np.column_stack([s_start + sv, vel, acc, t])
     track = Track.from_arrays(design, irr, profile, blend=True)
     model = VehicleModel(vehicle, track)

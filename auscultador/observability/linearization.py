@@ -12,10 +12,10 @@ import numpy as np
 from ..errors import InputError
 from ..model import N_Q, N_S
 from ..model.kinematics import CONTACT_S_INDEX, CONTACTS
-from ..vehicle.parameters import VehicleParameters
+from ..vehicle.parameters import SENSOR_NAMES, VehicleParameters
 
 #: The eight sensor channels the transfer functions cover (all but the encoder), in sensor_function's order.
-SENSOR_CHANNELS = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "lvdt", "inclinometer")
+SENSOR_CHANNELS = SENSOR_NAMES[:8]
 #: Units of each channel's gain (sensor unit per metre of irregularity).
 GAIN_UNITS = ("m/s²/m", "m/s²/m", "m/s²/m", "rad/s/m", "rad/s/m", "rad/s/m", "m/m", "rad/m")
 N_X = N_Q + N_S   # coordinates x = [q; s]

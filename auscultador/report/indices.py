@@ -21,8 +21,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..io.tomlfile import read_toml
+from ..io.track_files import IRREGULARITY_NAMES
 
-IRREGULARITIES = ("alignment", "cross_level", "gauge", "vertical")
+IRREGULARITIES = IRREGULARITY_NAMES
 #: Irregularities evaluated in the scaled D1 band (the others as they are).
 BAND_PASSED = ("alignment", "vertical")
 #: Full-size section length of EN 13848-6's standard deviation, m.

@@ -40,8 +40,8 @@ def sensor_residuals(estimate, measurements, design: str | Path, start: float,
     from ..identification import FIT_CHANNELS, IdentificationOptions, Identifier
     from ..identification.estimator import MARGIN
     from ..io.track_files import TRACK_INPUT, read_track_input
+    from ..ramps import blend_weight
     from ..sensors import ideal_readings
-    from ..trackbuilder.irregularities import blend_weight
 
     folder = Path(design)
     geometry = read_track_input(folder / TRACK_INPUT)

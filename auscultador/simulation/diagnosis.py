@@ -48,7 +48,7 @@ def state_summary(res: SimulationResult) -> str:
 
 def likely_cause(model: VehicleModel, res: SimulationResult, t_fail: float) -> str:
     """A hint naming the likely cause of a failure: a wheel unloading, a jump in a track column, or none."""
-    from ..io.track_files import TRACK_INPUT, TRACK_IRR
+    from ..io.track_files import TRACK_INPUT, TRACK_INPUT_COLUMNS, TRACK_IRR, TRACK_IRR_COLUMNS
 
     causes = []
     if len(res) > 1:
@@ -59,9 +59,7 @@ def likely_cause(model: VehicleModel, res: SimulationResult, t_fail: float) -> s
     tr = model.track
     s_here = res.s[-1, 2:]
     lo, hi = s_here.min() - 0.5, s_here.max() + 0.5
-    cols = [(TRACK_INPUT, tr.design, ("s", "phi_t", "theta_t", "psi_t", "rho_h", "rho_v", "rho_t", "?", "Rx",
-                                      "Ry", "Rz")),
-            (TRACK_IRR, tr.irregularities, ("s", "alignment", "cross_level", "gauge", "vertical"))]
+    cols = [(TRACK_INPUT, tr.design, TRACK_INPUT_COLUMNS), (TRACK_IRR, tr.irregularities, TRACK_IRR_COLUMNS)]
     for fname, data, names in cols:
         near = (data[:, 0] >= lo) & (data[:, 0] <= hi)
         if near.sum() < 3:

@@ -12,8 +12,9 @@ check only, :mod:`auscultador.vehicle` (its parameters and feasibility checks). 
 vehicle's dynamics, of simulation or of plotting.
 """
 
+from ..io.track_files import IRREGULARITY_NAMES
 from .checks import TrackWarning
-from .geometry import IRREGULARITY_NAMES, Track, seed_blend
+from .geometry import Track, seed_blend
 from .loading import load_track
 
 __all__ = ["IRREGULARITY_NAMES", "Track", "TrackWarning", "load_track", "seed_blend"]

@@ -28,17 +28,10 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InputError
+from ..ramps import smoothstep
 from ..rotations import euler_rotation
 from .checks import consistency_warnings
 from .splines import SplineBasis
-
-IRREGULARITY_NAMES = ("alignment", "cross_level", "gauge", "vertical")
-
-
-def _fade(u: np.ndarray) -> np.ndarray:
-    """C2 ramp from 1 (u ≤ 0) down to 0 (u ≥ 1)."""
-    u = np.clip(u, 0.0, 1.0)
-    return 1.0 - u**3 * (10 - 15 * u + 6 * u**2)
 
 
 def seed_blend(s: np.ndarray, s_start: float) -> np.ndarray:
@@ -202,8 +195,8 @@ class Track:
         s_in, vals = r[keep, 0], r[keep, 1:]
         lo, hi = self._extension_samples("start"), self._extension_samples("end")
         s_all = np.concatenate([lo, s_in, hi])
-        v_all = np.vstack([_fade((a - lo) / self.extension)[:, None] * vals[0], vals,
-                           _fade((hi - b) / self.extension)[:, None] * vals[-1]])
+        v_all = np.vstack([(1.0 - smoothstep((a - lo) / self.extension))[:, None] * vals[0], vals,
+                           (1.0 - smoothstep((hi - b) / self.extension))[:, None] * vals[-1]])
         return self.irregularity_basis.fit(s_all, v_all).reshape(-1)
 
     @property

@@ -43,10 +43,11 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from ..errors import InputError
-from ..io.track_files import TRACK_IRR_COLUMNS, read_track_irr
+from ..io.track_files import IRREGULARITY_NAMES, TRACK_IRR_COLUMNS, read_track_irr
+from ..ramps import blend_weight
 
 #: The four channels, in the order of trackIrr.txt's columns 2..5.
-CHANNELS = ("alignment", "cross_level", "gauge", "vertical")
+CHANNELS = IRREGULARITY_NAMES
 
 # --- ORE/ERRI B176 ("German") spectra --------------------------------------------------------------------
 # Form and constants: ORE B176 (1989) / ERRI B176, as tabulated for the "German high-speed track spectra" in
@@ -314,16 +315,6 @@ def from_file(s: np.ndarray, path: Path, column: str, key: str, definition: str 
                          f"track runs {s[0]:.6g}..{s[-1]:.6g} m: it must cover the whole track",
                          definition, key=f"{key}.path")
     return CubicSpline(data[:, 0], data[:, j])(s)
-
-
-def blend_weight(s: np.ndarray, start: float, length: float) -> np.ndarray:
-    """0 before ``start``, 1 after ``start + length``, quintic smoothstep between (C2 at both ends).
-
-    The thesis (eq. 5.5) uses a cubic over s = 0.2..0.5 m; the quintic also makes the curvature of the rails
-    continuous, so the constraint accelerations do not jump where the blend starts and ends.
-    """
-    tau = np.clip((np.asarray(s, dtype=float) - start) / length, 0.0, 1.0)
-    return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
 
 
 def channel_signal(s: np.ndarray, spec: ChannelSpec, channel: str, rng: np.random.Generator,

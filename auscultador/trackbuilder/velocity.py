@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..ramps import smoothstep_parts
+
 
 @dataclass(frozen=True)
 class Phase:
@@ -34,20 +36,6 @@ class Phase:
     duration: float
     to: float = 0.0
     key: str = "velocity.phases"
-
-
-def _smooth(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Quintic smoothstep S(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5, its integral and its derivative on [0, 1].
-
-    S' and S'' vanish at both ends, so a speed change v0 + dv S(t/T) starts and ends with zero acceleration
-    and zero jerk.
-    """
-    t2 = tau * tau
-    t3 = t2 * tau
-    S = t3 * (10.0 - 15.0 * tau + 6.0 * t2)
-    iS = t2 * t2 * (2.5 - 3.0 * tau + t2)        # int_0^tau S = tau^6 - 3 tau^5 + 2.5 tau^4
-    dS = 30.0 * t2 * (1.0 - tau) ** 2
-    return S, iS, dS
 
 
 class VelocityProfile:
@@ -121,7 +109,7 @@ class VelocityProfile:
                 continue
             T = p.duration
             u = t[m] - self._t0[k]
-            S, iS, dS = _smooth(np.clip(u / T, 0.0, 1.0))
+            S, iS, dS = smoothstep_parts(u / T)
             dv = self._dv[k]
             s[m] = self._s0[k] + self._v0[k] * u + dv * T * iS
             v[m] = self._v0[k] + dv * S
