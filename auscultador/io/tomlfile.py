@@ -162,3 +162,12 @@ class TomlReader:
         if not isinstance(v, list) or not all(isinstance(e, dict) for e in v):
             raise self.error("expected an array of tables ([[...]] blocks)", name)
         return v
+
+    def typed_tables(self, items: list[dict], name: str, schema: dict[str, set[str]]):
+        """Each table of ``items`` (the ``[[name]]`` blocks) as ``(key, kind, table)``: its ``type`` checked
+        against ``schema``'s keys and its keys against ``schema[type]``; ``key`` is ``name[i]``."""
+        for i, e in enumerate(items):
+            key = f"{name}[{i}]"
+            kind = self.choice(e, "type", key, tuple(schema))
+            self.check_keys(e, schema[kind], key)
+            yield key, kind, e

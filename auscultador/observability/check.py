@@ -23,9 +23,9 @@ def simulated_response(vehicle: VehicleParameters, speed: float, wavelengths: tu
     Parameters
     ----------
     vehicle
-        Vehicle parameters.
+        The vehicle simulated.
     speed
-        Cruise speed, m/s.
+        Cruise speed of the simulated run, m/s.
     wavelengths
         One wavelength per irregularity (alignment, cross level, gauge, vertical), m.
     amplitude

@@ -130,9 +130,9 @@ def trustworthy_band(vehicle: VehicleParameters, speed: float, *, threshold: flo
     Parameters
     ----------
     vehicle
-        Vehicle parameters.
+        The vehicle, whose sensor noise sets each floor.
     speed
-        Cruise speed, m/s.
+        Cruise speed at which the floors are computed, m/s.
     threshold
         Floor threshold, m RMS per third-octave band.
     wavelengths

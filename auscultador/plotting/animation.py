@@ -36,7 +36,7 @@ def vehicle_points(result: SimulationResult, model: VehicleModel) -> dict[str, n
     Parameters
     ----------
     result
-        The run.
+        The run whose states place the points.
     model
         The vehicle (its ``body_frames``, ``contact_points`` and ``spring_ends`` functions).
 
@@ -73,9 +73,9 @@ def animate_run(result: SimulationResult, model: VehicleModel, path: str | Path,
     Parameters
     ----------
     result
-        The run.
+        The run to animate.
     model
-        The vehicle on the track of the run.
+        The vehicle on the track of the run (its points and rails are drawn).
     path
         Destination ``.gif``.
     max_frames

@@ -21,15 +21,14 @@ def g2_trajectory_figure(result: SimulationResult, track: Track, *,
     Parameters
     ----------
     result
-        The run.
+        The run whose G2 is drawn.
     track
-        The track it ran on.
+        The track it ran on, whose centre line is drawn under G2.
     vehicle
         The vehicle that ran (G2's lead over the rear left contact T gives the first guess of G2's arc length);
         default the thesis's.
-
     fig
-        An empty figure to draw in (default: a new one on the Agg canvas).
+        An empty figure for the two axes (default: a new one on the Agg canvas).
 
     Returns
     -------
@@ -70,16 +69,16 @@ def body_angles_figure(result: SimulationResult, track: Track | None = None, bod
     Parameters
     ----------
     result
-        The run.
+        The run whose body angles are drawn.
     track
         The track it ran on (optional: the design angles for reference).
     body
         2 or 3.
     vehicle
-        The vehicle that ran (G2's lead over the rear left contact T); default the thesis's.
-
+        The vehicle that ran (G2's lead over the rear left contact T places the design angles under G2);
+        default the thesis's.
     fig
-        An empty figure to draw in (default: a new one on the Agg canvas).
+        An empty figure for the three angles' axes (default: a new one on the Agg canvas).
 
     Returns
     -------
@@ -115,13 +114,12 @@ def w_gauge_figure(result: SimulationResult, track: Track, *, vehicle: VehiclePa
     Parameters
     ----------
     result
-        The run.
+        The run whose suspension opening w is drawn.
     track
-        The track it ran on.
+        The track it ran on (its gauge irregularity at sP is the reference).
     vehicle
         The vehicle that ran (its w at the nominal gauge, :attr:`~VehicleParameters.w_nominal`); default the
         thesis's.
-
     ax
         The axes to draw in (default: a new figure on the Agg canvas).
 
@@ -162,12 +160,11 @@ def phi3_cross_level_figure(result: SimulationResult, track: Track, *, vehicle: 
     Parameters
     ----------
     result
-        The run.
+        The run whose guide roll φ3 is drawn.
     track
-        The track it ran on.
+        The track it ran on (its cant and cross level at sP are the reference).
     vehicle
         The vehicle that ran (its half gauge L); default the thesis's.
-
     ax
         The axes to draw in (default: a new figure on the Agg canvas).
 
@@ -191,17 +188,16 @@ def guide_deviation_figure(result: SimulationResult, track: Track, *, station: s
     Parameters
     ----------
     result
-        The run.
+        The run whose guide angles are compared.
     track
-        The track it ran on.
+        The track it ran on, whose design angles are subtracted.
     station
         Where the design angles are taken: ``"sV"`` (G2's arc length, as the thesis) or ``"sP"`` (the front
         contact, under the guide; in a curve of radius R the two differ by about 0.27 m / R).
     vehicle
-        The vehicle that ran (G2's lead over the rear left contact T); default the thesis's.
-
+        The vehicle that ran (G2's lead over the rear left contact T gives s_V); default the thesis's.
     fig
-        An empty figure to draw in (default: a new one on the Agg canvas).
+        An empty figure for the yaw and pitch axes (default: a new one on the Agg canvas).
 
     Returns
     -------

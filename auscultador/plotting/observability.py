@@ -33,9 +33,9 @@ def observability_figure(vehicle: VehicleParameters, speed: float, *, wavelength
     Parameters
     ----------
     vehicle
-        Vehicle parameters.
+        The vehicle whose sensors are assessed (their noise sets the floors).
     speed
-        Cruise speed, m/s.
+        Cruise speed of the linearization, m/s.
     wavelengths
         Grid, m.
     threshold
@@ -102,10 +102,8 @@ def plot_observability(vehicle: VehicleParameters, speed: float, out_path: str |
 
     Parameters
     ----------
-    vehicle
-        Vehicle parameters.
-    speed
-        Cruise speed, m/s.
+    vehicle, speed
+        As for :func:`observability_figure`.
     out_path
         File to write.
     wavelengths

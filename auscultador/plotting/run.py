@@ -40,9 +40,9 @@ def run_figures(result: SimulationResult, track: Track, model: VehicleModel | No
     Parameters
     ----------
     result
-        The run.
+        The run, every figure of which is built.
     track
-        The track it ran on.
+        The track it ran on (the run's contacts must lie on it).
     model
         The vehicle on that track; without it the constraint residuals are omitted.
     vehicle
@@ -82,9 +82,9 @@ def plot_run(result: SimulationResult, track: Track, out_dir: str | Path, model:
     Parameters
     ----------
     result
-        The run.
+        The run to draw into files.
     track
-        The track it ran on.
+        The track it ran on, as for :func:`run_figures`.
     out_dir
         Folder to write (created if needed).
     model

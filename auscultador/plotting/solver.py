@@ -26,9 +26,9 @@ def constraint_residuals(result: SimulationResult, model: VehicleModel) -> tuple
     Parameters
     ----------
     result
-        The run.
+        The run whose states are checked.
     model
-        The vehicle on the track of the run.
+        The vehicle on the track of the run, whose constraint functions are evaluated.
 
     Returns
     -------
@@ -52,7 +52,7 @@ def constraint_residuals_figure(result: SimulationResult, model: VehicleModel, *
     Parameters
     ----------
     result
-        The run.
+        The run whose residuals are drawn.
     model
         The vehicle on the track of the run (:meth:`VehicleModel.constraints` recomputes the residuals).
 
@@ -92,7 +92,7 @@ def multipliers_figure(result: SimulationResult, *, fig: Figure | None = None) -
     Parameters
     ----------
     result
-        The run.
+        The run whose multipliers are drawn.
 
     fig
         An empty figure to draw in (default: a new one on the Agg canvas).

@@ -19,7 +19,7 @@ def g2_arc_length(result: SimulationResult, vehicle: VehicleParameters | None = 
     Parameters
     ----------
     result
-        The run.
+        The run, whose rear left contact's arc length sT is read.
     vehicle
         The vehicle that ran (its :attr:`~VehicleParameters.g2_ahead_of_t`, −G2O1x); default the thesis's.
 

@@ -105,10 +105,10 @@ class StudySpec:
 
 
 def _reader(path: Path, text: str):
-    # The track builder's reader: the same file/line/key messages as the track definitions.
-    from ..trackbuilder.definition import _Reader
+    # The track definitions' reader: the same file/line/key messages.
+    from ..io.tomlfile import TomlReader
 
-    return _Reader(path, text)
+    return TomlReader(path, text)
 
 
 def _axis_line(text: str, axis: str) -> int | None:

@@ -78,19 +78,12 @@ class BuiltTrack:
     vel_profile: np.ndarray
 
 
-class _Reader(TomlReader):
-    """The definition's reader (the shared :class:`~auscultador.io.tomlfile.TomlReader`)."""
-
-
-def _parse_plan(r: _Reader, data: dict) -> list[PlanElement]:
+def _parse_plan(r: TomlReader, data: dict) -> list[PlanElement]:
     out = []
     items = r.array_of_tables(data, "plan")
     if not items:
         raise r.error("at least one [[plan]] element is required", "plan")
-    for i, e in enumerate(items):
-        key = f"plan[{i}]"
-        kind = r.choice(e, "type", key, tuple(_PLAN_KEYS))
-        r.check_keys(e, _PLAN_KEYS[kind], key)
+    for key, kind, e in r.typed_tables(items, "plan", _PLAN_KEYS):
         if kind == "straight":
             out.append(PlanElement("straight", r.number(e, "length", key), key=key))
         elif kind == "arc":
@@ -109,12 +102,9 @@ def _parse_plan(r: _Reader, data: dict) -> list[PlanElement]:
     return out
 
 
-def _parse_vertical(r: _Reader, data: dict) -> list[VerticalElement]:
+def _parse_vertical(r: TomlReader, data: dict) -> list[VerticalElement]:
     out = []
-    for i, e in enumerate(r.array_of_tables(data, "vertical")):
-        key = f"vertical[{i}]"
-        kind = r.choice(e, "type", key, tuple(_VERTICAL_KEYS))
-        r.check_keys(e, _VERTICAL_KEYS[kind], key)
+    for key, kind, e in r.typed_tables(r.array_of_tables(data, "vertical"), "vertical", _VERTICAL_KEYS):
         if kind == "grade":
             grade = r.number(e, "grade", key, "any")
             if abs(grade) > 0.1:
@@ -130,12 +120,9 @@ def _parse_vertical(r: _Reader, data: dict) -> list[VerticalElement]:
     return out
 
 
-def _parse_cant(r: _Reader, data: dict) -> list[CantElement]:
+def _parse_cant(r: TomlReader, data: dict) -> list[CantElement]:
     out = []
-    for i, e in enumerate(r.array_of_tables(data, "cant")):
-        key = f"cant[{i}]"
-        kind = r.choice(e, "type", key, tuple(_CANT_KEYS))
-        r.check_keys(e, _CANT_KEYS[kind], key)
+    for key, kind, e in r.typed_tables(r.array_of_tables(data, "cant"), "cant", _CANT_KEYS):
         phi = r.number(e, "phi", key, "any", 0.0) if kind == "constant" else 0.0
         if abs(phi) > 0.2:
             raise r.error(f"cant angle {phi!r} rad exceeds 0.2 rad (11 degrees): phi is in radians",
@@ -144,7 +131,7 @@ def _parse_cant(r: _Reader, data: dict) -> list[CantElement]:
     return out
 
 
-def _parse_channel(r: _Reader, tbl: dict, base: dict, key: str, ds: float, length: float) -> ChannelSpec:
+def _parse_channel(r: TomlReader, tbl: dict, base: dict, key: str, ds: float, length: float) -> ChannelSpec:
     """One channel's spec: its own keys over the [irregularities] defaults in ``base``."""
     merged = {k: v for k, v in base.items() if k in _CHANNEL_KEYS}
     merged.update(tbl)
@@ -217,7 +204,7 @@ def _parse_channel(r: _Reader, tbl: dict, base: dict, key: str, ds: float, lengt
     return ChannelSpec("file", amplitude_factor=amplitude_factor, path=fpath, column=column, key=key)
 
 
-def _parse_velocity(r: _Reader, data: dict) -> tuple[VelocityProfile, float]:
+def _parse_velocity(r: TomlReader, data: dict) -> tuple[VelocityProfile, float]:
     v = r.table(data.get("velocity", None), "velocity") if "velocity" in data else None
     if v is None:
         raise r.error("missing [velocity] table (the run's advance profile)", "velocity")
@@ -233,10 +220,7 @@ def _parse_velocity(r: _Reader, data: dict) -> tuple[VelocityProfile, float]:
         if not isinstance(items, list) or not items or not all(isinstance(e, dict) for e in items):
             raise r.error("expected a non-empty array of tables ([[velocity.phases]])", "velocity.phases")
         phases = []
-        for i, e in enumerate(items):
-            key = f"velocity.phases[{i}]"
-            kind = r.choice(e, "type", key, tuple(_PHASE_KEYS))
-            r.check_keys(e, _PHASE_KEYS[kind], key)
+        for key, kind, e in r.typed_tables(items, "velocity.phases", _PHASE_KEYS):
             to = r.number(e, "to", key, "nonneg") if kind == "ramp" else 0.0
             if to > MAX_SPEED:
                 raise r.error(f"speed {to!r} m/s exceeds {MAX_SPEED} m/s", f"{key}.to")
@@ -261,7 +245,7 @@ def _parse_velocity(r: _Reader, data: dict) -> tuple[VelocityProfile, float]:
     return prof, dt
 
 
-def _check_flat_zero(r: _Reader, f: PiecewiseLinear, a: float, b: float, what: str, key: str) -> None:
+def _check_flat_zero(r: TomlReader, f: PiecewiseLinear, a: float, b: float, what: str, key: str) -> None:
     """Refuse unless ``f`` is identically 0 on [a, b]."""
     pts = np.concatenate([[a, b], f.breaks[(f.breaks > a) & (f.breaks < b)]])
     left = np.clip(pts - 1e-12, a, b)
@@ -278,11 +262,12 @@ def load_definition(path: str | Path) -> TrackDefinition:
     Parameters
     ----------
     path
-        The definition file.
+        A track definition (TOML), e.g. one of the shipped ``tracks/*.toml``.
 
     Returns
     -------
     TrackDefinition
+        The parsed elements, irregularity channels and velocity profile, and the text they came from.
 
     Raises
     ------
@@ -293,7 +278,7 @@ def load_definition(path: str | Path) -> TrackDefinition:
 
     path = Path(path)
     data, text = read_toml(path, "track definition")
-    r = _Reader(path, text)
+    r = TomlReader(path, text)
     r.check_keys(data, _TOP_KEYS, "")
     name = data.get("name", path.stem)
     description = data.get("description", "")

@@ -153,12 +153,12 @@ def resolve_vertical(elements: list[VerticalElement], total_length: float, min_r
     min_radius
         Smallest vertical radius allowed, m.
     path
-        The definition file, for messages.
+        The definition file, named in a refusal (a vertical curve too tight or too long for its grades).
 
     Returns
     -------
     PiecewiseLinear
-        ``theta_t(s)``, rad.
+        ``theta_t(s)``, rad: constant on grades, linear on vertical curves.
     """
     if not elements:
         return PiecewiseLinear([0.0, total_length], [0.0], [0.0], ["vertical"])
@@ -215,12 +215,12 @@ def resolve_cant(elements: list[CantElement], total_length: float,
     total_length
         Track length, m.
     path
-        The definition file, for messages.
+        The definition file, named in a refusal (two ramps in a row, a cant too large).
 
     Returns
     -------
     PiecewiseLinear
-        ``phi_t(s)``, rad.
+        ``phi_t(s)``, rad: constant on constant elements, linear on ramps.
     """
     if not elements:
         return PiecewiseLinear([0.0, total_length], [0.0], [0.0], ["cant"])
