@@ -163,6 +163,14 @@ class TomlReader:
             raise self.error("expected an array of tables ([[...]] blocks)", name)
         return v
 
+    def name_and_description(self, data: dict, default_name: str) -> tuple[str, str]:
+        """The file's top-level ``name`` (default ``default_name``) and ``description`` (default empty), strings."""
+        name, description = data.get("name", default_name), data.get("description", "")
+        for key, value in (("name", name), ("description", description)):
+            if not isinstance(value, str):
+                raise self.error(f"expected a string, got {value!r}", key)
+        return name, description
+
     def typed_tables(self, items: list[dict], name: str, schema: dict[str, set[str]]):
         """Each table of ``items`` (the ``[[name]]`` blocks) as ``(key, kind, table)``: its ``type`` checked
         against ``schema``'s keys and its keys against ``schema[type]``; ``key`` is ``name[i]``."""

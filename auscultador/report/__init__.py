@@ -103,35 +103,45 @@ def _write_table(path: Path, rows: list[dict], info: dict, kind: str, extra: dic
     return path
 
 
-_INDEX_INFO = {
-    "section": {"unit": "1", "description": "section number from the start of the survey"},
-    "start": {"unit": "m", "description": "arc length of the section's first sample"},
-    "end": {"unit": "m", "description": "arc length of the section's last sample"},
-    "coverage": {"unit": "1", "description": "fraction of the section's length surveyed (1: a full section)"},
-    "irregularity": {"unit": "", "description": "alignment, cross_level, gauge or vertical"},
-    "mean": {"unit": "m", "description": "mean over the section"},
-    "std": {"unit": "m", "description": "standard deviation over the section (EN 13848-6 style)"},
-    "peak": {"unit": "m", "description": "largest |value| in the section, with its sign"},
-    "peak_position": {"unit": "m", "description": "arc length of the peak"},
-    "std_exceeds": {"unit": "", "description": "std above the std_alert limit (empty: no limit set)"},
-}
-_EXCEEDANCE_INFO = {
-    "irregularity": {"unit": "", "description": "alignment, cross_level, gauge or vertical"},
-    "level": {"unit": "", "description": "alert or intervention"},
-    "limit": {"unit": "m", "description": "the |value| limit exceeded"},
-    "start": {"unit": "m", "description": "arc length where the stretch starts"},
-    "end": {"unit": "m", "description": "arc length where the stretch ends"},
-    "peak": {"unit": "m", "description": "largest |value| in the stretch, with its sign"},
-    "peak_position": {"unit": "m", "description": "arc length of the peak"},
-}
-_BAND_INFO = {
-    "band": {"unit": "m", "description": "wavelength band compared ('raw': unfiltered)"},
-    "irregularity": {"unit": "", "description": "alignment, vertical (band-passed), gauge, cross_level (raw)"},
-    "rms": {"unit": "m", "description": "RMS error of the estimate"},
-    "max": {"unit": "m", "description": "largest |error|"},
-    "truth_rms": {"unit": "m", "description": "RMS of the truth in the band"},
-    "correlation": {"unit": "1", "description": "correlation of estimate and truth"},
-}
+def _column_info(table: str) -> dict[str, dict]:
+    """``{column: {"unit", "description"}}`` from a text table of lines ``name unit description`` (``-``: no
+    unit), for a CSV's sidecar."""
+    info = {}
+    for line in table.strip().splitlines():
+        name, unit, description = line.split(maxsplit=2)
+        info[name] = {"unit": "" if unit == "-" else unit, "description": description}
+    return info
+
+
+_INDEX_INFO = _column_info("""
+section        1  section number from the start of the survey
+start          m  arc length of the section's first sample
+end            m  arc length of the section's last sample
+coverage       1  fraction of the section's length surveyed (1: a full section)
+irregularity   -  alignment, cross_level, gauge or vertical
+mean           m  mean over the section
+std            m  standard deviation over the section (EN 13848-6 style)
+peak           m  largest |value| in the section, with its sign
+peak_position  m  arc length of the peak
+std_exceeds    -  std above the std_alert limit (empty: no limit set)
+""")
+_EXCEEDANCE_INFO = _column_info("""
+irregularity   -  alignment, cross_level, gauge or vertical
+level          -  alert or intervention
+limit          m  the |value| limit exceeded
+start          m  arc length where the stretch starts
+end            m  arc length where the stretch ends
+peak           m  largest |value| in the stretch, with its sign
+peak_position  m  arc length of the peak
+""")
+_BAND_INFO = _column_info("""
+band          m  wavelength band compared ('raw': unfiltered)
+irregularity  -  alignment, vertical (band-passed), gauge, cross_level (raw)
+rms           m  RMS error of the estimate
+max           m  largest |error|
+truth_rms     m  RMS of the truth in the band
+correlation   1  correlation of estimate and truth
+""")
 
 
 def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | Path | None = None,

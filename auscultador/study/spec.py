@@ -250,11 +250,7 @@ def load_study(path: str | Path) -> StudySpec:
     data, text = read_toml(path, "study file")
     r = _reader(path, text)
     r.check_keys(data, _TOP_KEYS, "")
-    name = data.get("name", path.stem)
-    description = data.get("description", "")
-    for k, v in (("name", name), ("description", description)):
-        if not isinstance(v, str):
-            raise r.error(f"expected a string, got {v!r}", k)
+    name, description = r.name_and_description(data, path.stem)
     if "base" not in data:
         raise r.error("missing [base] table (track, vehicle, t_end, dt, steps)", "base")
     base = r.table(data["base"], "base")

@@ -280,11 +280,7 @@ def load_definition(path: str | Path) -> TrackDefinition:
     data, text = read_toml(path, "track definition")
     r = TomlReader(path, text)
     r.check_keys(data, _TOP_KEYS, "")
-    name = data.get("name", path.stem)
-    description = data.get("description", "")
-    for k, val in (("name", name), ("description", description)):
-        if not isinstance(val, str):
-            raise r.error(f"expected a string, got {val!r}", k)
+    name, description = r.name_and_description(data, path.stem)
     ds = r.number(data, "ds", "", "positive", 0.01)
     if not 1e-4 <= ds <= 0.1:
         raise r.error(f"ds = {ds!r} m must be within 1e-4..0.1 m", "ds")

@@ -185,20 +185,23 @@ def resolve_vertical(elements: list[VerticalElement], total_length: float, min_r
             raise InputError(f"vertical radius {radius:.6g} m is below the minimum {min_radius:.6g} m",
                              path, key=f"{e.key}.{'radius' if e.length is None else 'length'}")
         lengths.append(length)
+    return _joined(elements, lengths, t0, t1, total_length, path, "vertical")
+
+
+def _joined(elements: list, lengths: list[float], v0: np.ndarray, v1: np.ndarray, total_length: float,
+            path: str | Path | None, what: str) -> PiecewiseLinear:
+    """Elements of the given lengths, values ``v0`` to ``v1`` on each, end to end from s = 0; the last value
+    carries on to the end of the track. Refused if they add up to more than the plan's length."""
     breaks = np.concatenate([[0.0], np.cumsum(lengths)])
     keys = [e.key for e in elements]
     if breaks[-1] > total_length * (1 + 1e-12):
-        raise InputError(f"the vertical elements add up to {breaks[-1]:.6g} m, longer than the plan's "
-                         f"{total_length:.6g} m", path, key="vertical")
+        raise InputError(f"the {what} elements add up to {breaks[-1]:.6g} m, longer than the plan's "
+                         f"{total_length:.6g} m", path, key=what)
     if breaks[-1] < total_length:
-        # The last grade carries on to the end of the track.
         breaks = np.append(breaks, total_length)
-        t0 = np.append(t0, t1[-1])
-        t1 = np.append(t1, t1[-1])
+        v0, v1 = np.append(v0, v1[-1]), np.append(v1, v1[-1])
         keys.append(f"{keys[-1]} (continued)")
-        if breaks[-1] - breaks[-2] <= 0:
-            breaks, t0, t1, keys = breaks[:-1], t0[:-1], t1[:-1], keys[:-1]
-    return PiecewiseLinear(breaks, t0, t1, keys)
+    return PiecewiseLinear(breaks, v0, v1, keys)
 
 
 def resolve_cant(elements: list[CantElement], total_length: float,
@@ -239,17 +242,7 @@ def resolve_cant(elements: list[CantElement], total_length: float,
         p1[i] = elements[i + 1].phi if i < n - 1 else 0.0
         if abs(p1[i] - p0[i]) <= ANGLE_TOL:
             raise InputError("the cant ramp joins equal cants: remove it", path, key=e.key)
-    breaks = np.concatenate([[0.0], np.cumsum([e.length for e in elements])])
-    keys = [e.key for e in elements]
-    if breaks[-1] > total_length * (1 + 1e-12):
-        raise InputError(f"the cant elements add up to {breaks[-1]:.6g} m, longer than the plan's "
-                         f"{total_length:.6g} m", path, key="cant")
-    if breaks[-1] < total_length:
-        breaks = np.append(breaks, total_length)
-        p0 = np.append(p0, p1[-1])
-        p1 = np.append(p1, p1[-1])
-        keys.append(f"{keys[-1]} (continued)")
-    return PiecewiseLinear(breaks, p0, p1, keys)
+    return _joined(elements, [e.length for e in elements], p0, p1, total_length, path, "cant")
 
 
 def sample_grid(length: float, ds: float) -> np.ndarray:
