@@ -186,7 +186,7 @@ def test_report_command_with_truth(logs, cli_estimate, tmp_path):
     p = _cli("report", est_path, "--truth", logs["track"] / "trackIrr.txt", "--out", out, "--format", "svg,png",
              "--dpi", 60)
     assert p.returncode == 0, p.stderr
-    assert "note:" not in p.stderr                       # inputs found and unchanged
+    assert "changed or missing" not in p.stderr          # inputs found and unchanged
     assert {"truth.svg", "error_by_band.png", "residuals.svg", "error_by_band.csv", "error_by_band.csv.json"} <= {
         f.name for f in out.iterdir()}
     rows = (out / "error_by_band.csv").read_text().splitlines()

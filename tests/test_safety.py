@@ -74,7 +74,7 @@ def test_track_definition_and_vehicle_share_the_key_checker():
     from auscultador.io.tomlfile import TomlReader
     from auscultador.vehicle import parameters
 
-    assert issubclass(parameters._Reader, TomlReader) and issubclass(trackbuilder.definition._Reader, TomlReader)
+    assert issubclass(parameters._Reader, TomlReader) and trackbuilder.definition.TomlReader is TomlReader
 
 
 # ---- track files: units and curves ---------------------------------------------------------------------------

@@ -6,14 +6,19 @@ Subcommands live one per module in this package, each with ``register(subparsers
 (:mod:`.cache`) and ``batch`` (:mod:`.batch`). Every handler returns an exit code: 0 success, 2 refused input,
 3 a run that failed part-way (what was computed is saved).
 :func:`main` guards every command: a known error is one ``error:`` line and its exit code, anything unexpected
-one line and exit 3, its traceback only with ``--verbose`` (anywhere on the command line) or
-``AUSCULTADOR_TRACEBACK=1``.
+one line and exit 3, its traceback only with ``--verbose`` or ``AUSCULTADOR_TRACEBACK=1``.
+
+Every command takes ``--quiet`` (warnings and errors only: no progress or compile lines) and ``--verbose``
+(debug lines, and the traceback of an unexpected error), before or after the command name; ``--version``
+prints the package's version. The library logs to the logger ``auscultador`` (a child per module); :func:`main`
+gives it one handler on stderr, so its lines read as before: ``compiling ...``, ``warning: ...``.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import os
 import sys
 import traceback
@@ -24,9 +29,11 @@ _COMMANDS = ("simulate", "plot", "track", "identify", "report", "observability",
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every available subcommand registered."""
+    from .. import __version__
+
     parser = argparse.ArgumentParser(prog="auscultador", description=__doc__.splitlines()[0])
-    parser.add_argument("--verbose", action="store_true",
-                        help="print the traceback of an unexpected error (also AUSCULTADOR_TRACEBACK=1)")
+    parser.add_argument("--version", action="version", version=f"auscultador {__version__}")
+    _add_output_options(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _COMMANDS:
         try:
@@ -36,7 +43,70 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         module.register(sub)
+    _add_output_options_below(parser)
     return parser
+
+
+#: The options every command takes, before or after its name (:func:`main` takes them out of the command line
+#: before parsing, so a subcommand's defaults never override the top level's).
+_OUTPUT_OPTIONS = {
+    "--quiet": "warnings and errors only (no progress, compile or note lines)",
+    "--verbose": "debug lines, and the traceback of an unexpected error (also AUSCULTADOR_TRACEBACK=1)",
+}
+
+
+def _add_output_options(parser: argparse.ArgumentParser) -> None:
+    for flag, text in _OUTPUT_OPTIONS.items():
+        if flag not in parser._option_string_actions:   # a command's own --quiet keeps its help text
+            parser.add_argument(flag, action="store_true", help=text)
+
+
+def _add_output_options_below(parser: argparse.ArgumentParser) -> None:
+    """:data:`_OUTPUT_OPTIONS` on every subcommand, nested ones included (their ``--help`` lists them)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                _add_output_options(sub)
+                _add_output_options_below(sub)
+
+
+class _CliFormatter(logging.Formatter):
+    """The library's log lines as the CLI prints its own: bare for information, ``warning: ...`` and
+    ``error: ...`` above it."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = record.getMessage()
+        if record.levelno >= logging.ERROR:
+            return f"error: {text}"
+        if record.levelno >= logging.WARNING:
+            return f"warning: {text}"
+        return text
+
+
+def configure_logging(quiet: bool = False, verbose: bool = False) -> logging.Logger:
+    """Give the ``auscultador`` logger one handler on (the current) stderr: INFO by default, WARNING with
+    ``quiet``, DEBUG with ``verbose``.
+
+    Parameters
+    ----------
+    quiet, verbose
+        The command line's ``--quiet`` and ``--verbose``.
+
+    Returns
+    -------
+    logging.Logger
+        The package's logger.
+    """
+    logger = logging.getLogger("auscultador")
+    for handler in list(logger.handlers):
+        if getattr(handler, "_auscultador_cli", False):
+            logger.removeHandler(handler)
+    handler = logging.StreamHandler(sys.stderr)
+    handler._auscultador_cli = True
+    handler.setFormatter(_CliFormatter())
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO)
+    return logger
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,8 +127,10 @@ def main(argv: list[str] | None = None) -> int:
     from ..io.outputs import Terminated, install_termination_handler, remove_pending, restore_termination_handler
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    verbose = "--verbose" in argv or os.environ.get("AUSCULTADOR_TRACEBACK", "") not in ("", "0")
-    argv = [a for a in argv if a != "--verbose"]
+    options = argv[:argv.index("--")] if "--" in argv else argv
+    quiet, verbose = "--quiet" in options, "--verbose" in options
+    argv = [a for i, a in enumerate(argv) if not (i < len(options) and a in _OUTPUT_OPTIONS)]
+    traceback_wanted = verbose or os.environ.get("AUSCULTADOR_TRACEBACK", "") not in ("", "0")
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -67,6 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    args.quiet, args.verbose = quiet, verbose
+    logger = configure_logging(quiet, verbose)
     previous = install_termination_handler()
     # Warnings as one "warning: ..." line (the user's concern is the message, not our source line).
     formatwarning = warnings.formatwarning
@@ -82,22 +156,26 @@ def main(argv: list[str] | None = None) -> int:
         print("terminated", file=sys.stderr)
         return 143
     except InputError as exc:
-        return _report(f"error: {exc}", 2, verbose)
+        return _report(f"error: {exc}", 2, traceback_wanted)
     except SimulationError as exc:
-        return _report(f"error: {exc}", 3, verbose)
+        return _report(f"error: {exc}", 3, traceback_wanted)
     except MemoryError:
         return _report("error: out of memory (a smaller --t-end, a larger --dt or a shorter track needs less)", 3,
-                       verbose)
+                       traceback_wanted)
     except OSError as exc:
         where = exc.filename or ""
-        return _report(f"error: {where}{': ' if where else ''}{exc.strerror or exc}", 2, verbose)
+        return _report(f"error: {where}{': ' if where else ''}{exc.strerror or exc}", 2, traceback_wanted)
     except Exception as exc:  # the guard: whatever escapes a command is one line, not a traceback
         text = str(exc).splitlines()[0] if str(exc) else ""
         return _report(f"error: unexpected failure in '{args.command}': {type(exc).__name__}"
-                       f"{': ' + text if text else ''} (rerun with --verbose for the traceback)", 3, verbose)
+                       f"{': ' + text if text else ''} (rerun with --verbose for the traceback)", 3,
+                       traceback_wanted)
     finally:
         warnings.formatwarning = formatwarning
         restore_termination_handler(previous)
+        for handler in list(logger.handlers):
+            if getattr(handler, "_auscultador_cli", False):
+                logger.removeHandler(handler)
 
 
 def _format_warning(message, category, filename, lineno, line=None) -> str:  # noqa: ARG001

@@ -173,15 +173,14 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _log_to_stderr() -> None:
-    """Progress lines of the library (logger ``auscultador``) on stderr."""
+    """Progress lines of the library (logger ``auscultador``) on stderr, when :func:`auscultador.cli.main` has
+    not set them up already (the command run on its own, as in the tests)."""
     import logging
 
-    logger = logging.getLogger("auscultador")
-    if not logger.handlers:
-        handler = logging.StreamHandler(sys.stderr)
-        handler.setFormatter(logging.Formatter("%(message)s"))
-        logger.addHandler(handler)
-    logger.setLevel(logging.INFO)
+    from . import configure_logging
+
+    if not logging.getLogger("auscultador").handlers:
+        configure_logging()
 
 
 def _print_trust(vehicle, speed) -> None:

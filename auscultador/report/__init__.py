@@ -18,7 +18,7 @@ Figures go out in every format asked (``png``, ``pdf``, ``svg``); every CSV gets
 from __future__ import annotations
 
 import html
-import sys
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +29,8 @@ from .indices import IRREGULARITIES, SurveyLimits, exceedances, section_indices
 FORMATS = ("png", "pdf", "svg")
 #: Wavelength bands of the error-by-band table (m), as notebook 03.
 TRUTH_BANDS = ((0.1, 0.3), (0.3, 0.6), (0.6, 1.2), (1.2, 2.5), (0.3, 2.5))
+
+log = logging.getLogger(__name__)
 
 __all__ = ["FORMATS", "SurveyLimits", "parse_formats", "report_files", "report_from_csv", "write_report"]
 
@@ -263,7 +265,7 @@ def report_from_csv(estimate_csv: str | Path, out_dir: str | Path, *, truth: str
     if not meta:
         notes.append(f"no sidecar {Path(estimate_csv).name}.json: the report has the estimate only")
     for n in notes:
-        print(f"note: {n}", file=sys.stderr)
+        log.warning("%s", n)
     return write_report(est, out_dir, vehicle=vehicle, design=design, measurements=meas, start=start, truth=truth,
                         limits=limits, formats=formats, dpi=dpi, estimate_path=estimate_csv, notes=notes)
 

@@ -4,8 +4,9 @@
 compiles it with the system C compiler into ``<cache>/compiled/<name>-<key>.so`` (via a temporary file and
 a rename, so concurrent builds never see half a library) and records the library's SHA-256 beside it in
 ``<name>-<key>.json``. Before a cached library is loaded its hash is checked: a truncated or garbled file
-(which would crash the process in ``dlopen``) is rebuilt with a warning instead. Each compilation prints
-one line on stderr (what, why, how long) and is added to :data:`EVENTS`.
+(which would crash the process in ``dlopen``) is rebuilt with a warning instead. Each compilation logs
+(logger ``auscultador.simulation.compiled``, INFO) what it compiles and why, then how long it took, and is added
+to :data:`EVENTS`.
 
 The cache is ``resources.cache_dir()/compiled``; if that cannot be written (read-only, or
 ``AUSCULTADOR_CACHE`` names a file) a per-user temporary folder is used, with a warning. After each new
@@ -18,10 +19,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import shutil
 import subprocess
-import sys
 import tempfile
 import time
 import warnings
@@ -31,6 +32,8 @@ from pathlib import Path
 import casadi as ca
 
 from ..errors import AuscultadorError
+
+log = logging.getLogger(__name__)
 
 #: -O1 is the sweet spot for CasADi's straight-line code: -O2 compiles several times slower for ~10 % speed.
 DEFAULT_FLAGS = ("-O1", "-fPIC", "-shared")
@@ -205,8 +208,8 @@ def compile_library(build, name: str, key: str, *, why: str = "not in the cache"
                 pass
     if cc is None:
         raise CompilationError("no C compiler found (set CC, or install gcc)")
-    if not quiet:
-        print(f"compiling {name} ({why}) ...", end="", file=sys.stderr, flush=True)
+    note = log.debug if quiet else log.info
+    note("compiling %s (%s) ...", name, why)
     t0 = time.perf_counter()
     functions, forward = build()
     with tempfile.TemporaryDirectory(dir=folder, prefix=".gen-") as tmp:
@@ -218,8 +221,6 @@ def compile_library(build, name: str, key: str, *, why: str = "not in the cache"
         out = tmp / "lib.so"
         proc = subprocess.run([cc, *flags, str(src), "-o", str(out), "-lm"], capture_output=True, text=True)
         if proc.returncode != 0:
-            if not quiet:
-                print(" failed", file=sys.stderr)
             raise CompilationError(f"{cc} failed on {name}: {proc.stderr.strip()[-2000:]}")
         meta = {"name": name, "why": why, "sha256": _sha256(out), "size": out.stat().st_size,
                 "created": time.time(), "casadi": ca.__version__, "compiler": cc, "flags": list(flags),
@@ -231,8 +232,7 @@ def compile_library(build, name: str, key: str, *, why: str = "not in the cache"
         os.replace(out, lib)
     seconds = time.perf_counter() - t0
     EVENTS.append(CompileEvent(name, why, seconds, lib))
-    if not quiet:
-        print(f" {seconds:.1f} s -> {lib}", file=sys.stderr, flush=True)
+    note("compiled %s in %.1f s -> %s", name, seconds, lib)
     prune(folder, keep=lib)
     return lib
 

@@ -1,0 +1,56 @@
+"""The options every command takes (``--quiet``, ``--verbose``, before or after the command name), ``--version``,
+and the library's log lines on stderr through the CLI's handler."""
+
+from __future__ import annotations
+
+import logging
+
+import pytest
+
+import auscultador as au
+from auscultador import cli
+
+
+def test_version(capsys):
+    assert cli.main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"auscultador {au.__version__}"
+
+
+@pytest.mark.parametrize("argv", [["--quiet", "cache", "info"], ["cache", "info", "--quiet"],
+                                  ["--verbose", "cache", "info"], ["cache", "--verbose", "info"]])
+def test_output_options_before_or_after_the_command(argv, monkeypatch, tmp_path):
+    monkeypatch.setenv("AUSCULTADOR_CACHE", str(tmp_path))
+    seen = {}
+
+    def spy(quiet=False, verbose=False):
+        seen.update(quiet=quiet, verbose=verbose)
+        return configure(quiet, verbose)
+
+    configure = cli.configure_logging
+    monkeypatch.setattr(cli, "configure_logging", spy)
+    assert cli.main(argv) == 0
+    assert seen == {"quiet": "--quiet" in argv, "verbose": "--verbose" in argv}
+
+
+def test_every_command_lists_the_output_options():
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    for name, p in sub.choices.items():
+        assert {"--quiet", "--verbose"} <= set(p._option_string_actions), name
+
+
+def test_library_lines_reach_stderr_as_before(capsys):
+    logger = cli.configure_logging()
+    try:
+        logging.getLogger("auscultador.simulation.compiled").info("compiling %s (%s) ...", "x", "why")
+        logging.getLogger("auscultador.plotting.run").warning("animation skipped: it needs the vehicle model")
+        logging.getLogger("auscultador.simulation.compiled").debug("not shown by default")
+        err = capsys.readouterr().err
+        assert err == "compiling x (why) ...\nwarning: animation skipped: it needs the vehicle model\n"
+        cli.configure_logging(quiet=True)
+        logging.getLogger("auscultador.simulation.compiled").info("hidden")
+        assert capsys.readouterr().err == ""
+    finally:
+        for h in list(logger.handlers):
+            logger.removeHandler(h)
+        logger.setLevel(logging.NOTSET)
