@@ -7,6 +7,7 @@ Layers, bottom up, each a subpackage that imports only from those below it: ``io
 are the foundations every layer may use.
 """
 
+from .caches import clear_cache
 from .errors import AuscultadorError, InputError, SimulationError
 from .identification import IdentificationOptions, identify
 from .model import VehicleModel
@@ -16,5 +17,6 @@ from .track import Track, load_track
 from .vehicle import VehicleParameters, load_vehicle
 
 __all__ = ["AuscultadorError", "IdentificationOptions", "InputError", "SimulationError", "SolverOptions", "Study",
-           "Track", "VehicleModel", "VehicleParameters", "identify", "load_track", "load_vehicle", "simulate"]
+           "Track", "VehicleModel", "VehicleParameters", "clear_cache", "identify", "load_track", "load_vehicle",
+           "simulate"]
 __version__ = "0.1.0"

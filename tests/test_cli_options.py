@@ -54,3 +54,39 @@ def test_library_lines_reach_stderr_as_before(capsys):
         for h in list(logger.handlers):
             logger.removeHandler(h)
         logger.setLevel(logging.NOTSET)
+
+
+def test_clear_cache_empties_the_owned_caches(straight_model, tmp_path, monkeypatch):
+    from auscultador import caches
+    from auscultador.sensors import sensor_function
+    from auscultador.simulation import simulator
+
+    f = sensor_function(straight_model.vehicle)
+    assert sensor_function(straight_model.vehicle) is f
+    au.simulate(straight_model, t_end=0.02, dt=0.01)
+    assert len(simulator._SIMULATORS) >= 1
+    removed = au.clear_cache()
+    assert removed["sensor functions"] >= 1 and removed["simulators"] >= 1
+    assert len(simulator._SIMULATORS) == 0 and sensor_function(straight_model.vehicle) is not f
+    # bounded: the oldest entry goes first
+    cache = caches.BoundedCache("test entries", 2)
+    for k in range(3):
+        cache.get(k, lambda k=k: k * 10)
+    assert 0 not in cache and len(cache) == 2 and cache.get(2, lambda: None) == 20
+    # disk=True empties the on-disk caches too (here an empty cache folder of the test's own)
+    monkeypatch.setenv("AUSCULTADOR_CACHE", str(tmp_path))
+    import auscultador.trackbuilder.cache  # noqa: F401  (registers the built tracks)
+
+    removed = au.clear_cache(disk=True)
+    assert removed["compiled libraries"] == 0 and removed["built tracks"] == 0
+
+
+def test_the_built_tracks_cache_is_bounded(tmp_path, monkeypatch):
+    from auscultador.trackbuilder import cache
+
+    monkeypatch.setenv("AUSCULTADOR_CACHE", str(tmp_path))
+    monkeypatch.setattr(cache, "MAX_BUILT", 1)
+    first = cache.shipped_track_dir("straight")
+    second = cache.shipped_track_dir("default")
+    assert second.is_dir() and not first.exists()
+    assert cache.clear_built_tracks() == 1 and not second.exists()

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..caches import register_memory
 from ..model import N_Q, N_S, VehicleModel
 from ..sensors import sensor_function
 from ..simulation.compiled import CompilationError, function_library
@@ -204,6 +205,7 @@ def reduce(Jw: np.ndarray, JG: np.ndarray, Jy: np.ndarray) -> tuple[np.ndarray, 
 
 _LINEARIZERS: dict[tuple, Linearizer] = {}
 _MAX_LINEARIZERS = 4
+register_memory("identification linearizers", lambda: (len(_LINEARIZERS), _LINEARIZERS.clear())[0])
 
 
 def linearizer_for(model: VehicleModel, compiled: bool = True) -> Linearizer:

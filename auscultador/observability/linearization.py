@@ -4,11 +4,11 @@ the sensors with respect to the coordinates and the irregularity jets (all by AD
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
+from ..caches import BoundedCache
 from ..errors import InputError
 from ..model import N_Q, N_S
 from ..model.kinematics import CONTACT_S_INDEX, CONTACTS
@@ -80,7 +80,10 @@ def _straight_track():
     return Track.from_arrays(design, irr, None, blend=False, irregularity_spacing=0.1)
 
 
-@lru_cache(maxsize=16)
+#: Linearizations by (vehicle, speed): the model is built and differentiated once per pair (seconds).
+_LINEARIZATIONS = BoundedCache("observability linearizations", 16)
+
+
 def linearize(vehicle: VehicleParameters, speed: float) -> Linearization:
     """Linearize the model about straight, level cruise at ``speed`` (m/s).
 
@@ -96,6 +99,10 @@ def linearize(vehicle: VehicleParameters, speed: float) -> Linearization:
     Linearization
         The Jacobians of the constraints, velocity constraints, accelerations (eq. 4.45) and sensors.
     """
+    return _LINEARIZATIONS.get((vehicle, float(speed)), lambda: _linearize(vehicle, float(speed)))
+
+
+def _linearize(vehicle: VehicleParameters, speed: float) -> Linearization:
     from ..model import VehicleModel
     from ..sensors import sensor_function
 

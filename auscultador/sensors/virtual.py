@@ -14,11 +14,10 @@ Noise per sensor from the vehicle file: y + bias + σ·N(0, 1), then quantizatio
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import casadi as ca
 import numpy as np
 
+from ..caches import BoundedCache
 from ..model.kinematics import build_kinematics
 from ..vehicle.parameters import SENSOR_DESCRIPTIONS, SENSOR_NAMES, VehicleParameters
 
@@ -31,10 +30,13 @@ def sensor_function(vehicle: VehicleParameters) -> ca.Function:
     The IMU point's acceleration r̈ = J q̈ + (∂(J q̇)/∂q) q̇ comes from AD of its position.
     ``y`` = [imu_ax, imu_ay, imu_az, imu_wx, imu_wy, imu_wz, lvdt, inclinometer].
     """
-    return _sensor_function(vehicle)
+    return _SENSOR_FUNCTIONS.get(vehicle, lambda: _sensor_function(vehicle))
 
 
-@lru_cache(maxsize=8)
+#: The sensor Function of each vehicle, built once (AD of the IMU point's position).
+_SENSOR_FUNCTIONS = BoundedCache("sensor functions", 8)
+
+
 def _sensor_function(vehicle: VehicleParameters) -> ca.Function:
     kin = build_kinematics(vehicle)
     q, dq, s = kin.q, kin.dq, kin.s

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import casadi as ca
 
+from ..caches import register_disk
 from ..errors import AuscultadorError
 
 log = logging.getLogger(__name__)
@@ -321,3 +322,6 @@ def prune(folder: Path, keep: Path | None = None, max_bytes: int | None = None) 
         total -= e["bytes"]
         removed.append(e["path"])
     return removed
+
+
+register_disk("compiled libraries", clear_cache)

@@ -31,6 +31,7 @@ import warnings
 import casadi as ca
 import numpy as np
 
+from ..caches import BoundedCache
 from ..errors import InputError, SimulationError
 from ..model import N_Q, N_S, VehicleModel
 from ..track.tables import TrackTable
@@ -388,7 +389,8 @@ def simulate(model: VehicleModel, t_end: float | None = None, dt: float = 0.01, 
              options: SolverOptions | None = None, progress: bool = False) -> SimulationResult:
     """Simulate a run of ``model`` on its track's velocity profile.
 
-    The simulator (and its integrators) is cached on the model, so repeated calls pay the build once.
+    The simulator (and its integrators) of each (model, options) is kept in a cache owned by this module (the
+    4 most recently used; :func:`auscultador.clear_cache` empties it), so repeated calls pay the build once.
 
     Parameters
     ----------
@@ -408,7 +410,9 @@ def simulate(model: VehicleModel, t_end: float | None = None, dt: float = 0.01, 
     SimulationResult
     """
     key = options or SolverOptions()
-    cache = model.__dict__.setdefault("_simulators", {})
-    if key not in cache:
-        cache[key] = Simulator(model, key)
-    return cache[key].run(t_end=t_end, dt=dt, progress=progress)
+    simulator = _SIMULATORS.get((model, key), lambda: Simulator(model, key))
+    return simulator.run(t_end=t_end, dt=dt, progress=progress)
+
+
+#: Simulators of :func:`simulate` by (model, options).
+_SIMULATORS = BoundedCache("simulators", 4)

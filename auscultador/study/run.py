@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..caches import register_memory
 from ..io.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE, atomic_write_text
 
 #: Completion marker of a case (its summary row), written last.
@@ -93,6 +94,9 @@ def _model(vehicle, vehicle_text: str, track_dir: Path):
 def clear_model_cache() -> None:
     """Forget the models this process keeps (the next case builds its model again)."""
     _MODELS.clear()
+
+
+register_memory("study models", lambda: (len(_MODELS), clear_model_cache())[0])
 
 
 def _json(path: Path, data) -> None:

@@ -112,8 +112,10 @@ class Track:
                                                        float(np.median(np.diff(np.asarray(profile)[:, 3])))))
         track = cls(design=design, irregularities=irr, profile=None if profile is None else np.asarray(profile),
                     source=source, blend_start=blend_start, **spacings)
-        object.__setattr__(track, "warnings_issued", tuple(consistency_warnings(track)))
-        return track
+        issued = tuple(consistency_warnings(track))
+        # A frozen Track is never mutated: one with warnings is a copy that records them (rare: its splines
+        # are fitted again on first use).
+        return replace(track, warnings_issued=issued) if issued else track
 
     def with_profile(self, profile: np.ndarray | None) -> Track:
         """The same track with another advance profile."""
