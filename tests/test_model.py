@@ -205,3 +205,26 @@ def test_thesis_start_over_the_first_point(vehicle, tmp_path):
     # the continuation is the straight tangent: the left rail 0.1 m before the start is at [-0.1, L, 0]
     left, _ = model.track.rails(vehicle.L)(-0.1, np.zeros(0))
     np.testing.assert_allclose(np.asarray(left).ravel(), [-0.1, vehicle.L, 0.0], atol=1e-12)
+
+
+def test_rail_jets_layout(model):
+    # G's columns are each contact's [g, g', g''] side by side; its irregularity entries [contact, order, channel]
+    import casadi as ca
+
+    from auscultador.model.kinematics import CONTACT_S_INDEX, CONTACTS
+    from auscultador.model.rail_jets import RailJets
+
+    _, s, _, _ = model.initial_state()
+    s = s + np.array([0, 0, 2.0, 2.01, 2.02, 2.03, 2.04])   # on the irregularities, past the start blend
+    _, G = model.functions["track_jets"](0.0, s, model.p0)
+    G = np.asarray(G)
+    assert G.shape == RailJets.SHAPE
+    jet = model.track.channel_jet(False)
+    for k, name in enumerate(CONTACTS):
+        expect = np.column_stack([np.asarray(j).ravel() for j in jet(s[CONTACT_S_INDEX[name]], np.zeros(0))])
+        np.testing.assert_allclose(G[:, RailJets.columns(k)], expect)
+        np.testing.assert_allclose(np.asarray(ca.DM(RailJets.taylor(ca.DM(G), k, 0.0))).ravel(), expect[:, 0])
+    entries = np.asarray(ca.DM(RailJets.irregularity_entries(ca.DM(G)))).ravel()
+    rows = G[RailJets.IRREGULARITY_ROWS]
+    np.testing.assert_allclose(entries, rows.reshape(4, 5, 3).transpose(1, 2, 0).ravel())
+    assert np.abs(rows).max() > 0

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..caches import register_memory
 from ..model import N_Q, N_S, VehicleModel
+from ..model.rail_jets import RailJets
 from ..sensors import sensor_function
 from ..simulation.compiled import CompilationError, function_library
 
@@ -43,7 +44,7 @@ N_G = N_CONTACTS * N_ORDERS * N_CHANNELS        # irregularity jets, ordered [co
 N_Y = 8                         # fitted sensor channels (all but the encoder)
 I_YS, I_VYS, I_AYS = N_Q, N_X + N_Q, 2 * N_X + N_Q
 #: Rows of the rail-jet matrix G that hold the four irregularity channels (the others are design channels).
-IRREGULARITY_ROWS = slice(6, 10)
+IRREGULARITY_ROWS = RailJets.IRREGULARITY_ROWS
 CHUNK = 2000                    # samples per evaluation: bounds memory (the raw Jacobians are 65 x 127 each)
 
 
@@ -93,19 +94,18 @@ class Linearizer:
         t, tau = ca.SX.sym("t"), ca.SX.sym("tau")
         x, v, a, lam = ca.SX.sym("x", N_X), ca.SX.sym("v", N_X), ca.SX.sym("a", N_X), ca.SX.sym("lam", 16)
         adv, sig = ca.SX.sym("adv", 3), ca.SX.sym("sig", N_CONTACTS)
-        G, G3 = ca.SX.sym("G", 10, 3 * N_CONTACTS), ca.SX.sym("G3", 10, N_CONTACTS)
+        G, G3 = RailJets.symbol(), ca.SX.sym("G3", RailJets.N_CHANNELS, N_CONTACTS)
         C, Cdot, _, A, b = core(t, x[:N_Q], x[N_Q:], v[:N_Q], v[N_Q:], tau, adv, sig, G)
         R = ca.vertcat(C, Cdot, A @ ca.vertcat(a, -lam) - b)
         w = ca.vertcat(x, v, a, lam)
         Jw = ca.jacobian(R, w)
         cols = []
         for k in range(N_CONTACTS):
-            jet = G[:, 3 * k:3 * k + 3]
-            nxt = ca.horzcat(G[:, 3 * k + 1], G[:, 3 * k + 2], G3[:, k])
+            jet = G[:, RailJets.columns(k)]
+            nxt = RailJets.derivative_direction(G, G3, k)
             cols.append(ca.jacobian(R, sig[k]) + ca.jtimes(R, ca.vec(jet), ca.vec(nxt)))
         Jw = Jw + ca.horzcat(ca.SX(N_R, N_Q + 2), *cols, ca.SX(N_R, N_W - N_X))
-        irr = ca.vertcat(*[G[IRREGULARITY_ROWS.start + c, 3 * k + o] for k in range(N_CONTACTS) for o in range(N_ORDERS)
-                           for c in range(N_CHANNELS)])
+        irr = RailJets.irregularity_entries(G)
         JG = ca.jacobian(R, irr)
         # the Jacobians leave as dense columns of their structural nonzeros: converting a sparse DM to numpy
         # costs more than evaluating it

@@ -25,6 +25,7 @@ from ..track import Track
 from ..vehicle.parameters import VehicleParameters
 from .dynamics import build_dynamics
 from .kinematics import CONTACT_RAIL, CONTACT_S_INDEX, CONTACTS, Q_NAMES, S_NAMES, build_kinematics
+from .rail_jets import RailJets
 
 N_Q, N_S, N_C = 10, 7, 16
 
@@ -102,7 +103,7 @@ class VehicleModel:
         tau = ca.SX.sym("tau")          # expansion time of the advance
         adv = ca.SX.sym("adv", 3)       # s_V, v_V, a_V at tau
         sig = ca.SX.sym("sig", 5)       # expansion points of the five contacts' rail channels
-        G = ca.SX.sym("G", 10, 15)      # [g, g', g''] of each contact's channels, side by side
+        G = RailJets.symbol()           # [g, g', g''] of each contact's channels, side by side
 
         kin = build_kinematics(self.vehicle, q=q, s=s, dq=dq)
         dyn = build_dynamics(self.vehicle, kin)
@@ -114,7 +115,7 @@ class VehicleModel:
         mt, mq, ms = ca.MX.sym("t"), ca.MX.sym("q", N_Q), ca.MX.sym("s", N_S)
         mdq, mds, mp = ca.MX.sym("dq", N_Q), ca.MX.sym("ds", N_S), ca.MX.sym("p", self.n_p)
         jet = self.track.channel_jet(self.parametric)
-        mG = ca.horzcat(*[ca.horzcat(*jet(ms[CONTACT_S_INDEX[name]], mp)) for name in CONTACTS])
+        mG = RailJets.from_track(jet, [ms[CONTACT_S_INDEX[name]] for name in CONTACTS], mp)
         if self.track.profile is not None:
             madv = ca.vertcat(*self.track.advance(mt))
         else:
@@ -152,7 +153,7 @@ class VehicleModel:
         for k, name in enumerate(CONTACTS):
             sx = s[CONTACT_S_INDEX[name]]
             d = sx - sig[k]
-            g = G[:, 3 * k] + G[:, 3 * k + 1] * d + G[:, 3 * k + 2] * d**2 / 2
+            g = RailJets.taylor(G, k, d)
             left, right = rail_geometry(sx, g)
             parts.append(kin.contact[name] - (left if CONTACT_RAIL[name] == "left" else right))
         C = ca.vertcat(*parts)

@@ -12,6 +12,7 @@ from ..caches import BoundedCache
 from ..errors import InputError
 from ..model import N_Q, N_S
 from ..model.kinematics import CONTACT_S_INDEX, CONTACTS
+from ..model.rail_jets import RailJets
 from ..vehicle.parameters import SENSOR_NAMES, VehicleParameters
 
 #: The eight sensor channels the transfer functions cover (all but the encoder), in sensor_function's order.
@@ -117,22 +118,20 @@ def _linearize(vehicle: VehicleParameters, speed: float) -> Linearization:
     v0 = dxds * speed
 
     t, x, v = ca.MX.sym("t"), ca.MX.sym("x", N_X), ca.MX.sym("v", N_X)
-    E = ca.MX.sym("E", 4, 15)
+    E = ca.MX.sym("E", *RailJets.IRREGULARITY_SHAPE)
     adv = ca.vertcat(_S0 + speed * t, speed, 0)
     jet = track.channel_jet(False)
-    cols = []
-    for name in CONTACTS:
-        g, dg, ddg = jet(x[10 + CONTACT_S_INDEX[name]], ca.MX(0, 1))
-        cols.append(ca.horzcat(g, dg, ddg))
-    G = ca.horzcat(*cols) + ca.vertcat(ca.MX(6, 15), E)
-    C, Cdot, _, A, b = model.functions["model_core"](t, x[:10], x[10:], v[:10], v[10:], t, adv, x[12:], G)
+    G = RailJets.from_track(jet, [x[N_Q + CONTACT_S_INDEX[name]] for name in CONTACTS], ca.MX(0, 1))
+    G = G + RailJets.with_irregularities(E)
+    sig = x[N_Q + CONTACT_S_INDEX[CONTACTS[0]]:]   # the contacts' arc lengths, the expansion points of G
+    C, Cdot, _, A, b = model.functions["model_core"](t, x[:N_Q], x[N_Q:], v[:N_Q], v[N_Q:], t, adv, sig, G)
     acc = ca.solve(A, b, "qr")[:N_X]
     outs = [C, Cdot, acc]
     jac = []
     for o in outs:
         jac += [ca.jacobian(o, x), ca.jacobian(o, v), ca.jacobian(o, E)]
     F = ca.Function("cruise_linearization", [t, x, v, E], outs + jac)
-    res = [np.asarray(r) for r in F(0.0, x0, v0, np.zeros((4, 15)))]
+    res = [np.asarray(r) for r in F(0.0, x0, v0, np.zeros(RailJets.IRREGULARITY_SHAPE))]
     C0, Cd0, a0 = res[:3]
     C_x, _, C_E, Cdot_x, Cdot_v, Cdot_E, acc_x, acc_v, acc_E = res[3:]
 
@@ -165,9 +164,9 @@ def irregularity_jets(lin: Linearization, wavenumber: float, channel: int) -> np
         Complex ``(4, 15)``.
     """
     k = float(wavenumber)
-    E = np.zeros((4, 15), dtype=complex)
+    E = np.zeros(RailJets.IRREGULARITY_SHAPE, dtype=complex)
     for j, d in enumerate(lin.contact_offsets):
-        E[channel, 3 * j:3 * j + 3] = np.exp(1j * k * d) * np.array([1.0, 1j * k, -k * k])
+        E[channel, RailJets.columns(j)] = np.exp(1j * k * d) * np.array([1.0, 1j * k, -k * k])
     return E
 
 
