@@ -1,11 +1,13 @@
 """Argument types and checks shared by the commands: numbers refused at parse time (argparse's exit 2 with
-the argument's name), the input files of a track folder, and the output checks run before any work.
+the argument's name), the input files of a track folder, the output checks run before any work, and the one
+``error: ...`` line (and exit code) of a refusal.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 
 from ..io.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE
@@ -68,3 +70,14 @@ def track_inputs(folder: Path | None) -> list[Path]:
         return []
     folder = Path(folder)
     return [folder / TRACK_INPUT, folder / TRACK_IRR, folder / VEL_PROFILE, folder / "definition.toml"]
+
+
+def fail(message: object, code: int = 2) -> int:
+    """Print ``error: <message>`` on stderr and return the exit code (2: a refused input)."""
+    print(f"error: {message}", file=sys.stderr)
+    return code
+
+
+def cannot_write(exc: OSError, out: object) -> int:
+    """:func:`fail` for an output that could not be written (the file, else the output argument)."""
+    return fail(f"{exc.filename or out}: cannot write ({exc.strerror})")

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
+from ._args import fail
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -39,11 +40,11 @@ def run(args: argparse.Namespace) -> int:
     if args.study == "plot" and args.folder is not None:
         return _plot(args)
     if args.folder is not None:
-        return _fail(f"unexpected argument {args.folder!r} (usage: batch STUDY.toml --out DIR, or batch plot DIR)")
+        return fail(f"unexpected argument {args.folder!r} (usage: batch STUDY.toml --out DIR, or batch plot DIR)")
     if args.workers is not None and args.workers < 1:
-        return _fail(f"--workers must be at least 1, got {args.workers}")
+        return fail(f"--workers must be at least 1, got {args.workers}")
     if args.workers is not None and args.scheduler:
-        return _fail("--workers sizes the LocalCluster; with --scheduler the running workers are used")
+        return fail("--workers sizes the LocalCluster; with --scheduler the running workers are used")
     from ..study import Study
 
     try:
@@ -55,10 +56,10 @@ def run(args: argparse.Namespace) -> int:
         df = study.run(out=out, scheduler=args.scheduler, workers=args.workers, progress=not args.quiet,
                        retry_failed=args.retry_failed)
     except InputError as exc:
-        return _fail(str(exc))
+        return fail(str(exc))
     except OSError as exc:
         # an unreachable scheduler shows up as OSError (timed out connecting)
-        return _fail(f"cannot run the study: {exc}")
+        return fail(f"cannot run the study: {exc}")
     failed = df[df["status"] != "done"]
     print(f"{len(df) - len(failed)} of {len(df)} cases done -> {Path(out) / 'summary.csv'}")
     for _, r in failed.iterrows():
@@ -72,12 +73,8 @@ def _plot(args: argparse.Namespace) -> int:
     try:
         files = plot_summary(args.folder, figures=args.figure, axis=args.axis)
     except InputError as exc:
-        return _fail(str(exc))
+        return fail(str(exc))
     for f in files:
         print(f"wrote {f}")
     return 0
 
-
-def _fail(message: str) -> int:
-    print(f"error: {message}", file=sys.stderr)
-    return 2

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from ..errors import AuscultadorError, InputError
-from ._args import finite_float, track_inputs
+from ._args import fail, finite_float, track_inputs
 
 #: Shortest run (arc length the encoder covers, m) the command accepts.
 MIN_ADVANCE = 0.5
@@ -135,8 +135,7 @@ def run(args: argparse.Namespace) -> int:
                              args.measurements, key="encoder")
         result = identify(meas, args.track, start, vehicle=vehicle, options=opts)
     except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return fail(exc)
     provenance = {"inputs": {"measurements": args.measurements, "map": args.map,
                              "design": args.track / TRACK_INPUT, "vehicle": vehicle.source},
                   "options": {**asdict(opts), "start": start, "resample": args.resample,
@@ -163,8 +162,7 @@ def run(args: argparse.Namespace) -> int:
                                 start=start, limits=args.limits, formats=args.format, dpi=args.dpi,
                                 estimate_path=args.out)
         except InputError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+            return fail(exc)
         except AuscultadorError as exc:      # e.g. the residuals' nominal run failed: the estimate is saved
             print(f"error: the report failed ({exc}); the estimate is in {args.out}", file=sys.stderr)
             return 3

@@ -11,11 +11,11 @@ The handler returns 0 on success and 2 for a refused input (``error: <message>``
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from ..errors import InputError
 from ..io.track_files import MAX_SPEED
+from ._args import cannot_write, fail
 
 
 def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -108,11 +108,9 @@ def handler(args: argparse.Namespace) -> int:
         if out is not None:
             path = plot_observability(vehicle, args.speed, out, threshold=threshold)
     except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return fail(exc)
     except OSError as exc:
-        print(f"error: {exc.filename or out}: cannot write ({exc.strerror})", file=sys.stderr)
-        return 2
+        return cannot_write(exc, out)
     print(text)
     if path is not None:
         print(f"wrote {path}")

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ._args import track_inputs
+from ._args import cannot_write, fail, track_inputs
 
 
 def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -86,11 +86,9 @@ def handler(args: argparse.Namespace) -> int:
                          fmt=args.format)
         worst = float(np.abs(constraint_residuals(result, model)[0]).max())
     except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return fail(exc)
     except OSError as exc:
-        print(f"error: {exc.filename or args.out}: cannot write ({exc.strerror})", file=sys.stderr)
-        return 2
+        return cannot_write(exc, args.out)
     for f in files:
         print(f"wrote {f}")
     if worst > 1e-6:

@@ -7,10 +7,10 @@ vehicle it came from; the handler returns 0 on success, 2 for a refused input, 3
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from ..errors import AuscultadorError, InputError
+from ._args import cannot_write, fail
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -55,13 +55,10 @@ def run(args: argparse.Namespace) -> int:
         page = report_from_csv(args.estimate, args.out, truth=args.truth, limits=args.limits, formats=args.format,
                                dpi=args.dpi, design=args.track)
     except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return fail(exc)
     except AuscultadorError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 3
+        return fail(exc, 3)
     except OSError as exc:
-        print(f"error: {exc.filename or args.out}: cannot write ({exc.strerror})", file=sys.stderr)
-        return 2
+        return cannot_write(exc, args.out)
     print(f"wrote {page}")
     return 0

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError, SimulationError
-from ._args import bounded_int, track_inputs
+from ._args import bounded_int, fail, track_inputs
 
 #: Bytes per value of the run CSV (``%.15g`` and a comma), measured on the default track's run.
 CSV_BYTES_PER_VALUE = 21
@@ -50,11 +50,11 @@ def run(args: argparse.Namespace) -> int:
     from ..simulation import SolverOptions, simulate
 
     if not (args.dt > 0 and math.isfinite(args.dt)):
-        return _fail(f"--dt must be positive and finite, got {args.dt}")
+        return fail(f"--dt must be positive and finite, got {args.dt}")
     if args.t_end is not None and not (args.t_end > 0 and math.isfinite(args.t_end)):
-        return _fail(f"--t-end must be positive and finite, got {args.t_end}")
+        return fail(f"--t-end must be positive and finite, got {args.t_end}")
     if args.map is not None and not args.sensors:
-        return _fail("--map writes sensor channels: add --sensors")
+        return fail("--map writes sensor channels: add --sensors")
     lmap = None
     try:
         if args.track is None:
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         result = simulate(model, t_end=args.t_end, dt=args.dt, options=options,
                           progress=not args.quiet and sys.stderr.isatty())
     except InputError as exc:
-        return _fail(str(exc))
+        return fail(str(exc))
     except SimulationError as exc:
         if exc.partial is not None and len(exc.partial):
             # never over --out: a good earlier result there stays
@@ -86,8 +86,7 @@ def run(args: argparse.Namespace) -> int:
             exc.partial.to_csv(partial_path)
             print(f"partial run ({len(exc.partial)} rows, t = {exc.partial.t[0]:.3f} .. {exc.partial.t[-1]:.3f} s) "
                   f"written to {partial_path}; {args.out} was not written", file=sys.stderr)
-        print(f"error: {exc}", file=sys.stderr)
-        return 3
+        return fail(exc, 3)
     tw = time.perf_counter()
     from ..io.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE
 
@@ -150,7 +149,3 @@ def _check_size(args: argparse.Namespace, track) -> None:
     check_size(rows * columns * CSV_BYTES_PER_VALUE, f"--dt {args.dt:g} s over {t_end - t0:.6g} s ({rows:.3g} rows)",
                args.force, "use a larger --dt or a smaller --t-end")
 
-
-def _fail(message: str) -> int:
-    print(f"error: {message}", file=sys.stderr)
-    return 2

@@ -7,10 +7,10 @@ Every handler returns an exit code: 0 on success, 2 for a refused input (``error
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from ..errors import InputError
+from ._args import fail
 
 
 def _definition_path(text: str) -> Path:
@@ -30,8 +30,7 @@ def _build(args: argparse.Namespace) -> int:
     try:
         folder = build_track(_definition_path(args.definition), args.out)
     except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return fail(exc)
     print(f"track written to {folder}")
     return 0
 
@@ -42,8 +41,7 @@ def _plot(args: argparse.Namespace) -> int:
     try:
         files = plot_track(args.folder, args.out)
     except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return fail(exc)
     for f in files:
         print(f"wrote {f}")
     return 0
