@@ -3,8 +3,9 @@ track-inspection vehicle, written once as CasADi graphs (thesis: Rodríguez Góm
 
 Layers, bottom up, each a subpackage that imports only from those below it: ``io`` (files) ← ``vehicle``,
 ``track``, ``trackbuilder`` ← ``model`` (vehicle on track) ← ``simulation`` ← ``sensors`` ← ``observability``,
-``identification`` ← ``plotting``, ``report`` ← ``study`` ← ``cli``; ``errors``, ``resources`` and ``rotations``
-are the foundations every layer may use.
+``identification`` ← ``plotting``, ``report`` ← ``study`` ← ``cli``; ``errors``, ``resources``, ``rotations``,
+``ramps`` (the quintic smoothstep) and ``caches`` (the caches' registry, :func:`clear_cache`) are the foundations
+every layer may use. The README's Architecture section shows the data flowing between them.
 """
 
 from .caches import clear_cache

@@ -34,23 +34,23 @@ class DynamicsGraph:
     functions: dict
 
 
-def build_dynamics(v: VehicleParameters, k: KinematicsGraph) -> DynamicsGraph:
+def build_dynamics(vehicle: VehicleParameters, kin: KinematicsGraph) -> DynamicsGraph:
     """Build M(q), the generalized forces and energies, and their named SX Functions.
 
     Functions: ``mass_matrix(q) -> M``, ``transformation(q) -> L``,
     ``velocity_product(q, dq) -> l_dq`` (= l q̇), ``generalized_forces(q, dq, s) -> (Q_g, Q_k, Q_roz, Q_v, Q)``,
     ``energies(q, dq) -> (T, V, U)``.
     """
-    q, dq, s = k.q, k.dq, k.s
+    q, dq, s = kin.q, kin.dq, kin.s
     rows, blocks, Qg_hat, Qv_hat = [], [], [], []
     for b in BODIES:
-        H = ca.jacobian(k.rG[b], q)
-        G = ca.jacobian(k.omega[b], dq)
+        H = ca.jacobian(kin.rG[b], q)
+        G = ca.jacobian(kin.omega[b], dq)
         rows += [H, G]
-        m, I = v.masses[b], ca.DM(v.inertia[b])
+        m, I = vehicle.masses[b], ca.DM(vehicle.inertia[b])
         blocks.append(ca.diagcat(m * ca.DM.eye(3), I))
-        Qg_hat.append(ca.vertcat(0, 0, -m * v.g, 0, 0, 0))
-        w = k.omega[b]
+        Qg_hat.append(ca.vertcat(0, 0, -m * vehicle.g, 0, 0, 0))
+        w = kin.omega[b]
         Qv_hat.append(ca.vertcat(ca.DM.zeros(3), -ca.cross(w, I @ w)))
     L = ca.vertcat(*rows)
     M_hat = ca.diagcat(*blocks)
@@ -59,18 +59,18 @@ def build_dynamics(v: VehicleParameters, k: KinematicsGraph) -> DynamicsGraph:
     Q_g = L.T @ ca.vertcat(*Qg_hat)
     Q_v = L.T @ (ca.vertcat(*Qv_hat) - M_hat @ Ldot_dq)
 
-    length = ca.norm_2(k.rD - k.rC)
-    U = 0.5 * v.k * (length - v.l0) ** 2
+    length = ca.norm_2(kin.rD - kin.rC)
+    U = 0.5 * vehicle.k * (length - vehicle.l0) ** 2
     Q_k = -ca.gradient(U, q)
-    V = sum(v.masses[b] * v.g * k.rG[b][2] for b in BODIES)
+    V = sum(vehicle.masses[b] * vehicle.g * kin.rG[b][2] for b in BODIES)
 
     # Creep-Coulomb lateral friction at S (eq. 4.28–4.32). The slip is the velocity of S along the guide's
     # Y axis; min(1/v_lim, 1/|v|) keeps the law continuous and avoids |v| = sqrt(0) in the derivatives.
-    rS = k.contact["S"]
+    rS = kin.contact["S"]
     H_S = ca.jacobian(rS, q)
-    d = k.A[4] @ ca.DM([0, 1, 0])
+    d = kin.A[4] @ ca.DM([0, 1, 0])
     slip = ca.dot(d, H_S @ dq)
-    F_roz = -v.mu * v.normal_force * slip / ca.fmax(v.v_lim, ca.fabs(slip)) * d
+    F_roz = -vehicle.mu * vehicle.normal_force * slip / ca.fmax(vehicle.v_lim, ca.fabs(slip)) * d
     Q_roz = H_S.T @ F_roz
 
     nu = L @ dq

@@ -40,7 +40,7 @@ class KinematicsGraph:
     functions: dict    # name -> casadi.Function
 
 
-def build_kinematics(v: VehicleParameters, q: ca.SX | None = None, s: ca.SX | None = None,
+def build_kinematics(vehicle: VehicleParameters, q: ca.SX | None = None, s: ca.SX | None = None,
                      dq: ca.SX | None = None) -> KinematicsGraph:
     """Build the vehicle's kinematic expressions and their named Functions.
 
@@ -58,27 +58,27 @@ def build_kinematics(v: VehicleParameters, q: ca.SX | None = None, s: ca.SX | No
     A = {2: A2, 3: A3, 4: A3, 5: A3}  # eq. 4.5: the suspensions are parallel to the guide
 
     rG2 = xyz
-    rG3 = rG2 + A2 @ ca.DM(v.G2G3)
-    rG5 = rG3 + A3 @ ca.DM(v.G3G5)
-    rG4 = rG5 + A3 @ ca.vertcat(v.G5G4_xz[0], w, v.G5G4_xz[1])
+    rG3 = rG2 + A2 @ ca.DM(vehicle.G2G3)
+    rG5 = rG3 + A3 @ ca.DM(vehicle.G3G5)
+    rG4 = rG5 + A3 @ ca.vertcat(vehicle.G5G4_xz[0], w, vehicle.G5G4_xz[1])
     rG = {2: rG2, 3: rG3, 4: rG4, 5: rG5}
 
     w2 = local_angular_velocity(A2, ang2, dq[3:6])
     w3 = local_angular_velocity(A3, ang3, dq[6:9])
     omega = {2: w2, 3: w3, 4: w3, 5: w3}
 
-    R = v.R
+    R = vehicle.R
     yS, yT = s[0], s[1]
     down = lambda r: ca.DM([0.0, 0.0, -r])  # noqa: E731 - wheel centre to its lowest point
-    uP = ca.DM(v.G4O3) + down(R[2])
-    uQ = ca.DM(v.G5O4) + down(R[3])
-    uS = ca.DM(v.G4O5) + down(R[4]) + ca.vertcat(0, yS, 0)
-    uT = ca.DM(v.G2O1) + down(R[0]) + ca.vertcat(0, yT, 0)
-    uU = ca.DM(v.G2O2) + down(R[1])
+    uP = ca.DM(vehicle.G4O3) + down(R[2])
+    uQ = ca.DM(vehicle.G5O4) + down(R[3])
+    uS = ca.DM(vehicle.G4O5) + down(R[4]) + ca.vertcat(0, yS, 0)
+    uT = ca.DM(vehicle.G2O1) + down(R[0]) + ca.vertcat(0, yT, 0)
+    uU = ca.DM(vehicle.G2O2) + down(R[1])
     contact = {"P": rG4 + A3 @ uP, "Q": rG5 + A3 @ uQ, "S": rG4 + A3 @ uS,
                "T": rG2 + A2 @ uT, "U": rG2 + A2 @ uU}
-    rC = rG4 + A3 @ ca.DM(v.uC)
-    rD = rG5 + A3 @ ca.DM(v.uD)
+    rC = rG4 + A3 @ ca.DM(vehicle.uC)
+    rD = rG5 + A3 @ ca.DM(vehicle.uD)
 
     functions = {
         "body_frames": ca.Function("body_frames", [q], [rG2, rG3, rG4, rG5, A2, A3], ["q"],

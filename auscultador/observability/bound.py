@@ -112,9 +112,9 @@ def wiener_bound(vehicle: VehicleParameters, speed: float, prior: str = "erri_b1
     Ninv = 1.0 / noise_psd(vehicle, speed, dt)
     out = {name: [] for name in IRREGULARITY_NAMES}
     for lo, hi in bands:
-        lam = np.geomspace(lo, hi, int(points))
-        omega = 2 * np.pi / lam
-        H = np.transpose(frequency_response(vehicle, speed, lam)["gains"], (0, 2, 1))     # (n, 8, 4)
+        wavelengths = np.geomspace(lo, hi, int(points))
+        omega = 2 * np.pi / wavelengths
+        H = np.transpose(frequency_response(vehicle, speed, wavelengths)["gains"], (0, 2, 1))     # (n, 8, 4)
         S = np.stack([p(omega) for p in psds], axis=1)                                  # (n, 4)
         info = np.einsum("nji,j,njk->nik", H.conj(), Ninv, H)                         # Hᴴ N⁻¹ H, (n, 4, 4)
         info[:, range(4), range(4)] += 1.0 / S

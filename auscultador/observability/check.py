@@ -47,8 +47,8 @@ def simulated_response(vehicle: VehicleParameters, speed: float, wavelengths: tu
     from ..simulation import simulate
     from ..track import Track
 
-    lam = np.asarray(wavelengths, dtype=float)
-    if lam.shape != (4,) or np.any(lam <= 0) or len(set(lam.round(9))) != 4:
+    wavelengths = np.asarray(wavelengths, dtype=float)
+    if wavelengths.shape != (4,) or np.any(wavelengths <= 0) or len(set(wavelengths.round(9))) != 4:
         raise InputError("give four different positive wavelengths, one per irregularity")
     V = float(speed)
     t_ramp, s_start = 1.0, 0.5
@@ -57,7 +57,7 @@ def simulated_response(vehicle: VehicleParameters, speed: float, wavelengths: tu
     s = np.arange(0.0, length + 1e-9, 0.005)
     z = np.zeros_like(s)
     design = np.column_stack([s, z, z, z, z, z, z, z, s, z, z])
-    irr = np.column_stack([s] + [amplitude * np.cos(2 * np.pi * s / L) for L in lam])
+    irr = np.column_stack([s] + [amplitude * np.cos(2 * np.pi * s / wavelength) for wavelength in wavelengths])
     t = np.arange(0.0, t_end + 1e-9, dt)
     S, iS, dS = smoothstep_parts(t / t_ramp)
     vel, acc = V * S, V / t_ramp * dS
@@ -70,9 +70,9 @@ def simulated_response(vehicle: VehicleParameters, speed: float, wavelengths: tu
     keep = res.t >= t_ramp + settle - 1e-9
     tt = res.t[keep]
     sg = track.advance_at(tt)[:, 0]
-    k = 2 * np.pi / lam
+    wavenumbers = 2 * np.pi / wavelengths
     cols = [np.ones_like(tt), tt - tt.mean()]
-    for kc in k:
+    for kc in wavenumbers:
         cols += [np.cos(kc * sg), np.sin(kc * sg)]
     B = np.column_stack(cols)
     Y = np.column_stack([y[n][keep] for n in SENSOR_CHANNELS])

@@ -61,21 +61,21 @@ def noise_floor(vehicle: VehicleParameters, speed: float, wavelengths=DEFAULT_WA
     if not dt > 0:
         raise InputError(f"dt must be positive, got {dt}")
     fr = frequency_response(vehicle, speed, wavelengths)
-    lam = fr["wavelengths"]
+    wavelengths = fr["wavelengths"]
     sig = sensor_sigma(vehicle)
-    dnu = bandwidth / lam
+    dnu = bandwidth / wavelengths
     sigma_band = sig[None, :] * np.sqrt(2 * dt * fr["speed"] * dnu)[:, None]          # (n, 8)
     amp = fr["amplitude"]
     scale = amp.max(axis=(0, 1), keepdims=True)          # per sensor: gains below 1e-9 of it are rounding
     with np.errstate(divide="ignore", invalid="ignore"):
         floor = np.where(amp > 1e-9 * np.maximum(scale, 1e-300), sigma_band[:, None, :] / amp, np.inf)
     nyq = 2 * fr["speed"] * dt
-    floor[lam < nyq] = np.inf
+    floor[wavelengths < nyq] = np.inf
     best_sensor = np.argmin(floor, axis=2)
     best = np.take_along_axis(floor, best_sensor[..., None], axis=2)[..., 0]
     with np.errstate(divide="ignore"):
         combined = 1 / np.sqrt(np.sum(1 / floor**2, axis=2))
-    return {"wavelengths": lam, "speed": fr["speed"], "floor": floor, "best": best, "best_sensor": best_sensor,
+    return {"wavelengths": wavelengths, "speed": fr["speed"], "floor": floor, "best": best, "best_sensor": best_sensor,
             "combined": combined, "sigma_band": sigma_band, "nyquist_wavelength": nyq, "gains": fr["gains"],
             "irregularities": IRREGULARITY_NAMES, "sensors": SENSOR_CHANNELS, "dt": dt, "bandwidth": bandwidth}
 
@@ -148,21 +148,21 @@ def trustworthy_band(vehicle: VehicleParameters, speed: float, *, threshold: flo
     if not threshold > 0:
         raise InputError(f"the threshold must be positive, got {threshold}")
     nf = noise_floor(vehicle, speed, wavelengths, dt=dt)
-    lam = nf["wavelengths"]
-    order = np.argsort(lam)
-    lam = lam[order]
+    wavelengths = nf["wavelengths"]
+    order = np.argsort(wavelengths)
+    wavelengths = wavelengths[order]
     out = {}
-    d1 = (lam >= D1_BAND[0]) & (lam <= D1_BAND[1])
+    d1 = (wavelengths >= D1_BAND[0]) & (wavelengths <= D1_BAND[1])
     for r, name in enumerate(IRREGULARITY_NAMES):
         best = nf["best"][order, r]
         who = nf["best_sensor"][order, r]
         ok = best <= threshold
         floor_d1 = float(best[d1].max()) if d1.any() else float("nan")
         runs, i = [], 0
-        while i < len(lam):
+        while i < len(wavelengths):
             if ok[i]:
                 j = i
-                while j + 1 < len(lam) and ok[j + 1]:
+                while j + 1 < len(wavelengths) and ok[j + 1]:
                     j += 1
                 runs.append((i, j))
                 i = j + 1
@@ -171,14 +171,14 @@ def trustworthy_band(vehicle: VehicleParameters, speed: float, *, threshold: flo
         if not runs:
             out[name] = TrustBand(name, float("nan"), float("nan"), False, False, (), floor_d1, threshold)
             continue
-        i, j = max(runs, key=lambda ij: np.log(lam[ij[1]] / lam[ij[0]]) if ij[1] > ij[0] else -1.0)
+        i, j = max(runs, key=lambda ij: np.log(wavelengths[ij[1]] / wavelengths[ij[0]]) if ij[1] > ij[0] else -1.0)
         dom, a = [], i
         for m in range(i + 1, j + 2):
             if m == j + 1 or who[m] != who[a]:
-                dom.append((float(lam[a]), float(lam[m - 1]), SENSOR_CHANNELS[int(who[a])]))
+                dom.append((float(wavelengths[a]), float(wavelengths[m - 1]), SENSOR_CHANNELS[int(who[a])]))
                 a = m
-        out[name] = TrustBand(name, float(lam[i]), float(lam[j]), i == 0, j == len(lam) - 1, tuple(dom),
-                              floor_d1, threshold)
+        out[name] = TrustBand(name, float(wavelengths[i]), float(wavelengths[j]), i == 0,
+                              j == len(wavelengths) - 1, tuple(dom), floor_d1, threshold)
     return out
 
 

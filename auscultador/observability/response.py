@@ -15,10 +15,11 @@ DEFAULT_WAVELENGTHS = np.geomspace(0.05, 20.0, 241)
 
 
 def _check_wavelengths(wavelengths) -> np.ndarray:
-    lam = np.atleast_1d(np.asarray(wavelengths, dtype=float))
-    if lam.ndim != 1 or lam.size == 0 or not np.all(np.isfinite(lam)) or np.any(lam <= 0):
+    wavelengths = np.atleast_1d(np.asarray(wavelengths, dtype=float))
+    if (wavelengths.ndim != 1 or wavelengths.size == 0 or not np.all(np.isfinite(wavelengths))
+            or np.any(wavelengths <= 0)):
         raise InputError("wavelengths must be a non-empty 1-D array of positive numbers (m)")
-    return lam
+    return wavelengths
 
 
 def coordinate_response(lin: Linearization, wavelengths: np.ndarray) -> np.ndarray:
@@ -36,10 +37,10 @@ def coordinate_response(lin: Linearization, wavelengths: np.ndarray) -> np.ndarr
     numpy.ndarray
         ``(n, 4, 17)``: δx per metre of irregularity, phase relative to the irregularity under G2.
     """
-    lam = _check_wavelengths(wavelengths)
-    out = np.zeros((len(lam), 4, N_X), dtype=complex)
-    for i, L in enumerate(lam):
-        k = 2 * np.pi / L
+    wavelengths = _check_wavelengths(wavelengths)
+    out = np.zeros((len(wavelengths), 4, N_X), dtype=complex)
+    for i, wavelength in enumerate(wavelengths):
+        k = 2 * np.pi / wavelength
         w = k * lin.speed
         M = np.zeros((N_X, N_X), dtype=complex)
         M[:16] = lin.C_x
@@ -65,11 +66,11 @@ def linearization_residuals(lin: Linearization, wavelengths: np.ndarray) -> np.n
     numpy.ndarray
         ``(n, 4)`` max-abs residual, relative to the largest term of each equation set.
     """
-    lam = _check_wavelengths(wavelengths)
-    X = coordinate_response(lin, lam)
-    out = np.zeros((len(lam), 4))
-    for i, L in enumerate(lam):
-        k = 2 * np.pi / L
+    wavelengths = _check_wavelengths(wavelengths)
+    X = coordinate_response(lin, wavelengths)
+    out = np.zeros((len(wavelengths), 4))
+    for i, wavelength in enumerate(wavelengths):
+        k = 2 * np.pi / wavelength
         w = k * lin.speed
         for c in range(4):
             e = vec(irregularity_jets(lin, k, c))
@@ -102,14 +103,14 @@ def frequency_response(vehicle: VehicleParameters, speed: float, wavelengths=DEF
         ``amplitude`` = |gains|, ``phase`` = angle (rad); ``coordinates``: complex ``(n, 4, 17)`` response of
         x = [q; s]; ``wavelengths``, ``speed``, ``irregularities`` (names), ``sensors`` (names), ``units``.
     """
-    lam = _check_wavelengths(wavelengths)
+    wavelengths = _check_wavelengths(wavelengths)
     lin = linearize(vehicle, float(speed))
-    X = coordinate_response(lin, lam)
-    w = 2 * np.pi * lin.speed / lam
+    X = coordinate_response(lin, wavelengths)
+    w = 2 * np.pi * lin.speed / wavelengths
     q = X[:, :, :10]
     H = (np.einsum("ij,nrj->nri", lin.Y_q, q) + 1j * w[:, None, None] * np.einsum("ij,nrj->nri", lin.Y_dq, q)
          - (w**2)[:, None, None] * np.einsum("ij,nrj->nri", lin.Y_ddq, q))
-    return {"wavelengths": lam, "speed": lin.speed, "gains": H, "amplitude": np.abs(H), "phase": np.angle(H),
+    return {"wavelengths": wavelengths, "speed": lin.speed, "gains": H, "amplitude": np.abs(H), "phase": np.angle(H),
             "coordinates": X, "irregularities": IRREGULARITY_NAMES, "sensors": SENSOR_CHANNELS,
             "units": GAIN_UNITS}
 

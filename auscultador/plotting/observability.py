@@ -49,7 +49,7 @@ def observability_figure(vehicle: VehicleParameters, speed: float, *, wavelength
     """
     nf = noise_floor(vehicle, speed, wavelengths)
     bands = trustworthy_band(vehicle, speed, threshold=threshold, wavelengths=wavelengths)
-    lam = nf["wavelengths"]
+    wavelengths = nf["wavelengths"]
     amp = np.abs(nf["gains"])
     colors = matplotlib.colormaps["tab10"].colors
     fig, flat = new_figure(2, 4, width=19.0, height=4.0, fig=fig)
@@ -68,13 +68,13 @@ def observability_figure(vehicle: VehicleParameters, speed: float, *, wavelength
             a = amp[:, r, i]
             good = a > 1e-9 * max(amp[:, :, i].max(), 1e-300)
             if good.any():
-                top.plot(lam[good], a[good], color=colors[i], label=f"{sname} [{GAIN_UNITS[i]}]")
+                top.plot(wavelengths[good], a[good], color=colors[i], label=f"{sname} [{GAIN_UNITS[i]}]")
             else:
                 top.plot([], [], color=colors[i], label=f"{sname} [{GAIN_UNITS[i]}]")
             f = nf["floor"][:, r, i]
             if np.isfinite(f).any():
-                bot.plot(lam, 1e3 * f, color=colors[i], label=sname)
-        bot.plot(lam, 1e3 * nf["best"][:, r], color="k", lw=2, label="best sensor")
+                bot.plot(wavelengths, 1e3 * f, color=colors[i], label=sname)
+        bot.plot(wavelengths, 1e3 * nf["best"][:, r], color="k", lw=2, label="best sensor")
         bot.axhline(1e3 * threshold, color="k", ls="--", lw=1, label="threshold")
         top.set_title(name.replace("_", " "))
         bot.set_xlabel("wavelength (m)")

@@ -187,11 +187,11 @@ def _parse_channel(r: TomlReader, tbl: dict, base: dict, key: str, ds: float, le
             c = r.table(c, ck)
             r.check_keys(c, {"amplitude", "wavelength", "phase"}, ck)
             a = r.number(c, "amplitude", ck, "any")
-            lam = r.number(c, "wavelength", ck)
-            if lam < 4 * ds:
-                raise r.error(f"wavelength {lam:.6g} m is shorter than 4 samples (4 ds = {4 * ds:.6g} m)",
+            wavelength = r.number(c, "wavelength", ck)
+            if wavelength < 4 * ds:
+                raise r.error(f"wavelength {wavelength:.6g} m is shorter than 4 samples (4 ds = {4 * ds:.6g} m)",
                               f"{ck}.wavelength")
-            out.append((a, lam, r.number(c, "phase", ck, "any", 0.0)))
+            out.append((a, wavelength, r.number(c, "phase", ck, "any", 0.0)))
         return ChannelSpec("sinusoids", amplitude_factor=amplitude_factor, components=tuple(out), key=key)
     p = merged.get("path")
     if not isinstance(p, str):

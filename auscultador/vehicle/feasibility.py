@@ -32,12 +32,11 @@ SAFETY_FACTOR = 0.5
 def centre_of_mass(vehicle: VehicleParameters) -> tuple[float, float]:
     """Lateral position y_G and height h_G (m) of the whole vehicle's centre of mass above the rails' plane,
     at the spec's straight start (all angles 0)."""
-    v = vehicle
-    rG2 = v.g2_start_offset
-    rG3 = rG2 + v.G2G3
-    rG5 = rG3 + v.G3G5
-    rG4 = rG5 + np.array([v.G5G4_xz[0], v.w_nominal, v.G5G4_xz[1]])
-    m = np.array([v.masses[i] for i in (2, 3, 4, 5)])
+    rG2 = vehicle.g2_start_offset
+    rG3 = rG2 + vehicle.G2G3
+    rG5 = rG3 + vehicle.G3G5
+    rG4 = rG5 + np.array([vehicle.G5G4_xz[0], vehicle.w_nominal, vehicle.G5G4_xz[1]])
+    m = np.array([vehicle.masses[i] for i in (2, 3, 4, 5)])
     r = np.array([rG2, rG3, rG4, rG5])
     g = (m[:, None] * r).sum(axis=0) / m.sum()
     return float(g[1]), float(g[2])
@@ -74,7 +73,7 @@ def check_curvature(track_input: np.ndarray, vehicle: VehicleParameters, path: s
 
 def speed_demands(track_input: np.ndarray, track_irr: np.ndarray | None, vel_profile: np.ndarray,
                   vehicle: VehicleParameters) -> dict[str, tuple[float, float, float]]:
-    """The worst quasi-static demand of each kind, as ``{kind: (ratio to its limit, s, v)}``.
+    """The worst quasi-static demand of each kind, as ``{kind: (ratio to its limit, s, speed)}``.
 
     Kinds: ``"lateral"`` (v² ρ_h − g φ against the overturning limit) and ``"vertical"`` (v² z'' of a rail's
     vertical irregularity against g). The speed at each s is the profile's, interpolated.
@@ -88,26 +87,26 @@ def speed_demands(track_input: np.ndarray, track_irr: np.ndarray | None, vel_pro
     inside = (s >= s_run.min()) & (s <= s_run.max())
     order = np.argsort(s_run, kind="stable")
     if inside.any():
-        v = np.interp(s[inside], s_run[order], v_run[order])
-        a_y = v**2 * track_input[inside, 4] - g * np.sin(track_input[inside, 1])
+        speed = np.interp(s[inside], s_run[order], v_run[order])
+        a_y = speed**2 * track_input[inside, 4] - g * np.sin(track_input[inside, 1])
         # Centrifugal to the right (a_y > 0, left turn) tips the vehicle about the right rail, arm L + y_G.
         limit = np.where(a_y > 0, g * (vehicle.L + y_g) / h_g, g * (vehicle.L - y_g) / h_g)
         ratio = np.abs(a_y) / limit
         i = int(np.argmax(ratio))
-        out["lateral"] = (float(ratio[i]), float(s[inside][i]), float(v[i]))
+        out["lateral"] = (float(ratio[i]), float(s[inside][i]), float(speed[i]))
     if track_irr is not None and len(track_irr) > 4:
         si = track_irr[:, 0]
         ins = (si >= s_run.min()) & (si <= s_run.max())
         if ins.sum() > 4:
-            v = np.interp(si[ins], s_run[order], v_run[order])
-            worst = (0.0, float(si[ins][0]), float(v[0]))
+            speed = np.interp(si[ins], s_run[order], v_run[order])
+            worst = (0.0, float(si[ins][0]), float(speed[0]))
             for z in (track_irr[:, 4] + track_irr[:, 2] / 2, track_irr[:, 4] - track_irr[:, 2] / 2):
                 d2 = np.gradient(np.gradient(z, si), si)[ins]
                 # A rail falling away faster than g can pull the vehicle down leaves its wheels.
-                ratio = np.maximum(-v**2 * d2, 0.0) / g
+                ratio = np.maximum(-speed**2 * d2, 0.0) / g
                 i = int(np.argmax(ratio))
                 if ratio[i] > worst[0]:
-                    worst = (float(ratio[i]), float(si[ins][i]), float(v[i]))
+                    worst = (float(ratio[i]), float(si[ins][i]), float(speed[i]))
             out["vertical"] = worst
     return out
 
@@ -122,17 +121,17 @@ def check_speed(track_input: np.ndarray, track_irr: np.ndarray | None, vel_profi
         Naming the file (and ``key``), the position, the speed and the reason.
     """
     y_g, h_g = centre_of_mass(vehicle)
-    for kind, (ratio, s, v) in speed_demands(track_input, track_irr, vel_profile, vehicle).items():
+    for kind, (ratio, s, speed) in speed_demands(track_input, track_irr, vel_profile, vehicle).items():
         if ratio <= SAFETY_FACTOR:
             continue
-        v_ok = v * np.sqrt(SAFETY_FACTOR / ratio)
+        v_ok = speed * np.sqrt(SAFETY_FACTOR / ratio)
         if kind == "lateral":
             why = (f"the lateral acceleration there is {ratio:.2f} of the {vehicle.g * vehicle.L / h_g:.3g} m/s^2 "
                    f"at which the vehicle overturns (half gauge {vehicle.L:g} m, centre of mass {h_g:.3g} m high)")
         else:
             why = (f"the rail's vertical irregularity falls away there at {ratio:.2f} g (v^2 z''): the wheels "
                    "cannot follow it")
-        raise InputError(f"speed {v:.3g} m/s at s = {s:.6g} m would lift a wheel: {why}; keep it below "
+        raise InputError(f"speed {speed:.3g} m/s at s = {s:.6g} m would lift a wheel: {why}; keep it below "
                          f"{v_ok:.3g} m/s (at most {SAFETY_FACTOR:g} of the quasi-static limit, as dynamic load "
                          "transfer adds about as much)", path, key=key)
 
