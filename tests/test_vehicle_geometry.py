@@ -132,3 +132,17 @@ def test_simulate_and_figures_follow_the_vehicle(other_run, other_model, other_v
     track = other_model.track
     expect = np.atleast_2d(track.design_angles(sP))[:, 0] + track.irregularities_at(sP)[:, 1] / (2 * 0.07)
     np.testing.assert_allclose(roll.get_ydata(), 1e3 * expect)
+
+
+def test_track_builder_follows_the_vehicle(other_vehicle, tmp_path):
+    # velocity.start = 0.08 m: the thesis's rear wheels (0.1 m behind G2) would stand before the track's start,
+    # this vehicle's (0.06 m) do not.
+    from auscultador.resources import data_dir
+    from auscultador.trackbuilder import load_definition
+
+    text = (data_dir("tracks") / "straight.toml").read_text(encoding="utf-8")
+    path = tmp_path / "early.toml"
+    path.write_text(re.sub(r"(?m)^start = 0.5", "start = 0.08", text), encoding="utf-8")
+    with pytest.raises(au.InputError, match="must be >= 0.1 m"):
+        load_definition(path)
+    assert load_definition(path, other_vehicle).vehicle is other_vehicle

@@ -26,9 +26,11 @@ def _definition_path(text: str) -> Path:
 
 def _build(args: argparse.Namespace) -> int:
     from ..trackbuilder import build_track
+    from ..vehicle import load_vehicle
 
     try:
-        folder = build_track(_definition_path(args.definition), args.out)
+        vehicle = load_vehicle(args.vehicle) if args.vehicle is not None else None
+        folder = build_track(_definition_path(args.definition), args.out, vehicle)
     except InputError as exc:
         return fail(exc)
     print(f"track written to {folder}")
@@ -71,6 +73,9 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     b.add_argument("definition", metavar="DEF.toml",
                    help="track definition; a bare name such as 'default' means tracks/<name>.toml")
     b.add_argument("--out", "-o", required=True, metavar="DIR", help="folder to write (created if needed)")
+    b.add_argument("--vehicle", metavar="FILE", default=None,
+                   help="the vehicle the track is for: its footprint must fit the start and the end, its limits "
+                        "bound curves and speeds (default the thesis's, models/thesis_vehicle.toml)")
     b.set_defaults(func=_build)
     p = sub.add_parser("plot", help="draw a built track (figures 5.1-5.8 of the thesis)",
                        description="Draw a built track: centre line, frame angles and the four irregularities.")

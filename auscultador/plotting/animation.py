@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..io.outputs import atomic_write
+from ..model.kinematics import CONTACT_RAIL, CONTACT_S_INDEX, CONTACTS
 from ..simulation import SimulationResult
 from .base import new_figure
 from .track_frame import frame_at, g2_arc_length
@@ -62,6 +63,45 @@ def _from_behind(track, sV: np.ndarray, pts: dict[str, np.ndarray]) -> np.ndarra
     return np.stack([1e3 * np.einsum("nji,nj->ni", A, v - R) for v in pts.values()])
 
 
+def _animation_axes(track, L: float, sV: np.ndarray, pts: dict[str, np.ndarray], window: float):
+    """The animation's figure: the rails from above, the view from behind sized to the rails and the vehicle,
+    and the empty artists each frame fills: ``(fig, ax_top, (top_lines, back_lines, rail_marks, stamp))``."""
+    lo, hi = track.s_range
+    s_rail = np.linspace(max(lo, sV.min() - window - 0.3), min(hi, sV.max() + window + 0.3),
+                         max(200, int((sV.max() - sV.min() + 2 * window) / 0.005)))
+    rails = track.rails(L).map(len(s_rail))
+    left, right = (np.asarray(r).T for r in rails(s_rail[None, :], np.zeros((0, len(s_rail)))))
+
+    fig, (ax_top, ax_back) = new_figure(1, 2, sharex=False, width=10.0, height=4.6)
+    ax_top.plot(left[:, 0], left[:, 1], "k", lw=1.5)
+    ax_top.plot(right[:, 0], right[:, 1], "k", lw=1.5)
+    ax_top.set_aspect("equal")
+    ax_top.set_xlabel("X (m)")
+    ax_top.set_ylabel("Y (m)")
+    ax_top.set_title("from above")
+    ax_back.set_aspect("equal")
+    ax_back.set_xlabel("lateral, track frame (mm, left +)")
+    ax_back.set_ylabel("vertical, track frame (mm)")
+    ax_back.set_title("from behind")
+    # The view from behind spans the rails and the vehicle's height over the run (points in the track frame).
+    back = _from_behind(track, sV, pts)
+    half_width = 1e3 * L + 40.0
+    ax_back.set_xlim(half_width, -half_width)  # looking forward along +X: left (+Y) on the left
+    ax_back.set_ylim(min(-30.0, back[..., 2].min() - 20.0), max(150.0, back[..., 2].max() + 20.0))
+    ax_back.grid(alpha=0.3)
+    top_lines, back_lines = {}, {}
+    for body, segs in _SEGMENTS.items():
+        for seg in segs:
+            top_lines[seg] = ax_top.plot([], [], "-o", color=_BODY_STYLE[body], ms=3, lw=2)[0]
+            back_lines[seg] = ax_back.plot([], [], "-o", color=_BODY_STYLE[body], ms=3, lw=2)[0]
+        ax_back.plot([], [], color=_BODY_STYLE[body], lw=2, label=body)
+    ax_back.legend(loc="upper right", fontsize="x-small")
+    rail_marks = ax_back.plot([], [], "ks", ms=6)[0]
+    stamp = ax_top.text(0.02, 0.97, "", transform=ax_top.transAxes, va="top")
+
+    return fig, ax_top, (top_lines, back_lines, rail_marks, stamp)
+
+
 def animate_run(result: SimulationResult, model: VehicleModel, path: str | Path, *, max_frames: int = 120,
                 fps: int = 20, window: float | None = None) -> Path | None:
     """Animate the vehicle on the track from above and from behind, saved as a GIF (pillow).
@@ -103,39 +143,9 @@ def animate_run(result: SimulationResult, model: VehicleModel, path: str | Path,
     rows = np.unique(np.linspace(0, len(result) - 1, max(2, min(max_frames, len(result)))).astype(int))
     pts = vehicle_points(result, model)
     sV = g2_arc_length(result, model.vehicle)
-    lo, hi = track.s_range
-    s_rail = np.linspace(max(lo, sV.min() - window - 0.3), min(hi, sV.max() + window + 0.3),
-                         max(200, int((sV.max() - sV.min() + 2 * window) / 0.005)))
-    rails = track.rails(L).map(len(s_rail))
-    left, right = (np.asarray(r).T for r in rails(s_rail[None, :], np.zeros((0, len(s_rail)))))
+    fig, ax_top, artists = _animation_axes(track, L, sV, pts, window)
+    top_lines, back_lines, rail_marks, stamp = artists
     rail_fn = track.rails(L)
-
-    fig, (ax_top, ax_back) = new_figure(1, 2, sharex=False, width=10.0, height=4.6)
-    ax_top.plot(left[:, 0], left[:, 1], "k", lw=1.5)
-    ax_top.plot(right[:, 0], right[:, 1], "k", lw=1.5)
-    ax_top.set_aspect("equal")
-    ax_top.set_xlabel("X (m)")
-    ax_top.set_ylabel("Y (m)")
-    ax_top.set_title("from above")
-    ax_back.set_aspect("equal")
-    ax_back.set_xlabel("lateral, track frame (mm, left +)")
-    ax_back.set_ylabel("vertical, track frame (mm)")
-    ax_back.set_title("from behind")
-    # The view from behind spans the rails and the vehicle's height over the run (points in the track frame).
-    back = _from_behind(track, sV, pts)
-    half_width = 1e3 * L + 40.0
-    ax_back.set_xlim(half_width, -half_width)  # looking forward along +X: left (+Y) on the left
-    ax_back.set_ylim(min(-30.0, back[..., 2].min() - 20.0), max(150.0, back[..., 2].max() + 20.0))
-    ax_back.grid(alpha=0.3)
-    top_lines, back_lines = {}, {}
-    for body, segs in _SEGMENTS.items():
-        for seg in segs:
-            top_lines[seg] = ax_top.plot([], [], "-o", color=_BODY_STYLE[body], ms=3, lw=2)[0]
-            back_lines[seg] = ax_back.plot([], [], "-o", color=_BODY_STYLE[body], ms=3, lw=2)[0]
-        ax_back.plot([], [], color=_BODY_STYLE[body], lw=2, label=body)
-    ax_back.legend(loc="upper right", fontsize="x-small")
-    rail_marks = ax_back.plot([], [], "ks", ms=6)[0]
-    stamp = ax_top.text(0.02, 0.97, "", transform=ax_top.transAxes, va="top")
 
     def draw(i: int):
         g2 = pts["G2"][i]
@@ -146,9 +156,10 @@ def animate_run(result: SimulationResult, model: VehicleModel, path: str | Path,
         for (a, b), line in back_lines.items():
             line.set_data([local[a][1], local[b][1]], [local[a][2], local[b][2]])
         marks = []
-        for c in "PQSTU":
-            rl, rr = rail_fn(result.s[i, 2 + "PQSTU".index(c)], np.zeros(0))
-            marks.append(1e3 * (A[0].T @ (np.asarray(rl if c in "PST" else rr).ravel() - R[0])))
+        for c in CONTACTS:
+            rl, rr = rail_fn(result.s[i, CONTACT_S_INDEX[c]], np.zeros(0))
+            rail = rl if CONTACT_RAIL[c] == "left" else rr
+            marks.append(1e3 * (A[0].T @ (np.asarray(rail).ravel() - R[0])))
         marks = np.array(marks)
         rail_marks.set_data(marks[:, 1], marks[:, 2])
         ax_top.set_xlim(g2[0] - window, g2[0] + window)

@@ -18,6 +18,7 @@ from ..io.track_files import (
     atomic_write_text,
     write_track,
 )
+from ..vehicle.parameters import VehicleParameters
 from . import geometry, irregularities
 from .definition import BuiltTrack, TrackDefinition, load_definition
 from .irregularities import CHANNELS
@@ -63,7 +64,8 @@ def build_arrays(definition: TrackDefinition) -> BuiltTrack:
     from ..vehicle.parameters import load_vehicle
 
     vel = d.velocity.table(d.dt)
-    check_speed(track_input, track_irr, vel, load_vehicle(), d.path, key="velocity")
+    check_speed(track_input, track_irr, vel, d.vehicle if d.vehicle is not None else load_vehicle(), d.path,
+                key="velocity")
     return BuiltTrack(track_input, track_irr, vel)
 
 
@@ -93,7 +95,7 @@ def write_built(d: TrackDefinition, out_dir: str | Path, digest: str) -> Path:
     return Path(folder)
 
 
-def build_track(definition_path: str | Path, out_dir: str | Path) -> Path:
+def build_track(definition_path: str | Path, out_dir: str | Path, vehicle: VehicleParameters | None = None) -> Path:
     """Build a definition into ``out_dir``: trackInput.txt, trackIrr.txt, velProfile.txt (+ a copy of the TOML).
 
     Parameters
@@ -102,6 +104,8 @@ def build_track(definition_path: str | Path, out_dir: str | Path) -> Path:
         The TOML definition.
     out_dir
         Folder to write (created if needed; the files are replaced atomically).
+    vehicle
+        The vehicle the track is for (its footprint, curve and speed limits are checked; default the thesis's).
 
     Returns
     -------
@@ -113,5 +117,5 @@ def build_track(definition_path: str | Path, out_dir: str | Path) -> Path:
     InputError
         If the definition is refused.
     """
-    d = load_definition(definition_path)
+    d = load_definition(definition_path, vehicle)
     return write_built(d, out_dir, definition_digest(d))

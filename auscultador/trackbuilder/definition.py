@@ -18,6 +18,7 @@ from ..io.track_files import (
     MIN_RADIUS,
     TRACK_IRR_COLUMNS,
 )
+from ..vehicle.parameters import VehicleParameters
 from . import geometry, irregularities, velocity
 from .elements import CantElement, PiecewiseLinear, PlanElement, VerticalElement
 from .irregularities import CHANNELS, ChannelSpec
@@ -67,6 +68,8 @@ class TrackDefinition:
     velocity: VelocityProfile
     dt: float
     files: list[Path] = field(default_factory=list)
+    #: The vehicle whose footprint and limits the definition was checked against (the thesis's by default).
+    vehicle: VehicleParameters | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -256,13 +259,38 @@ def _check_flat_zero(r: TomlReader, f: PiecewiseLinear, a: float, b: float, what
                       "move velocity.start", key)
 
 
-def load_definition(path: str | Path) -> TrackDefinition:
+def _check_run_fits(r: TomlReader, prof: VelocityProfile, length: float, vehicle: VehicleParameters,
+                    angles: tuple, elements: tuple) -> float:
+    """The vehicle's footprint at the start must lie on a straight, level, uncanted stretch of the track, and at
+    the run's end on the track; returns where its front contacts start (s, m)."""
+    rho_h, theta, phi = angles
+    vertical, cant = elements
+    # The vehicle's contact points, relative to its position s_V (= xG2 on the straight start), from its geometry.
+    behind, ahead = vehicle.footprint()
+    a, b = prof.start - behind, prof.start + ahead
+    if a < 0:
+        raise r.error(f"velocity.start = {prof.start:.6g} m puts the rear wheels at s = {a:.6g} m, before the "
+                      f"track's start: it must be >= {behind:.6g} m", "velocity.start")
+    _check_flat_zero(r, rho_h, a, b, "a straight", "plan[0]")
+    _check_flat_zero(r, theta, a, b, "level track", "vertical[0]" if vertical else "vertical")
+    _check_flat_zero(r, phi, a, b, "uncanted track", "cant[0]" if cant else "cant")
+    if prof.end + ahead + END_MARGIN > length + 1e-9:
+        raise r.error(f"the run ends at s = {prof.end:.6g} m but the track is {length:.6g} m long and the vehicle "
+                      f"needs {ahead + END_MARGIN:.6g} m beyond its position (its front contacts {ahead:.6g} m ahead "
+                      f"of G2, plus {END_MARGIN:g} m): shorten the run or lengthen the track", "velocity")
+    return b
+
+
+def load_definition(path: str | Path, vehicle: VehicleParameters | None = None) -> TrackDefinition:
     """Read and validate a track definition (TOML; schema in ``tracks/README.md``).
 
     Parameters
     ----------
     path
         A track definition (TOML), e.g. one of the shipped ``tracks/*.toml``.
+    vehicle
+        The vehicle to run on it: its footprint must fit the straight, level start and the track's end, and its
+        ``min_curve_radius`` bounds ``min_radius`` (default the thesis's, :func:`~auscultador.load_vehicle`).
 
     Returns
     -------
@@ -276,6 +304,7 @@ def load_definition(path: str | Path) -> TrackDefinition:
     """
     from ..vehicle.parameters import load_vehicle
 
+    vehicle = vehicle if vehicle is not None else load_vehicle()
     path = Path(path)
     data, text = read_toml(path, "track definition")
     r = TomlReader(path, text)
@@ -284,7 +313,6 @@ def load_definition(path: str | Path) -> TrackDefinition:
     ds = r.number(data, "ds", "", "positive", 0.01)
     if not 1e-4 <= ds <= 0.1:
         raise r.error(f"ds = {ds!r} m must be within 1e-4..0.1 m", "ds")
-    vehicle = load_vehicle()
     min_radius = r.number(data, "min_radius", "", "positive", vehicle.min_curve_radius)
     if min_radius < vehicle.min_curve_radius:
         raise r.error(f"min_radius = {min_radius!r} m is below the vehicle's min_curve_radius "
@@ -312,19 +340,7 @@ def load_definition(path: str | Path) -> TrackDefinition:
         raise r.error(exc.reason, exc.key) from None
 
     prof, dt = _parse_velocity(r, data)
-    # The vehicle's contact points, relative to its position s_V (= xG2 on the straight start), from its geometry.
-    behind, ahead = vehicle.footprint()
-    a, b = prof.start - behind, prof.start + ahead
-    if a < 0:
-        raise r.error(f"velocity.start = {prof.start:.6g} m puts the rear wheels at s = {a:.6g} m, before the "
-                      f"track's start: it must be >= {behind:.6g} m", "velocity.start")
-    _check_flat_zero(r, rho_h, a, b, "a straight", "plan[0]")
-    _check_flat_zero(r, theta, a, b, "level track", "vertical[0]" if vertical else "vertical")
-    _check_flat_zero(r, phi, a, b, "uncanted track", "cant[0]" if cant else "cant")
-    if prof.end + ahead + END_MARGIN > length + 1e-9:
-        raise r.error(f"the run ends at s = {prof.end:.6g} m but the track is {length:.6g} m long and the vehicle "
-                      f"needs {ahead + END_MARGIN:.6g} m beyond its position (its front contacts {ahead:.6g} m ahead "
-                      f"of G2, plus {END_MARGIN:g} m): shorten the run or lengthen the track", "velocity")
+    b = _check_run_fits(r, prof, length, vehicle, (rho_h, theta, phi), (vertical, cant))
 
     irr = r.table(data.get("irregularities", {}), "irregularities")
     r.check_keys(irr, _IRR_KEYS, "irregularities")
@@ -349,4 +365,4 @@ def load_definition(path: str | Path) -> TrackDefinition:
     return TrackDefinition(path=path, text=text, name=name, description=description, ds=ds, min_radius=min_radius,
                            allow_curvature_jumps=jumps, plan=plan, vertical=vertical, cant=cant, channels=channels,
                            seed=seed, blend_start=blend_start, blend_length=blend_length, velocity=prof, dt=dt,
-                           files=files)
+                           files=files, vehicle=vehicle)
