@@ -191,10 +191,10 @@ def test_report_command_with_truth(logs, cli_estimate, tmp_path):
         f.name for f in out.iterdir()}
     rows = (out / "error_by_band.csv").read_text().splitlines()
     assert rows[0] == "band,irregularity,rms,max,truth_rms,correlation"
-    from auscultador.report import TRUTH_BANDS, _truth_at, error_by_band
+    from auscultador.report import TRUTH_BANDS, error_by_band, truth_at
 
     est = cli_estimate["estimate"]
-    expected = error_by_band(est, _truth_at(logs["track"] / "trackIrr.txt", est.s))
+    expected = error_by_band(est, truth_at(logs["track"] / "trackIrr.txt", est.s))
     assert len(rows) == 1 + 2 * len(TRUTH_BANDS) + 2 == 1 + len(expected)
     for line, want in zip(rows[1:], expected, strict=True):
         band, name, *vals = line.split(",")
@@ -202,7 +202,7 @@ def test_report_command_with_truth(logs, cli_estimate, tmp_path):
         np.testing.assert_allclose([float(v) for v in vals], [want[k] for k in ("rms", "max", "truth_rms",
                                                                                "correlation")], rtol=1e-8)
     # the truth is the track's own: interpolated from trackIrr.txt onto the estimate's grid
-    np.testing.assert_allclose(_truth_at(logs["track"] / "trackIrr.txt", est.s),
+    np.testing.assert_allclose(truth_at(logs["track"] / "trackIrr.txt", est.s),
                                au.load_track(logs["track"], blend=False).irregularities_at(est.s), atol=2e-6)
     assert _cli("report", est_path, "--out", out, "--format", "jpg").returncode == 2
 
@@ -376,9 +376,9 @@ def test_estimate_frames_and_repr(cli_estimate):
 
 
 def test_figures_in_every_format(tmp_path):
-    from auscultador.plotting.base import _figure, save_figure
+    from auscultador.plotting.base import new_figure, save_figure
 
-    fig, axes = _figure(1)
+    fig, axes = new_figure(1)
     axes[0].plot([0, 1], [0, 1])
     magic = {"png": b"\x89PNG", "pdf": b"%PDF", "svg": b"<?xml"}
     for fmt, head in magic.items():

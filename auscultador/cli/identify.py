@@ -65,51 +65,13 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from ..identification import IdentificationOptions, Measurements, identify
-    from ..identification.prior import CLASSES
-    from ..io.outputs import check_output
-    from ..io.track_files import TRACK_INPUT, VEL_PROFILE, read_vel_profile
+    from ..identification import Measurements, identify
+    from ..io.track_files import TRACK_INPUT
     from ..vehicle.parameters import load_vehicle
 
     try:
-        if not args.track.is_dir():
-            raise InputError("--track: track folder not found", args.track)
-        if not (args.track / TRACK_INPUT).is_file():
-            raise InputError(f"--track: the folder has no {TRACK_INPUT} (the design geometry)", args.track)
-        if not args.measurements.exists():
-            raise InputError("--measurements: file not found", args.measurements)
-        inputs = [args.measurements, args.map, args.vehicle, *track_inputs(args.track)]
-        out = check_output(args.out, "--out", inputs)
-        if args.uncertainty is not None and check_output(args.uncertainty, "--uncertainty", inputs) == out:
-            raise InputError("--uncertainty and --out are the same file", args.uncertainty)
-        start = args.start
-        if start is None:
-            prof = args.track / VEL_PROFILE
-            if not prof.exists():
-                raise InputError(f"--start is required: {args.track} has no {VEL_PROFILE} to take G2's arc "
-                                 "length at t = 0 from")
-            start = float(read_vel_profile(prof)[0, 0])
-        opts = IdentificationOptions(verbose=not args.quiet)
-        if args.knot_spacing is not None:
-            if not (0.01 <= args.knot_spacing <= 0.5):
-                raise InputError(f"--knot-spacing must be within 0.01 .. 0.5 m, got {args.knot_spacing}")
-            opts = replace(opts, knot_spacing=args.knot_spacing)
-        if args.max_iterations is not None:
-            if args.max_iterations < 1:
-                raise InputError(f"--max-iterations must be at least 1, got {args.max_iterations}")
-            opts = replace(opts, max_iterations=args.max_iterations)
-        if args.prior is not None:
-            if args.prior not in CLASSES:
-                raise InputError(f"--prior must be one of {', '.join(CLASSES)}, got {args.prior!r}")
-            opts = replace(opts, prior=args.prior)
-        if args.prior_amplitude is not None:
-            if not (args.prior_amplitude > 0 and math.isfinite(args.prior_amplitude)):
-                raise InputError(f"--prior-amplitude must be positive, got {args.prior_amplitude}")
-            opts = replace(opts, prior_amplitude=args.prior_amplitude)
-        if args.calibration_length is not None:
-            if not (0 <= args.calibration_length <= 100):
-                raise InputError(f"--calibration-length must be within 0 .. 100 m, got {args.calibration_length}")
-            opts = replace(opts, calibration_length=args.calibration_length)
+        inputs, start = _check_inputs(args)
+        opts = _options(args)
         # the report draws the ±2σ band
         opts = replace(opts, uncertainty=args.uncertainty is not None or args.report is not None)
         if args.report is not None:
@@ -143,17 +105,8 @@ def run(args: argparse.Namespace) -> int:
     result.to_csv(args.out, provenance=provenance)
     if args.uncertainty is not None:
         result.sigma_to_csv(args.uncertainty, provenance=provenance)
-    st = result.stats
-    print(f"{len(result.s)} rows, s = {result.s[0]:.3f} .. {result.s[-1]:.3f} m -> {args.out}"
-          + (f" (1 sigma -> {args.uncertainty})" if args.uncertainty is not None else ""))
-    print(f"wall time {st['wall_time']:.1f} s ({st['time_per_metre']:.2f} s per metre), "
-          f"{len(st['iterations'])} Gauss-Newton iterations" + ("" if st["converged"] else " (not converged)"))
-    if result.biases:
-        sd = result.stats.get("bias_sigma", {})
-        print("estimated sensor biases (± 1σ): " + ", ".join(
-            f"{k} {v:+.4g}" + (f" ± {sd[k]:.2g}" if k in sd else "") for k, v in result.biases.items())
-              + " (SI units)")
-    _print_trust(vehicle, st.get("cruise_speed"))
+    _print_summary(result, args)
+    _print_trust(vehicle, result.stats.get("cruise_speed"))
     if args.report is not None:
         from ..report import write_report
 
@@ -168,6 +121,77 @@ def run(args: argparse.Namespace) -> int:
             return 3
         print(f"report: {page}")
     return 0
+
+
+def _check_inputs(args: argparse.Namespace) -> tuple[list, float]:
+    """The input files (refused when missing), the outputs checked against them, and the start mark: ``--start``
+    or the track's velProfile's first s. Returns ``(inputs, start)``."""
+    from ..io.outputs import check_output
+    from ..io.track_files import TRACK_INPUT, VEL_PROFILE, read_vel_profile
+
+    if not args.track.is_dir():
+        raise InputError("--track: track folder not found", args.track)
+    if not (args.track / TRACK_INPUT).is_file():
+        raise InputError(f"--track: the folder has no {TRACK_INPUT} (the design geometry)", args.track)
+    if not args.measurements.exists():
+        raise InputError("--measurements: file not found", args.measurements)
+    inputs = [args.measurements, args.map, args.vehicle, *track_inputs(args.track)]
+    out = check_output(args.out, "--out", inputs)
+    if args.uncertainty is not None and check_output(args.uncertainty, "--uncertainty", inputs) == out:
+        raise InputError("--uncertainty and --out are the same file", args.uncertainty)
+    start = args.start
+    if start is None:
+        prof = args.track / VEL_PROFILE
+        if not prof.exists():
+            raise InputError(f"--start is required: {args.track} has no {VEL_PROFILE} to take G2's arc "
+                             "length at t = 0 from")
+        start = float(read_vel_profile(prof)[0, 0])
+    return inputs, start
+
+
+def _options(args: argparse.Namespace):
+    """The :class:`~auscultador.identification.IdentificationOptions` of the command line, each value checked."""
+    from dataclasses import replace
+
+    from ..identification import IdentificationOptions
+    from ..identification.prior import CLASSES
+
+    opts = IdentificationOptions(verbose=not args.quiet)
+    if args.knot_spacing is not None:
+        if not (0.01 <= args.knot_spacing <= 0.5):
+            raise InputError(f"--knot-spacing must be within 0.01 .. 0.5 m, got {args.knot_spacing}")
+        opts = replace(opts, knot_spacing=args.knot_spacing)
+    if args.max_iterations is not None:
+        if args.max_iterations < 1:
+            raise InputError(f"--max-iterations must be at least 1, got {args.max_iterations}")
+        opts = replace(opts, max_iterations=args.max_iterations)
+    if args.prior is not None:
+        if args.prior not in CLASSES:
+            raise InputError(f"--prior must be one of {', '.join(CLASSES)}, got {args.prior!r}")
+        opts = replace(opts, prior=args.prior)
+    if args.prior_amplitude is not None:
+        if not (args.prior_amplitude > 0 and math.isfinite(args.prior_amplitude)):
+            raise InputError(f"--prior-amplitude must be positive, got {args.prior_amplitude}")
+        opts = replace(opts, prior_amplitude=args.prior_amplitude)
+    if args.calibration_length is not None:
+        if not (0 <= args.calibration_length <= 100):
+            raise InputError(f"--calibration-length must be within 0 .. 100 m, got {args.calibration_length}")
+        opts = replace(opts, calibration_length=args.calibration_length)
+    return opts
+
+
+def _print_summary(result, args: argparse.Namespace) -> None:
+    """The estimate's rows and files, the solver's effort and the estimated sensor biases, on stdout."""
+    st = result.stats
+    print(f"{len(result.s)} rows, s = {result.s[0]:.3f} .. {result.s[-1]:.3f} m -> {args.out}"
+          + (f" (1 sigma -> {args.uncertainty})" if args.uncertainty is not None else ""))
+    print(f"wall time {st['wall_time']:.1f} s ({st['time_per_metre']:.2f} s per metre), "
+          f"{len(st['iterations'])} Gauss-Newton iterations" + ("" if st["converged"] else " (not converged)"))
+    if result.biases:
+        sd = result.stats.get("bias_sigma", {})
+        print("estimated sensor biases (± 1σ): " + ", ".join(
+            f"{k} {v:+.4g}" + (f" ± {sd[k]:.2g}" if k in sd else "") for k, v in result.biases.items())
+              + " (SI units)")
 
 
 def _log_to_stderr() -> None:

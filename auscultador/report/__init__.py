@@ -32,7 +32,8 @@ TRUTH_BANDS = ((0.1, 0.3), (0.3, 0.6), (0.6, 1.2), (1.2, 2.5), (0.3, 2.5))
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FORMATS", "SurveyLimits", "parse_formats", "report_files", "report_from_csv", "write_report"]
+__all__ = ["FORMATS", "SurveyLimits", "error_by_band", "parse_formats", "report_files", "report_from_csv", "truth_at",
+           "write_report"]
 
 
 def parse_formats(formats: str | tuple | list) -> tuple[str, ...]:
@@ -59,7 +60,8 @@ def report_files(formats, truth: bool = False) -> list[str]:
             + [t + ".json" for t in tables])
 
 
-def _truth_at(path: str | Path, s: np.ndarray) -> np.ndarray:
+def truth_at(path: str | Path, s: np.ndarray) -> np.ndarray:
+    """The irregularities of a ``trackIrr.txt`` interpolated onto the arc lengths ``s`` (``(n, 4)``, m)."""
     from ..io.track_files import read_track_irr
 
     irr = read_track_irr(path)
@@ -220,7 +222,7 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
               "exceedances.csv": _write_table(out / "exceedances.csv", over, _EXCEEDANCE_INFO, "limit exceedances")}
     band_rows = None
     if truth is not None:
-        t_irr = _truth_at(truth, s)
+        t_irr = truth_at(truth, s)
         band_rows = error_by_band(estimate, t_irr)
         figs["truth"] = figures.truth_figure(s, irr, t_irr)
         figs["error_by_band"] = figures.error_by_band_figure(band_rows)
