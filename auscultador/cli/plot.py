@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ._args import track_inputs
+from ._args import cannot_write, fail, track_inputs
 
 
 def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -79,17 +79,16 @@ def handler(args: argparse.Namespace) -> int:
         names = [f"{n}.{args.format}" for n in FIGURES] + (["vehicle.gif"] if args.animate else [])
         check_output_dir(args.out, names, "--out", [args.run, args.vehicle, *track_inputs(track_dir)])
         result = SimulationResult.from_csv(args.run)
-        track = load_track(track_dir)
-        model = VehicleModel(load_vehicle(args.vehicle), track)
+        vehicle = load_vehicle(args.vehicle)
+        track = load_track(track_dir, vehicle=vehicle)
+        model = VehicleModel(vehicle, track)
         files = plot_run(result, track, args.out, model=model, animate=args.animate, dpi=args.dpi,
                          fmt=args.format)
         worst = float(np.abs(constraint_residuals(result, model)[0]).max())
     except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return fail(exc)
     except OSError as exc:
-        print(f"error: {exc.filename or args.out}: cannot write ({exc.strerror})", file=sys.stderr)
-        return 2
+        return cannot_write(exc, args.out)
     for f in files:
         print(f"wrote {f}")
     if worst > 1e-6:

@@ -19,7 +19,7 @@ from ..observability import (
     trustworthy_band,
 )
 from ..vehicle import VehicleParameters
-from .base import _figure, save_figure
+from .base import new_figure, save_figure
 
 
 def observability_figure(vehicle: VehicleParameters, speed: float, *, wavelengths=DEFAULT_WAVELENGTHS,
@@ -33,9 +33,9 @@ def observability_figure(vehicle: VehicleParameters, speed: float, *, wavelength
     Parameters
     ----------
     vehicle
-        Vehicle parameters.
+        The vehicle whose sensors are assessed (their noise sets the floors).
     speed
-        Cruise speed, m/s.
+        Cruise speed of the linearization, m/s.
     wavelengths
         Grid, m.
     threshold
@@ -49,10 +49,10 @@ def observability_figure(vehicle: VehicleParameters, speed: float, *, wavelength
     """
     nf = noise_floor(vehicle, speed, wavelengths)
     bands = trustworthy_band(vehicle, speed, threshold=threshold, wavelengths=wavelengths)
-    lam = nf["wavelengths"]
+    wavelengths = nf["wavelengths"]
     amp = np.abs(nf["gains"])
     colors = matplotlib.colormaps["tab10"].colors
-    fig, flat = _figure(2, 4, width=19.0, height=4.0, fig=fig)
+    fig, flat = new_figure(2, 4, width=19.0, height=4.0, fig=fig)
     axes = flat.reshape(2, 4)
     for r, name in enumerate(IRREGULARITY_NAMES):
         top, bot = axes[0, r], axes[1, r]
@@ -68,13 +68,13 @@ def observability_figure(vehicle: VehicleParameters, speed: float, *, wavelength
             a = amp[:, r, i]
             good = a > 1e-9 * max(amp[:, :, i].max(), 1e-300)
             if good.any():
-                top.plot(lam[good], a[good], color=colors[i], label=f"{sname} [{GAIN_UNITS[i]}]")
+                top.plot(wavelengths[good], a[good], color=colors[i], label=f"{sname} [{GAIN_UNITS[i]}]")
             else:
                 top.plot([], [], color=colors[i], label=f"{sname} [{GAIN_UNITS[i]}]")
             f = nf["floor"][:, r, i]
             if np.isfinite(f).any():
-                bot.plot(lam, 1e3 * f, color=colors[i], label=sname)
-        bot.plot(lam, 1e3 * nf["best"][:, r], color="k", lw=2, label="best sensor")
+                bot.plot(wavelengths, 1e3 * f, color=colors[i], label=sname)
+        bot.plot(wavelengths, 1e3 * nf["best"][:, r], color="k", lw=2, label="best sensor")
         bot.axhline(1e3 * threshold, color="k", ls="--", lw=1, label="threshold")
         top.set_title(name.replace("_", " "))
         bot.set_xlabel("wavelength (m)")
@@ -102,10 +102,8 @@ def plot_observability(vehicle: VehicleParameters, speed: float, out_path: str |
 
     Parameters
     ----------
-    vehicle
-        Vehicle parameters.
-    speed
-        Cruise speed, m/s.
+    vehicle, speed
+        As for :func:`observability_figure`.
     out_path
         File to write.
     wavelengths

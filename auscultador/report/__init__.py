@@ -18,7 +18,7 @@ Figures go out in every format asked (``png``, ``pdf``, ``svg``); every CSV gets
 from __future__ import annotations
 
 import html
-import sys
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +30,10 @@ FORMATS = ("png", "pdf", "svg")
 #: Wavelength bands of the error-by-band table (m), as notebook 03.
 TRUTH_BANDS = ((0.1, 0.3), (0.3, 0.6), (0.6, 1.2), (1.2, 2.5), (0.3, 2.5))
 
-__all__ = ["FORMATS", "SurveyLimits", "parse_formats", "report_files", "report_from_csv", "write_report"]
+log = logging.getLogger(__name__)
+
+__all__ = ["FORMATS", "SurveyLimits", "error_by_band", "parse_formats", "report_files", "report_from_csv", "truth_at",
+           "write_report"]
 
 
 def parse_formats(formats: str | tuple | list) -> tuple[str, ...]:
@@ -57,7 +60,8 @@ def report_files(formats, truth: bool = False) -> list[str]:
             + [t + ".json" for t in tables])
 
 
-def _truth_at(path: str | Path, s: np.ndarray) -> np.ndarray:
+def truth_at(path: str | Path, s: np.ndarray) -> np.ndarray:
+    """The irregularities of a ``trackIrr.txt`` interpolated onto the arc lengths ``s`` (``(n, 4)``, m)."""
     from ..io.track_files import read_track_irr
 
     irr = read_track_irr(path)
@@ -103,35 +107,45 @@ def _write_table(path: Path, rows: list[dict], info: dict, kind: str, extra: dic
     return path
 
 
-_INDEX_INFO = {
-    "section": {"unit": "1", "description": "section number from the start of the survey"},
-    "start": {"unit": "m", "description": "arc length of the section's first sample"},
-    "end": {"unit": "m", "description": "arc length of the section's last sample"},
-    "coverage": {"unit": "1", "description": "fraction of the section's length surveyed (1: a full section)"},
-    "irregularity": {"unit": "", "description": "alignment, cross_level, gauge or vertical"},
-    "mean": {"unit": "m", "description": "mean over the section"},
-    "std": {"unit": "m", "description": "standard deviation over the section (EN 13848-6 style)"},
-    "peak": {"unit": "m", "description": "largest |value| in the section, with its sign"},
-    "peak_position": {"unit": "m", "description": "arc length of the peak"},
-    "std_exceeds": {"unit": "", "description": "std above the std_alert limit (empty: no limit set)"},
-}
-_EXCEEDANCE_INFO = {
-    "irregularity": {"unit": "", "description": "alignment, cross_level, gauge or vertical"},
-    "level": {"unit": "", "description": "alert or intervention"},
-    "limit": {"unit": "m", "description": "the |value| limit exceeded"},
-    "start": {"unit": "m", "description": "arc length where the stretch starts"},
-    "end": {"unit": "m", "description": "arc length where the stretch ends"},
-    "peak": {"unit": "m", "description": "largest |value| in the stretch, with its sign"},
-    "peak_position": {"unit": "m", "description": "arc length of the peak"},
-}
-_BAND_INFO = {
-    "band": {"unit": "m", "description": "wavelength band compared ('raw': unfiltered)"},
-    "irregularity": {"unit": "", "description": "alignment, vertical (band-passed), gauge, cross_level (raw)"},
-    "rms": {"unit": "m", "description": "RMS error of the estimate"},
-    "max": {"unit": "m", "description": "largest |error|"},
-    "truth_rms": {"unit": "m", "description": "RMS of the truth in the band"},
-    "correlation": {"unit": "1", "description": "correlation of estimate and truth"},
-}
+def _column_info(table: str) -> dict[str, dict]:
+    """``{column: {"unit", "description"}}`` from a text table of lines ``name unit description`` (``-``: no
+    unit), for a CSV's sidecar."""
+    info = {}
+    for line in table.strip().splitlines():
+        name, unit, description = line.split(maxsplit=2)
+        info[name] = {"unit": "" if unit == "-" else unit, "description": description}
+    return info
+
+
+_INDEX_INFO = _column_info("""
+section        1  section number from the start of the survey
+start          m  arc length of the section's first sample
+end            m  arc length of the section's last sample
+coverage       1  fraction of the section's length surveyed (1: a full section)
+irregularity   -  alignment, cross_level, gauge or vertical
+mean           m  mean over the section
+std            m  standard deviation over the section (EN 13848-6 style)
+peak           m  largest |value| in the section, with its sign
+peak_position  m  arc length of the peak
+std_exceeds    -  std above the std_alert limit (empty: no limit set)
+""")
+_EXCEEDANCE_INFO = _column_info("""
+irregularity   -  alignment, cross_level, gauge or vertical
+level          -  alert or intervention
+limit          m  the |value| limit exceeded
+start          m  arc length where the stretch starts
+end            m  arc length where the stretch ends
+peak           m  largest |value| in the stretch, with its sign
+peak_position  m  arc length of the peak
+""")
+_BAND_INFO = _column_info("""
+band          m  wavelength band compared ('raw': unfiltered)
+irregularity  -  alignment, vertical (band-passed), gauge, cross_level (raw)
+rms           m  RMS error of the estimate
+max           m  largest |error|
+truth_rms     m  RMS of the truth in the band
+correlation   1  correlation of estimate and truth
+""")
 
 
 def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | Path | None = None,
@@ -208,7 +222,7 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
               "exceedances.csv": _write_table(out / "exceedances.csv", over, _EXCEEDANCE_INFO, "limit exceedances")}
     band_rows = None
     if truth is not None:
-        t_irr = _truth_at(truth, s)
+        t_irr = truth_at(truth, s)
         band_rows = error_by_band(estimate, t_irr)
         figs["truth"] = figures.truth_figure(s, irr, t_irr)
         figs["error_by_band"] = figures.error_by_band_figure(band_rows)
@@ -253,7 +267,7 @@ def report_from_csv(estimate_csv: str | Path, out_dir: str | Path, *, truth: str
     if not meta:
         notes.append(f"no sidecar {Path(estimate_csv).name}.json: the report has the estimate only")
     for n in notes:
-        print(f"note: {n}", file=sys.stderr)
+        log.warning("%s", n)
     return write_report(est, out_dir, vehicle=vehicle, design=design, measurements=meas, start=start, truth=truth,
                         limits=limits, formats=formats, dpi=dpi, estimate_path=estimate_csv, notes=notes)
 

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..caches import register_memory
 from ..io.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE, atomic_write_text
 
 #: Completion marker of a case (its summary row), written last.
@@ -129,6 +130,9 @@ def _build_track(definition: Path, out_dir: Path) -> bool:
         atomic_write(out_dir / name, lambda tmp, data=data: tmp.write_bytes(data))
     _STATS["tracks_reused"] += 1
     return True
+
+
+register_memory("study models", lambda: (len(_MODELS), clear_model_cache())[0])
 
 
 def _json(path: Path, data) -> None:

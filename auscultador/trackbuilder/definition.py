@@ -18,13 +18,15 @@ from ..io.track_files import (
     MIN_RADIUS,
     TRACK_IRR_COLUMNS,
 )
+from ..vehicle.parameters import VehicleParameters
 from . import geometry, irregularities, velocity
 from .elements import CantElement, PiecewiseLinear, PlanElement, VerticalElement
 from .irregularities import CHANNELS, ChannelSpec
 from .velocity import Phase, VelocityProfile
 
-#: Track the vehicle needs beyond its position (its front contacts sit 0.17 m ahead), m.
-END_MARGIN = 0.2
+#: Track kept beyond the vehicle's front contacts at the run's end (``VehicleParameters.footprint`` gives how
+#: far they sit ahead of its position), m: the splines' end knots stay clear of the contacts.
+END_MARGIN = 0.031  # 0.2 m beyond G2 for the thesis vehicle, as before
 
 _TOP_KEYS = {"name", "description", "ds", "min_radius", "allow_curvature_jumps", "plan", "vertical", "cant",
              "irregularities", "velocity"}
@@ -66,6 +68,8 @@ class TrackDefinition:
     velocity: VelocityProfile
     dt: float
     files: list[Path] = field(default_factory=list)
+    #: The vehicle whose footprint and limits the definition was checked against (the thesis's by default).
+    vehicle: VehicleParameters | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -77,19 +81,12 @@ class BuiltTrack:
     vel_profile: np.ndarray
 
 
-class _Reader(TomlReader):
-    """The definition's reader (the shared :class:`~auscultador.io.tomlfile.TomlReader`)."""
-
-
-def _parse_plan(r: _Reader, data: dict) -> list[PlanElement]:
+def _parse_plan(r: TomlReader, data: dict) -> list[PlanElement]:
     out = []
     items = r.array_of_tables(data, "plan")
     if not items:
         raise r.error("at least one [[plan]] element is required", "plan")
-    for i, e in enumerate(items):
-        key = f"plan[{i}]"
-        kind = r.choice(e, "type", key, tuple(_PLAN_KEYS))
-        r.check_keys(e, _PLAN_KEYS[kind], key)
+    for key, kind, e in r.typed_tables(items, "plan", _PLAN_KEYS):
         if kind == "straight":
             out.append(PlanElement("straight", r.number(e, "length", key), key=key))
         elif kind == "arc":
@@ -108,12 +105,9 @@ def _parse_plan(r: _Reader, data: dict) -> list[PlanElement]:
     return out
 
 
-def _parse_vertical(r: _Reader, data: dict) -> list[VerticalElement]:
+def _parse_vertical(r: TomlReader, data: dict) -> list[VerticalElement]:
     out = []
-    for i, e in enumerate(r.array_of_tables(data, "vertical")):
-        key = f"vertical[{i}]"
-        kind = r.choice(e, "type", key, tuple(_VERTICAL_KEYS))
-        r.check_keys(e, _VERTICAL_KEYS[kind], key)
+    for key, kind, e in r.typed_tables(r.array_of_tables(data, "vertical"), "vertical", _VERTICAL_KEYS):
         if kind == "grade":
             grade = r.number(e, "grade", key, "any")
             if abs(grade) > 0.1:
@@ -129,12 +123,9 @@ def _parse_vertical(r: _Reader, data: dict) -> list[VerticalElement]:
     return out
 
 
-def _parse_cant(r: _Reader, data: dict) -> list[CantElement]:
+def _parse_cant(r: TomlReader, data: dict) -> list[CantElement]:
     out = []
-    for i, e in enumerate(r.array_of_tables(data, "cant")):
-        key = f"cant[{i}]"
-        kind = r.choice(e, "type", key, tuple(_CANT_KEYS))
-        r.check_keys(e, _CANT_KEYS[kind], key)
+    for key, kind, e in r.typed_tables(r.array_of_tables(data, "cant"), "cant", _CANT_KEYS):
         phi = r.number(e, "phi", key, "any", 0.0) if kind == "constant" else 0.0
         if abs(phi) > 0.2:
             raise r.error(f"cant angle {phi!r} rad exceeds 0.2 rad (11 degrees): phi is in radians",
@@ -143,7 +134,7 @@ def _parse_cant(r: _Reader, data: dict) -> list[CantElement]:
     return out
 
 
-def _parse_channel(r: _Reader, tbl: dict, base: dict, key: str, ds: float, length: float) -> ChannelSpec:
+def _parse_channel(r: TomlReader, tbl: dict, base: dict, key: str, ds: float, length: float) -> ChannelSpec:
     """One channel's spec: its own keys over the [irregularities] defaults in ``base``."""
     merged = {k: v for k, v in base.items() if k in _CHANNEL_KEYS}
     merged.update(tbl)
@@ -199,11 +190,11 @@ def _parse_channel(r: _Reader, tbl: dict, base: dict, key: str, ds: float, lengt
             c = r.table(c, ck)
             r.check_keys(c, {"amplitude", "wavelength", "phase"}, ck)
             a = r.number(c, "amplitude", ck, "any")
-            lam = r.number(c, "wavelength", ck)
-            if lam < 4 * ds:
-                raise r.error(f"wavelength {lam:.6g} m is shorter than 4 samples (4 ds = {4 * ds:.6g} m)",
+            wavelength = r.number(c, "wavelength", ck)
+            if wavelength < 4 * ds:
+                raise r.error(f"wavelength {wavelength:.6g} m is shorter than 4 samples (4 ds = {4 * ds:.6g} m)",
                               f"{ck}.wavelength")
-            out.append((a, lam, r.number(c, "phase", ck, "any", 0.0)))
+            out.append((a, wavelength, r.number(c, "phase", ck, "any", 0.0)))
         return ChannelSpec("sinusoids", amplitude_factor=amplitude_factor, components=tuple(out), key=key)
     p = merged.get("path")
     if not isinstance(p, str):
@@ -216,7 +207,7 @@ def _parse_channel(r: _Reader, tbl: dict, base: dict, key: str, ds: float, lengt
     return ChannelSpec("file", amplitude_factor=amplitude_factor, path=fpath, column=column, key=key)
 
 
-def _parse_velocity(r: _Reader, data: dict) -> tuple[VelocityProfile, float]:
+def _parse_velocity(r: TomlReader, data: dict) -> tuple[VelocityProfile, float]:
     v = r.table(data.get("velocity", None), "velocity") if "velocity" in data else None
     if v is None:
         raise r.error("missing [velocity] table (the run's advance profile)", "velocity")
@@ -232,10 +223,7 @@ def _parse_velocity(r: _Reader, data: dict) -> tuple[VelocityProfile, float]:
         if not isinstance(items, list) or not items or not all(isinstance(e, dict) for e in items):
             raise r.error("expected a non-empty array of tables ([[velocity.phases]])", "velocity.phases")
         phases = []
-        for i, e in enumerate(items):
-            key = f"velocity.phases[{i}]"
-            kind = r.choice(e, "type", key, tuple(_PHASE_KEYS))
-            r.check_keys(e, _PHASE_KEYS[kind], key)
+        for key, kind, e in r.typed_tables(items, "velocity.phases", _PHASE_KEYS):
             to = r.number(e, "to", key, "nonneg") if kind == "ramp" else 0.0
             if to > MAX_SPEED:
                 raise r.error(f"speed {to!r} m/s exceeds {MAX_SPEED} m/s", f"{key}.to")
@@ -260,7 +248,7 @@ def _parse_velocity(r: _Reader, data: dict) -> tuple[VelocityProfile, float]:
     return prof, dt
 
 
-def _check_flat_zero(r: _Reader, f: PiecewiseLinear, a: float, b: float, what: str, key: str) -> None:
+def _check_flat_zero(r: TomlReader, f: PiecewiseLinear, a: float, b: float, what: str, key: str) -> None:
     """Refuse unless ``f`` is identically 0 on [a, b]."""
     pts = np.concatenate([[a, b], f.breaks[(f.breaks > a) & (f.breaks < b)]])
     left = np.clip(pts - 1e-12, a, b)
@@ -271,17 +259,43 @@ def _check_flat_zero(r: _Reader, f: PiecewiseLinear, a: float, b: float, what: s
                       "move velocity.start", key)
 
 
-def load_definition(path: str | Path) -> TrackDefinition:
+def _check_run_fits(r: TomlReader, prof: VelocityProfile, length: float, vehicle: VehicleParameters,
+                    angles: tuple, elements: tuple) -> float:
+    """The vehicle's footprint at the start must lie on a straight, level, uncanted stretch of the track, and at
+    the run's end on the track; returns where its front contacts start (s, m)."""
+    rho_h, theta, phi = angles
+    vertical, cant = elements
+    # The vehicle's contact points, relative to its position s_V (= xG2 on the straight start), from its geometry.
+    behind, ahead = vehicle.footprint()
+    a, b = prof.start - behind, prof.start + ahead
+    if a < 0:
+        raise r.error(f"velocity.start = {prof.start:.6g} m puts the rear wheels at s = {a:.6g} m, before the "
+                      f"track's start: it must be >= {behind:.6g} m", "velocity.start")
+    _check_flat_zero(r, rho_h, a, b, "a straight", "plan[0]")
+    _check_flat_zero(r, theta, a, b, "level track", "vertical[0]" if vertical else "vertical")
+    _check_flat_zero(r, phi, a, b, "uncanted track", "cant[0]" if cant else "cant")
+    if prof.end + ahead + END_MARGIN > length + 1e-9:
+        raise r.error(f"the run ends at s = {prof.end:.6g} m but the track is {length:.6g} m long and the vehicle "
+                      f"needs {ahead + END_MARGIN:.6g} m beyond its position (its front contacts {ahead:.6g} m ahead "
+                      f"of G2, plus {END_MARGIN:g} m): shorten the run or lengthen the track", "velocity")
+    return b
+
+
+def load_definition(path: str | Path, vehicle: VehicleParameters | None = None) -> TrackDefinition:
     """Read and validate a track definition (TOML; schema in ``tracks/README.md``).
 
     Parameters
     ----------
     path
-        The definition file.
+        A track definition (TOML), e.g. one of the shipped ``tracks/*.toml``.
+    vehicle
+        The vehicle to run on it: its footprint must fit the straight, level start and the track's end, and its
+        ``min_curve_radius`` bounds ``min_radius`` (default the thesis's, :func:`~auscultador.load_vehicle`).
 
     Returns
     -------
     TrackDefinition
+        The parsed elements, irregularity channels and velocity profile, and the text they came from.
 
     Raises
     ------
@@ -290,19 +304,15 @@ def load_definition(path: str | Path) -> TrackDefinition:
     """
     from ..vehicle.parameters import load_vehicle
 
+    vehicle = vehicle if vehicle is not None else load_vehicle()
     path = Path(path)
     data, text = read_toml(path, "track definition")
-    r = _Reader(path, text)
+    r = TomlReader(path, text)
     r.check_keys(data, _TOP_KEYS, "")
-    name = data.get("name", path.stem)
-    description = data.get("description", "")
-    for k, val in (("name", name), ("description", description)):
-        if not isinstance(val, str):
-            raise r.error(f"expected a string, got {val!r}", k)
+    name, description = r.name_and_description(data, path.stem)
     ds = r.number(data, "ds", "", "positive", 0.01)
     if not 1e-4 <= ds <= 0.1:
         raise r.error(f"ds = {ds!r} m must be within 1e-4..0.1 m", "ds")
-    vehicle = load_vehicle()
     min_radius = r.number(data, "min_radius", "", "positive", vehicle.min_curve_radius)
     if min_radius < vehicle.min_curve_radius:
         raise r.error(f"min_radius = {min_radius!r} m is below the vehicle's min_curve_radius "
@@ -330,21 +340,7 @@ def load_definition(path: str | Path) -> TrackDefinition:
         raise r.error(exc.reason, exc.key) from None
 
     prof, dt = _parse_velocity(r, data)
-    # The vehicle's contact points, relative to its position s_V (= xG2 on the straight start), from its geometry.
-    front = max(vehicle.G2G3[0] + vehicle.G3G5[0] + vehicle.G5G4_xz[0] + vehicle.G4O3[0],
-                vehicle.G2G3[0] + vehicle.G3G5[0] + vehicle.G5O4[0])
-    rear = min(vehicle.G2O1[0], vehicle.G2O2[0])
-    a, b = prof.start + rear, prof.start + front
-    if a < 0:
-        raise r.error(f"velocity.start = {prof.start:.6g} m puts the rear wheels at s = {a:.6g} m, before the "
-                      f"track's start: it must be >= {-rear:.6g} m", "velocity.start")
-    _check_flat_zero(r, rho_h, a, b, "a straight", "plan[0]")
-    _check_flat_zero(r, theta, a, b, "level track", "vertical[0]" if vertical else "vertical")
-    _check_flat_zero(r, phi, a, b, "uncanted track", "cant[0]" if cant else "cant")
-    if prof.end + END_MARGIN > length + 1e-9:
-        raise r.error(f"the run ends at s = {prof.end:.6g} m but the track is {length:.6g} m long and the vehicle "
-                      f"needs {END_MARGIN} m beyond its position: shorten the run or lengthen the track",
-                      "velocity")
+    b = _check_run_fits(r, prof, length, vehicle, (rho_h, theta, phi), (vertical, cant))
 
     irr = r.table(data.get("irregularities", {}), "irregularities")
     r.check_keys(irr, _IRR_KEYS, "irregularities")
@@ -369,4 +365,4 @@ def load_definition(path: str | Path) -> TrackDefinition:
     return TrackDefinition(path=path, text=text, name=name, description=description, ds=ds, min_radius=min_radius,
                            allow_curvature_jumps=jumps, plan=plan, vertical=vertical, cant=cant, channels=channels,
                            seed=seed, blend_start=blend_start, blend_length=blend_length, velocity=prof, dt=dt,
-                           files=files)
+                           files=files, vehicle=vehicle)
