@@ -39,11 +39,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..io.track_files import IRREGULARITY_NAMES
 from ..vehicle.parameters import VehicleParameters
 from .measurements import Measurements
 
 #: Irregularity channels of the result, in its column order.
-CHANNELS = ("alignment", "cross_level", "gauge", "vertical")
+CHANNELS = IRREGULARITY_NAMES
 
 
 def _smooth_advance(t: np.ndarray, encoder: np.ndarray, window: float = 0.2) -> tuple[np.ndarray, np.ndarray]:

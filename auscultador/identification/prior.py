@@ -28,6 +28,7 @@ from scipy.integrate import quad
 from scipy.interpolate import BSpline
 from scipy.optimize import brentq
 
+from ..io.track_files import IRREGULARITY_NAMES
 from ..trackbuilder.irregularities import (
     ERRI_OMEGA_C,
     ERRI_OMEGA_R,
@@ -39,7 +40,7 @@ from ..trackbuilder.irregularities import (
 )
 
 #: The estimated irregularities, in the order of trackIrr.txt's columns and of every array here.
-CHANNELS = ("alignment", "cross_level", "gauge", "vertical")
+CHANNELS = IRREGULARITY_NAMES
 #: Track-quality classes a prior can take.
 CLASSES = ("erri_b176_low", "erri_b176_high") + tuple(f"fra_{k}" for k in range(1, 7))
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.track_files import atomic_write_text
+from ..io.track_files import IRREGULARITY_NAMES, atomic_write_text
 from ..simulation.results import read_csv_columns
 
 OUTPUT_COLUMNS = ("s", "alignment", "cross_level", "gauge", "vertical")
@@ -193,7 +193,7 @@ def compare(estimate: IdentificationResult, truth: np.ndarray, band: tuple[float
     keep = (s >= s[0] + trim[0]) & (s <= s[-1] - trim[1])
     s = s[keep]
     out = {}
-    for i, name in enumerate(("alignment", "cross_level", "gauge", "vertical")):
+    for i, name in enumerate(IRREGULARITY_NAMES):
         e, t = estimate.irregularities[keep, i], truth[keep, i]
         if name in ("alignment", "vertical"):
             e, t = band_pass(s, e, band), band_pass(s, t, band)

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from ..caches import register_memory
-from ..io.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE, atomic_write_text
+from ..io.track_files import IRREGULARITY_NAMES, TRACK_INPUT, TRACK_IRR, VEL_PROFILE, atomic_write_text
 
 #: Completion marker of a case (its summary row), written last.
 DONE = "done.json"
@@ -44,7 +44,7 @@ FAILED = "failed.json"
 MODEL_CACHE_SIZE = 4
 #: Built tracks (their files' bytes) kept per worker process.
 TRACK_CACHE_SIZE = 4
-CHANNELS = ("alignment", "cross_level", "gauge", "vertical")
+CHANNELS = IRREGULARITY_NAMES
 
 _MODELS: OrderedDict = OrderedDict()
 _TRACKS: OrderedDict = OrderedDict()
