@@ -140,7 +140,9 @@ class Identifier:
         fade = blend_weight(s, a, MARGIN) * (1.0 - blend_weight(s, b - MARGIN, MARGIN))
         return np.column_stack([s, basis.evaluate(coeffs, s) * fade[:, None]])
 
-    def _nominal(self, irregularities: np.ndarray | None):
+    def nominal_run(self, irregularities: np.ndarray | None):
+        """The nominal run on the design with ``irregularities`` (trackIrr columns on the design grid, or
+        ``None``), driven by the encoder's advance: ``(model, SimulationResult)`` on the measurements' times."""
         t0 = time.perf_counter()
         track = Track.from_arrays(self.design, irregularities, self.profile, blend=False, source=self.source)
         model = VehicleModel(self.vehicle, track)
@@ -217,7 +219,7 @@ class Identifier:
         o = self.options
         wall0 = time.perf_counter()
         dt = float(self.meas.t[1] - self.meas.t[0])
-        model, res = self._nominal(None)
+        model, res = self.nominal_run(None)
         lin_f = linearizer_for(model, o.compiled)
         contacts = res.s[:, 2:]
         kind = IntegratedBasis if o.prior_highpass else CardinalBasis
@@ -247,7 +249,7 @@ class Identifier:
                     state = _State(coeffs=basis.low_pass(state.coeffs, o.nominal_wavelength_min),
                                    biases=state.biases, amplitude=state.amplitude)
                 try:
-                    model, res = self._nominal(self._irregularity_samples(basis, state.coeffs))
+                    model, res = self.nominal_run(self._irregularity_samples(basis, state.coeffs))
                 except (SimulationError, AuscultadorError, RuntimeError) as exc:
                     logger.warning("iteration %d: the nominal run failed (%s); keeping the previous estimate",
                                    it + 1, exc)

@@ -52,7 +52,7 @@ def sensor_residuals(estimate, measurements, design: str | Path, start: float,
     fade = blend_weight(s, e_s[0] - MARGIN, MARGIN) * (1.0 - blend_weight(s, e_s[-1], MARGIN))
     irr = np.column_stack([s] + [np.interp(s, e_s, e[:, c]) * fade for c in range(4)])
     ident = Identifier(vehicle, geometry, start, measurements, IdentificationOptions(verbose=False), source=folder)
-    _, run = ident._nominal(irr)
+    _, run = ident.nominal_run(irr)
     ideal = ideal_readings(vehicle, run)
     biases = getattr(estimate, "biases", None) or estimate.stats.get("biases") or {}
     res = {c: measurements.channels[c] - ideal[c] - float(biases.get(c, 0.0)) for c in FIT_CHANNELS}
