@@ -173,14 +173,18 @@ def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.nda
     """Sensitivities to the coefficients of each sample's window: (n, rows, width, 4) from (n, rows, 60) jets."""
     n, rows = HG.shape[0], HG.shape[1]
     HG = HG.reshape(n, rows, N_CONTACTS, N_ORDERS, N_CHANNELS)
-    out = np.zeros((n, rows, width, N_CHANNELS))
-    ar = np.arange(n)
+    out = np.zeros((n, width, rows, N_CHANNELS))
+    ar = np.arange(n)[:, None]
     for k in range(N_CONTACTS):
+        i0 = None
+        part = np.zeros((n, basis.width, rows, N_CHANNELS))
         for o in range(N_ORDERS):
             i0, vals = basis.local(contacts[:, k], o)
-            for m in range(basis.width):
-                out[ar, :, i0 - lo + m, :] += vals[:, m, None, None] * HG[:, :, k, o, :]
-    return out
+            # the contact's basis values times its jet sensitivities, all orders summed: (n, width, rows, 4)
+            part += vals[:, :, None, None] * HG[:, None, :, k, o, :]
+        # one scatter per contact: the basis functions under it are distinct within a sample
+        out[ar, i0[:, None] - lo[:, None] + np.arange(basis.width)] += part
+    return out.transpose(0, 2, 1, 3)
 
 
 def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weights: np.ndarray,
