@@ -205,76 +205,92 @@ class _RefusedError(Exception):
 
 
 def _steps(case: dict, folder: Path, figures: dict) -> None:
-    import auscultador as au
-    from auscultador.errors import SimulationError
-    from auscultador.sensors import add_noise, ideal_readings
-
+    """The case's steps in their order: the track, the simulation with its sensors, the identification."""
     steps = case["steps"]
     vehicle_file = folder / "vehicle.toml"
     atomic_write_text(vehicle_file, case["vehicle_toml"])
     atomic_write_text(folder / "identify_vehicle.toml", case["identify_vehicle_toml"])
-    if case["track_kind"] == "definition":
-        atomic_write_text(folder / "track.toml", case["track_toml"])
-        track_dir = folder / "track"
-        if "build-track" in steps:
-            t0 = time.perf_counter()
-            figures["track_reused"] = _build_track(folder / "track.toml", track_dir)
-            figures["build_s"] = time.perf_counter() - t0
-    else:
-        track_dir = Path(case["track_folder"])
-    result = None
+    track_dir = _track_step(case, folder, figures)
     if "simulate" in steps:
-        t0 = time.perf_counter()
-        vehicle = au.load_vehicle(vehicle_file)
-        model, reused = _model(vehicle, case["vehicle_toml"], track_dir)
-        figures["model_reused"] = reused
-        figures["model_s"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        # the options `simulate` uses (--allow-lift-off: "warn")
-        options = au.SolverOptions(physical_check="warn" if case.get("allow_lift_off") else "error")
-        try:
-            result = au.simulate(model, t_end=case["t_end"], dt=case["dt"], options=options)
-        except SimulationError as exc:
-            if exc.partial is not None and len(exc.partial):
-                exc.partial.to_csv(folder / "run.partial.csv")     # as `simulate` does: never as run.csv
-            raise
-        figures["simulate_s"] = time.perf_counter() - t0
-        st = result.stats
-        figures.update(rows=len(result), t_final=float(result.t[-1]), idas_steps=int(st["steps"]),
-                       max_position_residual=st["max_position_residual"],
-                       max_velocity_residual=st["max_velocity_residual"])
-        if "sensors" in steps:
-            t0 = time.perf_counter()
-            # add_sensor_columns(model, ...) of `simulate --sensors --noise --seed`, with this case's vehicle: the
-            # cached model may carry another case's sensor noise
-            readings = ideal_readings(vehicle, result)
-            if case["noise"]["enabled"]:
-                readings = add_noise(readings, vehicle, int(case["noise"]["seed"]))
-            result.extra.update(readings)
-            figures["sensors_s"] = time.perf_counter() - t0
-        result.to_csv(folder / "run.csv")
+        _simulate_step(case, folder, figures, vehicle_file, track_dir)
     if "identify" in steps:
-        from auscultador.identification import compare
-        from auscultador.io.track_files import read_vel_profile
-        from auscultador.study.spec import identification_options
+        _identify_step(case, folder, figures, track_dir)
 
-        start = case["start"]
-        if start is None:
-            start = float(read_vel_profile(track_dir / VEL_PROFILE)[0, 0])
-        nominal = au.load_vehicle(folder / "identify_vehicle.toml")
+
+def _track_step(case: dict, folder: Path, figures: dict) -> Path:
+    """The case's track folder: its definition built (``build-track``) or the study's built folder."""
+    if case["track_kind"] != "definition":
+        return Path(case["track_folder"])
+    atomic_write_text(folder / "track.toml", case["track_toml"])
+    track_dir = folder / "track"
+    if "build-track" in case["steps"]:
         t0 = time.perf_counter()
-        est = au.identify(folder / "run.csv", track_dir, start, vehicle=nominal,
-                          options=identification_options(case["identify"]))
-        figures["identify_s"] = time.perf_counter() - t0
-        est.to_csv(folder / "est.csv")
-        for k, v in est.stats.items():        # its scalar statistics (time per metre, convergence, ...)
-            if isinstance(v, (bool, int, float, np.integer, np.floating)) and k != "wall_time":
-                figures[f"identify_{k}"] = v.item() if hasattr(v, "item") else v
-        if "compare" in steps:
-            truth = au.load_track(track_dir, blend=False).irregularities_at(est.s)
-            cmp = compare(est, truth)
-            _json(folder / "compare.json", cmp)
-            for name in CHANNELS:
-                c = cmp[name]
-                figures.update({f"{name}_band_rms": c["rms"], f"{name}_band_max": c["max"],
-                                f"{name}_correlation": c["correlation"], f"{name}_truth_rms": c["truth_rms"]})
+        figures["track_reused"] = _build_track(folder / "track.toml", track_dir)
+        figures["build_s"] = time.perf_counter() - t0
+    return track_dir
+
+
+def _simulate_step(case: dict, folder: Path, figures: dict, vehicle_file: Path, track_dir: Path) -> None:
+    """``simulate`` (and ``sensors``): ``run.csv`` in the case's folder, its figures in ``figures``."""
+    import auscultador as au
+    from auscultador.errors import SimulationError
+    from auscultador.sensors import add_noise, ideal_readings
+
+    t0 = time.perf_counter()
+    vehicle = au.load_vehicle(vehicle_file)
+    model, reused = _model(vehicle, case["vehicle_toml"], track_dir)
+    figures["model_reused"] = reused
+    figures["model_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    # the options `simulate` uses (--allow-lift-off: "warn")
+    options = au.SolverOptions(physical_check="warn" if case.get("allow_lift_off") else "error")
+    try:
+        result = au.simulate(model, t_end=case["t_end"], dt=case["dt"], options=options)
+    except SimulationError as exc:
+        if exc.partial is not None and len(exc.partial):
+            exc.partial.to_csv(folder / "run.partial.csv")     # as `simulate` does: never as run.csv
+        raise
+    figures["simulate_s"] = time.perf_counter() - t0
+    st = result.stats
+    figures.update(rows=len(result), t_final=float(result.t[-1]), idas_steps=int(st["steps"]),
+                   max_position_residual=st["max_position_residual"],
+                   max_velocity_residual=st["max_velocity_residual"])
+    if "sensors" in case["steps"]:
+        t0 = time.perf_counter()
+        # add_sensor_columns(model, ...) of `simulate --sensors --noise --seed`, with this case's vehicle: the
+        # cached model may carry another case's sensor noise
+        readings = ideal_readings(vehicle, result)
+        if case["noise"]["enabled"]:
+            readings = add_noise(readings, vehicle, int(case["noise"]["seed"]))
+        result.extra.update(readings)
+        figures["sensors_s"] = time.perf_counter() - t0
+    result.to_csv(folder / "run.csv")
+
+
+def _identify_step(case: dict, folder: Path, figures: dict, track_dir: Path) -> None:
+    """``identify`` (and ``compare``) on the case's ``run.csv``: ``est.csv``, ``compare.json``, their figures."""
+    import auscultador as au
+    from auscultador.identification import compare
+    from auscultador.io.track_files import read_vel_profile
+    from auscultador.study.spec import identification_options
+
+    start = case["start"]
+    if start is None:
+        start = float(read_vel_profile(track_dir / VEL_PROFILE)[0, 0])
+    nominal = au.load_vehicle(folder / "identify_vehicle.toml")
+    t0 = time.perf_counter()
+    est = au.identify(folder / "run.csv", track_dir, start, vehicle=nominal,
+                      options=identification_options(case["identify"]))
+    figures["identify_s"] = time.perf_counter() - t0
+    est.to_csv(folder / "est.csv")
+    for k, v in est.stats.items():        # its scalar statistics (time per metre, convergence, ...)
+        if isinstance(v, (bool, int, float, np.integer, np.floating)) and k != "wall_time":
+            figures[f"identify_{k}"] = v.item() if hasattr(v, "item") else v
+    if "compare" in case["steps"]:
+        truth = au.load_track(track_dir, blend=False).irregularities_at(est.s)
+        cmp = compare(est, truth)
+        _json(folder / "compare.json", cmp)
+        for name in CHANNELS:
+            c = cmp[name]
+            figures.update({f"{name}_band_rms": c["rms"], f"{name}_band_max": c["max"],
+                            f"{name}_correlation": c["correlation"], f"{name}_truth_rms": c["truth_rms"]})

@@ -44,7 +44,6 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -52,6 +51,15 @@ from typing import Any
 from ..errors import InputError
 from ..identification import IdentificationOptions
 from ..io.tomlfile import read_toml
+from .axes import (
+    IDENTIFY_FIELDS,
+    IDENTIFY_KEYS,
+    NOISE_KEYS,
+    axis_line,
+    check_axis_name,
+    check_axis_values,
+    flatten,
+)
 
 #: The steps a case can take, in the only order they can run.
 STEPS = ("build-track", "simulate", "sensors", "identify", "compare")
@@ -59,13 +67,6 @@ STEPS = ("build-track", "simulate", "sensors", "identify", "compare")
 _NEEDS = {"sensors": "simulate", "identify": "sensors", "compare": "identify"}
 _TOP_KEYS = {"name", "description", "base", "noise", "identify", "sweep"}
 _BASE_KEYS = {"track", "vehicle", "t_end", "dt", "steps", "start", "allow_lift_off"}
-_NOISE_KEYS = {"enabled", "seed", "scale"}
-_SCALES = ("mass", "inertia", "spring", "friction")
-_IDENTIFY_FIELDS = {f.name for f in dataclasses.fields(IdentificationOptions)} - {"verbose"}
-_IDENTIFY_KEYS = _IDENTIFY_FIELDS | {"vehicle"}
-#: Keys of a track definition that may be swept although the base definition does not set them (defaults).
-TRACK_DEFAULT_KEYS = ("irregularities.seed", "irregularities.amplitude_factor", "irregularities.blend_start",
-                      "irregularities.blend_length", "velocity.dt", "velocity.start", "velocity.ramp_time")
 
 
 @dataclass(frozen=True)
@@ -111,37 +112,6 @@ def _reader(path: Path, text: str):
     return TomlReader(path, text)
 
 
-def _axis_line(text: str, axis: str) -> int | None:
-    """The line of a sweep axis, written quoted (``"a.b" = [...]``) or as a dotted key (``a.b = [...]``)."""
-    pats = [re.compile(r'^\s*["\']' + re.escape(axis) + r'["\']\s*='),
-            re.compile(r"^\s*" + r"\s*\.\s*".join(map(re.escape, axis.split("."))) + r"\s*=")]
-    for i, ln in enumerate(text.splitlines()):
-        if any(p.match(ln) for p in pats):
-            return i + 1
-    return None
-
-
-def _flatten(tbl: dict, prefix: str = "") -> dict[str, Any]:
-    """``{"vehicle": {"scale": {"mass": [...]}}}`` -> ``{"vehicle.scale.mass": [...]}``."""
-    out = {}
-    for k, v in tbl.items():
-        name = f"{prefix}.{k}" if prefix else k
-        if isinstance(v, dict):
-            out.update(_flatten(v, name))
-        else:
-            out[name] = v
-    return out
-
-
-def _get(data: dict, dotted: str) -> tuple[bool, Any]:
-    node: Any = data
-    for part in dotted.split("."):
-        if not isinstance(node, dict) or part not in node:
-            return False, None
-        node = node[part]
-    return True, node
-
-
 def _resolve_track(r, base: dict, folder: Path) -> tuple[str, Path]:
     from ..resources import data_dir
 
@@ -162,71 +132,6 @@ def _resolve_track(r, base: dict, folder: Path) -> tuple[str, Path]:
     known = sorted(q.stem for q in data_dir("tracks").glob("*.toml"))
     raise r.error(f"'{value}' is neither a folder, a file nor a shipped track (shipped: {', '.join(known)})",
                   "base.track")
-
-
-def _check_axis_name(r, spec_path: Path, text: str, axis: str, vehicle_data: dict, track_kind: str,
-                     track_data: dict | None) -> None:
-    def fail(message: str):
-        return InputError(message, spec_path, line=_axis_line(text, axis), key=f"sweep.{axis}")
-
-    head, _, rest = axis.partition(".")
-    if head == "vehicle":
-        sub, _, leaf = rest.partition(".")
-        if sub == "scale":
-            if leaf not in _SCALES:
-                raise fail(f"unknown scale factor '{leaf}' (allowed: {', '.join(_SCALES)})")
-            return
-        found, node = _get(vehicle_data, rest)
-        if not rest or not found or isinstance(node, dict):
-            raise fail(f"'{rest}' is not a value of the base vehicle file (axes 'vehicle.scale.<factor>' or "
-                       "'vehicle.<section>.<key>' naming an entry of the file, e.g. 'vehicle.friction.mu')")
-        return
-    if head == "noise":
-        if rest not in _NOISE_KEYS:
-            raise fail(f"unknown noise axis '{rest}' (allowed: {', '.join(sorted(_NOISE_KEYS))})")
-        return
-    if head == "identify":
-        if rest not in _IDENTIFY_KEYS:
-            close = difflib.get_close_matches(rest, sorted(_IDENTIFY_KEYS), n=1)
-            hint = f"; did you mean '{close[0]}'?" if close else ""
-            raise fail(f"unknown identification option '{rest}'{hint}")
-        return
-    if head == "track":
-        if track_kind != "definition":
-            raise fail("track axes need a track definition (.toml or a shipped name) as base.track, not a "
-                       "built folder")
-        found, node = _get(track_data or {}, rest)
-        if not (found and not isinstance(node, (dict, list))) and rest not in TRACK_DEFAULT_KEYS:
-            raise fail(f"'{rest}' is not a value of the base track definition (sweepable: its own entries and "
-                       f"{', '.join(TRACK_DEFAULT_KEYS)})")
-        return
-    raise fail("an axis is 'vehicle.…', 'noise.…', 'identify.…' or 'track.…'")
-
-
-def _check_axis_values(spec_path: Path, text: str, axis: str, values: Any, mode: str) -> list:
-    def fail(message: str):
-        return InputError(message, spec_path, line=_axis_line(text, axis), key=f"sweep.{axis}")
-
-    if not isinstance(values, list) or not values:
-        raise fail(f"expected a non-empty list of values, got {values!r}")
-    if axis == "noise.seed" or axis == "track.irregularities.seed":
-        bad = [v for v in values if isinstance(v, bool) or not isinstance(v, int) or v < 0]
-        if bad:
-            raise fail(f"seeds are integers >= 0, got {bad[0]!r}")
-    elif axis.startswith("vehicle.scale.") or axis == "noise.scale":
-        least = 0.0 if axis == "noise.scale" else None      # no noise is a case; a massless vehicle is not
-        bad = [v for v in values if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
-               or (v < 0 if least == 0.0 else v <= 0)]
-        if bad:
-            rule = ">= 0" if least == 0.0 else "> 0"
-            raise fail(f"scale factors are finite numbers {rule}, got {bad[0]!r}")
-    elif axis == "noise.enabled":
-        bad = [v for v in values if not isinstance(v, bool)]
-        if bad:
-            raise fail(f"expected true or false, got {bad[0]!r}")
-    if mode == "product" and len({repr(v) for v in values}) != len(values):
-        raise fail("a value appears twice (the product would run the same cases twice)")
-    return list(values)
 
 
 def load_study(path: str | Path) -> StudySpec:
@@ -255,8 +160,27 @@ def load_study(path: str | Path) -> StudySpec:
         raise r.error("missing [base] table (track, vehicle, t_end, dt, steps)", "base")
     base = r.table(data["base"], "base")
     r.check_keys(base, _BASE_KEYS, "base")
-    folder = path.parent
-    track_kind, track = _resolve_track(r, base, folder)
+    track_kind, track = _resolve_track(r, base, path.parent)
+    vehicle_path, vehicle_data = _base_vehicle(r, base, path.parent)
+    t_end = r.number(base, "t_end", "base", "positive", None)
+    dt = r.number(base, "dt", "base", "positive", 0.01)
+    start = r.number(base, "start", "base", "any", None)
+    lift_off = base.get("allow_lift_off", False)
+    if not isinstance(lift_off, bool):
+        raise r.error(f"expected true or false, got {lift_off!r}", "base.allow_lift_off")
+    steps = _base_steps(r, base, track_kind)
+    noise = _noise_table(r, data)
+    ident = _identify_table(r, data, path)
+    mode, axes = _sweep(r, data, ident, vehicle_data, track_kind, track)
+    return StudySpec(path=path, text=text, name=name, description=description, track_kind=track_kind,
+                     track=track, vehicle=vehicle_path, t_end=t_end, dt=dt, allow_lift_off=lift_off,
+                     steps=tuple(steps), start=start,
+                     noise=noise, identify=ident, mode=mode, axes=axes)
+
+
+def _base_vehicle(r, base: dict, folder: Path) -> tuple[Path, dict]:
+    """``base.vehicle`` resolved (default the thesis's), checked by ``load_vehicle``, and its TOML data."""
+    from ..vehicle.parameters import load_vehicle
 
     vehicle = base.get("vehicle")
     if vehicle is None:
@@ -267,20 +191,15 @@ def load_study(path: str | Path) -> StudySpec:
         raise r.error(f"expected a vehicle file's path, got {vehicle!r}", "base.vehicle")
     else:
         vehicle_path = (folder / vehicle).expanduser().resolve()
-    from ..vehicle.parameters import load_vehicle
-
     try:
         load_vehicle(vehicle_path)
     except InputError as exc:
         raise r.error(f"the vehicle file is refused: {exc}", "base.vehicle") from None
-    vehicle_data, _ = read_toml(vehicle_path, "vehicle file")
+    return vehicle_path, read_toml(vehicle_path, "vehicle file")[0]
 
-    t_end = r.number(base, "t_end", "base", "positive", None)
-    dt = r.number(base, "dt", "base", "positive", 0.01)
-    start = r.number(base, "start", "base", "any", None)
-    lift_off = base.get("allow_lift_off", False)
-    if not isinstance(lift_off, bool):
-        raise r.error(f"expected true or false, got {lift_off!r}", "base.allow_lift_off")
+
+def _base_steps(r, base: dict, track_kind: str) -> list[str]:
+    """``base.steps``: known, distinct, in order, each after what it needs, and fitting the kind of track."""
     default_steps = list(STEPS) if track_kind == "definition" else list(STEPS[1:])
     steps = base.get("steps", default_steps)
     if not isinstance(steps, list) or not steps or not all(isinstance(s, str) for s in steps):
@@ -300,42 +219,52 @@ def load_study(path: str | Path) -> StudySpec:
                       "base.steps")
     if track_kind == "folder" and "build-track" in steps:
         raise r.error("base.track is a built folder: there is no 'build-track' step to take", "base.steps")
+    return steps
 
+
+def _noise_table(r, data: dict) -> dict:
+    """The ``[noise]`` table checked, with its defaults."""
     noise_tbl = r.table(data.get("noise", {}), "noise")
-    r.check_keys(noise_tbl, _NOISE_KEYS, "noise")
+    r.check_keys(noise_tbl, NOISE_KEYS, "noise")
     enabled = noise_tbl.get("enabled", True)
     if not isinstance(enabled, bool):
         raise r.error(f"expected true or false, got {enabled!r}", "noise.enabled")
     seed = noise_tbl.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise r.error(f"seed must be an integer >= 0, got {seed!r}", "noise.seed")
-    noise = {"enabled": enabled, "seed": seed, "scale": r.number(noise_tbl, "scale", "noise", "nonneg", 1.0)}
+    return {"enabled": enabled, "seed": seed, "scale": r.number(noise_tbl, "scale", "noise", "nonneg", 1.0)}
 
+
+def _identify_table(r, data: dict, path: Path) -> dict:
+    """The ``[identify]`` table checked (by ``IdentificationOptions``), with the study's defaults."""
     ident = dict(r.table(data.get("identify", {}), "identify"))
-    r.check_keys(ident, _IDENTIFY_KEYS, "identify")
+    r.check_keys(ident, IDENTIFY_KEYS, "identify")
     r.choice(ident, "vehicle", "identify", ("nominal", "case"), "nominal")
     ident.setdefault("vehicle", "nominal")
-    if "workers" in _IDENTIFY_FIELDS:
+    if "workers" in IDENTIFY_FIELDS:
         ident.setdefault("workers", 1)     # a case is one task: the study's parallelism is across cases
     _identification_options(ident, path, r)
+    return ident
 
+
+def _sweep(r, data: dict, ident: dict, vehicle_data: dict, track_kind: str,
+           track: Path) -> tuple[str, dict[str, list]]:
+    """The ``[sweep]`` table: its mode and its axes, each name and value checked."""
+    path, text = r.path, r.text
     sweep = r.table(data.get("sweep", {}), "sweep")
     mode = r.choice(sweep, "mode", "sweep", ("product", "zip"), "product")
     track_data = read_toml(track, "track definition")[0] if track_kind == "definition" else None
     axes = {}
-    for axis, values in _flatten({k: v for k, v in sweep.items() if k != "mode"}).items():
-        _check_axis_name(r, path, text, axis, vehicle_data, track_kind, track_data)
-        axes[axis] = _check_axis_values(path, text, axis, values, mode)
+    for axis, values in flatten({k: v for k, v in sweep.items() if k != "mode"}).items():
+        check_axis_name(path, text, axis, vehicle_data, track_kind, track_data)
+        axes[axis] = check_axis_values(path, text, axis, values, mode)
         if axis.startswith("identify."):
             for v in axes[axis]:
                 _identification_options({**ident, axis.split(".", 1)[1]: v}, path, r, axis)
     if mode == "zip" and len({len(v) for v in axes.values()}) > 1:
         lengths = ", ".join(f"{k}: {len(v)}" for k, v in axes.items())
         raise r.error(f"zip needs lists of the same length ({lengths})", "sweep.mode")
-    return StudySpec(path=path, text=text, name=name, description=description, track_kind=track_kind,
-                     track=track, vehicle=vehicle_path, t_end=t_end, dt=dt, allow_lift_off=lift_off,
-                     steps=tuple(steps), start=start,
-                     noise=noise, identify=ident, mode=mode, axes=axes)
+    return mode, axes
 
 
 def _option_defaults() -> dict[str, Any]:
@@ -388,7 +317,7 @@ def _identification_options(ident: dict, path: Path, r, axis: str | None = None)
 def _where(r, path: Path, key: str, message: str, axis: str | None) -> InputError:
     if axis is None:
         return r.error(message, key)
-    return InputError(message, path, line=_axis_line(r.text, axis), key=f"sweep.{axis}")
+    return InputError(message, path, line=axis_line(r.text, axis), key=f"sweep.{axis}")
 
 
 def identification_options(ident: dict) -> IdentificationOptions:
