@@ -120,28 +120,15 @@ def inertial_estimate(measurements: str | Path | Measurements, design: str | Pat
     """
     import time
 
-    from ..io.track_files import TRACK_INPUT, read_track_input
     from ..vehicle.parameters import load_vehicle
     from . import IdentificationResult
 
     wall0 = time.perf_counter()
     vehicle = vehicle or load_vehicle()
-    meas = measurements if isinstance(measurements, Measurements) else Measurements.from_csv(measurements)
-    if isinstance(design, np.ndarray):
-        des = np.asarray(design, dtype=float)
-    else:
-        p = Path(design)
-        des = read_track_input(p / TRACK_INPUT if p.is_dir() else p)
-    if not calibration > 0.3:
-        raise InputError(f"the calibration section must be longer than 0.3 m (the contacts' span), got {calibration}")
-    if not longest_wavelength > 0 or not ds > 0:
-        raise InputError("longest_wavelength and ds must be positive")
+    meas, des = _inputs(measurements, design, calibration, longest_wavelength, ds)
     t, ch = meas.t, meas.channels
-    g, L = vehicle.g, vehicle.L
-    d_imu = float(vehicle.G2G3[0] + vehicle.imu_position[0])
-    d_guide = float(vehicle.G2G3[0] + vehicle.G3G5[0] + vehicle.G5O4[0])
-    # height of the IMU above the rails' top: contact T is R1 below O1
-    h_imu = float(vehicle.G2G3[2] + vehicle.imu_position[2] - (vehicle.G2O1[2] - vehicle.R[0]))
+    L = vehicle.L
+    d_imu, d_guide, h_imu = _sensor_offsets(vehicle)
 
     adv, v = _smooth_advance(t, ch["encoder"] - ch["encoder"][0])
     s_g2 = start + adv
@@ -162,6 +149,59 @@ def inertial_estimate(measurements: str | Path | Measurements, design: str | Pat
     lvdt0 = float(np.mean(ch["lvdt"][cal]))
     phi = ch["inclinometer"] - incl_bias
     s_imu = s_g2 + d_imu
+    a_lat, a_ver, fitted = _imu_accelerations(ch, v, phi, s_imu, design_at, vehicle.g, cal)
+    s_out, y_imu, z_imu = _imu_displacements(s_imu, v, a_lat, a_ver, start, calibration, ds, longest_wavelength)
+
+    s_guide = s_g2 + d_guide
+    order = np.r_[True, np.diff(s_guide) > 0]
+    gauge_t = ch["lvdt"] - lvdt0
+    cross_t = 2 * L * (phi - design_at("phi_t", s_guide))
+    gauge = np.interp(s_out, s_guide[order], gauge_t[order], left=0.0)
+    cross = np.interp(s_out, s_guide[order], cross_t[order], left=0.0)
+    flat = s_out <= start + calibration
+    gauge[flat], cross[flat] = 0.0, 0.0
+    alignment = y_imu + 0.5 * gauge + h_imu * cross / (2 * L)
+    irr = np.column_stack([alignment, cross, gauge, z_imu])
+    bias_y, leak_y, bias_z, leak_z = fitted
+    stats = {"method": "inertial", "wall_time": time.perf_counter() - wall0,
+             "time_per_metre": (time.perf_counter() - wall0) / max(s_out[-1] - s_out[0], 1e-9),
+             "offsets": {"inclinometer": incl_bias, "lvdt": lvdt0, "imu_ay": float(bias_y), "imu_az": float(bias_z)},
+             "longitudinal_leak": {"imu_ay": float(leak_y), "imu_az": float(leak_z)},
+             "calibration_samples": int(cal.sum()), "longest_wavelength": longest_wavelength,
+             "d_imu": d_imu, "d_guide": d_guide, "h_imu": h_imu}
+    return IdentificationResult(s=s_out, irregularities=irr, stats=stats)
+
+
+def _inputs(measurements: str | Path | Measurements, design: str | Path | np.ndarray, calibration: float,
+            longest_wavelength: float, ds: float) -> tuple[Measurements, np.ndarray]:
+    """The measurements and the design's ``(n, 11)`` array read, the settings checked (step 1's inputs)."""
+    from ..io.track_files import TRACK_INPUT, read_track_input
+
+    meas = measurements if isinstance(measurements, Measurements) else Measurements.from_csv(measurements)
+    if isinstance(design, np.ndarray):
+        des = np.asarray(design, dtype=float)
+    else:
+        p = Path(design)
+        des = read_track_input(p / TRACK_INPUT if p.is_dir() else p)
+    if not calibration > 0.3:
+        raise InputError(f"the calibration section must be longer than 0.3 m (the contacts' span), got {calibration}")
+    if not longest_wavelength > 0 or not ds > 0:
+        raise InputError("longest_wavelength and ds must be positive")
+    return meas, des
+
+
+def _sensor_offsets(vehicle: VehicleParameters) -> tuple[float, float, float]:
+    """How far ahead of G2 the IMU and the guide's wheels sit, and the IMU's height above the rails, m."""
+    d_imu = float(vehicle.G2G3[0] + vehicle.imu_position[0])
+    d_guide = float(vehicle.G2G3[0] + vehicle.G3G5[0] + vehicle.G5O4[0])
+    # height of the IMU above the rails' top: contact T is R1 below O1
+    h_imu = float(vehicle.G2G3[2] + vehicle.imu_position[2] - (vehicle.G2O1[2] - vehicle.R[0]))
+    return d_imu, d_guide, h_imu
+
+
+def _imu_accelerations(ch: dict, v: np.ndarray, phi: np.ndarray, s_imu: np.ndarray, design_at, g: float,
+                       cal: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float, float]]:
+    """Step 4: the IMU point's lateral and vertical accelerations, and the biases and leaks fitted on ``cal``."""
     rho_h, rho_v = design_at("rho_h", s_imu), design_at("rho_v", s_imu)
     theta = design_at("theta_t", s_imu)
     a_lat = ch["imu_ay"] - g * np.sin(phi) - v**2 * rho_h * np.cos(phi)
@@ -176,7 +216,13 @@ def inertial_estimate(measurements: str | Path | Measurements, design: str | Pat
                                                          rcond=None)[0].T
     a_lat = a_lat - bias_y - leak_y * (fx - fx[cal].mean())
     a_ver = a_ver - bias_z - leak_z * (fx - fx[cal].mean())
+    return a_lat, a_ver, (bias_y, leak_y, bias_z, leak_z)
 
+
+def _imu_displacements(s_imu: np.ndarray, v: np.ndarray, a_lat: np.ndarray, a_ver: np.ndarray, start: float,
+                       calibration: float, ds: float,
+                       longest_wavelength: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step 5: the output grid and the IMU's lateral and vertical displacements on it."""
     s_out = np.arange(np.ceil(start / ds) * ds, s_imu[-1] + 1e-9, ds)
     moving = np.flatnonzero(np.diff(s_imu) > 0)
     i0 = moving[0] if moving.size else 0
@@ -191,21 +237,4 @@ def inertial_estimate(measurements: str | Path | Measurements, design: str | Pat
     c_out = np.column_stack([np.interp(s_out, sm, curv[:, j], left=0.0, right=0.0) for j in range(2)])
     y_imu = _double_integral(s_out, c_out[:, 0], longest_wavelength)
     z_imu = _double_integral(s_out, c_out[:, 1], longest_wavelength)
-
-    s_guide = s_g2 + d_guide
-    order = np.r_[True, np.diff(s_guide) > 0]
-    gauge_t = ch["lvdt"] - lvdt0
-    cross_t = 2 * L * (phi - design_at("phi_t", s_guide))
-    gauge = np.interp(s_out, s_guide[order], gauge_t[order], left=0.0)
-    cross = np.interp(s_out, s_guide[order], cross_t[order], left=0.0)
-    flat = s_out <= start + calibration
-    gauge[flat], cross[flat] = 0.0, 0.0
-    alignment = y_imu + 0.5 * gauge + h_imu * cross / (2 * L)
-    irr = np.column_stack([alignment, cross, gauge, z_imu])
-    stats = {"method": "inertial", "wall_time": time.perf_counter() - wall0,
-             "time_per_metre": (time.perf_counter() - wall0) / max(s_out[-1] - s_out[0], 1e-9),
-             "offsets": {"inclinometer": incl_bias, "lvdt": lvdt0, "imu_ay": float(bias_y), "imu_az": float(bias_z)},
-             "longitudinal_leak": {"imu_ay": float(leak_y), "imu_az": float(leak_z)},
-             "calibration_samples": int(cal.sum()), "longest_wavelength": longest_wavelength,
-             "d_imu": d_imu, "d_guide": d_guide, "h_imu": h_imu}
-    return IdentificationResult(s=s_out, irregularities=irr, stats=stats)
+    return s_out, y_imu, z_imu
