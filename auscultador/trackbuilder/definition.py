@@ -152,50 +152,9 @@ def _parse_channel(r: TomlReader, tbl: dict, base: dict, key: str, ds: float, le
     if kind == "none":
         return ChannelSpec("none", key=key)
     if kind == "psd":
-        spectrum = r.choice(merged, "spectrum", where("spectrum").rsplit(".", 1)[0], irregularities.SPECTRA,
-                            "erri_b176")
-        level = r.choice(merged, "level", where("level").rsplit(".", 1)[0], ("low", "high"), "high")
-        fra_class = r.choice(merged, "class", where("class").rsplit(".", 1)[0], (1, 2, 3, 4, 5, 6), 4)
-        A = num("A", "nonneg", None)
-        wmin = num("wavelength_min", "positive", 0.3)
-        wmax = num("wavelength_max", "positive", 10.0)
-        if wmin >= wmax:
-            raise r.error(f"wavelength_min ({wmin:.6g} m) must be smaller than wavelength_max ({wmax:.6g} m)",
-                          where("wavelength_min"))
-        if wmin < 4 * ds:
-            raise r.error(f"wavelength_min ({wmin:.6g} m) must be at least 4 samples (4 ds = {4 * ds:.6g} m)",
-                          where("wavelength_min"))
-        if wmax > 2 * length:
-            raise r.error(f"wavelength_max ({wmax:.6g} m) exceeds twice the track length ({2 * length:.6g} m)",
-                          where("wavelength_max"))
-        return ChannelSpec(
-            "psd", spectrum=spectrum, level=level, fra_class=fra_class, A=A,
-            omega_c=num("omega_c", "positive", None), omega_r=num("omega_r", "positive", None),
-            omega_s=num("omega_s", "positive", None),
-            sided=r.choice(merged, "sided", where("sided").rsplit(".", 1)[0], ("one", "two"), "one"),
-            scale=num("scale", "positive", 1.0), amplitude_factor=amplitude_factor,
-            wavelength_min=wmin, wavelength_max=wmax, key=key)
+        return _psd_channel(r, merged, where, num, key, ds, length, amplitude_factor)
     if kind == "sinusoids":
-        comps = tbl.get("components")
-        if not isinstance(comps, list) or not comps:
-            raise r.error("a 'sinusoids' channel needs components = [{amplitude, wavelength, phase}, ...] "
-                          "(m, m, rad)", f"{key}.components")
-        out = []
-        for j, c in enumerate(comps):
-            ck = f"{key}.components[{j}]"
-            if isinstance(c, list):
-                if len(c) != 3:
-                    raise r.error("expected [amplitude, wavelength, phase] (m, m, rad)", ck)
-                c = dict(zip(("amplitude", "wavelength", "phase"), c, strict=True))
-            c = r.table(c, ck)
-            r.check_keys(c, {"amplitude", "wavelength", "phase"}, ck)
-            a = r.number(c, "amplitude", ck, "any")
-            wavelength = r.number(c, "wavelength", ck)
-            if wavelength < 4 * ds:
-                raise r.error(f"wavelength {wavelength:.6g} m is shorter than 4 samples (4 ds = {4 * ds:.6g} m)",
-                              f"{ck}.wavelength")
-            out.append((a, wavelength, r.number(c, "phase", ck, "any", 0.0)))
-        return ChannelSpec("sinusoids", amplitude_factor=amplitude_factor, components=tuple(out), key=key)
+        return _sinusoids_channel(r, tbl, key, ds, amplitude_factor)
     p = merged.get("path")
     if not isinstance(p, str):
         raise r.error("a 'file' channel needs path = \"...\" (a trackIrr.txt, relative to this file)",
@@ -205,6 +164,58 @@ def _parse_channel(r: TomlReader, tbl: dict, base: dict, key: str, ds: float, le
         raise r.error(f"measured irregularity file {fpath} does not exist", where("path"))
     column = r.choice(merged, "column", where("column").rsplit(".", 1)[0], TRACK_IRR_COLUMNS[1:], None)
     return ChannelSpec("file", amplitude_factor=amplitude_factor, path=fpath, column=column, key=key)
+
+
+def _psd_channel(r: TomlReader, merged: dict, where, num, key: str, ds: float, length: float,
+                 amplitude_factor: float) -> ChannelSpec:
+    """A ``psd`` channel: its spectrum's keys and its wavelength band, checked against ``ds`` and the length."""
+    spectrum = r.choice(merged, "spectrum", where("spectrum").rsplit(".", 1)[0], irregularities.SPECTRA,
+                        "erri_b176")
+    level = r.choice(merged, "level", where("level").rsplit(".", 1)[0], ("low", "high"), "high")
+    fra_class = r.choice(merged, "class", where("class").rsplit(".", 1)[0], (1, 2, 3, 4, 5, 6), 4)
+    A = num("A", "nonneg", None)
+    wmin = num("wavelength_min", "positive", 0.3)
+    wmax = num("wavelength_max", "positive", 10.0)
+    if wmin >= wmax:
+        raise r.error(f"wavelength_min ({wmin:.6g} m) must be smaller than wavelength_max ({wmax:.6g} m)",
+                      where("wavelength_min"))
+    if wmin < 4 * ds:
+        raise r.error(f"wavelength_min ({wmin:.6g} m) must be at least 4 samples (4 ds = {4 * ds:.6g} m)",
+                      where("wavelength_min"))
+    if wmax > 2 * length:
+        raise r.error(f"wavelength_max ({wmax:.6g} m) exceeds twice the track length ({2 * length:.6g} m)",
+                      where("wavelength_max"))
+    return ChannelSpec(
+        "psd", spectrum=spectrum, level=level, fra_class=fra_class, A=A,
+        omega_c=num("omega_c", "positive", None), omega_r=num("omega_r", "positive", None),
+        omega_s=num("omega_s", "positive", None),
+        sided=r.choice(merged, "sided", where("sided").rsplit(".", 1)[0], ("one", "two"), "one"),
+        scale=num("scale", "positive", 1.0), amplitude_factor=amplitude_factor,
+        wavelength_min=wmin, wavelength_max=wmax, key=key)
+
+
+def _sinusoids_channel(r: TomlReader, tbl: dict, key: str, ds: float, amplitude_factor: float) -> ChannelSpec:
+    """A ``sinusoids`` channel: its components, each ``{amplitude, wavelength, phase}`` or a 3-list."""
+    comps = tbl.get("components")
+    if not isinstance(comps, list) or not comps:
+        raise r.error("a 'sinusoids' channel needs components = [{amplitude, wavelength, phase}, ...] "
+                      "(m, m, rad)", f"{key}.components")
+    out = []
+    for j, c in enumerate(comps):
+        ck = f"{key}.components[{j}]"
+        if isinstance(c, list):
+            if len(c) != 3:
+                raise r.error("expected [amplitude, wavelength, phase] (m, m, rad)", ck)
+            c = dict(zip(("amplitude", "wavelength", "phase"), c, strict=True))
+        c = r.table(c, ck)
+        r.check_keys(c, {"amplitude", "wavelength", "phase"}, ck)
+        a = r.number(c, "amplitude", ck, "any")
+        wavelength = r.number(c, "wavelength", ck)
+        if wavelength < 4 * ds:
+            raise r.error(f"wavelength {wavelength:.6g} m is shorter than 4 samples (4 ds = {4 * ds:.6g} m)",
+                          f"{ck}.wavelength")
+        out.append((a, wavelength, r.number(c, "phase", ck, "any", 0.0)))
+    return ChannelSpec("sinusoids", amplitude_factor=amplitude_factor, components=tuple(out), key=key)
 
 
 def _parse_velocity(r: TomlReader, data: dict) -> tuple[VelocityProfile, float]:

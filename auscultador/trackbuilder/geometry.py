@@ -75,6 +75,22 @@ def resolve_plan(elements: list[PlanElement], min_radius: float, allow_curvature
     if not elements:
         raise InputError("at least one plan element is required", path, key="plan")
     n = len(elements)
+    k0, k1 = _end_curvatures(elements, path)
+    _check_radii(elements, k0, k1, min_radius, path)
+    if not allow_curvature_jumps:
+        for i in range(n - 1):
+            if abs(k1[i] - k0[i + 1]) > CURVATURE_TOL:
+                raise InputError(
+                    f"the horizontal curvature jumps from {k1[i]:.6g} to {k0[i + 1]:.6g} 1/m between "
+                    f"{elements[i].key} and {elements[i + 1].key}: put a clothoid between them "
+                    "(or set allow_curvature_jumps = true)", path, key=elements[i + 1].key)
+    breaks = np.concatenate([[0.0], np.cumsum([e.length for e in elements])])
+    return PiecewiseLinear(breaks, k0, k1, [e.key for e in elements])
+
+
+def _end_curvatures(elements: list[PlanElement], path: str | Path | None) -> tuple[np.ndarray, np.ndarray]:
+    """Each element's curvature at its start and its end, a clothoid's free ends taken from its neighbours."""
+    n = len(elements)
 
     def fixed_curv(j: int, at_start: bool) -> float | None:
         """Curvature the element j imposes at its start/end, or None if it is a free clothoid end."""
@@ -116,6 +132,12 @@ def resolve_plan(elements: list[PlanElement], min_radius: float, allow_curvature
             raise InputError(
                 f"the clothoid joins equal curvatures ({k0[i]:.6g} 1/m at both ends): it would be a "
                 f"{'straight' if k0[i] == 0 else 'circular arc'}; use that element instead", path, key=e.key)
+    return k0, k1
+
+
+def _check_radii(elements: list[PlanElement], k0: np.ndarray, k1: np.ndarray, min_radius: float,
+                 path: str | Path | None) -> None:
+    """Refuse a radius below ``min_radius`` at any element's end."""
     # Arcs first, so a too-tight arc is reported as such rather than through the clothoid that reaches it.
     order = [i for i, e in enumerate(elements) if e.kind == "arc"] + [
         i for i, e in enumerate(elements) if e.kind == "clothoid"]
@@ -126,15 +148,6 @@ def resolve_plan(elements: list[PlanElement], min_radius: float, allow_curvature
                 raise InputError(f"radius {1 / abs(k):.6g} m is below the minimum {min_radius:.6g} m "
                                  "(the vehicle's min_curve_radius, or the definition's min_radius)",
                                  path, key=f"{e.key}.{'radius' if e.kind == 'arc' else field}")
-    if not allow_curvature_jumps:
-        for i in range(n - 1):
-            if abs(k1[i] - k0[i + 1]) > CURVATURE_TOL:
-                raise InputError(
-                    f"the horizontal curvature jumps from {k1[i]:.6g} to {k0[i + 1]:.6g} 1/m between "
-                    f"{elements[i].key} and {elements[i + 1].key}: put a clothoid between them "
-                    "(or set allow_curvature_jumps = true)", path, key=elements[i + 1].key)
-    breaks = np.concatenate([[0.0], np.cumsum([e.length for e in elements])])
-    return PiecewiseLinear(breaks, k0, k1, [e.key for e in elements])
 
 
 def resolve_vertical(elements: list[VerticalElement], total_length: float, min_radius: float,
