@@ -273,6 +273,19 @@ def report_from_csv(estimate_csv: str | Path, out_dir: str | Path, *, truth: str
 
 
 def _html(estimate, written, rows, over, band_rows, lim, bands, notes, estimate_path) -> str:
+    """The report's HTML page: its summary, the figures, then the indices', exceedances' and bands' tables."""
+    parts = (_html_summary(estimate, lim, bands, notes, estimate_path) + _html_figures(written)
+             + _html_indices(rows) + _html_exceedances(over, lim) + _html_bands(band_rows))
+    names = ", ".join(IRREGULARITIES)
+    parts.append(f"<p>Irregularities: {names}, in mm on the scaled track. Alignment and vertical profile are "
+                 "not observable at long wavelengths (a constant offset or slope reads nothing on inertial "
+                 "sensors): outside the trustworthy band they come from the identification's prior.</p>")
+    parts.append("</body></html>")
+    return "\n".join(parts) + "\n"
+
+
+def _html_summary(estimate, lim, bands, notes, estimate_path) -> list[str]:
+    """The page's head and its opening paragraphs: the survey, the fit, the biases, the bands, the notes."""
     esc = html.escape
     s = estimate.s
     st = estimate.stats
@@ -301,6 +314,13 @@ def _html(estimate, written, rows, over, band_rows, lim, bands, notes, estimate_
                      + "".join(f"<li>{esc(b.describe())}</li>" for b in bands.values()) + "</ul>")
     for n in notes:
         parts.append(f"<p class='warn'>{esc(n)}</p>")
+    return parts
+
+
+def _html_figures(written) -> list[str]:
+    """A section a figure: its caption, the PNG or SVG shown, links to each format written."""
+    esc = html.escape
+    parts = []
     captions = {"irregularities": "Irregularities along the track", "residuals": "Sensor residuals",
                 "indices": "Indices per section", "truth": "Estimate against the truth",
                 "error_by_band": "Error by wavelength band"}
@@ -311,6 +331,12 @@ def _html(estimate, written, rows, over, band_rows, lim, bands, notes, estimate_
             parts.append(f"<img src='{esc(shown.name)}' alt='{esc(name)}'>")
         parts.append("<p>" + " · ".join(f"<a href='{esc(p.name)}'>{esc(p.suffix[1:].upper())}</a>" for p in paths)
                      + "</p>")
+    return parts
+
+
+def _html_indices(rows) -> list[str]:
+    """The indices per section and channel, in mm."""
+    parts = []
     parts.append("<h2>Indices (mm)</h2><table><tr><th>section</th><th>s (m)</th><th>irregularity</th>"
                  "<th>std</th><th>|peak|</th><th>at s (m)</th><th>std over limit</th></tr>")
     for r in rows:
@@ -320,6 +346,12 @@ def _html(estimate, written, rows, over, band_rows, lim, bands, notes, estimate_
                      f"<td>{r['irregularity']}</td><td>{1e3 * r['std']:.3f}</td><td>{1e3 * abs(r['peak']):.3f}</td>"
                      f"<td>{r['peak_position']:.2f}</td><td>{flag}</td></tr>")
     parts.append("</table><p><a href='indices.csv'>indices.csv</a></p>")
+    return parts
+
+
+def _html_exceedances(over, lim) -> list[str]:
+    """The stretches over a limit, or why there are none."""
+    parts = []
     parts.append("<h2>Exceedances</h2>")
     if not any(lim.limits.values()):
         parts.append("<p>No limits set (pass a limits file: --limits).</p>")
@@ -334,6 +366,12 @@ def _html(estimate, written, rows, over, band_rows, lim, bands, notes, estimate_
                          f"<td>{r['peak_position']:.2f}</td></tr>")
         parts.append("</table>")
     parts.append("<p><a href='exceedances.csv'>exceedances.csv</a></p>")
+    return parts
+
+
+def _html_bands(band_rows) -> list[str]:
+    """The error by wavelength band (against the truth), when there is one."""
+    parts = []
     if band_rows:
         parts.append("<h2>Error by band (mm)</h2><table><tr><th>band (m)</th><th>irregularity</th><th>RMS error</th>"
                      "<th>max error</th><th>truth RMS</th><th>correlation</th></tr>")
@@ -342,9 +380,4 @@ def _html(estimate, written, rows, over, band_rows, lim, bands, notes, estimate_
                          f"<td>{1e3 * r['max']:.4f}</td><td>{1e3 * r['truth_rms']:.4f}</td>"
                          f"<td>{r['correlation']:.3f}</td></tr>")
         parts.append("</table><p><a href='error_by_band.csv'>error_by_band.csv</a></p>")
-    names = ", ".join(IRREGULARITIES)
-    parts.append(f"<p>Irregularities: {names}, in mm on the scaled track. Alignment and vertical profile are "
-                 "not observable at long wavelengths (a constant offset or slope reads nothing on inertial "
-                 "sensors): outside the trustworthy band they come from the identification's prior.</p>")
-    parts.append("</body></html>")
-    return "\n".join(parts) + "\n"
+    return parts
