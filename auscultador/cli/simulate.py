@@ -88,6 +88,13 @@ def run(args: argparse.Namespace) -> int:
                   f"written to {partial_path}; {args.out} was not written", file=sys.stderr)
         return fail(exc, 3)
     tw = time.perf_counter()
+    _write_outputs(args, model, result, track_dir, vehicle, lmap)
+    _print_summary(args, track_dir, result, build, time.perf_counter() - tw)
+    return 0
+
+
+def _write_outputs(args: argparse.Namespace, model, result, track_dir: Path, vehicle, lmap) -> None:
+    """--out (the run, or with --map the logger's file) with its provenance, the sensors' columns, --mat."""
     from ..io.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE
 
     provenance = {"inputs": {"track_input": track_dir / TRACK_INPUT, "track_irregularities": track_dir / TRACK_IRR,
@@ -104,7 +111,10 @@ def run(args: argparse.Namespace) -> int:
         result.to_csv(args.out, provenance=provenance)
     if args.mat:
         result.to_mat(args.mat)
-    write = time.perf_counter() - tw
+
+
+def _print_summary(args: argparse.Namespace, track_dir: Path, result, build: float, write: float) -> None:
+    """The run's two lines on stdout: what was written, and where the wall time went."""
     st = result.stats
     compile_s = st.get("compile_time", 0.0)
     setup = st.get("build_time", 0.0) - compile_s
@@ -113,7 +123,6 @@ def run(args: argparse.Namespace) -> int:
           f"compile {compile_s:.2f} s, integrate {st['wall_time']:.2f} s, write {write:.2f} s; "
           f"IDAS steps {st['steps']}, max |C| {st['max_position_residual']:.2e} m, "
           f"max |dC/dt| {st['max_velocity_residual']:.2e} m/s")
-    return 0
 
 
 def partial_path_for(out: Path) -> Path:
