@@ -259,6 +259,32 @@ def _parse_velocity(r: TomlReader, data: dict) -> tuple[VelocityProfile, float]:
     return prof, dt
 
 
+def _parse_irregularities(r: TomlReader, data: dict, prof: VelocityProfile, b: float, ds: float,
+                          length: float) -> tuple[int, float, float, dict[str, ChannelSpec], list[Path]]:
+    """The ``[irregularities]`` table: seed, blend (after the vehicle's front contacts at ``b``), channels, files."""
+    irr = r.table(data.get("irregularities", {}), "irregularities")
+    r.check_keys(irr, _IRR_KEYS, "irregularities")
+    seed = irr.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise r.error(f"seed must be an integer >= 0, got {seed!r}", "irregularities.seed")
+    blend_start = r.number(irr, "blend_start", "irregularities", "positive", prof.start + 1.0)
+    blend_length = r.number(irr, "blend_length", "irregularities", "positive", 0.5)
+    if blend_start < b - 1e-12:
+        raise r.error(f"blend_start = {blend_start:.6g} m is inside the vehicle's initial span (its front "
+                      f"contacts are at s = {b:.6g} m): the irregularities must be zero under the vehicle at the "
+                      "start", "irregularities.blend_start")
+    channels = {}
+    files = []
+    for ch in CHANNELS:
+        tbl = r.table(irr.get(ch, {}), f"irregularities.{ch}")
+        r.check_keys(tbl, _CHANNEL_KEYS, f"irregularities.{ch}")
+        spec = _parse_channel(r, tbl, irr, f"irregularities.{ch}", ds, length)
+        channels[ch] = spec
+        if spec.path is not None:
+            files.append(spec.path)
+    return seed, blend_start, blend_length, channels, files
+
+
 def _check_flat_zero(r: TomlReader, f: PiecewiseLinear, a: float, b: float, what: str, key: str) -> None:
     """Refuse unless ``f`` is identically 0 on [a, b]."""
     pts = np.concatenate([[a, b], f.breaks[(f.breaks > a) & (f.breaks < b)]])
@@ -353,26 +379,7 @@ def load_definition(path: str | Path, vehicle: VehicleParameters | None = None) 
     prof, dt = _parse_velocity(r, data)
     b = _check_run_fits(r, prof, length, vehicle, (rho_h, theta, phi), (vertical, cant))
 
-    irr = r.table(data.get("irregularities", {}), "irregularities")
-    r.check_keys(irr, _IRR_KEYS, "irregularities")
-    seed = irr.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise r.error(f"seed must be an integer >= 0, got {seed!r}", "irregularities.seed")
-    blend_start = r.number(irr, "blend_start", "irregularities", "positive", prof.start + 1.0)
-    blend_length = r.number(irr, "blend_length", "irregularities", "positive", 0.5)
-    if blend_start < b - 1e-12:
-        raise r.error(f"blend_start = {blend_start:.6g} m is inside the vehicle's initial span (its front "
-                      f"contacts are at s = {b:.6g} m): the irregularities must be zero under the vehicle at the "
-                      "start", "irregularities.blend_start")
-    channels = {}
-    files = []
-    for ch in CHANNELS:
-        tbl = r.table(irr.get(ch, {}), f"irregularities.{ch}")
-        r.check_keys(tbl, _CHANNEL_KEYS, f"irregularities.{ch}")
-        spec = _parse_channel(r, tbl, irr, f"irregularities.{ch}", ds, length)
-        channels[ch] = spec
-        if spec.path is not None:
-            files.append(spec.path)
+    seed, blend_start, blend_length, channels, files = _parse_irregularities(r, data, prof, b, ds, length)
     return TrackDefinition(path=path, text=text, name=name, description=description, ds=ds, min_radius=min_radius,
                            allow_curvature_jumps=jumps, plan=plan, vertical=vertical, cant=cant, channels=channels,
                            seed=seed, blend_start=blend_start, blend_length=blend_length, velocity=prof, dt=dt,
