@@ -6,7 +6,8 @@
 - :mod:`.rail_jets`: :class:`RailJets`, the ``(10, 15)`` matrix of spline jets at the five contacts through which
   the model's core sees the track: its layout, construction, Taylor polynomial and chain rule;
 - :mod:`.vehicle_model`: :class:`VehicleModel`, the vehicle on a :class:`~auscultador.track.Track`: contact
-  constraints, their Jacobians, the index-1 DAE and the initial state.
+  constraints, their Jacobians, the index-1 DAE and the initial state;
+- :mod:`.lazy_functions`: the dict of ``model.functions``, its track-dependent entries built on first use.
 
 May import :mod:`auscultador.vehicle`, :mod:`auscultador.track`, :mod:`auscultador.rotations` and
 :mod:`auscultador.errors`; it knows nothing of the integrator, the sensors or plotting.

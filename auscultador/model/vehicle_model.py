@@ -25,6 +25,7 @@ from ..track import Track
 from ..vehicle.parameters import VehicleParameters
 from .dynamics import build_dynamics
 from .kinematics import CONTACT_RAIL, CONTACT_S_INDEX, CONTACTS, Q_NAMES, S_NAMES, build_kinematics
+from .lazy_functions import LazyFunctions
 from .rail_jets import RailJets
 
 N_Q, N_S, N_C = 10, 7, 16
@@ -111,7 +112,7 @@ class VehicleModel:
         pcore, core = self._cores(self.track.rail_geometry(self.vehicle.L))
         # The MX wrappers of the track's splines cost more than the rest on a long track, and the compiled
         # simulator never needs them: built on the first use of one of them.
-        self.functions = _LazyFunctions({**kin.functions, **dyn.functions, "model_core": core,
+        self.functions = LazyFunctions({**kin.functions, **dyn.functions, "model_core": core,
                                          "position_core": pcore}, lambda: self._track_functions(pcore, core))
 
     def _track_functions(self, pcore: ca.Function, core: ca.Function) -> dict[str, ca.Function]:
@@ -370,57 +371,3 @@ class VehicleModel:
         if np.abs(rhs).max() > 0:
             dx[dep] = np.linalg.solve(Cx[:, dep], rhs)
         return q0, s0, dx[:N_Q], dx[N_Q:]
-
-
-class _LazyFunctions(dict):
-    """``VehicleModel.functions``: a dict whose track-dependent entries are built on first access.
-
-    Any read that needs them (a missing key, iteration, ``len``, ``in``) builds them once and adds them.
-    """
-
-    def __init__(self, eager: dict, build):
-        super().__init__(eager)
-        self._build = build
-
-    def _fill(self) -> None:
-        if self._build is not None:
-            build, self._build = self._build, None
-            super().update(build())
-
-    def __missing__(self, key):
-        self._fill()
-        if dict.__contains__(self, key):
-            return dict.__getitem__(self, key)
-        raise KeyError(key)
-
-    def __contains__(self, key) -> bool:
-        if not dict.__contains__(self, key):
-            self._fill()
-        return dict.__contains__(self, key)
-
-    def get(self, key, default=None):
-        return self[key] if key in self else default
-
-    def __iter__(self):
-        self._fill()
-        return super().__iter__()
-
-    def __len__(self) -> int:
-        self._fill()
-        return super().__len__()
-
-    def keys(self):
-        self._fill()
-        return super().keys()
-
-    def values(self):
-        self._fill()
-        return super().values()
-
-    def items(self):
-        self._fill()
-        return super().items()
-
-    def copy(self) -> dict:
-        self._fill()
-        return dict(super().items())

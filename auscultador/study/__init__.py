@@ -1,8 +1,9 @@
 """Studies of many runs: a study file (TOML) swept over axes, each case run as a Dask task (issue 14).
 
-Modules: ``spec`` (the study file's schema and validation), ``cases`` (the sweep expanded, each case's vehicle
-and track resolved, case ids), ``run`` (one case's steps and files, on a worker), ``execute`` (the Dask side:
-cluster, submission, resume, progress), ``summary`` (the summary table and its figures).
+Modules: ``spec`` (the study file's schema and validation), ``axes`` (its sweep axes' checks), ``cases`` (the
+sweep expanded, each case's vehicle and track resolved, case ids), ``run`` (one case's steps and files, on a
+worker), ``execute`` (the Dask side: cluster, submission, resume, progress), ``summary`` (the summary table and its
+figures).
 
 The Python face::
 
