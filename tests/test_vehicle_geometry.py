@@ -13,6 +13,7 @@ import auscultador as au
 from auscultador import plotting
 from auscultador.io import track_files as tf
 from auscultador.resources import default_vehicle_file
+from auscultador.track.geometry import BLEND_CLEARANCE, BLEND_ZERO, blend_shift
 
 from .synthetic import write_test_track
 
@@ -75,11 +76,20 @@ def test_initial_state_satisfies_the_constraints(other_model, other_vehicle):
     assert np.abs(other_model.constraints(0.0, q0, s0)).max() < 1e-12
     s_v = float(other_model.track.advance(0.0)[0])
     x = other_vehicle.contact_offsets()
-    # Near the straight-start guess; not at it: the thesis's start blend (eq. 5.5) keeps the irregularities zero
-    # only up to 0.2 m ahead of G2, so this vehicle's front contacts (0.234 m) already feel them.
-    np.testing.assert_allclose(s0[2:], [s_v + x[c] for c in "PQSTU"], atol=1e-4)
-    assert q0[9] == pytest.approx(other_vehicle.w_nominal, abs=1e-4)   # w: this vehicle's suspension opening
-    assert q0[2] == pytest.approx(0.045 + 0.048, abs=1e-4)   # G2 height R1 - G2O1z (thesis: 0.088)
+    # At the straight-start guess: the start blend (eq. 5.5) moves ahead with this vehicle's front contacts
+    # (0.234 m ahead of G2, past the thesis's 0.2 m), so no irregularity reaches any wheel at rest.
+    assert other_model.track.blend_start == pytest.approx(s_v + 0.234 + BLEND_CLEARANCE - BLEND_ZERO)
+    np.testing.assert_allclose(s0[2:], [s_v + x[c] for c in "PQSTU"], rtol=0, atol=1e-12)
+    assert q0[9] == pytest.approx(other_vehicle.w_nominal, abs=1e-12)   # w: this vehicle's suspension opening
+    assert q0[2] == pytest.approx(0.045 + 0.048, abs=1e-12)   # G2 height R1 - G2O1z (thesis: 0.088)
+
+
+def test_thesis_vehicle_keeps_the_thesis_blend(other_track_dir):
+    thesis = au.load_vehicle()
+    assert blend_shift(thesis) == 0.0 and blend_shift(None) == 0.0
+    s_v = float(tf.read_vel_profile(other_track_dir / tf.VEL_PROFILE)[0, 0])
+    assert au.load_track(other_track_dir, vehicle=thesis).blend_start == s_v
+    assert au.load_track(other_track_dir).blend_start == s_v
 
 
 def _shifted_track(src, dst, shift: float):

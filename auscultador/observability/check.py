@@ -63,7 +63,7 @@ def simulated_response(vehicle: VehicleParameters, speed: float, wavelengths: tu
     vel, acc = V * S, V / t_ramp * dS
     sv = np.where(t < t_ramp, V * t_ramp * iS, V * (t - t_ramp / 2))
     profile = np.column_stack([s_start + sv, vel, acc, t])
-    track = Track.from_arrays(design, irr, profile, blend=True)
+    track = Track.from_arrays(design, irr, profile, blend=True, vehicle=vehicle)
     model = VehicleModel(vehicle, track)
     res = simulate(model, t_end=t_end, dt=dt, options=options)
     y = ideal_readings(vehicle, res)

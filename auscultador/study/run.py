@@ -86,7 +86,7 @@ def _model(vehicle, vehicle_text: str, track_dir: Path):
         _MODELS.move_to_end(key)
         _STATS["reused"] += 1
         return _MODELS[key], True
-    model = au.VehicleModel(vehicle, au.load_track(track_dir))
+    model = au.VehicleModel(vehicle, au.load_track(track_dir, vehicle=vehicle))
     _MODELS[key] = model
     while len(_MODELS) > MODEL_CACHE_SIZE:
         _MODELS.popitem(last=False)

@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -33,15 +34,39 @@ from ..rotations import euler_rotation
 from .checks import consistency_warnings
 from .splines import SplineBasis
 
+if TYPE_CHECKING:
+    from ..vehicle import VehicleParameters
+
+#: The thesis's start blend (eq. 5.5): the irregularities are zero up to 0.2 m past the blend's start (G2's
+#: position at rest), the thesis's cubic up to 0.5 m, then whole. The numpy, CasADi and C (:mod:`.tables`)
+#: forms of the cubic are written for these two values.
+BLEND_ZERO, BLEND_FULL = 0.2, 0.5
+#: Clearance kept between a vehicle's front contacts at rest and the end of the blend's zero stretch; the thesis's
+#: vehicle, its front contacts 0.169 m ahead of G2, has 0.031 m.
+BLEND_CLEARANCE = 0.03
+
+
+def blend_shift(vehicle: VehicleParameters | None) -> float:
+    """How far ahead of G2's position at rest the start blend begins for ``vehicle``, m.
+
+    0 (the thesis's blend, eq. 5.5) unless the vehicle's front contacts
+    (:meth:`~auscultador.VehicleParameters.footprint`) reach within :data:`BLEND_CLEARANCE` of
+    :data:`BLEND_ZERO`; then the blend moves ahead so that they stand that far before it, its length unchanged.
+    ``None`` (no vehicle known) gives 0.
+    """
+    if vehicle is None:
+        return 0.0
+    return max(0.0, vehicle.footprint()[1] + BLEND_CLEARANCE - BLEND_ZERO)
+
 
 def seed_blend(s: np.ndarray, s_start: float) -> np.ndarray:
-    """The thesis's start blend (eq. 5.5), shifted to the vehicle's start ``s_start``.
+    """The thesis's start blend (eq. 5.5) from the blend's start ``s_start`` (:attr:`Track.blend_start`).
 
     0 up to ``s_start + 0.2``, the thesis's cubic up to ``s_start + 0.5``, then 1.
     """
     x = np.asarray(s, dtype=float) - s_start
     f = -(2000 / 27) * x**3 + (700 / 9) * x**2 - (200 / 9) * x + 52 / 27
-    return np.where(x <= 0.2, 0.0, np.where(x >= 0.5, 1.0, f))
+    return np.where(x <= BLEND_ZERO, 0.0, np.where(x >= BLEND_FULL, 1.0, f))
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,6 +84,9 @@ class Track:
         ``(m, 5)`` trackIrr columns as used (after the start blend, if any).
     profile
         ``(k, 4)`` velProfile columns, or ``None`` for a track without a run (identification).
+    blend_start
+        Where the start blend (eq. 5.5) begins, m: the profile's first s (plus :func:`blend_shift` of the
+        vehicle it was built for), or ``None`` for no blend.
     design_spacing, irregularity_spacing
         Knot spacings (m) of the design and irregularity splines.
     """
@@ -79,7 +107,7 @@ class Track:
     @classmethod
     def from_arrays(cls, design: np.ndarray, irregularities: np.ndarray | None = None,
                     profile: np.ndarray | None = None, *, blend: bool = True, source: Path | None = None,
-                    **spacings: float) -> Track:
+                    vehicle: VehicleParameters | None = None, **spacings: float) -> Track:
         """Build a track from the three tables (same columns as the thesis's files).
 
         Parameters
@@ -93,6 +121,9 @@ class Track:
         blend
             Apply the thesis's start blend (eq. 5.5) relative to the profile's first s, so that the vehicle
             starts on a track free of irregularities.
+        vehicle
+            The vehicle to run: a longer one's blend starts further ahead (:func:`blend_shift`); default, and
+            for the thesis's vehicle, the thesis's blend.
         spacings
             ``design_spacing``, ``irregularity_spacing``, ``profile_spacing`` overrides (defaults: 0.05 m,
             0.02 m, 0.05 s, or the data's own step where it is coarser), ``extension``.
@@ -101,7 +132,7 @@ class Track:
         if irregularities is None:
             irregularities = np.column_stack([design[:, 0], np.zeros((len(design), 4))])
         irr = np.array(irregularities, dtype=float)
-        blend_start = float(profile[0, 0]) if (blend and profile is not None) else None
+        blend_start = float(profile[0, 0]) + blend_shift(vehicle) if (blend and profile is not None) else None
         # Knots no denser than the data: more coefficients than samples would leave the spline free to
         # wiggle between them.
         spacings.setdefault("design_spacing", max(cls.design_spacing, float(np.median(np.diff(design[:, 0])))))
@@ -290,7 +321,7 @@ class Track:
         else:
             x = s - self.blend_start
             ramp = -(2000 / 27) * x**3 + (700 / 9) * x**2 - (200 / 9) * x + 52 / 27
-            f = ca.if_else(x <= 0.2, 0, ca.if_else(x >= 0.5, 1, ramp))
+            f = ca.if_else(x <= BLEND_ZERO, 0, ca.if_else(x >= BLEND_FULL, 1, ramp))
         return ca.Function("start_blend", [s], [f], ["s"], ["f"])
 
     def rail_geometry(self, half_gauge: float, blend: bool = True) -> ca.Function:

@@ -24,7 +24,8 @@ def load_track(folder: str | Path, *, blend: bool = True, require_profile: bool 
     vehicle
         The vehicle whose footprint (:meth:`~auscultador.VehicleParameters.footprint`) the profile must keep on
         the track; default the thesis's (:func:`~auscultador.load_vehicle`). A model built on the track checks
-        its own vehicle again.
+        its own vehicle again. A vehicle whose front contacts reach further than the thesis's also moves the
+        start blend ahead (:func:`~auscultador.track.geometry.blend_shift`).
     blend
         Apply the thesis's start blend (eq. 5.5) from the profile's first position.
     spacings
@@ -56,4 +57,4 @@ def load_track(folder: str | Path, *, blend: bool = True, require_profile: bool 
         ext = float(spacings.get("extension", Track.extension))
         check_footprint(profile[:, 0], (lo - ext, hi + ext), vehicle if vehicle is not None else load_vehicle(),
                         prof_path, lines, extension=ext)
-    return Track.from_arrays(design, irr, profile, blend=blend, source=folder, **spacings)
+    return Track.from_arrays(design, irr, profile, blend=blend, source=folder, vehicle=vehicle, **spacings)
