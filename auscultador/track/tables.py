@@ -134,34 +134,43 @@ static const casadi_int au_s103[3] = {10, 3, 1};
   AU_EXPORT void NAME##_incref(void) {} \
   AU_EXPORT void NAME##_decref(void) {}
 
-/* au_adv(t, table) -> adv (3) */
-AU_BOILERPLATE(au_adv, 2, 1)
-AU_EXPORT const casadi_int* au_adv_sparsity_in(casadi_int i) { return i < 2 ? au_s11 : 0; }
-AU_EXPORT const casadi_int* au_adv_sparsity_out(casadi_int i) { return i == 0 ? au_s31 : 0; }
-AU_EXPORT const char* au_adv_name_in(casadi_int i) { return i == 0 ? "t" : (i == 1 ? "table" : 0); }
-AU_EXPORT const char* au_adv_name_out(casadi_int i) { return i == 0 ? "adv" : 0; }
-AU_EXPORT int au_adv(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  const double* T = au_table(arg[1]);
-  double y[4];
-  (void) iw; (void) w; (void) mem;
-  if (!T) return 1;
+/* NAME(x, table) -> OUT_NAME, its output of sparsity OUT_SP */
+#define AU_PRIMAL(NAME, X_NAME, OUT_NAME, OUT_SP) \
+  AU_BOILERPLATE(NAME, 2, 1) \
+  AU_EXPORT const casadi_int* NAME##_sparsity_in(casadi_int i) { return i < 2 ? au_s11 : 0; } \
+  AU_EXPORT const casadi_int* NAME##_sparsity_out(casadi_int i) { return i == 0 ? OUT_SP : 0; } \
+  AU_EXPORT const char* NAME##_name_in(casadi_int i) { return i == 0 ? X_NAME : (i == 1 ? "table" : 0); } \
+  AU_EXPORT const char* NAME##_name_out(casadi_int i) { return i == 0 ? OUT_NAME : 0; }
+
+/* fwd1_NAME(x, table, out, fwd_x, fwd_table) -> fwd_out, out and fwd_out of sparsity OUT_SP */
+#define AU_FORWARD(NAME, OUT_SP) \
+  AU_BOILERPLATE(NAME, 5, 1) \
+  AU_EXPORT const casadi_int* NAME##_sparsity_in(casadi_int i) { \
+    return i == 2 ? OUT_SP : (i < 5 ? au_s11 : 0); } \
+  AU_EXPORT const casadi_int* NAME##_sparsity_out(casadi_int i) { return i == 0 ? OUT_SP : 0; }
+
+/* the start of every function's body: the table checked, nothing to do without an output */
+#define AU_TABLE_OR_RETURN \
+  const double* T = au_table(arg[1]); \
+  (void) iw; (void) w; (void) mem; \
+  if (!T) return 1; \
   if (!res[0]) return 0;
+
+/* au_adv(t, table) -> adv (3) */
+AU_PRIMAL(au_adv, "t", "adv", au_s31)
+AU_EXPORT int au_adv(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  double y[4];
+  AU_TABLE_OR_RETURN
   au_eval(T, 2, arg[0][0], 2, y, 0, 1);
   res[0][0] = y[0]; res[0][1] = y[1]; res[0][2] = y[2];
   return 0;
 }
 
 /* fwd1_au_adv(t, table, adv, fwd_t, fwd_table) -> fwd_adv (3) */
-AU_BOILERPLATE(fwd1_au_adv, 5, 1)
-AU_EXPORT const casadi_int* fwd1_au_adv_sparsity_in(casadi_int i) {
-  return i == 2 ? au_s31 : (i < 5 ? au_s11 : 0); }
-AU_EXPORT const casadi_int* fwd1_au_adv_sparsity_out(casadi_int i) { return i == 0 ? au_s31 : 0; }
+AU_FORWARD(fwd1_au_adv, au_s31)
 AU_EXPORT int fwd1_au_adv(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  const double* T = au_table(arg[1]);
   double y[4], dt;
-  (void) iw; (void) w; (void) mem;
-  if (!T) return 1;
-  if (!res[0]) return 0;
+  AU_TABLE_OR_RETURN
   dt = arg[3] ? arg[3][0] : 0;
   au_eval(T, 2, arg[0][0], 3, y, 0, 1);
   res[0][0] = y[1] * dt; res[0][1] = y[2] * dt; res[0][2] = y[3] * dt;
@@ -169,32 +178,19 @@ AU_EXPORT int fwd1_au_adv(const casadi_real** arg, casadi_real** res, casadi_int
 }
 
 /* au_chan(s, table) -> J (10 x 3) */
-AU_BOILERPLATE(au_chan, 2, 1)
-AU_EXPORT const casadi_int* au_chan_sparsity_in(casadi_int i) { return i < 2 ? au_s11 : 0; }
-AU_EXPORT const casadi_int* au_chan_sparsity_out(casadi_int i) { return i == 0 ? au_s103 : 0; }
-AU_EXPORT const char* au_chan_name_in(casadi_int i) { return i == 0 ? "s" : (i == 1 ? "table" : 0); }
-AU_EXPORT const char* au_chan_name_out(casadi_int i) { return i == 0 ? "J" : 0; }
+AU_PRIMAL(au_chan, "s", "J", au_s103)
 AU_EXPORT int au_chan(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  const double* T = au_table(arg[1]);
-  (void) iw; (void) w; (void) mem;
-  if (!T) return 1;
-  if (!res[0]) return 0;
+  AU_TABLE_OR_RETURN
   au_channels(T, arg[0][0], 2, res[0]);
   return 0;
 }
 
 /* fwd1_au_chan(s, table, J, fwd_s, fwd_table) -> fwd_J (10 x 3) */
-AU_BOILERPLATE(fwd1_au_chan, 5, 1)
-AU_EXPORT const casadi_int* fwd1_au_chan_sparsity_in(casadi_int i) {
-  return i == 2 ? au_s103 : (i < 5 ? au_s11 : 0); }
-AU_EXPORT const casadi_int* fwd1_au_chan_sparsity_out(casadi_int i) { return i == 0 ? au_s103 : 0; }
+AU_FORWARD(fwd1_au_chan, au_s103)
 AU_EXPORT int fwd1_au_chan(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  const double* T = au_table(arg[1]);
   double J[40], ds;
   int k;
-  (void) iw; (void) w; (void) mem;
-  if (!T) return 1;
-  if (!res[0]) return 0;
+  AU_TABLE_OR_RETURN
   ds = arg[3] ? arg[3][0] : 0;
   au_channels(T, arg[0][0], 3, J);
   for (k = 0; k < 30; ++k) res[0][k] = J[k + 10] * ds;
