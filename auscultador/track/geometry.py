@@ -199,13 +199,16 @@ class Track:
         a, b = self.s_range
         return SplineBasis(a, b, self.irregularity_spacing)
 
+    def _inside_data(self, table: np.ndarray) -> np.ndarray:
+        """The rows of a table (s in its first column) inside :attr:`data_range`."""
+        a, b = self.data_range
+        return table[(table[:, 0] >= a - 1e-9) & (table[:, 0] <= b + 1e-9)]
+
     @cached_property
     def design_coefficients(self) -> np.ndarray:
         """``(n_c, 6)`` coefficients of [Rx, Ry, Rz, φt, θt, ψt](s)."""
-        d = self.design
-        a, b = self.data_range
-        keep = (d[:, 0] >= a - 1e-9) & (d[:, 0] <= b + 1e-9)
-        s_in, cols = d[keep, 0], d[keep][:, [8, 9, 10, 1, 2, 3]]
+        d = self._inside_data(self.design)
+        s_in, cols = d[:, 0], d[:, [8, 9, 10, 1, 2, 3]]
         parts_s, parts_c = [s_in], [cols]
         for end, i in (("start", 0), ("end", -1)):
             se = self._extension_samples(end)
@@ -222,10 +225,9 @@ class Track:
 
         Layout: ``(n_c, 4)`` row-major with columns [alignment, cross_level, gauge, vertical].
         """
-        r = self.irregularities
+        r = self._inside_data(self.irregularities)
         a, b = self.data_range
-        keep = (r[:, 0] >= a - 1e-9) & (r[:, 0] <= b + 1e-9)
-        s_in, vals = r[keep, 0], r[keep, 1:]
+        s_in, vals = r[:, 0], r[:, 1:]
         lo, hi = self._extension_samples("start"), self._extension_samples("end")
         s_all = np.concatenate([lo, s_in, hi])
         v_all = np.vstack([(1.0 - smoothstep((a - lo) / self.extension))[:, None] * vals[0], vals,
