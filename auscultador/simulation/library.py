@@ -16,6 +16,7 @@ import numpy as np
 from ..model import VehicleModel
 from ..track.tables import C_SOURCE as TABLES_C
 from . import compiled
+from .graph import vehicle_functions
 from .terms import TableTerms
 
 #: A loop evaluating one generated function on many rows of contiguous buffers (input ``i`` of row ``k`` at
@@ -40,7 +41,7 @@ AU_EXPORT int au_rows(void* fp, casadi_int n, casadi_int n_in, const casadi_real
 
 #: The modules (below ``auscultador``) whose source is part of the compiled library's key.
 _CODE_MODULES = ("model.kinematics", "model.dynamics", "rotations", "model.vehicle_model", "track.geometry",
-                 "track.checks", "track.tables", "vehicle.parameters", "simulation.simulator", "simulation.terms",
+                 "track.checks", "track.tables", "vehicle.parameters", "simulation.graph", "simulation.terms",
                  "simulation.library", "simulation.compiled")
 
 
@@ -103,12 +104,7 @@ def vehicle_library(model: VehicleModel, independent=None) -> Path:
     adv, chan = _table_functions()
 
     def build():
-        from .simulator import N_X, Simulator  # the simulator builds the graph it compiles
-
-        sim = Simulator.__new__(Simulator)
-        sim.model, sim.ind = model, ind
-        sim.dep = np.array([i for i in range(N_X) if i not in ind])
-        return list(sim._functions(TableTerms(model, adv, chan))), ("vehicle_dae",)
+        return list(vehicle_functions(model, TableTerms(model, adv, chan), ind)), ("vehicle_dae",)
 
     return compiled.compile_library(build, name, key, extra_source=TABLES_C + ROWS_C,
                                     why="first run of this vehicle with this package version")
@@ -157,9 +153,9 @@ class RowKernel:
         self.n_in = [f.numel_in(i) for i in range(f.n_in())]
         self.n_out = [f.numel_out(i) for i in range(f.n_out())]
 
-    def __call__(self, n: int, *inputs: np.ndarray) -> list[np.ndarray]:
+    def __call__(self, n: int, *inputs: np.ndarray, threads: int | None = None) -> list[np.ndarray]:
         """Outputs ``(n, numel)`` for inputs ``(n, numel)`` (row ``k`` the ``k``-th evaluation) or ``(numel,)``
-        (the same for every row).
+        (the same for every row); ``threads`` overrides the kernel's own number for this call.
 
         Raises
         ------
@@ -177,7 +173,7 @@ class RowKernel:
                 raise ValueError(f"{self.name}: input of shape {a.shape}, expected ({n}, {k}) or ({k},)")
             ins.append(a)
         outs = [np.empty((n, k)) for k in self.n_out]
-        parts = min(self.threads, max(1, n // 256))
+        parts = min(self.threads if threads is None else max(1, int(threads)), max(1, n // 256))
         bounds = np.linspace(0, n, parts + 1).astype(int)
         if parts == 1:
             bad = [self._call(0, n, ins, steps, outs)]

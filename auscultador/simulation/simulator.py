@@ -25,9 +25,6 @@ chunk are one call of compiled code on numpy buffers (:class:`~auscultador.simul
 
 from __future__ import annotations
 
-import contextlib
-import io
-import sys
 import time
 import warnings
 
@@ -39,13 +36,12 @@ from ..errors import InputError, SimulationError
 from ..model import N_Q, N_S, VehicleModel
 from ..track.tables import TrackTable
 from . import compiled
-from .diagnosis import PhysicalWarning, idas_failure_time, idas_reason, likely_cause, physical_violation, state_summary
+from .chunks import ChunkLoop
+from .graph import N_X, vehicle_functions
 from .library import RowKernel, vehicle_library
 from .options import SolverOptions
-from .results import SimulationResult, concat_results, first_rows
-from .terms import InterpretedTerms, augmented_solution, independent_accelerations
-
-N_X = N_Q + N_S
+from .results import SimulationResult
+from .terms import InterpretedTerms
 
 
 class Simulator:
@@ -94,7 +90,7 @@ class Simulator:
                 if self.options.compiled:
                     raise
                 warnings.warn(f"running interpreted: {exc}", RuntimeWarning, stacklevel=3)
-        F, post, rows, _, _ = self._functions(InterpretedTerms(self.model))
+        F, post, rows, _, _ = vehicle_functions(self.model, InterpretedTerms(self.model), self.ind)
         return self._dae_dict(F), post, rows
 
     def _want_compiled(self) -> bool:
@@ -107,73 +103,6 @@ class Simulator:
         sp, st = ca.MX.sym("p", F.size1_in(2)), ca.MX.sym("t")
         ode, alg = F(sx, sz, sp, st)
         return {"x": sx, "z": sz, "p": sp, "t": st, "ode": ode, "alg": alg}
-
-    def _functions(self, terms) -> tuple[ca.Function, ...]:
-        """``vehicle_dae(x, z, p, t) -> (ode, alg)``, ``vehicle_post(t, x, v, P)``,
-        ``vehicle_rows(t, x, z, P) -> row`` (the post-processing of IDAS's states),
-        ``vehicle_position(t, x, P) -> [C; vec(C_x); C_t]`` and ``vehicle_reference(t, P) -> [x_ref; v_ref]``
-        on a terms backend."""
-        ind, dep = self.ind, [int(i) for i in self.dep]
-        ni, nd = len(ind), len(dep)
-        xd = ca.MX.sym("x", 2 * ni)             # [x_ind, v_ind]
-        z = ca.MX.sym("z", 2 * nd)              # [x_dep, v_dep]
-        par = ca.MX.sym("p", 1 + terms.n_P)     # [t_offset, P]
-        t_rel = ca.MX.sym("t")
-        t = par[0] + t_rel
-        P = par[1:]
-        x = [None] * N_X
-        v = [None] * N_X
-        for k, i in enumerate(ind):
-            x[i], v[i] = xd[k], xd[ni + k]
-        for k, i in enumerate(dep):
-            x[i], v[i] = z[k], z[nd + k]
-        # Unknowns are deviations from the moving reference (see VehicleModel.reference_motion).
-        x_ref, v_ref, a_ref = terms.reference(t, P)
-        x, v = ca.vertcat(*x) + x_ref, ca.vertcat(*v) + v_ref
-        C, Cdot, A, b = terms.system(t, x[:N_Q], x[N_Q:], v[:N_Q], v[N_Q:], P)
-        acc = independent_accelerations(A, b, ind, dep)
-        F = ca.Function("vehicle_dae", [xd, z, par, t_rel], [ca.vertcat(xd[ni:], acc - a_ref[ind]),
-                                                          ca.vertcat(C, Cdot)],
-                        ["x", "z", "p", "t"], ["ode", "alg"])
-        # Output rows: IDAS's steps satisfy the constraints to its Newton tolerance, but output times between
-        # steps are interpolated, which leaves a residual of the order of the local error. One Newton step on
-        # the position constraints (x_j held) and an exact solve of the velocity constraints (v_j held) put
-        # each row back on the constraint manifold (|C| ~ 1e-14); the integration itself is not altered.
-        tt, xx, vv = ca.MX.sym("t"), ca.MX.sym("x", N_X), ca.MX.sym("v", N_X)
-        PP = ca.MX.sym("P", terms.n_P)
-        E = ca.DM.zeros(N_X, nd)
-        for k, i in enumerate(dep):
-            E[i, k] = 1
-        C, C_q, C_s, _ = terms.jacobians(tt, xx[:N_Q], xx[N_Q:], PP)
-        xk = xx - E @ ca.solve(ca.horzcat(C_q, C_s)[:, dep], C, "qr")
-        _, C_q, C_s, C_t = terms.jacobians(tt, xk[:N_Q], xk[N_Q:], PP)
-        Cx = ca.horzcat(C_q, C_s)
-        vk = vv - E @ ca.solve(Cx[:, dep], Cx @ vv + C_t, "qr")
-        C, Cdot, A, b = terms.system(tt, xk[:N_Q], xk[N_Q:], vk[:N_Q], vk[N_Q:], PP)
-        ddx, mu = augmented_solution(A, b, ind, dep)
-        ddq, dds, lam = ddx[:N_Q], ddx[N_Q:], -mu        # λ with the thesis's sign
-        if not self.model.driven:
-            lam = ca.vertcat(0, lam)   # no driving force: λ1..λ16 numbered as in the thesis
-        post = ca.Function("vehicle_post", [tt, xx, vv, PP], [xk, vk, ddq, dds, lam, C, Cdot],
-                           ["t", "x", "v", "p"], ["x_out", "v_out", "ddq", "dds", "lam", "C", "Cdot"])
-        # The same from IDAS's own states (deviations from the reference motion, which is evaluated here, in
-        # the same graph), all outputs in one row: what the simulator evaluates for every output time.
-        xr_, vr_, _ = terms.reference(tt, PP)
-        xs, zs = ca.MX.sym("x", 2 * ni), ca.MX.sym("z", 2 * nd)
-        xa, va = [None] * N_X, [None] * N_X
-        for k, i in enumerate(ind):
-            xa[i], va[i] = xs[k], xs[ni + k]
-        for k, i in enumerate(dep):
-            xa[i], va[i] = zs[k], zs[nd + k]
-        row = ca.densify(ca.vertcat(*post(tt, ca.vertcat(*xa) + xr_, ca.vertcat(*va) + vr_, PP)))
-        rows = ca.Function("vehicle_rows", [tt, xs, zs, PP], [row], ["t", "x", "z", "p"], ["row"])
-        # What a run's start needs (the guess, Newton on the positions, the velocities), so that a compiled
-        # run evaluates no interpreted graph of the model.
-        C, C_q, C_s, C_t = terms.jacobians(tt, xx[:N_Q], xx[N_Q:], PP)
-        pos_out = ca.densify(ca.vertcat(C, ca.vec(ca.horzcat(C_q, C_s)), C_t))
-        position = ca.Function("vehicle_position", [tt, xx, PP], [pos_out], ["t", "x", "p"], ["C_Cx_Ct"])
-        reference = ca.Function("vehicle_reference", [tt, PP], [ca.densify(ca.vertcat(xr_, vr_))], ["t", "p"], ["x_v"])
-        return F, post, rows, position, reference
 
     def _build_compiled(self) -> tuple[ca.Function, ca.Function, RowKernel]:
         lib = vehicle_library(self.model, self.ind)
@@ -259,8 +188,21 @@ class Simulator:
             ``SolverOptions.physical_check`` says otherwise, if a wheel lifts off or the support wheel slips
             beyond ``max_slip`` (``partial`` up to that row).
         """
-        m = self.model
-        t0, t_last = m.track.t_range
+        t0, t_end = self._span(t_start, t_end, dt)
+        p = self.model.p0 if p is None else np.asarray(p, float)
+        wall0 = time.perf_counter()
+        P, _keep = self._track_parameter(p)     # _keep: the track table P points to, alive for the run
+        if initial is None:
+            initial = self._initial_state(t0, P) if self._compiled else self.model.initial_state(t0, p)
+        q0, s0, dq0, ds0 = initial
+        n_total = int(np.floor((t_end - t0) / dt + 1e-9))
+        state = self._reduced(np.r_[q0, s0], np.r_[dq0, ds0], t0, P)
+        return ChunkLoop(self, P, dt, wall0, progress).run(t0, n_total, state)
+
+    def _span(self, t_start: float | None, t_end: float | None, dt: float) -> tuple[float, float]:
+        """The run's checked start and end times."""
+        track = self.model.track
+        t0, t_last = track.t_range
         t0 = t0 if t_start is None else float(t_start)
         t_end = t_last if t_end is None else float(t_end)
         if not (np.isfinite(dt) and dt > 0):
@@ -268,89 +210,10 @@ class Simulator:
         if not np.isfinite(t_end):
             raise InputError(f"t_end must be a finite time, got {t_end}")
         if t_end > t_last + 1e-9:
-            raise InputError(f"t_end = {t_end} s is past the velocity profile's last time {t_last} s",
-                             m.track.source)
+            raise InputError(f"t_end = {t_end} s is past the velocity profile's last time {t_last} s", track.source)
         if t_end <= t0:
-            raise InputError(f"t_end = {t_end} s is not after the profile's first time {t0} s", m.track.source)
-        p = m.p0 if p is None else np.asarray(p, float)
-        wall0 = time.perf_counter()
-        P, _keep = self._track_parameter(p)
-        if initial is None:
-            initial = self._initial_state(t0, P) if self._compiled else m.initial_state(t0, p)
-        q0, s0, dq0, ds0 = initial
-        n_total = int(np.floor((t_end - t0) / dt + 1e-9))
-        x0, v0 = np.r_[q0, s0], np.r_[dq0, ds0]
-        state = self._reduced(x0, v0, t0, P)
-        rows = [self._post_rows(np.array([t0]), state[0][None, :], state[1][None, :], P)]
-        timing = {"integrate": 0.0, "post": 0.0}
-        steps, done, t_chunk = 0, 0, t0
-        chunk = self.options.chunk
-        warned: set[str] = set()
-
-        def fail(message, t_fail, hint, extra=None):
-            partial = concat_results(rows + ([extra] if extra is not None else []))
-            partial.stats.update(wall_time=time.perf_counter() - wall0, steps=steps, failed=True,
-                                 t_fail=t_fail, compiled=self._compiled)
-            return SimulationError(message, t_fail=t_fail, partial=partial, hint=hint)
-
-        while done < n_total:
-            n = min(chunk, n_total - done)
-            F = self.integrator(n, dt)
-            ti = time.perf_counter()
-            said = io.StringIO()
-            try:
-                with contextlib.redirect_stderr(said):     # IDAS's own messages carry its failure time
-                    out = F(x0=state[0], z0=state[1], p=np.r_[t_chunk, P])
-            except RuntimeError as exc:
-                timing["integrate"] += time.perf_counter() - ti
-                t_rel = idas_failure_time(said.getvalue())
-                t_fail = None if t_rel is None else t_chunk + t_rel
-                t_fail_known = t_fail is not None
-                salvage = self._salvage(state, t_chunk, dt, n, P, t_fail)
-                if salvage is not None:
-                    rows.append(salvage)
-                last = concat_results(rows)
-                if t_fail is None:
-                    t_fail = float(last.t[-1])
-                reason = idas_reason(str(exc) + said.getvalue())
-                where = "IDAS's own failure time" if t_fail_known else "last output time reached"
-                message = (f"{reason}; {where}; last good row t = {last.t[-1]:.6g} s: "
-                           f"{state_summary(last)}")
-                raise fail(message, t_fail, likely_cause(m, last, t_fail)) from None
-            timing["integrate"] += time.perf_counter() - ti
-            steps += int(F.stats().get("nsteps", 0))
-            tc = t_chunk + np.arange(1, n + 1) * dt
-            tp = time.perf_counter()
-            part = self._post_rows(tc, np.asarray(out["xf"]).T, np.asarray(out["zf"]).T, P)
-            timing["post"] += time.perf_counter() - tp
-            violation = physical_violation(part, self.options, m)
-            if violation is not None:
-                i, message = violation
-                if self.options.physical_check == "error":
-                    head = first_rows(part, i + 1)
-                    raise fail(message, float(part.t[i]),
-                               "the run is not physically possible as modelled (bilateral contacts cannot "
-                               "pull); the rows up to that time are in the error's 'partial' result; "
-                               "SolverOptions(physical_check='warn') (CLI: --allow-lift-off) continues",
-                               extra=head)
-                if self.options.physical_check == "warn" and message.split(" ")[0] not in warned:
-                    warned.add(message.split(" ")[0])
-                    warnings.warn(message, PhysicalWarning, stacklevel=2)
-            rows.append(part)
-            # restart from the chunk's last row put back on the constraint manifold (IDAS output between
-            # steps is interpolated); a consistent start needs no IDACalcIC, which can fail in a curve
-            state = self._reduced(np.r_[part.q[-1], part.s[-1]], np.r_[part.dq[-1], part.ds[-1]], tc[-1], P)
-            t_chunk += n * dt
-            done += n
-            if progress:
-                _progress(done, n_total, time.perf_counter() - wall0)
-        if progress:
-            sys.stderr.write("\n")
-        result = concat_results(rows)
-        result.stats.update(wall_time=time.perf_counter() - wall0, steps=steps, failed=False,
-                            integrate_time=timing["integrate"], post_time=timing["post"],
-                            build_time=self.build_time, compile_time=self.compile_time)
-        return result
+            raise InputError(f"t_end = {t_end} s is not after the profile's first time {t0} s", track.source)
+        return t0, t_end
 
     def _reduced(self, x: np.ndarray, v: np.ndarray, t: float, P: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
@@ -405,16 +268,17 @@ class Simulator:
             dx[dep] = np.linalg.solve(Cx[:, dep], -Ct)
         return x[:N_Q], x[N_Q:], dx[:N_Q], dx[N_Q:]
 
-    def _post_rows(self, t: np.ndarray, xs: np.ndarray, zs: np.ndarray, P: np.ndarray) -> SimulationResult:
+    def _post_rows(self, t: np.ndarray, xs: np.ndarray, zs: np.ndarray, P: np.ndarray, threads: int | None = None
+                   ) -> SimulationResult:
         """Output rows from IDAS's states ``xs`` ``(n, 2 n_ind)``, ``zs`` ``(n, 2 n_dep)`` at times ``t``.
 
         Compiled: one call of ``vehicle_rows`` over all rows on numpy buffers (:class:`RowKernel`);
-        interpreted: ``vehicle_rows.map``.
+        interpreted: ``vehicle_rows.map``. ``threads``: the row kernel's threads for this call.
         """
         n = len(t)
         t = np.asarray(t, float)
         if isinstance(self._rows, RowKernel):
-            (out,) = self._rows(n, t, xs, zs, P)
+            (out,) = self._rows(n, t, xs, zs, P, threads=threads)
         else:
             out = np.asarray(self._rows.map(n)(t, xs.T, zs.T, np.tile(P.reshape(-1, 1), (1, n)))).T
         k = np.cumsum([0, N_X, N_X, N_Q, N_S, 16, self.model.n_c, self.model.n_c])
@@ -424,49 +288,6 @@ class Simulator:
                  "compiled": self._compiled}
         return SimulationResult(t=t, q=X[:, :N_Q], s=X[:, N_Q:], dq=V[:, :N_Q], ds=V[:, N_Q:],
                                 ddq=ddq, dds=dds, lam=lam, stats=stats)
-
-    def _salvage(self, state, t_chunk: float, dt: float, n: int, P: np.ndarray,
-                 t_fail: float | None) -> SimulationResult | None:
-        """The output rows of a failed chunk before the failure, by integrating the chunk again that far.
-
-        IDAS is deterministic, so the same steps are taken up to the failure; when its failure time is not
-        known, the largest successful number of rows is found by bisection.
-        """
-        def attempt(k):
-            if k <= 0:
-                return None
-            try:
-                with contextlib.redirect_stderr(io.StringIO()):
-                    out = self.integrator(k, dt)(x0=state[0], z0=state[1], p=np.r_[t_chunk, P])
-            except RuntimeError:
-                return False
-            tc = t_chunk + np.arange(1, k + 1) * dt
-            return self._post_rows(tc, np.asarray(out["xf"]).T, np.asarray(out["zf"]).T, P)
-
-        hi = n - 1
-        if t_fail is not None:
-            hi = min(hi, int(np.floor((t_fail - t_chunk) / dt - 1e-9)))
-            got = attempt(hi)
-            if got is not False:
-                return got
-            hi -= 1
-        lo, best = 0, None
-        while lo < hi:          # largest k in (lo, hi] that succeeds
-            mid = (lo + hi + 1) // 2
-            got = attempt(mid)
-            if got is False:
-                hi = mid - 1
-            else:
-                lo, best = mid, got
-        return best
-
-
-def _progress(done: int, total: int, wall: float) -> None:
-    width = 30
-    frac = done / total
-    bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
-    sys.stderr.write(f"\r[{bar}] {100 * frac:5.1f}%  {wall:6.1f} s")
-    sys.stderr.flush()
 
 
 def simulate(model: VehicleModel, t_end: float | None = None, dt: float = 0.01, *,

@@ -1,0 +1,260 @@
+"""A run's chunk loop: IDAS integrates the output grid chunk by chunk while a worker thread computes the previous
+chunk's output rows; the failure paths (IDAS failing, a wheel lifting off) and their partial results.
+
+Chunk k+1 starts from chunk k's last row put back on the constraint manifold: that one row is post-processed at
+once, and chunk k's rows are computed by a worker thread while IDAS integrates chunk k+1 (both IDAS and the
+compiled row loop run with the GIL released). The rows are taken in order, each chunk's before anything of the
+next, so a run gives the same rows, warnings and errors as if each chunk were post-processed before the next were
+integrated; a chunk integrated beyond a lift-off is discarded. Interpreted runs post-process each chunk at once
+(their MX functions share evaluation memory, so they are not called from two threads).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import sys
+import time
+import warnings
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import TYPE_CHECKING
+
+import casadi as ca
+import numpy as np
+
+from ..errors import SimulationError
+from .diagnosis import PhysicalWarning, idas_failure_time, idas_reason, likely_cause, physical_violation, state_summary
+from .results import SimulationResult, concat_results, first_rows
+
+if TYPE_CHECKING:
+    from .simulator import Simulator
+
+LIFT_OFF_HINT = ("the run is not physically possible as modelled (bilateral contacts cannot pull); the rows up to "
+                 "that time are in the error's 'partial' result; SolverOptions(physical_check='warn') (CLI: "
+                 "--allow-lift-off) continues")
+
+
+def integrate(F: ca.Function, state: tuple[np.ndarray, np.ndarray], p: np.ndarray, n: int
+              ) -> tuple[np.ndarray, np.ndarray, int]:
+    """IDAS's states ``(n, n_x)``, ``(n, n_z)`` on the grid of integrator ``F`` from ``state = (x0, z0)``, and its
+    number of steps.
+
+    Evaluated on numpy buffers (``Function.buffer``): no DM conversion of the inputs or of the ``n`` rows. Any
+    other callable with an integrator's keywords (a test's stand-in) is called as one.
+
+    Raises
+    ------
+    RuntimeError
+        If IDAS fails (CasADi's message).
+    """
+    if not isinstance(F, ca.Function):
+        out = F(x0=state[0], z0=state[1], p=p)
+        return np.asarray(out["xf"]).T, np.asarray(out["zf"]).T, 0
+    fb, evaluate = F.buffer()
+    x0, z0, p = (np.ascontiguousarray(a, dtype=float) for a in (state[0], state[1], p))
+    xs, zs = np.empty((n, x0.size)), np.empty((n, z0.size))
+    for name, a in (("x0", x0), ("z0", z0), ("p", p)):
+        fb.set_arg(F.index_in(name), memoryview(a))
+    fb.set_res(F.index_out("xf"), memoryview(xs))   # column-major (n_x, n) is row-major (n, n_x)
+    fb.set_res(F.index_out("zf"), memoryview(zs))
+    evaluate()
+    if fb.ret():
+        raise RuntimeError(f"{F.name()} returned {fb.ret()}")
+    return xs, zs, int(fb.stats().get("nsteps", 0))
+
+
+def _done(value) -> Future:
+    f: Future = Future()
+    f.set_result(value)
+    return f
+
+
+class ChunkLoop:
+    """One run of a :class:`~auscultador.simulation.simulator.Simulator` from a consistent state, chunk by chunk.
+
+    Parameters
+    ----------
+    sim
+        The simulator (its integrators, output rows and options).
+    P
+        The track parameter of the residual.
+    dt
+        Output interval, s.
+    wall0
+        ``time.perf_counter()`` at the run's start (its wall time).
+    progress
+        Draw a progress bar on stderr.
+    """
+
+    #: Post-process in a worker thread while IDAS integrates (compiled runs); ``False``: each chunk at once, every
+    #: thread (what the benchmark compares against).
+    overlap = True
+
+    def __init__(self, sim: Simulator, P: np.ndarray, dt: float, wall0: float, progress: bool = False):
+        self.sim, self.P, self.dt, self.wall0, self.progress = sim, P, dt, wall0, progress
+        self.rows: list[SimulationResult] = []
+        self.steps, self.n_rows, self.n_total = 0, 0, 0
+        self.timing = {"integrate": 0.0, "post": 0.0, "post_wait": 0.0}
+        self.warned: set[str] = set()
+
+    def run(self, t0: float, n_total: int, state: tuple[np.ndarray, np.ndarray]) -> SimulationResult:
+        """The rows at ``t0`` and the ``n_total`` output times after it, from IDAS's ``state = (x, z)`` at ``t0``.
+
+        Raises
+        ------
+        SimulationError
+            As :meth:`Simulator.run`.
+        """
+        self.n_total = n_total
+        self.rows.append(self._post(np.array([t0]), state[0][None, :], state[1][None, :])[0])
+        chunk, done, t_chunk, pending = self.sim.options.chunk, 0, t0, None
+        pool = ThreadPoolExecutor(1, thread_name_prefix="auscultador-rows") \
+            if self.sim._compiled and self.overlap else None
+        try:
+            while done < n_total:
+                n = min(chunk, n_total - done)
+                out, failure = self._integrate(state, t_chunk, n)
+                self._collect(pending)          # chunk k's rows before anything of chunk k+1
+                if failure is not None:
+                    raise self._idas_failure(state, t_chunk, n, *failure)
+                xs, zs = out
+                tc = t_chunk + np.arange(1, n + 1) * self.dt
+                t_chunk += n * self.dt
+                done += n
+                if done < n_total:
+                    # restart from the chunk's last row put back on the constraint manifold (IDAS output between
+                    # steps is interpolated); a consistent start needs no IDACalcIC, which can fail in a curve
+                    last = self._post(tc[-1:], xs[-1:], zs[-1:])[0]
+                    state = self.sim._reduced(np.r_[last.q[-1], last.s[-1]], np.r_[last.dq[-1], last.ds[-1]],
+                                              tc[-1], self.P)
+                    pending = _done(self._post(tc, xs, zs)) if pool is None else \
+                        pool.submit(self._post, tc, xs, zs, 1)
+                else:
+                    pending = _done(self._post(tc, xs, zs))      # the last chunk: every thread
+            self._collect(pending)
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
+            if self.progress:
+                sys.stderr.write("\n")
+        return self._result()
+
+    # ---- steps --------------------------------------------------------------------------------------------------
+    def _integrate(self, state, t_chunk: float, n: int):
+        """``((xs, zs), None)``, or ``(None, (CasADi's message, IDAS's own messages))`` if IDAS fails."""
+        F = self.sim.integrator(n, self.dt)
+        said = io.StringIO()
+        ti = time.perf_counter()
+        try:
+            with contextlib.redirect_stderr(said):     # IDAS's own messages carry its failure time
+                xs, zs, steps = integrate(F, state, np.r_[t_chunk, self.P], n)
+        except RuntimeError as exc:
+            return None, (str(exc), said.getvalue())
+        finally:
+            self.timing["integrate"] += time.perf_counter() - ti
+        self.steps += steps
+        return (xs, zs), None
+
+    def _post(self, t: np.ndarray, xs: np.ndarray, zs: np.ndarray, threads: int | None = None
+              ) -> tuple[SimulationResult, float]:
+        """The output rows of IDAS's states and the seconds they took (runs in the worker thread)."""
+        tp = time.perf_counter()
+        part = self.sim._post_rows(t, xs, zs, self.P, threads=threads)
+        return part, time.perf_counter() - tp
+
+    def _collect(self, pending: Future | None) -> None:
+        """Take a chunk's rows: the physical checks (an error, or a warning once per kind), then keep them."""
+        if pending is None:
+            return
+        tw = time.perf_counter()
+        part, seconds = pending.result()
+        self.timing["post_wait"] += time.perf_counter() - tw
+        self.timing["post"] += seconds
+        options = self.sim.options
+        violation = physical_violation(part, options, self.sim.model)
+        if violation is not None:
+            i, message = violation
+            if options.physical_check == "error":
+                raise self._fail(message, float(part.t[i]), LIFT_OFF_HINT, extra=first_rows(part, i + 1))
+            kind = message.split(" ")[0]
+            if options.physical_check == "warn" and kind not in self.warned:
+                self.warned.add(kind)
+                warnings.warn(message, PhysicalWarning, stacklevel=5)   # the caller of Simulator.run
+        self.rows.append(part)
+        self.n_rows += len(part)
+        if self.progress:
+            _progress(self.n_rows - 1, self.n_total, time.perf_counter() - self.wall0)
+
+    def _idas_failure(self, state, t_chunk: float, n: int, message: str, said: str) -> SimulationError:
+        """The error of a chunk IDAS failed on, with the rows before the failure salvaged."""
+        t_rel = idas_failure_time(said)
+        t_fail = None if t_rel is None else t_chunk + t_rel
+        t_fail_known = t_fail is not None
+        salvage = self._salvage(state, t_chunk, n, t_fail)
+        if salvage is not None:
+            self.rows.append(salvage)
+        last = concat_results(self.rows)
+        if t_fail is None:
+            t_fail = float(last.t[-1])
+        where = "IDAS's own failure time" if t_fail_known else "last output time reached"
+        text = f"{idas_reason(message + said)}; {where}; last good row t = {last.t[-1]:.6g} s: {state_summary(last)}"
+        return self._fail(text, t_fail, likely_cause(self.sim.model, last, t_fail))
+
+    def _fail(self, message: str, t_fail: float, hint: str, extra: SimulationResult | None = None
+              ) -> SimulationError:
+        partial = concat_results(self.rows + ([extra] if extra is not None else []))
+        partial.stats.update(wall_time=time.perf_counter() - self.wall0, steps=self.steps, failed=True,
+                             t_fail=t_fail, compiled=self.sim._compiled)
+        return SimulationError(message, t_fail=t_fail, partial=partial, hint=hint)
+
+    def _salvage(self, state, t_chunk: float, n: int, t_fail: float | None) -> SimulationResult | None:
+        """The output rows of a failed chunk before the failure, by integrating the chunk again that far.
+
+        IDAS is deterministic, so the same steps are taken up to the failure; when its failure time is not
+        known, the largest successful number of rows is found by bisection.
+        """
+        dt = self.dt
+
+        def attempt(k):
+            if k <= 0:
+                return None
+            try:
+                with contextlib.redirect_stderr(io.StringIO()):
+                    xs, zs, _ = integrate(self.sim.integrator(k, dt), state, np.r_[t_chunk, self.P], k)
+            except RuntimeError:
+                return False
+            return self._post(t_chunk + np.arange(1, k + 1) * dt, xs, zs)[0]
+
+        hi = n - 1
+        if t_fail is not None:
+            hi = min(hi, int(np.floor((t_fail - t_chunk) / dt - 1e-9)))
+            got = attempt(hi)
+            if got is not False:
+                return got
+            hi -= 1
+        lo, best = 0, None
+        while lo < hi:          # largest k in (lo, hi] that succeeds
+            mid = (lo + hi + 1) // 2
+            got = attempt(mid)
+            if got is False:
+                hi = mid - 1
+            else:
+                lo, best = mid, got
+        return best
+
+    def _result(self) -> SimulationResult:
+        sim = self.sim
+        result = concat_results(self.rows)
+        result.stats.update(wall_time=time.perf_counter() - self.wall0, steps=self.steps, failed=False,
+                            integrate_time=self.timing["integrate"], post_time=self.timing["post"],
+                            post_wait_time=self.timing["post_wait"], build_time=sim.build_time,
+                            compile_time=sim.compile_time)
+        return result
+
+
+def _progress(done: int, total: int, wall: float) -> None:
+    width = 30
+    frac = done / total
+    bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
+    sys.stderr.write(f"\r[{bar}] {100 * frac:5.1f}%  {wall:6.1f} s")
+    sys.stderr.flush()
