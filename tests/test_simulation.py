@@ -149,7 +149,7 @@ def test_cli_simulate_default_track_in_the_working_folder(tmp_path):
 
 
 def test_idas_failure_keeps_rows_up_to_its_own_failure_time(model):
-    # too few steps allowed per output interval: IDAS gives up mid-run, inside the first (5000-row) chunk
+    # too few steps allowed per output interval: IDAS gives up mid-run, inside the first chunk
     sim = Simulator(model, SolverOptions(max_num_steps=12))
     with pytest.raises(au.SimulationError) as err:
         sim.run(t_end=6.0)

@@ -63,6 +63,22 @@ def integrate(F: ca.Function, state: tuple[np.ndarray, np.ndarray], p: np.ndarra
     return xs, zs, int(fb.stats().get("nsteps", 0))
 
 
+def chunk_plan(n_total: int, chunk: int, tail: int | None = None) -> list[int]:
+    """Rows per integrator call: ``chunk`` at most, and a run longer than one chunk ends on a short chunk of
+    ``tail`` rows (default ``chunk // 5``), so that the rows computed after IDAS's last step are few.
+
+    The tail's rows are the only ones not overlapped with integration; each extra chunk costs one IDAS restart
+    (a few ms: BDF starts again at order 1).
+    """
+    chunk = max(1, int(chunk))
+    tail = chunk // 5 if tail is None else int(tail)
+    if n_total <= chunk:
+        return [n_total] if n_total > 0 else []
+    tail = tail if 0 < tail < chunk else 0
+    body = n_total - tail
+    return [chunk] * (body // chunk) + ([body % chunk] if body % chunk else []) + ([tail] if tail else [])
+
+
 def _done(value) -> Future:
     f: Future = Future()
     f.set_result(value)
@@ -89,6 +105,8 @@ class ChunkLoop:
     #: Post-process in a worker thread while IDAS integrates (compiled runs); ``False``: each chunk at once, every
     #: thread (what the benchmark compares against).
     overlap = True
+    #: Rows of a run's last chunk (``None``: :func:`chunk_plan`'s default).
+    tail: int | None = None
 
     def __init__(self, sim: Simulator, P: np.ndarray, dt: float, wall0: float, progress: bool = False):
         self.sim, self.P, self.dt, self.wall0, self.progress = sim, P, dt, wall0, progress
@@ -107,12 +125,11 @@ class ChunkLoop:
         """
         self.n_total = n_total
         self.rows.append(self._post(np.array([t0]), state[0][None, :], state[1][None, :])[0])
-        chunk, done, t_chunk, pending = self.sim.options.chunk, 0, t0, None
+        done, t_chunk, pending = 0, t0, None
         pool = ThreadPoolExecutor(1, thread_name_prefix="auscultador-rows") \
             if self.sim._compiled and self.overlap else None
         try:
-            while done < n_total:
-                n = min(chunk, n_total - done)
+            for n in chunk_plan(n_total, self.sim.options.chunk, self.tail):
                 out, failure = self._integrate(state, t_chunk, n)
                 self._collect(pending)          # chunk k's rows before anything of chunk k+1
                 if failure is not None:

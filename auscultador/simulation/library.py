@@ -89,9 +89,29 @@ def _table_functions() -> tuple[ca.Function, ca.Function]:
     return ca.external("au_adv", str(lib)), ca.external("au_chan", str(lib))
 
 
-def vehicle_library(model: VehicleModel, independent=None) -> Path:
-    """The compiled library of ``model``'s vehicle (DAE residual, its forward derivative, output rows).
+#: The run library's flags. Its code (no derivative) is small: -O3 compiles it in ~3 s instead of ~2 s at -O1 and
+#: makes the residual and the output rows 15-20 % faster (benchmarks/README.md); the derivative library keeps
+#: :data:`~auscultador.simulation.compiled.DEFAULT_FLAGS` (-O1), where -O2 and above cost several times longer.
+RUN_FLAGS = ("-O3", "-fPIC", "-shared")
 
+
+def vehicle_library(model: VehicleModel, independent=None, derivatives: bool = False) -> Path:
+    """A compiled library of ``model``'s vehicle.
+
+    Parameters
+    ----------
+    model
+        The model (its vehicle, drive and linear solver; not its track).
+    independent
+        Indices in x = [q; s] of the differential coordinates (default the model's).
+    derivatives
+        ``False``: the run library, what a default run needs (``vehicle_dae``, ``vehicle_rows``,
+        ``vehicle_position``, ``vehicle_reference``, no derivative; :data:`RUN_FLAGS`). ``True``: ``vehicle_dae``
+        with its forward derivative (``SolverOptions(jacobian="ad")``) and the one-row ``vehicle_post``
+        (:meth:`Simulator.postprocessor`), compiled only when one of them is asked for.
+
+    Notes
+    -----
     Keyed by :func:`vehicle_key`: built once per vehicle and package version, whatever the track. Prints a
     line when it compiles.
     """
@@ -100,13 +120,19 @@ def vehicle_library(model: VehicleModel, independent=None) -> Path:
     import re
 
     label = re.sub(r"[^A-Za-z0-9]+", "_", model.vehicle.name.encode("ascii", "ignore").decode()).strip("_")
-    name = f"vehicle-{label[:40] or 'vehicle'}"
+    name = f"vehicle-{label[:40] or 'vehicle'}" + ("-derivatives" if derivatives else "")
     adv, chan = _table_functions()
 
     def build():
-        return list(vehicle_functions(model, TableTerms(model, adv, chan), ind)), ("vehicle_dae",)
+        dae, post, rows, position, reference = vehicle_functions(model, TableTerms(model, adv, chan), ind)
+        if derivatives:
+            return [dae, post], ("vehicle_dae",)
+        return [dae, rows, position, reference], ()
 
-    return compiled.compile_library(build, name, key, extra_source=TABLES_C + ROWS_C,
+    if derivatives:
+        return compiled.compile_library(build, name, key, extra_source=TABLES_C,
+                                        why="first use of its derivatives with this package version")
+    return compiled.compile_library(build, name, key, extra_source=TABLES_C + ROWS_C, flags=RUN_FLAGS,
                                     why="first run of this vehicle with this package version")
 
 

@@ -18,15 +18,17 @@ class SolverOptions:
     atol_algebraic
         Tolerance of the algebraic states: the position/velocity residual level.
     chunk
-        Output rows per integrator call: a failure loses at most one chunk.
+        Output rows per integrator call: a failure loses at most one chunk. A chunk's output rows are computed
+        while IDAS integrates the next, and a run longer than one chunk ends on a chunk of ``chunk // 5`` rows
+        (:func:`~auscultador.simulation.chunks.chunk_plan`); each chunk restarts IDAS (a few ms).
     independent
         Indices in x = [q; s] of the coordinates integrated as differential states (default: the model's
         ``independent``, i.e. yS, plus sT for an undriven model).
     max_order
         Maximum BDF order.
     compiled
-        Compile the DAE residual, its forward derivative (exact AD Jacobians) and the output
-        post-processing to C, cached on disk (:mod:`auscultador.simulation.compiled`). ``None``: when a C compiler
+        Compile the DAE residual and the output rows to C, cached on disk (:mod:`auscultador.simulation.compiled`;
+        the residual's forward derivative, for ``jacobian="ad"``, only when asked for). ``None``: when a C compiler
         is available. Compiled once per vehicle (and package version), never per track: the track enters as
         a data table (:mod:`auscultador.track.tables`).
     jacobian
@@ -49,7 +51,7 @@ class SolverOptions:
     rtol: float = 1e-5
     atol: float = 1e-7
     atol_algebraic: float = 1e-11
-    chunk: int = 5000
+    chunk: int = 2500
     independent: tuple[int, ...] | None = None
     max_order: int = 5
     max_num_steps: int = 200000

@@ -17,16 +17,19 @@ unlike index-1 + Baumgarte, nothing is integrated that the constraints already d
 (``suppress_algebraic``) since their accuracy is that of the constraint solve.
 
 The integrator is built once per (model, chunk grid) and cached; it integrates one chunk of output times
-per call (no Python in the right-hand side), the time offset of the chunk being a parameter. Compiled, the
-residual needs one 16×16 factorization (:func:`~auscultador.simulation.terms.independent_accelerations`), IDAS's
-iteration matrix comes from forward differences of it (``SolverOptions.jacobian``), and the output rows of a
-chunk are one call of compiled code on numpy buffers (:class:`~auscultador.simulation.library.RowKernel`).
+per call (no Python in the right-hand side), the time offset of the chunk being a parameter; a worker thread
+computes a chunk's output rows while IDAS integrates the next (:mod:`.chunks`). Compiled, the residual needs one
+16×16 factorization (:func:`~auscultador.simulation.terms.independent_accelerations`), IDAS's iteration matrix
+comes from forward differences of it (``SolverOptions.jacobian``), and the output rows of a chunk are one call of
+compiled code on numpy buffers (:class:`~auscultador.simulation.library.RowKernel`). The graphs are in
+:mod:`.graph`.
 """
 
 from __future__ import annotations
 
 import time
 import warnings
+from collections import OrderedDict
 
 import casadi as ca
 import numpy as np
@@ -56,8 +59,9 @@ class Simulator:
 
     Notes
     -----
-    Compiled (the default when a C compiler exists), the residual and the output post-processing are one
-    library per vehicle (:func:`vehicle_library`), reading the track from a :class:`TrackTable` whose
+    Compiled (the default when a C compiler exists), the residual and the output rows are one library per
+    vehicle (:func:`vehicle_library`; the residual's derivative and the one-row post-processing in a second one,
+    built only if asked for), reading the track from a :class:`TrackTable` whose
     address is a parameter: a new track, or new irregularities ``p``, need no compiler. Interpreted
     (``compiled=False``), the same graph runs through CasADi's MX virtual machine with the model's own
     spline functions.
@@ -70,7 +74,7 @@ class Simulator:
             raise InputError(f"SolverOptions.jacobian must be 'fd' or 'ad', got {self.options.jacobian!r}")
         self.ind = list(self.options.independent or model.independent)
         self.dep = np.array([i for i in range(N_X) if i not in self.ind])
-        self._integrators: dict[tuple, ca.Function] = {}
+        self._integrators: OrderedDict[tuple, ca.Function] = OrderedDict()   # the MAX_GRIDS most recent
         self._compiled = False
         self._tables: dict[bytes, object] = {}
         t0 = time.perf_counter()
@@ -80,7 +84,7 @@ class Simulator:
         self.compile_time = sum(e.seconds for e in compiled.EVENTS[n_events:])
 
     # ---- construction ---------------------------------------------------------------------------------
-    def _build(self) -> tuple[dict, ca.Function, object]:
+    def _build(self) -> tuple[dict, ca.Function | None, object]:
         if self._want_compiled():
             try:
                 F, post, rows = self._build_compiled()
@@ -104,16 +108,17 @@ class Simulator:
         ode, alg = F(sx, sz, sp, st)
         return {"x": sx, "z": sz, "p": sp, "t": st, "ode": ode, "alg": alg}
 
-    def _build_compiled(self) -> tuple[ca.Function, ca.Function, RowKernel]:
+    def _build_compiled(self) -> tuple[ca.Function, None, RowKernel]:
         lib = vehicle_library(self.model, self.ind)
         rows = RowKernel(lib, ca.external("vehicle_rows", str(lib)))
         self._position = RowKernel(lib, ca.external("vehicle_position", str(lib)), threads=1)
         self._reference_kernel = RowKernel(lib, ca.external("vehicle_reference", str(lib)), threads=1)
-        # "fd": CasADi differentiates the external by forward differences instead of its fwd1_ derivative
-        fd = {"enable_fd": True, "enable_forward": False, "fd_method": "forward"} if self.options.jacobian == "fd" \
-            else {}
-        F = ca.external("vehicle_dae", str(lib), fd)
-        return F, ca.external("vehicle_post", str(lib)), rows
+        if self.options.jacobian == "fd":
+            # CasADi differentiates the external by forward differences (the run library has no derivative)
+            fd = {"enable_fd": True, "enable_forward": False, "fd_method": "forward"}
+            return ca.external("vehicle_dae", str(lib), fd), None, rows
+        derivatives = vehicle_library(self.model, self.ind, derivatives=True)
+        return ca.external("vehicle_dae", str(derivatives)), None, rows
 
     def _track_parameter(self, p: np.ndarray) -> tuple[np.ndarray, object]:
         """The ``P`` of the residual for irregularity coefficients ``p``, and the object to keep alive."""
@@ -127,10 +132,16 @@ class Simulator:
         table = self._tables[key]
         return np.array([table.address]), table
 
+    #: Integrators kept per simulator (a run uses two grids: its chunk and the remainder; a failure's salvage more).
+    MAX_GRIDS = 4
+
     def integrator(self, n_out: int, dt: float) -> ca.Function:
-        """The IDAS integrator over the relative grid ``0, dt, …, n_out·dt`` (built once, cached)."""
+        """The IDAS integrator over the relative grid ``0, dt, …, n_out·dt`` (built once, the :attr:`MAX_GRIDS` most
+        recently used kept)."""
         key = (n_out, round(dt, 12))
-        if key not in self._integrators:
+        if key in self._integrators:
+            self._integrators.move_to_end(key)
+        else:
             o = self.options
             grid = list(np.arange(1, n_out + 1) * dt)
             nz = 2 * len(self.dep)
@@ -151,13 +162,19 @@ class Simulator:
                         f"({str(exc).splitlines()[0].split(': ')[-1]})",
                         hint="auscultador needs casadi >= 3.6.5 (per-component tolerances 'abstolv')") from exc
                 raise
+            while len(self._integrators) > self.MAX_GRIDS:
+                self._integrators.popitem(last=False)
         return self._integrators[key]
 
     def postprocessor(self) -> ca.Function:
         """``post(t, x, v, P) -> (x, v, ddq, dds, lam, C, Cdot)`` for one output row (compiled if enabled).
 
-        ``P`` is the irregularity coefficients ``p`` (interpreted) or the track table's address (compiled).
+        ``P`` is the irregularity coefficients ``p`` (interpreted) or the track table's address (compiled). Compiled,
+        it is in the vehicle's derivative library, built on first use.
         """
+        if self._post is None:
+            lib = vehicle_library(self.model, self.ind, derivatives=True)
+            self._post = ca.external("vehicle_post", str(lib))
         return self._post
 
     # ---- running ------------------------------------------------------------------------------------------
