@@ -15,7 +15,8 @@ study models                               :mod:`auscultador.study.run`         
 
 Owned by one object and dying with it (not listed here): a :class:`~auscultador.track.Track`'s CasADi functions
 (one per ``parametric`` flag and half gauge), a :class:`~auscultador.model.VehicleModel`'s graphs (built once,
-lazily), a :class:`~auscultador.simulation.Simulator`'s integrators (one per output grid) and track tables (8).
+lazily), a :class:`~auscultador.simulation.Simulator`'s integrators (its 4 most recent output grids)
+and track tables (8).
 
 On disk (under :func:`auscultador.resources.cache_dir`; cleared by ``clear_cache(disk=True)``): the compiled
 libraries (:mod:`auscultador.simulation.compiled`, bounded by ``AUSCULTADOR_CACHE_MAX_MB``) and the built shipped

@@ -1,8 +1,11 @@
 """Forward simulation: the vehicle model's index-1 DAE integrated by SUNDIALS IDAS, and the run's results.
 
 - :mod:`.options`: :class:`SolverOptions`, the integration settings;
-- :mod:`.simulator`: :class:`Simulator` (builds and caches the integrator, runs chunk by chunk) and
-  :func:`simulate`;
+- :mod:`.simulator`: :class:`Simulator` (builds and caches the integrator, checks a run's inputs, finds its
+  consistent start) and :func:`simulate`;
+- :mod:`.chunks`: a run's chunk loop (a chunk's output rows computed while IDAS integrates the next), its
+  failures and partial results;
+- :mod:`.graph`: the CasADi graphs of a run (DAE residual, output rows, start), interpreted or compiled;
 - :mod:`.terms`: the DAE's two backends (interpreted splines, or compiled cores on C track tables);
 - :mod:`.library`: the compiled library of a vehicle and its key; :mod:`.compiled`: the on-disk cache of
   compiled CasADi functions (``auscultador cache``);
