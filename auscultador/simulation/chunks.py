@@ -65,11 +65,14 @@ def integrate(F: ca.Function, state: tuple[np.ndarray, np.ndarray], p: np.ndarra
 
 def chunk_plan(n_total: int, chunk: int, tail: int | None = None) -> list[int]:
     """Rows per integrator call: ``chunk`` at most, and a run longer than one chunk ends on a short chunk of
-    ``tail`` rows (default ``chunk // 5``), so that the rows computed after IDAS's last step are few.
+    ``tail`` rows (default ``2 * chunk // 5``), so that the rows computed after IDAS's last step are few.
 
-    The tail's rows are the only ones not overlapped with integration; each extra chunk costs one IDAS restart
-    (a few ms: BDF starts again at order 1).
+    The tail's rows are the only ones not overlapped with integration; the chunk before it must take IDAS longer
+    than the worker takes for the rows of the one before (rows cost ~0.4 of IDAS per output time, one thread):
+    2500 rows, then 1500, then 1000 on the default 50 s run. Each extra chunk costs one IDAS restart (a few ms:
+    BDF starts again at order 1).
     """
+    tail = 2 * chunk // 5 if tail is None else int(tail)
     chunk = max(1, int(chunk))
     tail = chunk // 5 if tail is None else int(tail)
     if n_total <= chunk:

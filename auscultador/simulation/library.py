@@ -199,7 +199,7 @@ class RowKernel:
                 raise ValueError(f"{self.name}: input of shape {a.shape}, expected ({n}, {k}) or ({k},)")
             ins.append(a)
         outs = [np.empty((n, k)) for k in self.n_out]
-        parts = min(self.threads if threads is None else max(1, int(threads)), max(1, n // 256))
+        parts = min(self.threads if threads is None else max(1, int(threads)), max(1, n // 128))
         bounds = np.linspace(0, n, parts + 1).astype(int)
         if parts == 1:
             bad = [self._call(0, n, ins, steps, outs)]

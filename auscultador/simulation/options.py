@@ -19,7 +19,7 @@ class SolverOptions:
         Tolerance of the algebraic states: the position/velocity residual level.
     chunk
         Output rows per integrator call: a failure loses at most one chunk. A chunk's output rows are computed
-        while IDAS integrates the next, and a run longer than one chunk ends on a chunk of ``chunk // 5`` rows
+        while IDAS integrates the next, and a run longer than one chunk ends on a chunk of ``2 * chunk // 5`` rows
         (:func:`~auscultador.simulation.chunks.chunk_plan`); each chunk restarts IDAS (a few ms).
     independent
         Indices in x = [q; s] of the coordinates integrated as differential states (default: the model's
