@@ -420,8 +420,10 @@ def test_interrupted_run_keeps_old_output_and_no_temp_files(tmp_path, sig, code)
     out.write_text("old\n")
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "auscultador", "simulate", "--out", str(out), "--quiet",
-                             "--dt", "0.001"], stderr=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
-    time.sleep(4.0)  # past the start-up, inside the run
+                             "--dt", "0.0005"], stderr=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+    # past the start-up, inside the run: 100 001 rows take ~2 s to compute and ~4 s to write (at dt 0.001 the
+    # whole process took ~4.1 s, and a signal at 4 s could land after the handler was restored)
+    time.sleep(4.0)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     text = err.decode()
