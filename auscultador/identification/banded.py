@@ -116,10 +116,15 @@ class BorderedBandedSystem:
             rows = c[:, :nb] + out_d
             valid = (rows < nb + m)
             out[:, j0:j1] = np.where(valid, W[np.minimum(rows, win - 1), c[:, :nb]], 0.0)
+        return self._with_border(out)
+
+    def _with_border(self, out: np.ndarray) -> np.ndarray:
+        """Add the border's low-rank term X S⁻¹ Xᵀ to the band ``out`` of A⁻¹ (in place, returned)."""
         if self.m:
+            bw, n = out.shape[0] - 1, out.shape[1]
             XS = cho_solve(self.schur, self.X.T).T          # X S⁻¹
-            for dg in range(bw + 1):
-                out[dg, :n - dg] += np.einsum("ij,ij->i", XS[dg:], self.X[:n - dg])
+            for d in range(bw + 1):
+                out[d, :n - d] += np.einsum("ij,ij->i", XS[d:], self.X[:n - d])
         return out
 
     def _inverse_band_columns(self) -> np.ndarray:
@@ -150,8 +155,4 @@ class BorderedBandedSystem:
             else:
                 W[i, i] = 1.0 / ljj**2
             out[0, j] = W[i, i]
-        if self.m:
-            XS = cho_solve(self.schur, self.X.T).T          # X S⁻¹
-            for d in range(bw + 1):
-                out[d, :n - d] += np.einsum("ij,ij->i", XS[d:], self.X[:n - d])
-        return out
+        return self._with_border(out)

@@ -68,11 +68,6 @@ def _advance_profile(meas: Measurements, s0: float, spacing: float) -> np.ndarra
     return np.column_stack([sv[:, 0], sv[:, 1], sv[:, 2], t])
 
 
-def footprint(vehicle: VehicleParameters) -> tuple[float, float]:
-    """How far the contacts reach behind and ahead of G2 on a straight (m), from the vehicle's geometry."""
-    return vehicle.footprint()
-
-
 @dataclass
 class _State:
     """The current iterate."""
@@ -115,7 +110,7 @@ class Identifier:
             raise InputError(f"the start mark must be a finite arc length, got {start}")
         self.profile = _advance_profile(measurements, self.start, o.encoder_spacing)
         lo, hi = design[0, 0] - Track.extension, design[-1, 0] + Track.extension   # rails continue (Track)
-        behind, ahead = footprint(vehicle)
+        behind, ahead = vehicle.footprint()
         s_v = self.profile[:, 0]
         if s_v.min() - behind - 0.05 < lo or s_v.max() + ahead + 0.05 > hi:
             raise InputError(f"the run (G2 from s = {s_v.min():.4g} to {s_v.max():.4g} m) does not fit the track "
@@ -173,7 +168,7 @@ class Identifier:
         if self._calibration.size:
             blocks.append(value_blocks(layout, self._calibration, state.coeffs, o.calibration_sigma))
         # the band must hold the blocks and the prior's couplings (coefficients up to `reach` knots apart)
-        reach = max(int(np.abs(Q.tocoo().row - Q.tocoo().col).max(initial=0)) for Q in self._Q)
+        reach = self._prior_reach
         j = np.arange(max(layout.basis.n - reach, 0))
         prior_span = int(np.abs(layout.position[layout.coeff_id(j + reach, 0)]
                                 - layout.position[layout.coeff_id(j, 0)]).max(initial=0)) + N_CHANNELS
@@ -230,6 +225,7 @@ class Identifier:
         hi_cal = self.start + o.calibration_length
         self._calibration = np.arange(lo_cal, hi_cal + 1e-9, 0.01) if o.calibration_length > 0 else np.zeros(0)
         self._Q = [self.prior[ch].coefficient_precision(basis.n, basis.h) for ch in CHANNELS]
+        self._prior_reach = max(int(np.abs(Q.tocoo().row - Q.tocoo().col).max(initial=0)) for Q in self._Q)
         amp0 = 1.0 if o.prior_amplitude is None else float(o.prior_amplitude)
         state = _State(coeffs=np.zeros((basis.n, N_CHANNELS)), biases=np.zeros(len(BIAS_CHANNELS)),
                        amplitude=np.full(N_CHANNELS, amp0))

@@ -24,6 +24,7 @@ import numpy as np
 from scipy.interpolate import BSpline
 
 from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, Sensitivities
+from .result import odd_padded_filter
 
 DEGREE = 5
 _CARDINAL = BSpline.basis_element(np.arange(DEGREE + 2), extrapolate=False)
@@ -81,14 +82,9 @@ class CardinalBasis:
         pad = min(n - 1, int(np.ceil(3.0 * wavelength / self.h)))
         if pad < 1:
             return c.copy()
-        head = 2 * c[:1] - c[pad:0:-1]
-        tail = 2 * c[-1:] - c[-2:-pad - 2:-1]
-        ext = np.concatenate([head, c, tail], axis=0)
-        nfft = 2 * len(ext)
-        k = np.fft.rfftfreq(nfft, self.h)                  # cycles per metre
         hi, lo = 1.0 / wavelength, 1.0 / (1.3 * wavelength)
-        mask = 0.5 + 0.5 * np.cos(np.pi * np.clip((k - lo) / (hi - lo), 0.0, 1.0))
-        return np.fft.irfft(np.fft.rfft(ext, nfft, axis=0) * mask[:, None], nfft, axis=0)[pad:pad + n]
+        return odd_padded_filter(c, self.h, pad,
+                                 lambda k: 0.5 + 0.5 * np.cos(np.pi * np.clip((k - lo) / (hi - lo), 0.0, 1.0)))
 
 
 @dataclass(frozen=True)

@@ -168,16 +168,26 @@ def band_pass(s: np.ndarray, y: np.ndarray, band: tuple[float, float] = (0.3, 2.
     trend = np.polynomial.polynomial.polyfit(s, y2, 1)
     yd = y2 - np.polynomial.polynomial.polyval(s, trend).T
     pad = min(n - 1, int(np.ceil(3 * band[1] / ds)))          # three of the longest wavelengths kept
-    head = 2 * yd[:1] - yd[pad:0:-1]
-    tail = 2 * yd[-1:] - yd[-2:-pad - 2:-1]
-    ext = np.concatenate([head, yd, tail], axis=0)
-    nfft = 2 * len(ext)
-    k = np.fft.rfftfreq(nfft, ds)                     # cycles per metre
     lo, hi = 1.0 / band[1], 1.0 / band[0]
-    mask = np.clip((k - 0.9 * lo) / (0.2 * lo), 0, 1) * np.clip((1.1 * hi - k) / (0.2 * hi), 0, 1)
-    mask = 0.5 - 0.5 * np.cos(np.pi * mask)
-    out = np.fft.irfft(np.fft.rfft(ext, nfft, axis=0) * mask[:, None], nfft, axis=0)[pad:pad + n]
-    return out.reshape(y.shape)
+
+    def mask(k):
+        m = np.clip((k - 0.9 * lo) / (0.2 * lo), 0, 1) * np.clip((1.1 * hi - k) / (0.2 * hi), 0, 1)
+        return 0.5 - 0.5 * np.cos(np.pi * m)
+
+    return odd_padded_filter(yd, ds, pad, mask).reshape(y.shape)
+
+
+def odd_padded_filter(y: np.ndarray, ds: float, pad: int, mask) -> np.ndarray:
+    """Zero-phase FFT filter of the columns of ``y`` (regular grid ``ds``) by ``mask(k)`` (k in cycles per
+    metre), on the record extended by ``pad`` samples of its odd reflection at both ends (as
+    ``scipy.signal.filtfilt`` pads: value and slope stay continuous, so the ends do not ring)."""
+    n = len(y)
+    head = 2 * y[:1] - y[pad:0:-1]
+    tail = 2 * y[-1:] - y[-2:-pad - 2:-1]
+    ext = np.concatenate([head, y, tail], axis=0)
+    nfft = 2 * len(ext)
+    k = np.fft.rfftfreq(nfft, ds)
+    return np.fft.irfft(np.fft.rfft(ext, nfft, axis=0) * mask(k)[:, None], nfft, axis=0)[pad:pad + n]
 
 
 def compare(estimate: IdentificationResult, truth: np.ndarray, band: tuple[float, float] = (0.3, 2.5),
