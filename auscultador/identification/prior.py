@@ -77,7 +77,14 @@ class ChannelPrior:
     @property
     def integral_variance(self) -> float:
         """Variance of u = ∫x (m² m²), whose coefficients a high-pass prior is put on: ∫ S/Ω² dΩ."""
-        return _integral(lambda w: self.psd(w) / np.maximum(w, 1e-300) ** 2)
+        a2 = (self.highpass or 0.0) ** 2
+
+        def s_u(w):       # S/Ω² written out, finite at Ω = 0
+            w2 = np.asarray(w, dtype=float) ** 2
+            extra = 1.0 if self.cutoff is None else w2 + self.cutoff**2
+            return self.gain / ((w2 + a2) * (w2 + self.poles[0] ** 2) * (w2 + self.poles[1] ** 2) * extra)
+
+        return _integral(s_u)
 
     def precision(self, n: int, h: float) -> sps.csr_matrix:
         """(n, n) banded precision (sparse) of n values spaced ``h`` (m): of x, or with a high-pass of u = ∫x,
