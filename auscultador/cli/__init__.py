@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
 #: The options every command takes, before or after its name (:func:`main` takes them out of the command line
 #: before parsing, so a subcommand's defaults never override the top level's).
 _OUTPUT_OPTIONS = {
-    "--quiet": "warnings and errors only (no progress, compile or note lines)",
+    "--quiet": "warnings and errors only (no progress or compile lines)",
     "--verbose": "debug lines, and the traceback of an unexpected error (also AUSCULTADOR_TRACEBACK=1)",
 }
 
@@ -98,9 +98,7 @@ def configure_logging(quiet: bool = False, verbose: bool = False) -> logging.Log
         The package's logger.
     """
     logger = logging.getLogger("auscultador")
-    for handler in list(logger.handlers):
-        if getattr(handler, "_auscultador_cli", False):
-            logger.removeHandler(handler)
+    _remove_cli_handlers(logger)
     handler = logging.StreamHandler(sys.stderr)
     handler._auscultador_cli = True
     handler.setFormatter(_CliFormatter())
@@ -173,9 +171,14 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         warnings.formatwarning = formatwarning
         restore_termination_handler(previous)
-        for handler in list(logger.handlers):
-            if getattr(handler, "_auscultador_cli", False):
-                logger.removeHandler(handler)
+        _remove_cli_handlers(logger)
+
+
+def _remove_cli_handlers(logger: logging.Logger) -> None:
+    """Take off the stderr handlers :func:`configure_logging` put on ``logger`` (the library's own stay)."""
+    for handler in list(logger.handlers):
+        if getattr(handler, "_auscultador_cli", False):
+            logger.removeHandler(handler)
 
 
 def _format_warning(message, category, filename, lineno, line=None) -> str:  # noqa: ARG001

@@ -83,8 +83,6 @@ def run(args: argparse.Namespace) -> int:
                 raise InputError(f"--dpi must be positive, got {args.dpi}")
             check_output_dir(args.report, report_files(args.format), "--report", [*inputs, args.limits])
         vehicle = load_vehicle(args.vehicle)
-        if not args.quiet:
-            _log_to_stderr()
         meas = Measurements.from_file(args.measurements, map=args.map, resample=args.resample)
         if args.resample and meas.source["largest_step"] > 5 * meas.source["median_step"]:
             print(f"warning: {args.measurements}: resampling bridges a gap of {meas.source['largest_step']:.4g} s "
@@ -192,17 +190,6 @@ def _print_summary(result, args: argparse.Namespace) -> None:
         print("estimated sensor biases (± 1σ): " + ", ".join(
             f"{k} {v:+.4g}" + (f" ± {sd[k]:.2g}" if k in sd else "") for k, v in result.biases.items())
               + " (SI units)")
-
-
-def _log_to_stderr() -> None:
-    """Progress lines of the library (logger ``auscultador``) on stderr, when :func:`auscultador.cli.main` has
-    not set them up already (the command run on its own, as in the tests)."""
-    import logging
-
-    from . import configure_logging
-
-    if not logging.getLogger("auscultador").handlers:
-        configure_logging()
 
 
 def _print_trust(vehicle, speed) -> None:

@@ -25,11 +25,11 @@ from threadpoolctl import threadpool_limits
 
 from ..errors import AuscultadorError, InputError, SimulationError
 from ..model import VehicleModel
+from ..ramps import blend_weight
 from ..sensors import ideal_readings
 from ..simulation import Simulator, SolverOptions
 from ..track import Track
 from ..track.splines import SplineBasis
-from ..trackbuilder.irregularities import blend_weight
 from ..vehicle.parameters import SENSOR_NAMES, VehicleParameters
 from .banded import BorderedBandedSystem
 from .linearization import N_CHANNELS, N_Y, linearizer_for

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..caches import register_memory
+from ..caches import BoundedCache
 from ..model import N_Q, N_S, VehicleModel
 from ..model.rail_jets import RailJets
 from ..sensors import sensor_function
@@ -203,20 +203,13 @@ def reduce(Jw: np.ndarray, JG: np.ndarray, Jy: np.ndarray) -> tuple[np.ndarray, 
     return H[:, :, :2], H[:, :, 2:], F[:, :2], F[:, 2:]
 
 
-_LINEARIZERS: dict[tuple, Linearizer] = {}
-_MAX_LINEARIZERS = 4
-register_memory("identification linearizers", lambda: (len(_LINEARIZERS), _LINEARIZERS.clear())[0])
+_LINEARIZERS = BoundedCache("identification linearizers", 4)
 
 
 def linearizer_for(model: VehicleModel, compiled: bool = True) -> Linearizer:
     """The :class:`Linearizer` of ``model``'s vehicle, built once per vehicle object in this process (a bounded
     cache owned by this module: the oldest entry goes first)."""
-    key = (model.vehicle, compiled)
-    if key not in _LINEARIZERS:
-        if len(_LINEARIZERS) >= _MAX_LINEARIZERS:
-            _LINEARIZERS.pop(next(iter(_LINEARIZERS)))
-        _LINEARIZERS[key] = Linearizer(model, compiled)
-    return _LINEARIZERS[key]
+    return _LINEARIZERS.get((model.vehicle, compiled), lambda: Linearizer(model, compiled))
 
 
 class _Batched:

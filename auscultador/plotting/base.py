@@ -11,12 +11,6 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ..io.outputs import atomic_write
-from ..vehicle import VehicleParameters, load_vehicle
-
-
-def vehicle_or_default(vehicle: VehicleParameters | None) -> VehicleParameters:
-    """``vehicle``, or the thesis's (:func:`~auscultador.load_vehicle`) for a figure drawn without one."""
-    return vehicle if vehicle is not None else load_vehicle()
 
 
 def new_figure(nrows: int = 1, ncols: int = 1, *, height: float = 3.2, width: float = 8.0, sharex: bool = True,

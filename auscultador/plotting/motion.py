@@ -10,7 +10,8 @@ from matplotlib.figure import Figure
 from ..simulation import SimulationResult
 from ..track import Track
 from ..vehicle import VehicleParameters
-from .base import new_figure, single_axes, vehicle_or_default
+from ..vehicle.parameters import vehicle_or_default
+from .base import new_figure, single_axes
 from .track_frame import centre_line_offset, g2_arc_length
 
 

@@ -11,8 +11,9 @@ from matplotlib.figure import Figure
 from ..simulation import SimulationResult
 from ..track import Track
 from ..vehicle import VehicleParameters
+from ..vehicle.parameters import vehicle_or_default
 from .animation import animate_run
-from .base import save_figure, vehicle_or_default
+from .base import save_figure
 from .motion import (
     body_angles_figure,
     g2_trajectory_figure,

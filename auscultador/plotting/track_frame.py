@@ -10,7 +10,7 @@ from ..rotations import euler_rotation_np
 from ..simulation import SimulationResult
 from ..track import Track
 from ..vehicle import VehicleParameters
-from .base import vehicle_or_default
+from ..vehicle.parameters import vehicle_or_default
 
 
 def g2_arc_length(result: SimulationResult, vehicle: VehicleParameters | None = None) -> np.ndarray:

@@ -72,9 +72,8 @@ def chunk_plan(n_total: int, chunk: int, tail: int | None = None) -> list[int]:
     2500 rows, then 1500, then 1000 on the default 50 s run. Each extra chunk costs one IDAS restart (a few ms:
     BDF starts again at order 1).
     """
-    tail = 2 * chunk // 5 if tail is None else int(tail)
     chunk = max(1, int(chunk))
-    tail = chunk // 5 if tail is None else int(tail)
+    tail = 2 * chunk // 5 if tail is None else int(tail)
     if n_total <= chunk:
         return [n_total] if n_total > 0 else []
     tail = tail if 0 < tail < chunk else 0

@@ -40,7 +40,8 @@ AU_EXPORT int au_rows(void* fp, casadi_int n, casadi_int n_in, const casadi_real
 """
 
 #: The modules (below ``auscultador``) whose source is part of the compiled library's key.
-_CODE_MODULES = ("model.kinematics", "model.dynamics", "rotations", "model.vehicle_model", "track.geometry",
+_CODE_MODULES = ("model.kinematics", "model.dynamics", "rotations", "model.vehicle_model", "model.rail_jets",
+                 "track.geometry",
                  "track.checks", "track.tables", "vehicle.parameters", "simulation.graph", "simulation.terms",
                  "simulation.library", "simulation.compiled")
 
@@ -121,9 +122,8 @@ def vehicle_library(model: VehicleModel, independent=None, derivatives: bool = F
 
     label = re.sub(r"[^A-Za-z0-9]+", "_", model.vehicle.name.encode("ascii", "ignore").decode()).strip("_")
     name = f"vehicle-{label[:40] or 'vehicle'}" + ("-derivatives" if derivatives else "")
-    adv, chan = _table_functions()
-
     def build():
+        adv, chan = _table_functions()       # only when something is compiled
         dae, post, rows, position, reference = vehicle_functions(model, TableTerms(model, adv, chan), ind)
         if derivatives:
             return [dae, post], ("vehicle_dae",)

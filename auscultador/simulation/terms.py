@@ -25,9 +25,6 @@ class InterpretedTerms:
     def jacobians(self, t, q, s, P):
         return self.model.functions["constraint_jacobians"](t, q, s, P)
 
-    def dae_terms(self, t, q, s, dq, ds, P):
-        return self.model.functions["dae_terms"](t, q, s, dq, ds, P)
-
     def system(self, t, q, s, dq, ds, P):
         f = self.model.functions
         adv, G = f["track_jets"](t, s, P)
@@ -63,15 +60,6 @@ class TableTerms:
         adv, G = self._jets(t, s, P)
         C, Cdot, _, A, b = self.core(t, q, s, dq, ds, t, adv, s[2:], G)
         return C, Cdot, A, b
-
-    def dae_terms(self, t, q, s, dq, ds, P):
-        adv, G = self._jets(t, s, P)
-        C, Cdot, _, A, b = self.core(t, q, s, dq, ds, t, adv, s[2:], G)
-        sol = ca.solve(A, b, self.model.linear_solver)
-        lam = -sol[N_Q + N_S:]
-        if not self.model.driven:
-            lam = ca.vertcat(0, lam)
-        return C, Cdot, sol[:N_Q], sol[N_Q:N_Q + N_S], lam
 
 
 def _null_space_projection(A, b, ind, dep):

@@ -28,12 +28,11 @@ import os
 import socket
 import time
 import traceback
-from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
 
-from ..caches import register_memory
+from ..caches import BoundedCache
 from ..io.track_files import IRREGULARITY_NAMES, TRACK_INPUT, TRACK_IRR, VEL_PROFILE, atomic_write_text
 
 #: Completion marker of a case (its summary row), written last.
@@ -46,9 +45,8 @@ MODEL_CACHE_SIZE = 4
 TRACK_CACHE_SIZE = 4
 CHANNELS = IRREGULARITY_NAMES
 
-_MODELS: OrderedDict = OrderedDict()
-_TRACKS: OrderedDict = OrderedDict()
-_STATS = {"built": 0, "reused": 0, "tracks_built": 0, "tracks_reused": 0}
+_MODELS = BoundedCache("study models", MODEL_CACHE_SIZE)
+_TRACKS = BoundedCache("study tracks", TRACK_CACHE_SIZE)
 
 
 def case_dir(out: str | Path, case_id: str) -> Path:
@@ -82,16 +80,9 @@ def _model(vehicle, vehicle_text: str, track_dir: Path):
     import auscultador as au
 
     key = _model_key(vehicle_text, track_dir)
-    if key in _MODELS:
-        _MODELS.move_to_end(key)
-        _STATS["reused"] += 1
-        return _MODELS[key], True
-    model = au.VehicleModel(vehicle, au.load_track(track_dir, vehicle=vehicle))
-    _MODELS[key] = model
-    while len(_MODELS) > MODEL_CACHE_SIZE:
-        _MODELS.popitem(last=False)
-    _STATS["built"] += 1
-    return model, False
+    reused = key in _MODELS
+    model = _MODELS.get(key, lambda: au.VehicleModel(vehicle, au.load_track(track_dir, vehicle=vehicle)))
+    return model, reused
 
 
 def clear_model_cache() -> None:
@@ -110,29 +101,23 @@ def _build_track(definition: Path, out_dir: Path) -> bool:
     """
     from ..io.outputs import atomic_write
     from ..io.track_files import TRACK_NOTE
-    from ..trackbuilder import build_track
-    from ..trackbuilder.build import DEFINITION_COPY, definition_digest
+    from ..trackbuilder.build import DEFINITION_COPY, definition_digest, write_built
     from ..trackbuilder.definition import load_definition
 
-    key = definition_digest(load_definition(definition))
+    d = load_definition(definition)
+    key = definition_digest(d)
     names = (TRACK_INPUT, TRACK_IRR, VEL_PROFILE, TRACK_NOTE, DEFINITION_COPY)
-    files = _TRACKS.get(key)
-    if files is None:
-        build_track(definition, out_dir)
-        _TRACKS[key] = {n: (out_dir / n).read_bytes() for n in names if (out_dir / n).is_file()}
-        while len(_TRACKS) > TRACK_CACHE_SIZE:
-            _TRACKS.popitem(last=False)
-        _STATS["tracks_built"] += 1
+    if key not in _TRACKS:
+        def build():
+            write_built(d, out_dir, key)
+            return {n: (out_dir / n).read_bytes() for n in names if (out_dir / n).is_file()}
+
+        _TRACKS.get(key, build)
         return False
-    _TRACKS.move_to_end(key)
     out_dir.mkdir(parents=True, exist_ok=True)
-    for name, data in files.items():
+    for name, data in _TRACKS.get(key, dict).items():
         atomic_write(out_dir / name, lambda tmp, data=data: tmp.write_bytes(data))
-    _STATS["tracks_reused"] += 1
     return True
-
-
-register_memory("study models", lambda: (len(_MODELS), clear_model_cache())[0])
 
 
 def _json(path: Path, data) -> None:

@@ -7,8 +7,9 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..io import track_files as tf
-from ..vehicle import VehicleParameters, load_vehicle
+from ..vehicle import VehicleParameters
 from ..vehicle.feasibility import check_footprint
+from ..vehicle.parameters import vehicle_or_default
 from .geometry import Track
 
 
@@ -55,6 +56,6 @@ def load_track(folder: str | Path, *, blend: bool = True, require_profile: bool 
         if irr is not None:
             lo, hi = max(lo, irr[0, 0]), min(hi, irr[-1, 0])
         ext = float(spacings.get("extension", Track.extension))
-        check_footprint(profile[:, 0], (lo - ext, hi + ext), vehicle if vehicle is not None else load_vehicle(),
+        check_footprint(profile[:, 0], (lo - ext, hi + ext), vehicle_or_default(vehicle),
                         prof_path, lines, extension=ext)
     return Track.from_arrays(design, irr, profile, blend=blend, source=folder, vehicle=vehicle, **spacings)

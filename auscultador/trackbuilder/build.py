@@ -61,10 +61,9 @@ def build_arrays(definition: TrackDefinition) -> BuiltTrack:
                              f"{MAX_IRREGULARITY * 1e3:g} mm a track file may hold: lower amplitude_factor or "
                              "check the scale", d.path, key=f"irregularities.{ch}")
     from ..vehicle.feasibility import check_speed
-    from ..vehicle.parameters import load_vehicle
 
     vel = d.velocity.table(d.dt)
-    check_speed(track_input, track_irr, vel, d.vehicle if d.vehicle is not None else load_vehicle(), d.path,
+    check_speed(track_input, track_irr, vel, d.vehicle, d.path,
                 key="velocity")
     return BuiltTrack(track_input, track_irr, vel)
 

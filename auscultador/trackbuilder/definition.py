@@ -339,9 +339,9 @@ def load_definition(path: str | Path, vehicle: VehicleParameters | None = None) 
     InputError
         For any impossible or malformed entry; the message names the file, the entry and the rule.
     """
-    from ..vehicle.parameters import load_vehicle
+    from ..vehicle.parameters import vehicle_or_default
 
-    vehicle = vehicle if vehicle is not None else load_vehicle()
+    vehicle = vehicle_or_default(vehicle)
     path = Path(path)
     data, text = read_toml(path, "track definition")
     r = TomlReader(path, text)

@@ -279,6 +279,11 @@ def _check_straight_start(r: _Reader, geo: dict, L: float) -> None:
                           "environment.half_gauge")
 
 
+def vehicle_or_default(vehicle: VehicleParameters | None) -> VehicleParameters:
+    """``vehicle``, or the thesis's (:func:`load_vehicle`) where none was given."""
+    return vehicle if vehicle is not None else load_vehicle()
+
+
 def load_vehicle(path: str | Path | None = None) -> VehicleParameters:
     """Read a vehicle file (TOML) into validated, immutable parameters.
 
