@@ -156,6 +156,38 @@ def test_prior_precision_has_the_spectrum_variance(name):
         assert cov[n // 2, n // 2 + lag] / cov[n // 2, n // 2] == pytest.approx(rho / prior.variance, abs=0.08)
 
 
+@pytest.mark.parametrize("highpass", [False, True])
+def test_prior_is_stationary_up_to_both_ends(highpass):
+    # the chain's density is its stationary start times its conditionals: x keeps the class's variance at the
+    # last values as in the middle (end terms that treat the last values as independent draws held x near a
+    # run's end to 0.3-0.8 of it and pulled the estimate there towards zero)
+    prior = track_class_prior(highpass=highpass)["vertical"]
+    n, h = 1200, 0.025
+    P = prior.coefficient_precision(n, h).toarray()
+    basis = (IntegratedBasis if highpass else CardinalBasis)(0.0, h, n)
+    end = h * (n - 3)
+    s = np.array([0.4, 15.0, end - 1.0, end - 0.4, end - 0.2, end - 0.1])
+    i0, vals = basis.local(s)
+    B = np.zeros((len(s), n))
+    for r in range(len(s)):
+        B[r, i0[r]:i0[r] + basis.width] = vals[r]
+    var = np.einsum("ij,ji->i", B, np.linalg.solve(P, B.T))
+    np.testing.assert_allclose(var / prior.variance, 1.0, rtol=0.03 if highpass else 0.01)
+    if highpass:
+        # the hold on the first differences (in the calibration section) takes at most ~11 % of x's
+        # variance over the next metres
+        i0, vals = basis.local(np.array([1.0, 2.0, 4.0]))
+        B = np.zeros((3, n))
+        for r in range(3):
+            B[r, i0[r]:i0[r] + basis.width] = vals[r]
+        var = np.einsum("ij,ji->i", B, np.linalg.solve(P, B.T))
+        assert np.all((var / prior.variance > 0.85) & (var / prior.variance < 1.02))
+    # and so does the chain on the values, at its first, middle and last value
+    if not highpass:
+        cov = np.diag(np.linalg.inv(prior.precision(n, h).toarray()))
+        np.testing.assert_allclose(cov[[0, n // 2, n - 1]] / prior.variance, 1.0, rtol=0.01)
+
+
 def test_prior_limited_to_long_wavelengths_has_less_variance():
     free, limited = track_class_prior(wavelength_max=None), track_class_prior(wavelength_max=20.0)
     assert limited["vertical"].variance < 0.6 * free["vertical"].variance

@@ -21,6 +21,7 @@ estimated from the data by empirical Bayes (EM on the marginal likelihood).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import comb
 
 import numpy as np
 import scipy.sparse as sps
@@ -86,27 +87,40 @@ class ChannelPrior:
 
         return _integral(s_u)
 
-    def precision(self, n: int, h: float) -> sps.csr_matrix:
-        """(n, n) banded precision (sparse) of n values spaced ``h`` (m): of x, or with a high-pass of u = ∫x,
-        whose operator has the factor (d/ds + a) more (a the high-pass corner)."""
+    def _operator(self, m: int, h: float) -> tuple[sps.csr_matrix, int]:
+        """L on m values spaced ``h`` (rows: the innovations ξ_j, each on values j … j + k) and its order k."""
         p1, p2 = self.poles
-        m = n if self.highpass is None else n - 1
+        mm = m if self.highpass is None else m - 1
         # rows of L = D2 + (p1 + p2) D1 + p1 p2 I on the stencil (j-1, j, j+1)
         stencil = [1 / h**2 - (p1 + p2) / (2 * h), -2 / h**2 + p1 * p2, 1 / h**2 + (p1 + p2) / (2 * h)]
-        L = sps.diags(stencil, [0, 1, 2], shape=(max(m - 2, 0), m))
+        L = sps.diags(stencil, [0, 1, 2], shape=(max(mm - 2, 0), mm))
         k = 2
         if self.cutoff is not None:
             # (d/ds + p₃) by backward differences: no null mode at the grid's Nyquist wavenumber
-            L = sps.diags([-1 / h, 1 / h + self.cutoff], [0, 1], shape=(max(m - 3, 0), max(m - 2, 0))) @ L
+            L = sps.diags([-1 / h, 1 / h + self.cutoff], [0, 1], shape=(max(mm - 3, 0), max(mm - 2, 0))) @ L
             k = 3
         if self.highpass is not None:
-            L = L @ sps.diags([-1 / h, 1 / h + self.highpass], [0, 1], shape=(max(m, 0), n))
+            L = L @ sps.diags([-1 / h, 1 / h + self.highpass], [0, 1], shape=(max(mm, 0), m))
             k += 1
+        return L.tocsr(), k
+
+    def precision(self, n: int, h: float) -> sps.csr_matrix:
+        """(n, n) banded precision (sparse) of n values spaced ``h`` (m): of x, or with a high-pass of u = ∫x,
+        whose operator has the factor (d/ds + a) more (a the high-pass corner).
+
+        (Lv)_j = ξ_j, ξ white of variance q/h, is an autoregression of order k run forward, so the density of
+        the values is that of the first k (the chain's stationary marginal, :func:`_stationary_start`) times
+        the k-step conditionals: exact at both ends, and nothing claimed about the last values that the chain
+        does not say (independent end terms at both ends would pull the run's end towards zero)."""
         q = np.pi * self.gain
-        ends = np.zeros(n)
-        var = self.variance if self.highpass is None else self.integral_variance
-        ends[np.r_[0:min(k, n), max(n - k, 0):n]] = 1.0 / var    # the end directions L leaves free
-        return ((h / q) * (L.T @ L) + sps.diags(ends)).tocsr()
+        L, k = self._operator(n, h)
+        stencil = self._operator(k + 1, h)[0].toarray()[0]
+        start = _stationary_start(stencil, q / h, h)
+        if n <= k:
+            return sps.csr_matrix(_values_precision(start, stencil, n))
+        out = ((h / q) * (L.T @ L)).tolil()
+        out[:k, :k] = out[:k, :k].toarray() + start
+        return out.tocsr()
 
     def coefficient_precision(self, n: int, h: float) -> sps.csr_matrix:
         """(n, n) precision of the coefficients of n cardinal quintic B-splines spaced ``h``: the process's
@@ -129,14 +143,12 @@ class ChannelPrior:
         e = (r + 1) // 2
         ends[np.r_[0:min(e, n), max(n - e, 0):n]] = 1.0 / var    # the end coefficients M leaves free
         out = M.T @ Q @ M + sps.diags(ends)
-        if self.highpass is not None and n > 1:
-            # near the ends the operator leaves u's derivatives as free as u itself, whose variance is
-            # orders of magnitude larger than x's: hold x = u′ (differences of d) there to x's own variance
-            k = min(r + 6, n - 1)
-            rows = np.r_[0:k, n - 1 - k:n - 1]
-            D = sps.csr_matrix((np.r_[-np.ones(len(rows)), np.ones(len(rows))] / h,
-                                (np.r_[np.arange(len(rows)), np.arange(len(rows))], np.r_[rows, rows + 1])),
-                               shape=(len(rows), n))
+        if self.highpass is not None and n > e + 1:
+            # the start coefficients M leaves free make u's slope (x) there as free as u itself; hold those few
+            # differences to x's own variance. Only at the start, inside the zero calibration section: at
+            # both ends and over a dozen rows (as before) they held x's long waves near the run's end to
+            # ~0.3 σ of the class and pulled the estimate there towards zero
+            D = sps.diags([-np.ones(e), np.ones(e)], [0, 1], shape=(e, n)) / h
             out = out + (D.T @ D) / self.variance
         return out.tocsr()
 
@@ -144,6 +156,43 @@ class ChannelPrior:
 #: The degree-6 cardinal B-spline at the midpoints 0.5 … 6.5 of its knot intervals.
 _SEXTIC_MIDPOINTS = tuple(float(v) for v in
                           BSpline.basis_element(np.arange(8.0), extrapolate=False)(np.arange(7) + 0.5))
+
+
+def _difference_transform(k: int, h: float) -> np.ndarray:
+    """(k, k) T with (T v)_i the i-th forward difference of v_0 … v_k−1 at 0 over hⁱ (≈ the i-th derivative):
+    well-scaled coordinates for the values of a chain smooth on the grid, whose value covariance is singular
+    to working precision."""
+    T = np.zeros((k, k))
+    for i in range(k):
+        for j in range(i + 1):
+            T[i, j] = (-1) ** (i - j) * comb(i, j) / h**i
+    return T
+
+
+def _stationary_start(stencil: np.ndarray, noise_var: float, h: float) -> np.ndarray:
+    """(k, k) precision of k consecutive values of the stationary autoregression Σ_i l_i v_j+i = ξ_j (l the
+    ``stencil``, k + 1 weights; ξ of variance ``noise_var``): the discrete Lyapunov equation of its companion
+    form, solved in difference coordinates (the values' own covariance is singular to ~1e-12 for a chain
+    smooth on the grid)."""
+    from scipy.linalg import solve_discrete_lyapunov
+
+    lk = float(stencil[-1])
+    k = len(stencil) - 1
+    A = np.eye(k, k, 1)
+    A[-1] = -np.asarray(stencil[:-1], dtype=float) / lk
+    T = _difference_transform(k, h)
+    Ti = np.linalg.inv(T)
+    At = T @ A @ Ti
+    g = T[:, -1] * np.sqrt(noise_var) / lk
+    cov = solve_discrete_lyapunov(At, np.outer(g, g))
+    cov = 0.5 * (cov + cov.T)
+    return T.T @ np.linalg.solve(cov, T)
+
+
+def _values_precision(start: np.ndarray, stencil: np.ndarray, n: int) -> np.ndarray:
+    """Precision of n ≤ k consecutive values: the leading block of the stationary covariance."""
+    cov = np.linalg.inv(start)
+    return np.linalg.inv(cov[:n, :n])
 
 
 def _integral(f) -> float:
