@@ -24,14 +24,17 @@ class IdentificationOptions:
         N of the 1:N track the class is scaled to.
     prior_wavelength_max, prior_wavelength_min
         Longest and shortest wavelengths the prior allows for, m on the scale track (see
-        :func:`.prior.track_class_prior`). 20 m (200 m full size, where EN 13848's D3 band ends).
+        :func:`.prior.track_class_prior`). 15 m: a high-pass with one pole cannot stop at a wavelength, so
+        with its limit at 20 m (200 m full size, where EN 13848's D3 band ends) a third of its long-wave
+        variance lay beyond 20 m and σ came out too wide: over thirteen 40 m twin runs of tracks with waves up
+        to 20 m the pooled RMS error / RMS σ was 0.82 (alignment) and 0.72 (vertical) with 20 m, 0.94 and
+        0.83 with 15 m, 1.12 and 0.92 with 12 m (cross level and gauge 0.98–1.03 with any).
     prior_highpass
         Limit the prior's long waves by a high-pass (no power as λ → ∞: a track has no offset or trend beyond
         its longest wave) instead of by a raised low pole (flat below it). With it the vertical profile's
-        long-wave error falls (0.43 → 0.23–0.33 mm unfiltered on the worst 40 m benchmark runs) and its σ is
-        calibrated: over eleven 40 m twin runs the pooled RMS error / RMS σ is 1.03 for vertical, 0.84
-        alignment, 1.00 cross level, 1.02 gauge (0.66 / 0.79 / 1.0 / 1.0 with the raised pole, whose σ
-        claimed a trend the data cannot see nor the track has).
+        long-wave error falls (0.43 → 0.23–0.33 mm unfiltered on the worst 40 m benchmark runs, and to
+        0.15–0.28 mm since the chain's ends are stationary) and its σ no longer grows with the distance from
+        the calibration section (the raised pole's σ claimed a trend the data cannot see nor the track has).
     prior_amplitude
         Fixed amplitude factor of the prior (all channels); ``None``: estimated from the data per channel
         (empirical Bayes).
@@ -76,7 +79,7 @@ class IdentificationOptions:
     knot_spacing: float = 0.025
     prior: str = "erri_b176_high"
     prior_scale: float = 10.0
-    prior_wavelength_max: float | None = 20.0
+    prior_wavelength_max: float | None = 15.0
     prior_wavelength_min: float | None = 0.1
     prior_highpass: bool = True
     prior_amplitude: float | None = None
