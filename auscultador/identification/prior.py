@@ -143,12 +143,16 @@ class ChannelPrior:
         e = (r + 1) // 2
         ends[np.r_[0:min(e, n), max(n - e, 0):n]] = 1.0 / var    # the end coefficients M leaves free
         out = M.T @ Q @ M + sps.diags(ends)
-        if self.highpass is not None and n > e + 1:
-            # the start coefficients M leaves free make u's slope (x) there as free as u itself; hold those few
-            # differences to x's own variance. Only at the start, inside the zero calibration section: at
-            # both ends and over a dozen rows (as before) they held x's long waves near the run's end to
-            # ~0.3 σ of the class and pulled the estimate there towards zero
-            D = sps.diags([-np.ones(e), np.ones(e)], [0, 1], shape=(e, n)) / h
+        if self.highpass is not None and n > 2 * e + 1:
+            # the end coefficients M leaves free make u's slope (x) there as free as u itself: with only the
+            # weak pull above, u's last coefficients fall to zero beyond the data, a slope of millimetres that
+            # any filter of the coefficients smears back into the survey. Hold those few differences at each
+            # end to x's own variance (over a dozen rows, as before, they held x's long waves near the run's
+            # end to ~0.3 σ of the class and pulled the estimate there towards zero; these take ≤ 10 % of
+            # x's variance, within a few metres of the basis's ends)
+            rows = np.r_[0:e, n - 1 - e:n - 1]
+            D = sps.csr_matrix((np.r_[-np.ones(2 * e), np.ones(2 * e)] / h,
+                                (np.r_[np.arange(2 * e), np.arange(2 * e)], np.r_[rows, rows + 1])), shape=(2 * e, n))
             out = out + (D.T @ D) / self.variance
         return out.tocsr()
 
