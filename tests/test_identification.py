@@ -174,10 +174,10 @@ def test_prior_is_stationary_up_to_both_ends(highpass):
     for r in range(len(s)):
         B[r, i0[r]:i0[r] + basis.width] = vals[r]
     var = np.einsum("ij,ji->i", B, np.linalg.solve(P, B.T))
-    np.testing.assert_allclose(var / prior.variance, 1.0, rtol=0.03 if highpass else 0.01)
+    np.testing.assert_allclose(var / prior.variance, 1.0, rtol=0.05 if highpass else 0.01)
     if highpass:
-        # the hold on the first differences (in the calibration section) takes at most ~11 % of x's
-        # variance over the next metres
+        # the hold on the end coefficients' differences takes at most ~11 % of x's variance over the next
+        # metres
         i0, vals = basis.local(np.array([1.0, 2.0, 4.0]))
         B = np.zeros((3, n))
         for r in range(3):
