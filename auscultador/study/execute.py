@@ -119,7 +119,13 @@ def _local_config():
     import dask
     import distributed  # noqa: F401 - its defaults first: leaving the context would otherwise drop them all
 
-    return dask.config.set({"distributed.worker.multiprocessing-method": start_method()})
+    # The workers' statistical profiler samples every thread's stack each 10 ms and the system monitor polls
+    # psutil twice a second, on the cores the cases need (12 cases of 20 s: 0.86 -> 0.80-0.83 x sequential,
+    # within the machine's noise); the study's own timings are in its summary
+    return dask.config.set({"distributed.worker.multiprocessing-method": start_method(),
+                            "distributed.worker.profile.enabled": False,
+                            "distributed.admin.system-monitor.interval": "2s",
+                            "distributed.admin.system-monitor.gil.enabled": False})
 
 
 def start_client(scheduler: str | None = None, workers: int | None = None):
