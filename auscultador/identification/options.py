@@ -27,13 +27,13 @@ class IdentificationOptions:
         :func:`.prior.track_class_prior`). 15 m: a high-pass with one pole cannot stop at a wavelength, so
         with its limit at 20 m (200 m full size, where EN 13848's D3 band ends) a third of its long-wave
         variance lay beyond 20 m and σ came out too wide: over thirteen 40 m twin runs of tracks with waves up
-        to 20 m the pooled RMS error / RMS σ was 0.82 (alignment) and 0.72 (vertical) with 20 m, 0.94 and
-        0.83 with 15 m, 1.12 and 0.92 with 12 m (cross level and gauge 0.98–1.03 with any).
+        to 20 m the pooled RMS error / RMS σ was 0.82 (alignment) and 0.72 (vertical) with 20 m, 0.96 and
+        0.86 with 15 m, 1.12 and 0.92 with 12 m (cross level and gauge 0.98–1.03 with any; benchmarks/README).
     prior_highpass
         Limit the prior's long waves by a high-pass (no power as λ → ∞: a track has no offset or trend beyond
         its longest wave) instead of by a raised low pole (flat below it). With it the vertical profile's
         long-wave error falls (0.43 → 0.23–0.33 mm unfiltered on the worst 40 m benchmark runs, and to
-        0.15–0.28 mm since the chain's ends are stationary) and its σ no longer grows with the distance from
+        0.13–0.30 mm since the chain's ends are stationary) and its σ no longer grows with the distance from
         the calibration section (the raised pole's σ claimed a trend the data cannot see nor the track has).
     prior_amplitude
         Fixed amplitude factor of the prior (all channels); ``None``: estimated from the data per channel

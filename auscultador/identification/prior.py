@@ -14,8 +14,10 @@ off the short waves (then L has a third factor, by backward differences).
 Such a process is x = L⁻¹ξ with L = (d/ds + p₁)(d/ds + p₂) and ξ white of intensity q = πG (one-sided PSD
 per rad/m), so −log p(v) = (h/2q)·Σ_j ((Lv)_j)² on values v_j spaced h, L by central differences: a
 banded precision on the spline's values at the knots (5 or 7 diagonals), hence a banded one on its
-coefficients, which keeps the whole-run problem banded. An amplitude factor α per channel (precision / α²) is
-estimated from the data by empirical Bayes (EM on the marginal likelihood).
+coefficients, which keeps the whole-run problem banded. The chain runs forward from the exact stationary
+density of its first k values (a k × k block), so the values keep the class's variance up to both ends.
+An amplitude factor α per channel (precision / α²) is estimated from the data by empirical Bayes (EM on the
+marginal likelihood).
 """
 
 from __future__ import annotations
@@ -117,7 +119,7 @@ class ChannelPrior:
         stencil = self._operator(k + 1, h)[0].toarray()[0]
         start = _stationary_start(stencil, q / h, h)
         if n <= k:
-            return sps.csr_matrix(_values_precision(start, stencil, n))
+            return sps.csr_matrix(_values_precision(start, n))
         out = ((h / q) * (L.T @ L)).tolil()
         out[:k, :k] = out[:k, :k].toarray() + start
         return out.tocsr()
@@ -148,7 +150,7 @@ class ChannelPrior:
             # weak pull above, u's last coefficients fall to zero beyond the data, a slope of millimetres that
             # any filter of the coefficients smears back into the survey. Hold those few differences at each
             # end to x's own variance (over a dozen rows, as before, they held x's long waves near the run's
-            # end to ~0.3 σ of the class and pulled the estimate there towards zero; these take ≤ 10 % of
+            # end to ~0.3 σ of the class and pulled the estimate there towards zero; these take ≤ 11 % of
             # x's variance, within a few metres of the basis's ends)
             rows = np.r_[0:e, n - 1 - e:n - 1]
             D = sps.csr_matrix((np.r_[-np.ones(2 * e), np.ones(2 * e)] / h,
@@ -193,7 +195,7 @@ def _stationary_start(stencil: np.ndarray, noise_var: float, h: float) -> np.nda
     return T.T @ np.linalg.solve(cov, T)
 
 
-def _values_precision(start: np.ndarray, stencil: np.ndarray, n: int) -> np.ndarray:
+def _values_precision(start: np.ndarray, n: int) -> np.ndarray:
     """Precision of n ≤ k consecutive values: the leading block of the stationary covariance."""
     cov = np.linalg.inv(start)
     return np.linalg.inv(cov[:n, :n])
