@@ -190,6 +190,23 @@ def test_prior_is_stationary_up_to_both_ends(highpass):
         np.testing.assert_allclose(cov[[0, n // 2, n - 1]] / prior.variance, 1.0, rtol=0.01)
 
 
+def test_prior_limit_per_channel():
+    both = track_class_prior(wavelength_max={"alignment": 15.0, "vertical": 10.0}, highpass=True)
+    one = track_class_prior(wavelength_max=15.0, highpass=True)
+    assert both["alignment"] == one["alignment"]
+    # a shorter limit moves the high-pass corner up and leaves less variance beyond 20 m
+    assert both["vertical"].highpass > one["vertical"].highpass
+    tail = [quad(p.psd, 1e-6, 2 * np.pi / 20.0, limit=200)[0] for p in (both["vertical"], one["vertical"])]
+    assert tail[0] < 0.8 * tail[1]
+    assert both["gauge"] == track_class_prior(wavelength_max=20.0, highpass=True)["gauge"]   # left out: 20 m
+
+
+def test_bad_prior_limit_is_refused(twin, vehicle):
+    with pytest.raises(au.InputError, match="vertical_wavelength_max"):
+        identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
+                 options=IdentificationOptions(vertical_wavelength_max=-3.0))
+
+
 def test_prior_limited_to_long_wavelengths_has_less_variance():
     free, limited = track_class_prior(wavelength_max=None), track_class_prior(wavelength_max=20.0)
     assert limited["vertical"].variance < 0.6 * free["vertical"].variance

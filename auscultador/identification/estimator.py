@@ -106,6 +106,10 @@ class Identifier:
         self.source = source
         if not (np.isfinite(o.knot_spacing) and 0.01 <= o.knot_spacing <= 0.5):
             raise InputError(f"knot spacing must be within 0.01 .. 0.5 m, got {o.knot_spacing}")
+        for name in ("prior_wavelength_max", "vertical_wavelength_max"):
+            w = getattr(o, name)
+            if w is not None and not (np.isfinite(w) and 1.0 <= w <= 1000.0):
+                raise InputError(f"{name} must be within 1 .. 1000 m (or None), got {w}")
         if not np.isfinite(self.start):
             raise InputError(f"the start mark must be a finite arc length, got {start}")
         self.profile = _advance_profile(measurements, self.start, o.encoder_spacing)
@@ -119,7 +123,10 @@ class Identifier:
         self.weights = np.array([1.0 / np.hypot(nz.sigma, nz.quantization / np.sqrt(12))
                                  if (nz.sigma or nz.quantization) else 1e3 for nz in noise])
         self.y_meas = np.column_stack([measurements.channels[c] for c in FIT_CHANNELS])
-        self.prior = track_class_prior(o.prior, o.prior_scale, o.prior_wavelength_max, o.prior_wavelength_min,
+        limits = dict.fromkeys(CHANNELS, o.prior_wavelength_max)
+        if o.vertical_wavelength_max is not None:
+            limits["vertical"] = o.vertical_wavelength_max
+        self.prior = track_class_prior(o.prior, o.prior_scale, limits, o.prior_wavelength_min,
                                        highpass=o.prior_highpass)
         sig = np.array(o.bias_sigma, dtype=float)
         self.bias_precision = 1.0 / np.r_[sig[[0, 0, 0, 1, 1, 1, 2]]] ** 2

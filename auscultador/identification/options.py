@@ -29,6 +29,14 @@ class IdentificationOptions:
         variance lay beyond 20 m and σ came out too wide: over thirteen 40 m twin runs of tracks with waves up
         to 20 m the pooled RMS error / RMS σ was 0.82 (alignment) and 0.72 (vertical) with 20 m, 0.96 and
         0.86 with 15 m, 1.12 and 0.92 with 12 m (cross level and gauge 0.98–1.03 with any; benchmarks/README).
+    vertical_wavelength_max
+        The same limit for the vertical profile alone (``None``: ``prior_wavelength_max``), 10 m. Its long
+        waves are seen far better than alignment's (imu_ax through gravity, imu_wy, imu_az: the Wiener bound
+        is 0.14–0.21 of the class at 7–20 m against alignment's 0.26–0.61), so the σ it keeps beyond the
+        class's 20 m is almost all the prior's tail, which a shorter corner trims; alignment's σ at 12–20 m
+        is prior-bound and needs the longer one. Over 18 runs of 40 m (benchmarks/identify.py and 13 more),
+        the vertical ±2σ coverage fell inside 90–99.5 % in 12 with 10 m, 10 with 12 m, 8 with 15 m; pooled
+        RMS error / RMS σ 1.08 with 10 m (0.86 with 15 m). On a track with waves to 40 m σ is then too narrow.
     prior_highpass
         Limit the prior's long waves by a high-pass (no power as λ → ∞: a track has no offset or trend beyond
         its longest wave) instead of by a raised low pole (flat below it). With it the vertical profile's
@@ -80,6 +88,7 @@ class IdentificationOptions:
     prior: str = "erri_b176_high"
     prior_scale: float = 10.0
     prior_wavelength_max: float | None = 15.0
+    vertical_wavelength_max: float | None = 10.0
     prior_wavelength_min: float | None = 0.1
     prior_highpass: bool = True
     prior_amplitude: float | None = None

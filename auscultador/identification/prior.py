@@ -22,6 +22,7 @@ marginal likelihood).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from math import comb
 
@@ -208,7 +209,8 @@ def _integral(f) -> float:
     return total + quad(f, edges[-1], np.inf, limit=200)[0]
 
 
-def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0, wavelength_max: float | None = 20.0,
+def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0,
+                      wavelength_max: float | Mapping[str, float | None] | None = 20.0,
                       wavelength_min: float | None = 0.1, highpass: bool = False) -> dict[str, ChannelPrior]:
     """The prior of each channel for a track-quality class on a 1:``scale`` track.
 
@@ -222,7 +224,8 @@ def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0, wavelen
         Longest wavelength of the irregularities, m on the scale track (EN 13848's D3 band ends at 200 m full
         size): the low pole is raised until the prior's variance is the class's variance over wavelengths up
         to this one, so that the prior does not claim more unobservable long-wave content than the track
-        holds. ``None``: the class's own low pole.
+        holds. ``None``: the class's own low pole. A mapping gives it per channel (a channel it leaves
+        out: 20 m).
     wavelength_min
         Shortest wavelength of the irregularities, m on the scale track (1 m full size): a third pole at
         2π/λ_min rolls the spectrum off below it, so that the estimate does not follow sensor noise into
@@ -254,8 +257,10 @@ def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0, wavelen
                  "cross_level": (os_, FRA_OMEGA_C), "gauge": (os_, FRA_OMEGA_C)}
     out = {}
     omega0 = 2 * np.pi / 1.0        # match at a 1 m wavelength on the scale track
+    limits = wavelength_max if isinstance(wavelength_max, Mapping) else dict.fromkeys(CHANNELS, wavelength_max)
     for ch in CHANNELS:
         psd = target_psd(spec, ch)
+        w_max = limits.get(ch, 20.0)
         s0 = float(psd(np.array([omega0]))[0])
 
         p3 = None if wavelength_min is None else 2 * np.pi / wavelength_min
@@ -269,13 +274,13 @@ def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0, wavelen
 
         p1 = poles[ch][0] * n
         if highpass:
-            w_lo = 2 * np.pi / (wavelength_max or 20.0)
+            w_lo = 2 * np.pi / (w_max or 20.0)
             target, _ = quad(psd, w_lo, np.inf, limit=200)
             a = brentq(lambda a, v=target, p1=p1: prior(p1, a=a).variance - v, 1e-3 * w_lo, omega0, xtol=1e-7)
             out[ch] = prior(p1, a=a)
             continue
-        if wavelength_max is not None:
-            w_lo = 2 * np.pi / wavelength_max
+        if w_max is not None:
+            w_lo = 2 * np.pi / w_max
             target, _ = quad(psd, w_lo, np.inf, limit=200)
             if prior(p1).variance > target and prior(omega0).variance < target:
                 p1 = brentq(lambda p, v=target: prior(p).variance - v, p1, omega0, xtol=1e-6)
