@@ -42,8 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--draws", type=int, default=300)
     args = ap.parse_args(argv)
 
-    from auscultador.identification import band_pass
-    from auscultador.identification import estimator
+    from auscultador.identification import band_pass, estimator
     from auscultador.identification.prior import CHANNELS
 
     case = build_case(CaseSpec(speed=args.speed, seed=args.seed, length=args.length), tempfile.mkdtemp())
