@@ -274,6 +274,18 @@ def test_cli_identify_errors_are_clear(twin, tmp_path):
     assert proc.returncode == 2 and "not found" in proc.stderr and "Traceback" not in proc.stderr
 
 
+def test_track_wavelength_sets_the_prior_limits(twin, tmp_path):
+    o = IdentificationOptions().for_track_wavelength_max(40.0)
+    assert (o.prior_wavelength_max, o.vertical_wavelength_max) == (30.0, 20.0)
+    d = IdentificationOptions()
+    assert d.for_track_wavelength_max(20.0) == d            # the defaults are those of a 20 m track
+    proc = subprocess.run([sys.executable, "-m", "auscultador", "identify", "--measurements", str(twin["meas"]),
+                           "--track", str(twin["design"]), "--start", "0.5", "--wavelength-max", "0.5",
+                           "--out", str(tmp_path / "e.csv")], capture_output=True, text=True)
+    assert proc.returncode == 2 and "--wavelength-max must be within" in proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "e.csv").exists()
+
+
 def test_prior_on_coefficients_gives_the_spline_values_the_process_variance():
     prior = track_class_prior()["vertical"]
     n, h = 800, 0.05

@@ -45,6 +45,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="B-spline knot spacing of the estimate, m (0.01 .. 0.5)")
     p.add_argument("--prior", default=None,
                    help="track class of the prior: erri_b176_low, erri_b176_high (default), fra_1 .. fra_6")
+    p.add_argument("--wavelength-max", type=float, default=None, metavar="M",
+                   help="longest wavelength the track's irregularities reach, m on the scale track (default 20, "
+                        "EN 13848's D3 limit of 200 m at 1:10); the prior's long-wave limits follow from it")
     p.add_argument("--prior-amplitude", type=float, default=None,
                    help="fixed factor on the prior's amplitude (default: estimated from the data)")
     p.add_argument("--calibration-length", type=float, default=None,
@@ -167,6 +170,10 @@ def _options(args: argparse.Namespace):
         if args.prior not in CLASSES:
             raise InputError(f"--prior must be one of {', '.join(CLASSES)}, got {args.prior!r}")
         opts = replace(opts, prior=args.prior)
+    if args.wavelength_max is not None:
+        if not (math.isfinite(args.wavelength_max) and 2.0 <= args.wavelength_max <= 1000.0):
+            raise InputError(f"--wavelength-max must be within 2 .. 1000 m, got {args.wavelength_max}")
+        opts = opts.for_track_wavelength_max(args.wavelength_max)
     if args.prior_amplitude is not None:
         if not (args.prior_amplitude > 0 and math.isfinite(args.prior_amplitude)):
             raise InputError(f"--prior-amplitude must be positive, got {args.prior_amplitude}")

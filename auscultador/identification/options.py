@@ -5,7 +5,7 @@ simulator's options, so that the command line and studies can build them without
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from ..simulation import SolverOptions
 
@@ -108,3 +108,10 @@ class IdentificationOptions:
     nominal_wavelength_min: float | None = 0.2
     simulation: SolverOptions | None = None
     verbose: bool = True
+
+    def for_track_wavelength_max(self, wavelength: float) -> IdentificationOptions:
+        """These options for a track whose irregularities reach ``wavelength`` (m on the scale track): the
+        prior's limits at 0.75 and 0.5 of it (``prior_wavelength_max``, ``vertical_wavelength_max``). That
+        is the ratio of the defaults to the 20 m of the tracks they were calibrated on (benchmarks/README)."""
+        w = float(wavelength)
+        return replace(self, prior_wavelength_max=0.75 * w, vertical_wavelength_max=0.5 * w)
