@@ -36,7 +36,8 @@ class IdentificationOptions:
         class's 20 m is almost all the prior's tail, which a shorter corner trims; alignment's σ at 12–20 m
         is prior-bound and needs the longer one. Over 18 runs of 40 m (benchmarks/identify.py and 13 more),
         the vertical ±2σ coverage fell inside 90–99.5 % in 12 with 10 m, 10 with 12 m, 8 with 15 m; pooled
-        RMS error / RMS σ 1.08 with 10 m (0.86 with 15 m). On a track with waves to 40 m σ is then too narrow.
+        RMS error / RMS σ 1.08 with 10 m (0.86 with 15 m). A track whose waves reach further wants both
+        limits longer: :meth:`for_track_wavelength_max` (``identify --wavelength-max``).
     prior_highpass
         Limit the prior's long waves by a high-pass (no power as λ → ∞: a track has no offset or trend beyond
         its longest wave) instead of by a raised low pole (flat below it). With it the vertical profile's
