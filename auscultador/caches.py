@@ -46,14 +46,18 @@ class BoundedCache:
         What it holds (the key of :func:`clear_cache`'s report).
     maxsize
         Entries kept at most.
+    register
+        Let :func:`clear_cache` empty it (a module's cache); ``False`` for one that an object owns and that dies
+        with it (a simulator's integrators).
     """
 
-    def __init__(self, name: str, maxsize: int):
+    def __init__(self, name: str, maxsize: int, register: bool = True):
         if maxsize < 1:
             raise ValueError(f"maxsize must be >= 1, got {maxsize}")
         self.name, self.maxsize = name, int(maxsize)
         self._entries: OrderedDict[Hashable, Any] = OrderedDict()
-        register_memory(name, self.clear)
+        if register:
+            register_memory(name, self.clear)
 
     def get(self, key: Hashable, build: Callable[[], Any]) -> Any:
         """The entry of ``key``, built by ``build()`` (and kept) the first time."""

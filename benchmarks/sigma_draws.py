@@ -69,9 +69,11 @@ def main(argv: list[str] | None = None) -> int:
     s = est.s
     keep_s = (s > s[0] + 0.5) & (s < s[-1] - 0.3)
     print(f"case v{args.speed:g} seed {args.seed}, {args.length:g} m; {args.draws} posterior draws (mm)")
+    # every draw's four irregularities on the output grid, once: (len(s), 4, draws)
+    X_all = np.stack([kept["basis"].evaluate(kept["layout"].split(draws[:, k], np.zeros(0))[1], s)
+                      for k in range(args.draws)], axis=2)
     for c, name in enumerate(CHANNELS):
-        X = np.column_stack([kept["basis"].evaluate(kept["layout"].split(draws[:, k], np.zeros(0))[1], s)[:, c]
-                             for k in range(args.draws)])
+        X = X_all[:, c, :]
         err = est.irregularities[:, c] - truth[:, c]
         cov = np.mean(np.abs(X[keep_s]) <= 2 * est.sigma[keep_s, c][:, None], axis=0)
         inside = np.mean((cov >= 0.90) & (cov <= 0.995))
@@ -83,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         if name in ("alignment", "vertical"):
             parts = []
             for lo, hi in BANDS:
-                xb = np.column_stack([band_pass(s, X[:, k], (lo, hi)) for k in range(min(args.draws, 150))])
+                xb = band_pass(s, X[:, :min(args.draws, 150)], (lo, hi))
                 eb = band_pass(s, err, (lo, hi))
                 parts.append(f"{lo:g}–{hi:g} m σ {np.sqrt(np.mean(xb[keep_s] ** 2)) * 1e3:.3f} / error "
                              f"{np.sqrt(np.mean(eb[keep_s] ** 2)) * 1e3:.3f}")

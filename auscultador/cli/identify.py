@@ -118,8 +118,7 @@ def run(args: argparse.Namespace) -> int:
         except InputError as exc:
             return fail(exc)
         except AuscultadorError as exc:      # e.g. the residuals' nominal run failed: the estimate is saved
-            print(f"error: the report failed ({exc}); the estimate is in {args.out}", file=sys.stderr)
-            return 3
+            return fail(f"the report failed ({exc}); the estimate is in {args.out}", 3)
         print(f"report: {page}")
     return 0
 

@@ -29,7 +29,7 @@ def _build(args: argparse.Namespace) -> int:
     from ..vehicle import load_vehicle
 
     try:
-        vehicle = load_vehicle(args.vehicle) if args.vehicle is not None else None
+        vehicle = load_vehicle(args.vehicle)
         folder = build_track(_definition_path(args.definition), args.out, vehicle)
     except InputError as exc:
         return fail(exc)

@@ -100,7 +100,7 @@ class BorderedBandedSystem:
             Ljj_inv = solve_triangular(Ljj, np.eye(nb), lower=True, check_finite=False)
             # shift the window so that it starts at j0: the old window started at j1
             W2 = np.zeros((win, win))
-            keep = min(win - nb, win)
+            keep = win - nb
             W2[nb:nb + keep, nb:nb + keep] = W[:keep, :keep]
             W = W2
             if m:

@@ -232,7 +232,7 @@ class Identifier:
         hi_cal = self.start + o.calibration_length
         self._calibration = np.arange(lo_cal, hi_cal + 1e-9, 0.01) if o.calibration_length > 0 else np.zeros(0)
         self._Q = [self.prior[ch].coefficient_precision(basis.n, basis.h) for ch in CHANNELS]
-        self._prior_reach = max(int(np.abs(Q.tocoo().row - Q.tocoo().col).max(initial=0)) for Q in self._Q)
+        self._prior_reach = max(int(np.abs(q.row - q.col).max(initial=0)) for q in (Q.tocoo() for Q in self._Q))
         amp0 = 1.0 if o.prior_amplitude is None else float(o.prior_amplitude)
         state = _State(coeffs=np.zeros((basis.n, N_CHANNELS)), biases=np.zeros(len(BIAS_CHANNELS)),
                        amplitude=np.full(N_CHANNELS, amp0))

@@ -39,12 +39,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..io.track_files import IRREGULARITY_NAMES
 from ..vehicle.parameters import VehicleParameters
 from .measurements import Measurements
-
-#: Irregularity channels of the result, in its column order.
-CHANNELS = IRREGULARITY_NAMES
 
 
 def _smooth_advance(t: np.ndarray, encoder: np.ndarray, window: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
@@ -193,7 +189,7 @@ def _inputs(measurements: str | Path | Measurements, design: str | Path | np.nda
 def _sensor_offsets(vehicle: VehicleParameters) -> tuple[float, float, float]:
     """How far ahead of G2 the IMU and the guide's wheels sit, and the IMU's height above the rails, m."""
     d_imu = float(vehicle.G2G3[0] + vehicle.imu_position[0])
-    d_guide = float(vehicle.G2G3[0] + vehicle.G3G5[0] + vehicle.G5O4[0])
+    d_guide = vehicle.contact_offsets()["Q"]
     # height of the IMU above the rails' top: contact T is R1 below O1
     h_imu = float(vehicle.G2G3[2] + vehicle.imu_position[2] - (vehicle.G2O1[2] - vehicle.R[0]))
     return d_imu, d_guide, h_imu

@@ -208,7 +208,7 @@ _LINEARIZERS = BoundedCache("identification linearizers", 4)
 
 def linearizer_for(model: VehicleModel, compiled: bool = True) -> Linearizer:
     """The :class:`Linearizer` of ``model``'s vehicle, built once per vehicle object in this process (a bounded
-    cache owned by this module: the oldest entry goes first)."""
+    cache owned by this module: the least recently used entry goes first)."""
     return _LINEARIZERS.get((model.vehicle, compiled), lambda: Linearizer(model, compiled))
 
 

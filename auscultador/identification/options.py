@@ -1,6 +1,6 @@
 """Settings of the identification (:class:`IdentificationOptions`): basis, prior, calibration, biases,
 Gauss–Newton's stopping rules and the nominal runs' solver options. Imports nothing of the package but the
-simulator's options, so that the command line and studies can build them without the estimator.
+simulator's options (importing it through ``auscultador.identification`` loads the estimator too).
 """
 
 from __future__ import annotations

@@ -273,15 +273,14 @@ def track_class_prior(name: str = "erri_b176_high", scale: float = 10.0,
                                 cutoff=p3, highpass=a)
 
         p1 = poles[ch][0] * n
-        if highpass:
+        if highpass or w_max is not None:
             w_lo = 2 * np.pi / (w_max or 20.0)
             target, _ = quad(psd, w_lo, np.inf, limit=200)
+        if highpass:
             a = brentq(lambda a, v=target, p1=p1: prior(p1, a=a).variance - v, 1e-3 * w_lo, omega0, xtol=1e-7)
             out[ch] = prior(p1, a=a)
             continue
         if w_max is not None:
-            w_lo = 2 * np.pi / w_max
-            target, _ = quad(psd, w_lo, np.inf, limit=200)
             if prior(p1).variance > target and prior(omega0).variance < target:
                 p1 = brentq(lambda p, v=target: prior(p).variance - v, p1, omega0, xtol=1e-6)
         out[ch] = prior(p1)

@@ -172,7 +172,6 @@ def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.nda
     out = np.zeros((n, width, rows, N_CHANNELS))
     ar = np.arange(n)[:, None]
     for k in range(N_CONTACTS):
-        i0 = None
         part = np.zeros((n, basis.width, rows, N_CHANNELS))
         for o in range(N_ORDERS):
             i0, vals = basis.local(contacts[:, k], o)

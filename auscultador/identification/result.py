@@ -12,7 +12,7 @@ import numpy as np
 from ..io.track_files import IRREGULARITY_NAMES, atomic_write_text
 from ..simulation.results import read_csv_columns
 
-OUTPUT_COLUMNS = ("s", "alignment", "cross_level", "gauge", "vertical")
+OUTPUT_COLUMNS = ("s", *IRREGULARITY_NAMES)
 
 #: Unit and meaning of the estimate's columns (``sigma_<name>``: that irregularity's posterior std, m).
 ESTIMATE_COLUMN_INFO = {

@@ -88,23 +88,22 @@ def read_table(path: str | Path, ncols: int, names: tuple[str, ...]) -> tuple[np
 
 
 def _read_table_fast(text: str, ncols: int) -> tuple[np.ndarray, np.ndarray] | None:
-    """:func:`read_table`'s result for a plain table (no comments, no commas), parsed by pandas' C reader;
+    """:func:`read_table`'s result for a plain table (no comments, no commas), parsed by numpy's C reader;
     ``None`` when anything is unusual or wrong, so that the line-by-line reader handles it and says where.
 
-    A 1 km track has 10^5 lines: ``float()`` per field took seconds, this takes a tenth of one.
+    A 1 km track has 10^5 lines: ``float()`` per field took seconds, this takes a fifth of one (and, unlike
+    pandas, costs no import on the simulate and identify paths).
     """
     import io
-
-    import pandas as pd
 
     if "%" in text or "#" in text or "," in text:
         return None
     try:
-        data = pd.read_csv(io.StringIO(text), sep=r"\s+", header=None, dtype=float, engine="c").to_numpy()
-    except (ValueError, pd.errors.ParserError):
+        data = np.loadtxt(io.StringIO(text), dtype=float, ndmin=2)
+    except ValueError:
         return None
     lines = text.splitlines()
-    if len(data) == len(lines):        # pandas skips blank lines: none here
+    if len(data) == len(lines):        # loadtxt skips blank lines: none here
         linenos = np.arange(1, len(lines) + 1)
     else:
         linenos = np.array([i for i, line in enumerate(lines, start=1) if line.strip()])

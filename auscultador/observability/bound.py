@@ -11,6 +11,7 @@ from ..vehicle.parameters import VehicleParameters
 from .noise import sensor_sigma
 from .response import frequency_response
 
+#: Prior classes of :func:`wiener_bound`: the track builder's spectra (ERRI B176 levels, FRA classes).
 PRIOR_CLASSES = ("erri_b176_low", "erri_b176_high") + tuple(f"fra_{c}" for c in range(1, 7))
 #: The bands of issue 9: the scaled D1 band and EN 13848's D2 (25–70 m) at 1:10, m.
 BOUND_BANDS = ((0.3, 2.5), (2.5, 7.0))

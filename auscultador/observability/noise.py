@@ -21,7 +21,6 @@ DEFAULT_THRESHOLD = 1e-5
 THIRD_OCTAVE = 2 ** (1 / 6) - 2 ** (-1 / 6)
 
 
-
 def sensor_sigma(vehicle: VehicleParameters) -> np.ndarray:
     """White-noise σ of the eight channels, with quantization's q²/12 added to the variance."""
     out = []
@@ -33,7 +32,7 @@ def sensor_sigma(vehicle: VehicleParameters) -> np.ndarray:
 
 def noise_floor(vehicle: VehicleParameters, speed: float, wavelengths=DEFAULT_WAVELENGTHS, *,
                 dt: float = 0.01, bandwidth: float = THIRD_OCTAVE) -> dict:
-    """Each sensor's noise as an equivalent irregularity RMS per band (see the module docstring).
+    """Each sensor's noise as an equivalent irregularity RMS per band (see :mod:`auscultador.observability`).
 
     Parameters
     ----------
@@ -182,5 +181,3 @@ def trustworthy_band(vehicle: VehicleParameters, speed: float, *, threshold: flo
     return out
 
 
-# ---- Wiener (posterior) error bound ---------------------------------------------------------------------
-#: Prior classes of :func:`wiener_bound`: the track builder's spectra (ERRI B176 levels, FRA classes).

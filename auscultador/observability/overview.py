@@ -30,6 +30,3 @@ def summary(vehicle: VehicleParameters, speed: float, *, threshold: float = DEFA
                  f"ratio {zeta:.2g}, excited near {lam_n:.3g} m")
     lines.append("why: " + OBSERVABILITY_NOTE)
     return "\n".join(lines)
-
-
-# ---- plot ------------------------------------------------------------------------------------------------

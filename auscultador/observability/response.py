@@ -113,6 +113,3 @@ def frequency_response(vehicle: VehicleParameters, speed: float, wavelengths=DEF
     return {"wavelengths": wavelengths, "speed": lin.speed, "gains": H, "amplitude": np.abs(H), "phase": np.angle(H),
             "coordinates": X, "irregularities": IRREGULARITY_NAMES, "sensors": SENSOR_CHANNELS,
             "units": GAIN_UNITS}
-
-
-# ---- noise floor ------------------------------------------------------------------------------------------

@@ -78,8 +78,9 @@ def _code_digest() -> str:
 
 def vehicle_key(model: VehicleModel, independent) -> str:
     """The compiled library's key: the vehicle's values, the formulation and the package's code, no track."""
-    text = "|".join([_fingerprint(model.vehicle), f"driven={model.driven}", f"solver={model.linear_solver}",
-                     f"ind={list(independent)}", _code_digest()])
+    # no linear_solver: the compiled graphs solve with "qr" whatever the model's own functions use
+    text = "|".join([_fingerprint(model.vehicle), f"driven={model.driven}", f"ind={list(independent)}",
+                     _code_digest()])
     return hashlib.sha256(text.encode()).hexdigest()
 
 

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections import OrderedDict
 
 import casadi as ca
 import numpy as np
@@ -74,9 +73,9 @@ class Simulator:
             raise InputError(f"SolverOptions.jacobian must be 'fd' or 'ad', got {self.options.jacobian!r}")
         self.ind = list(self.options.independent or model.independent)
         self.dep = np.array([i for i in range(N_X) if i not in self.ind])
-        self._integrators: OrderedDict[tuple, ca.Function] = OrderedDict()   # the MAX_GRIDS most recent
+        self._integrators = BoundedCache("integrators", self.MAX_GRIDS, register=False)
         self._compiled = False
-        self._tables: dict[bytes, object] = {}
+        self._tables = BoundedCache("track tables", 9, register=False)
         t0 = time.perf_counter()
         n_events = len(compiled.EVENTS)
         self._dae, self._post, self._rows = self._build()
@@ -124,12 +123,8 @@ class Simulator:
         """The ``P`` of the residual for irregularity coefficients ``p``, and the object to keep alive."""
         if not self._compiled:
             return p, None
-        key = p.tobytes()
-        if key not in self._tables:
-            if len(self._tables) > 8:
-                self._tables.clear()
-            self._tables[key] = TrackTable(self.model.track, p if self.model.parametric else None)
-        table = self._tables[key]
+        coeffs = p if self.model.parametric else None
+        table = self._tables.get(p.tobytes(), lambda: TrackTable(self.model.track, coeffs))
         return np.array([table.address]), table
 
     #: Integrators kept per simulator (a run uses two grids: its chunk and the remainder; a failure's salvage more).
@@ -138,33 +133,29 @@ class Simulator:
     def integrator(self, n_out: int, dt: float) -> ca.Function:
         """The IDAS integrator over the relative grid ``0, dt, …, n_out·dt`` (built once, the :attr:`MAX_GRIDS` most
         recently used kept)."""
-        key = (n_out, round(dt, 12))
-        if key in self._integrators:
-            self._integrators.move_to_end(key)
-        else:
-            o = self.options
-            grid = list(np.arange(1, n_out + 1) * dt)
-            nz = 2 * len(self.dep)
-            opts = {
-                "abstol": o.atol, "reltol": o.rtol, "max_num_steps": o.max_num_steps,
-                "suppress_algebraic": True, "calc_ic": False, "max_multistep_order": o.max_order,
-                "nonlin_conv_coeff": o.nonlin_conv_coeff,
-                "abstolv": [o.atol] * (2 * len(self.ind)) + [o.atol_algebraic] * nz,
-            }
-            try:
-                self._integrators[key] = ca.integrator("vehicle_run", "idas", self._dae, 0.0, grid, opts)
-            except RuntimeError as exc:
-                # No retry without the per-component tolerance: the algebraic states would then be solved to
-                # atol only, and the constraints would drift far above atol_algebraic.
-                if "Unknown option" in str(exc):
-                    raise SimulationError(
-                        f"CasADi {ca.__version__}'s IDAS refuses an option of the simulator "
-                        f"({str(exc).splitlines()[0].split(': ')[-1]})",
-                        hint="auscultador needs casadi >= 3.6.5 (per-component tolerances 'abstolv')") from exc
-                raise
-            while len(self._integrators) > self.MAX_GRIDS:
-                self._integrators.popitem(last=False)
-        return self._integrators[key]
+        return self._integrators.get((n_out, round(dt, 12)), lambda: self._build_integrator(n_out, dt))
+
+    def _build_integrator(self, n_out: int, dt: float) -> ca.Function:
+        o = self.options
+        grid = list(np.arange(1, n_out + 1) * dt)
+        nz = 2 * len(self.dep)
+        opts = {
+            "abstol": o.atol, "reltol": o.rtol, "max_num_steps": o.max_num_steps,
+            "suppress_algebraic": True, "calc_ic": False, "max_multistep_order": o.max_order,
+            "nonlin_conv_coeff": o.nonlin_conv_coeff,
+            "abstolv": [o.atol] * (2 * len(self.ind)) + [o.atol_algebraic] * nz,
+        }
+        try:
+            return ca.integrator("vehicle_run", "idas", self._dae, 0.0, grid, opts)
+        except RuntimeError as exc:
+            # No retry without the per-component tolerance: the algebraic states would then be solved to
+            # atol only, and the constraints would drift far above atol_algebraic.
+            if "Unknown option" in str(exc):
+                raise SimulationError(
+                    f"CasADi {ca.__version__}'s IDAS refuses an option of the simulator "
+                    f"({str(exc).splitlines()[0].split(': ')[-1]})",
+                    hint="auscultador needs casadi >= 3.6.5 (per-component tolerances 'abstolv')") from exc
+            raise
 
     def postprocessor(self) -> ca.Function:
         """``post(t, x, v, P) -> (x, v, ddq, dds, lam, C, Cdot)`` for one output row (compiled if enabled).

@@ -207,8 +207,8 @@ def run_study(spec: StudySpec, out: str | Path, client=None, scheduler: str | No
         # The summary's libraries (pandas, pyarrow: ~0.4 s of CPU) are imported while the first cases run, not
         # after the last one, where they would add to the study's wall time.
         threading.Thread(target=_import_summary_libraries, name="auscultador-summary-imports", daemon=True).start()
-        _collect(client, futures, rows, out, prog, flush, on_row)
-    return summary_frame(list(rows.values()), axes, cases)
+        df = _collect(client, futures, rows, out, prog, flush, on_row)
+    return df if df is not None else summary_frame(list(rows.values()), axes, cases)
 
 
 def _import_summary_libraries() -> None:
@@ -225,9 +225,11 @@ def _close(client, cluster) -> None:
         cluster.close()
 
 
-def _collect(client, futures: dict, rows: dict, out: Path, prog: Progress, flush, on_row) -> None:
+def _collect(client, futures: dict, rows: dict, out: Path, prog: Progress, flush, on_row):
+    """Gather the cases' rows as they finish; returns the summary table of the last flush (every row)."""
     from distributed import wait
 
+    df = None
     pending = set(futures)
     done = failed = 0
     flushed = time.perf_counter()
@@ -260,7 +262,7 @@ def _collect(client, futures: dict, rows: dict, out: Path, prog: Progress, flush
         # ms while the workers need the cores); each case's marker is already on disk, so a killed batch loses
         # nothing: the next invocation rebuilds the summary from the markers.
         if finished and (not pending or time.perf_counter() - flushed >= FLUSH_EVERY):
-            flush()
+            df = flush()
             flushed = time.perf_counter()
         try:
             # "processing" counts the tasks sent to a worker, queued ones too: at most a task per thread runs
@@ -269,3 +271,4 @@ def _collect(client, futures: dict, rows: dict, out: Path, prog: Progress, flush
         except Exception:  # noqa: BLE001 - the count is a courtesy
             running = 0
         prog.update(done, failed, min(running, len(pending)), final=not pending)
+    return df

@@ -107,17 +107,18 @@ def _build_track(definition: Path, out_dir: Path) -> bool:
     d = load_definition(definition)
     key = definition_digest(d)
     names = (TRACK_INPUT, TRACK_IRR, VEL_PROFILE, TRACK_NOTE, DEFINITION_COPY)
-    if key not in _TRACKS:
-        def build():
-            write_built(d, out_dir, key)
-            return {n: (out_dir / n).read_bytes() for n in names if (out_dir / n).is_file()}
+    reused = key in _TRACKS
 
-        _TRACKS.get(key, build)
-        return False
-    out_dir.mkdir(parents=True, exist_ok=True)
-    for name, data in _TRACKS.get(key, dict).items():
-        atomic_write(out_dir / name, lambda tmp, data=data: tmp.write_bytes(data))
-    return True
+    def build():
+        write_built(d, out_dir, key)
+        return {n: (out_dir / n).read_bytes() for n in names if (out_dir / n).is_file()}
+
+    files = _TRACKS.get(key, build)
+    if reused:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for name, data in files.items():
+            atomic_write(out_dir / name, lambda tmp, data=data: tmp.write_bytes(data))
+    return reused
 
 
 def _json(path: Path, data) -> None:

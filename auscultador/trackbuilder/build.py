@@ -18,7 +18,8 @@ from ..io.track_files import (
     atomic_write_text,
     write_track,
 )
-from ..vehicle.parameters import VehicleParameters
+from ..vehicle.feasibility import check_speed
+from ..vehicle.parameters import VehicleParameters, vehicle_or_default
 from . import geometry, irregularities
 from .definition import BuiltTrack, TrackDefinition, load_definition
 from .irregularities import CHANNELS
@@ -60,10 +61,8 @@ def build_arrays(definition: TrackDefinition) -> BuiltTrack:
             raise InputError(f"the {ch} irregularity reaches {peak * 1e3:.4g} mm, above the "
                              f"{MAX_IRREGULARITY * 1e3:g} mm a track file may hold: lower amplitude_factor or "
                              "check the scale", d.path, key=f"irregularities.{ch}")
-    from ..vehicle.feasibility import check_speed
-
     vel = d.velocity.table(d.dt)
-    check_speed(track_input, track_irr, vel, d.vehicle, d.path,
+    check_speed(track_input, track_irr, vel, vehicle_or_default(d.vehicle), d.path,
                 key="velocity")
     return BuiltTrack(track_input, track_irr, vel)
 

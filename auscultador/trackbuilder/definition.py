@@ -18,7 +18,7 @@ from ..io.track_files import (
     MIN_RADIUS,
     TRACK_IRR_COLUMNS,
 )
-from ..vehicle.parameters import VehicleParameters
+from ..vehicle.parameters import VehicleParameters, vehicle_or_default
 from . import geometry, irregularities, velocity
 from .elements import CantElement, PiecewiseLinear, PlanElement, VerticalElement
 from .irregularities import CHANNELS, ChannelSpec
@@ -339,8 +339,6 @@ def load_definition(path: str | Path, vehicle: VehicleParameters | None = None) 
     InputError
         For any impossible or malformed entry; the message names the file, the entry and the rule.
     """
-    from ..vehicle.parameters import vehicle_or_default
-
     vehicle = vehicle_or_default(vehicle)
     path = Path(path)
     data, text = read_toml(path, "track definition")
