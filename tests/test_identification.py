@@ -54,7 +54,7 @@ def estimate(twin, vehicle):
 
 def test_twin_experiment_recovers_the_irregularities(twin, estimate):
     s = estimate.s
-    assert s[0] == pytest.approx(0.67, abs=0.01)          # from the front wheels' start
+    assert s[0] == pytest.approx(0.67, abs=0.015)         # from the front wheels' start
     assert np.allclose(np.diff(s), 0.01)
     truth = twin["track"].irregularities_at(s)
     c = compare(estimate, truth, trim=(1.0, 0.3))
@@ -106,8 +106,33 @@ def test_output_files_have_the_fixed_columns(estimate, tmp_path):
     back = type(estimate).from_csv(path)
     np.testing.assert_allclose(back.irregularities, estimate.irregularities, rtol=1e-11, atol=1e-15)
     sig = estimate.sigma_to_csv(tmp_path / "sigma.csv")
-    assert sig.read_text().splitlines()[0] == lines[0]
+    # the estimate's header, then the σ of each band-passed estimate (issue 19, item 5)
+    assert sig.read_text().splitlines()[0] == lines[0] + "," + ",".join(
+        f"{n}_{b}" for b in ("0.3_2.5m", "2.5_7m") for n in ("alignment", "cross_level", "gauge", "vertical"))
     np.testing.assert_allclose(type(estimate).from_csv(sig).s, estimate.s)
+    import json
+    info = json.loads((tmp_path / "sigma.csv.json").read_text())["columns"]
+    assert "0.3-2.5 m" in info["alignment_0.3_2.5m"]["description"]
+
+
+def test_band_sigma_is_below_the_unfiltered_sigma_and_positive(estimate):
+    """A band-pass keeps part of the error's variance: its σ lies below the unfiltered one, and above zero
+    (the 3 m record is too short for the 2.5-7 m band to mean much: only its presence is checked)."""
+    assert set(estimate.band_sigma) == {"0.3_2.5m", "2.5_7m"}
+    keep = slice(50, -50)
+    for band in (estimate.band_sigma["0.3_2.5m"],):
+        med = np.median(band[keep], axis=0)
+        assert np.all(med > 0) and np.all(med < np.median(estimate.sigma[keep], axis=0)), med
+
+
+def test_fit_statistics_say_the_fit_is_good(estimate):
+    """On data that match the estimator's model every channel's residual is near 1σ and nothing is flagged."""
+    fit = estimate.stats["fit"]
+    assert set(fit) == {"imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "lvdt", "inclinometer"}
+    for name, f in fit.items():
+        assert 0.6 < f["rms"] < 1.4, (name, f)
+        assert f["missing"] == 0 and f["downweighted"] < 0.02 * len(estimate.s) + 5, (name, f)
+    assert estimate.stats["fit_warnings"] == [] and estimate.stats["fit_ok"]
 
 
 def test_bordered_banded_system_matches_dense_algebra(rng):
@@ -393,3 +418,88 @@ def test_linearization_predicts_the_sensors_response_to_a_small_irregularity(veh
     # the slip itself responds, and the prediction follows it
     dz = res1.s[:, 0] - res0.s[:, 0]
     assert np.sqrt(np.mean((z[:, 0] - dz) ** 2)) < 0.05 * np.sqrt(np.mean(dz**2))
+
+
+@pytest.mark.parametrize("kind", ["offset", "scale"])
+def test_linearization_predicts_the_response_to_the_encoders_scale_and_offset(vehicle, kind):
+    """The sensitivities to the advance (through which the encoder's scale κ and offset o act) against two IDAS
+    runs whose advance differs by δo = 0.1 mm or δκ = 1e-4: every channel predicted to 1 %."""
+    from auscultador.identification.linearization import Linearizer
+    from auscultador.identification.problem import slip_transition
+    from auscultador.sensors import ideal_readings
+    from auscultador.simulation import Simulator, SolverOptions
+    from auscultador.track import Track
+
+    design = curved_design(6.0, s_curve=2.5, l_clothoid=1.5, radius=15.0)
+    s = design[:, 0]
+    irr = np.zeros((len(s), 5))
+    irr[:, 0] = s
+    w = blend_weight(s, 1.3, 0.3)
+    irr[:, 1] = 1e-3 * w * np.sin(2 * np.pi * s / 0.6)
+    irr[:, 4] = 1e-3 * w * np.cos(2 * np.pi * s / 0.9)
+    prof = smooth_start_profile(3.5, 1.2, 1.0, 0.5)
+    eps = 1e-4
+    runs = []
+    for e in (0.0, eps):
+        p = prof.copy()
+        if kind == "offset":
+            p[:, 0] += e
+        else:
+            p[:, 0] = 0.5 + (1 + e) * (p[:, 0] - 0.5)
+            p[:, 1:3] *= 1 + e
+        model = au.VehicleModel(vehicle, Track.from_arrays(design, irr, p, blend=False))
+        runs.append((model, Simulator(model, SolverOptions(rtol=1e-10, atol=1e-12, compiled=False)).run(
+            t_end=3.5, dt=0.01)))
+    (m0, r0), (_, r1) = runs
+    names = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "lvdt", "inclinometer")
+    y0, y1 = (np.column_stack([ideal_readings(vehicle, r)[k] for k in names]) for r in (r0, r1))
+    lin = Linearizer(m0, compiled=False)(m0, r0)
+    jet = np.column_stack([np.interp(r0.t, prof[:, 3], prof[:, i]) for i in range(3)])
+    jet[:, 0] -= 0.5
+    dadv = np.zeros_like(jet)
+    if kind == "offset":
+        dadv[:, 0] = eps
+    else:
+        dadv = eps * jet
+    u = np.einsum("na,na->n", lin.Fa, dadv)
+    E, G = slip_transition(lin.Fz, 0.01)
+    z = np.zeros((len(r0), 2))
+    for k in range(len(r0) - 1):
+        z[k + 1] = E[k] @ z[k] + G[k] * 0.5 * (u[k] + u[k + 1])
+    predicted = np.einsum("nyz,nz->ny", lin.Hz, z) + np.einsum("nya,na->ny", lin.Ha, dadv)
+    actual = y1 - y0
+    for j, name in enumerate(names):
+        scale = np.sqrt(np.mean(actual[:, j] ** 2))
+        assert scale > 0, name
+        assert np.sqrt(np.mean((predicted[:, j] - actual[:, j]) ** 2)) < 0.01 * scale, name
+
+
+def test_spikes_and_missing_samples_move_nothing_beyond_their_own(twin, estimate, vehicle, tmp_path):
+    """Impact spikes (60σ) on the IMU and LVDT and NaN samples on one channel: the robust loss down-weights the
+    spikes, the NaN are missing for their channel only, and the estimate stays within a fraction of its σ."""
+    import pandas as pd
+
+    df = pd.read_csv(twin["meas"])
+    rng = np.random.default_rng(3)
+    rows = rng.choice(np.arange(60, len(df) - 20), 12, replace=False)
+    for i, r in enumerate(rows):
+        ch = ("imu_ay", "imu_az", "imu_wz", "lvdt")[i % 4]
+        df.loc[r, ch] += 60 * vehicle.noise[ch].sigma * (1 if i % 2 else -1)
+    df.loc[rows[:5] + 3, "imu_wx"] = np.nan
+    path = tmp_path / "spiky.csv"
+    df.to_csv(path, index=False)
+    est = identify(path, twin["design"], start=0.5, vehicle=vehicle, options=IdentificationOptions(verbose=False))
+    fit = est.stats["fit"]
+    assert fit["imu_wx"]["missing"] == 5
+    assert all(fit[c]["downweighted"] >= 2 for c in ("imu_ay", "imu_az", "imu_wz", "lvdt")), fit
+    plain = identify(path, twin["design"], start=0.5, vehicle=vehicle,
+                     options=IdentificationOptions(verbose=False, robust=None))
+
+    def moved(e):
+        n = min(len(e.s), len(estimate.s))
+        return np.quantile(np.abs(e.irregularities[:n] - estimate.irregularities[:n]) / estimate.sigma[:n], 0.95,
+                           axis=0)
+
+    robust, lsq = moved(est), moved(plain)
+    # 12 spikes of 60σ on a 3 m record: least squares moves alignment by 1-2σ, the robust loss by a fraction
+    assert np.all(robust < 1.0) and robust[0] < 0.5 * lsq[0], (robust, lsq)

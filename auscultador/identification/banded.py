@@ -55,6 +55,25 @@ class BorderedBandedSystem:
         y = cho_solve(self.schur, h - self.B.T @ u)
         return u - self.X @ y, y
 
+    def sample(self, rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """``k`` draws (x (n, k), y (m, k)) from N(0, M⁻¹), M the bordered matrix: with M = W Wᵀ,
+        W = [[L, 0], [Bᵀ L⁻ᵀ, L_S]] (L_S L_Sᵀ the Schur complement), the draw is W⁻ᵀ z, z ~ N(0, I):
+        y = L_S⁻ᵀ z_y and x = L⁻ᵀ z_x − A⁻¹ B y."""
+        from scipy.linalg import solve_banded
+
+        with threadpool_limits(**_ONE_THREAD):
+            L = self.factor
+            bw, n = L.shape[0] - 1, L.shape[1]
+            U = np.zeros_like(L)                         # Lᵀ in LAPACK's upper band form: U[bw + i − j, j]
+            for d in range(bw + 1):
+                U[bw - d, d:] = L[d, :n - d]
+            x = solve_banded((0, bw), U, rng.standard_normal((n, k)), check_finite=False)
+            if not self.m:
+                return x, np.zeros((0, k))
+            c, _ = self.schur                            # upper: S = cᵀ c, so L_S⁻ᵀ z = c⁻¹ z
+            y = solve_triangular(c, rng.standard_normal((self.m, k)), lower=False, check_finite=False)
+            return x - self.X @ y, y
+
     def corner_covariance(self) -> np.ndarray:
         """(m, m) block of the inverse that belongs to the border unknowns (their posterior covariance)."""
         return cho_solve(self.schur, np.eye(self.m)) if self.m else np.zeros((0, 0))

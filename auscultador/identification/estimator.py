@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -31,8 +31,9 @@ from ..simulation import Simulator, SolverOptions
 from ..track import Track
 from ..track.splines import SplineBasis
 from ..vehicle.parameters import SENSOR_NAMES, VehicleParameters
+from . import sensor_model as sm
 from .banded import BorderedBandedSystem
-from .linearization import N_CHANNELS, N_Y, linearizer_for
+from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, linearizer_for
 from .measurements import Measurements
 from .options import IdentificationOptions
 from .posterior import em_amplitudes, posterior_sigma
@@ -46,26 +47,58 @@ from .problem import (
     sample_blocks,
     value_blocks,
 )
-from .result import IdentificationResult
+from .result import BANDS, IdentificationResult, band_pass
 
 logger = logging.getLogger(__name__)
 
 #: Channels fitted (the encoder drives the run instead).
 FIT_CHANNELS = SENSOR_NAMES[:N_Y]
-#: Channels with an estimated constant bias, and the bias index of each fitted channel (−1: none).
-BIAS_CHANNELS = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "inclinometer")
-BIAS_OF_CHANNEL = np.array([BIAS_CHANNELS.index(c) if c in BIAS_CHANNELS else -1 for c in FIT_CHANNELS])
+BIAS_CHANNELS = sm.BIAS_CHANNELS
 MARGIN = 0.3        # m of basis beyond the contacts' range (prior only), faded out in nominal runs
+#: A channel's residual RMS (in its noise σ) above which the fit is called bad, and the low-frequency power
+#: ratio of its residual above which its noise is called coloured.
+BAD_FIT_RMS, COLOURED_RATIO = 3.0, 4.0
 
 
-def _advance_profile(meas: Measurements, s0: float, spacing: float) -> np.ndarray:
-    """velProfile columns from the encoder: a smooth s_V(t) = S0 + encoder(t) and its derivatives."""
+def encoder_jet(meas: Measurements, spacing: float) -> np.ndarray:
+    """(n, 3) the encoder's reading smoothed by a spline in time and its first two derivatives."""
     t, enc = meas.t, meas.channels["encoder"]
     basis = SplineBasis(t[0], t[-1], spacing)
-    c = basis.fit(t, enc)
-    sv = np.column_stack([basis.evaluate(c, t, nu)[:, 0] for nu in range(3)])
-    sv[:, 0] += s0
-    return np.column_stack([sv[:, 0], sv[:, 1], sv[:, 2], t])
+    ok = np.isfinite(enc)
+    c = basis.fit(t[ok], enc[ok])
+    return np.column_stack([basis.evaluate(c, t, nu)[:, 0] for nu in range(3)])
+
+
+def advance_profile(jet: np.ndarray, t: np.ndarray, start: float, scale: float = 1.0,
+                    offset: float = 0.0) -> np.ndarray:
+    """velProfile columns (s_V, v_V, a_V, t) of G2's advance s_V = start + offset + scale × encoder."""
+    return np.column_stack([start + offset + scale * jet[:, 0], scale * jet[:, 1], scale * jet[:, 2], t])
+
+
+def check_encoder(meas: Measurements, source) -> tuple[Measurements, list[str]]:
+    """The encoder as the estimator needs it: finite where read, zeroed at the first sample, increasing.
+    Returns the (possibly zeroed) measurements and what was done, for the log and the sidecar."""
+    enc = np.asarray(meas.channels["encoder"], dtype=float)
+    done = []
+    ok = np.isfinite(enc)
+    if ok.sum() < 10:
+        raise InputError("the encoder channel has fewer than 10 finite samples: it drives the estimate", source)
+    first = enc[ok][0]
+    if abs(first) > 1e-6:
+        enc = enc - first
+        done.append(f"encoder zeroed: it read {first:.6g} m at the first sample")
+    travel = enc[ok][-1]
+    if travel < -0.05:
+        raise InputError(f"the encoder decreases over the run ({travel:.4g} m): its sign is reversed (set "
+                         "sign = -1 for it in the logger map) or it is not the advance", source)
+    back = np.minimum.accumulate(enc[ok][::-1])[::-1]          # the lowest reading still ahead
+    worst = float(np.max(enc[ok] - back)) if ok.any() else 0.0
+    if worst > 0.02:
+        done.append(f"the encoder runs back by up to {worst * 1e3:.0f} mm: the vehicle reversed or the encoder "
+                    "slipped; the advance is its smoothed reading")
+    if done:
+        meas = Measurements(t=meas.t, channels={**meas.channels, "encoder": enc}, source=meas.source)
+    return meas, done
 
 
 @dataclass
@@ -73,8 +106,12 @@ class _State:
     """The current iterate."""
 
     coeffs: np.ndarray          # (n_b, 4)
-    biases: np.ndarray          # (7,)
+    params: np.ndarray          # (N_PARAMETERS,) the sensor model (:mod:`.sensor_model`)
     amplitude: np.ndarray       # (4,) prior amplitude factors
+
+    @property
+    def biases(self) -> np.ndarray:
+        return self.params[sm.I_BIAS]
 
 
 class Identifier:
@@ -112,7 +149,12 @@ class Identifier:
                 raise InputError(f"{name} must be within 1 .. 1000 m (or None), got {w}")
         if not np.isfinite(self.start):
             raise InputError(f"the start mark must be a finite arc length, got {start}")
-        self.profile = _advance_profile(measurements, self.start, o.encoder_spacing)
+        measurements, self.encoder_notes = check_encoder(measurements, source)
+        for note in self.encoder_notes:
+            logger.warning("%s", note)
+        self.meas = measurements
+        self.encoder_jet = encoder_jet(measurements, o.encoder_spacing)
+        self.profile = advance_profile(self.encoder_jet, measurements.t, self.start)
         lo, hi = design[0, 0] - Track.extension, design[-1, 0] + Track.extension   # rails continue (Track)
         behind, ahead = vehicle.footprint()
         s_v = self.profile[:, 0]
@@ -120,33 +162,85 @@ class Identifier:
             raise InputError(f"the run (G2 from s = {s_v.min():.4g} to {s_v.max():.4g} m) does not fit the track "
                              f"[{lo:.4g}, {hi:.4g}] m (check --start and the encoder)", source)
         noise = [vehicle.noise[c] for c in FIT_CHANNELS]
-        self.weights = np.array([1.0 / np.hypot(nz.sigma, nz.quantization / np.sqrt(12))
-                                 if (nz.sigma or nz.quantization) else 1e3 for nz in noise])
-        self.y_meas = np.column_stack([measurements.channels[c] for c in FIT_CHANNELS])
+        self.base_weights = np.array([1.0 / np.hypot(nz.sigma, nz.quantization / np.sqrt(12))
+                                      if (nz.sigma or nz.quantization) else 1e3 for nz in noise])
+        y = np.column_stack([measurements.channels[c] for c in FIT_CHANNELS])
+        # a missing sample (NaN) is missing for its channel only: weight zero
+        self.present = np.isfinite(y)
+        if not self.present.any(axis=0).all():
+            gone = [c for c, p in zip(FIT_CHANNELS, self.present.any(axis=0), strict=True) if not p]
+            logger.warning("no reading at all on %s: the estimate no longer sees what only they see", ", ".join(gone))
+        self.y_meas = np.where(self.present, y, 0.0)
+        self.noise_factor = np.ones(N_Y)            # empirical Bayes on each channel's σ (only ever widened)
+        self.robust = np.ones_like(self.y_meas)     # the robust loss's weights (IRLS)
+        self.sensor_prior = sm.SensorPrior.from_vehicle(
+            vehicle, o.bias_sigma, estimate=o.estimate_sensor_model, encoder=o.estimate_encoder,
+            start_sigma=o.start_sigma)
+        if not o.estimate_biases:
+            self.sensor_prior.free[sm.I_BIAS] = False
         limits = dict.fromkeys(CHANNELS, o.prior_wavelength_max)
         if o.vertical_wavelength_max is not None:
             limits["vertical"] = o.vertical_wavelength_max
         self.prior = track_class_prior(o.prior, o.prior_scale, limits, o.prior_wavelength_min,
                                        highpass=o.prior_highpass)
-        sig = np.array(o.bias_sigma, dtype=float)
-        self.bias_precision = 1.0 / np.r_[sig[[0, 0, 0, 1, 1, 1, 2]]] ** 2
+        self.param_precision = self.sensor_prior.precision()
         self.timing = {"nominal": 0.0, "linearize": 0.0, "assemble": 0.0, "solve": 0.0, "uncertainty": 0.0}
 
     # ---- pieces of an iteration ---------------------------------------------------------------------------
-    def _irregularity_samples(self, basis: CardinalBasis | None, coeffs: np.ndarray | None) -> np.ndarray | None:
+    def encoder_position(self, s: np.ndarray, params: np.ndarray) -> np.ndarray:
+        """Where the encoder places the track's arc length ``s``: u = start + (s − start − o)/κ.
+
+        The irregularities are estimated in this coordinate (they ride with the encoder's reading), so that a
+        change of the encoder's scale κ or offset o moves the design under them, not them: only the design's
+        features (curves, grades) and the calibration section tell κ and o, and an iterate's irregularities stay
+        where the data put them."""
+        return self.start + (np.asarray(s) - self.start - params[sm.I_ENC_OFFSET]) / params[sm.I_ENC_SCALE]
+
+    def _irregularity_samples(self, basis: CardinalBasis | None, coeffs: np.ndarray | None,
+                              params: np.ndarray) -> np.ndarray | None:
         """trackIrr columns of the current estimate on the design grid, faded out beyond the basis."""
         if basis is None:
             return None
         s = self.design[:, 0]
+        u = self.encoder_position(s, params)
         a, b = basis.s0 + DEGREE * basis.h, basis.s0 + (basis.n - 1) * basis.h
-        fade = blend_weight(s, a, MARGIN) * (1.0 - blend_weight(s, b - MARGIN, MARGIN))
-        return np.column_stack([s, basis.evaluate(coeffs, s) * fade[:, None]])
+        fade = blend_weight(u, a, MARGIN) * (1.0 - blend_weight(u, b - MARGIN, MARGIN))
+        return np.column_stack([s, basis.evaluate(coeffs, u) * fade[:, None]])
 
-    def nominal_run(self, irregularities: np.ndarray | None):
+    def _encoder_frame(self, lin, basis: CardinalBasis, state: _State):
+        """The linearization in the encoder's coordinate (:meth:`encoder_position`): contacts at u, jets of
+        order k scaled by κ⁻ᵏ, and the jets' sensitivity to (κ, o) through u (n, 60, 2)."""
+        p = state.params
+        kappa = p[sm.I_ENC_SCALE]
+        u = self.encoder_position(lin.contacts, p)
+        scale = np.repeat(kappa ** -np.arange(N_ORDERS, dtype=float), N_CHANNELS)       # per (order, channel)
+        scale = np.tile(scale, N_CONTACTS)
+        du = np.stack([-(lin.contacts - self.start - p[sm.I_ENC_OFFSET]) / kappa**2,
+                       np.full_like(lin.contacts, -1.0 / kappa)], axis=-1)                # (n, 5, 2)
+        dG = np.zeros((len(u), N_CONTACTS, N_ORDERS, N_CHANNELS, 2))
+        for k in range(N_CONTACTS):
+            for order in range(N_ORDERS):
+                nxt = basis.evaluate(state.coeffs, u[:, k], order + 1) * kappa ** -order     # (n, 4)
+                dG[:, k, order, :, :] = nxt[:, :, None] * du[:, k, None, :]
+                if order:
+                    g = basis.evaluate(state.coeffs, u[:, k], order) * kappa ** -order
+                    dG[:, k, order, :, 0] += -order / kappa * g
+        mapped = replace(lin, contacts=u, HG=lin.HG * scale, FG=lin.FG * scale)
+        return mapped, dG.reshape(len(u), -1, 2)
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(n, 8) each sample's and channel's weight (1/σ, zero where missing, less where down-weighted)."""
+        return self.base_weights / self.noise_factor * self.robust * self.present
+
+    def nominal_run(self, irregularities: np.ndarray | None, params: np.ndarray | None = None):
         """The nominal run on the design with ``irregularities`` (trackIrr columns on the design grid, or
-        ``None``), driven by the encoder's advance: ``(model, SimulationResult)`` on the measurements' times."""
+        ``None``), driven by the encoder's advance through the sensor model's scale and offset ``params``:
+        ``(model, SimulationResult)`` on the measurements' times."""
         t0 = time.perf_counter()
-        track = Track.from_arrays(self.design, irregularities, self.profile, blend=False, source=self.source)
+        profile = self.profile if params is None else advance_profile(
+            self.encoder_jet, self.meas.t, self.start, params[sm.I_ENC_SCALE], params[sm.I_ENC_OFFSET])
+        track = Track.from_arrays(self.design, irregularities, profile, blend=False, source=self.source)
         model = VehicleModel(self.vehicle, track)
         t = self.meas.t
         dt = t[1] - t[0]
@@ -165,13 +259,29 @@ class Identifier:
         data = float(np.sum((residual * self.weights) ** 2))
         prior = sum(float(state.coeffs[:, c] @ (self._Q[c] @ state.coeffs[:, c])) / amplitude[c] ** 2
                     for c in range(N_CHANNELS))
-        bias = float(np.sum(self.bias_precision * state.biases**2)) if self.options.estimate_biases else 0.0
-        return data + prior + bias
+        d = state.params - self.sensor_prior.mean
+        return data + prior + float(np.sum(self.param_precision * d**2))
 
-    def _assemble(self, layout: Layout, lin, residual: np.ndarray, state: _State, dt: float):
+    def _assemble(self, layout: Layout, lin, residual: np.ndarray, J_params: np.ndarray, dG_enc: np.ndarray,
+                  state: _State, dt: float):
+        """The normal equations of the linearized problem, and the sensor rows' blocks (for the residual after
+        the step). ``lin`` is in the encoder's frame (:meth:`_encoder_frame`), ``dG_enc`` (n, 60, 2) the jets'
+        sensitivity to the encoder's scale and offset."""
         o = self.options
-        blocks = [sample_blocks(layout, lin, residual, self.weights, BIAS_OF_CHANNEL if o.estimate_biases
-                                else np.full(N_Y, -1), dt, o.process_sigma)]
+        # the encoder acts through the advance and, as the irregularities ride with it, through their jets
+        # at the contacts; the motion's sensitivities reach the readings through the IMU's scale and mount
+        adv = sm.advance_columns(self.encoder_jet)
+        kappa_scale = np.tile(np.repeat(state.params[sm.I_ENC_SCALE] ** np.arange(N_ORDERS, dtype=float),
+                                        N_CHANNELS), N_CONTACTS)       # back to the track's jets
+        enc_H = np.matmul(lin.Ha, adv) + np.matmul(lin.HG * kappa_scale, dG_enc)
+        border_H = J_params.copy()
+        border_H[:, :, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = sm.map_motion_rows(enc_H, state.params)
+        border_F = np.zeros((len(residual), sm.N_PARAMETERS))
+        border_F[:, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = (np.einsum("na,nab->nb", lin.Fa, adv)
+                                                          + np.einsum("ng,ngb->nb", lin.FG * kappa_scale, dG_enc))
+        lin = replace(lin, Hz=sm.map_motion_rows(lin.Hz, state.params), HG=sm.map_motion_rows(lin.HG, state.params))
+        sensor = sample_blocks(layout, lin, residual, self.weights, border_H, border_F, dt, o.process_sigma)
+        blocks = [sensor]
         if self._calibration.size:
             blocks.append(value_blocks(layout, self._calibration, state.coeffs, o.calibration_sigma))
         # the band must hold the blocks and the prior's couplings (coefficients up to `reach` knots apart)
@@ -184,9 +294,8 @@ class Identifier:
             neq.add(b)
         # the slip starts at rest as the nominal run does: a weak pin of δyS at the first two samples
         neq.add_precision(np.array([0, 1]), sps.identity(2, format="csr") / 1e-4**2, np.zeros(2))
-        prec = self.bias_precision if o.estimate_biases else np.ones(len(BIAS_CHANNELS))
-        neq.add_corner_prior(prec, state.biases)
-        return neq
+        neq.add_corner_prior(self.param_precision, state.params - self.sensor_prior.mean)
+        return neq, sensor
 
     def _solve(self, neq: NormalEquations, layout: Layout, state: _State, amplitude: np.ndarray):
         """The Gauss–Newton step with the irregularities' prior at ``amplitude`` added to the data's normal
@@ -197,9 +306,10 @@ class Identifier:
                                state.coeffs[:, c])
         band, border, corner, g, h = full.matrices()
         system = BorderedBandedSystem(band, border, corner)
-        d_pos, d_bias = system.solve(g, h)
-        _, d_c, _ = layout.split(d_pos, d_bias)
-        return system, d_c, d_bias
+        d_pos, d_par = system.solve(g, h)
+        d_z, d_c, _ = layout.split(d_pos, d_par)
+        self._last_delta = (d_z, d_c, d_par)
+        return system, d_c, d_par
 
     # ---- the loop -------------------------------------------------------------------------------------------
     def run(self) -> IdentificationResult:
@@ -225,7 +335,11 @@ class Identifier:
         lin_f = linearizer_for(model, o.compiled)
         contacts = res.s[:, 2:]
         kind = IntegratedBasis if o.prior_highpass else CardinalBasis
-        basis = kind.covering(contacts.min(), contacts.max(), o.knot_spacing, MARGIN)
+        # room for the encoder's scale and the start's error to move the contacts (3σ of each)
+        free = self.sensor_prior.free
+        room = 3 * (self.sensor_prior.sigma[sm.I_ENC_OFFSET] * free[sm.I_ENC_OFFSET]
+                    + self.sensor_prior.sigma[sm.I_ENC_SCALE] * free[sm.I_ENC_SCALE] * abs(self.encoder_jet[-1, 0]))
+        basis = kind.covering(contacts.min() - room, contacts.max() + room, o.knot_spacing, MARGIN)
         # only ahead of the mark, as the calibration section is defined: the rear wheels stand behind it, on
         # track the run says nothing about beforehand (pinning it would bias the biases if it is not flat)
         lo_cal = self.start
@@ -234,25 +348,28 @@ class Identifier:
         self._Q = [self.prior[ch].coefficient_precision(basis.n, basis.h) for ch in CHANNELS]
         self._prior_reach = max(int(np.abs(q.row - q.col).max(initial=0)) for q in (Q.tocoo() for Q in self._Q))
         amp0 = 1.0 if o.prior_amplitude is None else float(o.prior_amplitude)
-        state = _State(coeffs=np.zeros((basis.n, N_CHANNELS)), biases=np.zeros(len(BIAS_CHANNELS)),
+        state = _State(coeffs=np.zeros((basis.n, N_CHANNELS)), params=self.sensor_prior.mean.copy(),
                        amplitude=np.full(N_CHANNELS, amp0))
         survey = (res.s[:, 2:4].min(), res.s[:, 2:4].max())
         s_out = np.arange(np.ceil(survey[0] * 100) / 100, survey[1] + 1e-9, 0.01)
-        stats: dict = {"iterations": [], "converged": False}
+        stats: dict = {"iterations": [], "converged": False, "encoder_checks": list(self.encoder_notes)}
         best = None
         system = layout = None
         halvings = 0
         previous = state.coeffs
         last_step = 0.0
+        post = None             # the sensors' weighted residual after the last step (linear model)
         for it in range(o.max_iterations):
             if it > 0:
+                self._reweight(post, it)
                 if o.nominal_wavelength_min:
                     # linearize about the iterate less its shortest waves (see nominal_wavelength_min): the
                     # step below is solved from there, so nothing of the estimate is lost
                     state = _State(coeffs=basis.low_pass(state.coeffs, o.nominal_wavelength_min),
-                                   biases=state.biases, amplitude=state.amplitude)
+                                   params=state.params, amplitude=state.amplitude)
                 try:
-                    model, res = self.nominal_run(self._irregularity_samples(basis, state.coeffs))
+                    model, res = self.nominal_run(self._irregularity_samples(basis, state.coeffs, state.params),
+                                                  state.params)
                 except (SimulationError, AuscultadorError, RuntimeError) as exc:
                     logger.warning("iteration %d: the nominal run failed (%s); keeping the previous estimate",
                                    it + 1, exc)
@@ -261,9 +378,9 @@ class Identifier:
                     break
             ideal = ideal_readings(self.vehicle, res)
             y_nom = np.column_stack([ideal[c] for c in FIT_CHANNELS])
-            residual = self.y_meas - y_nom - (state.biases[BIAS_OF_CHANNEL] * (BIAS_OF_CHANNEL >= 0))
+            y_pred, J_params = sm.predict(y_nom, state.params, dt)
+            residual = (self.y_meas - y_pred) * self.present
             cost = self._cost(residual, state, state.amplitude)
-            chan = np.sqrt(np.mean((residual * self.weights) ** 2, axis=0))
             best_cost = None if best is None else self._cost(best[2], best[1], state.amplitude)
             if best is not None and cost > best_cost * (1 + 1e-6):
                 if halvings < 2:
@@ -271,7 +388,7 @@ class Identifier:
                     halvings += 1
                     logger.info("iteration %d: cost %.6g rose above %.6g; halving the step", it + 1, cost, best_cost)
                     b = best[1]
-                    state = _State(coeffs=0.5 * (b.coeffs + state.coeffs), biases=0.5 * (b.biases + state.biases),
+                    state = _State(coeffs=0.5 * (b.coeffs + state.coeffs), params=0.5 * (b.params + state.params),
                                    amplitude=state.amplitude)
                     continue
                 logger.info("iteration %d: cost %.6g rose above %.6g; keeping the previous estimate",
@@ -283,35 +400,42 @@ class Identifier:
             t0 = time.perf_counter()
             lin = lin_f(model, res)
             self.timing["linearize"] += time.perf_counter() - t0
+            lin, dG_enc = self._encoder_frame(lin, basis, state)
             z_keys = _z_keys(basis, lin.contacts)
-            layout = Layout(len(res), basis, z_keys, len(BIAS_CHANNELS))
+            layout = Layout(len(res), basis, z_keys, sm.N_PARAMETERS)
             t0 = time.perf_counter()
-            neq = self._assemble(layout, lin, residual, state, dt)
+            neq, sensor = self._assemble(layout, lin, residual, J_params, dG_enc, state, dt)
             self.timing["assemble"] += time.perf_counter() - t0
             t0 = time.perf_counter()
             amplitude = state.amplitude
-            system, d_c, d_bias = self._solve(neq, layout, state, amplitude)
+            system, d_c, d_par = self._solve(neq, layout, state, amplitude)
             self.timing["solve"] += time.perf_counter() - t0
             sweeps = 0
             if o.prior_amplitude is None and it < o.amplitude_iterations:
-                system, d_c, d_bias, amplitude, sweeps = self._amplitude_sweeps(neq, layout, state, system, d_c,
-                                                                                d_bias)
-            new = _State(coeffs=state.coeffs + d_c, biases=state.biases + (d_bias if o.estimate_biases else 0.0),
-                         amplitude=amplitude)
+                system, d_c, d_par, amplitude, sweeps = self._amplitude_sweeps(neq, layout, state, system, d_c,
+                                                                               d_par)
+            post = _post_step_residual(sensor, layout, self._last_delta)
+            new = _State(coeffs=state.coeffs + d_c, params=state.params + d_par, amplitude=amplitude)
+            # the lag is a time constant: it stays ≥ 0
+            new.params[sm.I_LAG] = max(new.params[sm.I_LAG], 0.0)
             # how far the estimate moved since the last iteration's (not from the smoothed linearization point)
             step = float(np.abs(basis.evaluate(new.coeffs - previous, s_out)).max())
             previous = new.coeffs
+            chan = _channel_rms(post, self.weights, self.base_weights)
             record = {"cost": cost, "residual_rms": dict(zip(FIT_CHANNELS, chan.round(3).tolist(), strict=True)),
                       "step": step, "bandwidth": neq.bw, "unknowns": layout.n_A + layout.n_bias,
-                      "amplitude_sweeps": sweeps}
+                      "amplitude_sweeps": sweeps, "encoder_scale": float(new.params[sm.I_ENC_SCALE]),
+                      "encoder_offset": float(new.params[sm.I_ENC_OFFSET])}
             record["amplitude"] = new.amplitude.round(3).tolist()
             stats["iterations"].append(record)
             log = logger.info if o.verbose else logger.debug
-            log("iteration %d: cost %.6g, weighted residual RMS %s, step %.3g mm, prior amplitude %s",
-                        it + 1, cost, " ".join(f"{c} {v:.2f}" for c, v in zip(FIT_CHANNELS, chan, strict=True)),
-                        step * 1e3, np.round(new.amplitude, 2).tolist())
+            log("iteration %d: cost %.6g, residual RMS after the step (σ) %s, step %.3g mm, prior amplitude %s, "
+                "encoder scale %.5f, start error %.4g m", it + 1, cost,
+                " ".join(f"{c} {v:.2f}" for c, v in zip(FIT_CHANNELS, chan, strict=True)), step * 1e3,
+                np.round(new.amplitude, 2).tolist(), new.params[sm.I_ENC_SCALE], new.params[sm.I_ENC_OFFSET])
+            moved_params = self._params_moved(new.params - state.params)
             state = new
-            # costs are comparable once the amplitudes have stopped changing
+            # costs are comparable once the amplitudes and the weights have stopped changing
             fixed = o.prior_amplitude is not None or it > o.amplitude_iterations
             # what the remaining iterations would still move, from the contraction rate seen (as SUNDIALS's
             # Newton iterations judge convergence), the rate never taken below 0.1: about the smoothed
@@ -321,13 +445,85 @@ class Identifier:
             rate = max(step / last_step, 0.1) if last_step > 0 else 1.0
             last_step = step
             predicted = step * rate / (1.0 - rate) if rate < 0.5 else np.inf
-            if step < o.tolerance or predicted < o.tolerance or (len(stats["iterations"]) > 1 and fixed
-                                      and stats["iterations"][-2]["cost"] - cost < o.cost_tolerance * cost):
+            if not moved_params and (step < o.tolerance or predicted < o.tolerance or (
+                    len(stats["iterations"]) > 1 and fixed
+                    and stats["iterations"][-2]["cost"] - cost < o.cost_tolerance * cost)):
                 stats["converged"] = True
                 break
         if halvings and best is not None:          # the iterations ran out on an unverified half step
             state = best[1]
+        self._fit_stats(stats, post, dt)
+        # the surveyed range as the last nominal run placed it (the encoder's scale and offset move it)
+        lo_s, hi_s = max(res.s[:, 2:4].min(), basis.s0 + DEGREE * basis.h), res.s[:, 2:4].max()
+        survey = (lo_s, hi_s)
+        s_out = np.arange(np.ceil(lo_s * 100) / 100, hi_s + 1e-9, 0.01)
         return self._result(state, basis, layout, system, s_out, survey, stats, wall0)
+
+    def _params_moved(self, d: np.ndarray) -> bool:
+        """Whether a step moved a sensor parameter by more than a tenth of its prior σ (the encoder's scale and
+        offset by more than 2e-5 and 0.2 mm: they move every feature of a long run)."""
+        sig = np.where(self.sensor_prior.sigma > 0, self.sensor_prior.sigma, np.inf)
+        tol = 0.1 * sig
+        tol[sm.I_ENC_SCALE] = min(tol[sm.I_ENC_SCALE], 2e-5)
+        tol[sm.I_ENC_OFFSET] = min(tol[sm.I_ENC_OFFSET], 2e-4)
+        return bool(np.any((np.abs(d) > tol) & self.sensor_prior.free))
+
+    def _reweight(self, post: np.ndarray | None, it: int) -> None:
+        """IRLS and empirical Bayes from the last step's residual: Huber weights per sample, and each channel's
+        σ widened to its residual's robust spread when that is clearly above the vehicle file's."""
+        o = self.options
+        if post is None:
+            return
+        w = self.weights
+        with np.errstate(invalid="ignore", divide="ignore"):
+            r_unit = np.where(w > 0, post / np.where(w > 0, w, 1.0) * self.base_weights / self.noise_factor, 0.0)
+        # r_unit: the residual in units of the current σ (before robust weighting)
+        if o.noise_eb and it <= 3:
+            for c in range(N_Y):
+                x = r_unit[self.present[:, c], c]
+                if x.size < 20:
+                    continue
+                spread = 1.4826 * float(np.median(np.abs(x - np.median(x))))
+                if spread > 1.25:
+                    self.noise_factor[c] *= spread
+                    r_unit[:, c] /= spread
+        if o.robust:
+            a = np.abs(r_unit)
+            # quadratic within the threshold, Cauchy-like beyond (IRLS weight (c/r)²): an impact's influence
+            # falls as c²/r instead of staying at Huber's c, so a 60σ spike moves nothing beyond its sample
+            self.robust = np.where(a > o.robust, o.robust / np.maximum(a, 1e-300), 1.0)
+
+    def _fit_stats(self, stats: dict, post: np.ndarray | None, dt: float) -> None:
+        """Per channel: the whitened residual's RMS (in the vehicle file's σ and in the σ used), its spectrum
+        against flat, the samples down-weighted and missing; a warning for each channel the fit does not
+        explain."""
+        fit, warnings_ = {}, []
+        if post is None:
+            stats["fit"], stats["fit_warnings"] = fit, warnings_
+            return
+        w = self.weights
+        for c, name in enumerate(FIT_CHANNELS):
+            ok = self.present[:, c] & (w[:, c] > 0)
+            # in the vehicle file's σ, through the robust loss's weights (a spike counts as down-weighted, not
+            # as misfit)
+            unit = post[ok, c] * self.noise_factor[c]
+            rms = float(np.sqrt(np.mean(unit**2))) if unit.size else float("nan")
+            ratio = _low_frequency_ratio(unit, dt)
+            down = int(np.sum(self.robust[:, c] < 0.999))
+            fit[name] = {"rms": rms, "noise_sigma": float(self.noise_factor[c] / self.base_weights[c]),
+                         "noise_factor": float(self.noise_factor[c]), "low_frequency_ratio": ratio,
+                         "downweighted": down, "missing": int(np.sum(~self.present[:, c]))}
+            if rms > BAD_FIT_RMS:
+                warnings_.append(f"{name} residual {rms:.1f}σ of the vehicle file's noise: the vehicle file may not "
+                                 "match the vehicle or its sensors (noise σ, mounting), or the track or --start "
+                                 "may be wrong")
+            elif ratio > COLOURED_RATIO:
+                warnings_.append(f"{name} residual is coloured (its power below 2 Hz {ratio:.1f}x the white level): "
+                                 "vibration or a drift the sensor model does not carry; σ may be optimistic")
+        stats["fit"], stats["fit_warnings"] = fit, warnings_
+        stats["fit_ok"] = not any("residual" in m and "σ of" in m for m in warnings_)
+        for m in warnings_:
+            logger.warning("%s", m)
 
     def _amplitude_sweeps(self, neq: NormalEquations, layout: Layout, state: _State, system, d_c, d_bias):
         """Empirical Bayes (EM) on one linearization: re-estimate the amplitudes from the posterior, refactorize,
@@ -352,14 +548,18 @@ class Identifier:
 
     def _result(self, state: _State, basis, layout, system, s_out: np.ndarray, survey: tuple[float, float],
                 stats: dict, wall0: float) -> IdentificationResult:
-        """The estimate on the output grid with its σ (from the last factorization), biases and statistics."""
+        """The estimate on the output grid with its σ (from the last factorization), its band-passed σ (from
+        posterior draws), the sensor parameters with σ and the statistics."""
         o = self.options
-        sigma = None
+        sigma = band_sigma = None
         if o.uncertainty and system is not None:
             t0 = time.perf_counter()
-            sigma = posterior_sigma(layout, system.inverse_band(), s_out)
+            u_out = self.encoder_position(s_out, state.params)
+            sigma = posterior_sigma(layout, system.inverse_band(), u_out)
+            if o.band_sigma_draws:
+                band_sigma = _band_sigma(system, layout, u_out, o.band_sigma_draws)
             self.timing["uncertainty"] += time.perf_counter() - t0
-        irr = basis.evaluate(state.coeffs, s_out)
+        irr = basis.evaluate(state.coeffs, self.encoder_position(s_out, state.params))
         stats["wall_time"] = time.perf_counter() - wall0
         stats["timing"] = dict(self.timing)
         stats["surveyed_length"] = float(survey[1] - survey[0])
@@ -369,10 +569,68 @@ class Identifier:
         stats["prior_amplitude"] = dict(zip(CHANNELS, state.amplitude.tolist(), strict=True))
         biases = dict(zip(BIAS_CHANNELS, state.biases.tolist(), strict=True)) if o.estimate_biases else {}
         stats["biases"] = biases
-        if o.estimate_biases and system is not None:
+        sd = np.full(sm.N_PARAMETERS, np.nan)
+        if system is not None:
             sd = np.sqrt(np.maximum(np.diag(system.corner_covariance()), 0.0))
-            stats["bias_sigma"] = dict(zip(BIAS_CHANNELS, sd.tolist(), strict=True))
-        return IdentificationResult(s=s_out, irregularities=irr, stats=stats, sigma=sigma, biases=biases)
+        if o.estimate_biases:
+            stats["bias_sigma"] = dict(zip(BIAS_CHANNELS, sd[sm.I_BIAS].tolist(), strict=True))
+        stats["sensor_parameters"] = {
+            name: {"value": float(state.params[i]), "sigma": float(sd[i]) if self.sensor_prior.free[i] else 0.0,
+                   "unit": sm.UNITS[name], "estimated": bool(self.sensor_prior.free[i]),
+                   "prior_sigma": float(self.sensor_prior.sigma[i])}
+            for i, name in enumerate(sm.NAMES) if not name.startswith("bias_")}
+        return IdentificationResult(s=s_out, irregularities=irr, stats=stats, sigma=sigma, biases=biases,
+                                    band_sigma=band_sigma)
+
+
+def _band_sigma(system: BorderedBandedSystem, layout: Layout, s: np.ndarray, draws: int,
+                seed: int = 20261220) -> dict[str, np.ndarray]:
+    """σ of the band-passed estimates (:data:`.result.BANDS`) at ``s``, from ``draws`` posterior draws through
+    the banded factor (a band-pass spans metres, far beyond the band of the inverse). A fixed seed: the same
+    inputs give the same σ."""
+    rng = np.random.default_rng(seed)
+    acc = {name: np.zeros((len(s), N_CHANNELS)) for name in BANDS}
+    done = 0
+    while done < draws:
+        k = min(50, draws - done)
+        d_pos, _ = system.sample(rng, k)
+        d = np.empty((layout.n_A, k))
+        d[layout.order] = d_pos
+        coeffs = d[2 * layout.n_t:].reshape(layout.basis.n, N_CHANNELS * k)
+        x = layout.basis.evaluate(coeffs, s)                       # (len(s), 4k): channel-major per draw
+        for name, band in BANDS.items():
+            xb = band_pass(s, x, band)
+            acc[name] += np.sum(xb.reshape(len(s), N_CHANNELS, k) ** 2, axis=2)
+        done += k
+    return {name: np.sqrt(v / draws) for name, v in acc.items()}
+
+
+def _post_step_residual(blocks, layout: Layout, delta: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
+    """(n, 8) the sensors' weighted residuals that remain after the step ``delta`` = (δz, δc, δθ), by the
+    linearized model (the residual about the new iterate, without another nominal run)."""
+    d_z, d_c, d_par = delta
+    d_id = np.concatenate([d_z.ravel(), d_c.ravel(), d_par])
+    return blocks.r[:, :N_Y] - np.einsum("nrc,nc->nr", blocks.J[:, :N_Y], d_id[blocks.cols])
+
+
+def _channel_rms(post: np.ndarray, weights: np.ndarray, base: np.ndarray) -> np.ndarray:
+    """Each channel's residual RMS in the vehicle file's σ, over its weighted samples."""
+    ok = weights > 0
+    unit = np.where(ok, post / np.where(ok, weights, 1.0) * base, 0.0)
+    return np.sqrt(np.sum(unit**2, axis=0) / np.maximum(ok.sum(axis=0), 1))
+
+
+def _low_frequency_ratio(x: np.ndarray, dt: float, corner: float = 2.0) -> float:
+    """The residual's mean power below ``corner`` Hz over its mean power above (1 for white noise)."""
+    from scipy.signal import welch
+
+    if x.size < 64:
+        return float("nan")
+    f, p = welch(x, fs=1.0 / dt, nperseg=min(x.size, max(64, int(20.0 / dt))))
+    lo, hi = (f > 0) & (f < corner), f >= corner
+    if not lo.any() or not hi.any() or p[hi].mean() <= 0:
+        return float("nan")
+    return float(p[lo].mean() / p[hi].mean())
 
 
 def _z_keys(basis: CardinalBasis, contacts: np.ndarray) -> np.ndarray:

@@ -42,6 +42,7 @@ N_R = 65                        # equations: 16 position, 16 velocity, 33 of eq.
 N_CONTACTS, N_ORDERS, N_CHANNELS = 5, 3, 4
 N_G = N_CONTACTS * N_ORDERS * N_CHANNELS        # irregularity jets, ordered [contact, order, channel]
 N_Y = 8                         # fitted sensor channels (all but the encoder)
+N_ADV = 3                       # the advance s_V, v_V, a_V (the encoder's scale and offset act through it)
 I_YS, I_VYS, I_AYS = N_Q, N_X + N_Q, 2 * N_X + N_Q
 #: Rows of the rail-jet matrix G that hold the four irregularity channels (the others are design channels).
 IRREGULARITY_ROWS = RailJets.IRREGULARITY_ROWS
@@ -60,6 +61,9 @@ class Sensitivities:
         (n, 8, 2), (n, 8, 60): sensor sensitivities to z = (yS, ẏS) and to the irregularity jets.
     Fz, FG
         (n, 2), (n, 60): sensitivities of the slip acceleration ÿS.
+    Ha, Fa
+        (n, 8, 3), (n, 3): sensitivities of the sensors and of ÿS to the advance (s_V, v_V, a_V) at the sample,
+        the path through which the encoder's scale and offset act.
     z, a
         (n, 2) nominal (yS, ẏS) and (n,) nominal ÿS.
     contacts
@@ -71,6 +75,8 @@ class Sensitivities:
     HG: np.ndarray
     Fz: np.ndarray
     FG: np.ndarray
+    Ha: np.ndarray
+    Fa: np.ndarray
     z: np.ndarray
     a: np.ndarray
     contacts: np.ndarray
@@ -106,7 +112,8 @@ class Linearizer:
             cols.append(ca.jacobian(R, sig[k]) + ca.jtimes(R, ca.vec(jet), ca.vec(nxt)))
         Jw = Jw + ca.horzcat(ca.SX(N_R, N_Q + 2), *cols, ca.SX(N_R, N_W - N_X))
         irr = RailJets.irregularity_entries(G)
-        JG = ca.jacobian(R, irr)
+        # the advance enters the constraints directly (C_mov and its derivatives): columns after the jets'
+        JG = ca.horzcat(ca.jacobian(R, irr), ca.jacobian(R, adv))
         # the Jacobians leave as dense columns of their structural nonzeros: converting a sparse DM to numpy
         # costs more than evaluating it
         self.patterns = [(np.array(M.sparsity().get_triplet()[0]), np.array(M.sparsity().get_triplet()[1]))
@@ -154,13 +161,14 @@ class Linearizer:
 
     def _chunk(self, res, rows, args):
         nz = self.lin(*args)
-        Jw, JG = (_scatter(v_, pat, shape) for v_, pat, shape in zip(nz, self.patterns, ((N_R, N_W), (N_R, N_G)),
-                                                                       strict=True))
+        shapes = ((N_R, N_W), (N_R, N_G + N_ADV))
+        Jw, JG = (_scatter(v_, pat, shape) for v_, pat, shape in zip(nz, self.patterns, shapes, strict=True))
         y, Jy = self.sens(res.q[rows], res.dq[rows], res.ddq[rows], res.s[rows])
         Jy = Jy.reshape(len(Jw), 3 * N_Q, N_Y).transpose(0, 2, 1)
         Hz, HG, Fz, FG = reduce(Jw, JG, Jy)
         z = np.column_stack([res.s[rows, 0], res.ds[rows, 0]])
-        return y, Hz, HG, Fz, FG, z, res.dds[rows, 0], res.s[rows, 2:]
+        return (y, Hz, HG[:, :, :N_G], Fz, FG[:, :N_G], HG[:, :, N_G:], FG[:, N_G:], z, res.dds[rows, 0],
+                res.s[rows, 2:])
 
 
 def _scatter(nonzeros: np.ndarray, pattern: tuple[np.ndarray, np.ndarray], shape: tuple[int, int]) -> np.ndarray:
@@ -175,7 +183,7 @@ def reduce(Jw: np.ndarray, JG: np.ndarray, Jy: np.ndarray) -> tuple[np.ndarray, 
 
     The equations are block lower-triangular in (x, v, (a, λ)) — positions do not depend on velocities,
     velocity constraints not on accelerations — so three small solves (16, 16 and 33 unknowns) replace one of
-    65. Returns H_z (n, 8, 2), H_G (n, 8, 60), F_z (n, 2), F_G (n, 60).
+    65. Returns H_z (n, 8, 2), H_G (n, 8, k), F_z (n, 2), F_G (n, k) for JG's k perturbation columns.
     """
     n = len(Jw)
     ys = I_YS
@@ -183,11 +191,12 @@ def reduce(Jw: np.ndarray, JG: np.ndarray, Jy: np.ndarray) -> tuple[np.ndarray, 
     rC, rCd, rD = slice(0, 16), slice(16, 32), slice(32, N_R)
     Jx, Jv, Jal = Jw[:, :, :N_X], Jw[:, :, N_X:2 * N_X], Jw[:, :, 2 * N_X:]
     # right-hand sides over (δyS, δẏS, δG): 2 + 60 columns
-    dX = np.zeros((n, N_X, 2 + N_G))
+    k = JG.shape[2]
+    dX = np.zeros((n, N_X, 2 + k))
     dX[:, ys, 0] = 1.0
     rhs = np.concatenate([Jx[:, rC, ys:ys + 1], np.zeros((n, 16, 1)), JG[:, rC]], axis=2)
     dX[:, dep] = -np.linalg.solve(Jx[:, rC][:, :, dep], rhs)
-    dV = np.zeros((n, N_X, 2 + N_G))
+    dV = np.zeros((n, N_X, 2 + k))
     dV[:, ys, 1] = 1.0
     rhs = np.matmul(Jx[:, rCd], dX)
     rhs[:, :, 1] += Jv[:, rCd, ys]

@@ -93,11 +93,16 @@ class Measurements:
 
         lmap = load_map(map)
         path = Path(path)
-        cols = read_columns(path, list(dict.fromkeys(lmap.columns)))
+        cols = read_columns(path, list(dict.fromkeys(lmap.columns)),
+                            missing_ok={lmap[c].column for c in CHANNELS[1:]} - {lmap["t"].column})
         tm = lmap["t"]
         t = tm.to_si(cols.data[tm.column]) + tm.offset
         if len(t) < 10:
             raise InputError(f"too few rows to identify anything ({len(t)})", path)
+        bad_t = np.flatnonzero(~np.isfinite(t))
+        if bad_t.size:
+            raise cols.error(f"time must be a finite number, got {cols.data[tm.column][bad_t[0]]!s}",
+                             int(bad_t[0]) + 1, tm.column)
         dt = np.diff(t)
         bad = np.flatnonzero(dt <= 0)
         if bad.size:

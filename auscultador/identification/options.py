@@ -57,6 +57,22 @@ class IdentificationOptions:
         Estimate a constant bias on each IMU channel and the inclinometer.
     bias_sigma
         Prior standard deviation of the biases: accelerometers m/s², gyroscopes rad/s, inclinometer rad.
+    estimate_sensor_model
+        Estimate the sensors as bought (:mod:`.sensor_model`): IMU scale factors and mounting misalignment,
+        the LVDT's zero offset, the inclinometer's lag, with the vehicle file's ``[sensors.model]`` priors.
+    estimate_encoder
+        Estimate the encoder's scale (a worn or mis-sized wheel) and the start mark's error.
+    start_sigma
+        Tolerance (1σ) of ``start``, m; ``None``: the vehicle file's ``encoder_offset_sigma``.
+    robust
+        Threshold of the robust loss on the sensor residuals, in σ: quadratic within it, Cauchy-like beyond
+        (iteratively reweighted least squares: an impact spike moves nothing beyond its own sample);
+        ``None``: plain least squares.
+    noise_eb
+        Widen a channel's noise σ to what its residual shows when that is clearly above the vehicle file's
+        (empirical Bayes; never narrowed): a wrong σ or vibration widens σ instead of fitting noise.
+    band_sigma_draws
+        Posterior draws for the σ of the band-passed estimates (0: none).
     max_iterations, tolerance, cost_tolerance
         Gauss–Newton stops when the estimate moves less than ``tolerance`` (m, largest change), when an
         iteration lowers the cost by less than the fraction ``cost_tolerance``, or after ``max_iterations``
@@ -98,7 +114,13 @@ class IdentificationOptions:
     process_sigma: float = 1e-3
     estimate_biases: bool = True
     bias_sigma: tuple[float, float, float] = (0.5, 0.05, 0.02)
-    max_iterations: int = 6
+    estimate_sensor_model: bool = False
+    estimate_encoder: bool = False
+    start_sigma: float | None = None
+    robust: float | None = 3.0
+    noise_eb: bool = True
+    band_sigma_draws: int = 200
+    max_iterations: int = 8
     tolerance: float = 2e-5
     cost_tolerance: float = 5e-3
     amplitude_iterations: int = 1

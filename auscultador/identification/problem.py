@@ -28,7 +28,7 @@ from .result import odd_padded_filter
 
 DEGREE = 5
 _CARDINAL = BSpline.basis_element(np.arange(DEGREE + 2), extrapolate=False)
-_CARDINAL_D = [_CARDINAL] + [_CARDINAL.derivative(k) for k in (1, 2)]
+_CARDINAL_D = [_CARDINAL] + [_CARDINAL.derivative(k) for k in (1, 2, 3)]
 
 
 @dataclass(frozen=True)
@@ -183,8 +183,13 @@ def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.nda
 
 
 def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weights: np.ndarray,
-                  bias_of_channel: np.ndarray, dt: float, sigma_acc: float) -> Blocks:
-    """One block per sample k on (z_k, z_k+1; the coefficients under the vehicle then; the biases).
+                  border_H: np.ndarray, border_F: np.ndarray, dt: float, sigma_acc: float) -> Blocks:
+    """One block per sample k on (z_k, z_k+1; the coefficients under the vehicle then; the border unknowns).
+
+    ``weights`` (n, 8) are each sample's and channel's 1/σ (zero for a missing sample, less than 1/σ where the
+    robust loss down-weights it); ``border_H`` (n, 8, n_border) and ``border_F`` (n, n_border) the sensors' and
+    the slip acceleration's sensitivities to the border unknowns (sensor parameters, the encoder's scale and
+    offset).
 
     Rows: the 8 weighted sensor residuals on z_k = (δyS_k, δẏS_k), and the slip dynamics over the interval
     to k + 1 discretized exactly: z_k+1 = E_k z_k + Γ_k u_k, E_k = exp(A_k dt) with A = [[0, 1], F_z] and
@@ -215,11 +220,9 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     for sh in np.unique(shift):
         sel = shift == sh
         Jc[sel, :N_Y, sh:sh + w0] = Jp[sel, :N_Y]
-    for y, b in enumerate(bias_of_channel):
-        if b >= 0:
-            J[:, y, 4 + ncoef + b] = 1.0
-    J[:, :N_Y] *= weights[None, :, None]
-    r[:, :N_Y] = residual * weights[None, :]
+    J[:, :N_Y, 4 + ncoef:] = border_H
+    J[:, :N_Y] *= weights[:, :, None]
+    r[:, :N_Y] = residual * weights
     # dynamics over each interval k -> k + 1 (not in the last block)
     k = np.arange(n - 1)
     E, G = slip_transition(lin.Fz, dt)
@@ -233,6 +236,7 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
         for sh in np.unique(sh_part):
             sel = sh_part == sh
             Jdc[sel, :, sh:sh + w0] += 0.5 * G[sel][:, :, None, None] * Jp[part[sel], N_Y][:, None]
+    Jd[:, :, 4 + ncoef:] = 0.5 * G[:, :, None] * (border_F[k] + border_F[k + 1])[:, None, :]
     Jd *= w[None, :, None]
     J[k, N_Y:] = Jd
     z_first = np.where(last, np.maximum(np.arange(n) - 1, 0), np.arange(n))

@@ -13,6 +13,11 @@ from ..io.track_files import IRREGULARITY_NAMES, atomic_write_text
 from ..simulation.results import read_csv_columns
 
 OUTPUT_COLUMNS = ("s", *IRREGULARITY_NAMES)
+#: The wavelength bands whose band-passed estimates get a σ of their own (the sigma table's
+#: ``<irregularity>_<band>`` columns), m.
+BANDS = {"0.3_2.5m": (0.3, 2.5), "2.5_7m": (2.5, 7.0)}
+#: Columns of the sigma table: the unfiltered σ under the estimate's header, then each band's.
+SIGMA_COLUMNS = (*OUTPUT_COLUMNS, *(f"{name}_{band}" for band in BANDS for name in IRREGULARITY_NAMES))
 
 #: Unit and meaning of the estimate's columns (``sigma_<name>``: that irregularity's posterior std, m).
 ESTIMATE_COLUMN_INFO = {
@@ -36,6 +41,12 @@ def estimate_column_info(names, sigma: bool = False) -> dict[str, dict]:
     out = {}
     for name in names:
         base = name[6:] if name.startswith("sigma_") else name
+        band = next((b for b in BANDS if base.endswith("_" + b)), None)
+        if band is not None and base[:-len(band) - 1] in IRREGULARITY_NAMES:
+            lo, hi = BANDS[band]
+            out[name] = {"unit": "m", "description": f"posterior standard deviation (1 sigma) of the "
+                         f"{base[:-len(band) - 1]} estimate band-passed to {lo:g}-{hi:g} m (posterior draws)"}
+            continue
         if base not in ESTIMATE_COLUMN_INFO:
             raise KeyError(name)
         out[name] = dict(ESTIMATE_COLUMN_INFO[base])
@@ -53,6 +64,8 @@ class IdentificationResult:
     stats: dict
     sigma: np.ndarray | None = None  # (n, 4): posterior standard deviation (1σ) of each irregularity
     biases: dict = field(default_factory=dict)
+    #: σ of the band-passed estimates, ``{band: (n, 4)}`` for the bands of :data:`BANDS`.
+    band_sigma: dict | None = None
 
     @classmethod
     def from_csv(cls, path: str | Path) -> IdentificationResult:
@@ -84,8 +97,12 @@ class IdentificationResult:
 
         if self.sigma is None:
             raise ValueError("this estimate has no posterior standard deviations")
-        _write_table(path, self.s, self.sigma)
-        write_sidecar(path, estimate_column_info(OUTPUT_COLUMNS, sigma=True),
+        names, values = OUTPUT_COLUMNS, self.sigma
+        if self.band_sigma:
+            names = SIGMA_COLUMNS
+            values = np.column_stack([self.sigma, *(self.band_sigma[b] for b in BANDS)])
+        _write_table(path, self.s, values, names)
+        write_sidecar(path, estimate_column_info(names, sigma=True),
                       kind="posterior standard deviation of an identification estimate", **(provenance or {}))
         return Path(path)
 
@@ -143,9 +160,9 @@ class IdentificationResult:
         return f"<pre>{escape(repr(self))}</pre>"
 
 
-def _write_table(path: str | Path, s: np.ndarray, values: np.ndarray) -> Path:
+def _write_table(path: str | Path, s: np.ndarray, values: np.ndarray, names=OUTPUT_COLUMNS) -> Path:
     buf = io.StringIO()
-    buf.write(",".join(OUTPUT_COLUMNS) + "\n")
+    buf.write(",".join(names) + "\n")
     np.savetxt(buf, np.column_stack([s, values]), delimiter=",", fmt="%.12g")
     atomic_write_text(path, buf.getvalue())
     return Path(path)

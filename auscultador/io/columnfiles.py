@@ -61,7 +61,7 @@ def file_kind(path: str | Path) -> str:
     return "csv"
 
 
-def read_columns(path: str | Path, names: tuple[str, ...] | list[str]) -> Columns:
+def read_columns(path: str | Path, names: tuple[str, ...] | list[str], missing_ok=()) -> Columns:
     """Read the columns ``names`` (source names) of a CSV, ``.mat`` or HDF5 file as float arrays.
 
     In MATLAB and HDF5 files a name is a variable, a dataset path (``group/name``) or a struct field
@@ -88,7 +88,8 @@ def read_columns(path: str | Path, names: tuple[str, ...] | list[str]) -> Column
         desc = ", ".join(f"{n}: {k}" for n, k in lengths.items())
         raise InputError(f"columns of different lengths ({desc})", path)
     for name, v in cols.data.items():
-        bad = np.flatnonzero(~np.isfinite(v))
+        # NaN (or an empty CSV field) is a missing sample where the caller can carry one (``missing_ok``)
+        bad = np.flatnonzero(np.isinf(v) if name in missing_ok else ~np.isfinite(v))
         if bad.size:
             raise cols.error(f"'{name}' is not finite ({v[bad[0]]})", int(bad[0]), name)
     return cols
@@ -146,7 +147,8 @@ def _read_csv(path: Path, names: list[str]) -> Columns:
             if decimal_comma:
                 f = f.replace(",", ".")
             try:
-                row.append(float(f))
+                # an empty field is a missing sample (NaN): the reader of the columns decides what that means
+                row.append(float(f) if f else np.nan)
             except ValueError:
                 raise InputError(f"column '{header[j]}': '{fields[j].strip()}' is not a number", path,
                                  line=lineno) from None

@@ -50,6 +50,25 @@ class SensorNoise:
     quantization: float = 0.0
 
 
+#: Priors of identification's sensor model (``[sensors.model]`` in the vehicle file): what a MEMS IMU's and a
+#: cheap inclinometer's datasheet would give, SI units. ``*_sigma`` are prior standard deviations about the
+#: ideal value (scale 1, no misalignment, offset 0); ``*_drift`` are random-walk rates of the biases
+#: (units/√s; 0: a constant bias); ``inclinometer_lag`` is the prior mean of its first-order time constant.
+SENSOR_MODEL_DEFAULTS = {
+    "accelerometer_scale_sigma": 0.02,      # 1 (2 % per axis)
+    "gyroscope_scale_sigma": 0.02,          # 1
+    "misalignment_sigma": 0.02,             # rad (~1.1 deg per axis)
+    "lvdt_offset_sigma": 1e-3,              # m
+    "accelerometer_bias_drift": 2e-4,       # m/s^2/sqrt(s): a bias instability of ~0.002 m/s^2 over 100 s
+    "gyroscope_bias_drift": 2e-5,           # rad/s/sqrt(s)
+    "inclinometer_bias_drift": 2e-6,        # rad/sqrt(s)
+    "inclinometer_lag": 0.0,                # s
+    "inclinometer_lag_sigma": 0.05,         # s
+    "encoder_scale_sigma": 0.01,            # 1 (1 %: a worn or mis-sized wheel)
+    "encoder_offset_sigma": 0.05,           # m: the start mark's tolerance
+}
+
+
 @dataclass(frozen=True, eq=False)
 class VehicleParameters:
     """Immutable parameters of the vehicle (SI units), named as in the thesis (Tables 2.1–2.5).
@@ -85,6 +104,9 @@ class VehicleParameters:
     imu_position: np.ndarray
     noise: MappingProxyType
     source: Path | None = field(default=None, compare=False)
+    #: The sensor model's priors (:data:`SENSOR_MODEL_DEFAULTS` keys).
+    sensor_model: MappingProxyType = field(default_factory=lambda: MappingProxyType(SENSOR_MODEL_DEFAULTS),
+                                           compare=False)
 
     @property
     def R(self) -> np.ndarray:
@@ -158,8 +180,9 @@ _SCHEMA = {
     "environment": {"g", "half_gauge"},
     "friction": {"mu", "normal_force", "v_lim"},
     "limits": {"min_curve_radius"},
-    "sensors": {"imu_position", "noise"},
+    "sensors": {"imu_position", "noise", "model"},
     "sensors.noise": set(SENSOR_NAMES),
+    "sensors.model": set(SENSOR_MODEL_DEFAULTS),
 }
 
 #: Plausible ranges for the 1:10 scale vehicle (SI). They are wide (a factor ~10-100 around the thesis's
@@ -357,4 +380,6 @@ def load_vehicle(path: str | Path | None = None) -> VehicleParameters:
         v_lim=r.number("friction.v_lim", *V_LIM, unit=" m/s"),
         min_curve_radius=r.number("limits.min_curve_radius", 0.5, 1e4, default=2.0, unit=" m", open_lo=False),
         imu_position=r.vector("sensors.imu_position", default=[0.0, 0.0, 0.0]),
-        noise=MappingProxyType(noise), source=path)
+        noise=MappingProxyType(noise), source=path,
+        sensor_model=MappingProxyType({k: r.number(f"sensors.model.{k}", 0.0, 1.0, default=d, open_lo=False)
+                                       for k, d in SENSOR_MODEL_DEFAULTS.items()}))

@@ -54,7 +54,8 @@ def vehicle_to_dict(vehicle: VehicleParameters) -> dict:
         "limits": {"min_curve_radius": float(v.min_curve_radius)},
         "sensors": {"imu_position": _floats(v.imu_position),
                     "noise": {n: {"sigma": float(v.noise[n].sigma), "bias": float(v.noise[n].bias),
-                                  "quantization": float(v.noise[n].quantization)} for n in SENSOR_NAMES}},
+                                  "quantization": float(v.noise[n].quantization)} for n in SENSOR_NAMES},
+                    "model": {k: float(x) for k, x in v.sensor_model.items()}},
     }
 
 

@@ -1,0 +1,190 @@
+"""The sensors as they are bought: identification's model of what each channel reads, given the vehicle's true
+motion, and of how the encoder's reading becomes the advance.
+
+Global sensor parameters (the dense border of the estimation problem, :class:`SensorParameters` names them):
+
+- a constant bias on each IMU channel and on the inclinometer (drifting biases are band unknowns,
+  :mod:`.problem`), and a zero offset on the LVDT;
+- a scale factor per IMU axis, reading = (1 + k) × true;
+- the IMU's mounting misalignment θ (three small angles): a vector v of body 3's axes reads R(θ)ᵀ v in the
+  IMU's, R the rotation by the vector θ (accelerometers and gyroscopes share the mount);
+- the inclinometer's own first-order lag, time constant τ (reading' = (true − reading) / τ);
+- the encoder's scale κ and the start mark's error o: the advance of G2 is s_V(t) = start + o + κ·e(t), e the
+  encoder's (smoothed) reading.
+
+Each has a Gaussian prior from the vehicle file's ``[sensors.model]`` (datasheet defaults,
+:data:`auscultador.vehicle.parameters.SENSOR_MODEL_DEFAULTS`). :func:`predict` gives the readings of the
+nominal run through the current parameters and their Jacobian with respect to every parameter; the motion's
+own sensitivities (to the slip and the irregularities) are mapped through :func:`imu_transform`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..vehicle.parameters import VehicleParameters
+
+#: Fitted channels, in the order of the estimation problem's rows.
+CHANNELS = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "lvdt", "inclinometer")
+#: Channels with a bias (constant plus, optionally, a random walk in time).
+BIAS_CHANNELS = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "inclinometer")
+#: The global parameters, in the border's order (the biases first, as before this model existed).
+NAMES = (*(f"bias_{c}" for c in BIAS_CHANNELS), "lvdt_offset", *(f"scale_{c}" for c in CHANNELS[:6]),
+         "misalignment_x", "misalignment_y", "misalignment_z", "inclinometer_lag", "encoder_scale",
+         "encoder_offset")
+UNITS = {**{f"bias_{c}": u for c, u in zip(BIAS_CHANNELS, ["m/s^2"] * 3 + ["rad/s"] * 3 + ["rad"], strict=True)},
+         "lvdt_offset": "m", **{f"scale_{c}": "1" for c in CHANNELS[:6]}, "misalignment_x": "rad",
+         "misalignment_y": "rad", "misalignment_z": "rad", "inclinometer_lag": "s", "encoder_scale": "1",
+         "encoder_offset": "m"}
+INDEX = {n: i for i, n in enumerate(NAMES)}
+N_PARAMETERS = len(NAMES)
+I_BIAS = np.arange(len(BIAS_CHANNELS))
+I_SCALE = np.array([INDEX[f"scale_{c}"] for c in CHANNELS[:6]])
+I_MIS = np.array([INDEX[f"misalignment_{a}"] for a in "xyz"])
+I_LAG, I_ENC_SCALE, I_ENC_OFFSET = INDEX["inclinometer_lag"], INDEX["encoder_scale"], INDEX["encoder_offset"]
+I_LVDT = INDEX["lvdt_offset"]
+#: Row of each fitted channel's bias parameter (−1: none), and the rows of the two IMU triads.
+BIAS_OF_CHANNEL = np.array([BIAS_CHANNELS.index(c) if c in BIAS_CHANNELS else -1 for c in CHANNELS])
+ACC, GYR, LVDT, INC = slice(0, 3), slice(3, 6), 6, 7
+
+
+@dataclass(frozen=True)
+class SensorPrior:
+    """Prior mean and standard deviation of every global parameter (arrays in :data:`NAMES` order), and which
+    of them are estimated (the others are held at their mean)."""
+
+    mean: np.ndarray
+    sigma: np.ndarray
+    free: np.ndarray
+
+    @classmethod
+    def from_vehicle(cls, vehicle: VehicleParameters, bias_sigma: tuple[float, float, float],
+                     estimate: bool = True, encoder: bool = True, start_sigma: float | None = None) -> SensorPrior:
+        """The priors of ``vehicle``'s ``[sensors.model]``; biases with ``bias_sigma`` (accelerometers,
+        gyroscopes, inclinometer). ``estimate=False`` holds every sensor parameter at its ideal value;
+        ``encoder=False`` the encoder's two; ``start_sigma`` overrides the start mark's tolerance."""
+        m = vehicle.sensor_model
+        mean = np.zeros(N_PARAMETERS)
+        mean[I_SCALE] = 0.0
+        mean[I_LAG] = m["inclinometer_lag"]
+        mean[I_ENC_SCALE] = 1.0
+        sig = np.zeros(N_PARAMETERS)
+        sig[I_BIAS] = np.asarray(bias_sigma, dtype=float)[[0, 0, 0, 1, 1, 1, 2]]
+        sig[I_LVDT] = m["lvdt_offset_sigma"]
+        sig[I_SCALE] = [m["accelerometer_scale_sigma"]] * 3 + [m["gyroscope_scale_sigma"]] * 3
+        sig[I_MIS] = m["misalignment_sigma"]
+        sig[I_LAG] = m["inclinometer_lag_sigma"]
+        sig[I_ENC_SCALE] = m["encoder_scale_sigma"]
+        sig[I_ENC_OFFSET] = m["encoder_offset_sigma"] if start_sigma is None else start_sigma
+        free = sig > 0
+        if not estimate:
+            held = np.ones(N_PARAMETERS, dtype=bool)
+            held[I_BIAS] = held[[I_ENC_SCALE, I_ENC_OFFSET]] = False
+            free[held] = False
+        if not encoder:
+            free[[I_ENC_SCALE, I_ENC_OFFSET]] = False
+        return cls(mean=mean, sigma=sig, free=free)
+
+    def precision(self) -> np.ndarray:
+        """Diagonal prior precision; a held parameter gets a stiff one (1e12 / its scale²) so the border stays
+        regular while it does not move."""
+        scale = np.where(self.sigma > 0, self.sigma, 1.0)
+        return np.where(self.free, 1.0 / scale**2, 1e12 / scale**2)
+
+
+def rotation(theta: np.ndarray) -> np.ndarray:
+    """The rotation matrix of the rotation vector ``theta`` (Rodrigues)."""
+    a = float(np.linalg.norm(theta))
+    K = cross_matrix(theta)
+    if a < 1e-12:
+        return np.eye(3) + K
+    return np.eye(3) + np.sin(a) / a * K + (1 - np.cos(a)) / a**2 * K @ K
+
+
+def cross_matrix(v: np.ndarray) -> np.ndarray:
+    """[v]×, (…, 3, 3): [v]× w = v × w."""
+    v = np.asarray(v, dtype=float)
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
+
+def imu_transform(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The 3×3 maps from body 3's vectors to the accelerometers' and the gyroscopes' readings (bias aside):
+    diag(1 + k) R(θ)ᵀ."""
+    Rt = rotation(params[I_MIS]).T
+    k = params[I_SCALE]
+    return (1 + k[:3])[:, None] * Rt, (1 + k[3:])[:, None] * Rt
+
+
+def first_order_lag(y: np.ndarray, tau: float, dt: float) -> np.ndarray:
+    """A first-order lag of time constant ``tau`` applied to ``y`` (n,) sampled every ``dt``, from rest at
+    ``y[0]``; exact for an input linear between samples."""
+    if tau <= 1e-9:
+        return np.array(y, dtype=float, copy=True)
+    from scipy.signal import lfilter, lfilter_zi
+
+    a = np.exp(-dt / tau)
+    # exact discretization for a piecewise-linear input (first-order hold)
+    b = [1 - tau / dt * (1 - a), tau / dt * (1 - a) - a]
+    y = np.asarray(y, dtype=float)
+    out, _ = lfilter(b, [1.0, -a], y, zi=lfilter_zi(b, [1.0, -a]) * y[0])
+    return out
+
+
+def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Readings of a motion whose ideal readings are ``y_nom`` (n, 8) through the parameters ``params``, and
+    their Jacobian (n, 8, N_PARAMETERS) with respect to the parameters (the encoder's columns are zero here:
+    they act through the advance, :func:`encoder_columns`)."""
+    n = len(y_nom)
+    TA, TG = imu_transform(params)
+    y = np.empty_like(y_nom)
+    fa, wg = y_nom[:, ACC], y_nom[:, GYR]
+    y[:, ACC] = fa @ TA.T
+    y[:, GYR] = wg @ TG.T
+    y[:, LVDT] = y_nom[:, LVDT] + params[I_LVDT]
+    tau = max(float(params[I_LAG]), 0.0)
+    y[:, INC] = first_order_lag(y_nom[:, INC], tau, dt)
+    y[:, BIAS_OF_CHANNEL >= 0] += params[BIAS_OF_CHANNEL[BIAS_OF_CHANNEL >= 0]]
+    J = np.zeros((n, 8, N_PARAMETERS))
+    for row, b in enumerate(BIAS_OF_CHANNEL):
+        if b >= 0:
+            J[:, row, b] = 1.0
+    J[:, LVDT, I_LVDT] = 1.0
+    Rt = rotation(params[I_MIS]).T
+    ra, rg = fa @ Rt.T, wg @ Rt.T
+    for i in range(3):
+        J[:, i, I_SCALE[i]] = ra[:, i]
+        J[:, 3 + i, I_SCALE[3 + i]] = rg[:, i]
+    # R(θ + δ)ᵀ v ≈ Rᵀ v + (Rᵀ v) × δ for the small angles of a mount
+    k = params[I_SCALE]
+    J[:, ACC][:, :, I_MIS] = (1 + k[:3])[None, :, None] * cross_matrix(ra)
+    J[:, GYR][:, :, I_MIS] = (1 + k[3:])[None, :, None] * cross_matrix(rg)
+    h = max(1e-4, 1e-3 * tau)
+    J[:, INC, I_LAG] = (first_order_lag(y_nom[:, INC], tau + h, dt) - first_order_lag(y_nom[:, INC], max(tau - h, 0),
+                                                                                      dt)) / (tau + h - max(tau - h, 0))
+    return y, J
+
+
+def map_motion_rows(H: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """The motion's sensitivities ``H`` (n, 8, k) of the ideal readings as the bought sensors see them: the IMU
+    rows through diag(1 + k) R(θ)ᵀ (the inclinometer's lag is left out of the Jacobian: tens of ms at the
+    speeds surveyed move a sensitivity by little, and the residual is taken through the exact lag)."""
+    TA, TG = imu_transform(params)
+    out = H.copy()
+    out[:, ACC] = np.einsum("ij,njk->nik", TA, H[:, ACC])
+    out[:, GYR] = np.einsum("ij,njk->nik", TG, H[:, GYR])
+    return out
+
+
+def advance_columns(encoder_jet: np.ndarray) -> np.ndarray:
+    """(n, 3, 2): how the advance (s_V, v_V, a_V) moves with (δκ, δo), from the encoder's smoothed reading and
+    its two time derivatives ``encoder_jet`` (n, 3)."""
+    out = np.zeros((len(encoder_jet), 3, 2))
+    out[:, :, 0] = encoder_jet
+    out[:, 0, 1] = 1.0
+    return out
