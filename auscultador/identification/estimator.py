@@ -172,9 +172,11 @@ class Identifier:
             logger.warning("no reading at all on %s: the estimate no longer sees what only they see", ", ".join(gone))
         self.y_meas = np.where(self.present, y, 0.0)
         self.noise_factor = np.ones(N_Y)            # empirical Bayes on each channel's σ (only ever widened)
-        self.robust = np.ones_like(self.y_meas)     # the robust loss's weights (IRLS)
+        # the robust loss's weights (IRLS), started from a screen of isolated spikes so that the first step
+        # does not fit them
+        self.robust = _spike_screen(self.y_meas, self.present, self.base_weights, o.robust)
         self.sensor_prior = sm.SensorPrior.from_vehicle(
-            vehicle, o.bias_sigma, estimate=o.estimate_sensor_model, encoder=o.estimate_encoder,
+            vehicle, o.bias_sigma, estimate=o.estimate_sensor_model, encoder=bool(o.estimate_encoder),
             start_sigma=o.start_sigma)
         if not o.estimate_biases:
             self.sensor_prior.free[sm.I_BIAS] = False
@@ -207,24 +209,19 @@ class Identifier:
         fade = blend_weight(u, a, MARGIN) * (1.0 - blend_weight(u, b - MARGIN, MARGIN))
         return np.column_stack([s, basis.evaluate(coeffs, u) * fade[:, None]])
 
-    def _encoder_frame(self, lin, basis: CardinalBasis, state: _State):
+    def _encoder_frame(self, lin, state: _State):
         """The linearization in the encoder's coordinate (:meth:`encoder_position`): contacts at u, jets of
-        order k scaled by κ⁻ᵏ, and the jets' sensitivity to (κ, o) through u (n, 60, 2)."""
+        order k scaled by κ⁻ᵏ, and the track's irregularity jets' sensitivity to (κ, o) (n, 60, 2) as the
+        irregularities ride with u. That sensitivity is taken from the nominal track's own jets (its spline of
+        the estimate, whose derivatives are what the nominal run saw): g_k at fixed s is κ⁻ᵏ x⁽ᵏ⁾(u(s)), so
+        ∂g_k/∂κ = −g_k+1 (s − start − o)/κ − k g_k/κ and ∂g_k/∂o = −g_k+1."""
         p = state.params
         kappa = p[sm.I_ENC_SCALE]
         u = self.encoder_position(lin.contacts, p)
-        scale = np.repeat(kappa ** -np.arange(N_ORDERS, dtype=float), N_CHANNELS)       # per (order, channel)
-        scale = np.tile(scale, N_CONTACTS)
-        du = np.stack([-(lin.contacts - self.start - p[sm.I_ENC_OFFSET]) / kappa**2,
-                       np.full_like(lin.contacts, -1.0 / kappa)], axis=-1)                # (n, 5, 2)
-        dG = np.zeros((len(u), N_CONTACTS, N_ORDERS, N_CHANNELS, 2))
-        for k in range(N_CONTACTS):
-            for order in range(N_ORDERS):
-                nxt = basis.evaluate(state.coeffs, u[:, k], order + 1) * kappa ** -order     # (n, 4)
-                dG[:, k, order, :, :] = nxt[:, :, None] * du[:, k, None, :]
-                if order:
-                    g = basis.evaluate(state.coeffs, u[:, k], order) * kappa ** -order
-                    dG[:, k, order, :, 0] += -order / kappa * g
+        scale = np.tile(np.repeat(kappa ** -np.arange(N_ORDERS, dtype=float), N_CHANNELS), N_CONTACTS)
+        d = (lin.contacts - self.start - p[sm.I_ENC_OFFSET])[:, :, None, None]          # (n, 5, 1, 1)
+        order = np.arange(N_ORDERS, dtype=float)[None, None, :, None]
+        dG = np.stack([-lin.jets_next * d / kappa - order * lin.jets / kappa, -lin.jets_next], axis=-1)
         mapped = replace(lin, contacts=u, HG=lin.HG * scale, FG=lin.FG * scale)
         return mapped, dG.reshape(len(u), -1, 2)
 
@@ -260,7 +257,8 @@ class Identifier:
         prior = sum(float(state.coeffs[:, c] @ (self._Q[c] @ state.coeffs[:, c])) / amplitude[c] ** 2
                     for c in range(N_CHANNELS))
         d = state.params - self.sensor_prior.mean
-        return data + prior + float(np.sum(self.param_precision * d**2))
+        self._cost_parts = {"data": data, "prior": prior, "sensors": float(np.sum(self.param_precision * d**2))}
+        return data + prior + self._cost_parts["sensors"]
 
     def _assemble(self, layout: Layout, lin, residual: np.ndarray, J_params: np.ndarray, dG_enc: np.ndarray,
                   state: _State, dt: float):
@@ -359,7 +357,10 @@ class Identifier:
         previous = state.coeffs
         last_step = 0.0
         post = None             # the sensors' weighted residual after the last step (linear model)
-        for it in range(o.max_iterations):
+        limit = o.max_iterations
+        it = -1
+        while it + 1 < limit:
+            it += 1
             if it > 0:
                 self._reweight(post, it)
                 if o.nominal_wavelength_min:
@@ -381,6 +382,7 @@ class Identifier:
             y_pred, J_params = sm.predict(y_nom, state.params, dt)
             residual = (self.y_meas - y_pred) * self.present
             cost = self._cost(residual, state, state.amplitude)
+            parts = dict(self._cost_parts)
             best_cost = None if best is None else self._cost(best[2], best[1], state.amplitude)
             if best is not None and cost > best_cost * (1 + 1e-6):
                 if halvings < 2:
@@ -394,13 +396,19 @@ class Identifier:
                 logger.info("iteration %d: cost %.6g rose above %.6g; keeping the previous estimate",
                             it + 1, cost, best_cost)
                 state = best[1]
+                if "encoder" not in stats and self._encoder_undetected(system, state, stats):
+                    state.params[[sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = self.sensor_prior.mean[
+                        [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]]
+                    best, halvings, last_step = None, 0, 0.0
+                    limit = max(limit, it + 4)
+                    continue
                 break
             halvings = 0
             best = (cost, state, residual)
             t0 = time.perf_counter()
             lin = lin_f(model, res)
             self.timing["linearize"] += time.perf_counter() - t0
-            lin, dG_enc = self._encoder_frame(lin, basis, state)
+            lin, dG_enc = self._encoder_frame(lin, state)
             z_keys = _z_keys(basis, lin.contacts)
             layout = Layout(len(res), basis, z_keys, sm.N_PARAMETERS)
             t0 = time.perf_counter()
@@ -422,7 +430,8 @@ class Identifier:
             step = float(np.abs(basis.evaluate(new.coeffs - previous, s_out)).max())
             previous = new.coeffs
             chan = _channel_rms(post, self.weights, self.base_weights)
-            record = {"cost": cost, "residual_rms": dict(zip(FIT_CHANNELS, chan.round(3).tolist(), strict=True)),
+            record = {"cost": cost, "cost_parts": parts,
+                      "residual_rms": dict(zip(FIT_CHANNELS, chan.round(3).tolist(), strict=True)),
                       "step": step, "bandwidth": neq.bw, "unknowns": layout.n_A + layout.n_bias,
                       "amplitude_sweeps": sweeps, "encoder_scale": float(new.params[sm.I_ENC_SCALE]),
                       "encoder_offset": float(new.params[sm.I_ENC_OFFSET])}
@@ -445,9 +454,20 @@ class Identifier:
             rate = max(step / last_step, 0.1) if last_step > 0 else 1.0
             last_step = step
             predicted = step * rate / (1.0 - rate) if rate < 0.5 else np.inf
-            if not moved_params and (step < o.tolerance or predicted < o.tolerance or (
-                    len(stats["iterations"]) > 1 and fixed
-                    and stats["iterations"][-2]["cost"] - cost < o.cost_tolerance * cost)):
+            done = not moved_params and (step < o.tolerance or predicted < o.tolerance or (
+                len(stats["iterations"]) > 1 and fixed
+                and stats["iterations"][-2]["cost"] - cost < o.cost_tolerance * cost))
+            # "auto" decides on the encoder once converged, or when the iterations run out before
+            if (done or it + 1 == limit) and "encoder" not in stats and self._encoder_undetected(system, state,
+                                                                                                 stats):
+                # the encoder reads true: pin its scale and offset and converge on the nominal ones (a few more
+                # iterations from here), so that a good encoder costs the estimate nothing
+                state.params[[sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = self.sensor_prior.mean[
+                    [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]]
+                best, halvings, last_step = None, 0, 0.0
+                limit = max(limit, it + 4)
+                continue
+            if done:
                 stats["converged"] = True
                 break
         if halvings and best is not None:          # the iterations ran out on an unverified half step
@@ -458,6 +478,32 @@ class Identifier:
         survey = (lo_s, hi_s)
         s_out = np.arange(np.ceil(lo_s * 100) / 100, hi_s + 1e-9, 0.01)
         return self._result(state, basis, layout, system, s_out, survey, stats, wall0)
+
+    def _encoder_undetected(self, system, state: _State, stats: dict) -> bool:
+        """With ``estimate_encoder="auto"``, once converged: whether the encoder's scale and offset are both
+        within ``encoder_threshold`` σ of the nominal ones; if so they are pinned there (held from now on).
+        Records the test in ``stats["encoder"]``."""
+        o = self.options
+        idx = [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]
+        if o.estimate_encoder != "auto" or not self.sensor_prior.free[idx].all() or system is None:
+            return False
+        sd = np.sqrt(np.maximum(np.diag(system.corner_covariance())[idx], 1e-300))
+        z = np.abs(state.params[idx] - self.sensor_prior.mean[idx]) / sd
+        pinned = bool(np.all(z < o.encoder_threshold))
+        stats["encoder"] = {"scale": float(state.params[idx[0]]), "scale_sigma": float(sd[0]),
+                            "offset": float(state.params[idx[1]]), "offset_sigma": float(sd[1]),
+                            "z": z.round(2).tolist(), "pinned": pinned}
+        if pinned:
+            logger.info("encoder: scale %.5f ± %.5f, start error %.4g ± %.2g m are within %g σ of a true reading: "
+                        "taken as exact", state.params[idx[0]], sd[0], state.params[idx[1]], sd[1],
+                        o.encoder_threshold)
+            self.sensor_prior.free[idx] = False
+            self.param_precision = self.sensor_prior.precision()
+        else:
+            logger.warning("encoder: scale %.5f ± %.5f and start error %.4g ± %.2g m (%.1f and %.1f σ from a true "
+                           "reading): the advance is corrected by them", state.params[idx[0]], sd[0],
+                           state.params[idx[1]], sd[1], *z)
+        return pinned
 
     def _params_moved(self, d: np.ndarray) -> bool:
         """Whether a step moved a sensor parameter by more than a tenth of its prior σ (the encoder's scale and
@@ -603,6 +649,24 @@ def _band_sigma(system: BorderedBandedSystem, layout: Layout, s: np.ndarray, dra
             acc[name] += np.sum(xb.reshape(len(s), N_CHANNELS, k) ** 2, axis=2)
         done += k
     return {name: np.sqrt(v / draws) for name, v in acc.items()}
+
+
+def _spike_screen(y: np.ndarray, present: np.ndarray, weights: np.ndarray, threshold: float | None,
+                  factor: float = 4.0) -> np.ndarray:
+    """Initial robust weights: a sample that stands out of its channel's 5-sample running median by more than
+    ``factor`` × ``threshold`` × its noise σ (an impact, a glitch) starts down-weighted as the robust loss would
+    weight it; everything else starts at 1. The motion itself does not change that fast at the sampling rates
+    of these loggers (its slip relaxes within a few ms, but moves the readings by far less than such a step)."""
+    out = np.ones_like(y)
+    if not threshold or len(y) < 5:
+        return out
+    from scipy.ndimage import median_filter
+
+    dev = np.abs(y - median_filter(y, size=(5, 1), mode="nearest")) * weights[None, :]
+    limit = factor * threshold
+    big = present & (dev > limit)
+    out[big] = threshold / dev[big]
+    return out
 
 
 def _post_step_residual(blocks, layout: Layout, delta: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:

@@ -66,6 +66,9 @@ class Sensitivities:
         the path through which the encoder's scale and offset act.
     z, a
         (n, 2) nominal (yS, ẏS) and (n,) nominal ÿS.
+    jets, jets_next
+        (n, 5, 3, 4) the nominal track's irregularity jets (g, g', g'') at the contacts and their s-derivative
+        (g', g'', g'''), [contact, order, channel]: what moving the irregularities along the track changes.
     contacts
         (n, 5) contact arc lengths sP, sQ, sS, sT, sU, m.
     """
@@ -80,6 +83,8 @@ class Sensitivities:
     z: np.ndarray
     a: np.ndarray
     contacts: np.ndarray
+    jets: np.ndarray
+    jets_next: np.ndarray
 
 
 class Linearizer:
@@ -167,8 +172,13 @@ class Linearizer:
         Jy = Jy.reshape(len(Jw), 3 * N_Q, N_Y).transpose(0, 2, 1)
         Hz, HG, Fz, FG = reduce(Jw, JG, Jy)
         z = np.column_stack([res.s[rows, 0], res.ds[rows, 0]])
+        n = len(Jw)
+        irr = RailJets.IRREGULARITY_ROWS
+        jets = args[8].reshape(n, N_CONTACTS, N_ORDERS, RailJets.N_CHANNELS)[..., irr]
+        third = args[9].reshape(n, N_CONTACTS, 1, RailJets.N_CHANNELS)[..., irr]
+        nxt = np.concatenate([jets[:, :, 1:], third], axis=2)
         return (y, Hz, HG[:, :, :N_G], Fz, FG[:, :N_G], HG[:, :, N_G:], FG[:, N_G:], z, res.dds[rows, 0],
-                res.s[rows, 2:])
+                res.s[rows, 2:], jets, nxt)
 
 
 def _scatter(nonzeros: np.ndarray, pattern: tuple[np.ndarray, np.ndarray], shape: tuple[int, int]) -> np.ndarray:
