@@ -1,7 +1,9 @@
-"""``auscultador batch``: a study of many runs on Dask (issue 14), and ``batch plot`` of its summary.
+"""``auscultador batch``: a study of many runs on Dask (issue 14), or a campaign of recorded logs to identify
+(issue 20), and ``batch plot`` of its summary.
 
 ``auscultador batch STUDY.toml --out DIR [--scheduler ADDRESS] [--workers N]`` runs the study's cases not yet
-complete in DIR (a ``LocalCluster`` by default, or a running ``dask scheduler``); ``auscultador batch plot DIR``
+complete in DIR (a ``LocalCluster`` by default, or a running ``dask scheduler``); a file of ``[[log]]`` tables
+(:mod:`auscultador.study.campaign`) identifies each log as a task instead; ``auscultador batch plot DIR``
 draws each figure of the summary against each swept axis. Exit codes: 0 every case done, 3 some case failed
 (recorded in the summary), 2 refused input.
 """
@@ -18,12 +20,16 @@ from ._args import fail
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``batch`` subcommand."""
-    p = sub.add_parser("batch", help="run a study (many cases) on Dask; 'batch plot DIR' for its figures",
+    p = sub.add_parser("batch", help="run a study (many cases) or a campaign of logs on Dask; 'batch plot DIR' "
+                                     "for its figures",
                        description="Run a study file's cases on Dask, resumably: `batch STUDY.toml --out DIR "
-                                   "[--scheduler ADDRESS] [--workers N]`. With no --scheduler a LocalCluster "
+                                   "[--scheduler ADDRESS] [--workers N]`; a campaign file ([[log]] tables: name, "
+                                   "measurements, track, start, optional map and options) identifies each "
+                                   "recorded log as a task. With no --scheduler a LocalCluster "
                                    "(one worker process per core) runs on this machine. `batch plot DIR "
                                    "[--figure F] [--axis A]` draws the summary's figures against the axes.")
-    p.add_argument("study", metavar="STUDY.toml|plot", help="the study file, or 'plot' followed by DIR")
+    p.add_argument("study", metavar="STUDY.toml|CAMPAIGN.toml|plot",
+                   help="the study or campaign file, or 'plot' followed by DIR")
     p.add_argument("folder", metavar="DIR", nargs="?", default=None, help="(batch plot) the study's output folder")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: STUDY.out next to the file)")
     p.add_argument("--scheduler", default=None, help="address of a running dask scheduler (tcp://host:8786)")
@@ -45,14 +51,20 @@ def run(args: argparse.Namespace) -> int:
         return fail(f"--workers must be at least 1, got {args.workers}")
     if args.workers is not None and args.scheduler:
         return fail("--workers sizes the LocalCluster; with --scheduler the running workers are used")
-    from ..study import Study
+    from ..study import Campaign, Study
+    from ..study.campaign import is_campaign
 
     try:
-        study = Study.from_toml(args.study)
+        if is_campaign(args.study):         # [[log]] tables: recorded logs to identify
+            study = Campaign.from_toml(args.study)
+            inputs = study.inputs()
+        else:
+            study = Study.from_toml(args.study)
+            inputs = [args.study, study.spec.vehicle]
         out = args.out or study.default_out
         from ..io.outputs import check_output_dir
 
-        check_output_dir(out, ["summary.csv", "summary.parquet"], "--out", [args.study, study.spec.vehicle])
+        check_output_dir(out, ["summary.csv", "summary.parquet"], "--out", inputs)
         df = study.run(out=out, scheduler=args.scheduler, workers=args.workers, progress=not args.quiet,
                        retry_failed=args.retry_failed)
     except InputError as exc:

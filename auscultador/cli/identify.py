@@ -10,9 +10,6 @@ from pathlib import Path
 from ..errors import AuscultadorError, InputError
 from ._args import fail, finite_float, track_inputs
 
-#: Shortest run (arc length the encoder covers, m) the command accepts.
-MIN_ADVANCE = 0.5
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``identify`` subcommand."""
@@ -64,12 +61,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``identify``."""
-    from dataclasses import asdict, replace
-
-    import numpy as np
+    from dataclasses import replace
 
     from ..identification import Measurements, identify
-    from ..io.track_files import TRACK_INPUT
+    from ..identification.record import check_advance, provenance, write_estimate
     from ..vehicle.parameters import load_vehicle
 
     try:
@@ -90,22 +85,13 @@ def run(args: argparse.Namespace) -> int:
         if args.resample and meas.source["largest_step"] > 5 * meas.source["median_step"]:
             print(f"warning: {args.measurements}: resampling bridges a gap of {meas.source['largest_step']:.4g} s "
                   "by linear interpolation", file=sys.stderr)
-        advance = float(np.ptp(meas.channels["encoder"]))
-        if advance < MIN_ADVANCE:
-            # Measured: runs covering <= 0.39 m failed inside the estimator, >= 0.49 m worked (issue 11 notes).
-            raise InputError(f"the encoder column advances only {advance:.3g} m: identification needs a run over at "
-                             f"least {MIN_ADVANCE} m of track (is the encoder in m? did the vehicle move?)",
-                             args.measurements, key="encoder")
+        check_advance(meas, args.measurements)
         result = identify(meas, args.track, start, vehicle=vehicle, options=opts)
     except InputError as exc:
         return fail(exc)
-    provenance = {"inputs": {"measurements": args.measurements, "map": args.map,
-                             "design": args.track / TRACK_INPUT, "vehicle": vehicle.source},
-                  "options": {**asdict(opts), "start": start, "resample": args.resample,
-                              "measurements_source": meas.source}}
-    result.to_csv(args.out, provenance=provenance)
-    if args.uncertainty is not None:
-        result.sigma_to_csv(args.uncertainty, provenance=provenance)
+    # the campaigns of `batch` write their logs' files through the same two calls
+    sidecar = provenance(meas, args.measurements, args.map, args.track, vehicle.source, opts, start, args.resample)
+    write_estimate(result, args.out, args.uncertainty, sidecar)
     _print_summary(result, args)
     _print_trust(vehicle, result.stats.get("cruise_speed"))
     if args.report is not None:
@@ -154,33 +140,21 @@ def _options(args: argparse.Namespace):
     from dataclasses import replace
 
     from ..identification import IdentificationOptions
-    from ..identification.prior import CLASSES
+    from ..identification.record import option_problem
 
     opts = IdentificationOptions(verbose=not args.quiet)
-    if args.knot_spacing is not None:
-        if not (0.01 <= args.knot_spacing <= 0.5):
-            raise InputError(f"--knot-spacing must be within 0.01 .. 0.5 m, got {args.knot_spacing}")
-        opts = replace(opts, knot_spacing=args.knot_spacing)
-    if args.max_iterations is not None:
-        if args.max_iterations < 1:
-            raise InputError(f"--max-iterations must be at least 1, got {args.max_iterations}")
-        opts = replace(opts, max_iterations=args.max_iterations)
-    if args.prior is not None:
-        if args.prior not in CLASSES:
-            raise InputError(f"--prior must be one of {', '.join(CLASSES)}, got {args.prior!r}")
-        opts = replace(opts, prior=args.prior)
     if args.wavelength_max is not None:
         if not (math.isfinite(args.wavelength_max) and 2.0 <= args.wavelength_max <= 1000.0):
             raise InputError(f"--wavelength-max must be within 2 .. 1000 m, got {args.wavelength_max}")
         opts = opts.for_track_wavelength_max(args.wavelength_max)
-    if args.prior_amplitude is not None:
-        if not (args.prior_amplitude > 0 and math.isfinite(args.prior_amplitude)):
-            raise InputError(f"--prior-amplitude must be positive, got {args.prior_amplitude}")
-        opts = replace(opts, prior_amplitude=args.prior_amplitude)
-    if args.calibration_length is not None:
-        if not (0 <= args.calibration_length <= 100):
-            raise InputError(f"--calibration-length must be within 0 .. 100 m, got {args.calibration_length}")
-        opts = replace(opts, calibration_length=args.calibration_length)
+    # the ranges a campaign's options are checked against too (identification/record.py)
+    for name in ("knot_spacing", "max_iterations", "prior", "prior_amplitude", "calibration_length"):
+        value = getattr(args, name)
+        if value is not None:
+            problem = option_problem(name, value, "--" + name.replace("_", "-"))
+            if problem:
+                raise InputError(problem)
+            opts = replace(opts, **{name: value})
     return opts
 
 

@@ -3,13 +3,15 @@
 Modules: ``spec`` (the study file's schema and validation), ``axes`` (its sweep axes' checks), ``cases`` (the
 sweep expanded, each case's vehicle and track resolved, case ids), ``run`` (one case's steps and files, on a
 worker), ``execute`` (the Dask side: cluster, submission, resume, progress), ``summary`` (the summary table and its
-figures).
+figures), ``campaign`` (a campaign of recorded logs: its file, validated, and its cases) and ``logs`` (one log
+identified, on a worker: its files and fit figures).
 
 The Python face::
 
     import auscultador as au
     df = au.Study.from_toml("study.toml").run(out="results")        # a LocalCluster on this machine
     df = au.Study.from_toml("study.toml").run(client=my_client)     # or a distributed.Client of yours
+    df = au.study.Campaign.from_toml("campaign.toml").run(out="out")  # recorded logs ([[log]] tables) identified
 """
 
 from __future__ import annotations
@@ -17,9 +19,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from .campaign import Campaign, CampaignSpec, load_campaign
 from .spec import STEPS, StudySpec, load_study
 
-__all__ = ["STEPS", "Study", "StudySpec", "load_study"]
+__all__ = ["STEPS", "Campaign", "CampaignSpec", "Study", "StudySpec", "load_campaign", "load_study"]
 
 
 @dataclass(frozen=True)

@@ -49,7 +49,9 @@ def completed_rows(cases: list[dict], out: Path, retry_failed: bool = False) -> 
                 row = json.loads((case_dir(out, c["id"]) / marker).read_text())
             except (OSError, ValueError):
                 continue
-            if row.get("case") == c["id"] and row.get("status") == status:
+            # a campaign's log is named by the user: its marker counts only for the inputs it was made from
+            if row.get("case") == c["id"] and row.get("status") == status \
+                    and row.get("inputs_sha256") == c.get("inputs_sha256"):
                 rows[c["id"]] = row
                 break
     return rows
@@ -172,10 +174,30 @@ def run_study(spec: StudySpec, out: str | Path, client=None, scheduler: str | No
     on_row
         Called with each new summary row as its case finishes.
     """
+    return run_cases(resolve_cases(spec), list(spec.axes), f"study '{spec.name}'", out, client=client,
+                     scheduler=scheduler, workers=workers, progress=progress, retry_failed=retry_failed,
+                     on_row=on_row)
+
+
+def run_cases(cases: list[dict], axes: list[str], label: str, out: str | Path, client=None,
+              scheduler: str | None = None, workers: int | None = None, progress: bool = True,
+              retry_failed: bool = False, on_row: Callable[[dict], None] | None = None):
+    """Run every case not yet complete in ``out`` (a study's, or a campaign's logs); returns the summary.
+
+    Parameters
+    ----------
+    cases
+        The resolved cases (:func:`~auscultador.study.cases.resolve_cases`,
+        :func:`~auscultador.study.campaign.resolve_logs`).
+    axes
+        The summary's axis columns.
+    label
+        What runs, for the progress lines (``"study 'x'"``).
+    out, client, scheduler, workers, progress, retry_failed, on_row
+        As :func:`run_study`.
+    """
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    cases = resolve_cases(spec)
-    axes = list(spec.axes)
     rows = completed_rows(cases, out, retry_failed)
     todo = [c for c in cases if c["id"] not in rows]
     prog = Progress(len(cases), len(rows), enabled=progress)
@@ -200,7 +222,7 @@ def run_study(spec: StudySpec, out: str | Path, client=None, scheduler: str | No
             stack.callback(_close, client, cluster)
         link = _dashboard(client)
         nworkers = len(client.scheduler_info().get("workers", {}))
-        prog.message(f"study '{spec.name}': {len(todo)} of {len(cases)} cases to run on {nworkers} Dask workers"
+        prog.message(f"{label}: {len(todo)} of {len(cases)} cases to run on {nworkers} Dask workers"
                      + (f"; dashboard {link}" if link else ""))
         futures = {client.submit(run_case, c, str(out), key=f"case-{c['id']}-{time.time_ns()}", pure=False): c
                    for c in todo}

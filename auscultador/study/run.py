@@ -148,6 +148,7 @@ def run_case(case: dict, out: str) -> dict:
     """Run one case's steps and write its files; returns its summary row (also in the marker file).
 
     Never raises for a failure of the case itself: the row's ``status`` is ``"failed"`` and ``error`` says why.
+    A campaign's log (``case["kind"] == "log"``) is identified by :func:`auscultador.study.logs.identify_log`.
 
     Parameters
     ----------
@@ -169,12 +170,21 @@ def run_case(case: dict, out: str) -> dict:
     for marker in (DONE, FAILED):
         (folder / marker).unlink(missing_ok=True)
     figures: dict = {"worker": f"{socket.gethostname()}:{os.getpid()}"}
+    log = case.get("kind") == "log"        # a campaign's recorded log (study/logs.py), else a simulated case
+    if log:
+        figures["inputs_sha256"] = case["inputs_sha256"]
     error = ""
     try:
-        _json(folder / "case.json", case_record(case))
-        if case["error"]:
-            raise _RefusedError(case["error"])
-        _steps(case, folder, figures)
+        if log:
+            from .logs import identify_log, log_record
+
+            _json(folder / "case.json", log_record(case))
+            identify_log(case, folder, figures)
+        else:
+            _json(folder / "case.json", case_record(case))
+            if case["error"]:
+                raise _RefusedError(case["error"])
+            _steps(case, folder, figures)
     except _RefusedError as exc:
         error = str(exc)
     except Exception as exc:  # noqa: BLE001 - a case's failure is recorded, the study goes on

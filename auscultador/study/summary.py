@@ -2,7 +2,8 @@
 
 One row per case: ``case`` (the id), one column per axis named as in the study, ``status`` (``done`` or
 ``failed``), ``error`` (empty when done), ``wall_s``, then the figures of the steps, e.g.
-``<irregularity>_band_rms`` and ``<irregularity>_band_max`` (m) of ``compare``.
+``<irregularity>_band_rms`` and ``<irregularity>_band_max`` (m) of ``compare`` (a campaign of logs: the fit
+figures of :mod:`auscultador.study.logs`), last the provenance (``worker``; a log's ``inputs_sha256``).
 """
 
 from __future__ import annotations
@@ -38,9 +39,10 @@ def summary_frame(rows: list[dict], axes: list[str], cases: list[dict]):
         for k in r:
             if k not in _FIXED and k not in _AFTER_AXES and k not in figure_cols:
                 figure_cols.append(k)
-    if "worker" in figure_cols:          # provenance, not a figure: last
-        figure_cols.remove("worker")
-        figure_cols.append("worker")
+    for name in ("worker", "inputs_sha256"):       # provenance, not figures: last
+        if name in figure_cols:
+            figure_cols.remove(name)
+            figure_cols.append(name)
     records = []
     for c in cases:
         r = by_id.get(c["id"])
