@@ -4,6 +4,7 @@ same files as `identify` alone, a failing log that stays local, resume and chang
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from types import SimpleNamespace
 
@@ -18,6 +19,8 @@ from auscultador.sensors import add_sensor_columns, write_measurements
 from auscultador.study import Campaign
 from auscultador.study.campaign import is_campaign
 from auscultador.trackbuilder import default_track_dir
+
+from .test_batch import external_scheduler  # noqa: F401 - the fixture: a `dask scheduler` and two workers
 
 CHANNELS = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "lvdt", "inclinometer", "encoder")
 
@@ -231,3 +234,16 @@ def test_cli_refuses_a_bad_campaign_before_running(campaign, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "bad_cli.toml, line 7, 'log[1].name'" in err[0]
     assert not (root / "never").exists()
+
+
+def test_campaign_on_an_external_scheduler(campaign, alone, request):
+    address = request.getfixturevalue("external_scheduler")
+    root, path = campaign
+    two = path.with_name("external.toml")
+    two.write_text(path.read_text().split('[[log]]\nname = "run-b"')[0])      # run-a alone
+    out = root / "external"
+    assert main(["batch", str(two), "--out", str(out), "--scheduler", address, "--quiet"]) == 0
+    df = pd.read_csv(out / "summary.csv", keep_default_na=False, na_values=[""])
+    assert list(df["case"]) == ["run-a"] and list(df["status"]) == ["done"]
+    assert df.loc[0, "worker"].split(":")[1] != str(os.getpid())
+    assert (out / "cases" / "run-a" / "est.csv").read_bytes() == (alone / "est.csv").read_bytes()
