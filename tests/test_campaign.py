@@ -247,3 +247,12 @@ def test_campaign_on_an_external_scheduler(campaign, alone, request):
     assert list(df["case"]) == ["run-a"] and list(df["status"]) == ["done"]
     assert df.loc[0, "worker"].split(":")[1] != str(os.getpid())
     assert (out / "cases" / "run-a" / "est.csv").read_bytes() == (alone / "est.csv").read_bytes()
+
+
+def test_a_study_checks_its_options_with_the_same_ranges(tmp_path):
+    path = tmp_path / "study.toml"
+    path.write_text("[base]\ntrack = 'straight'\n[identify]\nknot_spacing = 0.001\n")
+    with pytest.raises(InputError) as err:
+        au.Study.from_toml(path)
+    assert err.value.line == 4 and err.value.key == "identify.knot_spacing"
+    assert "within 0.01 .. 0.5 m" in err.value.reason

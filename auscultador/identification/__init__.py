@@ -5,7 +5,8 @@ Modules, in the order the data flows: ``measurements`` (the sensor record), ``pr
 Gaussian-process priors), ``linearization`` (sensitivities of sensors and slip dynamics by AD),
 ``problem`` (the banded least-squares problem), ``banded`` (its factorization and selected inversion),
 ``posterior`` (σ and the amplitudes' EM from it), ``options`` (the settings), ``estimator`` (Gauss–Newton,
-:func:`identify`), ``result`` (the estimate, its files and comparison with a truth).
+:func:`identify`), ``result`` (the estimate, its files and comparison with a truth), ``record`` (one log
+identified to files as the command does it: option ranges, run-length check, provenance).
 """
 
 from .estimator import FIT_CHANNELS, IdentificationOptions, Identifier, identify

@@ -296,6 +296,8 @@ def _option_value(name: str, value: Any, default: Any) -> tuple[Any, str | None]
 
 def _identification_options(ident: dict, path: Path, r, axis: str | None = None) -> IdentificationOptions:
     """``IdentificationOptions`` from the ``[identify]`` table (and a swept value), checked."""
+    from ..identification.record import option_problem
+
     defaults = _option_defaults()
     kwargs = {}
     for k, v in ident.items():
@@ -305,6 +307,7 @@ def _identification_options(ident: dict, path: Path, r, axis: str | None = None)
                 raise _where(r, path, where, f"must be 'nominal' or 'case', got {v!r}", axis)
             continue
         value, problem = _option_value(k, v, defaults[k])
+        problem = problem or option_problem(k, value)        # the ranges `identify` accepts
         if problem:
             raise _where(r, path, where, problem, axis)
         kwargs[k] = value
