@@ -212,6 +212,7 @@ LOG = '[[log]]\nname = "{name}"\nmeasurements = "logs/a.csv"\ntrack = "design"\n
     ("[identify]\nprior = 'fra_9'\n" + LOG.format(name="a", start=0.5, extra=""), 2, "identify.prior", "fra_6"),
     (LOG.format(name="a", start=0.5, extra="map = 'logs/a.csv'\n"), 6, "log[0].map", "logger map is refused"),
     (LOG.format(name="a", start=0.5, extra="speed = 1\n"), 6, "log[0].speed", "unknown key"),
+    (LOG.format(name="a", start=0.5, extra="resample = -100\n"), 6, "log[0].resample", "> 0"),
     ("name = 'x'\n", None, "log", "at least one [[log]]"),
 ])
 def test_campaign_file_errors_name_file_line_and_key(campaign, text, line, key, words):
@@ -256,3 +257,18 @@ def test_a_study_checks_its_options_with_the_same_ranges(tmp_path):
         au.Study.from_toml(path)
     assert err.value.line == 4 and err.value.key == "identify.knot_spacing"
     assert "within 0.01 .. 0.5 m" in err.value.reason
+
+
+def test_cli_refuses_a_campaign_that_would_overwrite_its_input(campaign, capsys):
+    root, _ = campaign
+    inside = root / "collide" / "cases" / "a"
+    inside.mkdir(parents=True)
+    shutil.copy(root / "logs" / "a.csv", inside / "est.csv")
+    path = root / "collide.toml"
+    path.write_text(LOG.format(name="a", start=0.5, extra="resample = true\n").replace(
+        "logs/a.csv", "collide/cases/a/est.csv"))
+    assert Campaign.from_toml(path).spec.logs[0]["resample"] is True
+    assert main(["batch", str(path), "--out", str(root / "collide")]) == 2
+    err = capsys.readouterr().err
+    assert "refusing to overwrite an input" in err and "cases/a/est.csv" in err
+    assert not (root / "collide" / "summary.csv").exists()

@@ -57,14 +57,14 @@ def run(args: argparse.Namespace) -> int:
     try:
         if is_campaign(args.study):         # [[log]] tables: recorded logs to identify
             study = Campaign.from_toml(args.study)
-            inputs = study.inputs()
+            inputs, names = study.inputs(), study.output_names()
         else:
             study = Study.from_toml(args.study)
-            inputs = [args.study, study.spec.vehicle]
+            inputs, names = [args.study, study.spec.vehicle], []
         out = args.out or study.default_out
         from ..io.outputs import check_output_dir
 
-        check_output_dir(out, ["summary.csv", "summary.parquet"], "--out", inputs)
+        check_output_dir(out, ["summary.csv", "summary.parquet", *names], "--out", inputs)
         df = study.run(out=out, scheduler=args.scheduler, workers=args.workers, progress=not args.quiet,
                        retry_failed=args.retry_failed)
     except InputError as exc:

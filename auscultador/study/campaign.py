@@ -17,6 +17,7 @@ is :mod:`~auscultador.study.logs`. Schema (paths relative to the campaign file; 
     track = "design"                     # the folder holding trackInput.txt, as identify --track
     start = 0.5                          # G2's arc length at t = 0, m (identify --start)
     map = "logger.toml"                  # optional: the logger map (identify --map)
+    resample = true                      # optional: true (the median step) or a rate in Hz (identify --resample)
     options = { max_iterations = 4 }     # optional: IdentificationOptions fields for this log (over [identify])
 
 The whole file is checked before any log runs: names unique (also ignoring case) and usable as folder names,
@@ -48,7 +49,7 @@ from ..io.track_files import TRACK_INPUT
 #: Bumped when the same inputs would be identified differently; part of every log's input digest.
 LOG_FORMAT = 1
 _TOP_KEYS = {"name", "description", "vehicle", "identify", "log"}
-_LOG_KEYS = {"name", "measurements", "track", "start", "map", "options"}
+_LOG_KEYS = {"name", "measurements", "track", "start", "map", "resample", "options"}
 _LOG_REQUIRED = ("name", "measurements", "track", "start")
 #: IdentificationOptions fields a campaign may set: σ is always computed (sigma.csv), the nominal runs' solver
 #: options are not TOML data, the log lines are the worker's.
@@ -74,7 +75,8 @@ class CampaignSpec:
         The ``[identify]`` table (options shared by every log), checked.
     logs
         One dict per ``[[log]]``: ``name``, ``measurements``, ``track``, ``map`` (resolved paths, ``map``
-        possibly ``None``), ``start`` (m) and ``options`` (the shared options with the log's own over them).
+        possibly ``None``), ``start`` (m), ``resample`` (``False``, ``True`` or Hz) and ``options`` (the shared
+        options with the log's own over them).
     """
 
     path: Path
@@ -173,6 +175,7 @@ def load_campaign(path: str | Path) -> CampaignSpec:
                      "map": _map(r, item, key, path.parent),
                      "track": _track(r, item, key, path.parent),
                      "start": r.number(item, "start", key, "any"),
+                     "resample": _resample(r, item, key),
                      "options": _check_options(r, own, f"{key}.options", shared)})
     return CampaignSpec(path=path, text=text, name=name, description=description, vehicle=vehicle,
                         identify=shared, logs=tuple(logs))
@@ -241,6 +244,14 @@ def _track(r: _Reader, item: dict, key: str, folder: Path) -> Path:
     return p
 
 
+def _resample(r: _Reader, item: dict, key: str) -> bool | float:
+    """``resample``: false (default), true (onto the median step) or a positive rate in Hz, as ``--resample``."""
+    value = item.get("resample", False)
+    if isinstance(value, bool):
+        return value
+    return r.number(item, "resample", key, "positive")
+
+
 def _check_options(r: _Reader, table: dict, key: str, shared: dict) -> dict:
     """``shared`` with ``table`` over it, each of ``table``'s options known, typed and in range."""
     from ..identification.record import option_problem
@@ -284,19 +295,20 @@ def resolve_logs(spec: CampaignSpec) -> list[dict[str, Any]]:
 
     Each dict has ``kind`` (``"log"``), ``id`` (the log's name), ``index``, ``axes`` (empty: a campaign sweeps
     nothing), ``campaign``, ``measurements``, ``map``, ``track``, ``vehicle`` (paths as text, or ``None``),
-    ``start``, ``identify`` (the options), ``inputs_sha256`` (the digest of all of them) and ``error``
+    ``start``, ``resample``, ``identify`` (the options), ``inputs_sha256`` (the digest of all of them) and ``error``
     (``None``).
     """
     cases = []
     for i, log in enumerate(spec.logs):
         track_input = Path(log["track"]) / TRACK_INPUT
         digest = _digest([log["measurements"], log["map"], track_input, spec.vehicle],
-                         {"start": log["start"], "options": log["options"]})
+                         {"start": log["start"], "resample": log["resample"], "options": log["options"]})
         cases.append({"kind": "log", "id": log["name"], "index": i, "axes": {}, "campaign": spec.name,
                       "campaign_file": str(spec.path), "measurements": str(log["measurements"]),
                       "map": None if log["map"] is None else str(log["map"]), "track": str(log["track"]),
                       "vehicle": None if spec.vehicle is None else str(spec.vehicle), "start": log["start"],
-                      "identify": dict(log["options"]), "inputs_sha256": digest, "error": None})
+                      "resample": log["resample"], "identify": dict(log["options"]), "inputs_sha256": digest,
+                      "error": None})
     return cases
 
 
@@ -328,6 +340,14 @@ class Campaign:
         for log in self.spec.logs:
             files += [log["measurements"], Path(log["track"]) / TRACK_INPUT] + ([log["map"]] if log["map"] else [])
         return files
+
+    def output_names(self) -> list[str]:
+        """The files a run writes under its output folder, relative to it (for the outputs' checks)."""
+        from .logs import ESTIMATE, SIGMA
+        from .run import DONE, FAILED
+
+        files = [ESTIMATE, SIGMA, ESTIMATE + ".json", SIGMA + ".json", "case.json", DONE, FAILED, "traceback.txt"]
+        return [f"cases/{log['name']}/{f}" for log in self.spec.logs for f in files]
 
     def cases(self) -> list[dict]:
         """Every log as a case (see :func:`resolve_logs`)."""

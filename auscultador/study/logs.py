@@ -1,7 +1,7 @@
 """One recorded log of a campaign, identified where it is scheduled (a Dask worker): its files and figures.
 
-:func:`identify_log` does what ``auscultador identify --measurements M [--map MAP] --track T --start S
-[--vehicle V] --out est.csv --uncertainty sigma.csv`` does with the log's options, through the same calls
+:func:`identify_log` does what ``auscultador identify --measurements M [--map MAP] [--resample [HZ]] --track T
+--start S [--vehicle V] --out est.csv --uncertainty sigma.csv`` does with the log's options, through the same calls
 (:mod:`auscultador.identification.record`: the run-length check, the provenance, the files), so its
 ``est.csv`` is the command's byte for byte. It writes under ``DIR/cases/<name>/``: ``est.csv`` and
 ``sigma.csv`` with their JSON sidecars; :func:`auscultador.study.run.run_case` adds ``case.json`` and the marker.
@@ -27,7 +27,7 @@ SIGMA = "sigma.csv"
 def log_record(case: dict) -> dict:
     """What a log's ``case.json`` holds: its inputs (paths, start, options) and their digest."""
     keys = ("id", "index", "campaign", "campaign_file", "measurements", "map", "track", "vehicle", "start",
-            "identify", "inputs_sha256")
+            "resample", "identify", "inputs_sha256")
     return {k: case.get(k) for k in keys}
 
 
@@ -58,12 +58,13 @@ def identify_log(case: dict, folder: Path, figures: dict) -> None:
     track = Path(case["track"])
     vehicle = load_vehicle(case["vehicle"])
     opts = options(case["identify"])
-    meas = Measurements.from_file(measurements, map=map_path)
+    resample = case.get("resample", False)
+    meas = Measurements.from_file(measurements, map=map_path, resample=resample)
     check_advance(meas, measurements)
     t0 = time.perf_counter()
     result = identify(meas, track, case["start"], vehicle=vehicle, options=opts)
     figures["identify_s"] = time.perf_counter() - t0
-    sidecar = provenance(meas, measurements, map_path, track, vehicle.source, opts, case["start"])
+    sidecar = provenance(meas, measurements, map_path, track, vehicle.source, opts, case["start"], resample)
     write_estimate(result, folder / ESTIMATE, folder / SIGMA, sidecar)
     figures.update(fit_figures(result))
 
