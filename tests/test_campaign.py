@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -272,3 +273,13 @@ def test_cli_refuses_a_campaign_that_would_overwrite_its_input(campaign, capsys)
     err = capsys.readouterr().err
     assert "refusing to overwrite an input" in err and "cases/a/est.csv" in err
     assert not (root / "collide" / "summary.csv").exists()
+
+
+def test_batch_plot_draws_a_campaign_per_log(batch, capsys):
+    out, _ = batch
+    assert main(["batch", "plot", str(out)]) == 0          # by default the channels' fit
+    written = [ln.split(" ", 1)[1] for ln in capsys.readouterr().out.splitlines() if ln.startswith("wrote ")]
+    assert sorted(Path(p).name for p in written) == sorted(f"fit_rms_{ch}_by_case.png" for ch in CHANNELS[:-1])
+    assert all(Path(p).stat().st_size > 1000 for p in written)
+    assert main(["batch", "plot", str(out), "--figure", "identify_s"]) == 0
+    assert (out / "plots" / "identify_s_by_case.png").is_file()

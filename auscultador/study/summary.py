@@ -96,7 +96,8 @@ def read_summary(out: str | Path):
 
 def plot_summary(out: str | Path, figures: list[str] | None = None, axis: str | None = None,
                  folder: str | Path | None = None) -> list[Path]:
-    """Figures of the study in ``out``: each figure against each swept axis, one line per other-axes value.
+    """Figures of the study in ``out``: each figure against each swept axis, one line per other-axes value (a
+    campaign of logs, which sweeps nothing: each figure per log, by default the channels' ``fit_rms_``).
 
     Parameters
     ----------
@@ -112,7 +113,7 @@ def plot_summary(out: str | Path, figures: list[str] | None = None, axis: str | 
     Returns
     -------
     list of pathlib.Path
-        The PNG files, ``<figure>_vs_<axis>.png``.
+        The PNG files, ``<figure>_vs_<axis>.png`` (a campaign: ``<figure>_by_case.png``).
     """
     import matplotlib
 
@@ -128,6 +129,7 @@ def plot_summary(out: str | Path, figures: list[str] | None = None, axis: str | 
         raise InputError("no case is done yet: nothing to plot", Path(out) / SUMMARY_CSV)
     numeric = [c for c in df.columns if c not in axes and c not in ("case", "status", "error", "worker")
                and pd.api.types.is_numeric_dtype(df[c]) and not pd.api.types.is_bool_dtype(df[c])]
+    figures_given = bool(figures)
     if figures:
         unknown = [f for f in figures if f not in df.columns]
         if unknown:
@@ -136,10 +138,14 @@ def plot_summary(out: str | Path, figures: list[str] | None = None, axis: str | 
         figures = [c for c in numeric if c.endswith(("_band_rms", "_band_max"))] or numeric
     if axis is not None and axis not in axes:
         raise InputError(f"no axis {axis!r} (axes: {', '.join(axes) or 'none'})", Path(out) / SUMMARY_CSV)
+    folder = Path(folder) if folder is not None else Path(out) / "plots"
+    if not axes:          # a campaign of logs (or a study without a sweep): each figure per case
+        if not figures_given:
+            figures = [c for c in numeric if c.startswith("fit_rms_")] or figures
+        return _plot_per_case(done, figures, folder)
     xs = [axis] if axis else [a for a in axes if done[a].nunique() > 1]
     if not xs:
         raise InputError("the study sweeps no axis with more than one value", Path(out) / SUMMARY_CSV)
-    folder = Path(folder) if folder is not None else Path(out) / "plots"
     folder.mkdir(parents=True, exist_ok=True)
     written = []
     for x in xs:
@@ -164,4 +170,30 @@ def plot_summary(out: str | Path, figures: list[str] | None = None, axis: str | 
             save_figure(fig, path)
             plt.close(fig)
             written.append(path)
+    return written
+
+
+def _plot_per_case(done, figures: list[str], folder: Path) -> list[Path]:
+    """Each figure's value per case (a campaign's logs, by name), one PNG per figure."""
+    import matplotlib.pyplot as plt
+
+    from ..plotting import save_figure
+
+    folder.mkdir(parents=True, exist_ok=True)
+    names = [str(c) for c in done["case"]]
+    written = []
+    for fig_name in figures:
+        fig, ax = plt.subplots(figsize=(max(4.0, 0.5 * len(names) + 2), 4))
+        scale = 1e3 if fig_name.endswith(("_band_rms", "_band_max")) else 1.0
+        ax.plot(range(len(names)), done[fig_name].astype(float) * scale, "o")
+        if fig_name.startswith("fit_rms_"):
+            ax.axhline(1.0, color="0.5", lw=0.8, ls="--")      # the noise model's own level
+        ax.set_xticks(range(len(names)), names, rotation=45, ha="right", fontsize=7)
+        ax.set_ylabel(fig_name + (" [mm]" if scale != 1.0 else ""))
+        ax.grid(True, alpha=0.3)
+        ax.set_title(f"{fig_name} by case", fontsize=9)
+        path = folder / f"{fig_name}_by_case.png"
+        save_figure(fig, path)
+        plt.close(fig)
+        written.append(path)
     return written
