@@ -12,6 +12,9 @@ Cases whose folder holds the completion marker (``done.json``) are not run again
 it stopped. A case that fails (in its steps, or because its worker died) is recorded with its error and the
 others go on; it is run again by the next invocation. The summary is rewritten from the rows as cases finish
 (at most every :data:`FLUSH_EVERY` s, and at the end): the markers are the record, the summary their table.
+
+:func:`run_cases` does all of that for any list of cases: a study's (:func:`run_study`) or a campaign's recorded
+logs (:mod:`auscultador.study.campaign`), whose marker also records the digest of the log's inputs.
 """
 
 from __future__ import annotations
