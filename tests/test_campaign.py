@@ -54,7 +54,7 @@ start = 0.5
 
 @pytest.fixture(scope="module")
 def campaign(tmp_path_factory, vehicle):
-    """Two noisy 3 s runs (about 2 m) on the shipped default track, the second with the LVDT's noise doubled; a
+    """Two noisy 2.5 s runs (3 m) on the shipped default track, the second with the LVDT's noise doubled; a
     0.4 s one; the design folder and the campaign file."""
     root = tmp_path_factory.mktemp("campaign")
     (root / "logs").mkdir()
@@ -62,7 +62,7 @@ def campaign(tmp_path_factory, vehicle):
     track = default_track_dir()     # built on first use
     shutil.copy(track / "trackInput.txt", root / "design" / "trackInput.txt")
     model = au.VehicleModel(vehicle, au.load_track(track))
-    res = au.simulate(model, t_end=3.0, dt=0.01)
+    res = au.simulate(model, t_end=2.5, dt=0.01)
     add_sensor_columns(model, res, noise=True, seed=11)
     write_measurements(res, root / "logs" / "a.csv")
     short = res.t <= 0.4
