@@ -1,0 +1,180 @@
+"""The benchmark's sensor world (benchmarks/sensor_world.py) does what it says: its own kinematics agree with the
+package's ideal readings, and each imperfection is the size and shape it claims."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.signal import welch
+
+from benchmarks.sensor_world import ANALOG, CHANNELS, IMU, World, WorldSpec, ideal_channels
+
+DT, LOGGER_DT = 0.0025, 0.01
+
+
+def synthetic_ideal(duration=120.0, dt=DT, speed=1.0):
+    """Smooth made-up physical quantities on a uniform grid (the world never looks at their meaning)."""
+    t = np.arange(0.0, duration, dt)
+    out = {"t": t}
+    for i, c in enumerate(ANALOG):
+        out[c] = 0.5 * np.sin(0.7 * t + i) + (9.81 if c == "imu_az" else 0.0)
+    out["encoder"] = speed * t
+    return out
+
+
+def quiet(**kw):
+    """A world with nothing on, then ``kw``."""
+    return WorldSpec(seed=3, white=False, constant_bias=0.0, **kw)
+
+
+def test_own_kinematics_match_the_package(vehicle, running_state):
+    from auscultador.sensors import ideal_readings
+
+    mine = ideal_channels(running_state, vehicle)
+    ref = ideal_readings(vehicle, running_state)
+    for c in CHANNELS:
+        scale = max(float(np.abs(ref[c]).max()), 1e-3)
+        assert np.max(np.abs(mine[c] - ref[c])) <= 1e-9 * scale + 1e-12, c
+
+
+def test_scale_factor_and_misalignment():
+    ideal = synthetic_ideal(20.0)
+    w = World(quiet(scale=0.01), _Vehicle())
+    out = w.measure(None, LOGGER_DT, ideal=ideal)
+    for c in IMU:
+        k = w.scale[c]
+        assert 0.005 <= abs(k) <= 0.01
+        np.testing.assert_allclose(out.channels[c], (1 + k) * ideal[c][::4], rtol=1e-12)
+        assert out.truth[f"scale_{c}"] == k
+    np.testing.assert_array_equal(out.channels["lvdt"], ideal["lvdt"][::4])
+
+    w = World(quiet(misalignment=np.deg2rad(0.5)), _Vehicle())
+    out = w.measure(None, LOGGER_DT, ideal=ideal)
+    ang = np.array([out.truth[f"misalignment_{a}"] for a in "xyz"])
+    assert np.all((np.abs(ang) >= np.deg2rad(0.25)) & (np.abs(ang) <= np.deg2rad(0.5)))
+    acc = np.column_stack([out.channels[c] for c in IMU[:3]])
+    ref = np.column_stack([ideal[c][::4] for c in IMU[:3]])
+    np.testing.assert_allclose(np.linalg.norm(acc, axis=1), np.linalg.norm(ref, axis=1), rtol=1e-12)
+    # to first order the IMU reads v − a × v (its axes turned by a from body 3's): the rotation's sense; the
+    # first-order term is ~0.1 m/s², the second-order rest below 2e-3
+    np.testing.assert_allclose(acc, ref - np.cross(ang, ref), atol=2e-3)
+    assert np.abs(acc - ref).max() > 0.05
+
+
+def test_lag_step_response():
+    ideal = synthetic_ideal(2.0)
+    step = (ideal["t"] >= 0.5).astype(float)
+    ideal["inclinometer"] = step
+    out = World(quiet(lag={"inclinometer": 0.04}), _Vehicle()).measure(None, LOGGER_DT, ideal=ideal)
+    y, t = out.channels["inclinometer"], out.t
+    # the sampled step rises between the samples either side of t = 0.5: it is a step half a step before
+    for after in (0.04, 0.08, 0.2):
+        i = np.argmin(np.abs(t - (0.5 + after)))
+        assert y[i] == pytest.approx(1.0 - np.exp(-(after + 0.5 * DT) / 0.04), abs=2e-3)
+    assert np.all(y[t < 0.5] == 0.0)
+    assert out.truth["inclinometer_lag"] == 0.04
+
+
+def test_coloured_noise_spectrum_and_correlation():
+    ideal = {c: np.zeros(200_000) for c in CHANNELS}
+    ideal["t"] = np.arange(200_000) * DT
+    spec = quiet(coloured=0.5)
+    w = World(spec, _Vehicle())
+    out = w.measure(None, LOGGER_DT, ideal=ideal)
+    x = out.channels["imu_ay"]
+    sig = 0.5 * 0.02
+    assert np.std(x) == pytest.approx(sig, rel=0.1)
+    lag = int(round(0.3 / LOGGER_DT))
+    r = np.mean(x[:-lag] * x[lag:]) / np.mean(x * x)
+    assert r == pytest.approx(np.exp(-1.0), abs=0.08)
+    f, p = welch(x, fs=1 / LOGGER_DT, nperseg=1024)
+    band = (f > 0.2) & (f < 20)
+    ratio = p[band] / w.noise_psd("imu_ay", f[band], LOGGER_DT, DT)
+    assert np.median(ratio) == pytest.approx(1.0, abs=0.1)
+    assert np.all((ratio > 0.6) & (ratio < 1.6))
+
+
+def test_noise_spectrum_of_everything_at_the_logger():
+    """The spectrum the Wiener bound is given is the one the data have: white, coloured, vibration (one line
+    above the logger's Nyquist), drift, quantization, spikes through the anti-alias filter or aliased."""
+    n = 240_000
+    ideal = {c: np.zeros(n) for c in CHANNELS}
+    ideal["t"] = np.arange(n) * DT
+    base = WorldSpec.preset("all", seed=5)
+    for aa in ((4, 0.4), None):
+        spec = replace(base, constant_bias=0.0, lag={}, dropouts=0, antialias=aa)
+        w = World(spec, _Vehicle())
+        out = w.measure(None, LOGGER_DT, ideal=ideal)
+        x = out.channels["imu_ax"]
+        f, p = welch(x, fs=1 / LOGGER_DT, nperseg=2048)
+        band = (f > 0.5) & (f < 45)
+        ratio = p[band] / w.noise_psd("imu_ax", f[band], LOGGER_DT, DT, duration=n * DT)
+        assert np.median(ratio) == pytest.approx(1.0, abs=0.15), aa
+        assert np.percentile(ratio, 95) < 1.6 and np.percentile(ratio, 5) > 0.6, aa
+    # without the filter the 85 Hz vibration folds onto 15 Hz: twice the 15 Hz line's power
+    spec = replace(base, constant_bias=0.0, white=False, coloured=0.0, bias_drift=0.0, spikes=0,
+                   quantization=False, dropouts=0, lag={})
+    p15 = []
+    for aa in ((4, 0.4), None):
+        w = World(replace(spec, antialias=aa), _Vehicle())
+        x = w.measure(None, LOGGER_DT, ideal=ideal).channels["imu_ax"]
+        f, p = welch(x, fs=1 / LOGGER_DT, nperseg=2048)
+        p15.append(p[(f > 13) & (f < 17)].sum())
+    assert p15[1] / p15[0] == pytest.approx(2.0, rel=0.25)
+
+
+def test_encoder_wear_slip_and_start_offset():
+    ideal = synthetic_ideal(60.0, speed=0.8)
+    spec = quiet(encoder_wear=0.005, start_offset=0.04)
+    w = World(spec, _Vehicle())
+    out = w.measure(None, LOGGER_DT, ideal=ideal)
+    k = out.truth["encoder_scale"]
+    assert 0.0025 <= abs(k - 1) <= 0.005
+    assert 0.02 <= abs(out.truth["encoder_offset"]) <= 0.04
+    true = ideal["encoder"][::4]
+    assert np.max(np.abs(k * out.channels["encoder"] - true)) <= 1e-4       # one count step, scaled
+    assert out.channels["encoder"][0] == 0.0
+
+    out = World(replace(spec, encoder_slip=(2, 0.02, 0.5)), _Vehicle()).measure(None, LOGGER_DT, ideal=ideal)
+    enc = k * out.channels["encoder"]
+    assert np.all(np.diff(enc) >= -1e-12)
+    assert len(out.events["slip"]) == 2
+    expected = sum(0.8 * d * slip for _, d, slip in out.events["slip"])
+    assert enc[-1] - true[-1] == pytest.approx(expected, abs=2e-4)
+
+
+def test_spikes_dropouts_quantization_and_biases():
+    ideal = synthetic_ideal(60.0)
+    out = World(quiet(dropouts=5), _Vehicle()).measure(None, LOGGER_DT, ideal=ideal)
+    nan = {c: int(np.isnan(out.channels[c]).sum()) for c in ANALOG}
+    assert sum(nan.values()) == sum(length for _, _, length in out.events["dropouts"]) > 0
+    for c, r0, length in out.events["dropouts"]:
+        assert np.isnan(out.channels[c][r0:r0 + length]).all()
+    out = World(quiet(spikes=30, quantization=True), _Vehicle()).measure(None, LOGGER_DT, ideal=ideal)
+    assert len(out.events["spikes"]) == 30
+    assert np.isfinite(out.channels["encoder"]).all()
+    clean = World(quiet(quantization=True), _Vehicle()).measure(None, LOGGER_DT, ideal=ideal)
+    diff = out.channels["imu_ax"] - clean.channels["imu_ax"]
+    spikes = np.abs(diff[np.isfinite(diff)]) > 0.1
+    assert spikes.sum() == sum(c == "imu_ax" for c, _, _ in out.events["spikes"])
+    from benchmarks.sensor_world import QUANTIZATION
+
+    q = QUANTIZATION["lvdt"]
+    v = clean.channels["lvdt"]
+    np.testing.assert_allclose(v / q, np.round(v / q), atol=1e-6)
+
+    out = World(WorldSpec(seed=3, white=False), _Vehicle()).measure(None, LOGGER_DT, ideal=ideal)
+    for c, b in out.biases.items():
+        np.testing.assert_allclose(out.channels[c] - ideal[c][::4], b, atol=1e-12)
+
+
+class _Noise:
+    def __init__(self, sigma, quantization=0.0):
+        self.sigma, self.bias, self.quantization = sigma, 0.0, quantization
+
+
+class _Vehicle:
+    """The vehicle file's noise table (all the world reads of a vehicle when given ideal quantities)."""
+
+    noise = {**{c: _Noise(0.02) for c in IMU[:3]}, **{c: _Noise(0.002) for c in IMU[3:]}, "lvdt": _Noise(1e-5),
+             "inclinometer": _Noise(1e-4), "encoder": _Noise(0.0, 1e-4)}
