@@ -3,6 +3,13 @@
 Usage::
 
     python benchmarks/identify.py [--quick] [--json PATH] [--cases NAME,...] [--no-identify] [--verbose] [--keep]
+    python benchmarks/identify.py --world [--quick] [--world-cases NAME,...] [--world-runs V:L:SEED,...] [--json PATH]
+
+``--world`` (issue 19, item 6; :mod:`benchmarks.world_bench`): the same true runs re-measured by sensors that are
+not the estimator's (:mod:`benchmarks.sensor_world`: misalignment, scale factors, drifting biases, coloured and
+vibration noise, lag, spikes, dropouts, quantization, anti-alias filter, a worn and slipping encoder, a start mark
+off by a few cm), each imperfection alone and all together, against issue 19's targets and the Wiener bound of
+each world's true noise spectrum. The rest of this docstring is the issue 9 mode.
 
 Cases (:mod:`benchmarks.cases`, ``hard_cases``): 40 m tracks with an S-bend, ERRI B176 high × 2 irregularities over
 0.1–20 m (1:10), speeds 0.7, 1.2 and 1.8 m/s, data from a vehicle off the nominal by up to ±5 % (masses, inertias,
@@ -386,7 +393,16 @@ def main(argv=None) -> int:
     ap.add_argument("--no-identify", action="store_true", help="baseline and bound only (fast)")
     ap.add_argument("--verbose", action="store_true", help="identify's progress lines")
     ap.add_argument("--keep", action="store_true", help="keep the temp folder (cases, estimates)")
+    ap.add_argument("--world", action="store_true",
+                    help="issue 19's mode: sensors that are not the estimator's (benchmarks/world_bench.py)")
+    ap.add_argument("--world-cases", default=None, help="with --world: comma-separated worlds (default: all, "
+                    "--quick: as_assumed, coloured, lag, encoder, all, all_but_dropouts)")
+    ap.add_argument("--world-runs", default=None,
+                    help="with --world: runs as SPEED:LENGTH:SEED,... (default 0.7:40:1,1.2:80:2,1.8:120:3; "
+                    "--quick 1.2:40:2)")
     args = ap.parse_args(argv)
+    if args.world:
+        return _main_world(args)
     specs = hard_cases(quick=args.quick)
     if args.cases:
         want = [c.strip() for c in args.cases.split(",") if c.strip()]
@@ -435,6 +451,23 @@ def main(argv=None) -> int:
     else:
         shutil.rmtree(tmp_root, ignore_errors=True)
     return 1 if out["failures"] else 0
+
+
+def _main_world(args) -> int:
+    tmp_root = Path(tempfile.mkdtemp(prefix="bidw_"))
+    os.environ.setdefault("AUSCULTADOR_CACHE", str(tmp_root / "cache"))
+    from benchmarks.world_bench import main_world
+
+    info = machine_info()
+    print(f"temp folder {tmp_root}; machine {info.get('cpu')} x{info.get('nproc')}, load {info.get('loadavg_start')}"
+          f", commit {info.get('commit')}", flush=True)
+    try:
+        return main_world(args, tmp_root)
+    finally:
+        if args.keep:
+            print(f"kept {tmp_root}")
+        else:
+            shutil.rmtree(tmp_root, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -178,3 +178,21 @@ class _Vehicle:
 
     noise = {**{c: _Noise(0.02) for c in IMU[:3]}, **{c: _Noise(0.002) for c in IMU[3:]}, "lvdt": _Noise(1e-5),
              "inclinometer": _Noise(1e-4), "encoder": _Noise(0.0, 1e-4)}
+
+
+def test_bound_with_the_world_noise(vehicle):
+    """The benchmark's bound with a world's noise spectrum is the package's bound when the world is the estimator's
+    (white noise of the vehicle file's σ), and the coloured part raises it."""
+    from auscultador.observability import wiener_bound
+    from benchmarks.world_bench import coloured_wiener_bound
+
+    ref = wiener_bound(vehicle, 1.2, "erri_b176_high", amplitude_factor=2.0, points=40)
+    white = coloured_wiener_bound(vehicle, 1.2, World(WorldSpec.preset("as_assumed"), vehicle), duration=40.0,
+                                  points=40)
+    coloured = coloured_wiener_bound(vehicle, 1.2, World(WorldSpec.preset("coloured"), vehicle), duration=40.0,
+                                     points=40)
+    for name, rows in ref["irregularities"].items():
+        for r in rows:
+            band = f"{r['band'][0]:g}-{r['band'][1]:g}"
+            assert white[name][band] == pytest.approx(r["bound"], rel=1e-9)
+            assert coloured[name][band] > 1.3 * white[name][band]
