@@ -145,7 +145,8 @@ class WorldSpec:
     seed
         Seed of every random draw (parameters and noise).
     white
-        White noise of the vehicle file's σ on the eight analog channels (the estimator's own assumption).
+        White noise of the vehicle file's σ on the eight analog channels (the estimator's own assumption; with
+        ``antialias``, of the file's density: see :meth:`World._white_sigma`).
     constant_bias
         Factor on :data:`CONSTANT_BIAS` (drawn as above).
     misalignment
@@ -322,12 +323,14 @@ class World:
         return h
 
     def noise_psd(self, channel: str, f: np.ndarray, logger_dt: float = 0.01, internal_dt: float = 0.0025,
-                  duration: float | None = None) -> np.ndarray:
+                  duration: float | None = None, spikes: bool = True) -> np.ndarray:
         """The true one-sided noise PSD of ``channel`` at the logger's output, unit²/Hz, at ``f`` Hz (< Nyquist).
 
         Everything that is not the signal through :meth:`transfer`: white, coloured, vibration and drift (through
         the anti-alias filter; what it leaves above the logger's Nyquist frequency folds back), spikes and
         quantization (white at the logger's rate). A random-walk drift's 1/f² is cut at 1/``duration``.
+        ``spikes=False`` leaves the spikes out: they are outliers, not Gaussian noise, and a robust estimator
+        removes them, so a Wiener bound that counted their variance would be too lenient.
         """
         s = self.spec
         f = np.abs(np.asarray(f, dtype=float))
@@ -346,12 +349,12 @@ class World:
             ok = (fa >= 0) & (fa <= 0.5 * fs_i)
             if not np.any(ok):
                 continue
-            p = self._pre_psd(channel, fa, internal_dt, duration)
+            p = self._pre_psd(channel, fa, internal_dt, duration, logger_dt)
             if aa is not None:
                 p = p * np.abs(freqz(aa[0], aa[1], worN=fa, fs=fs_i)[1]) ** 2
             total_pre += np.where(ok, p, 0.0)
         post = 0.0
-        if s.spikes and channel in IMU + ("lvdt",):
+        if spikes and s.spikes and channel in IMU + ("lvdt",):
             n_ch = len(IMU) + 1
             rate = s.spikes / n_ch / (duration if duration else 60.0) * logger_dt       # per sample
             amp2 = (s.spike_size * self.sigma[channel]) ** 2 * 7.0 / 12.0      # E[U²], U ~ U(0.5, 1)
@@ -360,13 +363,26 @@ class World:
             post += 2.0 * QUANTIZATION[channel] ** 2 / 12.0 * logger_dt
         return total_pre + post
 
-    def _pre_psd(self, channel: str, f: np.ndarray, internal_dt: float, duration: float | None) -> np.ndarray:
+    def _white_sigma(self, channel: str, internal_dt: float, logger_dt: float) -> float:
+        """σ of the white noise per internal sample.
+
+        The vehicle file's σ is the logger's (a 100 Hz σ). Without an anti-alias filter the internal noise folds
+        whole into the logger's band, so the internal σ is the file's; with the filter its density is the file's
+        (σ·√(logger_dt/internal_dt) per internal sample), which is what a datasheet's noise density means: the
+        filter then removes only what aliasing would have added."""
+        sig = self.sigma[channel]
+        if self.spec.antialias and internal_dt < logger_dt:
+            return sig * np.sqrt(logger_dt / internal_dt)
+        return sig
+
+    def _pre_psd(self, channel: str, f: np.ndarray, internal_dt: float, duration: float | None,
+                 logger_dt: float) -> np.ndarray:
         """One-sided PSD (unit²/Hz) of the noise added at the internal rate, before the anti-alias filter."""
         s, sig = self.spec, self.sigma[channel]
         w = 2 * np.pi * f
         p = np.zeros_like(f)
         if s.white:
-            p = p + 2.0 * sig**2 * internal_dt
+            p = p + 2.0 * self._white_sigma(channel, internal_dt, logger_dt) ** 2 * internal_dt
         if s.coloured:
             sc, tau = s.coloured * sig, s.coloured_tau
             p = p + 4.0 * sc**2 * tau / (1.0 + (w * tau) ** 2)
@@ -449,7 +465,7 @@ class World:
             if c == "lvdt":
                 y[c] = y[c] + self.lvdt_offset
             if s.white:
-                y[c] = y[c] + sig * white
+                y[c] = y[c] + self._white_sigma(c, dt, logger_dt) * white
             if s.coloured:
                 y[c] = y[c] + _gauss_markov(col, s.coloured * sig, s.coloured_tau, dt)
             if s.vibration and c in IMU:

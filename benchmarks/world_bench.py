@@ -81,7 +81,8 @@ def coloured_wiener_bound(vehicle, speed: float, world: World, *, duration: floa
     """The Wiener bound of :func:`auscultador.observability.wiener_bound`, with the world's noise spectrum.
 
     The package's bound takes white noise of the vehicle file's σ; here each channel j has the world's own
-    one-sided noise PSD N_j(f) (:meth:`World.noise_psd`, per Hz, turned per rad/m by V/(2π)) and its gains H_j
+    one-sided noise PSD N_j(f) (:meth:`World.noise_psd`, per Hz, turned per rad/m by V/(2π); spikes left out:
+    outliers a robust estimator removes, not Gaussian noise) and its gains H_j
     go through the world's deterministic response G_j(f) (lag, anti-alias filter: :meth:`World.transfer`):
     P(Ω) = (S⁻¹ + Σ_j |G_j|² H_jᴴ H_j / N_j)⁻¹, integrated over each band. Returns ``{name: {band: RMS m}}``.
     """
@@ -99,7 +100,8 @@ def coloured_wiener_bound(vehicle, speed: float, world: World, *, duration: floa
         f = speed / wl
         H = np.transpose(frequency_response(vehicle, speed, wl)["gains"], (0, 2, 1))     # (n, 8, 4)
         G = np.stack([world.transfer(c, f, LOGGER_DT, INTERNAL_DT) for c in SENSOR_CHANNELS], axis=1)
-        N = np.stack([world.noise_psd(c, f, LOGGER_DT, INTERNAL_DT, duration=duration) * speed / (2 * np.pi)
+        N = np.stack([world.noise_psd(c, f, LOGGER_DT, INTERNAL_DT, duration=duration, spikes=False)
+                      * speed / (2 * np.pi)
                       for c in SENSOR_CHANNELS], axis=1)                                  # (n, 8)
         Hg = H * G[:, :, None]
         S = np.stack([p(omega) for p in psds], axis=1)
@@ -421,6 +423,32 @@ def print_summary(records: list[dict], pool: dict) -> None:
             print(f"  {key:20s} {n:12s} " + " ".join(cells))
 
 
+def markdown_table(records: list[dict]) -> str:
+    """The figures of every world as a Markdown table (for benchmarks/README.md)."""
+    b1, b2 = label(BANDS[0]), label(BANDS[1])
+    lines = ["| run | world | al 0.3–2.5 RMS (max) / bound | vp 0.3–2.5 | al 2.5–7 | vp 2.5–7 | cl | ga | "
+             "err/σ al, cl, ga, vp | ±2σ % al, cl, ga, vp | s/m |", "|" + "---|" * 11]
+    for rec in records:
+        if "errors" not in rec:
+            lines.append(f"| {rec['run']} | {rec['world']} | refused: {rec['failed'][:90]} |" + " |" * 8)
+            continue
+        ev, bd = rec["errors"], rec["bound"]
+
+        def cell(n, b, ev=ev, bd=bd):
+            r = ev[n][b]
+            return f"{r['rms'] * 1e3:.4f} ({r['max'] * 1e3:.3f}) / {bd[n][b] * 1e3:.4f}"
+
+        sr = ", ".join(f"{ev[n]['all']['sigma_ratio']:.2f}" if "sigma_ratio" in ev[n]["all"] else "-"
+                       for n in ("alignment", "cross_level", "gauge", "vertical"))
+        wi = ", ".join(f"{100 * ev[n]['all']['within_2sigma']:.0f}" if "within_2sigma" in ev[n]["all"] else "-"
+                       for n in ("alignment", "cross_level", "gauge", "vertical"))
+        lines.append(f"| {rec['run']} | {rec['world']} | {cell('alignment', b1)} | {cell('vertical', b1)} | "
+                     f"{cell('alignment', b2)} | {cell('vertical', b2)} | "
+                     f"{ev['cross_level']['all']['rms'] * 1e3:.4f} | {ev['gauge']['all']['rms'] * 1e3:.4f} | {sr} | "
+                     f"{wi} | {rec['time_per_metre']:.2f} |")
+    return "\n".join(lines)
+
+
 def main_world(args, tmp_root: Path) -> int:
     """The ``--world`` mode of benchmarks/identify.py; returns the exit code."""
     runs = QUICK_RUNS if args.quick else RUNS
@@ -464,6 +492,7 @@ def main_world(args, tmp_root: Path) -> int:
                                                 default=float))
     pool = pooled(records)
     print_summary(records, pool)
+    print("\n" + markdown_table(records))
     judged = [r for r in records if "targets" in r]
     pool_ok = all(r is not None and r["pass"] for bands in pool.get("ALL", {}).values() for r in bands.values())
     ok = bool(judged) and all(r["pass"] for r in judged) and pool_ok

@@ -111,6 +111,10 @@ def test_noise_spectrum_of_everything_at_the_logger():
         ratio = p[band] / w.noise_psd("imu_ax", f[band], LOGGER_DT, DT, duration=n * DT)
         assert np.median(ratio) == pytest.approx(1.0, abs=0.15), aa
         assert np.percentile(ratio, 95) < 1.6 and np.percentile(ratio, 5) > 0.6, aa
+    # with the filter, the white noise's density in the band is the vehicle file's σ at the logger's rate
+    w = World(WorldSpec(seed=1, constant_bias=0.0, antialias=(4, 0.4)), _Vehicle())
+    assert w.noise_psd("imu_ax", np.array([1.0]), LOGGER_DT, DT)[0] == pytest.approx(2 * 0.02**2 * LOGGER_DT,
+                                                                                    rel=1e-3)
     # without the filter the 85 Hz vibration folds onto 15 Hz: twice the 15 Hz line's power
     spec = replace(base, constant_bias=0.0, white=False, coloured=0.0, bias_drift=0.0, spikes=0,
                    quantization=False, dropouts=0, lag={})
