@@ -200,3 +200,43 @@ def test_bound_with_the_world_noise(vehicle):
             band = f"{r['band'][0]:g}-{r['band'][1]:g}"
             assert white[name][band] == pytest.approx(r["bound"], rel=1e-9)
             assert coloured[name][band] > 1.3 * white[name][band]
+
+
+class _Estimate:
+    """An estimate with a known error: truth + err, σ given (what evaluate() reads of an IdentificationResult)."""
+
+    def __init__(self, s, irregularities, sigma, columns=None):
+        self.s, self.irregularities, self.sigma, self._columns = s, irregularities, sigma, columns or {}
+
+    def columns(self):
+        return self._columns
+
+
+def test_benchmark_sigma_figures_and_pooling():
+    """RMS error / RMS σ and the ±2σ fraction come out of evaluate() and pooled() as constructed, band σ columns
+    are found under the sigma table's names, and a missing σ stays missing."""
+    from benchmarks.world_bench import _band_sigma, evaluate, pooled
+
+    rng = np.random.default_rng(0)
+    s = np.arange(0.0, 40.0, 0.01)
+    truth = rng.standard_normal((len(s), 4)) * 1e-3
+    sigma = np.full((len(s), 4), 2e-5)
+    err = rng.standard_normal((len(s), 4)) * np.array([2e-5, 4e-5, 1e-5, 2e-5])      # ratios 1, 2, 0.5, 1
+    band_key = "vertical_0.3_2.5m"
+    est = _Estimate(s, truth + err, sigma, {band_key: np.full(len(s), 1e-5)})
+    ev = evaluate(est, truth)
+    for i, (ratio, inside) in enumerate(((1.0, 0.954), (2.0, 0.683), (0.5, 1.0), (1.0, 0.954))):
+        r = ev[("alignment", "cross_level", "gauge", "vertical")[i]]["all"]
+        assert r["sigma_ratio"] == pytest.approx(ratio, rel=0.05)
+        assert r["within_2sigma"] == pytest.approx(inside, abs=0.02)
+    assert "sigma_ratio" in ev["vertical"]["0.3-2.5"] and "sigma_ratio" not in ev["alignment"]["0.3-2.5"]
+    assert _band_sigma(est, "vertical", (0.3, 2.5))[0] == 1e-5
+    wide = _Estimate(s, truth, np.hstack([sigma, np.arange(8) * np.ones((len(s), 8))]))
+    assert _band_sigma(wide, "cross_level", (2.5, 7.0))[0] == 3.0      # the table's order: al, al, cl, cl, ...
+    recs = [{"world": "w", "errors": ev}, {"world": "w", "errors": evaluate(_Estimate(s, truth + 3 * err, sigma),
+                                                                           truth)}]
+    pool = pooled(recs)
+    # pooled: √(Σerr² / Σσ²) over both runs = √((1 + 9)/2) × the single-run ratio
+    assert pool["w"]["alignment"]["all"]["sigma_ratio"] == pytest.approx(np.sqrt(5.0), rel=0.05)
+    assert pool["w"]["alignment"]["0.3-2.5"] is None
+    assert not pool["w"]["alignment"]["all"]["pass"] and list(pool)[-1] == "ALL"
