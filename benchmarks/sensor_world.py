@@ -278,7 +278,9 @@ class World:
     spec
         The imperfections.
     vehicle
-        The vehicle file's parameters: its geometry for the ideal quantities and its white σ per channel.
+        The vehicle file's parameters: its white σ per channel (what a datasheet says), and its geometry for the
+        ideal quantities when :meth:`measure` is given a run (pass ``ideal`` computed with the vehicle that ran
+        when that one is not the file's).
     """
 
     def __init__(self, spec: WorldSpec, vehicle):
@@ -416,14 +418,15 @@ class World:
         logger_dt
             The logger's sampling interval, s.
         ideal
-            ``{"t": (n,), channel: (n,) ...}`` physical quantities instead of ``result`` (tests).
+            ``{"t": (n,), channel: (n,) ...}`` physical quantities instead of ``result`` (:func:`ideal_channels`
+            computed once for many worlds, or made-up signals in tests).
 
         Returns
         -------
         WorldOutput
         """
         if ideal is None:
-            ideal = ideal_channels(result, self.vehicle)
+            ideal = ideal_channels(result, self.vehicle)      # the vehicle given is the one that ran
             t = np.asarray(result.t, dtype=float)
         else:
             t = np.asarray(ideal["t"], dtype=float)

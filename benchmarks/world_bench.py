@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.cases import CaseSpec, build_track_files
-from benchmarks.sensor_world import IMU, World, WorldSpec
+from benchmarks.sensor_world import IMU, World, WorldSpec, ideal_channels
 
 IRREGULARITIES = ("alignment", "cross_level", "gauge", "vertical")
 BANDS = ((0.3, 2.5), (2.5, 7.0))
@@ -316,7 +316,10 @@ def run_world(sim: dict, world_name: str, folder: Path, verbose: bool = False) -
     run: Run = sim["run"]
     spec = WorldSpec.preset(world_name, seed=run.seed)
     world = World(spec, sim["nominal"])         # the vehicle FILE's σ: what a datasheet and the estimator know
-    out = world.measure(sim["result"], LOGGER_DT)
+    if "ideal" not in sim:                      # the physical quantities of the TRUE vehicle, once per run
+        sim["ideal"] = {"t": np.asarray(sim["result"].t, dtype=float),
+                        **ideal_channels(sim["result"], sim["true_vehicle"])}
+    out = world.measure(None, LOGGER_DT, ideal=sim["ideal"])
     csv = out.write_csv(folder / f"{world_name}.csv")
     duration = float(out.t[-1])
     start_given = sim["spec"].start - out.truth["encoder_offset"]
