@@ -395,7 +395,7 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", action="store_true", help="keep the temp folder (cases, estimates)")
     ap.add_argument("--world", action="store_true",
                     help="issue 19's mode: sensors that are not the estimator's (benchmarks/world_bench.py)")
-    ap.add_argument("--world-cases", default=None, help="with --world: comma-separated worlds (default: all, "
+    ap.add_argument("--world-cases", default=None, help="with --world: comma-separated worlds (default: every world, "
                     "--quick: as_assumed, coloured, lag, encoder, all, all_but_dropouts)")
     ap.add_argument("--world-runs", default=None,
                     help="with --world: runs as SPEED:LENGTH:SEED,... (default 0.7:40:1,1.2:80:2,1.8:120:3; "
