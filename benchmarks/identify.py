@@ -400,6 +400,8 @@ def main(argv=None) -> int:
     ap.add_argument("--world-runs", default=None,
                     help="with --world: runs as SPEED:LENGTH:SEED,... (default 0.7:40:1,1.2:80:2,1.8:120:3; "
                     "--quick 1.2:40:2)")
+    ap.add_argument("--identify-options", default=None, type=json.loads,
+                    help='with --world: IdentificationOptions fields as JSON, e.g. \'{"estimate_sensor_model": true}\'')
     args = ap.parse_args(argv)
     if args.world:
         return _main_world(args)
@@ -456,7 +458,10 @@ def main(argv=None) -> int:
 def _main_world(args) -> int:
     tmp_root = Path(tempfile.mkdtemp(prefix="bidw_"))
     os.environ.setdefault("AUSCULTADOR_CACHE", str(tmp_root / "cache"))
+    from benchmarks import world_bench
     from benchmarks.world_bench import main_world
+
+    world_bench.IDENTIFY_OPTIONS.update(args.identify_options or {})
 
     info = machine_info()
     print(f"temp folder {tmp_root}; machine {info.get('cpu')} x{info.get('nproc')}, load {info.get('loadavg_start')}"

@@ -308,6 +308,10 @@ def simulate_run(run: Run, folder: Path) -> dict:
             "design": design, "truth_track": truth_track, "simulate_time": time.perf_counter() - t0}
 
 
+#: IdentificationOptions fields every world's ``identify`` gets (``identify.py --identify-options``).
+IDENTIFY_OPTIONS: dict = {}
+
+
 def run_world(sim: dict, world_name: str, folder: Path, verbose: bool = False) -> dict:
     """Measure the run with one world, identify, evaluate."""
     from auscultador.identification import IdentificationOptions, identify
@@ -333,7 +337,7 @@ def run_world(sim: dict, world_name: str, folder: Path, verbose: bool = False) -
     t0 = time.perf_counter()
     try:
         est = identify(csv, sim["design"], start_given, vehicle=sim["nominal"],
-                       options=IdentificationOptions(verbose=verbose))
+                       options=IdentificationOptions(verbose=verbose, **IDENTIFY_OPTIONS))
     except Exception as exc:  # noqa: BLE001 - a refusal or failure is a figure of the benchmark
         rec["failed"] = f"{type(exc).__name__}: {exc}".splitlines()[0]
         rec["wall"] = time.perf_counter() - t0

@@ -31,8 +31,10 @@ from ..simulation import Simulator, SolverOptions
 from ..track import Track
 from ..track.splines import SplineBasis
 from ..vehicle.parameters import SENSOR_NAMES, VehicleParameters
+from . import coloured
 from . import sensor_model as sm
 from .banded import BorderedBandedSystem
+from .drift import DriftSteps
 from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, linearizer_for
 from .measurements import Measurements
 from .options import IdentificationOptions
@@ -108,6 +110,7 @@ class _State:
     coeffs: np.ndarray          # (n_b, 4)
     params: np.ndarray          # (N_PARAMETERS,) the sensor model (:mod:`.sensor_model`)
     amplitude: np.ndarray       # (4,) prior amplitude factors
+    drift: np.ndarray           # (m, 7) the drifting biases' steps (:mod:`.drift`)
 
     @property
     def biases(self) -> np.ndarray:
@@ -180,6 +183,11 @@ class Identifier:
             start_sigma=o.start_sigma)
         if not o.estimate_biases:
             self.sensor_prior.free[sm.I_BIAS] = False
+        unknown = [n for n in o.hold_parameters if n not in sm.INDEX]
+        if unknown:
+            raise InputError(f"unknown sensor parameter(s) to hold: {', '.join(unknown)} "
+                             f"(known: {', '.join(sm.NAMES)})")
+        self.sensor_prior.free[[sm.INDEX[n] for n in o.hold_parameters]] = False
         limits = dict.fromkeys(CHANNELS, o.prior_wavelength_max)
         if o.vertical_wavelength_max is not None:
             limits["vertical"] = o.vertical_wavelength_max
@@ -257,8 +265,12 @@ class Identifier:
         prior = sum(float(state.coeffs[:, c] @ (self._Q[c] @ state.coeffs[:, c])) / amplitude[c] ** 2
                     for c in range(N_CHANNELS))
         d = state.params - self.sensor_prior.mean
-        self._cost_parts = {"data": data, "prior": prior, "sensors": float(np.sum(self.param_precision * d**2))}
-        return data + prior + self._cost_parts["sensors"]
+        sensors = float(np.sum(self.param_precision * d**2))
+        if self.drift is not None:
+            x = state.drift.ravel()
+            sensors += float(x @ (self._drift_Q @ x))
+        self._cost_parts = {"data": data, "prior": prior, "sensors": sensors}
+        return data + prior + sensors
 
     def _assemble(self, layout: Layout, lin, residual: np.ndarray, J_params: np.ndarray, dG_enc: np.ndarray,
                   state: _State, dt: float):
@@ -278,7 +290,11 @@ class Identifier:
         border_F[:, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = (np.einsum("na,nab->nb", lin.Fa, adv)
                                                           + np.einsum("ng,ngb->nb", lin.FG * kappa_scale, dG_enc))
         lin = replace(lin, Hz=sm.map_motion_rows(lin.Hz, state.params), HG=sm.map_motion_rows(lin.HG, state.params))
-        sensor = sample_blocks(layout, lin, residual, self.weights, border_H, border_F, dt, o.process_sigma)
+        extra_cols = extra_H = None
+        if self.drift is not None:
+            extra_cols, extra_H = self.drift.sample_columns(layout.extra0)
+        sensor = sample_blocks(layout, lin, residual, self.weights, border_H, border_F, dt, o.process_sigma,
+                               extra_cols, extra_H)
         blocks = [sensor]
         if self._calibration.size:
             blocks.append(value_blocks(layout, self._calibration, state.coeffs, o.calibration_sigma))
@@ -287,9 +303,14 @@ class Identifier:
         j = np.arange(max(layout.basis.n - reach, 0))
         prior_span = int(np.abs(layout.position[layout.coeff_id(j + reach, 0)]
                                 - layout.position[layout.coeff_id(j, 0)]).max(initial=0)) + N_CHANNELS
+        if self.drift is not None and self.drift.m > 1:
+            ids = self.drift.ids(layout.extra0)
+            prior_span = max(prior_span, int(np.abs(layout.position[ids[1:]] - layout.position[ids[:-1]]).max()))
         neq = NormalEquations(layout, max(NormalEquations.bandwidth(layout, blocks), prior_span) + N_CHANNELS)
         for b in blocks:
             neq.add(b)
+        if self.drift is not None:
+            neq.add_precision(self.drift.ids(layout.extra0).ravel(), self._drift_Q, state.drift.ravel())
         # the slip starts at rest as the nominal run does: a weak pin of δyS at the first two samples
         neq.add_precision(np.array([0, 1]), sps.identity(2, format="csr") / 1e-4**2, np.zeros(2))
         neq.add_corner_prior(self.param_precision, state.params - self.sensor_prior.mean)
@@ -306,7 +327,7 @@ class Identifier:
         system = BorderedBandedSystem(band, border, corner)
         d_pos, d_par = system.solve(g, h)
         d_z, d_c, _ = layout.split(d_pos, d_par)
-        self._last_delta = (d_z, d_c, d_par)
+        self._last_delta = (d_z, d_c, layout.extra(d_pos), d_par)
         return system, d_c, d_par
 
     # ---- the loop -------------------------------------------------------------------------------------------
@@ -346,8 +367,17 @@ class Identifier:
         self._Q = [self.prior[ch].coefficient_precision(basis.n, basis.h) for ch in CHANNELS]
         self._prior_reach = max(int(np.abs(q.row - q.col).max(initial=0)) for q in (Q.tocoo() for Q in self._Q))
         amp0 = 1.0 if o.prior_amplitude is None else float(o.prior_amplitude)
+        self.drift = None
+        if o.bias_drift:
+            m_ = self.vehicle.sensor_model
+            rates = np.array([m_["accelerometer_bias_drift"]] * 3 + [m_["gyroscope_bias_drift"]] * 3
+                             + [m_["inclinometer_bias_drift"]]) * self.sensor_prior.free[sm.I_BIAS]
+            if np.any(rates > 0):
+                self.drift = DriftSteps(self.meas.t, self.profile[:, 0], rates, o.drift_spacing, o.drift_time_max)
+                self._drift_Q = self.drift.precision()
         state = _State(coeffs=np.zeros((basis.n, N_CHANNELS)), params=self.sensor_prior.mean.copy(),
-                       amplitude=np.full(N_CHANNELS, amp0))
+                       amplitude=np.full(N_CHANNELS, amp0),
+                       drift=np.zeros((self.drift.m if self.drift is not None else 0, len(BIAS_CHANNELS))))
         survey = (res.s[:, 2:4].min(), res.s[:, 2:4].max())
         s_out = np.arange(np.ceil(survey[0] * 100) / 100, survey[1] + 1e-9, 0.01)
         stats: dict = {"iterations": [], "converged": False, "encoder_checks": list(self.encoder_notes)}
@@ -367,7 +397,7 @@ class Identifier:
                     # linearize about the iterate less its shortest waves (see nominal_wavelength_min): the
                     # step below is solved from there, so nothing of the estimate is lost
                     state = _State(coeffs=basis.low_pass(state.coeffs, o.nominal_wavelength_min),
-                                   params=state.params, amplitude=state.amplitude)
+                                   params=state.params, amplitude=state.amplitude, drift=state.drift)
                 try:
                     model, res = self.nominal_run(self._irregularity_samples(basis, state.coeffs, state.params),
                                                   state.params)
@@ -380,6 +410,8 @@ class Identifier:
             ideal = ideal_readings(self.vehicle, res)
             y_nom = np.column_stack([ideal[c] for c in FIT_CHANNELS])
             y_pred, J_params = sm.predict(y_nom, state.params, dt)
+            if self.drift is not None:
+                y_pred = y_pred + self.drift.at_samples(state.drift)
             residual = (self.y_meas - y_pred) * self.present
             cost = self._cost(residual, state, state.amplitude)
             parts = dict(self._cost_parts)
@@ -391,7 +423,7 @@ class Identifier:
                     logger.info("iteration %d: cost %.6g rose above %.6g; halving the step", it + 1, cost, best_cost)
                     b = best[1]
                     state = _State(coeffs=0.5 * (b.coeffs + state.coeffs), params=0.5 * (b.params + state.params),
-                                   amplitude=state.amplitude)
+                                   amplitude=state.amplitude, drift=0.5 * (b.drift + state.drift))
                     continue
                 logger.info("iteration %d: cost %.6g rose above %.6g; keeping the previous estimate",
                             it + 1, cost, best_cost)
@@ -410,7 +442,8 @@ class Identifier:
             self.timing["linearize"] += time.perf_counter() - t0
             lin, dG_enc = self._encoder_frame(lin, state)
             z_keys = _z_keys(basis, lin.contacts)
-            layout = Layout(len(res), basis, z_keys, sm.N_PARAMETERS)
+            layout = Layout(len(res), basis, z_keys, sm.N_PARAMETERS,
+                            None if self.drift is None else self.drift.keys(z_keys))
             t0 = time.perf_counter()
             neq, sensor = self._assemble(layout, lin, residual, J_params, dG_enc, state, dt)
             self.timing["assemble"] += time.perf_counter() - t0
@@ -423,7 +456,10 @@ class Identifier:
                 system, d_c, d_par, amplitude, sweeps = self._amplitude_sweeps(neq, layout, state, system, d_c,
                                                                                d_par)
             post = _post_step_residual(sensor, layout, self._last_delta)
-            new = _State(coeffs=state.coeffs + d_c, params=state.params + d_par, amplitude=amplitude)
+            self._last_fit = (sensor, post)
+            d_drift = self._last_delta[2].reshape(state.drift.shape)
+            new = _State(coeffs=state.coeffs + d_c, params=state.params + d_par, amplitude=amplitude,
+                         drift=state.drift + d_drift)
             # the lag is a time constant: it stays ≥ 0
             new.params[sm.I_LAG] = max(new.params[sm.I_LAG], 0.0)
             # how far the estimate moved since the last iteration's (not from the smoothed linearization point)
@@ -478,6 +514,35 @@ class Identifier:
         survey = (lo_s, hi_s)
         s_out = np.arange(np.ceil(lo_s * 100) / 100, hi_s + 1e-9, 0.01)
         return self._result(state, basis, layout, system, s_out, survey, stats, wall0)
+
+    def _coloured_sigma(self, system, layout, basis, s_out, u_out, sigma, band_sigma, stats):
+        """σ (unfiltered and per band) with what the noise's excess over the model adds (:mod:`.coloured`), and
+        each channel's measured noise excess in the sidecar's statistics."""
+        sensor, post = self._last_fit
+        mask = self.weights > 0
+        dt = self.meas.dt
+        rng = np.random.default_rng(20261221)
+        spectrum = coloured.noise_excess(system, layout, sensor, post, mask, dt, rng)
+        f = spectrum["f"]
+        sel = (f > 0.05) & (f < 10.0)
+        stats["noise_spectrum"] = {
+            c: {"excess_max": float(spectrum["S"][i, sel].max(initial=0.0)),
+                "excess_max_all": float(spectrum["S"][i].max(initial=0.0)),
+                "excess_mean": float(spectrum["S"][i, sel].mean()) if sel.any() else float("nan"),
+                "retained_min": float(spectrum["R"][i, sel].min(initial=1.0))}
+            for i, c in enumerate(FIT_CHANNELS)}
+        extra = coloured.extra_sigma(
+            system, layout, sensor, spectrum, mask, dt, lambda c: basis.evaluate(c, u_out), BANDS,
+            lambda x, band: band_pass(s_out, x, band), rng, draws=self.options.coloured_sigma_draws)
+        if extra is None:
+            stats["coloured_sigma"] = False
+            return sigma, band_sigma
+        stats["coloured_sigma"] = True
+        add, add_b = extra
+        sigma = _combine(sigma, add)
+        if band_sigma is not None:
+            band_sigma = {k: _combine(v, add_b[k]) for k, v in band_sigma.items()}
+        return sigma, band_sigma
 
     def _encoder_undetected(self, system, state: _State, stats: dict) -> bool:
         """With ``estimate_encoder="auto"``, once converged: whether the encoder's scale and offset are both
@@ -604,6 +669,9 @@ class Identifier:
             sigma = posterior_sigma(layout, system.inverse_band(), u_out)
             if o.band_sigma_draws:
                 band_sigma = _band_sigma(system, layout, u_out, o.band_sigma_draws)
+            if o.coloured_sigma_draws and getattr(self, "_last_fit", None) is not None:
+                sigma, band_sigma = self._coloured_sigma(system, layout, basis, s_out, u_out, sigma, band_sigma,
+                                                         stats)
             self.timing["uncertainty"] += time.perf_counter() - t0
         irr = basis.evaluate(state.coeffs, self.encoder_position(s_out, state.params))
         stats["wall_time"] = time.perf_counter() - wall0
@@ -620,6 +688,10 @@ class Identifier:
             sd = np.sqrt(np.maximum(np.diag(system.corner_covariance()), 0.0))
         if o.estimate_biases:
             stats["bias_sigma"] = dict(zip(BIAS_CHANNELS, sd[sm.I_BIAS].tolist(), strict=True))
+        if self.drift is not None and state.drift.size:
+            stats["bias_drift"] = {c: {"max_abs": float(np.abs(state.drift[:, i]).max()),
+                                       "end": float(state.drift[-1, i])} for i, c in enumerate(BIAS_CHANNELS)}
+            stats["bias_drift_steps"] = int(self.drift.m)
         stats["sensor_parameters"] = {
             name: {"value": float(state.params[i]), "sigma": float(sd[i]) if self.sensor_prior.free[i] else 0.0,
                    "unit": sm.UNITS[name], "estimated": bool(self.sensor_prior.free[i]),
@@ -627,6 +699,10 @@ class Identifier:
             for i, name in enumerate(sm.NAMES) if not name.startswith("bias_")}
         return IdentificationResult(s=s_out, irregularities=irr, stats=stats, sigma=sigma, biases=biases,
                                     band_sigma=band_sigma)
+
+
+def _combine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.sqrt(a**2 + b**2)
 
 
 def _band_sigma(system: BorderedBandedSystem, layout: Layout, s: np.ndarray, draws: int,
@@ -640,9 +716,7 @@ def _band_sigma(system: BorderedBandedSystem, layout: Layout, s: np.ndarray, dra
     while done < draws:
         k = min(50, draws - done)
         d_pos, _ = system.sample(rng, k)
-        d = np.empty((layout.n_A, k))
-        d[layout.order] = d_pos
-        coeffs = d[2 * layout.n_t:].reshape(layout.basis.n, N_CHANNELS * k)
+        coeffs = layout.by_id(d_pos)[2 * layout.n_t:layout.extra0].reshape(layout.basis.n, N_CHANNELS * k)
         x = layout.basis.evaluate(coeffs, s)                       # (len(s), 4k): channel-major per draw
         for name, band in BANDS.items():
             xb = band_pass(s, x, band)
@@ -670,10 +744,10 @@ def _spike_screen(y: np.ndarray, present: np.ndarray, weights: np.ndarray, thres
 
 
 def _post_step_residual(blocks, layout: Layout, delta: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
-    """(n, 8) the sensors' weighted residuals that remain after the step ``delta`` = (δz, δc, δθ), by the
+    """(n, 8) the sensors' weighted residuals that remain after the step ``delta`` = (δz, δc, δe, δθ), by the
     linearized model (the residual about the new iterate, without another nominal run)."""
-    d_z, d_c, d_par = delta
-    d_id = np.concatenate([d_z.ravel(), d_c.ravel(), d_par])
+    d_z, d_c, d_e, d_par = delta
+    d_id = np.concatenate([d_z.ravel(), d_c.ravel(), d_e.ravel(), d_par])
     return blocks.r[:, :N_Y] - np.einsum("nrc,nc->nr", blocks.J[:, :N_Y], d_id[blocks.cols])
 
 

@@ -60,6 +60,9 @@ class IdentificationOptions:
     estimate_sensor_model
         Estimate the sensors as bought (:mod:`.sensor_model`): IMU scale factors and mounting misalignment,
         the LVDT's zero offset, the inclinometer's lag, with the vehicle file's ``[sensors.model]`` priors.
+    hold_parameters
+        Names of sensor parameters (:data:`.sensor_model.NAMES`) held at their prior mean although
+        ``estimate_sensor_model`` is on (e.g. the scale factors of a calibrated IMU).
     estimate_encoder
         Estimate the encoder's scale (a worn or mis-sized wheel) and the start mark's error: ``True``, ``False``
         or ``"auto"``: estimate them, and if both come out within ``encoder_threshold`` σ of a true reading
@@ -78,8 +81,14 @@ class IdentificationOptions:
     noise_eb
         Widen a channel's noise σ to what its residual shows when that is clearly above the vehicle file's
         (empirical Bayes; never narrowed): a wrong σ or vibration widens σ instead of fitting noise.
+    bias_drift, drift_spacing, drift_time_max
+        Let the biases drift (a random walk in time at the vehicle file's ``*_bias_drift`` rates, carried as
+        steps of at most ``drift_spacing`` m of advance and ``drift_time_max`` s: :mod:`.drift`).
     band_sigma_draws
         Posterior draws for the σ of the band-passed estimates (0: none).
+    coloured_sigma_draws
+        Draws of what noise beyond the model (each channel's residual spectrum over its noise σ, corrected for
+        what the fit absorbs: :mod:`.coloured`) adds to σ (0: σ of the white-noise model only).
     max_iterations, tolerance, cost_tolerance
         Gauss–Newton stops when the estimate moves less than ``tolerance`` (m, largest change), when an
         iteration lowers the cost by less than the fraction ``cost_tolerance``, or after ``max_iterations``
@@ -122,12 +131,17 @@ class IdentificationOptions:
     estimate_biases: bool = True
     bias_sigma: tuple[float, float, float] = (0.5, 0.05, 0.02)
     estimate_sensor_model: bool = False
+    hold_parameters: tuple[str, ...] = ()
     estimate_encoder: bool | str = "auto"
     encoder_threshold: float = 3.0
     start_sigma: float | None = None
     robust: float | None = 3.0
     noise_eb: bool = True
+    bias_drift: bool = True
+    drift_spacing: float = 0.25
+    drift_time_max: float = 2.0
     band_sigma_draws: int = 200
+    coloured_sigma_draws: int = 60
     max_iterations: int = 8
     tolerance: float = 2e-5
     cost_tolerance: float = 5e-3

@@ -133,13 +133,17 @@ class Layout:
     """Unknown ids and their order along the track.
 
     Ids: z_k = (yS_k, ẏS_k) → 2k, 2k + 1 (k = 0 … n_t − 1); coefficient (j, channel) → 2 n_t + 4 j + channel;
-    bias b → n_A + b (the border). ``position[id]`` is the id's row in the banded system.
+    then the ``extra_keys`` band unknowns (the drifting biases' steps) → 2 n_t + 4 n_b + e; border unknown b →
+    n_A + b. ``position[id]`` is the id's row in the banded system.
     """
 
-    def __init__(self, n_t: int, basis: CardinalBasis, z_keys: np.ndarray, n_bias: int):
-        self.n_t, self.basis, self.n_bias = n_t, basis, n_bias
-        self.n_A = 2 * n_t + N_CHANNELS * basis.n
-        keys = np.concatenate([np.repeat(z_keys, 2), np.repeat(np.arange(basis.n, dtype=float), N_CHANNELS)])
+    def __init__(self, n_t: int, basis: CardinalBasis, z_keys: np.ndarray, n_bias: int,
+                 extra_keys: np.ndarray | None = None):
+        extra = np.zeros(0) if extra_keys is None else np.asarray(extra_keys, dtype=float)
+        self.n_t, self.basis, self.n_bias, self.n_extra = n_t, basis, n_bias, len(extra)
+        self.extra0 = 2 * n_t + N_CHANNELS * basis.n
+        self.n_A = self.extra0 + self.n_extra
+        keys = np.concatenate([np.repeat(z_keys, 2), np.repeat(np.arange(basis.n, dtype=float), N_CHANNELS), extra])
         order = np.argsort(keys, kind="stable")
         self.position = np.empty(self.n_A + n_bias, dtype=np.int64)
         self.position[order] = np.arange(self.n_A)
@@ -151,9 +155,18 @@ class Layout:
 
     def split(self, delta_pos: np.ndarray, bias: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(δz (n_t, 2), δc (n_b, 4), δβ) from the banded system's solution in position order."""
-        d = np.empty(self.n_A)
+        d = self.by_id(delta_pos)
+        return d[:2 * self.n_t].reshape(-1, 2), d[2 * self.n_t:self.extra0].reshape(-1, N_CHANNELS), bias
+
+    def by_id(self, delta_pos: np.ndarray) -> np.ndarray:
+        """The band part of a solution (position order, first axis) in id order."""
+        d = np.empty((self.n_A,) + np.shape(delta_pos)[1:])
         d[self.order] = delta_pos
-        return d[:2 * self.n_t].reshape(-1, 2), d[2 * self.n_t:].reshape(-1, N_CHANNELS), bias
+        return d
+
+    def extra(self, delta_pos: np.ndarray) -> np.ndarray:
+        """The extra band unknowns (drift steps) of a solution in position order."""
+        return self.by_id(delta_pos)[self.extra0:]
 
 
 def coefficient_window(basis: CardinalBasis, contacts: np.ndarray) -> tuple[np.ndarray, int]:
@@ -183,13 +196,15 @@ def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.nda
 
 
 def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weights: np.ndarray,
-                  border_H: np.ndarray, border_F: np.ndarray, dt: float, sigma_acc: float) -> Blocks:
+                  border_H: np.ndarray, border_F: np.ndarray, dt: float, sigma_acc: float,
+                  extra_cols: np.ndarray | None = None, extra_H: np.ndarray | None = None) -> Blocks:
     """One block per sample k on (z_k, z_k+1; the coefficients under the vehicle then; the border unknowns).
 
     ``weights`` (n, 8) are each sample's and channel's 1/σ (zero for a missing sample, less than 1/σ where the
     robust loss down-weights it); ``border_H`` (n, 8, n_border) and ``border_F`` (n, n_border) the sensors' and
     the slip acceleration's sensitivities to the border unknowns (sensor parameters, the encoder's scale and
-    offset).
+    offset). ``extra_cols`` (n, e) are band unknowns each sample's sensors also see, with sensitivities
+    ``extra_H`` (n, 8, e) (the drifting biases' step at the sample's time).
 
     Rows: the 8 weighted sensor residuals on z_k = (δyS_k, δẏS_k), and the slip dynamics over the interval
     to k + 1 discretized exactly: z_k+1 = E_k z_k + Γ_k u_k, E_k = exp(A_k dt) with A = [[0, 1], F_z] and
@@ -206,7 +221,8 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     width = w0 + int(np.abs(lo[nxt] - lo).max())
     nb = layout.n_bias
     ncoef = width * N_CHANNELS
-    J = np.zeros((n, N_Y + 2, 4 + ncoef + nb))
+    ne = 0 if extra_cols is None else extra_cols.shape[1]
+    J = np.zeros((n, N_Y + 2, 4 + ncoef + ne + nb))
     r = np.zeros((n, N_Y + 2))
     # sensors on z_k: local columns 0, 1 (2, 3 in the last block, which is (z_n−2, z_n−1))
     last = np.arange(n) == n - 1
@@ -220,7 +236,9 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     for sh in np.unique(shift):
         sel = shift == sh
         Jc[sel, :N_Y, sh:sh + w0] = Jp[sel, :N_Y]
-    J[:, :N_Y, 4 + ncoef:] = border_H
+    J[:, :N_Y, 4 + ncoef + ne:] = border_H
+    if ne:
+        J[:, :N_Y, 4 + ncoef:4 + ncoef + ne] = extra_H
     J[:, :N_Y] *= weights[:, :, None]
     r[:, :N_Y] = residual * weights
     # dynamics over each interval k -> k + 1 (not in the last block)
@@ -236,7 +254,7 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
         for sh in np.unique(sh_part):
             sel = sh_part == sh
             Jdc[sel, :, sh:sh + w0] += 0.5 * G[sel][:, :, None, None] * Jp[part[sel], N_Y][:, None]
-    Jd[:, :, 4 + ncoef:] = 0.5 * G[:, :, None] * (border_F[k] + border_F[k + 1])[:, None, :]
+    Jd[:, :, 4 + ncoef + ne:] = 0.5 * G[:, :, None] * (border_F[k] + border_F[k + 1])[:, None, :]
     Jd *= w[None, :, None]
     J[k, N_Y:] = Jd
     z_first = np.where(last, np.maximum(np.arange(n) - 1, 0), np.arange(n))
@@ -245,7 +263,8 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
         win[last] = lo_b[n - 2] + np.arange(width)
     coeff_cols = layout.coeff_id(win[:, :, None], np.arange(N_CHANNELS)).reshape(n, -1)
     zc = np.column_stack([2 * z_first, 2 * z_first + 1, 2 * z_first + 2, 2 * z_first + 3])
-    cols = np.concatenate([zc, coeff_cols, np.broadcast_to(layout.n_A + np.arange(nb), (n, nb))], axis=1)
+    parts = [zc, coeff_cols] + ([extra_cols] if ne else [])
+    cols = np.concatenate(parts + [np.broadcast_to(layout.n_A + np.arange(nb), (n, nb))], axis=1)
     return Blocks(J=J, r=r, cols=cols)
 
 

@@ -107,11 +107,14 @@ class IdentificationResult:
         return Path(path)
 
     def columns(self) -> dict[str, np.ndarray]:
-        """``s``, the four irregularities and, if known, their posterior std ``sigma_<name>``, by name."""
+        """``s``, the four irregularities and, if known, their posterior std ``sigma_<name>`` and the band-passed
+        estimates' ``sigma_<name>_<band>`` (:data:`BANDS`), by name."""
         cols = {"s": self.s}
         cols.update({name: self.irregularities[:, i] for i, name in enumerate(OUTPUT_COLUMNS[1:])})
         if self.sigma is not None:
             cols.update({f"sigma_{name}": self.sigma[:, i] for i, name in enumerate(OUTPUT_COLUMNS[1:])})
+        for band, values in (self.band_sigma or {}).items():
+            cols.update({f"sigma_{name}_{band}": values[:, i] for i, name in enumerate(OUTPUT_COLUMNS[1:])})
         return cols
 
     def to_dataframe(self):
