@@ -160,10 +160,17 @@ def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarra
     for i in range(3):
         J[:, i, I_SCALE[i]] = ra[:, i]
         J[:, 3 + i, I_SCALE[3 + i]] = rg[:, i]
-    # R(θ + δ)ᵀ v ≈ Rᵀ v + (Rᵀ v) × δ for the small angles of a mount
+    # the mount's columns by central differences of the rotation (exact to 1e-10: the small-angle form
+    # R(θ + δ)ᵀ v ≈ Rᵀ v + (Rᵀ v) × δ misses terms of order θ g, a tenth of the column at a mount of 0.5°)
     k = params[I_SCALE]
-    J[:, ACC][:, :, I_MIS] = (1 + k[:3])[None, :, None] * cross_matrix(ra)
-    J[:, GYR][:, :, I_MIS] = (1 + k[3:])[None, :, None] * cross_matrix(rg)
+    h = 1e-6
+    for col in I_MIS:
+        up, dn = params.copy(), params.copy()
+        up[col] += h
+        dn[col] -= h
+        d = (rotation(up[I_MIS]).T - rotation(dn[I_MIS]).T) / (2 * h)
+        J[:, ACC, col] = (fa @ d.T) * (1 + k[:3])
+        J[:, GYR, col] = (wg @ d.T) * (1 + k[3:])
     h = max(1e-4, 1e-3 * tau)
     J[:, INC, I_LAG] = (first_order_lag(y_nom[:, INC], tau + h, dt) - first_order_lag(y_nom[:, INC], max(tau - h, 0),
                                                                                       dt)) / (tau + h - max(tau - h, 0))

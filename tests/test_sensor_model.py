@@ -1,0 +1,140 @@
+"""The sensor model of identification (issue 19): its readings and Jacobian, the drifting biases' prior, the
+noise excess's shaping, the encoder's checks and the vehicle file's priors."""
+
+import numpy as np
+import pytest
+
+import auscultador as au
+from auscultador.errors import InputError
+from auscultador.identification import Measurements
+from auscultador.identification import sensor_model as sm
+from auscultador.identification.coloured import _psd, shaped_noise
+from auscultador.identification.drift import DriftSteps
+from auscultador.identification.estimator import check_encoder
+
+
+def _nominal(n=400, dt=0.01, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * dt
+    y = np.column_stack([0.3 * np.sin(2 * t), 0.2 * np.cos(3 * t), 9.81 + 0.1 * np.sin(5 * t),
+                         0.05 * np.sin(4 * t), 0.03 * np.cos(6 * t), 0.04 * np.sin(t),
+                         0.13 + 1e-4 * np.sin(7 * t), 0.01 * np.sin(3 * t)])
+    return y + 1e-3 * rng.standard_normal(y.shape), dt
+
+
+def test_prediction_jacobian_matches_finite_differences():
+    y, dt = _nominal()
+    p = np.zeros(sm.N_PARAMETERS)
+    p[sm.I_BIAS] = [0.01, -0.02, 0.03, 1e-3, -2e-3, 3e-3, 1e-4]
+    p[sm.I_SCALE] = [0.01, -0.02, 0.005, 0.015, -0.01, 0.02]
+    p[sm.I_MIS] = [0.008, -0.005, 0.01]
+    p[sm.I_LVDT] = 2e-4
+    p[sm.I_LAG] = 0.03
+    p[sm.I_ENC_SCALE] = 1.0
+    _, J = sm.predict(y, p, dt)
+    for i, name in enumerate(sm.NAMES):
+        if name.startswith("encoder"):
+            assert np.all(J[:, :, i] == 0), name        # the encoder acts through the advance
+            continue
+        h = 1e-6 if i != sm.I_LAG else 1e-5
+        up, dn = p.copy(), p.copy()
+        up[i] += h
+        dn[i] -= h
+        fd = (sm.predict(y, up, dt)[0] - sm.predict(y, dn, dt)[0]) / (2 * h)
+        scale = np.abs(fd).max() + 1e-12
+        # the mount's Jacobian is its small-angle form: exact to the angle's size (1 %)
+        tol = 2e-2 if name.startswith("misalignment") else 1e-4
+        assert np.abs(J[:, :, i] - fd).max() < tol * scale, name
+
+
+def test_prediction_is_the_sensor_model():
+    """Scale, mount, offset and bias as the module docstring defines them; the lag's step response."""
+    y, dt = _nominal()
+    p = np.zeros(sm.N_PARAMETERS)
+    p[sm.I_ENC_SCALE] = 1.0
+    p[sm.INDEX["scale_imu_ay"]] = 0.01
+    p[sm.INDEX["bias_imu_wz"]] = 0.002
+    p[sm.I_LVDT] = 1e-4
+    out, _ = sm.predict(y, p, dt)
+    np.testing.assert_allclose(out[:, 1], 1.01 * y[:, 1])
+    np.testing.assert_allclose(out[:, 5], y[:, 5] + 0.002)
+    np.testing.assert_allclose(out[:, 6], y[:, 6] + 1e-4)
+    # the IMU axes turned about x by θ: gravity (on z) appears on y as g sin θ (a vector reads Rᵀ v)
+    q = np.zeros(sm.N_PARAMETERS)
+    q[sm.I_ENC_SCALE] = 1.0
+    q[sm.INDEX["misalignment_x"]] = 0.01
+    out, _ = sm.predict(np.tile([0, 0, 9.81, 0, 0, 0, 0.13, 0], (5, 1)).astype(float), q, dt)
+    assert out[0, 1] == pytest.approx(9.81 * np.sin(0.01), rel=1e-9)
+    step = np.r_[np.zeros(10), np.ones(300)]
+    lagged = sm.first_order_lag(step, 0.05, dt)
+    # the input rises linearly from sample 9 to 10; after that the exact lag of that ramp is
+    # 1 − (τ/dt)(e^(dt/τ) − 1) e^(−(t − t9)/τ)
+    tau = 0.05
+    k = np.arange(10, 40)
+    exact = 1 - tau / dt * (np.exp(dt / tau) - 1) * np.exp(-(k - 9) * dt / tau)
+    np.testing.assert_allclose(lagged[k], exact, atol=1e-12)
+    assert lagged[-1] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_drift_prior_is_a_random_walk_from_zero():
+    t = np.arange(0, 60, 0.01)
+    advance = np.where(t < 10, 0.0, 0.5 * (t - 10))          # 10 s at rest, then 0.5 m/s
+    rates = np.array([1e-3] * 3 + [1e-4] * 3 + [2e-5])
+    d = DriftSteps(t, advance, rates, spacing=0.25, time_max=2.0)
+    assert d.m == pytest.approx(5 + 25 * 0.5 / 0.25 * 2, abs=3)
+    assert np.all(np.diff(d.step) >= 0)
+    cov = np.linalg.inv(d.precision().toarray())
+    for ch, q in enumerate(rates):
+        var = np.diag(cov)[ch::7]
+        expect = q**2 * (d.centre - d.centre[0])
+        assert var[0] < 1e-4 * expect[-1]
+        np.testing.assert_allclose(var[1:], expect[1:], rtol=1e-3)
+
+
+def test_shaped_noise_has_the_asked_spectrum():
+    rng = np.random.default_rng(1)
+    dt, n = 0.01, 60000
+    f = np.linspace(0, 50, 200)
+    excess = np.tile(np.where(f < 2.0, 4.0, 0.5), (8, 1))
+    x = shaped_noise(rng, n, f, excess, dt)
+    fw, p = _psd(x, dt, 2000)
+    lo, hi = (fw > 0.3) & (fw < 1.5), (fw > 5) & (fw < 40)
+    assert p[lo].mean() == pytest.approx(4.0, rel=0.1)
+    assert p[hi].mean() == pytest.approx(0.5, rel=0.1)
+
+
+def _measurements(encoder):
+    t = np.arange(len(encoder)) * 0.01
+    ch = {name: np.zeros(len(t)) for name in au.vehicle.SENSOR_NAMES}
+    ch["encoder"] = np.asarray(encoder, dtype=float)
+    return Measurements(t=t, channels=ch)
+
+
+def test_encoder_checks():
+    meas, notes = check_encoder(_measurements(0.2 + np.linspace(0, 3, 300)), None)
+    assert meas.channels["encoder"][0] == 0.0 and notes and "zeroed" in notes[0]
+    with pytest.raises(InputError, match="sign"):
+        check_encoder(_measurements(-np.linspace(0, 3, 300)), None)
+    enc = np.linspace(0, 3, 300)
+    enc[150:160] -= 0.05
+    _, notes = check_encoder(_measurements(enc), None)
+    assert any("runs back" in n for n in notes)
+
+
+def test_vehicle_file_sets_the_sensor_priors(tmp_path):
+    from auscultador.vehicle.parameters import SENSOR_MODEL_DEFAULTS, default_vehicle_file
+
+    v = au.load_vehicle()
+    assert dict(v.sensor_model) == pytest.approx(SENSOR_MODEL_DEFAULTS) or set(v.sensor_model) == set(
+        SENSOR_MODEL_DEFAULTS)
+    text = default_vehicle_file().read_text()
+    own = tmp_path / "v.toml"
+    own.write_text(text + "\n[sensors.model]\nencoder_scale_sigma = 0.002\n" if "[sensors.model]" not in text
+                   else text.replace("encoder_scale_sigma = 0.01", "encoder_scale_sigma = 0.002"))
+    assert au.load_vehicle(own).sensor_model["encoder_scale_sigma"] == 0.002
+    prior = sm.SensorPrior.from_vehicle(au.load_vehicle(own), (0.5, 0.05, 0.02))
+    assert prior.sigma[sm.I_ENC_SCALE] == 0.002
+    bad = tmp_path / "bad.toml"
+    bad.write_text(own.read_text().replace("encoder_scale_sigma = 0.002", "encoder_scale_sigma = -1"))
+    with pytest.raises(InputError, match="encoder_scale_sigma"):
+        au.load_vehicle(bad)
