@@ -30,13 +30,14 @@ def test_prediction_jacobian_matches_finite_differences():
     p[sm.I_MIS] = [0.008, -0.005, 0.01]
     p[sm.I_LVDT] = 2e-4
     p[sm.I_LAG] = 0.03
+    p[sm.I_IMU_LAG] = 0.01
     p[sm.I_ENC_SCALE] = 1.0
     _, J = sm.predict(y, p, dt)
     for i, name in enumerate(sm.NAMES):
         if name.startswith("encoder"):
             assert np.all(J[:, :, i] == 0), name        # the encoder acts through the advance
             continue
-        h = 1e-6 if i != sm.I_LAG else 1e-5
+        h = 1e-6 if i not in sm.I_LAGS else 1e-5
         up, dn = p.copy(), p.copy()
         up[i] += h
         dn[i] -= h

@@ -461,7 +461,7 @@ class Identifier:
             new = _State(coeffs=state.coeffs + d_c, params=state.params + d_par, amplitude=amplitude,
                          drift=state.drift + d_drift)
             # the lag is a time constant: it stays ≥ 0
-            new.params[sm.I_LAG] = max(new.params[sm.I_LAG], 0.0)
+            new.params[sm.I_LAGS] = np.maximum(new.params[sm.I_LAGS], 0.0)
             # how far the estimate moved since the last iteration's (not from the smoothed linearization point)
             step = float(np.abs(basis.evaluate(new.coeffs - previous, s_out)).max())
             previous = new.coeffs

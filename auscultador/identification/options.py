@@ -130,7 +130,7 @@ class IdentificationOptions:
     process_sigma: float = 1e-3
     estimate_biases: bool = True
     bias_sigma: tuple[float, float, float] = (0.5, 0.05, 0.02)
-    estimate_sensor_model: bool = False
+    estimate_sensor_model: bool = True
     hold_parameters: tuple[str, ...] = ()
     estimate_encoder: bool | str = "auto"
     encoder_threshold: float = 3.0

@@ -8,7 +8,8 @@ Global sensor parameters (the dense border of the estimation problem, :class:`Se
 - a scale factor per IMU axis, reading = (1 + k) × true;
 - the IMU's mounting misalignment θ (three small angles): a vector v of body 3's axes reads R(θ)ᵀ v in the
   IMU's, R the rotation by the vector θ (accelerometers and gyroscopes share the mount);
-- the inclinometer's own first-order lag, time constant τ (reading' = (true − reading) / τ);
+- the inclinometer's own first-order lag, time constant τ (reading' = (true − reading) / τ), and one lag common
+  to the six IMU channels (the logger's anti-alias filter delays them all alike);
 - the encoder's scale κ and the start mark's error o: the advance of G2 is s_V(t) = start + o + κ·e(t), e the
   encoder's (smoothed) reading.
 
@@ -33,11 +34,11 @@ BIAS_CHANNELS = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "in
 #: The global parameters, in the border's order (the biases first, as before this model existed).
 NAMES = (*(f"bias_{c}" for c in BIAS_CHANNELS), "lvdt_offset", *(f"scale_{c}" for c in CHANNELS[:6]),
          "misalignment_x", "misalignment_y", "misalignment_z", "inclinometer_lag", "encoder_scale",
-         "encoder_offset")
+         "encoder_offset", "imu_lag")
 UNITS = {**{f"bias_{c}": u for c, u in zip(BIAS_CHANNELS, ["m/s^2"] * 3 + ["rad/s"] * 3 + ["rad"], strict=True)},
          "lvdt_offset": "m", **{f"scale_{c}": "1" for c in CHANNELS[:6]}, "misalignment_x": "rad",
          "misalignment_y": "rad", "misalignment_z": "rad", "inclinometer_lag": "s", "encoder_scale": "1",
-         "encoder_offset": "m"}
+         "encoder_offset": "m", "imu_lag": "s"}
 INDEX = {n: i for i, n in enumerate(NAMES)}
 N_PARAMETERS = len(NAMES)
 I_BIAS = np.arange(len(BIAS_CHANNELS))
@@ -45,6 +46,9 @@ I_SCALE = np.array([INDEX[f"scale_{c}"] for c in CHANNELS[:6]])
 I_MIS = np.array([INDEX[f"misalignment_{a}"] for a in "xyz"])
 I_LAG, I_ENC_SCALE, I_ENC_OFFSET = INDEX["inclinometer_lag"], INDEX["encoder_scale"], INDEX["encoder_offset"]
 I_LVDT = INDEX["lvdt_offset"]
+I_IMU_LAG = INDEX["imu_lag"]
+#: The lag parameters (time constants, kept ≥ 0).
+I_LAGS = np.array([I_LAG, I_IMU_LAG])
 #: Row of each fitted channel's bias parameter (−1: none), and the rows of the two IMU triads.
 BIAS_OF_CHANNEL = np.array([BIAS_CHANNELS.index(c) if c in BIAS_CHANNELS else -1 for c in CHANNELS])
 ACC, GYR, LVDT, INC = slice(0, 3), slice(3, 6), 6, 7
@@ -76,6 +80,7 @@ class SensorPrior:
         sig[I_SCALE] = [m["accelerometer_scale_sigma"]] * 3 + [m["gyroscope_scale_sigma"]] * 3
         sig[I_MIS] = m["misalignment_sigma"]
         sig[I_LAG] = m["inclinometer_lag_sigma"]
+        sig[I_IMU_LAG] = m["imu_lag_sigma"]
         sig[I_ENC_SCALE] = m["encoder_scale_sigma"]
         sig[I_ENC_OFFSET] = m["encoder_offset_sigma"] if start_sigma is None else start_sigma
         free = sig > 0
@@ -143,7 +148,9 @@ def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarra
     n = len(y_nom)
     TA, TG = imu_transform(params)
     y = np.empty_like(y_nom)
-    fa, wg = y_nom[:, ACC], y_nom[:, GYR]
+    tau_i = max(float(params[I_IMU_LAG]), 0.0)
+    lagged = np.column_stack([first_order_lag(y_nom[:, c], tau_i, dt) for c in range(6)])
+    fa, wg = lagged[:, ACC], lagged[:, GYR]
     y[:, ACC] = fa @ TA.T
     y[:, GYR] = wg @ TG.T
     y[:, LVDT] = y_nom[:, LVDT] + params[I_LVDT]
@@ -172,6 +179,12 @@ def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarra
         J[:, ACC, col] = (fa @ d.T) * (1 + k[:3])
         J[:, GYR, col] = (wg @ d.T) * (1 + k[3:])
     h = max(1e-4, 1e-3 * tau)
+    h_i = max(1e-4, 1e-3 * tau_i)
+    lo_i = max(tau_i - h_i, 0.0)
+    d_lag = np.column_stack([(first_order_lag(y_nom[:, c], tau_i + h_i, dt) - first_order_lag(y_nom[:, c], lo_i, dt))
+                             / (tau_i + h_i - lo_i) for c in range(6)])
+    J[:, ACC, I_IMU_LAG] = d_lag[:, ACC] @ TA.T
+    J[:, GYR, I_IMU_LAG] = d_lag[:, GYR] @ TG.T
     J[:, INC, I_LAG] = (first_order_lag(y_nom[:, INC], tau + h, dt) - first_order_lag(y_nom[:, INC], max(tau - h, 0),
                                                                                       dt)) / (tau + h - max(tau - h, 0))
     return y, J
