@@ -139,3 +139,24 @@ def test_vehicle_file_sets_the_sensor_priors(tmp_path):
     bad.write_text(own.read_text().replace("encoder_scale_sigma = 0.002", "encoder_scale_sigma = -1"))
     with pytest.raises(InputError, match="encoder_scale_sigma"):
         au.load_vehicle(bad)
+
+
+def test_marks_file_by_time_and_by_encoder(tmp_path):
+    from auscultador.identification.marks import DEFAULT_SIGMA, Marks
+
+    t = np.arange(0, 10, 0.01)
+    enc = 0.5 * t
+    (tmp_path / "a.csv").write_text("t,s,sigma\n2.0,3.5,0.002\n8.0,6.5,0.004\n")
+    m = Marks.read(tmp_path / "a.csv", t, enc)
+    np.testing.assert_allclose(m.t, [2.0, 8.0])
+    np.testing.assert_allclose(m.sigma, [0.002, 0.004])
+    (tmp_path / "b.csv").write_text("encoder;s\n1.0;3.5\n4,5;6.5\n")
+    m = Marks.read(tmp_path / "b.csv", t, enc)
+    np.testing.assert_allclose(m.t, [2.0, 9.0])
+    assert np.all(m.sigma == DEFAULT_SIGMA)
+    (tmp_path / "c.csv").write_text("t,s\n2.0,3.5\n20.0,6.5\n")
+    with pytest.raises(InputError, match="line 3.*outside the record"):
+        Marks.read(tmp_path / "c.csv", t, enc)
+    (tmp_path / "d.csv").write_text("when,s\n2.0,3.5\n")
+    with pytest.raises(InputError, match="'t' or 'encoder'"):
+        Marks.read(tmp_path / "d.csv", t, enc)

@@ -36,6 +36,7 @@ from . import sensor_model as sm
 from .banded import BorderedBandedSystem
 from .drift import DriftSteps
 from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, linearizer_for
+from .marks import Marks
 from .measurements import Measurements
 from .options import IdentificationOptions
 from .posterior import em_amplitudes, posterior_sigma
@@ -134,10 +135,13 @@ class Identifier:
         :class:`IdentificationOptions`.
     source
         Where the design came from, for messages.
+    marks
+        Known positions (:class:`.marks.Marks`): they tie the encoder's scale and offset to the track.
     """
 
     def __init__(self, vehicle: VehicleParameters, design: np.ndarray, start: float, measurements: Measurements,
-                 options: IdentificationOptions | None = None, source: Path | None = None):
+                 options: IdentificationOptions | None = None, source: Path | None = None,
+                 marks: Marks | None = None):
         self.vehicle = vehicle
         self.design = design
         self.start = float(start)
@@ -194,6 +198,10 @@ class Identifier:
         self.prior = track_class_prior(o.prior, o.prior_scale, limits, o.prior_wavelength_min,
                                        highpass=o.prior_highpass)
         self.param_precision = self.sensor_prior.precision()
+        self.marks = marks
+        if marks is not None and not self.sensor_prior.free[[sm.I_ENC_SCALE, sm.I_ENC_OFFSET]].all():
+            raise InputError("marks tie the encoder's scale and offset to the track: they need estimate_encoder "
+                             "(not False)", marks.source)
         self.timing = {"nominal": 0.0, "linearize": 0.0, "assemble": 0.0, "solve": 0.0, "uncertainty": 0.0}
 
     # ---- pieces of an iteration ---------------------------------------------------------------------------
@@ -266,6 +274,8 @@ class Identifier:
                     for c in range(N_CHANNELS))
         d = state.params - self.sensor_prior.mean
         sensors = float(np.sum(self.param_precision * d**2))
+        if self.marks is not None:
+            sensors += float(np.sum(self._mark_rows(state)[1] ** 2))
         if self.drift is not None:
             x = state.drift.ravel()
             sensors += float(x @ (self._drift_Q @ x))
@@ -314,7 +324,22 @@ class Identifier:
         # the slip starts at rest as the nominal run does: a weak pin of δyS at the first two samples
         neq.add_precision(np.array([0, 1]), sps.identity(2, format="csr") / 1e-4**2, np.zeros(2))
         neq.add_corner_prior(self.param_precision, state.params - self.sensor_prior.mean)
+        if self.marks is not None:
+            J, r = self._mark_rows(state)
+            neq.add_corner_rows(J, r)
         return neq, sensor
+
+    def _mark_rows(self, state: _State) -> tuple[np.ndarray, np.ndarray]:
+        """The marks' whitened residuals (s_mark − s_V(t_mark))/σ and their Jacobian on the border: s_V =
+        start + o + κ e(t), so ∂s_V/∂κ = e(t) and ∂s_V/∂o = 1."""
+        m = self.marks
+        e = np.interp(m.t, self.meas.t, self.encoder_jet[:, 0])
+        p = state.params
+        s_v = self.start + p[sm.I_ENC_OFFSET] + p[sm.I_ENC_SCALE] * e
+        J = np.zeros((len(m), sm.N_PARAMETERS))
+        J[:, sm.I_ENC_SCALE] = e / m.sigma
+        J[:, sm.I_ENC_OFFSET] = 1.0 / m.sigma
+        return J, (m.s - s_v) / m.sigma
 
     def _solve(self, neq: NormalEquations, layout: Layout, state: _State, amplitude: np.ndarray):
         """The Gauss–Newton step with the irregularities' prior at ``amplitude`` added to the data's normal
@@ -550,7 +575,8 @@ class Identifier:
         Records the test in ``stats["encoder"]``."""
         o = self.options
         idx = [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]
-        if o.estimate_encoder != "auto" or not self.sensor_prior.free[idx].all() or system is None:
+        if (o.estimate_encoder != "auto" or not self.sensor_prior.free[idx].all() or system is None
+                or self.marks is not None):
             return False
         sd = np.sqrt(np.maximum(np.diag(system.corner_covariance())[idx], 1e-300))
         z = np.abs(state.params[idx] - self.sensor_prior.mean[idx]) / sd
@@ -778,8 +804,8 @@ def _z_keys(basis: CardinalBasis, contacts: np.ndarray) -> np.ndarray:
 
 
 def identify(measurements: str | Path | Measurements, track: str | Path, start: float,
-             vehicle: VehicleParameters | None = None, options: IdentificationOptions | None = None
-             ) -> IdentificationResult:
+             vehicle: VehicleParameters | None = None, options: IdentificationOptions | None = None,
+             marks: str | Path | Marks | None = None) -> IdentificationResult:
     """Estimate alignment, cross level, gauge and vertical profile from a run's sensor channels.
 
     Parameters
@@ -795,6 +821,8 @@ def identify(measurements: str | Path | Measurements, track: str | Path, start: 
         Nominal vehicle (default: the thesis's).
     options
         :class:`IdentificationOptions`.
+    marks
+        Known positions: a marks file (:mod:`.marks`) or :class:`.marks.Marks`.
 
     Returns
     -------
@@ -811,4 +839,7 @@ def identify(measurements: str | Path | Measurements, track: str | Path, start: 
     if not folder.is_dir():
         raise InputError("track folder not found", folder)
     design = read_track_input(folder / TRACK_INPUT)
-    return Identifier(vehicle, design, start, meas, options, source=folder).run()
+    if marks is not None and not isinstance(marks, Marks):
+        enc = np.asarray(meas.channels["encoder"], dtype=float)
+        marks = Marks.read(marks, meas.t, enc - enc[np.isfinite(enc)][0])
+    return Identifier(vehicle, design, start, meas, options, source=folder, marks=marks).run()

@@ -380,6 +380,11 @@ class NormalEquations:
         self.corner += np.diag(precision)
         self.g[self.layout.n_A:] -= precision * current
 
+    def add_corner_rows(self, J: np.ndarray, r: np.ndarray) -> None:
+        """Residual rows on the border unknowns alone: r − J δ (J (rows, n_border), whitened)."""
+        self.corner += J.T @ J
+        self.g[self.layout.n_A:] += J.T @ r
+
     def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         nA, nb = self.layout.n_A, self.layout.n_bias
         # column-major storage: its transpose is LAPACK's (bw + 1, n) lower band, already in Fortran order
