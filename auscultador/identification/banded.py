@@ -59,15 +59,14 @@ class BorderedBandedSystem:
         """``k`` draws (x (n, k), y (m, k)) from N(0, M⁻¹), M the bordered matrix: with M = W Wᵀ,
         W = [[L, 0], [Bᵀ L⁻ᵀ, L_S]] (L_S L_Sᵀ the Schur complement), the draw is W⁻ᵀ z, z ~ N(0, I):
         y = L_S⁻ᵀ z_y and x = L⁻ᵀ z_x − A⁻¹ B y."""
-        from scipy.linalg import solve_banded
+        from scipy.linalg import lapack
 
         with threadpool_limits(**_ONE_THREAD):
             L = self.factor
-            bw, n = L.shape[0] - 1, L.shape[1]
-            U = np.zeros_like(L)                         # Lᵀ in LAPACK's upper band form: U[bw + i − j, j]
-            for d in range(bw + 1):
-                U[bw - d, d:] = L[d, :n - d]
-            x = solve_banded((0, bw), U, rng.standard_normal((n, k)), check_finite=False)
+            # Lᵀ x = z straight on the lower band factor (LAPACK's banded triangular solve, no copy of it)
+            x, info = lapack.dtbtrs(L, rng.standard_normal((L.shape[1], k)), uplo="L", trans="T")
+            if info:
+                raise np.linalg.LinAlgError(f"banded triangular solve failed (info {info})")
             if not self.m:
                 return x, np.zeros((0, k))
             c, _ = self.schur                            # upper: S = cᵀ c, so L_S⁻ᵀ z = c⁻¹ z

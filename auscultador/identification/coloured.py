@@ -20,6 +20,7 @@ draws of the model's noise through the estimator, R = PSD(ε − J δ)/PSD(ε), 
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sps
 from scipy.signal import welch
 
 from .linearization import N_CHANNELS, N_Y
@@ -35,26 +36,37 @@ def _psd(x: np.ndarray, dt: float, nperseg: int) -> tuple[np.ndarray, np.ndarray
     return f, p / (2.0 * dt)
 
 
-def _gather(blocks, eta: np.ndarray, n_unknowns: int) -> np.ndarray:
-    """Jᵀ η over the sensor rows of ``blocks`` (one right-hand side), in unknown-id order."""
-    contrib = np.einsum("nrc,nr->nc", blocks.J[:, :N_Y], eta)
-    return np.bincount(blocks.cols.ravel(), contrib.ravel(), minlength=n_unknowns)
+class _Rows:
+    """The whitened sensor rows J of the blocks as one sparse matrix (n·8 × unknowns), built once: Jᵀη and
+    J δ for many draws at once."""
+
+    def __init__(self, blocks, n_unknowns: int):
+        n, _, c = blocks.J.shape
+        rows = np.broadcast_to(np.arange(n * N_Y).reshape(n, N_Y, 1), (n, N_Y, c))
+        cols = np.broadcast_to(blocks.cols[:, None, :], (n, N_Y, c))
+        self.n = n
+        self.J = sps.csr_matrix((blocks.J[:, :N_Y].ravel(), (rows.ravel(), cols.ravel())),
+                                shape=(n * N_Y, n_unknowns))
+        self.JT = self.J.T.tocsr()
+
+    def gather(self, eta: np.ndarray) -> np.ndarray:
+        """Jᵀ η for draws ``eta`` (n, 8, k): (unknowns, k) in id order."""
+        return self.JT @ eta.reshape(self.n * N_Y, -1)
+
+    def apply(self, d: np.ndarray) -> np.ndarray:
+        """J δ for solutions ``d`` (unknowns, k) in id order: (n, 8, k)."""
+        return (self.J @ d).reshape(self.n, N_Y, -1)
 
 
 def _solve_ids(system, layout, g_id: np.ndarray) -> np.ndarray:
-    """H⁻¹ g with g in id order; the solution in id order."""
-    g = np.empty(layout.n_A + layout.n_bias)
+    """H⁻¹ g for right-hand sides g (unknowns, k) in id order; the solutions in id order."""
+    g = np.empty_like(g_id)
     g[layout.position] = g_id
     d_pos, d_border = system.solve(g[:layout.n_A], g[layout.n_A:])
-    out = np.empty(layout.n_A + layout.n_bias)
+    out = np.empty_like(g_id)
     out[layout.order] = d_pos
     out[layout.n_A:] = d_border
     return out
-
-
-def _apply(blocks, d_id: np.ndarray) -> np.ndarray:
-    """J δ over the sensor rows (n, 8)."""
-    return np.einsum("nrc,nc->nr", blocks.J[:, :N_Y], d_id[blocks.cols])
 
 
 def noise_excess(system, layout, blocks, residual: np.ndarray, mask: np.ndarray, dt: float,
@@ -84,12 +96,12 @@ def noise_excess(system, layout, blocks, residual: np.ndarray, mask: np.ndarray,
     f, p_res = _psd(np.where(mask, residual, 0.0), dt, nperseg)
     share = np.maximum(mask.mean(axis=0), 1e-9)
     p_res = p_res / share[None, :]
+    rows = _Rows(blocks, n_unknowns)
+    eps = rng.standard_normal((n, N_Y, draws)) * mask[:, :, None]
+    left = eps - rows.apply(_solve_ids(system, layout, rows.gather(eps))) * mask[:, :, None]
     kept = np.zeros_like(p_res)
-    for _ in range(draws):
-        eps = rng.standard_normal((n, N_Y)) * mask
-        d = _solve_ids(system, layout, _gather(blocks, eps, n_unknowns))
-        _, p_left = _psd(eps - _apply(blocks, d) * mask, dt, nperseg)
-        kept += p_left / share[None, :]
+    for k in range(draws):
+        kept += _psd(left[:, :, k], dt, nperseg)[1] / share[None, :]
     R = np.clip(kept / draws, MIN_RETAINED, 1.0)
     # a Welch estimate of a few segments scatters by tens of per cent from bin to bin: average over bands a
     # third of an octave or wider and keep only what stands out of that scatter (2 standard errors)
@@ -122,25 +134,30 @@ def shaped_noise(rng: np.random.Generator, n: int, f: np.ndarray, excess: np.nda
 def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: float, evaluate, bands: dict,
                 band_pass, rng: np.random.Generator, draws: int = 60) -> tuple[np.ndarray, dict] | None:
     """The σ the noise's excess over the model adds, unfiltered (n_s, 4) and per band ``{name: (n_s, 4)}``,
-    from ``draws`` draws of δ = H⁻¹ Jᵀ η; ``evaluate(coeffs)`` maps a coefficient draw (n_b, 4) to the output
-    grid (n_s, 4) and ``band_pass(x, band)`` band-passes such a draw. ``None`` if no channel's noise exceeds the
-    model's."""
+    from ``draws`` draws of δ = H⁻¹ Jᵀ η; ``evaluate(coeffs)`` maps coefficient draws side by side
+    (n_b, 4k) to the output grid (n_s, 4k) and ``band_pass(x, band)`` band-passes such columns. ``None`` if
+    no channel's noise exceeds the model's."""
     excess = np.clip(spectrum["S"] - 1.0, 0.0, None)
     if not np.any(excess > 0.05):
         return None
     n = len(mask)
     n_unknowns = layout.n_A + layout.n_bias
+    rows = _Rows(blocks, n_unknowns)
     acc = None
     acc_b = {}
     nc, ne = 2 * layout.n_t, layout.extra0
-    for _ in range(draws):
-        eta = shaped_noise(rng, n, spectrum["f"], excess, dt) * mask
-        d = _solve_ids(system, layout, _gather(blocks, eta, n_unknowns))
-        coeffs = d[nc:ne].reshape(layout.basis.n, N_CHANNELS)
-        x = evaluate(coeffs)
-        acc = x**2 if acc is None else acc + x**2
+    chunk = 20
+    for k0 in range(0, draws, chunk):
+        k = min(chunk, draws - k0)
+        eta = np.stack([shaped_noise(rng, n, spectrum["f"], excess, dt) for _ in range(k)], axis=2)
+        d = _solve_ids(system, layout, rows.gather(eta * mask[:, :, None]))
+        # all k draws' coefficients side by side: (n_b, 4k), channel-major, so each call serves the chunk
+        x = evaluate(d[nc:ne].reshape(layout.basis.n, N_CHANNELS * k))
+        sq = np.sum(x.reshape(len(x), N_CHANNELS, k) ** 2, axis=2)
+        acc = sq if acc is None else acc + sq
         for name, band in bands.items():
             xb = band_pass(x, band)
-            acc_b[name] = xb**2 if name not in acc_b else acc_b[name] + xb**2
+            sq = np.sum(xb.reshape(len(xb), N_CHANNELS, k) ** 2, axis=2)
+            acc_b[name] = sq if name not in acc_b else acc_b[name] + sq
     return np.sqrt(acc / draws), {k: np.sqrt(v / draws) for k, v in acc_b.items()}
 

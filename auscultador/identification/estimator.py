@@ -518,9 +518,12 @@ class Identifier:
             done = not moved_params and (step < o.tolerance or predicted < o.tolerance or (
                 len(stats["iterations"]) > 1 and fixed
                 and stats["iterations"][-2]["cost"] - cost < o.cost_tolerance * cost))
-            # "auto" decides on the encoder once converged, or when the iterations run out before
-            if (done or it + 1 == limit) and "encoder" not in stats and self._encoder_undetected(system, state,
-                                                                                                 stats):
+            # "auto" decides on the encoder once the estimate has settled to within 1 mm (the step after the
+            # first), once converged, or when the iterations run out before: a true-reading encoder is then
+            # pinned with one or two iterations more
+            settled = it > 0 and step < 50 * o.tolerance
+            if ((done or settled or it + 1 == limit) and "encoder" not in stats
+                    and self._encoder_undetected(system, state, stats)):
                 # the encoder reads true: pin its scale and offset and converge on the nominal ones (a few more
                 # iterations from here), so that a good encoder costs the estimate nothing
                 state.params[[sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = self.sensor_prior.mean[
@@ -693,11 +696,16 @@ class Identifier:
             t0 = time.perf_counter()
             u_out = self.encoder_position(s_out, state.params)
             sigma = posterior_sigma(layout, system.inverse_band(), u_out)
+            t1 = time.perf_counter()
+            self.timing["sigma"] = t1 - t0
             if o.band_sigma_draws:
                 band_sigma = _band_sigma(system, layout, u_out, o.band_sigma_draws)
+            t2 = time.perf_counter()
+            self.timing["band_sigma"] = t2 - t1
             if o.coloured_sigma_draws and getattr(self, "_last_fit", None) is not None:
                 sigma, band_sigma = self._coloured_sigma(system, layout, basis, s_out, u_out, sigma, band_sigma,
                                                          stats)
+            self.timing["coloured_sigma"] = time.perf_counter() - t2
             self.timing["uncertainty"] += time.perf_counter() - t0
         irr = basis.evaluate(state.coeffs, self.encoder_position(s_out, state.params))
         stats["wall_time"] = time.perf_counter() - wall0
@@ -740,7 +748,7 @@ def _band_sigma(system: BorderedBandedSystem, layout: Layout, s: np.ndarray, dra
     acc = {name: np.zeros((len(s), N_CHANNELS)) for name in BANDS}
     done = 0
     while done < draws:
-        k = min(50, draws - done)
+        k = min(100, draws - done)
         d_pos, _ = system.sample(rng, k)
         coeffs = layout.by_id(d_pos)[2 * layout.n_t:layout.extra0].reshape(layout.basis.n, N_CHANNELS * k)
         x = layout.basis.evaluate(coeffs, s)                       # (len(s), 4k): channel-major per draw

@@ -140,7 +140,7 @@ class IdentificationOptions:
     bias_drift: bool = True
     drift_spacing: float = 0.25
     drift_time_max: float = 2.0
-    band_sigma_draws: int = 200
+    band_sigma_draws: int = 100
     coloured_sigma_draws: int = 60
     max_iterations: int = 8
     tolerance: float = 2e-5
