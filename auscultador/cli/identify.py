@@ -8,10 +8,13 @@ import sys
 from pathlib import Path
 
 from ..errors import AuscultadorError, InputError
-from ._args import fail, finite_float, track_inputs
+from ._args import bounded_float, bounded_int, fail, finite_float, track_inputs
 
 #: Shortest run (arc length the encoder covers, m) the command accepts.
 MIN_ADVANCE = 0.5
+#: Rates ``--resample`` accepts, Hz: below 20 Hz the IMU no longer resolves the vehicle's motion (the guide's
+#: yaw and roll modes reach 5 Hz), above 2 kHz a record of a minute outgrows the estimation's memory.
+RESAMPLE_HZ = (20.0, 2000.0)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,7 +33,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--map", type=Path, default=None, metavar="MAP.toml",
                    help="logger map: source column, unit, sign and time offset of each channel "
                         "(example: models/logger_map_example.toml)")
-    p.add_argument("--resample", nargs="?", const=True, default=False, type=float, metavar="HZ",
+    p.add_argument("--resample", nargs="?", const=True, default=False,
+                   type=bounded_float(*RESAMPLE_HZ, " Hz"), metavar="HZ",
                    help="interpolate a non-uniform or gapped record onto a uniform grid (at HZ; default: the "
                         "median step)")
     p.add_argument("--track", type=Path, required=True, help="folder holding the design trackInput.txt")
@@ -41,18 +45,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--uncertainty", type=Path, default=None,
                    help="also write each irregularity's posterior standard deviation (1 sigma), same header and "
                         "grid as --out")
-    p.add_argument("--knot-spacing", type=float, default=None,
+    p.add_argument("--knot-spacing", type=finite_float, default=None,
                    help="B-spline knot spacing of the estimate, m (0.01 .. 0.5)")
     p.add_argument("--prior", default=None,
                    help="track class of the prior: erri_b176_low, erri_b176_high (default), fra_1 .. fra_6")
-    p.add_argument("--wavelength-max", type=float, default=None, metavar="M",
+    p.add_argument("--wavelength-max", type=finite_float, default=None, metavar="M",
                    help="longest wavelength the track's irregularities reach, m on the scale track (default 20, "
                         "EN 13848's D3 limit of 200 m at 1:10); the prior's long-wave limits follow from it")
-    p.add_argument("--prior-amplitude", type=float, default=None,
+    p.add_argument("--prior-amplitude", type=finite_float, default=None,
                    help="fixed factor on the prior's amplitude (default: estimated from the data)")
-    p.add_argument("--calibration-length", type=float, default=None,
+    p.add_argument("--calibration-length", type=finite_float, default=None,
                    help="arc length ahead of --start known to be free of irregularities, m (default 1)")
-    p.add_argument("--max-iterations", type=int, default=None, help="most Gauss-Newton iterations (default 6)")
+    p.add_argument("--max-iterations", type=bounded_int(1, 100), default=None,
+                   help="most Gauss-Newton iterations (default 6)")
+    p.add_argument("--skip-checks", action="append", default=None, metavar="NAME",
+                   help="pass over a pre-check of the record (repeatable or comma-separated): rest (starts at "
+                        "rest), accel-units (|f| at rest is g), time-units (a plausible speed), yaw (yaw rate "
+                        "follows the design curvature from --start), lift-off, or all")
     p.add_argument("--report", type=Path, default=None, metavar="DIR",
                    help="also write a survey report (figures, EN 13848-style indices, index.html) into DIR")
     from .report import add_report_options
@@ -63,49 +72,72 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Handler of ``identify``."""
+    """Handler of ``identify``: every input and output checked, then the pre-checks of the record, then the
+    estimation; a fit that failed is exit 3 with its estimate only in ``<out>.partial.csv``."""
     from dataclasses import asdict, replace
 
     import numpy as np
 
     from ..identification import Measurements, identify
-    from ..io.track_files import TRACK_INPUT
+    from ..identification.checks import fit_verdict, precheck
+    from ..io.track_files import TRACK_INPUT, read_track_input
     from ..vehicle.parameters import load_vehicle
 
     try:
         inputs, start = _check_inputs(args)
         opts = _options(args)
+        skip = _skip_checks(args)
         # the report draws the ±2σ band
         opts = replace(opts, uncertainty=args.uncertainty is not None or args.report is not None)
+        limits = None
         if args.report is not None:
-            from ..io.outputs import check_output_dir
-            from ..report import parse_formats, report_files
+            from ..report import parse_formats
+            from ..report.indices import SurveyLimits
 
             parse_formats(args.format)
-            if args.dpi <= 0:
-                raise InputError(f"--dpi must be positive, got {args.dpi}")
-            check_output_dir(args.report, report_files(args.format), "--report", [*inputs, args.limits])
+            limits = SurveyLimits.load(args.limits)
+        elif args.limits is not None:
+            raise InputError("--limits is used by the report: pass --report DIR too", args.limits)
+        _check_outputs(args, inputs)
         vehicle = load_vehicle(args.vehicle)
+        design = read_track_input(args.track / TRACK_INPUT)
         meas = Measurements.from_file(args.measurements, map=args.map, resample=args.resample)
         if args.resample and meas.source["largest_step"] > 5 * meas.source["median_step"]:
             print(f"warning: {args.measurements}: resampling bridges a gap of {meas.source['largest_step']:.4g} s "
                   "by linear interpolation", file=sys.stderr)
         advance = float(np.ptp(meas.channels["encoder"]))
+        if not np.isfinite(advance):
+            raise InputError("the encoder column is not finite", args.measurements, key="encoder")
         if advance < MIN_ADVANCE:
             # Measured: runs covering <= 0.39 m failed inside the estimator, >= 0.49 m worked (issue 11 notes).
             raise InputError(f"the encoder column advances only {advance:.3g} m: identification needs a run over at "
                              f"least {MIN_ADVANCE} m of track (is the encoder in m? did the vehicle move?)",
                              args.measurements, key="encoder")
+        if opts.calibration_length >= advance:
+            raise InputError(f"--calibration-length {opts.calibration_length:g} m is not shorter than the run "
+                             f"({advance:.3g} m): nothing would be left to survey")
+        precheck(meas, design, start, vehicle, skip, path=args.measurements)
         result = identify(meas, args.track, start, vehicle=vehicle, options=opts)
     except InputError as exc:
         return fail(exc)
+    failure, fit_warnings = fit_verdict(result.stats)
+    result.stats["fit_warnings"] = fit_warnings
+    if failure:
+        result.stats["failure"] = failure
     provenance = {"inputs": {"measurements": args.measurements, "map": args.map,
                              "design": args.track / TRACK_INPUT, "vehicle": vehicle.source},
                   "options": {**asdict(opts), "start": start, "resample": args.resample,
-                              "measurements_source": meas.source}}
+                              "skip_checks": sorted(skip), "measurements_source": meas.source}}
+    if failure:
+        partial = partial_path_for(args.out)
+        result.to_csv(partial, provenance=provenance)
+        return fail(f"{failure}; {args.out} was not written, the last estimate is in {partial} (check the "
+                    "record's units, map, --track and --start)", 3)
     result.to_csv(args.out, provenance=provenance)
     if args.uncertainty is not None:
         result.sigma_to_csv(args.uncertainty, provenance=provenance)
+    for text in fit_warnings:
+        print(f"warning: {text} (recorded in {args.out}.json)", file=sys.stderr)
     _print_summary(result, args)
     _print_trust(vehicle, result.stats.get("cruise_speed"))
     if args.report is not None:
@@ -113,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
 
         try:
             page = write_report(result, args.report, vehicle=vehicle, design=args.track, measurements=meas,
-                                start=start, limits=args.limits, formats=args.format, dpi=args.dpi,
+                                start=start, limits=limits, formats=args.format, dpi=args.dpi,
                                 estimate_path=args.out)
         except InputError as exc:
             return fail(exc)
@@ -123,10 +155,49 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def partial_path_for(out: Path) -> Path:
+    """Where a failed fit's estimate goes: ``<name>.partial.csv`` next to ``out`` (``est.csv`` ->
+    ``est.partial.csv``)."""
+    from .simulate import partial_path_for as simulate_partial
+
+    return simulate_partial(out)
+
+
+def _skip_checks(args: argparse.Namespace) -> set[str]:
+    """The names of ``--skip-checks`` (repeatable, comma-separated), each one of the pre-checks."""
+    from ..identification.checks import CHECKS
+
+    names = {n.strip() for item in (args.skip_checks or []) for n in item.split(",") if n.strip()}
+    unknown = sorted(names - set(CHECKS) - {"all"})
+    if unknown:
+        raise InputError(f"--skip-checks: unknown check {unknown[0]!r} (one of {', '.join(CHECKS)}, or all)")
+    return set(CHECKS) if "all" in names else names
+
+
+def _check_outputs(args: argparse.Namespace, inputs: list) -> None:
+    """Before any work: every file the command may write (the estimate, σ, their sidecars, the partial estimate
+    and its sidecar, the report's files) writable, none an input, no two the same."""
+    from ..io.outputs import check_output_dir, check_outputs
+    from ..io.sidecar import sidecar_path
+
+    partial = partial_path_for(args.out)
+    outputs = [("--out", args.out), ("--out's sidecar", sidecar_path(args.out)),
+               ("--out's partial file (written if the fit fails)", partial),
+               ("the partial file's sidecar", sidecar_path(partial))]
+    if args.uncertainty is not None:
+        outputs += [("--uncertainty", args.uncertainty), ("--uncertainty's sidecar", sidecar_path(args.uncertainty))]
+    if args.report is not None:
+        from ..report import report_files
+
+        names = report_files(args.format)
+        check_output_dir(args.report, names, "--report", [*inputs, args.limits])
+        outputs += [(f"--report's {name}", args.report / name) for name in names]
+    check_outputs(outputs, [*inputs, args.limits])
+
+
 def _check_inputs(args: argparse.Namespace) -> tuple[list, float]:
     """The input files (refused when missing), the outputs checked against them, and the start mark: ``--start``
     or the track's velProfile's first s. Returns ``(inputs, start)``."""
-    from ..io.outputs import check_output
     from ..io.track_files import TRACK_INPUT, VEL_PROFILE, read_vel_profile
 
     if not args.track.is_dir():
@@ -135,10 +206,11 @@ def _check_inputs(args: argparse.Namespace) -> tuple[list, float]:
         raise InputError(f"--track: the folder has no {TRACK_INPUT} (the design geometry)", args.track)
     if not args.measurements.exists():
         raise InputError("--measurements: file not found", args.measurements)
+    if args.map is not None and not args.map.exists():
+        raise InputError("--map: file not found", args.map)
+    if args.limits is not None and not args.limits.exists():
+        raise InputError("--limits: file not found", args.limits)
     inputs = [args.measurements, args.map, args.vehicle, *track_inputs(args.track)]
-    out = check_output(args.out, "--out", inputs)
-    if args.uncertainty is not None and check_output(args.uncertainty, "--uncertainty", inputs) == out:
-        raise InputError("--uncertainty and --out are the same file", args.uncertainty)
     start = args.start
     if start is None:
         prof = args.track / VEL_PROFILE

@@ -10,7 +10,11 @@ import argparse
 from pathlib import Path
 
 from ..errors import AuscultadorError, InputError
-from ._args import cannot_write, fail
+from ._args import bounded_int, cannot_write, fail
+
+#: Figure resolutions the report accepts (below 20 dpi matplotlib's text no longer fits the figure; above
+#: 1200 a page of figures needs gigabytes).
+DPI_RANGE = (20, 1200)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -38,7 +42,8 @@ def add_report_options(p: argparse.ArgumentParser) -> None:
                         "(example: models/survey_limits_example.toml)")
     p.add_argument("--format", default="png,pdf", help="report figure formats: png, pdf, svg, comma-separated "
                                                        "(default png,pdf)")
-    p.add_argument("--dpi", type=int, default=150, help="report figure resolution (default 150)")
+    p.add_argument("--dpi", type=bounded_int(*DPI_RANGE), default=150,
+                   help=f"report figure resolution, {DPI_RANGE[0]}..{DPI_RANGE[1]} (default 150)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -267,6 +267,50 @@ def check_output(path: str | Path, what: str = "--out", inputs: Iterable[str | P
     return target
 
 
+def check_outputs(outputs: Iterable[tuple[str, str | Path | None]],
+                  inputs: Iterable[str | Path | None] = ()) -> dict[str, Path]:
+    """Check every output of one command (:func:`check_output`) and that no two of them are one file.
+
+    Parameters
+    ----------
+    outputs
+        ``(what, path)`` pairs: each file the command may write, sidecars, partial files and a report's files
+        included (``None`` paths are skipped); ``what`` names it in messages (``"--out"``,
+        ``"--uncertainty's sidecar"``).
+    inputs
+        Files the run reads.
+
+    Returns
+    -------
+    dict
+        ``{what: target}`` of the files that will be written.
+
+    Raises
+    ------
+    InputError
+        For an output that fails :func:`check_output`, or two outputs that resolve to the same file (by path or
+        inode), naming both.
+    """
+    inputs = [i for i in inputs if i is not None]
+    seen: dict[Path, str] = {}
+    ids: dict[tuple[int, int], str] = {}
+    out = {}
+    for what, path in outputs:
+        if path is None:
+            continue
+        target = check_output(path, what, inputs)
+        ident = _identity(target)[1]
+        other = seen.get(target) or (ids.get(ident) if ident is not None else None)
+        if other is not None:
+            raise InputError(f"{what} is the same file as {other}: one would overwrite the other; choose another "
+                             "name", path)
+        seen[target] = what
+        if ident is not None:
+            ids[ident] = what
+        out[what] = target
+    return out
+
+
 def check_output_dir(folder: str | Path, names: Iterable[str], what: str = "--out",
                      inputs: Iterable[str | Path | None] = ()) -> Path:
     """Check an output folder and the files ``names`` that will be written in it (see :func:`check_output`).
