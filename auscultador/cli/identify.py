@@ -117,6 +117,11 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--calibration-length {opts.calibration_length:g} m is not shorter than the run "
                              f"({advance:.3g} m): nothing would be left to survey")
         precheck(meas, design, start, vehicle, skip, path=args.measurements)
+        if limits is not None:
+            from ..report.inputs import check_limits_for_grid
+
+            # the estimate's grid is 1 cm over (about) the encoder's advance
+            check_limits_for_grid(limits, np.array([start, start + advance]), 0.01, args.limits)
         result = identify(meas, args.track, start, vehicle=vehicle, options=opts)
     except InputError as exc:
         return fail(exc)

@@ -52,11 +52,14 @@ def run(args: argparse.Namespace) -> int:
     from ..report import parse_formats, report_files, report_from_csv
 
     try:
-        if args.dpi <= 0:
-            raise InputError(f"--dpi must be positive, got {args.dpi}")
         parse_formats(args.format)
+        from ..io.sidecar import sidecar_path
+
+        for what, path in (("estimate", args.estimate), ("--truth", args.truth), ("--limits", args.limits)):
+            if path is not None and not Path(path).exists():
+                raise InputError(f"{what}: file not found", path)
         check_output_dir(args.out, report_files(args.format, args.truth is not None), "--out",
-                         [args.estimate, args.truth, args.limits])
+                         [args.estimate, sidecar_path(args.estimate), args.truth, args.limits])
         page = report_from_csv(args.estimate, args.out, truth=args.truth, limits=args.limits, formats=args.format,
                                dpi=args.dpi, design=args.track)
     except InputError as exc:

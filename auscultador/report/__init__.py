@@ -188,9 +188,12 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
     from ..plotting import save_figure
     from ..vehicle.parameters import load_vehicle
     from . import figures
+    from .inputs import check_grid, check_limits_for_grid
 
     fmts = parse_formats(formats)
     lim = limits if isinstance(limits, SurveyLimits) else SurveyLimits.load(limits)
+    step = check_grid(estimate.s, estimate_path)
+    check_limits_for_grid(lim, estimate.s, step, estimate_path)
     vehicle = vehicle or load_vehicle()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -246,24 +249,30 @@ def report_from_csv(estimate_csv: str | Path, out_dir: str | Path, *, truth: str
     from ..identification import IdentificationResult, Measurements
     from ..io.sidecar import changed_inputs, read_sidecar
     from ..vehicle.parameters import load_vehicle
+    from .inputs import check_grid, check_kind, sidecar_fields
 
-    est = IdentificationResult.from_csv(estimate_csv)
     meta = read_sidecar(estimate_csv) or {}
-    est.stats = dict(meta.get("stats") or {})
-    est.biases = dict(meta.get("biases") or {})
+    if not isinstance(meta, dict):
+        log.warning("%s.json: not a JSON table; ignored", estimate_csv)
+        meta = {}
+    check_kind(meta, estimate_csv)
+    est = IdentificationResult.from_csv(estimate_csv)
+    check_grid(est.s, estimate_csv)
+    fields = sidecar_fields(meta, estimate_csv)
+    est.stats = fields["stats"]
+    est.biases = fields["biases"]
     notes = []
-    inputs = meta.get("inputs", {})
-    changed = changed_inputs(meta) if meta else []
+    inputs = fields["inputs"]
+    changed = changed_inputs({**meta, "inputs": inputs}) if meta else []
     if changed:
         notes.append(f"inputs changed or missing since the estimate was written: {', '.join(changed)}")
     vehicle = load_vehicle(inputs["vehicle"]["path"] if "vehicle" in inputs and "vehicle" not in changed else None)
     if design is None and "design" in inputs and "design" not in changed:
         design = Path(inputs["design"]["path"]).parent
-    meas, start = None, meta.get("options", {}).get("start")
+    meas, start = None, fields["start"]
     if "measurements" in inputs and not {"measurements", "map"} & set(changed):
         map_path = inputs.get("map", {}).get("path")
-        resample = meta.get("options", {}).get("resample", False)
-        meas = Measurements.from_file(inputs["measurements"]["path"], map=map_path, resample=resample)
+        meas = Measurements.from_file(inputs["measurements"]["path"], map=map_path, resample=fields["resample"])
     if not meta:
         notes.append(f"no sidecar {Path(estimate_csv).name}.json: the report has the estimate only")
     for n in notes:

@@ -31,6 +31,10 @@ FULL_SIZE_SECTION = 200.0
 #: EN 13848's D1 band at full size, m.
 FULL_SIZE_D1 = (3.0, 25.0)
 _LIMIT_KEYS = ("alert", "intervention", "std_alert")
+#: Plausible track scales N (1:N), and the largest plausible limit at full size, m (EN 13848-5's widest
+#: intervention limits are a few tens of mm; 0.1 m is a limit in mm written as m long before).
+MIN_SCALE, MAX_SCALE = 1.0, 100.0
+MAX_LIMIT_FULL_SIZE = 0.1
 
 
 @dataclass(frozen=True)
@@ -83,12 +87,15 @@ class SurveyLimits:
         path = Path(path)
         data, _ = read_toml(path, "limits file")
         scale = data.pop("scale", 10.0)
-        if isinstance(scale, bool) or not isinstance(scale, int | float) or not scale > 0:
-            raise InputError(f"scale must be a positive number (N of the 1:N track), got {scale!r}", path,
-                             key="scale")
+        if (isinstance(scale, bool) or not isinstance(scale, int | float) or not math.isfinite(scale)
+                or not MIN_SCALE <= scale <= MAX_SCALE):
+            raise InputError(f"scale must be N of the 1:N track, within {MIN_SCALE:g}..{MAX_SCALE:g}, got {scale!r}",
+                             path, key="scale")
         band = data.pop("band", None)
         if band is not None:
-            if (not isinstance(band, list) or len(band) != 2 or not all(isinstance(b, int | float) for b in band)
+            if (not isinstance(band, list) or len(band) != 2
+                    or not all(isinstance(b, int | float) and not isinstance(b, bool) and math.isfinite(b)
+                               for b in band)
                     or not 0 < band[0] < band[1]):
                 raise InputError(f"band must be [shortest, longest] wavelength in m, got {band!r}", path,
                                  key="band")
@@ -104,9 +111,14 @@ class SurveyLimits:
             for key, value in table.items():
                 if key not in _LIMIT_KEYS:
                     raise InputError(f"unknown limit (expected {', '.join(_LIMIT_KEYS)})", path, key=f"{name}.{key}")
-                if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
-                    raise InputError(f"a limit must be a positive length in m, got {value!r}", path,
+                if (isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value)
+                        or not value > 0):
+                    raise InputError(f"a limit must be a positive, finite length in m, got {value!r}", path,
                                      key=f"{name}.{key}")
+                if value > MAX_LIMIT_FULL_SIZE / scale:
+                    raise InputError(f"{value:g} m is not a plausible limit on a 1:{scale:g} track (at most "
+                                     f"{MAX_LIMIT_FULL_SIZE / scale:g} m, {MAX_LIMIT_FULL_SIZE * 1e3:g} mm at full "
+                                     "size): is it in mm? limits are in m", path, key=f"{name}.{key}")
                 entry[key] = float(value)
             if "alert" in entry and "intervention" in entry and entry["intervention"] < entry["alert"]:
                 raise InputError("the intervention limit is below the alert limit", path, key=f"{name}.intervention")
