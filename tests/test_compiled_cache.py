@@ -120,19 +120,71 @@ def test_unusable_cache_falls_back_to_a_temporary_folder(tmp_path, monkeypatch):
     assert float(np.asarray(f([0.5, 0.0]))[0, 0]) == pytest.approx(3 * np.sin(0.5))
 
 
-def test_cache_is_bounded_and_cleared(tmp_path, monkeypatch):
+def _own_library(folder, name, size, used):
+    import json
+    import os
+
+    lib = folder / f"{name}-{'0' * 19}{len(name) % 10}.so"
+    lib.write_bytes(b"\0" * size)
+    rec = lib.with_suffix(".json")
+    rec.write_text(json.dumps({"package": "auscultador", "name": name, "sha256": "0" * 64, "size": size,
+                               "created": used, "casadi": "x", "compiler": "cc"}))
+    os.utime(rec, (used, used))
+    return lib
+
+
+def test_cache_is_bounded_and_cleared_and_owns_only_what_it_wrote(tmp_path, monkeypatch):
     folder = tmp_path / "c"
     folder.mkdir()
-    for i, size in enumerate((3000, 2000, 1000)):
-        (folder / f"old{i}.so").write_bytes(b"\0" * size)
-        import os
-
-        os.utime(folder / f"old{i}.so", (1e9 + i, 1e9 + i))
+    libs = [_own_library(folder, f"old{i}", size, 1e9 + i) for i, size in enumerate((3000, 2000, 1000))]
+    foreign = folder / "user.so"
+    foreign.write_bytes(b"\0" * 9000)
+    (folder / "notes.json").write_text("{}")
+    (folder / "dangling.so").symlink_to(tmp_path / "nowhere")
     removed = compiled.prune(folder, max_bytes=3500)
-    assert [p.name for p in removed] == ["old0.so"]       # least recently used first, down to the bound
-    info = compiled.cache_info(folder)
+    assert removed == [libs[0]]       # least recently used first, down to the bound; the foreign file is not counted
+    with pytest.warns(compiled.CacheWarning, match="dangling link"):
+        info = compiled.cache_info(folder)
     assert info["bytes"] == 3000 and len(info["entries"]) == 2
-    assert compiled.clear_cache(folder) == 2 and not list(folder.glob("*.so"))
+    with pytest.warns(compiled.CacheWarning, match="not a library of this package"):
+        assert compiled.clear_cache(folder) == 2
+    assert sorted(p.name for p in folder.iterdir()) == ["dangling.so", "notes.json", "user.so"]
+
+
+def test_cache_environment_variables_are_validated(monkeypatch, tmp_path):
+    from auscultador.cli import main
+    from auscultador.io.outputs import DEFAULT_SIZE_LIMIT, size_limit
+
+    monkeypatch.setenv("AUSCULTADOR_CACHE", str(tmp_path))
+    for bad in ("x", "-1", "inf", "nan"):
+        monkeypatch.setenv("AUSCULTADOR_CACHE_MAX_MB", bad)
+        assert main(["cache", "info"]) == 2
+        compiled._FALLBACK_WARNED.clear()
+        with pytest.warns(compiled.CacheWarning, match="AUSCULTADOR_CACHE_MAX_MB"):
+            assert compiled.max_cache_bytes() == 512 * 2**20
+    monkeypatch.setenv("AUSCULTADOR_CACHE_MAX_MB", "0")
+    assert compiled.max_cache_bytes() == 0
+    monkeypatch.delenv("AUSCULTADOR_CACHE_MAX_MB")
+    for bad in ("abc", "0", "-1"):
+        monkeypatch.setenv("AUSCULTADOR_MAX_OUTPUT", bad)
+        assert main(["cache", "info"]) == 2
+        with pytest.warns(UserWarning, match="AUSCULTADOR_MAX_OUTPUT"):
+            assert size_limit() == DEFAULT_SIZE_LIMIT
+
+
+def test_cache_clear_refuses_an_unusable_configured_folder(monkeypatch, tmp_path):
+    from auscultador.cli import main
+
+    afile = tmp_path / "file"
+    afile.write_text("x")
+    monkeypatch.setenv("AUSCULTADOR_CACHE", str(afile))
+    monkeypatch.delenv("AUSCULTADOR_CACHE_MAX_MB", raising=False)
+    assert main(["cache", "clear"]) == 0      # AUSCULTADOR_CACHE/compiled does not exist: nothing to clear
+    (tmp_path / "ro").mkdir()
+    (tmp_path / "ro" / "compiled").write_text("not a folder")
+    monkeypatch.setenv("AUSCULTADOR_CACHE", str(tmp_path / "ro"))
+    assert main(["cache", "clear"]) == 2
+    assert (tmp_path / "ro" / "compiled").read_text() == "not a folder"
 
 
 def test_finite_difference_iteration_matrix_gives_the_same_run(model):

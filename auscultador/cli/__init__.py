@@ -144,6 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     formatwarning = warnings.formatwarning
     warnings.formatwarning = _format_warning
     try:
+        _check_environment()
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         remove_pending()
@@ -172,6 +173,15 @@ def main(argv: list[str] | None = None) -> int:
         warnings.formatwarning = formatwarning
         restore_termination_handler(previous)
         _remove_cli_handlers(logger)
+
+
+def _check_environment() -> None:
+    """The package's environment variables, refused (exit 2, naming the variable) before any work."""
+    from ..io.outputs import size_limit
+    from ..simulation.compiled import max_cache_bytes
+
+    size_limit(strict=True)
+    max_cache_bytes(strict=True)
 
 
 def _remove_cli_handlers(logger: logging.Logger) -> None:

@@ -133,16 +133,16 @@ def partial_path_for(out: Path) -> Path:
 
 
 def _check_outputs(args: argparse.Namespace, track_dir: Path) -> None:
-    """Before any work: --out and --mat writable, distinct, and none of the inputs."""
-    from ..io.outputs import check_output
+    """Before any work: --out, its sidecar, the partial file and its sidecar, and --mat writable, distinct, and
+    none of the inputs."""
+    from ..io.outputs import check_outputs
+    from ..io.sidecar import sidecar_path
 
     inputs = [args.vehicle, args.map, *track_inputs(track_dir)]
-    out = check_output(args.out, "--out", inputs)
-    check_output(partial_path_for(args.out), "--out (its .partial.csv, written if the run fails)", inputs)
-    if args.mat is not None:
-        mat = check_output(args.mat, "--mat", inputs)
-        if mat == out:
-            raise InputError("--mat and --out are the same file", args.mat)
+    partial = partial_path_for(args.out)
+    check_outputs([("--out", args.out), ("--out's sidecar", sidecar_path(args.out)),
+                   ("--out's partial file (written if the run fails)", partial),
+                   ("the partial file's sidecar", sidecar_path(partial)), ("--mat", args.mat)], inputs)
 
 
 def _check_size(args: argparse.Namespace, track) -> None:
@@ -154,6 +154,9 @@ def _check_size(args: argparse.Namespace, track) -> None:
     # A t_end past the profile is the simulator's refusal, with its own message.
     t_end = t1 if args.t_end is None else min(args.t_end, t1)
     rows = max(t_end - t0, 0.0) / args.dt + 1
+    if t_end > t0 and args.dt > t_end - t0:
+        raise InputError(f"--dt {args.dt:g} s is longer than the run ({t_end - t0:.6g} s from t = {t0:.6g} s): it "
+                         "would write a single row; give a smaller --dt")
     columns = len(RUN_COLUMNS) + (9 if args.sensors else 0)
     check_size(rows * columns * CSV_BYTES_PER_VALUE, f"--dt {args.dt:g} s over {t_end - t0:.6g} s ({rows:.3g} rows)",
                args.force, "use a larger --dt or a smaller --t-end")

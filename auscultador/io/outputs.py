@@ -332,14 +332,30 @@ def check_output_dir(folder: str | Path, names: Iterable[str], what: str = "--ou
     return folder
 
 
-def size_limit() -> float:
-    """The output size limit in bytes (``AUSCULTADOR_MAX_OUTPUT`` if set and valid, else the default)."""
+def size_limit(strict: bool = False) -> float:
+    """The output size limit in bytes: ``AUSCULTADOR_MAX_OUTPUT`` if set, else the default (2 GB).
+
+    A value that is not a positive finite number of bytes (``abc``, ``0``, ``-1``) is refused: with ``strict``
+    an :class:`InputError` naming the variable (the CLI's check before any work), else a warning and the
+    default.
+    """
+    import math
+    import warnings
+
     text = os.environ.get("AUSCULTADOR_MAX_OUTPUT")
+    if text is None or not text.strip():
+        return DEFAULT_SIZE_LIMIT
     try:
-        value = float(text) if text else DEFAULT_SIZE_LIMIT
+        value = float(text)
     except ValueError:
-        value = DEFAULT_SIZE_LIMIT
-    return value if value > 0 else DEFAULT_SIZE_LIMIT
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0):
+        message = f"AUSCULTADOR_MAX_OUTPUT={text!r} is not a size in bytes (a positive number, e.g. 5e9)"
+        if strict:
+            raise InputError(message)
+        warnings.warn(f"{message}; using the default {human_bytes(DEFAULT_SIZE_LIMIT)}", stacklevel=2)
+        return DEFAULT_SIZE_LIMIT
+    return value
 
 
 def human_bytes(n: float) -> str:

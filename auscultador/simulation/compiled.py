@@ -72,13 +72,32 @@ def compiler_available() -> str | None:
     return None
 
 
-def max_cache_bytes() -> int:
-    """Size bound of the compiled cache: ``AUSCULTADOR_CACHE_MAX_MB`` (MB) or 512 MB."""
+def max_cache_bytes(strict: bool = False) -> int:
+    """Size bound of the compiled cache: ``AUSCULTADOR_CACHE_MAX_MB`` (MB) or 512 MB.
+
+    ``0`` keeps only the library in use; a value that is not a finite number >= 0 (``x``, ``-1``, ``inf``) is
+    refused: with ``strict`` an :class:`~auscultador.errors.InputError` naming the variable (the CLI's check
+    before any work), else a warning and the default.
+    """
+    text = os.environ.get("AUSCULTADOR_CACHE_MAX_MB")
+    if text is None or not text.strip():
+        return int(DEFAULT_MAX_MB * 2**20)
     try:
-        mb = float(os.environ.get("AUSCULTADOR_CACHE_MAX_MB", DEFAULT_MAX_MB))
+        mb = float(text)
     except ValueError:
+        mb = float("nan")
+    if not (mb >= 0 and mb < 1e12):
+        message = (f"AUSCULTADOR_CACHE_MAX_MB={text!r} is not a size in MB (a number >= 0; 0 keeps only the "
+                   f"library in use)")
+        if strict:
+            from ..errors import InputError
+
+            raise InputError(message)
+        if message not in _FALLBACK_WARNED:
+            _FALLBACK_WARNED.add(message)
+            warnings.warn(f"{message}; using the default {DEFAULT_MAX_MB:g} MB", CacheWarning, stacklevel=2)
         mb = DEFAULT_MAX_MB
-    return int(max(mb, 0.0) * 2**20)
+    return int(mb * 2**20)
 
 
 def _writable(folder: Path) -> bool:
@@ -195,6 +214,10 @@ def compile_library(build, name: str, key: str, *, why: str = "not in the cache"
     folder = Path(folder) if folder is not None else cache_folder()
     folder.mkdir(parents=True, exist_ok=True)
     lib = folder / f"{name}-{full}.so"
+    if os.path.islink(lib) or (os.path.lexists(lib) and not lib.is_file()):
+        # not ours to use or to replace: a link (maybe dangling) or a folder in its place
+        raise CompilationError(f"compiled cache: {lib} is {'a link' if os.path.islink(lib) else 'not a file'}, "
+                               "not a library of this package; remove it or set AUSCULTADOR_CACHE")
     if lib.exists():
         problem = _verified(lib)
         if problem is None:
@@ -223,7 +246,7 @@ def compile_library(build, name: str, key: str, *, why: str = "not in the cache"
         proc = subprocess.run([cc, *flags, str(src), "-o", str(out), "-lm"], capture_output=True, text=True)
         if proc.returncode != 0:
             raise CompilationError(f"{cc} failed on {name}: {proc.stderr.strip()[-2000:]}")
-        meta = {"name": name, "why": why, "sha256": _sha256(out), "size": out.stat().st_size,
+        meta = {"package": "auscultador", "name": name, "why": why, "sha256": _sha256(out), "size": out.stat().st_size,
                 "created": time.time(), "casadi": ca.__version__, "compiler": cc, "flags": list(flags),
                 "functions": [f.name() for f in functions]}
         rec_tmp = tmp / "lib.json"
@@ -264,19 +287,62 @@ def compile_function(f: ca.Function, forward: bool = False, flags: tuple[str, ..
 
 
 # ---- the cache as a whole ---------------------------------------------------------------------------------
-def _entries(folder: Path) -> list[dict]:
+#: Keys every record this package writes has (older versions wrote no ``package`` key).
+_RECORD_KEYS = ("name", "sha256", "size", "created", "casadi", "compiler")
+
+
+def _own_record(lib: Path) -> dict | None:
+    """The record of ``lib`` if it is a library this package wrote: a regular file (not a link) named
+    ``<name>-<20 hex digits>.so`` next to a JSON record with the package's keys and that name; else ``None``."""
+    stem = lib.name[:-3] if lib.name.endswith(".so") else None
+    if stem is None or "-" not in stem:
+        return None
+    name, _, digest = stem.rpartition("-")
+    if len(digest) != 20 or any(c not in "0123456789abcdef" for c in digest):
+        return None
+    try:
+        if not lib.is_file() or lib.is_symlink():
+            return None
+        rec = lib.with_suffix(".json")
+        if rec.is_symlink() or not rec.is_file():
+            return None
+        meta = json.loads(rec.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(meta, dict) or any(k not in meta for k in _RECORD_KEYS) or meta.get("name") != name:
+        return None
+    if meta.get("package", "auscultador") != "auscultador":
+        return None
+    return meta
+
+
+def _entries(folder: Path, warn: bool = True) -> list[dict]:
+    """The libraries this package wrote in ``folder``; anything else ending in ``.so`` (a dangling link, a
+    foreign file, a library without its record) is skipped, with a warning."""
     out = []
     for lib in sorted(folder.glob("*.so")):
-        rec = lib.with_suffix(".json")
+        meta = _own_record(lib)
+        if meta is None:
+            if warn:
+                kind = "a dangling link" if lib.is_symlink() and not lib.exists() else "not a library of this package"
+                warnings.warn(f"compiled cache: {lib} is {kind} (no record of its own); skipped, not removed",
+                              CacheWarning, stacklevel=3)
+            continue
         try:
-            meta = json.loads(rec.read_text())
-            used = rec.stat().st_mtime
-        except (OSError, ValueError):
-            meta, used = {}, lib.stat().st_mtime
-        out.append({"path": lib, "name": meta.get("name", lib.stem), "bytes": lib.stat().st_size,
-                    "created": meta.get("created", lib.stat().st_mtime), "used": used,
-                    "recorded": bool(meta)})
+            st = lib.stat()
+            used = lib.with_suffix(".json").stat().st_mtime
+        except OSError:
+            continue
+        out.append({"path": lib, "name": meta.get("name", lib.stem), "bytes": st.st_size,
+                    "created": meta.get("created", st.st_mtime), "used": used, "recorded": True})
     return out
+
+
+def configured_folder() -> Path:
+    """The compiled cache's configured folder (``cache_dir()/compiled``), whether usable or not."""
+    root = os.environ.get("AUSCULTADOR_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "auscultador")
+    return Path(root) / "compiled"
 
 
 def cache_info(folder: Path | None = None) -> dict:
@@ -288,25 +354,27 @@ def cache_info(folder: Path | None = None) -> dict:
 
 
 def clear_cache(folder: Path | None = None) -> int:
-    """Remove every compiled library (and record) of the cache; returns how many libraries were removed."""
+    """Remove every compiled library this package wrote (and its record); returns how many were removed.
+    Files it did not write are left alone (see :func:`_entries`)."""
     folder = Path(folder) if folder is not None else cache_folder()
+    if not folder.is_dir():
+        return 0
     n = 0
-    for lib in list(folder.glob("*.so")):
-        for p in (lib, lib.with_suffix(".json")):
+    for e in _entries(folder):
+        for p in (e["path"], e["path"].with_suffix(".json")):
             try:
                 p.unlink()
             except FileNotFoundError:
                 pass
         n += 1
-    for rec in folder.glob("*.json"):
-        rec.unlink(missing_ok=True)
     return n
 
 
 def prune(folder: Path, keep: Path | None = None, max_bytes: int | None = None) -> list[Path]:
-    """Remove least recently used libraries until the folder holds at most ``max_bytes``; never ``keep``."""
+    """Remove least recently used libraries of this package until the folder holds at most ``max_bytes``;
+    never ``keep``, never a file it did not write."""
     max_bytes = max_cache_bytes() if max_bytes is None else max_bytes
-    entries = sorted(_entries(folder), key=lambda e: e["used"])
+    entries = sorted(_entries(folder, warn=False), key=lambda e: e["used"])
     total = sum(e["bytes"] for e in entries)
     removed = []
     for e in entries:
