@@ -427,11 +427,11 @@ def test_interrupted_run_keeps_old_output_and_no_temp_files(tmp_path, sig, code)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     text = err.decode()
-    assert proc.returncode in (code, 3), text  # 3: IDAS reported the interruption as a failed step
+    # the signal's own code even when it lands inside IDAS's callbacks (CasADi reports it as a failed step)
+    assert proc.returncode == code, text
+    assert "error:" not in text, text
     assert "Traceback" not in text, text
     assert proc.returncode >= 0  # ended by its own exit, not killed by the signal
-    # No temporary file left; a partial result (with its sidecar, as every CSV written), if any, is kept beside
-    # --out, never over it.
-    assert {p.name for p in tmp_path.iterdir()} <= {"run.csv", "run.partial.csv", "run.partial.csv.json"}, \
-        list(tmp_path.iterdir())
+    # No temporary file left, and no partial file: the README promises one for a failed run, not a stopped one.
+    assert {p.name for p in tmp_path.iterdir()} == {"run.csv"}, list(tmp_path.iterdir())
     assert out.read_text() == "old\n"

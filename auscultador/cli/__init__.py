@@ -122,7 +122,13 @@ def main(argv: list[str] | None = None) -> int:
         refusals exit 2 through ``SystemExit``).
     """
     from ..errors import InputError, SimulationError
-    from ..io.outputs import Terminated, install_termination_handler, remove_pending, restore_termination_handler
+    from ..io.outputs import (
+        Terminated,
+        install_termination_handler,
+        remove_pending,
+        restore_termination_handler,
+        signalled,
+    )
 
     argv = list(sys.argv[1:] if argv is None else argv)
     options = argv[:argv.index("--")] if "--" in argv else argv
@@ -145,34 +151,45 @@ def main(argv: list[str] | None = None) -> int:
     warnings.formatwarning = _format_warning
     try:
         _check_environment()
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
     except KeyboardInterrupt:
-        remove_pending()
-        print("interrupted", file=sys.stderr)
-        return 130
+        code = 130
     except Terminated:
-        remove_pending()
-        print("terminated", file=sys.stderr)
-        return 143
+        code = 143
     except InputError as exc:
-        return _report(f"error: {exc}", 2, traceback_wanted)
+        code = _interrupted(signalled()) or _report(f"error: {exc}", 2, traceback_wanted)
     except SimulationError as exc:
-        return _report(f"error: {exc}", 3, traceback_wanted)
+        code = _interrupted(signalled()) or _report(f"error: {exc}", 3, traceback_wanted)
     except MemoryError:
-        return _report("error: out of memory (a smaller --t-end, a larger --dt or a shorter track needs less)", 3,
+        code = _report("error: out of memory (a smaller --t-end, a larger --dt or a shorter track needs less)", 3,
                        traceback_wanted)
     except OSError as exc:
         where = exc.filename or ""
-        return _report(f"error: {where}{': ' if where else ''}{exc.strerror or exc}", 2, traceback_wanted)
+        code = _interrupted(signalled()) or _report(f"error: {where}{': ' if where else ''}{exc.strerror or exc}",
+                                                    2, traceback_wanted)
     except Exception as exc:  # the guard: whatever escapes a command is one line, not a traceback
         text = str(exc).splitlines()[0] if str(exc) else ""
-        return _report(f"error: unexpected failure in '{args.command}': {type(exc).__name__}"
-                       f"{': ' + text if text else ''} (rerun with --verbose for the traceback)", 3,
-                       traceback_wanted)
+        code = _interrupted(signalled()) or _report(
+            f"error: unexpected failure in '{args.command}': {type(exc).__name__}{': ' + text if text else ''} "
+            "(rerun with --verbose for the traceback)", 3, traceback_wanted)
+    else:
+        # a signal that landed in a CasADi callback may have come back as a failure the command handled
+        code = _interrupted(signalled()) or code
     finally:
         warnings.formatwarning = formatwarning
         restore_termination_handler(previous)
         _remove_cli_handlers(logger)
+    if code in (130, 143):
+        remove_pending()
+        print("interrupted" if code == 130 else "terminated", file=sys.stderr)
+    return code
+
+
+def _interrupted(sig: int | None) -> int:
+    """130 for SIGINT, 143 for SIGTERM, 0 for no signal."""
+    import signal
+
+    return {signal.SIGINT: 130, signal.SIGTERM: 143}.get(sig, 0)
 
 
 def _check_environment() -> None:

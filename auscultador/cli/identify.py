@@ -125,6 +125,9 @@ def run(args: argparse.Namespace) -> int:
         result = identify(meas, args.track, start, vehicle=vehicle, options=opts)
     except InputError as exc:
         return fail(exc)
+    from ..io.outputs import raise_if_signalled
+
+    raise_if_signalled()            # a nominal run stopped by a signal is not a failed fit: no partial file
     failure, fit_warnings = fit_verdict(result.stats)
     result.stats["fit_warnings"] = fit_warnings
     if failure:

@@ -80,6 +80,9 @@ def run(args: argparse.Namespace) -> int:
     except InputError as exc:
         return fail(str(exc))
     except SimulationError as exc:
+        from ..io.outputs import raise_if_signalled
+
+        raise_if_signalled()        # a signal inside IDAS's callbacks comes back as a failed step: no partial file
         if exc.partial is not None and len(exc.partial):
             # never over --out: a good earlier result there stays
             partial_path = partial_path_for(args.out)

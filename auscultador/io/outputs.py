@@ -169,27 +169,55 @@ class Terminated(BaseException):
     """Raised in the main thread by SIGTERM, so that ``finally`` blocks (temporary files) run."""
 
 
+# The signals received since install_termination_handler, in order: a signal that lands inside a CasADi
+# callback raises there, but CasADi turns the exception into a failed residual; this record survives that.
+_SIGNALLED: list[int] = []
+
+
+def signalled() -> int | None:
+    """The first SIGTERM or SIGINT received since :func:`install_termination_handler`, or ``None``."""
+    return _SIGNALLED[0] if _SIGNALLED else None
+
+
+def raise_if_signalled() -> None:
+    """Raise :class:`Terminated` (SIGTERM) or ``KeyboardInterrupt`` (SIGINT) if one was received: called where
+    a failure may be a signal in disguise (an integration that failed), before writing what was computed."""
+    sig = signalled()
+    if sig == signal.SIGTERM:
+        raise Terminated()
+    if sig == signal.SIGINT:
+        raise KeyboardInterrupt()
+
+
 def install_termination_handler():
-    """Turn SIGTERM into :class:`Terminated` (main thread only; a no-op elsewhere).
+    """Turn SIGTERM into :class:`Terminated` and SIGINT into ``KeyboardInterrupt``, each recorded (see
+    :func:`signalled`) (main thread only; a no-op elsewhere).
 
     Returns
     -------
-    The previous handler (for :func:`restore_termination_handler`), or ``None`` if none was installed.
+    The previous handlers (for :func:`restore_termination_handler`), or ``None`` if none was installed.
     """
-    def handler(signum, frame):  # noqa: ARG001
+    def on_term(signum, frame):  # noqa: ARG001
+        _SIGNALLED.append(signum)
         raise Terminated()
 
+    def on_int(signum, frame):  # noqa: ARG001
+        _SIGNALLED.append(signum)
+        raise KeyboardInterrupt()
+
+    _SIGNALLED.clear()
     try:
-        return signal.signal(signal.SIGTERM, handler)
+        return signal.signal(signal.SIGTERM, on_term), signal.signal(signal.SIGINT, on_int)
     except ValueError:  # not the main thread
         return None
 
 
 def restore_termination_handler(previous) -> None:
-    """Put back the SIGTERM handler that :func:`install_termination_handler` replaced."""
+    """Put back the SIGTERM and SIGINT handlers that :func:`install_termination_handler` replaced."""
     if previous is not None:
         try:
-            signal.signal(signal.SIGTERM, previous)
+            signal.signal(signal.SIGTERM, previous[0])
+            signal.signal(signal.SIGINT, previous[1])
         except ValueError:
             pass
 
