@@ -172,8 +172,16 @@ def run_study(spec: StudySpec, out: str | Path, client=None, scheduler: str | No
     on_row
         Called with each new summary row as its case finishes.
     """
+    from .lock import study_lock
+
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    with study_lock(out):
+        return _run_study(spec, out, client, scheduler, workers, progress, retry_failed, on_row)
+
+
+def _run_study(spec, out: Path, client, scheduler, workers, progress, retry_failed, on_row):
+    """:func:`run_study` with the folder's lock held."""
     cases = resolve_cases(spec)
     axes = list(spec.axes)
     rows = completed_rows(cases, out, retry_failed)
