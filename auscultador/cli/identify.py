@@ -234,33 +234,23 @@ def _options(args: argparse.Namespace):
     from dataclasses import replace
 
     from ..identification import IdentificationOptions
-    from ..identification.prior import CLASSES
+    from ..identification.checks import option_problem
 
     opts = IdentificationOptions(verbose=not args.quiet)
-    if args.knot_spacing is not None:
-        if not (0.01 <= args.knot_spacing <= 0.5):
-            raise InputError(f"--knot-spacing must be within 0.01 .. 0.5 m, got {args.knot_spacing}")
-        opts = replace(opts, knot_spacing=args.knot_spacing)
-    if args.max_iterations is not None:
-        if args.max_iterations < 1:
-            raise InputError(f"--max-iterations must be at least 1, got {args.max_iterations}")
-        opts = replace(opts, max_iterations=args.max_iterations)
-    if args.prior is not None:
-        if args.prior not in CLASSES:
-            raise InputError(f"--prior must be one of {', '.join(CLASSES)}, got {args.prior!r}")
-        opts = replace(opts, prior=args.prior)
+    for flag, field in (("--knot-spacing", "knot_spacing"), ("--max-iterations", "max_iterations"),
+                        ("--prior", "prior"), ("--prior-amplitude", "prior_amplitude"),
+                        ("--calibration-length", "calibration_length")):
+        value = getattr(args, field)
+        if value is None:
+            continue
+        problem = option_problem(field, value)       # the same table checks a study's [identify]
+        if problem:
+            raise InputError(f"{flag} {problem}")
+        opts = replace(opts, **{field: value})
     if args.wavelength_max is not None:
         if not (math.isfinite(args.wavelength_max) and 2.0 <= args.wavelength_max <= 1000.0):
             raise InputError(f"--wavelength-max must be within 2 .. 1000 m, got {args.wavelength_max}")
         opts = opts.for_track_wavelength_max(args.wavelength_max)
-    if args.prior_amplitude is not None:
-        if not (args.prior_amplitude > 0 and math.isfinite(args.prior_amplitude)):
-            raise InputError(f"--prior-amplitude must be positive, got {args.prior_amplitude}")
-        opts = replace(opts, prior_amplitude=args.prior_amplitude)
-    if args.calibration_length is not None:
-        if not (0 <= args.calibration_length <= 100):
-            raise InputError(f"--calibration-length must be within 0 .. 100 m, got {args.calibration_length}")
-        opts = replace(opts, calibration_length=args.calibration_length)
     return opts
 
 

@@ -29,12 +29,46 @@ def _build(args: argparse.Namespace) -> int:
     from ..vehicle import load_vehicle
 
     try:
+        definition = _definition_path(args.definition)
+        _check_build_size(definition, args.force)
         vehicle = load_vehicle(args.vehicle)
-        folder = build_track(_definition_path(args.definition), args.out, vehicle)
+        folder = build_track(definition, args.out, vehicle)
     except InputError as exc:
         return fail(exc)
     print(f"track written to {folder}")
     return 0
+
+
+#: Bytes per row of the two tables a build writes (trackInput's 11 and trackIrr's 5 columns, ~21 bytes a value),
+#: and the build's peak memory per row written (its splines and checks hold ~5x the tables, measured).
+BUILD_BYTES_PER_ROW = 16 * 21
+
+
+def _check_build_size(definition: Path, force: bool) -> None:
+    """Refuse, before any work, a build whose tables would exceed the output size limit: the track length (the
+    plan's lengths; an arc given by its angle counts radius × angle) over ``ds``."""
+    import math
+
+    from ..io.outputs import check_size
+    from ..io.tomlfile import read_toml
+
+    data, _ = read_toml(definition, "track definition")
+    ds = data.get("ds", 0.01)
+    length = 0.0
+    for element in data.get("plan", []) if isinstance(data.get("plan"), list) else []:
+        if not isinstance(element, dict):
+            continue
+        value = element.get("length")
+        if value is None and isinstance(element.get("angle"), int | float) and isinstance(element.get("radius"),
+                                                                                        int | float):
+            value = abs(math.radians(element["angle"]) * element["radius"])
+        if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and value > 0:
+            length += value
+    if not (isinstance(ds, int | float) and not isinstance(ds, bool) and ds > 0 and length > 0):
+        return                        # the definition's own checks name what is wrong
+    rows = length / ds + 1
+    check_size(rows * BUILD_BYTES_PER_ROW, f"{definition}: {length:.6g} m at ds = {ds:g} m ({rows:.3g} rows)",
+               force, "use a larger ds or a shorter track")
 
 
 def _plot(args: argparse.Namespace) -> int:
@@ -76,6 +110,8 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     b.add_argument("--vehicle", metavar="FILE", default=None,
                    help="the vehicle the track is for: its footprint must fit the start and the end, its limits "
                         "bound curves and speeds (default the thesis's, models/thesis_vehicle.toml)")
+    b.add_argument("--force", action="store_true",
+                   help="write tables larger than the size limit (AUSCULTADOR_MAX_OUTPUT, default 2 GB)")
     b.set_defaults(func=_build)
     p = sub.add_parser("plot", help="draw a built track (figures 5.1-5.8 of the thesis)",
                        description="Draw a built track: centre line, frame angles and the four irregularities.")

@@ -43,8 +43,11 @@ SPEED_RANGE = (0.02, 20.0)
 MAX_STEP = 0.1
 #: Search range (m) of the arc-length shift between the yaw rate and the design curvature.
 YAW_SHIFT = 2.0
-#: Smallest design yaw rate (rad/s, peak) that makes the yaw check informative.
-YAW_MIN = 0.01
+#: Smallest turn (rad, peak to peak once a drift is fitted away) of the design, or of the record's integrated
+#: yaw rate, that makes the yaw check informative: irregularities make a straight track's heading wander by up
+#: to ~0.03 rad (1 mm of alignment at 0.3 m wavelength has slopes of 0.02 rad).
+YAW_MIN = 0.02
+YAW_RECORD_MIN = 0.06
 #: Largest quasi-static lateral demand (ratio to the overturning limit) a record may show.
 LIFT_RATIO = 0.8
 #: Whitened residual RMS (1 = the noise model) above which a converged fit is flagged: a correct fit stays below
@@ -178,10 +181,9 @@ def _check_yaw(t, s_g2, v, wz, design, start, lead, path) -> None:
         return y - basis @ coef
 
     parts = (detrended(np.interp(s_g2 + lead, s_d, psi_d)), detrended(heading))
-    turn = max(float(np.ptp(p)) for p in parts)
     signal = max(float(np.sqrt(np.mean(p**2))) for p in parts)
-    if turn < YAW_MIN:
-        return                                    # straight track and no turn in the record: nothing to compare
+    if np.ptp(parts[0]) < YAW_MIN and np.ptp(parts[1]) < YAW_RECORD_MIN:
+        return                    # a straight design and no turn in the record beyond its irregularities' wander
     if s_g2.max() > s_d[-1] + 0.5 or s_g2.min() < s_d[0] - 0.5:
         raise InputError(f"the run covers s = {s_g2.min():.4g} .. {s_g2.max():.4g} m from --start {start:g}, "
                          f"but the design track spans {s_d[0]:.4g} .. {s_d[-1]:.4g} m: the wrong --track or "
@@ -229,6 +231,34 @@ def _check_lift_off(t, s_g2, v, ch, design, vehicle, g, path) -> None:
                          f"{ratio:.2f} of the lateral acceleration at which the vehicle overturns: a wheel lifted "
                          "off; the model assumes every wheel on the rail" + _skip("lift-off"), path,
                          key="encoder")
+
+
+#: Ranges (lo, hi, unit) of the options a user sets, by IdentificationOptions field: one table for identify's
+#: flags and a study's ``[identify]`` table (twin front ends, one validation).
+OPTION_RANGES = {
+    "knot_spacing": (0.01, 0.5, " m"),
+    "max_iterations": (1, 100, ""),
+    "prior_amplitude": (1e-6, 1e6, ""),
+    "calibration_length": (0.0, 100.0, " m"),
+    "prior_wavelength_max": (1.0, 1000.0, " m"),
+    "vertical_wavelength_max": (1.0, 1000.0, " m"),
+    "prior_wavelength_min": (0.02, 10.0, " m"),
+    "nominal_wavelength_min": (0.0, 10.0, " m"),
+}
+
+
+def option_problem(name: str, value) -> str | None:
+    """What is wrong with an identification option's value (``None``: nothing): ``prior`` one of the track
+    classes, the fields of :data:`OPTION_RANGES` within their range."""
+    if name == "prior":
+        from .prior import CLASSES
+
+        return None if value in CLASSES else f"must be one of {', '.join(CLASSES)}, got {value!r}"
+    if name in OPTION_RANGES and value is not None:
+        lo, hi, unit = OPTION_RANGES[name]
+        if isinstance(value, bool) or not isinstance(value, int | float) or not lo <= value <= hi:
+            return f"must be within {lo:g} .. {hi:g}{unit}, got {value!r}"
+    return None
 
 
 def residual_rms(stats: dict) -> dict[str, float]:

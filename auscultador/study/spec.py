@@ -121,6 +121,12 @@ def _resolve_track(r, base: dict, folder: Path) -> tuple[str, Path]:
                       f"{value!r}", "base.track")
     p = (folder / value).expanduser()
     if p.is_dir():
+        from ..io.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE
+
+        # checked here, as `simulate --track` checks it, not once per case after the study started
+        missing = [n for n in (TRACK_INPUT, TRACK_IRR, VEL_PROFILE) if not (p / n).is_file()]
+        if missing:
+            raise r.error(f"the track folder {p} has no {', '.join(missing)}", "base.track")
         return "folder", p.resolve()
     if p.is_file():
         return "definition", p.resolve()
@@ -296,6 +302,8 @@ def _option_value(name: str, value: Any, default: Any) -> tuple[Any, str | None]
 
 def _identification_options(ident: dict, path: Path, r, axis: str | None = None) -> IdentificationOptions:
     """``IdentificationOptions`` from the ``[identify]`` table (and a swept value), checked."""
+    from ..identification.checks import option_problem
+
     defaults = _option_defaults()
     kwargs = {}
     for k, v in ident.items():
@@ -305,6 +313,7 @@ def _identification_options(ident: dict, path: Path, r, axis: str | None = None)
                 raise _where(r, path, where, f"must be 'nominal' or 'case', got {v!r}", axis)
             continue
         value, problem = _option_value(k, v, defaults[k])
+        problem = problem or option_problem(k, value)    # the ranges identify's flags are checked against
         if problem:
             raise _where(r, path, where, problem, axis)
         kwargs[k] = value
