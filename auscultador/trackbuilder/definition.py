@@ -273,6 +273,10 @@ def _parse_irregularities(r: TomlReader, data: dict, prof: VelocityProfile, b: f
         raise r.error(f"blend_start = {blend_start:.6g} m is inside the vehicle's initial span (its front "
                       f"contacts are at s = {b:.6g} m): the irregularities must be zero under the vehicle at the "
                       "start", "irregularities.blend_start")
+    if blend_start + blend_length >= length:
+        raise r.error(f"blend_start + blend_length = {blend_start + blend_length:.6g} m is not inside the track "
+                      f"(length {length:.6g} m): the track would have no irregularities at full size",
+                      "irregularities.blend_start")
     channels = {}
     files = []
     for ch in CHANNELS:
