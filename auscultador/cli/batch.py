@@ -9,11 +9,17 @@ draws each figure of the summary against each swept axis. Exit codes: 0 every ca
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from pathlib import Path
 
 from ..errors import InputError
 from ._args import fail
+
+#: A scheduler address: an optional protocol, a host (no spaces), an optional port.
+_SCHEDULER = re.compile(r"^([a-z][a-z0-9+.-]*://)?[A-Za-z0-9_.\-\[\]:]+(:\d{1,5})?$")
+#: Most LocalCluster worker processes (each holds a model, ~0.3-1 GB).
+MAX_WORKERS = 256
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -39,10 +45,15 @@ def run(args: argparse.Namespace) -> int:
     """Handler of ``batch`` and ``batch plot``."""
     if args.study == "plot" and args.folder is not None:
         return _plot(args)
+    if args.study == "plot" and not Path("plot").is_file():
+        return fail("batch plot needs the study's output folder: auscultador batch plot DIR")
+    if args.scheduler is not None and not _SCHEDULER.match(args.scheduler):
+        return fail(f"--scheduler must be a dask scheduler's address such as tcp://host:8786, got "
+                    f"{args.scheduler!r}")
     if args.folder is not None:
         return fail(f"unexpected argument {args.folder!r} (usage: batch STUDY.toml --out DIR, or batch plot DIR)")
-    if args.workers is not None and args.workers < 1:
-        return fail(f"--workers must be at least 1, got {args.workers}")
+    if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
+        return fail(f"--workers must be within 1..{MAX_WORKERS}, got {args.workers}")
     if args.workers is not None and args.scheduler:
         return fail("--workers sizes the LocalCluster; with --scheduler the running workers are used")
     from ..study import Study

@@ -103,14 +103,10 @@ def precheck(meas, design: np.ndarray, start: float, vehicle=None, skip: Iterabl
         raise InputError(f"--skip-checks: unknown check {sorted(unknown)[0]!r} (one of {', '.join(CHECKS)})")
     g = float(getattr(vehicle, "g", 9.81))
     t = np.asarray(meas.t, dtype=float)
-    ch = meas.channels
     dt = float(t[1] - t[0])
-    enc = np.asarray(ch["encoder"], dtype=float)
-    ran = []
-    for name, values in ch.items():
-        bad = np.flatnonzero(~np.isfinite(values))
-        if bad.size:
-            raise InputError(f"{name} is not finite at t = {t[bad[0]]:.6g} s (row {bad[0] + 1})", path, key=name)
+    ran = ["ranges"]
+    ch = _checked_ranges(t, meas.channels, path)
+    enc = ch["encoder"]
     rest_n = max(2, int(round(REST_WINDOW / dt)) + 1)
     v = np.gradient(enc, t)
     if "time-units" not in skip:
@@ -159,6 +155,35 @@ def precheck(meas, design: np.ndarray, start: float, vehicle=None, skip: Iterabl
         ran.append("lift-off")
         _check_lift_off(t, s_g2, v, ch, design, vehicle, g, path)
     return ran
+
+
+#: Largest plausible |value| of each channel (SI): a sample beyond it is a corrupt value or a unit slip (a
+#: channel scaled by 1e3 or 1e6), which the estimation would take as a measurement.
+CHANNEL_LIMITS = {"imu_ax": 500.0, "imu_ay": 500.0, "imu_az": 500.0, "imu_wx": 50.0, "imu_wy": 50.0,
+                  "imu_wz": 50.0, "lvdt": 1.0, "inclinometer": 1.6, "encoder": 1e4}
+
+
+def _checked_ranges(t: np.ndarray, channels: dict, path) -> dict[str, np.ndarray]:
+    """The channels as float arrays with missing (NaN) samples bridged for the checks, after refusing an
+    infinite sample, a channel with no finite sample, or a value beyond :data:`CHANNEL_LIMITS`."""
+    out = {}
+    for name, values in channels.items():
+        y = np.asarray(values, dtype=float)
+        inf = np.flatnonzero(np.isinf(y))
+        if inf.size:
+            raise InputError(f"{name} is infinite at t = {t[inf[0]]:.6g} s (row {inf[0] + 1})", path, key=name)
+        ok = np.isfinite(y)
+        if not ok.any():
+            raise InputError(f"{name} has no finite sample", path, key=name)
+        limit = CHANNEL_LIMITS.get(name)
+        big = np.flatnonzero(ok & (np.abs(np.where(ok, y, 0.0)) > limit)) if limit else np.zeros(0, int)
+        if big.size:
+            i = int(big[0])
+            raise InputError(f"{name} = {y[i]:.4g} at t = {t[i]:.6g} s (row {i + 1}) is beyond any plausible "
+                             f"reading (|{name}| <= {limit:g} in SI units): a corrupt sample, or the channel's unit "
+                             "or scale?", path, key=name)
+        out[name] = y if ok.all() else np.interp(t, t[ok], y[ok])
+    return out
 
 
 def _check_yaw(t, s_g2, v, wz, design, start, lead, path) -> None:

@@ -74,7 +74,9 @@ def read_input_text(path: str | Path, what: str = "file", errors: str = "strict"
     if not stat.S_ISREG(st.st_mode):
         raise InputError(f"cannot read {what}: it is {_kind(st.st_mode)}, only regular files are read", path)
     try:
-        return path.read_text(encoding="utf-8", errors=errors)
+        text = path.read_text(encoding="utf-8", errors=errors)
+        # a byte-order mark (some Windows editors write one) is not part of the text
+        return text[1:] if text.startswith("\ufeff") else text
     except OSError as exc:
         raise InputError(f"cannot read {what} ({exc.strerror})", path) from None
     except UnicodeDecodeError as exc:

@@ -79,8 +79,20 @@ def read_summary(out: str | Path):
     import pandas as pd
 
     out = Path(out)
+    df = None
     if (out / SUMMARY_PARQUET).is_file():
-        df = pd.read_parquet(out / SUMMARY_PARQUET)
+        try:
+            df = pd.read_parquet(out / SUMMARY_PARQUET)
+        except Exception as exc:  # pyarrow's errors have no common base; the CSV holds the same table
+            if not (out / SUMMARY_CSV).is_file():
+                raise InputError(f"unreadable summary ({type(exc).__name__}) and no {SUMMARY_CSV} beside it",
+                                 out / SUMMARY_PARQUET) from None
+            import logging
+
+            logging.getLogger(__name__).warning("%s: unreadable (%s); reading %s instead", out / SUMMARY_PARQUET,
+                                                type(exc).__name__, SUMMARY_CSV)
+    if df is not None:
+        pass
     elif (out / SUMMARY_CSV).is_file():
         df = pd.read_csv(out / SUMMARY_CSV, keep_default_na=False, na_values=[""])
     else:

@@ -161,6 +161,10 @@ def _parse_channel(r: TomlReader, tbl: dict, base: dict, key: str, ds: float, le
                       f"{key}.path")
     fpath = (r.path.parent / p).resolve()
     if not fpath.is_file():
+        if fpath.exists():
+            kind = "a folder" if fpath.is_dir() else "not a regular file (a device, FIFO or socket)"
+            raise r.error(f"measured irregularity file {fpath} is {kind}: only regular files are read",
+                          where("path"))
         raise r.error(f"measured irregularity file {fpath} does not exist", where("path"))
     column = r.choice(merged, "column", where("column").rsplit(".", 1)[0], TRACK_IRR_COLUMNS[1:], None)
     return ChannelSpec("file", amplitude_factor=amplitude_factor, path=fpath, column=column, key=key)
