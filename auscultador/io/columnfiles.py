@@ -191,14 +191,30 @@ def _read_hdf5(path: Path, names: list[str], kind: str) -> Columns:
         raise InputError(f"not a readable HDF5 file ({exc})", path) from None
     with fh:
         available = []
-        fh.visit(lambda n: available.append(n) if isinstance(fh[n], h5py.Dataset) else None)
+
+        def note(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                available.append(name)
+
+        try:
+            fh.visititems(note)
+        except (KeyError, OSError, RuntimeError):
+            pass                               # a link to nothing somewhere: named below if it is read
         data = {}
         for name in names:
             node = fh
             parts = _parts(name)
             for k, part in enumerate(parts):
-                if isinstance(node, h5py.Group) and part in node:
-                    node = node[part]
+                if isinstance(node, h5py.Group) and node.get(part, getlink=True) is not None:
+                    link = node.get(part, getlink=True)
+                    try:
+                        node = node[part]
+                    except (KeyError, OSError, RuntimeError):
+                        target = (f"a soft link to {link.path}" if isinstance(link, h5py.SoftLink) else
+                                  f"an external link to {link.filename}:{link.path}"
+                                  if isinstance(link, h5py.ExternalLink) else "a link")
+                        raise InputError(f"'{name}' is {target}, which points to nothing", path,
+                                         key=name) from None
                 elif (isinstance(node, h5py.Dataset) and node.dtype.names and part in node.dtype.names
                       and k == len(parts) - 1):
                     node = node.fields(part)      # a column of a table (compound dataset)
