@@ -149,6 +149,11 @@ class LoggerMap:
                 for c, m in self.channels.items()}
 
 
+#: Largest time offset (s) between a channel's clock and the logger's: loggers drift by milliseconds; an offset
+#: of minutes is a unit slip (ms written as s) that would leave no common rows.
+MAX_OFFSET = 60.0
+
+
 def _channel(path: Path, name: str, table) -> ChannelMap:
     if not isinstance(table, dict):
         raise InputError("must be a table with 'column' and 'unit'", path, key=name)
@@ -161,15 +166,17 @@ def _channel(path: Path, name: str, table) -> ChannelMap:
         raise InputError("'column' must be the source column or variable name (a string)", path,
                          key=f"{name}.column")
     unit = table.get("unit")
-    if unit not in UNITS[name]:
+    if not isinstance(unit, str) or unit not in UNITS[name]:
         raise InputError(f"unit {unit!r} not accepted for {name}: use one of {', '.join(UNITS[name])}", path,
                          key=f"{name}.unit")
     sign = table.get("sign", 1)
     if isinstance(sign, bool) or sign not in (1, -1):
         raise InputError(f"sign must be 1 or -1, got {sign!r}", path, key=f"{name}.sign")
     offset = table.get("offset", 0.0)
-    if isinstance(offset, bool) or not isinstance(offset, int | float) or not math.isfinite(offset):
-        raise InputError(f"offset must be a number of seconds, got {offset!r}", path, key=f"{name}.offset")
+    if (isinstance(offset, bool) or not isinstance(offset, int | float) or not math.isfinite(offset)
+            or abs(offset) > MAX_OFFSET):
+        raise InputError(f"offset must be a number of seconds within ±{MAX_OFFSET:g}, got {offset!r}", path,
+                         key=f"{name}.offset")
     return ChannelMap(name, column.strip(), unit, float(sign), float(offset))
 
 
