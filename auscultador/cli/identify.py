@@ -7,7 +7,7 @@ import math
 import sys
 from pathlib import Path
 
-from ..errors import AuscultadorError, InputError
+from ..errors import AuscultadorError, InputError, SimulationError
 from ._args import bounded_float, bounded_int, fail, finite_float, track_inputs
 
 #: Shortest run (arc length the encoder covers, m) the command accepts.
@@ -125,6 +125,14 @@ def run(args: argparse.Namespace) -> int:
         result = identify(meas, args.track, start, vehicle=vehicle, options=opts)
     except InputError as exc:
         return fail(exc)
+    except SimulationError as exc:
+        from ..io.outputs import raise_if_signalled
+
+        raise_if_signalled()
+        # the simulator's hint speaks of its own partial rows, which identify does not write
+        first = str(exc).split("\nhint:")[0]
+        return fail(f"the estimation's nominal run failed ({first}); nothing was written (check the record's "
+                    "units and map, --track and --start)", 3)
     from ..io.outputs import raise_if_signalled
 
     raise_if_signalled()            # a nominal run stopped by a signal is not a failed fit: no partial file

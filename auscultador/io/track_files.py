@@ -119,7 +119,7 @@ def _strictly_increasing(arr: np.ndarray, lines: np.ndarray, col: int, name: str
     bad = np.flatnonzero(d <= 0)
     if bad.size:
         i = bad[0] + 1
-        raise InputError(f"{name} must increase strictly: {arr[i, col]!r} after {arr[i - 1, col]!r}",
+        raise InputError(f"{name} must increase strictly: {arr[i, col]:.10g} after {arr[i - 1, col]:.10g}",
                          path, line=int(lines[i]))
 
 
@@ -242,7 +242,7 @@ def read_vel_profile(path: str | Path, return_lines: bool = False):
     bad = np.flatnonzero(d < -1e-9)
     if bad.size:
         i = bad[0] + 1
-        raise InputError(f"s must not decrease (the vehicle runs forward): {a[i, 0]!r} after {a[i - 1, 0]!r}",
+        raise InputError(f"s must not decrease (the vehicle runs forward): {a[i, 0]:.10g} after {a[i - 1, 0]:.10g}",
                          path, line=int(lines[i]))
     for col, lim, what in ((1, MAX_SPEED, "m/s"), (2, MAX_ACCEL, "m/s^2")):
         big = np.flatnonzero(np.abs(a[:, col]) > lim)
