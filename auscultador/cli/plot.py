@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ._args import cannot_write, fail, track_inputs
+from ._args import bounded_int, cannot_write, fail, track_inputs
 
 
 def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -41,7 +41,10 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--vehicle", type=Path, default=None, metavar="FILE",
                    help="vehicle file the run was simulated with (default: the thesis's vehicle)")
     p.add_argument("--format", choices=("png", "pdf", "svg"), default="png", help="figure format (default png)")
-    p.add_argument("--dpi", type=int, default=120, help="figure resolution (default 120)")
+    from .report import DPI_RANGE
+
+    p.add_argument("--dpi", type=bounded_int(*DPI_RANGE), default=120,
+                   help=f"figure resolution, {DPI_RANGE[0]}..{DPI_RANGE[1]} (default 120)")
     p.add_argument("--animate", action="store_true",
                    help="also write vehicle.gif, the vehicle seen from above and from behind (needs pillow)")
     p.set_defaults(func=handler)
