@@ -63,7 +63,7 @@ def _changed(meas: Measurements, **scale) -> Measurements:
 
 
 def test_a_correct_record_passes_every_check(record, design, vehicle):
-    assert ["ranges", *sorted(CHECKS)] == ["ranges", *sorted(c for c in precheck(record, design, 0.5, vehicle) if c != "ranges")]
+    assert sorted(precheck(record, design, 0.5, vehicle)) == sorted(["ranges", *CHECKS])
 
 
 @pytest.mark.parametrize("mistake, words, check", [
@@ -291,3 +291,95 @@ def test_two_batch_runs_on_one_folder_are_kept_apart(tmp_path):
         assert probe.returncode != 0 and "another batch run" in probe.stderr
     with study_lock(tmp_path):      # released with its holder
         pass
+
+
+# ---- named refusals instead of guarded crashes or misleading messages ------------------------------------------
+_STRAIGHT = """name = "s"
+ds = 0.01
+[[plan]]
+type = "straight"
+length = 8.0
+[velocity]
+start = 0.5
+cruise = 0.8
+duration = 7.0
+ramp_time = 1.5
+"""
+
+
+def test_track_build_refusals_and_a_bom(tmp_path):
+    import os
+
+    big = tmp_path / "big.toml"
+    big.write_text('ds = 1e-4\n[[plan]]\ntype = "straight"\nlength = 1000.0\n[velocity]\ncruise = 1.0\n')
+    code, _, err = _run(["track", "build", big, "--out", tmp_path / "big"])
+    assert code == 2 and "limit" in err and not (tmp_path / "big").exists()
+    blend = tmp_path / "blend.toml"
+    blend.write_text(_STRAIGHT + "[irregularities]\nblend_start = 20.0\n")
+    code, _, err = _run(["track", "build", blend, "--out", tmp_path / "blend"])
+    assert code == 2 and "blend_start" in err
+    os.mkfifo(tmp_path / "irr.fifo")
+    fifo = tmp_path / "fifo.toml"
+    fifo.write_text(_STRAIGHT + '[irregularities.vertical]\ntype = "file"\npath = "irr.fifo"\n')
+    code, _, err = _run(["track", "build", fifo, "--out", tmp_path / "fifo"])
+    assert code == 2 and "not a regular file" in err
+    bom = tmp_path / "bom.toml"
+    bom.write_bytes("\ufeff".encode() + _STRAIGHT.encode())
+    code, _, err = _run(["track", "build", bom, "--out", tmp_path / "bom"])
+    assert code == 0 and (tmp_path / "bom" / "trackInput.txt").is_file(), err
+
+
+def test_study_checks_before_any_case(tmp_path, curved_track_dir):
+    import shutil
+
+    (tmp_path / "ks.toml").write_text("[base]\ntrack = 'straight'\nsteps = ['build-track']\n"
+                                      "[identify]\nknot_spacing = 5\n")
+    code, _, err = _run(["batch", tmp_path / "ks.toml", "--out", tmp_path / "o1"])
+    assert code == 2 and "identify.knot_spacing" in err and "line 5" in err
+    (tmp_path / "half").mkdir()
+    shutil.copy(curved_track_dir / "trackInput.txt", tmp_path / "half")
+    (tmp_path / "half.toml").write_text(f"[base]\ntrack = '{tmp_path / 'half'}'\nsteps = ['simulate']\n")
+    code, _, err = _run(["batch", tmp_path / "half.toml", "--out", tmp_path / "o2"])
+    assert code == 2 and "velProfile.txt" in err and not (tmp_path / "o2").exists()
+    code, _, err = _run(["batch", "plot"])
+    assert code == 2 and "batch plot DIR" in err
+    code, _, err = _run(["batch", tmp_path / "ks.toml", "--scheduler", "not an address"])
+    assert code == 2 and "--scheduler" in err
+
+
+def test_a_corrupt_parquet_summary_falls_back_to_the_csv(tmp_path):
+    from auscultador.study.summary import read_summary
+
+    (tmp_path / "summary.parquet").write_bytes(b"PAR1 broken")
+    (tmp_path / "summary.csv").write_text("case,noise.seed,status,error,wall_s\na,1,done,,1.0\n")
+    df, _ = read_summary(tmp_path)
+    assert list(df["case"]) == ["a"]
+    (tmp_path / "summary.csv").unlink()
+    with pytest.raises(InputError, match="unreadable summary"):
+        read_summary(tmp_path)
+
+
+def test_hdf5_links_to_nothing_are_named(tmp_path):
+    import h5py
+
+    from auscultador.io.columnfiles import read_columns
+
+    with h5py.File(tmp_path / "r.h5", "w") as f:
+        f["t"] = np.arange(20.0)
+        f["soft"] = h5py.SoftLink("/nothing")
+        f["ext"] = h5py.ExternalLink(str(tmp_path / "gone.h5"), "/x")
+    for name, words in (("soft", "soft link to /nothing"), ("ext", "external link")):
+        with pytest.raises(InputError, match=words):
+            read_columns(tmp_path / "r.h5", ["t", name])
+
+
+def test_record_values_beyond_any_reading_are_refused(record, design, vehicle):
+    for name, factor in (("lvdt", 1e6), ("inclinometer", 1e6), ("imu_wx", 1e6)):
+        with pytest.raises(InputError, match=f"'{name}'.*beyond any plausible"):
+            precheck(_changed(record, **{name: factor}), design, 0.5, vehicle)
+    m = copy.deepcopy(record)
+    m.channels["imu_ay"][50] = 1e300
+    with pytest.raises(InputError, match="row 51"):
+        precheck(m, design, 0.5, vehicle)
+    m.channels["imu_ay"][50] = np.nan        # a missing sample is the estimator's to handle, not a refusal
+    precheck(m, design, 0.5, vehicle)
