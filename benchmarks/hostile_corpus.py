@@ -329,7 +329,7 @@ def corpus(work: Path, var: dict) -> list[dict]:
     add("track build with a BOM", ["track", "build", bom, "--out", out("bom")], expect="ok",
         outputs=[out("bom") / "trackInput.txt"])
     big = work / "big.toml"
-    big.write_text("ds = 1e-4\n[[plan]]\ntype = \"straight\"\nlength = 1000.0\n[velocity]\ncruise = 1.0\n")
+    big.write_text(STRAIGHT.replace("length = 8.0", "length = 1000.0").replace("ds = 0.01", "ds = 1e-4"))
     add("track build 1000 m at ds 1e-4", ["track", "build", big, "--out", out("big")], words=["limit"])
     blend = work / "blend.toml"
     blend.write_text(STRAIGHT + "[irregularities]\nblend_start = 20.0\n")

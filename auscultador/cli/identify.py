@@ -136,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
     from ..io.outputs import raise_if_signalled
 
     raise_if_signalled()            # a nominal run stopped by a signal is not a failed fit: no partial file
+    logged = set(result.stats.get("fit_warnings") or [])       # the estimator has logged its own
     failure, fit_warnings = fit_verdict(result.stats)
     result.stats["fit_warnings"] = fit_warnings
     if failure:
@@ -153,7 +154,8 @@ def run(args: argparse.Namespace) -> int:
     if args.uncertainty is not None:
         result.sigma_to_csv(args.uncertainty, provenance=provenance)
     for text in fit_warnings:
-        print(f"warning: {text} (recorded in {args.out}.json)", file=sys.stderr)
+        if text not in logged:
+            print(f"warning: {text} (recorded in {args.out}.json)", file=sys.stderr)
     _print_summary(result, args)
     _print_trust(vehicle, result.stats.get("cruise_speed"))
     if args.report is not None:

@@ -336,7 +336,8 @@ def fit_verdict(stats: dict) -> tuple[str | None, list[str]]:
         failure = f"Gauss-Newton did not converge in {len(stats['iterations'])} iterations; {worst_text}"
     warnings = [str(w) for w in stats.get("fit_warnings") or []]
     for name, value in sorted(rms.items(), key=lambda kv: -kv[1]):
-        if value > FIT_WARNING_RMS:
+        # the estimator's own warnings (its fit statistics) already speak of a channel they name
+        if value > FIT_WARNING_RMS and not any(w.startswith(f"{name} ") for w in warnings):
             warnings.append(f"{name}: whitened residual RMS {value:.3g} (1 = the noise model): the model does not "
                             f"explain this channel (its units, sign, map or noise sigma?)")
     return failure, warnings
