@@ -2,7 +2,8 @@
 
 This module owns the mistakes a user makes that the Gauss–Newton estimation would otherwise absorb into a
 wrong estimate (exit 0, residuals far above the noise): :func:`precheck` looks at the record and the design
-geometry alone (numpy, milliseconds) and refuses, naming the likely cause,
+geometry alone (numpy, milliseconds) and refuses, naming the likely cause, a sample no sensor could read (an
+infinite value, a channel scaled by 1e3 or 1e6: always checked; missing samples, NaN, are the estimator's), and
 
 - ``rest``: a record that does not start at rest (the encoder already moving in its first samples);
 - ``accel-units``: an accelerometer whose |f| at rest is far from g (a record in g read as m/s², or the reverse);
@@ -107,7 +108,7 @@ def precheck(meas, design: np.ndarray, start: float, vehicle=None, skip: Iterabl
     ran = ["ranges"]
     ch = _checked_ranges(t, meas.channels, path)
     enc = ch["encoder"]
-    rest_n = max(2, int(round(REST_WINDOW / dt)) + 1)
+    rest_n = min(max(2, int(round(REST_WINDOW / dt)) + 1), len(t))
     v = np.gradient(enc, t)
     if "time-units" not in skip:
         ran.append("time-units")
