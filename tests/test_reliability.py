@@ -247,6 +247,12 @@ def test_report_refuses_a_grid_it_cannot_band_pass(estimate_csv, tmp_path, chang
 def test_report_refuses_a_sigma_table(estimate_csv, tmp_path):
     code, _, err = _run(["report", tmp_path / "sigma.csv", "--out", tmp_path / "rep", "--format", "png"])
     assert code == 2 and "not an estimate" in err
+    # without its sidecar, a sigma table with band-passed columns is known by its header
+    lines = (tmp_path / "sigma.csv").read_text().splitlines()
+    bare = tmp_path / "bare.csv"
+    bare.write_text("\n".join([lines[0] + ",alignment_0.3_2.5m", *(r + ",0.0001" for r in lines[1:])]) + "\n")
+    code, _, err = _run(["report", bare, "--out", tmp_path / "rep", "--format", "png"])
+    assert code == 2 and "not an estimate" in err
 
 
 @pytest.mark.parametrize("text, words", [

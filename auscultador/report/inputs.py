@@ -61,7 +61,16 @@ def check_grid(s: np.ndarray, path: str | Path | None = None) -> float:
 
 
 def check_kind(meta: dict | None, path: str | Path | None = None) -> None:
-    """Refuse a σ table (or another kind of table) given as an estimate, from its sidecar's ``kind``."""
+    """Refuse a σ table (or another kind of table) given as an estimate, from its sidecar's ``kind``, or
+    without a sidecar from its header (a σ table's band-passed columns, ``alignment_0.3_2.5m`` ...)."""
+    if path is not None and Path(path).is_file():
+        import re
+
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            header = fh.readline()
+        if any(re.fullmatch(r"[a-z_]+_\d[\d.]*_\d[\d.]*m", c.strip()) for c in re.split(r"[,;\t]", header)):
+            raise InputError("is a table of posterior standard deviations (its band-passed sigma columns), not an "
+                             "estimate: give the --out of identify", path)
     if not meta:
         return
     kind = meta.get("kind")
