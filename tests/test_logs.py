@@ -22,11 +22,13 @@ import pytest
 
 import auscultador as au
 from auscultador.identification import IdentificationOptions, IdentificationResult, Measurements, identify
+from auscultador.io.track_files import write_track
 from auscultador.sensors import SENSORS, write_measurements
 from auscultador.sensors.logmap import LoggerMap
 from auscultador.simulation import SimulationResult
+from auscultador.trackbuilder.irregularities import blend_weight
 
-from .synthetic import write_test_track
+from .synthetic import curved_design, sine_irregularities, smooth_start_profile
 
 MAP = """
 delimiter = ";"
@@ -82,7 +84,12 @@ def _cli(*args, cwd=None):
 def logs(tmp_path_factory):
     """The run at 200 Hz written by `simulate` in SI and through the map; the 100 Hz SI record; a design folder."""
     root = tmp_path_factory.mktemp("logs")
-    track = write_test_track(root / "track", length=3.6, curve=False, t_end=3.0, v=0.9, s_start=START)
+    # irregular after a calibration section (zero up to 1.5 m), as identify requires of a record
+    design_table = curved_design(3.6, s_curve=4.6)
+    irr = sine_irregularities(design_table[:, 0])
+    irr[:, 1:] *= blend_weight(design_table[:, 0], 1.5, 0.4)[:, None]
+    write_track(root / "track", design_table, irr, smooth_start_profile(3.0, 0.9, 2.0, START))
+    track = root / "track"
     design = root / "design"
     design.mkdir()
     shutil.copy(track / "trackInput.txt", design / "trackInput.txt")

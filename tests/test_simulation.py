@@ -197,15 +197,21 @@ def test_cli_failed_run_writes_partial_next_to_out_and_keeps_out(lift_off_track_
 
 
 def test_cli_cache_info_and_clear(tmp_path):
+    import json
     import os
 
     env = {**os.environ, "AUSCULTADOR_CACHE": str(tmp_path)}
     (tmp_path / "compiled").mkdir()
-    (tmp_path / "compiled" / "x-1.so").write_bytes(b"\0" * 2048)
+    lib = tmp_path / "compiled" / f"x-{'0' * 20}.so"
+    lib.write_bytes(b"\0" * 2048)
+    lib.with_suffix(".json").write_text(json.dumps({"package": "auscultador", "name": "x", "sha256": "0" * 64,
+                                                    "size": 2048, "created": 1e9, "casadi": "x", "compiler": "cc"}))
+    (tmp_path / "compiled" / "theirs.so").write_bytes(b"\0" * 100)      # not the package's: never removed
     info = subprocess.run([sys.executable, "-m", "auscultador", "cache", "info"], capture_output=True, text=True,
                           env=env)
-    assert info.returncode == 0 and "1 entries" in info.stdout and "x-1.so" in info.stdout
+    assert info.returncode == 0 and "1 entries" in info.stdout and lib.name in info.stdout
+    assert "theirs.so is not a library of this package" in info.stderr
     clear = subprocess.run([sys.executable, "-m", "auscultador", "cache", "clear"], capture_output=True, text=True,
                            env=env)
     assert clear.returncode == 0 and "removed 1" in clear.stdout
-    assert not list((tmp_path / "compiled").glob("*.so"))
+    assert [p.name for p in (tmp_path / "compiled").iterdir()] == ["theirs.so"]

@@ -113,9 +113,11 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"the encoder column advances only {advance:.3g} m: identification needs a run over at "
                              f"least {MIN_ADVANCE} m of track (is the encoder in m? did the vehicle move?)",
                              args.measurements, key="encoder")
-        if opts.calibration_length >= advance:
-            raise InputError(f"--calibration-length {opts.calibration_length:g} m is not shorter than the run "
-                             f"({advance:.3g} m): nothing would be left to survey")
+        if args.calibration_length is not None and args.calibration_length > advance:
+            # (the default 1 m may cover a short run whole: measured to work down to 0.49 m, issue 11)
+            raise InputError(f"--calibration-length {args.calibration_length:g} m is longer than the run (the "
+                             f"encoder advances {advance:.3g} m): nothing would be left to survey",
+                             args.measurements, key="encoder")
         precheck(meas, design, start, vehicle, skip, path=args.measurements)
         if limits is not None:
             from ..report.inputs import check_limits_for_grid
