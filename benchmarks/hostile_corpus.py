@@ -117,6 +117,12 @@ def verdict(case: dict, code, err: str, before: dict) -> str:
     if expect == "ok":
         ok = code == 0 and all(Path(p).exists() for p in case.get("outputs", []))
         return "correct" if ok else ("misleading" if code == 2 else "failed wrongly")
+    if expect == "named":
+        said = [ln for ln in err.splitlines() if ln.startswith(("warning:", "error:")) or ": error:" in ln]
+        named = any(all(w.lower() in ln.lower() for w in words) for ln in said)
+        if code == 0:
+            return "correct (warned)" if named else "silent wrong"
+        return ("refused" if code == 2 else "failed") if named else "misleading"
     if code == 0:
         return "silent wrong"
     if expect == "refuse" and code == 2:
@@ -163,7 +169,6 @@ def setup(work: Path) -> dict:
 
 def variants(work: Path, rec) -> dict[str, Path]:
     """Mistaken copies of the record."""
-    import numpy as np
 
     out = {}
 
@@ -199,8 +204,22 @@ def variants(work: Path, rec) -> dict[str, Path]:
     d = rec.copy()
     d["t"], d["encoder"] = rec["encoder"].values, rec["t"].values
     save("encoder_is_time", d)
-    d = rec.copy()
-    d.loc[100:, "imu_wz"] = np.nan
+    # generated: each fitted channel scaled by 1e3 or with its sign flipped, the record cut at other rows, the
+    # clock scaled
+    for ch in ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "lvdt", "inclinometer"):
+        for factor, tag in ((1e3, "x1e3"), (-1.0, "neg")):
+            d = rec.copy()
+            d[ch] *= factor
+            save(f"{ch}_{tag}", d)
+    for k in (60, 150, 400):
+        d = rec.iloc[k:].copy()
+        d["t"] -= d["t"].iloc[0]
+        d["encoder"] -= d["encoder"].iloc[0]
+        save(f"cut{k}", d)
+    for factor in (1e-3, 60.0):
+        d = rec.copy()
+        d["t"] *= factor
+        save(f"clock_x{factor:g}", d)
     return out
 
 
@@ -223,6 +242,31 @@ def corpus(work: Path, var: dict) -> list[dict]:
                         ("encoder_is_time", [])):
         add(f"identify {name}", [*ident, var[name], "--track", t, "--start", "0.5", "--out", out(f"{name}.csv")],
             words=words)
+    import pandas as pd
+
+    from auscultador.vehicle.parameters import load_vehicle
+
+    noise = load_vehicle().noise
+    clean = pd.read_csv(rec)
+    for name in [n for n in var if n.endswith(("_x1e3", "_neg"))]:
+        ch = name.rsplit("_", 1)[0]
+        # refused before the work, a failed fit (3), or a fit that says which channel it cannot explain; a
+        # channel whose signal on this record is within 3 sigma of its noise cannot show a flipped sign (and
+        # the estimate does not depend on it): exit 0 is right there
+        quiet = (ch not in ("imu_az", "lvdt")          # a flip of these moves their mean far from g, w
+                 and float((clean[ch] - clean[ch].median()).std()) < 3 * noise[ch].sigma)
+        add(f"identify {name}", [*ident, var[name], "--track", t, "--start", "0.5", "--out", out(f"{name}.csv")],
+            expect="ok" if quiet and name.endswith("_neg") else "named", words=[ch],
+            outputs=[out(f"{name}.csv")])
+    for name in ("cut60", "cut150", "cut400"):
+        add(f"identify {name}", [*ident, var[name], "--track", t, "--start", "0.5", "--out", out(f"{name}.csv")],
+            words=["rest"])
+    for name in ("clock_x0.001", "clock_x60"):
+        add(f"identify {name}", [*ident, var[name], "--track", t, "--start", "0.5", "--out", out(f"{name}.csv")],
+            words=["'t'"])
+    for start in ("-0.25", "0.75", "1.25", "2.0"):
+        add(f"identify --start {start}", [*ident, rec, "--track", t, "--start", start, "--out", out("s.csv")],
+            expect="named", words=["--start"])
     for start in ("0.0", "1.0", "-0.5"):
         add(f"identify --start {start}", [*ident, rec, "--track", t, "--start", start, "--out", out("s.csv")],
             words=["--start"])

@@ -74,6 +74,7 @@ def test_a_correct_record_passes_every_check(record, design, vehicle):
     ("straight", "wrong --track", "yaw"),
     ("flipped", "opposite sign", "yaw"),
     ("free_fall", "lifting off", "lift-off"),
+    ("pitch", "imu_wy's sign", "signs"),
 ])
 def test_each_mistake_is_refused_naming_its_cause_and_can_be_skipped(record, design, vehicle, mistake, words,
                                                                      check):
@@ -94,6 +95,8 @@ def test_each_mistake_is_refused_naming_its_cause_and_can_be_skipped(record, des
         des = curved_design(12.0, s_curve=13.0)
     elif mistake == "flipped":
         meas = _changed(record, imu_wz=-1.0)
+    elif mistake == "pitch":
+        meas = _changed(record, imu_wy=-1.0)
     elif mistake == "free_fall":
         meas = copy.deepcopy(record)
         meas.channels["imu_az"][200:210] = 0.5

@@ -61,7 +61,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--skip-checks", action="append", default=None, metavar="NAME",
                    help="pass over a pre-check of the record (repeatable or comma-separated): rest (starts at "
                         "rest), accel-units (|f| at rest is g), time-units (a plausible speed), yaw (yaw rate "
-                        "follows the design curvature from --start), lift-off, or all")
+                        "follows the design curvature from --start), lift-off, signs (imu_wy's sign against "
+                        "the vertical motion), or all")
     p.add_argument("--report", type=Path, default=None, metavar="DIR",
                    help="also write a survey report (figures, EN 13848-style indices, index.html) into DIR")
     from .report import add_report_options
@@ -127,6 +128,11 @@ def run(args: argparse.Namespace) -> int:
         result = identify(meas, args.track, start, vehicle=vehicle, options=opts)
     except InputError as exc:
         return fail(exc)
+    except np.linalg.LinAlgError as exc:
+        # a singular system: the record says nothing about some unknown (a channel of the wrong sign or scale
+        # the pre-checks could not see, a run too short for the knots)
+        return fail(f"the estimation's linear system is singular ({exc}): nothing was written; check the record's "
+                    "channels (units, signs: the map), --knot-spacing and the run's length", 3)
     except SimulationError as exc:
         from ..io.outputs import raise_if_signalled
 

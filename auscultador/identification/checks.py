@@ -32,7 +32,7 @@ import numpy as np
 from ..errors import InputError
 
 #: The checks :func:`precheck` runs, by the name ``--skip-checks`` takes.
-CHECKS = ("rest", "accel-units", "time-units", "yaw", "lift-off")
+CHECKS = ("rest", "accel-units", "time-units", "yaw", "lift-off", "signs")
 #: Seconds at the start of a record that must be at rest, and the highest mean speed (m/s) allowed there.
 REST_WINDOW = 0.1
 REST_SPEED = 0.05
@@ -107,6 +107,13 @@ def precheck(meas, design: np.ndarray, start: float, vehicle=None, skip: Iterabl
     dt = float(t[1] - t[0])
     ran = ["ranges"]
     ch = _checked_ranges(t, meas.channels, path)
+    w0 = getattr(vehicle, "w_nominal", None)
+    if w0:
+        w = float(np.median(ch["lvdt"]))
+        if not 0.5 * w0 <= w <= 2.0 * w0:
+            # the LVDT measures w, the distance between the suspensions: near the vehicle's nominal w at rest
+            raise InputError(f"lvdt reads {w:.4g} m (median), but the vehicle's suspensions stand {w0:.4g} m apart "
+                             "(its nominal w): the channel's unit, sign or offset in the map?", path, key="lvdt")
     enc = ch["encoder"]
     rest_n = min(max(2, int(round(REST_WINDOW / dt)) + 1), len(t))
     v = np.gradient(enc, t)
@@ -155,7 +162,34 @@ def precheck(meas, design: np.ndarray, start: float, vehicle=None, skip: Iterabl
     if "lift-off" not in skip:
         ran.append("lift-off")
         _check_lift_off(t, s_g2, v, ch, design, vehicle, g, path)
+    if "signs" not in skip:
+        ran.append("signs")
+        _check_pitch_sign(t, v, ch, path)
     return ran
+
+
+#: Correlation between the vertical specific force and the pitch rate above which imu_wy's sign is refused: over
+#: a vertical wave longer than the vehicle the chassis heaves down where it pitches up (-0.6 .. -0.85 on the
+#: synthetic runs), so a flipped pitch rate correlates positively. A flipped imu_wy is otherwise fitted as a
+#: vertical profile of the opposite sign, at residuals near the noise.
+PITCH_SIGN_CORRELATION = 0.3
+
+
+def _check_pitch_sign(t, v, ch, path) -> None:
+    n = max(1, int(round(0.1 / (t[1] - t[0]))))
+    moving = v > 0.3 * max(float(v.max()), 1e-12)
+    if moving.sum() < 5 * n:
+        return
+    az = _smooth(ch["imu_az"] - np.median(ch["imu_az"]), n)[moving]
+    wy = _smooth(ch["imu_wy"], n)[moving]
+    if az.std() == 0 or wy.std() == 0:
+        return
+    # noise alone correlates near 0: only a vertical motion the two channels both see reaches the threshold
+    r = float(np.corrcoef(az, wy)[0, 1])
+    if r > PITCH_SIGN_CORRELATION:
+        raise InputError(f"the pitch rate rises with the vertical specific force (correlation {r:+.2f}; a vehicle "
+                         "heaves down where it pitches up, -0.6 or below): imu_wy's sign (or the IMU's mounting) in "
+                         "the map?" + _skip("signs"), path, key="imu_wy")
 
 
 #: Largest plausible |value| of each channel (SI): a sample beyond it is a corrupt value or a unit slip (a
