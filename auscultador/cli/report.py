@@ -10,7 +10,11 @@ import argparse
 from pathlib import Path
 
 from ..errors import AuscultadorError, InputError
-from ._args import cannot_write, fail
+from ._args import bounded_int, cannot_write, fail
+
+#: Figure resolutions the report accepts (below 20 dpi matplotlib's text no longer fits the figure; above
+#: 1200 a page of figures needs gigabytes).
+DPI_RANGE = (20, 1200)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -38,7 +42,8 @@ def add_report_options(p: argparse.ArgumentParser) -> None:
                         "(example: models/survey_limits_example.toml)")
     p.add_argument("--format", default="png,pdf", help="report figure formats: png, pdf, svg, comma-separated "
                                                        "(default png,pdf)")
-    p.add_argument("--dpi", type=int, default=150, help="report figure resolution (default 150)")
+    p.add_argument("--dpi", type=bounded_int(*DPI_RANGE), default=150,
+                   help=f"report figure resolution, {DPI_RANGE[0]}..{DPI_RANGE[1]} (default 150)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,11 +52,14 @@ def run(args: argparse.Namespace) -> int:
     from ..report import parse_formats, report_files, report_from_csv
 
     try:
-        if args.dpi <= 0:
-            raise InputError(f"--dpi must be positive, got {args.dpi}")
         parse_formats(args.format)
+        from ..io.sidecar import sidecar_path
+
+        for what, path in (("estimate", args.estimate), ("--truth", args.truth), ("--limits", args.limits)):
+            if path is not None and not Path(path).exists():
+                raise InputError(f"{what}: file not found", path)
         check_output_dir(args.out, report_files(args.format, args.truth is not None), "--out",
-                         [args.estimate, args.truth, args.limits])
+                         [args.estimate, sidecar_path(args.estimate), args.truth, args.limits])
         page = report_from_csv(args.estimate, args.out, truth=args.truth, limits=args.limits, formats=args.format,
                                dpi=args.dpi, design=args.track)
     except InputError as exc:

@@ -10,6 +10,7 @@ for byte, as the command gives it alone. Imports the options' track classes and 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -21,16 +22,25 @@ from ..errors import InputError
 #: Shortest run (arc length the encoder covers, m) identification accepts.
 MIN_ADVANCE = 0.5
 
-#: The closed ranges of the options ``identify`` accepts: field -> (low, high, unit).
+#: The closed ranges (low, high, unit) of the options a user sets, by
+#: :class:`~.options.IdentificationOptions` field: one table for ``identify``'s flags, a study's ``[identify]``
+#: table and a campaign's options (twin front ends, one validation). ``None`` (an optional field unset) passes.
 OPTION_RANGES: dict[str, tuple[float, float, str]] = {
-    "knot_spacing": (0.01, 0.5, "m"),
-    "calibration_length": (0.0, 100.0, "m"),
+    "knot_spacing": (0.01, 0.5, " m"),
+    "max_iterations": (1, 100, ""),
+    "prior_amplitude": (1e-6, 1e6, ""),
+    "calibration_length": (0.0, 100.0, " m"),
+    "prior_wavelength_max": (1.0, 1000.0, " m"),
+    "vertical_wavelength_max": (1.0, 1000.0, " m"),
+    "prior_wavelength_min": (0.02, 10.0, " m"),
+    "nominal_wavelength_min": (0.0, 10.0, " m"),
 }
 
 
 def option_problem(name: str, value: Any, label: str | None = None) -> str | None:
     """Why ``value`` is refused for the :class:`~.options.IdentificationOptions` field ``name`` (``None``: it
-    is accepted), as ``auscultador identify`` checks it.
+    is accepted), as ``auscultador identify`` checks it: ``prior`` one of the track classes, the fields of
+    :data:`OPTION_RANGES` within their range.
 
     Parameters
     ----------
@@ -46,25 +56,32 @@ def option_problem(name: str, value: Any, label: str | None = None) -> str | Non
     str or None
         The message, e.g. ``"--knot-spacing must be within 0.01 .. 0.5 m, got 0.001"``.
     """
-    from .prior import CLASSES
-
     label = label or name
-    if name in OPTION_RANGES:
-        lo, hi, unit = OPTION_RANGES[name]
-        ok = isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi
-        return None if ok else f"{label} must be within {lo:g} .. {hi:g} {unit}, got {value}"
-    if name == "max_iterations":
-        return None if value >= 1 else f"{label} must be at least 1, got {value}"
     if name == "prior":
+        from .prior import CLASSES
+
         return None if value in CLASSES else f"{label} must be one of {', '.join(CLASSES)}, got {value!r}"
-    if name == "prior_amplitude":
-        ok = value is None or (value > 0 and math.isfinite(value))
-        return None if ok else f"{label} must be positive, got {value}"
+    if name in OPTION_RANGES and value is not None:
+        lo, hi, unit = OPTION_RANGES[name]
+        ok = (not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+              and lo <= value <= hi)
+        return None if ok else f"{label} must be within {lo:g} .. {hi:g}{unit}, got {value!r}"
     return None
 
 
-def check_advance(measurements, path: str | Path | None) -> float:
-    """The arc length the record's encoder covers, m; refused below :data:`MIN_ADVANCE`.
+def check_advance(measurements, path: str | Path | None, calibration_length: float | None = None) -> float:
+    """The arc length the record's encoder covers, m; refused below :data:`MIN_ADVANCE`, and shorter than an
+    explicit ``calibration_length``.
+
+    Parameters
+    ----------
+    measurements
+        The :class:`~.measurements.Measurements` read.
+    path
+        The record's file, for messages.
+    calibration_length
+        The calibration length the user set (``None``: the default, which may cover a short run whole:
+        measured to work down to 0.49 m, issue 11).
 
     Raises
     ------
@@ -72,16 +89,21 @@ def check_advance(measurements, path: str | Path | None) -> float:
         Naming ``path`` and the encoder column.
     """
     advance = float(np.ptp(measurements.channels["encoder"]))
+    if not np.isfinite(advance):
+        raise InputError("the encoder column is not finite", path, key="encoder")
     if advance < MIN_ADVANCE:
         # Measured: runs covering <= 0.39 m failed inside the estimator, >= 0.49 m worked (issue 11 notes).
         raise InputError(f"the encoder column advances only {advance:.3g} m: identification needs a run over at "
                          f"least {MIN_ADVANCE} m of track (is the encoder in m? did the vehicle move?)",
                          path, key="encoder")
+    if calibration_length is not None and calibration_length > advance:
+        raise InputError(f"--calibration-length {calibration_length:g} m is longer than the run (the encoder "
+                         f"advances {advance:.3g} m): nothing would be left to survey", path, key="encoder")
     return advance
 
 
 def provenance(measurements, measurements_path, map_path, track: Path, vehicle_source, options, start: float,
-               resample: Any = False) -> dict:
+               resample: Any = False, skip_checks: Iterable[str] = ()) -> dict:
     """The sidecars' ``inputs`` and ``options`` of an estimate (see :func:`auscultador.io.sidecar.write_sidecar`).
 
     Parameters
@@ -100,13 +122,15 @@ def provenance(measurements, measurements_path, map_path, track: Path, vehicle_s
         G2's arc length at t = 0, m.
     resample
         As ``--resample``.
+    skip_checks
+        The pre-checks passed over (``--skip-checks``).
     """
     from ..io.track_files import TRACK_INPUT
 
     return {"inputs": {"measurements": measurements_path, "map": map_path, "design": Path(track) / TRACK_INPUT,
                        "vehicle": vehicle_source},
             "options": {**asdict(options), "start": start, "resample": resample,
-                        "measurements_source": measurements.source}}
+                        "skip_checks": sorted(skip_checks), "measurements_source": measurements.source}}
 
 
 def write_estimate(result, out: str | Path, uncertainty: str | Path | None, provenance: dict | None) -> None:

@@ -74,7 +74,9 @@ def read_input_text(path: str | Path, what: str = "file", errors: str = "strict"
     if not stat.S_ISREG(st.st_mode):
         raise InputError(f"cannot read {what}: it is {_kind(st.st_mode)}, only regular files are read", path)
     try:
-        return path.read_text(encoding="utf-8", errors=errors)
+        text = path.read_text(encoding="utf-8", errors=errors)
+        # a byte-order mark (some Windows editors write one) is not part of the text
+        return text[1:] if text.startswith("\ufeff") else text
     except OSError as exc:
         raise InputError(f"cannot read {what} ({exc.strerror})", path) from None
     except UnicodeDecodeError as exc:
@@ -169,27 +171,55 @@ class Terminated(BaseException):
     """Raised in the main thread by SIGTERM, so that ``finally`` blocks (temporary files) run."""
 
 
+# The signals received since install_termination_handler, in order: a signal that lands inside a CasADi
+# callback raises there, but CasADi turns the exception into a failed residual; this record survives that.
+_SIGNALLED: list[int] = []
+
+
+def signalled() -> int | None:
+    """The first SIGTERM or SIGINT received since :func:`install_termination_handler`, or ``None``."""
+    return _SIGNALLED[0] if _SIGNALLED else None
+
+
+def raise_if_signalled() -> None:
+    """Raise :class:`Terminated` (SIGTERM) or ``KeyboardInterrupt`` (SIGINT) if one was received: called where
+    a failure may be a signal in disguise (an integration that failed), before writing what was computed."""
+    sig = signalled()
+    if sig == signal.SIGTERM:
+        raise Terminated()
+    if sig == signal.SIGINT:
+        raise KeyboardInterrupt()
+
+
 def install_termination_handler():
-    """Turn SIGTERM into :class:`Terminated` (main thread only; a no-op elsewhere).
+    """Turn SIGTERM into :class:`Terminated` and SIGINT into ``KeyboardInterrupt``, each recorded (see
+    :func:`signalled`) (main thread only; a no-op elsewhere).
 
     Returns
     -------
-    The previous handler (for :func:`restore_termination_handler`), or ``None`` if none was installed.
+    The previous handlers (for :func:`restore_termination_handler`), or ``None`` if none was installed.
     """
-    def handler(signum, frame):  # noqa: ARG001
+    def on_term(signum, frame):  # noqa: ARG001
+        _SIGNALLED.append(signum)
         raise Terminated()
 
+    def on_int(signum, frame):  # noqa: ARG001
+        _SIGNALLED.append(signum)
+        raise KeyboardInterrupt()
+
+    _SIGNALLED.clear()
     try:
-        return signal.signal(signal.SIGTERM, handler)
+        return signal.signal(signal.SIGTERM, on_term), signal.signal(signal.SIGINT, on_int)
     except ValueError:  # not the main thread
         return None
 
 
 def restore_termination_handler(previous) -> None:
-    """Put back the SIGTERM handler that :func:`install_termination_handler` replaced."""
+    """Put back the SIGTERM and SIGINT handlers that :func:`install_termination_handler` replaced."""
     if previous is not None:
         try:
-            signal.signal(signal.SIGTERM, previous)
+            signal.signal(signal.SIGTERM, previous[0])
+            signal.signal(signal.SIGINT, previous[1])
         except ValueError:
             pass
 
@@ -267,6 +297,50 @@ def check_output(path: str | Path, what: str = "--out", inputs: Iterable[str | P
     return target
 
 
+def check_outputs(outputs: Iterable[tuple[str, str | Path | None]],
+                  inputs: Iterable[str | Path | None] = ()) -> dict[str, Path]:
+    """Check every output of one command (:func:`check_output`) and that no two of them are one file.
+
+    Parameters
+    ----------
+    outputs
+        ``(what, path)`` pairs: each file the command may write, sidecars, partial files and a report's files
+        included (``None`` paths are skipped); ``what`` names it in messages (``"--out"``,
+        ``"--uncertainty's sidecar"``).
+    inputs
+        Files the run reads.
+
+    Returns
+    -------
+    dict
+        ``{what: target}`` of the files that will be written.
+
+    Raises
+    ------
+    InputError
+        For an output that fails :func:`check_output`, or two outputs that resolve to the same file (by path or
+        inode), naming both.
+    """
+    inputs = [i for i in inputs if i is not None]
+    seen: dict[Path, str] = {}
+    ids: dict[tuple[int, int], str] = {}
+    out = {}
+    for what, path in outputs:
+        if path is None:
+            continue
+        target = check_output(path, what, inputs)
+        ident = _identity(target)[1]
+        other = seen.get(target) or (ids.get(ident) if ident is not None else None)
+        if other is not None:
+            raise InputError(f"{what} is the same file as {other}: one would overwrite the other; choose another "
+                             "name", path)
+        seen[target] = what
+        if ident is not None:
+            ids[ident] = what
+        out[what] = target
+    return out
+
+
 def check_output_dir(folder: str | Path, names: Iterable[str], what: str = "--out",
                      inputs: Iterable[str | Path | None] = ()) -> Path:
     """Check an output folder and the files ``names`` that will be written in it (see :func:`check_output`).
@@ -288,14 +362,30 @@ def check_output_dir(folder: str | Path, names: Iterable[str], what: str = "--ou
     return folder
 
 
-def size_limit() -> float:
-    """The output size limit in bytes (``AUSCULTADOR_MAX_OUTPUT`` if set and valid, else the default)."""
+def size_limit(strict: bool = False) -> float:
+    """The output size limit in bytes: ``AUSCULTADOR_MAX_OUTPUT`` if set, else the default (2 GB).
+
+    A value that is not a positive finite number of bytes (``abc``, ``0``, ``-1``) is refused: with ``strict``
+    an :class:`InputError` naming the variable (the CLI's check before any work), else a warning and the
+    default.
+    """
+    import math
+    import warnings
+
     text = os.environ.get("AUSCULTADOR_MAX_OUTPUT")
+    if text is None or not text.strip():
+        return DEFAULT_SIZE_LIMIT
     try:
-        value = float(text) if text else DEFAULT_SIZE_LIMIT
+        value = float(text)
     except ValueError:
-        value = DEFAULT_SIZE_LIMIT
-    return value if value > 0 else DEFAULT_SIZE_LIMIT
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0):
+        message = f"AUSCULTADOR_MAX_OUTPUT={text!r} is not a size in bytes (a positive number, e.g. 5e9)"
+        if strict:
+            raise InputError(message)
+        warnings.warn(f"{message}; using the default {human_bytes(DEFAULT_SIZE_LIMIT)}", stacklevel=2)
+        return DEFAULT_SIZE_LIMIT
+    return value
 
 
 def human_bytes(n: float) -> str:

@@ -199,8 +199,18 @@ def run_cases(cases: list[dict], axes: list[str], label: str, out: str | Path, c
     out, client, scheduler, workers, progress, retry_failed, on_row
         As :func:`run_study`.
     """
+    from .lock import study_lock
+
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    # held for the whole run, a study's or a campaign's: two runs on one folder would both run a case
+    with study_lock(out):
+        return _run_cases(cases, axes, label, out, client, scheduler, workers, progress, retry_failed, on_row)
+
+
+def _run_cases(cases: list[dict], axes: list[str], label: str, out: Path, client, scheduler, workers, progress,
+               retry_failed, on_row):
+    """:func:`run_cases` with the folder's lock held."""
     rows = completed_rows(cases, out, retry_failed)
     todo = [c for c in cases if c["id"] not in rows]
     prog = Progress(len(cases), len(rows), enabled=progress)

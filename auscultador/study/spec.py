@@ -121,6 +121,12 @@ def _resolve_track(r, base: dict, folder: Path) -> tuple[str, Path]:
                       f"{value!r}", "base.track")
     p = (folder / value).expanduser()
     if p.is_dir():
+        from ..io.track_files import TRACK_INPUT, TRACK_IRR, VEL_PROFILE
+
+        # checked here, as `simulate --track` checks it, not once per case after the study started
+        missing = [n for n in (TRACK_INPUT, TRACK_IRR, VEL_PROFILE) if not (p / n).is_file()]
+        if missing:
+            raise r.error(f"the track folder {p} has no {', '.join(missing)}", "base.track")
         return "folder", p.resolve()
     if p.is_file():
         return "definition", p.resolve()

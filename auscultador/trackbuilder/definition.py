@@ -161,6 +161,10 @@ def _parse_channel(r: TomlReader, tbl: dict, base: dict, key: str, ds: float, le
                       f"{key}.path")
     fpath = (r.path.parent / p).resolve()
     if not fpath.is_file():
+        if fpath.exists():
+            kind = "a folder" if fpath.is_dir() else "not a regular file (a device, FIFO or socket)"
+            raise r.error(f"measured irregularity file {fpath} is {kind}: only regular files are read",
+                          where("path"))
         raise r.error(f"measured irregularity file {fpath} does not exist", where("path"))
     column = r.choice(merged, "column", where("column").rsplit(".", 1)[0], TRACK_IRR_COLUMNS[1:], None)
     return ChannelSpec("file", amplitude_factor=amplitude_factor, path=fpath, column=column, key=key)
@@ -273,6 +277,10 @@ def _parse_irregularities(r: TomlReader, data: dict, prof: VelocityProfile, b: f
         raise r.error(f"blend_start = {blend_start:.6g} m is inside the vehicle's initial span (its front "
                       f"contacts are at s = {b:.6g} m): the irregularities must be zero under the vehicle at the "
                       "start", "irregularities.blend_start")
+    if blend_start + blend_length >= length:
+        raise r.error(f"blend_start + blend_length = {blend_start + blend_length:.6g} m is not inside the track "
+                      f"(length {length:.6g} m): the track would have no irregularities at full size",
+                      "irregularities.blend_start")
     channels = {}
     files = []
     for ch in CHANNELS:
