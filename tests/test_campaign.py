@@ -207,7 +207,7 @@ LOG = '[[log]]\nname = "{name}"\nmeasurements = "logs/a.csv"\ntrack = "design"\n
     (LOG.format(name="a", start=0.5, extra="options = { knot_spacin = 0.05 }\n"), 6, "log[0].options.knot_spacin",
      "did you mean 'knot_spacing'"),
     (LOG.format(name="a", start=0.5, extra="\n[log.options]\nmax_iterations = 0\n"), 8,
-     "log[0].options.max_iterations", "at least 1"),
+     "log[0].options.max_iterations", "within 1 .. 100"),
     ("[identify]\nknot_spacing = 0.001\n" + LOG.format(name="a", start=0.5, extra=""), 2, "identify.knot_spacing",
      "within 0.01 .. 0.5 m"),
     ("[identify]\nprior = 'fra_9'\n" + LOG.format(name="a", start=0.5, extra=""), 2, "identify.prior", "fra_6"),

@@ -78,8 +78,8 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..identification import Measurements, identify
-    from ..identification.checks import fit_verdict, precheck
-    from ..identification.record import check_advance, provenance, write_estimate
+    from ..identification.checks import precheck
+    from ..identification.record import FitFailedError, check_advance, provenance, write_outcome
     from ..io.track_files import TRACK_INPUT, read_track_input
     from ..vehicle.parameters import load_vehicle
 
@@ -131,23 +131,15 @@ def run(args: argparse.Namespace) -> int:
     from ..io.outputs import raise_if_signalled
 
     raise_if_signalled()            # a nominal run stopped by a signal is not a failed fit: no partial file
-    logged = set(result.stats.get("fit_warnings") or [])       # the estimator has logged its own
-    failure, fit_warnings = fit_verdict(result.stats)
-    result.stats["fit_warnings"] = fit_warnings
-    if failure:
-        result.stats["failure"] = failure
-    # the campaigns of `batch` write their logs' files through the same calls
+    # the campaigns of `batch` write their logs' files (or a failed fit's partial file) through the same calls
     sidecar = provenance(meas, args.measurements, args.map, args.track, vehicle.source, opts, start, args.resample,
                          skip)
-    if failure:
-        partial = partial_path_for(args.out)
-        result.to_csv(partial, provenance=sidecar)
-        return fail(f"{failure}; {args.out} was not written, the last estimate is in {partial} (check the "
-                    "record's units, map, --track and --start)", 3)
-    write_estimate(result, args.out, args.uncertainty, sidecar)
+    try:
+        fit_warnings = write_outcome(result, args.out, args.uncertainty, sidecar)
+    except FitFailedError as exc:
+        return fail(f"{exc} (check the record's units, map, --track and --start)", 3)
     for text in fit_warnings:
-        if text not in logged:
-            print(f"warning: {text} (recorded in {args.out}.json)", file=sys.stderr)
+        print(f"warning: {text} (recorded in {args.out}.json)", file=sys.stderr)
     _print_summary(result, args)
     _print_trust(vehicle, result.stats.get("cruise_speed"))
     if args.report is not None:
@@ -168,9 +160,9 @@ def run(args: argparse.Namespace) -> int:
 def partial_path_for(out: Path) -> Path:
     """Where a failed fit's estimate goes: ``<name>.partial.csv`` next to ``out`` (``est.csv`` ->
     ``est.partial.csv``)."""
-    from .simulate import partial_path_for as simulate_partial
+    from ..identification.record import partial_path
 
-    return simulate_partial(out)
+    return partial_path(out)
 
 
 def _skip_checks(args: argparse.Namespace) -> set[str]:

@@ -1,10 +1,13 @@
 """One recorded log identified to files, as ``auscultador identify`` does it: the ranges its options must keep
 (:func:`option_problem`), the run-length check (:func:`check_advance`), the sidecars' provenance
-(:func:`provenance`) and the files written (:func:`write_estimate`).
+(:func:`provenance`), the files written (:func:`write_estimate`) and, after the fit, the decision between them
+and the partial file of a failed fit (:func:`write_outcome`, :class:`FitFailedError`).
 
 Shared by the command (``cli/identify.py``) and the campaigns of recorded logs of ``auscultador batch``
 (``study/logs.py``), so that a log identified in a campaign gets the same checks and the same ``est.csv``, byte
-for byte, as the command gives it alone. Imports the options' track classes and nothing above this layer.
+for byte, as the command gives it alone, and a failed fit fails the same way (its estimate only in
+``<name>.partial.csv``). Imports the options' track classes, the fit's verdict (:mod:`.checks`) and nothing above
+this layer.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import AuscultadorError, InputError
 
 #: Shortest run (arc length the encoder covers, m) identification accepts.
 MIN_ADVANCE = 0.5
@@ -138,3 +141,56 @@ def write_estimate(result, out: str | Path, uncertainty: str | Path | None, prov
     result.to_csv(out, provenance=provenance)
     if uncertainty is not None:
         result.sigma_to_csv(uncertainty, provenance=provenance)
+
+
+class FitFailedError(AuscultadorError):
+    """A fit that failed (no convergence, or no iteration completed): its estimate is only in ``partial``.
+
+    Parameters
+    ----------
+    message
+        Why, naming the file not written and the partial file.
+    partial
+        The partial file written.
+    """
+
+    def __init__(self, message: str, partial: Path):
+        super().__init__(message)
+        self.partial = partial
+
+
+def partial_path(out: str | Path) -> Path:
+    """Where a failed fit's estimate goes: ``<name>.partial.csv`` next to ``out`` (``est.csv`` ->
+    ``est.partial.csv``, the rule of ``simulate``'s partial file)."""
+    out = Path(out)
+    stem = out.name[:-4] if out.name.lower().endswith(".csv") else out.name
+    return out.with_name(f"{stem}.partial.csv")
+
+
+def write_outcome(result, out: str | Path, uncertainty: str | Path | None, provenance: dict | None) -> list[str]:
+    """The fit's verdict (:func:`~.checks.fit_verdict`) recorded in ``result.stats`` (``fit_warnings``, and
+    ``failure`` when it failed), then its files: :func:`write_estimate` for a fit that converged, else only the
+    estimate to :func:`partial_path` (``out`` and ``uncertainty`` not written).
+
+    Returns
+    -------
+    list of str
+        The bad-fit warnings the estimator has not logged itself (for the caller to print).
+
+    Raises
+    ------
+    FitFailedError
+        If the fit failed, after writing the partial file.
+    """
+    from .checks import fit_verdict
+
+    logged = set(result.stats.get("fit_warnings") or [])
+    failure, warnings = fit_verdict(result.stats)
+    result.stats["fit_warnings"] = warnings
+    if failure:
+        result.stats["failure"] = failure
+        partial = partial_path(out)
+        result.to_csv(partial, provenance=provenance)
+        raise FitFailedError(f"{failure}; {out} was not written, the last estimate is in {partial}", partial)
+    write_estimate(result, out, uncertainty, provenance)
+    return [w for w in warnings if w not in logged]

@@ -2,9 +2,12 @@
 
 :func:`identify_log` does what ``auscultador identify --measurements M [--map MAP] [--resample [HZ]] --track T
 --start S [--vehicle V] --out est.csv --uncertainty sigma.csv`` does with the log's options, through the same calls
-(:mod:`auscultador.identification.record`: the run-length check, the provenance, the files), so its
-``est.csv`` is the command's byte for byte. It writes under ``DIR/cases/<name>/``: ``est.csv`` and
-``sigma.csv`` with their JSON sidecars; :func:`auscultador.study.run.run_case` adds ``case.json`` and the marker.
+(:mod:`auscultador.identification.record`: the run-length check, the provenance, the files or the failed fit's
+partial file) and with the same pre-checks of the record (:func:`auscultador.identification.checks.precheck`), so
+its ``est.csv`` is the command's byte for byte and a log the command refuses (exit 2) or whose fit fails (exit 3)
+fails the same way. It writes under ``DIR/cases/<name>/``: ``est.csv`` and ``sigma.csv`` with their JSON
+sidecars, or for a failed fit only ``est.partial.csv`` and its sidecar (the log failed, its error the reason);
+:func:`auscultador.study.run.run_case` adds ``case.json`` and the marker.
 
 :func:`fit_figures` are the summary's columns of a log: the fit of each sensor channel (whitened residual RMS,
 1 = the noise model; the robust loss's down-weighted samples and the missing ones, when the estimator reports
@@ -22,6 +25,8 @@ import numpy as np
 #: The estimate and its σ, in a log's folder.
 ESTIMATE = "est.csv"
 SIGMA = "sigma.csv"
+#: A failed fit's estimate (``identify``'s partial file of ``est.csv``).
+PARTIAL = "est.partial.csv"
 
 
 def log_record(case: dict) -> dict:
@@ -46,10 +51,15 @@ def identify_log(case: dict, folder: Path, figures: dict) -> None:
     Raises
     ------
     InputError
-        If the record cannot be read or is too short (the case fails, the others go on).
+        If the record cannot be read, is too short or fails a pre-check (the case fails, the others go on).
+    FitFailedError
+        If the fit failed: only ``est.partial.csv`` (and its sidecar) is written, ``figures`` has the fit's.
     """
     from ..identification import Measurements, identify
-    from ..identification.record import check_advance, provenance, write_estimate
+    from ..identification.checks import precheck
+    from ..identification.record import check_advance, provenance, write_outcome
+    from ..io.sidecar import sidecar_path
+    from ..io.track_files import TRACK_INPUT, read_track_input
     from ..vehicle.parameters import load_vehicle
     from .campaign import options
 
@@ -59,14 +69,22 @@ def identify_log(case: dict, folder: Path, figures: dict) -> None:
     vehicle = load_vehicle(case["vehicle"])
     opts = options(case["identify"])
     resample = case.get("resample", False)
+    # a log run again (its inputs changed, or --retry-failed) keeps no file of its previous run
+    for name in (ESTIMATE, SIGMA, PARTIAL):
+        for path in (folder / name, sidecar_path(folder / name)):
+            path.unlink(missing_ok=True)
     meas = Measurements.from_file(measurements, map=map_path, resample=resample)
-    check_advance(meas, measurements)
+    # as identify: only a calibration length the user set is checked against the run's length
+    check_advance(meas, measurements, (case["identify"] or {}).get("calibration_length"))
+    precheck(meas, read_track_input(track / TRACK_INPUT), case["start"], vehicle, path=measurements)
     t0 = time.perf_counter()
     result = identify(meas, track, case["start"], vehicle=vehicle, options=opts)
     figures["identify_s"] = time.perf_counter() - t0
     sidecar = provenance(meas, measurements, map_path, track, vehicle.source, opts, case["start"], resample)
-    write_estimate(result, folder / ESTIMATE, folder / SIGMA, sidecar)
-    figures.update(fit_figures(result))
+    try:
+        write_outcome(result, folder / ESTIMATE, folder / SIGMA, sidecar)
+    finally:
+        figures.update(fit_figures(result))
 
 
 def _scalar(v):
