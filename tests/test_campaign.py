@@ -283,3 +283,56 @@ def test_batch_plot_draws_a_campaign_per_log(batch, capsys):
     assert all(Path(p).stat().st_size > 1000 for p in written)
     assert main(["batch", "plot", str(out), "--figure", "identify_s"]) == 0
     assert (out / "plots" / "identify_s_by_case.png").is_file()
+
+
+def test_a_log_whose_fit_fails_fails_as_identify_does(campaign, tmp_path, monkeypatch):
+    """A fit that does not converge: the log fails with the fit's reason, and its folder holds only the partial
+    estimate (no est.csv, no sigma.csv, nothing left of a previous run), as `identify` exits 3 with only
+    est.partial.csv."""
+    import auscultador.identification as ident
+    from auscultador.identification import IdentificationResult
+    from auscultador.study.run import case_dir, run_case
+
+    def not_converged(measurements, track, start, vehicle=None, options=None):
+        s = np.arange(start, start + 1.0, 0.01)
+        stats = {"wall_time": 0.0, "time_per_metre": 0.0, "converged": False,
+                 "iterations": [{"residual_rms": {"imu_ax": 1.0, "lvdt": 80.0}}]}
+        return IdentificationResult(s=s, irregularities=np.zeros((len(s), 4)), stats=stats,
+                                    sigma=np.ones((len(s), 4)) * 1e-4)
+
+    monkeypatch.setattr(ident, "identify", not_converged)
+    _, path = campaign
+    case = next(c for c in Campaign.from_toml(path).cases() if c["id"] == "run-a")
+    folder = case_dir(tmp_path, "run-a")
+    folder.mkdir(parents=True)
+    (folder / "est.csv").write_text("a previous run's estimate\n")
+    row = run_case(case, str(tmp_path))
+    assert row["status"] == "failed"
+    assert "FitFailedError" in row["error"] and "did not converge" in row["error"] and "lvdt" in row["error"]
+    assert "est.partial.csv" in row["error"]
+    assert row["fit_rms_lvdt"] == 80.0 and row["identify_converged"] is False
+    assert sorted(p.name for p in folder.glob("*.csv*")) == ["est.partial.csv", "est.partial.csv.json"]
+    meta = json.loads((folder / "est.partial.csv.json").read_text())
+    assert "did not converge" in meta["stats"]["failure"] and meta["options"]["skip_checks"] == []
+    assert json.loads((folder / "failed.json").read_text())["error"] == row["error"]
+
+
+@pytest.mark.parametrize("name, value, words", [
+    ("knot_spacing", 0.001, "--knot-spacing must be within 0.01 .. 0.5 m, got 0.001"),
+    ("max_iterations", 0, "within 1 .. 100"),
+    ("max_iterations", 101, "within 1 .. 100"),
+    ("prior_amplitude", -1.0, "within 1e-06 .. 1e+06"),
+    ("prior_amplitude", float("nan"), "within 1e-06 .. 1e+06"),
+    ("calibration_length", 101.0, "within 0 .. 100 m"),
+    ("prior_wavelength_min", 0.001, "within 0.02 .. 10 m"),
+    ("vertical_wavelength_max", 5000.0, "within 1 .. 1000 m"),
+    ("prior", "fra_9", "one of"),
+    ("knot_spacing", True, "within"),
+])
+def test_one_option_check_for_identify_studies_and_campaigns(name, value, words):
+    from auscultador.identification import checks, record
+
+    problem = record.option_problem(name, value, "--" + name.replace("_", "-"))
+    assert problem is not None and problem.startswith("--" + name.replace("_", "-")) and words in problem
+    assert record.option_problem(name, None if name != "prior" else "fra_4") is None
+    assert not hasattr(checks, "option_problem")          # one table, in record.py
