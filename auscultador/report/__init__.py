@@ -10,6 +10,10 @@
   (:mod:`.indices`);
 - with a truth (``trackIrr.txt``): ``truth.<fmt>``, ``error_by_band.<fmt>`` and ``error_by_band.csv``, the error
   band by band as notebook 03 computes it;
+- ``survey.html``: the interactive survey view (:mod:`.survey_view`: zoom, pan, value and σ under the cursor,
+  exceedances linked to their table), self-contained and offline;
+- ``summary.json``: the filing summary (:mod:`.filing`: inputs with SHA-256, track, vehicle, start, options,
+  version, date, fit per channel, sensor parameters, exceedances counted with their probability);
 - ``index.html``, the page that puts them together.
 
 Figures go out in every format asked (``png``, ``pdf``, ``svg``); every CSV gets its JSON sidecar.
@@ -18,13 +22,16 @@ Figures go out in every format asked (``png``, ``pdf``, ``svg``); every CSV gets
 from __future__ import annotations
 
 import html
+import json
 import logging
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
-from .indices import IRREGULARITIES, SurveyLimits, exceedances, section_indices
+from .filing import BAD_FIT_RMS, annotate_exceedances, survey_summary
+from .indices import BAND_PASSED, IRREGULARITIES, SurveyLimits, exceedances, section_indices
+from .survey_view import survey_view_html
 
 FORMATS = ("png", "pdf", "svg")
 #: Wavelength bands of the error-by-band table (m), as notebook 03.
@@ -56,8 +63,40 @@ def report_files(formats, truth: bool = False) -> list[str]:
     """The names :func:`write_report` may write (to check the folder before any work)."""
     figs = ["irregularities", "residuals", "indices"] + (["truth", "error_by_band"] if truth else [])
     tables = ["indices.csv", "exceedances.csv"] + (["error_by_band.csv"] if truth else [])
-    return (["index.html"] + [f"{f}.{x}" for f in figs for x in parse_formats(formats)] + tables
-            + [t + ".json" for t in tables])
+    return (["index.html", "survey.html", "summary.json"] + [f"{f}.{x}" for f in figs for x in parse_formats(formats)]
+            + tables + [t + ".json" for t in tables])
+
+
+def sigma_columns(estimate, sigma_table: dict | None = None) -> dict[str, np.ndarray]:
+    """σ columns by name (m): the estimate's ``sigma`` (the four irregularities, then, when it has them, the
+    band-passed ``<name>_0.3_2.5m`` and ``<name>_2.5_7m``), overridden by a σ table read from a file."""
+    out = {}
+    sigma = getattr(estimate, "sigma", None)
+    if sigma is not None:
+        sigma = np.asarray(sigma)
+        names = list(IRREGULARITIES)
+        if sigma.shape[1] == 12:
+            names += [f"{n}_{b}" for n in IRREGULARITIES for b in ("0.3_2.5m", "2.5_7m")]
+        out.update({n: sigma[:, j] for j, n in enumerate(names[:sigma.shape[1]])})
+    out.update({k: np.asarray(v) for k, v in (sigma_table or {}).items() if k != "s"})
+    return out
+
+
+def read_sigma_table(path: str | Path, s: np.ndarray) -> dict[str, np.ndarray]:
+    """A σ table (``identify --uncertainty``) as columns by name.
+
+    Raises
+    ------
+    InputError
+        When the file lacks a column of the four irregularities or its grid is not the estimate's.
+    """
+    from ..simulation.results import read_csv_columns
+
+    cols = read_csv_columns(path, required=("s", *IRREGULARITIES))
+    if len(cols["s"]) != len(s) or not np.allclose(cols["s"], s, rtol=0, atol=1e-9):
+        raise InputError(f"the σ table's grid ({len(cols['s'])} rows) is not the estimate's ({len(s)} rows)", path,
+                         key="s")
+    return cols
 
 
 def truth_at(path: str | Path, s: np.ndarray) -> np.ndarray:
@@ -137,6 +176,8 @@ start          m  arc length where the stretch starts
 end            m  arc length where the stretch ends
 peak           m  largest |value| in the stretch, with its sign
 peak_position  m  arc length of the peak
+sigma          m  posterior standard deviation at the peak of the signal the limit applies to (empty: no sigma)
+probability    1  probability that the true value there exceeds the limit (Gaussian posterior; empty: no sigma)
 """)
 _BAND_INFO = _column_info("""
 band          m  wavelength band compared ('raw': unfiltered)
@@ -151,7 +192,9 @@ correlation   1  correlation of estimate and truth
 def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | Path | None = None,
                  measurements=None, start: float | None = None, truth: str | Path | None = None,
                  limits: str | Path | SurveyLimits | None = None, formats="png,pdf", dpi: int = 150,
-                 estimate_path: str | Path | None = None, notes: list[str] | None = None) -> Path:
+                 estimate_path: str | Path | None = None, notes: list[str] | None = None,
+                 uncertainty: str | Path | None = None, provenance: dict | None = None,
+                 estimate_written: str | None = None) -> Path:
     """Write the survey report of ``estimate`` into ``out_dir``; returns the path of ``index.html``.
 
     Parameters
@@ -179,6 +222,13 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
         The estimate's CSV, named on the page.
     notes
         Lines shown on the page (e.g. why a figure is missing).
+    uncertainty
+        A σ table (``identify --uncertainty``): its columns replace the estimate's ``sigma`` (band and
+        exceedance probabilities).
+    provenance
+        ``{"inputs": {role: path or sidecar entry}, "options": {...}}`` of the estimate, for the filing summary.
+    estimate_written
+        When the estimate was written (UTC, from its sidecar).
 
     Returns
     -------
@@ -196,7 +246,12 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
     out.mkdir(parents=True, exist_ok=True)
     notes = list(notes or [])
     s, irr = estimate.s, estimate.irregularities
-    sigma = getattr(estimate, "sigma", None)
+    sig_cols = sigma_columns(estimate, None if uncertainty is None else read_sigma_table(uncertainty, s))
+    sigma = (np.column_stack([sig_cols[n] for n in IRREGULARITIES]) if all(n in sig_cols for n in IRREGULARITIES)
+             else None)
+    if sigma is None:
+        notes.append("no posterior σ (identify --uncertainty, or report --uncertainty sigma.csv): no ±2σ band and "
+                     "no exceedance probabilities")
     geometry = read_track_input(Path(design) / TRACK_INPUT) if design is not None else None
     speed = estimate.stats.get("cruise_speed")
     bands = None
@@ -208,6 +263,7 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
         notes.append("the run's cruise speed is unknown: irregularities drawn without the trustworthy band")
     figs = {"irregularities": figures.irregularities_figure(s, irr, sigma=sigma, design=geometry, bands=bands,
                                                             limits=lim)}
+    resid = None
     if measurements is not None and design is not None and start is not None:
         from .residuals import sensor_residuals
 
@@ -216,7 +272,7 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
     else:
         notes.append("sensor residuals omitted: they need the measurements, the design folder and the start")
     rows = section_indices(s, irr, lim)
-    over = exceedances(s, irr, lim)
+    over = annotate_exceedances(exceedances(s, irr, lim), s, _limit_sigma(sig_cols, lim.wavelength_band))
     figs["indices"] = figures.indices_figure(rows, lim)
     tables = {"indices.csv": _write_table(out / "indices.csv", rows, _INDEX_INFO, "survey indices"),
               "exceedances.csv": _write_table(out / "exceedances.csv", over, _EXCEEDANCE_INFO, "limit exceedances")}
@@ -231,18 +287,66 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
     written = {}
     for name, fig in figs.items():
         written[name] = [save_figure(fig, out / f"{name}.{f}", dpi=dpi) for f in fmts]
-    page = out / "index.html"
+    prov = dict(provenance or {})
+    inputs = dict(prov.get("inputs") or {})
+    for role, path in (("estimate", estimate_path), ("uncertainty", uncertainty), ("truth", truth),
+                       ("limits", lim.source)):
+        if path is not None:
+            inputs[role] = path
+    options = dict(prov.get("options") or {})
+    summary = survey_summary(estimate, inputs=inputs, options=options, vehicle=vehicle,
+                             start=start if start is not None else options.get("start"), limits=lim, exceedances=over,
+                             bands=bands, index_band=lim.wavelength_band, notes=notes,
+                             estimate_written=estimate_written)
     from ..io.outputs import atomic_write_text
 
-    atomic_write_text(page, _html(estimate, written, rows, over, band_rows, lim, bands, notes, estimate_path))
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    speed_curve = _speed_curve(measurements, start, design)
+    header = "\n".join(_html_filing(summary))
+    atomic_write_text(out / "survey.html", survey_view_html(
+        s, irr, sigma=sig_cols, limits=lim, exceedances=over, design=geometry, speed=speed_curve, residuals=resid,
+        header_html=header, title=f"Survey view: {summary.get('track') or 'track'}"))
+    page = out / "index.html"
+    atomic_write_text(page, _html(estimate, written, rows, over, band_rows, lim, bands, notes, estimate_path,
+                                  summary))
     return page
 
 
+def _limit_sigma(sig_cols: dict, band: tuple[float, float]) -> dict:
+    """σ of the signal each limit applies to: band-passed alignment and vertical (their band's σ column when the
+    table has it, else the unfiltered σ, which is larger: the probability is then a conservative one), gauge and
+    cross level as estimated."""
+    from .survey_view import band_sigma_column
+
+    out = {}
+    for name in IRREGULARITIES:
+        key = band_sigma_column(name, band)
+        out[name] = sig_cols.get(key) if name in BAND_PASSED and key in sig_cols else sig_cols.get(name)
+    return out
+
+
+def _speed_curve(measurements, start, design) -> tuple[np.ndarray, np.ndarray] | None:
+    """The run's speed against G2's arc length: from the encoder when the measurements are there, else the
+    design folder's velocity profile, else ``None``."""
+    from ..io.track_files import VEL_PROFILE, read_vel_profile
+
+    if measurements is not None and start is not None:
+        enc, t = measurements.channels["encoder"], measurements.t
+        if len(t) > 2:
+            return start + enc, np.gradient(enc, t)
+    if design is not None and (Path(design) / VEL_PROFILE).is_file():
+        prof = read_vel_profile(Path(design) / VEL_PROFILE)
+        return prof[:, 0], prof[:, 1]
+    return None
+
+
 def report_from_csv(estimate_csv: str | Path, out_dir: str | Path, *, truth: str | Path | None = None,
-                    limits=None, formats="png,pdf", dpi: int = 150, design: str | Path | None = None) -> Path:
+                    limits=None, formats="png,pdf", dpi: int = 150, design: str | Path | None = None,
+                    uncertainty: str | Path | None = None) -> Path:
     """The report of an estimate CSV, finding its inputs (measurements, map, design, vehicle, start) in its
     sidecar ``<estimate_csv>.json``; residuals are left out, with a note, when those inputs are gone or
-    changed since (their SHA-256 differs)."""
+    changed since (their SHA-256 differs). ``uncertainty`` is the σ table (``identify --uncertainty``); without
+    it the one the sidecar names (``options.uncertainty_file``) is used when it is still there."""
     from ..identification import IdentificationResult, Measurements
     from ..io.sidecar import changed_inputs, read_sidecar
     from ..vehicle.parameters import load_vehicle
@@ -266,16 +370,24 @@ def report_from_csv(estimate_csv: str | Path, out_dir: str | Path, *, truth: str
         meas = Measurements.from_file(inputs["measurements"]["path"], map=map_path, resample=resample)
     if not meta:
         notes.append(f"no sidecar {Path(estimate_csv).name}.json: the report has the estimate only")
+    if uncertainty is None and meta.get("options", {}).get("uncertainty_file"):
+        found = Path(meta["options"]["uncertainty_file"])
+        if found.is_file():
+            uncertainty = found
+        else:
+            notes.append(f"the σ table the estimate's sidecar names is gone: {found}")
     for n in notes:
         log.warning("%s", n)
     return write_report(est, out_dir, vehicle=vehicle, design=design, measurements=meas, start=start, truth=truth,
-                        limits=limits, formats=formats, dpi=dpi, estimate_path=estimate_csv, notes=notes)
+                        limits=limits, formats=formats, dpi=dpi, estimate_path=estimate_csv, notes=notes,
+                        uncertainty=uncertainty, provenance={"inputs": inputs, "options": meta.get("options", {})},
+                        estimate_written=meta.get("written_utc"))
 
 
-def _html(estimate, written, rows, over, band_rows, lim, bands, notes, estimate_path) -> str:
+def _html(estimate, written, rows, over, band_rows, lim, bands, notes, estimate_path, summary) -> str:
     """The report's HTML page: its summary, the figures, then the indices', exceedances' and bands' tables."""
-    parts = (_html_summary(estimate, lim, bands, notes, estimate_path) + _html_figures(written)
-             + _html_indices(rows) + _html_exceedances(over, lim) + _html_bands(band_rows))
+    parts = (_html_summary(estimate, lim, bands, notes, estimate_path, summary) + _html_figures(written)
+             + _html_indices(rows, lim) + _html_exceedances(over, lim, summary) + _html_bands(band_rows))
     names = ", ".join(IRREGULARITIES)
     parts.append(f"<p>Irregularities: {names}, in mm on the scaled track. Alignment and vertical profile are "
                  "not observable at long wavelengths (a constant offset or slope reads nothing on inertial "
@@ -284,31 +396,91 @@ def _html(estimate, written, rows, over, band_rows, lim, bands, notes, estimate_
     return "\n".join(parts) + "\n"
 
 
-def _html_summary(estimate, lim, bands, notes, estimate_path) -> list[str]:
-    """The page's head and its opening paragraphs: the survey, the fit, the biases, the bands, the notes."""
+_STYLE = ("body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
+          "td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}img{max-width:100%}"
+          ".warn{color:#a00}.alert{background:#fff0d0}.intervention{background:#ffd6d6;font-weight:bold}"
+          "td.name{text-align:left}")
+
+
+def _html_filing(summary: dict) -> list[str]:
+    """What a filed report must say: the survey's inputs with their SHA-256, track, vehicle, start, version and
+    dates, then the fit per channel (bad fits as warnings) and the estimated sensor parameters with σ."""
     esc = html.escape
-    s = estimate.s
+    veh = summary.get("vehicle") or {}
+    sv = summary["survey"]
+    start = summary.get("start")
+    parts = ["<h2>Survey</h2><table>",
+             f"<tr><th>track</th><td class='name'>{esc(str(summary.get('track') or 'unknown'))}"
+             f" ({esc(str(summary.get('track_folder') or 'no design folder'))})</td></tr>",
+             f"<tr><th>vehicle</th><td class='name'>{esc(str(veh.get('name') or 'unknown'))}"
+             f" ({esc(str(veh.get('file') or ''))})</td></tr>",
+             f"<tr><th>start mark</th><td class='name'>"
+             f"{'unknown' if start is None else f'{start:.4f} m (G2 at t = 0)'}</td></tr>",
+             f"<tr><th>surveyed</th><td class='name'>s = {sv['s_first']:.3f} .. {sv['s_last']:.3f} m "
+             f"({sv['length']:.2f} m, {sv['points']} points)</td></tr>",
+             f"<tr><th>package</th><td class='name'>auscultador {esc(summary['version'])}</td></tr>",
+             f"<tr><th>report written</th><td class='name'>{esc(summary['report_written_utc'])} (UTC)</td></tr>"]
+    if summary.get("estimate_written_utc"):
+        parts.append(f"<tr><th>estimate written</th><td class='name'>{esc(summary['estimate_written_utc'])} (UTC)"
+                     "</td></tr>")
+    parts.append("</table><h3>Input files</h3><table><tr><th>role</th><th>file</th><th>SHA-256</th></tr>")
+    for role, entry in summary["inputs"].items():
+        parts.append(f"<tr><td class='name'>{esc(role)}</td><td class='name'>{esc(str(entry.get('path')))}</td>"
+                     f"<td class='name'><code>{esc(str(entry.get('sha256') or 'unreadable'))}</code></td></tr>")
+    parts.append("</table>")
+    opts = summary.get("options") or {}
+    shown = {k: v for k, v in opts.items() if k != "measurements_source" and not isinstance(v, dict | list)}
+    if shown:
+        parts.append("<p>Options: " + ", ".join(f"{esc(k)} = {esc(str(v))}" for k, v in shown.items()) + ".</p>")
+    fit = summary.get("fit") or {}
+    if fit:
+        parts.append(f"<h3>Fit per channel</h3><p>{summary.get('iterations', 0)} Gauss–Newton iterations"
+                     f"{'' if summary.get('converged') is not False else ', not converged'}. Whitened residual "
+                     "RMS: 1 = the noise model.</p><table><tr><th>channel</th><th>RMS</th><th>noise σ</th>"
+                     "<th>down-weighted</th><th>missing</th></tr>")
+        for c, v in fit.items():
+            rms = v.get("rms")
+            bad = rms is not None and rms > BAD_FIT_RMS
+            row = "<tr class='warn'>" if bad else "<tr>"
+            parts.append(f"{row}<td class='name'>{esc(c)}</td>"
+                         f"<td>{_num(rms)}</td><td>{_num(v.get('noise_sigma'))}</td>"
+                         f"<td>{_num(v.get('downweighted'))}</td><td>{_num(v.get('missing'))}</td></tr>")
+        parts.append("</table>")
+    for w in summary.get("fit_warnings") or []:
+        parts.append(f"<p class='warn'>warning: {esc(w)}</p>")
+    params = summary.get("sensor_parameters") or {}
+    if params:
+        parts.append("<h3>Estimated sensor parameters</h3><table><tr><th>parameter</th><th>value</th>"
+                     "<th>σ</th><th>unit</th></tr>")
+        for k, v in params.items():
+            parts.append(f"<tr><td class='name'>{esc(k)}</td><td>{_num(v.get('value'))}</td>"
+                         f"<td>{_num(v.get('sigma'))}</td><td class='name'>{esc(str(v.get('unit') or ''))}</td></tr>")
+        parts.append("</table>")
+    return parts
+
+
+def _num(v) -> str:
+    """A table cell's number (4 significant digits; empty for none)."""
+    if v is None:
+        return ""
+    return str(v) if isinstance(v, int) else f"{v:.4g}"
+
+
+def _html_summary(estimate, lim, bands, notes, estimate_path, summary) -> list[str]:
+    """The page's head and its opening paragraphs: the survey, the filing table, the bands, the notes."""
+    esc = html.escape
+    title = f"Survey report: {summary.get('track') or 'track'}"
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{esc(title)}</title>",
+             f"<style>{_STYLE}</style></head><body>",
+             f"<h1>{esc(title)}</h1>",
+             f"<p>Estimate {esc(str(estimate_path or ''))}; track 1:{lim.scale:g}, sections of "
+             f"{lim.section_length:.3g} m; limits: {esc(str(lim.source or 'none set'))}. "
+             "<a href='survey.html'>Interactive survey view</a> (zoom, pan, values and σ under the cursor) · "
+             "<a href='summary.json'>summary.json</a>.</p>"]
     st = estimate.stats
-    title = "Survey report"
-    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{title}</title>",
-             "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
-             "td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}img{max-width:100%}"
-             ".warn{color:#a00}</style></head><body>",
-             f"<h1>{title}</h1>",
-             f"<p>Estimate {esc(str(estimate_path or ''))}: s = {s[0]:.3f} .. {s[-1]:.3f} m "
-             f"({s[-1] - s[0]:.2f} m surveyed, {len(s)} points); track 1:{lim.scale:g}, "
-             f"sections of {lim.section_length:.3g} m; limits: {esc(str(lim.source or 'none set'))}.</p>"]
     if st.get("cruise_speed"):
         parts.append(f"<p>Cruise speed {st['cruise_speed']:.3f} m/s.</p>")
-    its = st.get("iterations") or []
-    if its and its[-1].get("residual_rms"):
-        parts.append(f"<p>{len(its)} Gauss–Newton iterations{'' if st.get('converged') else ' (not converged)'}; "
-                     "weighted residual RMS per channel at the last linearization (1 = the noise level): "
-                     + ", ".join(f"{esc(c)} {v:.3g}" for c, v in its[-1]["residual_rms"].items()) + ".</p>")
-    biases = getattr(estimate, "biases", None) or {}
-    if biases:
-        parts.append("<p>Estimated sensor biases (SI): "
-                     + ", ".join(f"{esc(c)} {v:.3g}" for c, v in biases.items()) + ".</p>")
+    parts += _html_filing(summary)
     if bands:
         parts.append("<p>Trustworthy wavelengths at this speed:</p><ul>"
                      + "".join(f"<li>{esc(b.describe())}</li>" for b in bands.values()) + "</ul>")
@@ -334,36 +506,48 @@ def _html_figures(written) -> list[str]:
     return parts
 
 
-def _html_indices(rows) -> list[str]:
-    """The indices per section and channel, in mm."""
-    parts = []
-    parts.append("<h2>Indices (mm)</h2><table><tr><th>section</th><th>s (m)</th><th>irregularity</th>"
-                 "<th>std</th><th>|peak|</th><th>at s (m)</th><th>std over limit</th></tr>")
+def _html_indices(rows, lim) -> list[str]:
+    """The indices per section and channel, in mm, with the band each is evaluated in."""
+    a, b = lim.wavelength_band
+    parts = [f"<h2>Indices (mm)</h2><p>Alignment and vertical profile band-passed to {a:g}–{b:g} m (EN 13848's "
+             f"D1 band at 1:{lim.scale:g}); cross level and gauge unfiltered.</p>"
+             "<table><tr><th>section</th><th>s (m)</th><th>irregularity</th><th>band (m)</th>"
+             "<th>std</th><th>|peak|</th><th>at s (m)</th><th>std over limit</th></tr>"]
     for r in rows:
         flag = "" if r["std_exceeds"] is None else ("yes" if r["std_exceeds"] else "no")
         part = "" if r["coverage"] > 0.99 else f" ({100 * r['coverage']:.0f} % of a section)"
+        band = f"{a:g}–{b:g}" if r["irregularity"] in BAND_PASSED else "unfiltered"
+        cell = "<td class='warn'>" if r["std_exceeds"] else "<td>"
         parts.append(f"<tr><td>{r['section']}</td><td>{r['start']:.2f}-{r['end']:.2f}{part}</td>"
-                     f"<td>{r['irregularity']}</td><td>{1e3 * r['std']:.3f}</td><td>{1e3 * abs(r['peak']):.3f}</td>"
-                     f"<td>{r['peak_position']:.2f}</td><td>{flag}</td></tr>")
+                     f"<td>{r['irregularity']}</td><td>{band}</td><td>{1e3 * r['std']:.3f}</td>"
+                     f"<td>{1e3 * abs(r['peak']):.3f}</td><td>{r['peak_position']:.2f}</td>"
+                     f"{cell}{flag}</td></tr>")
     parts.append("</table><p><a href='indices.csv'>indices.csv</a></p>")
     return parts
 
 
-def _html_exceedances(over, lim) -> list[str]:
-    """The stretches over a limit, or why there are none."""
-    parts = []
-    parts.append("<h2>Exceedances</h2>")
+def _html_exceedances(over, lim, summary) -> list[str]:
+    """The stretches over a limit, counted by level and coloured by it, each with the probability that it truly
+    exceeds its limit; or why there are none."""
+    parts = ["<h2>Exceedances</h2>"]
     if not any(lim.limits.values()):
         parts.append("<p>No limits set (pass a limits file: --limits).</p>")
     elif not over:
         parts.append("<p>No value exceeds the limits.</p>")
     else:
+        counts = summary["exceedance_counts"]
+        parts.append("<p>" + ", ".join(f"<span class='{lv}'>{counts[lv]['total']} {lv}</span>" for lv in counts)
+                     + " (an intervention stretch is counted at both levels: it exceeds the alert limit too). "
+                     "P: probability, from the posterior σ at the peak, that the true value exceeds the limit.</p>")
         parts.append("<table><tr><th>irregularity</th><th>level</th><th>limit (mm)</th><th>from s (m)</th>"
-                     "<th>to s (m)</th><th>peak (mm)</th><th>at s (m)</th></tr>")
+                     "<th>to s (m)</th><th>peak (mm)</th><th>at s (m)</th><th>σ (mm)</th><th>P</th></tr>")
         for r in over:
-            parts.append(f"<tr><td>{r['irregularity']}</td><td>{r['level']}</td><td>{1e3 * r['limit']:.3g}</td>"
-                         f"<td>{r['start']:.2f}</td><td>{r['end']:.2f}</td><td>{1e3 * r['peak']:.3f}</td>"
-                         f"<td>{r['peak_position']:.2f}</td></tr>")
+            sd = "" if r.get("sigma") is None else f"{1e3 * r['sigma']:.3f}"
+            pr = "" if r.get("probability") is None else f"{r['probability']:.2f}"
+            parts.append(f"<tr class='{r['level']}'><td>{r['irregularity']}</td><td>{r['level']}</td>"
+                         f"<td>{1e3 * r['limit']:.3g}</td><td>{r['start']:.2f}</td><td>{r['end']:.2f}</td>"
+                         f"<td>{1e3 * r['peak']:.3f}</td><td>{r['peak_position']:.2f}</td><td>{sd}</td>"
+                         f"<td>{pr}</td></tr>")
         parts.append("</table>")
     parts.append("<p><a href='exceedances.csv'>exceedances.csv</a></p>")
     return parts

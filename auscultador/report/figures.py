@@ -134,10 +134,11 @@ def indices_figure(rows: list[dict], limits: SurveyLimits) -> Figure:
                 ax.hlines(np.full(len(x), 1e3 * lim), x - width / 2, x + width / 2, colors="k", linestyles="--",
                           lw=1.2)
     a, b = limits.wavelength_band
+    drawn = any(limits.limit(n, k) is not None for n in IRREGULARITIES for k in ("std_alert", "alert"))
     axes[0].set_ylabel("std per section (mm)")
     axes[0].set_title(f"EN 13848-style indices on the 1:{limits.scale:g} track: sections of "
-                      f"{limits.section_length:.3g} m; alignment and vertical in {a:.3g}-{b:.3g} m "
-                      "(black dashed: limits)", fontsize="medium")
+                      f"{limits.section_length:.3g} m; alignment and vertical in {a:.3g}-{b:.3g} m, cross level "
+                      "and gauge unfiltered" + (" (black dashed: limits)" if drawn else ""), fontsize="medium")
     axes[1].set_ylabel("|peak| per section (mm)")
     for ax in axes:
         ax.set_xticks(sections)
