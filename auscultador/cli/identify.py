@@ -54,7 +54,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="arc length ahead of --start known to be free of irregularities, m (default 1)")
     p.add_argument("--max-iterations", type=int, default=None, help="most Gauss-Newton iterations (default 6)")
     p.add_argument("--report", type=Path, default=None, metavar="DIR",
-                   help="also write a survey report (figures, EN 13848-style indices, index.html) into DIR")
+                   help="also write a survey report (figures, EN 13848-style indices, index.html, the "
+                        "interactive survey.html and summary.json) into DIR")
     from .report import add_report_options
 
     add_report_options(p)
@@ -102,7 +103,9 @@ def run(args: argparse.Namespace) -> int:
     provenance = {"inputs": {"measurements": args.measurements, "map": args.map,
                              "design": args.track / TRACK_INPUT, "vehicle": vehicle.source},
                   "options": {**asdict(opts), "start": start, "resample": args.resample,
-                              "measurements_source": meas.source}}
+                              "measurements_source": meas.source,
+                              # where σ went, so that `report est.csv` finds it
+                              "uncertainty_file": None if args.uncertainty is None else args.uncertainty.resolve()}}
     result.to_csv(args.out, provenance=provenance)
     if args.uncertainty is not None:
         result.sigma_to_csv(args.uncertainty, provenance=provenance)
@@ -114,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             page = write_report(result, args.report, vehicle=vehicle, design=args.track, measurements=meas,
                                 start=start, limits=args.limits, formats=args.format, dpi=args.dpi,
-                                estimate_path=args.out)
+                                estimate_path=args.out, provenance=provenance)
         except InputError as exc:
             return fail(exc)
         except AuscultadorError as exc:      # e.g. the residuals' nominal run failed: the estimate is saved

@@ -27,6 +27,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="true irregularities: adds the error band by band")
     p.add_argument("--track", type=Path, default=None, metavar="DIR",
                    help="design folder (default: the one in the estimate's sidecar)")
+    p.add_argument("--uncertainty", type=Path, default=None, metavar="sigma.csv",
+                   help="posterior σ table (identify --uncertainty): the ±2σ band and the exceedances' "
+                        "probabilities (default: the one the estimate's sidecar names, if still there)")
     add_report_options(p)
     p.set_defaults(func=run)
 
@@ -50,10 +53,12 @@ def run(args: argparse.Namespace) -> int:
         if args.dpi <= 0:
             raise InputError(f"--dpi must be positive, got {args.dpi}")
         parse_formats(args.format)
+        if args.uncertainty is not None and not args.uncertainty.is_file():
+            raise InputError("--uncertainty: file not found", args.uncertainty)
         check_output_dir(args.out, report_files(args.format, args.truth is not None), "--out",
-                         [args.estimate, args.truth, args.limits])
+                         [args.estimate, args.truth, args.limits, args.uncertainty])
         page = report_from_csv(args.estimate, args.out, truth=args.truth, limits=args.limits, formats=args.format,
-                               dpi=args.dpi, design=args.track)
+                               dpi=args.dpi, design=args.track, uncertainty=args.uncertainty)
     except InputError as exc:
         return fail(exc)
     except AuscultadorError as exc:
