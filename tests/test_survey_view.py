@@ -6,6 +6,7 @@ draw every trace, keep the dip's depth in its decimated view, change its x range
 the window at full resolution, switch to the band-passed traces, and jump to an exceedance from its table row.
 """
 
+import contextlib
 import shutil
 import time
 from pathlib import Path
@@ -53,8 +54,9 @@ def survey_page(tmp_path_factory):
     return path, s, irr, over
 
 
-@pytest.fixture(scope="module")
-def browser():
+@contextlib.contextmanager
+def chromium_driver():
+    """A headless Chromium (Debian's, through its chromedriver: nothing downloaded) with its console logged."""
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
@@ -65,8 +67,16 @@ def browser():
         opts.add_argument(a)
     opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     d = webdriver.Chrome(service=Service(driver), options=opts)
-    yield d
-    d.quit()
+    try:
+        yield d
+    finally:
+        d.quit()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with chromium_driver() as d:
+        yield d
 
 
 @pytest.fixture(scope="module")
