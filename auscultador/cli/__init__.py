@@ -24,18 +24,33 @@ import sys
 import traceback
 import warnings
 
-_COMMANDS = ("simulate", "plot", "track", "identify", "report", "observability", "cache", "batch")
+#: Each command and its one-line help, as its module registers it: ``auscultador --help`` and ``--version`` list
+#: them without importing any command's module (that module imports numpy, CasADi ... as its command needs).
+_COMMANDS = {
+    "simulate": "simulate a run on a track and write it as CSV",
+    "plot": "draw a simulated run (figures 5.9-5.18 of the thesis) as PNG, PDF or SVG",
+    "track": "build and plot track definitions",
+    "identify": "estimate the irregularities from measured sensor channels",
+    "report": "survey report of an estimate: figures, EN 13848-style indices, HTML, interactive survey view",
+    "observability": "gain from each irregularity to each sensor by wavelength, and the trustworthy band",
+    "cache": "show or clear the compiled-library cache",
+    "batch": "run a study (many cases) on Dask; 'batch plot DIR' for its figures",
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every available subcommand registered."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser: every subcommand registered by its module, or (``command`` given) only that one, the
+    others as their one-line help (``""``: none, for the top level's ``--help`` and ``--version``)."""
     from .. import __version__
 
     parser = argparse.ArgumentParser(prog="auscultador", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"auscultador {__version__}")
     _add_output_options(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in _COMMANDS:
+    for name, text in _COMMANDS.items():
+        if command is not None and name != command:
+            sub.add_parser(name, help=text)
+            continue
         try:
             module = importlib.import_module(f"{__name__}.{name}")
         except ModuleNotFoundError as exc:
@@ -129,7 +144,9 @@ def main(argv: list[str] | None = None) -> int:
     quiet, verbose = "--quiet" in options, "--verbose" in options
     argv = [a for i, a in enumerate(argv) if not (i < len(options) and a in _OUTPUT_OPTIONS)]
     traceback_wanted = verbose or os.environ.get("AUSCULTADOR_TRACEBACK", "") not in ("", "0")
-    parser = build_parser()
+    # only the command asked for is imported (the first word that names one; none for --help, --version)
+    head = argv[:argv.index("--")] if "--" in argv else argv
+    parser = build_parser(next((a for a in head if a in _COMMANDS), ""))
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse's refusal (its message is printed) or --help
