@@ -31,7 +31,7 @@ _COMMANDS = {
     "plot": "draw a simulated run (figures 5.9-5.18 of the thesis) as PNG, PDF or SVG",
     "track": "build and plot track definitions",
     "identify": "estimate the irregularities from measured sensor channels",
-    "report": "survey report of an estimate: figures, EN 13848-style indices, HTML, interactive survey view",
+    "report": "survey report of an estimate: figures, EN 13848-style indices, HTML, survey view",
     "observability": "gain from each irregularity to each sensor by wavelength, and the trustworthy band",
     "cache": "show or clear the compiled-library cache",
     "batch": "run a study (many cases) on Dask; 'batch plot DIR' for its figures",

@@ -15,7 +15,8 @@ from ._args import cannot_write, fail
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``report`` subcommand."""
-    p = sub.add_parser("report", help="survey report of an estimate: figures, EN 13848-style indices, HTML",
+    p = sub.add_parser("report",
+                       help="survey report of an estimate: figures, EN 13848-style indices, HTML, survey view",
                        description="Write the survey report of an estimate CSV (auscultador identify --out): "
                                    "the irregularities along the track with their trustworthy band, the sensor "
                                    "residuals, EN 13848-style indices on the 1:N track, and index.html. The "

@@ -26,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--vehicle", type=Path, default=None, help="vehicle file (default: the thesis's vehicle)")
     p.add_argument("--mat", type=Path, default=None, help="also write a MATLAB .mat file")
     p.add_argument("--sensors", action="store_true", help="add the nine virtual sensor columns")
-    p.add_argument("--noise", action="store_true", help="add the vehicle file's sensor noise (with --sensors)")
+    p.add_argument("--noise", action="store_true", help="add the vehicle file's sensor noise (needs --sensors)")
     p.add_argument("--seed", type=bounded_int(0, 2**63 - 1), default=0, help="random seed of the sensor noise")
     p.add_argument("--map", type=Path, default=None, metavar="MAP.toml",
                    help="with --sensors: write --out as that logger would (t and the nine channels under the "
@@ -55,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
         return fail(f"--t-end must be positive and finite, got {args.t_end}")
     if args.map is not None and not args.sensors:
         return fail("--map writes sensor channels: add --sensors")
+    if args.noise and not args.sensors:      # refused, not implied: the columns written are the ones asked for
+        return fail("--noise adds noise to the sensor channels: add --sensors")
     lmap = None
     try:
         if args.track is None:
@@ -117,7 +119,9 @@ def _print_summary(args: argparse.Namespace, track_dir: Path, result, build: flo
     """The run's two lines on stdout: what was written, and where the wall time went."""
     st = result.stats
     compile_s = st.get("compile_time", 0.0)
-    setup = st.get("build_time", 0.0) - compile_s
+    # a compilation that began before the simulator's build (the model's, on another thread) is counted in
+    # compile_time but not in build_time: never a negative setup time
+    setup = max(0.0, st.get("build_time", 0.0) - compile_s)
     print(f"track {track_dir}: {len(result)} rows, t = {result.t[0]:.3f} .. {result.t[-1]:.3f} s -> {args.out}")
     print(f"wall time {build + setup + compile_s + st['wall_time'] + write:.2f} s: build {build + setup:.2f} s, "
           f"compile {compile_s:.2f} s, integrate {st['wall_time']:.2f} s, write {write:.2f} s; "

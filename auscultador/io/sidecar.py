@@ -147,9 +147,13 @@ def to_xarray(columns: dict[str, np.ndarray], info: dict[str, dict], dim: str, a
     Raises
     ------
     ImportError
-        If xarray is not installed.
+        If xarray is not installed (a dependency of the package: a broken environment), naming the fix.
     """
-    import xarray as xr
+    try:
+        import xarray as xr
+    except ModuleNotFoundError as exc:
+        raise ImportError("to_xarray() needs xarray, a dependency of auscultador: pip install xarray (or reinstall "
+                          "the package: pip install auscultador)") from exc
 
     var = {k: (dim, v, {"units": info[k]["unit"], "long_name": info[k]["description"]}) for k, v in columns.items()}
     coord = var.pop(dim)

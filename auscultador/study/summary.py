@@ -63,11 +63,67 @@ def summary_frame(rows: list[dict], axes: list[str], cases: list[dict]):
     return df
 
 
+#: The band of compare's figures (``identification.compare``'s default): alignment and vertical band-passed,
+#: gauge and cross level unfiltered.
+COMPARE_BAND = (0.3, 2.5)
+_BAND_PASSED = ("alignment", "vertical")
+_FIGURE_KINDS = {"_band_rms": ("m", "RMS error of the estimate"), "_band_max": ("m", "largest |error| of the estimate"),
+                 "_truth_rms": ("m", "RMS of the true irregularity"),
+                 "_correlation": ("1", "correlation of the estimate with the truth")}
+_AXIS_UNITS = {"vehicle.scale.": ("1", "factor on the vehicle file's value"), "noise.seed": ("", "sensor noise seed"),
+               "noise.scale": ("1", "factor on every sensor noise sigma"), "noise.enabled": ("", "sensor noise on"),
+               "track.velocity.cruise": ("m/s", "cruise speed of the track's velocity profile")}
+
+
+def describe_column(name: str, axes: list[str] = ()) -> dict:
+    """``{"unit", "description"}`` of a summary column, and ``band`` (m, or ``"unfiltered"``) for compare's
+    figures: the sidecar's entry and the ``batch plot`` labels."""
+    for suffix, (unit, text) in _FIGURE_KINDS.items():
+        if name.endswith(suffix):
+            irr = name[: -len(suffix)]
+            band = list(COMPARE_BAND) if irr in _BAND_PASSED else "unfiltered"
+            where = (f"band-passed {COMPARE_BAND[0]:g}-{COMPARE_BAND[1]:g} m" if irr in _BAND_PASSED
+                     else "unfiltered")
+            return {"unit": unit, "description": f"{text}, {irr.replace('_', ' ')} {where}", "band": band}
+    if name in axes:
+        unit, text = next((v for k, v in _AXIS_UNITS.items() if name == k or (k.endswith(".") and
+                                                                               name.startswith(k))),
+                          ("", "swept axis, in the study file's unit"))
+        return {"unit": unit, "description": f"axis {name}: {text}"}
+    fixed = {"case": ("", "case id (hash of the case's resolved inputs)"), "status": ("", "done or failed"),
+             "error": ("", "why the case failed (empty when done)"), "worker": ("", "the Dask worker that ran it"),
+             "rows": ("1", "rows of the simulated run"), "idas_steps": ("1", "IDAS steps of the run"),
+             "t_final": ("s", "last time of the run"), "cpu_s": ("s", "CPU time of the case"),
+             "max_position_residual": ("m", "largest position-constraint residual of the run"),
+             "max_velocity_residual": ("m/s", "largest velocity-constraint residual of the run")}
+    if name in fixed:
+        unit, text = fixed[name]
+    elif name.endswith("_s"):
+        unit, text = "s", f"wall time of {name[:-2].replace('_', ' ')}"
+    else:
+        unit, text = "", "a step's statistic"
+    return {"unit": unit, "description": text}
+
+
+def axis_label(name: str, axes: list[str] = ()) -> str:
+    """A plot label with the unit (mm for the compare figures, m otherwise) and the band."""
+    d = describe_column(name, axes)
+    unit = "mm" if d["unit"] == "m" and "band" in d else d["unit"]
+    band = d.get("band")
+    where = "" if band is None else (", unfiltered" if band == "unfiltered" else f", {band[0]:g}-{band[1]:g} m band")
+    return f"{name} ({unit or '-'}{where})" if unit or band else name
+
+
 def write_summary(df, out: str | Path, axes: list[str]) -> tuple[Path, Path]:
-    """Write ``summary.csv`` and ``summary.parquet`` (and ``axes.json``) into ``out``, atomically."""
+    """Write ``summary.csv`` (and its sidecar ``summary.csv.json``: each column's unit, meaning and band) and
+    ``summary.parquet`` (and ``axes.json``) into ``out``, atomically."""
+    from ..io.sidecar import write_sidecar
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / SUMMARY_CSV, df.to_csv(index=False))
+    write_sidecar(out / SUMMARY_CSV, {c: describe_column(c, axes) for c in df.columns}, kind="study summary",
+                  options={"axes": list(axes)})
     atomic_write_text(out / AXES_FILE, json.dumps(list(axes)) + "\n")
     parquet = out / SUMMARY_PARQUET
     atomic_write(parquet, lambda tmp: df.to_parquet(tmp, index=False))
@@ -149,11 +205,11 @@ def plot_summary(out: str | Path, figures: list[str] | None = None, axis: str | 
                 g = g.sort_values(x)
                 key = key if isinstance(key, tuple) else (key,)
                 label = ", ".join(f"{a} = {v}" for a, v in zip(others, key, strict=True)) or None
-                scale = 1e3 if fig_name.endswith(("_rms", "_max")) and "band" in fig_name else 1.0
+                d = describe_column(fig_name)
+                scale = 1e3 if "band" in d and d["unit"] == "m" else 1.0       # compare's lengths in mm
                 ax.plot(g[x], g[fig_name] * scale, "o-", label=label)
-            ax.set_xlabel(x)
-            unit = " [mm]" if fig_name.endswith(("_band_rms", "_band_max")) else ""
-            ax.set_ylabel(fig_name + unit)
+            ax.set_xlabel(axis_label(x, axes))
+            ax.set_ylabel(axis_label(fig_name))
             ax.grid(True, alpha=0.3)
             if others:
                 ax.legend(fontsize=7)
