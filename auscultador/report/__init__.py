@@ -297,7 +297,7 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
     summary = survey_summary(estimate, inputs=inputs, options=options, vehicle=vehicle,
                              start=start if start is not None else options.get("start"), limits=lim, exceedances=over,
                              bands=bands, index_band=lim.wavelength_band, notes=notes,
-                             estimate_written=estimate_written)
+                             estimate_written=estimate_written, residuals=resid)
     from ..io.outputs import atomic_write_text
 
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")

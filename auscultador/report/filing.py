@@ -24,24 +24,34 @@ FIT_CHANNELS = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "lvd
 LEVELS = ("alert", "intervention")
 
 
-def fit_quality(stats: dict) -> dict[str, dict]:
+def fit_quality(stats: dict, residuals: dict | None = None) -> dict[str, dict]:
     """Fit per channel: ``{channel: {"rms": whitened residual RMS, ...}}``.
 
-    Reads the identification's ``stats["fit"]`` (RMS, noise σ, down-weighted and missing samples) and falls back
-    to the last Gauss-Newton iteration's weighted residual RMS, the same figure, for estimates written before it.
+    Reads the identification's ``stats["fit"]`` (RMS, noise σ, down-weighted and missing samples); without it,
+    the residuals of the final estimate when the report computed them
+    (:func:`~auscultador.report.residuals.sensor_residuals`), else the last Gauss-Newton iteration's weighted
+    residual RMS (taken before that iteration's step: an upper figure).
     """
     fit = stats.get("fit")
     if isinstance(fit, dict) and fit:
         return {c: dict(v) if isinstance(v, dict) else {"rms": float(v)} for c, v in fit.items()}
+    if residuals is not None:
+        out = {}
+        for c, r in residuals["residuals"].items():
+            r = np.asarray(r, dtype=float)
+            sd = residuals["sigma"].get(c)
+            ok = np.isfinite(r)
+            rms = float(np.sqrt(np.mean((r[ok] / sd) ** 2))) if sd and ok.any() else None
+            out[c] = {"rms": rms, "noise_sigma": sd, "missing": int((~ok).sum())}
+        return out
     its = stats.get("iterations") or []
     last = its[-1].get("residual_rms") if its and isinstance(its[-1], dict) else None
     return {c: {"rms": float(v)} for c, v in (last or {}).items()}
 
 
-def fit_warnings(stats: dict, fit: dict[str, dict] | None = None) -> list[str]:
+def fit_warnings(stats: dict, fit: dict[str, dict]) -> list[str]:
     """The warnings of a bad fit: the identification's own (``stats["fit_warnings"]``), else one per channel whose
     whitened residual RMS exceeds :data:`BAD_FIT_RMS`; and a run that did not converge or stopped early."""
-    fit = fit_quality(stats) if fit is None else fit
     out = [str(w) for w in stats.get("fit_warnings") or []]
     if "fit_warnings" not in stats:
         for c, v in fit.items():
@@ -119,7 +129,7 @@ def input_files(inputs: dict) -> dict[str, dict]:
 def survey_summary(estimate, *, inputs: dict, options: dict | None = None, vehicle=None, start: float | None = None,
                    limits=None, exceedances: list[dict] | None = None, bands: dict | None = None,
                    index_band: tuple[float, float] | None = None, notes: list[str] | None = None,
-                   estimate_written: str | None = None) -> dict:
+                   estimate_written: str | None = None, residuals: dict | None = None) -> dict:
     """The filing summary of a report (JSON-ready).
 
     Parameters
@@ -147,6 +157,9 @@ def survey_summary(estimate, *, inputs: dict, options: dict | None = None, vehic
         Remarks of the report (missing figures, changed inputs).
     estimate_written
         When the estimate was written (UTC, ISO 8601), from its sidecar.
+    residuals
+        :func:`~auscultador.report.residuals.sensor_residuals` of the estimate: the fit per channel when the
+        identification's statistics do not give it.
 
     Returns
     -------
@@ -158,7 +171,7 @@ def survey_summary(estimate, *, inputs: dict, options: dict | None = None, vehic
     stats = getattr(estimate, "stats", {}) or {}
     files = input_files(inputs)
     design = files.get("design", {}).get("path")
-    fit = fit_quality(stats)
+    fit = fit_quality(stats, residuals)
     over = exceedances or []
     s = estimate.s
     summary = {

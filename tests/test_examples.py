@@ -1,0 +1,100 @@
+"""Issue 22, item 3: the shipped examples work, and the README's snippets run as written.
+
+- ``models/logger_example.csv`` is what ``models/logger_example.py`` writes from the current default track (so a
+  change of the track, vehicle or sensors that leaves it stale fails here), and identifying it through its map
+  fits: whitened residuals near 1 on every channel, no bad-fit warning, and the estimate matches the default
+  track's irregularities;
+- every ``python`` block of the README runs; its ``toml`` study block is a valid study; its install line installs
+  what the test command needs, as ``.ci/run`` does.
+"""
+
+import json
+import re
+import runpy
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import auscultador as au
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+def _blocks(lang: str) -> list[str]:
+    return re.findall(rf"```{lang}\n(.*?)```", README, flags=re.S)
+
+
+@pytest.fixture(scope="module")
+def example_module():
+    return runpy.run_path(str(ROOT / "models" / "logger_example.py"))
+
+
+def test_logger_example_is_the_current_default_track(example_module):
+    from auscultador.simulation.results import read_csv_columns
+
+    shipped = read_csv_columns(ROOT / "models" / "logger_example.csv")
+    fresh = example_module["logger_columns_of_default_track"]()
+    assert list(shipped) == list(fresh)
+    for name, values in fresh.items():
+        np.testing.assert_allclose(shipped[name], values, rtol=1e-9, atol=1e-9, err_msg=name)
+
+
+@pytest.fixture(scope="module")
+def example_report(tmp_path_factory):
+    from auscultador.trackbuilder import default_track_dir
+
+    out = tmp_path_factory.mktemp("example")
+    p = subprocess.run([sys.executable, "-m", "auscultador", "identify", "--measurements",
+                        ROOT / "models" / "logger_example.csv", "--map", ROOT / "models" / "logger_map_example.toml",
+                        "--track", default_track_dir(), "--out", out / "est.csv", "--report", out / "report",
+                        "--format", "png", "--dpi", "40", "--quiet"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    return out
+
+
+def test_logger_example_fits_and_recovers_the_track(example_report):
+    from auscultador.identification import IdentificationResult, compare
+    from auscultador.trackbuilder import default_track_dir
+
+    summary = json.loads((example_report / "report" / "summary.json").read_text())
+    assert summary["converged"] is True and summary["fit_warnings"] == []
+    assert summary["start"] == pytest.approx(0.5)
+    rms = {c: v["rms"] for c, v in summary["fit"].items()}
+    assert len(rms) == 8 and all(0.8 < v < 1.6 for v in rms.values()), rms
+    est = IdentificationResult.from_csv(example_report / "est.csv")
+    truth = au.load_track(default_track_dir(), blend=False).irregularities_at(est.s)
+    for name, c in compare(est, truth).items():
+        assert c["rms"] < 0.1 * c["truth_rms"] and c["correlation"] > 0.95, (name, c)
+
+
+def test_readme_python_snippets_run(tmp_path, monkeypatch):
+    blocks = _blocks("python")
+    assert blocks
+    monkeypatch.chdir(tmp_path)
+    for code in blocks:
+        scope: dict = {}
+        exec(compile(code, "README.md", "exec"), scope)   # noqa: S102 - the README's own snippet
+    assert (tmp_path / "run.csv").is_file() and (tmp_path / "run.csv.json").is_file()
+    assert np.abs(scope["C"]).max() < 1e-8                 # the run's last state satisfies the constraints
+
+
+def test_readme_study_block_is_a_valid_study(tmp_path):
+    (toml,) = _blocks("toml")
+    path = tmp_path / "study.toml"
+    path.write_text(toml)
+    study = au.Study.from_toml(path)
+    assert len(study.cases()) == 2 * 2 * 3
+
+
+def test_readme_install_line_installs_what_the_tests_need():
+    install, test = _blocks("bash")[:2]
+    ci = (ROOT / ".ci" / "run").read_text()
+    extras = re.search(r'pip install "\.\[([a-z,]+)\]"', install).group(1)
+    assert extras == re.search(r'pip install --quiet "\.\[([a-z,]+)\]"', ci).group(1) == "test,notebooks"
+    assert test.strip() == "python -m pytest -q" and "python -m pytest -q" in ci
+    assert "apt-get install -y -q chromium chromium-driver" in ci
+    assert "IPOPT" not in README and "../shared" not in README
