@@ -50,7 +50,8 @@ def example_report(tmp_path_factory):
     out = tmp_path_factory.mktemp("example")
     p = subprocess.run([sys.executable, "-m", "auscultador", "identify", "--measurements",
                         ROOT / "models" / "logger_example.csv", "--map", ROOT / "models" / "logger_map_example.toml",
-                        "--track", default_track_dir(), "--out", out / "est.csv", "--report", out / "report",
+                        "--track", default_track_dir(), "--out", out / "est.csv", "--uncertainty", out / "sigma.csv",
+                        "--report", out / "report",
                         "--format", "png", "--dpi", "40", "--quiet"], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     return out
@@ -69,6 +70,25 @@ def test_logger_example_fits_and_recovers_the_track(example_report):
     truth = au.load_track(default_track_dir(), blend=False).irregularities_at(est.s)
     for name, c in compare(est, truth).items():
         assert c["rms"] < 0.1 * c["truth_rms"] and c["correlation"] > 0.95, (name, c)
+
+
+def test_report_finds_sigma_through_the_sidecar(example_report):
+    """identify records where σ went; `report est.csv` finds it there and draws the ±2σ band."""
+    meta = json.loads((example_report / "est.csv.json").read_text())
+    assert Path(meta["options"]["uncertainty_file"]) == (example_report / "sigma.csv").resolve()
+    out = example_report / "again"
+    p = subprocess.run([sys.executable, "-m", "auscultador", "report", example_report / "est.csv", "--out", out,
+                        "--format", "png", "--dpi", "40"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["inputs"]["uncertainty"]["path"] == str((example_report / "sigma.csv").resolve())
+    assert not [n for n in summary["notes"] if "no posterior" in n]
+    assert "trace_alignment_band" in (out / "survey.html").read_text()
+    (example_report / "sigma.csv").rename(example_report / "moved.csv")
+    p = subprocess.run([sys.executable, "-m", "auscultador", "report", example_report / "est.csv", "--out",
+                        out / "without", "--format", "png", "--dpi", "40"], capture_output=True, text=True)
+    assert p.returncode == 0 and "the σ table the estimate's sidecar names is gone" in p.stderr, p.stderr
+    (example_report / "moved.csv").rename(example_report / "sigma.csv")
 
 
 def test_readme_python_snippets_run(tmp_path, monkeypatch):

@@ -204,6 +204,7 @@ def survey_view_html(s: np.ndarray, irregularities: np.ndarray, *, sigma: dict[s
         Range1d,
         Span,
         TableColumn,
+        TapTool,
     )
     from bokeh.plotting import figure
     from bokeh.resources import INLINE
@@ -290,7 +291,8 @@ def survey_view_html(s: np.ndarray, irregularities: np.ndarray, *, sigma: dict[s
                               name=f"exceedances_{name}")
             f.add_tools(HoverTool(renderers=[marks], tooltips=[("level", "@level"), ("peak", "@peak_mm{0.000} mm"),
                                                                ("at s", "@peak_position{0.00} m"),
-                                                               ("P(exceeds)", "@probability_text")]))
+                                                               ("P(exceeds)", "@probability_text")]),
+                        TapTool(renderers=[marks]))      # a click on a marker selects its row (and zooms to it)
         f.legend.location, f.legend.click_policy = "top_left", "hide"
         figs.append(f)
     switch = RadioButtonGroup(labels=["unfiltered", f"band-passed {band[0]:g}-{band[1]:g} m"], active=0,
