@@ -21,7 +21,7 @@ CELL_TIMEOUT = 600  # s
 
 
 #: Largest stored notebook and stored figure (bytes of the file, of the base64 text).
-MAX_NOTEBOOK = 200_000
+MAX_NOTEBOOK = 300_000
 MAX_FIGURE = 40_000
 
 

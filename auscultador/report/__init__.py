@@ -162,6 +162,7 @@ start          m  arc length of the section's first sample
 end            m  arc length of the section's last sample
 coverage       1  fraction of the section's length surveyed (1: a full section)
 irregularity   -  alignment, cross_level, gauge or vertical
+band           m  wavelength band evaluated: lo-hi for alignment and vertical (band-passed), 'unfiltered' otherwise
 mean           m  mean over the section
 std            m  standard deviation over the section (EN 13848-6 style)
 peak           m  largest |value| in the section, with its sign
@@ -271,7 +272,9 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
         figs["residuals"] = figures.residuals_figure(resid)
     else:
         notes.append("sensor residuals omitted: they need the measurements, the design folder and the start")
-    rows = section_indices(s, irr, lim)
+    a, b = lim.wavelength_band
+    rows = [{**r, "band": f"{a:g}-{b:g}" if r["irregularity"] in BAND_PASSED else "unfiltered"}
+            for r in section_indices(s, irr, lim)]
     over = annotate_exceedances(exceedances(s, irr, lim), s, _limit_sigma(sig_cols, lim.wavelength_band))
     figs["indices"] = figures.indices_figure(rows, lim)
     tables = {"indices.csv": _write_table(out / "indices.csv", rows, _INDEX_INFO, "survey indices"),
