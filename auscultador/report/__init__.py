@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import InputError
 from .filing import BAD_FIT_RMS, annotate_exceedances, survey_summary
 from .indices import BAND_PASSED, IRREGULARITIES, SurveyLimits, exceedances, section_indices
-from .survey_view import survey_view_html
+from .survey_view import band_sigma_column, survey_view_html
 
 FORMATS = ("png", "pdf", "svg")
 #: Wavelength bands of the error-by-band table (m), as notebook 03.
@@ -253,6 +253,10 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
     if sigma is None:
         notes.append("no posterior σ (identify --uncertainty, or report --uncertainty sigma.csv): no ±2σ band and "
                      "no exceedance probabilities")
+    elif not all(band_sigma_column(n, lim.wavelength_band) in sig_cols for n in BAND_PASSED):
+        notes.append("the σ table has no band-passed σ: the band-passed view has no ±2σ band, and the exceedance "
+                     "probabilities of alignment and vertical use the unfiltered σ (larger: they understate the "
+                     "certainty)")
     geometry = read_track_input(Path(design) / TRACK_INPUT) if design is not None else None
     speed = estimate.stats.get("cruise_speed")
     bands = None
@@ -305,7 +309,7 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
 
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
     speed_curve = _speed_curve(measurements, start, design)
-    header = "\n".join(_html_filing(summary))
+    header = f"<style>{_STYLE}</style>" + "\n".join(_html_filing(summary))
     atomic_write_text(out / "survey.html", survey_view_html(
         s, irr, sigma=sig_cols, limits=lim, exceedances=over, design=geometry, speed=speed_curve, residuals=resid,
         header_html=header, title=f"Survey view: {summary.get('track') or 'track'}"))
@@ -319,8 +323,6 @@ def _limit_sigma(sig_cols: dict, band: tuple[float, float]) -> dict:
     """σ of the signal each limit applies to: band-passed alignment and vertical (their band's σ column when the
     table has it, else the unfiltered σ, which is larger: the probability is then a conservative one), gauge and
     cross level as estimated."""
-    from .survey_view import band_sigma_column
-
     out = {}
     for name in IRREGULARITIES:
         key = band_sigma_column(name, band)
