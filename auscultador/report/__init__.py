@@ -68,16 +68,15 @@ def report_files(formats, truth: bool = False) -> list[str]:
 
 
 def sigma_columns(estimate, sigma_table: dict | None = None) -> dict[str, np.ndarray]:
-    """σ columns by name (m): the estimate's ``sigma`` (the four irregularities, then, when it has them, the
-    band-passed ``<name>_0.3_2.5m`` and ``<name>_2.5_7m``), overridden by a σ table read from a file."""
+    """σ columns by name (m): the estimate's ``sigma`` (the four irregularities) and, when it has them, its
+    band-passed σ (``band_sigma``: ``<name>_0.3_2.5m``, ``<name>_2.5_7m``), overridden by a σ table read from a
+    file (``identify --uncertainty``: the same names)."""
     out = {}
     sigma = getattr(estimate, "sigma", None)
     if sigma is not None:
-        sigma = np.asarray(sigma)
-        names = list(IRREGULARITIES)
-        if sigma.shape[1] == 12:
-            names += [f"{n}_{b}" for n in IRREGULARITIES for b in ("0.3_2.5m", "2.5_7m")]
-        out.update({n: sigma[:, j] for j, n in enumerate(names[:sigma.shape[1]])})
+        out.update({n: np.asarray(sigma)[:, j] for j, n in enumerate(IRREGULARITIES)})
+    for band, values in (getattr(estimate, "band_sigma", None) or {}).items():
+        out.update({f"{n}_{band}": np.asarray(values)[:, j] for j, n in enumerate(IRREGULARITIES)})
     out.update({k: np.asarray(v) for k, v in (sigma_table or {}).items() if k != "s"})
     return out
 
