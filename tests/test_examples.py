@@ -118,3 +118,52 @@ def test_readme_install_line_installs_what_the_tests_need():
     assert test.strip() == "python -m pytest -q" and "python -m pytest -q" in ci
     assert "apt-get install -y -q chromium chromium-driver" in ci
     assert "IPOPT" not in README and "../shared" not in README
+
+
+def test_report_with_sigma_table_limits_and_browser(example_report, tmp_path):
+    """`report --uncertainty sigma.csv --limits` on the example's estimate: exceedances counted and coloured by
+    level, each with its probability from σ; a σ table of another grid refused; the view of this real report loads
+    in Chromium with no console error and the residuals drawn."""
+    import hashlib
+
+    from auscultador.identification import IdentificationResult
+
+    from .test_survey_view import _RENDERERS_JS, _open, chromium_driver
+
+    est_path = example_report / "est.csv"
+    est = IdentificationResult.from_csv(est_path)
+    sigma = tmp_path / "sigma.csv"
+    sigma.write_text("s,alignment,cross_level,gauge,vertical\n"
+                     + "".join(f"{x:.12g},1e-5,1e-5,1e-5,1e-5\n" for x in est.s))
+    limits = tmp_path / "limits.toml"
+    peak = float(np.abs(est.irregularities[:, 2]).max())
+    assert peak > 0
+    limits.write_text(f"scale = 10\n[gauge]\nalert = {0.5 * peak:.6g}\nintervention = {0.8 * peak:.6g}\n")
+    out = tmp_path / "rep"
+    cli = [sys.executable, "-m", "auscultador", "report", est_path]
+    p = subprocess.run([*cli, "--uncertainty", sigma, "--limits", limits, "--out", out, "--format", "png",
+                        "--dpi", "40"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["inputs"]["uncertainty"]["sha256"] == hashlib.sha256(sigma.read_bytes()).hexdigest()
+    counts = summary["exceedance_counts"]
+    assert counts["alert"]["total"] >= 1 and counts["intervention"]["total"] >= 1
+    for r in summary["exceedances"]:
+        assert r["irregularity"] == "gauge" and r["sigma"] == pytest.approx(1e-5) and 0.5 < r["probability"] <= 1
+    rows = (out / "exceedances.csv").read_text().splitlines()
+    assert rows[0].endswith(",sigma,probability") and len(rows) == 1 + len(summary["exceedances"])
+    page = (out / "index.html").read_text()
+    assert "<tr class='intervention'>" in page and "<tr class='alert'>" in page
+    assert f"{counts['intervention']['total']} intervention" in page
+    # a σ table of another grid is refused, naming it
+    bad = tmp_path / "bad_sigma.csv"
+    bad.write_text("s,alignment,cross_level,gauge,vertical\n0,1,1,1,1\n1,1,1,1,1\n")
+    p = subprocess.run([*cli, "--uncertainty", bad, "--out", tmp_path / "rep2"], capture_output=True, text=True)
+    assert p.returncode == 2 and "bad_sigma.csv" in p.stderr and "grid" in p.stderr, p.stderr
+    with chromium_driver() as browser:
+        _open(browser, out / "survey.html")
+        assert not [e for e in browser.get_log("browser") if e["level"] in ("SEVERE", "WARNING")]
+        traces = browser.execute_script(_RENDERERS_JS)
+        assert {"trace_residual_imu_ax", "trace_residual_lvdt", "trace_speed", "trace_gauge_band"} <= set(traces)
+        assert all(t["n"] > 0 for n, t in traces.items() if n.startswith("trace_"))
+        assert traces["exceedances_gauge"]["n"] == len(summary["exceedances"])

@@ -416,11 +416,8 @@ def test_estimate_with_sigma_describes_itself(cli_estimate, tmp_path):
 
 def test_report_can_be_filed(logs, cli_estimate, tmp_path):
     """Issue 22: the page and summary.json name the inputs (SHA-256), track, vehicle, start, version and date, the
-    fit per channel and the sensor parameters; `report --uncertainty` draws the band and gives each exceedance its
-    probability; the survey view loads in a browser with the residuals drawn."""
-    from .test_survey_view import _RENDERERS_JS, _open, chromium_driver
-
-    report, est_path = cli_estimate["report"], cli_estimate["csv"]
+    fit per channel and the sensor parameters (the σ table and exceedances: tests/test_examples.py)."""
+    report = cli_estimate["report"]
     summary = json.loads((report / "summary.json").read_text())
     digest = hashlib.sha256(logs["log"].read_bytes()).hexdigest()
     assert summary["inputs"]["measurements"]["sha256"] == digest
@@ -434,39 +431,3 @@ def test_report_can_be_filed(logs, cli_estimate, tmp_path):
     for text in (digest, f"auscultador {au.__version__}", "survey.html", "design", "Fit per channel",
                  "band-passed to 0.3–2.5 m"):
         assert text in page, text
-    # a σ table of the estimate's grid and limits low enough to be exceeded
-    est = cli_estimate["estimate"]
-    sigma = tmp_path / "sigma.csv"
-    sigma.write_text("s,alignment,cross_level,gauge,vertical\n"
-                     + "".join(f"{x:.12g},1e-4,1e-4,1e-4,1e-4\n" for x in est.s))
-    limits = tmp_path / "limits.toml"
-    peak = float(np.abs(est.irregularities[:, 2]).max())
-    limits.write_text(f"scale = 10\n[gauge]\nalert = {0.5 * peak:.6g}\nintervention = {0.8 * peak:.6g}\n")
-    out = tmp_path / "rep"
-    p = _cli("report", est_path, "--uncertainty", sigma, "--limits", limits, "--out", out, "--format", "png",
-             "--dpi", 50)
-    assert p.returncode == 0, p.stderr
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["inputs"]["uncertainty"]["sha256"] == hashlib.sha256(sigma.read_bytes()).hexdigest()
-    counts = summary["exceedance_counts"]
-    assert counts["alert"]["total"] >= 1 and counts["intervention"]["total"] >= 1
-    for r in summary["exceedances"]:
-        assert r["sigma"] == pytest.approx(1e-4) and 0.5 < r["probability"] <= 1.0
-    rows = (out / "exceedances.csv").read_text().splitlines()
-    assert rows[0].endswith(",sigma,probability") and len(rows) == 1 + len(summary["exceedances"])
-    page = (out / "index.html").read_text()
-    assert "<tr class='intervention'>" in page and "<tr class='alert'>" in page
-    assert f"{counts['intervention']['total']} intervention" in page
-    # a σ table of another grid is refused, naming it
-    bad = tmp_path / "bad_sigma.csv"
-    bad.write_text("s,alignment,cross_level,gauge,vertical\n0,1,1,1,1\n1,1,1,1,1\n")
-    p = _cli("report", est_path, "--uncertainty", bad, "--out", tmp_path / "rep2")
-    assert p.returncode == 2 and "bad_sigma.csv" in p.stderr and "grid" in p.stderr, p.stderr
-    # the view of the real report: no console error, the residuals drawn
-    with chromium_driver() as browser:
-        _open(browser, out / "survey.html")
-        assert not [e for e in browser.get_log("browser") if e["level"] in ("SEVERE", "WARNING")]
-        traces = browser.execute_script(_RENDERERS_JS)
-        assert {"trace_residual_imu_ax", "trace_residual_lvdt", "trace_speed", "trace_gauge_band"} <= set(traces)
-        assert all(t["n"] > 0 for n, t in traces.items() if n.startswith("trace_"))
-        assert traces["exceedances_gauge"]["n"] == len(summary["exceedances"])
