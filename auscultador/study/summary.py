@@ -2,7 +2,8 @@
 
 One row per case: ``case`` (the id), one column per axis named as in the study, ``status`` (``done`` or
 ``failed``), ``error`` (empty when done), ``wall_s``, then the figures of the steps, e.g.
-``<irregularity>_band_rms`` and ``<irregularity>_band_max`` (m) of ``compare``.
+``<irregularity>_band_rms`` and ``<irregularity>_band_max`` (m) of ``compare`` (a campaign of logs: the fit
+figures of :mod:`auscultador.study.logs`), last the provenance (``worker``; a log's ``inputs_sha256``).
 """
 
 from __future__ import annotations
@@ -38,9 +39,10 @@ def summary_frame(rows: list[dict], axes: list[str], cases: list[dict]):
         for k in r:
             if k not in _FIXED and k not in _AFTER_AXES and k not in figure_cols:
                 figure_cols.append(k)
-    if "worker" in figure_cols:          # provenance, not a figure: last
-        figure_cols.remove("worker")
-        figure_cols.append("worker")
+    for name in ("worker", "inputs_sha256"):       # provenance, not figures: last
+        if name in figure_cols:
+            figure_cols.remove(name)
+            figure_cols.append(name)
     records = []
     for c in cases:
         r = by_id.get(c["id"])
@@ -98,6 +100,8 @@ def describe_column(name: str, axes: list[str] = ()) -> dict:
              "max_velocity_residual": ("m/s", "largest velocity-constraint residual of the run")}
     if name in fixed:
         unit, text = fixed[name]
+    elif name.startswith("fit_rms_"):
+        unit, text = "1", f"whitened residual RMS of {name[8:]} (1 = the noise model)"
     elif name.endswith("_s"):
         unit, text = "s", f"wall time of {name[:-2].replace('_', ' ')}"
     else:
@@ -150,7 +154,8 @@ def read_summary(out: str | Path):
 
 def plot_summary(out: str | Path, figures: list[str] | None = None, axis: str | None = None,
                  folder: str | Path | None = None) -> list[Path]:
-    """Figures of the study in ``out``: each figure against each swept axis, one line per other-axes value.
+    """Figures of the study in ``out``: each figure against each swept axis, one line per other-axes value (a
+    campaign of logs, which sweeps nothing: each figure per log, by default the channels' ``fit_rms_``).
 
     Parameters
     ----------
@@ -166,7 +171,7 @@ def plot_summary(out: str | Path, figures: list[str] | None = None, axis: str | 
     Returns
     -------
     list of pathlib.Path
-        The PNG files, ``<figure>_vs_<axis>.png``.
+        The PNG files, ``<figure>_vs_<axis>.png`` (a campaign: ``<figure>_by_case.png``).
     """
     import matplotlib
 
@@ -182,6 +187,7 @@ def plot_summary(out: str | Path, figures: list[str] | None = None, axis: str | 
         raise InputError("no case is done yet: nothing to plot", Path(out) / SUMMARY_CSV)
     numeric = [c for c in df.columns if c not in axes and c not in ("case", "status", "error", "worker")
                and pd.api.types.is_numeric_dtype(df[c]) and not pd.api.types.is_bool_dtype(df[c])]
+    figures_given = bool(figures)
     if figures:
         unknown = [f for f in figures if f not in df.columns]
         if unknown:
@@ -190,10 +196,14 @@ def plot_summary(out: str | Path, figures: list[str] | None = None, axis: str | 
         figures = [c for c in numeric if c.endswith(("_band_rms", "_band_max"))] or numeric
     if axis is not None and axis not in axes:
         raise InputError(f"no axis {axis!r} (axes: {', '.join(axes) or 'none'})", Path(out) / SUMMARY_CSV)
+    folder = Path(folder) if folder is not None else Path(out) / "plots"
+    if not axes:          # a campaign of logs (or a study without a sweep): each figure per case
+        if not figures_given:
+            figures = [c for c in numeric if c.startswith("fit_rms_")] or figures
+        return _plot_per_case(done, figures, folder)
     xs = [axis] if axis else [a for a in axes if done[a].nunique() > 1]
     if not xs:
         raise InputError("the study sweeps no axis with more than one value", Path(out) / SUMMARY_CSV)
-    folder = Path(folder) if folder is not None else Path(out) / "plots"
     folder.mkdir(parents=True, exist_ok=True)
     written = []
     for x in xs:
@@ -218,4 +228,31 @@ def plot_summary(out: str | Path, figures: list[str] | None = None, axis: str | 
             save_figure(fig, path)
             plt.close(fig)
             written.append(path)
+    return written
+
+
+def _plot_per_case(done, figures: list[str], folder: Path) -> list[Path]:
+    """Each figure's value per case (a campaign's logs, by name), one PNG per figure."""
+    import matplotlib.pyplot as plt
+
+    from ..plotting import save_figure
+
+    folder.mkdir(parents=True, exist_ok=True)
+    names = [str(c) for c in done["case"]]
+    written = []
+    for fig_name in figures:
+        fig, ax = plt.subplots(figsize=(max(4.0, 0.5 * len(names) + 2), 4))
+        d = describe_column(fig_name)
+        scale = 1e3 if "band" in d and d["unit"] == "m" else 1.0       # compare's lengths in mm
+        ax.plot(range(len(names)), done[fig_name].astype(float) * scale, "o")
+        if fig_name.startswith("fit_rms_"):
+            ax.axhline(1.0, color="0.5", lw=0.8, ls="--")      # the noise model's own level
+        ax.set_xticks(range(len(names)), names, rotation=45, ha="right", fontsize=7)
+        ax.set_ylabel(axis_label(fig_name))
+        ax.grid(True, alpha=0.3)
+        ax.set_title(f"{fig_name} by case", fontsize=9)
+        path = folder / f"{fig_name}_by_case.png"
+        save_figure(fig, path)
+        plt.close(fig)
+        written.append(path)
     return written
