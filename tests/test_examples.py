@@ -103,7 +103,7 @@ def test_readme_python_snippets_run(tmp_path, monkeypatch):
 
 
 def test_readme_study_block_is_a_valid_study(tmp_path):
-    (toml,) = _blocks("toml")
+    (toml,) = [b for b in _blocks("toml") if "[sweep]" in b]
     path = tmp_path / "study.toml"
     path.write_text(toml)
     study = au.Study.from_toml(path)

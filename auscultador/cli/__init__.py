@@ -34,7 +34,7 @@ _COMMANDS = {
     "report": "survey report of an estimate: figures, EN 13848-style indices, HTML, survey view",
     "observability": "gain from each irregularity to each sensor by wavelength, and the trustworthy band",
     "cache": "show or clear the compiled-library cache",
-    "batch": "run a study (many cases) on Dask; 'batch plot DIR' for its figures",
+    "batch": "run a study (many cases) or a campaign of logs on Dask; 'batch plot DIR' for its figures",
 }
 
 
