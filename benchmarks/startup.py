@@ -63,9 +63,11 @@ def _time(cmd: list[str], env: dict, cwd: Path) -> float:
 
 
 def _heavy_imports(code: str, env: dict, cwd: Path) -> list[str]:
-    probe = (f"import sys\n{code}\nprint(','.join(m for m in {HEAVY!r} if m in sys.modules))")
+    probe = (f"import sys\n{code}\nprint('heavy:' + ','.join(m for m in {HEAVY!r} if m in sys.modules), "
+             "file=sys.stderr)")
     p = subprocess.run([sys.executable, "-c", probe], env=env, cwd=cwd, capture_output=True, text=True)
-    return [m for m in (p.stdout.strip().splitlines() or [""])[-1].split(",") if m]
+    line = next((x for x in p.stderr.splitlines() if x.startswith("heavy:")), "heavy:?")
+    return [m for m in line[6:].split(",") if m]
 
 
 def main() -> None:
