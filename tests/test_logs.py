@@ -419,3 +419,22 @@ def test_estimate_with_sigma_describes_itself(cli_estimate, tmp_path):
     assert meta["columns"]["gauge"]["unit"] == "m" and "standard deviation" in meta["columns"]["gauge"]["description"]
     est.to_csv(tmp_path / "est.csv")
     assert json.loads((tmp_path / "est.csv.json").read_text())["biases"] == {"imu_ax": 0.01}
+
+
+def test_report_can_be_filed(logs, cli_estimate, tmp_path):
+    """Issue 22: the page and summary.json name the inputs (SHA-256), track, vehicle, start, version and date, the
+    fit per channel and the sensor parameters (the σ table and exceedances: tests/test_examples.py)."""
+    report = cli_estimate["report"]
+    summary = json.loads((report / "summary.json").read_text())
+    digest = hashlib.sha256(logs["log"].read_bytes()).hexdigest()
+    assert summary["inputs"]["measurements"]["sha256"] == digest
+    assert summary["version"] == au.__version__ and summary["start"] == START and summary["track"] == "design"
+    assert summary["vehicle"]["name"] == au.load_vehicle().name and summary["report_written_utc"][:2] == "20"
+    assert set(summary["fit"]) >= {"imu_ax", "imu_wz", "lvdt", "inclinometer"}
+    assert all(v["rms"] > 0 for v in summary["fit"].values())
+    assert summary["sensor_parameters"]["bias_imu_ax"]["sigma"] > 0
+    assert summary["indices_band"]["alignment"] == [0.3, 2.5] and summary["indices_band"]["gauge"] == "unfiltered"
+    page = (report / "index.html").read_text()
+    for text in (digest, f"auscultador {au.__version__}", "survey.html", "design", "Fit per channel",
+                 "band-passed to 0.3–2.5 m"):
+        assert text in page, text

@@ -62,7 +62,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "follows the design curvature from --start), lift-off, signs (imu_wy's sign against "
                         "the vertical motion), or all")
     p.add_argument("--report", type=Path, default=None, metavar="DIR",
-                   help="also write a survey report (figures, EN 13848-style indices, index.html) into DIR")
+                   help="also write a survey report (figures, EN 13848-style indices, index.html, the "
+                        "interactive survey.html and summary.json) into DIR")
     from .report import add_report_options
 
     add_report_options(p)
@@ -134,6 +135,8 @@ def run(args: argparse.Namespace) -> int:
     # the campaigns of `batch` write their logs' files (or a failed fit's partial file) through the same calls
     sidecar = provenance(meas, args.measurements, args.map, args.track, vehicle.source, opts, start, args.resample,
                          skip)
+    # where σ went, so that `report est.csv` finds it
+    sidecar["options"]["uncertainty_file"] = None if args.uncertainty is None else args.uncertainty.resolve()
     try:
         fit_warnings = write_outcome(result, args.out, args.uncertainty, sidecar)
     except FitFailedError as exc:
@@ -148,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             page = write_report(result, args.report, vehicle=vehicle, design=args.track, measurements=meas,
                                 start=start, limits=limits, formats=args.format, dpi=args.dpi,
-                                estimate_path=args.out)
+                                estimate_path=args.out, provenance=sidecar)
         except InputError as exc:
             return fail(exc)
         except AuscultadorError as exc:      # e.g. the residuals' nominal run failed: the estimate is saved

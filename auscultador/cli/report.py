@@ -19,7 +19,8 @@ DPI_RANGE = (20, 1200)
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``report`` subcommand."""
-    p = sub.add_parser("report", help="survey report of an estimate: figures, EN 13848-style indices, HTML",
+    p = sub.add_parser("report",
+                       help="survey report of an estimate: figures, EN 13848-style indices, HTML, survey view",
                        description="Write the survey report of an estimate CSV (auscultador identify --out): "
                                    "the irregularities along the track with their trustworthy band, the sensor "
                                    "residuals, EN 13848-style indices on the 1:N track, and index.html. The "
@@ -31,6 +32,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="true irregularities: adds the error band by band")
     p.add_argument("--track", type=Path, default=None, metavar="DIR",
                    help="design folder (default: the one in the estimate's sidecar)")
+    p.add_argument("--uncertainty", type=Path, default=None, metavar="sigma.csv",
+                   help="posterior σ table (identify --uncertainty): the ±2σ band and the exceedances' "
+                        "probabilities (default: the one the estimate's sidecar names, if still there)")
     add_report_options(p)
     p.set_defaults(func=run)
 
@@ -55,13 +59,14 @@ def run(args: argparse.Namespace) -> int:
         parse_formats(args.format)
         from ..io.sidecar import sidecar_path
 
-        for what, path in (("estimate", args.estimate), ("--truth", args.truth), ("--limits", args.limits)):
+        for what, path in (("estimate", args.estimate), ("--truth", args.truth), ("--limits", args.limits),
+                           ("--uncertainty", args.uncertainty)):
             if path is not None and not Path(path).exists():
                 raise InputError(f"{what}: file not found", path)
         check_output_dir(args.out, report_files(args.format, args.truth is not None), "--out",
-                         [args.estimate, sidecar_path(args.estimate), args.truth, args.limits])
+                         [args.estimate, sidecar_path(args.estimate), args.truth, args.limits, args.uncertainty])
         page = report_from_csv(args.estimate, args.out, truth=args.truth, limits=args.limits, formats=args.format,
-                               dpi=args.dpi, design=args.track)
+                               dpi=args.dpi, design=args.track, uncertainty=args.uncertainty)
     except InputError as exc:
         return fail(exc)
     except AuscultadorError as exc:
