@@ -38,6 +38,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--track", type=Path, required=True, help="folder holding the design trackInput.txt")
     p.add_argument("--start", type=finite_float, default=None,
                    help="arc length S0 of G2 at t = 0, m (default: the profile's first s if DIR has one)")
+    p.add_argument("--start-sigma", type=bounded_float(1e-6, 10.0, " m"), default=None, metavar="M",
+                   help="tolerance (1 sigma) of --start, m (default: the vehicle file's encoder_offset_sigma, "
+                        "0.05): the start's error is estimated with the encoder's scale")
+    p.add_argument("--marks", type=Path, default=None, metavar="FILE",
+                   help="known positions: CSV with s (G2's arc length, m) and t (s) or encoder (m), optionally "
+                        "sigma (m, default 0.005); they tie the encoder's scale and offset to the track")
+    p.add_argument("--encoder", choices=("auto", "estimate", "trust"), default="auto",
+                   help="the encoder's scale and start error: auto (estimated, kept where they differ from a "
+                        "true reading by more than 3 sigma; default), estimate (always), trust (never)")
     p.add_argument("--out", type=Path, default=Path("est.csv"), help="output CSV (default est.csv)")
     p.add_argument("--vehicle", type=Path, default=None, help="nominal vehicle file")
     p.add_argument("--uncertainty", type=Path, default=None,
@@ -113,7 +122,13 @@ def run(args: argparse.Namespace) -> int:
 
             # the estimate's grid is 1 cm over (about) the encoder's advance
             check_limits_for_grid(limits, np.array([start, start + advance]), 0.01, args.limits)
-        result = identify(meas, args.track, start, vehicle=vehicle, options=opts)
+        marks = None
+        if args.marks is not None:
+            from ..identification.marks import Marks
+
+            enc = np.asarray(meas.channels["encoder"], dtype=float)
+            marks = Marks.read(args.marks, meas.t, enc - enc[np.isfinite(enc)][0])
+        result = identify(meas, args.track, start, vehicle=vehicle, options=opts, marks=marks)
     except InputError as exc:
         return fail(exc)
     except np.linalg.LinAlgError as exc:
@@ -211,11 +226,13 @@ def _check_inputs(args: argparse.Namespace) -> tuple[list, float]:
         raise InputError(f"--track: the folder has no {TRACK_INPUT} (the design geometry)", args.track)
     if not args.measurements.exists():
         raise InputError("--measurements: file not found", args.measurements)
+    if args.marks is not None and not args.marks.is_file():
+        raise InputError("--marks: file not found", args.marks)
     if args.map is not None and not args.map.exists():
         raise InputError("--map: file not found", args.map)
     if args.limits is not None and not args.limits.exists():
         raise InputError("--limits: file not found", args.limits)
-    inputs = [args.measurements, args.map, args.vehicle, *track_inputs(args.track)]
+    inputs = [args.measurements, args.map, args.vehicle, args.marks, *track_inputs(args.track)]
     start = args.start
     if start is None:
         prof = args.track / VEL_PROFILE
@@ -233,7 +250,10 @@ def _options(args: argparse.Namespace):
     from ..identification import IdentificationOptions
     from ..identification.record import option_problem
 
-    opts = IdentificationOptions(verbose=not args.quiet)
+    opts = IdentificationOptions(verbose=not args.quiet, start_sigma=args.start_sigma,
+                                 estimate_encoder={"auto": "auto", "estimate": True, "trust": False}[args.encoder])
+    if args.marks is not None and args.encoder == "trust":
+        raise InputError("--marks tie the encoder to the track: they need --encoder auto or estimate", args.marks)
     if args.wavelength_max is not None:
         if not (math.isfinite(args.wavelength_max) and 2.0 <= args.wavelength_max <= 1000.0):
             raise InputError(f"--wavelength-max must be within 2 .. 1000 m, got {args.wavelength_max}")
@@ -261,6 +281,19 @@ def _print_summary(result, args: argparse.Namespace) -> None:
         print("estimated sensor biases (± 1σ): " + ", ".join(
             f"{k} {v:+.4g}" + (f" ± {sd[k]:.2g}" if k in sd else "") for k, v in result.biases.items())
               + " (SI units)")
+    est = {k: v for k, v in st.get("sensor_parameters", {}).items() if v.get("estimated")}
+    if est:
+        print("estimated sensor model (± 1σ): " + ", ".join(
+            f"{k} {v['value']:.6g} ± {v['sigma']:.2g} {v['unit']}" for k, v in est.items()))
+    enc = st.get("encoder")
+    if enc and enc.get("pinned"):
+        print(f"encoder: reads true (scale {enc['scale']:.5f} ± {enc['scale_sigma']:.2g}, start error "
+              f"{enc['offset'] * 1e3:.1f} ± {enc['offset_sigma'] * 1e3:.1f} mm are within 3σ of it): taken as exact")
+    fit = st.get("fit") or {}
+    if fit:
+        print("fit, whitened residual RMS per channel (1 = the vehicle file's noise; down-weighted/missing "
+              "samples): " + ", ".join(f"{c} {f['rms']:.2f} ({f['downweighted']}/{f['missing']})"
+                                       for c, f in fit.items()))
 
 
 def _print_trust(vehicle, speed) -> None:

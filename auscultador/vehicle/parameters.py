@@ -59,9 +59,9 @@ SENSOR_MODEL_DEFAULTS = {
     "gyroscope_scale_sigma": 0.02,          # 1
     "misalignment_sigma": 0.02,             # rad (~1.1 deg per axis)
     "lvdt_offset_sigma": 1e-3,              # m
-    "accelerometer_bias_drift": 5e-4,       # m/s^2/sqrt(s): ~0.005 m/s^2 over 100 s (a MEMS bias instability)
-    "gyroscope_bias_drift": 5e-5,           # rad/s/sqrt(s): ~0.03 deg/s over 100 s
-    "inclinometer_bias_drift": 1e-5,        # rad/sqrt(s): ~0.006 deg over 100 s
+    "accelerometer_bias_drift": 2e-4,       # m/s^2/sqrt(s): ~0.002 m/s^2 over 100 s
+    "gyroscope_bias_drift": 2e-5,           # rad/s/sqrt(s): ~0.01 deg/s over 100 s
+    "inclinometer_bias_drift": 2e-6,        # rad/sqrt(s): ~0.001 deg over 100 s
     "inclinometer_lag": 0.0,                # s
     "inclinometer_lag_sigma": 0.05,         # s
     "imu_lag_sigma": 0.02,                  # s: the IMU channels' common lag (a logger's anti-alias filter)
