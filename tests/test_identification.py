@@ -66,9 +66,15 @@ def test_twin_experiment_recovers_the_irregularities(twin, estimate):
 
 
 def test_biases_are_estimated(estimate, vehicle):
+    """What a record at rest determines: each channel's offset there. For the accelerometers that is the bias
+    plus the gravity the estimated mount leaks into it (−θ_y g on ax, θ_x g on ay; a straight flat run cannot
+    tell the two apart, and the prior splits them)."""
+    g = vehicle.g
+    par = estimate.stats["sensor_parameters"]
+    leak = {"imu_ax": -par["misalignment_y"]["value"] * g, "imu_ay": par["misalignment_x"]["value"] * g}
     for name, b in BIASES.items():
         sigma = vehicle.noise[name].sigma
-        assert estimate.biases[name] == pytest.approx(b, abs=0.25 * sigma), name
+        assert estimate.biases[name] + leak.get(name, 0.0) == pytest.approx(b, abs=0.25 * sigma), name
 
 
 def test_gauss_newton_converges(estimate):

@@ -47,6 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--encoder", choices=("auto", "estimate", "trust"), default="auto",
                    help="the encoder's scale and start error: auto (estimated, kept where they differ from a "
                         "true reading by more than 3 sigma; default), estimate (always), trust (never)")
+    p.add_argument("--estimate-scale-factors", action="store_true",
+                   help="also estimate the IMU's six scale factors (held at 1 by default: they trade with the "
+                        "irregularities' amplitude where the design has no grades and curves to pin them)")
     p.add_argument("--out", type=Path, default=Path("est.csv"), help="output CSV (default est.csv)")
     p.add_argument("--vehicle", type=Path, default=None, help="nominal vehicle file")
     p.add_argument("--uncertainty", type=Path, default=None,
@@ -128,7 +131,9 @@ def run(args: argparse.Namespace) -> int:
 
             enc = np.asarray(meas.channels["encoder"], dtype=float)
             marks = Marks.read(args.marks, meas.t, enc - enc[np.isfinite(enc)][0])
-        result = identify(meas, args.track, start, vehicle=vehicle, options=opts, marks=marks)
+        # (marks only when given: the identify of a study or a test may be a plain function of the older form)
+        result = identify(meas, args.track, start, vehicle=vehicle, options=opts,
+                          **({"marks": marks} if marks is not None else {}))
     except InputError as exc:
         return fail(exc)
     except np.linalg.LinAlgError as exc:
@@ -252,6 +257,8 @@ def _options(args: argparse.Namespace):
 
     opts = IdentificationOptions(verbose=not args.quiet, start_sigma=args.start_sigma,
                                  estimate_encoder={"auto": "auto", "estimate": True, "trust": False}[args.encoder])
+    if args.estimate_scale_factors:
+        opts = replace(opts, hold_parameters=())
     if args.marks is not None and args.encoder == "trust":
         raise InputError("--marks tie the encoder to the track: they need --encoder auto or estimate", args.marks)
     if args.wavelength_max is not None:

@@ -62,7 +62,13 @@ class IdentificationOptions:
         the LVDT's zero offset, the inclinometer's lag, with the vehicle file's ``[sensors.model]`` priors.
     hold_parameters
         Names of sensor parameters (:data:`.sensor_model.NAMES`) held at their prior mean although
-        ``estimate_sensor_model`` is on (e.g. the scale factors of a calibrated IMU).
+        ``estimate_sensor_model`` is on. Default: the six IMU scale factors. A scale factor is a second
+        amplitude on everything its channel sees; only the design's grades and curves and gravity pin it, and
+        elsewhere it trades with the irregularities' amplitude under their prior: on a flat 6 m twin run whose
+        sensors read true, a free imu_wy scale came out at +5.6 ± 1.7 % and the vertical error rose 0.017 ->
+        0.045 mm; on the 40 m world benchmark 0.0125 -> 0.0205 mm (with 1 % scale errors in the data, freeing
+        them brought alignment from 0.061 to 0.043 mm). Free them (``()``, ``identify --estimate-scale-factors``)
+        on tracks with grades and curves, or calibrate the IMU.
     estimate_encoder
         Estimate the encoder's scale (a worn or mis-sized wheel) and the start mark's error: ``True``, ``False``
         or ``"auto"``: estimate them, and if both come out within ``encoder_threshold`` σ of a true reading
@@ -131,7 +137,8 @@ class IdentificationOptions:
     estimate_biases: bool = True
     bias_sigma: tuple[float, float, float] = (0.5, 0.05, 0.02)
     estimate_sensor_model: bool = True
-    hold_parameters: tuple[str, ...] = ()
+    hold_parameters: tuple[str, ...] = ("scale_imu_ax", "scale_imu_ay", "scale_imu_az", "scale_imu_wx",
+                                        "scale_imu_wy", "scale_imu_wz")
     estimate_encoder: bool | str = "auto"
     encoder_threshold: float = 3.0
     start_sigma: float | None = None

@@ -383,8 +383,11 @@ def report_from_csv(estimate_csv: str | Path, out_dir: str | Path, *, truth: str
         meas = Measurements.from_file(inputs["measurements"]["path"], map=map_path, resample=fields["resample"])
     if not meta:
         notes.append(f"no sidecar {Path(estimate_csv).name}.json: the report has the estimate only")
-    if uncertainty is None and meta.get("options", {}).get("uncertainty_file"):
-        found = Path(meta["options"]["uncertainty_file"])
+    # the options as the page shows them: a table, its start the checked one (sidecar_fields warned of the rest)
+    options = dict(meta.get("options")) if isinstance(meta.get("options"), dict) else {}
+    options["start"] = fields["start"]
+    if uncertainty is None and isinstance(options.get("uncertainty_file"), str) and options["uncertainty_file"]:
+        found = Path(options["uncertainty_file"])
         if found.is_file():
             uncertainty = found
         else:
@@ -393,7 +396,7 @@ def report_from_csv(estimate_csv: str | Path, out_dir: str | Path, *, truth: str
         log.warning("%s", n)
     return write_report(est, out_dir, vehicle=vehicle, design=design, measurements=meas, start=start, truth=truth,
                         limits=limits, formats=formats, dpi=dpi, estimate_path=estimate_csv, notes=notes,
-                        uncertainty=uncertainty, provenance={"inputs": inputs, "options": meta.get("options", {})},
+                        uncertainty=uncertainty, provenance={"inputs": inputs, "options": options},
                         estimate_written=meta.get("written_utc"))
 
 
