@@ -32,6 +32,7 @@ from ..errors import InputError
 from ..ramps import smoothstep
 from ..rotations import euler_rotation
 from .checks import consistency_warnings
+from .memo import memo
 from .splines import SplineBasis
 
 if TYPE_CHECKING:
@@ -217,7 +218,8 @@ class Track:
             ext = np.column_stack([cols[i, :3] + (se - s_in[i])[:, None] * tangent, np.tile(cols[i, 3:], (len(se), 1))])
             parts_s.insert(0 if i == 0 else len(parts_s), se)
             parts_c.insert(0 if i == 0 else len(parts_c), ext)
-        return self.design_basis.fit(np.concatenate(parts_s), np.vstack(parts_c))
+        x, y, basis = np.concatenate(parts_s), np.vstack(parts_c), self.design_basis
+        return memo("fit", (basis, x, y), lambda: basis.fit(x, y))
 
     @cached_property
     def p0(self) -> np.ndarray:
@@ -232,7 +234,8 @@ class Track:
         s_all = np.concatenate([lo, s_in, hi])
         v_all = np.vstack([(1.0 - smoothstep((a - lo) / self.extension))[:, None] * vals[0], vals,
                            (1.0 - smoothstep((hi - b) / self.extension))[:, None] * vals[-1]])
-        return self.irregularity_basis.fit(s_all, v_all).reshape(-1)
+        basis = self.irregularity_basis
+        return memo("fit", (basis, s_all, v_all), lambda: basis.fit(s_all, v_all)).reshape(-1)
 
     @property
     def n_p(self) -> int:
@@ -247,7 +250,9 @@ class Track:
     @cached_property
     def profile_coefficients(self) -> np.ndarray:
         pr = self.profile
-        return self.profile_basis.fit(pr[:, 3], pr[:, 0], dy=pr[:, 1], derivative_weight=self.profile_time_scale)
+        basis, w = self.profile_basis, self.profile_time_scale
+        return memo("fit", (basis, pr[:, 3], pr[:, 0], pr[:, 1], w),
+                    lambda: basis.fit(pr[:, 3], pr[:, 0], dy=pr[:, 1], derivative_weight=w))
 
     # ---- CasADi functions (built once per track) ------------------------------------------------------
     @cached_property
@@ -396,5 +401,6 @@ class Track:
 
     def advance_at(self, t: np.ndarray) -> np.ndarray:
         """``(n, 3)`` [s_V, v_V, a_V] of the smooth advance at times ``t``."""
-        c = self.profile_coefficients
-        return np.column_stack([self.profile_basis.evaluate(c, np.asarray(t), nu)[..., 0] for nu in range(3)])
+        c, basis, t = self.profile_coefficients, self.profile_basis, np.asarray(t)
+        return memo("advance", (basis, c, t),
+                    lambda: np.column_stack([basis.evaluate(c, t, nu)[..., 0] for nu in range(3)]))

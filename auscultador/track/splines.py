@@ -10,7 +10,6 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
-from scipy.interpolate import BSpline
 
 
 @dataclass(frozen=True)
@@ -61,6 +60,7 @@ class SplineBasis:
         samples and knots. A tiny ridge keeps knot intervals without samples determined.
         """
         import scipy.sparse as sps
+        from scipy.interpolate import BSpline
         from scipy.sparse.linalg import spsolve
 
         y2 = y.reshape(len(x), -1)
@@ -79,6 +79,8 @@ class SplineBasis:
 
     def evaluate(self, coeffs: np.ndarray, x: np.ndarray, nu: int = 0) -> np.ndarray:
         """Numpy evaluation (derivative order ``nu``) of the spline with ``coeffs``."""
+        from scipy.interpolate import BSpline
+
         return BSpline(self.knots, coeffs, self.degree)(x, nu)
 
     def casadi(self, x: ca.MX, coeffs: ca.DM | ca.MX | np.ndarray, m: int) -> ca.MX:
@@ -94,6 +96,7 @@ class SplineBasis:
 def _derivative_design(x: np.ndarray, t: np.ndarray, k: int):
     """Sparse design matrix of the first derivative of the B-spline basis at ``x``."""
     import scipy.sparse as sps
+    from scipy.interpolate import BSpline
 
     # d/dx B_{i,k} = k B_{i,k-1}/(t_{i+k}-t_i) - k B_{i+1,k-1}/(t_{i+k+1}-t_{i+1}); the degree k-1 basis on
     # the inner knots t[1:-1] is B_{i+1,k-1}, i = -1..n-1.

@@ -23,8 +23,8 @@ space address is below 2^53, exact in a double); the array starts with a magic n
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import BSpline
 
+from .memo import memo
 from .splines import SplineBasis
 
 #: First entry of every table; the C refuses an array that does not start with it.
@@ -210,10 +210,19 @@ def taylor_table(basis: SplineBasis, coeffs: np.ndarray) -> np.ndarray:
     n = len(basis.knots) - 2 * basis.degree - 1
     h = (basis.b - basis.a) / n
     left = basis.a + h * np.arange(n)
+    from scipy.interpolate import BSpline  # here: a cached track's simulate never needs scipy
+
     spline = BSpline(basis.knots, np.asarray(coeffs, float).reshape(basis.n_coefficients, -1), basis.degree)
     fact = np.array([1.0, 1.0, 2.0, 6.0, 24.0, 120.0])
     cols = [spline(left, nu) / fact[nu] for nu in range(_DEGREE + 1)]     # each (n, m)
     return np.stack(cols, axis=-1)
+
+
+def _table(basis: SplineBasis, coeffs: np.ndarray, memoized: bool) -> np.ndarray:
+    if not memoized:
+        return taylor_table(basis, coeffs)
+    coeffs = np.asarray(coeffs, float)
+    return memo("taylor", (basis, coeffs), lambda: taylor_table(basis, coeffs))
 
 
 class TrackTable:
@@ -230,11 +239,12 @@ class TrackTable:
     """
 
     def __init__(self, track, p: np.ndarray | None = None):
+        own = p is None        # the track's own splines are memoized; a parametric run's many p are not
         p = track.p0 if p is None else np.asarray(p, float)
-        blocks = [(track.design_basis, taylor_table(track.design_basis, track.design_coefficients))]
-        blocks.append((track.irregularity_basis, taylor_table(track.irregularity_basis, p.reshape(-1, 4))))
+        blocks = [(track.design_basis, _table(track.design_basis, track.design_coefficients, True))]
+        blocks.append((track.irregularity_basis, _table(track.irregularity_basis, p.reshape(-1, 4), own)))
         if track.profile is not None:
-            blocks.append((track.profile_basis, taylor_table(track.profile_basis, track.profile_coefficients)))
+            blocks.append((track.profile_basis, _table(track.profile_basis, track.profile_coefficients, True)))
         header = np.zeros(_HEADER)
         header[0], header[1] = MAGIC, VERSION
         if track.blend_start is not None:

@@ -40,7 +40,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from ..errors import InputError
 from ..io.track_files import IRREGULARITY_NAMES, TRACK_IRR_COLUMNS, read_track_irr
@@ -314,6 +313,8 @@ def from_file(s: np.ndarray, path: Path, column: str, key: str, definition: str 
         raise InputError(f"the measured file {path} covers s = {data[0, 0]:.6g}..{data[-1, 0]:.6g} m but the "
                          f"track runs {s[0]:.6g}..{s[-1]:.6g} m: it must cover the whole track",
                          definition, key=f"{key}.path")
+    from scipy.interpolate import CubicSpline  # here: finding a cached track imports no scipy
+
     return CubicSpline(data[:, 0], data[:, j])(s)
 
 
