@@ -19,8 +19,9 @@ lazily), a :class:`~auscultador.simulation.Simulator`'s integrators (its 4 most 
 and track tables (8).
 
 On disk (under :func:`auscultador.resources.cache_dir`; cleared by ``clear_cache(disk=True)``): the compiled
-libraries (:mod:`auscultador.simulation.compiled`, bounded by ``AUSCULTADOR_CACHE_MAX_MB``) and the built shipped
-tracks (:mod:`auscultador.trackbuilder.cache`, the most recently used 16).
+libraries (:mod:`auscultador.simulation.compiled`, bounded by ``AUSCULTADOR_CACHE_MAX_MB``), the built shipped
+tracks (:mod:`auscultador.trackbuilder.cache`, the most recently used 16) and the memo of the tracks' spline arrays
+(:mod:`auscultador.track.memo`, the most recently used 256: a run on a known track imports no scipy).
 
 A foundation module: it imports nothing of the package; owners register their caches with it.
 """
@@ -102,8 +103,8 @@ def clear_cache(disk: bool = False) -> dict[str, int]:
     Parameters
     ----------
     disk
-        Also remove the on-disk caches: the compiled libraries (recompiled on next use, ~10 s per vehicle) and
-        the built shipped tracks (rebuilt on next use).
+        Also remove the on-disk caches: the compiled libraries (recompiled on next use, ~10 s per vehicle),
+        the built shipped tracks (rebuilt on next use) and the tracks' spline memo.
 
     Returns
     -------

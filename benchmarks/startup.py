@@ -10,8 +10,10 @@ Prints, each the median of ``--repeat`` fresh processes (default 5):
 2. which heavy libraries each of those imports (none of numpy, scipy, CasADi, matplotlib, pandas, dask, bokeh);
 3. a warm ``auscultador simulate --t-end T`` (default 50 s, the default track; the compiled library and the built
    track cached by a first run) as a whole process, against its own work measured inside one process: the
-   imports the command needs (numpy, CasADi, scipy's splines, the model and simulation layers) and the command
-   itself (``cli.main``). The difference is what starting the process costs beyond the work (target ≤ 0.3 s).
+   modules the command imports (those a first process had imported after the command, imported first, timed:
+   numpy, CasADi, the model and simulation layers; no scipy since the track's spline arrays are read from their
+   memo, :mod:`auscultador.track.memo`) and the command itself (``cli.main``). The difference is what starting
+   the process costs beyond the work (target ≤ 0.3 s).
 
 ``--package-root DIR`` runs another checkout's package (e.g. ``/path/to/main``) for a before/after comparison.
 The machine's load moves every figure: compare runs made together.
@@ -31,18 +33,29 @@ from pathlib import Path
 
 HEAVY = ("numpy", "scipy", "casadi", "matplotlib", "pandas", "dask", "bokeh", "h5py", "pyarrow")
 
-# One process: the imports simulate needs, then the command itself, each timed (printed as JSON).
+# One process: the modules the command imports (as a first process found them), then the command itself, each timed.
 _INSIDE = """
-import json, sys, time
+import importlib, json, sys, time
+names = open(sys.argv[1]).read().split()
 t0 = time.perf_counter()
-import numpy, casadi, scipy.interpolate
-import auscultador.simulation, auscultador.track, auscultador.trackbuilder, auscultador.vehicle
-import auscultador.cli.simulate
+for name in names:
+    try:
+        importlib.import_module(name)
+    except Exception:
+        pass
 t1 = time.perf_counter()
 from auscultador.cli import main
-code = main(sys.argv[1:])
+code = main(sys.argv[2:])
 t2 = time.perf_counter()
 print(json.dumps({"imports": t1 - t0, "work": t2 - t1, "code": code}), file=sys.stderr)
+"""
+
+# One process: the command, then every module it imported, in their order (what _INSIDE imports first).
+_MODULES = """
+import sys
+from auscultador.cli import main
+code = main(sys.argv[1:])
+print("modules: " + " ".join(m for m in sys.modules if m != "__main__"), file=sys.stderr)
 """
 
 
@@ -93,15 +106,19 @@ def main() -> None:
             print(f"{label:<34} {t:6.3f} s   heavy imports: {', '.join(heavy) or 'none'}")
         run = ["simulate", "--t-end", f"{a.t_end:g}", "--out", str(cwd / "run.csv"), "--force", "--quiet"]
         _time([*cli, *run], env, cwd)                                  # warm the caches (compile, build the track)
+        p = subprocess.run([sys.executable, "-c", _MODULES, *run], env=env, cwd=cwd, capture_output=True, text=True)
+        names = next(x for x in p.stderr.splitlines() if x.startswith("modules: "))[9:].split()
+        (cwd / "modules.txt").write_text("\n".join(names))
+        heavy = sorted({m.split(".")[0] for m in names} & set(HEAVY))
         whole = statistics.median(_time([*cli, *run], env, cwd) for _ in range(a.repeat))
         inside = []
         for _ in range(a.repeat):
-            p = subprocess.run([sys.executable, "-c", _INSIDE, *run], env=env, cwd=cwd, capture_output=True,
-                               text=True)
+            p = subprocess.run([sys.executable, "-c", _INSIDE, str(cwd / "modules.txt"), *run], env=env, cwd=cwd,
+                               capture_output=True, text=True)
             inside.append(json.loads(p.stderr.strip().splitlines()[-1]))
         imports = statistics.median(r["imports"] for r in inside)
         work = statistics.median(r["work"] for r in inside)
-        print(f"simulate --t-end {a.t_end:g} (warm), whole process  {whole:6.3f} s")
+        print(f"simulate --t-end {a.t_end:g} (warm), whole process  {whole:6.3f} s   heavy imports: {', '.join(heavy)}")
         print(f"  inside one process: imports it needs {imports:.3f} s, the command {work:.3f} s")
         print(f"  whole process minus the command: {whole - work:.3f} s; minus the command and its imports: "
               f"{whole - work - imports:.3f} s (target <= 0.3 s)")
