@@ -41,6 +41,10 @@ def test_memo_gives_scipy_arrays_bit_for_bit(tmp_path, monkeypatch, curved_track
         assert _same(plain[name], first[name]) and _same(plain[name], again[name]), name
     assert not _same(TrackTable(au.load_track(curved_track_dir), plain["p0"] * 2).data, plain["table"])
     assert sorted(p.name for p in (tmp_path / "splines").glob("*.npy")) == entries   # a parametric p: no memo
+    loaded = au.load_track(curved_track_dir)
+    built = au.Track.from_arrays(loaded.design, loaded.irregularities, loaded.profile)  # as identification does
+    TrackTable(built), built.advance_at(built.profile[:, 3] + 0.01)
+    assert sorted(p.name for p in (tmp_path / "splines").glob("*.npy")) == entries   # memoized only on request
 
 
 def test_a_memoized_track_imports_no_scipy(tmp_path, curved_track_dir):

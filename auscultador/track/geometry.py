@@ -90,6 +90,10 @@ class Track:
         vehicle it was built for), or ``None`` for no blend.
     design_spacing, irregularity_spacing
         Knot spacings (m) of the design and irregularity splines.
+    memoize
+        Keep the spline arrays computed with scipy in the disk memo (:mod:`~auscultador.track.memo`): a track
+        read from a folder (:func:`~auscultador.track.loading.load_track`), which later runs read back without
+        importing scipy; not the many tracks an identification builds on the way.
     """
 
     design: np.ndarray
@@ -103,12 +107,13 @@ class Track:
     profile_spacing: float = 0.05
     profile_time_scale: float = 0.05
     warnings_issued: tuple[str, ...] = field(default=(), compare=False)
+    memoize: bool = field(default=False, compare=False)
 
     # ---- construction -------------------------------------------------------------------------------
     @classmethod
     def from_arrays(cls, design: np.ndarray, irregularities: np.ndarray | None = None,
                     profile: np.ndarray | None = None, *, blend: bool = True, source: Path | None = None,
-                    vehicle: VehicleParameters | None = None, **spacings: float) -> Track:
+                    vehicle: VehicleParameters | None = None, memoize: bool = False, **spacings: float) -> Track:
         """Build a track from the three tables (same columns as the thesis's files).
 
         Parameters
@@ -125,6 +130,8 @@ class Track:
         vehicle
             The vehicle to run: a longer one's blend starts further ahead (:func:`blend_shift`); default, and
             for the thesis's vehicle, the thesis's blend.
+        memoize
+            Keep its spline arrays in the disk memo (:attr:`memoize`).
         spacings
             ``design_spacing``, ``irregularity_spacing``, ``profile_spacing`` overrides (defaults: 0.05 m,
             0.02 m, 0.05 s, or the data's own step where it is coarser), ``extension``.
@@ -143,7 +150,7 @@ class Track:
             spacings.setdefault("profile_spacing", max(cls.profile_spacing,
                                                        float(np.median(np.diff(np.asarray(profile)[:, 3])))))
         track = cls(design=design, irregularities=irr, profile=None if profile is None else np.asarray(profile),
-                    source=source, blend_start=blend_start, **spacings)
+                    source=source, blend_start=blend_start, memoize=memoize, **spacings)
         issued = tuple(consistency_warnings(track))
         # A frozen Track is never mutated: one with warnings is a copy that records them (rare: its splines
         # are fitted again on first use).
@@ -151,11 +158,14 @@ class Track:
 
     def with_profile(self, profile: np.ndarray | None) -> Track:
         """The same track with another advance profile."""
-        return replace(self, profile=None if profile is None else np.asarray(profile, float))
+        return replace(self, profile=None if profile is None else np.asarray(profile, float), memoize=False)
 
     def with_irregularities(self, irregularities: np.ndarray) -> Track:
         """The same design and profile with other irregularities (no blend applied)."""
-        return replace(self, irregularities=np.asarray(irregularities, float))
+        return replace(self, irregularities=np.asarray(irregularities, float), memoize=False)
+
+    def _memo(self, kind: str, parts: tuple, compute):
+        return memo(kind, parts, compute) if self.memoize else compute()
 
     # ---- ranges ------------------------------------------------------------------------------------------
     @property
@@ -219,7 +229,7 @@ class Track:
             parts_s.insert(0 if i == 0 else len(parts_s), se)
             parts_c.insert(0 if i == 0 else len(parts_c), ext)
         x, y, basis = np.concatenate(parts_s), np.vstack(parts_c), self.design_basis
-        return memo("fit", (basis, x, y), lambda: basis.fit(x, y))
+        return self._memo("fit", (basis, x, y), lambda: basis.fit(x, y))
 
     @cached_property
     def p0(self) -> np.ndarray:
@@ -235,7 +245,7 @@ class Track:
         v_all = np.vstack([(1.0 - smoothstep((a - lo) / self.extension))[:, None] * vals[0], vals,
                            (1.0 - smoothstep((hi - b) / self.extension))[:, None] * vals[-1]])
         basis = self.irregularity_basis
-        return memo("fit", (basis, s_all, v_all), lambda: basis.fit(s_all, v_all)).reshape(-1)
+        return self._memo("fit", (basis, s_all, v_all), lambda: basis.fit(s_all, v_all)).reshape(-1)
 
     @property
     def n_p(self) -> int:
@@ -251,8 +261,8 @@ class Track:
     def profile_coefficients(self) -> np.ndarray:
         pr = self.profile
         basis, w = self.profile_basis, self.profile_time_scale
-        return memo("fit", (basis, pr[:, 3], pr[:, 0], pr[:, 1], w),
-                    lambda: basis.fit(pr[:, 3], pr[:, 0], dy=pr[:, 1], derivative_weight=w))
+        return self._memo("fit", (basis, pr[:, 3], pr[:, 0], pr[:, 1], w),
+                          lambda: basis.fit(pr[:, 3], pr[:, 0], dy=pr[:, 1], derivative_weight=w))
 
     # ---- CasADi functions (built once per track) ------------------------------------------------------
     @cached_property
@@ -402,5 +412,5 @@ class Track:
     def advance_at(self, t: np.ndarray) -> np.ndarray:
         """``(n, 3)`` [s_V, v_V, a_V] of the smooth advance at times ``t``."""
         c, basis, t = self.profile_coefficients, self.profile_basis, np.asarray(t)
-        return memo("advance", (basis, c, t),
-                    lambda: np.column_stack([basis.evaluate(c, t, nu)[..., 0] for nu in range(3)]))
+        return self._memo("advance", (basis, c, t),
+                          lambda: np.column_stack([basis.evaluate(c, t, nu)[..., 0] for nu in range(3)]))

@@ -58,4 +58,6 @@ def load_track(folder: str | Path, *, blend: bool = True, require_profile: bool 
         ext = float(spacings.get("extension", Track.extension))
         check_footprint(profile[:, 0], (lo - ext, hi + ext), vehicle_or_default(vehicle),
                         prof_path, lines, extension=ext)
-    return Track.from_arrays(design, irr, profile, blend=blend, source=folder, vehicle=vehicle, **spacings)
+    # a folder's track is run again and again (simulate, plot, a study's cases): its splines go to the disk memo
+    return Track.from_arrays(design, irr, profile, blend=blend, source=folder, vehicle=vehicle, memoize=True,
+                             **spacings)

@@ -239,12 +239,13 @@ class TrackTable:
     """
 
     def __init__(self, track, p: np.ndarray | None = None):
-        own = p is None        # the track's own splines are memoized; a parametric run's many p are not
+        # a memoized track's own splines go to the disk memo; a parametric run's many p do not
+        own, keep = p is None, track.memoize
         p = track.p0 if p is None else np.asarray(p, float)
-        blocks = [(track.design_basis, _table(track.design_basis, track.design_coefficients, True))]
-        blocks.append((track.irregularity_basis, _table(track.irregularity_basis, p.reshape(-1, 4), own)))
+        blocks = [(track.design_basis, _table(track.design_basis, track.design_coefficients, keep))]
+        blocks.append((track.irregularity_basis, _table(track.irregularity_basis, p.reshape(-1, 4), keep and own)))
         if track.profile is not None:
-            blocks.append((track.profile_basis, _table(track.profile_basis, track.profile_coefficients, True)))
+            blocks.append((track.profile_basis, _table(track.profile_basis, track.profile_coefficients, keep)))
         header = np.zeros(_HEADER)
         header[0], header[1] = MAGIC, VERSION
         if track.blend_start is not None:
