@@ -509,3 +509,47 @@ def test_spikes_and_missing_samples_move_nothing_beyond_their_own(twin, estimate
     robust, lsq = moved(est), moved(plain)
     # 12 spikes of 60σ on a 3 m record: least squares moves alignment by 1-2σ, the robust loss by a fraction
     assert np.all(robust < 1.0) and robust[0] < 0.5 * lsq[0], (robust, lsq)
+
+
+@pytest.fixture(scope="module")
+def worn_encoder_run(tmp_path_factory, vehicle):
+    """A 14 m run through a clothoid into a 15 m arc, its encoder's wheel 0.6 % small (it reads 0.6 % long)
+    and the start mark 2 cm off: what a worn wheel and a rough mark do."""
+    root = tmp_path_factory.mktemp("worn")
+    design = curved_design(16.0, s_curve=4.0, l_clothoid=2.0, radius=15.0)
+    s = design[:, 0]
+    irr = sine_irregularities(s)
+    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
+    write_track(root / "track", design, irr, smooth_start_profile(14.0, 1.0, 1.5, 0.5))
+    model = au.VehicleModel(vehicle, au.load_track(root / "track", blend=False))
+    res = au.simulate(model)
+    add_sensor_columns(model, res, noise=True, seed=9)
+    res.extra["encoder"] = res.extra["encoder"] * 1.006
+    meas = root / "measurements.csv"
+    write_measurements(res, meas)
+    (root / "design").mkdir()
+    shutil.copy(root / "track" / "trackInput.txt", root / "design" / "trackInput.txt")
+    return {"meas": meas, "design": root / "design", "track": model.track, "start": 0.5 + 0.02}
+
+
+def test_a_worn_encoder_is_detected_and_corrected(worn_encoder_run, vehicle):
+    """The encoder's scale and the start's error come from where the design's curve begins and how fast the
+    yaw rate says the vehicle goes through it: found, kept (far beyond 3σ of a true reading) and the
+    irregularities put back where they are."""
+    run = worn_encoder_run
+    est = identify(run["meas"], run["design"], start=run["start"], vehicle=vehicle,
+                   options=IdentificationOptions(verbose=False))
+    trusted = identify(run["meas"], run["design"], start=run["start"], vehicle=vehicle,
+                       options=IdentificationOptions(verbose=False, estimate_encoder=False))
+    enc = est.stats["encoder"]
+    assert not enc["pinned"] and max(enc["z"]) > 3
+    par = est.stats["sensor_parameters"]
+    assert abs(par["encoder_scale"]["value"] - 1 / 1.006) < 4 * par["encoder_scale"]["sigma"] + 1e-4
+    assert abs(par["encoder_offset"]["value"] + 0.02) < 4 * par["encoder_offset"]["sigma"] + 2e-3
+
+    def error(e):
+        c = compare(e, run["track"].irregularities_at(e.s), trim=(1.0, 0.3))
+        return c["alignment"]["rms"], c["cross_level"]["rms"]
+
+    (al, cl), (al_t, cl_t) = error(est), error(trusted)
+    assert al < 0.5 * al_t and cl < 0.5 * cl_t, (al, al_t, cl, cl_t)
