@@ -258,7 +258,7 @@ def _options(args: argparse.Namespace):
     opts = IdentificationOptions(verbose=not args.quiet, start_sigma=args.start_sigma,
                                  estimate_encoder={"auto": "auto", "estimate": True, "trust": False}[args.encoder])
     if args.estimate_scale_factors:
-        opts = replace(opts, hold_parameters=())
+        opts = replace(opts, hold_parameters=tuple(n for n in opts.hold_parameters if not n.startswith("scale_")))
     if args.marks is not None and args.encoder == "trust":
         raise InputError("--marks tie the encoder to the track: they need --encoder auto or estimate", args.marks)
     if args.wavelength_max is not None:

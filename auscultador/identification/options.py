@@ -68,7 +68,9 @@ class IdentificationOptions:
         sensors read true, a free imu_wy scale came out at +5.6 ± 1.7 % and the vertical error rose 0.017 ->
         0.045 mm; on the 40 m world benchmark 0.0125 -> 0.0205 mm (with 1 % scale errors in the data, freeing
         them brought alignment from 0.061 to 0.043 mm). Free them (``()``, ``identify --estimate-scale-factors``)
-        on tracks with grades and curves, or calibrate the IMU.
+        on tracks with grades and curves, or calibrate the IMU. Also held: the IMU channels' common lag
+        (``imu_lag``): its Jacobian leaves the lag out of the motion's sensitivities, and on the world
+        benchmark's true-reading run a free one took cross level from 0.0039 to 0.0097 mm.
     estimate_encoder
         Estimate the encoder's scale (a worn or mis-sized wheel) and the start mark's error: ``True``, ``False``
         or ``"auto"``: estimate them, and if both come out within ``encoder_threshold`` σ of a true reading
@@ -138,7 +140,7 @@ class IdentificationOptions:
     bias_sigma: tuple[float, float, float] = (0.5, 0.05, 0.02)
     estimate_sensor_model: bool = True
     hold_parameters: tuple[str, ...] = ("scale_imu_ax", "scale_imu_ay", "scale_imu_az", "scale_imu_wx",
-                                        "scale_imu_wy", "scale_imu_wz")
+                                        "scale_imu_wy", "scale_imu_wz", "imu_lag")
     estimate_encoder: bool | str = "auto"
     encoder_threshold: float = 3.0
     start_sigma: float | None = None
