@@ -311,8 +311,11 @@ def main(argv: list[str] | None = None) -> int:
     from benchmarks.identify import machine_info
 
     try:
-        lengths = ([float(x) for x in args.lengths.split(",")] if args.lengths
-                   else list(QUICK_LENGTHS if args.quick else DEFAULT_LENGTHS))
+        try:
+            lengths = ([float(x) for x in args.lengths.split(",")] if args.lengths
+                       else list(QUICK_LENGTHS if args.quick else DEFAULT_LENGTHS))
+        except ValueError:
+            raise ValueError(f"--lengths {args.lengths!r}: not a comma-separated list of metres") from None
         stops = args.stops.split(",") if args.stops else list(QUICK_STOPS if args.quick else DEFAULT_STOPS)
         for s in stops:
             parse_stops(s)
