@@ -27,7 +27,7 @@ from .linearization import N_CHANNELS, N_Y
 
 #: Below this share of the noise left after the fit, the residual says too little about the noise: S is not
 #: taken above what that share gives.
-MIN_RETAINED = 0.2
+MIN_RETAINED = 0.05
 
 
 def _psd(x: np.ndarray, dt: float, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
