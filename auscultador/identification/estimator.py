@@ -6,6 +6,12 @@ problem (:mod:`.problem`) solved in one banded factorization (:mod:`.banded`), a
 each channel's prior amplitude (:mod:`.prior`). Iterations stop when the estimate moves less than
 ``tolerance``; the last factorization gives the posterior standard deviations.
 
+The sensors are modelled as bought (:mod:`.sensor_model`, :mod:`.drift`): their parameters are unknowns of
+the same problem, the encoder's scale and offset among them (the irregularities are carried in the encoder's
+own frame, :meth:`Identifier.encoder_position`); the sensor residuals go through a robust loss and missing
+samples weigh nothing; after the fit each channel's residual is judged against its noise model
+(``stats["fit"]``) and the noise beyond the model is added to σ (:mod:`.coloured`).
+
 The run starts at rest at a known mark (``start``, the arc length of G2 at t = 0), and the first
 ``calibration_length`` metres ahead of it are a calibration section where the irregularities are zero: that,
 with the samples at rest, makes the sensor biases observable. A constant offset and slope of alignment and
