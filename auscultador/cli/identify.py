@@ -48,8 +48,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the encoder's scale and start error: auto (estimated, kept where they differ from a "
                         "true reading by more than 3 sigma; default), estimate (always), trust (never)")
     p.add_argument("--estimate-scale-factors", action="store_true",
-                   help="also estimate the IMU's six scale factors (held at 1 by default: they trade with the "
-                        "irregularities' amplitude where the design has no grades and curves to pin them)")
+                   help="also estimate the scale factors of imu_ax, imu_az and imu_wy (held at 1 by default: on "
+                        "a level straight they trade with the encoder's scale, a bias and the vertical profile's "
+                        "amplitude)")
     p.add_argument("--out", type=Path, default=Path("est.csv"), help="output CSV (default est.csv)")
     p.add_argument("--vehicle", type=Path, default=None, help="nominal vehicle file")
     p.add_argument("--uncertainty", type=Path, default=None,

@@ -62,15 +62,17 @@ class IdentificationOptions:
         the LVDT's zero offset, the inclinometer's lag, with the vehicle file's ``[sensors.model]`` priors.
     hold_parameters
         Names of sensor parameters (:data:`.sensor_model.NAMES`) held at their prior mean although
-        ``estimate_sensor_model`` is on. Default: the six IMU scale factors. A scale factor is a second
-        amplitude on everything its channel sees; only the design's grades and curves and gravity pin it, and
-        elsewhere it trades with the irregularities' amplitude under their prior: on a flat 6 m twin run whose
-        sensors read true, a free imu_wy scale came out at +5.6 ± 1.7 % and the vertical error rose 0.017 ->
-        0.045 mm; on the 40 m world benchmark 0.0125 -> 0.0205 mm (with 1 % scale errors in the data, freeing
-        them brought alignment from 0.061 to 0.043 mm). Free them (``()``, ``identify --estimate-scale-factors``)
-        on tracks with grades and curves, or calibrate the IMU. Also held: the IMU channels' common lag
-        (``imu_lag``): its Jacobian leaves the lag out of the motion's sensitivities, and on the world
-        benchmark's true-reading run a free one took cross level from 0.0039 to 0.0097 mm.
+        ``estimate_sensor_model`` is on. Default: the scale factors of imu_ax, imu_az and imu_wy, and the IMU
+        channels' common lag. A scale factor is a second amplitude on everything its channel sees: imu_wx's is
+        pinned by the inclinometer, imu_wz's by the design's curvature, imu_ay's by gravity in tilts; imu_ax's
+        is the encoder's scale again through the longitudinal acceleration (free, on a straight 6 m twin the
+        two drifted together to a false 3σ "worn encoder"), imu_az's is a constant bias on a level track and
+        imu_wy's trades with the vertical profile's amplitude under its prior (on a flat 6 m twin whose sensors read true a free imu_wy scale came out at
+        +5.6 ± 1.7 % and the vertical error rose 0.017 -> 0.045 mm). On the 40 m world benchmark with 0.5° of
+        mount and 1 % scale errors: all six held 0.044 / 0.056 / 0.10 mm (alignment, vertical, cross level),
+        all free 0.015 / 0.020 / 0.037, these three held 0.0146 / 0.0125 / 0.0038, as with true sensors. The IMU
+        lag's Jacobian leaves the lag out of the motion's sensitivities: free, it took cross level from 0.0039
+        to 0.0097 mm on the true-reading run. ``identify --estimate-scale-factors`` frees the three scales.
     estimate_encoder
         Estimate the encoder's scale (a worn or mis-sized wheel) and the start mark's error: ``True``, ``False``
         or ``"auto"``: estimate them, and if both come out within ``encoder_threshold`` σ of a true reading
@@ -139,8 +141,7 @@ class IdentificationOptions:
     estimate_biases: bool = True
     bias_sigma: tuple[float, float, float] = (0.5, 0.05, 0.02)
     estimate_sensor_model: bool = True
-    hold_parameters: tuple[str, ...] = ("scale_imu_ax", "scale_imu_ay", "scale_imu_az", "scale_imu_wx",
-                                        "scale_imu_wy", "scale_imu_wz", "imu_lag")
+    hold_parameters: tuple[str, ...] = ("scale_imu_ax", "scale_imu_az", "scale_imu_wy", "imu_lag")
     estimate_encoder: bool | str = "auto"
     encoder_threshold: float = 3.0
     start_sigma: float | None = None
