@@ -68,7 +68,8 @@ class IdentificationOptions:
         is the encoder's scale again through the longitudinal acceleration (free, on a straight 6 m twin the
         two drifted together to a false 3σ "worn encoder"), imu_az's is a constant bias on a level track and
         imu_wy's trades with the vertical profile's amplitude under its prior (on a flat 6 m twin whose sensors
-        read true a free imu_wy scale came out at +5.6 ± 1.7 % and the vertical error rose 0.017 -> 0.045 mm). On the 40 m world benchmark with 0.5° of
+        read true a free imu_wy scale came out at +5.6 ± 1.7 % and the vertical error rose 0.017 -> 0.045 mm).
+        On the 40 m world benchmark with 0.5° of
         mount and 1 % scale errors: all six held 0.044 / 0.056 / 0.10 mm (alignment, vertical, cross level),
         all free 0.015 / 0.020 / 0.037, these three held 0.0146 / 0.0125 / 0.0038, as with true sensors. The IMU
         lag's Jacobian leaves the lag out of the motion's sensitivities: free, it took cross level from 0.0039
