@@ -460,8 +460,6 @@ class Identifier:
                             it + 1, cost, best_cost)
                 state = best[1]
                 if "encoder" not in stats and self._encoder_undetected(system, state, stats):
-                    state.params[[sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = self.sensor_prior.mean[
-                        [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]]
                     best, halvings, last_step = None, 0, 0.0
                     limit = max(limit, it + 4)
                     continue
@@ -530,10 +528,8 @@ class Identifier:
             settled = it > 0 and step < 50 * o.tolerance
             if ((done or settled or it + 1 == limit) and "encoder" not in stats
                     and self._encoder_undetected(system, state, stats)):
-                # the encoder reads true: pin its scale and offset and converge on the nominal ones (a few more
+                # the encoder reads true: pinned there (by the test), converge on the nominal ones (a few more
                 # iterations from here), so that a good encoder costs the estimate nothing
-                state.params[[sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = self.sensor_prior.mean[
-                    [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]]
                 best, halvings, last_step = None, 0, 0.0
                 limit = max(limit, it + 4)
                 continue
@@ -580,7 +576,8 @@ class Identifier:
 
     def _encoder_undetected(self, system, state: _State, stats: dict) -> bool:
         """With ``estimate_encoder="auto"``, once converged: whether the encoder's scale and offset are both
-        within ``encoder_threshold`` σ of the nominal ones; if so they are pinned there (held from now on).
+        within ``encoder_threshold`` σ of the nominal ones; if so they are pinned there (``state`` set to them and
+        held from now on).
         Records the test in ``stats["encoder"]``."""
         o = self.options
         idx = [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]
@@ -599,6 +596,7 @@ class Identifier:
                         o.encoder_threshold)
             self.sensor_prior.free[idx] = False
             self.param_precision = self.sensor_prior.precision()
+            state.params[idx] = self.sensor_prior.mean[idx]
         else:
             logger.warning("encoder: scale %.5f ± %.5f and start error %.4g ± %.2g m (%.1f and %.1f σ from a true "
                            "reading): the advance is corrected by them", state.params[idx[0]], sd[0],
