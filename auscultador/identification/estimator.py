@@ -56,6 +56,7 @@ from .problem import (
     sample_blocks,
     value_blocks,
 )
+from .rest import RestGroups
 from .result import BANDS, IdentificationResult, band_pass
 
 logger = logging.getLogger(__name__)
@@ -289,14 +290,17 @@ class Identifier:
         return data + prior + sensors
 
     def _assemble(self, layout: Layout, lin, residual: np.ndarray, J_params: np.ndarray, dG_enc: np.ndarray,
-                  state: _State, dt: float):
-        """The normal equations of the linearized problem, and the sensor rows' blocks (for the residual after
-        the step). ``lin`` is in the encoder's frame (:meth:`_encoder_frame`), ``dG_enc`` (n, 60, 2) the jets'
-        sensitivity to the encoder's scale and offset."""
+                  state: _State, dt: float, groups: RestGroups):
+        """The normal equations of the linearized problem, the sensor rows' blocks (for the residual after the
+        step) and their weights (m, 8). ``lin`` is in the encoder's frame (:meth:`_encoder_frame`), ``dG_enc``
+        (m, 60, 2) the jets' sensitivity to the encoder's scale and offset, both at the nodes of ``groups``
+        (:mod:`.rest`); ``residual`` (n, 8) and ``J_params`` (n, 8, N_PARAMETERS) at every sample."""
         o = self.options
+        # a standstill's samples as one row per channel and group (exact for their equal Jacobian rows)
+        residual, weights, J_params = groups.condense(residual, self.weights, J_params)
         # the encoder acts through the advance and, as the irregularities ride with it, through their jets
         # at the contacts; the motion's sensitivities reach the readings through the IMU's scale and mount
-        adv = sm.advance_columns(self.encoder_jet)
+        adv = sm.advance_columns(groups.node_rows(self.encoder_jet))
         kappa_scale = np.tile(np.repeat(state.params[sm.I_ENC_SCALE] ** np.arange(N_ORDERS, dtype=float),
                                         N_CHANNELS), N_CONTACTS)       # back to the track's jets
         enc_H = np.matmul(lin.Ha, adv) + np.matmul(lin.HG * kappa_scale, dG_enc)
@@ -308,9 +312,10 @@ class Identifier:
         lin = replace(lin, Hz=sm.map_motion_rows(lin.Hz, state.params), HG=sm.map_motion_rows(lin.HG, state.params))
         extra_cols = extra_H = None
         if self.drift is not None:
-            extra_cols, extra_H = self.drift.sample_columns(layout.extra0)
-        sensor = sample_blocks(layout, lin, residual, self.weights, border_H, border_F, dt, o.process_sigma,
-                               extra_cols, extra_H)
+            # a group lies inside one drift step: its representative's step is every one's
+            extra_cols, extra_H = (groups.node_rows(x) for x in self.drift.sample_columns(layout.extra0))
+        sensor = sample_blocks(layout, lin, residual, weights, border_H, border_F, dt, o.process_sigma,
+                               extra_cols, extra_H, span=groups.span if groups.condensed else None)
         blocks = [sensor]
         if self._calibration.size:
             blocks.append(value_blocks(layout, self._calibration, state.coeffs, o.calibration_sigma))
@@ -333,7 +338,7 @@ class Identifier:
         if self.marks is not None:
             J, r = self._mark_rows(state)
             neq.add_corner_rows(J, r)
-        return neq, sensor
+        return neq, sensor, weights
 
     def _mark_rows(self, state: _State) -> tuple[np.ndarray, np.ndarray]:
         """The marks' whitened residuals (s_mark − s_V(t_mark))/σ and their Jacobian on the border: s_V =
@@ -406,12 +411,16 @@ class Identifier:
             if np.any(rates > 0):
                 self.drift = DriftSteps(self.meas.t, self.profile[:, 0], rates, o.drift_spacing, o.drift_time_max)
                 self._drift_Q = self.drift.precision()
+        groups = (RestGroups.from_advance(self.meas.t, self.encoder_jet,
+                                          None if self.drift is None else self.drift.step)
+                  if o.condense_rest else RestGroups.identity(len(self.meas.t)))
         state = _State(coeffs=np.zeros((basis.n, N_CHANNELS)), params=self.sensor_prior.mean.copy(),
                        amplitude=np.full(N_CHANNELS, amp0),
                        drift=np.zeros((self.drift.m if self.drift is not None else 0, len(BIAS_CHANNELS))))
         survey = (res.s[:, 2:4].min(), res.s[:, 2:4].max())
         s_out = np.arange(np.ceil(survey[0] * 100) / 100, survey[1] + 1e-9, 0.01)
-        stats: dict = {"iterations": [], "converged": False, "encoder_checks": list(self.encoder_notes)}
+        stats: dict = {"iterations": [], "converged": False, "encoder_checks": list(self.encoder_notes),
+                       "rest": groups.stats(dt)}
         best = None
         system = layout = None
         halvings = 0
@@ -467,14 +476,15 @@ class Identifier:
             halvings = 0
             best = (cost, state, residual)
             t0 = time.perf_counter()
-            lin = lin_f(model, res)
+            # one linearization per node: a group at rest is linearized at one of its samples only
+            lin = lin_f(model, res, rows=groups.rep if groups.condensed else None)
             self.timing["linearize"] += time.perf_counter() - t0
             lin, dG_enc = self._encoder_frame(lin, state)
             z_keys = _z_keys(basis, lin.contacts)
-            layout = Layout(len(res), basis, z_keys, sm.N_PARAMETERS,
-                            None if self.drift is None else self.drift.keys(z_keys))
+            layout = Layout(groups.n_nodes, basis, z_keys, sm.N_PARAMETERS,
+                            None if self.drift is None else self.drift.keys(z_keys[groups.node]))
             t0 = time.perf_counter()
-            neq, sensor = self._assemble(layout, lin, residual, J_params, dG_enc, state, dt)
+            neq, sensor, w_node = self._assemble(layout, lin, residual, J_params, dG_enc, state, dt, groups)
             self.timing["assemble"] += time.perf_counter() - t0
             t0 = time.perf_counter()
             amplitude = state.amplitude
@@ -484,8 +494,10 @@ class Identifier:
             if o.prior_amplitude is None and it < o.amplitude_iterations:
                 system, d_c, d_par, amplitude, sweeps = self._amplitude_sweeps(neq, layout, state, system, d_c,
                                                                                d_par)
-            post = _post_step_residual(sensor, layout, self._last_delta)
-            self._last_fit = (sensor, post)
+            # each sample's own residual after the step (the groups' rows are their weighted means)
+            post = groups.expand_post(_post_step_residual(sensor, layout, self._last_delta), sensor.r[:, :N_Y],
+                                      residual, self.weights, w_node)
+            self._last_fit = (sensor, post, groups, residual, self.weights, w_node)
             d_drift = self._last_delta[2].reshape(state.drift.shape)
             new = _State(coeffs=state.coeffs + d_c, params=state.params + d_par, amplitude=amplitude,
                          drift=state.drift + d_drift)
@@ -548,7 +560,9 @@ class Identifier:
     def _coloured_sigma(self, system, layout, basis, s_out, u_out, sigma, band_sigma, stats):
         """σ (unfiltered and per band) with what the noise's excess over the model adds (:mod:`.coloured`), and
         each channel's measured noise excess in the sidecar's statistics."""
-        sensor, post = self._last_fit
+        sensor, post, groups, residual, weights, w_node = self._last_fit
+        # coloured draws noise sample by sample: the groups' rows spread back over their samples
+        sensor = groups.expand_blocks(sensor, residual, weights, w_node, N_Y)
         mask = self.weights > 0
         dt = self.meas.dt
         rng = np.random.default_rng(20261221)

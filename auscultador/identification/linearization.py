@@ -136,8 +136,11 @@ class Linearizer:
         # threads only around compiled code and numpy (CasADi's virtual machine is not shared across threads)
         self.threads = min(2, os.cpu_count() or 1) if self.lin.compiled and self.sens.compiled else 1
 
-    def __call__(self, model: VehicleModel, res) -> Sensitivities:
-        """Linearize ``model`` (the nominal track) about its run ``res``; chunked over samples."""
+    def __call__(self, model: VehicleModel, res, rows: np.ndarray | None = None) -> Sensitivities:
+        """Linearize ``model`` (the nominal track) about its run ``res``, at the samples ``rows`` (indices, all
+        by default: samples condensed at rest need only one of theirs, :mod:`.rest`); chunked over samples."""
+        if rows is not None:
+            res = _RowsOf(res, np.asarray(rows, dtype=np.int64))
         jets = model.functions["track_jets"]
         jet = model.track.channel_jet(False)
         ms = ca.MX.sym("s")
@@ -179,6 +182,19 @@ class Linearizer:
         nxt = np.concatenate([jets[:, :, 1:], third], axis=2)
         return (y, Hz, HG[:, :, :N_G], Fz, FG[:, :N_G], HG[:, :, N_G:], FG[:, N_G:], z, res.dds[rows, 0],
                 res.s[rows, 2:], jets, nxt)
+
+
+class _RowsOf:
+    """The arrays of a run the linearization reads, at some of its samples only."""
+
+    _FIELDS = ("t", "q", "s", "dq", "ds", "ddq", "dds", "lam")
+
+    def __init__(self, res, rows: np.ndarray):
+        for name in self._FIELDS:
+            setattr(self, name, np.asarray(getattr(res, name))[rows])
+
+    def __len__(self) -> int:
+        return len(self.t)
 
 
 def _scatter(nonzeros: np.ndarray, pattern: tuple[np.ndarray, np.ndarray], shape: tuple[int, int]) -> np.ndarray:

@@ -197,7 +197,8 @@ def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.nda
 
 def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weights: np.ndarray,
                   border_H: np.ndarray, border_F: np.ndarray, dt: float, sigma_acc: float,
-                  extra_cols: np.ndarray | None = None, extra_H: np.ndarray | None = None) -> Blocks:
+                  extra_cols: np.ndarray | None = None, extra_H: np.ndarray | None = None,
+                  span: np.ndarray | None = None) -> Blocks:
     """One block per sample k on (z_k, z_k+1; the coefficients under the vehicle then; the border unknowns).
 
     ``weights`` (n, 8) are each sample's and channel's 1/σ (zero for a missing sample, less than 1/σ where the
@@ -212,6 +213,12 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     relaxes in a few ms, less than a sample), so finite differences of yS would misstate ẏS and with it the
     yaw rate; the exponential is exact for the linearized dynamics. The rows are weighted by an unmodelled
     acceleration ``sigma_acc`` over a step. The last sample's block holds (z_n−2, z_n−1) and no dynamics.
+
+    ``span`` (n, 2): a block may stand for several consecutive samples at rest (:mod:`.rest`: one slip
+    state, at one of its samples, with span[k] = (samples before it, samples after it) in the block, and the
+    group's weighted-mean sensor rows, passed as ``residual`` and ``weights``). Its dynamics to block k + 1
+    then span every sample interval between the two states (:func:`coarse_transition`), their process
+    noise accumulated, so that the slip still wanders at rest as it does sample by sample.
     """
     n = len(residual)
     basis = layout.basis
@@ -245,17 +252,25 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     k = np.arange(n - 1)
     E, G = slip_transition(lin.Fz, dt)
     w = np.array([1.0 / (0.5 * sigma_acc * dt**2), 1.0 / (sigma_acc * dt)])
+    if span is not None and np.any(np.asarray(span) > 0):
+        P, g, g2, Wm = coarse_transition(lin.Fz, span, E, G, dt, w)
+    else:
+        P, g, g2, Wm = E, 0.5 * G, 0.5 * G, None
     Jd = J[k, N_Y:]                                   # copies; written back below
-    Jd[:, :, 0:2] = E
+    Jd[:, :, 0:2] = P
     Jd[:, :, 2:4] = -np.eye(2)[None]
     Jdc = Jd[:, :, 4:4 + ncoef].reshape(n - 1, 2, width, N_CHANNELS)
-    for part in (k, k + 1):
+    for part, gain in ((k, g), (k + 1, g2)):
         sh_part = lo[part] - lo_b[k]
         for sh in np.unique(sh_part):
             sel = sh_part == sh
-            Jdc[sel, :, sh:sh + w0] += 0.5 * G[sel][:, :, None, None] * Jp[part[sel], N_Y][:, None]
-    Jd[:, :, 4 + ncoef + ne:] = 0.5 * G[:, :, None] * (border_F[k] + border_F[k + 1])[:, None, :]
-    Jd *= w[None, :, None]
+            Jdc[sel, :, sh:sh + w0] += gain[sel][:, :, None, None] * Jp[part[sel], N_Y][:, None]
+    Jd[:, :, 4 + ncoef + ne:] = (g[:, :, None] * border_F[k][:, None, :]
+                                 + g2[:, :, None] * border_F[k + 1][:, None, :])
+    if Wm is None:
+        Jd *= w[None, :, None]
+    else:
+        Jd = np.matmul(Wm, Jd)
     J[k, N_Y:] = Jd
     z_first = np.where(last, np.maximum(np.arange(n) - 1, 0), np.arange(n))
     win = lo_b[:, None] + np.arange(width)[None, :]
@@ -266,6 +281,52 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     parts = [zc, coeff_cols] + ([extra_cols] if ne else [])
     cols = np.concatenate(parts + [np.broadcast_to(layout.n_A + np.arange(nb), (n, nb))], axis=1)
     return Blocks(J=J, r=r, cols=cols)
+
+
+def coarse_transition(Fz: np.ndarray, span: np.ndarray, E: np.ndarray, G: np.ndarray, dt: float,
+                      w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The slip dynamics from block k to k + 1 when blocks stand for several samples (:func:`sample_blocks`):
+    ``span`` (n, 2) the samples of each block before and after the one its state is at.
+
+    From z_k: p = span[k, 1] intervals on block k's own F_z and u_k (E_a, Γ_a), the interval between the two
+    blocks (E_k, Γ_k, u the mean of both), then h = span[k + 1, 0] intervals on block k + 1's (E_b, Γ_b):
+    z_k+1 = P z_k + g_k u_k + g'_k u_k+1 + noise with P = E_bʰ E_k E_aᵖ, g = E_bʰ (E_k S_a + Γ_k/2),
+    g' = E_bʰ Γ_k/2 + S_b (S = Σ_j Eʲ Γ over the intervals held) and the noise of every interval (Q =
+    diag(1/w²) each) carried to z_k+1. Returns P (n − 1, 2, 2), g, g' (n − 1, 2) and the rows' whitening
+    Wm (n − 1, 2, 2), L⁻¹ for the noise's covariance L Lᵀ (diag(w) between single samples)."""
+    span = np.asarray(span, dtype=np.int64)
+    Q = np.diag(1.0 / w**2)
+    P, g, g2 = E.copy(), 0.5 * G, 0.5 * G
+    Wm = np.broadcast_to(np.diag(w), E.shape).copy()
+    after, before = span[:-1, 1], span[1:, 0]
+    idx = np.flatnonzero((after > 0) | (before > 0))
+    if not idx.size:
+        return P, g, g2, Wm
+    Ein, Gin = slip_transition(np.repeat(Fz, 2, axis=0), dt)
+    Ein, Gin = Ein[0::2], Gin[0::2]                  # each block's own interval (n, 2, 2), (n, 2)
+
+    def held(nodes, count):
+        """E^c, Σ_j<c Eʲ Γ and Σ_j<c Eʲ Q Eʲᵀ of the blocks ``nodes`` held ``count`` intervals."""
+        k = len(nodes)
+        power = np.broadcast_to(np.eye(2), (k, 2, 2)).copy()
+        S, C = np.zeros((k, 2)), np.zeros((k, 2, 2))
+        for j in range(int(count.max(initial=0))):
+            on = (j < count)[:, None, None]
+            S += on[:, :, 0] * np.einsum("kab,kb->ka", power, Gin[nodes])
+            C += on * np.matmul(np.matmul(power, Q), power.transpose(0, 2, 1))
+            power = np.where(on, np.matmul(Ein[nodes], power), power)
+        return power, S, C
+
+    Pa, Sa, Ca = held(idx, after[idx])
+    Pb, Sb, Cb = held(idx + 1, before[idx])
+    Ek, Gk = E[idx], G[idx]
+    P[idx] = Pb @ Ek @ Pa
+    g[idx] = np.einsum("kab,kb->ka", Pb, np.einsum("kab,kb->ka", Ek, Sa) + 0.5 * Gk)
+    g2[idx] = np.einsum("kab,kb->ka", Pb, 0.5 * Gk) + Sb
+    mid = Ek @ Ca @ Ek.transpose(0, 2, 1) + Q
+    cov = Pb @ mid @ Pb.transpose(0, 2, 1) + Cb
+    Wm[idx] = np.linalg.inv(np.linalg.cholesky(cov))
+    return P, g, g2, Wm
 
 
 def slip_transition(Fz: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
