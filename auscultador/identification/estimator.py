@@ -53,10 +53,12 @@ from .problem import (
     IntegratedBasis,
     Layout,
     NormalEquations,
+    group_dynamics,
+    group_sensor_factor,
     sample_blocks,
     value_blocks,
 )
-from .rest import RestGroups
+from .rest import NodeRows, RestGroups
 from .result import BANDS, IdentificationResult, band_pass
 
 logger = logging.getLogger(__name__)
@@ -292,7 +294,7 @@ class Identifier:
     def _assemble(self, layout: Layout, lin, residual: np.ndarray, J_params: np.ndarray, dG_enc: np.ndarray,
                   state: _State, dt: float, groups: RestGroups):
         """The normal equations of the linearized problem, the sensor rows' blocks (for the residual after the
-        step) and their weights (m, 8). ``lin`` is in the encoder's frame (:meth:`_encoder_frame`), ``dG_enc``
+        step) and their :class:`.rest.NodeRows`. ``lin`` is in the encoder's frame (:meth:`_encoder_frame`), ``dG_enc``
         (m, 60, 2) the jets' sensitivity to the encoder's scale and offset, both at the nodes of ``groups``
         (:mod:`.rest`); ``residual`` (n, 8) and ``J_params`` (n, 8, N_PARAMETERS) at every sample."""
         o = self.options
@@ -314,8 +316,13 @@ class Identifier:
         if self.drift is not None:
             # a group lies inside one drift step: its representative's step is every one's
             extra_cols, extra_H = (groups.node_rows(x) for x in self.drift.sample_columns(layout.extra0))
+        dynamics = group_dynamics(lin.Fz, groups.count, dt, o.process_sigma) if groups.condensed else None
         sensor = sample_blocks(layout, lin, residual, weights, border_H, border_F, dt, o.process_sigma,
-                               extra_cols, extra_H, span=groups.span if groups.condensed else None)
+                               extra_cols, extra_H, dynamics=dynamics)
+        if dynamics is None:
+            rows = NodeRows(weights, np.zeros(0, dtype=np.int64), np.zeros((0, N_Y, N_Y)))
+        else:
+            rows = NodeRows(weights, dynamics.grouped, group_sensor_factor(lin.Hz, weights, dynamics))
         blocks = [sensor]
         if self._calibration.size:
             blocks.append(value_blocks(layout, self._calibration, state.coeffs, o.calibration_sigma))
@@ -338,7 +345,7 @@ class Identifier:
         if self.marks is not None:
             J, r = self._mark_rows(state)
             neq.add_corner_rows(J, r)
-        return neq, sensor, weights
+        return neq, sensor, rows
 
     def _mark_rows(self, state: _State) -> tuple[np.ndarray, np.ndarray]:
         """The marks' whitened residuals (s_mark − s_V(t_mark))/σ and their Jacobian on the border: s_V =
@@ -484,7 +491,7 @@ class Identifier:
             layout = Layout(groups.n_nodes, basis, z_keys, sm.N_PARAMETERS,
                             None if self.drift is None else self.drift.keys(z_keys[groups.node]))
             t0 = time.perf_counter()
-            neq, sensor, w_node = self._assemble(layout, lin, residual, J_params, dG_enc, state, dt, groups)
+            neq, sensor, node_rows = self._assemble(layout, lin, residual, J_params, dG_enc, state, dt, groups)
             self.timing["assemble"] += time.perf_counter() - t0
             t0 = time.perf_counter()
             amplitude = state.amplitude
@@ -496,8 +503,8 @@ class Identifier:
                                                                                d_par)
             # each sample's own residual after the step (the groups' rows are their weighted means)
             post = groups.expand_post(_post_step_residual(sensor, layout, self._last_delta), sensor.r[:, :N_Y],
-                                      residual, self.weights, w_node)
-            self._last_fit = (sensor, post, groups, residual, self.weights, w_node)
+                                      residual, self.weights, node_rows)
+            self._last_fit = (sensor, post, groups, residual, self.weights, node_rows)
             d_drift = self._last_delta[2].reshape(state.drift.shape)
             new = _State(coeffs=state.coeffs + d_c, params=state.params + d_par, amplitude=amplitude,
                          drift=state.drift + d_drift)
@@ -560,9 +567,9 @@ class Identifier:
     def _coloured_sigma(self, system, layout, basis, s_out, u_out, sigma, band_sigma, stats):
         """σ (unfiltered and per band) with what the noise's excess over the model adds (:mod:`.coloured`), and
         each channel's measured noise excess in the sidecar's statistics."""
-        sensor, post, groups, residual, weights, w_node = self._last_fit
+        sensor, post, groups, residual, weights, node_rows = self._last_fit
         # coloured draws noise sample by sample: the groups' rows spread back over their samples
-        sensor = groups.expand_blocks(sensor, residual, weights, w_node, N_Y)
+        sensor = groups.expand_blocks(sensor, residual, weights, node_rows, N_Y)
         mask = self.weights > 0
         dt = self.meas.dt
         rng = np.random.default_rng(20261221)

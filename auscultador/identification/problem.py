@@ -169,6 +169,28 @@ class Layout:
         return self.by_id(delta_pos)[self.extra0:]
 
 
+def _whiten_groups(J: np.ndarray, r: np.ndarray, grouped: np.ndarray, Hz: np.ndarray, weights: np.ndarray,
+                   dyn: GroupDynamics, w: np.ndarray, n: int) -> None:
+    """Whiten the groups' blocks (in place): their sensor rows (weighted) and dynamics rows (weighted by one
+    interval's ``w``) share the process noise inside the group, covariance [[I + H η̄ Hᵀ, H C], [Cᵀ Hᵀ, V]]
+    in the weighted rows (H = weights × H_z, C = Cov(η̄, η), V = Cov(η)); the rows times its Cholesky
+    factor's inverse are white."""
+    k = len(grouped)
+    cov = np.zeros((k, N_Y + 2, N_Y + 2))
+    Hw = weights[grouped][:, :, None] * Hz[grouped]
+    cov[:, :N_Y, :N_Y] = np.eye(N_Y) + np.matmul(np.matmul(Hw, dyn.mean_cov[grouped]), Hw.transpose(0, 2, 1))
+    inner = grouped < n - 1                       # the last block has no dynamics rows
+    g_in = grouped[inner]
+    Wd = np.diag(w)
+    cov[:, N_Y:, N_Y:] = np.eye(2)
+    cov[inner, N_Y:, N_Y:] = Wd @ dyn.step_cov[g_in] @ Wd
+    cov[inner, :N_Y, N_Y:] = np.matmul(Hw[inner], dyn.cross[g_in]) @ Wd
+    cov[inner, N_Y:, :N_Y] = cov[inner, :N_Y, N_Y:].transpose(0, 2, 1)
+    L = np.linalg.cholesky(cov)
+    J[grouped] = np.linalg.solve(L, J[grouped])
+    r[grouped] = np.linalg.solve(L, r[grouped][:, :, None])[:, :, 0]
+
+
 def coefficient_window(basis: CardinalBasis, contacts: np.ndarray) -> tuple[np.ndarray, int]:
     """First coefficient under each sample's contacts (n,) and a window width (knots) holding all of them."""
     i0, _ = basis.local(contacts)
@@ -198,7 +220,7 @@ def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.nda
 def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weights: np.ndarray,
                   border_H: np.ndarray, border_F: np.ndarray, dt: float, sigma_acc: float,
                   extra_cols: np.ndarray | None = None, extra_H: np.ndarray | None = None,
-                  span: np.ndarray | None = None) -> Blocks:
+                  dynamics: GroupDynamics | None = None) -> Blocks:
     """One block per sample k on (z_k, z_k+1; the coefficients under the vehicle then; the border unknowns).
 
     ``weights`` (n, 8) are each sample's and channel's 1/σ (zero for a missing sample, less than 1/σ where the
@@ -214,11 +236,11 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     yaw rate; the exponential is exact for the linearized dynamics. The rows are weighted by an unmodelled
     acceleration ``sigma_acc`` over a step. The last sample's block holds (z_n−2, z_n−1) and no dynamics.
 
-    ``span`` (n, 2): a block may stand for several consecutive samples at rest (:mod:`.rest`: one slip
-    state, at one of its samples, with span[k] = (samples before it, samples after it) in the block, and the
-    group's weighted-mean sensor rows, passed as ``residual`` and ``weights``). Its dynamics to block k + 1
-    then span every sample interval between the two states (:func:`coarse_transition`), their process
-    noise accumulated, so that the slip still wanders at rest as it does sample by sample.
+    ``dynamics``: blocks may stand for groups of consecutive samples at rest (:mod:`.rest`), with the
+    groups' weighted-mean sensor rows passed as ``residual`` and ``weights`` and their slip dynamics
+    (:func:`group_dynamics`): a group's sensor rows see its mean slip, its dynamics rows reach the next block
+    over all the intervals in between, and the block's ten rows are whitened together by the Cholesky factor
+    of their covariance (the process noise inside the group moves both its mean slip and the next state).
     """
     n = len(residual)
     basis = layout.basis
@@ -238,11 +260,22 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     J[last, :N_Y, 2:4] = lin.Hz[last]
     rows = np.concatenate([lin.HG, lin.FG[:, None, :]], axis=1)
     Jp = irregularity_jacobian(basis, lin.contacts, lo, w0, rows)          # (n, 9, w0, 4)
+    Jp_sensor = Jp[:, :N_Y]
+    grouped = np.zeros(0, dtype=np.int64) if dynamics is None else dynamics.grouped
+    if grouped.size:
+        # a group's sensors see its mean slip M z + μ u: its z columns through M, and u's through H_z μ
+        J[grouped[~last[grouped]], :N_Y, 0:2] = np.matmul(lin.Hz, dynamics.M)[grouped[~last[grouped]]]
+        J[grouped[last[grouped]], :N_Y, 2:4] = np.matmul(lin.Hz, dynamics.M)[grouped[last[grouped]]]
+        hm = np.einsum("nrz,nz->nr", lin.Hz[grouped], dynamics.mu[grouped])             # (k, 8)
+        Jp_sensor = Jp_sensor.copy()
+        Jp_sensor[grouped] += hm[:, :, None, None] * Jp[grouped, N_Y][:, None]
+        border_H = border_H.copy()
+        border_H[grouped] += hm[:, :, None] * border_F[grouped][:, None, :]
     shift = lo - lo_b
     shift[last] = lo[last] - lo_b[np.maximum(n - 2, 0)] if n > 1 else 0
     for sh in np.unique(shift):
         sel = shift == sh
-        Jc[sel, :N_Y, sh:sh + w0] = Jp[sel, :N_Y]
+        Jc[sel, :N_Y, sh:sh + w0] = Jp_sensor[sel]
     J[:, :N_Y, 4 + ncoef + ne:] = border_H
     if ne:
         J[:, :N_Y, 4 + ncoef:4 + ncoef + ne] = extra_H
@@ -250,12 +283,12 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     r[:, :N_Y] = residual * weights
     # dynamics over each interval k -> k + 1 (not in the last block)
     k = np.arange(n - 1)
-    E, G = slip_transition(lin.Fz, dt)
-    w = np.array([1.0 / (0.5 * sigma_acc * dt**2), 1.0 / (sigma_acc * dt)])
-    if span is not None and np.any(np.asarray(span) > 0):
-        P, g, g2, Wm = coarse_transition(lin.Fz, span, E, G, dt, w)
+    w = process_weights(dt, sigma_acc)
+    if dynamics is None:
+        P, G = slip_transition(lin.Fz, dt)
+        g = g2 = 0.5 * G
     else:
-        P, g, g2, Wm = E, 0.5 * G, 0.5 * G, None
+        P, g, g2 = dynamics.P, dynamics.g, dynamics.g2
     Jd = J[k, N_Y:]                                   # copies; written back below
     Jd[:, :, 0:2] = P
     Jd[:, :, 2:4] = -np.eye(2)[None]
@@ -267,11 +300,10 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
             Jdc[sel, :, sh:sh + w0] += gain[sel][:, :, None, None] * Jp[part[sel], N_Y][:, None]
     Jd[:, :, 4 + ncoef + ne:] = (g[:, :, None] * border_F[k][:, None, :]
                                  + g2[:, :, None] * border_F[k + 1][:, None, :])
-    if Wm is None:
-        Jd *= w[None, :, None]
-    else:
-        Jd = np.matmul(Wm, Jd)
+    Jd *= w[None, :, None]
     J[k, N_Y:] = Jd
+    if grouped.size:
+        _whiten_groups(J, r, grouped, lin.Hz, weights, dynamics, w, n)
     z_first = np.where(last, np.maximum(np.arange(n) - 1, 0), np.arange(n))
     win = lo_b[:, None] + np.arange(width)[None, :]
     if n > 1:
@@ -283,50 +315,105 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     return Blocks(J=J, r=r, cols=cols)
 
 
-def coarse_transition(Fz: np.ndarray, span: np.ndarray, E: np.ndarray, G: np.ndarray, dt: float,
-                      w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The slip dynamics from block k to k + 1 when blocks stand for several samples (:func:`sample_blocks`):
-    ``span`` (n, 2) the samples of each block before and after the one its state is at.
+@dataclass
+class GroupDynamics:
+    """The slip dynamics of blocks that stand for groups of consecutive samples at rest (:mod:`.rest`), from
+    :func:`group_dynamics`. A group's slip state is at its first sample; its sensor rows see the group's
+    mean slip M z + μ u + η̄, and the next block's state is P z + g u + g′ u′ + η (u, u′ the slip
+    accelerations' inputs F_p δc + F_θ δθ of the two blocks). η̄ and η are the process noise of the intervals
+    in between, with covariances ``mean_cov``, ``step_cov`` and ``cross`` = Cov(η̄, η). A single sample is
+    the case M = I, μ = 0, η̄ = 0 and one interval."""
 
-    From z_k: p = span[k, 1] intervals on block k's own F_z and u_k (E_a, Γ_a), the interval between the two
-    blocks (E_k, Γ_k, u the mean of both), then h = span[k + 1, 0] intervals on block k + 1's (E_b, Γ_b):
-    z_k+1 = P z_k + g_k u_k + g'_k u_k+1 + noise with P = E_bʰ E_k E_aᵖ, g = E_bʰ (E_k S_a + Γ_k/2),
-    g' = E_bʰ Γ_k/2 + S_b (S = Σ_j Eʲ Γ over the intervals held) and the noise of every interval (Q =
-    diag(1/w²) each) carried to z_k+1. Returns P (n − 1, 2, 2), g, g' (n − 1, 2) and the rows' whitening
-    Wm (n − 1, 2, 2), L⁻¹ for the noise's covariance L Lᵀ (diag(w) between single samples)."""
-    span = np.asarray(span, dtype=np.int64)
+    count: np.ndarray       # (m,) samples per block
+    M: np.ndarray           # (m, 2, 2)
+    mu: np.ndarray          # (m, 2)
+    P: np.ndarray           # (m − 1, 2, 2)
+    g: np.ndarray           # (m − 1, 2)
+    g2: np.ndarray          # (m − 1, 2)
+    mean_cov: np.ndarray    # (m, 2, 2)
+    step_cov: np.ndarray    # (m − 1, 2, 2)
+    cross: np.ndarray       # (m − 1, 2, 2)
+
+    @property
+    def grouped(self) -> np.ndarray:
+        """Indices of the blocks that stand for more than one sample."""
+        return np.flatnonzero(self.count > 1)
+
+
+def process_weights(dt: float, sigma_acc: float) -> np.ndarray:
+    """The slip dynamics rows' weights over one interval: an unmodelled acceleration ``sigma_acc`` held over
+    ``dt`` moves yS by σ dt²/2 and ẏS by σ dt."""
+    return np.array([1.0 / (0.5 * sigma_acc * dt**2), 1.0 / (sigma_acc * dt)])
+
+
+def group_dynamics(Fz: np.ndarray, count: np.ndarray, dt: float, sigma_acc: float) -> GroupDynamics:
+    """:class:`GroupDynamics` of blocks of ``count`` samples whose slip sensitivities are ``Fz`` (m, 2).
+
+    Inside a group the G − 1 intervals hold the group's own F_z and u (E, Γ of :func:`slip_transition`),
+    each with the process noise of one interval (covariance Q = diag(1/w²), :func:`process_weights`):
+    z_j = Aⱼ z + bⱼ u + ξⱼ, Aⱼ = Eʲ, bⱼ = Σ_i<j Eⁱ Γ, ξⱼ₊₁ = E ξⱼ + εⱼ. The mean over the group is
+    M = Σ Aⱼ / G, μ = Σ bⱼ / G and η̄ = Σ ξⱼ / G; the interval from the last sample to the next block is
+    :func:`sample_blocks`' (E_k, Γ_k from both blocks' F_z), so P = E_k A_G−1, g = E_k b_G−1 + Γ_k / 2,
+    g′ = Γ_k / 2 and η = E_k ξ_G−1 + ε. The covariances of (ξ, Σ ξ) follow from their joint recursion."""
+    count = np.asarray(count, dtype=np.int64)
+    m = len(count)
+    w = process_weights(dt, sigma_acc)
     Q = np.diag(1.0 / w**2)
-    P, g, g2 = E.copy(), 0.5 * G, 0.5 * G
-    Wm = np.broadcast_to(np.diag(w), E.shape).copy()
-    after, before = span[:-1, 1], span[1:, 0]
-    idx = np.flatnonzero((after > 0) | (before > 0))
-    if not idx.size:
-        return P, g, g2, Wm
-    Ein, Gin = slip_transition(np.repeat(Fz, 2, axis=0), dt)
-    Ein, Gin = Ein[0::2], Gin[0::2]                  # each block's own interval (n, 2, 2), (n, 2)
+    E, G = slip_transition(Fz, dt)
+    M = np.broadcast_to(np.eye(2), (m, 2, 2)).copy()
+    mu = np.zeros((m, 2))
+    A_last = M.copy()
+    b_last = np.zeros((m, 2))
+    mean_cov = np.zeros((m, 2, 2))
+    xi_cov = np.zeros((m, 2, 2))
+    sum_xi = np.zeros((m, 2, 2))            # Cov(Σ ξ / G, ξ_G−1)
+    idx = np.flatnonzero(count > 1)
+    if idx.size:
+        Ein, Gin = slip_transition(np.repeat(Fz[idx], 2, axis=0), dt)
+        Ein, Gin = Ein[0::2], Gin[0::2]
+        k, c = len(idx), count[idx]
+        A = np.broadcast_to(np.eye(2), (k, 2, 2)).copy()
+        b = np.zeros((k, 2))
+        sA, sb = A.copy(), b.copy()
+        # the joint covariance of (ξ_j, Σ_l≤j ξ_l): T = [[E, 0], [E, I]], noise [I; I] ε
+        T = np.zeros((k, 4, 4))
+        T[:, :2, :2] = T[:, 2:, :2] = Ein
+        T[:, 2:, 2:] = np.eye(2)
+        BQB = np.tile(Q, (2, 2))
+        Pi = np.zeros((k, 4, 4))
+        for j in range(int(c.max()) - 1):
+            on = (j < c - 1)
+            A_new = np.matmul(Ein, A)
+            b_new = np.einsum("kab,kb->ka", Ein, b) + Gin
+            Pi_new = np.matmul(np.matmul(T, Pi), T.transpose(0, 2, 1)) + BQB
+            A = np.where(on[:, None, None], A_new, A)
+            b = np.where(on[:, None], b_new, b)
+            Pi = np.where(on[:, None, None], Pi_new, Pi)
+            sA += on[:, None, None] * A
+            sb += on[:, None] * b
+        cf = c.astype(float)
+        M[idx], mu[idx] = sA / cf[:, None, None], sb / cf[:, None]
+        A_last[idx], b_last[idx] = A, b
+        mean_cov[idx] = Pi[:, 2:, 2:] / cf[:, None, None] ** 2
+        xi_cov[idx] = Pi[:, :2, :2]
+        sum_xi[idx] = Pi[:, 2:, :2] / cf[:, None, None]
+    Ek = E
+    P = np.matmul(Ek, A_last[:-1])
+    g = np.einsum("kab,kb->ka", Ek, b_last[:-1]) + 0.5 * G
+    step_cov = np.matmul(np.matmul(Ek, xi_cov[:-1]), Ek.transpose(0, 2, 1)) + Q
+    cross = np.matmul(sum_xi[:-1], Ek.transpose(0, 2, 1))
+    return GroupDynamics(count=count, M=M, mu=mu, P=P, g=g, g2=0.5 * G, mean_cov=mean_cov, step_cov=step_cov,
+                         cross=cross)
 
-    def held(nodes, count):
-        """E^c, Σ_j<c Eʲ Γ and Σ_j<c Eʲ Q Eʲᵀ of the blocks ``nodes`` held ``count`` intervals."""
-        k = len(nodes)
-        power = np.broadcast_to(np.eye(2), (k, 2, 2)).copy()
-        S, C = np.zeros((k, 2)), np.zeros((k, 2, 2))
-        for j in range(int(count.max(initial=0))):
-            on = (j < count)[:, None, None]
-            S += on[:, :, 0] * np.einsum("kab,kb->ka", power, Gin[nodes])
-            C += on * np.matmul(np.matmul(power, Q), power.transpose(0, 2, 1))
-            power = np.where(on, np.matmul(Ein[nodes], power), power)
-        return power, S, C
 
-    Pa, Sa, Ca = held(idx, after[idx])
-    Pb, Sb, Cb = held(idx + 1, before[idx])
-    Ek, Gk = E[idx], G[idx]
-    P[idx] = Pb @ Ek @ Pa
-    g[idx] = np.einsum("kab,kb->ka", Pb, np.einsum("kab,kb->ka", Ek, Sa) + 0.5 * Gk)
-    g2[idx] = np.einsum("kab,kb->ka", Pb, 0.5 * Gk) + Sb
-    mid = Ek @ Ca @ Ek.transpose(0, 2, 1) + Q
-    cov = Pb @ mid @ Pb.transpose(0, 2, 1) + Cb
-    Wm[idx] = np.linalg.inv(np.linalg.cholesky(cov))
-    return P, g, g2, Wm
+def group_sensor_factor(Hz: np.ndarray, weights: np.ndarray, dyn: GroupDynamics) -> np.ndarray:
+    """(len(dyn.grouped), 8, 8) the lower Cholesky factor of each group's weighted sensor rows' covariance,
+    I + H η̄ Hᵀ with H = weights × H_z: the group's mean slip moves with the process noise inside it. A
+    group's weighted residual is this factor times its whitened rows' (:func:`sample_blocks`)."""
+    idx = dyn.grouped
+    Hw = weights[idx][:, :, None] * Hz[idx]
+    cov = np.eye(N_Y)[None] + np.matmul(np.matmul(Hw, dyn.mean_cov[idx]), Hw.transpose(0, 2, 1))
+    return np.linalg.cholesky(cov)
 
 
 def slip_transition(Fz: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

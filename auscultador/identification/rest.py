@@ -30,7 +30,7 @@ from .problem import Blocks
 #: ``REST_TRAVEL`` m of its first sample (1e-5 m moves a contact by 4e-4 of a 25 mm knot span).
 REST_SPEED, REST_ACCELERATION, REST_TRAVEL = 1e-4, 1e-3, 1e-5
 #: Longest group, s.
-GROUP_TIME = 0.5
+GROUP_TIME = 1.0
 
 
 @dataclass(frozen=True)
@@ -42,7 +42,7 @@ class RestGroups:
     node
         (n,) each sample's node (non-decreasing, consecutive samples of a node are consecutive).
     rep
-        (m,) the sample each node is linearized at, and its slip state is at (its middle one).
+        (m,) the sample each node is linearized at and its slip state is at (its first).
     count
         (m,) samples per node.
     """
@@ -100,20 +100,11 @@ class RestGroups:
                     else:
                         k0 = k
         node = np.cumsum(first) - 1
-        count = np.bincount(node).astype(np.int64)
-        # the state at the middle sample: the group's mean slip is its value there to first order
-        return cls(node=node, rep=np.flatnonzero(first) + (count - 1) // 2, count=count)
+        return cls(node=node, rep=np.flatnonzero(first), count=np.bincount(node).astype(np.int64))
 
     @property
     def n_nodes(self) -> int:
         return len(self.rep)
-
-    @property
-    def span(self) -> np.ndarray:
-        """(m, 2) each node's samples before and after its representative."""
-        first = np.flatnonzero(np.r_[True, self.node[1:] != self.node[:-1]])
-        before = self.rep - first
-        return np.column_stack([before, self.count - 1 - before])
 
     @property
     def condensed(self) -> bool:
@@ -144,26 +135,28 @@ class RestGroups:
         return x if not self.condensed else x[self.rep]
 
     def expand_post(self, post: np.ndarray, r_node: np.ndarray, residual: np.ndarray, weights: np.ndarray,
-                    w_node: np.ndarray) -> np.ndarray:
-        """(n, 8) each sample's weighted residual after the step, from the nodes' ``post`` (m, 8) and weighted
-        rows ``r_node`` (m, 8) (so J δ = r_node − post) and the samples' own ``residual`` and ``weights``."""
+                    rows: NodeRows) -> np.ndarray:
+        """(n, 8) each sample's weighted residual after the step, from the nodes' whitened ``post`` (m, 8) and
+        whitened rows ``r_node`` (m, 8) (so J δ = r_node − post), the samples' own ``residual`` and ``weights``
+        and the nodes' :class:`NodeRows`."""
         if not self.condensed:
             return post
+        step = rows.unwhiten(r_node - post)
         with np.errstate(invalid="ignore", divide="ignore"):
-            unit_step = np.where(w_node > 0, (r_node - post) / np.where(w_node > 0, w_node, 1.0), 0.0)
+            unit_step = np.where(rows.weights > 0, step / np.where(rows.weights > 0, rows.weights, 1.0), 0.0)
         return weights * (residual - unit_step[self.node])
 
-    def expand_blocks(self, blocks: Blocks, residual: np.ndarray, weights: np.ndarray, w_node: np.ndarray,
+    def expand_blocks(self, blocks: Blocks, residual: np.ndarray, weights: np.ndarray, rows: NodeRows,
                       n_rows: int) -> Blocks:
         """Per-sample sensor blocks (n, ``n_rows``, cols) from the nodes' (the first ``n_rows`` rows of each
-        node's block, scaled from the node's weight to the sample's ``weights``; r the sample's own weighted
-        ``residual``): what :mod:`.coloured` draws noise through, sample by sample."""
+        node's block, unwhitened and scaled from the node's weight to the sample's ``weights``; r the sample's
+        own weighted ``residual``): what :mod:`.coloured` draws noise through, sample by sample."""
         if not self.condensed:
             return blocks
+        w_node = rows.weights[self.node]
         with np.errstate(invalid="ignore", divide="ignore"):
-            f = np.where(w_node[self.node] > 0, weights / np.where(w_node[self.node] > 0, w_node[self.node], 1.0),
-                         0.0)
-        J = blocks.J[self.node, :n_rows] * f[:, :, None]
+            f = np.where(w_node > 0, weights / np.where(w_node > 0, w_node, 1.0), 0.0)
+        J = rows.unwhiten(blocks.J[:, :n_rows])[self.node] * f[:, :, None]
         return Blocks(J=J, r=weights * residual, cols=blocks.cols[self.node])
 
     def stats(self, dt: float) -> dict:
@@ -171,6 +164,25 @@ class RestGroups:
         big = self.count > 1
         return {"samples": int(len(self.node)), "nodes": int(self.n_nodes), "groups": int(big.sum()),
                 "samples_condensed": int(self.count[big].sum()), "rest_time": float(self.count[big].sum() * dt)}
+
+
+@dataclass(frozen=True)
+class NodeRows:
+    """The nodes' sensor rows as assembled: their weights (m, 8) and, for the nodes of several samples
+    (``grouped``), the Cholesky factors (k, 8, 8) that whitened them with the group's slip noise
+    (:func:`.problem.group_sensor_factor`)."""
+
+    weights: np.ndarray
+    grouped: np.ndarray
+    factor: np.ndarray
+
+    def unwhiten(self, x: np.ndarray) -> np.ndarray:
+        """Whitened sensor rows ``x`` (m, 8, …) back to weighted ones (a copy)."""
+        out = np.array(x, dtype=float, copy=True)
+        if self.grouped.size:
+            g = self.grouped
+            out[g] = np.einsum("kab,kb...->ka...", self.factor, x[g])
+        return out
 
 
 def _sum_by(node: np.ndarray, x: np.ndarray, m: int) -> np.ndarray:
