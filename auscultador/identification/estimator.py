@@ -58,7 +58,7 @@ from .problem import (
     sample_blocks,
     value_blocks,
 )
-from .rest import NodeRows, RestGroups
+from .rest import Elimination, FullSystem, NodeRows, RestGroups, rest_plan
 from .result import BANDS, IdentificationResult, band_pass
 
 logger = logging.getLogger(__name__)
@@ -324,6 +324,17 @@ class Identifier:
         else:
             rows = NodeRows(weights, dynamics.grouped, group_sensor_factor(lin.Hz, weights, dynamics))
         blocks = [sensor]
+        drift_Q = self._drift_Q if self.drift is not None else None
+        self._elimination = None
+        if len(self._rest_plan.chains):
+            # the standstills' own unknowns (their groups' slip, their drift steps) eliminated: each
+            # standstill becomes one dense block on the coefficients under the vehicle and its neighbours
+            elim = Elimination(layout, self._rest_plan, sensor,
+                               None if self.drift is None else self.drift.ids(layout.extra0), drift_Q,
+                               state.drift)
+            blocks = elim.kept_blocks(sensor) + elim.blocks
+            drift_Q = elim.drift_Q_main
+            self._elimination = elim
         if self._calibration.size:
             blocks.append(value_blocks(layout, self._calibration, state.coeffs, o.calibration_sigma))
         # the band must hold the blocks and the prior's couplings (coefficients up to `reach` knots apart)
@@ -333,12 +344,21 @@ class Identifier:
                                 - layout.position[layout.coeff_id(j, 0)]).max(initial=0)) + N_CHANNELS
         if self.drift is not None and self.drift.m > 1:
             ids = self.drift.ids(layout.extra0)
-            prior_span = max(prior_span, int(np.abs(layout.position[ids[1:]] - layout.position[ids[:-1]]).max()))
+            # an eliminated step's couplings went into its standstill's block
+            gone = self._rest_plan.all_steps
+            pair = ~(np.isin(np.arange(self.drift.m - 1), gone) | np.isin(np.arange(1, self.drift.m), gone))
+            if pair.any():
+                prior_span = max(prior_span, int(np.abs(layout.position[ids[1:][pair]]
+                                                        - layout.position[ids[:-1][pair]]).max()))
         neq = NormalEquations(layout, max(NormalEquations.bandwidth(layout, blocks), prior_span) + N_CHANNELS)
         for b in blocks:
             neq.add(b)
         if self.drift is not None:
-            neq.add_precision(self.drift.ids(layout.extra0).ravel(), self._drift_Q, state.drift.ravel())
+            neq.add_precision(self.drift.ids(layout.extra0).ravel(), drift_Q, state.drift.ravel())
+        if self._elimination is not None:
+            # the eliminated unknowns stay in the layout, decoupled (their values come by back-substitution)
+            e = self._elimination.ids
+            neq.add_precision(e, sps.identity(len(e), format="csr"), np.zeros(len(e)))
         # the slip starts at rest as the nominal run does: a weak pin of δyS at the first two samples
         neq.add_precision(np.array([0, 1]), sps.identity(2, format="csr") / 1e-4**2, np.zeros(2))
         neq.add_corner_prior(self.param_precision, state.params - self.sensor_prior.mean)
@@ -369,6 +389,9 @@ class Identifier:
         band, border, corner, g, h = full.matrices()
         system = BorderedBandedSystem(band, border, corner)
         d_pos, d_par = system.solve(g, h)
+        if self._elimination is not None:
+            d = self._elimination.complete(np.concatenate([layout.by_id(d_pos), d_par]))
+            d_pos = d[:layout.n_A][layout.order]
         d_z, d_c, _ = layout.split(d_pos, d_par)
         self._last_delta = (d_z, d_c, layout.extra(d_pos), d_par)
         return system, d_c, d_par
@@ -421,6 +444,8 @@ class Identifier:
         groups = (RestGroups.from_advance(self.meas.t, self.encoder_jet,
                                           None if self.drift is None else self.drift.step)
                   if o.condense_rest else RestGroups.identity(len(self.meas.t)))
+        self._rest_plan = rest_plan(groups, None if self.drift is None else self.drift.step)
+        self._elimination = None
         state = _State(coeffs=np.zeros((basis.n, N_CHANNELS)), params=self.sensor_prior.mean.copy(),
                        amplitude=np.full(N_CHANNELS, amp0),
                        drift=np.zeros((self.drift.m if self.drift is not None else 0, len(BIAS_CHANNELS))))
@@ -488,8 +513,16 @@ class Identifier:
             self.timing["linearize"] += time.perf_counter() - t0
             lin, dG_enc = self._encoder_frame(lin, state)
             z_keys = _z_keys(basis, lin.contacts)
-            layout = Layout(groups.n_nodes, basis, z_keys, sm.N_PARAMETERS,
-                            None if self.drift is None else self.drift.keys(z_keys[groups.node]))
+            drift_keys = None if self.drift is None else self.drift.keys(z_keys[groups.node])
+            if len(self._rest_plan.chains):
+                # the eliminated unknowns at the end of the order, out of the band's way
+                z_keys = z_keys.copy()
+                z_keys[self._rest_plan.nodes] = basis.n + 10.0
+                if drift_keys is not None:
+                    drift_keys = drift_keys.reshape(self.drift.m, -1)
+                    drift_keys[self._rest_plan.all_steps] = basis.n + 10.0
+                    drift_keys = drift_keys.ravel()
+            layout = Layout(groups.n_nodes, basis, z_keys, sm.N_PARAMETERS, drift_keys)
             t0 = time.perf_counter()
             neq, sensor, node_rows = self._assemble(layout, lin, residual, J_params, dG_enc, state, dt, groups)
             self.timing["assemble"] += time.perf_counter() - t0
@@ -570,6 +603,8 @@ class Identifier:
         sensor, post, groups, residual, weights, node_rows = self._last_fit
         # coloured draws noise sample by sample: the groups' rows spread back over their samples
         sensor = groups.expand_blocks(sensor, residual, weights, node_rows, N_Y)
+        if self._elimination is not None:
+            system = FullSystem(system, layout, self._elimination)
         mask = self.weights > 0
         dt = self.meas.dt
         rng = np.random.default_rng(20261221)

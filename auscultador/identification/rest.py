@@ -192,3 +192,219 @@ def _sum_by(node: np.ndarray, x: np.ndarray, m: int) -> np.ndarray:
     if len(out) != m:
         raise ValueError("internal: every node must hold a sample")
     return out
+
+
+# ---- the standstills' own unknowns eliminated -----------------------------------------------------------------
+@dataclass(frozen=True)
+class RestPlan:
+    """Which unknowns a standstill keeps to itself: the slip states of its groups and the drift steps none of
+    whose samples move (:func:`rest_plan`). They are eliminated before the banded solve (:class:`Elimination`):
+    every group at rest sees the same coefficients under the vehicle, so in the band they would all sit next
+    to those and widen the band of the whole problem by their number (9 per two seconds of rest).
+
+    Attributes
+    ----------
+    chains
+        (k, 2) first and last node of each run of consecutive groups.
+    steps
+        Per chain, the drift steps (indices) it eliminates.
+    """
+
+    chains: np.ndarray
+    steps: list
+
+    @property
+    def nodes(self) -> np.ndarray:
+        """Every node whose slip state is eliminated."""
+        if not len(self.chains):
+            return np.zeros(0, dtype=np.int64)
+        return np.concatenate([np.arange(a, b + 1) for a, b in self.chains])
+
+    @property
+    def all_steps(self) -> np.ndarray:
+        return np.concatenate(self.steps) if self.steps else np.zeros(0, dtype=np.int64)
+
+
+def rest_plan(groups: RestGroups, step: np.ndarray | None) -> RestPlan:
+    """The :class:`RestPlan` of ``groups``; ``step`` (n,) each sample's drift step (``None``: no drift)."""
+    grouped = np.flatnonzero(groups.count > 1)
+    if not grouped.size:
+        return RestPlan(chains=np.zeros((0, 2), dtype=np.int64), steps=[])
+    cut = np.flatnonzero(np.diff(grouped) > 1)
+    chains = np.column_stack([grouped[np.r_[0, cut + 1]], grouped[np.r_[cut, len(grouped) - 1]]])
+    steps = []
+    if step is None:
+        steps = [np.zeros(0, dtype=np.int64) for _ in chains]
+    else:
+        step = np.asarray(step)
+        m = int(step.max()) + 1
+        starts = np.flatnonzero(np.r_[True, step[1:] != step[:-1]])
+        lo = np.full(m, np.iinfo(np.int64).max)
+        hi = np.full(m, -1)
+        np.minimum.at(lo, step[starts], np.minimum.reduceat(groups.node, starts))
+        np.maximum.at(hi, step[starts], np.maximum.reduceat(groups.node, starts))
+        for a, b in chains:
+            steps.append(np.flatnonzero((lo >= a) & (hi <= b)))
+    return RestPlan(chains=chains, steps=steps)
+
+
+@dataclass
+class _Chain:
+    e: np.ndarray           # eliminated ids
+    b: np.ndarray           # the ids they couple to (band ids first, border last)
+    factor: tuple           # Cholesky factor of K_ee
+    Keb: np.ndarray         # (|e|, |b|)
+    g_e: np.ndarray         # (|e|,)
+
+
+class Elimination:
+    """The standstills' own unknowns (:class:`RestPlan`) eliminated from the normal equations: each chain's
+    blocks and drift prior become one dense block on the unknowns they couple to (its Schur complement, as
+    whitened rows: :attr:`blocks`), and its eliminated unknowns follow from the solution by
+    back-substitution (:meth:`complete`, :meth:`solve_ids`). The posterior of every other unknown is exact.
+    The eliminated unknowns stay in the :class:`.problem.Layout` (at the end of its order, decoupled: a unit
+    precision, :attr:`ids`), so the blocks keep their columns.
+
+    Parameters
+    ----------
+    layout, plan
+        The problem's layout and the standstills' plan.
+    sensor
+        The sensor blocks of every node (:func:`.problem.sample_blocks`).
+    drift_ids, drift_Q, drift_current
+        The drift steps' ids (m, 7), their prior precision (step-major) and current values, or ``None``.
+    """
+
+    def __init__(self, layout, plan: RestPlan, sensor: Blocks, drift_ids: np.ndarray | None = None,
+                 drift_Q=None, drift_current: np.ndarray | None = None):
+        from scipy.linalg import cho_factor, cho_solve
+
+        self.n_A = layout.n_A
+        self.chains: list[_Chain] = []
+        self.blocks: list[Blocks] = []
+        m = len(sensor.r)
+        touched_all = np.zeros(m, dtype=bool)
+        Q = None if drift_Q is None else drift_Q.tocsr()
+        Q_local_all = None
+        for (a, b), steps in zip(plan.chains, plan.steps, strict=True):
+            e = [2 * np.arange(a, b + 1), 2 * np.arange(a, b + 1) + 1]
+            d_e = drift_ids[steps].ravel() if drift_ids is not None and len(steps) else np.zeros(0, dtype=np.int64)
+            e = np.sort(np.concatenate(e + [d_e]))
+            z_first = np.where(np.arange(m) == m - 1, max(m - 2, 0), np.arange(m))
+            touched = np.flatnonzero((z_first >= a - 1) & (z_first <= b))
+            touched_all[touched] = True
+            ids = [sensor.cols[touched].ravel()]
+            Ql = None
+            if len(d_e):
+                # the random walk's increments that touch the chain's steps, and their share of the
+                # neighbouring steps' diagonal
+                loc = d_e - drift_ids[0, 0]
+                rows = Q[loc]
+                nb_loc = np.setdiff1d(rows.indices, loc)
+                all_loc = np.concatenate([loc, nb_loc])
+                Ql = Q[all_loc][:, all_loc].toarray()
+                ne_ = len(loc)
+                Ql[ne_:, ne_:] = 0.0
+                Ql[ne_:, ne_:][np.diag_indices(len(nb_loc))] = -Ql[ne_:, :ne_].sum(axis=1)
+                d_all = all_loc + drift_ids[0, 0]
+                ids.append(d_all)
+                Q_local_all = _accumulate(Q_local_all, Ql, all_loc, Q.shape)
+            U = np.unique(np.concatenate(ids))
+            L = len(U)
+            K = np.zeros((L, L))
+            g = np.zeros(L)
+            for k in touched:
+                ix = np.searchsorted(U, sensor.cols[k])
+                Jk = sensor.J[k]
+                K[np.ix_(ix, ix)] += Jk.T @ Jk
+                g[ix] += Jk.T @ sensor.r[k]
+            if Ql is not None:
+                ix = np.searchsorted(U, d_all)
+                K[np.ix_(ix, ix)] += Ql
+                g[ix] -= Ql @ drift_current.ravel()[all_loc]
+            ie = np.searchsorted(U, e)
+            ib = np.setdiff1d(np.arange(L), ie)
+            fac = cho_factor(K[np.ix_(ie, ie)], lower=True)
+            Keb = K[np.ix_(ie, ib)]
+            X = cho_solve(fac, np.column_stack([Keb, g[ie]]))
+            S = K[np.ix_(ib, ib)] - Keb.T @ X[:, :-1]
+            gt = g[ib] - Keb.T @ X[:, -1]
+            lam, V = np.linalg.eigh(0.5 * (S + S.T))
+            keep = lam > 1e-12 * max(lam.max(initial=0.0), 1e-300)
+            lam, V = lam[keep], V[:, keep]
+            Jb = (np.sqrt(lam)[:, None] * V.T)
+            rb = (V.T @ gt) / np.sqrt(lam)
+            self.blocks.append(Blocks(J=Jb[None], r=rb[None], cols=U[ib][None]))
+            self.chains.append(_Chain(e=e, b=U[ib], factor=fac, Keb=Keb, g_e=g[ie]))
+        self.ids = (np.concatenate([c.e for c in self.chains]) if self.chains else np.zeros(0, dtype=np.int64))
+        #: the sensor blocks the chains took, and the drift prior's share they took (to be left out of the rest)
+        self.touched = touched_all
+        self.drift_Q_main = None
+        if Q is not None:
+            self.drift_Q_main = (Q - Q_local_all).tocsr() if Q_local_all is not None else Q
+            self.drift_Q_main.eliminate_zeros()
+
+    def kept_blocks(self, sensor: Blocks) -> list[Blocks]:
+        """The sensor blocks no chain took, as views of contiguous runs (no copy of the bulk)."""
+        keep = ~self.touched
+        edges = np.flatnonzero(np.diff(np.r_[0, keep.astype(np.int8), 0]))
+        return [Blocks(J=sensor.J[i:j], r=sensor.r[i:j], cols=sensor.cols[i:j])
+                for i, j in zip(edges[0::2], edges[1::2], strict=True)]
+
+    def complete(self, d: np.ndarray) -> np.ndarray:
+        """The solution ``d`` (ids, …) with the eliminated unknowns back-substituted from the others."""
+        from scipy.linalg import cho_solve
+
+        d = np.array(d, copy=True)
+        for c in self.chains:
+            rhs = c.g_e.reshape((-1,) + (1,) * (d.ndim - 1)) - np.tensordot(c.Keb, d[c.b], axes=(1, 0))
+            d[c.e] = cho_solve(c.factor, rhs)
+        return d
+
+    def solve_ids(self, system, layout, g_id: np.ndarray) -> np.ndarray:
+        """H⁻¹ g of the whole problem (eliminated unknowns included) for right-hand sides ``g_id`` (ids, k),
+        through the reduced ``system``."""
+        from scipy.linalg import cho_solve
+
+        g = np.array(g_id, dtype=float, copy=True)
+        ge = []
+        for c in self.chains:
+            ge.append(g[c.e].copy())
+            g[c.b] -= c.Keb.T @ cho_solve(c.factor, g[c.e])
+            g[c.e] = 0.0
+        gp = np.empty_like(g)
+        gp[layout.position] = g
+        d_pos, d_border = system.solve(gp[:layout.n_A], gp[layout.n_A:])
+        d = np.empty_like(g)
+        d[layout.order] = d_pos
+        d[layout.n_A:] = d_border
+        for c, g_e in zip(self.chains, ge, strict=True):
+            d[c.e] = cho_solve(c.factor, g_e - c.Keb @ d[c.b])
+        return d
+
+
+def _accumulate(acc, Ql: np.ndarray, loc: np.ndarray, shape):
+    """``acc`` plus the dense ``Ql`` on rows and columns ``loc`` of a sparse matrix of ``shape``."""
+    import scipy.sparse as sps
+
+    r, c = np.meshgrid(loc, loc, indexing="ij")
+    part = sps.csr_matrix((Ql.ravel(), (r.ravel(), c.ravel())), shape=shape)
+    return part if acc is None else acc + part
+
+
+class FullSystem:
+    """A factorization of the reduced problem (:class:`Elimination`) that solves the whole one: ``solve`` as
+    :class:`.banded.BorderedBandedSystem`'s (position order), the eliminated unknowns back-substituted; every
+    other method is the reduced system's (exact for the unknowns it keeps)."""
+
+    def __init__(self, system, layout, elimination: Elimination):
+        self.system, self.layout, self.elimination = system, layout, elimination
+
+    def solve(self, g: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lay = self.layout
+        g_id = np.concatenate([np.asarray(g)[lay.position[:lay.n_A]], np.asarray(h)], axis=0)
+        d = self.elimination.solve_ids(self.system, lay, g_id)
+        return d[:lay.n_A][lay.order], d[lay.n_A:]
+
+    def __getattr__(self, name):
+        return getattr(self.system, name)
