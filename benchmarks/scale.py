@@ -169,12 +169,14 @@ def child(folder: Path) -> int:
 
     meta = json.loads((folder / "run.json").read_text())
     t0 = time.perf_counter()
-    est = au.identify(folder / "measurements.csv", folder / "design", meta["start"])
+    options = au.IdentificationOptions(**meta.get("options", {}))
+    est = au.identify(folder / "measurements.csv", folder / "design", meta["start"], options=options)
     wall = time.perf_counter() - t0
     its = est.stats.get("iterations") or [{}]
     out = {"wall": wall, "peak_rss": vm_hwm_bytes(), "converged": bool(est.stats.get("converged")),
            "bandwidth": its[-1].get("bandwidth"), "unknowns": its[-1].get("unknowns"), "iterations": len(its),
-           "surveyed": float(est.s[-1] - est.s[0]), "stopped": est.stats.get("stopped")}
+           "surveyed": float(est.s[-1] - est.s[0]), "stopped": est.stats.get("stopped"),
+           "timing": est.stats.get("timing")}
     tmp = folder / "identify.json.tmp"
     tmp.write_text(json.dumps(out, default=float))
     os.replace(tmp, folder / "identify.json")
@@ -304,6 +306,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout", type=float, default=3600.0, help="per-run timeout of identify, s (default 3600)")
     p.add_argument("--json", type=Path, help="dump everything here")
     p.add_argument("--keep", action="store_true", help="keep the run folders (printed)")
+    p.add_argument("--identify-options", type=json.loads, default={},
+                   help='IdentificationOptions fields as JSON, e.g. \'{"solver": "banded"}\'')
     args = p.parse_args(argv)
     if args.child is not None:
         return child(args.child)
@@ -355,7 +359,7 @@ def main(argv: list[str] | None = None) -> int:
                 rec["status"] = f"not built: {type(exc).__name__}: {exc}"[:160]
                 print(f"[{length:g} m {pattern}] {rec['status']}", flush=True)
                 continue
-            (folder / "run.json").write_text(json.dumps({"start": spec.start}))
+            (folder / "run.json").write_text(json.dumps({"start": spec.start, "options": args.identify_options}))
             print(f"[{length:g} m {pattern}] {rec['samples']} samples, {rec['driven']:.1f} m driven, built "
                   f"{rec['build_time']:.1f} s, simulated {rec['simulate_time']:.1f} s; identifying"
                   + (f" (predicted {guess / 1e9:.1f} GB)" if guess else "") + " ...", flush=True)

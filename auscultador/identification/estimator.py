@@ -41,6 +41,7 @@ from . import coloured
 from . import sensor_model as sm
 from .banded import BorderedBandedSystem
 from .drift import DriftSteps
+from .frontal import FrontalEquations
 from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, linearizer_for
 from .marks import Marks
 from .measurements import Measurements
@@ -154,6 +155,10 @@ class Identifier:
         self.meas = measurements
         self.options = o = options or IdentificationOptions()
         self.source = source
+        if o.solver not in ("frontal", "banded"):
+            raise InputError(f"solver must be 'frontal' or 'banded', got {o.solver!r}")
+        if not (isinstance(o.front_samples, int) and 1 <= o.front_samples <= 4096):
+            raise InputError(f"front_samples must be an integer within 1 .. 4096, got {o.front_samples!r}")
         if not (np.isfinite(o.knot_spacing) and 0.01 <= o.knot_spacing <= 0.5):
             raise InputError(f"knot spacing must be within 0.01 .. 0.5 m, got {o.knot_spacing}")
         for name in ("prior_wavelength_max", "vertical_wavelength_max"):
@@ -322,7 +327,12 @@ class Identifier:
         if self.drift is not None and self.drift.m > 1:
             ids = self.drift.ids(layout.extra0)
             prior_span = max(prior_span, int(np.abs(layout.position[ids[1:]] - layout.position[ids[:-1]]).max()))
-        neq = NormalEquations(layout, max(NormalEquations.bandwidth(layout, blocks), prior_span) + N_CHANNELS)
+        if o.solver == "frontal":
+            clock = np.full(layout.n_A, -1, dtype=np.int64)
+            clock[:2 * layout.n_t] = np.repeat(np.arange(layout.n_t) // o.front_samples, 2)
+            neq = FrontalEquations(layout, clock)
+        else:
+            neq = NormalEquations(layout, max(NormalEquations.bandwidth(layout, blocks), prior_span) + N_CHANNELS)
         for b in blocks:
             neq.add(b)
         if self.drift is not None:
@@ -334,6 +344,13 @@ class Identifier:
             J, r = self._mark_rows(state)
             neq.add_corner_rows(J, r)
         return neq, sensor
+
+    def _covariance(self, system):
+        """The coefficients' posterior covariances the EM update and σ need: the band of the inverse
+        (banded solver) or the frontal factor's selected inverse up to the prior's and the basis' reach."""
+        if isinstance(system, BorderedBandedSystem):
+            return system.inverse_band()
+        return system.coefficient_covariance(max(self._prior_reach, self._basis_width - 1))
 
     def _mark_rows(self, state: _State) -> tuple[np.ndarray, np.ndarray]:
         """The marks' whitened residuals (s_mark − s_V(t_mark))/σ and their Jacobian on the border: s_V =
@@ -354,8 +371,13 @@ class Identifier:
         for c in range(N_CHANNELS):
             full.add_precision(layout.coeff_id(np.arange(layout.basis.n), c), self._Q[c] / amplitude[c] ** 2,
                                state.coeffs[:, c])
-        band, border, corner, g, h = full.matrices()
-        system = BorderedBandedSystem(band, border, corner)
+        if isinstance(full, FrontalEquations):
+            system = full.factorize()
+            neq._front_max = full.bw
+            g, h = full.rhs()
+        else:
+            band, border, corner, g, h = full.matrices()
+            system = BorderedBandedSystem(band, border, corner)
         d_pos, d_par = system.solve(g, h)
         d_z, d_c, _ = layout.split(d_pos, d_par)
         self._last_delta = (d_z, d_c, layout.extra(d_pos), d_par)
@@ -396,6 +418,7 @@ class Identifier:
         hi_cal = self.start + o.calibration_length
         self._calibration = np.arange(lo_cal, hi_cal + 1e-9, 0.01) if o.calibration_length > 0 else np.zeros(0)
         self._Q = [self.prior[ch].coefficient_precision(basis.n, basis.h) for ch in CHANNELS]
+        self._basis_width = basis.width
         self._prior_reach = max(int(np.abs(q.row - q.col).max(initial=0)) for q in (Q.tocoo() for Q in self._Q))
         amp0 = 1.0 if o.prior_amplitude is None else float(o.prior_amplitude)
         self.drift = None
@@ -677,7 +700,7 @@ class Identifier:
         sweeps = 0
         while sweeps < self.options.amplitude_sweeps:
             t0 = time.perf_counter()
-            zb = system.inverse_band()
+            zb = self._covariance(system)
             self.timing["uncertainty"] += time.perf_counter() - t0
             new_amp = em_amplitudes(layout, zb, self._Q, state.coeffs + d_c, amplitude)
             sweeps += 1
@@ -699,7 +722,7 @@ class Identifier:
         if o.uncertainty and system is not None:
             t0 = time.perf_counter()
             u_out = self.encoder_position(s_out, state.params)
-            sigma = posterior_sigma(layout, system.inverse_band(), u_out)
+            sigma = posterior_sigma(layout, self._covariance(system), u_out)
             t1 = time.perf_counter()
             self.timing["sigma"] = t1 - t0
             if o.band_sigma_draws:

@@ -124,6 +124,11 @@ class IdentificationOptions:
         Options of the nominal runs (:class:`~auscultador.simulation.SolverOptions`, passed to IDAS); default:
         rtol 1e-5, atol 1e-7, compiled as ``compiled``, no lift-off check (an iterate may be unphysical on the
         way). rtol 1e-5 keeps the sensors within 0.06 σ of an rtol 1e-8 run (yaw rate; the others 1e-3 σ).
+    solver, front_samples
+        How the whole-run normal equations are solved: ``"frontal"`` (:mod:`.frontal`: eliminated front by
+        front along the run, ``front_samples`` samples a step, time and memory by the number of samples however
+        they fall along the track) or ``"banded"`` (:mod:`.banded`: one band along the track, set by its
+        densest stretch; the reference).
     verbose
         Log one line per iteration (logger ``auscultador``, level INFO).
     """
@@ -163,6 +168,8 @@ class IdentificationOptions:
     compiled: bool = True
     nominal_wavelength_min: float | None = 0.2
     simulation: SolverOptions | None = None
+    solver: str = "frontal"
+    front_samples: int = 32
     verbose: bool = True
 
     def for_track_wavelength_max(self, wavelength: float) -> IdentificationOptions:

@@ -1,5 +1,6 @@
 """What the posterior covariance gives, from the band of its inverse
-(:meth:`.banded.BorderedBandedSystem.inverse_band`): the covariances of coefficient pairs, each
+(:meth:`.banded.BorderedBandedSystem.inverse_band`, or the frontal factor's selected inverse,
+:meth:`.frontal.FrontalSystem.coefficient_covariance`): the covariances of coefficient pairs, each
 irregularity's standard deviation along the track, and the empirical-Bayes (EM) update of the prior amplitudes.
 """
 
@@ -26,20 +27,29 @@ def coefficient_covariance(layout: Layout, zb: np.ndarray, ja: np.ndarray, jb: n
     return zb[d, lo]
 
 
-def em_amplitudes(layout: Layout, zb: np.ndarray, precisions: list[sps.spmatrix], coeffs: np.ndarray,
+def _covariance(layout: Layout, zb):
+    """A function (ja, jb, channel) -> covariances from the inverse's band ``zb`` or, as it is, from a
+    :class:`.frontal.CoefficientCovariance`."""
+    if isinstance(zb, np.ndarray):
+        return lambda ja, jb, c: coefficient_covariance(layout, zb, ja, jb, c)
+    return zb
+
+
+def em_amplitudes(layout: Layout, zb, precisions: list[sps.spmatrix], coeffs: np.ndarray,
                   amplitude: np.ndarray) -> np.ndarray:
     """EM update of each channel's prior amplitude α (precision Q/α²): α² = (cᵀQc + tr(QΣ)) / n, clipped to
     0.05 … 20, with ``coeffs`` (n, 4) the posterior mean and Σ from ``zb``."""
     out = np.asarray(amplitude, dtype=float).copy()
+    cov = _covariance(layout, zb)
     for c in range(N_CHANNELS):
         Q = precisions[c].tocoo()
-        tr = float(np.sum(Q.data * coefficient_covariance(layout, zb, Q.row, Q.col, c)))
+        tr = float(np.sum(Q.data * cov(Q.row, Q.col, c)))
         a2 = (coeffs[:, c] @ (precisions[c] @ coeffs[:, c]) + tr) / layout.basis.n
         out[c] = float(np.clip(np.sqrt(max(a2, 0.0)), 0.05, 20.0))
     return out
 
 
-def posterior_sigma(layout: Layout, zb: np.ndarray, s: np.ndarray) -> np.ndarray:
+def posterior_sigma(layout: Layout, zb, s: np.ndarray) -> np.ndarray:
     """(len(s), 4) posterior standard deviation of each irregularity at ``s``: σ² = b(s)ᵀ Σ_c b(s), b the basis
     functions' values there."""
     i0, vals = layout.basis.local(s)
@@ -49,7 +59,8 @@ def posterior_sigma(layout: Layout, zb: np.ndarray, s: np.ndarray) -> np.ndarray
     ja = (i0[:, None, None] + m[None, :, None]) * np.ones((1, 1, width), dtype=int)
     jb = (i0[:, None, None] + m[None, None, :]) * np.ones((1, width, 1), dtype=int)
     weights = vals[:, :, None] * vals[:, None, :]
+    covariance = _covariance(layout, zb)
     for c in range(N_CHANNELS):
-        cov = coefficient_covariance(layout, zb, ja.ravel(), jb.ravel(), c).reshape(ja.shape)
+        cov = covariance(ja.ravel(), jb.ravel(), c).reshape(ja.shape)
         out[:, c] = np.sqrt(np.maximum(np.sum(weights * cov, axis=(1, 2)), 0.0))
     return out

@@ -1,0 +1,393 @@
+"""The whole-run normal equations eliminated front by front along the run (a frontal Cholesky in time).
+
+The unknowns of :mod:`.problem` — a slip state per sample, the irregularity coefficients, the drifting biases'
+steps and the dense border of sensor parameters — meet in residual blocks that each see one instant of the run.
+Ordered along the track and stored as one band (:mod:`.banded`), the band is set by the densest stretch: every
+slip state of the samples that fall in one knot span lies between two coefficients, so a standstill or a crawl
+widens the band of the whole matrix (4 485 instead of 415 for a 20 s stop).
+
+Here the run is cut into steps of a few samples ("clock" unknowns: the slip states, given a step each). Every
+unknown is activated at the first step whose residuals see it and eliminated at the last one; the border stays to
+the end. At each step the current front — the unknowns active then, a few slip states, the coefficients under the
+vehicle and within the prior's reach, the drift steps, the border — is a small dense matrix: the step's residuals
+are added, its finished unknowns eliminated (a dense Cholesky), and the Schur complement carried to the next step.
+That is an exact Cholesky of the whole matrix in that elimination order; its fill never leaves the front, so
+time and memory grow with the number of samples times the front (about 150) squared, however the samples fall
+along the track. The posterior covariances the estimator needs (coefficient pairs within the basis' and the
+prior's reach, the border's block) come from the same factor by a backward sweep (the Takahashi recursion on
+fronts), posterior draws by back substitution.
+
+Unknown ids are those of :class:`.problem.Layout` (band unknowns 0 … n_A − 1, then the border); the
+right-hand sides and solutions at the interface are in the layout's position order, as the banded solver's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sps
+from scipy.linalg import cho_solve, lapack, solve_triangular
+from threadpoolctl import threadpool_limits
+
+from ..errors import AuscultadorError
+from .linearization import N_CHANNELS
+from .problem import Blocks, Layout
+
+_ONE_THREAD = {"limits": 1, "user_api": "blas"}
+#: Knots of a margin coefficient step (only the prior sees them).
+_MARGIN_KNOTS = 8
+
+
+@dataclass
+class _Step:
+    """One step's elimination: the unknowns eliminated (ids, in the order of L11), the unknowns left in the front
+    (ids, rows of L21) and the factor's blocks."""
+
+    E: np.ndarray
+    R: np.ndarray
+    L11: np.ndarray
+    L21: np.ndarray
+
+
+class FrontalEquations:
+    """The normal equations as a list of contributions, each to be added at one step of the run.
+
+    Replaces :class:`.problem.NormalEquations` (same ``add…`` methods): nothing is summed into a global matrix;
+    the data's contributions are grouped by step once (:meth:`_data_steps`) and every factorization adds them,
+    with the priors, front by front.
+
+    Parameters
+    ----------
+    layout
+        The unknowns' ids.
+    clock
+        (n_A,) the step of each band unknown that fixes one (the slip states), −1 for the others.
+    """
+
+    def __init__(self, layout: Layout, clock: np.ndarray):
+        self.layout = layout
+        self.n = layout.n_A + layout.n_bias
+        self.clock = np.asarray(clock, dtype=np.int64)
+        self.blocks: list[Blocks] = []
+        self.sparse: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []   # (row ids, col ids, values), both halves
+        self.corner = np.zeros((layout.n_bias, layout.n_bias))
+        self.g = np.zeros(self.n)
+        self._data = None
+
+    @property
+    def bw(self) -> int:
+        """The largest front of the last factorization (for the iteration record; 0 before one)."""
+        return getattr(self, "_front_max", 0)
+
+    def copy(self) -> FrontalEquations:
+        """A copy that shares the data's blocks (never modified) and copies what a prior adds."""
+        out = FrontalEquations.__new__(FrontalEquations)
+        out.__dict__.update(self.__dict__)
+        out.sparse = list(self.sparse)
+        out.corner = self.corner.copy()
+        out.g = self.g.copy()
+        return out
+
+    def add(self, blocks: Blocks) -> None:
+        """Residual blocks r − J δ (their JᵀJ and Jᵀr)."""
+        self.blocks.append(blocks)
+        np.add.at(self.g, blocks.cols.ravel(), np.einsum("nrc,nr->nc", blocks.J, blocks.r).ravel())
+        self._data = None
+
+    def add_precision(self, ids: np.ndarray, Q, current: np.ndarray) -> None:
+        """A Gaussian prior ½ (x + δ)ᵀ Q (x + δ) on band unknowns ``ids`` (Q sparse) at values ``current``."""
+        Qc = sps.coo_matrix(Q)
+        ids = np.asarray(ids)
+        self.sparse.append((ids[Qc.row], ids[Qc.col], Qc.data.astype(float)))
+        np.add.at(self.g, ids, -(Q @ np.asarray(current, dtype=float)))
+
+    def add_corner_prior(self, precision: np.ndarray, current: np.ndarray) -> None:
+        """A Gaussian prior on the border unknowns (diagonal ``precision``) at current values."""
+        self.corner += np.diag(precision)
+        self.g[self.layout.n_A:] -= precision * current
+
+    def add_corner_rows(self, J: np.ndarray, r: np.ndarray) -> None:
+        """Residual rows on the border unknowns alone: r − J δ (J (rows, n_border), whitened)."""
+        self.corner += J.T @ J
+        self.g[self.layout.n_A:] += J.T @ r
+
+    def rhs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The right-hand side (g, h) in the layout's position order, as :meth:`.problem.NormalEquations.matrices`."""
+        lay = self.layout
+        g = np.empty(lay.n_A)
+        g[lay.position[:lay.n_A]] = self.g[:lay.n_A]
+        return g, self.g[lay.n_A:].copy()
+
+    # ---- the elimination order ------------------------------------------------------------------------------
+    def _homes(self) -> np.ndarray:
+        """Each unknown's first step: the clock's for the slip states, the first step of a block that sees it
+        for the others (blocks step at their latest clock unknown); unseen band unknowns take the step of the
+        last one seen before them in id order (coefficients and drift steps are numbered along the run)."""
+        n, nA = self.n, self.layout.n_A
+        home = np.full(n, np.iinfo(np.int64).max)
+        clock = np.concatenate([self.clock, np.full(n - nA, -1)])
+        for b in self.blocks:
+            c = clock[b.cols]
+            if (c >= 0).any():
+                step = c.max(axis=1)
+                seen = c.max(axis=1) >= 0
+                np.minimum.at(home, b.cols[seen].ravel(), np.repeat(step[seen], b.cols.shape[1]))
+        home[:nA] = np.where(self.clock >= 0, self.clock, home[:nA])
+        unseen = home == np.iinfo(np.int64).max
+        filled = np.where(unseen, -1, home)
+        filled[:nA] = np.maximum.accumulate(np.maximum(filled[:nA], 0))
+        home = np.where(unseen, filled, home)
+        # the coefficients only the prior sees (the basis' margins beyond the contacts, room for the encoder's
+        # scale to move them) are stepped outwards from the seen ones, a few knots a step, the far ends
+        # first and last: one front holding a long margin at once would be a large dense block
+        lay = self.layout
+        c0, c1 = 2 * lay.n_t, lay.extra0
+        knot = (np.arange(c0, c1) - c0) // N_CHANNELS
+        seen_c = ~unseen[c0:c1]
+        if seen_c.any() and not seen_c.all():
+            j_first, j_last = knot[seen_c].min(), knot[seen_c].max()
+            hc = home[c0:c1]
+            t_first, t_last = hc[seen_c].min(), hc[seen_c].max()
+            before, after = ~seen_c & (knot < j_first), ~seen_c & (knot > j_last)
+            hc[before] = t_first - -(-(j_first - knot[before]) // _MARGIN_KNOTS)
+            hc[after] = t_last + -(-(knot[after] - j_last) // _MARGIN_KNOTS)
+            home[c0:c1] = hc
+        home[:nA] -= min(home[:nA].min(initial=0), 0)
+        home[nA:] = 0                    # the border is in every front
+        return home
+
+    def _data_steps(self):
+        """The data's contributions grouped by step, built once: per step the ids it touches, the dense
+        JᵀJ on them, and each unknown's first and last step."""
+        if self._data is not None:
+            return self._data
+        home = self._homes()
+        first, last = home.copy(), home.copy()
+        per_step: dict[int, list] = {}
+        for b in self.blocks:
+            step = home[b.cols].max(axis=1)
+            np.minimum.at(first, b.cols.ravel(), np.repeat(step, b.cols.shape[1]))
+            np.maximum.at(last, b.cols.ravel(), np.repeat(step, b.cols.shape[1]))
+            order = np.argsort(step, kind="stable")
+            bounds = np.flatnonzero(np.diff(step[order])) + 1
+            for sel in np.split(order, bounds):
+                if sel.size:
+                    per_step.setdefault(int(step[sel[0]]), []).append((b.J[sel], b.cols[sel]))
+        steps = {}
+        for t, parts in per_step.items():
+            ids = np.unique(np.concatenate([c.ravel() for _, c in parts]))
+            m = len(ids)
+            M = np.zeros(m * m)
+            for J, cols in parts:
+                loc = np.searchsorted(ids, cols)
+                P = np.matmul(J.transpose(0, 2, 1), J)
+                M += np.bincount((loc[:, :, None] * m + loc[:, None, :]).ravel(), P.ravel(), minlength=m * m)
+            steps[t] = (ids, M.reshape(m, m))
+        self._data = (home, first, last, steps)
+        return self._data
+
+    # ---- factorization ----------------------------------------------------------------------------------------
+    def factorize(self) -> FrontalSystem:
+        """The frontal Cholesky factor of the whole matrix (data, priors, border)."""
+        with threadpool_limits(**_ONE_THREAD):
+            return self._factorize()
+
+    def _factorize(self) -> FrontalSystem:
+        home, first0, last0, steps = self._data_steps()
+        n, nA = self.n, self.layout.n_A
+        first, last = first0.copy(), last0.copy()
+        if self.sparse:
+            ri = np.concatenate([s[0] for s in self.sparse])
+            ci = np.concatenate([s[1] for s in self.sparse])
+            vals = np.concatenate([s[2] for s in self.sparse])
+        else:
+            ri = ci = np.zeros(0, dtype=np.int64)
+            vals = np.zeros(0)
+        sstep = np.maximum(home[ri], home[ci]) if ri.size else np.zeros(0, dtype=np.int64)
+        np.minimum.at(first, ri, sstep)
+        np.maximum.at(last, ri, sstep)
+        np.minimum.at(first, ci, sstep)
+        np.maximum.at(last, ci, sstep)
+        T = int(max(last.max(initial=0), max(steps, default=0)))
+        last[nA:] = T
+        first[nA:] = 0
+        order = np.argsort(sstep, kind="stable")
+        ri, ci, vals, sstep = ri[order], ci[order], vals[order], sstep[order]
+        s_bounds = np.searchsorted(sstep, np.arange(T + 2))
+        act_order = np.argsort(first, kind="stable")
+        a_bounds = np.searchsorted(first[act_order], np.arange(T + 2))
+        slot = np.full(n, -1, dtype=np.int64)
+        front = np.zeros(0, dtype=np.int64)
+        F = np.zeros((0, 0))
+        factor: list[_Step] = []
+        front_max = 0
+        for t in range(T + 1):
+            new = act_order[a_bounds[t]:a_bounds[t + 1]]
+            S = np.concatenate([front, new])
+            f = len(S)
+            front_max = max(front_max, f)
+            F2 = np.zeros((f, f))
+            k = len(front)
+            F2[:k, :k] = F
+            slot[S] = np.arange(f)
+            if t == 0 and self.corner.size:
+                b = slot[nA:]
+                F2[np.ix_(b, b)] += self.corner
+            if t in steps:
+                ids, M = steps[t]
+                loc = slot[ids]
+                F2[np.ix_(loc, loc)] += M
+            a, z = s_bounds[t], s_bounds[t + 1]
+            if z > a:
+                F2.ravel()[:] += np.bincount(slot[ri[a:z]] * f + slot[ci[a:z]], vals[a:z], minlength=f * f)
+            done = last[S] <= t
+            iE, iR = np.flatnonzero(done), np.flatnonzero(~done)
+            A11 = F2[np.ix_(iE, iE)]
+            L11, info = lapack.dpotrf(A11, lower=1, clean=1, overwrite_a=1)
+            if info:
+                raise AuscultadorError(f"internal: the normal equations are not positive definite at step {t} "
+                                       f"(front {f}, info {info})")
+            L21 = solve_triangular(L11, F2[np.ix_(iE, iR)], lower=True, check_finite=False).T
+            F = F2[np.ix_(iR, iR)] - L21 @ L21.T
+            factor.append(_Step(E=S[iE], R=S[iR], L11=L11, L21=L21))
+            slot[S] = -1
+            front = S[iR]
+        if front.size:
+            raise AuscultadorError("internal: unknowns left in the front after the last step")
+        self._front_max = front_max
+        return FrontalSystem(self.layout, factor)
+
+
+class FrontalSystem:
+    """The frontal factor: solves, posterior draws, the border's covariance and the coefficients' covariances
+    (the interface of :class:`.banded.BorderedBandedSystem`, in the layout's position order)."""
+
+    def __init__(self, layout: Layout, factor: list[_Step]):
+        self.layout = layout
+        self.factor = factor
+        self.n = layout.n_A + layout.n_bias
+        self._cov = None
+
+    def _solve_ids(self, g: np.ndarray) -> np.ndarray:
+        """A⁻¹ g, g (n,) or (n, k) in id order."""
+        x = np.array(g, dtype=float, copy=True)
+        ys = []
+        for st in self.factor:
+            y = solve_triangular(st.L11, x[st.E], lower=True, check_finite=False)
+            if st.R.size:
+                x[st.R] -= st.L21 @ y
+            ys.append(y)
+        for st, y in zip(reversed(self.factor), reversed(ys), strict=True):
+            rhs = y - st.L21.T @ x[st.R] if st.R.size else y
+            x[st.E] = solve_triangular(st.L11, rhs, lower=True, trans="T", check_finite=False)
+        return x
+
+    def _back(self, w: np.ndarray) -> np.ndarray:
+        """L⁻ᵀ w (id order): a draw from N(0, A⁻¹) when w ~ N(0, I)."""
+        x = np.zeros_like(w)
+        for st in reversed(self.factor):
+            rhs = w[st.E] - st.L21.T @ x[st.R] if st.R.size else w[st.E]
+            x[st.E] = solve_triangular(st.L11, rhs, lower=True, trans="T", check_finite=False)
+        return x
+
+    def solve(self, g: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The solution (x in position order, y) for right-hand sides g (position order) and h (border)."""
+        lay = self.layout
+        with threadpool_limits(**_ONE_THREAD):
+            gi = np.concatenate([np.asarray(g)[lay.position[:lay.n_A]], np.asarray(h)])
+            x = self._solve_ids(gi)
+        return x[lay.order], x[lay.n_A:]
+
+    def sample(self, rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """``k`` draws (x (n_A, k) in position order, y (m, k)) from N(0, A⁻¹)."""
+        lay = self.layout
+        with threadpool_limits(**_ONE_THREAD):
+            x = self._back(rng.standard_normal((self.n, k)))
+        return x[lay.order], x[lay.n_A:]
+
+    def corner_covariance(self) -> np.ndarray:
+        """(m, m) the border unknowns' posterior covariance (from the last front, where they are eliminated)."""
+        lay = self.layout
+        m = lay.n_bias
+        if not m:
+            return np.zeros((0, 0))
+        last = self.factor[-1]
+        where = {int(i): p for p, i in enumerate(last.E)}
+        idx = np.array([where[lay.n_A + b] for b in range(m)])
+        # the last step eliminates everything left: its block of the inverse is (L11 L11ᵀ)⁻¹, exact for the
+        # unknowns it holds (nothing is eliminated after them)
+        Z = cho_solve((last.L11, True), np.eye(len(last.E)), check_finite=False)
+        return Z[np.ix_(idx, idx)]
+
+    def coefficient_covariance(self, reach: int) -> CoefficientCovariance:
+        """The posterior covariances of every coefficient pair of one channel up to ``reach`` knots apart (by a
+        backward sweep over the fronts; cached)."""
+        if self._cov is None or self._cov.reach < reach:
+            with threadpool_limits(**_ONE_THREAD):
+                self._cov = self._selected_inverse(reach)
+        return self._cov
+
+    def _selected_inverse(self, reach: int) -> CoefficientCovariance:
+        """Takahashi's recursion, front by front from the last: with Z known on the unknowns left after step t
+        (all eliminated later), Z[R, E] = −Z[R, R] L21 L11⁻¹ and Z[E, E] = L11⁻ᵀ (L11⁻¹ − L21ᵀ Z[R, E])."""
+        lay = self.layout
+        nb = lay.basis.n
+        c0 = 2 * lay.n_t
+        out = np.full((N_CHANNELS, reach + 1, nb), np.nan)
+        Z = np.zeros((0, 0))
+        ids = np.zeros(0, dtype=np.int64)
+        slot = np.full(self.n, -1, dtype=np.int64)
+        for st in reversed(self.factor):
+            e = len(st.E)
+            Li = solve_triangular(st.L11, np.eye(e), lower=True, check_finite=False)
+            if st.R.size:
+                slot[ids] = np.arange(len(ids))
+                pr = slot[st.R]
+                slot[ids] = -1
+                ZRR = Z[np.ix_(pr, pr)]
+                ZRE = -(ZRR @ st.L21) @ Li
+                ZEE = Li.T @ (Li - st.L21.T @ ZRE)
+                Z = np.block([[0.5 * (ZEE + ZEE.T), ZRE.T], [ZRE, ZRR]])
+            else:
+                Z = Li.T @ Li
+                Z = 0.5 * (Z + Z.T)
+            ids = np.concatenate([st.E, st.R])
+            self._extract(out, Z, ids, e, c0, lay.extra0, reach)
+        if np.isnan(out[:, 0]).any():
+            raise AuscultadorError("internal: a coefficient's variance was not reached by the backward sweep")
+        return CoefficientCovariance(out, reach)
+
+    @staticmethod
+    def _extract(out: np.ndarray, Z: np.ndarray, ids: np.ndarray, e: int, c0: int, c1: int, reach: int) -> None:
+        """Copy the coefficient pairs (one eliminated at this step, the other in the front) into ``out``."""
+        is_c = (ids >= c0) & (ids < c1)
+        ce = np.flatnonzero(is_c[:e])
+        if not ce.size:
+            return
+        ca = np.flatnonzero(is_c)
+        ja, cha = np.divmod(ids[ce] - c0, N_CHANNELS)
+        jb, chb = np.divmod(ids[ca] - c0, N_CHANNELS)
+        d = jb[None, :] - ja[:, None]
+        ok = (cha[:, None] == chb[None, :]) & (np.abs(d) <= reach)
+        r, c = np.nonzero(ok)
+        lo = np.minimum(ja[r], jb[c])
+        out[cha[r], np.abs(d[r, c]), lo] = Z[ce[r], ca[c]]
+
+
+@dataclass
+class CoefficientCovariance:
+    """Posterior covariances of coefficient pairs of one channel: ``cov[c, d, j]`` = Σ(j, j + d), d ≤ reach."""
+
+    cov: np.ndarray
+    reach: int
+
+    def __call__(self, ja: np.ndarray, jb: np.ndarray, channel: int) -> np.ndarray:
+        ja, jb = np.asarray(ja), np.asarray(jb)
+        d = np.abs(jb - ja)
+        if d.max(initial=0) > self.reach:
+            raise AuscultadorError("internal: a covariance beyond the reach of the selected inverse was asked for")
+        out = self.cov[channel, d, np.minimum(ja, jb)]
+        if np.isnan(out).any():
+            raise AuscultadorError("internal: a covariance of two coefficients never in one front was asked for")
+        return out

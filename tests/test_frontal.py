@@ -1,0 +1,117 @@
+"""The frontal factorization of the whole-run normal equations against dense algebra and the banded solver."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sps
+
+from auscultador.identification.banded import BorderedBandedSystem
+from auscultador.identification.frontal import FrontalEquations
+from auscultador.identification.linearization import N_CHANNELS
+from auscultador.identification.problem import Blocks, CardinalBasis, Layout, NormalEquations
+
+N_BORDER, WIDTH, REACH = 5, 6, 3
+
+
+def _problem(rng, n_t=160, rest=(40, 100)):
+    """Blocks shaped like the identification's: sample k sees z_k, z_k+1, the coefficients of a window that
+    advances along the track (it stands still over the samples ``rest``: a standstill), and the border."""
+    advance = np.cumsum(np.where((np.arange(n_t) >= rest[0]) & (np.arange(n_t) < rest[1]), 0.0, 0.4))
+    lo = np.floor(advance).astype(int)
+    basis = CardinalBasis(s0=0.0, h=1.0, n=int(lo.max()) + WIDTH + 2)
+    layout = Layout(n_t, basis, lo + WIDTH / 2, N_BORDER)
+    k = np.arange(n_t)
+    zk = np.minimum(k, n_t - 2)
+    z_cols = np.column_stack([2 * zk, 2 * zk + 1, 2 * zk + 2, 2 * zk + 3])
+    coeff = layout.coeff_id((lo[:, None] + np.arange(WIDTH))[:, :, None], np.arange(N_CHANNELS)).reshape(n_t, -1)
+    cols = np.concatenate([z_cols, coeff, np.broadcast_to(layout.n_A + np.arange(N_BORDER), (n_t, N_BORDER))], axis=1)
+    J = rng.standard_normal((n_t, 6, cols.shape[1]))
+    blocks = Blocks(J=J, r=rng.standard_normal((n_t, 6)), cols=cols)
+    # a banded prior on each channel's coefficients (reach REACH), positive definite
+    n = basis.n
+    diags = [np.full(n, 4.0)] + [np.full(n - d, 0.5 / d) for d in range(1, REACH + 1)]
+    Q = sps.diags(diags + diags[1:], [0] + list(range(1, REACH + 1)) + [-d for d in range(1, REACH + 1)]).tocsr()
+    current = rng.standard_normal((n, N_CHANNELS))
+    precision = np.full(N_BORDER, 2.0)
+    return layout, blocks, Q, current, precision
+
+
+def _fill(neq, layout, blocks, Q, current, precision):
+    neq.add(blocks)
+    for c in range(N_CHANNELS):
+        neq.add_precision(layout.coeff_id(np.arange(layout.basis.n), c), Q, current[:, c])
+    neq.add_precision(np.array([0, 1]), sps.identity(2, format="csr"), np.zeros(2))
+    neq.add_corner_prior(precision, np.ones(N_BORDER))
+    return neq
+
+
+@pytest.fixture(scope="module")
+def systems():
+    rng = np.random.default_rng(7)
+    layout, blocks, Q, current, precision = _problem(rng)
+    clock = np.full(layout.n_A, -1)
+    clock[:2 * layout.n_t] = np.repeat(np.arange(layout.n_t) // 8, 2)
+    front = _fill(FrontalEquations(layout, clock), layout, blocks, Q, current, precision)
+    neq = _fill(NormalEquations(layout, layout.n_A - 1), layout, blocks, Q, current, precision)
+    band, border, corner, g, h = neq.matrices()
+    nA = layout.n_A
+    A = np.zeros((nA, nA))
+    for d in range(band.shape[0]):
+        idx = np.arange(nA - d)
+        A[idx + d, idx] = band[d, :nA - d]
+        A[idx, idx + d] = band[d, :nA - d]
+    M = np.block([[A, border], [border.T, corner]])
+    return {"layout": layout, "front": front, "system": front.factorize(), "M": M, "g": g, "h": h,
+            "banded": BorderedBandedSystem(band, border, corner)}
+
+
+def test_frontal_solve_matches_dense_algebra(systems):
+    s = systems
+    g, h = s["front"].rhs()
+    np.testing.assert_allclose(g, s["g"], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(h, s["h"], rtol=1e-12, atol=1e-12)
+    x, y = s["system"].solve(g, h)
+    ref = np.linalg.solve(s["M"], np.concatenate([s["g"], s["h"]]))
+    np.testing.assert_allclose(np.concatenate([x, y]), ref, rtol=1e-9, atol=1e-10)
+
+
+def test_frontal_covariances_match_the_dense_inverse(systems):
+    s, lay = systems, systems["layout"]
+    inv = np.linalg.inv(s["M"])
+    nA = lay.n_A
+    np.testing.assert_allclose(s["system"].corner_covariance(), inv[nA:, nA:], rtol=1e-9, atol=1e-12)
+    cov = s["system"].coefficient_covariance(max(REACH, WIDTH - 1))
+    n = lay.basis.n
+    for c in range(N_CHANNELS):
+        for d in sorted({0, 1, REACH, WIDTH - 1}):
+            # pairs up to the prior's reach anywhere; wider ones where the samples see both (the last two
+            # knots are seen by the prior only)
+            ja = np.arange(n - d - (2 if d > REACH else 0))
+            pa = lay.position[lay.coeff_id(ja, c)]
+            pb = lay.position[lay.coeff_id(ja + d, c)]
+            np.testing.assert_allclose(cov(ja, ja + d, c), inv[pa, pb], rtol=1e-8, atol=1e-12)
+
+
+def test_frontal_draws_have_the_posterior_covariance(systems):
+    """The draws are L⁻ᵀ w: with w the identity's columns their outer product is exactly M⁻¹."""
+    s, lay = systems, systems["layout"]
+    sys_ = s["system"]
+    W = sys_._back(np.eye(sys_.n))
+    ids_to_pos = np.concatenate([lay.position[:lay.n_A], np.arange(lay.n_A, sys_.n)])
+    P = np.empty_like(W)
+    P[ids_to_pos] = W
+    np.testing.assert_allclose(P @ P.T, np.linalg.inv(s["M"]), rtol=1e-8, atol=1e-12)
+
+
+def test_frontal_front_does_not_grow_with_a_standstill():
+    """A standstill 10x longer leaves the largest front as it is (the band would grow with it)."""
+    fronts = []
+    for rest in ((40, 60), (40, 240)):
+        rng = np.random.default_rng(3)
+        layout, blocks, Q, current, precision = _problem(rng, n_t=300, rest=rest)
+        clock = np.full(layout.n_A, -1)
+        clock[:2 * layout.n_t] = np.repeat(np.arange(layout.n_t) // 8, 2)
+        front = _fill(FrontalEquations(layout, clock), layout, blocks, Q, current, precision)
+        front.factorize()
+        fronts.append((front.bw, NormalEquations.bandwidth(layout, [blocks])))
+    assert fronts[1][0] <= fronts[0][0] + 2
+    assert fronts[1][1] > 3 * fronts[0][1]
