@@ -25,7 +25,6 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from scipy.linalg import solve_banded
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
@@ -59,13 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         estimator.Identifier._result = result
     truth = case.truth.at(est.s)
-    L = kept["system"].factor                          # lower banded: L[i - j, j]
-    n, bw = L.shape[1], L.shape[0] - 1
-    U = np.zeros_like(L)                                # Lᵀ in upper banded form: U[bw + i - j, j]
-    for d in range(bw + 1):
-        U[bw - d, d:] = L[d, :n - d]
-    z = np.random.default_rng(0).normal(size=(n, args.draws))
-    draws = solve_banded((0, bw), U, z, check_finite=False)
+    # posterior draws through the solver's own factor (banded or frontal: both give N(0, H⁻¹))
+    draws, _ = kept["system"].sample(np.random.default_rng(0), args.draws)
     s = est.s
     keep_s = (s > s[0] + 0.5) & (s < s[-1] - 0.3)
     print(f"case v{args.speed:g} seed {args.seed}, {args.length:g} m; {args.draws} posterior draws (mm)")

@@ -73,7 +73,7 @@ class FrontalEquations:
         self.sparse: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []   # (row ids, col ids, values), both halves
         self.corner = np.zeros((layout.n_bias, layout.n_bias))
         self.g = np.zeros(self.n)
-        self._data = None
+        self._data: dict = {}           # the data grouped by step: shared by copies, cleared by add()
 
     @property
     def bw(self) -> int:
@@ -81,8 +81,10 @@ class FrontalEquations:
         return getattr(self, "_front_max", 0)
 
     def copy(self) -> FrontalEquations:
-        """A copy that shares the data's blocks (never modified) and copies what a prior adds."""
+        """A copy that shares the data's blocks and their grouping by step (never modified once grouped) and
+        copies what a prior adds."""
         out = FrontalEquations.__new__(FrontalEquations)
+        # the same dict: one grouping for this object and its copies (the EM sweeps factorize copies)
         out.__dict__.update(self.__dict__)
         out.sparse = list(self.sparse)
         out.corner = self.corner.copy()
@@ -93,7 +95,7 @@ class FrontalEquations:
         """Residual blocks r − J δ (their JᵀJ and Jᵀr)."""
         self.blocks.append(blocks)
         np.add.at(self.g, blocks.cols.ravel(), np.einsum("nrc,nr->nc", blocks.J, blocks.r).ravel())
-        self._data = None
+        self._data = {}
 
     def add_precision(self, ids: np.ndarray, Q, current: np.ndarray) -> None:
         """A Gaussian prior ½ (x + δ)ᵀ Q (x + δ) on band unknowns ``ids`` (Q sparse) at values ``current``."""
@@ -160,8 +162,8 @@ class FrontalEquations:
     def _data_steps(self):
         """The data's contributions grouped by step, built once: per step the ids it touches, the dense
         JᵀJ on them, and each unknown's first and last step."""
-        if self._data is not None:
-            return self._data
+        if self._data:
+            return self._data["steps"]
         home = self._homes()
         first, last = home.copy(), home.copy()
         per_step: dict[int, list] = {}
@@ -184,8 +186,8 @@ class FrontalEquations:
                 P = np.matmul(J.transpose(0, 2, 1), J)
                 M += np.bincount((loc[:, :, None] * m + loc[:, None, :]).ravel(), P.ravel(), minlength=m * m)
             steps[t] = (ids, M.reshape(m, m))
-        self._data = (home, first, last, steps)
-        return self._data
+        self._data["steps"] = (home, first, last, steps)
+        return self._data["steps"]
 
     # ---- factorization ----------------------------------------------------------------------------------------
     def factorize(self) -> FrontalSystem:
