@@ -41,6 +41,7 @@ from . import coloured
 from . import sensor_model as sm
 from .banded import BorderedBandedSystem
 from .drift import DriftSteps
+from .frontal import FrontalEquations
 from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, linearizer_for
 from .marks import Marks
 from .measurements import Measurements
@@ -157,6 +158,10 @@ class Identifier:
         self.meas = measurements
         self.options = o = options or IdentificationOptions()
         self.source = source
+        if o.solver not in ("frontal", "banded"):
+            raise InputError(f"solver must be 'frontal' or 'banded', got {o.solver!r}")
+        if not (isinstance(o.front_samples, int) and 1 <= o.front_samples <= 4096):
+            raise InputError(f"front_samples must be an integer within 1 .. 4096, got {o.front_samples!r}")
         if not (np.isfinite(o.knot_spacing) and 0.01 <= o.knot_spacing <= 0.5):
             raise InputError(f"knot spacing must be within 0.01 .. 0.5 m, got {o.knot_spacing}")
         for name in ("prior_wavelength_max", "vertical_wavelength_max"):
@@ -326,9 +331,10 @@ class Identifier:
         blocks = [sensor]
         drift_Q = self._drift_Q if self.drift is not None else None
         self._elimination = None
-        if len(self._rest_plan.chains):
-            # the standstills' own unknowns (their groups' slip, their drift steps) eliminated: each
-            # standstill becomes one dense block on the coefficients under the vehicle and its neighbours
+        if self._eliminate:
+            # the banded solver: the standstills' own unknowns (their groups' slip, their drift steps)
+            # eliminated, each standstill one dense block on the coefficients under the vehicle and its
+            # neighbours (the frontal solver eliminates them in its own course)
             elim = Elimination(layout, self._rest_plan, sensor,
                                None if self.drift is None else self.drift.ids(layout.extra0), drift_Q,
                                state.drift)
@@ -345,12 +351,17 @@ class Identifier:
         if self.drift is not None and self.drift.m > 1:
             ids = self.drift.ids(layout.extra0)
             # an eliminated step's couplings went into its standstill's block
-            gone = self._rest_plan.all_steps
+            gone = self._rest_plan.all_steps if self._elimination is not None else np.zeros(0, dtype=np.int64)
             pair = ~(np.isin(np.arange(self.drift.m - 1), gone) | np.isin(np.arange(1, self.drift.m), gone))
             if pair.any():
                 prior_span = max(prior_span, int(np.abs(layout.position[ids[1:][pair]]
                                                         - layout.position[ids[:-1][pair]]).max()))
-        neq = NormalEquations(layout, max(NormalEquations.bandwidth(layout, blocks), prior_span) + N_CHANNELS)
+        if o.solver == "frontal":
+            clock = np.full(layout.n_A, -1, dtype=np.int64)
+            clock[:2 * layout.n_t] = np.repeat(np.arange(layout.n_t) // o.front_samples, 2)
+            neq = FrontalEquations(layout, clock)
+        else:
+            neq = NormalEquations(layout, max(NormalEquations.bandwidth(layout, blocks), prior_span) + N_CHANNELS)
         for b in blocks:
             neq.add(b)
         if self.drift is not None:
@@ -366,6 +377,13 @@ class Identifier:
             J, r = self._mark_rows(state)
             neq.add_corner_rows(J, r)
         return neq, sensor, rows
+
+    def _covariance(self, system):
+        """The coefficients' posterior covariances the EM update and σ need: the band of the inverse
+        (banded solver) or the frontal factor's selected inverse up to the prior's and the basis' reach."""
+        if isinstance(system, BorderedBandedSystem):
+            return system.inverse_band()
+        return system.coefficient_covariance(max(self._prior_reach, self._basis_width - 1))
 
     def _mark_rows(self, state: _State) -> tuple[np.ndarray, np.ndarray]:
         """The marks' whitened residuals (s_mark − s_V(t_mark))/σ and their Jacobian on the border: s_V =
@@ -386,8 +404,13 @@ class Identifier:
         for c in range(N_CHANNELS):
             full.add_precision(layout.coeff_id(np.arange(layout.basis.n), c), self._Q[c] / amplitude[c] ** 2,
                                state.coeffs[:, c])
-        band, border, corner, g, h = full.matrices()
-        system = BorderedBandedSystem(band, border, corner)
+        if isinstance(full, FrontalEquations):
+            system = full.factorize()
+            neq._front_max = full.bw
+            g, h = full.rhs()
+        else:
+            band, border, corner, g, h = full.matrices()
+            system = BorderedBandedSystem(band, border, corner)
         d_pos, d_par = system.solve(g, h)
         if self._elimination is not None:
             d = self._elimination.complete(np.concatenate([layout.by_id(d_pos), d_par]))
@@ -431,6 +454,7 @@ class Identifier:
         hi_cal = self.start + o.calibration_length
         self._calibration = np.arange(lo_cal, hi_cal + 1e-9, 0.01) if o.calibration_length > 0 else np.zeros(0)
         self._Q = [self.prior[ch].coefficient_precision(basis.n, basis.h) for ch in CHANNELS]
+        self._basis_width = basis.width
         self._prior_reach = max(int(np.abs(q.row - q.col).max(initial=0)) for q in (Q.tocoo() for Q in self._Q))
         amp0 = 1.0 if o.prior_amplitude is None else float(o.prior_amplitude)
         self.drift = None
@@ -445,6 +469,7 @@ class Identifier:
                                           None if self.drift is None else self.drift.step)
                   if o.condense_rest else RestGroups.identity(len(self.meas.t)))
         self._rest_plan = rest_plan(groups, None if self.drift is None else self.drift.step)
+        self._eliminate = o.solver == "banded" and len(self._rest_plan.chains) > 0
         self._elimination = None
         state = _State(coeffs=np.zeros((basis.n, N_CHANNELS)), params=self.sensor_prior.mean.copy(),
                        amplitude=np.full(N_CHANNELS, amp0),
@@ -514,7 +539,7 @@ class Identifier:
             lin, dG_enc = self._encoder_frame(lin, state)
             z_keys = _z_keys(basis, lin.contacts)
             drift_keys = None if self.drift is None else self.drift.keys(z_keys[groups.node])
-            if len(self._rest_plan.chains):
+            if self._eliminate:
                 # the eliminated unknowns at the end of the order, out of the band's way
                 z_keys = z_keys.copy()
                 z_keys[self._rest_plan.nodes] = basis.n + 10.0
@@ -733,7 +758,7 @@ class Identifier:
         sweeps = 0
         while sweeps < self.options.amplitude_sweeps:
             t0 = time.perf_counter()
-            zb = system.inverse_band()
+            zb = self._covariance(system)
             self.timing["uncertainty"] += time.perf_counter() - t0
             new_amp = em_amplitudes(layout, zb, self._Q, state.coeffs + d_c, amplitude)
             sweeps += 1
@@ -755,7 +780,7 @@ class Identifier:
         if o.uncertainty and system is not None:
             t0 = time.perf_counter()
             u_out = self.encoder_position(s_out, state.params)
-            sigma = posterior_sigma(layout, system.inverse_band(), u_out)
+            sigma = posterior_sigma(layout, self._covariance(system), u_out)
             t1 = time.perf_counter()
             self.timing["sigma"] = t1 - t0
             if o.band_sigma_draws:
