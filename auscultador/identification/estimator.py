@@ -358,7 +358,10 @@ class Identifier:
                                                         - layout.position[ids[:-1][pair]]).max()))
         if o.solver == "frontal":
             clock = np.full(layout.n_A, -1, dtype=np.int64)
-            clock[:2 * layout.n_t] = np.repeat(np.arange(layout.n_t) // o.front_samples, 2)
+            # steps of front_samples samples of the run, not nodes: a group at rest (100 samples) makes a step
+            # of its own rather than 32 of them (and their drift steps) one front
+            _, step = np.unique(groups.rep // o.front_samples, return_inverse=True)
+            clock[:2 * layout.n_t] = np.repeat(step, 2)
             neq = FrontalEquations(layout, clock)
         else:
             neq = NormalEquations(layout, max(NormalEquations.bandwidth(layout, blocks), prior_span) + N_CHANNELS)

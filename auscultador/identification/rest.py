@@ -329,11 +329,14 @@ class Elimination:
             X = cho_solve(fac, np.column_stack([Keb, g[ie]]))
             S = K[np.ix_(ib, ib)] - Keb.T @ X[:, :-1]
             gt = g[ib] - Keb.T @ X[:, -1]
-            lam, V = np.linalg.eigh(0.5 * (S + S.T))
-            keep = lam > 1e-12 * max(lam.max(initial=0.0), 1e-300)
+            # as rows: S = Jᵀ J, Jᵀ r = g̃, from the eigenvectors of S scaled to a unit diagonal (its entries
+            # span many decades: the encoder's and the gyroscopes' columns)
+            D = np.sqrt(np.maximum(np.diag(S), 1e-300))
+            lam, V = np.linalg.eigh(0.5 * (S + S.T) / np.outer(D, D))
+            keep = lam > 1e-14 * max(lam.max(initial=0.0), 1e-300)
             lam, V = lam[keep], V[:, keep]
-            Jb = (np.sqrt(lam)[:, None] * V.T)
-            rb = (V.T @ gt) / np.sqrt(lam)
+            Jb = (np.sqrt(lam)[:, None] * V.T) * D[None, :]
+            rb = (V.T @ (gt / D)) / np.sqrt(lam)
             self.blocks.append(Blocks(J=Jb[None], r=rb[None], cols=U[ib][None]))
             self.chains.append(_Chain(e=e, b=U[ib], factor=fac, Keb=Keb, g_e=g[ie]))
         self.ids = (np.concatenate([c.e for c in self.chains]) if self.chains else np.zeros(0, dtype=np.int64))

@@ -1,0 +1,155 @@
+"""Samples at rest condensed (identification/rest.py): a run that stands still at its mark gives the same
+estimate and σ condensed as sample by sample, with unknowns and fronts (bandwidth) that do not grow with the
+standstill; the groups' slip dynamics against the chain written out sample by sample."""
+
+import shutil
+
+import numpy as np
+import pytest
+
+import auscultador as au
+from auscultador.identification import IdentificationOptions, band_pass, identify
+from auscultador.identification.problem import group_dynamics, process_weights, slip_transition
+from auscultador.identification.rest import RestGroups
+from auscultador.identification.result import BANDS
+from auscultador.io.track_files import write_track
+from auscultador.sensors import add_sensor_columns, write_measurements
+from auscultador.trackbuilder.irregularities import blend_weight
+
+from .synthetic import curved_design, sine_irregularities, smooth_start_profile
+
+BIASES = {"imu_ax": 0.03, "imu_wz": 0.002, "inclinometer": 3e-4}
+
+
+def _standstill_run(root, vehicle, rest: float):
+    """The twin of test_identification (6 m straight, sinusoids after the calibration section) standing
+    ``rest`` s at its mark before it sets off."""
+    design = curved_design(6.0, s_curve=7.0)
+    s = design[:, 0]
+    irr = sine_irregularities(s)
+    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
+    run = smooth_start_profile(4.5, 0.9, 1.5, 0.5)
+    n0 = int(round(rest / 0.01))
+    still = np.column_stack([np.full(n0, 0.5), np.zeros(n0), np.zeros(n0), 0.01 * np.arange(n0)])
+    run[:, 3] += rest
+    write_track(root / "track", design, irr, np.vstack([still, run]))
+    model = au.VehicleModel(vehicle, au.load_track(root / "track", blend=False))
+    res = au.simulate(model, options=au.SolverOptions(rtol=1e-8, atol=1e-10, compiled=False))
+    add_sensor_columns(model, res, noise=True, seed=5)
+    for name, b in BIASES.items():
+        res.extra[name] = res.extra[name] + b
+    write_measurements(res, root / "measurements.csv")
+    (root / "design").mkdir()
+    shutil.copy(root / "track" / "trackInput.txt", root / "design" / "trackInput.txt")
+    return root
+
+
+@pytest.fixture(scope="module")
+def standstill(tmp_path_factory, vehicle):
+    return _standstill_run(tmp_path_factory.mktemp("standstill3"), vehicle, 3.0)
+
+
+def _identify(folder, vehicle, **options):
+    return identify(folder / "measurements.csv", folder / "design", start=0.5, vehicle=vehicle,
+                    options=IdentificationOptions(verbose=False, **options))
+
+
+@pytest.fixture(scope="module")
+def condensed(standstill, vehicle):
+    return _identify(standstill, vehicle)
+
+
+def test_condensed_standstill_gives_the_sample_by_sample_estimate(standstill, condensed, vehicle):
+    """3 s at rest (300 samples, a third of the run) as 4 groups: the estimate within a small fraction of σ,
+    σ within 2 %, the band-passed estimate within a tenth of its σ, the biases within a tenth of theirs."""
+    ref = _identify(standstill, vehicle, condense_rest=False)
+    rest = condensed.stats["rest"]
+    assert rest["groups"] >= 3 and rest["samples_condensed"] > 250 and rest["nodes"] < rest["samples"] - 250
+    assert ref.stats["rest"]["groups"] == 0
+    assert condensed.stats["iterations"][-1]["unknowns"] < ref.stats["iterations"][-1]["unknowns"] - 500
+    diff = np.abs(condensed.irregularities - ref.irregularities) / ref.sigma
+    assert diff.max() < 0.1, diff.max(axis=0)
+    np.testing.assert_allclose(condensed.sigma, ref.sigma, rtol=0.02)
+    band = BANDS["0.3_2.5m"]
+    d_band = band_pass(ref.s, condensed.irregularities, band) - band_pass(ref.s, ref.irregularities, band)
+    assert np.abs(d_band / ref.band_sigma["0.3_2.5m"]).max() < 0.1
+    for name, v in ref.band_sigma.items():          # posterior draws: their RMS agree
+        rms = np.sqrt(np.mean(v**2, axis=0)) / np.sqrt(np.mean(condensed.band_sigma[name] ** 2, axis=0))
+        np.testing.assert_allclose(rms, 1.0, atol=0.15)
+    for name, b in ref.biases.items():
+        sd = ref.stats["bias_sigma"][name]
+        assert abs(condensed.biases[name] - b) < 0.1 * sd, name
+        assert condensed.stats["bias_sigma"][name] == pytest.approx(sd, rel=0.05), name
+    # each sample's residual is rebuilt for the robust loss and the fit statistics
+    for name, f in ref.stats["fit"].items():
+        assert condensed.stats["fit"][name]["rms"] == pytest.approx(f["rms"], abs=0.02), name
+        assert condensed.stats["fit"][name]["downweighted"] == pytest.approx(f["downweighted"], abs=3), name
+
+
+def test_standstill_unknowns_and_band_do_not_grow_with_its_length(standstill, condensed, tmp_path, vehicle):
+    """Twice as long a standstill adds a few slip states (one per group), and neither the frontal solver's
+    largest front nor, with the standstills' own unknowns eliminated, the banded solver's band grows; the
+    banded solve with the elimination gives the frontal one's estimate."""
+    longer = _standstill_run(tmp_path, vehicle, 6.0)
+    est6 = _identify(longer, vehicle)
+    it3, it6 = condensed.stats["iterations"][-1], est6.stats["iterations"][-1]
+    assert it6["unknowns"] - it3["unknowns"] < 60             # 300 samples more: 2 per group, 7 per drift step
+    assert it6["bandwidth"] <= it3["bandwidth"] + 4
+    banded3, banded6 = (_identify(f, vehicle, solver="banded") for f in (standstill, longer))
+    b3, b6 = banded3.stats["iterations"][-1]["bandwidth"], banded6.stats["iterations"][-1]["bandwidth"]
+    assert b6 <= b3 + 8, (b3, b6)
+    # the two solvers' roundoff, not the elimination (uncondensed they differ as much on this run)
+    assert np.all(np.abs(banded3.irregularities - condensed.irregularities) < 0.01 * condensed.sigma)
+    np.testing.assert_allclose(banded3.sigma, condensed.sigma, rtol=1e-3)
+
+
+def test_rest_groups_stay_in_one_drift_step_and_one_second():
+    t = 0.01 * np.arange(700)
+    s = np.where(t < 3.0, 0.0, 0.5 * (t - 3.0) ** 2)
+    jet = np.column_stack([s, np.where(t < 3.0, 0.0, t - 3.0), np.where(t < 3.0, 0.0, 1.0)])
+    step = (t // 2.0).astype(int)
+    g = RestGroups.from_advance(t, jet, step)
+    assert g.count[0] == 1                                    # the first sample alone (the slip's pin)
+    big = np.flatnonzero(g.count > 1)
+    for k in big:
+        members = np.flatnonzero(g.node == k)
+        assert np.ptp(t[members]) < 1.0 and len(set(step[members])) == 1 and t[members].max() < 3.0
+    assert g.count[big].sum() == 299 and np.all(g.count[g.rep >= 300] == 1)
+    r = np.random.default_rng(3).normal(size=(700, 8))
+    w = np.random.default_rng(4).uniform(0.5, 2.0, size=(700, 8))
+    rn, wn, _ = g.condense(r, w, np.zeros((700, 8, 1)))
+    k = big[0]
+    m = g.node == k
+    np.testing.assert_allclose(wn[k] ** 2, np.sum(w[m] ** 2, axis=0))
+    np.testing.assert_allclose(rn[k], np.sum(w[m] ** 2 * r[m], axis=0) / np.sum(w[m] ** 2, axis=0))
+
+
+def test_group_dynamics_match_the_chain_sample_by_sample():
+    """A group of G samples with one F_z, then the interval to the next block: M, μ, P, g, g′ and the
+    covariances of (η̄, η) against the chain z_j+1 = E z_j + Γ u + ε_j written out."""
+    dt, sigma, G = 0.01, 1e-3, 7
+    Fz = np.array([[-20.5, -28.1], [-30.0, -20.0]])
+    dyn = group_dynamics(Fz, np.array([G, 1]), dt, sigma)
+    E, Gam = slip_transition(np.repeat(Fz[:1], 2, axis=0), dt)
+    E, Gam = E[0], Gam[0]
+    Ex, Gx = (x[0] for x in slip_transition(Fz, dt))
+    Q = np.diag(1.0 / process_weights(dt, sigma) ** 2)
+    A = [np.linalg.matrix_power(E, j) for j in range(G)]
+    b = [sum((np.linalg.matrix_power(E, i) @ Gam for i in range(j)), np.zeros(2)) for j in range(G)]
+    np.testing.assert_allclose(dyn.M[0], sum(A) / G, rtol=1e-12)
+    np.testing.assert_allclose(dyn.mu[0], sum(b) / G, rtol=1e-10, atol=1e-18)
+    np.testing.assert_allclose(dyn.P[0], Ex @ A[-1], rtol=1e-12)
+    np.testing.assert_allclose(dyn.g[0], Ex @ b[-1] + 0.5 * Gx, rtol=1e-10)
+    np.testing.assert_allclose(dyn.g2[0], 0.5 * Gx, rtol=1e-12)
+    # η̄ and η as linear maps of the G − 1 inner noises and the last interval's
+    maps_mean = [sum((A[j - 1 - i] for j in range(i + 1, G)), np.zeros((2, 2))) / G for i in range(G - 1)]
+    maps_next = [Ex @ A[G - 2 - i] for i in range(G - 1)]
+    V_mean = sum(Lm @ Q @ Lm.T for Lm in maps_mean)
+    V_next = sum(Ln @ Q @ Ln.T for Ln in maps_next) + Q
+    C = sum(Lm @ Q @ Ln.T for Lm, Ln in zip(maps_mean, maps_next, strict=True))
+    np.testing.assert_allclose(dyn.mean_cov[0], V_mean, rtol=1e-9)
+    np.testing.assert_allclose(dyn.step_cov[0], V_next, rtol=1e-9)
+    np.testing.assert_allclose(dyn.cross[0], C, rtol=1e-9)
+    # a single sample is the plain interval
+    np.testing.assert_allclose(dyn.M[1], np.eye(2))
+    assert np.all(dyn.mean_cov[1] == 0)
