@@ -115,3 +115,32 @@ def test_frontal_front_does_not_grow_with_a_standstill():
         fronts.append((front.bw, NormalEquations.bandwidth(layout, [blocks])))
     assert fronts[1][0] <= fronts[0][0] + 2
     assert fronts[1][1] > 3 * fronts[0][1]
+
+
+def test_spill_round_trips_records_in_memory_and_on_disk(tmp_path):
+    from auscultador.identification.spill import Spill
+
+    rng = np.random.default_rng(1)
+    records = [(rng.standard_normal((3, 4)), np.arange(5), np.zeros((0, 2)), np.array([True, False]))
+               for _ in range(4)]
+    store = Spill(threshold=200, folder=tmp_path)       # the first record in memory, the rest on disk
+    for r in records:
+        store.append(*r)
+    assert store.on_disk and len(store) == 4
+    for i in (3, 0, 2, 1):
+        for a, b in zip(store[i], records[i], strict=True):
+            assert a.dtype == b.dtype and a.shape == b.shape
+            np.testing.assert_array_equal(a, b)
+    assert len(list(tmp_path.iterdir())) == 1
+    store.close()
+    assert not list(tmp_path.iterdir())
+
+
+def test_frontal_factor_on_disk_is_the_factor_in_memory(systems, monkeypatch):
+    monkeypatch.setenv("AUSCULTADOR_SPILL_MB", "0")
+    s = systems
+    front = s["front"].copy()
+    system = front.factorize()
+    assert system._factor.on_disk
+    g, h = front.rhs()
+    np.testing.assert_array_equal(np.concatenate(system.solve(g, h)), np.concatenate(s["system"].solve(g, h)))

@@ -553,3 +553,19 @@ def test_a_worn_encoder_is_detected_and_corrected(worn_encoder_run, vehicle):
 
     (al, cl), (al_t, cl_t) = error(est), error(trusted)
     assert al < 0.5 * al_t and cl < 0.5 * cl_t, (al, al_t, cl, cl_t)
+
+
+def test_frontal_and_banded_solvers_give_the_same_estimate(twin, estimate, vehicle):
+    """The frontal elimination is the banded Cholesky in another order: the same estimate, parameters and σ
+    (the band-passed σ, from posterior draws through each factor, agree in their RMS)."""
+    assert estimate.stats["iterations"][-1]["bandwidth"] > 0
+    ref = identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
+                   options=IdentificationOptions(verbose=False, solver="banded"))
+    np.testing.assert_allclose(ref.irregularities, estimate.irregularities, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ref.sigma, estimate.sigma, rtol=1e-3)
+    for name, v in ref.band_sigma.items():
+        rms = np.sqrt(np.mean(v**2, axis=0)) / np.sqrt(np.mean(estimate.band_sigma[name] ** 2, axis=0))
+        np.testing.assert_allclose(rms, 1.0, atol=0.1)
+    for name, p in ref.stats["sensor_parameters"].items():
+        assert p["value"] == pytest.approx(estimate.stats["sensor_parameters"][name]["value"],
+                                           abs=max(1e-3 * p["sigma"], 1e-12))

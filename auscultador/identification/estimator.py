@@ -2,7 +2,8 @@
 
 Each iteration: a nominal run on the current estimate (IDAS, the advance driven by the encoder), its
 linearization by AD on the model's graph (:mod:`.linearization`), the whole-run regularized least-squares
-problem (:mod:`.problem`) solved in one banded factorization (:mod:`.banded`), and an empirical-Bayes update of
+problem (:mod:`.problem`) solved in one sparse factorization eliminated front by front along the run
+(:mod:`.frontal`; :mod:`.banded` is the reference), and an empirical-Bayes update of
 each channel's prior amplitude (:mod:`.prior`). Iterations stop when the estimate moves less than
 ``tolerance``; the last factorization gives the posterior standard deviations.
 

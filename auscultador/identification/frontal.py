@@ -33,6 +33,7 @@ from threadpoolctl import threadpool_limits
 from ..errors import AuscultadorError
 from .linearization import N_CHANNELS
 from .problem import Blocks, Layout
+from .spill import Spill
 
 _ONE_THREAD = {"limits": 1, "user_api": "blas"}
 #: Knots of a margin coefficient step (only the prior sees them).
@@ -51,11 +52,13 @@ class _Step:
 
 
 class FrontalEquations:
-    """The normal equations as a list of contributions, each to be added at one step of the run.
+    """The normal equations as contributions, each to be added at one step of the run.
 
-    Replaces :class:`.problem.NormalEquations` (same ``add…`` methods): nothing is summed into a global matrix;
-    the data's contributions are grouped by step once (:meth:`_data_steps`) and every factorization adds them,
-    with the priors, front by front.
+    Replaces :class:`.problem.NormalEquations` (same ``add…`` methods): nothing is summed into a global matrix.
+    Blocks that see a slip state (the sensor samples) are grouped by step as they are added — the dense JᵀJ of
+    each step's blocks on the unknowns they touch — and kept in a :class:`.spill.Spill` (on disk for a long
+    run), so that the blocks can be added section by section and dropped; the few others (the calibration
+    section's pins) and the priors are grouped at the factorization, which adds everything front by front.
 
     Parameters
     ----------
@@ -68,12 +71,17 @@ class FrontalEquations:
     def __init__(self, layout: Layout, clock: np.ndarray):
         self.layout = layout
         self.n = layout.n_A + layout.n_bias
-        self.clock = np.asarray(clock, dtype=np.int64)
-        self.blocks: list[Blocks] = []
+        self.clock = np.concatenate([np.asarray(clock, dtype=np.int64), np.full(layout.n_bias, -1)])
+        big = np.iinfo(np.int64).max
+        self._first = np.full(self.n, big)          # first and last step of a clocked block that sees each one
+        self._last = np.full(self.n, -1)
+        self._records = Spill()                     # per step: (ids, JᵀJ on them), possibly several records
+        self._index: dict[int, list[int]] = {}
+        self.unclocked: list[Blocks] = []
         self.sparse: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []   # (row ids, col ids, values), both halves
         self.corner = np.zeros((layout.n_bias, layout.n_bias))
         self.g = np.zeros(self.n)
-        self._data: dict = {}           # the data grouped by step: shared by copies, cleared by add()
+        self._data: dict = {}           # the elimination order: shared by copies, cleared by add()
 
     @property
     def bw(self) -> int:
@@ -81,10 +89,10 @@ class FrontalEquations:
         return getattr(self, "_front_max", 0)
 
     def copy(self) -> FrontalEquations:
-        """A copy that shares the data's blocks and their grouping by step (never modified once grouped) and
-        copies what a prior adds."""
+        """A copy that shares the data (never modified once added) and the elimination order, and copies what a
+        prior adds."""
         out = FrontalEquations.__new__(FrontalEquations)
-        # the same dict: one grouping for this object and its copies (the EM sweeps factorize copies)
+        # the same dict: one elimination order for this object and its copies (the EM sweeps factorize copies)
         out.__dict__.update(self.__dict__)
         out.sparse = list(self.sparse)
         out.corner = self.corner.copy()
@@ -92,10 +100,24 @@ class FrontalEquations:
         return out
 
     def add(self, blocks: Blocks) -> None:
-        """Residual blocks r − J δ (their JᵀJ and Jᵀr)."""
-        self.blocks.append(blocks)
+        """Residual blocks r − J δ (their JᵀJ and Jᵀr). A block that sees a slip state steps at the latest one
+        it sees; blocks may come in any number of calls (a run's sections), in any order."""
         np.add.at(self.g, blocks.cols.ravel(), np.einsum("nrc,nr->nc", blocks.J, blocks.r).ravel())
         self._data = {}
+        c = self.clock[blocks.cols]
+        step = c.max(axis=1)
+        clocked = step >= 0
+        if not clocked.all():
+            sel = ~clocked
+            self.unclocked.append(Blocks(J=blocks.J[sel], r=blocks.r[sel], cols=blocks.cols[sel]))
+        if not clocked.any():
+            return
+        J, cols, step = blocks.J[clocked], blocks.cols[clocked], step[clocked]
+        rep = np.repeat(step, cols.shape[1])
+        np.minimum.at(self._first, cols.ravel(), rep)
+        np.maximum.at(self._last, cols.ravel(), rep)
+        for t, ids, M in _group(J, cols, step):
+            self._index.setdefault(t, []).append(self._records.append(ids, M))
 
     def add_precision(self, ids: np.ndarray, Q, current: np.ndarray) -> None:
         """A Gaussian prior ½ (x + δ)ᵀ Q (x + δ) on band unknowns ``ids`` (Q sparse) at values ``current``."""
@@ -122,21 +144,14 @@ class FrontalEquations:
         return g, self.g[lay.n_A:].copy()
 
     # ---- the elimination order ------------------------------------------------------------------------------
-    def _homes(self) -> np.ndarray:
-        """Each unknown's first step: the clock's for the slip states, the first step of a block that sees it
-        for the others (blocks step at their latest clock unknown); unseen band unknowns take the step of the
+    def _homes(self) -> tuple[np.ndarray, int]:
+        """Each unknown's first step and the shift applied to the clock's steps: the clock's for the slip
+        states, the first clocked block that sees it for the others; unseen band unknowns take the step of the
         last one seen before them in id order (coefficients and drift steps are numbered along the run)."""
         n, nA = self.n, self.layout.n_A
-        home = np.full(n, np.iinfo(np.int64).max)
-        clock = np.concatenate([self.clock, np.full(n - nA, -1)])
-        for b in self.blocks:
-            c = clock[b.cols]
-            if (c >= 0).any():
-                step = c.max(axis=1)
-                seen = c.max(axis=1) >= 0
-                np.minimum.at(home, b.cols[seen].ravel(), np.repeat(step[seen], b.cols.shape[1]))
-        home[:nA] = np.where(self.clock >= 0, self.clock, home[:nA])
-        unseen = home == np.iinfo(np.int64).max
+        big = np.iinfo(np.int64).max
+        home = np.where(self.clock >= 0, self.clock, self._first)
+        unseen = home == big
         filled = np.where(unseen, -1, home)
         filled[:nA] = np.maximum.accumulate(np.maximum(filled[:nA], 0))
         home = np.where(unseen, filled, home)
@@ -155,39 +170,35 @@ class FrontalEquations:
             hc[before] = t_first - -(-(j_first - knot[before]) // _MARGIN_KNOTS)
             hc[after] = t_last + -(-(knot[after] - j_last) // _MARGIN_KNOTS)
             home[c0:c1] = hc
-        home[:nA] -= min(home[:nA].min(initial=0), 0)
+        shift = -min(int(home[:nA].min(initial=0)), 0)
+        home[:nA] += shift
         home[nA:] = 0                    # the border is in every front
-        return home
+        return home, shift
 
-    def _data_steps(self):
-        """The data's contributions grouped by step, built once: per step the ids it touches, the dense
-        JᵀJ on them, and each unknown's first and last step."""
+    def _order(self):
+        """The elimination order, once per set of data: each unknown's home, first and last step (before the
+        priors), the clock's shift and the unclocked blocks grouped by step."""
         if self._data:
-            return self._data["steps"]
-        home = self._homes()
-        first, last = home.copy(), home.copy()
-        per_step: dict[int, list] = {}
-        for b in self.blocks:
+            return self._data["order"]
+        home, shift = self._homes()
+        seen = self._last >= 0
+        first = np.where(seen, np.minimum(self._first + shift, home), home)
+        last = np.where(seen, np.maximum(self._last + shift, home), home)
+        extra: dict[int, list] = {}
+        for b in self.unclocked:
             step = home[b.cols].max(axis=1)
-            np.minimum.at(first, b.cols.ravel(), np.repeat(step, b.cols.shape[1]))
-            np.maximum.at(last, b.cols.ravel(), np.repeat(step, b.cols.shape[1]))
-            order = np.argsort(step, kind="stable")
-            bounds = np.flatnonzero(np.diff(step[order])) + 1
-            for sel in np.split(order, bounds):
-                if sel.size:
-                    per_step.setdefault(int(step[sel[0]]), []).append((b.J[sel], b.cols[sel]))
-        steps = {}
-        for t, parts in per_step.items():
-            ids = np.unique(np.concatenate([c.ravel() for _, c in parts]))
-            m = len(ids)
-            M = np.zeros(m * m)
-            for J, cols in parts:
-                loc = np.searchsorted(ids, cols)
-                P = np.matmul(J.transpose(0, 2, 1), J)
-                M += np.bincount((loc[:, :, None] * m + loc[:, None, :]).ravel(), P.ravel(), minlength=m * m)
-            steps[t] = (ids, M.reshape(m, m))
-        self._data["steps"] = (home, first, last, steps)
-        return self._data["steps"]
+            rep = np.repeat(step, b.cols.shape[1])
+            np.minimum.at(first, b.cols.ravel(), rep)
+            np.maximum.at(last, b.cols.ravel(), rep)
+            for t, ids, M in _group(b.J, b.cols, step):
+                extra.setdefault(t, []).append((ids, M))
+        self._data["order"] = (home, first, last, shift, extra)
+        return self._data["order"]
+
+    def _step_data(self, t: int, shift: int, extra: dict) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The data's (ids, JᵀJ) contributions to step ``t``."""
+        out = [self._records[i] for i in self._index.get(t - shift, ())]
+        return out + extra.get(t, [])
 
     # ---- factorization ----------------------------------------------------------------------------------------
     def factorize(self) -> FrontalSystem:
@@ -196,7 +207,7 @@ class FrontalEquations:
             return self._factorize()
 
     def _factorize(self) -> FrontalSystem:
-        home, first0, last0, steps = self._data_steps()
+        home, first0, last0, shift, extra = self._order()
         n, nA = self.n, self.layout.n_A
         first, last = first0.copy(), last0.copy()
         if self.sparse:
@@ -211,7 +222,7 @@ class FrontalEquations:
         np.maximum.at(last, ri, sstep)
         np.minimum.at(first, ci, sstep)
         np.maximum.at(last, ci, sstep)
-        T = int(max(last.max(initial=0), max(steps, default=0)))
+        T = int(last.max(initial=0))
         last[nA:] = T
         first[nA:] = 0
         order = np.argsort(sstep, kind="stable")
@@ -222,7 +233,7 @@ class FrontalEquations:
         slot = np.full(n, -1, dtype=np.int64)
         front = np.zeros(0, dtype=np.int64)
         F = np.zeros((0, 0))
-        factor: list[_Step] = []
+        factor = Spill()
         front_max = 0
         for t in range(T + 1):
             new = act_order[a_bounds[t]:a_bounds[t + 1]]
@@ -236,8 +247,7 @@ class FrontalEquations:
             if t == 0 and self.corner.size:
                 b = slot[nA:]
                 F2[np.ix_(b, b)] += self.corner
-            if t in steps:
-                ids, M = steps[t]
+            for ids, M in self._step_data(t, shift, extra):
                 loc = slot[ids]
                 F2[np.ix_(loc, loc)] += M
             a, z = s_bounds[t], s_bounds[t + 1]
@@ -252,7 +262,7 @@ class FrontalEquations:
                                        f"(front {f}, info {info})")
             L21 = solve_triangular(L11, F2[np.ix_(iE, iR)], lower=True, check_finite=False).T
             F = F2[np.ix_(iR, iR)] - L21 @ L21.T
-            factor.append(_Step(E=S[iE], R=S[iR], L11=L11, L21=L21))
+            factor.append(S[iE], S[iR], L11, L21)
             slot[S] = -1
             front = S[iR]
         if front.size:
@@ -265,22 +275,33 @@ class FrontalSystem:
     """The frontal factor: solves, posterior draws, the border's covariance and the coefficients' covariances
     (the interface of :class:`.banded.BorderedBandedSystem`, in the layout's position order)."""
 
-    def __init__(self, layout: Layout, factor: list[_Step]):
+    def __init__(self, layout: Layout, factor: Spill):
         self.layout = layout
-        self.factor = factor
+        self._factor = factor
         self.n = layout.n_A + layout.n_bias
         self._cov = None
+
+    def _steps(self, reverse: bool = False):
+        """The factor's steps, read one at a time (from disk for a long run)."""
+        n = len(self._factor)
+        for i in (range(n - 1, -1, -1) if reverse else range(n)):
+            yield _Step(*self._factor[i])
+
+    @property
+    def factor(self) -> list[_Step]:
+        """Every step of the factor (in memory: for tests and small runs)."""
+        return list(self._steps())
 
     def _solve_ids(self, g: np.ndarray) -> np.ndarray:
         """A⁻¹ g, g (n,) or (n, k) in id order."""
         x = np.array(g, dtype=float, copy=True)
-        ys = []
-        for st in self.factor:
+        for st in self._steps():
             y = solve_triangular(st.L11, x[st.E], lower=True, check_finite=False)
             if st.R.size:
                 x[st.R] -= st.L21 @ y
-            ys.append(y)
-        for st, y in zip(reversed(self.factor), reversed(ys), strict=True):
+            x[st.E] = y              # L⁻¹ g, in place: each step's entries are written once, then read back
+        for st in self._steps(reverse=True):
+            y = x[st.E]
             rhs = y - st.L21.T @ x[st.R] if st.R.size else y
             x[st.E] = solve_triangular(st.L11, rhs, lower=True, trans="T", check_finite=False)
         return x
@@ -288,7 +309,7 @@ class FrontalSystem:
     def _back(self, w: np.ndarray) -> np.ndarray:
         """L⁻ᵀ w (id order): a draw from N(0, A⁻¹) when w ~ N(0, I)."""
         x = np.zeros_like(w)
-        for st in reversed(self.factor):
+        for st in self._steps(reverse=True):
             rhs = w[st.E] - st.L21.T @ x[st.R] if st.R.size else w[st.E]
             x[st.E] = solve_triangular(st.L11, rhs, lower=True, trans="T", check_finite=False)
         return x
@@ -314,7 +335,7 @@ class FrontalSystem:
         m = lay.n_bias
         if not m:
             return np.zeros((0, 0))
-        last = self.factor[-1]
+        last = _Step(*self._factor[len(self._factor) - 1])
         where = {int(i): p for p, i in enumerate(last.E)}
         idx = np.array([where[lay.n_A + b] for b in range(m)])
         # the last step eliminates everything left: its block of the inverse is (L11 L11ᵀ)⁻¹, exact for the
@@ -340,7 +361,7 @@ class FrontalSystem:
         Z = np.zeros((0, 0))
         ids = np.zeros(0, dtype=np.int64)
         slot = np.full(self.n, -1, dtype=np.int64)
-        for st in reversed(self.factor):
+        for st in self._steps(reverse=True):
             e = len(st.E)
             Li = solve_triangular(st.L11, np.eye(e), lower=True, check_finite=False)
             if st.R.size:
@@ -375,6 +396,22 @@ class FrontalSystem:
         r, c = np.nonzero(ok)
         lo = np.minimum(ja[r], jb[c])
         out[cha[r], np.abs(d[r, c]), lo] = Z[ce[r], ca[c]]
+
+
+def _group(J: np.ndarray, cols: np.ndarray, step: np.ndarray):
+    """Per step of the blocks: (step, the ids its blocks touch, the dense Σ JᵀJ on them)."""
+    order = np.argsort(step, kind="stable")
+    bounds = np.flatnonzero(np.diff(step[order])) + 1
+    for sel in np.split(order, bounds):
+        if not sel.size:
+            continue
+        c = cols[sel]
+        ids = np.unique(c)
+        m = len(ids)
+        loc = np.searchsorted(ids, c)
+        P = np.matmul(J[sel].transpose(0, 2, 1), J[sel])
+        M = np.bincount((loc[:, :, None] * m + loc[:, None, :]).ravel(), P.ravel(), minlength=m * m)
+        yield int(step[sel[0]]), ids, M.reshape(m, m)
 
 
 @dataclass

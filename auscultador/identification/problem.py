@@ -11,9 +11,10 @@ Residuals (each weighted by its standard deviation, so the cost is −2 log of t
   and weak priors on the biases and the initial slip state.
 
 The irregularities are B-splines on a uniform (cardinal) basis, so every contact sees six coefficients per
-channel. Unknowns are ordered along the track (each slip state next to the coefficients under the vehicle at
-that sample), which makes the normal matrix banded; the biases are its dense border
-(:class:`.banded.BorderedBandedSystem`).
+channel. Each residual block sees one instant of the run, so the normal matrix is eliminated front by front in
+time (:mod:`.frontal`); ordered along the track (each slip state next to the coefficients under the vehicle at
+that sample) it is also banded, with the sensor parameters as its dense border (:class:`.banded.BorderedBandedSystem`,
+the reference, whose band a standstill widens).
 """
 
 from __future__ import annotations

@@ -1,0 +1,121 @@
+"""Records of numpy arrays kept out of memory while a long run is identified: appended once, read back by index.
+
+The whole-run problem needs, per sample, its residual blocks (for the residual after a step and the coloured-noise
+σ), the data's normal equations grouped by step and the frontal factor: some 25 kB a sample, 7 GB for 2 km at
+0.7 m/s. Those are written to a temporary file as they are made and read back one record at a time, so that the
+resident memory of ``identify`` no longer grows with the run's length. Plain ``write``/``read`` (not a memory
+map): pages the kernel caches for the file are not the process's resident set, and it can drop them.
+
+Short runs keep their records in memory (``threshold``: below that many bytes nothing is written).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import weakref
+from pathlib import Path
+
+import numpy as np
+
+#: Bytes kept in memory before a store starts writing to disk (env ``AUSCULTADOR_SPILL_MB`` in MB).
+DEFAULT_THRESHOLD = 64 * 2**20
+
+
+def _threshold() -> int:
+    v = os.environ.get("AUSCULTADOR_SPILL_MB")
+    if v is None:
+        return DEFAULT_THRESHOLD
+    try:
+        return max(int(float(v) * 2**20), 0)
+    except ValueError:
+        return DEFAULT_THRESHOLD
+
+
+def _close(fh, path: str) -> None:
+    try:
+        fh.close()
+    finally:
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+
+
+class Spill:
+    """An append-only list of records (tuples of arrays), in memory up to ``threshold`` bytes, then on disk.
+
+    Parameters
+    ----------
+    threshold
+        Bytes held in memory before records go to a temporary file (default: ``AUSCULTADOR_SPILL_MB`` or
+        64 MB); 0: every record on disk.
+    folder
+        Where the temporary file goes (default: the system's temporary folder).
+    """
+
+    def __init__(self, threshold: int | None = None, folder: str | Path | None = None):
+        self.threshold = _threshold() if threshold is None else int(threshold)
+        self.folder = folder
+        self._memory: list[tuple[np.ndarray, ...] | None] = []
+        self._where: list[tuple] = []          # per record: ("m", index) or ("d", offset, [(dtype, shape)])
+        self._held = 0
+        self._fh = None
+        self._end = 0
+
+    def __len__(self) -> int:
+        return len(self._where)
+
+    @property
+    def on_disk(self) -> bool:
+        """Whether any record was written to disk."""
+        return self._fh is not None
+
+    def append(self, *arrays: np.ndarray) -> int:
+        """Store a record; returns its index."""
+        arrays = tuple(np.ascontiguousarray(a) for a in arrays)
+        size = sum(a.nbytes for a in arrays)
+        if self._held + size <= self.threshold:
+            self._memory.append(arrays)
+            self._where.append(("m", len(self._memory) - 1))
+            self._held += size
+            return len(self._where) - 1
+        if self._fh is None:
+            fd, path = tempfile.mkstemp(prefix="auscultador_spill_", suffix=".bin", dir=self.folder)
+            self._fh = os.fdopen(fd, "w+b", buffering=0)
+            self._finalizer = weakref.finalize(self, _close, self._fh, path)
+        self._fh.seek(self._end)
+        meta = []
+        for a in arrays:
+            view = memoryview(a.reshape(-1)).cast("B") if a.nbytes else memoryview(b"")
+            while len(view):                      # a raw write may take less than given
+                view = view[self._fh.write(view):]
+            meta.append((a.dtype.str, a.shape))
+        self._where.append(("d", self._end, meta))
+        self._end += size
+        return len(self._where) - 1
+
+    def __getitem__(self, i: int) -> tuple[np.ndarray, ...]:
+        w = self._where[i]
+        if w[0] == "m":
+            return self._memory[w[1]]
+        _, offset, meta = w
+        out = []
+        self._fh.seek(offset)
+        for dtype, shape in meta:
+            a = np.empty(shape, dtype=np.dtype(dtype))
+            view, done = (memoryview(a.reshape(-1)).cast("B") if a.nbytes else None), 0
+            while done < a.nbytes:               # a raw read may return less than asked
+                got = self._fh.readinto(view[done:])
+                if not got:
+                    raise OSError(f"spill file ended early (record {i})")
+                done += got
+            out.append(a)
+        return tuple(out)
+
+    def close(self) -> None:
+        """Drop every record (and the file)."""
+        if self._fh is not None:
+            self._finalizer()
+            self._fh = None
+        self._memory, self._where, self._held, self._end = [], [], 0, 0
