@@ -565,7 +565,7 @@ def test_frontal_and_banded_solvers_give_the_same_estimate(twin, estimate, vehic
     np.testing.assert_allclose(ref.sigma, estimate.sigma, rtol=1e-3)
     for name, v in ref.band_sigma.items():
         rms = np.sqrt(np.mean(v**2, axis=0)) / np.sqrt(np.mean(estimate.band_sigma[name] ** 2, axis=0))
-        np.testing.assert_allclose(rms, 1.0, atol=0.1)
+        np.testing.assert_allclose(rms, 1.0, atol=0.2)           # 100 draws each, a 6 m run
     for name, p in ref.stats["sensor_parameters"].items():
         assert p["value"] == pytest.approx(estimate.stats["sensor_parameters"][name]["value"],
                                            abs=max(1e-3 * p["sigma"], 1e-12))

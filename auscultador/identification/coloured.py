@@ -20,7 +20,6 @@ draws of the model's noise through the estimator, R = PSD(ε − J δ)/PSD(ε), 
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sps
 from scipy.signal import welch
 
 from .linearization import N_CHANNELS, N_Y
@@ -37,25 +36,38 @@ def _psd(x: np.ndarray, dt: float, nperseg: int) -> tuple[np.ndarray, np.ndarray
 
 
 class _Rows:
-    """The whitened sensor rows J of the blocks as one sparse matrix (n·8 × unknowns), built once: Jᵀη and
-    J δ for many draws at once."""
+    """The whitened sensor rows J of the blocks: Jᵀη and J δ for many draws at once, section by section of the
+    run (``blocks``: :class:`.problem.Blocks` of every sample, or the estimator's ``SensorBlocks``, whose
+    sections are read back one at a time, so that no matrix of the whole run's rows is held)."""
 
     def __init__(self, blocks, n_unknowns: int):
-        n, _, c = blocks.J.shape
-        rows = np.broadcast_to(np.arange(n * N_Y).reshape(n, N_Y, 1), (n, N_Y, c))
-        cols = np.broadcast_to(blocks.cols[:, None, :], (n, N_Y, c))
-        self.n = n
-        self.J = sps.csr_matrix((blocks.J[:, :N_Y].ravel(), (rows.ravel(), cols.ravel())),
-                                shape=(n * N_Y, n_unknowns))
-        self.JT = self.J.T.tocsr()
+        self.blocks = blocks
+        self.n_unknowns = n_unknowns
+        self.n = len(blocks.r) if hasattr(blocks, "r") else blocks.n
+
+    def _sections(self):
+        if hasattr(self.blocks, "r"):
+            yield 0, len(self.blocks.r), self.blocks
+        else:
+            yield from self.blocks
 
     def gather(self, eta: np.ndarray) -> np.ndarray:
         """Jᵀ η for draws ``eta`` (n, 8, k): (unknowns, k) in id order."""
-        return self.JT @ eta.reshape(self.n * N_Y, -1)
+        k = eta.shape[2]
+        out = np.zeros((self.n_unknowns, k))
+        for lo, hi, b in self._sections():
+            part = np.einsum("nrc,nrk->nck", b.J[:, :N_Y], eta[lo:hi])
+            flat = b.cols.ravel()
+            for j in range(k):
+                out[:, j] += np.bincount(flat, part[:, :, j].ravel(), minlength=self.n_unknowns)
+        return out
 
     def apply(self, d: np.ndarray) -> np.ndarray:
         """J δ for solutions ``d`` (unknowns, k) in id order: (n, 8, k)."""
-        return (self.J @ d).reshape(self.n, N_Y, -1)
+        out = np.zeros((self.n, N_Y, d.shape[1]))
+        for lo, hi, b in self._sections():
+            out[lo:hi] = np.einsum("nrc,nck->nrk", b.J[:, :N_Y], d[b.cols])
+        return out
 
 
 def _solve_ids(system, layout, g_id: np.ndarray) -> np.ndarray:

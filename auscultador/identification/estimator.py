@@ -51,6 +51,7 @@ from .posterior import em_amplitudes, posterior_sigma
 from .prior import CHANNELS, track_class_prior
 from .problem import (
     DEGREE,
+    Blocks,
     CardinalBasis,
     IntegratedBasis,
     Layout,
@@ -59,6 +60,7 @@ from .problem import (
     value_blocks,
 )
 from .result import BANDS, IdentificationResult, band_pass
+from .spill import Spill
 
 logger = logging.getLogger(__name__)
 
@@ -69,6 +71,55 @@ MARGIN = 0.3        # m of basis beyond the contacts' range (prior only), faded 
 #: A channel's residual RMS (in its noise σ) above which the fit is called bad, and the low-frequency power
 #: ratio of its residual above which its noise is called coloured.
 BAD_FIT_RMS, COLOURED_RATIO = 3.0, 4.0
+#: Samples linearized and made into blocks at a time (the linearization's two threads take 2000 each).
+SECTION = 4000
+
+
+def _sections(n: int, size: int) -> list[tuple[int, int]]:
+    """[lo, hi) sections of ``n`` samples, none shorter than 2 (a block needs its next sample)."""
+    bounds = list(range(0, n, size)) + [n]
+    if len(bounds) > 2 and bounds[-1] - bounds[-2] < 2:
+        bounds.pop(-2)
+    return list(zip(bounds[:-1], bounds[1:], strict=True))
+
+
+class _ResultRows:
+    """Rows ``rows`` of a simulation result, as the linearizer reads them (views, no copies)."""
+
+    def __init__(self, res, rows: slice):
+        for name in ("t", "q", "s", "dq", "ds", "ddq", "dds", "lam"):
+            setattr(self, name, getattr(res, name)[rows])
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+class SensorBlocks:
+    """The sensor samples' residual blocks of one linearization, section by section ([lo, hi) and its
+    :class:`.problem.Blocks`), kept in a :class:`.spill.Spill` (on disk for a long run) when ``store``."""
+
+    def __init__(self, n: int, store: bool = True):
+        self.n = n
+        self.sections: list[tuple[int, int]] = []
+        self._spill = Spill() if store else None
+        self._memory: list[Blocks] = []
+
+    def append(self, lo: int, hi: int, blocks: Blocks) -> None:
+        self.sections.append((lo, hi))
+        if self._spill is not None:
+            self._spill.append(blocks.J, blocks.r, blocks.cols)
+        else:
+            self._memory.append(blocks)
+
+    def __iter__(self):
+        """(lo, hi, Blocks) per section, in order."""
+        for i, (lo, hi) in enumerate(self.sections):
+            b = Blocks(*self._spill[i]) if self._spill is not None else self._memory[i]
+            yield lo, hi, b
+
+    def in_memory(self):
+        """The sections' blocks (for the banded solver, which needs them all at once)."""
+        return [b for _, _, b in self]
 
 
 def encoder_jet(meas: Measurements, spacing: float) -> np.ndarray:
@@ -294,32 +345,57 @@ class Identifier:
         self._cost_parts = {"data": data, "prior": prior, "sensors": sensors}
         return data + prior + sensors
 
-    def _assemble(self, layout: Layout, lin, residual: np.ndarray, J_params: np.ndarray, dG_enc: np.ndarray,
-                  state: _State, dt: float):
+    def _assemble(self, layout: Layout, model: VehicleModel, res, lin_f, residual: np.ndarray,
+                  J_params: np.ndarray, state: _State, dt: float):
         """The normal equations of the linearized problem, and the sensor rows' blocks (for the residual after
-        the step). ``lin`` is in the encoder's frame (:meth:`_encoder_frame`), ``dG_enc`` (n, 60, 2) the jets'
-        sensitivity to the encoder's scale and offset."""
+        the step, :class:`SensorBlocks`). The run is linearized and its blocks made section by section
+        (``SECTION`` samples), each added to the normal equations and kept aside, so that no per-sample Jacobian
+        of the whole run is ever alive at once."""
         o = self.options
+        t0 = time.perf_counter()
+        n = len(residual)
         # the encoder acts through the advance and, as the irregularities ride with it, through their jets
         # at the contacts; the motion's sensitivities reach the readings through the IMU's scale and mount
         adv = sm.advance_columns(self.encoder_jet)
         kappa_scale = np.tile(np.repeat(state.params[sm.I_ENC_SCALE] ** np.arange(N_ORDERS, dtype=float),
                                         N_CHANNELS), N_CONTACTS)       # back to the track's jets
-        enc_H = np.matmul(lin.Ha, adv) + np.matmul(lin.HG * kappa_scale, dG_enc)
-        border_H = J_params.copy()
-        border_H[:, :, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = sm.map_motion_rows(enc_H, state.params)
-        border_F = np.zeros((len(residual), sm.N_PARAMETERS))
-        border_F[:, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = (np.einsum("na,nab->nb", lin.Fa, adv)
-                                                          + np.einsum("ng,ngb->nb", lin.FG * kappa_scale, dG_enc))
-        lin = replace(lin, Hz=sm.map_motion_rows(lin.Hz, state.params), HG=sm.map_motion_rows(lin.HG, state.params))
         extra_cols = extra_H = None
         if self.drift is not None:
             extra_cols, extra_H = self.drift.sample_columns(layout.extra0)
-        sensor = sample_blocks(layout, lin, residual, self.weights, border_H, border_F, dt, o.process_sigma,
-                               extra_cols, extra_H)
-        blocks = [sensor]
-        if self._calibration.size:
-            blocks.append(value_blocks(layout, self._calibration, state.coeffs, o.calibration_sigma))
+        weights = self.weights
+        sensor = SensorBlocks(n, store=o.solver == "frontal")
+        if o.solver == "frontal":
+            clock = np.full(layout.n_A, -1, dtype=np.int64)
+            clock[:2 * layout.n_t] = np.repeat(np.arange(layout.n_t) // o.front_samples, 2)
+            neq = FrontalEquations(layout, clock)
+        lin_time = 0.0
+        for lo, hi in _sections(n, SECTION):
+            # one sample more than the section: its last block's slip dynamics reach into the next one
+            rows = slice(lo, min(hi + 1, n))
+            t1 = time.perf_counter()
+            lin = lin_f(model, _ResultRows(res, rows))
+            lin_time += time.perf_counter() - t1
+            lin, dG_enc = self._encoder_frame(lin, state)
+            enc_H = np.matmul(lin.Ha, adv[rows]) + np.matmul(lin.HG * kappa_scale, dG_enc)
+            border_H = J_params[rows].copy()
+            border_H[:, :, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = sm.map_motion_rows(enc_H, state.params)
+            border_F = np.zeros((len(lin.contacts), sm.N_PARAMETERS))
+            border_F[:, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = (
+                np.einsum("na,nab->nb", lin.Fa, adv[rows]) + np.einsum("ng,ngb->nb", lin.FG * kappa_scale, dG_enc))
+            lin = replace(lin, Hz=sm.map_motion_rows(lin.Hz, state.params),
+                          HG=sm.map_motion_rows(lin.HG, state.params))
+            blocks = sample_blocks(layout, lin, residual[rows], weights[rows], border_H, border_F, dt,
+                                   o.process_sigma, None if extra_cols is None else extra_cols[rows],
+                                   None if extra_H is None else extra_H[rows], first=lo)
+            if hi < n:                  # the extra sample's block belongs to the next section
+                blocks = Blocks(J=blocks.J[:-1], r=blocks.r[:-1], cols=blocks.cols[:-1])
+            sensor.append(lo, hi, blocks)
+            if o.solver == "frontal":
+                neq.add(blocks)
+            del lin, blocks
+        self.timing["linearize"] += lin_time
+        self.timing["assemble"] += time.perf_counter() - t0 - lin_time
+        blocks = list(sensor.in_memory()) if o.solver != "frontal" else []
         # the band must hold the blocks and the prior's couplings (coefficients up to `reach` knots apart)
         reach = self._prior_reach
         j = np.arange(max(layout.basis.n - reach, 0))
@@ -328,14 +404,16 @@ class Identifier:
         if self.drift is not None and self.drift.m > 1:
             ids = self.drift.ids(layout.extra0)
             prior_span = max(prior_span, int(np.abs(layout.position[ids[1:]] - layout.position[ids[:-1]]).max()))
+        cal = value_blocks(layout, self._calibration, state.coeffs, o.calibration_sigma) \
+            if self._calibration.size else None
         if o.solver == "frontal":
-            clock = np.full(layout.n_A, -1, dtype=np.int64)
-            clock[:2 * layout.n_t] = np.repeat(np.arange(layout.n_t) // o.front_samples, 2)
-            neq = FrontalEquations(layout, clock)
+            if cal is not None:
+                neq.add(cal)
         else:
+            blocks += [cal] if cal is not None else []
             neq = NormalEquations(layout, max(NormalEquations.bandwidth(layout, blocks), prior_span) + N_CHANNELS)
-        for b in blocks:
-            neq.add(b)
+            for b in blocks:
+                neq.add(b)
         if self.drift is not None:
             neq.add_precision(self.drift.ids(layout.extra0).ravel(), self._drift_Q, state.drift.ravel())
         # the slip starts at rest as the nominal run does: a weak pin of δyS at the first two samples
@@ -490,16 +568,11 @@ class Identifier:
                 break
             halvings = 0
             best = (cost, state, residual)
-            t0 = time.perf_counter()
-            lin = lin_f(model, res)
-            self.timing["linearize"] += time.perf_counter() - t0
-            lin, dG_enc = self._encoder_frame(lin, state)
-            z_keys = _z_keys(basis, lin.contacts)
+            z_keys = _z_keys(basis, self.encoder_position(res.s[:, 2:], state.params))
             layout = Layout(len(res), basis, z_keys, sm.N_PARAMETERS,
                             None if self.drift is None else self.drift.keys(z_keys))
-            t0 = time.perf_counter()
-            neq, sensor = self._assemble(layout, lin, residual, J_params, dG_enc, state, dt)
-            self.timing["assemble"] += time.perf_counter() - t0
+            self._last_fit = None           # the previous iteration's blocks go before this one's are made
+            neq, sensor = self._assemble(layout, model, res, lin_f, residual, J_params, state, dt)
             t0 = time.perf_counter()
             amplitude = state.amplitude
             system, d_c, d_par = self._solve(neq, layout, state, amplitude)
@@ -776,7 +849,7 @@ def _band_sigma(system: BorderedBandedSystem, layout: Layout, s: np.ndarray, dra
     acc = {name: np.zeros((len(s), N_CHANNELS)) for name in BANDS}
     done = 0
     while done < draws:
-        k = min(100, draws - done)
+        k = min(20, draws - done)          # 20 draws at a time: (unknowns × 20) alive, whatever the run's length
         d_pos, _ = system.sample(rng, k)
         coeffs = layout.by_id(d_pos)[2 * layout.n_t:layout.extra0].reshape(layout.basis.n, N_CHANNELS * k)
         x = layout.basis.evaluate(coeffs, s)                       # (len(s), 4k): channel-major per draw
@@ -805,12 +878,16 @@ def _spike_screen(y: np.ndarray, present: np.ndarray, weights: np.ndarray, thres
     return out
 
 
-def _post_step_residual(blocks, layout: Layout, delta: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
+def _post_step_residual(sensor: SensorBlocks, layout: Layout,
+                        delta: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
     """(n, 8) the sensors' weighted residuals that remain after the step ``delta`` = (δz, δc, δe, δθ), by the
     linearized model (the residual about the new iterate, without another nominal run)."""
     d_z, d_c, d_e, d_par = delta
     d_id = np.concatenate([d_z.ravel(), d_c.ravel(), d_e.ravel(), d_par])
-    return blocks.r[:, :N_Y] - np.einsum("nrc,nc->nr", blocks.J[:, :N_Y], d_id[blocks.cols])
+    out = np.zeros((sensor.n, N_Y))
+    for lo, hi, b in sensor:
+        out[lo:hi] = b.r[:, :N_Y] - np.einsum("nrc,nc->nr", b.J[:, :N_Y], d_id[b.cols])
+    return out
 
 
 def _channel_rms(post: np.ndarray, weights: np.ndarray, base: np.ndarray) -> np.ndarray:

@@ -148,7 +148,7 @@ class FrontalEquations:
         """Each unknown's first step and the shift applied to the clock's steps: the clock's for the slip
         states, the first clocked block that sees it for the others; unseen band unknowns take the step of the
         last one seen before them in id order (coefficients and drift steps are numbered along the run)."""
-        n, nA = self.n, self.layout.n_A
+        nA = self.layout.n_A
         big = np.iinfo(np.int64).max
         home = np.where(self.clock >= 0, self.clock, self._first)
         unseen = home == big

@@ -198,7 +198,8 @@ def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.nda
 
 def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weights: np.ndarray,
                   border_H: np.ndarray, border_F: np.ndarray, dt: float, sigma_acc: float,
-                  extra_cols: np.ndarray | None = None, extra_H: np.ndarray | None = None) -> Blocks:
+                  extra_cols: np.ndarray | None = None, extra_H: np.ndarray | None = None,
+                  first: int = 0) -> Blocks:
     """One block per sample k on (z_k, z_k+1; the coefficients under the vehicle then; the border unknowns).
 
     ``weights`` (n, 8) are each sample's and channel's 1/σ (zero for a missing sample, less than 1/σ where the
@@ -213,6 +214,7 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     relaxes in a few ms, less than a sample), so finite differences of yS would misstate ẏS and with it the
     yaw rate; the exponential is exact for the linearized dynamics. The rows are weighted by an unmodelled
     acceleration ``sigma_acc`` over a step. The last sample's block holds (z_n−2, z_n−1) and no dynamics.
+    The samples are the run's ``first`` … ``first + n − 1`` (a section of it: their slip states' ids).
     """
     n = len(residual)
     basis = layout.basis
@@ -258,7 +260,7 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     Jd[:, :, 4 + ncoef + ne:] = 0.5 * G[:, :, None] * (border_F[k] + border_F[k + 1])[:, None, :]
     Jd *= w[None, :, None]
     J[k, N_Y:] = Jd
-    z_first = np.where(last, np.maximum(np.arange(n) - 1, 0), np.arange(n))
+    z_first = first + np.where(last, np.maximum(np.arange(n) - 1, 0), np.arange(n))
     win = lo_b[:, None] + np.arange(width)[None, :]
     if n > 1:
         win[last] = lo_b[n - 2] + np.arange(width)
