@@ -97,10 +97,11 @@ class IdentificationOptions:
         steps of at most ``drift_spacing`` m of advance and ``drift_time_max`` s: :mod:`.drift`).
     condense_rest
         Condense the samples at rest (:mod:`.rest`): consecutive samples of a standstill, within one drift step
-        and one second, share one slip state and one weighted-mean sensor row per channel, so that a standstill
-        no longer widens the band of the whole problem (on 50 m at 0.7 m/s a 20 s standstill at the mark took
-        the bandwidth from 415 to 4 485 and the wall time from 32 to 505 s). The estimate is the same (exact for
-        equal Jacobian rows, as at rest); ``False``: every sample its own slip state, as before.
+        and one second, become one node of the problem (one slip state, one weighted-mean sensor row per
+        channel, the slip's dynamics and process noise inside the group carried exactly), linearized once; the
+        banded solver also eliminates each standstill's own unknowns. The estimate is the sample-by-sample one
+        to a few hundredths of σ, σ to 0.3 % (tests/test_identification_rest.py). ``False``: every sample its
+        own slip state, as before.
     band_sigma_draws
         Posterior draws for the σ of the band-passed estimates (0: none).
     coloured_sigma_draws

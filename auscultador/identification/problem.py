@@ -11,9 +11,10 @@ Residuals (each weighted by its standard deviation, so the cost is −2 log of t
   and weak priors on the biases and the initial slip state.
 
 The irregularities are B-splines on a uniform (cardinal) basis, so every contact sees six coefficients per
-channel. Unknowns are ordered along the track (each slip state next to the coefficients under the vehicle at
-that sample), which makes the normal matrix banded; the biases are its dense border
-(:class:`.banded.BorderedBandedSystem`).
+channel. Each residual block sees one instant of the run, so the normal matrix is eliminated front by front in
+time (:mod:`.frontal`); ordered along the track (each slip state next to the coefficients under the vehicle at
+that sample) it is also banded, with the sensor parameters as its dense border (:class:`.banded.BorderedBandedSystem`,
+the reference, whose band a standstill widens).
 """
 
 from __future__ import annotations
@@ -220,7 +221,7 @@ def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.nda
 def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weights: np.ndarray,
                   border_H: np.ndarray, border_F: np.ndarray, dt: float, sigma_acc: float,
                   extra_cols: np.ndarray | None = None, extra_H: np.ndarray | None = None,
-                  dynamics: GroupDynamics | None = None) -> Blocks:
+                  first: int = 0, dynamics: GroupDynamics | None = None) -> Blocks:
     """One block per sample k on (z_k, z_k+1; the coefficients under the vehicle then; the border unknowns).
 
     ``weights`` (n, 8) are each sample's and channel's 1/σ (zero for a missing sample, less than 1/σ where the
@@ -235,12 +236,14 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     relaxes in a few ms, less than a sample), so finite differences of yS would misstate ẏS and with it the
     yaw rate; the exponential is exact for the linearized dynamics. The rows are weighted by an unmodelled
     acceleration ``sigma_acc`` over a step. The last sample's block holds (z_n−2, z_n−1) and no dynamics.
+    The samples are the run's ``first`` … ``first + n − 1`` (a section of it: their slip states' ids).
 
     ``dynamics``: blocks may stand for groups of consecutive samples at rest (:mod:`.rest`), with the
     groups' weighted-mean sensor rows passed as ``residual`` and ``weights`` and their slip dynamics
     (:func:`group_dynamics`): a group's sensor rows see its mean slip, its dynamics rows reach the next block
     over all the intervals in between, and the block's ten rows are whitened together by the Cholesky factor
     of their covariance (the process noise inside the group moves both its mean slip and the next state).
+    ``first`` then counts nodes (blocks), not samples.
     """
     n = len(residual)
     basis = layout.basis
@@ -304,7 +307,7 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     J[k, N_Y:] = Jd
     if grouped.size:
         _whiten_groups(J, r, grouped, lin.Hz, weights, dynamics, w, n)
-    z_first = np.where(last, np.maximum(np.arange(n) - 1, 0), np.arange(n))
+    z_first = first + np.where(last, np.maximum(np.arange(n) - 1, 0), np.arange(n))
     win = lo_b[:, None] + np.arange(width)[None, :]
     if n > 1:
         win[last] = lo_b[n - 2] + np.arange(width)

@@ -3,19 +3,29 @@
 At rest the vehicle's state does not change, so consecutive samples have the same linearization: the same
 sensor Jacobian rows, the same slip dynamics, the same coefficients under the contacts. Such samples are
 gathered in groups (:class:`RestGroups`), each inside one drift step (:mod:`.drift`: a group sees one bias
-step) and at most ``group_time`` long, and each group becomes one *node* of the estimation problem:
+step) and at most ``GROUP_TIME`` long, and each group becomes one *node* of the estimation problem
+(:func:`.problem.sample_blocks` with :func:`.problem.group_dynamics`), linearized at one of its samples:
 
-- one slip state z, shared by the group's samples (at rest the slip does not move);
+- one slip state z, at the group's first sample;
 - per channel, the group's sensor residuals r_k with weights w_k enter as one row: the weighted mean
   r̄ = Σ w_k² r_k / Σ w_k² with weight W = √(Σ w_k²). With equal Jacobian rows h this is exact:
-  Σ w_k² (r_k − h δ)² = W² (r̄ − h δ)² + a constant;
-- the slip dynamics over the group's G − 1 inner intervals, z = E z + Γ u each, as one row (E − I) z + Γ u = 0
-  weighted √(G − 1) (:func:`.problem.tied_interval_blocks`); the interval to the next node keeps its real dt.
+  Σ w_k² (r_k − h z_k …)² = W² (r̄ − h z̄ …)² + terms in the slip's wander within the group alone;
+- the slip is not frozen: at rest it still moves (its slow mode relaxes in about a second on the thesis's
+  vehicle, and the process noise σ_acc drives it), so the group's sensor rows see its *mean* slip z̄, carried
+  exactly from z through the group's own dynamics, the next node's state is reached over every interval in
+  between, and the process noise inside the group — which moves both z̄ and that state — whitens the node's
+  ten rows together. What is dropped is only what the data say about the slip's wander inside a group
+  (1 s: σ within 0.3 % of the sample-by-sample problem's on a 3 s standstill, 2 s: 1.2 %).
 
 A moving sample is a node of its own, so with no standstill nothing changes. Rest is read from the encoder's
 smoothed jet, which is what drives the nominal run: speed and acceleration near zero and the advance within
-``travel`` of the group's first sample. Each original sample's residual after a step (for the robust loss's
-reweighting, the fit statistics and :mod:`.coloured`) is rebuilt from its own residual and its node's step.
+``REST_TRAVEL`` of the group's first sample. Each original sample's residual after a step (for the robust
+loss's reweighting, the fit statistics and :mod:`.coloured`) is rebuilt from its own residual and its node's
+step (:meth:`RestGroups.expand_post`, :meth:`RestGroups.expand_blocks`).
+
+The banded solver (:mod:`.banded`) would still see every group's slip state and every drift step of a
+standstill next to the same coefficients, so its band would grow by 9 unknowns per 2 s of rest: for it they are
+eliminated beforehand (:class:`Elimination`, exact). The frontal solver (:mod:`.frontal`) needs nothing more.
 """
 
 from __future__ import annotations
@@ -146,18 +156,13 @@ class RestGroups:
             unit_step = np.where(rows.weights > 0, step / np.where(rows.weights > 0, rows.weights, 1.0), 0.0)
         return weights * (residual - unit_step[self.node])
 
-    def expand_blocks(self, blocks: Blocks, residual: np.ndarray, weights: np.ndarray, rows: NodeRows,
-                      n_rows: int) -> Blocks:
-        """Per-sample sensor blocks (n, ``n_rows``, cols) from the nodes' (the first ``n_rows`` rows of each
-        node's block, unwhitened and scaled from the node's weight to the sample's ``weights``; r the sample's
-        own weighted ``residual``): what :mod:`.coloured` draws noise through, sample by sample."""
+    def expand_blocks(self, sensor, residual: np.ndarray, weights: np.ndarray, rows: NodeRows, n_rows: int):
+        """Per-sample sensor blocks from the nodes' ``sensor`` (the estimator's section-by-section blocks, or
+        one :class:`.problem.Blocks`), as :class:`SampleBlocks`: what :mod:`.coloured` draws noise through,
+        sample by sample (``sensor`` itself when nothing is condensed)."""
         if not self.condensed:
-            return blocks
-        w_node = rows.weights[self.node]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            f = np.where(w_node > 0, weights / np.where(w_node > 0, w_node, 1.0), 0.0)
-        J = rows.unwhiten(blocks.J[:, :n_rows])[self.node] * f[:, :, None]
-        return Blocks(J=J, r=weights * residual, cols=blocks.cols[self.node])
+            return sensor
+        return SampleBlocks(self, sensor, residual, weights, rows, n_rows)
 
     def stats(self, dt: float) -> dict:
         """What was condensed, for the sidecar."""
@@ -176,13 +181,41 @@ class NodeRows:
     grouped: np.ndarray
     factor: np.ndarray
 
-    def unwhiten(self, x: np.ndarray) -> np.ndarray:
-        """Whitened sensor rows ``x`` (m, 8, …) back to weighted ones (a copy)."""
+    def unwhiten(self, x: np.ndarray, first: int = 0) -> np.ndarray:
+        """Whitened sensor rows ``x`` of the nodes ``first`` … (len(x), 8, …) back to weighted ones (a copy)."""
         out = np.array(x, dtype=float, copy=True)
-        if self.grouped.size:
-            g = self.grouped
-            out[g] = np.einsum("kab,kb...->ka...", self.factor, x[g])
+        sel = (self.grouped >= first) & (self.grouped < first + len(x))
+        if sel.any():
+            g = self.grouped[sel] - first
+            out[g] = np.einsum("kab,kb...->ka...", self.factor[sel], out[g])
         return out
+
+
+class SampleBlocks:
+    """The sensor rows of every sample, section by section, from the nodes' (:meth:`RestGroups.expand_blocks`):
+    a sample's rows are its node's (unwhitened), scaled from the node's weight to the sample's, on the node's
+    columns; r is the sample's own weighted residual. Iterated as the estimator's ``SensorBlocks`` (``n``
+    samples, (lo, hi, Blocks) per section), so no per-sample matrix of the whole run is held."""
+
+    def __init__(self, groups: RestGroups, sensor, residual: np.ndarray, weights: np.ndarray, rows: NodeRows,
+                 n_rows: int):
+        self.groups, self.sensor, self.residual, self.weights = groups, sensor, residual, weights
+        self.rows, self.n_rows = rows, n_rows
+        self.n = len(groups.node)
+
+    def __iter__(self):
+        g = self.groups
+        first = np.r_[np.flatnonzero(np.r_[True, g.node[1:] != g.node[:-1]]), self.n]
+        sections = [(0, len(self.sensor.r), self.sensor)] if hasattr(self.sensor, "r") else self.sensor
+        for lo, hi, b in sections:
+            s_lo, s_hi = int(first[lo]), int(first[hi])
+            node = g.node[s_lo:s_hi]
+            w_node = self.rows.weights[node]
+            w = self.weights[s_lo:s_hi]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                f = np.where(w_node > 0, w / np.where(w_node > 0, w_node, 1.0), 0.0)
+            J = self.rows.unwhiten(b.J[:, :self.n_rows], lo)[node - lo] * f[:, :, None]
+            yield s_lo, s_hi, Blocks(J=J, r=w * self.residual[s_lo:s_hi], cols=b.cols[node - lo])
 
 
 def _sum_by(node: np.ndarray, x: np.ndarray, m: int) -> np.ndarray:
