@@ -53,6 +53,8 @@ class _Rows:
 
     def gather(self, eta: np.ndarray) -> np.ndarray:
         """Jᵀ η for draws ``eta`` (n, 8, k): (unknowns, k) in id order."""
+        if hasattr(self.blocks, "gather"):          # rows that share a node's (:class:`.rest.SampleBlocks`)
+            return self.blocks.gather(eta, self.n_unknowns)
         k = eta.shape[2]
         out = np.zeros((self.n_unknowns, k))
         for lo, hi, b in self._sections():
@@ -64,6 +66,8 @@ class _Rows:
 
     def apply(self, d: np.ndarray) -> np.ndarray:
         """J δ for solutions ``d`` (unknowns, k) in id order: (n, 8, k)."""
+        if hasattr(self.blocks, "apply"):
+            return self.blocks.apply(d)
         out = np.zeros((self.n, N_Y, d.shape[1]))
         for lo, hi, b in self._sections():
             out[lo:hi] = np.einsum("nrc,nck->nrk", b.J[:, :N_Y], d[b.cols])

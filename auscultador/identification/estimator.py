@@ -5,7 +5,8 @@ linearization by AD on the model's graph (:mod:`.linearization`), the whole-run 
 problem (:mod:`.problem`) solved in one sparse factorization eliminated front by front along the run
 (:mod:`.frontal`; :mod:`.banded` is the reference), and an empirical-Bayes update of
 each channel's prior amplitude (:mod:`.prior`). Iterations stop when the estimate moves less than
-``tolerance``; the last factorization gives the posterior standard deviations.
+``tolerance``; the last factorization gives the posterior standard deviations. The samples of a standstill
+are condensed into groups that cost one sample each (:mod:`.rest`).
 
 The sensors are modelled as bought (:mod:`.sensor_model`, :mod:`.drift`): their parameters are unknowns of
 the same problem, the encoder's scale and offset among them (the irregularities are carried in the encoder's

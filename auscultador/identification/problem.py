@@ -15,6 +15,9 @@ channel. Each residual block sees one instant of the run, so the normal matrix i
 time (:mod:`.frontal`); ordered along the track (each slip state next to the coefficients under the vehicle at
 that sample) it is also banded, with the sensor parameters as its dense border (:class:`.banded.BorderedBandedSystem`,
 the reference, whose band a standstill widens).
+
+Samples at rest come in groups (:mod:`.rest`): a block may stand for several consecutive samples, with one slip
+state, their weighted-mean sensor rows and the slip's dynamics over the group (:func:`group_dynamics`).
 """
 
 from __future__ import annotations

@@ -192,10 +192,10 @@ class NodeRows:
 
 
 class SampleBlocks:
-    """The sensor rows of every sample, section by section, from the nodes' (:meth:`RestGroups.expand_blocks`):
-    a sample's rows are its node's (unwhitened), scaled from the node's weight to the sample's, on the node's
-    columns; r is the sample's own weighted residual. Iterated as the estimator's ``SensorBlocks`` (``n``
-    samples, (lo, hi, Blocks) per section), so no per-sample matrix of the whole run is held."""
+    """The sensor rows of every sample (n samples) from the nodes' (:meth:`RestGroups.expand_blocks`): a
+    sample's rows are its node's (unwhitened), scaled from the node's weight to the sample's, on the node's
+    columns. :meth:`gather` and :meth:`apply`, what :mod:`.coloured` needs, work on the nodes' rows section by
+    section without spreading them, so a standstill costs there what its groups cost."""
 
     def __init__(self, groups: RestGroups, sensor, residual: np.ndarray, weights: np.ndarray, rows: NodeRows,
                  n_rows: int):
@@ -203,19 +203,50 @@ class SampleBlocks:
         self.rows, self.n_rows = rows, n_rows
         self.n = len(groups.node)
 
-    def __iter__(self):
+    def _node_sections(self):
+        """Per section: its nodes' (lo, hi), samples (s_lo, s_hi), the nodes' whitened rows (a view), their
+        columns, the Cholesky factors of the section's groups (local indices, factors) and each sample's scale
+        f = w / W (s_hi − s_lo, 8)."""
         g = self.groups
         first = np.r_[np.flatnonzero(np.r_[True, g.node[1:] != g.node[:-1]]), self.n]
         sections = [(0, len(self.sensor.r), self.sensor)] if hasattr(self.sensor, "r") else self.sensor
         for lo, hi, b in sections:
             s_lo, s_hi = int(first[lo]), int(first[hi])
-            node = g.node[s_lo:s_hi]
-            w_node = self.rows.weights[node]
-            w = self.weights[s_lo:s_hi]
+            w_node = self.rows.weights[g.node[s_lo:s_hi]]
             with np.errstate(invalid="ignore", divide="ignore"):
-                f = np.where(w_node > 0, w / np.where(w_node > 0, w_node, 1.0), 0.0)
-            J = self.rows.unwhiten(b.J[:, :self.n_rows], lo)[node - lo] * f[:, :, None]
-            yield s_lo, s_hi, Blocks(J=J, r=w * self.residual[s_lo:s_hi], cols=b.cols[node - lo])
+                f = np.where(w_node > 0, self.weights[s_lo:s_hi] / np.where(w_node > 0, w_node, 1.0), 0.0)
+            sel = (self.rows.grouped >= lo) & (self.rows.grouped < hi)
+            yield (lo, s_lo, s_hi, b.J[:, :self.n_rows], b.cols, self.rows.grouped[sel] - lo,
+                   self.rows.factor[sel], f)
+
+    def gather(self, eta: np.ndarray, n_unknowns: int) -> np.ndarray:
+        """Jᵀ η (unknowns, k) for draws ``eta`` (n, 8, k) on the samples' rows: a node's samples share its rows,
+        so their draws are summed (each scaled by its f, then through the group's factor: (L J̃)ᵀ e = J̃ᵀ Lᵀ e)
+        before the node's whitened rows J̃ take them."""
+        g = self.groups
+        k = eta.shape[2]
+        out = np.zeros((n_unknowns, k))
+        for _lo, s_lo, s_hi, J, cols, gi, L, f in self._node_sections():
+            starts = np.flatnonzero(np.r_[True, np.diff(g.node[s_lo:s_hi]) != 0])
+            e = np.add.reduceat(eta[s_lo:s_hi] * f[:, :, None], starts, axis=0)
+            if gi.size:
+                e[gi] = np.einsum("kba,kbj->kaj", L, e[gi])
+            part = np.matmul(J.transpose(0, 2, 1), e)                     # (nodes, c, k)
+            flat = cols.ravel()
+            for j in range(k):
+                out[:, j] += np.bincount(flat, part[:, :, j].ravel(), minlength=n_unknowns)
+        return out
+
+    def apply(self, d: np.ndarray) -> np.ndarray:
+        """J δ (n, 8, k) on the samples' rows for solutions ``d`` (unknowns, k) in id order."""
+        g = self.groups
+        out = np.zeros((self.n, self.n_rows, d.shape[1]))
+        for lo, s_lo, s_hi, J, cols, gi, L, f in self._node_sections():
+            node = np.matmul(J, d[cols])                                  # (nodes, 8, k), whitened
+            if gi.size:
+                node[gi] = np.einsum("kab,kbj->kaj", L, node[gi])
+            out[s_lo:s_hi] = node[g.node[s_lo:s_hi] - lo] * f[:, :, None]
+        return out
 
 
 def _sum_by(node: np.ndarray, x: np.ndarray, m: int) -> np.ndarray:
