@@ -71,8 +71,8 @@ MARGIN = 0.3        # m of basis beyond the contacts' range (prior only), faded 
 #: A channel's residual RMS (in its noise σ) above which the fit is called bad, and the low-frequency power
 #: ratio of its residual above which its noise is called coloured.
 BAD_FIT_RMS, COLOURED_RATIO = 3.0, 4.0
-#: Samples linearized and made into blocks at a time (the linearization's two threads take 2000 each).
-SECTION = 4000
+#: Samples linearized and made into blocks at a time (the linearization's two threads take 1000 each).
+SECTION = 2000
 
 
 def _sections(n: int, size: int) -> list[tuple[int, int]]:
@@ -571,7 +571,8 @@ class Identifier:
             z_keys = _z_keys(basis, self.encoder_position(res.s[:, 2:], state.params))
             layout = Layout(len(res), basis, z_keys, sm.N_PARAMETERS,
                             None if self.drift is None else self.drift.keys(z_keys))
-            self._last_fit = None           # the previous iteration's blocks go before this one's are made
+            # the previous iteration's blocks and normal equations go before this one's are made
+            self._last_fit = neq = sensor = None
             neq, sensor = self._assemble(layout, model, res, lin_f, residual, J_params, state, dt)
             t0 = time.perf_counter()
             amplitude = state.amplitude

@@ -46,7 +46,8 @@ N_ADV = 3                       # the advance s_V, v_V, a_V (the encoder's scale
 I_YS, I_VYS, I_AYS = N_Q, N_X + N_Q, 2 * N_X + N_Q
 #: Rows of the rail-jet matrix G that hold the four irregularity channels (the others are design channels).
 IRREGULARITY_ROWS = RailJets.IRREGULARITY_ROWS
-CHUNK = 2000                    # samples per evaluation: bounds memory (the raw Jacobians are 65 x 127 each)
+CHUNK = 1000                    # samples per evaluation: bounds memory (the raw Jacobians, 65 x 190 each: 100 MB
+                                # a chunk, one chunk per thread)
 
 
 @dataclass

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 #: Bytes kept in memory before a store starts writing to disk (env ``AUSCULTADOR_SPILL_MB`` in MB).
-DEFAULT_THRESHOLD = 64 * 2**20
+DEFAULT_THRESHOLD = 16 * 2**20
 
 
 def _threshold() -> int:
@@ -49,7 +49,7 @@ class Spill:
     ----------
     threshold
         Bytes held in memory before records go to a temporary file (default: ``AUSCULTADOR_SPILL_MB`` or
-        64 MB); 0: every record on disk.
+        16 MB); 0: every record on disk.
     folder
         Where the temporary file goes (default: the system's temporary folder).
     """
