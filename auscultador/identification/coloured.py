@@ -158,7 +158,7 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
     acc = None
     acc_b = {}
     nc, ne = 2 * layout.n_t, layout.extra0
-    chunk = 20
+    chunk = 5                   # draws at a time: (n, 8, 5) noise and the output grid × 20 columns alive
     for k0 in range(0, draws, chunk):
         k = min(chunk, draws - k0)
         eta = np.stack([shaped_noise(rng, n, spectrum["f"], excess, dt) for _ in range(k)], axis=2)

@@ -850,7 +850,7 @@ def _band_sigma(system: BorderedBandedSystem, layout: Layout, s: np.ndarray, dra
     acc = {name: np.zeros((len(s), N_CHANNELS)) for name in BANDS}
     done = 0
     while done < draws:
-        k = min(20, draws - done)          # 20 draws at a time: (unknowns × 20) alive, whatever the run's length
+        k = min(5, draws - done)           # 5 draws at a time: the output grid × 20 columns alive, band-passed
         d_pos, _ = system.sample(rng, k)
         coeffs = layout.by_id(d_pos)[2 * layout.n_t:layout.extra0].reshape(layout.basis.n, N_CHANNELS * k)
         x = layout.basis.evaluate(coeffs, s)                       # (len(s), 4k): channel-major per draw

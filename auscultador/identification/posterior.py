@@ -49,18 +49,19 @@ def em_amplitudes(layout: Layout, zb, precisions: list[sps.spmatrix], coeffs: np
     return out
 
 
-def posterior_sigma(layout: Layout, zb, s: np.ndarray) -> np.ndarray:
+def posterior_sigma(layout: Layout, zb, s: np.ndarray, chunk: int = 20000) -> np.ndarray:
     """(len(s), 4) posterior standard deviation of each irregularity at ``s``: σ² = b(s)ᵀ Σ_c b(s), b the basis
-    functions' values there."""
-    i0, vals = layout.basis.local(s)
+    functions' values there (``chunk`` points at a time: the pairs' indices are 49 per point)."""
     out = np.zeros((len(s), N_CHANNELS))
     width = layout.basis.width
     m = np.arange(width)
-    ja = (i0[:, None, None] + m[None, :, None]) * np.ones((1, 1, width), dtype=int)
-    jb = (i0[:, None, None] + m[None, None, :]) * np.ones((1, width, 1), dtype=int)
-    weights = vals[:, :, None] * vals[:, None, :]
     covariance = _covariance(layout, zb)
-    for c in range(N_CHANNELS):
-        cov = covariance(ja.ravel(), jb.ravel(), c).reshape(ja.shape)
-        out[:, c] = np.sqrt(np.maximum(np.sum(weights * cov, axis=(1, 2)), 0.0))
+    for a in range(0, len(s), chunk):
+        i0, vals = layout.basis.local(s[a:a + chunk])
+        ja = (i0[:, None, None] + m[None, :, None]) * np.ones((1, 1, width), dtype=int)
+        jb = (i0[:, None, None] + m[None, None, :]) * np.ones((1, width, 1), dtype=int)
+        weights = vals[:, :, None] * vals[:, None, :]
+        for c in range(N_CHANNELS):
+            cov = covariance(ja.ravel(), jb.ravel(), c).reshape(ja.shape)
+            out[a:a + chunk, c] = np.sqrt(np.maximum(np.sum(weights * cov, axis=(1, 2)), 0.0))
     return out
