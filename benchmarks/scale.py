@@ -27,7 +27,8 @@ memory, is skipped and the table says so.
 
 Columns: length (track, m), stop pattern, samples, metres driven, wall s (the ``identify`` call), s per metre
 driven, s per minute of rest beyond the no-stop run of the same length (when that ran), peak RSS GB, the banded
-system's bandwidth (``stats["iterations"][-1]["bandwidth"]``), converged. PASS/MISS against issue 20's targets:
+system's bandwidth or the frontal solver's largest front (``stats["iterations"][-1]["bandwidth"]``), converged.
+PASS/MISS against issue 20's targets:
 peak RSS ≤ 2 GB up to 2 km with standstills up to 2 minutes, ≤ 0.25 s per metre driven at 0.7 m/s, a standstill
 costs ≤ 1 s per minute of rest. ``--json`` dumps everything (and the machine). ``--quick``: 50 m, ``none`` and
 ``start20``.
@@ -307,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, help="dump everything here")
     p.add_argument("--keep", action="store_true", help="keep the run folders (printed)")
     p.add_argument("--identify-options", type=json.loads, default={},
-                   help='IdentificationOptions fields as JSON, e.g. \'{"solver": "banded"}\'')
+                   help='IdentificationOptions fields as JSON, e.g. \'{"solver": "banded"}\' (the reference solver)')
     args = p.parse_args(argv)
     if args.child is not None:
         return child(args.child)
@@ -371,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
                 none_wall[length] = rec["wall"]
             judge(rec, none_wall)
             print(f"[{length:g} m {pattern}] identify {rec['wall']:.1f} s ({rec['s_per_metre']:.3f} s/m), peak RSS "
-                  f"{rec['peak_rss'] / 1e9:.2f} GB, bandwidth {rec['bandwidth']}", flush=True)
+                  f"{rec['peak_rss'] / 1e9:.2f} GB, bandwidth (front) {rec['bandwidth']}", flush=True)
     finally:
         try:
             info["loadavg_end"] = os.getloadavg()
