@@ -75,8 +75,8 @@ MARGIN = 0.3        # m of basis beyond the contacts' range (prior only), faded 
 #: A channel's residual RMS (in its noise σ) above which the fit is called bad, and the low-frequency power
 #: ratio of its residual above which its noise is called coloured.
 BAD_FIT_RMS, COLOURED_RATIO = 3.0, 4.0
-#: Samples linearized and made into blocks at a time (the linearization's two threads take 2000 each).
-SECTION = 4000
+#: Samples linearized and made into blocks at a time (the linearization's two threads take 1000 each).
+SECTION = 2000
 
 
 def _sections(n: int, size: int) -> list[tuple[int, int]]:
@@ -632,7 +632,8 @@ class Identifier:
                     drift_keys[self._rest_plan.all_steps] = basis.n + 10.0
                     drift_keys = drift_keys.ravel()
             layout = Layout(groups.n_nodes, basis, z_keys, sm.N_PARAMETERS, drift_keys)
-            self._last_fit = None           # the previous iteration's blocks go before this one's are made
+            # the previous iteration's blocks and normal equations go before this one's are made
+            self._last_fit = neq = sensor = None
             neq, sensor, node_rows = self._assemble(layout, model, res, lin_f, residual, J_params, state, dt,
                                                     groups)
             t0 = time.perf_counter()
@@ -917,7 +918,7 @@ def _band_sigma(system: BorderedBandedSystem, layout: Layout, s: np.ndarray, dra
     acc = {name: np.zeros((len(s), N_CHANNELS)) for name in BANDS}
     done = 0
     while done < draws:
-        k = min(20, draws - done)          # 20 draws at a time: (unknowns × 20) alive, whatever the run's length
+        k = min(5, draws - done)           # 5 draws at a time: the output grid × 20 columns alive, band-passed
         d_pos, _ = system.sample(rng, k)
         coeffs = layout.by_id(d_pos)[2 * layout.n_t:layout.extra0].reshape(layout.basis.n, N_CHANNELS * k)
         x = layout.basis.evaluate(coeffs, s)                       # (len(s), 4k): channel-major per draw
