@@ -100,8 +100,9 @@ class IdentificationOptions:
         and one second, become one node of the problem (one slip state, one weighted-mean sensor row per
         channel, the slip's dynamics and process noise inside the group carried exactly), linearized once; the
         banded solver also eliminates each standstill's own unknowns. The estimate is the sample-by-sample one
-        to a few hundredths of σ, σ to 0.3 % (tests/test_identification_rest.py). ``False``: every sample its
-        own slip state, as before.
+        to a few hundredths of σ, σ to 0.3–1.2 % (a 3 s standstill in tests/test_identification_rest.py, 20 s
+        on benchmarks/scale.py's 50 m), and a standstill costs next to nothing (0.2 s per minute of rest
+        there, against 18 s with every sample its own slip state). ``False``: every sample its own slip state.
     band_sigma_draws
         Posterior draws for the σ of the band-passed estimates (0: none).
     coloured_sigma_draws
