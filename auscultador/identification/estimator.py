@@ -576,6 +576,9 @@ class Identifier:
         it = -1
         while it + 1 < limit:
             it += 1
+            # the iterate itself: what a rejected step falls back to (its linearization point below lacks the
+            # shortest waves, which only the step restores)
+            full = state
             if it > 0:
                 self._reweight(post, it)
                 if o.nominal_wavelength_min:
@@ -590,7 +593,7 @@ class Identifier:
                     logger.warning("iteration %d: the nominal run failed (%s); keeping the previous estimate",
                                    it + 1, exc)
                     stats["stopped"] = str(exc)
-                    state = best[1]
+                    state = best[3]
                     break
             ideal = ideal_readings(self.vehicle, res)
             y_nom = np.column_stack([ideal[c] for c in FIT_CHANNELS])
@@ -612,14 +615,14 @@ class Identifier:
                     continue
                 logger.info("iteration %d: cost %.6g rose above %.6g; keeping the previous estimate",
                             it + 1, cost, best_cost)
-                state = best[1]
+                state = best[3]
                 if "encoder" not in stats and self._encoder_undetected(system, state, stats):
                     best, halvings, last_step = None, 0, 0.0
                     limit = max(limit, it + 4)
                     continue
                 break
             halvings = 0
-            best = (cost, state, residual)
+            best = (cost, state, residual, full)
             z_keys = _z_keys(basis, self.encoder_position(res.s[:, 2:], state.params))
             drift_keys = None if self.drift is None else self.drift.keys(z_keys)
             z_keys = groups.node_rows(z_keys)           # a group's slip state goes where the group stands
@@ -699,7 +702,7 @@ class Identifier:
                 stats["converged"] = True
                 break
         if halvings and best is not None:          # the iterations ran out on an unverified half step
-            state = best[1]
+            state = best[3]
         self._fit_stats(stats, post, dt)
         # the surveyed range as the last nominal run placed it (the encoder's scale and offset move it)
         lo_s, hi_s = max(res.s[:, 2:4].min(), basis.s0 + DEGREE * basis.h), res.s[:, 2:4].max()
