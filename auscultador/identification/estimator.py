@@ -359,8 +359,11 @@ class Identifier:
         ``J_params`` (n, 8, N_PARAMETERS) are per sample."""
         o = self.options
         t0 = time.perf_counter()
-        # a standstill's samples as one row per channel and group (exact for their equal Jacobian rows)
+        # a standstill's samples as one row per channel and group (exact for their equal Jacobian rows), and
+        # on the sensor model's parameters what the groups' mean rows leave out
+        residual_s, J_params_s = residual, J_params
         residual, weights, J_params = groups.condense(residual, self.weights, J_params)
+        spread = groups.spread_rows(residual_s, self.weights, J_params_s, residual, J_params)
         n = len(residual)
         # the encoder acts through the advance and, as the irregularities ride with it, through their jets
         # at the contacts; the motion's sensitivities reach the readings through the IMU's scale and mount
@@ -414,7 +417,7 @@ class Identifier:
         self.timing["linearize"] += lin_time
         self.timing["assemble"] += time.perf_counter() - t0 - lin_time
         node_rows = NodeRows(weights, np.concatenate(grouped) if grouped else np.zeros(0, dtype=np.int64),
-                             np.concatenate(factors) if factors else np.zeros((0, N_Y, N_Y)))
+                             np.concatenate(factors) if factors else np.zeros((0, N_Y, N_Y)), J_params)
         blocks = list(sensor.in_memory()) if o.solver != "frontal" else []
         drift_Q = self._drift_Q if self.drift is not None else None
         self._elimination = None
@@ -461,6 +464,8 @@ class Identifier:
         # the slip starts at rest as the nominal run does: a weak pin of δyS at the first two samples
         neq.add_precision(np.array([0, 1]), sps.identity(2, format="csr") / 1e-4**2, np.zeros(2))
         neq.add_corner_prior(self.param_precision, state.params - self.sensor_prior.mean)
+        if len(spread[1]):
+            neq.add_corner_rows(*spread)
         if self.marks is not None:
             J, r = self._mark_rows(state)
             neq.add_corner_rows(J, r)
@@ -572,6 +577,7 @@ class Identifier:
         previous = state.coeffs
         last_step = 0.0
         post = None             # the sensors' weighted residual after the last step (linear model)
+        reweighted = None       # the residual the weights were last taken from
         limit = o.max_iterations
         it = -1
         while it + 1 < limit:
@@ -580,7 +586,12 @@ class Identifier:
             # shortest waves, which only the step restores)
             full = state
             if it > 0:
-                self._reweight(post, it)
+                if post is not reweighted:
+                    # once per step: a halved step has no residual of its own, and reweighting again from the
+                    # same one would divide it by weights it was not made with (a spike's weight then swings
+                    # from one halving to the next, and the costs compared with it)
+                    self._reweight(post, it)
+                    reweighted = post
                 if o.nominal_wavelength_min:
                     # linearize about the iterate less its shortest waves (see nominal_wavelength_min): the
                     # step below is solved from there, so nothing of the estimate is lost
@@ -649,7 +660,8 @@ class Identifier:
                                                                                d_par)
             # each sample's own residual after the step (the groups' rows are their weighted means)
             post = groups.expand_post(_post_step_residual(sensor, layout, self._last_delta),
-                                      _sensor_rows(sensor), residual, self.weights, node_rows)
+                                      _sensor_rows(sensor), residual, self.weights, node_rows, J_params,
+                                      node_rows.border, self._last_delta[3])
             self._last_fit = (sensor, post, groups, residual, self.weights, node_rows)
             d_drift = self._last_delta[2].reshape(state.drift.shape)
             new = _State(coeffs=state.coeffs + d_c, params=state.params + d_par, amplitude=amplitude,

@@ -140,12 +140,31 @@ class RestGroups:
             Jn[gone] = J[self.rep][gone]
         return r, np.sqrt(W2), Jn
 
+    def spread_rows(self, residual: np.ndarray, weights: np.ndarray, J: np.ndarray, r_node: np.ndarray,
+                    J_node: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """What the nodes' mean rows leave out of the grouped samples' rows on the border unknowns ``J`` (the
+        sensor model's parameters, whose rows the lags still move at the start of a standstill): rows
+        w_k (J_k − J̄) with residuals w_k (r_k − r̄), (rows, k) and (rows,). With them the grouped samples' data
+        are exact on those unknowns: Σ w_k² (r_k − J_k δ)² = W² (r̄ − J̄ δ)² + Σ w_k² (r_k − r̄ − (J_k − J̄) δ)²,
+        the cross term vanishing as J̄ and r̄ are the w²-weighted means."""
+        k = J.shape[2]
+        grouped = self.count[self.node] > 1
+        if not grouped.any():
+            return np.zeros((0, k)), np.zeros(0)
+        node = self.node[grouped]
+        w = weights[grouped]
+        dJ = (J[grouped] - J_node[node]) * w[:, :, None]
+        dr = (residual[grouped] - r_node[node]) * w
+        keep = np.abs(dJ).max(axis=2) > 0
+        return dJ[keep], dr[keep]
+
     def node_rows(self, x: np.ndarray) -> np.ndarray:
         """Per-sample ``x`` (n, …) at the nodes' representatives (m, …)."""
         return x if not self.condensed else x[self.rep]
 
     def expand_post(self, post: np.ndarray, r_node: np.ndarray, residual: np.ndarray, weights: np.ndarray,
-                    rows: NodeRows) -> np.ndarray:
+                    rows: NodeRows, J: np.ndarray | None = None, J_node: np.ndarray | None = None,
+                    d_border: np.ndarray | None = None) -> np.ndarray:
         """(n, 8) each sample's weighted residual after the step, from the nodes' whitened ``post`` (m, 8) and
         whitened rows ``r_node`` (m, 8) (so J δ = r_node − post), the samples' own ``residual`` and ``weights``
         and the nodes' :class:`NodeRows`."""
@@ -154,7 +173,12 @@ class RestGroups:
         step = rows.unwhiten(r_node - post)
         with np.errstate(invalid="ignore", divide="ignore"):
             unit_step = np.where(rows.weights > 0, step / np.where(rows.weights > 0, rows.weights, 1.0), 0.0)
-        return weights * (residual - unit_step[self.node])
+        out = weights * (residual - unit_step[self.node])
+        if J is not None and d_border is not None:
+            # the grouped samples' own border rows (:meth:`spread_rows`)
+            grouped = self.count[self.node] > 1
+            out[grouped] -= weights[grouped] * ((J[grouped] - J_node[self.node[grouped]]) @ d_border)
+        return out
 
     def expand_blocks(self, sensor, residual: np.ndarray, weights: np.ndarray, rows: NodeRows, n_rows: int):
         """Per-sample sensor blocks from the nodes' ``sensor`` (the estimator's section-by-section blocks, or
@@ -173,13 +197,14 @@ class RestGroups:
 
 @dataclass(frozen=True)
 class NodeRows:
-    """The nodes' sensor rows as assembled: their weights (m, 8) and, for the nodes of several samples
-    (``grouped``), the Cholesky factors (k, 8, 8) that whitened them with the group's slip noise
-    (:func:`.problem.group_sensor_factor`)."""
+    """The nodes' sensor rows as assembled: their weights (m, 8), for the nodes of several samples
+    (``grouped``) the Cholesky factors (k, 8, 8) that whitened them with the group's slip noise
+    (:func:`.problem.group_sensor_factor`), and their mean rows on the sensor model's parameters."""
 
     weights: np.ndarray
     grouped: np.ndarray
     factor: np.ndarray
+    border: np.ndarray | None = None     # (m, 8, k) the nodes' mean rows on the sensor model's parameters
 
     def unwhiten(self, x: np.ndarray, first: int = 0) -> np.ndarray:
         """Whitened sensor rows ``x`` of the nodes ``first`` … (len(x), 8, …) back to weighted ones (a copy)."""
