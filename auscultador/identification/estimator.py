@@ -60,7 +60,7 @@ from .problem import (
     value_blocks,
 )
 from .result import BANDS, IdentificationResult, band_pass
-from .spill import Spill
+from .spill import Spill, bounded_heap
 
 logger = logging.getLogger(__name__)
 
@@ -472,6 +472,7 @@ class Identifier:
         """
         # one BLAS thread throughout: the work is many small factorizations, which OpenBLAS's threads only
         # slow down; the linearization uses both cores through its own threads
+        bounded_heap()          # freed Jacobians go back to the system (a long run's resident set stays flat)
         with threadpool_limits(limits=1, user_api="blas"):
             return self._run()
 

@@ -7,11 +7,17 @@ resident memory of ``identify`` no longer grows with the run's length. Plain ``w
 map): pages the kernel caches for the file are not the process's resident set, and it can drop them.
 
 Short runs keep their records in memory (``threshold``: below that many bytes nothing is written).
+
+:func:`bounded_heap` keeps freed arrays from staying in the process: glibc raises its threshold for serving
+large allocations from the heap each time one is freed, and the heap of many threads' freed Jacobians then stays
+resident (0.3 GB of a 50 m run's 0.5 GB).
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
+import sys
 import tempfile
 import weakref
 from pathlib import Path
@@ -20,6 +26,25 @@ import numpy as np
 
 #: Bytes kept in memory before a store starts writing to disk (env ``AUSCULTADOR_SPILL_MB`` in MB).
 DEFAULT_THRESHOLD = 16 * 2**20
+
+
+_HEAP_SET = False
+
+
+def bounded_heap(threshold: int = 128 * 1024) -> bool:
+    """Serve allocations of ``threshold`` bytes and more by their own memory maps, returned to the system when
+    freed (glibc's ``mallopt``: a fixed M_MMAP_THRESHOLD and M_TRIM_THRESHOLD instead of the dynamic ones),
+    once per process; nothing elsewhere. Returns whether it was set."""
+    global _HEAP_SET
+    if _HEAP_SET or not sys.platform.startswith("linux"):
+        return _HEAP_SET
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        # M_TRIM_THRESHOLD = -1, M_MMAP_THRESHOLD = -3 (malloc.h)
+        _HEAP_SET = bool(libc.mallopt(-3, int(threshold))) and bool(libc.mallopt(-1, int(threshold)))
+    except (OSError, AttributeError):
+        _HEAP_SET = False
+    return _HEAP_SET
 
 
 def _threshold() -> int:
