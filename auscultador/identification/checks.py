@@ -322,9 +322,10 @@ def fit_verdict(stats: dict) -> tuple[str | None, list[str]]:
     Returns
     -------
     failure : str or None
-        Why the fit failed (not converged, or the estimate is the linearization point: no iteration
-        completed), naming the channel whose residual is largest and by how much; ``None`` for a fit that
-        converged.
+        Why the fit failed (nothing could be estimated: every section's nominal run failed; not converged, or
+        the estimate is the linearization point: no iteration completed), naming the channel whose residual is
+        largest and by how much; ``None`` for a fit that converged (sections not estimated, if some are, are
+        among the warnings).
     warnings : list of str
         ``stats["fit_warnings"]`` and one line per channel whose whitened residual RMS exceeds
         :data:`FIT_WARNING_RMS`.
@@ -334,7 +335,12 @@ def fit_verdict(stats: dict) -> tuple[str | None, list[str]]:
     worst_text = (f"the largest residual is {worst[0]}'s, {worst[1]:.3g} times its noise sigma"
                   if worst else "no residual was computed")
     failure = None
-    if stats.get("stopped"):
+    if stats.get("valid_fraction") == 0.0:
+        where = ", ".join(f"s = {sec['s_from']:.3f} .. {sec['s_to']:.3f} m" for sec in stats.get("invalid_sections")
+                          or []) or "the whole run"
+        failure = (f"nothing could be estimated: the nominal run could not be integrated over {where} (every "
+                   "sample left out)")
+    elif stats.get("stopped"):
         failure = (f"the estimation stopped ({_first_line(stats['stopped'])}) and fell back to an earlier "
                    f"iterate; {worst_text}")
     elif not stats.get("iterations"):

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sps
+from scipy.integrate import quad
 from threadpoolctl import threadpool_limits
 
 from ..errors import AuscultadorError, InputError, SimulationError
@@ -34,6 +35,7 @@ from ..model import VehicleModel
 from ..ramps import blend_weight
 from ..sensors import ideal_readings
 from ..simulation import Simulator, SolverOptions
+from ..simulation.results import SimulationResult, concat_results, first_rows
 from ..track import Track
 from ..track.splines import SplineBasis
 from ..vehicle.parameters import SENSOR_NAMES, VehicleParameters
@@ -67,6 +69,10 @@ MARGIN = 0.3        # m of basis beyond the contacts' range (prior only), faded 
 #: A channel's residual RMS (in its noise σ) above which the fit is called bad, and the low-frequency power
 #: ratio of its residual above which its noise is called coloured.
 BAD_FIT_RMS, COLOURED_RATIO = 3.0, 4.0
+#: A failed nominal run: the stretch left out reaches this far (m) beyond the vehicle's footprint at the
+#: failure, the estimate is faded out over it with ramps this long (m, inside it), and after this many failures
+#: in one run the rest of the run is left out.
+FAILURE_MARGIN, FAILURE_RAMP, MAX_FAILURES = 0.1, 0.05, 8
 
 
 def encoder_jet(meas: Measurements, spacing: float) -> np.ndarray:
@@ -209,6 +215,16 @@ class Identifier:
             raise InputError("marks tie the encoder's scale and offset to the track: they need estimate_encoder "
                              "(not False)", marks.source)
         self.timing = {"nominal": 0.0, "linearize": 0.0, "assemble": 0.0, "solve": 0.0, "uncertainty": 0.0}
+        hook = o.inject_failure
+        if hook is not None and not (len(hook) in (3, 4) and all(np.isfinite(v) for v in hook)
+                                     and hook[1] <= hook[2]):
+            raise InputError(f"inject_failure must be (iteration, s_from, s_to[, attempts]) with s_from <= s_to, "
+                             f"got {hook!r}")
+        # samples left out because a nominal run could not be integrated where their contacts are (weight zero
+        # from then on), and what happened (the sidecar's "nominal_failures")
+        self.excluded = np.zeros(len(measurements.t), dtype=bool)
+        self.failures: list[dict] = []
+        self._attempt = (0, 0)
 
     # ---- pieces of an iteration ---------------------------------------------------------------------------
     def encoder_position(self, s: np.ndarray, params: np.ndarray) -> np.ndarray:
@@ -256,21 +272,243 @@ class Identifier:
         """The nominal run on the design with ``irregularities`` (trackIrr columns on the design grid, or
         ``None``), driven by the encoder's advance through the sensor model's scale and offset ``params``:
         ``(model, SimulationResult)`` on the measurements' times."""
-        t0 = time.perf_counter()
-        profile = self.profile if params is None else advance_profile(
+        model = self._nominal_model(irregularities, params)
+        n = len(self.meas.t)
+        res = self._integrate(Simulator(model, self._solver()), 0, n)
+        if len(res) != n:
+            raise SimulationError(f"the nominal run has {len(res)} rows for {n} measurements")
+        return model, res
+
+    def _nominal_model(self, irregularities: np.ndarray | None, params: np.ndarray | None) -> VehicleModel:
+        """The vehicle on the design with ``irregularities``, driven by the encoder's advance (``params``)."""
+        track = Track.from_arrays(self.design, irregularities, self._profile(params), blend=False,
+                                  source=self.source)
+        return VehicleModel(self.vehicle, track)
+
+    def _profile(self, params: np.ndarray | None) -> np.ndarray:
+        """velProfile columns of the advance through the encoder's scale and offset ``params`` (``None``: exact)."""
+        return self.profile if params is None else advance_profile(
             self.encoder_jet, self.meas.t, self.start, params[sm.I_ENC_SCALE], params[sm.I_ENC_OFFSET])
-        track = Track.from_arrays(self.design, irregularities, profile, blend=False, source=self.source)
-        model = VehicleModel(self.vehicle, track)
-        t = self.meas.t
-        dt = t[1] - t[0]
+
+    def _solver(self, tight: bool = False) -> SolverOptions:
+        """The nominal runs' solver options; ``tight``: a failed run's retry (tolerances a tenth, BDF order at most
+        3, four times the steps: smaller steps through the stretch it failed on)."""
         opts = self.options.simulation or SolverOptions(compiled=self.options.compiled, rtol=1e-5, atol=1e-7,
                                                         physical_check="off")
-        res = Simulator(model, opts).run(
-            t_end=t[0] + dt * (len(t) - 1) + 1e-12, dt=dt)
-        self.timing["nominal"] += time.perf_counter() - t0
-        if len(res) != len(t):
-            raise SimulationError(f"the nominal run has {len(res)} rows for {len(t)} measurements")
-        return model, res
+        if tight:
+            opts = replace(opts, rtol=opts.rtol / 10, atol=opts.atol / 10, max_order=min(opts.max_order, 3),
+                           max_num_steps=4 * opts.max_num_steps)
+        return opts
+
+    def _integrate(self, sim: Simulator, i: int, j: int, initial: tuple | None = None) -> SimulationResult:
+        """The rows of samples ``i`` … ``j − 1`` (``initial``: the state at sample ``i``; default consistent at
+        rest relative to the advance), failing as :attr:`IdentificationOptions.inject_failure` says.
+
+        Raises
+        ------
+        SimulationError
+            As :meth:`Simulator.run` (``partial`` the rows before the failure).
+        """
+        t0 = time.perf_counter()
+        t = self.meas.t
+        dt = t[1] - t[0]
+        stop = self._injected(sim.model, i, j)
+        try:
+            res = None
+            if stop - i >= 2:
+                res = sim.run(t_start=t[i], t_end=t[i] + dt * (stop - 1 - i) + 1e-12, dt=dt, initial=initial)
+            if stop < j:
+                raise SimulationError("injected failure (IdentificationOptions.inject_failure)",
+                                      t_fail=float(t[stop]), partial=res)
+        finally:
+            self.timing["nominal"] += time.perf_counter() - t0
+        return res
+
+    def _injected(self, model: VehicleModel, i: int, j: int) -> int:
+        """The first sample in ``i`` … ``j − 1`` where the test hook ``inject_failure`` fails the run (``j``:
+        nowhere)."""
+        hook = self.options.inject_failure
+        it, attempt = self._attempt
+        if hook is None or int(hook[0]) != it or (len(hook) > 3 and attempt >= hook[3]):
+            return j
+        behind, ahead = self.vehicle.footprint()
+        s_v = model.track.advance_at(self.meas.t[i:j])[:, 0]
+        hit = np.flatnonzero((s_v + ahead >= hook[1]) & (s_v - behind <= hook[2]))
+        return i + int(hit[0]) if hit.size else j
+
+    def _nominal(self, basis: CardinalBasis | None, state: _State | None, it: int):
+        """The nominal run of iteration ``it`` about ``state`` (``None``: the design alone), a failure kept local.
+
+        A run that fails at time t_f is tried again with the estimate faded out over the stretch under the
+        vehicle then (:data:`FAILURE_MARGIN` beyond its footprint: a looser start, as the step is still solved
+        from there) and tighter solver tolerances; if that fails too, the run is made of pieces
+        (:meth:`_pieced`): integrated up to the stretch, the stretch's rows held on the constraints without
+        integrating (:meth:`Simulator.held_rows`), integrated again from rest (relative to the advance) past it.
+
+        Returns
+        -------
+        model, res
+            The nominal model and its rows on every sample.
+        state
+            The iterate as run (faded where it was).
+        left_out : list of (float, float)
+            Arc-length stretches not integrated (empty if the run went through).
+
+        Raises
+        ------
+        SimulationError
+            Only if the stretch's rows cannot be held on the constraints either.
+        """
+        def irregularities(st):
+            return None if basis is None else self._irregularity_samples(basis, st.coeffs, st.params)
+
+        params = None if state is None else state.params
+        self._attempt = (it, 0)
+        try:
+            model, res = self.nominal_run(irregularities(state), params)
+            return model, res, state, []
+        except SimulationError as exc:
+            error = exc
+        s_v = self._profile(params)[:, 0]
+        stretch = self._stretch(s_v, self._failure_time(error))
+        logger.warning("iteration %d: the nominal run failed (%s); trying again with the estimate faded out over "
+                       "s = %.4g .. %.4g m and tighter solver tolerances", it + 1, _first_line(error), *stretch)
+        event = {"iteration": it + 1, "t_fail": self._failure_time(error), "error": _first_line(error),
+                 "s_from": stretch[0], "s_to": stretch[1]}
+        self._attempt = (it, 1)
+        retry = state if basis is None else self._faded(basis, state, [stretch])
+        try:
+            model = self._nominal_model(irregularities(retry), params)
+            res = self._integrate(Simulator(model, self._solver(tight=True)), 0, len(s_v))
+            self.failures.append({**event, "recovered": "retry"})
+            logger.warning("iteration %d: the retry went through", it + 1)
+            return model, res, retry, []
+        except SimulationError as exc:
+            stretches = [stretch, self._stretch(s_v, self._failure_time(exc))]
+        self._attempt = (it, 2)
+        model, res, state, left = self._pieced(basis, state, params, irregularities, stretches, it)
+        self.failures.append({**event, "recovered": "left out",
+                              "left_out": [[float(a), float(b)] for a, b in left]})
+        return model, res, state, left
+
+    def _pieced(self, basis, state, params, irregularities, stretches: list, it: int):
+        """The nominal run in pieces around ``stretches`` (arc length, m; more are added where a piece fails):
+        ``(model, res, state, stretches)``, ``state`` faded out over them (the design alone there)."""
+        t = self.meas.t
+        n = len(t)
+        s_v = self._profile(params)[:, 0]
+        behind, ahead = self.vehicle.footprint()
+        pieces: dict[int, SimulationResult] = {}
+        held: list[tuple[int, int]] = []           # ranges too short to integrate between pieces and gaps
+        failures, growth = 0, 1.0
+        while True:
+            stretches = _merge(stretches)
+            gaps = _gaps(s_v, stretches, behind + 0.02, ahead + 0.02)
+            run_state = state if basis is None else self._faded(basis, state, stretches)
+            model = self._nominal_model(irregularities(run_state), params)
+            sim = Simulator(model, self._solver())
+            pieces = _trim(pieces, gaps)
+            held = [h for h in held if not any(a < h[1] and b > h[0] for a, b in gaps)]
+            todo = _uncovered(n, [*((a, a + len(r)) for a, r in pieces.items()), *gaps, *held])
+            if todo is None:
+                break
+            i, j = todo
+            if j - i < 3:
+                held.append((i, j))
+                continue
+            try:
+                pieces[i] = self._integrate(sim, i, j)
+                continue
+            except (SimulationError, InputError) as exc:
+                failures += 1
+                part = getattr(exc, "partial", None)
+                k = 0 if part is None else min(len(part), j - i)
+                if k:
+                    pieces[i] = first_rows(part, k)
+                t_f = self._failure_time(exc, default=float(t[min(i + k, n - 1)]))
+                s_f = float(np.interp(t_f, t, s_v))
+                # failing again within a footprint of a restart: the bad stretch is longer, double the skip
+                growth = 2.0 * growth if i > 0 and s_f - s_v[i] < behind + ahead else 1.0
+                new = self._stretch(s_v, t_f, growth)
+                if failures >= MAX_FAILURES:
+                    new = (new[0], np.inf)
+                logger.warning("iteration %d: the nominal run failed again (%s); s = %.4g .. %.4g m left out",
+                               it + 1, _first_line(exc), new[0], min(new[1], s_v[-1] + ahead))
+                stretches = [*stretches, new]
+        parts = []
+        last_x = None
+        fills = sorted([*gaps, *held])
+        for first in sorted([*pieces, *(a for a, _ in fills)]):
+            if first in pieces:
+                rows = pieces[first]
+                last_x = np.r_[rows.q[-1], rows.s[-1]]
+            else:
+                end = next(b for a, b in fills if a == first)
+                rows, last_x = sim.held_rows(t[first:end], guess=last_x)
+            parts.append(rows)
+        res = concat_results(parts)
+        if len(res) != n:
+            raise SimulationError(f"internal: the nominal run's pieces have {len(res)} rows for {n} measurements")
+        return model, res, run_state, [(float(a), float(b)) for a, b in stretches]
+
+    def _failure_time(self, exc: Exception, default: float | None = None) -> float:
+        """When a run failed: the error's ``t_fail``, else after its partial rows, else ``default`` (else t0)."""
+        t_f = getattr(exc, "t_fail", None)
+        if t_f is None:
+            part = getattr(exc, "partial", None)
+            t_f = float(part.t[-1]) if part is not None and len(part) else default
+        return float(self.meas.t[0] if t_f is None else t_f)
+
+    def _stretch(self, s_v: np.ndarray, t_fail: float, growth: float = 1.0) -> tuple[float, float]:
+        """The arc lengths under the vehicle at ``t_fail`` and :data:`FAILURE_MARGIN` beyond (``growth`` times
+        that length, about the same centre)."""
+        behind, ahead = self.vehicle.footprint()
+        s_f = float(np.interp(t_fail, self.meas.t, s_v))
+        lo, hi = s_f - behind - FAILURE_MARGIN, s_f + ahead + FAILURE_MARGIN
+        half = 0.5 * (hi - lo) * (growth - 1.0)
+        return lo - half, hi + half
+
+    def _faded(self, basis: CardinalBasis, state: _State, stretches: list) -> _State:
+        """``state`` with its irregularities faded out over ``stretches`` (track arc length, m; ramps of
+        :data:`FAILURE_RAMP` inside them). For the integrated basis the fade acts on the quintic coefficients
+        (the differences of the integral's) and the integral is summed again from its first coefficient."""
+        centres = CardinalBasis.centres.fget(basis) if isinstance(basis, IntegratedBasis) else basis.centres
+        p = state.params
+        s_centres = self.start + p[sm.I_ENC_OFFSET] + p[sm.I_ENC_SCALE] * (centres - self.start)   # in s
+        keep = np.ones_like(s_centres)
+        for lo, hi in stretches:
+            inside = blend_weight(s_centres, lo, FAILURE_RAMP) * (1.0 - blend_weight(s_centres, hi - FAILURE_RAMP,
+                                                                                    FAILURE_RAMP))
+            keep = keep * (1.0 - inside)
+        c = state.coeffs
+        if isinstance(basis, IntegratedBasis):
+            q = np.diff(c, axis=0) * keep[:-1, None]
+            faded = np.concatenate([c[:1], c[:1] + np.cumsum(q, axis=0)], axis=0)
+        else:
+            faded = c * keep[:, None]
+        return _State(coeffs=faded, params=state.params, amplitude=state.amplitude, drift=state.drift)
+
+    def _exclude(self, res: SimulationResult, stretches: list, it: int) -> None:
+        """Leave out (weight zero from now on) every sample with a contact in ``stretches``."""
+        c = res.s[:, 2:]
+        hit = np.zeros(len(c), dtype=bool)
+        for lo, hi in stretches:
+            hit |= np.any((c >= lo) & (c <= hi), axis=1)
+        new = int(np.sum(hit & ~self.excluded))
+        self.excluded |= hit
+        self.present &= ~self.excluded[:, None]
+        if new:
+            logger.warning("iteration %d: %d samples whose contacts are in s = %s left out (weight zero)", it + 1,
+                           new, ", ".join(f"{a:.4g} .. {min(b, c.max()):.4g} m" for a, b in stretches))
+
+    def _sections(self, res: SimulationResult) -> list[tuple[float, float]]:
+        """The arc-length ranges not estimated: the contacts' hull of each run of left-out samples (merged)."""
+        if not self.excluded.any():
+            return []
+        idx = np.flatnonzero(self.excluded)
+        runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+        c = res.s[:, 2:]
+        return _merge([(float(c[r].min()), float(c[r].max())) for r in runs])
 
     def _cost(self, residual: np.ndarray, state: _State, amplitude: np.ndarray) -> float:
         """−2 log posterior (up to a constant) of an iterate whose nominal run left ``residual``, with the prior
@@ -381,7 +619,9 @@ class Identifier:
         o = self.options
         wall0 = time.perf_counter()
         dt = float(self.meas.t[1] - self.meas.t[0])
-        model, res = self.nominal_run(None)
+        model, res, _, left_out = self._nominal(None, None, 0)
+        if left_out:
+            self._exclude(res, left_out, 0)
         lin_f = linearizer_for(model, o.compiled)
         contacts = res.s[:, 2:]
         kind = IntegratedBasis if o.prior_highpass else CardinalBasis
@@ -412,7 +652,7 @@ class Identifier:
         survey = (res.s[:, 2:4].min(), res.s[:, 2:4].max())
         s_out = np.arange(np.ceil(survey[0] * 100) / 100, survey[1] + 1e-9, 0.01)
         stats: dict = {"iterations": [], "converged": False, "encoder_checks": list(self.encoder_notes)}
-        best = None
+        best = solved = None
         system = layout = None
         halvings = 0
         previous = state.coeffs
@@ -430,14 +670,23 @@ class Identifier:
                     state = _State(coeffs=basis.low_pass(state.coeffs, o.nominal_wavelength_min),
                                    params=state.params, amplitude=state.amplitude, drift=state.drift)
                 try:
-                    model, res = self.nominal_run(self._irregularity_samples(basis, state.coeffs, state.params),
-                                                  state.params)
+                    # a failure is kept local (_nominal): retried, else its stretch left out
+                    model, res, state, left_out = self._nominal(basis, state, it)
                 except (SimulationError, AuscultadorError, RuntimeError) as exc:
-                    logger.warning("iteration %d: the nominal run failed (%s); keeping the previous estimate",
+                    logger.warning("iteration %d: the nominal run failed (%s); keeping the last estimate",
                                    it + 1, exc)
                     stats["stopped"] = str(exc)
-                    state = best[1]
+                    # the last Gauss-Newton estimate (its σ is the last factorization's), never a
+                    # linearization point; within a line search, the best iterate
+                    state = solved if halvings == 0 else best[1]
                     break
+                if left_out:
+                    self._exclude(res, left_out, it)
+            if not self.present.any():
+                logger.warning("iteration %d: every sample is left out: nothing can be estimated", it + 1)
+                if solved is not None:
+                    state = solved
+                break
             ideal = ideal_readings(self.vehicle, res)
             y_nom = np.column_stack([ideal[c] for c in FIT_CHANNELS])
             y_pred, J_params = sm.predict(y_nom, state.params, dt)
@@ -508,7 +757,7 @@ class Identifier:
                 " ".join(f"{c} {v:.2f}" for c, v in zip(FIT_CHANNELS, chan, strict=True)), step * 1e3,
                 np.round(new.amplitude, 2).tolist(), new.params[sm.I_ENC_SCALE], new.params[sm.I_ENC_OFFSET])
             moved_params = self._params_moved(new.params - state.params)
-            state = new
+            state = solved = new
             # costs are comparable once the amplitudes and the weights have stopped changing
             fixed = o.prior_amplitude is not None or it > o.amplitude_iterations
             # what the remaining iterations would still move, from the contraction rate seen (as SUNDIALS's
@@ -543,7 +792,7 @@ class Identifier:
         lo_s, hi_s = max(res.s[:, 2:4].min(), basis.s0 + DEGREE * basis.h), res.s[:, 2:4].max()
         survey = (lo_s, hi_s)
         s_out = np.arange(np.ceil(lo_s * 100) / 100, hi_s + 1e-9, 0.01)
-        return self._result(state, basis, layout, system, s_out, survey, stats, wall0)
+        return self._result(state, basis, layout, system, s_out, survey, stats, wall0, self._sections(res))
 
     def _coloured_sigma(self, system, layout, basis, s_out, u_out, sigma, band_sigma, stats):
         """σ (unfiltered and per band) with what the noise's excess over the model adds (:mod:`.coloured`), and
@@ -691,11 +940,19 @@ class Identifier:
         return system, d_c, d_bias, amplitude, sweeps
 
     def _result(self, state: _State, basis, layout, system, s_out: np.ndarray, survey: tuple[float, float],
-                stats: dict, wall0: float) -> IdentificationResult:
+                stats: dict, wall0: float, sections: list | None = None) -> IdentificationResult:
         """The estimate on the output grid with its σ (from the last factorization), its band-passed σ (from
-        posterior draws), the sensor parameters with σ and the statistics."""
+        posterior draws), the sensor parameters with σ and the statistics; over ``sections`` (arc-length ranges a
+        nominal run could not be integrated on: :meth:`_sections`) the estimate is marked not valid and its σ is
+        the prior's."""
         o = self.options
         sigma = band_sigma = None
+        valid = np.ones(len(s_out), dtype=bool)
+        for lo, hi in sections or []:
+            valid &= ~((s_out >= lo - 1e-9) & (s_out <= hi + 1e-9))
+        if o.uncertainty and system is None and not valid.any():
+            sigma = np.zeros((len(s_out), N_CHANNELS))     # nothing estimated: the prior's σ, set below
+            band_sigma = {b: np.zeros((len(s_out), N_CHANNELS)) for b in BANDS} if o.band_sigma_draws else None
         if o.uncertainty and system is not None:
             t0 = time.perf_counter()
             u_out = self.encoder_position(s_out, state.params)
@@ -712,6 +969,7 @@ class Identifier:
             self.timing["coloured_sigma"] = time.perf_counter() - t2
             self.timing["uncertainty"] += time.perf_counter() - t0
         irr = basis.evaluate(state.coeffs, self.encoder_position(s_out, state.params))
+        self._invalid_sections(stats, s_out, valid, sections or [], state, sigma, band_sigma)
         stats["wall_time"] = time.perf_counter() - wall0
         stats["timing"] = dict(self.timing)
         stats["surveyed_length"] = float(survey[1] - survey[0])
@@ -736,7 +994,97 @@ class Identifier:
                    "prior_sigma": float(self.sensor_prior.sigma[i])}
             for i, name in enumerate(sm.NAMES) if not name.startswith("bias_")}
         return IdentificationResult(s=s_out, irregularities=irr, stats=stats, sigma=sigma, biases=biases,
-                                    band_sigma=band_sigma)
+                                    band_sigma=band_sigma, valid=valid)
+
+    def _invalid_sections(self, stats: dict, s_out: np.ndarray, valid: np.ndarray, sections: list, state: _State,
+                          sigma: np.ndarray | None, band_sigma: dict | None) -> None:
+        """The sections not estimated in ``stats`` (``invalid_sections``, ``valid_fraction``,
+        ``nominal_failures``) with a warning naming each, and σ there set to the prior's (in place)."""
+        stats["nominal_failures"] = list(self.failures)
+        stats["valid_fraction"] = float(valid.mean()) if valid.size else 0.0
+        inside = [(max(lo, float(s_out[0])), min(hi, float(s_out[-1]))) for lo, hi in sections
+                  if s_out.size and hi >= s_out[0] and lo <= s_out[-1]]
+        stats["invalid_sections"] = [{"s_from": lo, "s_to": hi} for lo, hi in inside]
+        if sigma is not None and not valid.all():
+            prior_sd = np.array([np.sqrt(self.prior[ch].variance) for ch in CHANNELS]) * state.amplitude
+            sigma[~valid] = prior_sd
+            for name, values in (band_sigma or {}).items():
+                lo_b, hi_b = BANDS[name]
+                band_sd = np.array([np.sqrt(quad(self.prior[ch].psd, 2 * np.pi / hi_b, 2 * np.pi / lo_b)[0])
+                                    for ch in CHANNELS]) * state.amplitude
+                values[~valid] = band_sd
+        warnings_ = stats.setdefault("fit_warnings", [])
+        for lo, hi in inside:
+            text = (f"s = {lo:.3f} .. {hi:.3f} m not estimated: the nominal run could not be integrated there "
+                    "(its samples were left out); the estimate there is the prior's (valid = 0, sigma the prior's)")
+            warnings_.append(text)
+            logger.warning("%s", text)
+
+
+def _first_line(exc: object) -> str:
+    lines = str(exc).strip().splitlines()
+    return lines[0] if lines else type(exc).__name__
+
+
+def _merge(ranges: list) -> list[tuple[float, float]]:
+    """Overlapping ``(lo, hi)`` ranges merged, in order."""
+    out: list[tuple[float, float]] = []
+    for lo, hi in sorted(ranges):
+        if out and lo <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], hi))
+        else:
+            out.append((lo, hi))
+    return out
+
+
+def _gaps(s_v: np.ndarray, stretches: list, behind: float, ahead: float, least: int = 3) -> list[tuple[int, int]]:
+    """Sample ranges ``[g0, g1)`` while the vehicle's footprint (``behind`` and ``ahead`` of G2 at ``s_v``)
+    overlaps a stretch; ranges closer than ``least`` samples to each other or to an end joined to it (a piece
+    needs a few rows to be integrated)."""
+    n = len(s_v)
+    hit = np.zeros(n, dtype=bool)
+    for lo, hi in stretches:
+        hit |= (s_v + ahead >= lo) & (s_v - behind <= hi)
+    idx = np.flatnonzero(hit)
+    if not idx.size:
+        return []
+    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    gaps = [[int(r[0]), int(r[-1]) + 1] for r in runs]
+    out: list[list[int]] = []
+    for g in gaps:
+        if out and g[0] - out[-1][1] < least:
+            out[-1][1] = g[1]
+        else:
+            out.append(g)
+    if out[0][0] < least:
+        out[0][0] = 0
+    if n - out[-1][1] < least:
+        out[-1][1] = n
+    return [(a, b) for a, b in out]
+
+
+def _trim(pieces: dict, gaps: list) -> dict:
+    """The integrated pieces (first sample -> rows) cut where a gap begins (what follows a gap inside a piece was
+    integrated over a track since faded out there)."""
+    out = {}
+    for i0, rows in pieces.items():
+        end = i0 + len(rows)
+        for g0, g1 in gaps:
+            if g0 < end and g1 > i0:
+                end = g0
+        if end - i0 >= 1:
+            out[i0] = rows if end - i0 == len(rows) else first_rows(rows, end - i0)
+    return out
+
+
+def _uncovered(n: int, covered: list) -> tuple[int, int] | None:
+    """The first range of samples ``[i, j)`` outside the ``covered`` ranges ``[a, b)``, or ``None``."""
+    i = 0
+    for a, b in sorted(covered):
+        if a > i:
+            return i, a
+        i = max(i, b)
+    return (i, n) if i < n else None
 
 
 def _combine(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -126,6 +126,13 @@ class IdentificationOptions:
         way). rtol 1e-5 keeps the sensors within 0.06 σ of an rtol 1e-8 run (yaw rate; the others 1e-3 σ).
     verbose
         Log one line per iteration (logger ``auscultador``, level INFO).
+    inject_failure
+        A test hook: ``(iteration, s_from, s_to)`` or ``(iteration, s_from, s_to, attempts)`` makes the nominal
+        runs of Gauss–Newton iteration ``iteration`` (0: the first, on the design alone) fail with a
+        :class:`~auscultador.errors.SimulationError` when the vehicle's footprint first reaches the arc lengths
+        ``s_from`` .. ``s_to`` (m), as IDAS failing there would; ``attempts`` (default all) is how many of the
+        iteration's tries fail (1: the plain run only, so the retry succeeds; 2: the retry too, so the stretch
+        is left out). ``None`` (default): no injected failure.
     """
 
     knot_spacing: float = 0.025
@@ -164,6 +171,7 @@ class IdentificationOptions:
     nominal_wavelength_min: float | None = 0.2
     simulation: SolverOptions | None = None
     verbose: bool = True
+    inject_failure: tuple[float, ...] | None = None
 
     def for_track_wavelength_max(self, wavelength: float) -> IdentificationOptions:
         """These options for a track whose irregularities reach ``wavelength`` (m on the scale track): the

@@ -13,6 +13,8 @@ from ..io.track_files import IRREGULARITY_NAMES, atomic_write_text
 from ..simulation.results import read_csv_columns
 
 OUTPUT_COLUMNS = ("s", *IRREGULARITY_NAMES)
+#: The estimate table's columns: :data:`OUTPUT_COLUMNS`, then ``valid``.
+ESTIMATE_COLUMNS = (*OUTPUT_COLUMNS, "valid")
 #: The wavelength bands whose band-passed estimates get a σ of their own (the sigma table's
 #: ``<irregularity>_<band>`` columns), m.
 BANDS = {"0.3_2.5m": (0.3, 2.5), "2.5_7m": (2.5, 7.0)}
@@ -26,6 +28,9 @@ ESTIMATE_COLUMN_INFO = {
     "cross_level": {"unit": "m", "description": "estimated cross level (height difference of the rails)"},
     "gauge": {"unit": "m", "description": "estimated gauge irregularity (deviation from the nominal gauge)"},
     "vertical": {"unit": "m", "description": "estimated vertical profile (longitudinal level)"},
+    "valid": {"unit": "1", "description": "1 where the row is estimated; 0 where it is not (the nominal run could "
+              "not be integrated over that stretch, its samples were left out: the values there are the prior's "
+              "given the neighbouring data, their sigma the prior's; stats.invalid_sections names the ranges)"},
 }
 
 
@@ -50,7 +55,7 @@ def estimate_column_info(names, sigma: bool = False) -> dict[str, dict]:
         if base not in ESTIMATE_COLUMN_INFO:
             raise KeyError(name)
         out[name] = dict(ESTIMATE_COLUMN_INFO[base])
-        if (sigma and base != "s") or base != name:
+        if ((sigma and base != "s") or base != name) and base != "valid":
             out[name]["description"] = f"posterior standard deviation (1 sigma) of the {base} estimate"
     return out
 
@@ -66,21 +71,45 @@ class IdentificationResult:
     biases: dict = field(default_factory=dict)
     #: σ of the band-passed estimates, ``{band: (n, 4)}`` for the bands of :data:`BANDS`.
     band_sigma: dict | None = None
+    #: (n,) bool: where the row is estimated (``False`` over a section a nominal run could not be integrated on:
+    #: the prior's value and σ there); ``None``: every row.
+    valid: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.valid = np.ones(len(self.s), dtype=bool) if self.valid is None else np.asarray(self.valid, dtype=bool)
 
     @classmethod
     def from_csv(cls, path: str | Path) -> IdentificationResult:
-        """Read an estimate written by :meth:`to_csv` (statistics are not stored)."""
+        """Read an estimate written by :meth:`to_csv` (statistics are not stored; a table without ``valid``,
+        as written before it, is valid everywhere).
+
+        Raises
+        ------
+        InputError
+            If a column is missing or ``valid`` holds anything but 0 and 1.
+        """
+        from ..errors import InputError
+
         cols = read_csv_columns(path, required=OUTPUT_COLUMNS)
-        return cls(s=cols["s"], irregularities=np.column_stack([cols[c] for c in OUTPUT_COLUMNS[1:]]), stats={})
+        valid = None
+        if "valid" in cols:
+            v = cols["valid"]
+            if not np.all((v == 0) | (v == 1)):
+                raise InputError("the valid column holds values other than 0 and 1", path, key="valid")
+            valid = v == 1
+        return cls(s=cols["s"], irregularities=np.column_stack([cols[c] for c in OUTPUT_COLUMNS[1:]]), stats={},
+                   valid=valid)
 
     def to_csv(self, path: str | Path, provenance: dict | None = None) -> Path:
-        """Write ``s,alignment,cross_level,gauge,vertical`` (atomically) and the sidecar ``<path>.json``: each
-        column's unit and meaning, the package version, the statistics and ``provenance`` (``inputs``,
-        ``options``, ``seeds``; see :func:`auscultador.io.sidecar.write_sidecar`)."""
+        """Write ``s,alignment,cross_level,gauge,vertical,valid`` (atomically) and the sidecar ``<path>.json``:
+        each column's unit and meaning, the package version, the statistics and ``provenance`` (``inputs``,
+        ``options``, ``seeds``; see :func:`auscultador.io.sidecar.write_sidecar`). ``valid`` is 1 on an
+        estimated row, 0 on a section not estimated (:attr:`valid`)."""
         from ..io.sidecar import write_sidecar
 
-        _write_table(path, self.s, self.irregularities)
-        write_sidecar(path, estimate_column_info(OUTPUT_COLUMNS), kind="identification estimate",
+        _write_table(path, self.s, np.column_stack([self.irregularities, self.valid.astype(float)]),
+                     ESTIMATE_COLUMNS)
+        write_sidecar(path, estimate_column_info(ESTIMATE_COLUMNS), kind="identification estimate",
                       extra={"stats": self.stats, "biases": self.biases}, **(provenance or {}))
         return Path(path)
 
@@ -108,13 +137,14 @@ class IdentificationResult:
 
     def columns(self) -> dict[str, np.ndarray]:
         """``s``, the four irregularities and, if known, their posterior std ``sigma_<name>`` and the band-passed
-        estimates' ``sigma_<name>_<band>`` (:data:`BANDS`), by name."""
+        estimates' ``sigma_<name>_<band>`` (:data:`BANDS`), then ``valid`` (1/0), by name."""
         cols = {"s": self.s}
         cols.update({name: self.irregularities[:, i] for i, name in enumerate(OUTPUT_COLUMNS[1:])})
         if self.sigma is not None:
             cols.update({f"sigma_{name}": self.sigma[:, i] for i, name in enumerate(OUTPUT_COLUMNS[1:])})
         for band, values in (self.band_sigma or {}).items():
             cols.update({f"sigma_{name}_{band}": values[:, i] for i, name in enumerate(OUTPUT_COLUMNS[1:])})
+        cols["valid"] = self.valid.astype(np.int8)
         return cols
 
     def to_dataframe(self):
@@ -149,6 +179,8 @@ class IdentificationResult:
                  "max |" + ", ".join(f"{c} {p:.3g}" for c, p in zip(OUTPUT_COLUMNS[1:], peak, strict=True)) + "| mm"]
         if self.sigma is not None:
             parts.append(f"median sigma {np.median(self.sigma) * 1e3:.3g} mm")
+        if not self.valid.all():
+            parts.append(f"{int(np.sum(~self.valid))} rows not estimated (valid = 0)")
         its = self.stats.get("iterations") or []
         if its and its[-1].get("residual_rms"):
             worst = max(its[-1]["residual_rms"].items(), key=lambda kv: kv[1])

@@ -276,6 +276,87 @@ class Simulator:
             dx[dep] = np.linalg.solve(Cx[:, dep], -Ct)
         return x[:N_Q], x[N_Q:], dx[:N_Q], dx[N_Q:]
 
+    def held_rows(self, t: np.ndarray, p: np.ndarray | None = None, guess: np.ndarray | None = None
+                  ) -> tuple[SimulationResult, np.ndarray]:
+        """Rows on the constraint manifold at times ``t`` without integrating: at each time the position
+        constraints solved with the independent coordinates held (at ``guess``'s, then each row's), the velocity
+        constraints with their rates zero, and the accelerations of the equations of motion there.
+
+        What fills a stretch a run could not integrate (identification leaves it out): its rows place the contacts
+        where the vehicle is and keep the model's sensitivities finite, but they are no trajectory.
+
+        Parameters
+        ----------
+        t
+            Output times (increasing), s.
+        p
+            Irregularity parameters (parametric models only).
+        guess
+            ``x = [q; s]`` (17,) to start the first row's Newton iteration from (default: the reference motion
+            at ``t[0]``); each later row starts from the one before.
+
+        Returns
+        -------
+        rows : SimulationResult
+        x_last : numpy.ndarray
+            The last row's ``[q; s]`` (a guess for what follows).
+
+        Raises
+        ------
+        SimulationError
+            If the constraints have no solution near the guess at some time (``t_fail`` that time).
+        """
+        t = np.asarray(t, dtype=float)
+        p = self.model.p0 if p is None else np.asarray(p, float)
+        P, _keep = self._track_parameter(p)
+        x = None if guess is None else np.asarray(guess, dtype=float).copy()
+        xs, zs = [], []
+        for tk in t:
+            if x is None:
+                x = self._reference(tk, P)[0].copy() if self._compiled else np.concatenate(
+                    self.model.straight_start_guess(float(self.model.track.advance(tk)[0])))
+            x, v = self._held_state(tk, x, P, p)
+            xr, zr = self._reduced(x, v, tk, P)
+            xs.append(xr)
+            zs.append(zr)
+        rows = self._post_rows(t, np.array(xs), np.array(zs), P)
+        rows.stats.update(held=True, wall_time=0.0, steps=0, failed=False)
+        return rows, x
+
+    def _held_state(self, t: float, x: np.ndarray, P: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(x, v)`` consistent at ``t``: Newton on the position constraints from ``x`` with the independent
+        coordinates held, then the velocity constraints with the independent rates zero."""
+        m = self.model
+        dep, n_c = np.array([i for i in range(N_X) if i not in m.independent]), m.n_c
+        tt = np.array([float(t)])
+
+        def evaluate(x):
+            if self._compiled:
+                (out,) = self._position(1, tt, x, P)
+                out = out[0]
+                return out[:n_c], out[n_c:n_c + n_c * N_X].reshape(N_X, n_c).T, out[n_c + n_c * N_X:]
+            C, C_q, C_s, C_t = (np.asarray(o) for o in m.functions["constraint_jacobians"](t, x[:N_Q], x[N_Q:], p))
+            return C.ravel(), np.hstack([C_q, C_s]), C_t.ravel()
+
+        x = x.copy()
+        for _ in range(30):
+            C, Cx, Ct = evaluate(x)
+            if not np.all(np.isfinite(C)) or np.abs(C).max() <= 1e-13:
+                break
+            step = np.linalg.solve(Cx[:, dep], C)
+            x[dep] -= step
+            if np.abs(step).max() <= 1e-15:
+                break
+        C, Cx, Ct = evaluate(x)
+        res = np.abs(C).max()
+        if not np.isfinite(res) or res > 1e-10:
+            raise SimulationError(f"no consistent position at t = {t:.6g} s (constraint residual {res:.3g})",
+                                  t_fail=float(t))
+        v = np.zeros(N_X)
+        if np.abs(Ct).max() > 0:
+            v[dep] = np.linalg.solve(Cx[:, dep], -Ct)
+        return x, v
+
     def _post_rows(self, t: np.ndarray, xs: np.ndarray, zs: np.ndarray, P: np.ndarray, threads: int | None = None
                    ) -> SimulationResult:
         """Output rows from IDAS's states ``xs`` ``(n, 2 n_ind)``, ``zs`` ``(n, 2 n_dep)`` at times ``t``.
