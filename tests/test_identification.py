@@ -107,13 +107,15 @@ def test_posterior_sigma_covers_the_error(twin, estimate):
 def test_output_files_have_the_fixed_columns(estimate, tmp_path):
     path = estimate.to_csv(tmp_path / "est.csv")
     lines = path.read_text().splitlines()
-    assert lines[0] == "s,alignment,cross_level,gauge,vertical"
-    assert len(lines) == len(estimate.s) + 1
+    # the first five columns as they always were, then valid (1: estimated; issue 20, item 3)
+    assert lines[0] == "s,alignment,cross_level,gauge,vertical,valid"
+    assert len(lines) == len(estimate.s) + 1 and all(line.endswith(",1") for line in lines[1:])
     back = type(estimate).from_csv(path)
     np.testing.assert_allclose(back.irregularities, estimate.irregularities, rtol=1e-11, atol=1e-15)
+    assert back.valid.all()
     sig = estimate.sigma_to_csv(tmp_path / "sigma.csv")
     # the estimate's header, then the σ of each band-passed estimate (issue 19, item 5)
-    assert sig.read_text().splitlines()[0] == lines[0] + "," + ",".join(
+    assert sig.read_text().splitlines()[0] == "s,alignment,cross_level,gauge,vertical," + ",".join(
         f"{n}_{b}" for b in ("0.3_2.5m", "2.5_7m") for n in ("alignment", "cross_level", "gauge", "vertical"))
     np.testing.assert_allclose(type(estimate).from_csv(sig).s, estimate.s)
     import json
@@ -553,3 +555,109 @@ def test_a_worn_encoder_is_detected_and_corrected(worn_encoder_run, vehicle):
 
     (al, cl), (al_t, cl_t) = error(est), error(trusted)
     assert al < 0.5 * al_t and cl < 0.5 * cl_t, (al, al_t, cl, cl_t)
+
+
+# ---- a nominal run's failure stays local (issue 20, item 3) ---------------------------------------------------
+@pytest.fixture()
+def inject_failure(monkeypatch):
+    """``identify`` as the command calls it, with ``IdentificationOptions.inject_failure`` set to
+    ``holder["hook"]`` (the test hook that makes the nominal runs fail where and when it says)."""
+    from dataclasses import replace
+
+    import auscultador.identification as ident
+
+    real = ident.identify
+    holder = {"hook": None}
+
+    def wrapped(measurements, track, start, vehicle=None, options=None, **kw):
+        return real(measurements, track, start, vehicle=vehicle,
+                    options=replace(options or IdentificationOptions(), inject_failure=holder["hook"]), **kw)
+
+    monkeypatch.setattr(ident, "identify", wrapped)
+    return holder
+
+
+def _cli(argv) -> tuple[int, str]:
+    import contextlib
+    import io
+
+    from auscultador.cli import main
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = main([str(a) for a in argv])
+    return code, err.getvalue()
+
+
+def test_a_section_whose_nominal_run_fails_is_left_out_and_the_rest_estimated(twin, estimate, vehicle, tmp_path,
+                                                                               inject_failure):
+    """The second nominal run fails (and fails again on its retry) when the vehicle reaches s = 2.40 m: the
+    stretch under the vehicle is left out, marked valid = 0 with the prior's σ, named in a warning, and the rest
+    is estimated as without the failure; the command exits 0."""
+    import json
+
+    inject_failure["hook"] = (1, 2.40, 2.45)
+    out, sig = tmp_path / "est.csv", tmp_path / "sigma.csv"
+    code, err = _cli(["identify", "--measurements", twin["meas"], "--track", twin["design"], "--start", "0.5",
+                      "--out", out, "--uncertainty", sig, "--quiet"])
+    assert code == 0, err
+    meta = json.loads((tmp_path / "est.csv.json").read_text())
+    (section,) = meta["stats"]["invalid_sections"]
+    lo, hi = section["s_from"], section["s_to"]
+    assert lo < 2.40 and hi > 2.45 and hi - lo < 1.3, section      # the vehicle's footprint about the failure
+    assert f"s = {lo:.3f} .. {hi:.3f} m not estimated" in err
+    assert meta["stats"]["nominal_failures"][0]["recovered"] == "left out"
+    assert "valid" in meta["columns"] and meta["stats"]["converged"]
+    lines = out.read_text().splitlines()
+    assert lines[0] == "s,alignment,cross_level,gauge,vertical,valid"
+    est = type(estimate).from_csv(out)
+    s = est.s
+    assert np.array_equal(~est.valid, (s >= lo - 1e-9) & (s <= hi + 1e-9))
+    # σ of the rows not estimated is the prior's (its stationary σ at the estimated amplitude)
+    sigma = np.loadtxt(sig, delimiter=",", skiprows=1)[:, 1:5]
+    prior = track_class_prior("erri_b176_high", 10.0, {"alignment": 15.0, "cross_level": 15.0, "gauge": 15.0,
+                                                        "vertical": 10.0}, 0.1, highpass=True)
+    amp = np.array([meta["stats"]["prior_amplitude"][c] for c in ("alignment", "cross_level", "gauge", "vertical")])
+    prior_sd = np.array([np.sqrt(prior[c].variance) for c in prior]) * amp
+    np.testing.assert_allclose(sigma[~est.valid], np.broadcast_to(prior_sd, sigma[~est.valid].shape), rtol=1e-6)
+    n = min(len(s), len(estimate.s))
+    assert np.allclose(s[:n], estimate.s[:n])
+    assert np.all(sigma[:n][~est.valid[:n]] > 3 * estimate.sigma[:n][~est.valid[:n]])
+    # elsewhere, against the undisturbed estimate in its σ
+    z = np.abs(est.irregularities[:n] - estimate.irregularities[:n]) / estimate.sigma[:n]
+    before, after = est.valid[:n] & (s[:n] < lo), est.valid[:n] & (s[:n] > hi)
+    assert np.all(z[before].max(axis=0) < 1.0), z[before].max(axis=0)
+    # the directly measured gauge stays within 0.1 σ (the target); so do alignment and vertical profile ahead of
+    # the section, up to an offset and a slope: a stretch without data breaks the inertial chain, and those two are
+    # what inertial sensors cannot see (they fall back to the prior beyond the gap)
+    assert np.quantile(z[after, 2], 0.95) < 0.1 and np.quantile(z[before, 2], 0.95) < 0.1
+    assert z[after, 1].max() < 1.0
+    d = est.irregularities[:n][after] - estimate.irregularities[:n][after]
+    trend = np.polynomial.polynomial.polyval(s[:n][after], np.polynomial.polynomial.polyfit(s[:n][after], d, 1)).T
+    zd = np.abs(d - trend) / estimate.sigma[:n][after]
+    assert zd[:, 0].max() < 0.5 and zd[:, 3].max() < 0.5, zd.max(axis=0)
+
+
+def test_a_failure_everywhere_is_exit_3_and_a_retry_that_works_leaves_nothing_out(twin, vehicle, tmp_path,
+                                                                                   inject_failure):
+    """Nothing can be estimated when every nominal run of an iteration fails wherever the vehicle is: exit 3,
+    only the partial file, every row valid = 0; a failure only the first try meets is recovered by the retry."""
+    import json
+
+    inject_failure["hook"] = (1, 0.0, 10.0)
+    out = tmp_path / "est.csv"
+    code, err = _cli(["identify", "--measurements", twin["meas"], "--track", twin["design"], "--start", "0.5",
+                      "--out", out, "--quiet"])
+    assert code == 3 and "nothing could be estimated" in err, err
+    partial = tmp_path / "est.partial.csv"
+    assert not out.exists() and partial.exists()
+    from auscultador.identification import IdentificationResult
+
+    back = IdentificationResult.from_csv(partial)
+    assert not back.valid.any()
+    assert json.loads((tmp_path / "est.partial.csv.json").read_text())["stats"]["valid_fraction"] == 0.0
+    # the retry (faded estimate, tighter tolerances) goes through: nothing is left out
+    est = identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
+                   options=IdentificationOptions(verbose=False, uncertainty=False, inject_failure=(1, 2.40, 2.45, 1)))
+    assert est.valid.all() and est.stats["converged"]
+    assert [f["recovered"] for f in est.stats["nominal_failures"]] == ["retry"]

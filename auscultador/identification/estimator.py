@@ -502,13 +502,16 @@ class Identifier:
                            new, ", ".join(f"{a:.4g} .. {min(b, c.max()):.4g} m" for a, b in stretches))
 
     def _sections(self, res: SimulationResult) -> list[tuple[float, float]]:
-        """The arc-length ranges not estimated: the contacts' hull of each run of left-out samples (merged)."""
+        """The arc-length ranges not estimated: the contacts' hull of each run of left-out samples, two knots
+        beyond (a spline coefficient at the edge is half seen; on the twin the gauge there moved by 0.6 σ one
+        knot out, 0.1 σ two knots out), merged."""
         if not self.excluded.any():
             return []
         idx = np.flatnonzero(self.excluded)
         runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
         c = res.s[:, 2:]
-        return _merge([(float(c[r].min()), float(c[r].max())) for r in runs])
+        pad = 2 * self.options.knot_spacing
+        return _merge([(float(c[r].min()) - pad, float(c[r].max()) + pad) for r in runs])
 
     def _cost(self, residual: np.ndarray, state: _State, amplitude: np.ndarray) -> float:
         """−2 log posterior (up to a constant) of an iterate whose nominal run left ``residual``, with the prior
