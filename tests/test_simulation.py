@@ -215,3 +215,20 @@ def test_cli_cache_info_and_clear(tmp_path):
                            env=env)
     assert clear.returncode == 0 and "removed 1" in clear.stdout
     assert [p.name for p in (tmp_path / "compiled").iterdir()] == ["theirs.so"]
+
+
+def test_held_rows_lie_on_the_constraints_where_the_run_is(model, running_state):
+    """Rows held on the constraints without integrating (what fills a stretch a nominal run of identification
+    could not integrate): positions and velocities consistent to the Newton tolerance, the contacts and the body
+    where the integrated run has them (the support wheel's slip aside, held at the reference), compiled and
+    interpreted alike."""
+    from auscultador.simulation import Simulator, SolverOptions
+
+    run = running_state
+    sel = slice(60, 70)
+    for compiled in (True, False):
+        rows, last = Simulator(model, SolverOptions(compiled=compiled)).held_rows(run.t[sel])
+        assert rows.stats["max_position_residual"] < 1e-10 and rows.stats["max_velocity_residual"] < 1e-9
+        assert np.abs(rows.s - run.s[sel]).max() < 2e-3
+        assert np.abs(rows.q[:, :8] - run.q[sel, :8]).max() < 1e-3
+        np.testing.assert_allclose(last, np.r_[rows.q[-1], rows.s[-1]])

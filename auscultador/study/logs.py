@@ -11,8 +11,9 @@ sidecars, or for a failed fit only ``est.partial.csv`` and its sidecar (the log 
 
 :func:`fit_figures` are the summary's columns of a log: the fit of each sensor channel (whitened residual RMS,
 1 = the noise model; the robust loss's down-weighted samples and the missing ones, when the estimator reports
-them), its warnings, the estimated biases and sensor parameters with their σ, and the estimator's scalar
-statistics (``identify_converged``, ``identify_time_per_metre``, ...).
+them), its warnings, the sections not estimated (``invalid_sections``: a nominal run failed there, valid = 0 in
+``est.csv``; ``identify_valid_fraction`` the share of rows estimated), the estimated biases and sensor parameters
+with their σ, and the estimator's scalar statistics (``identify_converged``, ``identify_time_per_metre``, ...).
 """
 
 from __future__ import annotations
@@ -118,6 +119,9 @@ def fit_figures(result) -> dict:
         for ch, v in st["iterations"][-1].get("residual_rms", {}).items():
             out[f"fit_rms_{ch}"] = float(v)
     out["fit_warnings"] = " | ".join(str(w) for w in st.get("fit_warnings", []))
+    # the sections a nominal run could not be integrated on (valid = 0 in est.csv)
+    out["invalid_sections"] = "; ".join(f"{d['s_from']:.3f} .. {d['s_to']:.3f} m"
+                                        for d in st.get("invalid_sections") or [] if isinstance(d, dict))
     sigma = st.get("bias_sigma", {})
     for ch, v in (result.biases or {}).items():
         out[f"bias_{ch}"] = float(v)
