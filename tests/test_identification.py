@@ -661,3 +661,29 @@ def test_a_failure_everywhere_is_exit_3_and_a_retry_that_works_leaves_nothing_ou
                    options=IdentificationOptions(verbose=False, uncertainty=False, inject_failure=(1, 2.40, 2.45, 1)))
     assert est.valid.all() and est.stats["converged"]
     assert [f["recovered"] for f in est.stats["nominal_failures"]] == ["retry"]
+
+
+def test_a_pieced_nominal_run_costs_the_estimate_no_more_than_the_samples_left_out(twin, vehicle):
+    """The run made of pieces around a failed stretch (its rows held on the constraints, a restart past it) gives
+    the estimate that the same samples left out of whole integrated runs give: what the rest of the estimate loses
+    is those samples' data, nothing of the way the failure is handled (measured: within 0.06 σ)."""
+    from dataclasses import replace
+
+    from auscultador.identification.estimator import Identifier
+    from auscultador.io.track_files import read_track_input
+
+    meas = Measurements.from_csv(twin["meas"])
+    design = read_track_input(twin["design"] / "trackInput.txt")
+    # the encoder trusted: its "auto" test sits near its threshold on this 3 m run and may flip either way
+    opts = IdentificationOptions(verbose=False, estimate_encoder=False, band_sigma_draws=0, coloured_sigma_draws=0)
+    failed = Identifier(vehicle, design, 0.5, meas, replace(opts, inject_failure=(1, 2.40, 2.45)),
+                        source=twin["design"])
+    a = failed.run()
+    assert failed.excluded.any() and not a.valid.all()
+    masked = Identifier(vehicle, design, 0.5, meas, opts, source=twin["design"])
+    masked.present &= ~failed.excluded[:, None]
+    b = masked.run()
+    assert a.stats["converged"] and b.stats["converged"]
+    n = min(len(a.s), len(b.s))
+    z = np.abs(a.irregularities[:n] - b.irregularities[:n]) / b.sigma[:n]
+    assert np.all(z[a.valid[:n]].max(axis=0) < 0.1), z[a.valid[:n]].max(axis=0)

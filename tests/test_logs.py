@@ -168,7 +168,8 @@ def test_same_estimate_in_si_and_through_the_map(logs, cli_estimate, si_record, 
     # est.csv.json: every column with its unit; inputs hashed as they are on disk
     meta = json.loads((logs["root"] / "est.csv.json").read_text())
     header = est_path.read_text().splitlines()[0].split(",")
-    assert set(meta["columns"]) == set(header) and all(meta["columns"][c]["unit"] == "m" for c in header)
+    assert set(meta["columns"]) == set(header) and header[-1] == "valid" and meta["columns"]["valid"]["unit"] == ""
+    assert all(meta["columns"][c]["unit"] == "m" for c in header[:-1])
     assert meta["version"] == au.__version__ and meta["options"]["start"] == START
     for role, path in (("measurements", logs["log"]), ("map", logs["map"]),
                        ("design", logs["design"] / "trackInput.txt")):
@@ -374,8 +375,8 @@ def test_run_tables_describe_themselves(logs, tmp_path):
 def test_estimate_frames_and_repr(cli_estimate):
     est = cli_estimate["estimate"]
     df = est.to_dataframe()
-    assert list(df.columns) == ["s", "alignment", "cross_level", "gauge", "vertical"]
-    assert df.attrs["units"] == dict.fromkeys(df.columns, "m")
+    assert list(df.columns) == ["s", "alignment", "cross_level", "gauge", "vertical", "valid"]
+    assert df.attrs["units"] == {**dict.fromkeys(df.columns[:-1], "m"), "valid": ""} and df["valid"].all()
     ds = est.to_xarray()
     assert ds["gauge"].attrs["units"] == "m" and ds.sizes["s"] == len(est.s)
     r = repr(est)

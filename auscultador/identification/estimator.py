@@ -12,6 +12,12 @@ own frame, :meth:`Identifier.encoder_position`); the sensor residuals go through
 samples weigh nothing; after the fit each channel's residual is judged against its noise model
 (``stats["fit"]``) and the noise beyond the model is added to σ (:mod:`.coloured`).
 
+A nominal run that fails (IDAS, on a bad spot of an iterate) is tried again with the iterate faded out under
+the vehicle there and tighter tolerances; if it fails again, that stretch is integrated no further (its rows are
+held on the constraints, the run restarts past it) and the samples whose contacts are in it are left out: the
+estimate there is the prior's, marked not valid with the prior's σ, and the rest is estimated as usual
+(:meth:`Identifier._nominal`).
+
 The run starts at rest at a known mark (``start``, the arc length of G2 at t = 0), and the first
 ``calibration_length`` metres ahead of it are a calibration section where the irregularities are zero: that,
 with the samples at rest, makes the sensor biases observable. A constant offset and slope of alignment and
@@ -224,7 +230,7 @@ class Identifier:
         # from then on), and what happened (the sidecar's "nominal_failures")
         self.excluded = np.zeros(len(measurements.t), dtype=bool)
         self.failures: list[dict] = []
-        self._attempt = (0, 0)
+        self._attempt = (-1, 0)          # (iteration, try) of the nominal run under way (the test hook)
 
     # ---- pieces of an iteration ---------------------------------------------------------------------------
     def encoder_position(self, s: np.ndarray, params: np.ndarray) -> np.ndarray:
@@ -272,6 +278,14 @@ class Identifier:
         """The nominal run on the design with ``irregularities`` (trackIrr columns on the design grid, or
         ``None``), driven by the encoder's advance through the sensor model's scale and offset ``params``:
         ``(model, SimulationResult)`` on the measurements' times."""
+        t0 = time.perf_counter()
+        try:
+            return self._plain_run(irregularities, params)
+        finally:
+            self.timing["nominal"] += time.perf_counter() - t0
+
+    def _plain_run(self, irregularities: np.ndarray | None, params: np.ndarray | None):
+        """:meth:`nominal_run`, untimed."""
         model = self._nominal_model(irregularities, params)
         n = len(self.meas.t)
         res = self._integrate(Simulator(model, self._solver()), 0, n)
@@ -309,19 +323,18 @@ class Identifier:
         SimulationError
             As :meth:`Simulator.run` (``partial`` the rows before the failure).
         """
-        t0 = time.perf_counter()
         t = self.meas.t
         dt = t[1] - t[0]
         stop = self._injected(sim.model, i, j)
-        try:
-            res = None
-            if stop - i >= 2:
-                res = sim.run(t_start=t[i], t_end=t[i] + dt * (stop - 1 - i) + 1e-12, dt=dt, initial=initial)
-            if stop < j:
-                raise SimulationError("injected failure (IdentificationOptions.inject_failure)",
-                                      t_fail=float(t[stop]), partial=res)
-        finally:
-            self.timing["nominal"] += time.perf_counter() - t0
+        res = None
+        if stop - i >= 2:
+            res = sim.run(t_start=t[i], t_end=t[i] + dt * (stop - 1 - i) + 1e-12, dt=dt, initial=initial)
+            if len(res) != stop - i:
+                raise SimulationError(f"the nominal run has {len(res)} rows for {stop - i} measurements",
+                                      t_fail=float(res.t[-1]), partial=res)
+        if stop < j:
+            raise SimulationError("injected failure (IdentificationOptions.inject_failure)",
+                                  t_fail=float(t[stop]), partial=res)
         return res
 
     def _injected(self, model: VehicleModel, i: int, j: int) -> int:
@@ -362,10 +375,19 @@ class Identifier:
         def irregularities(st):
             return None if basis is None else self._irregularity_samples(basis, st.coeffs, st.params)
 
+        t0 = time.perf_counter()
+        try:
+            return self._nominal_tries(basis, state, it, irregularities)
+        finally:
+            self.timing["nominal"] += time.perf_counter() - t0
+            self._attempt = (-1, 0)         # the hook fails no later run (a report's residuals)
+
+    def _nominal_tries(self, basis, state, it, irregularities):
+        """:meth:`_nominal`'s tries, untimed."""
         params = None if state is None else state.params
         self._attempt = (it, 0)
         try:
-            model, res = self.nominal_run(irregularities(state), params)
+            model, res = self._plain_run(irregularities(state), params)
             return model, res, state, []
         except SimulationError as exc:
             error = exc
@@ -607,8 +629,10 @@ class Identifier:
         """Estimate the irregularities; returns them on a 1 cm grid over the surveyed arc length (the arc
         length the instrumented guide's front wheels P and Q ran over).
 
-        If a nominal run fails after the first iteration, the best estimate so far is returned (with a
-        warning in the log and ``stats["stopped"]``).
+        A nominal run that fails is retried where it failed, else the stretch it failed on is left out (its
+        samples weigh nothing from then on) and reported not estimated (``valid``, ``stats["invalid_sections"]``,
+        a warning); only if even that cannot be done is the last Gauss–Newton estimate returned (with a warning
+        and ``stats["stopped"]``).
         """
         # one BLAS thread throughout: the work is many small factorizations, which OpenBLAS's threads only
         # slow down; the linearization uses both cores through its own threads

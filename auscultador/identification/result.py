@@ -28,7 +28,7 @@ ESTIMATE_COLUMN_INFO = {
     "cross_level": {"unit": "m", "description": "estimated cross level (height difference of the rails)"},
     "gauge": {"unit": "m", "description": "estimated gauge irregularity (deviation from the nominal gauge)"},
     "vertical": {"unit": "m", "description": "estimated vertical profile (longitudinal level)"},
-    "valid": {"unit": "1", "description": "1 where the row is estimated; 0 where it is not (the nominal run could "
+    "valid": {"unit": "", "description": "1 where the row is estimated; 0 where it is not (the nominal run could "
               "not be integrated over that stretch, its samples were left out: the values there are the prior's "
               "given the neighbouring data, their sigma the prior's; stats.invalid_sections names the ranges)"},
 }
