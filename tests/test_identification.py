@@ -599,13 +599,15 @@ def test_a_section_whose_nominal_run_fails_is_left_out_and_the_rest_estimated(tw
     inject_failure["hook"] = (1, 2.40, 2.45)
     out, sig = tmp_path / "est.csv", tmp_path / "sigma.csv"
     code, err = _cli(["identify", "--measurements", twin["meas"], "--track", twin["design"], "--start", "0.5",
-                      "--out", out, "--uncertainty", sig, "--quiet"])
+                      "--out", out, "--uncertainty", sig, "--report", tmp_path / "report", "--format", "png",
+                      "--dpi", "30", "--quiet"])
     assert code == 0, err
     meta = json.loads((tmp_path / "est.csv.json").read_text())
     (section,) = meta["stats"]["invalid_sections"]
     lo, hi = section["s_from"], section["s_to"]
     assert lo < 2.40 and hi > 2.45 and hi - lo < 1.3, section      # the vehicle's footprint about the failure
     assert f"s = {lo:.3f} .. {hi:.3f} m not estimated" in err
+    summary = json.loads((tmp_path / "report" / "summary.json").read_text())
     assert meta["stats"]["nominal_failures"][0]["recovered"] == "left out"
     assert "valid" in meta["columns"] and meta["stats"]["converged"]
     lines = out.read_text().splitlines()
@@ -613,6 +615,10 @@ def test_a_section_whose_nominal_run_fails_is_left_out_and_the_rest_estimated(tw
     est = type(estimate).from_csv(out)
     s = est.s
     assert np.array_equal(~est.valid, (s >= lo - 1e-9) & (s <= hi + 1e-9))
+    # the report says so (its first and last grid rows), and reports no exceedance there
+    first, last = s[~est.valid][[0, -1]]
+    assert any(f"s = {first:.3f} .. {last:.3f} m" in note for note in summary["notes"] if "not estimated" in note)
+    assert not any(lo <= r["peak_position"] <= hi for r in summary["exceedances"])
     # σ of the rows not estimated is the prior's (its stationary σ at the estimated amplitude)
     sigma = np.loadtxt(sig, delimiter=",", skiprows=1)[:, 1:5]
     prior = track_class_prior("erri_b176_high", 10.0, {"alignment": 15.0, "cross_level": 15.0, "gauge": 15.0,

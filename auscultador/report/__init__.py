@@ -282,6 +282,16 @@ def write_report(estimate, out_dir: str | Path, *, vehicle=None, design: str | P
     rows = [{**r, "band": f"{a:g}-{b:g}" if r["irregularity"] in BAND_PASSED else "unfiltered"}
             for r in section_indices(s, irr, lim)]
     over = annotate_exceedances(exceedances(s, irr, lim), s, _limit_sigma(sig_cols, lim.wavelength_band))
+    valid = getattr(estimate, "valid", None)
+    if valid is not None and not np.all(valid):
+        # a section identify could not estimate (its nominal run failed): the prior's values, nothing to report
+        ok = np.asarray(valid, dtype=bool)
+        over = [r for r in over if ok[int(np.argmin(np.abs(s - r["peak_position"])))]]
+        idx = np.flatnonzero(~ok)
+        runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+        notes.append("not estimated (identify's nominal run failed there; valid = 0 in the estimate, its values and "
+                     "σ the prior's): " + ", ".join(f"s = {s[r[0]]:.3f} .. {s[r[-1]]:.3f} m" for r in runs)
+                     + "; no exceedance is reported there and its section indices mean nothing")
     figs["indices"] = figures.indices_figure(rows, lim)
     tables = {"indices.csv": _write_table(out / "indices.csv", rows, _INDEX_INFO, "survey indices"),
               "exceedances.csv": _write_table(out / "exceedances.csv", over, _EXCEEDANCE_INFO, "limit exceedances")}
