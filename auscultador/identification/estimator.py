@@ -689,6 +689,9 @@ class Identifier:
         it = -1
         while it + 1 < limit:
             it += 1
+            # the iterate as solved (or halved), before the nominal run's low-pass: what the line search halves
+            # and what is returned when a later iterate is rejected (never the low-passed linearization point)
+            unfiltered = state
             if it > 0:
                 self._reweight(post, it)
                 if o.nominal_wavelength_min:
@@ -705,7 +708,7 @@ class Identifier:
                     stats["stopped"] = str(exc)
                     # the last Gauss-Newton estimate (its σ is the last factorization's), never a
                     # linearization point; within a line search, the best iterate
-                    state = solved if halvings == 0 else best[1]
+                    state = solved if halvings == 0 else best[3]
                     break
                 if left_out:
                     self._exclude(res, left_out, it)
@@ -728,20 +731,20 @@ class Identifier:
                     # the full step overshot: try half of it from the best iterate (a backtracking line search)
                     halvings += 1
                     logger.info("iteration %d: cost %.6g rose above %.6g; halving the step", it + 1, cost, best_cost)
-                    b = best[1]
-                    state = _State(coeffs=0.5 * (b.coeffs + state.coeffs), params=0.5 * (b.params + state.params),
-                                   amplitude=state.amplitude, drift=0.5 * (b.drift + state.drift))
+                    b, u = best[3], unfiltered
+                    state = _State(coeffs=0.5 * (b.coeffs + u.coeffs), params=0.5 * (b.params + u.params),
+                                   amplitude=state.amplitude, drift=0.5 * (b.drift + u.drift))
                     continue
                 logger.info("iteration %d: cost %.6g rose above %.6g; keeping the previous estimate",
                             it + 1, cost, best_cost)
-                state = best[1]
+                state = best[3]
                 if "encoder" not in stats and self._encoder_undetected(system, state, stats):
                     best, halvings, last_step = None, 0, 0.0
                     limit = max(limit, it + 4)
                     continue
                 break
             halvings = 0
-            best = (cost, state, residual)
+            best = (cost, state, residual, unfiltered)
             t0 = time.perf_counter()
             lin = lin_f(model, res)
             self.timing["linearize"] += time.perf_counter() - t0
@@ -813,7 +816,7 @@ class Identifier:
                 stats["converged"] = True
                 break
         if halvings and best is not None:          # the iterations ran out on an unverified half step
-            state = best[1]
+            state = best[3]
         self._fit_stats(stats, post, dt)
         # the surveyed range as the last nominal run placed it (the encoder's scale and offset move it)
         lo_s, hi_s = max(res.s[:, 2:4].min(), basis.s0 + DEGREE * basis.h), res.s[:, 2:4].max()
