@@ -693,3 +693,36 @@ def test_a_pieced_nominal_run_costs_the_estimate_no_more_than_the_samples_left_o
     n = min(len(a.s), len(b.s))
     z = np.abs(a.irregularities[:n] - b.irregularities[:n]) / b.sigma[:n]
     assert np.all(z[a.valid[:n]].max(axis=0) < 0.1), z[a.valid[:n]].max(axis=0)
+
+
+@pytest.mark.filterwarnings("ignore::auscultador.vehicle.feasibility.FeasibilityWarning")   # the spike's, on purpose
+def test_a_real_idas_failure_on_a_wild_iterate_is_recovered_by_the_retry(twin, vehicle):
+    """What an outlier leaves: an iterate with a cross-level spike at s = 2.4 m on which IDAS's Newton iteration
+    fails when the vehicle reaches it. The retry, with the iterate faded out under the vehicle there and tighter
+    tolerances, goes through; the iterate it linearizes about is the faded one, unchanged elsewhere."""
+    from auscultador.identification import estimator as est
+    from auscultador.io.track_files import read_track_input
+
+    meas = Measurements.from_csv(twin["meas"])
+    design = read_track_input(twin["design"] / "trackInput.txt")
+    ident = est.Identifier(vehicle, design, 0.5, meas, IdentificationOptions(verbose=False), source=twin["design"])
+    basis = IntegratedBasis.covering(0.3, 4.3, 0.025, est.MARGIN)
+    rng = np.random.default_rng(7)
+    d = np.cumsum(1e-4 * basis.h * rng.normal(size=(basis.n, 4)), axis=0)        # 0.1 mm of noise
+    j0 = int(np.searchsorted(basis.centres, 2.4))
+    d[j0, 1] += 0.3 * basis.h                                                       # the spike
+    state = est._State(coeffs=d, params=ident.sensor_prior.mean.copy(), amplitude=np.ones(4), drift=np.zeros((0, 7)))
+    with pytest.raises(au.SimulationError, match="Newton"):
+        ident.nominal_run(ident._irregularity_samples(basis, d, state.params), state.params)
+    model, res, ran, left_out = ident._nominal(basis, state, 1)
+    assert not left_out and len(res) == len(meas.t)
+    (event,) = ident.failures
+    assert event["recovered"] == "retry" and event["s_from"] < 2.4 < event["s_to"]
+    s = np.linspace(0.8, 4.0, 3201)
+    reach = 0.5 * (basis.width - 1) * basis.h                # a coefficient's reach from its centre
+    inner = (s > event["s_from"] + est.FAILURE_RAMP + reach) & (s < event["s_to"] - est.FAILURE_RAMP - reach)
+    outer = (s < event["s_from"] - reach) | (s > event["s_to"] + reach)
+    x0, x1 = basis.evaluate(d, s), basis.evaluate(ran.coeffs, s)
+    np.testing.assert_allclose(x1[outer], x0[outer], rtol=0, atol=1e-12)
+    assert np.abs(x1[inner]).max() < 1e-12
+    assert np.abs(x1[:, 1]).max() < 0.05 * np.abs(x0[:, 1]).max(), (np.abs(x1[:, 1]).max(), np.abs(x0[:, 1]).max())
