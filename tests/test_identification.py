@@ -596,11 +596,15 @@ def test_a_section_whose_nominal_run_fails_is_left_out_and_the_rest_estimated(tw
     is estimated as without the failure; the command exits 0."""
     import json
 
+    assert estimate.stats["encoder"]["pinned"]
     inject_failure["hook"] = (1, 2.40, 2.45)
     out, sig = tmp_path / "est.csv", tmp_path / "sigma.csv"
+    # the encoder trusted (the undisturbed estimate's "auto" pinned it: the same fixed point): leaving a metre of
+    # this 3 m run out moves the "auto" test from 2.0 to 3.3 sigma, across its threshold (as masking those samples
+    # does with no failure at all), and a free encoder scale moves every feature of the run
     code, err = _cli(["identify", "--measurements", twin["meas"], "--track", twin["design"], "--start", "0.5",
-                      "--out", out, "--uncertainty", sig, "--report", tmp_path / "report", "--format", "png",
-                      "--dpi", "30", "--quiet"])
+                      "--out", out, "--uncertainty", sig, "--encoder", "trust", "--report", tmp_path / "report",
+                      "--format", "png", "--dpi", "30", "--quiet"])
     assert code == 0, err
     meta = json.loads((tmp_path / "est.csv.json").read_text())
     (section,) = meta["stats"]["invalid_sections"]

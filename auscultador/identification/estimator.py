@@ -230,6 +230,7 @@ class Identifier:
         # from then on), and what happened (the sidecar's "nominal_failures")
         self.excluded = np.zeros(len(measurements.t), dtype=bool)
         self.failures: list[dict] = []
+        self._held: np.ndarray | None = None       # the last nominal run's rows held, not integrated
         self._attempt = (-1, 0)          # (iteration, try) of the nominal run under way (the test hook)
 
     # ---- pieces of an iteration ---------------------------------------------------------------------------
@@ -386,6 +387,7 @@ class Identifier:
         """:meth:`_nominal`'s tries, untimed."""
         params = None if state is None else state.params
         self._attempt = (it, 0)
+        self._held = None
         try:
             model, res = self._plain_run(irregularities(state), params)
             return model, res, state, []
@@ -471,6 +473,9 @@ class Identifier:
         res = concat_results(parts)
         if len(res) != n:
             raise SimulationError(f"internal: the nominal run's pieces have {len(res)} rows for {n} measurements")
+        self._held = np.zeros(n, dtype=bool)
+        for a, b in fills:
+            self._held[a:b] = True
         return model, res, run_state, [(float(a), float(b)) for a, b in stretches]
 
     def _failure_time(self, exc: Exception, default: float | None = None) -> float:
@@ -511,9 +516,10 @@ class Identifier:
         return _State(coeffs=faded, params=state.params, amplitude=state.amplitude, drift=state.drift)
 
     def _exclude(self, res: SimulationResult, stretches: list, it: int) -> None:
-        """Leave out (weight zero from now on) every sample with a contact in ``stretches``."""
+        """Leave out (weight zero from now on) every sample with a contact in ``stretches``, and every row of the
+        last nominal run that was held instead of integrated (its linearization means nothing)."""
         c = res.s[:, 2:]
-        hit = np.zeros(len(c), dtype=bool)
+        hit = np.zeros(len(c), dtype=bool) if self._held is None else self._held.copy()
         for lo, hi in stretches:
             hit |= np.any((c >= lo) & (c <= hi), axis=1)
         new = int(np.sum(hit & ~self.excluded))
