@@ -455,7 +455,7 @@ class Identifier:
                 growth = 2.0 * growth if i > 0 and s_f - s_v[i] < behind + ahead else 1.0
                 new = self._stretch(s_v, t_f, growth)
                 if failures >= MAX_FAILURES:
-                    new = (new[0], np.inf)
+                    new = (new[0], float(s_v.max() + ahead + FAILURE_MARGIN))      # the rest of the run
                 logger.warning("iteration %d: the nominal run failed again (%s); s = %.4g .. %.4g m left out",
                                it + 1, _first_line(exc), new[0], min(new[1], s_v[-1] + ahead))
                 stretches = [*stretches, new]
