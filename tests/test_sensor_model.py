@@ -37,6 +37,8 @@ def test_prediction_jacobian_matches_finite_differences():
         if name.startswith("encoder"):
             assert np.all(J[:, :, i] == 0), name        # the encoder acts through the advance
             continue
+        if name == "imu_lag":
+            continue        # acts on the measurements: test_imu_delay_reads_the_measurements_later_...
         h = 1e-6 if i not in sm.I_LAGS else 1e-5
         up, dn = p.copy(), p.copy()
         up[i] += h
@@ -160,3 +162,25 @@ def test_marks_file_by_time_and_by_encoder(tmp_path):
     (tmp_path / "d.csv").write_text("when,s\n2.0,3.5\n")
     with pytest.raises(InputError, match="'t' or 'encoder'"):
         Marks.read(tmp_path / "d.csv", t, enc)
+
+
+def test_imu_delay_reads_the_measurements_later_and_its_column_is_the_readings_rate():
+    """advance_imu reads the IMU channels τ later (a sine to the interpolation's error), leaves the others and
+    marks what runs past the end missing; predict's column for the delay is −ẏ, what the residual gains."""
+    from auscultador.identification import sensor_model as sm
+
+    dt, tau = 0.01, 0.0137
+    t = np.arange(0, 2, dt)
+    y = np.column_stack([np.sin(2 * np.pi * 1.5 * t + c) for c in range(8)])
+    present = np.ones_like(y, dtype=bool)
+    present[50, 2] = False
+    out, ok = sm.advance_imu(y, present, tau, dt)
+    inner = slice(0, len(t) - 3)
+    expected = np.sin(2 * np.pi * 1.5 * (t[:, None] + tau) + np.arange(6))
+    np.testing.assert_allclose(out[inner, :6][ok[inner, :6]], expected[inner][ok[inner, :6]], atol=3e-3)
+    np.testing.assert_array_equal(out[:, 6:], y[:, 6:])
+    assert not ok[-1, :6].any() and ok[-1, 6:].all()
+    assert not ok[49, 2] and not ok[48, 2] and ok[51, 2]          # 1.37 samples later: 49 and 48 read 50
+    params = sm.SensorPrior.from_vehicle(au.load_vehicle(), (0.5, 0.05, 0.02)).mean.copy()
+    yp, J = sm.predict(y, params, dt)
+    np.testing.assert_allclose(J[1:-1, :6, sm.I_IMU_LAG], -np.gradient(yp[:, :6], dt, axis=0)[1:-1])

@@ -330,7 +330,8 @@ class Identifier:
     @property
     def weights(self) -> np.ndarray:
         """(n, 8) each sample's and channel's weight (1/σ, zero where missing, less where down-weighted)."""
-        return self.base_weights / self.noise_factor * self.robust * self.present
+        shifted = getattr(self, "_shifted", True)       # the IMU's samples the delay leaves without a reading
+        return self.base_weights / self.noise_factor * self.robust * self.present * shifted
 
     def nominal_run(self, irregularities: np.ndarray | None, params: np.ndarray | None = None):
         """The nominal run on the design with ``irregularities`` (trackIrr columns on the design grid, or
@@ -831,7 +832,9 @@ class Identifier:
             y_pred, J_params = sm.predict(y_nom, state.params, dt)
             if self.drift is not None:
                 y_pred = y_pred + self.drift.at_samples(state.drift)
-            residual = (self.y_meas - y_pred) * self.present
+            # the IMU's delay is read off the measurements (sensor_model.advance_imu)
+            y_now, self._shifted = sm.advance_imu(self.y_meas, self.present, float(state.params[sm.I_IMU_LAG]), dt)
+            residual = (y_now - y_pred) * self.present * self._shifted
             cost = self._cost(residual, state, state.amplitude)
             parts = dict(self._cost_parts)
             best_cost = None if best is None else self._cost(best[2], best[1], state.amplitude)

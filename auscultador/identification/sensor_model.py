@@ -8,8 +8,11 @@ Global sensor parameters (the dense border of the estimation problem, :class:`Se
 - a scale factor per IMU axis, reading = (1 + k) × true;
 - the IMU's mounting misalignment θ (three small angles): a vector v of body 3's axes reads R(θ)ᵀ v in the
   IMU's, R the rotation by the vector θ (accelerometers and gyroscopes share the mount);
-- the inclinometer's own first-order lag, time constant τ (reading' = (true − reading) / τ), and one lag common
-  to the six IMU channels (the logger's anti-alias filter delays them all alike);
+- the inclinometer's own first-order lag, time constant τ (reading' = (true − reading) / τ), and one delay
+  common to the six IMU channels (the logger's anti-alias filter delays them all alike: in the band the track
+  is surveyed in, a low-pass acts as its group delay). The delay is taken out of the measurements
+  (:func:`advance_imu` reads them τ later) rather than put into the prediction: so it reaches everything the
+  readings hold, the short waves and the step's own content, not only the nominal run's readings;
 - the encoder's scale κ and the start mark's error o: the advance of G2 is s_V(t) = start + o + κ·e(t), e the
   encoder's (smoothed) reading.
 
@@ -148,9 +151,8 @@ def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarra
     n = len(y_nom)
     TA, TG = imu_transform(params)
     y = np.empty_like(y_nom)
-    tau_i = max(float(params[I_IMU_LAG]), 0.0)
-    lagged = np.column_stack([first_order_lag(y_nom[:, c], tau_i, dt) for c in range(6)])
-    fa, wg = lagged[:, ACC], lagged[:, GYR]
+    # the IMU's delay acts on the measurements (advance_imu), not here
+    fa, wg = y_nom[:, ACC], y_nom[:, GYR]
     y[:, ACC] = fa @ TA.T
     y[:, GYR] = wg @ TG.T
     y[:, LVDT] = y_nom[:, LVDT] + params[I_LVDT]
@@ -179,15 +181,29 @@ def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarra
         J[:, ACC, col] = (fa @ d.T) * (1 + k[:3])
         J[:, GYR, col] = (wg @ d.T) * (1 + k[3:])
     h = max(1e-4, 1e-3 * tau)
-    h_i = max(1e-4, 1e-3 * tau_i)
-    lo_i = max(tau_i - h_i, 0.0)
-    d_lag = np.column_stack([(first_order_lag(y_nom[:, c], tau_i + h_i, dt) - first_order_lag(y_nom[:, c], lo_i, dt))
-                             / (tau_i + h_i - lo_i) for c in range(6)])
-    J[:, ACC, I_IMU_LAG] = d_lag[:, ACC] @ TA.T
-    J[:, GYR, I_IMU_LAG] = d_lag[:, GYR] @ TG.T
+    # the residual is advance_imu(y_meas, τ) − y: reading the measurements δτ later adds ẏ δτ to it
+    if n > 1:
+        J[:, :6, I_IMU_LAG] = -np.gradient(y[:, :6], dt, axis=0)
     J[:, INC, I_LAG] = (first_order_lag(y_nom[:, INC], tau + h, dt) - first_order_lag(y_nom[:, INC], max(tau - h, 0),
                                                                                       dt)) / (tau + h - max(tau - h, 0))
     return y, J
+
+
+def advance_imu(y: np.ndarray, present: np.ndarray, tau: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The measurements ``y`` (n, 8) with the six IMU channels read ``tau`` s later (linear interpolation between
+    samples: no ringing around a spike), and where they are present: a shifted sample is missing if either of
+    the two it comes from is, and past the end. ``tau`` ≤ 0 returns them as they are."""
+    if not tau > 0 or len(y) < 2:
+        return y, present.copy()
+    n = len(y)
+    m, a = divmod(float(tau) / dt, 1.0)
+    k = np.arange(n) + int(m)
+    k0, k1 = np.minimum(k, n - 1), np.minimum(k + 1, n - 1)
+    out = y.copy()
+    ok = present.copy()
+    out[:, :6] = (1 - a) * y[k0, :6] + a * y[k1, :6]
+    ok[:, :6] = present[k0, :6] & (present[k1, :6] | (a == 0)) & (k + (a > 0) <= n - 1)[:, None]
+    return np.where(ok, out, 0.0), ok
 
 
 def map_motion_rows(H: np.ndarray, params: np.ndarray) -> np.ndarray:
