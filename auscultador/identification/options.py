@@ -71,9 +71,15 @@ class IdentificationOptions:
         read true a free imu_wy scale came out at +5.6 ± 1.7 % and the vertical error rose 0.017 -> 0.045 mm).
         On the 40 m world benchmark with 0.5° of
         mount and 1 % scale errors: all six held 0.044 / 0.056 / 0.10 mm (alignment, vertical, cross level),
-        all free 0.015 / 0.020 / 0.037, these three held 0.0146 / 0.0125 / 0.0038, as with true sensors. The IMU
-        lag's Jacobian leaves the lag out of the motion's sensitivities: free, it took cross level from 0.0039
-        to 0.0097 mm on the true-reading run. ``identify --estimate-scale-factors`` frees the three scales.
+        all free 0.015 / 0.020 / 0.037, these three held 0.0146 / 0.0125 / 0.0038, as with true sensors. ``imu_lag``
+        is the logger's delay on every analog channel (its anti-alias filter), read off the measurements
+        (:func:`.sensor_model.advance_imu`); free, on the 40 m world benchmark at 1.2 m/s with a 4th-order
+        Butterworth before the logger (10 ms group delay): alignment / vertical / cross level / gauge 0.0195 /
+        0.0268 / 0.044 / 0.0077 -> 0.0139 / 0.0174 / 0.019 / 0.0051 mm, true-reading sensors unchanged
+        (0.0145 / 0.0129 / 0.0041 / 0.0039), but an inclinometer's own 40 ms lag then shares with it (cross
+        level 0.0075 -> 0.0100 mm) and with every imperfection at once nothing is gained (0.0396 / 0.0424 /
+        0.043 -> 0.0408 / 0.0469 / 0.043): held by default. ``identify --estimate-scale-factors`` frees the three
+        scales.
     estimate_encoder
         Estimate the encoder's scale (a worn or mis-sized wheel) and the start mark's error: ``True``, ``False``
         or ``"auto"``: estimate them, and if both come out within ``encoder_threshold`` σ of a true reading

@@ -129,6 +129,11 @@ def imu_transform(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (1 + k[:3])[:, None] * Rt, (1 + k[3:])[:, None] * Rt
 
 
+#: Channels the logger's delay (``imu_lag``) reads later: every analog one (its anti-alias filter is before the
+#: sampling; the encoder counts pulses).
+DELAYED = 8
+
+
 def first_order_lag(y: np.ndarray, tau: float, dt: float) -> np.ndarray:
     """A first-order lag of time constant ``tau`` applied to ``y`` (n,) sampled every ``dt``, from rest at
     ``y[0]``; exact for an input linear between samples."""
@@ -183,13 +188,14 @@ def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarra
     h = max(1e-4, 1e-3 * tau)
     # the residual is advance_imu(y_meas, τ) − y: reading the measurements δτ later adds ẏ δτ to it
     if n > 1:
-        J[:, :6, I_IMU_LAG] = -np.gradient(y[:, :6], dt, axis=0)
+        J[:, :DELAYED, I_IMU_LAG] = -np.gradient(y[:, :DELAYED], dt, axis=0)
     J[:, INC, I_LAG] = (first_order_lag(y_nom[:, INC], tau + h, dt) - first_order_lag(y_nom[:, INC], max(tau - h, 0),
                                                                                       dt)) / (tau + h - max(tau - h, 0))
     return y, J
 
 
-def advance_imu(y: np.ndarray, present: np.ndarray, tau: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def advance_imu(y: np.ndarray, present: np.ndarray, tau: float, dt: float,
+                ch: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """The measurements ``y`` (n, 8) with the six IMU channels read ``tau`` s later (linear interpolation between
     samples: no ringing around a spike), and where they are present: a shifted sample is missing if either of
     the two it comes from is, and past the end. ``tau`` ≤ 0 returns them as they are."""
@@ -201,8 +207,8 @@ def advance_imu(y: np.ndarray, present: np.ndarray, tau: float, dt: float) -> tu
     k0, k1 = np.minimum(k, n - 1), np.minimum(k + 1, n - 1)
     out = y.copy()
     ok = present.copy()
-    out[:, :6] = (1 - a) * y[k0, :6] + a * y[k1, :6]
-    ok[:, :6] = present[k0, :6] & (present[k1, :6] | (a == 0)) & (k + (a > 0) <= n - 1)[:, None]
+    out[:, :ch] = (1 - a) * y[k0, :ch] + a * y[k1, :ch]
+    ok[:, :ch] = present[k0, :ch] & (present[k1, :ch] | (a == 0)) & (k + (a > 0) <= n - 1)[:, None]
     return np.where(ok, out, 0.0), ok
 
 

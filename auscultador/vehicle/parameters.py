@@ -64,7 +64,7 @@ SENSOR_MODEL_DEFAULTS = {
     "inclinometer_bias_drift": 2e-6,        # rad/sqrt(s): ~0.001 deg over 100 s
     "inclinometer_lag": 0.0,                # s
     "inclinometer_lag_sigma": 0.05,         # s
-    "imu_lag_sigma": 0.02,                  # s: the IMU channels' common lag (a logger's anti-alias filter)
+    "imu_lag_sigma": 0.02,                  # s: the logger's delay on every analog channel (anti-alias filter)
     "encoder_scale_sigma": 0.01,            # 1 (1 %: a worn or mis-sized wheel)
     "encoder_offset_sigma": 0.05,           # m: the start mark's tolerance
 }
