@@ -165,8 +165,8 @@ def test_marks_file_by_time_and_by_encoder(tmp_path):
 
 
 def test_imu_delay_reads_the_measurements_later_and_its_column_is_the_readings_rate():
-    """advance_imu reads the IMU channels τ later (a sine to the interpolation's error), leaves the others and
-    marks what runs past the end missing; predict's column for the delay is −ẏ, what the residual gains."""
+    """advance_imu reads every analog channel τ later (a sine to the interpolation's error) and marks what runs
+    past the end missing; predict's column for the delay is −ẏ, what the residual gains."""
     from auscultador.identification import sensor_model as sm
 
     dt, tau = 0.01, 0.0137
@@ -176,11 +176,10 @@ def test_imu_delay_reads_the_measurements_later_and_its_column_is_the_readings_r
     present[50, 2] = False
     out, ok = sm.advance_imu(y, present, tau, dt)
     inner = slice(0, len(t) - 3)
-    expected = np.sin(2 * np.pi * 1.5 * (t[:, None] + tau) + np.arange(6))
-    np.testing.assert_allclose(out[inner, :6][ok[inner, :6]], expected[inner][ok[inner, :6]], atol=3e-3)
-    np.testing.assert_array_equal(out[:, 6:], y[:, 6:])
-    assert not ok[-1, :6].any() and ok[-1, 6:].all()
+    expected = np.sin(2 * np.pi * 1.5 * (t[:, None] + tau) + np.arange(8))
+    np.testing.assert_allclose(out[inner][ok[inner]], expected[inner][ok[inner]], atol=3e-3)
+    assert not ok[-1].any()
     assert not ok[49, 2] and not ok[48, 2] and ok[51, 2]          # 1.37 samples later: 49 and 48 read 50
     params = sm.SensorPrior.from_vehicle(au.load_vehicle(), (0.5, 0.05, 0.02)).mean.copy()
     yp, J = sm.predict(y, params, dt)
-    np.testing.assert_allclose(J[1:-1, :6, sm.I_IMU_LAG], -np.gradient(yp[:, :6], dt, axis=0)[1:-1])
+    np.testing.assert_allclose(J[1:-1, :, sm.I_IMU_LAG], -np.gradient(yp, dt, axis=0)[1:-1])
