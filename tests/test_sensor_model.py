@@ -165,7 +165,7 @@ def test_marks_file_by_time_and_by_encoder(tmp_path):
 
 
 def test_imu_delay_reads_the_measurements_later_and_its_column_is_the_readings_rate():
-    """advance_imu reads every analog channel τ later (a sine to the interpolation's error) and marks what runs
+    """advance_readings reads every analog channel τ later (a sine to the interpolation's error) and marks what runs
     past the end missing; predict's column for the delay is −ẏ, what the residual gains."""
     from auscultador.identification import sensor_model as sm
 
@@ -174,7 +174,7 @@ def test_imu_delay_reads_the_measurements_later_and_its_column_is_the_readings_r
     y = np.column_stack([np.sin(2 * np.pi * 1.5 * t + c) for c in range(8)])
     present = np.ones_like(y, dtype=bool)
     present[50, 2] = False
-    out, ok = sm.advance_imu(y, present, tau, dt)
+    out, ok = sm.advance_readings(y, present, tau, dt)
     inner = slice(0, len(t) - 3)
     expected = np.sin(2 * np.pi * 1.5 * (t[:, None] + tau) + np.arange(8))
     np.testing.assert_allclose(out[inner][ok[inner]], expected[inner][ok[inner]], atol=3e-3)

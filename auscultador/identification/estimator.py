@@ -832,8 +832,8 @@ class Identifier:
             y_pred, J_params = sm.predict(y_nom, state.params, dt)
             if self.drift is not None:
                 y_pred = y_pred + self.drift.at_samples(state.drift)
-            # the IMU's delay is read off the measurements (sensor_model.advance_imu)
-            y_now, self._shifted = sm.advance_imu(self.y_meas, self.present, float(state.params[sm.I_IMU_LAG]), dt)
+            # the IMU's delay is read off the measurements (sensor_model.advance_readings)
+            y_now, self._shifted = sm.advance_readings(self.y_meas, self.present, float(state.params[sm.I_IMU_LAG]), dt)
             residual = (y_now - y_pred) * self.present * self._shifted
             cost = self._cost(residual, state, state.amplitude)
             parts = dict(self._cost_parts)

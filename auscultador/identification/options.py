@@ -73,7 +73,7 @@ class IdentificationOptions:
         mount and 1 % scale errors: all six held 0.044 / 0.056 / 0.10 mm (alignment, vertical, cross level),
         all free 0.015 / 0.020 / 0.037, these three held 0.0146 / 0.0125 / 0.0038, as with true sensors. ``imu_lag``
         is the logger's delay on every analog channel (its anti-alias filter), read off the measurements
-        (:func:`.sensor_model.advance_imu`); free, on the 40 m world benchmark at 1.2 m/s with a 4th-order
+        (:func:`.sensor_model.advance_readings`); free, on the 40 m world benchmark at 1.2 m/s with a 4th-order
         Butterworth before the logger (10 ms group delay): alignment / vertical / cross level / gauge 0.0195 /
         0.0268 / 0.044 / 0.0077 -> 0.0139 / 0.0174 / 0.019 / 0.0051 mm, true-reading sensors unchanged
         (0.0145 / 0.0129 / 0.0041 / 0.0039), but an inclinometer's own 40 ms lag then shares with it (cross

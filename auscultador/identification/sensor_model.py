@@ -11,7 +11,7 @@ Global sensor parameters (the dense border of the estimation problem, :class:`Se
 - the inclinometer's own first-order lag, time constant τ (reading' = (true − reading) / τ), and one delay
   common to the six IMU channels (the logger's anti-alias filter delays them all alike: in the band the track
   is surveyed in, a low-pass acts as its group delay). The delay is taken out of the measurements
-  (:func:`advance_imu` reads them τ later) rather than put into the prediction: so it reaches everything the
+  (:func:`advance_readings` reads them τ later) rather than put into the prediction: so it reaches everything the
   readings hold, the short waves and the step's own content, not only the nominal run's readings;
 - the encoder's scale κ and the start mark's error o: the advance of G2 is s_V(t) = start + o + κ·e(t), e the
   encoder's (smoothed) reading.
@@ -156,7 +156,7 @@ def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarra
     n = len(y_nom)
     TA, TG = imu_transform(params)
     y = np.empty_like(y_nom)
-    # the IMU's delay acts on the measurements (advance_imu), not here
+    # the IMU's delay acts on the measurements (advance_readings), not here
     fa, wg = y_nom[:, ACC], y_nom[:, GYR]
     y[:, ACC] = fa @ TA.T
     y[:, GYR] = wg @ TG.T
@@ -186,7 +186,7 @@ def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarra
         J[:, ACC, col] = (fa @ d.T) * (1 + k[:3])
         J[:, GYR, col] = (wg @ d.T) * (1 + k[3:])
     h = max(1e-4, 1e-3 * tau)
-    # the residual is advance_imu(y_meas, τ) − y: reading the measurements δτ later adds ẏ δτ to it
+    # the residual is advance_readings(y_meas, τ) − y: reading the measurements δτ later adds ẏ δτ to it
     if n > 1:
         J[:, :DELAYED, I_IMU_LAG] = -np.gradient(y[:, :DELAYED], dt, axis=0)
     J[:, INC, I_LAG] = (first_order_lag(y_nom[:, INC], tau + h, dt) - first_order_lag(y_nom[:, INC], max(tau - h, 0),
@@ -194,7 +194,7 @@ def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarra
     return y, J
 
 
-def advance_imu(y: np.ndarray, present: np.ndarray, tau: float, dt: float,
+def advance_readings(y: np.ndarray, present: np.ndarray, tau: float, dt: float,
                 ch: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """The measurements ``y`` (n, 8) with the six IMU channels read ``tau`` s later (linear interpolation between
     samples: no ringing around a spike), and where they are present: a shifted sample is missing if either of
