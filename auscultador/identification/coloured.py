@@ -12,9 +12,19 @@ with H the normal matrix, J the whitened sensor rows, P the prior's precision an
 covariance (I for the model's own noise). The second term is drawn: δ = H⁻¹ Jᵀ η, η Gaussian with each
 channel's excess spectrum S(f) − 1 ≥ 0.
 
-S comes from the residuals after the fit, which the fit itself has thinned where it explains the data (the
-irregularities absorb part of the noise in their band). The thinning R(f) is measured the same way: white
-draws of the model's noise through the estimator, R = PSD(ε − J δ)/PSD(ε), and S = PSD(residual)/R.
+S comes from the residuals after the fit, which the fit itself has thinned where it explains the data. The
+thinning R(f) is measured with white draws of the model's noise through the estimator, R = PSD(ε − J δ)/PSD(ε).
+Where R is small the residual is not the noise: per frequency, a channel that alone determines an unknown
+leaves the residual (1 − h)(signal + noise), and the residual's spectrum over R is the noise's plus the signal's
+(the two cannot be told apart from that channel). So each channel's spectrum is a parametric one, white plus a
+first-order Gauss–Markov part (:func:`white_gm_spectrum`), fitted by the Whittle likelihood to PSD(residual)/R
+at the frequencies where R ≥ :data:`MIN_RETAINED` only (:func:`fit_white_gm`), and then used at every frequency.
+A channel whose noise the fit absorbs over most of the low frequencies (R < :data:`MIN_RETAINED` on more than half
+of the bins below :data:`IDENTIFY_BELOW`: the LVDT for gauge, the yaw gyro for alignment, ...) cannot show its
+Gauss–Markov part; it is given the median one of the channels that can (its variance relative to the white level
+and its correlation time), capped by what its residual shows over R (the noise plus the signal: an upper bound).
+Narrow features the two-part model does not carry (a vibration line) are added where the residual shows them
+(third-octave means that stand out of the fit by 2 standard errors, at high R).
 """
 
 from __future__ import annotations
@@ -22,18 +32,134 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sps
 from scipy.signal import welch
+from scipy.stats import chi2
 
 from .linearization import N_CHANNELS, N_Y
 
-#: Below this share of the noise left after the fit, the residual says too little about the noise: S is not
-#: taken above what that share gives.
-MIN_RETAINED = 0.05
+#: Share of white noise the fit must leave in the residual at a frequency for that frequency to count in the
+#: spectrum's fit: below it the residual is as much the signal as the noise.
+MIN_RETAINED = 0.5
+#: A channel is fitted on its own if at least half of its bins below this frequency (Hz) keep
+#: :data:`MIN_RETAINED`; else its Gauss–Markov part is the median one of the channels that are.
+IDENTIFY_BELOW = 2.0
+#: Highest frequency of the spectrum's fit, as a share of the sampling rate (a quarter: half the Nyquist
+#: frequency, below a logger's anti-alias roll-off, far above the irregularities' band).
+FIT_BELOW = 0.25
+#: 2 Δ(log-likelihood) the Gauss–Markov part must gain over white alone to be kept (χ²₂ at 99.9 %).
+GM_SIGNIFICANCE = 13.8
+#: White draws through the estimator for the retained share R.
+RETENTION_DRAWS = 8
 
 
 def _psd(x: np.ndarray, dt: float, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
     """Welch PSD of each column of ``x`` (n, k), normalized so that unit white noise reads 1."""
     f, p = welch(x, fs=1.0 / dt, nperseg=nperseg, axis=0)
     return f, p / (2.0 * dt)
+
+
+def gm_shape(f: np.ndarray, tau: float, dt: float) -> np.ndarray:
+    """Spectrum of a unit-variance first-order Gauss–Markov process sampled at ``dt`` (the AR(1) with
+    coefficient exp(−dt/τ)), in the units where unit white noise reads 1 (its mean over the band is 1).
+
+    Parameters
+    ----------
+    f
+        Frequencies, Hz.
+    tau
+        Correlation time, s.
+    dt
+        Sampling step, s.
+    """
+    a = np.exp(-dt / tau)
+    return (1.0 - a * a) / (1.0 - 2.0 * a * np.cos(2.0 * np.pi * np.asarray(f) * dt) + a * a)
+
+
+def white_gm_spectrum(f: np.ndarray, white: float, gm_var: float, tau: float, dt: float) -> np.ndarray:
+    """White level ``white`` plus a Gauss–Markov part of variance ``gm_var`` and correlation time ``tau`` (s),
+    whitened units (the model's noise reads 1)."""
+    return white + gm_var * gm_shape(f, tau, dt)
+
+
+def _whittle(q: np.ndarray, shapes: np.ndarray, iterations: int = 60) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Whittle fits of white + v·G to ``q`` (m,) for each shape G of ``shapes`` (T, m) at once, by Fisher
+    scoring with w ≥ 1e-4, v ≥ 0: (nll, white, v), each (T,), nll = Σ log M + q/M."""
+    T = len(shapes)
+    w = np.full(T, max(float(np.median(q)), 1e-3))
+    v = np.zeros(T)
+    for _ in range(iterations):
+        m = w[:, None] + v[:, None] * shapes
+        r = (m - q) / m**2                      # d(log M + q/M)/dM
+        i2 = 1.0 / m**2                         # its expectation's derivative: the Fisher information
+        g0, g1 = r.sum(axis=1), (r * shapes).sum(axis=1)
+        a, b, c = i2.sum(axis=1), (i2 * shapes).sum(axis=1), (i2 * shapes**2).sum(axis=1)
+        det = np.maximum(a * c - b * b, 1e-300)
+        dw, dv = -(c * g0 - b * g1) / det, -(a * g1 - b * g0) / det
+        # v held at its bound: the step of w alone
+        bound = (v <= 0.0) & (dv < 0.0)
+        dw = np.where(bound, -g0 / a, dw)
+        dv = np.where(bound, 0.0, dv)
+        w_new, v_new = np.maximum(w + dw, 1e-4), np.maximum(v + dv, 0.0)
+        done = np.all(np.abs(w_new - w) <= 1e-6 * w) and np.all(np.abs(v_new - v) <= 1e-6 * (v + w))
+        w, v = w_new, v_new
+        if done:
+            break
+    m = w[:, None] + v[:, None] * shapes
+    return np.sum(np.log(m) + q / m, axis=1), w, v
+
+
+def fit_white_gm(f: np.ndarray, q: np.ndarray, dt: float, dof: float, tau_max: float = 4.0,
+                 trim: float = 0.999) -> dict:
+    """White plus first-order Gauss–Markov spectrum fitted to a spectrum estimate by the Whittle likelihood.
+
+    ``q`` is a Welch-type estimate with ``dof`` degrees of freedom per bin at frequencies ``f`` (Hz, > 0).
+    The correlation time is profiled over a log grid from 2 ``dt`` to ``tau_max``; bins that stand out of
+    the fit beyond the χ²(``dof``) ``trim`` quantile (a narrow line) are left out and the fit repeated. The
+    Gauss–Markov part is kept only if it improves 2 Δ log L by :data:`GM_SIGNIFICANCE`.
+
+    Parameters
+    ----------
+    f, q
+        Frequencies (Hz) and the estimate there (whitened units).
+    dt
+        Sampling step, s.
+    dof
+        Degrees of freedom of each bin's estimate.
+    tau_max
+        Longest correlation time tried, s.
+    trim
+        Quantile beyond which a bin is an outlier.
+
+    Returns
+    -------
+    dict
+        ``white``, ``gm_var``, ``tau`` (s), ``lr`` (2 Δ log L of the Gauss–Markov part), ``bins`` (used),
+        ``trimmed``, ``white_only`` (the white level fitted alone).
+    """
+    f = np.asarray(f, dtype=float)
+    q = np.maximum(np.asarray(q, dtype=float), 1e-12)
+    if f.size < 4:
+        w = float(np.mean(q)) if q.size else 1.0
+        return {"white": w, "gm_var": 0.0, "tau": 0.0, "lr": 0.0, "bins": int(f.size), "trimmed": 0,
+                "white_only": w}
+    taus = np.geomspace(2.0 * dt, max(tau_max, 4.0 * dt), 32)
+    shapes = np.stack([gm_shape(f, t, dt) for t in taus])
+    keep = np.ones(f.size, dtype=bool)
+    limit = chi2.ppf(trim, dof) / dof
+    for k in range(5):
+        nlls, whites, variances = _whittle(q[keep], shapes[:, keep])
+        i = int(np.argmin(nlls))
+        nll, white, var = float(nlls[i]), float(whites[i]), float(variances[i])
+        new = q / (white + var * shapes[i]) <= limit
+        if k == 4 or np.array_equal(new, keep) or new.sum() < 4:
+            break
+        keep = new
+    w0 = float(np.mean(q[keep]))
+    nll0 = float(np.sum(np.log(w0) + q[keep] / w0))
+    lr = dof * (nll0 - nll)            # 2 Δ log L: the Whittle log-likelihood of a bin is −dof/2 (log M + q/M)
+    if lr < GM_SIGNIFICANCE or var <= 0.0:
+        white, var = w0, 0.0
+    return {"white": float(white), "gm_var": float(var), "tau": float(taus[i]) if var > 0 else 0.0,
+            "lr": float(lr), "bins": int(keep.sum()), "trimmed": int((~keep).sum()), "white_only": w0}
 
 
 class _Rows:
@@ -69,10 +195,36 @@ def _solve_ids(system, layout, g_id: np.ndarray) -> np.ndarray:
     return out
 
 
+def retained_share(system, layout, blocks, mask: np.ndarray, dt: float, rng: np.random.Generator, nperseg: int,
+                   draws: int = RETENTION_DRAWS) -> np.ndarray:
+    """R (nf, 8): the share of white noise of the model's level that the fit leaves in each channel's
+    residual, PSD(ε − J H⁻¹ Jᵀ ε)/PSD(ε) from ``draws`` draws (not clipped: its scatter is the draws')."""
+    n = len(mask)
+    rows = _Rows(blocks, layout.n_A + layout.n_bias)
+    share = np.maximum(mask.mean(axis=0), 1e-9)
+    eps = rng.standard_normal((n, N_Y, draws)) * mask[:, :, None]
+    left = eps - rows.apply(_solve_ids(system, layout, rows.gather(eps))) * mask[:, :, None]
+    kept = sum(_psd(left[:, :, k], dt, nperseg)[1] for k in range(draws))
+    return np.maximum(kept / draws / share[None, :], 1e-12)
+
+
+def _third_octaves(f: np.ndarray) -> list[np.ndarray]:
+    """Boolean selections of ``f`` (Welch bins, f[0] = 0) in bands a third of an octave wide from f[1]."""
+    if len(f) < 2:
+        return []
+    edges = [f[1]]
+    while edges[-1] <= f[-1]:
+        edges.append(edges[-1] * 1.26)
+    return [(f >= lo) & (f < hi) for lo, hi in zip(edges[:-1], edges[1:], strict=False)
+            if np.any((f >= lo) & (f < hi))]
+
+
 def noise_excess(system, layout, blocks, residual: np.ndarray, mask: np.ndarray, dt: float,
-                 rng: np.random.Generator, draws: int = 3, segment: float = 8.0) -> dict:
-    """Each channel's whitened noise spectrum S(f) against the model's (1 = as the vehicle file says), from
-    the residuals after the fit corrected for the fit's thinning.
+                 rng: np.random.Generator, draws: int = RETENTION_DRAWS, segment: float = 8.0,
+                 factor: np.ndarray | None = None) -> dict:
+    """Each channel's whitened noise spectrum S(f) against the model's (1 = as the vehicle file says): white
+    plus Gauss–Markov fitted where the fit leaves the noise in the residual, pooled over the channels for those
+    whose noise the fit absorbs, with the narrow lines the residual shows (module docstring).
 
     Parameters
     ----------
@@ -84,41 +236,79 @@ def noise_excess(system, layout, blocks, residual: np.ndarray, mask: np.ndarray,
         (n, 8) samples that count (present and weighted).
     dt
         Sampling step, s.
+    rng
+        Random generator of the white draws for R.
+    draws
+        White draws for R.
+    segment
+        Welch segment, s.
+    factor
+        (8,) each channel's σ in the whitening over the vehicle file's (the empirical-Bayes widening; 1 if
+        None): the Gauss–Markov part is lent between channels in units of the vehicle file's σ.
 
     Returns
     -------
     dict
-        ``f`` (Hz), ``S`` (8, nf) and ``R`` (8, nf) the share of white noise the fit leaves in the residual.
+        ``f`` (Hz), ``S`` (8, nf), ``R`` (8, nf) the share of white noise the fit leaves in the residual,
+        ``Q`` (8, nf) the residual's PSD over R, ``fits`` one dict per channel (:func:`fit_white_gm`'s, with
+        ``own``: fitted on its own residual, ``pooled``: the Gauss–Markov part from the other channels).
     """
     n = len(residual)
     nperseg = int(min(n, max(64, round(segment / dt))))
-    n_unknowns = layout.n_A + layout.n_bias
     f, p_res = _psd(np.where(mask, residual, 0.0), dt, nperseg)
     share = np.maximum(mask.mean(axis=0), 1e-9)
     p_res = p_res / share[None, :]
-    rows = _Rows(blocks, n_unknowns)
-    eps = rng.standard_normal((n, N_Y, draws)) * mask[:, :, None]
-    left = eps - rows.apply(_solve_ids(system, layout, rows.gather(eps))) * mask[:, :, None]
-    kept = np.zeros_like(p_res)
-    for k in range(draws):
-        kept += _psd(left[:, :, k], dt, nperseg)[1] / share[None, :]
-    R = np.clip(kept / draws, MIN_RETAINED, 1.0)
-    # a Welch estimate of a few segments scatters by tens of per cent from bin to bin: average over bands a
-    # third of an octave or wider and keep only what stands out of that scatter (2 standard errors)
+    R = retained_share(system, layout, blocks, mask, dt, rng, nperseg, draws)
+    q = p_res / R
     segments = max(1, 2 * n // nperseg - 1)
-    S = np.empty_like(p_res)
-    edges = [f[1]] if len(f) > 1 else [0.0]
-    while edges[-1] < f[-1]:
-        edges.append(edges[-1] * 1.26)
-    for lo, hi in zip(edges[:-1], edges[1:], strict=False):
-        sel = (f >= lo) & (f < hi)
-        if not sel.any():
-            continue
-        se = 1.0 / np.sqrt(segments * sel.sum())
-        ratio = p_res[sel].mean(axis=0) / R[sel].mean(axis=0)
-        S[sel] = np.maximum(ratio * (1.0 - 2.0 * se), np.minimum(ratio, 1.0))
-    S[f < edges[0]] = S[f >= edges[0]][0] if (f >= edges[0]).any() else 1.0
-    return {"f": f, "S": S.T, "R": R.T}
+    # a Welch bin of Hann segments overlapping by half has ≈ 2K/1.056 degrees of freedom; q divides two of them
+    dof = 2.0 * segments / 1.056 / (1.0 + 1.0 / draws)
+    inner = (f > 0) & (f < 0.5 / dt)
+    low = inner & (f <= IDENTIFY_BELOW)
+    fits = []
+    for c in range(N_Y):
+        hi = inner & (R[:, c] >= MIN_RETAINED)
+        if low.any() and hi[low].mean() >= 0.5:
+            use = hi & (f <= FIT_BELOW / dt)
+            fit = fit_white_gm(f[use], q[use, c], dt, dof, tau_max=0.5 * nperseg * dt)
+            fit["own"] = True
+        else:
+            # its high-R bins lie where a Gauss–Markov part has faded: they set the white level only (a fit
+            # of v and τ there is v/τ alone, and extrapolated into the band it can be anything)
+            fit = fit_white_gm(f[hi], q[hi, c], dt, dof, tau_max=0.5 * nperseg * dt)
+            fit.update(white=fit["white_only"], gm_var=0.0, tau=0.0, own=False)
+        fit["pooled"] = False
+        fits.append(fit)
+    # the pool: the correlated parts the fitted channels show below IDENTIFY_BELOW (a part whose corner lies
+    # above it is seen in every channel's own high-R bins, so it is not lent)
+    slow = 1.0 / (2.0 * np.pi * IDENTIFY_BELOW)
+    own = [ft for ft in fits if ft["own"]]
+    # relative to each channel's σ in the vehicle file, not to its fitted white level (which a channel's few
+    # high-R bins, a vibration line among them, may set far off) nor to its widened σ (which model errors widen)
+    fac2 = np.ones(N_Y) if factor is None else np.asarray(factor, dtype=float) ** 2
+    lent = [(ft["gm_var"] * fac2[c], ft["tau"]) for c, ft in enumerate(fits)
+            if ft["own"] and ft["gm_var"] > 0 and ft["tau"] >= slow]
+    # lent only if at least two and half of the fitted channels show one (not one channel's quirk)
+    rel, tau = (float(np.median([v for v, _ in lent])), float(np.median([t for _, t in lent]))) \
+        if len(lent) >= max(2, 0.5 * len(own)) else (0.0, 0.0)
+    bands = _third_octaves(f)
+    S = np.empty((N_Y, len(f)))
+    for c, ft in enumerate(fits):
+        if not ft["own"] and rel > 0 and tau > 0:
+            ft.update(gm_var=rel / fac2[c], tau=tau, pooled=True)
+        S[c] = white_gm_spectrum(f, ft["white"], ft["gm_var"], ft["tau"] or 1.0, dt)
+        hi = R[:, c] >= MIN_RETAINED
+        for sel in bands:
+            # Welch scatter of a band's mean: keep only what stands out of it by 2 standard errors
+            if ft["pooled"]:
+                # what the residual shows over R is the noise plus the signal: an upper bound
+                se = 1.0 / np.sqrt(0.5 * dof * sel.sum())
+                S[c, sel] = np.minimum(S[c, sel], max(q[sel, c].mean() * (1.0 + 2.0 * se), ft["white"]))
+            s_hi = sel & hi
+            if s_hi.any():
+                se = 1.0 / np.sqrt(0.5 * dof * s_hi.sum())
+                S[c, sel] = np.maximum(S[c, sel], q[s_hi, c].mean() * (1.0 - 2.0 * se))
+    return {"f": f, "S": S, "R": R.T, "Q": q.T, "fits": fits}
 
 
 def shaped_noise(rng: np.random.Generator, n: int, f: np.ndarray, excess: np.ndarray, dt: float) -> np.ndarray:

@@ -547,20 +547,23 @@ class Identifier:
 
     def _coloured_sigma(self, system, layout, basis, s_out, u_out, sigma, band_sigma, stats):
         """σ (unfiltered and per band) with what the noise's excess over the model adds (:mod:`.coloured`), and
-        each channel's measured noise excess in the sidecar's statistics."""
+        each channel's measured noise spectrum (white level, Gauss–Markov part, whether fitted on its own
+        residual or lent by the other channels) in the sidecar's statistics."""
         sensor, post = self._last_fit
         mask = self.weights > 0
         dt = self.meas.dt
         rng = np.random.default_rng(20261221)
-        spectrum = coloured.noise_excess(system, layout, sensor, post, mask, dt, rng)
+        spectrum = coloured.noise_excess(system, layout, sensor, post, mask, dt, rng, factor=self.noise_factor)
         f = spectrum["f"]
         sel = (f > 0.05) & (f < 10.0)
         stats["noise_spectrum"] = {
             c: {"excess_max": float(spectrum["S"][i, sel].max(initial=0.0)),
                 "excess_max_all": float(spectrum["S"][i].max(initial=0.0)),
                 "excess_mean": float(spectrum["S"][i, sel].mean()) if sel.any() else float("nan"),
-                "retained_min": float(spectrum["R"][i, sel].min(initial=1.0))}
-            for i, c in enumerate(FIT_CHANNELS)}
+                "retained_min": float(spectrum["R"][i, sel].min(initial=1.0)),
+                "white": fit["white"], "gm_variance": fit["gm_var"], "gm_tau": fit["tau"],
+                "fitted_on_own_residual": fit["own"], "gm_lent": fit["pooled"]}
+            for i, (c, fit) in enumerate(zip(FIT_CHANNELS, spectrum["fits"], strict=True))}
         extra = coloured.extra_sigma(
             system, layout, sensor, spectrum, mask, dt, lambda c: basis.evaluate(c, u_out), BANDS,
             lambda x, band: band_pass(s_out, x, band), rng, draws=self.options.coloured_sigma_draws)
