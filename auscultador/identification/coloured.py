@@ -51,9 +51,10 @@ GM_SIGNIFICANCE = 13.8
 RETENTION_DRAWS = 8
 
 
-def _psd(x: np.ndarray, dt: float, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
-    """Welch PSD of each column of ``x`` (n, k), normalized so that unit white noise reads 1."""
-    f, p = welch(x, fs=1.0 / dt, nperseg=nperseg, axis=0)
+def _psd(x: np.ndarray, dt: float, nperseg: int, average: str = "mean") -> tuple[np.ndarray, np.ndarray]:
+    """Welch PSD of each column of ``x`` (n, k), normalized so that unit white noise reads 1; ``average``
+    "median" for the segments' median (bias-corrected: a few bursts do not move it)."""
+    f, p = welch(x, fs=1.0 / dt, nperseg=nperseg, axis=0, average=average)
     return f, p / (2.0 * dt)
 
 
@@ -250,19 +251,27 @@ def noise_excess(system, layout, blocks, residual: np.ndarray, mask: np.ndarray,
     -------
     dict
         ``f`` (Hz), ``S`` (8, nf), ``R`` (8, nf) the share of white noise the fit leaves in the residual,
-        ``Q`` (8, nf) the residual's PSD over R, ``fits`` one dict per channel (:func:`fit_white_gm`'s, with
-        ``own``: fitted on its own residual, ``pooled``: the Gauss–Markov part from the other channels).
+        ``Q`` (8, nf) the residual's PSD (median of the segments) over R, ``fits`` one dict per channel
+        (:func:`fit_white_gm`'s, with ``own``: fitted on its own residual, ``pooled``: the Gauss–Markov part
+        lent by the other channels).
     """
     n = len(residual)
     nperseg = int(min(n, max(64, round(segment / dt))))
-    f, p_res = _psd(np.where(mask, residual, 0.0), dt, nperseg)
+    x = np.where(mask, residual, 0.0)
     share = np.maximum(mask.mean(axis=0), 1e-9)
-    p_res = p_res / share[None, :]
     R = retained_share(system, layout, blocks, mask, dt, rng, nperseg, draws)
-    q = p_res / R
+    # the fit and the lines on the segments' median: the residual's bursts (a wheel slip, an impact the robust
+    # loss left) are not the stationary noise the sandwich spreads over the whole run; the upper bound on the
+    # segments' mean (the expectation, bursts included)
+    f, p_med = _psd(x, dt, nperseg, average="median")
+    q = p_med / share[None, :] / R
+    q_mean = _psd(x, dt, nperseg)[1] / share[None, :] / R
     segments = max(1, 2 * n // nperseg - 1)
-    # a Welch bin of Hann segments overlapping by half has ≈ 2K/1.056 degrees of freedom; q divides two of them
-    dof = 2.0 * segments / 1.056 / (1.0 + 1.0 / draws)
+    # a Welch bin of Hann segments overlapping by half has ≈ 2K/1.056 degrees of freedom, their median ≈ 2/π
+    # of them; q divides the residual's by R's (``draws`` times as many)
+    dof_mean = 2.0 * segments / 1.056
+    dof = 1.0 / (np.pi / 2.0 / dof_mean + 1.0 / (dof_mean * draws))
+    dof_cap = 1.0 / (1.0 / dof_mean + 1.0 / (dof_mean * draws))
     inner = (f > 0) & (f < 0.5 / dt)
     low = inner & (f <= IDENTIFY_BELOW)
     fits = []
@@ -280,32 +289,33 @@ def noise_excess(system, layout, blocks, residual: np.ndarray, mask: np.ndarray,
         fit["pooled"] = False
         fits.append(fit)
     # the pool: the correlated parts the fitted channels show below IDENTIFY_BELOW (a part whose corner lies
-    # above it is seen in every channel's own high-R bins, so it is not lent)
+    # above it is seen in every channel's own high-R bins, so it is not lent), relative to each channel's σ
+    # in the vehicle file, not to its fitted white level (which a channel's few high-R bins, a vibration line
+    # among them, may set far off) nor to its widened σ (which model errors widen)
     slow = 1.0 / (2.0 * np.pi * IDENTIFY_BELOW)
-    own = [ft for ft in fits if ft["own"]]
-    # relative to each channel's σ in the vehicle file, not to its fitted white level (which a channel's few
-    # high-R bins, a vibration line among them, may set far off) nor to its widened σ (which model errors widen)
+    n_own = sum(ft["own"] for ft in fits)
     fac2 = np.ones(N_Y) if factor is None else np.asarray(factor, dtype=float) ** 2
     lent = [(ft["gm_var"] * fac2[c], ft["tau"]) for c, ft in enumerate(fits)
             if ft["own"] and ft["gm_var"] > 0 and ft["tau"] >= slow]
     # lent only if at least two and half of the fitted channels show one (not one channel's quirk)
     rel, tau = (float(np.median([v for v, _ in lent])), float(np.median([t for _, t in lent]))) \
-        if len(lent) >= max(2, 0.5 * len(own)) else (0.0, 0.0)
+        if len(lent) >= max(2, 0.5 * n_own) else (0.0, 0.0)
     bands = _third_octaves(f)
     S = np.empty((N_Y, len(f)))
     for c, ft in enumerate(fits):
-        if not ft["own"] and rel > 0 and tau > 0:
+        if not ft["own"] and rel > 0:
             ft.update(gm_var=rel / fac2[c], tau=tau, pooled=True)
         S[c] = white_gm_spectrum(f, ft["white"], ft["gm_var"], ft["tau"] or 1.0, dt)
         hi = R[:, c] >= MIN_RETAINED
         for sel in bands:
-            # Welch scatter of a band's mean: keep only what stands out of it by 2 standard errors
             if ft["pooled"]:
-                # what the residual shows over R is the noise plus the signal: an upper bound
-                se = 1.0 / np.sqrt(0.5 * dof * sel.sum())
-                S[c, sel] = np.minimum(S[c, sel], max(q[sel, c].mean() * (1.0 + 2.0 * se), ft["white"]))
+                # what the residual shows over R is the noise plus the signal: an upper bound (with 2 standard
+                # errors of a band's mean for the Welch scatter)
+                se = 1.0 / np.sqrt(0.5 * dof_cap * sel.sum())
+                S[c, sel] = np.minimum(S[c, sel], max(q_mean[sel, c].mean() * (1.0 + 2.0 * se), ft["white"]))
             s_hi = sel & hi
             if s_hi.any():
+                # a line: a band's mean that stands out of the model by 2 standard errors
                 se = 1.0 / np.sqrt(0.5 * dof * s_hi.sum())
                 S[c, sel] = np.maximum(S[c, sel], q[s_hi, c].mean() * (1.0 - 2.0 * se))
     return {"f": f, "S": S, "R": R.T, "Q": q.T, "fits": fits}

@@ -1,0 +1,118 @@
+"""The noise spectrum behind σ (identification/coloured.py): the white + Gauss–Markov fit against a known
+spectrum seen through a known retention, and the sandwich σ on a small linear problem whose noise is white or
+coloured (one channel's noise absorbed by the fit, its spectrum lent by the others)."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from auscultador.identification import coloured
+from auscultador.identification.linearization import N_CHANNELS, N_Y
+
+DT = 0.01
+
+
+def _gm(rng, n, var, tau, dt=DT):
+    """A stationary first-order Gauss–Markov record of variance ``var`` (AR(1), started in its stationary law)."""
+    a = np.exp(-dt / tau)
+    e = rng.standard_normal(n) * np.sqrt(var * (1 - a * a))
+    e[0] = rng.standard_normal() * np.sqrt(var)
+    return lfilter([1.0], [1.0, -a], e)
+
+
+def test_gm_shape_is_the_ar1_spectrum_of_unit_variance():
+    f = np.fft.rfftfreq(4096, DT)
+    g = coloured.gm_shape(f, 0.3, DT)
+    # the two-sided spectrum of unit variance averages to 1 over the band
+    assert np.mean(np.concatenate([g, g[1:-1]])) == pytest.approx(1.0, rel=1e-3)
+    assert g[0] == pytest.approx((1 + np.exp(-DT / 0.3)) / (1 - np.exp(-DT / 0.3)))
+
+
+def test_fit_recovers_white_and_gauss_markov_through_a_known_retention():
+    """A residual = (white 1.0 + Gauss–Markov of variance 0.3, τ 0.25 s) thinned by a known R(f) that falls to
+    1 % at low frequency: the fit on the bins where R ≥ 0.5 gives back the three numbers."""
+    rng = np.random.default_rng(3)
+    n, nperseg = 24000, 800
+    noise = rng.standard_normal(n) + _gm(rng, n, 0.3, 0.25)
+    m = 2 * n
+    fk = np.fft.rfftfreq(m, DT)
+    retention = lambda f: 0.01 + 0.99 * (f / 0.8) ** 4 / (1 + (f / 0.8) ** 4)  # noqa: E731
+    spec = np.fft.rfft(np.concatenate([noise, np.zeros(n)]))
+    residual = np.fft.irfft(spec * np.sqrt(retention(fk)), n=m)[:n]
+    f, p = coloured._psd(residual[:, None], DT, nperseg)
+    R = retention(f)
+    use = (f > 0) & (f <= 25.0) & (R >= coloured.MIN_RETAINED)
+    k = 2 * n // nperseg - 1
+    fit = coloured.fit_white_gm(f[use], p[use, 0] / R[use], DT, dof=2 * k / 1.056)
+    assert fit["white"] == pytest.approx(1.0, rel=0.08)
+    assert fit["gm_var"] == pytest.approx(0.3, rel=0.3)
+    assert fit["tau"] == pytest.approx(0.25, rel=0.3)
+    assert fit["lr"] > coloured.GM_SIGNIFICANCE
+    # white alone: no Gauss–Markov part
+    f, p = coloured._psd(rng.standard_normal((n, 1)), DT, nperseg)
+    white = coloured.fit_white_gm(f[1:-1], p[1:-1, 0], DT, dof=2 * k / 1.056)
+    assert white["gm_var"] == 0.0 and white["white"] == pytest.approx(1.0, rel=0.05)
+
+
+class _Toy:
+    """A linear problem y = J x + ε with one coefficient per sample and irregularity (x ~ N(0, I)): channel 0
+    sees alignment strongly (its noise is absorbed by the fit), channels 1–7 weakly (their residual is their
+    noise). H = JᵀJ + I is block-diagonal per sample, so H⁻¹ is exact."""
+
+    def __init__(self, n: int):
+        self.n = n
+        gain = np.full((N_Y, N_CHANNELS), 0.15)
+        gain[0, 0] = 6.0
+        self.gain = gain
+        cols = 4 * np.arange(n)[:, None] + np.arange(N_CHANNELS)[None, :]
+        self.blocks = SimpleNamespace(J=np.broadcast_to(gain, (n, N_Y, N_CHANNELS)).copy(), cols=cols)
+        n_A = N_CHANNELS * n
+        self.layout = SimpleNamespace(n_A=n_A, n_bias=0, position=np.arange(n_A), order=np.arange(n_A), n_t=0,
+                                      extra0=n_A, basis=SimpleNamespace(n=n))
+        self.h_inv = np.linalg.inv(gain.T @ gain + np.eye(N_CHANNELS))
+        self.system = SimpleNamespace(solve=self._solve)
+
+    def _solve(self, g, h):
+        x = (self.h_inv @ g.reshape(self.n, N_CHANNELS, -1)).reshape(g.shape)
+        return x, np.zeros((0,) + g.shape[1:])
+
+    def residual(self, rng, noise):
+        x = rng.standard_normal((self.n, N_CHANNELS))
+        y = x @ self.gain.T + noise
+        x_hat = (self.h_inv @ (self.gain.T @ y.T)).T
+        return y - x_hat @ self.gain.T
+
+    def extra_sigma(self, spectrum, rng):
+        out = coloured.extra_sigma(self.system, self.layout, self.blocks, spectrum, np.ones((self.n, N_Y), bool),
+                                   DT, lambda c: c, {}, None, rng, draws=40)
+        return None if out is None else np.sqrt(np.mean(out[0] ** 2, axis=0))
+
+
+@pytest.fixture(scope="module")
+def toy():
+    return _Toy(6000)
+
+
+def test_sigma_widens_with_coloured_noise_and_not_with_white(toy):
+    rng = np.random.default_rng(11)
+    mask = np.ones((toy.n, N_Y), bool)
+    white = toy.residual(rng, rng.standard_normal((toy.n, N_Y)))
+    sp = coloured.noise_excess(toy.system, toy.layout, toy.blocks, white, mask, DT, rng)
+    assert not any(ft["gm_var"] > 0 for ft in sp["fits"])
+    add = toy.extra_sigma(sp, rng)
+    assert add is None or np.all(add < 0.1 * np.sqrt(np.diag(toy.h_inv)))
+    # every channel: white + a Gauss–Markov part of 0.5 × its σ over 0.3 s
+    noise = rng.standard_normal((toy.n, N_Y)) + np.stack([_gm(rng, toy.n, 0.25, 0.3) for _ in range(N_Y)], axis=1)
+    sp = coloured.noise_excess(toy.system, toy.layout, toy.blocks, toy.residual(rng, noise), mask, DT, rng)
+    fits = sp["fits"]
+    assert not fits[0]["own"] and fits[0]["pooled"]            # channel 0's noise is absorbed: lent to it
+    assert all(ft["own"] for ft in fits[1:])
+    assert fits[0]["gm_var"] == pytest.approx(0.25, rel=0.3) and fits[0]["tau"] == pytest.approx(0.3, rel=0.3)
+    add = toy.extra_sigma(sp, rng)
+    # against the σ the true spectrum adds
+    true = {"f": sp["f"], "S": np.stack([coloured.white_gm_spectrum(sp["f"], 1.0, 0.25, 0.3, DT)] * N_Y)}
+    add_true = toy.extra_sigma(true, rng)
+    assert add[0] > 0.5 * np.sqrt(toy.h_inv[0, 0])              # alignment: σ widens by more than 10 %
+    np.testing.assert_allclose(add, add_true, rtol=0.25)
