@@ -16,15 +16,22 @@ S comes from the residuals after the fit, which the fit itself has thinned where
 thinning R(f) is measured with white draws of the model's noise through the estimator, R = PSD(ε − J δ)/PSD(ε).
 Where R is small the residual is not the noise: per frequency, a channel that alone determines an unknown
 leaves the residual (1 − h)(signal + noise), and the residual's spectrum over R is the noise's plus the signal's
-(the two cannot be told apart from that channel). So each channel's spectrum is a parametric one, white plus a
-first-order Gauss–Markov part (:func:`white_gm_spectrum`), fitted by the Whittle likelihood to PSD(residual)/R
-at the frequencies where R ≥ :data:`MIN_RETAINED` only (:func:`fit_white_gm`), and then used at every frequency.
-A channel whose noise the fit absorbs over most of the low frequencies (R < :data:`MIN_RETAINED` on more than half
-of the bins below :data:`IDENTIFY_BELOW`: the LVDT for gauge, the yaw gyro for alignment, ...) cannot show its
-Gauss–Markov part; it is given the median one of the channels that can (its variance relative to the white level
-and its correlation time), capped by what its residual shows over R (the noise plus the signal: an upper bound).
-Narrow features the two-part model does not carry (a vibration line) are added where the residual shows them
-(third-octave means that stand out of the fit by 2 standard errors, at high R).
+(the two cannot be told apart from that channel; on true sensors the LVDT's reads ≈ 2 × white where R ≈ 0.001).
+So each channel's spectrum is a parametric one, white plus a first-order Gauss–Markov part
+(:func:`white_gm_spectrum`), fitted by the Whittle likelihood to PSD(residual)/R at the frequencies where
+R ≥ :data:`MIN_RETAINED` (and below :data:`FIT_BELOW` of the sampling rate) only (:func:`fit_white_gm`), and
+then used at every frequency. The residual's PSD is the median of its Welch segments: a burst (a wheel slip) is
+not the stationary noise the sandwich spreads over the whole run.
+
+A channel whose noise the fit absorbs over most of the low frequencies (R < :data:`MIN_RETAINED` on more than
+half of the bins below :data:`IDENTIFY_BELOW`: the LVDT for gauge, the yaw and pitch gyros, the inclinometer)
+cannot show its Gauss–Markov part: its high-R bins set its white level only, and it is lent the median
+Gauss–Markov part (variance in units of the vehicle file's σ, correlation time) of the channels that show one
+below :data:`IDENTIFY_BELOW`, if at least two and half of the fitted channels do — an assumption (the logger's
+analog channels share the kind of correlated noise they have), not a measurement — capped by what its own
+residual shows over R (the noise plus the signal: an upper bound). Narrow features the two-part model does not
+carry (a vibration line) are added where the residual shows them (third-octave means that stand out of the model
+by 2 standard errors, at high R).
 """
 
 from __future__ import annotations

@@ -98,8 +98,9 @@ class IdentificationOptions:
     band_sigma_draws
         Posterior draws for the σ of the band-passed estimates (0: none).
     coloured_sigma_draws
-        Draws of what noise beyond the model (each channel's residual spectrum over its noise σ, corrected for
-        what the fit absorbs: :mod:`.coloured`) adds to σ (0: σ of the white-noise model only).
+        Draws of what noise beyond the model (each channel's white + Gauss–Markov spectrum fitted to its
+        residual where the fit leaves the noise there, lent between channels where it does not:
+        :mod:`.coloured`) adds to σ (0: σ of the white-noise model only).
     max_iterations, tolerance, cost_tolerance
         Gauss–Newton stops when the estimate moves less than ``tolerance`` (m, largest change), when an
         iteration lowers the cost by less than the fraction ``cost_tolerance``, or after ``max_iterations``
