@@ -116,3 +116,57 @@ def test_sigma_widens_with_coloured_noise_and_not_with_white(toy):
     add_true = toy.extra_sigma(true, rng)
     assert add[0] > 0.5 * np.sqrt(toy.h_inv[0, 0])              # alignment: σ widens by more than 10 %
     np.testing.assert_allclose(add, add_true, rtol=0.25)
+
+
+class _ToyBias(_Toy):
+    """The toy with one border unknown: a constant bias on channel 1 (prior σ 1), H solved by sparse LU."""
+
+    def __init__(self, n: int):
+        super().__init__(n)
+        import scipy.sparse as sps
+        from scipy.sparse.linalg import splu
+
+        n_A = self.layout.n_A
+        self.layout.n_bias = 1
+        self.layout.position = np.arange(n_A + 1)
+        J = np.zeros((n, N_Y, N_CHANNELS + 1))
+        J[:, :, :N_CHANNELS] = self.gain
+        J[:, 1, N_CHANNELS] = 1.0
+        cols = np.concatenate([self.blocks.cols, np.full((n, 1), n_A)], axis=1)
+        self.blocks = SimpleNamespace(J=J, cols=cols)
+        rows = coloured._Rows(self.blocks, n_A + 1)
+        self.lu = splu((rows.JT @ rows.J + sps.identity(n_A + 1)).tocsc())
+        self.system = SimpleNamespace(solve=self._solve_lu)
+
+    def _solve_lu(self, g, h):
+        x = self.lu.solve(np.concatenate([g, h]))
+        return x[:self.layout.n_A], x[self.layout.n_A:]
+
+    def residual(self, rng, noise):
+        rows = coloured._Rows(self.blocks, self.layout.n_A + 1)
+        x = rng.standard_normal((self.layout.n_A + 1, 1))
+        y = rows.apply(x)[:, :, 0] + noise
+        x_hat = self.lu.solve(rows.gather(y[:, :, None])[:, 0])
+        return y - rows.apply(x_hat[:, None])[:, :, 0]
+
+
+def test_border_covariance_widens_with_coloured_noise():
+    """The sensor parameters' (border unknowns') covariance gains what coloured noise costs them, as the true
+    spectrum would say, and nothing with white noise."""
+    toy = _ToyBias(3000)
+    rng = np.random.default_rng(5)
+    mask = np.ones((toy.n, N_Y), bool)
+    sp = coloured.noise_excess(toy.system, toy.layout, toy.blocks, toy.residual(rng, rng.standard_normal((toy.n, N_Y))),
+                               mask, DT, rng)
+    extra = coloured.extra_border_covariance(toy.system, toy.layout, toy.blocks, sp, mask, DT, rng)
+    white_var = toy.lu.solve(np.eye(toy.layout.n_A + 1)[:, -1])[-1]
+    assert extra is None or extra[0, 0] < 0.15 * white_var      # σ within 7 %: the white levels scatter
+    noise = rng.standard_normal((toy.n, N_Y)) + np.stack([_gm(rng, toy.n, 0.25, 0.3) for _ in range(N_Y)], axis=1)
+    sp = coloured.noise_excess(toy.system, toy.layout, toy.blocks, toy.residual(rng, noise), mask, DT, rng)
+    extra = coloured.extra_border_covariance(toy.system, toy.layout, toy.blocks, sp, mask, DT, rng, draws=200)
+    true = {"f": sp["f"], "S": np.stack([coloured.white_gm_spectrum(sp["f"], 1.0, 0.25, 0.3, DT)] * N_Y)}
+    extra_true = coloured.extra_border_covariance(toy.system, toy.layout, toy.blocks, true, mask, DT, rng,
+                                                  draws=200)
+    # a constant bias sees the spectrum at f → 0: 0.25 × (1 + a)/(1 − a) ≈ 15 × white
+    assert extra[0, 0] > 3.0 * white_var
+    assert extra[0, 0] == pytest.approx(extra_true[0, 0], rel=0.4)

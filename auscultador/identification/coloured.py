@@ -368,3 +368,23 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
             acc_b[name] = sq if name not in acc_b else acc_b[name] + sq
     return np.sqrt(acc / draws), {k: np.sqrt(v / draws) for k, v in acc_b.items()}
 
+
+
+def extra_border_covariance(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: float,
+                            rng: np.random.Generator, draws: int = 60) -> np.ndarray | None:
+    """(n_bias, n_bias) covariance the noise's excess over the model adds to the border unknowns (sensor
+    parameters and biases, :meth:`system.corner_covariance`'s), from ``draws`` draws of δ = H⁻¹ Jᵀ η as
+    :func:`extra_sigma`'s; ``None`` if no channel's noise exceeds the model's."""
+    excess = np.clip(spectrum["S"] - 1.0, 0.0, None)
+    if not np.any(excess > 0.05) or not layout.n_bias:
+        return None
+    n = len(mask)
+    rows = _Rows(blocks, layout.n_A + layout.n_bias)
+    acc = np.zeros((layout.n_bias, layout.n_bias))
+    chunk = 20
+    for k0 in range(0, draws, chunk):
+        k = min(chunk, draws - k0)
+        eta = np.stack([shaped_noise(rng, n, spectrum["f"], excess, dt) for _ in range(k)], axis=2)
+        b = _solve_ids(system, layout, rows.gather(eta * mask[:, :, None]))[layout.n_A:]
+        acc += b @ b.T
+    return acc / draws

@@ -486,6 +486,7 @@ class Identifier:
                                                                                d_par)
             post = _post_step_residual(sensor, layout, self._last_delta)
             self._last_fit = (sensor, post)
+            self._last_layout = layout
             d_drift = self._last_delta[2].reshape(state.drift.shape)
             new = _State(coeffs=state.coeffs + d_c, params=state.params + d_par, amplitude=amplitude,
                          drift=state.drift + d_drift)
@@ -577,6 +578,20 @@ class Identifier:
             band_sigma = {k: _combine(v, add_b[k]) for k, v in band_sigma.items()}
         return sigma, band_sigma
 
+    def _coloured_corner(self, system) -> np.ndarray | None:
+        """What the noise's excess over the model (:mod:`.coloured`) adds to the border unknowns' covariance at
+        the last fit (``None`` with ``coloured_sigma_draws`` 0 or no excess)."""
+        if not self.options.coloured_sigma_draws or getattr(self, "_last_fit", None) is None:
+            return None
+        sensor, post = self._last_fit
+        layout = self._last_layout
+        mask = self.weights > 0
+        rng = np.random.default_rng(20261222)
+        spectrum = coloured.noise_excess(system, layout, sensor, post, mask, self.meas.dt, rng,
+                                         factor=self.noise_factor)
+        return coloured.extra_border_covariance(system, layout, sensor, spectrum, mask, self.meas.dt, rng,
+                                                draws=self.options.coloured_sigma_draws)
+
     def _encoder_undetected(self, system, state: _State, stats: dict) -> bool:
         """With ``estimate_encoder="auto"``, once converged: whether the encoder's scale and offset are both
         within ``encoder_threshold`` σ of the nominal ones; if so they are pinned there (``state`` set to them and
@@ -587,7 +602,13 @@ class Identifier:
         if (o.estimate_encoder != "auto" or not self.sensor_prior.free[idx].all() or system is None
                 or self.marks is not None):
             return False
-        sd = np.sqrt(np.maximum(np.diag(system.corner_covariance())[idx], 1e-300))
+        cov = system.corner_covariance()
+        extra = self._coloured_corner(system)
+        if extra is not None:
+            # correlated noise the white model does not carry also widens the encoder's σ: without it a
+            # coloured run's encoder reads 3–4 σ off a true reading and the advance is "corrected" by it
+            cov = cov + extra
+        sd = np.sqrt(np.maximum(np.diag(cov)[idx], 1e-300))
         z = np.abs(state.params[idx] - self.sensor_prior.mean[idx]) / sd
         pinned = bool(np.all(z < o.encoder_threshold))
         stats["encoder"] = {"scale": float(state.params[idx[0]]), "scale_sigma": float(sd[0]),
@@ -726,7 +747,9 @@ class Identifier:
         stats["biases"] = biases
         sd = np.full(sm.N_PARAMETERS, np.nan)
         if system is not None:
-            sd = np.sqrt(np.maximum(np.diag(system.corner_covariance()), 0.0))
+            cov = system.corner_covariance()
+            extra = self._coloured_corner(system) if o.uncertainty else None
+            sd = np.sqrt(np.maximum(np.diag(cov if extra is None else cov + extra), 0.0))
         if o.estimate_biases:
             stats["bias_sigma"] = dict(zip(BIAS_CHANNELS, sd[sm.I_BIAS].tolist(), strict=True))
         if self.drift is not None and state.drift.size:
