@@ -10,7 +10,8 @@ the excess costs to σ, by the sandwich covariance of the same linear estimator:
 
 with H the normal matrix, J the whitened sensor rows, P the prior's precision and Σ the whitened noise's
 covariance (I for the model's own noise). The second term is drawn: δ = H⁻¹ Jᵀ η, η Gaussian with each
-channel's excess spectrum S(f) − 1 ≥ 0.
+channel's excess spectrum S(f) − 1 ≥ 0 (:func:`extra_sigma` for the irregularities,
+:func:`extra_border_covariance` for the border unknowns: the sensor parameters' σ and the auto encoder's test).
 
 S comes from the residuals after the fit, which the fit itself has thinned where it explains the data. The
 thinning R(f) is measured with white draws of the model's noise through the estimator, R = PSD(ε − J δ)/PSD(ε).
