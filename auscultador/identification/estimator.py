@@ -554,7 +554,7 @@ class Identifier:
         mask = self.weights > 0
         dt = self.meas.dt
         rng = np.random.default_rng(20261221)
-        spectrum = coloured.noise_excess(system, layout, sensor, post, mask, dt, rng, factor=self.noise_factor)
+        spectrum = self._noise_spectrum(system)
         f = spectrum["f"]
         sel = (f > 0.05) & (f < 10.0)
         stats["noise_spectrum"] = {
@@ -583,14 +583,23 @@ class Identifier:
         the last fit (``None`` with ``coloured_sigma_draws`` 0 or no excess)."""
         if not self.options.coloured_sigma_draws or getattr(self, "_last_fit", None) is None:
             return None
-        sensor, post = self._last_fit
+        sensor, _ = self._last_fit
         layout = self._last_layout
         mask = self.weights > 0
-        rng = np.random.default_rng(20261222)
-        spectrum = coloured.noise_excess(system, layout, sensor, post, mask, self.meas.dt, rng,
-                                         factor=self.noise_factor)
-        return coloured.extra_border_covariance(system, layout, sensor, spectrum, mask, self.meas.dt, rng,
+        return coloured.extra_border_covariance(system, layout, sensor, self._noise_spectrum(system), mask,
+                                                self.meas.dt, np.random.default_rng(20261222),
                                                 draws=self.options.coloured_sigma_draws)
+
+    def _noise_spectrum(self, system) -> dict:
+        """:func:`.coloured.noise_excess` at the last fit, once per factorization."""
+        cached = getattr(self, "_spectrum_cache", None)
+        if cached is not None and cached[0] is system:
+            return cached[1]
+        sensor, post = self._last_fit
+        spectrum = coloured.noise_excess(system, self._last_layout, sensor, post, self.weights > 0, self.meas.dt,
+                                         np.random.default_rng(20261221), factor=self.noise_factor)
+        self._spectrum_cache = (system, spectrum)
+        return spectrum
 
     def _encoder_undetected(self, system, state: _State, stats: dict) -> bool:
         """With ``estimate_encoder="auto"``, once converged: whether the encoder's scale and offset are both
