@@ -873,6 +873,7 @@ class Identifier:
                                                                                d_par)
             post = _post_step_residual(sensor, layout, self._last_delta)
             self._last_fit = (sensor, post)
+            self._last_layout = layout
             d_drift = self._last_delta[2].reshape(state.drift.shape)
             new = _State(coeffs=state.coeffs + d_c, params=state.params + d_par, amplitude=amplitude,
                          drift=state.drift + d_drift)
@@ -934,20 +935,23 @@ class Identifier:
 
     def _coloured_sigma(self, system, layout, basis, s_out, u_out, sigma, band_sigma, stats):
         """σ (unfiltered and per band) with what the noise's excess over the model adds (:mod:`.coloured`), and
-        each channel's measured noise excess in the sidecar's statistics."""
+        each channel's measured noise spectrum (white level, Gauss–Markov part, whether fitted on its own
+        residual or lent by the other channels) in the sidecar's statistics."""
         sensor, post = self._last_fit
         mask = self.weights > 0
         dt = self.meas.dt
         rng = np.random.default_rng(20261221)
-        spectrum = coloured.noise_excess(system, layout, sensor, post, mask, dt, rng)
+        spectrum = self._noise_spectrum(system)
         f = spectrum["f"]
         sel = (f > 0.05) & (f < 10.0)
         stats["noise_spectrum"] = {
             c: {"excess_max": float(spectrum["S"][i, sel].max(initial=0.0)),
                 "excess_max_all": float(spectrum["S"][i].max(initial=0.0)),
                 "excess_mean": float(spectrum["S"][i, sel].mean()) if sel.any() else float("nan"),
-                "retained_min": float(spectrum["R"][i, sel].min(initial=1.0))}
-            for i, c in enumerate(FIT_CHANNELS)}
+                "retained_min": float(spectrum["R"][i, sel].min(initial=1.0)),
+                "white": fit["white"], "gm_variance": fit["gm_var"], "gm_tau": fit["tau"],
+                "fitted_on_own_residual": fit["own"], "gm_lent": fit["pooled"]}
+            for i, (c, fit) in enumerate(zip(FIT_CHANNELS, spectrum["fits"], strict=True))}
         extra = coloured.extra_sigma(
             system, layout, sensor, spectrum, mask, dt, lambda c: basis.evaluate(c, u_out), BANDS,
             lambda x, band: band_pass(s_out, x, band), rng, draws=self.options.coloured_sigma_draws)
@@ -961,6 +965,29 @@ class Identifier:
             band_sigma = {k: _combine(v, add_b[k]) for k, v in band_sigma.items()}
         return sigma, band_sigma
 
+    def _coloured_corner(self, system) -> np.ndarray | None:
+        """What the noise's excess over the model (:mod:`.coloured`) adds to the border unknowns' covariance at
+        the last fit (``None`` with ``coloured_sigma_draws`` 0 or no excess)."""
+        if not self.options.coloured_sigma_draws or getattr(self, "_last_fit", None) is None:
+            return None
+        sensor, _ = self._last_fit
+        layout = self._last_layout
+        mask = self.weights > 0
+        return coloured.extra_border_covariance(system, layout, sensor, self._noise_spectrum(system), mask,
+                                                self.meas.dt, np.random.default_rng(20261222),
+                                                draws=self.options.coloured_sigma_draws)
+
+    def _noise_spectrum(self, system) -> dict:
+        """:func:`.coloured.noise_excess` at the last fit, once per factorization."""
+        cached = getattr(self, "_spectrum_cache", None)
+        if cached is not None and cached[0] is system:
+            return cached[1]
+        sensor, post = self._last_fit
+        spectrum = coloured.noise_excess(system, self._last_layout, sensor, post, self.weights > 0, self.meas.dt,
+                                         np.random.default_rng(20261221), factor=self.noise_factor)
+        self._spectrum_cache = (system, spectrum)
+        return spectrum
+
     def _encoder_undetected(self, system, state: _State, stats: dict) -> bool:
         """With ``estimate_encoder="auto"``, once converged: whether the encoder's scale and offset are both
         within ``encoder_threshold`` σ of the nominal ones; if so they are pinned there (``state`` set to them and
@@ -971,7 +998,13 @@ class Identifier:
         if (o.estimate_encoder != "auto" or not self.sensor_prior.free[idx].all() or system is None
                 or self.marks is not None):
             return False
-        sd = np.sqrt(np.maximum(np.diag(system.corner_covariance())[idx], 1e-300))
+        cov = system.corner_covariance()
+        extra = self._coloured_corner(system)
+        if extra is not None:
+            # correlated noise the white model does not carry also widens the encoder's σ: without it a
+            # coloured run's encoder reads 3–4 σ off a true reading and the advance is "corrected" by it
+            cov = cov + extra
+        sd = np.sqrt(np.maximum(np.diag(cov)[idx], 1e-300))
         z = np.abs(state.params[idx] - self.sensor_prior.mean[idx]) / sd
         pinned = bool(np.all(z < o.encoder_threshold))
         stats["encoder"] = {"scale": float(state.params[idx[0]]), "scale_sigma": float(sd[0]),
@@ -1119,7 +1152,9 @@ class Identifier:
         stats["biases"] = biases
         sd = np.full(sm.N_PARAMETERS, np.nan)
         if system is not None:
-            sd = np.sqrt(np.maximum(np.diag(system.corner_covariance()), 0.0))
+            cov = system.corner_covariance()
+            extra = self._coloured_corner(system) if o.uncertainty else None
+            sd = np.sqrt(np.maximum(np.diag(cov if extra is None else cov + extra), 0.0))
         if o.estimate_biases:
             stats["bias_sigma"] = dict(zip(BIAS_CHANNELS, sd[sm.I_BIAS].tolist(), strict=True))
         if self.drift is not None and state.drift.size:
