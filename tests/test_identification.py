@@ -107,13 +107,15 @@ def test_posterior_sigma_covers_the_error(twin, estimate):
 def test_output_files_have_the_fixed_columns(estimate, tmp_path):
     path = estimate.to_csv(tmp_path / "est.csv")
     lines = path.read_text().splitlines()
-    assert lines[0] == "s,alignment,cross_level,gauge,vertical"
-    assert len(lines) == len(estimate.s) + 1
+    # the first five columns as they always were, then valid (1: estimated; issue 20, item 3)
+    assert lines[0] == "s,alignment,cross_level,gauge,vertical,valid"
+    assert len(lines) == len(estimate.s) + 1 and all(line.endswith(",1") for line in lines[1:])
     back = type(estimate).from_csv(path)
     np.testing.assert_allclose(back.irregularities, estimate.irregularities, rtol=1e-11, atol=1e-15)
+    assert back.valid.all()
     sig = estimate.sigma_to_csv(tmp_path / "sigma.csv")
     # the estimate's header, then the σ of each band-passed estimate (issue 19, item 5)
-    assert sig.read_text().splitlines()[0] == lines[0] + "," + ",".join(
+    assert sig.read_text().splitlines()[0] == "s,alignment,cross_level,gauge,vertical," + ",".join(
         f"{n}_{b}" for b in ("0.3_2.5m", "2.5_7m") for n in ("alignment", "cross_level", "gauge", "vertical"))
     np.testing.assert_allclose(type(estimate).from_csv(sig).s, estimate.s)
     import json
@@ -569,3 +571,178 @@ def test_frontal_and_banded_solvers_give_the_same_estimate(twin, estimate, vehic
     for name, p in ref.stats["sensor_parameters"].items():
         assert p["value"] == pytest.approx(estimate.stats["sensor_parameters"][name]["value"],
                                            abs=max(1e-3 * p["sigma"], 1e-12))
+
+
+# ---- a nominal run's failure stays local (issue 20, item 3) ---------------------------------------------------
+@pytest.fixture()
+def inject_failure(monkeypatch):
+    """``identify`` as the command calls it, with ``IdentificationOptions.inject_failure`` set to
+    ``holder["hook"]`` (the test hook that makes the nominal runs fail where and when it says)."""
+    from dataclasses import replace
+
+    import auscultador.identification as ident
+
+    real = ident.identify
+    holder = {"hook": None}
+
+    def wrapped(measurements, track, start, vehicle=None, options=None, **kw):
+        return real(measurements, track, start, vehicle=vehicle,
+                    options=replace(options or IdentificationOptions(), inject_failure=holder["hook"]), **kw)
+
+    monkeypatch.setattr(ident, "identify", wrapped)
+    return holder
+
+
+def _cli(argv) -> tuple[int, str]:
+    import contextlib
+    import io
+
+    from auscultador.cli import main
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = main([str(a) for a in argv])
+    return code, err.getvalue()
+
+
+def test_a_section_whose_nominal_run_fails_is_left_out_and_the_rest_estimated(twin, estimate, vehicle, tmp_path,
+                                                                               inject_failure):
+    """The second nominal run fails (and fails again on its retry) when the vehicle reaches s = 2.40 m: the
+    stretch under the vehicle is left out, marked valid = 0 with the prior's σ, named in a warning, and the rest
+    is estimated as without the failure; the command exits 0."""
+    import json
+
+    assert estimate.stats["encoder"]["pinned"]
+    inject_failure["hook"] = (1, 2.40, 2.45)
+    out, sig = tmp_path / "est.csv", tmp_path / "sigma.csv"
+    # the encoder trusted (the undisturbed estimate's "auto" pinned it: the same fixed point): leaving a metre of
+    # this 3 m run out moves the "auto" test from 2.0 to 3.3 sigma, across its threshold (as masking those samples
+    # does with no failure at all), and a free encoder scale moves every feature of the run
+    code, err = _cli(["identify", "--measurements", twin["meas"], "--track", twin["design"], "--start", "0.5",
+                      "--out", out, "--uncertainty", sig, "--encoder", "trust", "--report", tmp_path / "report",
+                      "--format", "png", "--dpi", "30", "--quiet"])
+    assert code == 0, err
+    meta = json.loads((tmp_path / "est.csv.json").read_text())
+    (section,) = meta["stats"]["invalid_sections"]
+    lo, hi = section["s_from"], section["s_to"]
+    assert lo < 2.40 and hi > 2.45 and hi - lo < 1.3, section      # the vehicle's footprint about the failure
+    assert f"s = {lo:.3f} .. {hi:.3f} m not estimated" in err
+    summary = json.loads((tmp_path / "report" / "summary.json").read_text())
+    assert meta["stats"]["nominal_failures"][0]["recovered"] == "left out"
+    assert "valid" in meta["columns"] and meta["stats"]["converged"]
+    lines = out.read_text().splitlines()
+    assert lines[0] == "s,alignment,cross_level,gauge,vertical,valid"
+    est = type(estimate).from_csv(out)
+    s = est.s
+    assert np.array_equal(~est.valid, (s >= lo - 1e-9) & (s <= hi + 1e-9))
+    # the report says so (its first and last grid rows), and reports no exceedance there
+    first, last = s[~est.valid][[0, -1]]
+    assert any(f"s = {first:.3f} .. {last:.3f} m" in note for note in summary["notes"] if "not estimated" in note)
+    assert not any(lo <= r["peak_position"] <= hi for r in summary["exceedances"])
+    # σ of the rows not estimated is the prior's (its stationary σ at the estimated amplitude)
+    sigma = np.loadtxt(sig, delimiter=",", skiprows=1)[:, 1:5]
+    prior = track_class_prior("erri_b176_high", 10.0, {"alignment": 15.0, "cross_level": 15.0, "gauge": 15.0,
+                                                        "vertical": 10.0}, 0.1, highpass=True)
+    amp = np.array([meta["stats"]["prior_amplitude"][c] for c in ("alignment", "cross_level", "gauge", "vertical")])
+    prior_sd = np.array([np.sqrt(prior[c].variance) for c in prior]) * amp
+    np.testing.assert_allclose(sigma[~est.valid], np.broadcast_to(prior_sd, sigma[~est.valid].shape), rtol=1e-6)
+    n = min(len(s), len(estimate.s))
+    assert np.allclose(s[:n], estimate.s[:n])
+    assert np.all(sigma[:n][~est.valid[:n]] > 3 * estimate.sigma[:n][~est.valid[:n]])
+    # elsewhere, against the undisturbed estimate in its σ
+    z = np.abs(est.irregularities[:n] - estimate.irregularities[:n]) / estimate.sigma[:n]
+    before, after = est.valid[:n] & (s[:n] < lo), est.valid[:n] & (s[:n] > hi)
+    assert np.all(z[before].max(axis=0) < 1.0), z[before].max(axis=0)
+    # the directly measured gauge stays within 0.1 σ (the target); so do alignment and vertical profile ahead of
+    # the section, up to an offset and a slope: a stretch without data breaks the inertial chain, and those two are
+    # what inertial sensors cannot see (they fall back to the prior beyond the gap)
+    assert np.quantile(z[after, 2], 0.95) < 0.1 and np.quantile(z[before, 2], 0.95) < 0.1
+    assert z[after, 1].max() < 1.0
+    d = est.irregularities[:n][after] - estimate.irregularities[:n][after]
+    trend = np.polynomial.polynomial.polyval(s[:n][after], np.polynomial.polynomial.polyfit(s[:n][after], d, 1)).T
+    zd = np.abs(d - trend) / estimate.sigma[:n][after]
+    assert zd[:, 0].max() < 0.5 and zd[:, 3].max() < 0.5, zd.max(axis=0)
+
+
+def test_a_failure_everywhere_is_exit_3_and_a_retry_that_works_leaves_nothing_out(twin, vehicle, tmp_path,
+                                                                                   inject_failure):
+    """Nothing can be estimated when every nominal run of an iteration fails wherever the vehicle is: exit 3,
+    only the partial file, every row valid = 0; a failure only the first try meets is recovered by the retry."""
+    import json
+
+    inject_failure["hook"] = (1, 0.0, 10.0)
+    out = tmp_path / "est.csv"
+    code, err = _cli(["identify", "--measurements", twin["meas"], "--track", twin["design"], "--start", "0.5",
+                      "--out", out, "--quiet"])
+    assert code == 3 and "nothing could be estimated" in err, err
+    partial = tmp_path / "est.partial.csv"
+    assert not out.exists() and partial.exists()
+    from auscultador.identification import IdentificationResult
+
+    back = IdentificationResult.from_csv(partial)
+    assert not back.valid.any()
+    assert json.loads((tmp_path / "est.partial.csv.json").read_text())["stats"]["valid_fraction"] == 0.0
+    # the retry (faded estimate, tighter tolerances) goes through: nothing is left out
+    est = identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
+                   options=IdentificationOptions(verbose=False, uncertainty=False, inject_failure=(1, 2.40, 2.45, 1)))
+    assert est.valid.all() and est.stats["converged"]
+    assert [f["recovered"] for f in est.stats["nominal_failures"]] == ["retry"]
+
+
+def test_a_pieced_nominal_run_costs_the_estimate_no_more_than_the_samples_left_out(twin, vehicle):
+    """The run made of pieces around a failed stretch (its rows held on the constraints, a restart past it) gives
+    the estimate that the same samples left out of whole integrated runs give: what the rest of the estimate loses
+    is those samples' data, nothing of the way the failure is handled (measured: within 0.06 σ)."""
+    from dataclasses import replace
+
+    from auscultador.identification.estimator import Identifier
+    from auscultador.io.track_files import read_track_input
+
+    meas = Measurements.from_csv(twin["meas"])
+    design = read_track_input(twin["design"] / "trackInput.txt")
+    # the encoder trusted: its "auto" test sits near its threshold on this 3 m run and may flip either way
+    opts = IdentificationOptions(verbose=False, estimate_encoder=False, band_sigma_draws=0, coloured_sigma_draws=0)
+    failed = Identifier(vehicle, design, 0.5, meas, replace(opts, inject_failure=(1, 2.40, 2.45)),
+                        source=twin["design"])
+    a = failed.run()
+    assert failed.excluded.any() and not a.valid.all()
+    masked = Identifier(vehicle, design, 0.5, meas, opts, source=twin["design"])
+    masked.present &= ~failed.excluded[:, None]
+    b = masked.run()
+    assert a.stats["converged"] and b.stats["converged"]
+    n = min(len(a.s), len(b.s))
+    z = np.abs(a.irregularities[:n] - b.irregularities[:n]) / b.sigma[:n]
+    assert np.all(z[a.valid[:n]].max(axis=0) < 0.1), z[a.valid[:n]].max(axis=0)
+
+
+@pytest.mark.filterwarnings("ignore::auscultador.vehicle.feasibility.FeasibilityWarning")   # the spike's, on purpose
+def test_a_real_idas_failure_on_a_wild_iterate_is_recovered_by_the_retry(twin, vehicle):
+    """What an outlier leaves: an iterate with a cross-level spike at s = 2.4 m on which IDAS's Newton iteration
+    fails when the vehicle reaches it. The retry, with the iterate faded out under the vehicle there and tighter
+    tolerances, goes through; the iterate it linearizes about is the faded one, unchanged elsewhere."""
+    from auscultador.identification import estimator as est
+    from auscultador.io.track_files import read_track_input
+
+    meas = Measurements.from_csv(twin["meas"])
+    design = read_track_input(twin["design"] / "trackInput.txt")
+    ident = est.Identifier(vehicle, design, 0.5, meas, IdentificationOptions(verbose=False), source=twin["design"])
+    basis = IntegratedBasis.covering(0.3, 4.3, 0.025, est.MARGIN)
+    rng = np.random.default_rng(7)
+    d = np.cumsum(1e-4 * basis.h * rng.normal(size=(basis.n, 4)), axis=0)        # 0.1 mm of noise
+    j0 = int(np.searchsorted(basis.centres, 2.4))
+    d[j0, 1] += 0.3 * basis.h                                                       # the spike
+    state = est._State(coeffs=d, params=ident.sensor_prior.mean.copy(), amplitude=np.ones(4), drift=np.zeros((0, 7)))
+    with pytest.raises(au.SimulationError, match="Newton"):
+        ident.nominal_run(ident._irregularity_samples(basis, d, state.params), state.params)
+    model, res, ran, left_out = ident._nominal(basis, state, 1)
+    assert not left_out and len(res) == len(meas.t)
+    (event,) = ident.failures
+    assert event["recovered"] == "retry" and event["s_from"] < 2.4 < event["s_to"]
+    s = np.linspace(0.8, 4.0, 3201)
+    reach = 0.5 * (basis.width - 1) * basis.h                # a coefficient's reach from its centre
+    inner = (s > event["s_from"] + est.FAILURE_RAMP + reach) & (s < event["s_to"] - est.FAILURE_RAMP - reach)
+    outer = (s < event["s_from"] - reach) | (s > event["s_to"] + reach)
+    x0, x1 = basis.evaluate(d, s), basis.evaluate(ran.coeffs, s)
+    np.testing.assert_allclose(x1[outer], x0[outer], rtol=0, atol=1e-12)
+    assert np.abs(x1[inner]).max() < 1e-12
+    assert np.abs(x1[:, 1]).max() < 0.05 * np.abs(x0[:, 1]).max(), (np.abs(x1[:, 1]).max(), np.abs(x0[:, 1]).max())
