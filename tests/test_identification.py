@@ -709,7 +709,7 @@ def test_a_pieced_nominal_run_costs_the_estimate_no_more_than_the_samples_left_o
     masked = Identifier(vehicle, design, 0.5, meas, opts, source=twin["design"])
     masked.present &= ~failed.excluded[:, None]
     b = masked.run()
-    assert a.stats["converged"] and b.stats["converged"]
+    assert a.stats["converged"] and b.stats["converged"], [[r["step"] for r in x.stats["iterations"]] for x in (a, b)]
     n = min(len(a.s), len(b.s))
     z = np.abs(a.irregularities[:n] - b.irregularities[:n]) / b.sigma[:n]
     assert np.all(z[a.valid[:n]].max(axis=0) < 0.1), z[a.valid[:n]].max(axis=0)

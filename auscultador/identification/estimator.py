@@ -649,6 +649,10 @@ class Identifier:
             enc_H = np.matmul(lin.Ha, adv[rows]) + np.matmul(lin.HG * kappa_scale, dG_enc)
             border_H = J_params[rows].copy()
             border_H[:, :, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = sm.map_motion_rows(enc_H, state.params)
+            if not self.sensor_prior.free[sm.I_IMU_LAG]:
+                # held: its column (the readings' rate, large where the slip relaxes) would only add rounding
+                # to the border against its stiff prior (a 3 m twin's last steps stalled at 4e-5 m)
+                border_H[:, :, sm.I_IMU_LAG] = 0.0
             border_F = np.zeros((len(lin.contacts), sm.N_PARAMETERS))
             border_F[:, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = (
                 np.einsum("na,nab->nb", lin.Fa, adv[rows]) + np.einsum("ng,ngb->nb", lin.FG * kappa_scale, dG_enc))
