@@ -12,7 +12,7 @@ the end. At each step the current front — the unknowns active then, a few slip
 vehicle and within the prior's reach, the drift steps, the border — is a small dense matrix: the step's residuals
 are added, its finished unknowns eliminated (a dense Cholesky), and the Schur complement carried to the next step.
 That is an exact Cholesky of the whole matrix in that elimination order; its fill never leaves the front, so
-time and memory grow with the number of samples times the front (about 150) squared, however the samples fall
+time and memory grow with the number of samples times the front (about 210) squared, however the samples fall
 along the track. The posterior covariances the estimator needs (coefficient pairs within the basis' and the
 prior's reach, the border's block) come from the same factor by a backward sweep (the Takahashi recursion on
 fronts), posterior draws by back substitution.
