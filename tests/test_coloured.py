@@ -134,8 +134,11 @@ class _ToyBias(_Toy):
         J[:, 1, N_CHANNELS] = 1.0
         cols = np.concatenate([self.blocks.cols, np.full((n, 1), n_A)], axis=1)
         self.blocks = SimpleNamespace(J=J, cols=cols)
-        rows = coloured._Rows(self.blocks, n_A + 1)
-        self.lu = splu((rows.JT @ rows.J + sps.identity(n_A + 1)).tocsc())
+        c = J.shape[2]
+        r_ids = np.broadcast_to(np.arange(n * N_Y).reshape(n, N_Y, 1), (n, N_Y, c))
+        Jm = sps.csr_matrix((J.ravel(), (r_ids.ravel(), np.broadcast_to(cols[:, None, :], (n, N_Y, c)).ravel())),
+                            shape=(n * N_Y, n_A + 1))
+        self.lu = splu((Jm.T @ Jm + sps.identity(n_A + 1)).tocsc())
         self.system = SimpleNamespace(solve=self._solve_lu)
 
     def _solve_lu(self, g, h):

@@ -178,11 +178,11 @@ class _Rows:
     def __init__(self, blocks, n_unknowns: int):
         self.blocks = blocks
         self.n_unknowns = n_unknowns
-        self.n = len(blocks.r) if hasattr(blocks, "r") else blocks.n
+        self.n = len(blocks.J) if hasattr(blocks, "J") else blocks.n
 
     def _sections(self):
-        if hasattr(self.blocks, "r"):
-            yield 0, len(self.blocks.r), self.blocks
+        if hasattr(self.blocks, "J"):               # one set of blocks for every sample
+            yield 0, len(self.blocks.J), self.blocks
         else:
             yield from self.blocks
 
