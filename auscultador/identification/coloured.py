@@ -350,9 +350,12 @@ def shaped_noise(rng: np.random.Generator, n: int, f: np.ndarray, excess: np.nda
     m = int(2 ** np.ceil(np.log2(2 * n)))
     fk = np.fft.rfftfreq(m, dt)
     white = rng.standard_normal((m, N_Y))
-    spec = np.fft.rfft(white, axis=0)
-    gain = np.sqrt(np.maximum(np.stack([np.interp(fk, f, excess[c]) for c in range(N_Y)], axis=1), 0.0))
-    return np.fft.irfft(spec * gain, n=m, axis=0)[:n]
+    out = np.empty((n, N_Y))
+    # a channel at a time: a long run's transforms (2n points, complex) are not all alive at once
+    for c in range(N_Y):
+        gain = np.sqrt(np.maximum(np.interp(fk, f, excess[c]), 0.0))
+        out[:, c] = np.fft.irfft(np.fft.rfft(white[:, c]) * gain, n=m)[:n]
+    return out
 
 
 def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: float, evaluate, bands: dict,
