@@ -31,11 +31,11 @@ from scipy.linalg import cho_solve, lapack, solve_triangular
 from threadpoolctl import threadpool_limits
 
 from ..errors import AuscultadorError
+from .banded import _ONE_THREAD
 from .linearization import N_CHANNELS
-from .problem import Blocks, Layout
+from .problem import Blocks, BorderRows, Layout
 from .spill import Spill
 
-_ONE_THREAD = {"limits": 1, "user_api": "blas"}
 #: Knots of a margin coefficient step (only the prior sees them).
 _MARGIN_KNOTS = 8
 
@@ -51,7 +51,7 @@ class _Step:
     L21: np.ndarray
 
 
-class FrontalEquations:
+class FrontalEquations(BorderRows):
     """The normal equations as contributions, each to be added at one step of the run.
 
     Replaces :class:`.problem.NormalEquations` (same ``add…`` methods): nothing is summed into a global matrix.
@@ -125,16 +125,6 @@ class FrontalEquations:
         ids = np.asarray(ids)
         self.sparse.append((ids[Qc.row], ids[Qc.col], Qc.data.astype(float)))
         np.add.at(self.g, ids, -(Q @ np.asarray(current, dtype=float)))
-
-    def add_corner_prior(self, precision: np.ndarray, current: np.ndarray) -> None:
-        """A Gaussian prior on the border unknowns (diagonal ``precision``) at current values."""
-        self.corner += np.diag(precision)
-        self.g[self.layout.n_A:] -= precision * current
-
-    def add_corner_rows(self, J: np.ndarray, r: np.ndarray) -> None:
-        """Residual rows on the border unknowns alone: r − J δ (J (rows, n_border), whitened)."""
-        self.corner += J.T @ J
-        self.g[self.layout.n_A:] += J.T @ r
 
     def rhs(self) -> tuple[np.ndarray, np.ndarray]:
         """The right-hand side (g, h) in the layout's position order, as :meth:`.problem.NormalEquations.matrices`."""
@@ -286,11 +276,6 @@ class FrontalSystem:
         n = len(self._factor)
         for i in (range(n - 1, -1, -1) if reverse else range(n)):
             yield _Step(*self._factor[i])
-
-    @property
-    def factor(self) -> list[_Step]:
-        """Every step of the factor (in memory: for tests and small runs)."""
-        return list(self._steps())
 
     def _solve_ids(self, g: np.ndarray) -> np.ndarray:
         """A⁻¹ g, g (n,) or (n, k) in id order."""

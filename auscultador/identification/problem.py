@@ -450,7 +450,26 @@ def value_blocks(layout: Layout, s: np.ndarray, current: np.ndarray, sigma: floa
     return Blocks(J=J.reshape(n, N_CHANNELS, -1), r=r, cols=cols)
 
 
-class NormalEquations:
+class BorderRows:
+    """What the normal equations' accumulators (:class:`NormalEquations`, :class:`.frontal.FrontalEquations`)
+    share: priors and residual rows on the border unknowns alone, into ``corner`` and the border's part of ``g``."""
+
+    layout: Layout
+    corner: np.ndarray
+    g: np.ndarray
+
+    def add_corner_prior(self, precision: np.ndarray, current: np.ndarray) -> None:
+        """A Gaussian prior on the border unknowns (diagonal ``precision``) at current values."""
+        self.corner += np.diag(precision)
+        self.g[self.layout.n_A:] -= precision * current
+
+    def add_corner_rows(self, J: np.ndarray, r: np.ndarray) -> None:
+        """Residual rows on the border unknowns alone: r − J δ (J (rows, n_border), whitened)."""
+        self.corner += J.T @ J
+        self.g[self.layout.n_A:] += J.T @ r
+
+
+class NormalEquations(BorderRows):
     """Accumulates JᵀJ and Jᵀr of residual blocks into a banded matrix with a dense border."""
 
     def __init__(self, layout: Layout, bandwidth: int):
@@ -528,16 +547,6 @@ class NormalEquations:
         m = pi >= pj
         self._add_band(pj[m] * (self.bw + 1) + (pi[m] - pj[m]), v[m])
         self.g -= np.bincount(pos, Q @ current, minlength=len(self.g))
-
-    def add_corner_prior(self, precision: np.ndarray, current: np.ndarray) -> None:
-        """A Gaussian prior on the border unknowns (diagonal ``precision``) at current values."""
-        self.corner += np.diag(precision)
-        self.g[self.layout.n_A:] -= precision * current
-
-    def add_corner_rows(self, J: np.ndarray, r: np.ndarray) -> None:
-        """Residual rows on the border unknowns alone: r − J δ (J (rows, n_border), whitened)."""
-        self.corner += J.T @ J
-        self.g[self.layout.n_A:] += J.T @ r
 
     def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         nA, nb = self.layout.n_A, self.layout.n_bias

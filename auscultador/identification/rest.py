@@ -458,18 +458,15 @@ class Elimination:
         through the reduced ``system``."""
         from scipy.linalg import cho_solve
 
+        from .coloured import _solve_ids
+
         g = np.array(g_id, dtype=float, copy=True)
         ge = []
         for c in self.chains:
             ge.append(g[c.e].copy())
             g[c.b] -= c.Keb.T @ cho_solve(c.factor, g[c.e])
             g[c.e] = 0.0
-        gp = np.empty_like(g)
-        gp[layout.position] = g
-        d_pos, d_border = system.solve(gp[:layout.n_A], gp[layout.n_A:])
-        d = np.empty_like(g)
-        d[layout.order] = d_pos
-        d[layout.n_A:] = d_border
+        d = _solve_ids(system, layout, g)
         for c, g_e in zip(self.chains, ge, strict=True):
             d[c.e] = cho_solve(c.factor, g_e - c.Keb @ d[c.b])
         return d
