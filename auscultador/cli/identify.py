@@ -13,6 +13,9 @@ from ._args import bounded_float, bounded_int, fail, finite_float, track_inputs
 #: Rates ``--resample`` accepts, Hz: below 20 Hz the IMU no longer resolves the vehicle's motion (the guide's
 #: yaw and roll modes reach 5 Hz), above 2 kHz a record of a minute outgrows the estimation's memory.
 RESAMPLE_HZ = (20.0, 2000.0)
+#: ``--follow``'s defaults: rows written 3 m behind the vehicle, an update per metre driven at most, a file that
+#: has not grown for 10 s has ended (a logger writes every ~0.1 s).
+FOLLOW_LAG, FOLLOW_EVERY, FOLLOW_IDLE = 3.0, 1.0, 10.0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -80,13 +83,35 @@ def register(sub: argparse._SubParsersAction) -> None:
     from .report import add_report_options
 
     add_report_options(p)
+    p.add_argument("--follow", action="store_true",
+                   help="read a record that is still being written (a CSV file that grows, or standard input "
+                        "with --measurements -, header first) and append each stretch's estimate (and sigma) to "
+                        "--out once the vehicle is --lag metres past it; when the record ends, --out is replaced "
+                        "by the whole record's estimate (what identify without --follow writes)")
+    p.add_argument("--lag", type=bounded_float(0.0, 1000.0, " m"), default=FOLLOW_LAG, metavar="M",
+                   help=f"with --follow: how far behind the vehicle a row is written, m (default {FOLLOW_LAG:g})")
+    p.add_argument("--every", type=bounded_float(0.05, 1000.0, " m"), default=FOLLOW_EVERY, metavar="M",
+                   help=f"with --follow: least distance driven between two updates, m (default {FOLLOW_EVERY:g})")
+    p.add_argument("--idle", type=bounded_float(0.1, 86400.0, " s"), default=FOLLOW_IDLE, metavar="S",
+                   help="with --follow: a file that has not grown for S seconds has ended (default "
+                        f"{FOLLOW_IDLE:g}; standard input ends at its end)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``identify``: every input and output checked, then the pre-checks of the record, then the
-    estimation; a fit that failed is exit 3 with its estimate only in ``<out>.partial.csv``."""
+    estimation; a fit that failed is exit 3 with its estimate only in ``<out>.partial.csv``. With ``--follow``,
+    the record is estimated as it grows (:func:`_follow`), then as a whole."""
+    if args.follow:
+        return _follow(args)
+    if str(args.measurements) == "-":
+        return fail(InputError("--measurements -: standard input is read with --follow"))
+    return _run_whole(args)
+
+
+def _run_whole(args: argparse.Namespace, follow_stats: dict | None = None) -> int:
+    """The whole record's estimation (``follow_stats``: what ``--follow`` did before, for the sidecar)."""
     from dataclasses import replace
 
     import numpy as np
@@ -158,6 +183,8 @@ def run(args: argparse.Namespace) -> int:
                          skip)
     # where σ went, so that `report est.csv` finds it
     sidecar["options"]["uncertainty_file"] = None if args.uncertainty is None else args.uncertainty.resolve()
+    if follow_stats is not None:
+        result.stats["follow"] = follow_stats
     try:
         fit_warnings = write_outcome(result, args.out, args.uncertainty, sidecar)
     except FitFailedError as exc:
@@ -181,6 +208,119 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _follow(args: argparse.Namespace) -> int:
+    """``--follow``: the record estimated as it grows (:mod:`auscultador.identification.follow`), each update's
+    rows appended to ``--out`` (and ``--uncertainty``) and flushed; when the record ends, the whole record's
+    estimation (:func:`_run_whole`) replaces them. A record read from standard input is kept as
+    ``<out>.record.csv``."""
+    import logging
+    import shutil
+    import tempfile
+    from dataclasses import replace
+
+    import numpy as np
+
+    from ..identification import Measurements, identify
+    from ..identification.checks import precheck
+    from ..identification.follow import Follower, follow_record
+    from ..identification.result import ESTIMATE_COLUMNS
+    from ..io.growing import GrowingRecord
+    from ..io.track_files import TRACK_INPUT, read_track_input
+    from ..vehicle.parameters import load_vehicle
+
+    stdin = str(args.measurements) == "-"
+    kept = record_path_for(args.out) if stdin else None
+    try:
+        inputs, start = _check_inputs(args)
+        opts = _options(args)
+        opts = replace(opts, uncertainty=args.uncertainty is not None or args.report is not None)
+        skip = _skip_checks(args)
+        _check_outputs(args, inputs, [("the record read from standard input", kept)] if stdin else [])
+        vehicle = load_vehicle(args.vehicle)
+        design = read_track_input(args.track / TRACK_INPUT)
+        scratch = Path(tempfile.mkdtemp(prefix=".follow-", dir=Path(args.out).resolve().parent))
+        record = GrowingRecord(None if stdin else args.measurements, kept or scratch / "record.csv",
+                               idle=args.idle)
+    except InputError as exc:
+        return fail(exc)
+    name = "<stdin>" if stdin else args.measurements
+    prefix_opts = replace(opts, verbose=False)     # an update's progress lines would drown the rows written
+    checked = []
+    log = logging.getLogger("auscultador.follow")
+
+    def estimate(meas):
+        if not checked:
+            checked.append(True)
+            try:
+                precheck(meas, design, start, vehicle, skip, path=name)
+            except InputError as exc:
+                log.warning("follow: the record's first %.1f s fail a pre-check (the whole record decides): %s",
+                            meas.t[-1], exc)
+        marks = None
+        if args.marks is not None:
+            from ..identification.marks import Marks
+
+            enc = np.asarray(meas.channels["encoder"], dtype=float)
+            marks = Marks.read(args.marks, meas.t, enc - enc[np.isfinite(enc)][0], beyond_ok=True)
+            marks = marks if len(marks) else None
+        return identify(meas, args.track, start, vehicle=vehicle, options=prefix_opts,
+                        **({"marks": marks} if marks is not None else {}))
+
+    follower = Follower(estimate, lag=args.lag, every=args.every,
+                        calibration_length=opts.calibration_length)
+    files: dict = {}
+
+    def on_update(upd) -> None:
+        if "out" not in files:
+            files["out"] = open(args.out, "w", encoding="utf-8")     # noqa: SIM115 (closed below)
+            files["out"].write(",".join(ESTIMATE_COLUMNS) + "\n")
+        if upd.sigma is not None and args.uncertainty is not None and "sigma" not in files:
+            files["sigma"] = open(args.uncertainty, "w", encoding="utf-8")     # noqa: SIM115
+            files["sigma"].write(",".join(upd.sigma_columns) + "\n")
+        for key, values in (("out", upd.estimate), ("sigma", upd.sigma)):
+            if key in files and values is not None and len(upd.s):
+                np.savetxt(files[key], np.column_stack([upd.s, values]), delimiter=",", fmt="%.12g")
+                files[key].flush()
+        if not args.quiet:
+            done = f"s <= {upd.s[-1]:.2f} m written" if len(upd.s) else "nothing new written"
+            print(f"follow: t = {upd.record_time:.1f} s, front wheels at s = {upd.s_vehicle:.2f} m: {done} "
+                  f"(update {upd.wall_s:.1f} s" + ("" if upd.converged else ", not converged") + ")", flush=True)
+
+    record.start()
+    try:
+        follow_record(record, follower, lambda p: Measurements.from_file(p, map=args.map, resample=args.resample),
+                      scratch / "prefix.csv", on_update, source=name)
+    except InputError as exc:
+        return fail(exc)
+    except KeyboardInterrupt:
+        where = f"; the record so far is in {kept}" if kept else ""
+        return fail(f"interrupted: the rows written so far are in {args.out}{where}", 130)
+    finally:
+        for f in files.values():
+            f.close()
+        shutil.rmtree(scratch, ignore_errors=True)
+    summary = follower.summary()
+    if summary["kept_up"] is False:
+        print(f"warning: --follow fell behind the vehicle (at most {summary['max_behind_m']:.1f} m behind, "
+              f"--lag {args.lag:g} m)", file=sys.stderr)
+    if stdin:
+        args.measurements = kept
+    code = _run_whole(args, follow_stats=summary)
+    if code != 0 and Path(args.out).exists() and "out" in files:
+        # the whole record's fit failed: what was written while following is not its estimate
+        streamed = Path(args.out).with_name(Path(args.out).stem + ".streamed.csv")
+        Path(args.out).replace(streamed)
+        print(f"the rows written while following are in {streamed}", file=sys.stderr)
+    return code
+
+
+def record_path_for(out: Path) -> Path:
+    """Where ``--follow --measurements -`` keeps the record it read: ``<name>.record.csv`` next to ``out``."""
+    out = Path(out)
+    stem = out.name[:-4] if out.name.lower().endswith(".csv") else out.name
+    return out.with_name(f"{stem}.record.csv")
+
+
 def partial_path_for(out: Path) -> Path:
     """Where a failed fit's estimate goes: ``<name>.partial.csv`` next to ``out`` (``est.csv`` ->
     ``est.partial.csv``)."""
@@ -200,16 +340,17 @@ def _skip_checks(args: argparse.Namespace) -> set[str]:
     return set(CHECKS) if "all" in names else names
 
 
-def _check_outputs(args: argparse.Namespace, inputs: list) -> None:
+def _check_outputs(args: argparse.Namespace, inputs: list, extra: list | None = None) -> None:
     """Before any work: every file the command may write (the estimate, σ, their sidecars, the partial estimate
-    and its sidecar, the report's files) writable, none an input, no two the same."""
+    and its sidecar, the report's files, ``extra``'s ``(what, path)``) writable, none an input, no two the
+    same."""
     from ..io.outputs import check_output_dir, check_outputs
     from ..io.sidecar import sidecar_path
 
     partial = partial_path_for(args.out)
     outputs = [("--out", args.out), ("--out's sidecar", sidecar_path(args.out)),
                ("--out's partial file (written if the fit fails)", partial),
-               ("the partial file's sidecar", sidecar_path(partial))]
+               ("the partial file's sidecar", sidecar_path(partial)), *(extra or [])]
     if args.uncertainty is not None:
         outputs += [("--uncertainty", args.uncertainty), ("--uncertainty's sidecar", sidecar_path(args.uncertainty))]
     if args.report is not None:
@@ -230,7 +371,8 @@ def _check_inputs(args: argparse.Namespace) -> tuple[list, float]:
         raise InputError("--track: track folder not found", args.track)
     if not (args.track / TRACK_INPUT).is_file():
         raise InputError(f"--track: the folder has no {TRACK_INPUT} (the design geometry)", args.track)
-    if not args.measurements.exists():
+    stream = str(args.measurements) == "-"
+    if not stream and not args.measurements.exists():
         raise InputError("--measurements: file not found", args.measurements)
     if args.marks is not None and not args.marks.is_file():
         raise InputError("--marks: file not found", args.marks)
@@ -238,7 +380,7 @@ def _check_inputs(args: argparse.Namespace) -> tuple[list, float]:
         raise InputError("--map: file not found", args.map)
     if args.limits is not None and not args.limits.exists():
         raise InputError("--limits: file not found", args.limits)
-    inputs = [args.measurements, args.map, args.vehicle, args.marks, *track_inputs(args.track)]
+    inputs = [None if stream else args.measurements, args.map, args.vehicle, args.marks, *track_inputs(args.track)]
     start = args.start
     if start is None:
         prof = args.track / VEL_PROFILE

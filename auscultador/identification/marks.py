@@ -33,9 +33,10 @@ class Marks:
         return len(self.t)
 
     @classmethod
-    def read(cls, path: str | Path, t: np.ndarray, encoder: np.ndarray) -> Marks:
+    def read(cls, path: str | Path, t: np.ndarray, encoder: np.ndarray, beyond_ok: bool = False) -> Marks:
         """Read a marks file; marks given by encoder reading are placed in time on the record (``t``,
-        ``encoder``: the zeroed reading).
+        ``encoder``: the zeroed reading). ``beyond_ok``: marks past the record's end are dropped, not refused
+        (a record still being written, ``identify --follow``).
 
         Raises
         ------
@@ -62,18 +63,22 @@ class Marks:
         bad = np.flatnonzero(sigma <= 0)
         if bad.size:
             raise cols.error(f"sigma must be positive, got {sigma[bad[0]]:g}", int(bad[0]), "sigma")
+        rows = np.arange(len(when))           # the file's rows (for messages) of the marks kept
+        if beyond_ok:
+            rows = np.flatnonzero(when <= (np.max(encoder) if by == "encoder" else t[-1]))
+            when, s, sigma = when[rows], s[rows], sigma[rows]
         if by == "encoder":
             inc = np.maximum.accumulate(encoder)
             out = np.flatnonzero((when < inc[0]) | (when > inc[-1]))
             if out.size:
                 raise cols.error(f"encoder reading {when[out[0]]:g} m is outside the record's "
-                                 f"{inc[0]:g} .. {inc[-1]:g} m", int(out[0]), "encoder")
+                                 f"{inc[0]:g} .. {inc[-1]:g} m", int(rows[out[0]]), "encoder")
             keep = np.r_[True, np.diff(inc) > 0]
             times = np.interp(when, inc[keep], t[keep])
         else:
             out = np.flatnonzero((when < t[0]) | (when > t[-1]))
             if out.size:
                 raise cols.error(f"time {when[out[0]]:g} s is outside the record's {t[0]:g} .. {t[-1]:g} s",
-                                 int(out[0]), "t")
+                                 int(rows[out[0]]), "t")
             times = when
         return cls(t=np.asarray(times, float), s=np.asarray(s, float), sigma=np.asarray(sigma, float), source=path)
