@@ -89,6 +89,9 @@ BAD_FIT_RMS, COLOURED_RATIO = 3.0, 4.0
 FAILURE_MARGIN, FAILURE_RAMP, MAX_FAILURES = 0.1, 0.05, 8
 #: Samples linearized and made into blocks at a time (the linearization's two threads take 1000 each).
 SECTION = 2000
+#: A step under this many ``tolerance`` s is one near the optimum: the encoder's "auto" test is made there, and the
+#: line search no longer judges it (see the loop).
+SETTLED = 50
 
 
 def _sections(n: int, size: int) -> list[tuple[int, int]]:
@@ -905,7 +908,13 @@ class Identifier:
             cost = self._cost(residual, state, state.amplitude)
             parts = dict(self._cost_parts)
             best_cost = None if best is None else self._cost(best[2], best[1], state.amplitude)
-            if best is not None and cost > best_cost * (1 + 1e-6):
+            if best is not None and cost > best_cost * (1 + 1e-6) and not (
+                    halvings == 0 and last_step < SETTLED * o.tolerance
+                    and not self._params_moved(unfiltered.params - best[3].params, factor=10.0)):
+                # (a step under SETTLED tolerances is taken whatever the cost says: the cost is the low-passed
+                # linearization point's, whose misfit of the estimate's shortest waves is most of it (100x the
+                # iterate's on a 12 m run) and moves by a percent from one iterate to the next however small the
+                # step; judged by it, converged runs stopped on a "rejected" step and were called failed)
                 if halvings < 2:
                     # the full step overshot: try half of it from the best iterate (a backtracking line search)
                     halvings += 1
@@ -994,7 +1003,7 @@ class Identifier:
             # "auto" decides on the encoder once the estimate has settled to within 1 mm (the step after the
             # first), once converged, or when the iterations run out before: a true-reading encoder is then
             # pinned with one or two iterations more
-            settled = it > 0 and step < 50 * o.tolerance
+            settled = it > 0 and step < SETTLED * o.tolerance
             if ((done or settled or it + 1 == limit) and "encoder" not in stats
                     and self._encoder_undetected(system, state, stats)):
                 # the encoder reads true: pinned there (by the test), converge on the nominal ones (a few more
@@ -1112,13 +1121,14 @@ class Identifier:
                            state.params[idx[1]], sd[1], *z)
         return pinned
 
-    def _params_moved(self, d: np.ndarray) -> bool:
-        """Whether a step moved a sensor parameter by more than a tenth of its prior σ (the encoder's scale and
-        offset by more than 2e-5 and 0.2 mm: they move every feature of a long run)."""
+    def _params_moved(self, d: np.ndarray, factor: float = 1.0) -> bool:
+        """Whether a step moved a sensor parameter by more than ``factor`` tenths of its prior σ (the encoder's
+        scale and offset by more than ``factor`` × 2e-5 and 0.2 mm: they move every feature of a long run)."""
         sig = np.where(self.sensor_prior.sigma > 0, self.sensor_prior.sigma, np.inf)
         tol = 0.1 * sig
         tol[sm.I_ENC_SCALE] = min(tol[sm.I_ENC_SCALE], 2e-5)
         tol[sm.I_ENC_OFFSET] = min(tol[sm.I_ENC_OFFSET], 2e-4)
+        tol = factor * tol
         return bool(np.any((np.abs(d) > tol) & self.sensor_prior.free))
 
     def _reweight(self, post: np.ndarray | None, it: int) -> None:
