@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.fft import irfft, next_fast_len, rfft
 
 from ..io.track_files import IRREGULARITY_NAMES, atomic_write_text
 from ..simulation.results import read_csv_columns
@@ -237,9 +238,11 @@ def odd_padded_filter(y: np.ndarray, ds: float, pad: int, mask) -> np.ndarray:
     head = 2 * y[:1] - y[pad:0:-1]
     tail = 2 * y[-1:] - y[-2:-pad - 2:-1]
     ext = np.concatenate([head, y, tail], axis=0)
-    nfft = 2 * len(ext)
+    # at least twice the extended record (no wrap-around), of a length whose factors are small: twice a length
+    # with a large prime factor made each transform 5-8x slower (a 40 m run's band σ: 12 s of its 47)
+    nfft = next_fast_len(2 * len(ext), real=True)
     k = np.fft.rfftfreq(nfft, ds)
-    return np.fft.irfft(np.fft.rfft(ext, nfft, axis=0) * mask(k)[:, None], nfft, axis=0)[pad:pad + n]
+    return irfft(rfft(ext, nfft, axis=0) * mask(k)[:, None], nfft, axis=0)[pad:pad + n]
 
 
 def compare(estimate: IdentificationResult, truth: np.ndarray, band: tuple[float, float] = (0.3, 2.5),
