@@ -220,10 +220,24 @@ class WorldSpec:
     @classmethod
     def preset(cls, name: str, seed: int = 0) -> WorldSpec:
         """A named world: ``as_assumed`` (white noise, constant biases), one of :data:`IMPERFECTIONS` alone on
-        top of it, ``misalignment_scale``, ``all``, or ``all_but_<imperfection>``."""
+        top of it, ``misalignment_scale``, ``all``, ``all_but_<imperfection>``, or imperfections joined by ``+``
+        (``lag+antialias``: those together on top of ``as_assumed``)."""
         base = cls(seed=seed)
         if name == "as_assumed":
             return base
+        if "+" in name:
+            # a combination on top of as_assumed, e.g. "lag+antialias" or "all_but_encoder+..." is refused:
+            # each piece is one imperfection or misalignment_scale (to find which together make an error)
+            on: dict = {}
+            for piece in name.split("+"):
+                if piece == "misalignment_scale":
+                    on.update(cls.ON["misalignment"], **cls.ON["scale"])
+                elif piece in IMPERFECTIONS:
+                    on.update(cls.ON[piece])
+                else:
+                    raise ValueError(f"unknown imperfection {piece!r} in world {name!r}: "
+                                     f"{', '.join(IMPERFECTIONS)} or misalignment_scale")
+            return replace(base, **on)
         if name == "misalignment_scale":
             return replace(base, **cls.ON["misalignment"], **cls.ON["scale"])
         if name in IMPERFECTIONS:

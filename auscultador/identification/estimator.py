@@ -138,13 +138,34 @@ class SensorBlocks:
         return [b for _, _, b in self]
 
 
-def encoder_jet(meas: Measurements, spacing: float) -> np.ndarray:
-    """(n, 3) the encoder's reading smoothed by a spline in time and its first two derivatives."""
+def encoder_jet(meas: Measurements, spacing: float, delay: float = 0.0) -> np.ndarray:
+    """(n, 3) the encoder's reading smoothed by a spline in time and its first two derivatives, at the samples'
+    times less ``delay`` s (:func:`delayed_jet`)."""
+    return delayed_jet(encoder_spline(meas, spacing), meas.t, delay)
+
+
+def encoder_spline(meas: Measurements, spacing: float) -> tuple[SplineBasis, np.ndarray]:
+    """The encoder's reading smoothed by a spline in time: its basis and coefficients."""
     t, enc = meas.t, meas.channels["encoder"]
     basis = SplineBasis(t[0], t[-1], spacing)
     ok = np.isfinite(enc)
-    c = basis.fit(t[ok], enc[ok])
-    return np.column_stack([basis.evaluate(c, t, nu)[:, 0] for nu in range(3)])
+    return basis, basis.fit(t[ok], enc[ok])
+
+
+def delayed_jet(spline: tuple[SplineBasis, np.ndarray], t: np.ndarray, delay: float) -> np.ndarray:
+    """(n, 3) the smoothed encoder reading and its two time derivatives at ``t − delay``: where the vehicle was
+    when the analog channels' samples stamped ``t`` were taken (the logger's delay, ``imu_lag``). Beyond the
+    record's ends (a delay of a few samples) the advance goes on at its end's velocity and acceleration: a
+    record that starts at rest stays at rest before it, one that ends moving keeps moving."""
+    basis, c = spline
+    t = np.asarray(t, dtype=float)
+    tq = t - float(delay)
+    tc = np.clip(tq, t[0], t[-1])
+    jet = np.column_stack([basis.evaluate(c, tc, nu)[:, 0] for nu in range(3)])
+    d = tq - tc                                  # zero inside the record
+    jet[:, 0] += jet[:, 1] * d + 0.5 * jet[:, 2] * d * d
+    jet[:, 1] += jet[:, 2] * d
+    return jet
 
 
 def advance_profile(jet: np.ndarray, t: np.ndarray, start: float, scale: float = 1.0,
@@ -239,7 +260,8 @@ class Identifier:
         for note in self.encoder_notes:
             logger.warning("%s", note)
         self.meas = measurements
-        self.encoder_jet = encoder_jet(measurements, o.encoder_spacing)
+        self._encoder_spline = encoder_spline(measurements, o.encoder_spacing)
+        self.encoder_jet = delayed_jet(self._encoder_spline, measurements.t, 0.0)
         self.profile = advance_profile(self.encoder_jet, measurements.t, self.start)
         lo, hi = design[0, 0] - Track.extension, design[-1, 0] + Track.extension   # rails continue (Track)
         behind, ahead = vehicle.footprint()
@@ -334,8 +356,7 @@ class Identifier:
     @property
     def weights(self) -> np.ndarray:
         """(n, 8) each sample's and channel's weight (1/σ, zero where missing, less where down-weighted)."""
-        shifted = getattr(self, "_shifted", True)       # the IMU's samples the delay leaves without a reading
-        return self.base_weights / self.noise_factor * self.robust * self.present * shifted
+        return self.base_weights / self.noise_factor * self.robust * self.present
 
     def nominal_run(self, irregularities: np.ndarray | None, params: np.ndarray | None = None):
         """The nominal run on the design with ``irregularities`` (trackIrr columns on the design grid, or
@@ -362,10 +383,19 @@ class Identifier:
                                   source=self.source)
         return VehicleModel(self.vehicle, track)
 
+    def _jet(self, params: np.ndarray | None) -> np.ndarray:
+        """The encoder's jet where the analog channels' samples were taken: ``imu_lag`` s before their stamps."""
+        delay = 0.0 if params is None else float(params[sm.I_IMU_LAG])
+        return self.encoder_jet if delay == 0.0 else delayed_jet(self._encoder_spline, self.meas.t, delay)
+
     def _profile(self, params: np.ndarray | None) -> np.ndarray:
-        """velProfile columns of the advance through the encoder's scale and offset ``params`` (``None``: exact)."""
+        """velProfile columns of the advance through the encoder's scale and offset and the logger's delay
+        ``params`` (``None``: exact). The delay enters here, not in the readings: a sample stamped t holds the
+        motion at t − τ, and the vehicle's dynamics do not depend on the time itself, so the motion driven by the
+        advance at t − τ is the motion τ later, with every sensitivity (slip, irregularities) exact and each
+        row still its own sample's."""
         return self.profile if params is None else advance_profile(
-            self.encoder_jet, self.meas.t, self.start, params[sm.I_ENC_SCALE], params[sm.I_ENC_OFFSET])
+            self._jet(params), self.meas.t, self.start, params[sm.I_ENC_SCALE], params[sm.I_ENC_OFFSET])
 
     def _solver(self, tight: bool = False) -> SolverOptions:
         """The nominal runs' solver options; ``tight``: a failed run's retry (tolerances a tenth, BDF order at most
@@ -637,7 +667,7 @@ class Identifier:
         n = len(residual)
         # the encoder acts through the advance and, as the irregularities ride with it, through their jets
         # at the contacts; the motion's sensitivities reach the readings through the IMU's scale and mount
-        adv = sm.advance_columns(groups.node_rows(self.encoder_jet))
+        adv = sm.advance_columns(groups.node_rows(self._jet(state.params)))
         kappa_scale = np.tile(np.repeat(state.params[sm.I_ENC_SCALE] ** np.arange(N_ORDERS, dtype=float),
                                         N_CHANNELS), N_CONTACTS)       # back to the track's jets
         extra_cols = extra_H = None
@@ -899,9 +929,10 @@ class Identifier:
             y_pred, J_params = sm.predict(y_nom, state.params, dt)
             if self.drift is not None:
                 y_pred = y_pred + self.drift.at_samples(state.drift)
-            # the IMU's delay is read off the measurements (sensor_model.advance_readings)
-            y_now, self._shifted = sm.advance_readings(self.y_meas, self.present, float(state.params[sm.I_IMU_LAG]), dt)
-            residual = (y_now - y_pred) * self.present * self._shifted
+            # the logger's delay is in the advance (_profile): the readings are taken as they are, each sample
+            # with its own white noise (read off the measurements by interpolation, a fractional delay halves
+            # the noise at half a sample and the fit chose that, not the delay: 5.4 ms for a true 10 ms)
+            residual = (self.y_meas - y_pred) * self.present
             cost = self._cost(residual, state, state.amplitude)
             parts = dict(self._cost_parts)
             best_cost = None if best is None else self._cost(best[2], best[1], state.amplitude)
@@ -959,7 +990,7 @@ class Identifier:
             new = _State(coeffs=state.coeffs + d_c, params=state.params + d_par, amplitude=amplitude,
                          drift=state.drift + d_drift)
             # the lag is a time constant: it stays ≥ 0
-            new.params[sm.I_LAGS] = np.maximum(new.params[sm.I_LAGS], 0.0)
+            new.params[sm.I_LAG] = max(new.params[sm.I_LAG], 0.0)
             # how far the estimate moved since the last iteration's (not from the smoothed linearization point)
             step = float(np.abs(basis.evaluate(new.coeffs - previous, s_out)).max())
             previous = new.coeffs
@@ -973,9 +1004,10 @@ class Identifier:
             stats["iterations"].append(record)
             log = logger.info if o.verbose else logger.debug
             log("iteration %d: cost %.6g, residual RMS after the step (σ) %s, step %.3g mm, prior amplitude %s, "
-                "encoder scale %.5f, start error %.4g m", it + 1, cost,
+                "encoder scale %.5f, start error %.4g m, logger delay %.3g ms", it + 1, cost,
                 " ".join(f"{c} {v:.2f}" for c, v in zip(FIT_CHANNELS, chan, strict=True)), step * 1e3,
-                np.round(new.amplitude, 2).tolist(), new.params[sm.I_ENC_SCALE], new.params[sm.I_ENC_OFFSET])
+                np.round(new.amplitude, 2).tolist(), new.params[sm.I_ENC_SCALE], new.params[sm.I_ENC_OFFSET],
+                1e3 * new.params[sm.I_IMU_LAG])
             moved_params = self._params_moved(new.params - state.params)
             state = solved = new
             # costs are comparable once the amplitudes and the weights have stopped changing

@@ -199,16 +199,17 @@ def advance_readings(y: np.ndarray, present: np.ndarray, tau: float, dt: float,
     """The measurements ``y`` (n, 8) with the six IMU channels read ``tau`` s later (linear interpolation between
     samples: no ringing around a spike), and where they are present: a shifted sample is missing if either of
     the two it comes from is, and past the end. ``tau`` ≤ 0 returns them as they are."""
-    if not tau > 0 or len(y) < 2:
+    if tau == 0 or not np.isfinite(tau) or len(y) < 2:
         return y, present.copy()
     n = len(y)
     m, a = divmod(float(tau) / dt, 1.0)
     k = np.arange(n) + int(m)
-    k0, k1 = np.minimum(k, n - 1), np.minimum(k + 1, n - 1)
+    k0, k1 = np.clip(k, 0, n - 1), np.clip(k + 1, 0, n - 1)
     out = y.copy()
     ok = present.copy()
     out[:, :ch] = (1 - a) * y[k0, :ch] + a * y[k1, :ch]
-    ok[:, :ch] = present[k0, :ch] & (present[k1, :ch] | (a == 0)) & (k + (a > 0) <= n - 1)[:, None]
+    ok[:, :ch] = (present[k0, :ch] & (present[k1, :ch] | (a == 0))
+                  & ((k >= 0) & (k + (a > 0) <= n - 1))[:, None])
     return np.where(ok, out, 0.0), ok
 
 
