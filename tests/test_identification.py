@@ -746,3 +746,65 @@ def test_a_real_idas_failure_on_a_wild_iterate_is_recovered_by_the_retry(twin, v
     np.testing.assert_allclose(x1[outer], x0[outer], rtol=0, atol=1e-12)
     assert np.abs(x1[inner]).max() < 1e-12
     assert np.abs(x1[:, 1]).max() < 0.05 * np.abs(x0[:, 1]).max(), (np.abs(x1[:, 1]).max(), np.abs(x0[:, 1]).max())
+
+
+def test_the_loggers_delay_is_the_motion_driven_by_the_advance_it_lags(vehicle):
+    """The logger's delay ``imu_lag`` enters the advance (``Estimator._profile``): a run driven by the encoder's
+    jet at t − τ reads, at t, what the undelayed run read at t − τ (the dynamics do not depend on time itself),
+    for every channel, with an exact τ of two samples; and the delay's column of ``predict`` (−ẏ) gives two
+    IDAS runs' difference for δτ = ±0.2 ms to 3 % (2.2 % on imu_az: what its 10–20 Hz content leaves of the
+    fourth-order stencil; 4.8 % with second-order differences). Reading the measurements later by interpolation
+    instead (the model before) halves white noise at half a sample, and the fit chose that: 5.4 ms for a true
+    10 ms."""
+    from auscultador.identification import Measurements
+    from auscultador.identification import sensor_model as sm
+    from auscultador.identification.estimator import advance_profile, delayed_jet, encoder_spline
+    from auscultador.sensors import ideal_readings
+    from auscultador.simulation import Simulator, SolverOptions
+    from auscultador.track import Track
+
+    design = curved_design(6.0, s_curve=2.5, l_clothoid=1.5, radius=15.0)
+    s = design[:, 0]
+    irr = np.zeros((len(s), 5))
+    irr[:, 0] = s
+    w = blend_weight(s, 1.3, 0.3)
+    irr[:, 1] = 1e-3 * w * np.sin(2 * np.pi * s / 0.6)
+    irr[:, 2] = 5e-4 * w * np.sin(2 * np.pi * s / 0.45)
+    irr[:, 4] = 1e-3 * w * np.cos(2 * np.pi * s / 0.9)
+    dt = 0.01
+    prof = smooth_start_profile(3.5, 1.2, 1.0, 0.5, dt=dt)
+    t = prof[:, 3]
+    enc = prof[:, 0] - 0.5
+    meas = Measurements(t=t, channels={"encoder": enc})
+    spline = encoder_spline(meas, 0.1)
+    names = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "lvdt", "inclinometer")
+
+    def readings(tau):
+        p = advance_profile(delayed_jet(spline, t, tau), t, 0.5)
+        model = au.VehicleModel(vehicle, Track.from_arrays(design, irr, p, blend=False))
+        res = Simulator(model, SolverOptions(rtol=1e-10, atol=1e-12, compiled=False)).run(t_end=t[-1], dt=dt)
+        return np.column_stack([ideal_readings(vehicle, res)[k] for k in names])
+
+    # before the record the vehicle stood at rest, after it it goes on: the jet's extrapolation
+    jet0, early, late = (delayed_jet(spline, t, d) for d in (0.0, 0.05, -0.05))
+    assert np.allclose(early[:5, 1:], [jet0[0, 1], 0.0], atol=1e-12) and abs(jet0[0, 1]) < 1e-3
+    assert np.allclose(early[:5, 0], jet0[0, 0] - jet0[0, 1] * (0.05 - t[:5]), atol=1e-12)
+    assert np.allclose(late[-1], [jet0[-1, 0] + 0.05 * jet0[-1, 1], jet0[-1, 1], 0.0], atol=1e-12)
+    assert np.allclose(early[10:], np.column_stack([spline[0].evaluate(spline[1], t[10:] - 0.05, nu)[:, 0]
+                                                     for nu in range(3)]), atol=1e-12)
+    y0, y2 = readings(0.0), readings(2 * dt)
+    for j, name in enumerate(names):
+        scale = np.sqrt(np.mean(y0[:, j] ** 2)) + 1e-12
+        # past the record's first 0.1 s, where the spline's edge and the rest before it meet
+        assert np.abs(y2[12:, j] - y0[10:-2, j]).max() < 1e-3 * scale, name
+    h = 2e-4
+    params = np.zeros(sm.N_PARAMETERS)
+    params[sm.I_ENC_SCALE] = 1.0
+    _, J = sm.predict(y0, params, dt)
+    actual = 0.5 * (readings(h) - readings(-h))[10:]
+    rel = {}
+    for j, name in enumerate(names):
+        scale = np.sqrt(np.mean(actual[:, j] ** 2))
+        assert scale > 0, name
+        rel[name] = np.sqrt(np.mean((J[10:, j, sm.I_IMU_LAG] * h - actual[:, j]) ** 2)) / scale
+    assert max(rel.values()) < 0.03, rel

@@ -164,22 +164,20 @@ def test_marks_file_by_time_and_by_encoder(tmp_path):
         Marks.read(tmp_path / "d.csv", t, enc)
 
 
-def test_imu_delay_reads_the_measurements_later_and_its_column_is_the_readings_rate():
-    """advance_readings reads every analog channel τ later (a sine to the interpolation's error) and marks what runs
-    past the end missing; predict's column for the delay is −ẏ, what the residual gains."""
+def test_the_delays_column_is_minus_the_readings_rate_to_fourth_order():
+    """predict's column for the logger's delay is −ẏ (the readings of the motion δτ later): against the exact
+    derivative of sines of 1.5 and 12 Hz at 100 Hz, to the fourth-order stencil's ω⁴dt⁴/30 (0.4 % at 12 Hz,
+    where second-order differences are 4.6 % low); every analog channel, none of the others."""
     from auscultador.identification import sensor_model as sm
 
-    dt, tau = 0.01, 0.0137
+    dt = 0.01
     t = np.arange(0, 2, dt)
-    y = np.column_stack([np.sin(2 * np.pi * 1.5 * t + c) for c in range(8)])
-    present = np.ones_like(y, dtype=bool)
-    present[50, 2] = False
-    out, ok = sm.advance_readings(y, present, tau, dt)
-    inner = slice(0, len(t) - 3)
-    expected = np.sin(2 * np.pi * 1.5 * (t[:, None] + tau) + np.arange(8))
-    np.testing.assert_allclose(out[inner][ok[inner]], expected[inner][ok[inner]], atol=3e-3)
-    assert not ok[-1].any()
-    assert not ok[49, 2] and not ok[48, 2] and ok[51, 2]          # 1.37 samples later: 49 and 48 read 50
+    f = np.where(np.arange(8) % 2 == 0, 1.5, 12.0)
+    y = np.sin(2 * np.pi * f * t[:, None] + np.arange(8))
     params = sm.SensorPrior.from_vehicle(au.load_vehicle(), (0.5, 0.05, 0.02)).mean.copy()
     yp, J = sm.predict(y, params, dt)
-    np.testing.assert_allclose(J[1:-1, :, sm.I_IMU_LAG], -np.gradient(yp, dt, axis=0)[1:-1])
+    exact = 2 * np.pi * f * np.cos(2 * np.pi * f * t[:, None] + np.arange(8))
+    err = np.abs(-J[2:-2, :, sm.I_IMU_LAG] - exact[2:-2]).max(axis=0) / (2 * np.pi * f)
+    assert np.all(err < 1.2 * (2 * np.pi * f * dt) ** 4 / 30 + 1e-9), err
+    assert not np.any(J[:, :, sm.I_IMU_LAG][:, sm.DELAYED:])
+    assert np.all(err[f > 10] > 0.05 * (2 * np.pi * 12 * dt) ** 2 / 6)   # 2nd-order differences would fail

@@ -155,16 +155,17 @@ def encoder_spline(meas: Measurements, spacing: float) -> tuple[SplineBasis, np.
 def delayed_jet(spline: tuple[SplineBasis, np.ndarray], t: np.ndarray, delay: float) -> np.ndarray:
     """(n, 3) the smoothed encoder reading and its two time derivatives at ``t − delay``: where the vehicle was
     when the analog channels' samples stamped ``t`` were taken (the logger's delay, ``imu_lag``). Beyond the
-    record's ends (a delay of a few samples) the advance goes on at its end's velocity and acceleration: a
-    record that starts at rest stays at rest before it, one that ends moving keeps moving."""
+    record's ends (a delay of a few samples) the advance goes on at its end's velocity: a record that starts
+    at rest stays at rest before it, one that ends moving keeps moving (not at the spline's end acceleration,
+    an artefact of its edge)."""
     basis, c = spline
     t = np.asarray(t, dtype=float)
     tq = t - float(delay)
     tc = np.clip(tq, t[0], t[-1])
     jet = np.column_stack([basis.evaluate(c, tc, nu)[:, 0] for nu in range(3)])
     d = tq - tc                                  # zero inside the record
-    jet[:, 0] += jet[:, 1] * d + 0.5 * jet[:, 2] * d * d
-    jet[:, 1] += jet[:, 2] * d
+    jet[:, 0] += jet[:, 1] * d
+    jet[d != 0, 2] = 0.0
     return jet
 
 

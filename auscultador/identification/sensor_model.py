@@ -9,10 +9,11 @@ Global sensor parameters (the dense border of the estimation problem, :class:`Se
 - the IMU's mounting misalignment θ (three small angles): a vector v of body 3's axes reads R(θ)ᵀ v in the
   IMU's, R the rotation by the vector θ (accelerometers and gyroscopes share the mount);
 - the inclinometer's own first-order lag, time constant τ (reading' = (true − reading) / τ), and one delay
-  common to the six IMU channels (the logger's anti-alias filter delays them all alike: in the band the track
-  is surveyed in, a low-pass acts as its group delay). The delay is taken out of the measurements
-  (:func:`advance_readings` reads them τ later) rather than put into the prediction: so it reaches everything the
-  readings hold, the short waves and the step's own content, not only the nominal run's readings;
+  common to every analog channel, ``imu_lag`` (the logger's anti-alias filter delays them all alike against the
+  encoder, which counts pulses: in the band the track is surveyed in, a low-pass acts as its group delay). The
+  delay is put into the advance (``estimator._profile``: the motion is driven by the encoder's reading at
+  t − τ), so every sensitivity of a sample stays its own and exact, and the readings keep their white noise
+  (read off the measurements by interpolation, half a sample's delay halved the noise, and the fit chose that);
 - the encoder's scale κ and the start mark's error o: the advance of G2 is s_V(t) = start + o + κ·e(t), e the
   encoder's (smoothed) reading.
 
@@ -156,7 +157,7 @@ def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarra
     n = len(y_nom)
     TA, TG = imu_transform(params)
     y = np.empty_like(y_nom)
-    # the IMU's delay acts on the measurements (advance_readings), not here
+    # the logger's delay acts through the advance (estimator._profile), not here
     fa, wg = y_nom[:, ACC], y_nom[:, GYR]
     y[:, ACC] = fa @ TA.T
     y[:, GYR] = wg @ TG.T
@@ -186,31 +187,23 @@ def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarra
         J[:, ACC, col] = (fa @ d.T) * (1 + k[:3])
         J[:, GYR, col] = (wg @ d.T) * (1 + k[3:])
     h = max(1e-4, 1e-3 * tau)
-    # the residual is advance_readings(y_meas, τ) − y: reading the measurements δτ later adds ẏ δτ to it
+    # the readings of the motion δτ later (the advance lags, estimator._profile): −ẏ δτ
     if n > 1:
-        J[:, :DELAYED, I_IMU_LAG] = -np.gradient(y[:, :DELAYED], dt, axis=0)
+        J[:, :DELAYED, I_IMU_LAG] = -time_derivative(y[:, :DELAYED], dt)
     J[:, INC, I_LAG] = (first_order_lag(y_nom[:, INC], tau + h, dt) - first_order_lag(y_nom[:, INC], max(tau - h, 0),
                                                                                       dt)) / (tau + h - max(tau - h, 0))
     return y, J
 
 
-def advance_readings(y: np.ndarray, present: np.ndarray, tau: float, dt: float,
-                ch: int = 8) -> tuple[np.ndarray, np.ndarray]:
-    """The measurements ``y`` (n, 8) with the six IMU channels read ``tau`` s later (linear interpolation between
-    samples: no ringing around a spike), and where they are present: a shifted sample is missing if either of
-    the two it comes from is, and past the end. ``tau`` ≤ 0 returns them as they are."""
-    if tau == 0 or not np.isfinite(tau) or len(y) < 2:
-        return y, present.copy()
-    n = len(y)
-    m, a = divmod(float(tau) / dt, 1.0)
-    k = np.arange(n) + int(m)
-    k0, k1 = np.clip(k, 0, n - 1), np.clip(k + 1, 0, n - 1)
-    out = y.copy()
-    ok = present.copy()
-    out[:, :ch] = (1 - a) * y[k0, :ch] + a * y[k1, :ch]
-    ok[:, :ch] = (present[k0, :ch] & (present[k1, :ch] | (a == 0))
-                  & ((k >= 0) & (k + (a > 0) <= n - 1))[:, None])
-    return np.where(ok, out, 0.0), ok
+def time_derivative(y: np.ndarray, dt: float) -> np.ndarray:
+    """d/dt of ``y`` (n, …) sampled every ``dt``: fourth-order central differences inside, second order at the
+    two samples of each end. Second-order central differences alone are 6 % low at 10 Hz at 100 Hz sampling
+    (ω²dt²/6), and the IMU's readings hold that much; these are 0.5 % low there (ω⁴dt⁴/30)."""
+    y = np.asarray(y, dtype=float)
+    out = np.gradient(y, dt, axis=0, edge_order=2 if len(y) > 2 else 1)
+    if len(y) >= 5:
+        out[2:-2] = (y[:-4] - 8 * y[1:-3] + 8 * y[3:-1] - y[4:]) / (12 * dt)
+    return out
 
 
 def map_motion_rows(H: np.ndarray, params: np.ndarray) -> np.ndarray:
