@@ -72,14 +72,18 @@ class IdentificationOptions:
         On the 40 m world benchmark with 0.5° of
         mount and 1 % scale errors: all six held 0.044 / 0.056 / 0.10 mm (alignment, vertical, cross level),
         all free 0.015 / 0.020 / 0.037, these three held 0.0146 / 0.0125 / 0.0038, as with true sensors. ``imu_lag``
-        is the logger's delay on every analog channel (its anti-alias filter), read off the measurements
-        (:func:`.sensor_model.advance_readings`); free, on the 40 m world benchmark at 1.2 m/s with a 4th-order
-        Butterworth before the logger (10 ms group delay): alignment / vertical / cross level / gauge 0.0195 /
-        0.0268 / 0.044 / 0.0077 -> 0.0139 / 0.0174 / 0.019 / 0.0051 mm, true-reading sensors unchanged
-        (0.0145 / 0.0129 / 0.0041 / 0.0039), but an inclinometer's own 40 ms lag then shares with it (cross
-        level 0.0075 -> 0.0100 mm) and with every imperfection at once nothing is gained (0.0396 / 0.0424 /
-        0.043 -> 0.0408 / 0.0469 / 0.043): held by default. ``identify --estimate-scale-factors`` frees the three
-        scales.
+        is the logger's delay on every analog channel against the encoder (its anti-alias filter), carried by
+        the advance (the motion is driven by the encoder's reading τ earlier: ``Estimator._profile``). Free, on
+        the 40 m world benchmark at 1.2 m/s with a 4th-order Butterworth before the logger (10.05 ms group
+        delay) it is found at 9.2 ± 0.7 ms and alignment / vertical / cross level / gauge go 0.0195 / 0.0269 /
+        0.0439 / 0.0077 -> 0.0127 / 0.0127 / 0.0059 / 0.0042 mm (read off the measurements by interpolation, as
+        before, it came out at 5.4 ms and cross level 0.019: half a sample's interpolation halves white noise,
+        and the fit chose that); true-reading sensors 0.0039 -> 0.0042 (−0.4 ± 0.7 ms). Held by default all
+        the same: with an inclinometer's own 40 ms lag it comes out at −1.8 ± 0.6 ms (the inclinometer's
+        sensitivities are not lagged, :func:`.sensor_model.map_motion_rows`) and cross level goes 0.0076 ->
+        0.0115 mm, and with every imperfection at once it gains little (0.0433 -> 0.0417: the encoder's scale
+        and start, estimated there, put the features 2 cm off; benchmarks/README). ``identify
+        --estimate-scale-factors`` frees the three scales.
     estimate_encoder
         Estimate the encoder's scale (a worn or mis-sized wheel) and the start mark's error: ``True``, ``False``
         or ``"auto"``: estimate them, and if both come out within ``encoder_threshold`` σ of a true reading
