@@ -240,3 +240,18 @@ def test_benchmark_sigma_figures_and_pooling():
     assert pool["w"]["alignment"]["all"]["sigma_ratio"] == pytest.approx(np.sqrt(5.0), rel=0.05)
     assert pool["w"]["alignment"]["0.3-2.5"] is None
     assert not pool["w"]["alignment"]["all"]["pass"] and list(pool)[-1] == "ALL"
+
+
+def test_imperfections_joined_by_plus_are_those_together_on_true_sensors():
+    """``a+b`` is as_assumed with a's and b's settings (to find which imperfections together make an error);
+    ``all`` is every one joined; an unknown piece is named."""
+    both = WorldSpec.preset("lag+antialias", seed=3)
+    assert both.lag == {"inclinometer": 0.04} and both.antialias == (4, 0.4)
+    assert both.coloured == 0.0 and both.encoder_wear == 0.0 and both.seed == 3
+    assert WorldSpec.preset("misalignment_scale+bias_drift") == replace(
+        WorldSpec.preset("misalignment_scale"), bias_drift=1.0)
+    assert WorldSpec.preset("+".join(("misalignment_scale", "bias_drift", "coloured", "vibration", "lag",
+                                      "spikes", "dropouts", "quantization", "antialias", "lvdt_offset",
+                                      "encoder"))) == WorldSpec.preset("all")
+    with pytest.raises(ValueError, match="'wobble'"):
+        WorldSpec.preset("lag+wobble")
