@@ -808,3 +808,25 @@ def test_the_loggers_delay_is_the_motion_driven_by_the_advance_it_lags(vehicle):
         assert scale > 0, name
         rel[name] = np.sqrt(np.mean((J[10:, j, sm.I_IMU_LAG] * h - actual[:, j]) ** 2)) / scale
     assert max(rel.values()) < 0.03, rel
+
+
+def test_the_vehicles_friction_is_estimated_where_the_guide_follows_a_curve(tmp_path, vehicle):
+    """A vehicle whose support wheel grips 10 % less than its file says: vehicle_friction reads it (the column is
+    a difference of the nominal run, so this is the only check that it has the sign and size of the physics)."""
+    design = curved_design(10.0, s_curve=2.5, l_clothoid=1.5, radius=8.0)
+    s = design[:, 0]
+    irr = sine_irregularities(s, 3e-4)
+    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
+    write_track(tmp_path / "track", design, irr, smooth_start_profile(8.0, 1.1, 1.5, 0.5))
+    true = vehicle.scaled(friction=0.9)
+    model = au.VehicleModel(true, au.load_track(tmp_path / "track", blend=False))
+    res = au.simulate(model, options=au.SolverOptions(rtol=1e-8, atol=1e-10, compiled=False))
+    add_sensor_columns(model, res, noise=True, seed=9)
+    write_measurements(res, tmp_path / "m.csv")
+    (tmp_path / "design").mkdir()
+    shutil.copy(tmp_path / "track" / "trackInput.txt", tmp_path / "design" / "trackInput.txt")
+    est = identify(tmp_path / "m.csv", tmp_path / "design", start=0.5, vehicle=vehicle,
+                   options=IdentificationOptions(verbose=False, uncertainty=False))
+    f = est.stats["sensor_parameters"]["vehicle_friction"]
+    assert f["estimated"] and f["sigma"] < 0.3 * f["prior_sigma"]         # the data, not the prior
+    assert abs(f["value"] - (-0.1)) < 3 * f["sigma"] + 0.01, f

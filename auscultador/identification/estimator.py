@@ -89,6 +89,9 @@ BAD_FIT_RMS, COLOURED_RATIO = 3.0, 4.0
 FAILURE_MARGIN, FAILURE_RAMP, MAX_FAILURES = 0.1, 0.05, 8
 #: Samples linearized and made into blocks at a time (the linearization's two threads take 1000 each).
 SECTION = 2000
+#: The relative change of the vehicle's friction its column is differenced over (the vehicle file's tolerance is
+#: 10 %: the response is close to linear over it).
+FRICTION_STEP = 0.05
 #: A step under this many ``tolerance`` s is one near the optimum: the encoder's "auto" test is made there, and the
 #: line search no longer judges it (see the loop).
 SETTLED = 50
@@ -318,6 +321,7 @@ class Identifier:
         self.excluded = np.zeros(len(measurements.t), dtype=bool)
         self.failures: list[dict] = []
         self._held: np.ndarray | None = None       # the last nominal run's rows held, not integrated
+        self._friction: np.ndarray | None = None   # (n, 8) the readings' sensitivity to vehicle_friction
         self._attempt = (-1, 0)          # (iteration, try) of the nominal run under way (the test hook)
 
     # ---- pieces of an iteration ---------------------------------------------------------------------------
@@ -380,6 +384,27 @@ class Identifier:
         if len(res) != n:
             raise SimulationError(f"the nominal run has {len(res)} rows for {n} measurements")
         return model, res
+
+    def _friction_column(self, model: VehicleModel, y_pred: np.ndarray, state: _State, dt: float) -> np.ndarray | None:
+        """(n, 8) d(reading)/d(vehicle_friction): the first nominal run again, its vehicle's friction moved by
+        :data:`FRICTION_STEP`, interpreted (a vehicle compiled for one difference would cost more than it saves).
+        ``None`` (and the friction held) if that run fails."""
+        t0 = time.perf_counter()
+        moved = self.vehicle.scaled(friction=1.0 + FRICTION_STEP)
+        try:
+            res = self._integrate(Simulator(VehicleModel(moved, model.track), replace(self._solver(), compiled=False)),
+                                  0, len(self.meas.t))
+        except (SimulationError, AuscultadorError, RuntimeError) as exc:
+            logger.warning("the vehicle's friction is held at the file's: its nominal run failed (%s)",
+                           _first_line(exc))
+            self.sensor_prior.free[sm.I_FRICTION] = False
+            self.param_precision = self.sensor_prior.precision()
+            return None
+        finally:
+            self.timing["nominal"] += time.perf_counter() - t0
+        ideal = ideal_readings(moved, res)
+        y_moved, _ = sm.predict(np.column_stack([ideal[c] for c in FIT_CHANNELS]), state.params, dt)
+        return (y_moved - y_pred) / FRICTION_STEP
 
     def _nominal_model(self, irregularities: np.ndarray | None, params: np.ndarray | None) -> VehicleModel:
         """The vehicle on the design with ``irregularities``, driven by the encoder's advance (``params``)."""
@@ -931,6 +956,12 @@ class Identifier:
             ideal = ideal_readings(self.vehicle, res)
             y_nom = np.column_stack([ideal[c] for c in FIT_CHANNELS])
             y_pred, J_params = sm.predict(y_nom, state.params, dt)
+            if it == 0 and self.sensor_prior.free[sm.I_FRICTION]:
+                self._friction = self._friction_column(model, y_pred, state, dt)
+            if self._friction is not None:
+                # the vehicle's friction to first order about the file's (the nominal runs keep the file's)
+                J_params[:, :, sm.I_FRICTION] = self._friction
+                y_pred = y_pred + self._friction * state.params[sm.I_FRICTION]
             if self.drift is not None:
                 y_pred = y_pred + self.drift.at_samples(state.drift)
             # the logger's delay is in the advance (_profile): the readings are taken as they are, each sample

@@ -15,7 +15,12 @@ Global sensor parameters (the dense border of the estimation problem, :class:`Se
   t − τ), so every sensitivity of a sample stays its own and exact, and the readings keep their white noise
   (read off the measurements by interpolation, half a sample's delay halved the noise, and the fit chose that);
 - the encoder's scale κ and the start mark's error o: the advance of G2 is s_V(t) = start + o + κ·e(t), e the
-  encoder's (smoothed) reading.
+  encoder's (smoothed) reading;
+- one parameter of the vehicle rather than of its sensors, ``vehicle_friction``: the support wheel's friction
+  coefficient relative to the vehicle file's (μ(1 + f)). It sets how the guide's yaw follows a curve, which is
+  what places the curves and so the encoder's scale: a 5 % error biased the scale by 0.12 % on a 120 m run. Its
+  column is a finite difference of the nominal run (:meth:`.estimator.Identifier._friction_column`), not of
+  :func:`predict`, which leaves it zero.
 
 Each has a Gaussian prior from the vehicle file's ``[sensors.model]`` (datasheet defaults,
 :data:`auscultador.vehicle.parameters.SENSOR_MODEL_DEFAULTS`). :func:`predict` gives the readings of the
@@ -38,11 +43,11 @@ BIAS_CHANNELS = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "in
 #: The global parameters, in the border's order (the biases first, as before this model existed).
 NAMES = (*(f"bias_{c}" for c in BIAS_CHANNELS), "lvdt_offset", *(f"scale_{c}" for c in CHANNELS[:6]),
          "misalignment_x", "misalignment_y", "misalignment_z", "inclinometer_lag", "encoder_scale",
-         "encoder_offset", "imu_lag")
+         "encoder_offset", "imu_lag", "vehicle_friction")
 UNITS = {**{f"bias_{c}": u for c, u in zip(BIAS_CHANNELS, ["m/s^2"] * 3 + ["rad/s"] * 3 + ["rad"], strict=True)},
          "lvdt_offset": "m", **{f"scale_{c}": "1" for c in CHANNELS[:6]}, "misalignment_x": "rad",
          "misalignment_y": "rad", "misalignment_z": "rad", "inclinometer_lag": "s", "encoder_scale": "1",
-         "encoder_offset": "m", "imu_lag": "s"}
+         "encoder_offset": "m", "imu_lag": "s", "vehicle_friction": "1"}
 INDEX = {n: i for i, n in enumerate(NAMES)}
 N_PARAMETERS = len(NAMES)
 I_BIAS = np.arange(len(BIAS_CHANNELS))
@@ -51,6 +56,7 @@ I_MIS = np.array([INDEX[f"misalignment_{a}"] for a in "xyz"])
 I_LAG, I_ENC_SCALE, I_ENC_OFFSET = INDEX["inclinometer_lag"], INDEX["encoder_scale"], INDEX["encoder_offset"]
 I_LVDT = INDEX["lvdt_offset"]
 I_IMU_LAG = INDEX["imu_lag"]
+I_FRICTION = INDEX["vehicle_friction"]
 #: The lag parameters (time constants, kept ≥ 0).
 I_LAGS = np.array([I_LAG, I_IMU_LAG])
 #: Row of each fitted channel's bias parameter (−1: none), and the rows of the two IMU triads.
@@ -87,6 +93,7 @@ class SensorPrior:
         sig[I_IMU_LAG] = m["imu_lag_sigma"]
         sig[I_ENC_SCALE] = m["encoder_scale_sigma"]
         sig[I_ENC_OFFSET] = m["encoder_offset_sigma"] if start_sigma is None else start_sigma
+        sig[I_FRICTION] = m.get("friction_sigma", 0.0)
         free = sig > 0
         if not estimate:
             held = np.ones(N_PARAMETERS, dtype=bool)

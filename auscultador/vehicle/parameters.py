@@ -67,6 +67,7 @@ SENSOR_MODEL_DEFAULTS = {
     "imu_lag_sigma": 0.02,                  # s: the logger's delay on every analog channel (anti-alias filter)
     "encoder_scale_sigma": 0.01,            # 1 (1 %: a worn or mis-sized wheel)
     "encoder_offset_sigma": 0.05,           # m: the start mark's tolerance
+    "friction_sigma": 0.1,                  # 1: the support wheel's friction coefficient, relative (rail condition)
 }
 
 
