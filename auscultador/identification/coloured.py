@@ -227,9 +227,11 @@ def retained_share(system, layout, blocks, mask: np.ndarray, dt: float, rng: np.
     n = len(mask)
     rows = _Rows(blocks, layout.n_A + layout.n_bias)
     share = np.maximum(mask.mean(axis=0), 1e-9)
-    eps = rng.standard_normal((n, N_Y, draws)) * mask[:, :, None]
-    left = eps - rows.apply(_solve_ids(system, layout, rows.gather(eps))) * mask[:, :, None]
-    kept = sum(_psd(left[:, :, k], dt, nperseg)[1] for k in range(draws))
+    eps = rng.standard_normal((n, N_Y, draws))
+    eps *= mask[:, :, None]
+    d = _solve_ids(system, layout, rows.gather(eps))
+    # the residuals a draw at a time: (n, 8, draws) arrays beyond the draws themselves are 0.15 GB each at 2 km
+    kept = sum(_psd(eps[:, :, k] - rows.apply(d[:, k:k + 1])[:, :, 0] * mask, dt, nperseg)[1] for k in range(draws))
     return np.maximum(kept / draws / share[None, :], 1e-12)
 
 
@@ -358,6 +360,20 @@ def shaped_noise(rng: np.random.Generator, n: int, f: np.ndarray, excess: np.nda
     return out
 
 
+def _gather_shaped(rows: _Rows, rng: np.random.Generator, n: int, f: np.ndarray, excess: np.ndarray, dt: float,
+                   mask: np.ndarray, k: int) -> np.ndarray:
+    """Jᵀ η (unknowns, k) for ``k`` draws of :func:`shaped_noise`, a draw at a time: the draws are solved for
+    together, but only one draw's (n, 8) noise is alive (the k of a 2 km run would be 0.4 GB)."""
+    out = None
+    for j in range(k):
+        eta = shaped_noise(rng, n, f, excess, dt) * mask
+        g = rows.gather(eta[:, :, None])[:, 0]
+        if out is None:
+            out = np.empty((len(g), k))
+        out[:, j] = g
+    return out
+
+
 def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: float, evaluate, bands: dict,
                 band_pass, rng: np.random.Generator, draws: int = 60) -> tuple[np.ndarray, dict] | None:
     """The σ the noise's excess over the model adds, unfiltered (n_s, 4) and per band ``{name: (n_s, 4)}``,
@@ -373,11 +389,10 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
     acc = None
     acc_b = {}
     nc, ne = 2 * layout.n_t, layout.extra0
-    chunk = 5                   # draws at a time: (n, 8, 5) noise and the output grid × 20 columns alive
+    chunk = 5                   # draws solved at a time: the output grid × 20 columns alive
     for k0 in range(0, draws, chunk):
         k = min(chunk, draws - k0)
-        eta = np.stack([shaped_noise(rng, n, spectrum["f"], excess, dt) for _ in range(k)], axis=2)
-        d = _solve_ids(system, layout, rows.gather(eta * mask[:, :, None]))
+        d = _solve_ids(system, layout, _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask, k))
         # all k draws' coefficients side by side: (n_b, 4k), channel-major, so each call serves the chunk
         x = evaluate(d[nc:ne].reshape(layout.basis.n, N_CHANNELS * k))
         sq = np.sum(x.reshape(len(x), N_CHANNELS, k) ** 2, axis=2)
@@ -404,7 +419,6 @@ def extra_border_covariance(system, layout, blocks, spectrum: dict, mask: np.nda
     chunk = 20
     for k0 in range(0, draws, chunk):
         k = min(chunk, draws - k0)
-        eta = np.stack([shaped_noise(rng, n, spectrum["f"], excess, dt) for _ in range(k)], axis=2)
-        b = _solve_ids(system, layout, rows.gather(eta * mask[:, :, None]))[layout.n_A:]
+        b = _solve_ids(system, layout, _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask, k))[layout.n_A:]
         acc += b @ b.T
     return acc / draws

@@ -896,7 +896,7 @@ class Identifier:
                 break
             ideal = ideal_readings(self.vehicle, res)
             y_nom = np.column_stack([ideal[c] for c in FIT_CHANNELS])
-            y_pred, J_params = sm.predict(y_nom, state.params, dt)
+            y_pred, J_params = sm.predict_rows(y_nom, state.params, dt)     # rows made per section
             if self.drift is not None:
                 y_pred = y_pred + self.drift.at_samples(state.drift)
             # the IMU's delay is read off the measurements (sensor_model.advance_readings)

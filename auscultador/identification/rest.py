@@ -125,7 +125,8 @@ class RestGroups:
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The nodes' rows: weighted mean residual (m, 8), weight √(Σ w²) (m, 8), and the weighted mean of
         per-sample Jacobian rows ``J`` (n, 8, k) (the sensor model's, which lags may still move at the start of
-        a standstill) (m, 8, k). ``residual`` (n, 8) unweighted, ``weights`` (n, 8) 1/σ."""
+        a standstill) (m, 8, k), as a :class:`NodeJacobian` (rows made on indexing). ``residual`` (n, 8)
+        unweighted, ``weights`` (n, 8) 1/σ."""
         if not self.condensed:
             return residual, weights, J
         m = self.n_nodes
@@ -133,12 +134,7 @@ class RestGroups:
         W2 = _sum_by(self.node, w2, m)
         safe = np.where(W2 > 0, W2, 1.0)
         r = _sum_by(self.node, w2 * residual, m) / safe
-        Jn = _sum_by(self.node, w2[:, :, None] * J, m) / safe[:, :, None]
-        # a channel missing in every sample of a node: its representative's row (weight zero anyway)
-        gone = W2 <= 0
-        if gone.any():
-            Jn[gone] = J[self.rep][gone]
-        return r, np.sqrt(W2), Jn
+        return r, np.sqrt(W2), NodeJacobian(self, J, w2, W2)
 
     def spread_rows(self, residual: np.ndarray, weights: np.ndarray, J: np.ndarray, r_node: np.ndarray,
                     J_node: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -193,6 +189,46 @@ class RestGroups:
         big = self.count > 1
         return {"samples": int(len(self.node)), "nodes": int(self.n_nodes), "groups": int(big.sum()),
                 "samples_condensed": int(self.count[big].sum()), "rest_time": float(self.count[big].sum() * dt)}
+
+
+class NodeJacobian:
+    """The nodes' w²-weighted mean rows (m, 8, k) of a per-sample Jacobian ``J`` (n, 8, k), made on indexing
+    (``Jn[lo:hi]``, ``Jn[index_array]``) from their samples' rows: ``J`` may itself make its rows when asked
+    (:class:`.sensor_model.ParameterJacobian`), and a long run's (m, 8, k) need never be whole. A channel
+    missing in every sample of a node takes its representative's row (its weight is zero anyway)."""
+
+    def __init__(self, groups: RestGroups, J, w2: np.ndarray, W2: np.ndarray):
+        self.groups, self.J, self.w2, self.W2 = groups, J, w2, W2
+        node = groups.node
+        self.first = np.r_[np.flatnonzero(np.r_[True, node[1:] != node[:-1]]), len(node)]
+        self.shape = (groups.n_nodes, *J.shape[1:])
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, idx) -> np.ndarray:
+        m = self.shape[0]
+        if isinstance(idx, slice) and idx.step in (None, 1):
+            lo, hi, _ = idx.indices(m)
+            hi = max(hi, lo)
+            u, inv = np.arange(lo, hi), None
+            samples = slice(int(self.first[lo]), int(self.first[hi]))
+            starts = self.first[lo:hi] - self.first[lo]
+        else:
+            u, inv = np.unique(np.arange(m)[idx], return_inverse=True)
+            count = self.first[u + 1] - self.first[u]
+            starts = np.r_[0, np.cumsum(count)[:-1]]
+            samples = np.repeat(self.first[u] - starts, count) + np.arange(int(count.sum()))
+        if not len(u):
+            return np.zeros((0, *self.shape[1:]))
+        w2 = self.w2[samples]
+        out = np.add.reduceat(w2[:, :, None] * self.J[samples], starts, axis=0)
+        W2 = self.W2[u]
+        out /= np.where(W2 > 0, W2, 1.0)[:, :, None]
+        gone = W2 <= 0
+        if gone.any():
+            out[gone] = self.J[self.groups.rep[u]][gone]
+        return out if inv is None else out[inv.ravel()]
 
 
 @dataclass(frozen=True)

@@ -153,7 +153,13 @@ def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarra
     """Readings of a motion whose ideal readings are ``y_nom`` (n, 8) through the parameters ``params``, and
     their Jacobian (n, 8, N_PARAMETERS) with respect to the parameters (the encoder's columns are zero here:
     they act through the advance, :func:`encoder_columns`)."""
-    n = len(y_nom)
+    y, J = predict_rows(y_nom, params, dt)
+    return y, J[:]
+
+
+def predict_rows(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarray, ParameterJacobian]:
+    """:func:`predict` with the Jacobian as a :class:`ParameterJacobian`, whose rows are made when asked for:
+    the dense (n, 8, N_PARAMETERS) of a 2 km run would be 0.4 GB, mostly zeros."""
     TA, TG = imu_transform(params)
     y = np.empty_like(y_nom)
     # the IMU's delay acts on the measurements (advance_readings), not here
@@ -164,34 +170,57 @@ def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarra
     tau = max(float(params[I_LAG]), 0.0)
     y[:, INC] = first_order_lag(y_nom[:, INC], tau, dt)
     y[:, BIAS_OF_CHANNEL >= 0] += params[BIAS_OF_CHANNEL[BIAS_OF_CHANNEL >= 0]]
-    J = np.zeros((n, 8, N_PARAMETERS))
-    for row, b in enumerate(BIAS_OF_CHANNEL):
-        if b >= 0:
-            J[:, row, b] = 1.0
-    J[:, LVDT, I_LVDT] = 1.0
-    Rt = rotation(params[I_MIS]).T
-    ra, rg = fa @ Rt.T, wg @ Rt.T
-    for i in range(3):
-        J[:, i, I_SCALE[i]] = ra[:, i]
-        J[:, 3 + i, I_SCALE[3 + i]] = rg[:, i]
-    # the mount's columns by central differences of the rotation (exact to 1e-10: the small-angle form
-    # R(θ + δ)ᵀ v ≈ Rᵀ v + (Rᵀ v) × δ misses terms of order θ g, a tenth of the column at a mount of 0.5°)
-    k = params[I_SCALE]
-    h = 1e-6
-    for col in I_MIS:
-        up, dn = params.copy(), params.copy()
-        up[col] += h
-        dn[col] -= h
-        d = (rotation(up[I_MIS]).T - rotation(dn[I_MIS]).T) / (2 * h)
-        J[:, ACC, col] = (fa @ d.T) * (1 + k[:3])
-        J[:, GYR, col] = (wg @ d.T) * (1 + k[3:])
-    h = max(1e-4, 1e-3 * tau)
+    # the whole-run columns that need the run's neighbours (a derivative, a recursive filter), per sample
+    n = len(y_nom)
     # the residual is advance_readings(y_meas, τ) − y: reading the measurements δτ later adds ẏ δτ to it
-    if n > 1:
-        J[:, :DELAYED, I_IMU_LAG] = -np.gradient(y[:, :DELAYED], dt, axis=0)
-    J[:, INC, I_LAG] = (first_order_lag(y_nom[:, INC], tau + h, dt) - first_order_lag(y_nom[:, INC], max(tau - h, 0),
-                                                                                      dt)) / (tau + h - max(tau - h, 0))
-    return y, J
+    rate = -np.gradient(y[:, :DELAYED], dt, axis=0) if n > 1 else np.zeros((n, DELAYED))
+    h = max(1e-4, 1e-3 * tau)
+    lag = (first_order_lag(y_nom[:, INC], tau + h, dt) - first_order_lag(y_nom[:, INC], max(tau - h, 0), dt)) \
+        / (tau + h - max(tau - h, 0))
+    return y, ParameterJacobian(y_nom, params, rate, lag)
+
+
+class ParameterJacobian:
+    """The readings' Jacobian on the sensor model's parameters (n, 8, N_PARAMETERS), rows made on indexing
+    (``J[lo:hi]``, ``J[index_array]``, ``J[:]``) from what they need per sample: the ideal readings, the
+    readings' rate (the IMU's delay) and the inclinometer lag's column."""
+
+    def __init__(self, y_nom: np.ndarray, params: np.ndarray, rate: np.ndarray, lag: np.ndarray):
+        self.y_nom, self.params, self.rate, self.lag = y_nom, np.array(params, dtype=float), rate, lag
+        self.shape = (len(y_nom), 8, N_PARAMETERS)
+        # the mount's columns by central differences of the rotation (exact to 1e-10: the small-angle form
+        # R(θ + δ)ᵀ v ≈ Rᵀ v + (Rᵀ v) × δ misses terms of order θ g, a tenth of the column at a mount of 0.5°)
+        h = 1e-6
+        self._dR = []
+        for col in I_MIS:
+            up, dn = self.params.copy(), self.params.copy()
+            up[col] += h
+            dn[col] -= h
+            self._dR.append((rotation(up[I_MIS]).T - rotation(dn[I_MIS]).T) / (2 * h))
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, rows) -> np.ndarray:
+        fa, wg = self.y_nom[rows, :][:, ACC], self.y_nom[rows, :][:, GYR]
+        n = len(fa)
+        J = np.zeros((n, 8, N_PARAMETERS))
+        for row, b in enumerate(BIAS_OF_CHANNEL):
+            if b >= 0:
+                J[:, row, b] = 1.0
+        J[:, LVDT, I_LVDT] = 1.0
+        Rt = rotation(self.params[I_MIS]).T
+        ra, rg = fa @ Rt.T, wg @ Rt.T
+        for i in range(3):
+            J[:, i, I_SCALE[i]] = ra[:, i]
+            J[:, 3 + i, I_SCALE[3 + i]] = rg[:, i]
+        k = self.params[I_SCALE]
+        for col, d in zip(I_MIS, self._dR, strict=True):
+            J[:, ACC, col] = (fa @ d.T) * (1 + k[:3])
+            J[:, GYR, col] = (wg @ d.T) * (1 + k[3:])
+        J[:, :DELAYED, I_IMU_LAG] = self.rate[rows]
+        J[:, INC, I_LAG] = self.lag[rows]
+        return J
 
 
 def advance_readings(y: np.ndarray, present: np.ndarray, tau: float, dt: float,
