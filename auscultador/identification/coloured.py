@@ -54,6 +54,8 @@ IDENTIFY_BELOW = 2.0
 FIT_BELOW = 0.25
 #: 2 Δ(log-likelihood) the Gauss–Markov part must gain over white alone to be kept (χ²₂ at 99.9 %).
 GM_SIGNIFICANCE = 13.8
+#: Bytes of shaped noise draws alive at once (:func:`extra_sigma`, :func:`extra_border_covariance`).
+NOISE_BYTES = 64 * 2**20
 #: White draws through the estimator for the retained share R.
 RETENTION_DRAWS = 8
 
@@ -230,8 +232,17 @@ def retained_share(system, layout, blocks, mask: np.ndarray, dt: float, rng: np.
     eps = rng.standard_normal((n, N_Y, draws))
     eps *= mask[:, :, None]
     d = _solve_ids(system, layout, rows.gather(eps))
-    # the residuals a draw at a time: (n, 8, draws) arrays beyond the draws themselves are 0.15 GB each at 2 km
-    kept = sum(_psd(eps[:, :, k] - rows.apply(d[:, k:k + 1])[:, :, 0] * mask, dt, nperseg)[1] for k in range(draws))
+    # the residuals a few draws a pass (NOISE_BYTES): (n, 8, draws) arrays beyond the draws themselves would
+    # be 0.15 GB each at 2 km
+    per_pass = int(min(draws, max(1, NOISE_BYTES // max(n * N_Y * 8, 1))))
+    kept = 0.0
+    for k0 in range(0, draws, per_pass):
+        ks = slice(k0, min(k0 + per_pass, draws))
+        left = rows.apply(d[:, ks])
+        left *= mask[:, :, None]
+        np.subtract(eps[:, :, ks], left, out=left)
+        kept = kept + sum(_psd(left[:, :, k], dt, nperseg)[1] for k in range(left.shape[2]))
+        del left
     return np.maximum(kept / draws / share[None, :], 1e-12)
 
 
@@ -362,16 +373,20 @@ def shaped_noise(rng: np.random.Generator, n: int, f: np.ndarray, excess: np.nda
 
 def _gather_shaped(rows: _Rows, rng: np.random.Generator, n: int, f: np.ndarray, excess: np.ndarray, dt: float,
                    mask: np.ndarray, k: int) -> np.ndarray:
-    """Jᵀ η (unknowns, k) for ``k`` draws of :func:`shaped_noise`, a draw at a time: the draws are solved for
-    together, but only one draw's (n, 8) noise is alive (the k of a 2 km run would be 0.4 GB)."""
-    out = None
-    for j in range(k):
-        eta = shaped_noise(rng, n, f, excess, dt) * mask
-        g = rows.gather(eta[:, :, None])[:, 0]
-        if out is None:
-            out = np.empty((len(g), k))
-        out[:, j] = g
-    return out
+    """Jᵀ η (unknowns, k) for ``k`` draws of :func:`shaped_noise`, as many draws a pass over the rows as
+    :data:`NOISE_BYTES` holds: a long run's k draws of (n, 8) noise are not all alive at once (20 of a 2 km run
+    would be 0.4 GB), and each pass reads the rows back (from disk, for a long run) once for several draws.
+    The draws are the same, in the same order, however many a pass takes."""
+    per_pass = int(min(k, max(1, NOISE_BYTES // max(n * N_Y * 8, 1))))
+    out = []
+    for j0 in range(0, k, per_pass):
+        kk = min(per_pass, k - j0)
+        eta = np.empty((n, N_Y, kk))
+        for j in range(kk):
+            eta[:, :, j] = shaped_noise(rng, n, f, excess, dt) * mask
+        out.append(rows.gather(eta))
+        del eta
+    return np.concatenate(out, axis=1)
 
 
 def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: float, evaluate, bands: dict,

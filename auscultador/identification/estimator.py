@@ -591,7 +591,7 @@ class Identifier:
             logger.warning("iteration %d: %d samples whose contacts are in s = %s left out (weight zero)", it + 1,
                            new, ", ".join(f"{a:.4g} .. {min(b, c.max()):.4g} m" for a, b in stretches))
 
-    def _sections(self, res: SimulationResult) -> list[tuple[float, float]]:
+    def _sections(self, s: np.ndarray) -> list[tuple[float, float]]:
         """The arc-length ranges not estimated: the contacts' hull of each run of left-out samples, two knots
         beyond (a spline coefficient at the edge is half seen; on the twin the gauge there moved by 0.6 σ one
         knot out, 0.1 σ two knots out), merged."""
@@ -599,7 +599,7 @@ class Identifier:
             return []
         idx = np.flatnonzero(self.excluded)
         runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
-        c = res.s[:, 2:]
+        c = s[:, 2:]
         pad = 2 * self.options.knot_spacing
         return _merge([(float(c[r].min()) - pad, float(c[r].max()) + pad) for r in runs])
 
@@ -810,6 +810,7 @@ class Identifier:
         wall0 = time.perf_counter()
         dt = float(self.meas.t[1] - self.meas.t[0])
         model, res, _, left_out = self._nominal(None, None, 0)
+        res_s = res.s
         if left_out:
             self._exclude(res, left_out, 0)
         lin_f = linearizer_for(model, o.compiled)
@@ -876,9 +877,13 @@ class Identifier:
                     # step below is solved from there, so nothing of the estimate is lost
                     state = _State(coeffs=basis.low_pass(state.coeffs, o.nominal_wavelength_min),
                                    params=state.params, amplitude=state.amplitude, drift=state.drift)
+                # the last run's rows go before the next is made (a 2 km run's are 0.2 GB): what the end
+                # needs of them is the positions
+                res = ideal = y_nom = y_pred = J_params = None
                 try:
                     # a failure is kept local (_nominal): retried, else its stretch left out
                     model, res, state, left_out = self._nominal(basis, state, it)
+                    res_s = res.s
                 except (SimulationError, AuscultadorError, RuntimeError) as exc:
                     logger.warning("iteration %d: the nominal run failed (%s); keeping the last estimate",
                                    it + 1, exc)
@@ -1009,10 +1014,10 @@ class Identifier:
             state = best[3]
         self._fit_stats(stats, post, dt)
         # the surveyed range as the last nominal run placed it (the encoder's scale and offset move it)
-        lo_s, hi_s = max(res.s[:, 2:4].min(), basis.s0 + DEGREE * basis.h), res.s[:, 2:4].max()
+        lo_s, hi_s = max(res_s[:, 2:4].min(), basis.s0 + DEGREE * basis.h), res_s[:, 2:4].max()
         survey = (lo_s, hi_s)
         s_out = np.arange(np.ceil(lo_s * 100) / 100, hi_s + 1e-9, 0.01)
-        return self._result(state, basis, layout, system, s_out, survey, stats, wall0, self._sections(res))
+        return self._result(state, basis, layout, system, s_out, survey, stats, wall0, self._sections(res_s))
 
     def _coloured_sigma(self, system, layout, basis, s_out, u_out, sigma, band_sigma, stats):
         """σ (unfiltered and per band) with what the noise's excess over the model adds (:mod:`.coloured`), and
