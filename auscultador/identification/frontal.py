@@ -384,19 +384,35 @@ class FrontalSystem:
 
 
 def _group(J: np.ndarray, cols: np.ndarray, step: np.ndarray):
-    """Per step of the blocks: (step, the ids its blocks touch, the dense Σ JᵀJ on them)."""
+    """Per step of the blocks: (step, the ids its blocks touch, the dense Σ JᵀJ on them).
+
+    A step's blocks share most of their columns (the coefficients under the vehicle, the border), so their
+    rows are scattered into one dense matrix A on the step's ids and Σ JᵀJ = AᵀA is one matrix product; blocks
+    whose columns repeat an id (none of :func:`.problem.sample_blocks`') are summed block by block instead.
+    """
     order = np.argsort(step, kind="stable")
     bounds = np.flatnonzero(np.diff(step[order])) + 1
+    srt = np.sort(cols, axis=1)
+    distinct = bool(np.all(srt[:, 1:] != srt[:, :-1]))
+    n_rows = J.shape[1]
+    r_idx = np.arange(n_rows)[None, :, None]
     for sel in np.split(order, bounds):
         if not sel.size:
             continue
         c = cols[sel]
-        ids = np.unique(c)
+        ids, loc = np.unique(c, return_inverse=True)
+        loc = loc.reshape(c.shape)
         m = len(ids)
-        loc = np.searchsorted(ids, c)
-        P = np.matmul(J[sel].transpose(0, 2, 1), J[sel])
-        M = np.bincount((loc[:, :, None] * m + loc[:, None, :]).ravel(), P.ravel(), minlength=m * m)
-        yield int(step[sel[0]]), ids, M.reshape(m, m)
+        if distinct:
+            A = np.zeros((len(sel), n_rows, m))
+            A[np.arange(len(sel))[:, None, None], r_idx, loc[:, None, :]] = J[sel]
+            A = A.reshape(-1, m)
+            M = A.T @ A
+        else:
+            P = np.matmul(J[sel].transpose(0, 2, 1), J[sel])
+            M = np.bincount((loc[:, :, None] * m + loc[:, None, :]).ravel(), P.ravel(),
+                            minlength=m * m).reshape(m, m)
+        yield int(step[sel[0]]), ids, M
 
 
 @dataclass

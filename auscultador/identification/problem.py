@@ -205,20 +205,23 @@ def coefficient_window(basis: CardinalBasis, contacts: np.ndarray) -> tuple[np.n
 
 def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.ndarray, width: int,
                           HG: np.ndarray) -> np.ndarray:
-    """Sensitivities to the coefficients of each sample's window: (n, rows, width, 4) from (n, rows, 60) jets."""
+    """Sensitivities to the coefficients of each sample's window: (n, rows, width, 4) from (n, rows, 60) jets.
+
+    Per sample, the basis values (and their derivatives) of every contact and order are laid in one
+    (width, contacts × orders) matrix B on the window, so the sensitivities are B times the jets' (contacts
+    × orders, rows × 4) in one batched product."""
     n, rows = HG.shape[0], HG.shape[1]
-    HG = HG.reshape(n, rows, N_CONTACTS, N_ORDERS, N_CHANNELS)
-    out = np.zeros((n, width, rows, N_CHANNELS))
+    ko = N_CONTACTS * N_ORDERS
+    B = np.zeros((n, width, ko))
     ar = np.arange(n)[:, None]
     for k in range(N_CONTACTS):
-        part = np.zeros((n, basis.width, rows, N_CHANNELS))
         for o in range(N_ORDERS):
             i0, vals = basis.local(contacts[:, k], o)
-            # the contact's basis values times its jet sensitivities, all orders summed: (n, width, rows, 4)
-            part += vals[:, :, None, None] * HG[:, None, :, k, o, :]
-        # one scatter per contact: the basis functions under it are distinct within a sample
-        out[ar, i0[:, None] - lo[:, None] + np.arange(basis.width)] += part
-    return out.transpose(0, 2, 1, 3)
+            # the basis functions under one contact are distinct within a sample
+            B[ar, i0[:, None] - lo[:, None] + np.arange(basis.width), k * N_ORDERS + o] = vals
+    # (n, rows, contacts, orders, 4) -> (n, contacts × orders, rows × 4)
+    G = HG.reshape(n, rows, ko, N_CHANNELS).transpose(0, 2, 1, 3).reshape(n, ko, rows * N_CHANNELS)
+    return np.matmul(B, G).reshape(n, width, rows, N_CHANNELS).transpose(0, 2, 1, 3)
 
 
 def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weights: np.ndarray,
