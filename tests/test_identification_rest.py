@@ -127,6 +127,31 @@ def test_rest_groups_stay_in_one_drift_step_and_one_second():
     np.testing.assert_allclose(rn[k], np.sum(w[m] ** 2 * r[m], axis=0) / np.sum(w[m] ** 2, axis=0))
 
 
+def test_node_jacobian_rows_are_the_weighted_means_of_their_samples():
+    # the nodes' mean rows made on indexing (any slice or index array) equal the whole-run w²-weighted means
+    t = 0.01 * np.arange(700)
+    s = np.where(t < 3.0, 0.0, 0.5 * (t - 3.0) ** 2)
+    jet = np.column_stack([s, np.where(t < 3.0, 0.0, t - 3.0), np.where(t < 3.0, 0.0, 1.0)])
+    g = RestGroups.from_advance(t, jet, (t // 2.0).astype(int))
+    rng = np.random.default_rng(5)
+    J = rng.normal(size=(700, 8, 3))
+    w = rng.uniform(0.5, 2.0, size=(700, 8))
+    big = np.flatnonzero(g.count > 1)
+    w[g.node == big[1], 2] = 0.0                  # a channel missing in every sample of one node
+    _, wn, Jn = g.condense(np.zeros((700, 8)), w, J)
+    dense = np.empty((g.n_nodes, 8, 3))
+    for k in range(g.n_nodes):
+        m = g.node == k
+        W2 = np.sum(w[m] ** 2, axis=0)
+        dense[k] = np.where(W2[:, None] > 0, np.sum(w[m, :, None] ** 2 * J[m], axis=0)
+                            / np.where(W2 > 0, W2, 1.0)[:, None], J[g.rep[k]])
+    np.testing.assert_allclose(Jn[0:g.n_nodes], dense, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(Jn[big[0]:big[0] + 5], dense[big[0]:big[0] + 5], rtol=1e-13, atol=1e-15)
+    idx = np.array([big[2], 0, big[1], big[2], g.n_nodes - 1])
+    np.testing.assert_allclose(Jn[idx], dense[idx], rtol=1e-13, atol=1e-15)
+    assert Jn[5:5].shape == (0, 8, 3) and len(Jn) == g.n_nodes
+
+
 def test_group_dynamics_match_the_chain_sample_by_sample():
     """A group of G samples with one F_z, then the interval to the next block: M, μ, P, g, g′ and the
     covariances of (η̄, η) against the chain z_j+1 = E z_j + Γ u + ε_j written out."""

@@ -183,3 +183,20 @@ def test_imu_delay_reads_the_measurements_later_and_its_column_is_the_readings_r
     params = sm.SensorPrior.from_vehicle(au.load_vehicle(), (0.5, 0.05, 0.02)).mean.copy()
     yp, J = sm.predict(y, params, dt)
     np.testing.assert_allclose(J[1:-1, :, sm.I_IMU_LAG], -np.gradient(yp, dt, axis=0)[1:-1])
+
+
+def test_parameter_jacobian_rows_are_the_whole_runs():
+    # rows made per section (slices, masks, index arrays) are the whole run's rows (to BLAS's rounding)
+    y, dt = _nominal()
+    p = np.zeros(sm.N_PARAMETERS)
+    p[sm.I_SCALE] = [0.01, -0.02, 0.005, 0.015, -0.01, 0.02]
+    p[sm.I_MIS] = [0.008, -0.005, 0.01]
+    p[sm.I_LAG] = 0.03
+    _, J = sm.predict(y, p, dt)
+    _, rows = sm.predict_rows(y, p, dt)
+    n = len(y)
+    assert rows.shape == J.shape and len(rows) == n
+    np.testing.assert_allclose(np.concatenate([rows[lo:lo + 7] for lo in range(0, n, 7)]), J, rtol=1e-14, atol=1e-14)
+    mask = np.arange(n) % 3 == 1
+    np.testing.assert_allclose(rows[mask], J[mask], rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(rows[np.array([4, 0, n - 1])], J[[4, 0, n - 1]], rtol=1e-14, atol=1e-14)
