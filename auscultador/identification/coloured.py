@@ -195,7 +195,7 @@ class _Rows:
         k = eta.shape[2]
         out = np.zeros((self.n_unknowns, k))
         for lo, hi, b in self._sections():
-            part = np.einsum("nrc,nrk->nck", b.J[:, :N_Y], eta[lo:hi])
+            part = np.matmul(b.J[:, :N_Y].transpose(0, 2, 1), eta[lo:hi])          # (n, c, k)
             flat = b.cols.ravel()
             for j in range(k):
                 out[:, j] += np.bincount(flat, part[:, :, j].ravel(), minlength=self.n_unknowns)
@@ -207,7 +207,7 @@ class _Rows:
             return self.blocks.apply(d)
         out = np.zeros((self.n, N_Y, d.shape[1]))
         for lo, hi, b in self._sections():
-            out[lo:hi] = np.einsum("nrc,nck->nrk", b.J[:, :N_Y], d[b.cols])
+            out[lo:hi] = np.matmul(b.J[:, :N_Y], d[b.cols])
         return out
 
 

@@ -879,7 +879,7 @@ class Identifier:
                                    params=state.params, amplitude=state.amplitude, drift=state.drift)
                 # the last run's rows go before the next is made (a 2 km run's are 0.2 GB): what the end
                 # needs of them is the positions
-                res = ideal = y_nom = y_pred = J_params = None
+                res = y_nom = J_params = None
                 try:
                     # a failure is kept local (_nominal): retried, else its stretch left out
                     model, res, state, left_out = self._nominal(basis, state, it)
@@ -907,6 +907,7 @@ class Identifier:
             # the IMU's delay is read off the measurements (sensor_model.advance_readings)
             y_now, self._shifted = sm.advance_readings(self.y_meas, self.present, float(state.params[sm.I_IMU_LAG]), dt)
             residual = (y_now - y_pred) * self.present * self._shifted
+            ideal = y_now = y_pred = None           # (n, 8) each: a long run's memory
             cost = self._cost(residual, state, state.amplitude)
             parts = dict(self._cost_parts)
             best_cost = None if best is None else self._cost(best[2], best[1], state.amplitude)
