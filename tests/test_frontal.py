@@ -1,5 +1,7 @@
 """The frontal factorization of the whole-run normal equations against dense algebra and the banded solver."""
 
+import os
+
 import numpy as np
 import pytest
 import scipy.sparse as sps
@@ -131,7 +133,8 @@ def test_spill_round_trips_records_in_memory_and_on_disk(tmp_path):
         for a, b in zip(store[i], records[i], strict=True):
             assert a.dtype == b.dtype and a.shape == b.shape
             np.testing.assert_array_equal(a, b)
-    assert len(list(tmp_path.iterdir())) == 1
+    # unlinked once open (a killed run leaves no file behind) where the system allows it
+    assert len(list(tmp_path.iterdir())) == (0 if os.name == "posix" else 1)
     store.close()
     assert not list(tmp_path.iterdir())
 

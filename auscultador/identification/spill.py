@@ -108,6 +108,12 @@ class Spill:
         if self._fh is None:
             fd, path = tempfile.mkstemp(prefix="auscultador_spill_", suffix=".bin", dir=self.folder)
             self._fh = os.fdopen(fd, "w+b", buffering=0)
+            # unlinked at once: the open file stays readable, and a run that is killed leaves no file behind
+            # (a killed 2 km run's would be GB in the temporary folder)
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
             self._finalizer = weakref.finalize(self, _close, self._fh, path)
         self._fh.seek(self._end)
         meta = []
