@@ -626,7 +626,8 @@ class Identifier:
         made section by section (``SECTION`` nodes), each added to the normal equations and kept aside, so that
         no per-sample Jacobian of the whole run is ever alive at once. The nodes are ``groups``' (:mod:`.rest`:
         a group of samples at rest is one node, linearized at one sample); ``residual`` (n, 8) and
-        ``J_params`` (n, 8, N_PARAMETERS) are per sample."""
+        ``J_params`` (n, 8, N_PARAMETERS) are per sample, the latter a :class:`.sensor_model.ParameterJacobian`
+        whose rows are made a section at a time (the whole run's would be 0.4 GB at 2 km)."""
         o = self.options
         t0 = time.perf_counter()
         # a standstill's samples as one row per channel and group (exact for their equal Jacobian rows), and

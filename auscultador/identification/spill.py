@@ -4,7 +4,8 @@ The whole-run problem needs, per sample, its residual blocks (for the residual a
 σ), the data's normal equations grouped by step and the frontal factor: some 25 kB a sample, 7 GB for 2 km at
 0.7 m/s. Those are written to a temporary file as they are made and read back one record at a time, so that the
 resident memory of ``identify`` no longer grows with the run's length. Plain ``write``/``read`` (not a memory
-map): pages the kernel caches for the file are not the process's resident set, and it can drop them.
+map): pages the kernel caches for the file are not the process's resident set, and it can drop them. The
+file is unlinked as soon as it is open, so that a run that is killed leaves nothing in the temporary folder.
 
 Short runs keep their records in memory (``threshold``: below that many bytes nothing is written).
 
