@@ -173,3 +173,27 @@ def test_border_covariance_widens_with_coloured_noise():
     # a constant bias sees the spectrum at f → 0: 0.25 × (1 + a)/(1 − a) ≈ 15 × white
     assert extra[0, 0] > 3.0 * white_var
     assert extra[0, 0] == pytest.approx(extra_true[0, 0], rel=0.4)
+
+
+def test_draws_a_few_at_a_time_give_the_same_sigma(monkeypatch):
+    """With the noise budget so small that every draw, residual and solve goes one column a pass, σ, R and the
+    border's covariance are those of whole passes: the same draws in the same order."""
+    toy = _ToyBias(1500)
+    mask = np.ones((toy.n, N_Y), bool)
+    noise = np.random.default_rng(2).standard_normal((toy.n, N_Y)) + np.stack(
+        [_gm(np.random.default_rng(3 + c), toy.n, 0.25, 0.3) for c in range(N_Y)], axis=1)
+    residual = toy.residual(np.random.default_rng(4), noise)
+
+    def run():
+        sp = coloured.noise_excess(toy.system, toy.layout, toy.blocks, residual, mask, DT, np.random.default_rng(6))
+        cov = coloured.extra_border_covariance(toy.system, toy.layout, toy.blocks, sp, mask, DT,
+                                               np.random.default_rng(7), draws=30)
+        sig = coloured.extra_sigma(toy.system, toy.layout, toy.blocks, sp, mask, DT, lambda c: c, {}, None,
+                                   np.random.default_rng(8), draws=12)
+        return sp["R"], cov, sig[0]
+
+    whole = run()
+    monkeypatch.setattr(coloured, "NOISE_BYTES", 1)
+    few = run()
+    for a, b in zip(whole, few, strict=True):
+        np.testing.assert_allclose(b, a, rtol=1e-10, atol=1e-14)

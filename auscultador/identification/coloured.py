@@ -212,13 +212,21 @@ class _Rows:
 
 
 def _solve_ids(system, layout, g_id: np.ndarray) -> np.ndarray:
-    """H⁻¹ g for right-hand sides g (unknowns, k) in id order; the solutions in id order."""
-    g = np.empty_like(g_id)
-    g[layout.position] = g_id
-    d_pos, d_border = system.solve(g[:layout.n_A], g[layout.n_A:])
+    """H⁻¹ g for right-hand sides g (unknowns, k) in id order; the solutions in id order. As many columns a
+    solve as NOISE_BYTES holds: a solve keeps a few copies of its right-hand sides, and 20 columns of a 2 km
+    run's 0.65 M unknowns are 0.1 GB each (its peak resident set was there)."""
     out = np.empty_like(g_id)
-    out[layout.order] = d_pos
-    out[layout.n_A:] = d_border
+    k = g_id.shape[1] if g_id.ndim > 1 else 1
+    per = int(min(k, max(1, NOISE_BYTES // max(8 * len(g_id), 1))))
+    for j0 in range(0, k, per):
+        cols = slice(j0, min(j0 + per, k)) if g_id.ndim > 1 else slice(None)
+        g = np.empty_like(g_id[:, cols] if g_id.ndim > 1 else g_id)
+        g[layout.position] = g_id[:, cols] if g_id.ndim > 1 else g_id
+        d_pos, d_border = system.solve(g[:layout.n_A], g[layout.n_A:])
+        del g
+        part = out[:, cols] if g_id.ndim > 1 else out
+        part[layout.order] = d_pos
+        part[layout.n_A:] = d_border
     return out
 
 
