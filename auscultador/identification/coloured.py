@@ -54,6 +54,8 @@ IDENTIFY_BELOW = 2.0
 FIT_BELOW = 0.25
 #: 2 Δ(log-likelihood) the Gauss–Markov part must gain over white alone to be kept (χ²₂ at 99.9 %).
 GM_SIGNIFICANCE = 13.8
+#: Bytes of shaped noise draws alive at once (:func:`extra_sigma`, :func:`extra_border_covariance`).
+NOISE_BYTES = 64 * 2**20
 #: White draws through the estimator for the retained share R.
 RETENTION_DRAWS = 8
 
@@ -193,7 +195,7 @@ class _Rows:
         k = eta.shape[2]
         out = np.zeros((self.n_unknowns, k))
         for lo, hi, b in self._sections():
-            part = np.einsum("nrc,nrk->nck", b.J[:, :N_Y], eta[lo:hi])
+            part = np.matmul(b.J[:, :N_Y].transpose(0, 2, 1), eta[lo:hi])          # (n, c, k)
             flat = b.cols.ravel()
             for j in range(k):
                 out[:, j] += np.bincount(flat, part[:, :, j].ravel(), minlength=self.n_unknowns)
@@ -205,18 +207,26 @@ class _Rows:
             return self.blocks.apply(d)
         out = np.zeros((self.n, N_Y, d.shape[1]))
         for lo, hi, b in self._sections():
-            out[lo:hi] = np.einsum("nrc,nck->nrk", b.J[:, :N_Y], d[b.cols])
+            out[lo:hi] = np.matmul(b.J[:, :N_Y], d[b.cols])
         return out
 
 
 def _solve_ids(system, layout, g_id: np.ndarray) -> np.ndarray:
-    """H⁻¹ g for right-hand sides g (unknowns, k) in id order; the solutions in id order."""
-    g = np.empty_like(g_id)
-    g[layout.position] = g_id
-    d_pos, d_border = system.solve(g[:layout.n_A], g[layout.n_A:])
+    """H⁻¹ g for right-hand sides g (unknowns, k) in id order; the solutions in id order. As many columns a
+    solve as NOISE_BYTES holds: a solve keeps a few copies of its right-hand sides, and 20 columns of a 2 km
+    run's 0.65 M unknowns are 0.1 GB each (its peak resident set was there)."""
     out = np.empty_like(g_id)
-    out[layout.order] = d_pos
-    out[layout.n_A:] = d_border
+    k = g_id.shape[1] if g_id.ndim > 1 else 1
+    per = int(min(k, max(1, NOISE_BYTES // max(8 * len(g_id), 1))))
+    for j0 in range(0, k, per):
+        cols = slice(j0, min(j0 + per, k)) if g_id.ndim > 1 else slice(None)
+        g = np.empty_like(g_id[:, cols] if g_id.ndim > 1 else g_id)
+        g[layout.position] = g_id[:, cols] if g_id.ndim > 1 else g_id
+        d_pos, d_border = system.solve(g[:layout.n_A], g[layout.n_A:])
+        del g
+        part = out[:, cols] if g_id.ndim > 1 else out
+        part[layout.order] = d_pos
+        part[layout.n_A:] = d_border
     return out
 
 
@@ -227,9 +237,20 @@ def retained_share(system, layout, blocks, mask: np.ndarray, dt: float, rng: np.
     n = len(mask)
     rows = _Rows(blocks, layout.n_A + layout.n_bias)
     share = np.maximum(mask.mean(axis=0), 1e-9)
-    eps = rng.standard_normal((n, N_Y, draws)) * mask[:, :, None]
-    left = eps - rows.apply(_solve_ids(system, layout, rows.gather(eps))) * mask[:, :, None]
-    kept = sum(_psd(left[:, :, k], dt, nperseg)[1] for k in range(draws))
+    eps = rng.standard_normal((n, N_Y, draws))
+    eps *= mask[:, :, None]
+    d = _solve_ids(system, layout, rows.gather(eps))
+    # the residuals a few draws a pass (NOISE_BYTES): (n, 8, draws) arrays beyond the draws themselves would
+    # be 0.15 GB each at 2 km
+    per_pass = int(min(draws, max(1, NOISE_BYTES // max(n * N_Y * 8, 1))))
+    kept = 0.0
+    for k0 in range(0, draws, per_pass):
+        ks = slice(k0, min(k0 + per_pass, draws))
+        left = rows.apply(d[:, ks])
+        left *= mask[:, :, None]
+        np.subtract(eps[:, :, ks], left, out=left)
+        kept = kept + sum(_psd(left[:, :, k], dt, nperseg)[1] for k in range(left.shape[2]))
+        del left
     return np.maximum(kept / draws / share[None, :], 1e-12)
 
 
@@ -358,6 +379,24 @@ def shaped_noise(rng: np.random.Generator, n: int, f: np.ndarray, excess: np.nda
     return out
 
 
+def _gather_shaped(rows: _Rows, rng: np.random.Generator, n: int, f: np.ndarray, excess: np.ndarray, dt: float,
+                   mask: np.ndarray, k: int) -> np.ndarray:
+    """Jᵀ η (unknowns, k) for ``k`` draws of :func:`shaped_noise`, as many draws a pass over the rows as
+    :data:`NOISE_BYTES` holds: a long run's k draws of (n, 8) noise are not all alive at once (20 of a 2 km run
+    would be 0.4 GB), and each pass reads the rows back (from disk, for a long run) once for several draws.
+    The draws are the same, in the same order, however many a pass takes."""
+    per_pass = int(min(k, max(1, NOISE_BYTES // max(n * N_Y * 8, 1))))
+    out = []
+    for j0 in range(0, k, per_pass):
+        kk = min(per_pass, k - j0)
+        eta = np.empty((n, N_Y, kk))
+        for j in range(kk):
+            eta[:, :, j] = shaped_noise(rng, n, f, excess, dt) * mask
+        out.append(rows.gather(eta))
+        del eta
+    return np.concatenate(out, axis=1)
+
+
 def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: float, evaluate, bands: dict,
                 band_pass, rng: np.random.Generator, draws: int = 60) -> tuple[np.ndarray, dict] | None:
     """The σ the noise's excess over the model adds, unfiltered (n_s, 4) and per band ``{name: (n_s, 4)}``,
@@ -373,11 +412,10 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
     acc = None
     acc_b = {}
     nc, ne = 2 * layout.n_t, layout.extra0
-    chunk = 5                   # draws at a time: (n, 8, 5) noise and the output grid × 20 columns alive
+    chunk = 5                   # draws solved at a time: the output grid × 20 columns alive
     for k0 in range(0, draws, chunk):
         k = min(chunk, draws - k0)
-        eta = np.stack([shaped_noise(rng, n, spectrum["f"], excess, dt) for _ in range(k)], axis=2)
-        d = _solve_ids(system, layout, rows.gather(eta * mask[:, :, None]))
+        d = _solve_ids(system, layout, _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask, k))
         # all k draws' coefficients side by side: (n_b, 4k), channel-major, so each call serves the chunk
         x = evaluate(d[nc:ne].reshape(layout.basis.n, N_CHANNELS * k))
         sq = np.sum(x.reshape(len(x), N_CHANNELS, k) ** 2, axis=2)
@@ -404,7 +442,6 @@ def extra_border_covariance(system, layout, blocks, spectrum: dict, mask: np.nda
     chunk = 20
     for k0 in range(0, draws, chunk):
         k = min(chunk, draws - k0)
-        eta = np.stack([shaped_noise(rng, n, spectrum["f"], excess, dt) for _ in range(k)], axis=2)
-        b = _solve_ids(system, layout, rows.gather(eta * mask[:, :, None]))[layout.n_A:]
+        b = _solve_ids(system, layout, _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask, k))[layout.n_A:]
         acc += b @ b.T
     return acc / draws

@@ -650,7 +650,7 @@ class Identifier:
             logger.warning("iteration %d: %d samples whose contacts are in s = %s left out (weight zero)", it + 1,
                            new, ", ".join(f"{a:.4g} .. {min(b, c.max()):.4g} m" for a, b in stretches))
 
-    def _sections(self, res: SimulationResult) -> list[tuple[float, float]]:
+    def _sections(self, s: np.ndarray) -> list[tuple[float, float]]:
         """The arc-length ranges not estimated: the contacts' hull of each run of left-out samples, two knots
         beyond (a spline coefficient at the edge is half seen; on the twin the gauge there moved by 0.6 σ one
         knot out, 0.1 σ two knots out), merged."""
@@ -658,7 +658,7 @@ class Identifier:
             return []
         idx = np.flatnonzero(self.excluded)
         runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
-        c = res.s[:, 2:]
+        c = s[:, 2:]
         pad = 2 * self.options.knot_spacing
         return _merge([(float(c[r].min()) - pad, float(c[r].max()) + pad) for r in runs])
 
@@ -685,7 +685,8 @@ class Identifier:
         made section by section (``SECTION`` nodes), each added to the normal equations and kept aside, so that
         no per-sample Jacobian of the whole run is ever alive at once. The nodes are ``groups``' (:mod:`.rest`:
         a group of samples at rest is one node, linearized at one sample); ``residual`` (n, 8) and
-        ``J_params`` (n, 8, N_PARAMETERS) are per sample."""
+        ``J_params`` (n, 8, N_PARAMETERS) are per sample, the latter a :class:`.sensor_model.ParameterJacobian`
+        whose rows are made a section at a time (the whole run's would be 0.4 GB at 2 km)."""
         o = self.options
         t0 = time.perf_counter()
         # a standstill's samples as one row per channel and group (exact for their equal Jacobian rows), and
@@ -869,6 +870,7 @@ class Identifier:
         wall0 = time.perf_counter()
         dt = float(self.meas.t[1] - self.meas.t[0])
         model, res, _, left_out = self._nominal(None, None, 0)
+        res_s = res.s
         if left_out:
             self._exclude(res, left_out, 0)
         lin_f = linearizer_for(model, o.compiled)
@@ -935,9 +937,13 @@ class Identifier:
                     # step below is solved from there, so nothing of the estimate is lost
                     state = _State(coeffs=basis.low_pass(state.coeffs, o.nominal_wavelength_min),
                                    params=state.params, amplitude=state.amplitude, drift=state.drift)
+                # the last run's rows go before the next is made (a 2 km run's are 0.2 GB): what the end
+                # needs of them is the positions
+                res = y_nom = J_params = None
                 try:
                     # a failure is kept local (_nominal): retried, else its stretch left out
                     model, res, state, left_out = self._nominal(basis, state, it)
+                    res_s = res.s
                 except (SimulationError, AuscultadorError, RuntimeError) as exc:
                     logger.warning("iteration %d: the nominal run failed (%s); keeping the last estimate",
                                    it + 1, exc)
@@ -955,12 +961,12 @@ class Identifier:
                 break
             ideal = ideal_readings(self.vehicle, res)
             y_nom = np.column_stack([ideal[c] for c in FIT_CHANNELS])
-            y_pred, J_params = sm.predict(y_nom, state.params, dt)
+            y_pred, J_params = sm.predict_rows(y_nom, state.params, dt)     # rows made per section
             if it == 0 and self.sensor_prior.free[sm.I_FRICTION]:
                 self._friction = self._friction_column(model, y_pred, state, dt)
             if self._friction is not None:
                 # the vehicle's friction to first order about the file's (the nominal runs keep the file's)
-                J_params[:, :, sm.I_FRICTION] = self._friction
+                J_params.columns[sm.I_FRICTION] = self._friction
                 y_pred = y_pred + self._friction * state.params[sm.I_FRICTION]
             if self.drift is not None:
                 y_pred = y_pred + self.drift.at_samples(state.drift)
@@ -968,6 +974,7 @@ class Identifier:
             # with its own white noise (read off the measurements by interpolation, a fractional delay halves
             # the noise at half a sample and the fit chose that, not the delay: 5.4 ms for a true 10 ms)
             residual = (self.y_meas - y_pred) * self.present
+            ideal = y_pred = None           # (n, 8) each: a long run's memory
             cost = self._cost(residual, state, state.amplitude)
             parts = dict(self._cost_parts)
             best_cost = None if best is None else self._cost(best[2], best[1], state.amplitude)
@@ -1082,10 +1089,10 @@ class Identifier:
             state = best[3]
         self._fit_stats(stats, post, dt)
         # the surveyed range as the last nominal run placed it (the encoder's scale and offset move it)
-        lo_s, hi_s = max(res.s[:, 2:4].min(), basis.s0 + DEGREE * basis.h), res.s[:, 2:4].max()
+        lo_s, hi_s = max(res_s[:, 2:4].min(), basis.s0 + DEGREE * basis.h), res_s[:, 2:4].max()
         survey = (lo_s, hi_s)
         s_out = np.arange(np.ceil(lo_s * 100) / 100, hi_s + 1e-9, 0.01)
-        return self._result(state, basis, layout, system, s_out, survey, stats, wall0, self._sections(res))
+        return self._result(state, basis, layout, system, s_out, survey, stats, wall0, self._sections(res_s))
 
     def _coloured_sigma(self, system, layout, basis, s_out, u_out, sigma, band_sigma, stats):
         """σ (unfiltered and per band) with what the noise's excess over the model adds (:mod:`.coloured`), and
