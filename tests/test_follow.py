@@ -195,3 +195,35 @@ def test_standard_input_needs_follow(record, tmp_path):
         code = main(["identify", "--measurements", "-", "--track", str(record["design"]), "--start", "0.5",
                      "--out", str(tmp_path / "e.csv")])
     assert code != 0 and "--follow" in err.getvalue()
+
+
+def test_an_update_that_fails_is_skipped_and_the_following_goes_on(tmp_path):
+    from auscultador.errors import SimulationError
+    from auscultador.identification.follow import follow_record
+
+    class Slow:                  # a logger writing 40 rows every 20 ms
+        def __init__(self):
+            self.lines = [b"t,encoder\n"] + [f"{0.01 * k:.2f},{0.01 * k:.2f}\n".encode() for k in range(600)]
+            self.k = 0
+
+        def read1(self, n):
+            time.sleep(0.02)
+            out, self.k = b"".join(self.lines[self.k:self.k + 40]), self.k + 40
+            return out
+
+    calls = []
+
+    def estimate(meas):
+        calls.append(len(meas.t))
+        if len(calls) == 2:
+            raise SimulationError("the nominal run failed at the prefix's end")
+        return _stand_in(meas)
+
+    rec = GrowingRecord("-", tmp_path / "kept.csv", stream=Slow()).start()
+    f = Follower(estimate, lag=0.5, every=0.3, calibration_length=1.0)
+    got = []
+    follow_record(rec, f, lambda p: _prefix(sum(1 for _ in open(p)) - 1), tmp_path / "prefix.csv", got.append,
+                  poll=0.01)
+    assert len(calls) >= 3 and len(got) == len(calls) - 1         # the failed one wrote nothing, the rest went on
+    s = np.concatenate([u.s for u in got])
+    assert np.all(np.diff(s) > 0)

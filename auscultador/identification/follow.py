@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import AuscultadorError, InputError
 from .measurements import Measurements
 from .result import BANDS, OUTPUT_COLUMNS, SIGMA_COLUMNS, IdentificationResult
 
@@ -194,9 +194,11 @@ def follow_record(record, follower: Follower, read: Callable[[Path], Measurement
             continue
         try:
             upd = follower.update(meas)
-        except InputError as exc:
-            # a prefix the estimation refuses (too short for the knots, a check): the whole record decides
-            logger.warning("follow: the record's first %.1f s were not estimated (%s)", meas.t[-1], exc.reason)
+        except (AuscultadorError, np.linalg.LinAlgError) as exc:
+            # a prefix the estimation refuses or fails on (too short for the knots, a nominal run that fails
+            # at the prefix's end): nothing is written for it, and the whole record decides
+            logger.warning("follow: the record's first %.1f s were not estimated (%s)", meas.t[-1],
+                           str(exc).splitlines()[0])
             continue
         on_update(upd)
         # where the vehicle is now: the prefix's end moved on by what the record has grown since

@@ -105,7 +105,7 @@ class GrowingRecord:
             self._last_growth = time.monotonic()
 
     def _read_stream(self, stream: BinaryIO, out) -> None:
-        read = getattr(stream, "read1", stream.read)
+        read = getattr(stream, "read1", None) or stream.read
         while True:
             data = read(CHUNK)
             if not data:
