@@ -55,3 +55,26 @@ def write_test_track(folder, length=12.0, curve=True, irregular=True, t_end=10.0
     prof = smooth_start_profile(t_end, v, 2.0, s_start)
     write_track(folder, design, irr, prof)
     return folder
+
+
+def simulated_record(root, vehicle, design, irr, profile, seed: int = 5, biases: dict | None = None,
+                     true_vehicle=None):
+    """Simulate ``true_vehicle`` (default ``vehicle``) on the track, add noisy sensors (and constant ``biases``)
+    and write what ``identify`` may see: ``root/measurements.csv`` and ``root/design/trackInput.txt``.
+    Returns ``(measurements path, design folder, model, result)``."""
+    import shutil
+
+    import auscultador as au
+    from auscultador.sensors import add_sensor_columns, write_measurements
+
+    write_track(root / "track", design, irr, profile)
+    model = au.VehicleModel(true_vehicle or vehicle, au.load_track(root / "track", blend=False))
+    res = au.simulate(model, options=au.SolverOptions(rtol=1e-8, atol=1e-10, compiled=False))
+    add_sensor_columns(model, res, noise=True, seed=seed)
+    for name, b in (biases or {}).items():
+        res.extra[name] = res.extra[name] + b
+    meas = root / "measurements.csv"
+    write_measurements(res, meas)
+    (root / "design").mkdir()
+    shutil.copy(root / "track" / "trackInput.txt", root / "design" / "trackInput.txt")
+    return meas, root / "design", model, res

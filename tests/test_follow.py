@@ -3,7 +3,6 @@ at the end the whole record's answer."""
 
 import io
 import json
-import shutil
 import subprocess
 import sys
 import threading
@@ -12,17 +11,14 @@ import time
 import numpy as np
 import pytest
 
-import auscultador as au
 from auscultador.errors import InputError
 from auscultador.identification.follow import Follower
 from auscultador.identification.measurements import Measurements
 from auscultador.identification.result import IdentificationResult
 from auscultador.io.growing import GrowingRecord
-from auscultador.io.track_files import write_track
-from auscultador.sensors import add_sensor_columns, write_measurements
 from auscultador.trackbuilder.irregularities import blend_weight
 
-from .synthetic import curved_design, sine_irregularities, smooth_start_profile
+from .synthetic import curved_design, simulated_record, sine_irregularities, smooth_start_profile
 
 
 # ---- the growing record ---------------------------------------------------------------------------------------
@@ -105,14 +101,7 @@ def record(tmp_path_factory, vehicle):
     s = design[:, 0]
     irr = sine_irregularities(s)
     irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
-    write_track(root / "track", design, irr, smooth_start_profile(4.5, 0.9, 1.5, 0.5))
-    model = au.VehicleModel(vehicle, au.load_track(root / "track", blend=False))
-    res = au.simulate(model, options=au.SolverOptions(rtol=1e-8, atol=1e-10, compiled=False))
-    add_sensor_columns(model, res, noise=True, seed=5)
-    meas = root / "measurements.csv"
-    write_measurements(res, meas)
-    (root / "design").mkdir()
-    shutil.copy(root / "track" / "trackInput.txt", root / "design" / "trackInput.txt")
+    meas, _, _, _ = simulated_record(root, vehicle, design, irr, smooth_start_profile(4.5, 0.9, 1.5, 0.5))
     # the same record through plain identify: what --follow must end with
     _cli(["identify", "--measurements", meas, "--track", root / "design", "--start", "0.5", "--quiet",
           "--out", root / "plain.csv"])

@@ -18,7 +18,7 @@ from auscultador.io.track_files import write_track
 from auscultador.sensors import add_sensor_columns, write_measurements
 from auscultador.trackbuilder.irregularities import blend_weight
 
-from .synthetic import curved_design, sine_irregularities, smooth_start_profile
+from .synthetic import curved_design, simulated_record, sine_irregularities, smooth_start_profile
 
 BIASES = {"imu_ax": 0.03, "imu_ay": -0.02, "imu_az": 0.04, "imu_wx": 0.004, "imu_wy": -0.003, "imu_wz": 0.002,
           "inclinometer": 3e-4}
@@ -33,17 +33,9 @@ def twin(tmp_path_factory, vehicle):
     s = design[:, 0]
     irr = sine_irregularities(s)
     irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
-    write_track(root / "track", design, irr, smooth_start_profile(4.5, 0.9, 1.5, 0.5))
-    model = au.VehicleModel(vehicle, au.load_track(root / "track", blend=False))
-    res = au.simulate(model, options=au.SolverOptions(rtol=1e-8, atol=1e-10, compiled=False))
-    add_sensor_columns(model, res, noise=True, seed=5)
-    for name, b in BIASES.items():
-        res.extra[name] = res.extra[name] + b
-    meas = root / "measurements.csv"
-    write_measurements(res, meas)
-    (root / "design").mkdir()
-    shutil.copy(root / "track" / "trackInput.txt", root / "design" / "trackInput.txt")
-    return {"meas": meas, "design": root / "design", "track": model.track, "res": res}
+    meas, folder, model, res = simulated_record(root, vehicle, design, irr, smooth_start_profile(4.5, 0.9, 1.5, 0.5),
+                                                biases=BIASES)
+    return {"meas": meas, "design": folder, "track": model.track, "res": res}
 
 
 @pytest.fixture(scope="module")
@@ -817,15 +809,9 @@ def test_the_vehicles_friction_is_estimated_where_the_guide_follows_a_curve(tmp_
     s = design[:, 0]
     irr = sine_irregularities(s, 3e-4)
     irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
-    write_track(tmp_path / "track", design, irr, smooth_start_profile(8.0, 1.1, 1.5, 0.5))
-    true = vehicle.scaled(friction=0.9)
-    model = au.VehicleModel(true, au.load_track(tmp_path / "track", blend=False))
-    res = au.simulate(model, options=au.SolverOptions(rtol=1e-8, atol=1e-10, compiled=False))
-    add_sensor_columns(model, res, noise=True, seed=9)
-    write_measurements(res, tmp_path / "m.csv")
-    (tmp_path / "design").mkdir()
-    shutil.copy(tmp_path / "track" / "trackInput.txt", tmp_path / "design" / "trackInput.txt")
-    est = identify(tmp_path / "m.csv", tmp_path / "design", start=0.5, vehicle=vehicle,
+    meas, folder, _, _ = simulated_record(tmp_path, vehicle, design, irr, smooth_start_profile(8.0, 1.1, 1.5, 0.5),
+                                          seed=9, true_vehicle=vehicle.scaled(friction=0.9))
+    est = identify(meas, folder, start=0.5, vehicle=vehicle,
                    options=IdentificationOptions(verbose=False, uncertainty=False))
     f = est.stats["sensor_parameters"]["vehicle_friction"]
     assert f["estimated"] and f["sigma"] < 0.3 * f["prior_sigma"]         # the data, not the prior
