@@ -253,6 +253,8 @@ class Identifier:
         self.source = source
         if o.solver not in ("frontal", "banded"):
             raise InputError(f"solver must be 'frontal' or 'banded', got {o.solver!r}")
+        if o.encoder_columns not in ("design", "full"):
+            raise InputError(f"encoder_columns must be 'design' or 'full', got {o.encoder_columns!r}")
         if not (isinstance(o.front_samples, int) and 1 <= o.front_samples <= 4096):
             raise InputError(f"front_samples must be an integer within 1 .. 4096, got {o.front_samples!r}")
         if not (np.isfinite(o.knot_spacing) and 0.01 <= o.knot_spacing <= 0.5):
@@ -322,6 +324,7 @@ class Identifier:
         self.failures: list[dict] = []
         self._held: np.ndarray | None = None       # the last nominal run's rows held, not integrated
         self._friction: np.ndarray | None = None   # (n, 8) the readings' sensitivity to vehicle_friction
+        self._enc_columns = None        # the encoder's columns about the design (:meth:`_design_encoder_columns`)
         self._attempt = (-1, 0)          # (iteration, try) of the nominal run under way (the test hook)
 
     # ---- pieces of an iteration ---------------------------------------------------------------------------
@@ -722,6 +725,10 @@ class Identifier:
             lin_time += time.perf_counter() - t1
             lin, dG_enc = self._encoder_frame(lin, state)
             enc_H = np.matmul(lin.Ha, adv[rows]) + np.matmul(lin.HG * kappa_scale, dG_enc)
+            enc_F = (np.einsum("na,nab->nb", lin.Fa, adv[rows])
+                     + np.einsum("ng,ngb->nb", lin.FG * kappa_scale, dG_enc))
+            if o.encoder_columns == "design":
+                enc_H, enc_F = self._design_encoder_columns(rows, n, enc_H, enc_F)
             border_H = J_params[rows].copy()
             border_H[:, :, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = sm.map_motion_rows(enc_H, state.params)
             if not self.sensor_prior.free[sm.I_IMU_LAG]:
@@ -729,8 +736,7 @@ class Identifier:
                 # to the border against its stiff prior (a 3 m twin's last steps stalled at 4e-5 m)
                 border_H[:, :, sm.I_IMU_LAG] = 0.0
             border_F = np.zeros((len(lin.contacts), sm.N_PARAMETERS))
-            border_F[:, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = (
-                np.einsum("na,nab->nb", lin.Fa, adv[rows]) + np.einsum("ng,ngb->nb", lin.FG * kappa_scale, dG_enc))
+            border_F[:, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = enc_F
             lin = replace(lin, Hz=sm.map_motion_rows(lin.Hz, state.params),
                           HG=sm.map_motion_rows(lin.HG, state.params))
             dynamics = (group_dynamics(lin.Fz, groups.count[rows], dt, o.process_sigma) if groups.condensed
@@ -804,6 +810,27 @@ class Identifier:
             J, r = self._mark_rows(state)
             neq.add_corner_rows(J, r)
         return neq, sensor, node_rows
+
+    def _design_encoder_columns(self, rows: slice, n: int, enc_H: np.ndarray, enc_F: np.ndarray):
+        """The encoder's columns (sensor rows (k, 8, 2), slip rows (k, 2)) of the nodes ``rows`` as the first
+        linearization, about the design alone, made them: kept from it (``enc_H``, ``enc_F`` at the first call)
+        and returned in place of the iterate's.
+
+        Why: about an iterate with irregularities the scale's column also holds the irregularities' slopes
+        (they ride with the encoder, so their slopes in arc length go as 1/κ): a gain between the gyroscopes,
+        which see slopes, and the accelerometers, which see displacements. The prior shrinks the estimate's
+        long waves, and the joint fit makes up for it with that gain (a bilinear fit's bias): on a 200 m
+        straight with a true encoder and the vehicle exactly as its file, κ came out at 0.9981 ± 0.0006 and
+        0.9971 ± 0.0003 on 2 km. The design's features (curves, grades) and the speed then tell κ and o, as
+        they are meant to."""
+        if self._enc_columns is None or len(self._enc_columns[0]) != n:
+            self._enc_columns = (np.zeros((n, N_Y, 2)), np.zeros((n, 2)), np.zeros(n, dtype=bool))
+        H, F, seen = self._enc_columns
+        idx = np.arange(n)[rows]
+        new = ~seen[idx]
+        H[idx[new]], F[idx[new]] = enc_H[new], enc_F[new]
+        seen[idx] = True
+        return H[idx], F[idx]
 
     def _covariance(self, system):
         """The coefficients' posterior covariances the EM update and σ need: the band of the inverse
