@@ -547,6 +547,18 @@ def test_a_worn_encoder_is_detected_and_corrected(worn_encoder_run, vehicle):
 
     (al, cl), (al_t, cl_t) = error(est), error(trusted)
     assert al < 0.5 * al_t and cl < 0.5 * cl_t, (al, al_t, cl, cl_t)
+    # where the features stand is known to σ_s(u)² = [u − start, 1] Σ [u − start, 1]ᵀ: between the bounds the
+    # scale's and the offset's own σ give, and σ widened by the slope times it
+    pos = est.stats["position_sigma"]
+    k, o = par["encoder_scale"]["sigma"], par["encoder_offset"]["sigma"]
+    reach = est.s[-1] - run["start"]
+    assert abs(reach * k - o) - 1e-6 <= pos["end_m"] <= reach * k + o + 1e-6, (pos, k, o)
+    assert "position_sigma" not in trusted.stats
+    slope = np.gradient(est.irregularities, est.s[1] - est.s[0], axis=0)
+    steep = np.abs(slope[:, 0]) > np.percentile(np.abs(slope[:, 0]), 90)
+    # on the steepest tenth of the alignment, σ holds at least the slope times the least σ_s
+    least = min(pos.values())
+    assert np.all(est.sigma[steep, 0] >= np.abs(slope[steep, 0]) * least * 0.999)
 
 
 def test_frontal_and_banded_solvers_give_the_same_estimate(twin, estimate, vehicle):

@@ -1337,6 +1337,8 @@ class Identifier:
             self.timing["coloured_sigma"] = time.perf_counter() - t2
             self.timing["uncertainty"] += time.perf_counter() - t0
         irr = basis.evaluate(state.coeffs, self.encoder_position(s_out, state.params))
+        if sigma is not None and system is not None:
+            sigma, band_sigma = self._position_sigma(system, state, s_out, irr, sigma, band_sigma, stats)
         self._invalid_sections(stats, s_out, valid, sections or [], state, sigma, band_sigma)
         stats["wall_time"] = time.perf_counter() - wall0
         stats["timing"] = dict(self.timing)
@@ -1365,6 +1367,36 @@ class Identifier:
             for i, name in enumerate(sm.NAMES) if not name.startswith("bias_")}
         return IdentificationResult(s=s_out, irregularities=irr, stats=stats, sigma=sigma, biases=biases,
                                     band_sigma=band_sigma, valid=valid)
+
+    def _position_sigma(self, system, state: _State, s_out: np.ndarray, irr: np.ndarray, sigma: np.ndarray,
+                        band_sigma: dict | None, stats: dict) -> tuple[np.ndarray, dict | None]:
+        """σ (unfiltered and per band) widened by where the features are: with the encoder's scale κ and start
+        error o estimated, a feature the encoder reads at u stands at s = start + o + κ (u − start), known to
+        σ_s(u)² = [u − start, 1] Σ [u − start, 1]ᵀ (Σ their posterior covariance, the noise's excess included).
+        Compared with the track at s, the estimate is off by its slope times that error as well as by its own
+        error: σ² + (x̂′ σ_s)², with x̂′ the slope of the estimate (of the band-passed estimate for a band's σ).
+        Far from the design's features (a long straight after the only curves) σ_s grows with the distance and
+        says so; an encoder taken as exact (pinned) adds nothing. ``stats["position_sigma"]`` has σ_s at the
+        survey's start, middle and end."""
+        idx = [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]
+        if not self.sensor_prior.free[idx].any() or len(s_out) < 3:
+            return sigma, band_sigma
+        cov = system.corner_covariance()
+        extra = self._coloured_corner(system) if self.options.uncertainty else None
+        if extra is not None:
+            cov = cov + extra
+        sub = cov[np.ix_(idx, idx)] * np.outer(self.sensor_prior.free[idx], self.sensor_prior.free[idx])
+        u = self.encoder_position(s_out, state.params)
+        jac = np.column_stack([u - self.start, np.ones_like(u)])
+        sd_s = np.sqrt(np.maximum(np.einsum("ni,ij,nj->n", jac, sub, jac), 0.0))
+        ds = float(s_out[1] - s_out[0])
+        sigma = np.sqrt(sigma**2 + (np.gradient(irr, ds, axis=0) * sd_s[:, None]) ** 2)
+        if band_sigma is not None:
+            band_sigma = {b: np.sqrt(v**2 + (np.gradient(band_pass(s_out, irr, BANDS[b]), ds, axis=0)
+                                             * sd_s[:, None]) ** 2) for b, v in band_sigma.items()}
+        mid = len(s_out) // 2
+        stats["position_sigma"] = {"start_m": float(sd_s[0]), "middle_m": float(sd_s[mid]), "end_m": float(sd_s[-1])}
+        return sigma, band_sigma
 
     def _invalid_sections(self, stats: dict, s_out: np.ndarray, valid: np.ndarray, sections: list, state: _State,
                           sigma: np.ndarray | None, band_sigma: dict | None) -> None:
