@@ -253,8 +253,8 @@ class Identifier:
         self.source = source
         if o.solver not in ("frontal", "banded"):
             raise InputError(f"solver must be 'frontal' or 'banded', got {o.solver!r}")
-        if o.advance_columns not in ("design", "full"):
-            raise InputError(f"advance_columns must be 'design' or 'full', got {o.advance_columns!r}")
+        if o.encoder_columns not in ("design", "full"):
+            raise InputError(f"encoder_columns must be 'design' or 'full', got {o.encoder_columns!r}")
         if not (isinstance(o.front_samples, int) and 1 <= o.front_samples <= 4096):
             raise InputError(f"front_samples must be an integer within 1 .. 4096, got {o.front_samples!r}")
         if not (np.isfinite(o.knot_spacing) and 0.01 <= o.knot_spacing <= 0.5):
@@ -325,7 +325,6 @@ class Identifier:
         self._held: np.ndarray | None = None       # the last nominal run's rows held, not integrated
         self._friction: np.ndarray | None = None   # (n, 8) the readings' sensitivity to vehicle_friction
         self._enc_columns = None        # the encoder's columns about the design (:meth:`_design_encoder_columns`)
-        self._design_rate = None        # the readings' rate on the design alone (the logger delay's column)
         self._attempt = (-1, 0)          # (iteration, try) of the nominal run under way (the test hook)
 
     # ---- pieces of an iteration ---------------------------------------------------------------------------
@@ -728,7 +727,7 @@ class Identifier:
             enc_H = np.matmul(lin.Ha, adv[rows]) + np.matmul(lin.HG * kappa_scale, dG_enc)
             enc_F = (np.einsum("na,nab->nb", lin.Fa, adv[rows])
                      + np.einsum("ng,ngb->nb", lin.FG * kappa_scale, dG_enc))
-            if o.advance_columns == "design":
+            if o.encoder_columns == "design":
                 enc_H, enc_F = self._design_encoder_columns(rows, n, enc_H, enc_F)
             border_H = J_params[rows].copy()
             border_H[:, :, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = sm.map_motion_rows(enc_H, state.params)
@@ -990,12 +989,6 @@ class Identifier:
             ideal = ideal_readings(self.vehicle, res)
             y_nom = np.column_stack([ideal[c] for c in FIT_CHANNELS])
             y_pred, J_params = sm.predict_rows(y_nom, state.params, dt)     # rows made per section
-            if o.advance_columns == "design":
-                # the logger's delay acts through the advance as the encoder does: its column (the readings'
-                # rate) from the run on the design alone, for the reason of _design_encoder_columns
-                if self._design_rate is None or len(self._design_rate) != len(J_params.rate):
-                    self._design_rate = J_params.rate
-                J_params.rate = self._design_rate
             if it == 0 and self.sensor_prior.free[sm.I_FRICTION]:
                 self._friction = self._friction_column(model, y_pred, state, dt)
             if self._friction is not None:

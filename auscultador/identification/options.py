@@ -93,10 +93,9 @@ class IdentificationOptions:
         corrects a worn wheel (0.3 % and 3 cm: alignment 0.12 -> 0.018 mm, cross level 0.28 -> 0.027 mm).
     encoder_threshold
         The z-score below which "auto" takes the encoder as exact.
-    advance_columns
-        Where the columns of what acts through the advance (the encoder's scale and offset, the logger's delay
-        ``imu_lag``) are linearized: ``"design"`` (the first iteration's, about the design alone, kept) or
-        ``"full"`` (about each iterate). About an iterate the scale's column also
+    encoder_columns
+        Where the encoder's scale and offset columns are linearized: ``"design"`` (the first iteration's, about
+        the design alone, kept) or ``"full"`` (about each iterate). About an iterate the scale's column also
         holds the irregularities' slopes (they ride with the encoder, so their slopes go as 1/κ): a gain between
         the gyroscopes and the accelerometers that the joint fit uses to make up for the prior's shrinkage of the
         long waves. With ``"full"``, true-reading encoders on 200 m straights at 0.7 m/s came out at κ = 0.9981
@@ -185,7 +184,7 @@ class IdentificationOptions:
     hold_parameters: tuple[str, ...] = ("scale_imu_ax", "scale_imu_az", "scale_imu_wy", "imu_lag")
     estimate_encoder: bool | str = "auto"
     encoder_threshold: float = 3.0
-    advance_columns: str = "design"
+    encoder_columns: str = "design"
     start_sigma: float | None = None
     robust: float | None = 3.0
     noise_eb: bool = True
