@@ -828,3 +828,32 @@ def test_the_vehicles_friction_is_estimated_where_the_guide_follows_a_curve(tmp_
     f = est.stats["sensor_parameters"]["vehicle_friction"]
     assert f["estimated"] and f["sigma"] < 0.3 * f["prior_sigma"]         # the data, not the prior
     assert abs(f["value"] - (-0.1)) < 3 * f["sigma"] + 0.01, f
+
+
+def test_the_loggers_delay_is_kept_only_where_the_data_show_one(twin, estimate, vehicle):
+    """``estimate_delay="auto"``: on sensors read at their stamps the delay is held at zero (one-sided: a
+    logger's filter delays, it never advances), so the estimate is the held one; the same record with its
+    analog channels read 30 ms late (three samples) keeps a delay, near 30 ms, and places the irregularities
+    better than holding it at zero does."""
+    from auscultador.identification import Measurements
+
+    assert estimate.stats["delay"]["pinned"]
+    assert estimate.stats["sensor_parameters"]["imu_lag"]["value"] == 0.0
+    meas = twin["meas"] if isinstance(twin["meas"], Measurements) else Measurements.from_csv(twin["meas"])
+    k = 3
+    late = {name: (v if name == "encoder" else np.concatenate([np.full(k, v[0]), v[:-k]]))
+            for name, v in meas.channels.items()}
+    delayed = Measurements(t=meas.t, channels=late)
+    auto = identify(delayed, twin["design"], start=0.5, vehicle=vehicle,
+                    options=IdentificationOptions(verbose=False, band_sigma_draws=0, coloured_sigma_draws=0))
+    held = identify(delayed, twin["design"], start=0.5, vehicle=vehicle,
+                    options=IdentificationOptions(verbose=False, band_sigma_draws=0, coloured_sigma_draws=0,
+                                                  estimate_delay=False))
+    d = auto.stats["delay"]
+    assert not d["pinned"] and abs(d["value"] - k * meas.dt) < 3 * d["sigma"], d
+
+    def error(e):
+        c = compare(e, twin["track"].irregularities_at(e.s), trim=(1.0, 0.3))
+        return max(c[n]["rms"] for n in ("alignment", "vertical", "cross_level"))
+
+    assert error(auto) < 0.8 * error(held), (error(auto), error(held))

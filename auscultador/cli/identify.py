@@ -50,6 +50,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--encoder", choices=("auto", "estimate", "trust"), default="auto",
                    help="the encoder's scale and start error: auto (estimated, kept where they differ from a "
                         "true reading by more than 3 sigma; default), estimate (always), trust (never)")
+    p.add_argument("--delay", choices=("auto", "estimate", "none"), default="auto",
+                   help="the logger's delay of the analog channels against the encoder (an anti-alias filter): "
+                        "auto (default: estimated, and taken as none unless it is 2 sigma above zero), "
+                        "estimate, or none")
     p.add_argument("--estimate-scale-factors", action="store_true",
                    help="also estimate the scale factors of imu_ax, imu_az and imu_wy (held at 1 by default: on "
                         "a level straight they trade with the encoder's scale, a bias and the vertical profile's "
@@ -399,7 +403,8 @@ def _options(args: argparse.Namespace):
     from ..identification.record import option_problem
 
     opts = IdentificationOptions(verbose=not args.quiet, start_sigma=args.start_sigma,
-                                 estimate_encoder={"auto": "auto", "estimate": True, "trust": False}[args.encoder])
+                                 estimate_encoder={"auto": "auto", "estimate": True, "trust": False}[args.encoder],
+                                 estimate_delay={"auto": "auto", "estimate": True, "none": False}[args.delay])
     if args.estimate_scale_factors:
         opts = replace(opts, hold_parameters=tuple(n for n in opts.hold_parameters if not n.startswith("scale_")))
     if args.marks is not None and args.encoder == "trust":

@@ -302,6 +302,10 @@ class Identifier:
             raise InputError(f"unknown sensor parameter(s) to hold: {', '.join(unknown)} "
                              f"(known: {', '.join(sm.NAMES)})")
         self.sensor_prior.free[[sm.INDEX[n] for n in o.hold_parameters]] = False
+        if o.estimate_delay not in (True, False, "auto"):
+            raise InputError(f"estimate_delay must be True, False or 'auto', got {o.estimate_delay!r}")
+        if not o.estimate_delay or not o.estimate_sensor_model:
+            self.sensor_prior.free[sm.I_IMU_LAG] = False
         limits = dict.fromkeys(CHANNELS, o.prior_wavelength_max)
         if o.vertical_wavelength_max is not None:
             limits["vertical"] = o.vertical_wavelength_max
@@ -1023,7 +1027,7 @@ class Identifier:
                 logger.info("iteration %d: cost %.6g rose above %.6g; keeping the previous estimate",
                             it + 1, cost, best_cost)
                 state = best[3]
-                if "encoder" not in stats and self._encoder_undetected(system, state, stats):
+                if self._auto_tests(system, state, stats):
                     best, halvings, last_step = None, 0, 0.0
                     limit = max(limit, it + 4)
                     continue
@@ -1102,8 +1106,7 @@ class Identifier:
             # first), once converged, or when the iterations run out before: a true-reading encoder is then
             # pinned with one or two iterations more
             settled = it > 0 and step < SETTLED * o.tolerance
-            if ((done or settled or it + 1 == limit) and "encoder" not in stats
-                    and self._encoder_undetected(system, state, stats)):
+            if (done or settled or it + 1 == limit) and self._auto_tests(system, state, stats):
                 # the encoder reads true: pinned there (by the test), converge on the nominal ones (a few more
                 # iterations from here), so that a good encoder costs the estimate nothing
                 best, halvings, last_step = None, 0, 0.0
@@ -1183,6 +1186,46 @@ class Identifier:
                                          np.random.default_rng(20261221), factor=self.noise_factor)
         self._spectrum_cache = (system, spectrum)
         return spectrum
+
+    def _auto_tests(self, system, state: _State, stats: dict) -> bool:
+        """The "auto" tests, once each: the encoder's (:meth:`_encoder_undetected`) and the logger delay's
+        (:meth:`_delay_undetected`). Whether either pinned its parameters (the loop then converges again)."""
+        pinned = False
+        if "encoder" not in stats:
+            pinned |= self._encoder_undetected(system, state, stats)
+        if "delay" not in stats:
+            pinned |= self._delay_undetected(system, state, stats)
+        return pinned
+
+    def _delay_undetected(self, system, state: _State, stats: dict) -> bool:
+        """With ``estimate_delay="auto"``, once converged: whether the logger's delay ``imu_lag`` is less than
+        ``delay_threshold`` σ above zero; if so it is held at zero from now on. One-sided: a logger's anti-alias
+        filter delays its channels, it never advances them, and the delay's estimate on true-reading sensors
+        comes out below zero (−0.4 ± 0.7 ms at 1.2 m/s, −4.8 ± 1.1 ms at 0.7 m/s on the 40 m world runs, −9.2 ms
+        with an inclinometer's own lag): a free delay costs those runs up to 0.02 mm of cross level.
+        Records the test in ``stats["delay"]``."""
+        o = self.options
+        i = sm.I_IMU_LAG
+        if o.estimate_delay != "auto" or not self.sensor_prior.free[i] or system is None:
+            return False
+        cov = system.corner_covariance()
+        extra = self._coloured_corner(system)
+        if extra is not None:
+            cov = cov + extra
+        sd = float(np.sqrt(max(cov[i, i], 1e-300)))
+        z = float(state.params[i] / sd)
+        pinned = z < o.delay_threshold
+        stats["delay"] = {"value": float(state.params[i]), "sigma": sd, "z": round(z, 2), "pinned": pinned}
+        if pinned:
+            logger.info("logger delay: %.2f ± %.2f ms is not %g σ above zero: taken as none",
+                        1e3 * state.params[i], 1e3 * sd, o.delay_threshold)
+            self.sensor_prior.free[i] = False
+            self.param_precision = self.sensor_prior.precision()
+            state.params[i] = 0.0
+        else:
+            logger.warning("logger delay: %.2f ± %.2f ms: the channels are read that much after the encoder (an "
+                           "anti-alias filter?), the advance is corrected by it", 1e3 * state.params[i], 1e3 * sd)
+        return pinned
 
     def _encoder_undetected(self, system, state: _State, stats: dict) -> bool:
         """With ``estimate_encoder="auto"``, once converged: whether the encoder's scale and offset are both

@@ -62,9 +62,10 @@ class IdentificationOptions:
         the LVDT's zero offset, the inclinometer's lag, with the vehicle file's ``[sensors.model]`` priors.
     hold_parameters
         Names of sensor parameters (:data:`.sensor_model.NAMES`) held at their prior mean although
-        ``estimate_sensor_model`` is on. Default: the scale factors of imu_ax, imu_az and imu_wy, and the IMU
-        channels' common lag. A scale factor is a second amplitude on everything its channel sees: imu_wx's is
-        pinned by the inclinometer, imu_wz's by the design's curvature, imu_ay's by gravity in tilts; imu_ax's
+        ``estimate_sensor_model`` is on. Default: the scale factors of imu_ax, imu_az and imu_wy (the IMU
+        channels' common lag is decided by ``estimate_delay``). A scale factor is a second amplitude on
+        everything its channel sees: imu_wx's is pinned by the inclinometer, imu_wz's by the design's
+        curvature, imu_ay's by gravity in tilts; imu_ax's
         is the encoder's scale again through the longitudinal acceleration (free, on a straight 6 m twin the
         two drifted together to a false 3σ "worn encoder"), imu_az's is a constant bias on a level track and
         imu_wy's trades with the vertical profile's amplitude under its prior (on a flat 6 m twin whose sensors
@@ -84,6 +85,11 @@ class IdentificationOptions:
         0.0115 mm, and with every imperfection at once it gains little (0.0433 -> 0.0417: the encoder's scale
         and start, estimated there, put the features 2 cm off; benchmarks/README). ``identify
         --estimate-scale-factors`` frees the three scales.
+    estimate_delay, delay_threshold
+        The logger's delay ``imu_lag`` (above): ``True`` estimate it, ``False`` hold it at zero, ``"auto"``
+        (default) estimate it and hold it at zero, converging again, unless it comes out at least
+        ``delay_threshold`` σ above zero (one-sided: a filter delays, it never advances; on true sensors the
+        free delay reads below zero, by more the slower the run).
     estimate_encoder
         Estimate the encoder's scale (a worn or mis-sized wheel) and the start mark's error: ``True``, ``False``
         or ``"auto"``: estimate them, and if both come out within ``encoder_threshold`` σ of a true reading
@@ -181,7 +187,9 @@ class IdentificationOptions:
     estimate_biases: bool = True
     bias_sigma: tuple[float, float, float] = (0.5, 0.05, 0.02)
     estimate_sensor_model: bool = True
-    hold_parameters: tuple[str, ...] = ("scale_imu_ax", "scale_imu_az", "scale_imu_wy", "imu_lag")
+    hold_parameters: tuple[str, ...] = ("scale_imu_ax", "scale_imu_az", "scale_imu_wy")
+    estimate_delay: bool | str = "auto"
+    delay_threshold: float = 2.0
     estimate_encoder: bool | str = "auto"
     encoder_threshold: float = 3.0
     encoder_columns: str = "design"
