@@ -857,3 +857,36 @@ def test_the_loggers_delay_is_kept_only_where_the_data_show_one(twin, estimate, 
         return max(c[n]["rms"] for n in ("alignment", "vertical", "cross_level"))
 
     assert error(auto) < 0.8 * error(held), (error(auto), error(held))
+
+
+def test_an_encoder_that_slips_for_a_moment_is_found_and_undone(twin, estimate, vehicle):
+    """The twin's encoder reading 2 % long for 0.6 s (a wheel slipping) leaves every feature after it 11 mm
+    off: the imu_ax residual shows the episode (the predicted acceleration's pulses at its edges, which the
+    accelerometer has not), its ratio is read, the reading corrected and the record estimated again, and the
+    irregularities come back where they are. A record without a slip shows none."""
+    from auscultador.identification import Measurements
+
+    assert estimate.stats["encoder_slips"] == []
+    meas = twin["meas"] if isinstance(twin["meas"], Measurements) else Measurements.from_csv(twin["meas"])
+    enc = np.asarray(meas.channels["encoder"], dtype=float)
+    inc = np.diff(enc, prepend=enc[0])
+    inside = (meas.t > 2.6) & (meas.t <= 3.2)
+    slipped = np.cumsum(np.where(inside, 1.02 * inc, inc)) + enc[0]
+    bad = Measurements(t=meas.t, channels={**meas.channels, "encoder": slipped})
+    opts = dict(verbose=False, band_sigma_draws=0, coloured_sigma_draws=0, estimate_encoder=False)
+    fixed = identify(bad, twin["design"], start=0.5, vehicle=vehicle, options=IdentificationOptions(**opts))
+    kept = identify(bad, twin["design"], start=0.5, vehicle=vehicle,
+                    options=IdentificationOptions(undo_slips=False, **opts))
+    (slip,) = fixed.stats["encoder_slips"]
+    assert abs(slip["ratio"] - 0.02) < max(3 * slip["ratio_sigma"], 0.002), slip
+    assert abs(slip["t_start"] - 2.6) < 0.1 and abs(slip["t_end"] - 3.2) < 0.1, slip
+    excess = float(slipped[-1] - enc[-1])
+    assert abs(slip["excess_m"] - excess) < 0.15 * excess, (slip, excess)
+
+    def error(e):
+        c = compare(e, twin["track"].irregularities_at(e.s), trim=(1.0, 0.3))
+        return max(c[n]["rms"] for n in ("alignment", "vertical", "cross_level"))
+
+    # most of what the slip cost is given back (the twin read true: its own error is the floor)
+    floor = error(estimate)
+    assert error(fixed) - floor < 0.3 * (error(kept) - floor), (error(fixed), error(kept), floor)

@@ -72,6 +72,7 @@ from .problem import (
 )
 from .rest import Elimination, FullSystem, NodeRows, RestGroups, rest_plan
 from .result import BANDS, IdentificationResult, band_pass
+from .slips import Slip, find_slips, undo_slips
 from .spill import Spill, bounded_heap
 
 logger = logging.getLogger(__name__)
@@ -1187,6 +1188,16 @@ class Identifier:
         self._spectrum_cache = (system, spectrum)
         return spectrum
 
+    def encoder_slips(self) -> list[Slip]:
+        """The encoder's slip episodes the last fit's imu_ax residual shows (:mod:`.slips`), after :meth:`run`."""
+        fit = getattr(self, "_last_fit", None)
+        if fit is None:
+            return []
+        w = self.weights[:, 0]
+        ok = w > 0
+        residual = np.where(ok, fit[1][:, 0] / np.where(ok, w, 1.0), np.nan)
+        return find_slips(self.meas.t, residual, self.encoder_jet[:, 1], self.encoder_jet[:, 0])
+
     def _auto_tests(self, system, state: _State, stats: dict) -> bool:
         """The "auto" tests, once each: the encoder's (:meth:`_encoder_undetected`) and the logger delay's
         (:meth:`_delay_undetected`). Whether either pinned its parameters (the loop then converges again)."""
@@ -1659,4 +1670,17 @@ def identify(measurements: str | Path | Measurements, track: str | Path, start: 
     if marks is not None and not isinstance(marks, Marks):
         enc = np.asarray(meas.channels["encoder"], dtype=float)
         marks = Marks.read(marks, meas.t, enc - enc[np.isfinite(enc)][0])
-    return Identifier(vehicle, design, start, meas, options, source=folder, marks=marks).run()
+    options = options or IdentificationOptions()
+    ident = Identifier(vehicle, design, start, meas, options, source=folder, marks=marks)
+    result = ident.run()
+    if options.undo_slips:
+        slips = ident.encoder_slips()
+        if slips:
+            logger.warning("the encoder slipped: %s; estimating again with the slips taken out of its reading",
+                           "; ".join(f"{1e2 * x.ratio:+.2f} ± {1e2 * x.ratio_sigma:.2f} % over t = {x.t_start:.2f} .. "
+                                     f"{x.t_end:.2f} s ({1e3 * x.excess:+.1f} mm)" for x in slips))
+            enc = undo_slips(meas.t, meas.channels["encoder"], slips)
+            fixed = Measurements(t=meas.t, channels={**meas.channels, "encoder": enc}, source=meas.source)
+            result = Identifier(vehicle, design, start, fixed, options, source=folder, marks=marks).run()
+        result.stats["encoder_slips"] = [x.as_dict() for x in slips]
+    return result

@@ -90,6 +90,10 @@ class IdentificationOptions:
         (default) estimate it and hold it at zero, converging again, unless it comes out at least
         ``delay_threshold`` σ above zero (one-sided: a filter delays, it never advances; on true sensors the
         free delay reads below zero, by more the slower the run).
+    undo_slips
+        Look for the encoder's wheel slipping for a moment in the fit's imu_ax residual (:mod:`.slips`): if it
+        did, take each episode's excess out of the encoder's reading and estimate again (the episodes in
+        ``stats["encoder_slips"]``).
     estimate_encoder
         Estimate the encoder's scale (a worn or mis-sized wheel) and the start mark's error: ``True``, ``False``
         or ``"auto"``: estimate them, and if both come out within ``encoder_threshold`` σ of a true reading
@@ -189,6 +193,7 @@ class IdentificationOptions:
     estimate_sensor_model: bool = True
     hold_parameters: tuple[str, ...] = ("scale_imu_ax", "scale_imu_az", "scale_imu_wy")
     estimate_delay: bool | str = "auto"
+    undo_slips: bool = True
     delay_threshold: float = 2.0
     estimate_encoder: bool | str = "auto"
     encoder_threshold: float = 3.0

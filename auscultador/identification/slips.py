@@ -1,0 +1,136 @@
+"""The encoder's wheel slipping for a moment (issue 19, item 2): found in the fit's longitudinal residual, undone.
+
+A worn wheel is the encoder's scale and a rough start mark its offset (:mod:`.sensor_model`); a wheel that slips
+for a moment (a wet rail, a joint) reads (1 + r) times the advance while it slips, and leaves a step in the
+position after it that neither carries: every feature behind the slip is then placed off by r times the distance
+slipped over. The accelerometer along the track does not slip. The estimator drives the vehicle by the encoder, so
+at the slip's start its predicted imu_ax has a pulse the measured one has not (the encoder's speed jumps by r v),
+and the opposite pulse where it ends: integrated over time, the imu_ax residual is a box of height −r v over the
+slip. :func:`find_slips` finds those boxes (a step detector on the integrated residual, edges paired by sign) and
+:func:`undo_slips` takes each episode's excess out of the encoder's reading; :func:`~.estimator.identify` then
+estimates the corrected record again.
+
+The detector needs the vehicle to move at some speed (r v above the residual's noise: on the 40 m world runs, a
+1 % slip at 0.7 m/s is 7 mm/s against a noise of ~1 mm/s over the window) and an imu_ax that is not missing there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Half-width of the step detector's windows, s (a slip's edge is spread by the encoder's smoothing, 0.1 s).
+WINDOW = 0.3
+#: Edges are taken beyond this many robust σ of the detector.
+THRESHOLD = 6.0
+#: How far from an edge the box's level is read, s.
+GUARD = 0.12
+#: Longest episode, s, and least slip ratio reported.
+LONGEST, LEAST = 10.0, 0.002
+
+
+@dataclass(frozen=True)
+class Slip:
+    """One episode: the wheel read (1 + ratio) times the advance from ``t_start`` to ``t_end``."""
+
+    t_start: float
+    t_end: float
+    ratio: float
+    ratio_sigma: float
+    excess: float           # how much further the encoder read over the episode, m
+
+    def as_dict(self) -> dict:
+        return {"t_start": self.t_start, "t_end": self.t_end, "ratio": self.ratio, "ratio_sigma": self.ratio_sigma,
+                "excess_m": self.excess}
+
+
+def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encoder: np.ndarray) -> list[Slip]:
+    """Slip episodes in the imu_ax residual (measured − predicted, m/s², NaN where missing or rejected).
+
+    Parameters
+    ----------
+    t
+        (n,) sample times, s (uniform).
+    residual_ax
+        (n,) the fit's imu_ax residual.
+    speed
+        (n,) the encoder's smoothed speed, m/s.
+    encoder
+        (n,) the encoder's reading, m.
+    """
+    t = np.asarray(t, dtype=float)
+    n = len(t)
+    dt = float(t[1] - t[0]) if n > 1 else 1.0
+    m = max(int(round(WINDOW / dt)), 2)
+    if n < 4 * m:
+        return []
+    r = np.where(np.isfinite(residual_ax), residual_ax, 0.0)
+    v_gap = np.concatenate([[0.0], np.cumsum(r) * dt])[:n]      # the velocity the residual integrates to
+    c = np.concatenate([[0.0], np.cumsum(v_gap)])
+    k = np.arange(m, n - m)
+    after = (c[k + m] - c[k]) / m
+    before = (c[k] - c[k - m]) / m
+    step = np.zeros(n)
+    step[k] = after - before                                     # the window's step of v_gap at k
+    scale = 1.4826 * np.median(np.abs(step[k] - np.median(step[k])))
+    if not np.isfinite(scale) or scale <= 0:
+        return []
+    edges = []
+    over = np.abs(step) > THRESHOLD * scale
+    i = 0
+    while i < n:
+        if not over[i]:
+            i += 1
+            continue
+        j = i
+        while j < n and over[j]:
+            j += 1
+        peak = i + int(np.argmax(np.abs(step[i:j])))
+        edges.append(peak)
+        i = j
+    out = []
+    used = set()
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        if a in used or np.sign(step[a]) == np.sign(step[b]) or t[b] - t[a] > LONGEST or b - a < m:
+            continue
+        v = float(np.median(speed[a:b + 1]))
+        if v <= 0:
+            continue
+        if abs(step[a] + step[b]) > 0.5 * abs(step[a] - step[b]):
+            continue
+        # the box's height: −r v over the episode against the level on both sides, away from the edges (the
+        # encoder's smoothing spreads them); from the edges' steps alone when the episode is too short
+        g = max(int(round(GUARD / dt)), 1)
+        if b - a > 2 * g + 2 and a - g - m >= 0 and b + g + m <= n:
+            inside = v_gap[a + g:b - g].mean()
+            outside = 0.5 * (v_gap[a - g - m:a - g].mean() + v_gap[b + g:b + g + m].mean())
+            height = inside - outside
+        else:
+            height = 0.5 * (step[a] - step[b])
+        ratio = -height / v
+        if abs(ratio) < LEAST:
+            continue
+        used.update((a, b))
+        excess = ratio / (1.0 + ratio) * float(encoder[b] - encoder[a])
+        out.append(Slip(t_start=float(t[a]), t_end=float(t[b]), ratio=float(ratio),
+                        ratio_sigma=float(scale / np.sqrt(2.0) / v), excess=float(excess)))
+    return out
+
+
+def undo_slips(t: np.ndarray, encoder: np.ndarray, slips: list[Slip]) -> np.ndarray:
+    """The encoder's reading with each episode's excess taken out: inside it the increments are divided by
+    (1 + ratio), after it the whole excess is subtracted."""
+    raw = np.asarray(encoder, dtype=float)
+    enc = raw.copy()
+    for s in slips:
+        inside = np.nonzero((t >= s.t_start) & (t <= s.t_end) & np.isfinite(raw))[0]
+        if len(inside) < 2:
+            continue
+        i0, last = inside[0], inside[-1]
+        base = enc[i0]
+        span = slice(i0, last + 1)
+        enc[span] = base + (enc[span] - base) / (1.0 + s.ratio)
+        read = raw[last] - raw[i0]
+        enc[last + 1:] -= read - read / (1.0 + s.ratio)
+    return enc
