@@ -444,6 +444,14 @@ def _print_summary(result, args: argparse.Namespace) -> None:
     if enc and enc.get("pinned"):
         print(f"encoder: reads true (scale {enc['scale']:.5f} ± {enc['scale_sigma']:.2g}, start error "
               f"{enc['offset'] * 1e3:.1f} ± {enc['offset_sigma'] * 1e3:.1f} mm are within 3σ of it): taken as exact")
+    for slip in st.get("encoder_slips") or []:
+        print(f"encoder slipped: {slip['ratio'] * 1e2:+.2f} ± {slip['ratio_sigma'] * 1e2:.2f} % over t = "
+              f"{slip['t_start']:.2f} .. {slip['t_end']:.2f} s ({slip['excess_m'] * 1e3:+.1f} mm): taken out of "
+              "its reading")
+    pos = st.get("position_sigma")
+    if pos:
+        print(f"where the features stand (1σ, from the encoder's scale and start): {pos['start_m'] * 1e3:.1f} mm "
+              f"at the start, {pos['middle_m'] * 1e3:.1f} mid-run, {pos['end_m'] * 1e3:.1f} at the end")
     fit = st.get("fit") or {}
     if fit:
         print("fit, whitened residual RMS per channel (1 = the vehicle file's noise; down-weighted/missing "

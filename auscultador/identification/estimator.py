@@ -1113,6 +1113,10 @@ class Identifier:
                 best, halvings, last_step = None, 0, 0.0
                 limit = max(limit, it + 4)
                 continue
+            if stats.get("delay", {}).get("pinned") is False:
+                # a delay kept converges slowly (a shift of every feature at constant speed, which only the
+                # ramps and the design's features tell from the track's own): four iterations more
+                limit = max(limit, o.max_iterations + 4)
             if done:
                 stats["converged"] = True
                 break
