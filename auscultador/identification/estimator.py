@@ -1259,7 +1259,11 @@ class Identifier:
             # coloured run's encoder reads 3–4 σ off a true reading and the advance is "corrected" by it
             cov = cov + extra
         sd = np.sqrt(np.maximum(np.diag(cov)[idx], 1e-300))
-        z = np.abs(state.params[idx] - self.sensor_prior.mean[idx]) / sd
+        # what the data's σ leaves out: a vehicle that is not its file moves the scale through the guide's
+        # response to speed, by more than that σ on a long run (2 km, true encoder: 0.99810 ± 0.00030 and
+        # 2.8 ± 0.6 cm, "worn" at 6.3 and 4.6 σ); the test's σ is never below ``encoder_test_floor``
+        floor = np.asarray(o.encoder_test_floor, dtype=float)
+        z = np.abs(state.params[idx] - self.sensor_prior.mean[idx]) / np.hypot(sd, floor)
         pinned = bool(np.all(z < o.encoder_threshold))
         stats["encoder"] = {"scale": float(state.params[idx[0]]), "scale_sigma": float(sd[0]),
                             "offset": float(state.params[idx[1]]), "offset_sigma": float(sd[1]),

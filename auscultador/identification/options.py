@@ -103,6 +103,12 @@ class IdentificationOptions:
         corrects a worn wheel (0.3 % and 3 cm: alignment 0.12 -> 0.018 mm, cross level 0.28 -> 0.027 mm).
     encoder_threshold
         The z-score below which "auto" takes the encoder as exact.
+    encoder_test_floor
+        Least σ of the scale and of the start error (1, m) in "auto"'s z-scores (added in quadrature): what a
+        vehicle that is not its file moves them by, which their σ from the data does not carry (on a 2 km
+        straight a true encoder read 0.9981 ± 0.0003 and 2.8 ± 0.6 cm with the vehicle 5 % off its file). A
+        wheel 0.47 % worn still reads z 4.3 on a 40 m run; one 0.3 % worn with a start within 3 cm is taken as
+        exact (on a design with curves throughout, or with ``--marks``, estimate it: ``--encoder estimate``).
     encoder_columns
         Where the encoder's scale and offset columns are linearized: ``"design"`` (the first iteration's, about
         the design alone, kept) or ``"full"`` (about each iterate). About an iterate the scale's column also
@@ -197,6 +203,7 @@ class IdentificationOptions:
     delay_threshold: float = 2.0
     estimate_encoder: bool | str = "auto"
     encoder_threshold: float = 3.0
+    encoder_test_floor: tuple[float, float] = (1e-3, 0.01)
     encoder_columns: str = "design"
     start_sigma: float | None = None
     robust: float | None = 3.0
