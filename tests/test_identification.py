@@ -844,11 +844,10 @@ def test_the_loggers_delay_is_kept_only_where_the_data_show_one(twin, estimate, 
     late = {name: (v if name == "encoder" else np.concatenate([np.full(k, v[0]), v[:-k]]))
             for name, v in meas.channels.items()}
     delayed = Measurements(t=meas.t, channels=late)
-    auto = identify(delayed, twin["design"], start=0.5, vehicle=vehicle,
-                    options=IdentificationOptions(verbose=False, band_sigma_draws=0, coloured_sigma_draws=0))
+    opts = dict(verbose=False, band_sigma_draws=0, coloured_sigma_draws=0, undo_slips=False)
+    auto = identify(delayed, twin["design"], start=0.5, vehicle=vehicle, options=IdentificationOptions(**opts))
     held = identify(delayed, twin["design"], start=0.5, vehicle=vehicle,
-                    options=IdentificationOptions(verbose=False, band_sigma_draws=0, coloured_sigma_draws=0,
-                                                  estimate_delay=False))
+                    options=IdentificationOptions(estimate_delay=False, **opts))
     d = auto.stats["delay"]
     assert not d["pinned"] and abs(d["value"] - k * meas.dt) < 3 * d["sigma"], d
 
