@@ -96,6 +96,8 @@ FRICTION_STEP = 0.05
 #: A step under this many ``tolerance`` s is one near the optimum: the encoder's "auto" test is made there, and the
 #: line search no longer judges it (see the loop).
 SETTLED = 50
+#: Run length at which the encoder test's floor is whole (:attr:`IdentificationOptions.encoder_test_floor`), m.
+ENCODER_FLOOR_LENGTH = 1000.0
 
 
 def _sections(n: int, size: int) -> list[tuple[int, int]]:
@@ -1200,7 +1202,7 @@ class Identifier:
         w = self.weights[:, 0]
         ok = w > 0
         residual = np.where(ok, fit[1][:, 0] / np.where(ok, w, 1.0), np.nan)
-        return find_slips(self.meas.t, residual, self.encoder_jet[:, 1], self.encoder_jet[:, 0])
+        return find_slips(self.meas.t, residual, self.encoder_jet[:, 1], self.encoder_jet[:, 0], self.encoder_jet[:, 2])
 
     def _auto_tests(self, system, state: _State, stats: dict) -> bool:
         """The "auto" tests, once each: the encoder's (:meth:`_encoder_undetected`) and the logger delay's
@@ -1260,9 +1262,11 @@ class Identifier:
             cov = cov + extra
         sd = np.sqrt(np.maximum(np.diag(cov)[idx], 1e-300))
         # what the data's σ leaves out: a vehicle that is not its file moves the scale through the guide's
-        # response to speed, by more than that σ on a long run (2 km, true encoder: 0.99810 ± 0.00030 and
-        # 2.8 ± 0.6 cm, "worn" at 6.3 and 4.6 σ); the test's σ is never below ``encoder_test_floor``
-        floor = np.asarray(o.encoder_test_floor, dtype=float)
+        # response to speed, by more the longer the straight it is read on, while the σ shrinks (200 m, true
+        # encoder: 0.99915 ± 0.00058; 2 km: 0.99810 ± 0.00030 and 2.8 ± 0.6 cm, "worn" at 6.3 and 4.6 σ); the
+        # test's σ is not below ``encoder_test_floor`` times the run's length over ENCODER_FLOOR_LENGTH (at most 1)
+        travel = float(np.nanmax(self.encoder_jet[:, 0]) - np.nanmin(self.encoder_jet[:, 0]))
+        floor = np.asarray(o.encoder_test_floor, dtype=float) * min(1.0, travel / ENCODER_FLOOR_LENGTH)
         z = np.abs(state.params[idx] - self.sensor_prior.mean[idx]) / np.hypot(sd, floor)
         pinned = bool(np.all(z < o.encoder_threshold))
         stats["encoder"] = {"scale": float(state.params[idx[0]]), "scale_sigma": float(sd[0]),

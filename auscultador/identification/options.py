@@ -104,11 +104,12 @@ class IdentificationOptions:
     encoder_threshold
         The z-score below which "auto" takes the encoder as exact.
     encoder_test_floor
-        Least σ of the scale and of the start error (1, m) in "auto"'s z-scores (added in quadrature): what a
-        vehicle that is not its file moves them by, which their σ from the data does not carry (on a 2 km
-        straight a true encoder read 0.9981 ± 0.0003 and 2.8 ± 0.6 cm with the vehicle 5 % off its file). A
-        wheel 0.47 % worn still reads z 4.3 on a 40 m run; one 0.3 % worn with a start within 3 cm is taken as
-        exact (on a design with curves throughout, or with ``--marks``, estimate it: ``--encoder estimate``).
+        Least σ of the scale and of the start error (1, m) in "auto"'s z-scores (added in quadrature) on runs
+        of 1 km and more, in proportion to the length below: what a vehicle that is not its file moves them by
+        through the guide's response to speed on long straights, which their σ from the data does not carry
+        (on a 2 km straight a true encoder read 0.9981 ± 0.0003 and 2.8 ± 0.6 cm with the vehicle 5 % off its
+        file). Whole on short runs it would take a wheel 0.25 % worn on a 40 m run for exact (cross level
+        0.033 -> 0.11 mm); in proportion it leaves runs of tens of metres as they were.
     encoder_columns
         Where the encoder's scale and offset columns are linearized: ``"design"`` (the first iteration's, about
         the design alone, kept) or ``"full"`` (about each iterate). About an iterate the scale's column also

@@ -10,8 +10,10 @@ slip. :func:`find_slips` finds those boxes (a step detector on the integrated re
 :func:`undo_slips` takes each episode's excess out of the encoder's reading; :func:`~.estimator.identify` then
 estimates the corrected record again.
 
-The detector needs the vehicle to move at some speed (r v above the residual's noise: on the 40 m world runs, a
-1 % slip at 0.7 m/s is 7 mm/s against a noise of ~1 mm/s over the window) and an imu_ax that is not missing there.
+The detector looks where the vehicle runs steadily (a ramp's residual has the same shape when a delay or a
+scale error is left, see :func:`find_slips`), and needs it to move at some speed (r v above the residual's noise:
+on the 40 m world runs a 1 % slip at 0.7 m/s is 7 mm/s against a noise of ~1 mm/s over the window) and an imu_ax
+that is not missing there.
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ WINDOW = 0.3
 THRESHOLD = 6.0
 #: How far from an edge the box's level is read, s.
 GUARD = 0.12
+#: The steady running slips are looked for in: |acceleration| below this, m/s².
+STEADY = 0.05
 #: Longest episode, s, and least slip ratio reported.
 LONGEST, LEAST = 10.0, 0.002
 
@@ -45,7 +49,8 @@ class Slip:
                 "excess_m": self.excess}
 
 
-def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encoder: np.ndarray) -> list[Slip]:
+def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encoder: np.ndarray,
+               acceleration: np.ndarray | None = None) -> list[Slip]:
     """Slip episodes in the imu_ax residual (measured − predicted, m/s², NaN where missing or rejected).
 
     Parameters
@@ -58,6 +63,10 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
         (n,) the encoder's smoothed speed, m/s.
     encoder
         (n,) the encoder's reading, m.
+    acceleration
+        (n,) the encoder's smoothed acceleration, m/s²: episodes where the vehicle speeds up or slows down
+        (beyond :data:`STEADY`) are not taken, because there a logger's delay or a scale error the fit left
+        makes the same box (−τ a or −δκ a, a 10 ms delay in a 0.5 m/s² ramp reads as a 1.4 % slip).
     """
     t = np.asarray(t, dtype=float)
     n = len(t)
@@ -96,6 +105,8 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
             continue
         v = float(np.median(speed[a:b + 1]))
         if v <= 0:
+            continue
+        if acceleration is not None and np.abs(acceleration[max(a - m, 0):b + m + 1]).max() > STEADY:
             continue
         if abs(step[a] + step[b]) > 0.5 * abs(step[a] - step[b]):
             continue
