@@ -353,6 +353,9 @@ def run_world(sim: dict, world_name: str, folder: Path, verbose: bool = False) -
     rec["fit"] = fit_table(stats)
     rec["fit_warnings"] = list(stats.get("fit_warnings") or [])
     rec["parameters"] = parameters_table(stats, out.truth, getattr(est, "biases", None) or {}, out.biases)
+    # the encoder's "auto" test (its z against a true reading) and the drift rates the estimate used
+    rec["encoder_test"] = stats.get("encoder")
+    rec["drift_rate"] = stats.get("bias_drift_rate")
     rec["targets"] = check(rec)
     rec["pass"] = all(c["pass"] for c in rec["targets"].values())
     return rec
@@ -390,6 +393,14 @@ def print_record(rec: dict) -> None:
         else:
             cells.append(f"{n} {p['true']:.4g} / not estimated")
     print("  sensor parameters true / estimated: " + "; ".join(cells))
+    enc = rec.get("encoder_test")
+    if enc:
+        print(f"  encoder test: scale {enc['scale']:.5f} ± {enc['scale_sigma']:.5f}, offset {enc['offset']:.4g} ± "
+              f"{enc['offset_sigma']:.2g} m, z {enc['z']}, pinned {enc['pinned']}")
+    rates = rec.get("drift_rate")
+    if rates:
+        print("  drift rates (file -> estimated ± σ): " + "; ".join(
+            f"{c} {r['file']:.3g} -> {r['rate']:.3g} ± {r['rate_sigma']:.2g}" for c, r in rates.items()))
     print("  fit (residual RMS, 1 = noise model): " + ", ".join(
         f"{c} {v.get('rms', float('nan')):.2f}" + (f" ({v['downweighted']} down)" if v.get("downweighted") else "")
         for c, v in rec["fit"].items()))
