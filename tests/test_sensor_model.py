@@ -198,3 +198,57 @@ def test_parameter_jacobian_rows_are_the_whole_runs():
     mask = np.arange(n) % 3 == 1
     np.testing.assert_allclose(rows[mask], J[mask], rtol=1e-14, atol=1e-14)
     np.testing.assert_allclose(rows[np.array([4, 0, n - 1])], J[[4, 0, n - 1]], rtol=1e-14, atol=1e-14)
+
+
+def _drift_posterior(d: DriftSteps, ch: int, H: np.ndarray, y: np.ndarray, s: float):
+    """Exact posterior of channel ``ch``'s steps observed as y = H x + N(0, s²): mean and the covariances of
+    :meth:`DriftSteps.pairs` (one channel with a rate)."""
+    idx = np.arange(d.m) * 7 + ch
+    Q = d.precision().toarray()[np.ix_(idx, idx)]
+    cov = np.linalg.inv(H.T @ H / s**2 + Q)
+    mean = np.zeros((d.m, 7))
+    mean[:, ch] = cov @ (H.T @ y) / s**2
+    return mean, np.concatenate([np.diag(cov), np.diag(cov, 1)])
+
+
+@pytest.mark.parametrize("factor", [6.0, 1.0])
+def test_drift_rate_update_reaches_the_evidence_maximum(factor):
+    """The rate update's fixed point is the rate that maximizes the evidence p(y | q) of a random walk read
+    through white noise (brute force over a grid of q): a drift at 6x the file's rate is found within its σ, one
+    at the file's rate is not inflated (the floor, the file's rate, is taken away here so that the estimate can
+    fall below it); the extrapolated updates get there in a few."""
+    rng = np.random.default_rng(3)
+    t = np.arange(0, 40, 0.01)
+    advance = 0.8 * t
+    ch, q_file, s = 6, 2e-6, 2e-4
+    q_true = factor * q_file
+    d = DriftSteps(t, advance, np.r_[np.zeros(6), q_file], spacing=0.25)
+    dt = np.diff(d.centre)
+    walk = np.concatenate([[0.0], np.cumsum(q_true * np.sqrt(dt) * rng.standard_normal(d.m - 1))])
+    # each step's readings averaged: one reading per step
+    sy = s / np.sqrt(np.bincount(d.step).mean())
+    y = walk + sy * rng.standard_normal(d.m)
+    floor = np.r_[np.zeros(6), 1e-3 * q_file]
+    previous = None
+    for updates in range(1, 30):  # noqa: B007 - the count is checked after the loop
+        mean, cov = _drift_posterior(d, ch, np.eye(d.m), y, sy)
+        rates, sd, gamma = d.rate_update(mean, cov, floor, cap=1e6, previous=previous)
+        done = abs(rates[ch] / d.rates[ch] - 1) < 1e-3
+        previous = (d.rates.copy(), rates.copy())
+        d.rates = rates
+        if done:
+            break
+    assert done and updates <= 10
+    grid = q_file * np.exp(np.linspace(np.log(0.2), np.log(30), 120))        # 4 % apart
+    evidence = []
+    idx = np.arange(d.m) * 7 + ch
+    found = d.rates.copy()
+    for q in grid:
+        d.rates = np.r_[np.zeros(6), q]
+        C = np.linalg.inv(d.precision().toarray()[np.ix_(idx, idx)]) + sy**2 * np.eye(d.m)
+        evidence.append(-0.5 * (y @ np.linalg.solve(C, y)) - 0.5 * np.linalg.slogdet(C)[1])
+    q_ml = grid[int(np.argmax(evidence))]
+    assert found[ch] == pytest.approx(q_ml, rel=0.04)
+    # the truth within the estimate's own 2.5σ (γ increments determined: σ = q/√(2γ))
+    assert abs(rates[ch] - q_true) < 2.5 * sd[ch]
+    assert 0 < gamma[ch] < d.m - 1

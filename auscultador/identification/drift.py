@@ -7,6 +7,11 @@ walk's increment over the time between their centres (variance q² Δt, q the ch
 file's ``[sensors.model]``). The first step is zero, so the constant bias stays the bias at the start. The
 steps are band unknowns placed along the track where the vehicle was during them, so the normal matrix stays
 banded: a sample sees only its own step, and a step's neighbours are a fraction of the vehicle's footprint away.
+
+The rates can be estimated from the data (empirical Bayes, :meth:`DriftSteps.rate_update`): a type-II
+maximum-likelihood fixed point of each channel's rate from the posterior mean and variances of its increments,
+bounded below by the vehicle file's rate (a datasheet's random walk is a floor: a bought sensor, its mount's
+temperature, drift faster than the datasheet says, never slower in a way that matters).
 """
 
 from __future__ import annotations
@@ -105,3 +110,88 @@ class DriftSteps:
             vals += [diag, -w, -w]
         return sps.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                               shape=(m * c, m * c))
+
+    def pairs(self, extra0: int) -> tuple[np.ndarray, np.ndarray]:
+        """Unknown-id pairs (a, b) whose posterior covariances :meth:`rate_update` needs: per channel with a
+        rate, each step's variance (a = b) then each pair of consecutive steps, channel-major:
+        ``m`` variances then ``m − 1`` covariances per such channel."""
+        ids = self.ids(extra0)
+        a, b = [], []
+        for ch in np.flatnonzero(self.rates > 0):
+            col = ids[:, ch]
+            a += [col, col[:-1]]
+            b += [col, col[1:]]
+        if not a:
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        return np.concatenate(a), np.concatenate(b)
+
+    def rate_update(self, drift: np.ndarray, cov: np.ndarray, floor: np.ndarray, cap: float = 1000.0,
+                    max_factor: float = 10.0, previous: tuple[np.ndarray, np.ndarray] | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One empirical-Bayes update of each channel's rate from the posterior.
+
+        For a random walk whose increments d_j have variance q² Δt_j, the evidence's stationary point in q² is
+        q² = Σ E[d_j²]/Δt_j / n (EM), with E[d_j²] = (μ_j+1 − μ_j)² + Var(d_j) the posterior's; written as
+        q² = Σ (μ_j+1 − μ_j)²/Δt_j / γ with γ = n − Σ Var(d_j)/(q² Δt_j) (MacKay's form: γ counts the increments
+        the data determine) it has the same fixed point and reaches it in a few updates where EM would need
+        hundreds (a step of 0.2 s is mostly the prior's: γ/n is a few percent). Even so it contracts by only
+        about a half per update where the data hold little, so with ``previous`` (the rates before and after the
+        last update) the fixed point is extrapolated by a secant in log q² (Steffensen's), when the two updates
+        say the map is monotone and contracting. Increments whose variance is not known (``nan``: the banded
+        solver's eliminated standstills) are left out.
+
+        Parameters
+        ----------
+        drift
+            (m, 7) the steps' posterior mean.
+        cov
+            The posterior covariances of :meth:`pairs`, in its order.
+        floor
+            (7,) the lowest rate allowed (the vehicle file's), unit/√s.
+        cap, max_factor
+            The rate stays below ``cap`` × ``floor``, and one update changes q² by at most ``max_factor``.
+        previous
+            (7,) × 2: the rates before and after the last update, for the extrapolation (``None``: none).
+
+        Returns
+        -------
+        rates, sigma, gamma
+            (7,) each: the new rates, their standard deviations q/√(2γ) (the evidence's curvature with γ
+            increments determined by the data; 0 for channels without a rate) and γ.
+        """
+        m = self.m
+        rates = self.rates.copy()
+        sigma = np.zeros_like(rates)
+        gamma = np.zeros_like(rates)
+        dt = np.maximum(np.diff(self.centre), 1e-6)
+        k = 0
+        for ch in np.flatnonzero(self.rates > 0):
+            var, cn = cov[k:k + m], cov[k + m:k + 2 * m - 1]
+            k += 2 * m - 1
+            if m < 2:
+                continue
+            v_d = var[1:] + var[:-1] - 2.0 * cn
+            ok = np.isfinite(v_d)
+            n = int(ok.sum())
+            if not n:
+                continue
+            q2 = self.rates[ch] ** 2
+            d = np.diff(drift[:, ch])[ok]
+            s_mean = float(np.sum(d**2 / dt[ok]))
+            s_var = float(np.sum(np.maximum(v_d[ok], 0.0) / dt[ok]))
+            g = float(np.clip(n - s_var / q2, 1e-3 * n, n))
+            new = s_mean / g
+            if previous is not None and previous[0][ch] > 0 and previous[1][ch] == self.rates[ch]:
+                # x_{k-1} -> x_k = f(x_{k-1}) -> f(x_k) in log q²: the secant of f(x) − x through them
+                x0, x1, f1 = (2.0 * np.log(v) for v in (previous[0][ch], self.rates[ch], np.sqrt(max(new, 1e-300))))
+                if abs(x1 - x0) > 1e-9:
+                    r = (f1 - x1) / (x1 - x0)       # f's slope: f(x_{k-1}) = x_k
+                    if 0.0 < r < 0.9:
+                        new = float(np.exp(x1 + (f1 - x1) / (1.0 - r)))
+            new = float(np.clip(new, q2 / max_factor, q2 * max_factor))
+            lo, hi = floor[ch] ** 2, (cap * floor[ch]) ** 2
+            new = float(np.clip(new, lo, hi))
+            rates[ch] = np.sqrt(new)
+            gamma[ch] = g
+            sigma[ch] = rates[ch] / np.sqrt(2.0 * g)
+        return rates, sigma, gamma

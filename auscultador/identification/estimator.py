@@ -56,7 +56,7 @@ from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, linearizer_for
 from .marks import Marks
 from .measurements import Measurements
 from .options import IdentificationOptions
-from .posterior import em_amplitudes, posterior_sigma
+from .posterior import em_amplitudes, pair_covariance, posterior_sigma
 from .prior import CHANNELS, track_class_prior
 from .problem import (
     DEGREE,
@@ -255,6 +255,10 @@ class Identifier:
             raise InputError(f"solver must be 'frontal' or 'banded', got {o.solver!r}")
         if o.encoder_columns not in ("design", "full"):
             raise InputError(f"encoder_columns must be 'design' or 'full', got {o.encoder_columns!r}")
+        if o.drift_rates not in ("data", "file"):
+            raise InputError(f"drift_rates must be 'data' or 'file', got {o.drift_rates!r}")
+        if not (isinstance(o.drift_rate_sweeps, int) and 0 <= o.drift_rate_sweeps <= 100):
+            raise InputError(f"drift_rate_sweeps must be an integer within 0 .. 100, got {o.drift_rate_sweeps!r}")
         if not (isinstance(o.front_samples, int) and 1 <= o.front_samples <= 4096):
             raise InputError(f"front_samples must be an integer within 1 .. 4096, got {o.front_samples!r}")
         if not (np.isfinite(o.knot_spacing) and 0.01 <= o.knot_spacing <= 0.5):
@@ -795,7 +799,10 @@ class Identifier:
             neq = NormalEquations(layout, max(NormalEquations.bandwidth(layout, blocks), prior_span) + N_CHANNELS)
             for b in blocks:
                 neq.add(b)
-        if self.drift is not None:
+        if self.drift is not None and self._elimination is not None:
+            # eliminated standstills carry the drift's prior in their blocks: it goes in here, at the file's
+            # rates (without the elimination it goes in at the solve, so that its rates can be re-estimated on
+            # one linearization as the amplitudes are)
             neq.add_precision(self.drift.ids(layout.extra0).ravel(), drift_Q, state.drift.ravel())
         if self._elimination is not None:
             # the eliminated unknowns stay in the layout, decoupled (their values come by back-substitution)
@@ -832,12 +839,13 @@ class Identifier:
         seen[idx] = True
         return H[idx], F[idx]
 
-    def _covariance(self, system):
+    def _covariance(self, system, pairs: tuple[np.ndarray, np.ndarray] | None = None):
         """The coefficients' posterior covariances the EM update and σ need: the band of the inverse
-        (banded solver) or the frontal factor's selected inverse up to the prior's and the basis' reach."""
+        (banded solver) or the frontal factor's selected inverse up to the prior's and the basis' reach, with
+        the unknown-id ``pairs``' covariances from the same sweep (:func:`.posterior.pair_covariance`)."""
         if isinstance(system, BorderedBandedSystem):
             return system.inverse_band()
-        return system.coefficient_covariance(max(self._prior_reach, self._basis_width - 1))
+        return system.coefficient_covariance(max(self._prior_reach, self._basis_width - 1), pairs)
 
     def _mark_rows(self, state: _State) -> tuple[np.ndarray, np.ndarray]:
         """The marks' whitened residuals (s_mark − s_V(t_mark))/σ and their Jacobian on the border: s_V =
@@ -858,6 +866,8 @@ class Identifier:
         for c in range(N_CHANNELS):
             full.add_precision(layout.coeff_id(np.arange(layout.basis.n), c), self._Q[c] / amplitude[c] ** 2,
                                state.coeffs[:, c])
+        if self.drift is not None and self._elimination is None:
+            full.add_precision(self.drift.ids(layout.extra0).ravel(), self._drift_Q, state.drift.ravel())
         if isinstance(full, FrontalEquations):
             system = full.factorize()
             neq._front_max = full.bw
@@ -925,12 +935,20 @@ class Identifier:
             if np.any(rates > 0):
                 self.drift = DriftSteps(self.meas.t, self.profile[:, 0], rates, o.drift_spacing, o.drift_time_max)
                 self._drift_Q = self.drift.precision()
+        # the file's rates: the floor of the rates estimated from the data (_amplitude_sweeps)
+        self._drift_floor = None if self.drift is None else self.drift.rates.copy()
+        self._drift_fit: dict | None = None
         groups = (RestGroups.from_advance(self.meas.t, self.encoder_jet,
                                           None if self.drift is None else self.drift.step)
                   if o.condense_rest else RestGroups.identity(len(self.meas.t)))
         self._rest_plan = rest_plan(groups, None if self.drift is None else self.drift.step)
         self._eliminate = o.solver == "banded" and len(self._rest_plan.chains) > 0
         self._elimination = None
+        self._estimate_rates = (o.drift_rates == "data" and self.drift is not None and self.drift.m > 1
+                                and o.drift_rate_sweeps > 0 and not self._eliminate)
+        if o.drift_rates == "data" and self.drift is not None and self._eliminate:
+            logger.info("the banded solver with standstills eliminated keeps the vehicle file's drift rates "
+                        "(the frontal solver estimates them)")
         state = _State(coeffs=np.zeros((basis.n, N_CHANNELS)), params=self.sensor_prior.mean.copy(),
                        amplitude=np.full(N_CHANNELS, amp0),
                        drift=np.zeros((self.drift.m if self.drift is not None else 0, len(BIAS_CHANNELS))))
@@ -1051,7 +1069,7 @@ class Identifier:
             system, d_c, d_par = self._solve(neq, layout, state, amplitude)
             self.timing["solve"] += time.perf_counter() - t0
             sweeps = 0
-            if o.prior_amplitude is None and it < o.amplitude_iterations:
+            if (o.prior_amplitude is None or self._estimate_rates) and it < o.amplitude_iterations:
                 system, d_c, d_par, amplitude, sweeps = self._amplitude_sweeps(neq, layout, state, system, d_c,
                                                                                d_par)
             # each sample's own residual after the step (the groups' rows are their weighted means)
@@ -1120,6 +1138,21 @@ class Identifier:
         survey = (lo_s, hi_s)
         s_out = np.arange(np.ceil(lo_s * 100) / 100, hi_s + 1e-9, 0.01)
         return self._result(state, basis, layout, system, s_out, survey, stats, wall0, self._sections(res_s))
+
+    def _update_rates(self, layout: Layout, zb, pairs: tuple[np.ndarray, np.ndarray], state: _State) -> bool:
+        """One update of the drift rates from the last solve's posterior (its mean ``state.drift`` plus the
+        step, its covariances from ``zb``); the drift's precision is made again with them. Returns whether
+        every rate moved by less than 3 %."""
+        cov = pair_covariance(layout, zb, *pairs)
+        mean = state.drift + self._last_delta[2].reshape(state.drift.shape)
+        old = self.drift.rates.copy()
+        rates, sd, gamma = self.drift.rate_update(mean, cov, self._drift_floor, previous=self._rate_previous)
+        self._rate_previous = (old, rates.copy())
+        self.drift.rates = rates
+        self._drift_Q = self.drift.precision()
+        self._drift_fit = {"sigma": sd, "gamma": gamma, "updates": (self._drift_fit or {}).get("updates", 0) + 1}
+        on = old > 0
+        return bool(np.all(np.abs(rates[on] / old[on] - 1.0) < 0.03))
 
     def _coloured_sigma(self, system, layout, basis, s_out, u_out, sigma, band_sigma, stats):
         """σ (unfiltered and per band) with what the noise's excess over the model adds (:mod:`.coloured`), and
@@ -1287,19 +1320,30 @@ class Identifier:
             logger.warning("%s", m)
 
     def _amplitude_sweeps(self, neq: NormalEquations, layout: Layout, state: _State, system, d_c, d_bias):
-        """Empirical Bayes (EM) on one linearization: re-estimate the amplitudes from the posterior, refactorize,
-        until they settle to 3 % or ``amplitude_sweeps`` run out. Returns the last system, step, amplitudes and
-        the number of sweeps."""
+        """Empirical Bayes on one linearization: re-estimate the prior amplitudes (EM, up to
+        ``amplitude_sweeps``) and the drift rates (:meth:`.drift.DriftSteps.rate_update`, up to
+        ``drift_rate_sweeps``) from the posterior, refactorize, until both settle to 3 % or their sweeps run
+        out. Returns the last system, step, amplitudes and the number of sweeps."""
+        o = self.options
         amplitude = state.amplitude
+        amp_on = o.prior_amplitude is None
+        rates_on = self._estimate_rates
+        limit = max(o.amplitude_sweeps if amp_on else 0, o.drift_rate_sweeps if rates_on else 0)
+        pairs = self.drift.pairs(layout.extra0) if rates_on else None
+        self._rate_previous = None
         sweeps = 0
-        while sweeps < self.options.amplitude_sweeps:
+        while sweeps < limit:
             t0 = time.perf_counter()
-            zb = self._covariance(system)
+            zb = self._covariance(system, pairs)
             self.timing["uncertainty"] += time.perf_counter() - t0
-            new_amp = em_amplitudes(layout, zb, self._Q, state.coeffs + d_c, amplitude)
+            settled = True
+            if amp_on and sweeps < o.amplitude_sweeps:
+                new_amp = em_amplitudes(layout, zb, self._Q, state.coeffs + d_c, amplitude)
+                settled = bool(np.abs(new_amp / amplitude - 1).max() < 0.03) or sweeps + 1 == o.amplitude_sweeps
+                amplitude = new_amp
+            if rates_on and sweeps < o.drift_rate_sweeps:
+                settled = self._update_rates(layout, zb, pairs, state) and settled
             sweeps += 1
-            settled = np.abs(new_amp / amplitude - 1).max() < 0.03
-            amplitude = new_amp
             t0 = time.perf_counter()
             system, d_c, d_bias = self._solve(neq, layout, state, amplitude)
             self.timing["solve"] += time.perf_counter() - t0
@@ -1358,6 +1402,15 @@ class Identifier:
             stats["bias_drift"] = {c: {"max_abs": float(np.abs(state.drift[:, i]).max()),
                                        "end": float(state.drift[-1, i])} for i, c in enumerate(BIAS_CHANNELS)}
             stats["bias_drift_steps"] = int(self.drift.m)
+            fit = self._drift_fit
+            stats["bias_drift_rate"] = {
+                c: {"rate": float(self.drift.rates[i]), "file": float(self._drift_floor[i]),
+                    "rate_sigma": float(fit["sigma"][i]) if fit else 0.0,
+                    "determined_increments": float(fit["gamma"][i]) if fit else 0.0,
+                    "estimated": bool(fit is not None and self._drift_floor[i] > 0),
+                    "at_floor": bool(self.drift.rates[i] <= self._drift_floor[i] * (1 + 1e-9)),
+                    "unit": sm.UNITS[f"bias_{c}"] + "/sqrt(s)"}
+                for i, c in enumerate(BIAS_CHANNELS)}
         stats["sensor_parameters"] = {
             name: {"value": float(state.params[i]), "sigma": float(sd[i]) if self.sensor_prior.free[i] else 0.0,
                    "unit": sm.UNITS[name], "estimated": bool(self.sensor_prior.free[i]),

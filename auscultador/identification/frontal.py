@@ -328,21 +328,35 @@ class FrontalSystem:
         Z = cho_solve((last.L11, True), np.eye(len(last.E)), check_finite=False)
         return Z[np.ix_(idx, idx)]
 
-    def coefficient_covariance(self, reach: int) -> CoefficientCovariance:
+    def coefficient_covariance(self, reach: int, pairs: tuple[np.ndarray, np.ndarray] | None = None
+                               ) -> CoefficientCovariance:
         """The posterior covariances of every coefficient pair of one channel up to ``reach`` knots apart (by a
-        backward sweep over the fronts; cached)."""
-        if self._cov is None or self._cov.reach < reach:
+        backward sweep over the fronts; cached), and of the unknown-id ``pairs`` (a, b) in the same sweep
+        (``.pairs`` of the result: ``nan`` for a pair never in one front, which no prior or residual couples)."""
+        stale = self._cov is None or self._cov.reach < reach
+        if pairs is not None and not stale:
+            have = self._cov.pair_ids
+            stale = have is None or not (np.array_equal(have[0], pairs[0]) and np.array_equal(have[1], pairs[1]))
+        if stale:
             with threadpool_limits(**_ONE_THREAD):
-                self._cov = self._selected_inverse(reach)
+                self._cov = self._selected_inverse(max(reach, 0 if self._cov is None else self._cov.reach), pairs)
         return self._cov
 
-    def _selected_inverse(self, reach: int) -> CoefficientCovariance:
+    def _selected_inverse(self, reach: int, pairs: tuple[np.ndarray, np.ndarray] | None = None
+                          ) -> CoefficientCovariance:
         """Takahashi's recursion, front by front from the last: with Z known on the unknowns left after step t
-        (all eliminated later), Z[R, E] = −Z[R, R] L21 L11⁻¹ and Z[E, E] = L11⁻ᵀ (L11⁻¹ − L21ᵀ Z[R, E])."""
+        (all eliminated later), Z[R, E] = −Z[R, R] L21 L11⁻¹ and Z[E, E] = L11⁻ᵀ (L11⁻¹ − L21ᵀ Z[R, E]).
+        Z is exact on each front, so a pair is read at any step that eliminates one of it while the other is in
+        the front."""
         lay = self.layout
         nb = lay.basis.n
         c0 = 2 * lay.n_t
         out = np.full((N_CHANNELS, reach + 1, nb), np.nan)
+        pa = pb = pair_cov = None
+        if pairs is not None:
+            pa, pb = (np.asarray(p, dtype=np.int64) for p in pairs)
+            pair_cov = np.full(len(pa), np.nan)
+            in_e = np.zeros(self.n, dtype=bool)
         Z = np.zeros((0, 0))
         ids = np.zeros(0, dtype=np.int64)
         slot = np.full(self.n, -1, dtype=np.int64)
@@ -362,9 +376,19 @@ class FrontalSystem:
                 Z = 0.5 * (Z + Z.T)
             ids = np.concatenate([st.E, st.R])
             self._extract(out, Z, ids, e, c0, lay.extra0, reach)
+            if pa is not None and pa.size:
+                in_e[st.E] = True
+                sel = np.flatnonzero(in_e[pa] | in_e[pb])
+                in_e[st.E] = False
+                if sel.size:
+                    slot[ids] = np.arange(len(ids))
+                    ia, ib = slot[pa[sel]], slot[pb[sel]]
+                    slot[ids] = -1
+                    both = (ia >= 0) & (ib >= 0)
+                    pair_cov[sel[both]] = Z[ia[both], ib[both]]
         if np.isnan(out[:, 0]).any():
             raise AuscultadorError("internal: a coefficient's variance was not reached by the backward sweep")
-        return CoefficientCovariance(out, reach)
+        return CoefficientCovariance(out, reach, pair_cov, None if pa is None else (pa, pb))
 
     @staticmethod
     def _extract(out: np.ndarray, Z: np.ndarray, ids: np.ndarray, e: int, c0: int, c1: int, reach: int) -> None:
@@ -421,6 +445,8 @@ class CoefficientCovariance:
 
     cov: np.ndarray
     reach: int
+    pairs: np.ndarray | None = None                             # the covariances of ``pair_ids``
+    pair_ids: tuple[np.ndarray, np.ndarray] | None = None       # (a, b) unknown ids
 
     def __call__(self, ja: np.ndarray, jb: np.ndarray, channel: int) -> np.ndarray:
         ja, jb = np.asarray(ja), np.asarray(jb)

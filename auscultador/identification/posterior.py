@@ -1,7 +1,8 @@
 """What the posterior covariance gives, from the band of its inverse
 (:meth:`.banded.BorderedBandedSystem.inverse_band`, or the frontal factor's selected inverse,
 :meth:`.frontal.FrontalSystem.coefficient_covariance`): the covariances of coefficient pairs, each
-irregularity's standard deviation along the track, and the empirical-Bayes (EM) update of the prior amplitudes.
+irregularity's standard deviation along the track, the empirical-Bayes (EM) update of the prior amplitudes, and
+the covariances of any unknown pairs the band holds (the drift steps' rates, :meth:`.drift.DriftSteps.rate_update`).
 """
 
 from __future__ import annotations
@@ -64,4 +65,22 @@ def posterior_sigma(layout: Layout, zb, s: np.ndarray, chunk: int = 20000) -> np
         for c in range(N_CHANNELS):
             cov = covariance(ja.ravel(), jb.ravel(), c).reshape(ja.shape)
             out[a:a + chunk, c] = np.sqrt(np.maximum(np.sum(weights * cov, axis=(1, 2)), 0.0))
+    return out
+
+
+def pair_covariance(layout: Layout, zb, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Posterior covariances of the unknown-id pairs (``a``, ``b``) (band unknowns): from the inverse's band
+    ``zb`` (``nan`` for a pair beyond it), or from a :class:`.frontal.CoefficientCovariance` made with these
+    pairs (:meth:`.frontal.FrontalSystem.coefficient_covariance`)."""
+    a, b = np.asarray(a, dtype=np.int64), np.asarray(b, dtype=np.int64)
+    if not isinstance(zb, np.ndarray):
+        ids = zb.pair_ids
+        if ids is None or not (np.array_equal(ids[0], a) and np.array_equal(ids[1], b)):
+            raise AuscultadorError("internal: the selected inverse was not made for these pairs")
+        return zb.pairs
+    pa, pb = layout.position[a], layout.position[b]
+    lo, d = np.minimum(pa, pb), np.abs(pa - pb)
+    out = np.full(len(a), np.nan)
+    ok = d < zb.shape[0]
+    out[ok] = zb[d[ok], lo[ok]]
     return out
