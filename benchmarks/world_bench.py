@@ -356,6 +356,9 @@ def run_world(sim: dict, world_name: str, folder: Path, verbose: bool = False) -
     # the encoder's "auto" test (its z against a true reading) and the drift rates the estimate used
     rec["encoder_test"] = stats.get("encoder")
     rec["drift_rate"] = stats.get("bias_drift_rate")
+    # the world's drift as realized (its increments' RMS per √s), what an estimated rate is compared with
+    rec["drift_true"] = {c: float(np.sqrt(np.mean(np.diff(d) ** 2) / LOGGER_DT)) for c, d in out.drift.items()
+                         if len(d) > 1}
     rec["targets"] = check(rec)
     rec["pass"] = all(c["pass"] for c in rec["targets"].values())
     return rec
@@ -400,7 +403,9 @@ def print_record(rec: dict) -> None:
     rates = rec.get("drift_rate")
     if rates:
         print("  drift rates (file -> estimated ± σ): " + "; ".join(
-            f"{c} {r['file']:.3g} -> {r['rate']:.3g} ± {r['rate_sigma']:.2g}" for c, r in rates.items()))
+            f"{c} {r['file']:.3g} -> {r['rate']:.3g} ± {r['rate_sigma']:.2g}"
+            + (f" (true {rec['drift_true'][c]:.3g})" if c in (rec.get("drift_true") or {}) else "")
+            for c, r in rates.items()))
     print("  fit (residual RMS, 1 = noise model): " + ", ".join(
         f"{c} {v.get('rms', float('nan')):.2f}" + (f" ({v['downweighted']} down)" if v.get("downweighted") else "")
         for c, v in rec["fit"].items()))
