@@ -147,3 +147,19 @@ def test_frontal_factor_on_disk_is_the_factor_in_memory(systems, monkeypatch):
     assert system._factor.on_disk
     g, h = front.rhs()
     np.testing.assert_array_equal(np.concatenate(system.solve(g, h)), np.concatenate(s["system"].solve(g, h)))
+
+
+def test_frontal_pair_covariances_match_the_dense_inverse(systems):
+    """Covariances of any unknown pairs that share a front (the drift rates' steps, :mod:`.drift`), in the
+    coefficients' sweep: here each slip state with itself and its next one, and a coefficient with the border."""
+    s, lay = systems, systems["layout"]
+    inv = np.linalg.inv(s["M"])
+    z = np.arange(2 * lay.n_t - 2)
+    c = lay.coeff_id(np.arange(lay.basis.n - 2), 1)
+    a = np.concatenate([z, z, c])
+    b = np.concatenate([z, z + 2, np.full(len(c), lay.n_A)])
+    system = FrontalEquations.factorize(s["front"])
+    cov = system.coefficient_covariance(max(REACH, WIDTH - 1), (a, b))
+    np.testing.assert_allclose(cov.pairs, inv[lay.position[a], lay.position[b]], rtol=1e-8, atol=1e-12)
+    # asked again without them: the same sweep's result
+    assert system.coefficient_covariance(REACH) is cov

@@ -215,8 +215,9 @@ def _drift_posterior(d: DriftSteps, ch: int, H: np.ndarray, y: np.ndarray, s: fl
 def test_drift_rate_update_reaches_the_evidence_maximum(factor):
     """The rate update's fixed point is the rate that maximizes the evidence p(y | q) of a random walk read
     through white noise (brute force over a grid of q): a drift at 6x the file's rate is found within its σ, one
-    at the file's rate is not inflated (the floor, the file's rate, is taken away here so that the estimate can
-    fall below it); the extrapolated updates get there in a few."""
+    at the file's rate is not inflated (the floor, the file's rate, and the hyperprior are taken away here so that
+    the estimate is the evidence's alone and can fall below the file's); the extrapolated updates get there in a
+    few."""
     rng = np.random.default_rng(3)
     t = np.arange(0, 40, 0.01)
     advance = 0.8 * t
@@ -232,7 +233,7 @@ def test_drift_rate_update_reaches_the_evidence_maximum(factor):
     previous = None
     for updates in range(1, 30):  # noqa: B007 - the count is checked after the loop
         mean, cov = _drift_posterior(d, ch, np.eye(d.m), y, sy)
-        rates, sd, gamma = d.rate_update(mean, cov, floor, cap=1e6, previous=previous)
+        rates, sd, gamma = d.rate_update(mean, cov, floor, cap=1e6, previous=previous, pseudo=0.0)
         done = abs(rates[ch] / d.rates[ch] - 1) < 1e-3
         previous = (d.rates.copy(), rates.copy())
         d.rates = rates

@@ -8,10 +8,11 @@ file's ``[sensors.model]``). The first step is zero, so the constant bias stays 
 steps are band unknowns placed along the track where the vehicle was during them, so the normal matrix stays
 banded: a sample sees only its own step, and a step's neighbours are a fraction of the vehicle's footprint away.
 
-The rates can be estimated from the data (empirical Bayes, :meth:`DriftSteps.rate_update`): a type-II
-maximum-likelihood fixed point of each channel's rate from the posterior mean and variances of its increments,
-bounded below by the vehicle file's rate (a datasheet's random walk is a floor: a bought sensor, its mount's
-temperature, drift faster than the datasheet says, never slower in a way that matters).
+The rates can be estimated from the data (empirical Bayes, :meth:`DriftSteps.rate_update`): the fixed point of
+each channel's rate from the posterior mean and variances of its increments (type-II maximum likelihood, with a
+weak hyperprior of :data:`PRIOR_INCREMENTS` increments at the vehicle file's rate), bounded below by the file's
+rate: a datasheet's random walk is a floor (a bought sensor on a warming vehicle drifts faster than its
+datasheet, and below the file's rate the drift is lost in the noise anyway).
 """
 
 from __future__ import annotations
@@ -22,6 +23,19 @@ import scipy.sparse as sps
 from .sensor_model import BIAS_CHANNELS, BIAS_OF_CHANNEL
 
 N_DRIFT = len(BIAS_CHANNELS)
+#: The rates' weak hyperprior: as many increments at the vehicle file's rate, added to those the data determine.
+#: Where the data determine a fraction of one increment (a 12 s run's accelerometer without drift: γ 0.3) the
+#: evidence alone swings the rate by 2x either way; one pseudo-increment holds it within 1.3x of the file's
+#: there and moves a well-determined rate (γ 6-9) by 5-10 %.
+PRIOR_INCREMENTS = 1.0
+#: The highest rate the data may set, in the file's rates, where the updates also start from. Started from the
+#: file's rate they can stay there: where the data hold the drift and a track's long waves alike (imu_az and the
+#: vertical profile) the evidence is flat about a small rate; from above they come down to a file's rate the data
+#: do not contradict in 4-5 updates (tests/test_sensor_model.py). Capped because whatever slow misfit the sensor
+#: model leaves (coloured noise, a lag, a logger's delay, a worn encoder) the drift takes up as fast as it is let:
+#: uncapped, the sensor world's "all" run drove the rates to 100-1000x the file's and cross level to 0.34 mm
+#: (0.09 with the file's rates); a datasheet's drift figure is not off by more than this.
+RATE_MAX = 10.0
 
 
 class DriftSteps:
@@ -125,9 +139,9 @@ class DriftSteps:
             return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
         return np.concatenate(a), np.concatenate(b)
 
-    def rate_update(self, drift: np.ndarray, cov: np.ndarray, floor: np.ndarray, cap: float = 1000.0,
-                    max_factor: float = 10.0, previous: tuple[np.ndarray, np.ndarray] | None = None
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def rate_update(self, drift: np.ndarray, cov: np.ndarray, floor: np.ndarray, cap: float = RATE_MAX,
+                    max_factor: float = 10.0, previous: tuple[np.ndarray, np.ndarray] | None = None,
+                    pseudo: float = PRIOR_INCREMENTS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One empirical-Bayes update of each channel's rate from the posterior.
 
         For a random walk whose increments d_j have variance q² Δt_j, the evidence's stationary point in q² is
@@ -137,8 +151,9 @@ class DriftSteps:
         hundreds (a step of 0.2 s is mostly the prior's: γ/n is a few percent). Even so it contracts by only
         about a half per update where the data hold little, so with ``previous`` (the rates before and after the
         last update) the fixed point is extrapolated by a secant in log q² (Steffensen's), when the two updates
-        say the map is monotone and contracting. Increments whose variance is not known (``nan``: the banded
-        solver's eliminated standstills) are left out.
+        say the map is monotone and contracting. The hyperprior (``pseudo``) adds its increments to both sums, so the
+        fixed point is the rate's posterior mode rather than the evidence's maximum. Increments whose variance is
+        not known (``nan``: the banded solver's eliminated standstills) are left out.
 
         Parameters
         ----------
@@ -152,12 +167,16 @@ class DriftSteps:
             The rate stays below ``cap`` × ``floor``, and one update changes q² by at most ``max_factor``.
         previous
             (7,) × 2: the rates before and after the last update, for the extrapolation (``None``: none).
+        pseudo
+            The weak hyperprior (:data:`PRIOR_INCREMENTS`): ``pseudo`` increments at the ``floor`` rate, added to
+            both sums (q² = (Σ (μ_j+1 − μ_j)²/Δt_j + pseudo floor²) / (γ + pseudo)); 0: the evidence alone.
 
         Returns
         -------
         rates, sigma, gamma
-            (7,) each: the new rates, their standard deviations q/√(2γ) (the evidence's curvature with γ
-            increments determined by the data; 0 for channels without a rate) and γ.
+            (7,) each: the new rates, their standard deviations q/√(2(γ + pseudo)) (the curvature of the
+            evidence with γ increments determined by the data, and the hyperprior's; 0 for channels without a
+            rate) and γ.
         """
         m = self.m
         rates = self.rates.copy()
@@ -180,7 +199,7 @@ class DriftSteps:
             s_mean = float(np.sum(d**2 / dt[ok]))
             s_var = float(np.sum(np.maximum(v_d[ok], 0.0) / dt[ok]))
             g = float(np.clip(n - s_var / q2, 1e-3 * n, n))
-            new = s_mean / g
+            new = (s_mean + pseudo * floor[ch] ** 2) / (g + pseudo)
             if previous is not None and previous[0][ch] > 0 and previous[1][ch] == self.rates[ch]:
                 # x_{k-1} -> x_k = f(x_{k-1}) -> f(x_k) in log q²: the secant of f(x) − x through them
                 x0, x1, f1 = (2.0 * np.log(v) for v in (previous[0][ch], self.rates[ch], np.sqrt(max(new, 1e-300))))
@@ -193,5 +212,5 @@ class DriftSteps:
             new = float(np.clip(new, lo, hi))
             rates[ch] = np.sqrt(new)
             gamma[ch] = g
-            sigma[ch] = rates[ch] / np.sqrt(2.0 * g)
+            sigma[ch] = rates[ch] / np.sqrt(2.0 * (g + pseudo))
         return rates, sigma, gamma

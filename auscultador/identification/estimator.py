@@ -50,7 +50,7 @@ from ..vehicle.parameters import SENSOR_NAMES, VehicleParameters
 from . import coloured
 from . import sensor_model as sm
 from .banded import BorderedBandedSystem
-from .drift import DriftSteps
+from .drift import RATE_MAX, DriftSteps
 from .frontal import FrontalEquations
 from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, linearizer_for
 from .marks import Marks
@@ -257,6 +257,8 @@ class Identifier:
             raise InputError(f"encoder_columns must be 'design' or 'full', got {o.encoder_columns!r}")
         if o.drift_rates not in ("data", "file"):
             raise InputError(f"drift_rates must be 'data' or 'file', got {o.drift_rates!r}")
+        if not (isinstance(o.drift_rate_iteration, int) and o.drift_rate_iteration >= 0):
+            raise InputError(f"drift_rate_iteration must be an integer >= 0, got {o.drift_rate_iteration!r}")
         if not (isinstance(o.drift_rate_sweeps, int) and 0 <= o.drift_rate_sweeps <= 100):
             raise InputError(f"drift_rate_sweeps must be an integer within 0 .. 100, got {o.drift_rate_sweeps!r}")
         if not (isinstance(o.front_samples, int) and 1 <= o.front_samples <= 4096):
@@ -938,6 +940,7 @@ class Identifier:
         # the file's rates: the floor of the rates estimated from the data (_amplitude_sweeps)
         self._drift_floor = None if self.drift is None else self.drift.rates.copy()
         self._drift_fit: dict | None = None
+        self._rates_iteration = -1
         groups = (RestGroups.from_advance(self.meas.t, self.encoder_jet,
                                           None if self.drift is None else self.drift.step)
                   if o.condense_rest else RestGroups.identity(len(self.meas.t)))
@@ -1066,12 +1069,22 @@ class Identifier:
                                                     groups)
             t0 = time.perf_counter()
             amplitude = state.amplitude
+            amp_now = o.prior_amplitude is None and it < o.amplitude_iterations
+            # the rates once, on a linearization about an estimate (the first, about the design alone, leaves a
+            # slow misfit of the track's own nonlinearity that the drift took up: on a 24 s run with a standstill
+            # imu_ax's rate came out at 130x the file's for a bias that did not drift), from the highest (RATE_MAX)
+            rates_now = self._estimate_rates and self._drift_fit is None and it >= o.drift_rate_iteration
+            if rates_now:
+                self.drift.rates = RATE_MAX * self._drift_floor
+                self._drift_Q = self.drift.precision()
             system, d_c, d_par = self._solve(neq, layout, state, amplitude)
             self.timing["solve"] += time.perf_counter() - t0
             sweeps = 0
-            if (o.prior_amplitude is None or self._estimate_rates) and it < o.amplitude_iterations:
+            if amp_now or rates_now:
                 system, d_c, d_par, amplitude, sweeps = self._amplitude_sweeps(neq, layout, state, system, d_c,
-                                                                               d_par)
+                                                                               d_par, amp_now, rates_now)
+            if rates_now:
+                self._rates_iteration = it
             # each sample's own residual after the step (the groups' rows are their weighted means)
             post = groups.expand_post(_post_step_residual(sensor, layout, self._last_delta),
                                       _sensor_rows(sensor), residual, self.weights, node_rows, J_params,
@@ -1104,7 +1117,8 @@ class Identifier:
             moved_params = self._params_moved(new.params - state.params)
             state = solved = new
             # costs are comparable once the amplitudes and the weights have stopped changing
-            fixed = o.prior_amplitude is not None or it > o.amplitude_iterations
+            fixed = (o.prior_amplitude is not None or it > o.amplitude_iterations) and not (
+                self._estimate_rates and (self._drift_fit is None or it <= self._rates_iteration + 1))
             # what the remaining iterations would still move, from the contraction rate seen (as SUNDIALS's
             # Newton iterations judge convergence), the rate never taken below 0.1: about the smoothed
             # linearization point Gauss–Newton contracts by 0.03–0.06 here (a second step of 35–80 µm, a third
@@ -1146,12 +1160,15 @@ class Identifier:
         cov = pair_covariance(layout, zb, *pairs)
         mean = state.drift + self._last_delta[2].reshape(state.drift.shape)
         old = self.drift.rates.copy()
-        rates, sd, gamma = self.drift.rate_update(mean, cov, self._drift_floor, previous=self._rate_previous)
+        rates, sd, gamma = self.drift.rate_update(mean, cov, self._drift_floor, cap=RATE_MAX,
+                                                  previous=self._rate_previous)
         self._rate_previous = (old, rates.copy())
         self.drift.rates = rates
         self._drift_Q = self.drift.precision()
         self._drift_fit = {"sigma": sd, "gamma": gamma, "updates": (self._drift_fit or {}).get("updates", 0) + 1}
         on = old > 0
+        logger.debug("drift rates (γ): %s", ", ".join(f"{c} {q:.3g} ({g:.1f})" for c, q, g, o_ in
+                                                     zip(BIAS_CHANNELS, rates, gamma, on, strict=True) if o_))
         return bool(np.all(np.abs(rates[on] / old[on] - 1.0) < 0.03))
 
     def _coloured_sigma(self, system, layout, basis, s_out, u_out, sigma, band_sigma, stats):
@@ -1319,15 +1336,17 @@ class Identifier:
         for m in warnings_:
             logger.warning("%s", m)
 
-    def _amplitude_sweeps(self, neq: NormalEquations, layout: Layout, state: _State, system, d_c, d_bias):
+    def _amplitude_sweeps(self, neq: NormalEquations, layout: Layout, state: _State, system, d_c, d_bias,
+                          amplitudes: bool = True, rates: bool = False):
         """Empirical Bayes on one linearization: re-estimate the prior amplitudes (EM, up to
         ``amplitude_sweeps``) and the drift rates (:meth:`.drift.DriftSteps.rate_update`, up to
         ``drift_rate_sweeps``) from the posterior, refactorize, until both settle to 3 % or their sweeps run
-        out. Returns the last system, step, amplitudes and the number of sweeps."""
+        out; ``amplitudes``, ``rates``: which of them. Returns the last system, step, amplitudes and the number of
+        sweeps."""
         o = self.options
         amplitude = state.amplitude
-        amp_on = o.prior_amplitude is None
-        rates_on = self._estimate_rates
+        amp_on = amplitudes and o.prior_amplitude is None
+        rates_on = rates and self._estimate_rates
         limit = max(o.amplitude_sweeps if amp_on else 0, o.drift_rate_sweeps if rates_on else 0)
         pairs = self.drift.pairs(layout.extra0) if rates_on else None
         self._rate_previous = None
