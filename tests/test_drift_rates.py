@@ -1,5 +1,5 @@
-"""Drift rates from the data (issue 19): a bias that drifts faster than the vehicle file says is found at its
-rate, those that do not drift keep the file's."""
+"""Drift rates from the data (issue 19): biases that drift faster than the vehicle file says are found at their
+rates, those that do not drift keep the file's, and the estimate loses nothing by it."""
 
 import numpy as np
 import pytest
@@ -11,28 +11,35 @@ from .synthetic import curved_design, simulated_record, sine_irregularities, smo
 
 BIASES = {"imu_ax": 0.03, "imu_ay": -0.02, "imu_az": 0.04, "imu_wx": 0.004, "imu_wy": -0.003, "imu_wz": 0.002,
           "inclinometer": 3e-4}
-#: The vertical accelerometer's drift in the data: 10x the vehicle file's rate (the sensor world's is 2.5-5x). On a
-#: 12 s run only an accelerometer's drift is determined by the data (γ ≈ 6 increments of imu_az's, against
-#: 0.4 of imu_wx's and 0 of the inclinometer's at 10x their rates: the gyro's and the inclinometer's drifts are
-#: cross level's long waves to within their noise, and their rates stay near the file's).
-CHANNEL, FACTOR = "imu_az", 10.0
+#: The drifting channels and the factor on their file's rate. A minute at rest first: there the track cannot take
+#: the drift up, so its increments are determined (γ ≈ 20-26 of the 30 two-second steps); on a 12 s run without
+#: it only 0-6 are (an accelerometer's at best: a gyro's or the inclinometer's drift is a track's long waves to
+#: within the noise), and the rate is not pinned down.
+DRIFTING, FACTOR, HOLD = ("imu_az", "inclinometer"), 6.0, 60.0
+FILE_KEY = {"imu_az": "accelerometer_bias_drift", "inclinometer": "inclinometer_bias_drift"}
 
 
 @pytest.fixture(scope="module")
 def drifting(tmp_path_factory, vehicle):
-    """12 s on a straight 10 m track whose CHANNEL's bias drifts as a random walk at FACTOR × the file's rate;
-    identified with the rates from the data and with the file's."""
+    """A minute at rest, then 8 s on a straight 8 m track; DRIFTING's biases drift as random walks at FACTOR ×
+    the file's rates. Identified with the rates from the data and with the file's."""
     root = tmp_path_factory.mktemp("drift")
-    design = curved_design(10.0, s_curve=11.0)
+    design = curved_design(8.0, s_curve=9.0)
     s = design[:, 0]
     irr = sine_irregularities(s)
     irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
-    profile = smooth_start_profile(12.0, 0.7, 1.5, 0.5)
-    q = FACTOR * vehicle.sensor_model["accelerometer_bias_drift"]
+    moving = smooth_start_profile(8.0, 0.7, 1.5, 0.5)
+    n_rest = int(round(HOLD / 0.01))
+    rest = np.column_stack([np.full(n_rest, 0.5), np.zeros(n_rest), np.zeros(n_rest), np.arange(n_rest) * 0.01])
+    moving[:, 3] += HOLD
+    profile = np.vstack([rest, moving])
     t = profile[:, 3]
     rng = np.random.default_rng(11)
-    walk = np.concatenate([[0.0], np.cumsum(q * np.sqrt(np.diff(t)) * rng.standard_normal(len(t) - 1))])
-    biases = {**BIASES, CHANNEL: BIASES[CHANNEL] + walk}
+    biases, q = dict(BIASES), {}
+    for c in DRIFTING:
+        q[c] = FACTOR * vehicle.sensor_model[FILE_KEY[c]]
+        walk = np.concatenate([[0.0], np.cumsum(q[c] * np.sqrt(np.diff(t)) * rng.standard_normal(len(t) - 1))])
+        biases[c] = biases[c] + walk
     meas, folder, model, _ = simulated_record(root, vehicle, design, irr, profile, biases=biases)
     out = {"q": q, "track": model.track}
     for rates in ("data", "file"):
@@ -42,27 +49,31 @@ def drifting(tmp_path_factory, vehicle):
     return out
 
 
-def test_a_drift_faster_than_the_file_is_found_at_its_rate(drifting, vehicle):
-    """CHANNEL's estimated rate within 2.5 of its own σ of the truth, and well above the file's; the channels
-    whose biases do not drift stay near the file's rate (the floor), none inflated by half."""
+def test_drifts_faster_than_the_file_are_found_at_their_rates(drifting, vehicle):
+    """Each drifting channel's rate within 0.55-1.2 of the truth and well above the file's; the others stay within
+    1.3x the file's (the floor). Why 0.55-1.2: the steps carry the drift's means over each step, whose increments
+    have 2/3 of the walk's variance (the rate reads √(2/3) = 0.82 of the truth, documented in benchmarks/README),
+    and γ ≈ 20-26 determined increments give the rate a σ of 14-16 %: 0.82 ± 2σ."""
     rates = drifting["data"].stats["bias_drift_rate"]
-    inc = rates[CHANNEL]
-    assert inc["estimated"] and not inc["at_floor"]
-    assert inc["file"] == vehicle.sensor_model["accelerometer_bias_drift"]
-    assert abs(inc["rate"] - drifting["q"]) < 2.5 * inc["rate_sigma"]
-    assert inc["rate"] > 0.3 * drifting["q"] and inc["rate_sigma"] < 0.5 * inc["rate"]
+    for c in DRIFTING:
+        r = rates[c]
+        assert r["estimated"] and not r["at_floor"] and r["file"] == vehicle.sensor_model[FILE_KEY[c]]
+        assert 0.55 < r["rate"] / drifting["q"][c] < 1.2, (c, r)
+        assert r["rate"] > 3 * r["file"] and r["rate_sigma"] < 0.25 * r["rate"], (c, r)
     for c, r in rates.items():
-        if c != CHANNEL:
-            assert r["rate"] < 1.5 * r["file"], c
+        if c not in DRIFTING:
+            assert r["rate"] < 1.3 * r["file"], (c, r)
     # with the file's rates nothing is estimated and the rates are reported as the file's
     held = drifting["file"].stats["bias_drift_rate"]
     assert all(not r["estimated"] and r["rate"] == r["file"] for r in held.values())
 
 
-def test_the_estimated_rate_leaves_the_vertical_profile_no_worse(drifting):
-    """With the drift's rate from the data, the vertical profile (which imu_az's drift would go into) is no worse
-    than with the file's rate."""
+def test_the_estimated_rates_lose_nothing(drifting):
+    """Alignment, gauge and the vertical profile are no worse than with the file's rates (within 5 %), cross level
+    within 15 %: there the inclinometer's looser drift prior trades with cross level's long waves (3.6 against
+    3.3 µm on this run, both at the noise floor)."""
     truth = drifting["track"].irregularities_at(drifting["data"].s)
-    data = compare(drifting["data"], truth, trim=(1.0, 0.3))["vertical"]["rms"]
-    file = compare(drifting["file"], truth, trim=(1.0, 0.3))["vertical"]["rms"]
-    assert data <= 1.05 * file
+    data = compare(drifting["data"], truth, trim=(1.0, 0.3))
+    file = compare(drifting["file"], truth, trim=(1.0, 0.3))
+    for name in ("cross_level", "vertical", "alignment", "gauge"):
+        assert data[name]["rms"] <= (1.15 if name == "cross_level" else 1.05) * file[name]["rms"], name
