@@ -50,7 +50,7 @@ from ..vehicle.parameters import SENSOR_NAMES, VehicleParameters
 from . import coloured
 from . import sensor_model as sm
 from .banded import BorderedBandedSystem
-from .drift import RATE_MAX, DriftSteps
+from .drift import DriftSteps
 from .frontal import FrontalEquations
 from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, linearizer_for
 from .marks import Marks
@@ -257,6 +257,8 @@ class Identifier:
             raise InputError(f"encoder_columns must be 'design' or 'full', got {o.encoder_columns!r}")
         if o.drift_rates not in ("data", "file"):
             raise InputError(f"drift_rates must be 'data' or 'file', got {o.drift_rates!r}")
+        if not (np.isfinite(o.drift_rate_max) and 1.0 <= o.drift_rate_max <= 1e4):
+            raise InputError(f"drift_rate_max must be within 1 .. 1e4 (times the file's rates), got {o.drift_rate_max}")
         if not (isinstance(o.drift_rate_iteration, int) and o.drift_rate_iteration >= 0):
             raise InputError(f"drift_rate_iteration must be an integer >= 0, got {o.drift_rate_iteration!r}")
         if not (isinstance(o.drift_rate_sweeps, int) and 0 <= o.drift_rate_sweeps <= 100):
@@ -1072,10 +1074,11 @@ class Identifier:
             amp_now = o.prior_amplitude is None and it < o.amplitude_iterations
             # the rates once, on a linearization about an estimate (the first, about the design alone, leaves a
             # slow misfit of the track's own nonlinearity that the drift took up: on a 24 s run with a standstill
-            # imu_ax's rate came out at 130x the file's for a bias that did not drift), from the highest (RATE_MAX)
+            # imu_ax's rate came out at 130x the file's for a bias that did not drift), from the highest allowed
+            # (drift_rate_max, :data:`.drift.RATE_MAX`)
             rates_now = self._estimate_rates and self._drift_fit is None and it >= o.drift_rate_iteration
             if rates_now:
-                self.drift.rates = RATE_MAX * self._drift_floor
+                self.drift.rates = o.drift_rate_max * self._drift_floor
                 self._drift_Q = self.drift.precision()
             system, d_c, d_par = self._solve(neq, layout, state, amplitude)
             self.timing["solve"] += time.perf_counter() - t0
@@ -1160,7 +1163,7 @@ class Identifier:
         cov = pair_covariance(layout, zb, *pairs)
         mean = state.drift + self._last_delta[2].reshape(state.drift.shape)
         old = self.drift.rates.copy()
-        rates, sd, gamma = self.drift.rate_update(mean, cov, self._drift_floor, cap=RATE_MAX,
+        rates, sd, gamma = self.drift.rate_update(mean, cov, self._drift_floor, cap=self.options.drift_rate_max,
                                                   previous=self._rate_previous)
         self._rate_previous = (old, rates.copy())
         self.drift.rates = rates

@@ -113,13 +113,15 @@ class IdentificationOptions:
     bias_drift, drift_spacing, drift_time_max
         Let the biases drift (a random walk in time at the vehicle file's ``*_bias_drift`` rates, carried as
         steps of at most ``drift_spacing`` m of advance and ``drift_time_max`` s: :mod:`.drift`).
-    drift_rates, drift_rate_iteration, drift_rate_sweeps
+    drift_rates, drift_rate_iteration, drift_rate_sweeps, drift_rate_max
         ``"data"``: the drift rates estimated from the data (empirical Bayes on the drift steps' posterior,
         :meth:`.drift.DriftSteps.rate_update`, never below the vehicle file's), once, on the linearization of
         iteration ``drift_rate_iteration`` (0: the first, about the design alone; 1: about the first estimate,
         whose misfit is no longer the track's nonlinearity), up to ``drift_rate_sweeps`` refactorizations;
         ``"file"``: the vehicle file's rates as they are. The banded solver with standstills eliminated keeps
-        the file's.
+        the file's. ``drift_rate_max``: the highest rate the data may set, in the file's rates (the updates start
+        there): whatever slow misfit the sensor model leaves (coloured noise above all) the drift takes up as far
+        as it is let (:data:`.drift.RATE_MAX`).
     condense_rest
         Condense the samples at rest (:mod:`.rest`): consecutive samples of a standstill, within one drift step
         and one second, become one node of the problem (one slip state, one weighted-mean sensor row per
@@ -200,6 +202,7 @@ class IdentificationOptions:
     drift_time_max: float = 2.0
     drift_rates: str = "data"
     drift_rate_iteration: int = 1
+    drift_rate_max: float = 10.0
     drift_rate_sweeps: int = 8
     condense_rest: bool = True
     band_sigma_draws: int = 100
