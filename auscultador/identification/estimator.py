@@ -4,7 +4,8 @@ Each iteration: a nominal run on the current estimate (IDAS, the advance driven 
 linearization by AD on the model's graph (:mod:`.linearization`), the whole-run regularized least-squares
 problem (:mod:`.problem`) solved in one sparse factorization eliminated front by front along the run
 (:mod:`.frontal`; :mod:`.banded` is the reference), and an empirical-Bayes update of
-each channel's prior amplitude (:mod:`.prior`). Iterations stop when the estimate moves less than
+each channel's prior amplitude (:mod:`.prior`) and, once, of the drifting biases' rates (:mod:`.drift`, reported in
+``stats["bias_drift_rate"]``). Iterations stop when the estimate moves less than
 ``tolerance``; the last factorization gives the posterior standard deviations. The samples of a standstill
 are condensed into groups that cost one sample each (:mod:`.rest`).
 
