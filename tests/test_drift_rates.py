@@ -15,7 +15,7 @@ BIASES = {"imu_ax": 0.03, "imu_ay": -0.02, "imu_az": 0.04, "imu_wx": 0.004, "imu
 #: the drift up, so its increments are determined (γ ≈ 20-26 of the 30 two-second steps); on a 12 s run without
 #: it only 0-6 are (an accelerometer's at best: a gyro's or the inclinometer's drift is a track's long waves to
 #: within the noise), and the rate is not pinned down.
-DRIFTING, FACTOR, HOLD = ("imu_az", "inclinometer"), 6.0, 60.0
+DRIFTING, FACTOR, HOLD = ("imu_az", "inclinometer"), 4.0, 60.0
 FILE_KEY = {"imu_az": "accelerometer_bias_drift", "inclinometer": "inclinometer_bias_drift"}
 
 
@@ -59,7 +59,7 @@ def test_drifts_faster_than_the_file_are_found_at_their_rates(drifting, vehicle)
         r = rates[c]
         assert r["estimated"] and not r["at_floor"] and r["file"] == vehicle.sensor_model[FILE_KEY[c]]
         assert 0.55 < r["rate"] / drifting["q"][c] < 1.2, (c, r)
-        assert r["rate"] > 3 * r["file"] and r["rate_sigma"] < 0.25 * r["rate"], (c, r)
+        assert r["rate"] > 2 * r["file"] and r["rate_sigma"] < 0.3 * r["rate"], (c, r)
     for c, r in rates.items():
         if c not in DRIFTING:
             assert r["rate"] < 1.3 * r["file"], (c, r)

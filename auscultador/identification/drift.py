@@ -32,10 +32,12 @@ PRIOR_INCREMENTS = 1.0
 #: file's rate they can stay there: where the data hold the drift and a track's long waves alike (imu_az and the
 #: vertical profile) the evidence is flat about a small rate; from above they come down to a file's rate the data
 #: do not contradict in 4-5 updates (tests/test_sensor_model.py). Capped because whatever slow misfit the sensor
-#: model leaves (coloured noise, a lag, a logger's delay, a worn encoder) the drift takes up as fast as it is let:
-#: uncapped, the sensor world's "all" run drove the rates to 100-1000x the file's and cross level to 0.34 mm
-#: (0.09 with the file's rates); a datasheet's drift figure is not off by more than this.
-RATE_MAX = 10.0
+#: model leaves (coloured noise, a lag, a logger's delay, a worn encoder, a prior short of the track's longest
+#: waves) the drift takes up as far as it is let: uncapped, the sensor world's "all" run (1.2 m/s, 120 m) drove
+#: the rates to 100-1000x the file's and cross level to 0.57 mm (0.09 with the file's rates); at 10x, on 40 m,
+#: cross level 0.050 mm against 0.038 with the file's and 0.026 at 5x, and with true sensors on 120 m the yaw
+#: gyro's rate went to 8.6x (alignment's waves beyond the prior's corner), so 5x (benchmarks/README).
+RATE_MAX = 5.0
 
 
 class DriftSteps:

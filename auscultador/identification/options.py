@@ -202,7 +202,7 @@ class IdentificationOptions:
     drift_time_max: float = 2.0
     drift_rates: str = "data"
     drift_rate_iteration: int = 1
-    drift_rate_max: float = 10.0
+    drift_rate_max: float = 5.0
     drift_rate_sweeps: int = 8
     condense_rest: bool = True
     band_sigma_draws: int = 100
