@@ -11,10 +11,11 @@ from .synthetic import curved_design, simulated_record, sine_irregularities, smo
 
 BIASES = {"imu_ax": 0.03, "imu_ay": -0.02, "imu_az": 0.04, "imu_wx": 0.004, "imu_wy": -0.003, "imu_wz": 0.002,
           "inclinometer": 3e-4}
-#: The drifting channels and the factor on their file's rate. A minute at rest first: there the track cannot take
-#: the drift up, so its increments are determined (γ ≈ 20-26 of the 30 two-second steps); on a 12 s run without
-#: it only 0-6 are (an accelerometer's at best: a gyro's or the inclinometer's drift is a track's long waves to
-#: within the noise), and the rate is not pinned down.
+#: The drifting channels and the factor on their file's rate (below the cap, drift_rate_max = 5). A minute at rest
+#: first: there the track cannot take the drift up, so its increments are determined (γ ≈ 12 of the 30
+#: two-second steps at 4x, 20-26 at 10x); on a 12 s run without it only 0-6 are (an accelerometer's at best: a
+#: gyro's or the inclinometer's drift is a track's long waves to within the noise), and the rate is not pinned
+#: down. Measured here: imu_az 1.02x its true rate, the inclinometer 0.58x (σ 19 %).
 DRIFTING, FACTOR, HOLD = ("imu_az", "inclinometer"), 4.0, 60.0
 FILE_KEY = {"imu_az": "accelerometer_bias_drift", "inclinometer": "inclinometer_bias_drift"}
 
@@ -50,10 +51,10 @@ def drifting(tmp_path_factory, vehicle):
 
 
 def test_drifts_faster_than_the_file_are_found_at_their_rates(drifting, vehicle):
-    """Each drifting channel's rate within 0.55-1.2 of the truth and well above the file's; the others stay within
+    """Each drifting channel's rate within 0.55-1.2 of the truth and above twice the file's; the others stay within
     1.3x the file's (the floor). Why 0.55-1.2: the steps carry the drift's means over each step, whose increments
     have 2/3 of the walk's variance (the rate reads √(2/3) = 0.82 of the truth, documented in benchmarks/README),
-    and γ ≈ 20-26 determined increments give the rate a σ of 14-16 %: 0.82 ± 2σ."""
+    and γ ≈ 12 determined increments give the rate a σ of about 19 %: 0.82 ± 1.5σ."""
     rates = drifting["data"].stats["bias_drift_rate"]
     for c in DRIFTING:
         r = rates[c]
