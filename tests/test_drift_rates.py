@@ -71,7 +71,7 @@ def test_drifts_faster_than_the_file_are_found_at_their_rates(drifting, vehicle)
 
 def test_the_estimated_rates_lose_nothing(drifting):
     """Alignment, gauge and the vertical profile are no worse than with the file's rates (within 5 %), cross level
-    within 15 %: there the inclinometer's looser drift prior trades with cross level's long waves (3.6 against
+    within 15 %: there the inclinometer's looser drift prior trades with cross level's long waves (3.4 against
     3.3 µm on this run, both at the noise floor)."""
     truth = drifting["track"].irregularities_at(drifting["data"].s)
     data = compare(drifting["data"], truth, trim=(1.0, 0.3))
