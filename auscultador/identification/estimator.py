@@ -4,7 +4,8 @@ Each iteration: a nominal run on the current estimate (IDAS, the advance driven 
 linearization by AD on the model's graph (:mod:`.linearization`), the whole-run regularized least-squares
 problem (:mod:`.problem`) solved in one sparse factorization eliminated front by front along the run
 (:mod:`.frontal`; :mod:`.banded` is the reference), and an empirical-Bayes update of
-each channel's prior amplitude (:mod:`.prior`). Iterations stop when the estimate moves less than
+each channel's prior amplitude (:mod:`.prior`) and, once, of the drifting biases' rates (:mod:`.drift`, reported in
+``stats["bias_drift_rate"]``). Iterations stop when the estimate moves less than
 ``tolerance``; the last factorization gives the posterior standard deviations. The samples of a standstill
 are condensed into groups that cost one sample each (:mod:`.rest`).
 
@@ -56,7 +57,7 @@ from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, linearizer_for
 from .marks import Marks
 from .measurements import Measurements
 from .options import IdentificationOptions
-from .posterior import em_amplitudes, posterior_sigma
+from .posterior import em_amplitudes, pair_covariance, posterior_sigma
 from .prior import CHANNELS, track_class_prior
 from .problem import (
     DEGREE,
@@ -258,6 +259,14 @@ class Identifier:
             raise InputError(f"solver must be 'frontal' or 'banded', got {o.solver!r}")
         if o.encoder_columns not in ("design", "full"):
             raise InputError(f"encoder_columns must be 'design' or 'full', got {o.encoder_columns!r}")
+        if o.drift_rates not in ("data", "file"):
+            raise InputError(f"drift_rates must be 'data' or 'file', got {o.drift_rates!r}")
+        if not (np.isfinite(o.drift_rate_max) and 1.0 <= o.drift_rate_max <= 1e4):
+            raise InputError(f"drift_rate_max must be within 1 .. 1e4 (times the file's rates), got {o.drift_rate_max}")
+        if not (isinstance(o.drift_rate_iteration, int) and o.drift_rate_iteration >= 0):
+            raise InputError(f"drift_rate_iteration must be an integer >= 0, got {o.drift_rate_iteration!r}")
+        if not (isinstance(o.drift_rate_sweeps, int) and 0 <= o.drift_rate_sweeps <= 100):
+            raise InputError(f"drift_rate_sweeps must be an integer within 0 .. 100, got {o.drift_rate_sweeps!r}")
         if not (isinstance(o.front_samples, int) and 1 <= o.front_samples <= 4096):
             raise InputError(f"front_samples must be an integer within 1 .. 4096, got {o.front_samples!r}")
         if not (np.isfinite(o.knot_spacing) and 0.01 <= o.knot_spacing <= 0.5):
@@ -802,7 +811,10 @@ class Identifier:
             neq = NormalEquations(layout, max(NormalEquations.bandwidth(layout, blocks), prior_span) + N_CHANNELS)
             for b in blocks:
                 neq.add(b)
-        if self.drift is not None:
+        if self.drift is not None and self._elimination is not None:
+            # eliminated standstills carry the drift's prior in their blocks: it goes in here, at the file's
+            # rates (without the elimination it goes in at the solve, so that its rates can be re-estimated on
+            # one linearization as the amplitudes are)
             neq.add_precision(self.drift.ids(layout.extra0).ravel(), drift_Q, state.drift.ravel())
         if self._elimination is not None:
             # the eliminated unknowns stay in the layout, decoupled (their values come by back-substitution)
@@ -839,12 +851,13 @@ class Identifier:
         seen[idx] = True
         return H[idx], F[idx]
 
-    def _covariance(self, system):
+    def _covariance(self, system, pairs: tuple[np.ndarray, np.ndarray] | None = None):
         """The coefficients' posterior covariances the EM update and σ need: the band of the inverse
-        (banded solver) or the frontal factor's selected inverse up to the prior's and the basis' reach."""
+        (banded solver) or the frontal factor's selected inverse up to the prior's and the basis' reach, with
+        the unknown-id ``pairs``' covariances from the same sweep (:func:`.posterior.pair_covariance`)."""
         if isinstance(system, BorderedBandedSystem):
             return system.inverse_band()
-        return system.coefficient_covariance(max(self._prior_reach, self._basis_width - 1))
+        return system.coefficient_covariance(max(self._prior_reach, self._basis_width - 1), pairs)
 
     def _mark_rows(self, state: _State) -> tuple[np.ndarray, np.ndarray]:
         """The marks' whitened residuals (s_mark − s_V(t_mark))/σ and their Jacobian on the border: s_V =
@@ -865,6 +878,8 @@ class Identifier:
         for c in range(N_CHANNELS):
             full.add_precision(layout.coeff_id(np.arange(layout.basis.n), c), self._Q[c] / amplitude[c] ** 2,
                                state.coeffs[:, c])
+        if self.drift is not None and self._elimination is None:
+            full.add_precision(self.drift.ids(layout.extra0).ravel(), self._drift_Q, state.drift.ravel())
         if isinstance(full, FrontalEquations):
             system = full.factorize()
             neq._front_max = full.bw
@@ -932,12 +947,21 @@ class Identifier:
             if np.any(rates > 0):
                 self.drift = DriftSteps(self.meas.t, self.profile[:, 0], rates, o.drift_spacing, o.drift_time_max)
                 self._drift_Q = self.drift.precision()
+        # the file's rates: the floor of the rates estimated from the data (_amplitude_sweeps)
+        self._drift_floor = None if self.drift is None else self.drift.rates.copy()
+        self._drift_fit: dict | None = None
+        self._rates_iteration = -1
         groups = (RestGroups.from_advance(self.meas.t, self.encoder_jet,
                                           None if self.drift is None else self.drift.step)
                   if o.condense_rest else RestGroups.identity(len(self.meas.t)))
         self._rest_plan = rest_plan(groups, None if self.drift is None else self.drift.step)
         self._eliminate = o.solver == "banded" and len(self._rest_plan.chains) > 0
         self._elimination = None
+        self._estimate_rates = (o.drift_rates == "data" and self.drift is not None and self.drift.m > 1
+                                and o.drift_rate_sweeps > 0 and not self._eliminate)
+        if o.drift_rates == "data" and self.drift is not None and self._eliminate:
+            logger.info("the banded solver with standstills eliminated keeps the vehicle file's drift rates "
+                        "(the frontal solver estimates them)")
         state = _State(coeffs=np.zeros((basis.n, N_CHANNELS)), params=self.sensor_prior.mean.copy(),
                        amplitude=np.full(N_CHANNELS, amp0),
                        drift=np.zeros((self.drift.m if self.drift is not None else 0, len(BIAS_CHANNELS))))
@@ -1055,12 +1079,23 @@ class Identifier:
                                                     groups)
             t0 = time.perf_counter()
             amplitude = state.amplitude
+            amp_now = o.prior_amplitude is None and it < o.amplitude_iterations
+            # the rates once, on a linearization about an estimate (the first, about the design alone, leaves a
+            # slow misfit of the track's own nonlinearity that the drift took up: on a 24 s run with a standstill
+            # imu_ax's rate came out at 130x the file's for a bias that did not drift), from the highest allowed
+            # (drift_rate_max, :data:`.drift.RATE_MAX`)
+            rates_now = self._estimate_rates and self._drift_fit is None and it >= o.drift_rate_iteration
+            if rates_now:
+                self.drift.rates = o.drift_rate_max * self._drift_floor
+                self._drift_Q = self.drift.precision()
             system, d_c, d_par = self._solve(neq, layout, state, amplitude)
             self.timing["solve"] += time.perf_counter() - t0
             sweeps = 0
-            if o.prior_amplitude is None and it < o.amplitude_iterations:
+            if amp_now or rates_now:
                 system, d_c, d_par, amplitude, sweeps = self._amplitude_sweeps(neq, layout, state, system, d_c,
-                                                                               d_par)
+                                                                               d_par, amp_now, rates_now)
+            if rates_now:
+                self._rates_iteration = it
             # each sample's own residual after the step (the groups' rows are their weighted means)
             post = groups.expand_post(_post_step_residual(sensor, layout, self._last_delta),
                                       _sensor_rows(sensor), residual, self.weights, node_rows, J_params,
@@ -1093,7 +1128,8 @@ class Identifier:
             moved_params = self._params_moved(new.params - state.params)
             state = solved = new
             # costs are comparable once the amplitudes and the weights have stopped changing
-            fixed = o.prior_amplitude is not None or it > o.amplitude_iterations
+            fixed = (o.prior_amplitude is not None or it > o.amplitude_iterations) and not (
+                self._estimate_rates and (self._drift_fit is None or it <= self._rates_iteration + 1))
             # what the remaining iterations would still move, from the contraction rate seen (as SUNDIALS's
             # Newton iterations judge convergence), the rate never taken below 0.1: about the smoothed
             # linearization point Gauss–Newton contracts by 0.03–0.06 here (a second step of 35–80 µm, a third
@@ -1130,6 +1166,24 @@ class Identifier:
         survey = (lo_s, hi_s)
         s_out = np.arange(np.ceil(lo_s * 100) / 100, hi_s + 1e-9, 0.01)
         return self._result(state, basis, layout, system, s_out, survey, stats, wall0, self._sections(res_s))
+
+    def _update_rates(self, layout: Layout, zb, pairs: tuple[np.ndarray, np.ndarray], state: _State) -> bool:
+        """One update of the drift rates from the last solve's posterior (its mean ``state.drift`` plus the
+        step, its covariances from ``zb``); the drift's precision is made again with them. Returns whether
+        every rate moved by less than 3 %."""
+        cov = pair_covariance(layout, zb, *pairs)
+        mean = state.drift + self._last_delta[2].reshape(state.drift.shape)
+        old = self.drift.rates.copy()
+        rates, sd, gamma = self.drift.rate_update(mean, cov, self._drift_floor, cap=self.options.drift_rate_max,
+                                                  previous=self._rate_previous)
+        self._rate_previous = (old, rates.copy())
+        self.drift.rates = rates
+        self._drift_Q = self.drift.precision()
+        self._drift_fit = {"sigma": sd, "gamma": gamma, "updates": (self._drift_fit or {}).get("updates", 0) + 1}
+        on = old > 0
+        logger.debug("drift rates (γ): %s", ", ".join(f"{c} {q:.3g} ({g:.1f})" for c, q, g, o_ in
+                                                     zip(BIAS_CHANNELS, rates, gamma, on, strict=True) if o_))
+        return bool(np.all(np.abs(rates[on] / old[on] - 1.0) < 0.03))
 
     def _coloured_sigma(self, system, layout, basis, s_out, u_out, sigma, band_sigma, stats):
         """σ (unfiltered and per band) with what the noise's excess over the model adds (:mod:`.coloured`), and
@@ -1352,20 +1406,33 @@ class Identifier:
         for m in warnings_:
             logger.warning("%s", m)
 
-    def _amplitude_sweeps(self, neq: NormalEquations, layout: Layout, state: _State, system, d_c, d_bias):
-        """Empirical Bayes (EM) on one linearization: re-estimate the amplitudes from the posterior, refactorize,
-        until they settle to 3 % or ``amplitude_sweeps`` run out. Returns the last system, step, amplitudes and
-        the number of sweeps."""
+    def _amplitude_sweeps(self, neq: NormalEquations, layout: Layout, state: _State, system, d_c, d_bias,
+                          amplitudes: bool = True, rates: bool = False):
+        """Empirical Bayes on one linearization: re-estimate the prior amplitudes (EM, up to
+        ``amplitude_sweeps``) and the drift rates (:meth:`.drift.DriftSteps.rate_update`, up to
+        ``drift_rate_sweeps``) from the posterior, refactorize, until both settle to 3 % or their sweeps run
+        out; ``amplitudes``, ``rates``: which of them. Returns the last system, step, amplitudes and the number of
+        sweeps."""
+        o = self.options
         amplitude = state.amplitude
+        amp_on = amplitudes and o.prior_amplitude is None
+        rates_on = rates and self._estimate_rates
+        limit = max(o.amplitude_sweeps if amp_on else 0, o.drift_rate_sweeps if rates_on else 0)
+        pairs = self.drift.pairs(layout.extra0) if rates_on else None
+        self._rate_previous = None
         sweeps = 0
-        while sweeps < self.options.amplitude_sweeps:
+        while sweeps < limit:
             t0 = time.perf_counter()
-            zb = self._covariance(system)
+            zb = self._covariance(system, pairs)
             self.timing["uncertainty"] += time.perf_counter() - t0
-            new_amp = em_amplitudes(layout, zb, self._Q, state.coeffs + d_c, amplitude)
+            settled = True
+            if amp_on and sweeps < o.amplitude_sweeps:
+                new_amp = em_amplitudes(layout, zb, self._Q, state.coeffs + d_c, amplitude)
+                settled = bool(np.abs(new_amp / amplitude - 1).max() < 0.03) or sweeps + 1 == o.amplitude_sweeps
+                amplitude = new_amp
+            if rates_on and sweeps < o.drift_rate_sweeps:
+                settled = self._update_rates(layout, zb, pairs, state) and settled
             sweeps += 1
-            settled = np.abs(new_amp / amplitude - 1).max() < 0.03
-            amplitude = new_amp
             t0 = time.perf_counter()
             system, d_c, d_bias = self._solve(neq, layout, state, amplitude)
             self.timing["solve"] += time.perf_counter() - t0
@@ -1426,6 +1493,15 @@ class Identifier:
             stats["bias_drift"] = {c: {"max_abs": float(np.abs(state.drift[:, i]).max()),
                                        "end": float(state.drift[-1, i])} for i, c in enumerate(BIAS_CHANNELS)}
             stats["bias_drift_steps"] = int(self.drift.m)
+            fit = self._drift_fit
+            stats["bias_drift_rate"] = {
+                c: {"rate": float(self.drift.rates[i]), "file": float(self._drift_floor[i]),
+                    "rate_sigma": float(fit["sigma"][i]) if fit else 0.0,
+                    "determined_increments": float(fit["gamma"][i]) if fit else 0.0,
+                    "estimated": bool(fit is not None and self._drift_floor[i] > 0),
+                    "at_floor": bool(self.drift.rates[i] <= self._drift_floor[i] * (1 + 1e-9)),
+                    "unit": sm.UNITS[f"bias_{c}"] + "/sqrt(s)"}
+                for i, c in enumerate(BIAS_CHANNELS)}
         stats["sensor_parameters"] = {
             name: {"value": float(state.params[i]), "sigma": float(sd[i]) if self.sensor_prior.free[i] else 0.0,
                    "unit": sm.UNITS[name], "estimated": bool(self.sensor_prior.free[i]),
