@@ -257,6 +257,8 @@ class Identifier:
             raise InputError(f"encoder_columns must be 'design' or 'full', got {o.encoder_columns!r}")
         if not (isinstance(o.front_samples, int) and 1 <= o.front_samples <= 4096):
             raise InputError(f"front_samples must be an integer within 1 .. 4096, got {o.front_samples!r}")
+        if not (isinstance(o.linearize_every, int) and 1 <= o.linearize_every <= 1000):
+            raise InputError(f"linearize_every must be an integer within 1 .. 1000, got {o.linearize_every!r}")
         if not (np.isfinite(o.knot_spacing) and 0.01 <= o.knot_spacing <= 0.5):
             raise InputError(f"knot spacing must be within 0.01 .. 0.5 m, got {o.knot_spacing}")
         for name in ("prior_wavelength_max", "vertical_wavelength_max"):
@@ -721,7 +723,8 @@ class Identifier:
             # one node more than the section: its last block's slip dynamics reach into the next one
             rows = slice(lo, min(hi + 1, n))
             t1 = time.perf_counter()
-            lin = lin_f(model, _ResultRows(res, groups.rep[rows] if groups.condensed else rows))
+            lin = lin_f(model, _ResultRows(res, groups.rep[rows] if groups.condensed else rows),
+                        every=o.linearize_every)
             lin_time += time.perf_counter() - t1
             lin, dG_enc = self._encoder_frame(lin, state)
             enc_H = np.matmul(lin.Ha, adv[rows]) + np.matmul(lin.HG * kappa_scale, dG_enc)

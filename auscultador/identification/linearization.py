@@ -137,49 +137,99 @@ class Linearizer:
         # threads only around compiled code and numpy (CasADi's virtual machine is not shared across threads)
         self.threads = min(2, os.cpu_count() or 1) if self.lin.compiled and self.sens.compiled else 1
 
-    def __call__(self, model: VehicleModel, res) -> Sensitivities:
-        """Linearize ``model`` (the nominal track) about its run ``res``; chunked over samples."""
-        jets = model.functions["track_jets"]
-        jet = model.track.channel_jet(False)
-        ms = ca.MX.sym("s")
-        jet3 = ca.Function("channel_jet3", [ms], [ca.jacobian(jet(ms, ca.MX(0, 1))[2], ms)])
-        chunks = [slice(i, min(i + CHUNK, len(res))) for i in range(0, len(res), CHUNK)]
-        # CasADi's (track-dependent) jets here, in order; compiled Jacobians and numpy reductions in threads
-        # (both release the GIL), so the two cores share the work
-        inputs = [self._inputs(jets, jet3, res, rows) for rows in chunks]
-        with ThreadPoolExecutor(max_workers=min(self.threads, len(chunks))) as pool:
-            parts = list(pool.map(lambda a: self._chunk(*a), inputs))
-        return Sensitivities(*(np.concatenate(p, axis=0) for p in zip(*parts, strict=True)))
+    def __call__(self, model: VehicleModel, res, every: int = 1) -> Sensitivities:
+        """Linearize ``model`` (the nominal track) about its run ``res``; chunked over samples.
 
-    def _inputs(self, jets, jet3, res, rows):
+        ``every`` > 1 evaluates the Jacobians (H_z, H_G, H_a, F_z, F_G, F_a) on every ``every``-th row of
+        ``res`` and its last row only and interpolates them linearly in time between those rows; the nominal
+        readings, the slip, the contacts and the irregularity jets stay exact at every row. The Jacobians move
+        with the vehicle's state, its speed and the design's curvature, over metres, so a few samples' spacing
+        loses little (see :attr:`.options.IdentificationOptions.linearize_every`); an exact Jacobian is one the
+        Gauss–Newton loop does not need for its fixed point, only for its rate and for σ.
+        """
+        if every < 1:
+            raise ValueError(f"linearize every {every} samples: must be at least 1")
+        n = len(res)
+        chunks = [slice(i, min(i + CHUNK, n)) for i in range(0, n, CHUNK)]
+        # every sample's inputs (its jets are exact per sample)
+        args = [np.concatenate(a, axis=0) for a in zip(*(self._inputs(model.track, res, rows) for rows in chunks),
+                                                       strict=True)]
+        anchors = np.unique(np.r_[0:n:every, n - 1]) if every > 1 else np.arange(n)
+        # compiled Jacobians and numpy reductions on the anchors in threads (both release the GIL), so the two
+        # cores share the work
+        parts = [anchors[i:i + CHUNK] for i in range(0, len(anchors), CHUNK)]
+        with ThreadPoolExecutor(max_workers=max(1, min(self.threads, len(parts)))) as pool:
+            jac = list(pool.map(lambda rows: self._jacobians(res, rows, [a[rows] for a in args]), parts))
+        jac = [np.concatenate(m, axis=0) for m in zip(*jac, strict=True)]
+        if len(anchors) < n:
+            jac = _interpolate(np.asarray(res.t, dtype=float)[anchors], jac, np.asarray(res.t, dtype=float))
+        Hz, HG, Fz, FG, Ha, Fa = jac
+        y = self.sens(res.q, res.dq, res.ddq, res.s)[0]
+        z = np.column_stack([res.s[:, 0], res.ds[:, 0]])
+        irr = RailJets.IRREGULARITY_ROWS
+        jets_ = args[8].reshape(n, N_CONTACTS, N_ORDERS, RailJets.N_CHANNELS)[..., irr]
+        third = args[9].reshape(n, N_CONTACTS, 1, RailJets.N_CHANNELS)[..., irr]
+        nxt = np.concatenate([jets_[:, :, 1:], third], axis=2)
+        return Sensitivities(y, Hz, HG, Fz, FG, Ha, Fa, z, np.asarray(res.dds[:, 0]), np.asarray(res.s[:, 2:]),
+                             jets_, nxt)
+
+    def _inputs(self, track, res, rows):
         t = res.t[rows]
         n = len(t)
         qs = np.hstack([res.q[rows], res.s[rows]])
-        adv, G = jets.map(n)(t, res.s[rows].T, np.zeros((0, n)))
-        sig = res.s[rows, 2:]
-        g3 = np.asarray(jet3.map(N_CONTACTS * n)(sig.ravel()))         # (10, 5n), contact-major per sample
-        # per-sample inputs as rows, matrices flattened column-major (CasADi's layout)
-        G = np.asarray(G).reshape(10, n, 3 * N_CONTACTS).transpose(1, 2, 0).reshape(n, -1)
-        g3 = g3.reshape(10, n, N_CONTACTS).transpose(1, 2, 0).reshape(n, -1)
+        adv, G, g3 = track_jets(track, t, res.s[rows, 2:])
         v = np.hstack([res.dq[rows], res.ds[rows]])
         a = np.hstack([res.ddq[rows], res.dds[rows]])
-        return res, rows, (t[:, None], qs, v, a, res.lam[rows], t[:, None], np.asarray(adv).T, sig, G, g3)
+        # per-sample inputs as rows, matrices flattened column-major (CasADi's layout)
+        return (t[:, None], qs, v, a, res.lam[rows], t[:, None], adv, res.s[rows, 2:], G.reshape(n, -1),
+                g3.reshape(n, -1))
 
-    def _chunk(self, res, rows, args):
+    def _jacobians(self, res, rows, args):
+        """H_z, H_G, F_z, F_G, H_a, F_a at ``rows`` of ``res`` (``args``: the linearization's inputs there)."""
         nz = self.lin(*args)
         shapes = ((N_R, N_W), (N_R, N_G + N_ADV))
         Jw, JG = (_scatter(v_, pat, shape) for v_, pat, shape in zip(nz, self.patterns, shapes, strict=True))
-        y, Jy = self.sens(res.q[rows], res.dq[rows], res.ddq[rows], res.s[rows])
+        _, Jy = self.sens(res.q[rows], res.dq[rows], res.ddq[rows], res.s[rows])
         Jy = Jy.reshape(len(Jw), 3 * N_Q, N_Y).transpose(0, 2, 1)
-        Hz, HG, Fz, FG = reduce(Jw, JG, Jy)
-        z = np.column_stack([res.s[rows, 0], res.ds[rows, 0]])
-        n = len(Jw)
-        irr = RailJets.IRREGULARITY_ROWS
-        jets = args[8].reshape(n, N_CONTACTS, N_ORDERS, RailJets.N_CHANNELS)[..., irr]
-        third = args[9].reshape(n, N_CONTACTS, 1, RailJets.N_CHANNELS)[..., irr]
-        nxt = np.concatenate([jets[:, :, 1:], third], axis=2)
-        return (y, Hz, HG[:, :, :N_G], Fz, FG[:, :N_G], HG[:, :, N_G:], FG[:, N_G:], z, res.dds[rows, 0],
-                res.s[rows, 2:], jets, nxt)
+        Hz, HG, Fz, FG = reduce_adjoint(Jw, JG, Jy)
+        return Hz, HG[:, :, :N_G], Fz, FG[:, :N_G], HG[:, :, N_G:], FG[:, N_G:]
+
+
+def track_jets(track, t: np.ndarray, sig: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The model's ``track_jets`` and the channels' third derivative, in numpy on the track's own splines.
+
+    Returns the advance ``(n, 3)`` [s_V, v_V, a_V] at ``t`` (zeros without a speed profile), the rail jets
+    ``(n, 5, 3, 10)`` [contact, order, channel] (``G`` transposed; the channels before the start blend, as the
+    SX core takes them) and their third arc-length derivative ``(n, 5, 10)``, at the contact arc lengths
+    ``sig`` ``(n, 5)``. The splines are CasADi's ``bspline`` ones (:meth:`.track.geometry.Track.channel_jet`),
+    evaluated by scipy: a tenth of the interpreted call's cost.
+    """
+    n = len(t)
+    x = np.asarray(sig, dtype=float).reshape(-1)
+    irr = track.p0.reshape(-1, 4)
+    chan = np.stack([np.hstack([track.design_basis.evaluate(track.design_coefficients, x, nu),
+                                track.irregularity_basis.evaluate(irr, x, nu)]) for nu in range(N_ORDERS + 1)])
+    chan = chan.reshape(N_ORDERS + 1, n, N_CONTACTS, RailJets.N_CHANNELS)
+    G = chan[:N_ORDERS].transpose(1, 2, 0, 3)
+    if track.profile is not None:
+        tt = np.asarray(t, dtype=float)
+        adv = np.column_stack([track.profile_basis.evaluate(track.profile_coefficients, tt, nu).reshape(n)
+                               for nu in range(N_ADV)])
+    else:
+        adv = np.zeros((n, N_ADV))
+    return adv, np.ascontiguousarray(G), chan[N_ORDERS]
+
+
+def _interpolate(t_a: np.ndarray, values: list[np.ndarray], t: np.ndarray) -> list[np.ndarray]:
+    """``values`` (arrays with one row per time ``t_a``, increasing) linearly interpolated to times ``t``."""
+    j = np.clip(np.searchsorted(t_a, t, side="right") - 1, 0, len(t_a) - 2)
+    span = t_a[j + 1] - t_a[j]
+    w = np.clip((t - t_a[j]) / np.where(span > 0, span, 1.0), 0.0, 1.0)
+    out = []
+    for v in values:
+        wb = w.reshape((-1,) + (1,) * (v.ndim - 1))
+        out.append(v[j] + wb * (v[j + 1] - v[j]))
+    return out
 
 
 def _scatter(nonzeros: np.ndarray, pattern: tuple[np.ndarray, np.ndarray], shape: tuple[int, int]) -> np.ndarray:
@@ -221,6 +271,38 @@ def reduce(Jw: np.ndarray, JG: np.ndarray, Jy: np.ndarray) -> tuple[np.ndarray, 
          + np.matmul(Jy[:, :, 2 * N_Q:], dAL[:, :N_Q]))
     F = dAL[:, ys]
     return H[:, :, :2], H[:, :, 2:], F[:, :2], F[:, 2:]
+
+
+def reduce_adjoint(Jw: np.ndarray, JG: np.ndarray, Jy: np.ndarray) -> tuple[np.ndarray, ...]:
+    """:func:`reduce` by the adjoint: the same H_z, H_G, F_z, F_G (to rounding), several times cheaper.
+
+    Only nine outputs are wanted (the eight sensors and ÿS) of 2 + k perturbations, so the three block solves
+    are made backwards, on the nine output rows (W = C A⁻¹, nine right-hand sides instead of 2 + k), from the
+    accelerations to the velocities to the positions, and each perturbation's response is then one product
+    −W J_G with the whole column of equations it enters.
+    """
+    n = len(Jw)
+    ys = I_YS
+    dep = np.r_[0:ys, ys + 1:N_X]
+    rC, rCd, rD = slice(0, 16), slice(16, 32), slice(32, N_R)
+    Jx, Jv, Jal = Jw[:, :, :N_X], Jw[:, :, N_X:2 * N_X], Jw[:, :, 2 * N_X:]
+    n_out = N_Y + 1
+    # the outputs' direct dependence on the accelerations (a, λ), velocities and positions: the sensors read
+    # (q, q̇, q̈), the last output is the slip's acceleration
+    C3 = np.zeros((n, n_out, N_R - 32))
+    C3[:, :N_Y, :N_Q] = Jy[:, :, 2 * N_Q:]
+    C3[:, N_Y, ys] = 1.0
+    W3 = np.linalg.solve(Jal[:, rD].transpose(0, 2, 1), C3.transpose(0, 2, 1)).transpose(0, 2, 1)
+    D2 = -np.matmul(W3, Jv[:, rD])
+    D2[:, :N_Y, :N_Q] += Jy[:, :, N_Q:2 * N_Q]
+    W2 = np.linalg.solve(Jv[:, rCd][:, :, dep].transpose(0, 2, 1), D2[:, :, dep].transpose(0, 2, 1)).transpose(0, 2, 1)
+    D1 = -np.matmul(W3, Jx[:, rD]) - np.matmul(W2, Jx[:, rCd])
+    D1[:, :N_Y, :N_Q] += Jy[:, :, :N_Q]
+    W1 = np.linalg.solve(Jx[:, rC][:, :, dep].transpose(0, 2, 1), D1[:, :, dep].transpose(0, 2, 1)).transpose(0, 2, 1)
+    O_z = np.stack([D1[:, :, ys] - np.matmul(W1, Jx[:, rC, ys:ys + 1])[:, :, 0],
+                    D2[:, :, ys] - np.matmul(W2, Jv[:, rCd, ys:ys + 1])[:, :, 0]], axis=2)
+    O_G = -np.matmul(np.concatenate([W1, W2, W3], axis=2), JG)
+    return O_z[:, :N_Y], O_G[:, :N_Y], O_z[:, N_Y], O_G[:, N_Y]
 
 
 _LINEARIZERS = BoundedCache("identification linearizers", 4)

@@ -156,6 +156,11 @@ class IdentificationOptions:
         front along the run, ``front_samples`` samples a step, time and memory by the number of samples however
         they fall along the track) or ``"banded"`` (:mod:`.banded`: one band along the track, set by its
         densest stretch; the reference).
+    linearize_every
+        The Jacobians of the linearization are evaluated on every ``linearize_every``-th sample (of the nodes
+        the run is condensed to) and interpolated linearly in time between them; the nominal readings, the
+        residuals, the contacts and the irregularity jets stay exact at every sample. 1 (default): every
+        sample. DOCSTRING_TBD
     verbose
         Log one line per iteration (logger ``auscultador``, level INFO).
     inject_failure
@@ -206,6 +211,7 @@ class IdentificationOptions:
     simulation: SolverOptions | None = None
     solver: str = "frontal"
     front_samples: int = 32
+    linearize_every: int = 1
     verbose: bool = True
     inject_failure: tuple[float, ...] | None = None
 
