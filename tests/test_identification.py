@@ -364,12 +364,14 @@ def test_highpass_prior_has_no_long_waves_and_the_class_variance_up_to_its_limit
         assert cov == pytest.approx(expected, rel=0.05, abs=0.03 * hp.variance)
 
 
-def test_linearization_predicts_the_sensors_response_to_a_small_irregularity(vehicle):
-    """The estimator's linear model against the nonlinear one: implicit-function sensitivities of the sensors
-    and of the slip dynamics (AD on the model's graph), the slip propagated by the exact discretization,
-    predict the sensors' response to 10 µm of alignment and vertical profile that two IDAS runs give."""
-    from auscultador.identification.linearization import Linearizer
-    from auscultador.identification.problem import slip_transition
+SENSOR_ORDER = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "lvdt", "inclinometer")
+
+
+@pytest.fixture(scope="module")
+def small_irregularity_runs(vehicle):
+    """Two IDAS runs on a 6 m curved design with 0.3 mm of alignment and vertical profile (a linearization
+    point whose Jacobians move with the waves, as an estimate's do), and with 10 µm more; ``dp``: the
+    perturbation's spline coefficients (on ``track1``'s basis)."""
     from auscultador.sensors import ideal_readings
     from auscultador.simulation import Simulator, SolverOptions
     from auscultador.track import Track
@@ -387,27 +389,45 @@ def test_linearization_predicts_the_sensors_response_to_a_small_irregularity(veh
 
     profile = smooth_start_profile(3.5, 1.2, 1.0, 0.5)
     runs = []
-    for amplitude in (0.0, 1e-5):
+    for amplitude in (3e-4, 3e-4 + 1e-5):
         track = Track.from_arrays(design, irregularities(amplitude), profile, blend=False)
         model = au.VehicleModel(vehicle, track)
         res = Simulator(model, SolverOptions(rtol=1e-10, atol=1e-12, compiled=False)).run(t_end=3.5, dt=0.01)
         runs.append((track, model, res))
-    (_, model0, res0), (track1, _, res1) = runs
-    names = ("imu_ax", "imu_ay", "imu_az", "imu_wx", "imu_wy", "imu_wz", "lvdt", "inclinometer")
-    y0, y1 = (np.column_stack([ideal_readings(vehicle, r)[k] for k in names]) for r in (res0, res1))
-    lin = Linearizer(model0, compiled=False)(model0, res0)
-    coeffs = track1.p0.reshape(-1, 4)
-    # jets of the perturbation at the nominal contacts, ordered [contact, order, channel] as the linearization
+    (track0, model0, res0), (track1, _, res1) = runs
+    y0, y1 = (np.column_stack([ideal_readings(vehicle, r)[k] for k in SENSOR_ORDER]) for r in (res0, res1))
+    return {"model": model0, "res": res0, "track1": track1, "dp": track1.p0 - track0.p0, "actual": y1 - y0,
+            "dz": res1.s[:, 0] - res0.s[:, 0]}
+
+
+def _predicted_response(lin, run: dict, dt: float):
+    """The readings' (and the slip's) response the linearization ``lin`` predicts to ``run``'s perturbation of
+    the irregularities: its jets at the nominal contacts, ordered [contact, order, channel] as the
+    linearization, the slip propagated by the exact discretization."""
+    from auscultador.identification.problem import slip_transition
+
+    track1, coeffs = run["track1"], run["dp"].reshape(-1, 4)
     dG = np.stack([np.stack([track1.irregularity_basis.evaluate(coeffs, lin.contacts[:, k], o) for o in range(3)],
-                            axis=1) for k in range(5)], axis=1).reshape(len(res0), -1)
+                            axis=1) for k in range(5)], axis=1).reshape(len(lin.contacts), -1)
     u = np.einsum("ng,ng->n", lin.FG, dG)
-    E, G = slip_transition(lin.Fz, 0.01)
-    z = np.zeros((len(res0), 2))
-    for k in range(len(res0) - 1):
+    E, G = slip_transition(lin.Fz, dt)
+    z = np.zeros((len(lin.contacts), 2))
+    for k in range(len(z) - 1):
         z[k + 1] = E[k] @ z[k] + G[k] * 0.5 * (u[k] + u[k + 1])
-    predicted = np.einsum("nyz,nz->ny", lin.Hz, z) + np.einsum("nyg,ng->ny", lin.HG, dG)
-    actual = y1 - y0
-    for j, name in enumerate(names):
+    return np.einsum("nyz,nz->ny", lin.Hz, z) + np.einsum("nyg,ng->ny", lin.HG, dG), z
+
+
+def test_linearization_predicts_the_sensors_response_to_a_small_irregularity(vehicle, small_irregularity_runs):
+    """The estimator's linear model against the nonlinear one: implicit-function sensitivities of the sensors
+    and of the slip dynamics (AD on the model's graph), the slip propagated by the exact discretization,
+    predict the sensors' response to 10 µm of alignment and vertical profile that two IDAS runs give."""
+    from auscultador.identification.linearization import Linearizer
+
+    run = small_irregularity_runs
+    lin = Linearizer(run["model"], compiled=False)(run["model"], run["res"])
+    predicted, z = _predicted_response(lin, run, 0.01)
+    actual = run["actual"]
+    for j, name in enumerate(SENSOR_ORDER):
         scale = np.sqrt(np.mean(actual[:, j] ** 2))
         miss = np.sqrt(np.mean((predicted[:, j] - actual[:, j]) ** 2))
         sigma = vehicle.noise[name].sigma
@@ -416,8 +436,45 @@ def test_linearization_predicts_the_sensors_response_to_a_small_irregularity(veh
         else:                             # cross-couplings far below the noise (LVDT, inclinometer here)
             assert miss < 1e-3 * sigma, (name, miss, sigma)
     # the slip itself responds, and the prediction follows it
-    dz = res1.s[:, 0] - res0.s[:, 0]
+    dz = run["dz"]
     assert np.sqrt(np.mean((z[:, 0] - dz) ** 2)) < 0.05 * np.sqrt(np.mean(dz**2))
+
+
+def test_subsampled_linearization_predicts_the_response_as_the_full_one(vehicle, small_irregularity_runs):
+    """``linearize_every``: the Jacobians on every 4th sample, interpolated, predict the readings' response to
+    the 10 µm irregularity as the per-sample ones do (to 1 % of each response the sensor sees, the same bound as
+    the full linearization's against IDAS: 0.04 % here; every 40th sample misses it, 1.5 %), every
+    per-sample quantity exact; and the numpy track jets are CasADi's."""
+    from auscultador.identification.linearization import Linearizer, track_jets
+
+    run = small_irregularity_runs
+    model, res = run["model"], run["res"]
+    linearizer = Linearizer(model, compiled=False)
+    full = linearizer(model, res)
+    sub = linearizer(model, res, every=4)
+    for name in ("y", "z", "a", "contacts", "jets", "jets_next"):
+        np.testing.assert_array_equal(getattr(sub, name), getattr(full, name), err_msg=name)
+    for name in ("Hz", "HG", "Fz", "FG", "Ha", "Fa"):      # exact on the evaluated samples
+        np.testing.assert_allclose(getattr(sub, name)[::4], getattr(full, name)[::4], rtol=0, atol=0, err_msg=name)
+    p_full, z_full = _predicted_response(full, run, 0.01)
+    actual = run["actual"]
+    for every, ok in ((4, True), (40, False)):
+        lin = sub if every == 4 else linearizer(model, res, every=every)
+        p_sub, z_sub = _predicted_response(lin, run, 0.01)
+        misses = []
+        for j, name in enumerate(SENSOR_ORDER):
+            scale = np.sqrt(np.mean(actual[:, j] ** 2))
+            if scale > 0.01 * vehicle.noise[name].sigma:
+                misses.append(np.sqrt(np.mean((p_sub[:, j] - p_full[:, j]) ** 2)) / scale)
+        assert (max(misses) < 0.01) == ok, (every, misses)
+    with pytest.raises(ValueError, match="at least 1"):
+        linearizer(model, res, every=0)
+    # the jets the linearization reads, against the model's own CasADi function
+    adv, G, _ = track_jets(model.track, res.t, res.s[:, 2:])
+    adv_c, G_c = model.functions["track_jets"].map(len(res))(res.t, res.s.T, np.zeros((0, len(res))))
+    np.testing.assert_allclose(adv, np.asarray(adv_c).T, rtol=1e-10, atol=1e-10)
+    G_c = np.asarray(G_c).reshape(10, len(res), 15).transpose(1, 2, 0).reshape(len(res), 5, 3, 10)
+    np.testing.assert_allclose(G, G_c, rtol=1e-10, atol=1e-12)
 
 
 @pytest.mark.parametrize("kind", ["offset", "scale"])

@@ -92,6 +92,10 @@ SECTION = 2000
 #: The relative change of the vehicle's friction its column is differenced over (the vehicle file's tolerance is
 #: 10 %: the response is close to linear over it).
 FRICTION_STEP = 0.05
+#: Records of at least this many samples run the friction's difference compiled (its vehicle compiled once, ~4 s,
+#: then cached on disk like any vehicle's): interpreted, a run costs ~0.7 ms CPU per sample against ~0.07 ms
+#: compiled, 40 s on a 500 m record; shorter records (the tests') keep the interpreted run and no compilation.
+FRICTION_COMPILED = 10_000
 #: A step under this many ``tolerance`` s is one near the optimum: the encoder's "auto" test is made there, and the
 #: line search no longer judges it (see the loop).
 SETTLED = 50
@@ -392,13 +396,15 @@ class Identifier:
 
     def _friction_column(self, model: VehicleModel, y_pred: np.ndarray, state: _State, dt: float) -> np.ndarray | None:
         """(n, 8) d(reading)/d(vehicle_friction): the first nominal run again, its vehicle's friction moved by
-        :data:`FRICTION_STEP`, interpreted (a vehicle compiled for one difference would cost more than it saves).
-        ``None`` (and the friction held) if that run fails."""
+        :data:`FRICTION_STEP`, compiled on records of :data:`FRICTION_COMPILED` samples or more, interpreted on
+        shorter ones (where compiling the moved vehicle would cost more than it saves). ``None`` (and the
+        friction held) if that run fails."""
         t0 = time.perf_counter()
         moved = self.vehicle.scaled(friction=1.0 + FRICTION_STEP)
         try:
-            res = self._integrate(Simulator(VehicleModel(moved, model.track), replace(self._solver(), compiled=False)),
-                                  0, len(self.meas.t))
+            opts = self._solver()
+            opts = replace(opts, compiled=opts.compiled and len(self.meas.t) >= FRICTION_COMPILED)
+            res = self._integrate(Simulator(VehicleModel(moved, model.track), opts), 0, len(self.meas.t))
         except (SimulationError, AuscultadorError, RuntimeError) as exc:
             logger.warning("the vehicle's friction is held at the file's: its nominal run failed (%s)",
                            _first_line(exc))
@@ -1161,12 +1167,20 @@ class Identifier:
         the last fit (``None`` with ``coloured_sigma_draws`` 0 or no excess)."""
         if not self.options.coloured_sigma_draws or getattr(self, "_last_fit", None) is None:
             return None
+        # once per factorization and fit: the encoder's test and the result ask for the same one (its draws are
+        # seeded, so the cache changes nothing but the time)
+        key = (system, self._last_fit, self._last_layout)
+        cached = getattr(self, "_corner_cache", None)
+        if cached is not None and all(a is b for a, b in zip(cached[0], key, strict=True)):
+            return cached[1]
         sensor, _ = self._last_fit
         layout = self._last_layout
         mask = self.weights > 0
-        return coloured.extra_border_covariance(self._full(system), layout, sensor, self._noise_spectrum(system), mask,
-                                                self.meas.dt, np.random.default_rng(20261222),
-                                                draws=self.options.coloured_sigma_draws)
+        extra = coloured.extra_border_covariance(self._full(system), layout, sensor, self._noise_spectrum(system),
+                                                 mask, self.meas.dt, np.random.default_rng(20261222),
+                                                 draws=self.options.coloured_sigma_draws)
+        self._corner_cache = (key, extra)
+        return extra
 
     def _full(self, system):
         """``system`` solving the whole problem: with the banded solver's standstills eliminated
