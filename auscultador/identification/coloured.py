@@ -196,9 +196,12 @@ class _Rows:
         out = np.zeros((self.n_unknowns, k))
         for lo, hi, b in self._sections():
             part = np.matmul(b.J[:, :N_Y].transpose(0, 2, 1), eta[lo:hi])          # (n, c, k)
+            # draw-major once: each draw's (n, c) then ravels without a copy (k strided copies cost more
+            # than the sums)
+            part = np.ascontiguousarray(np.moveaxis(part, 2, 0))
             flat = b.cols.ravel()
             for j in range(k):
-                out[:, j] += np.bincount(flat, part[:, :, j].ravel(), minlength=self.n_unknowns)
+                out[:, j] += np.bincount(flat, part[j].ravel(), minlength=self.n_unknowns)
         return out
 
     def apply(self, d: np.ndarray) -> np.ndarray:

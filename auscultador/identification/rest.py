@@ -293,9 +293,10 @@ class SampleBlocks:
             if gi.size:
                 e[gi] = np.einsum("kba,kbj->kaj", L, e[gi])
             part = np.matmul(J.transpose(0, 2, 1), e)                     # (nodes, c, k)
+            part = np.ascontiguousarray(np.moveaxis(part, 2, 0))          # draw-major: ravels without copies
             flat = cols.ravel()
             for j in range(k):
-                out[:, j] += np.bincount(flat, part[:, :, j].ravel(), minlength=n_unknowns)
+                out[:, j] += np.bincount(flat, part[j].ravel(), minlength=n_unknowns)
         return out
 
     def apply(self, d: np.ndarray) -> np.ndarray:
