@@ -157,10 +157,16 @@ class IdentificationOptions:
         they fall along the track) or ``"banded"`` (:mod:`.banded`: one band along the track, set by its
         densest stretch; the reference).
     linearize_every
-        The Jacobians of the linearization are evaluated on every ``linearize_every``-th sample (of the nodes
-        the run is condensed to) and interpolated linearly in time between them; the nominal readings, the
-        residuals, the contacts and the irregularity jets stay exact at every sample. 1 (default): every
-        sample. DOCSTRING_TBD
+        The Jacobians of the linearization (the sensors' and the slip's sensitivities) are evaluated on every
+        ``linearize_every``-th sample (of the nodes the run is condensed to) and interpolated linearly in time
+        between them; the nominal readings, the residuals, the contacts and the irregularity jets stay exact at
+        every sample. The Jacobians move with the vehicle's oscillation over the waves (periods of 10-40
+        samples at 0.7 m/s), so this approximates the Gauss–Newton matrix, not the residual: 4 (default)
+        predicts the readings' response to 0.04 % of the per-sample linearization's (tests), and moves the
+        estimate by ≤ 0.01 σ (unfiltered) and ≤ 0.03 of its σ in the 0.3–2.5 m band and σ by ≤ 0.07 % on 50 m
+        and 200 m records, as much as reordering the sums does; it cuts the linearization's cost by ~3. 8
+        moves the band-passed estimate by 0.085 of its σ, 16 by 0.14 (benchmarks/README, "cheaper
+        linearization"). 1: every sample.
     verbose
         Log one line per iteration (logger ``auscultador``, level INFO).
     inject_failure
@@ -211,7 +217,7 @@ class IdentificationOptions:
     simulation: SolverOptions | None = None
     solver: str = "frontal"
     front_samples: int = 32
-    linearize_every: int = 1
+    linearize_every: int = 4
     verbose: bool = True
     inject_failure: tuple[float, ...] | None = None
 
