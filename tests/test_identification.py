@@ -469,6 +469,13 @@ def test_subsampled_linearization_predicts_the_response_as_the_full_one(vehicle,
         assert (max(misses) < 0.01) == ok, (every, misses)
     with pytest.raises(ValueError, match="at least 1"):
         linearizer(model, res, every=0)
+    # the estimator's rule (every 4th, at most 3 cm apart): every 4th sample at 0.7 m/s, every 2nd at 1.2 m/s,
+    # each at 1.8 m/s (10 ms samples), every 4th at rest; the last row always
+    from auscultador.identification.linearization import _anchors
+
+    for step, gap in ((0.007, 4), (0.012, 2), (0.018, 1), (0.0, 4)):
+        a = _anchors(step * np.arange(41), 4, 0.03)
+        assert a[0] == 0 and a[-1] == 40 and set(np.diff(a)[:-1]) == {gap}, (step, a)
     # the jets the linearization reads, against the model's own CasADi function
     adv, G, _ = track_jets(model.track, res.t, res.s[:, 2:])
     adv_c, G_c = model.functions["track_jets"].map(len(res))(res.t, res.s.T, np.zeros((0, len(res))))

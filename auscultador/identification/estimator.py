@@ -263,6 +263,10 @@ class Identifier:
             raise InputError(f"front_samples must be an integer within 1 .. 4096, got {o.front_samples!r}")
         if not (isinstance(o.linearize_every, int) and 1 <= o.linearize_every <= 1000):
             raise InputError(f"linearize_every must be an integer within 1 .. 1000, got {o.linearize_every!r}")
+        if o.linearize_spacing is not None and not (isinstance(o.linearize_spacing, (int, float))
+                                                    and 0 < o.linearize_spacing <= 10):
+            raise InputError(f"linearize_spacing must be None or a distance within 0 .. 10 m, got "
+                             f"{o.linearize_spacing!r}")
         if not (np.isfinite(o.knot_spacing) and 0.01 <= o.knot_spacing <= 0.5):
             raise InputError(f"knot spacing must be within 0.01 .. 0.5 m, got {o.knot_spacing}")
         for name in ("prior_wavelength_max", "vertical_wavelength_max"):
@@ -730,7 +734,7 @@ class Identifier:
             rows = slice(lo, min(hi + 1, n))
             t1 = time.perf_counter()
             lin = lin_f(model, _ResultRows(res, groups.rep[rows] if groups.condensed else rows),
-                        every=o.linearize_every)
+                        every=o.linearize_every, spacing=o.linearize_spacing)
             lin_time += time.perf_counter() - t1
             lin, dG_enc = self._encoder_frame(lin, state)
             enc_H = np.matmul(lin.Ha, adv[rows]) + np.matmul(lin.HG * kappa_scale, dG_enc)

@@ -137,24 +137,25 @@ class Linearizer:
         # threads only around compiled code and numpy (CasADi's virtual machine is not shared across threads)
         self.threads = min(2, os.cpu_count() or 1) if self.lin.compiled and self.sens.compiled else 1
 
-    def __call__(self, model: VehicleModel, res, every: int = 1) -> Sensitivities:
+    def __call__(self, model: VehicleModel, res, every: int = 1, spacing: float | None = None) -> Sensitivities:
         """Linearize ``model`` (the nominal track) about its run ``res``; chunked over samples.
 
-        ``every`` > 1 evaluates the Jacobians (H_z, H_G, H_a, F_z, F_G, F_a) on every ``every``-th row of
-        ``res`` and its last row only and interpolates them linearly in time between those rows; the nominal
-        readings, the slip, the contacts and the irregularity jets stay exact at every row. The Jacobians move
-        with the vehicle's state, its speed and the design's curvature, over metres, so a few samples' spacing
-        loses little (see :attr:`.options.IdentificationOptions.linearize_every`); an exact Jacobian is one the
-        Gauss–Newton loop does not need for its fixed point, only for its rate and for σ.
+        ``every`` > 1 evaluates the Jacobians (H_z, H_G, H_a, F_z, F_G, F_a) on every ``every``-th row of ``res``
+        at most, on rows at most ``spacing`` m apart along the track where the vehicle moves faster (``None``:
+        ``every`` alone), and on its last row, and interpolates them linearly in time between those rows; the
+        nominal readings, the slip, the contacts and the irregularity jets stay exact at every row (see
+        :attr:`.options.IdentificationOptions.linearize_every`).
         """
         if every < 1:
             raise ValueError(f"linearize every {every} samples: must be at least 1")
+        if spacing is not None and not spacing > 0:
+            raise ValueError(f"linearize at most {spacing} m apart: must be positive")
         n = len(res)
         chunks = [slice(i, min(i + CHUNK, n)) for i in range(0, n, CHUNK)]
         # every sample's inputs (its jets are exact per sample)
         args = [np.concatenate(a, axis=0) for a in zip(*(self._inputs(model.track, res, rows) for rows in chunks),
                                                        strict=True)]
-        anchors = np.unique(np.r_[0:n:every, n - 1]) if every > 1 else np.arange(n)
+        anchors = _anchors(np.asarray(res.s[:, 2:], dtype=float).mean(axis=1), every, spacing)
         # compiled Jacobians and numpy reductions on the anchors in threads (both release the GIL), so the two
         # cores share the work
         parts = [anchors[i:i + CHUNK] for i in range(0, len(anchors), CHUNK)]
@@ -218,6 +219,24 @@ def track_jets(track, t: np.ndarray, sig: np.ndarray) -> tuple[np.ndarray, np.nd
     else:
         adv = np.zeros((n, N_ADV))
     return adv, np.ascontiguousarray(G), chan[N_ORDERS]
+
+
+def _anchors(x: np.ndarray, every: int, spacing: float | None) -> np.ndarray:
+    """The rows the Jacobians are evaluated on: the first, then each next one ``every`` rows on or, if the track
+    position ``x`` (m) moves more than ``spacing`` over those rows, the farthest within ``spacing`` (at least the
+    next row), and the last."""
+    n = len(x)
+    if every <= 1 or n <= 2:
+        return np.arange(n)
+    if spacing is None:
+        return np.unique(np.r_[0:n:every, n - 1])
+    out, i = [0], 0
+    while i < n - 1:
+        d = np.abs(x[i + 1:i + every + 1] - x[i])
+        over = np.flatnonzero(d > spacing)
+        i += max(int(over[0]), 1) if over.size else len(d)
+        out.append(i)
+    return np.asarray(out, dtype=np.int64)
 
 
 def _interpolate(t_a: np.ndarray, values: list[np.ndarray], t: np.ndarray) -> list[np.ndarray]:

@@ -156,17 +156,21 @@ class IdentificationOptions:
         front along the run, ``front_samples`` samples a step, time and memory by the number of samples however
         they fall along the track) or ``"banded"`` (:mod:`.banded`: one band along the track, set by its
         densest stretch; the reference).
-    linearize_every
+    linearize_every, linearize_spacing
         The Jacobians of the linearization (the sensors' and the slip's sensitivities) are evaluated on every
-        ``linearize_every``-th sample (of the nodes the run is condensed to) and interpolated linearly in time
-        between them; the nominal readings, the residuals, the contacts and the irregularity jets stay exact at
-        every sample. The Jacobians move with the vehicle's oscillation over the waves (periods of 10-40
-        samples at 0.7 m/s), so this approximates the Gauss–Newton matrix, not the residual: 4 (default)
-        predicts the readings' response to 0.04 % of the per-sample linearization's (tests), and moves the
-        estimate by ≤ 0.01 σ (unfiltered) and ≤ 0.03 of its σ in the 0.3–2.5 m band and σ by ≤ 0.07 % on 50 m
-        and 200 m records, as much as reordering the sums does; it cuts the linearization's cost by ~3. 8
-        moves the band-passed estimate by 0.085 of its σ, 16 by 0.14 (benchmarks/README, "cheaper
-        linearization"). 1: every sample.
+        ``linearize_every``-th sample (of the nodes the run is condensed to) at most, on samples at most
+        ``linearize_spacing`` m apart along the track where the vehicle moves faster (``None``: every
+        ``linearize_every``-th), and interpolated linearly in time between them; the nominal readings, the
+        residuals, the contacts and the irregularity jets stay exact at every sample. The Jacobians move with
+        the vehicle's oscillation over the waves (periods of 10-40 samples at 0.7 m/s, shorter in time the
+        faster it goes), so this approximates the Gauss–Newton matrix, not the residual. 4 and 0.03 m (the
+        defaults: every 4th sample at 0.7 m/s, every 2nd at 1.2 m/s, each at 1.8 m/s) predict the readings'
+        response to 0.04 % of the per-sample linearization's (tests), and move the estimate at 0.7 m/s by
+        ≤ 0.01 σ (unfiltered), ≤ 0.03 of its σ in the 0.3–2.5 m band and σ by ≤ 0.07 % on 50 m and 200 m
+        records (as much as reordering the sums does), for a third of the linearization's cost; every 8th
+        sample moves the band-passed estimate by 0.085 of its σ, every 16th by 0.14, and every 4th at
+        1.8 m/s (72 mm) the vertical profile's error RMS by +0.3 % (benchmarks/README, "cheaper
+        linearization"). ``linearize_every`` 1: every sample.
     verbose
         Log one line per iteration (logger ``auscultador``, level INFO).
     inject_failure
@@ -218,6 +222,7 @@ class IdentificationOptions:
     solver: str = "frontal"
     front_samples: int = 32
     linearize_every: int = 4
+    linearize_spacing: float | None = 0.03
     verbose: bool = True
     inject_failure: tuple[float, ...] | None = None
 

@@ -132,22 +132,17 @@ class Spill:
         if w[0] == "m":
             return self._memory[w[1]]
         _, offset, meta = w
-        dtypes = [np.dtype(dtype) for dtype, _ in meta]
-        sizes = [dt.itemsize * int(np.prod(shape)) for dt, (_, shape) in zip(dtypes, meta, strict=True)]
-        # the whole record in one read (one system call, not one per array: a 200 m run reads 80 000 records
-        # of a few arrays each), then split into its arrays without copies
-        buf = np.empty(sum(sizes), dtype=np.uint8)
-        view, done = memoryview(buf), 0
+        out = []
         self._fh.seek(offset)
-        while done < buf.nbytes:                 # a raw read may return less than asked
-            got = self._fh.readinto(view[done:])
-            if not got:
-                raise OSError(f"spill file ended early (record {i})")
-            done += got
-        out, at = [], 0
-        for dt, size, (_, shape) in zip(dtypes, sizes, meta, strict=True):
-            out.append(buf[at:at + size].view(dt).reshape(shape))
-            at += size
+        for dtype, shape in meta:
+            a = np.empty(shape, dtype=np.dtype(dtype))
+            view, done = (memoryview(a.reshape(-1)).cast("B") if a.nbytes else None), 0
+            while done < a.nbytes:               # a raw read may return less than asked
+                got = self._fh.readinto(view[done:])
+                if not got:
+                    raise OSError(f"spill file ended early (record {i})")
+                done += got
+            out.append(a)
         return tuple(out)
 
     def close(self) -> None:
