@@ -615,10 +615,14 @@ def test_a_worn_encoder_is_detected_and_corrected(worn_encoder_run, vehicle):
 
 def test_frontal_and_banded_solvers_give_the_same_estimate(twin, estimate, vehicle):
     """The frontal elimination is the banded Cholesky in another order: the same estimate, parameters and σ
-    (the band-passed σ, from posterior draws through each factor, agree in their RMS)."""
+    (the band-passed σ, from posterior draws through each factor, agree in their RMS). Compared with every
+    sample's Jacobians: with every 4th (the default) the two solvers' last Gauss–Newton steps differ by 1 % of
+    their 1 µm, and their estimates by 2e-8 m, as the sub-sampling moves the estimate itself."""
     assert estimate.stats["iterations"][-1]["bandwidth"] > 0
-    ref = identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
-                   options=IdentificationOptions(verbose=False, solver="banded"))
+    exact = {solver: identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
+                              options=IdentificationOptions(verbose=False, solver=solver, linearize_every=1))
+             for solver in ("frontal", "banded")}
+    ref, estimate = exact["banded"], exact["frontal"]
     np.testing.assert_allclose(ref.irregularities, estimate.irregularities, rtol=0, atol=1e-9)
     np.testing.assert_allclose(ref.sigma, estimate.sigma, rtol=1e-3)
     for name, v in ref.band_sigma.items():
