@@ -171,8 +171,9 @@ class Linearizer:
         jets_ = args[8].reshape(n, N_CONTACTS, N_ORDERS, RailJets.N_CHANNELS)[..., irr]
         third = args[9].reshape(n, N_CONTACTS, 1, RailJets.N_CHANNELS)[..., irr]
         nxt = np.concatenate([jets_[:, :, 1:], third], axis=2)
-        return Sensitivities(y, Hz, HG, Fz, FG, Ha, Fa, z, np.asarray(res.dds[:, 0]), np.asarray(res.s[:, 2:]),
-                             jets_, nxt)
+        # contiguous, as the per-chunk arrays were: the assembly's products read them many times
+        return Sensitivities(y, Hz, HG, Fz, FG, Ha, Fa, z, np.ascontiguousarray(res.dds[:, 0]),
+                             np.ascontiguousarray(res.s[:, 2:]), np.ascontiguousarray(jets_), nxt)
 
     def _inputs(self, track, res, rows):
         t = res.t[rows]
