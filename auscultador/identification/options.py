@@ -165,13 +165,12 @@ class IdentificationOptions:
         the vehicle's oscillation over the waves (periods of 10-40 samples at 0.7 m/s, shorter in time the
         faster it goes), so this approximates the Gauss–Newton matrix, not the residual. 4 and 0.03 m (the
         defaults: every 4th sample at 0.7 m/s, every 2nd at 1.2 m/s, each at 1.8 m/s) predict the readings'
-        response to 0.04 % of the per-sample linearization's (tests); against the per-sample Jacobians of
-        ``main`` before, at 0.7 m/s, the estimate moved by ≤ 0.012 σ (unfiltered), ≤ 0.04 of its σ in the
-        0.3–2.5 m band and σ by ≤ 0.08 % on 50, 200 and 500 m records (the exact reordering of the sums alone
-        moves it by as much), for a fifth of the linearization's cost; every 8th
-        sample moves the band-passed estimate by 0.085 of its σ, every 16th by 0.14, and every 4th at
-        1.8 m/s (72 mm) the vertical profile's error RMS by +0.3 % (benchmarks/README, "cheaper
-        linearization"). ``linearize_every`` 1: every sample.
+        response to 0.04 % of the per-sample linearization's (tests), and at 0.7 m/s keep the estimate within
+        0.012 σ (unfiltered) and 0.04 of its σ in the 0.3–2.5 m band, and σ within 0.08 %, of the per-sample
+        linearization's on 50, 200 and 500 m records (reordering its sums alone moves it as much), for a fifth
+        of the linearization's cost; every 8th sample moves the band-passed estimate by 0.085 of its σ,
+        every 16th by 0.14, and every 4th at 1.8 m/s (72 mm) the vertical profile's error RMS by +0.3 %
+        (benchmarks/README, "cheaper linearization"). ``linearize_every`` 1: every sample.
     verbose
         Log one line per iteration (logger ``auscultador``, level INFO).
     inject_failure
