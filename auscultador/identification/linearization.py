@@ -14,6 +14,9 @@ with the third arc-length derivative of the channels from the spline (AD) as an 
 
 The Jacobian graph depends on the vehicle only (the track enters as jets), so it is compiled to C once per
 vehicle (:func:`auscultador.simulation.compiled.function_library`, cached on disk) and evaluated in chunks of samples.
+The implicit-function reduction is made backwards from the nine outputs (:func:`reduce_adjoint`), the track's jets
+are evaluated by scipy on its splines (:func:`track_jets`), and the estimator evaluates the Jacobians on a subset
+of the samples, interpolated between them (``every``, ``spacing``: ``IdentificationOptions.linearize_every``).
 """
 
 from __future__ import annotations
