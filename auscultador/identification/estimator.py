@@ -94,6 +94,10 @@ SECTION = 2000
 #: The relative change of the vehicle's friction its column is differenced over (the vehicle file's tolerance is
 #: 10 %: the response is close to linear over it).
 FRICTION_STEP = 0.05
+#: Records of at least this many samples run the friction's difference compiled (its vehicle compiled once, ~4 s,
+#: then cached on disk like any vehicle's): interpreted, a run costs ~0.7 ms CPU per sample against ~0.07 ms
+#: compiled, 40 s on a 500 m record; shorter records (the tests') keep the interpreted run and no compilation.
+FRICTION_COMPILED = 10_000
 #: A step under this many ``tolerance`` s is one near the optimum: the encoder's "auto" test is made there, and the
 #: line search no longer judges it (see the loop).
 SETTLED = 50
@@ -269,6 +273,12 @@ class Identifier:
             raise InputError(f"drift_rate_sweeps must be an integer within 0 .. 100, got {o.drift_rate_sweeps!r}")
         if not (isinstance(o.front_samples, int) and 1 <= o.front_samples <= 4096):
             raise InputError(f"front_samples must be an integer within 1 .. 4096, got {o.front_samples!r}")
+        if not (isinstance(o.linearize_every, int) and 1 <= o.linearize_every <= 1000):
+            raise InputError(f"linearize_every must be an integer within 1 .. 1000, got {o.linearize_every!r}")
+        if o.linearize_spacing is not None and not (isinstance(o.linearize_spacing, (int, float))
+                                                    and 0 < o.linearize_spacing <= 10):
+            raise InputError(f"linearize_spacing must be None or a distance within 0 .. 10 m, got "
+                             f"{o.linearize_spacing!r}")
         if not (np.isfinite(o.knot_spacing) and 0.01 <= o.knot_spacing <= 0.5):
             raise InputError(f"knot spacing must be within 0.01 .. 0.5 m, got {o.knot_spacing}")
         for name in ("prior_wavelength_max", "vertical_wavelength_max"):
@@ -406,13 +416,15 @@ class Identifier:
 
     def _friction_column(self, model: VehicleModel, y_pred: np.ndarray, state: _State, dt: float) -> np.ndarray | None:
         """(n, 8) d(reading)/d(vehicle_friction): the first nominal run again, its vehicle's friction moved by
-        :data:`FRICTION_STEP`, interpreted (a vehicle compiled for one difference would cost more than it saves).
-        ``None`` (and the friction held) if that run fails."""
+        :data:`FRICTION_STEP`, compiled on records of :data:`FRICTION_COMPILED` samples or more, interpreted on
+        shorter ones (where compiling the moved vehicle would cost more than it saves). ``None`` (and the
+        friction held) if that run fails."""
         t0 = time.perf_counter()
         moved = self.vehicle.scaled(friction=1.0 + FRICTION_STEP)
         try:
-            res = self._integrate(Simulator(VehicleModel(moved, model.track), replace(self._solver(), compiled=False)),
-                                  0, len(self.meas.t))
+            opts = self._solver()
+            opts = replace(opts, compiled=opts.compiled and len(self.meas.t) >= FRICTION_COMPILED)
+            res = self._integrate(Simulator(VehicleModel(moved, model.track), opts), 0, len(self.meas.t))
         except (SimulationError, AuscultadorError, RuntimeError) as exc:
             logger.warning("the vehicle's friction is held at the file's: its nominal run failed (%s)",
                            _first_line(exc))
@@ -737,7 +749,8 @@ class Identifier:
             # one node more than the section: its last block's slip dynamics reach into the next one
             rows = slice(lo, min(hi + 1, n))
             t1 = time.perf_counter()
-            lin = lin_f(model, _ResultRows(res, groups.rep[rows] if groups.condensed else rows))
+            lin = lin_f(model, _ResultRows(res, groups.rep[rows] if groups.condensed else rows),
+                        every=o.linearize_every, spacing=o.linearize_spacing)
             lin_time += time.perf_counter() - t1
             lin, dG_enc = self._encoder_frame(lin, state)
             enc_H = np.matmul(lin.Ha, adv[rows]) + np.matmul(lin.HG * kappa_scale, dG_enc)
@@ -1222,12 +1235,20 @@ class Identifier:
         the last fit (``None`` with ``coloured_sigma_draws`` 0 or no excess)."""
         if not self.options.coloured_sigma_draws or getattr(self, "_last_fit", None) is None:
             return None
+        # once per factorization and fit: the encoder's test and the result ask for the same one (its draws are
+        # seeded, so the cache changes nothing but the time)
+        key = (system, self._last_fit, self._last_layout)
+        cached = getattr(self, "_corner_cache", None)
+        if cached is not None and all(a is b for a, b in zip(cached[0], key, strict=True)):
+            return cached[1]
         sensor, _ = self._last_fit
         layout = self._last_layout
         mask = self.weights > 0
-        return coloured.extra_border_covariance(self._full(system), layout, sensor, self._noise_spectrum(system), mask,
-                                                self.meas.dt, np.random.default_rng(20261222),
-                                                draws=self.options.coloured_sigma_draws)
+        extra = coloured.extra_border_covariance(self._full(system), layout, sensor, self._noise_spectrum(system),
+                                                 mask, self.meas.dt, np.random.default_rng(20261222),
+                                                 draws=self.options.coloured_sigma_draws)
+        self._corner_cache = (key, extra)
+        return extra
 
     def _full(self, system):
         """``system`` solving the whole problem: with the banded solver's standstills eliminated
