@@ -28,8 +28,9 @@ WINDOW = 0.3
 THRESHOLD = 6.0
 #: How far from an edge the box's level is read, s.
 GUARD = 0.12
-#: The steady running slips are looked for in: |acceleration| below this, m/s².
-STEADY = 0.05
+#: The steady running slips are looked for in: |acceleration| below this, m/s² (and how far from an episode's
+#: edges the encoder's own acceleration is read inside it, s: its spline spreads the slip's speed step).
+STEADY, EDGE = 0.05, 0.2
 #: Longest episode, s, and least slip ratio reported.
 LONGEST, LEAST = 10.0, 0.002
 
@@ -106,7 +107,7 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
         v = float(np.median(speed[a:b + 1]))
         if v <= 0:
             continue
-        if acceleration is not None and np.abs(acceleration[max(a - m, 0):b + m + 1]).max() > STEADY:
+        if acceleration is not None and _unsteady(acceleration, a, b, m, max(int(round(EDGE / dt)), 1)):
             continue
         if abs(step[a] + step[b]) > 0.5 * abs(step[a] - step[b]):
             continue
@@ -127,6 +128,17 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
         out.append(Slip(t_start=float(t[a]), t_end=float(t[b]), ratio=float(ratio),
                         ratio_sigma=float(scale / np.sqrt(2.0) / v), excess=float(excess)))
     return out
+
+
+def _unsteady(acceleration: np.ndarray, a: int, b: int, m: int, edge: int) -> bool:
+    """Whether the vehicle speeds up or slows down around or during the episode a … b: the encoder's
+    acceleration over the windows before and after it and inside it, ``edge`` samples away from its edges (there
+    the slip itself moves the encoder's speed, smoothed over its spline's knots)."""
+    n = len(acceleration)
+    parts = [acceleration[max(a - 2 * m, 0):max(a - m, 0)], acceleration[min(b + m, n):b + 2 * m],
+             acceleration[a + edge:max(b - edge, a + edge)]]
+    seen = np.concatenate(parts)
+    return bool(seen.size) and float(np.abs(seen).max()) > STEADY
 
 
 def undo_slips(t: np.ndarray, encoder: np.ndarray, slips: list[Slip]) -> np.ndarray:
