@@ -443,7 +443,8 @@ def _print_summary(result, args: argparse.Namespace) -> None:
     enc = st.get("encoder")
     if enc and enc.get("pinned"):
         print(f"encoder: reads true (scale {enc['scale']:.5f} ± {enc['scale_sigma']:.2g}, start error "
-              f"{enc['offset'] * 1e3:.1f} ± {enc['offset_sigma'] * 1e3:.1f} mm are within 3σ of it): taken as exact")
+              f"{enc['offset'] * 1e3:.1f} ± {enc['offset_sigma'] * 1e3:.1f} mm are within 3σ of it, z "
+              f"{enc['z'][0]:.1f} and {enc['z'][1]:.1f}): taken as exact")
     for slip in st.get("encoder_slips") or []:
         print(f"encoder slipped: {slip['ratio'] * 1e2:+.2f} ± {slip['ratio_sigma'] * 1e2:.2f} % over t = "
               f"{slip['t_start']:.2f} .. {slip['t_end']:.2f} s ({slip['excess_m'] * 1e3:+.1f} mm): taken out of "

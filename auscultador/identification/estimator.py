@@ -1346,11 +1346,11 @@ class Identifier:
         pinned = bool(np.all(z < o.encoder_threshold))
         stats["encoder"] = {"scale": float(state.params[idx[0]]), "scale_sigma": float(sd[0]),
                             "offset": float(state.params[idx[1]]), "offset_sigma": float(sd[1]),
-                            "z": z.round(2).tolist(), "pinned": pinned}
+                            "z": z.round(2).tolist(), "pinned": pinned, "test_floor": floor.tolist()}
         if pinned:
-            logger.info("encoder: scale %.5f ± %.5f, start error %.4g ± %.2g m are within %g σ of a true reading: "
-                        "taken as exact", state.params[idx[0]], sd[0], state.params[idx[1]], sd[1],
-                        o.encoder_threshold)
+            logger.info("encoder: scale %.5f ± %.5f, start error %.4g ± %.2g m are within %g σ of a true reading "
+                        "(z %.1f, %.1f, the test's σ at least %.2g and %.2g m): taken as exact", state.params[idx[0]],
+                        sd[0], state.params[idx[1]], sd[1], o.encoder_threshold, *z, *floor)
             self.sensor_prior.free[idx] = False
             self.param_precision = self.sensor_prior.precision()
             state.params[idx] = self.sensor_prior.mean[idx]
