@@ -1279,6 +1279,13 @@ class Identifier:
         residual = np.where(ok, fit[1][:, 0] / np.where(ok, w, 1.0), np.nan)
         return find_slips(self.meas.t, residual, self.encoder_jet[:, 1], self.encoder_jet[:, 0], self.encoder_jet[:, 2])
 
+    def _parameter_covariance(self, system, coloured: bool = True) -> np.ndarray:
+        """The sensor parameters' posterior covariance (the border's), with what the noise's excess over the
+        model adds (:meth:`_coloured_corner`) unless ``coloured`` is false."""
+        cov = system.corner_covariance()
+        extra = self._coloured_corner(system) if coloured else None
+        return cov if extra is None else cov + extra
+
     def _auto_tests(self, system, state: _State, stats: dict) -> bool:
         """The "auto" tests, once each: the encoder's (:meth:`_encoder_undetected`) and the logger delay's
         (:meth:`_delay_undetected`). Whether either pinned its parameters (the loop then converges again)."""
@@ -1300,10 +1307,7 @@ class Identifier:
         i = sm.I_IMU_LAG
         if o.estimate_delay != "auto" or not self.sensor_prior.free[i] or system is None:
             return False
-        cov = system.corner_covariance()
-        extra = self._coloured_corner(system)
-        if extra is not None:
-            cov = cov + extra
+        cov = self._parameter_covariance(system)
         sd = float(np.sqrt(max(cov[i, i], 1e-300)))
         z = float(state.params[i] / sd)
         pinned = z < o.delay_threshold
@@ -1329,12 +1333,9 @@ class Identifier:
         if (o.estimate_encoder != "auto" or not self.sensor_prior.free[idx].all() or system is None
                 or self.marks is not None):
             return False
-        cov = system.corner_covariance()
-        extra = self._coloured_corner(system)
-        if extra is not None:
-            # correlated noise the white model does not carry also widens the encoder's σ: without it a
-            # coloured run's encoder reads 3–4 σ off a true reading and the advance is "corrected" by it
-            cov = cov + extra
+        # correlated noise the white model does not carry also widens the encoder's σ: without it a coloured
+        # run's encoder reads 3–4 σ off a true reading and the advance is "corrected" by it
+        cov = self._parameter_covariance(system)
         sd = np.sqrt(np.maximum(np.diag(cov)[idx], 1e-300))
         # what the data's σ leaves out: a vehicle that is not its file moves the scale through the guide's
         # response to speed, by more the longer the straight it is read on, while the σ shrinks (200 m, true
@@ -1505,9 +1506,7 @@ class Identifier:
         stats["biases"] = biases
         sd = np.full(sm.N_PARAMETERS, np.nan)
         if system is not None:
-            cov = system.corner_covariance()
-            extra = self._coloured_corner(system) if o.uncertainty else None
-            sd = np.sqrt(np.maximum(np.diag(cov if extra is None else cov + extra), 0.0))
+            sd = np.sqrt(np.maximum(np.diag(self._parameter_covariance(system, o.uncertainty)), 0.0))
         if o.estimate_biases:
             stats["bias_sigma"] = dict(zip(BIAS_CHANNELS, sd[sm.I_BIAS].tolist(), strict=True))
         if self.drift is not None and state.drift.size:
@@ -1544,10 +1543,7 @@ class Identifier:
         idx = [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]
         if not self.sensor_prior.free[idx].any() or len(s_out) < 3:
             return sigma, band_sigma
-        cov = system.corner_covariance()
-        extra = self._coloured_corner(system) if self.options.uncertainty else None
-        if extra is not None:
-            cov = cov + extra
+        cov = self._parameter_covariance(system, self.options.uncertainty)
         sub = cov[np.ix_(idx, idx)] * np.outer(self.sensor_prior.free[idx], self.sensor_prior.free[idx])
         u = self.encoder_position(s_out, state.params)
         jac = np.column_stack([u - self.start, np.ones_like(u)])
