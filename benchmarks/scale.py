@@ -44,6 +44,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -166,18 +167,34 @@ def vm_hwm_bytes() -> int:
 
 def child(folder: Path) -> int:
     """Identify the run in ``folder`` and write ``identify.json`` (wall, peak RSS, stats)."""
+    import logging
+
     import auscultador as au
 
+    # the iterations' lines in identify.log: what a run that did not converge did
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     meta = json.loads((folder / "run.json").read_text())
+    # the resident set once a second, with the log's time stamps: which stage sets the peak
+    timeline: list[tuple[float, int]] = []
+    stop = threading.Event()
+
+    def sample() -> None:
+        while not stop.wait(1.0):
+            timeline.append((round(time.time(), 1), _rss(os.getpid())))
+
+    watcher = threading.Thread(target=sample, daemon=True)
+    watcher.start()
     t0 = time.perf_counter()
     options = au.IdentificationOptions(**meta.get("options", {}))
     est = au.identify(folder / "measurements.csv", folder / "design", meta["start"], options=options)
     wall = time.perf_counter() - t0
+    stop.set()
     its = est.stats.get("iterations") or [{}]
     out = {"wall": wall, "peak_rss": vm_hwm_bytes(), "converged": bool(est.stats.get("converged")),
            "bandwidth": its[-1].get("bandwidth"), "unknowns": its[-1].get("unknowns"), "iterations": len(its),
            "surveyed": float(est.s[-1] - est.s[0]), "stopped": est.stats.get("stopped"),
-           "timing": est.stats.get("timing")}
+           "timing": est.stats.get("timing"), "iteration_log": its,
+           "encoder": est.stats.get("encoder"), "delay": est.stats.get("delay"), "rss_timeline": timeline}
     tmp = folder / "identify.json.tmp"
     tmp.write_text(json.dumps(out, default=float))
     os.replace(tmp, folder / "identify.json")

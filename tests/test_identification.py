@@ -957,3 +957,20 @@ def test_an_encoder_that_slips_for_a_moment_is_found_and_undone(twin, estimate, 
     # most of what the slip cost is given back (the twin read true: its own error is the floor)
     floor = error(estimate)
     assert error(fixed) - floor < 0.3 * (error(kept) - floor), (error(fixed), error(kept), floor)
+
+
+def test_a_pinned_encoder_and_delay_land_where_trusting_them_does(twin, estimate, vehicle):
+    """"auto" pins the encoder after the first step and the delay once settled, each from the conditional mean
+    of the last linear step (:meth:`Identifier._condition_on_pins`): the estimate is then the fixed point of the
+    problem with them held, as trusting the encoder and holding the delay from the start gives, to within the
+    convergence tolerance (2e-5 m), not a point one step short of it."""
+    assert estimate.stats["encoder"]["pinned"] and estimate.stats["delay"]["pinned"]
+    held = identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
+                    options=IdentificationOptions(verbose=False, estimate_encoder=False, estimate_delay=False))
+    assert held.stats["converged"] and estimate.stats["converged"]
+    assert np.allclose(estimate.s, held.s)
+    gap = np.abs(estimate.irregularities - held.irregularities).max()
+    assert gap < 2e-5, gap
+    # and the conditioning is not a no-op: the first step's free encoder moved the estimate by more than that
+    first = estimate.stats["iterations"][0]
+    assert abs(first["encoder_scale"] - 1.0) > 0 or abs(first["encoder_offset"]) > 0

@@ -214,6 +214,13 @@ class _Rows:
         return out
 
 
+def draws_per_pass(bytes_per_draw: int, draws: int, least: int = 5) -> int:
+    """How many of ``draws`` draws to take through the factor at once: as many as :data:`NOISE_BYTES` holds of
+    ``bytes_per_draw`` each, at least ``least``. Each pass reads the whole factor (from disk on a long run): a
+    200 m run's 60 draws 5 at a time read it 24 times for the σ alone."""
+    return int(min(draws, max(least, NOISE_BYTES // max(int(bytes_per_draw), 1))))
+
+
 def _solve_ids(system, layout, g_id: np.ndarray) -> np.ndarray:
     """H⁻¹ g for right-hand sides g (unknowns, k) in id order; the solutions in id order. As many columns a
     solve as NOISE_BYTES holds: a solve keeps a few copies of its right-hand sides, and 20 columns of a 2 km
@@ -401,9 +408,10 @@ def _gather_shaped(rows: _Rows, rng: np.random.Generator, n: int, f: np.ndarray,
 
 
 def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: float, evaluate, bands: dict,
-                band_pass, rng: np.random.Generator, draws: int = 60) -> tuple[np.ndarray, dict] | None:
+                band_pass, rng: np.random.Generator, draws: int = 60) -> tuple[np.ndarray, dict, np.ndarray] | None:
     """The σ the noise's excess over the model adds, unfiltered (n_s, 4) and per band ``{name: (n_s, 4)}``,
-    from ``draws`` draws of δ = H⁻¹ Jᵀ η; ``evaluate(coeffs)`` maps coefficient draws side by side
+    and the border unknowns' covariance it adds (n_bias, n_bias, as :func:`extra_border_covariance`'s, from the
+    same draws), from ``draws`` draws of δ = H⁻¹ Jᵀ η; ``evaluate(coeffs)`` maps coefficient draws side by side
     (n_b, 4k) to the output grid (n_s, 4k) and ``band_pass(x, band)`` band-passes such columns. ``None`` if
     no channel's noise exceeds the model's."""
     excess = np.clip(spectrum["S"] - 1.0, 0.0, None)
@@ -412,13 +420,16 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
     n = len(mask)
     n_unknowns = layout.n_A + layout.n_bias
     rows = _Rows(blocks, n_unknowns)
-    acc = None
+    acc = acc_border = None
     acc_b = {}
     nc, ne = 2 * layout.n_t, layout.extra0
-    chunk = 5                   # draws solved at a time: the output grid × 20 columns alive
+    # draws solved at a time: the output grid's 4 columns a draw, band-passed (a few copies alive)
+    chunk = draws_per_pass(4 * 8 * N_CHANNELS * len(evaluate(np.zeros((layout.basis.n, N_CHANNELS)))), draws)
     for k0 in range(0, draws, chunk):
         k = min(chunk, draws - k0)
         d = _solve_ids(system, layout, _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask, k))
+        b = d[layout.n_A:]
+        acc_border = b @ b.T if acc_border is None else acc_border + b @ b.T
         # all k draws' coefficients side by side: (n_b, 4k), channel-major, so each call serves the chunk
         x = evaluate(d[nc:ne].reshape(layout.basis.n, N_CHANNELS * k))
         sq = np.sum(x.reshape(len(x), N_CHANNELS, k) ** 2, axis=2)
@@ -427,7 +438,7 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
             xb = band_pass(x, band)
             sq = np.sum(xb.reshape(len(xb), N_CHANNELS, k) ** 2, axis=2)
             acc_b[name] = sq if name not in acc_b else acc_b[name] + sq
-    return np.sqrt(acc / draws), {k: np.sqrt(v / draws) for k, v in acc_b.items()}
+    return np.sqrt(acc / draws), {k: np.sqrt(v / draws) for k, v in acc_b.items()}, acc_border / draws
 
 
 
@@ -442,7 +453,7 @@ def extra_border_covariance(system, layout, blocks, spectrum: dict, mask: np.nda
     n = len(mask)
     rows = _Rows(blocks, layout.n_A + layout.n_bias)
     acc = np.zeros((layout.n_bias, layout.n_bias))
-    chunk = 20
+    chunk = draws_per_pass(8 * (layout.n_A + layout.n_bias), draws)
     for k0 in range(0, draws, chunk):
         k = min(chunk, draws - k0)
         b = _solve_ids(system, layout, _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask, k))[layout.n_A:]

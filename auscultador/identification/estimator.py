@@ -261,6 +261,8 @@ class Identifier:
         self.source = source
         if o.solver not in ("frontal", "banded"):
             raise InputError(f"solver must be 'frontal' or 'banded', got {o.solver!r}")
+        if o.encoder_test not in ("first", "settled"):
+            raise InputError(f"encoder_test must be 'first' or 'settled', got {o.encoder_test!r}")
         if o.encoder_columns not in ("design", "full"):
             raise InputError(f"encoder_columns must be 'design' or 'full', got {o.encoder_columns!r}")
         if o.drift_rates not in ("data", "file"):
@@ -1068,7 +1070,10 @@ class Identifier:
                             it + 1, cost, best_cost)
                 state = best[3]
                 if self._auto_tests(system, state, stats):
-                    best, halvings, last_step = None, 0, 0.0
+                    # from the pin's conditional mean (_condition_on_pins): the next step continues the same
+                    # contraction, judged with the last step
+                    best, halvings = None, 0
+                    previous = state.coeffs
                     limit = max(limit, it + 4)
                     continue
                 break
@@ -1158,10 +1163,15 @@ class Identifier:
             # first), once converged, or when the iterations run out before: a true-reading encoder is then
             # pinned with one or two iterations more
             settled = it > 0 and step < SETTLED * o.tolerance
-            if (done or settled or it + 1 == limit) and self._auto_tests(system, state, stats):
+            first = it == 0 and o.encoder_test == "first"
+            if (done or settled or it + 1 == limit or first) and self._auto_tests(
+                    system, state, stats, delay=not first or done or it + 1 == limit):
                 # the encoder reads true: pinned there (by the test), converge on the nominal ones (a few more
                 # iterations from here), so that a good encoder costs the estimate nothing
-                best, halvings, last_step = None, 0, 0.0
+                # from the pin's conditional mean (_condition_on_pins): the next step continues the same
+                # contraction, judged with the last step
+                best, halvings = None, 0
+                previous = state.coeffs
                 limit = max(limit, it + 4)
                 continue
             if stats.get("delay", {}).get("pinned") is False:
@@ -1224,7 +1234,9 @@ class Identifier:
             stats["coloured_sigma"] = False
             return sigma, band_sigma
         stats["coloured_sigma"] = True
-        add, add_b = extra
+        add, add_b, corner = extra
+        # the same draws give the border's share: the result's parameter σ need not draw again
+        self._corner_cache = ((system, self._last_fit, self._last_layout), corner)
         sigma = _combine(sigma, add)
         if band_sigma is not None:
             band_sigma = {k: _combine(v, add_b[k]) for k, v in band_sigma.items()}
@@ -1286,15 +1298,51 @@ class Identifier:
         extra = self._coloured_corner(system) if coloured else None
         return cov if extra is None else cov + extra
 
-    def _auto_tests(self, system, state: _State, stats: dict) -> bool:
-        """The "auto" tests, once each: the encoder's (:meth:`_encoder_undetected`) and the logger delay's
-        (:meth:`_delay_undetected`). Whether either pinned its parameters (the loop then converges again)."""
+    def _auto_tests(self, system, state: _State, stats: dict, delay: bool = True) -> bool:
+        """The "auto" tests, once each: the encoder's (:meth:`_encoder_undetected`) and, unless ``delay`` is
+        false, the logger delay's (:meth:`_delay_undetected`). Whether either pinned its parameters (the loop
+        then converges again, from the conditional mean: :meth:`_condition_on_pins`)."""
         pinned = False
+        before, free = state.params.copy(), self.sensor_prior.free.copy()
         if "encoder" not in stats:
             pinned |= self._encoder_undetected(system, state, stats)
-        if "delay" not in stats:
+        if delay and "delay" not in stats:
             pinned |= self._delay_undetected(system, state, stats)
+        if pinned:
+            self._condition_on_pins(system, state, before, np.flatnonzero(free & ~self.sensor_prior.free))
         return pinned
+
+    def _condition_on_pins(self, system, state: _State, before: np.ndarray, idx: np.ndarray) -> None:
+        """Move ``state`` (in place) to the last linear step's solution with the parameters ``idx`` held where
+        the tests pinned them: the Gaussian posterior's conditional mean, x + Σ_xp Σ_pp⁻¹ (p_pin − p̂), from
+        the factor's columns of the pinned parameters. Without it, the iteration after a pin re-solved the
+        moved problem from the unpinned estimate (a step of 0.18 mm on a 200 m run) and one more confirmed it;
+        from the conditional mean the next iteration confirms at once."""
+        layout = self._last_layout
+        if system is None or layout is None or not len(idx):
+            return
+        full = self._full(system)
+        n_A, m = layout.n_A, layout.n_bias
+        cols = []
+        for i in idx:
+            h = np.zeros(m)
+            h[i] = 1.0
+            cols.append(full.solve(np.zeros(n_A), h))
+        S_pp = np.array([[c[1][j] for j in idx] for c in cols])
+        try:
+            w = np.linalg.solve(S_pp, state.params[idx] - before[idx])
+        except np.linalg.LinAlgError:
+            return
+        d_pos = sum(wk * c[0] for wk, c in zip(w, cols, strict=True))
+        d_par = sum(wk * c[1] for wk, c in zip(w, cols, strict=True))
+        _, d_c, _ = layout.split(d_pos, d_par)
+        pinned_values = state.params[idx].copy()
+        state.coeffs = state.coeffs + d_c
+        if state.drift.size:
+            state.drift = state.drift + layout.extra(d_pos).reshape(state.drift.shape)
+        state.params = before + d_par
+        state.params[idx] = pinned_values
+        state.params[sm.I_LAG] = max(state.params[sm.I_LAG], 0.0)
 
     def _delay_undetected(self, system, state: _State, stats: dict) -> bool:
         """With ``estimate_delay="auto"``, once converged: whether the logger's delay ``imu_lag`` is less than
@@ -1661,7 +1709,8 @@ def _band_sigma(system: BorderedBandedSystem, layout: Layout, s: np.ndarray, dra
     acc = {name: np.zeros((len(s), N_CHANNELS)) for name in BANDS}
     done = 0
     while done < draws:
-        k = min(5, draws - done)           # 5 draws at a time: the output grid × 20 columns alive, band-passed
+        # as many draws a pass over the factor as the output grid's columns allow (band-passed, a few copies)
+        k = min(coloured.draws_per_pass(4 * 8 * N_CHANNELS * len(s), draws), draws - done)
         d_pos, _ = system.sample(rng, k)
         coeffs = layout.by_id(d_pos)[2 * layout.n_t:layout.extra0].reshape(layout.basis.n, N_CHANNELS * k)
         x = layout.basis.evaluate(coeffs, s)                       # (len(s), 4k): channel-major per draw

@@ -110,6 +110,12 @@ class IdentificationOptions:
         (on a 2 km straight a true encoder read 0.9981 ± 0.0003 and 2.8 ± 0.6 cm with the vehicle 5 % off its
         file). Whole on short runs it would take a wheel 0.25 % worn on a 40 m run for exact (cross level
         0.033 -> 0.11 mm); in proportion it leaves runs of tens of metres as they were.
+    encoder_test
+        When "auto" tests the encoder: ``"first"`` after the first step (linearized about the design, as the
+        encoder's columns are kept, :attr:`encoder_columns`), or ``"settled"`` once the estimate has settled to
+        within 1 mm. Each iterate about estimated irregularities moves a true encoder's scale further from 1 (a
+        2 km run with a 2 minute stop halfway: 0.99982, 0.99798, 0.99688, 0.99619 in four iterations, tested
+        "worn" at the third), while the first step reads it within its σ.
     encoder_columns
         Where the encoder's scale and offset columns are linearized: ``"design"`` (the first iteration's, about
         the design alone, kept) or ``"full"`` (about each iterate). About an iterate the scale's column also
@@ -232,6 +238,7 @@ class IdentificationOptions:
     estimate_encoder: bool | str = "auto"
     encoder_threshold: float = 3.0
     encoder_test_floor: tuple[float, float] = (1e-3, 0.01)
+    encoder_test: str = "first"
     encoder_columns: str = "design"
     start_sigma: float | None = None
     robust: float | None = 3.0
