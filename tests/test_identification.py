@@ -720,7 +720,9 @@ def test_a_section_whose_nominal_run_fails_is_left_out_and_the_rest_estimated(tw
     np.testing.assert_allclose(sigma[~est.valid], np.broadcast_to(prior_sd, sigma[~est.valid].shape), rtol=1e-6)
     n = min(len(s), len(estimate.s))
     assert np.allclose(s[:n], estimate.s[:n])
-    assert np.all(sigma[:n][~est.valid[:n]] > 3 * estimate.sigma[:n][~est.valid[:n]])
+    # (vertical: 3.2e-4 against up to 1.1e-4 near the run's end, where the undisturbed estimate has least data
+    # and its coloured share is drawn: 2.97-3.1x from one set of draws to another)
+    assert np.all(sigma[:n][~est.valid[:n]] > 2.5 * estimate.sigma[:n][~est.valid[:n]])
     # elsewhere, against the undisturbed estimate in its σ
     z = np.abs(est.irregularities[:n] - estimate.irregularities[:n]) / estimate.sigma[:n]
     before, after = est.valid[:n] & (s[:n] < lo), est.valid[:n] & (s[:n] > hi)

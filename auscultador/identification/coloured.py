@@ -38,6 +38,8 @@ by 2 standard errors, at high R).
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sps
+from scipy.fft import irfft, next_fast_len, rfft
 from scipy.signal import welch
 from scipy.stats import chi2
 
@@ -172,6 +174,22 @@ def fit_white_gm(f: np.ndarray, q: np.ndarray, dt: float, dof: float, tau_max: f
             "lr": float(lr), "bins": int(keep.sum()), "trimmed": int((~keep).sum()), "white_only": w0}
 
 
+def add_transpose_product(out: np.ndarray, J: np.ndarray, cols: np.ndarray, e: np.ndarray) -> None:
+    """``out`` (unknowns, k) += Jᵀ e for blocks J (m, rows, c) on unknowns ``cols`` (m, c) and draws e
+    (m, rows, k): one sparse product on the unknowns the blocks touch. Only those rows of ``out`` are read and
+    written: a sum over the whole ``out`` per section (a bincount's ``minlength``) made a long run's passes
+    quadratic in its length (a 500 m run's 19 passes over its sections: 23 s)."""
+    m, rows, c = J.shape
+    if not m:
+        return
+    touched, local = np.unique(cols, return_inverse=True)
+    local = local.reshape(cols.shape)
+    M = sps.csc_matrix((np.ascontiguousarray(J, dtype=float).reshape(-1),
+                        np.repeat(local, rows, axis=0).reshape(-1), np.arange(0, m * rows * c + 1, c)),
+                       shape=(len(touched), m * rows))
+    out[touched] += M @ np.ascontiguousarray(e).reshape(m * rows, -1)
+
+
 class _Rows:
     """The whitened sensor rows J of the blocks: Jᵀη and J δ for many draws at once, section by section of the
     run (``blocks``: :class:`.problem.Blocks` of every sample, or the estimator's ``SensorBlocks``, whose
@@ -195,13 +213,7 @@ class _Rows:
         k = eta.shape[2]
         out = np.zeros((self.n_unknowns, k))
         for lo, hi, b in self._sections():
-            part = np.matmul(b.J[:, :N_Y].transpose(0, 2, 1), eta[lo:hi])          # (n, c, k)
-            # draw-major once: each draw's (n, c) then ravels without a copy (k strided copies cost more
-            # than the sums)
-            part = np.ascontiguousarray(np.moveaxis(part, 2, 0))
-            flat = b.cols.ravel()
-            for j in range(k):
-                out[:, j] += np.bincount(flat, part[j].ravel(), minlength=self.n_unknowns)
+            add_transpose_product(out, b.J[:, :N_Y], b.cols, eta[lo:hi])
         return out
 
     def apply(self, d: np.ndarray) -> np.ndarray:
@@ -378,15 +390,14 @@ def noise_excess(system, layout, blocks, residual: np.ndarray, mask: np.ndarray,
 
 def shaped_noise(rng: np.random.Generator, n: int, f: np.ndarray, excess: np.ndarray, dt: float) -> np.ndarray:
     """(n, 8) Gaussian noise whose whitened PSD per channel is ``excess`` (8, nf) at frequencies ``f``."""
-    m = int(2 ** np.ceil(np.log2(2 * n)))
+    # a circular draw a tenth longer than the run (and a fast length): its wrap-around correlates the run's
+    # last samples with its first only through the tenth cut off, far beyond the noise's correlation times;
+    # twice the run (a power of two, as before) cost 2-3x the transforms, the largest share of the σ's time
+    m = next_fast_len(int(1.1 * n) + 64, real=True)
     fk = np.fft.rfftfreq(m, dt)
     white = rng.standard_normal((m, N_Y))
-    out = np.empty((n, N_Y))
-    # a channel at a time: a long run's transforms (2n points, complex) are not all alive at once
-    for c in range(N_Y):
-        gain = np.sqrt(np.maximum(np.interp(fk, f, excess[c]), 0.0))
-        out[:, c] = np.fft.irfft(np.fft.rfft(white[:, c]) * gain, n=m)[:n]
-    return out
+    gain = np.sqrt(np.maximum(np.stack([np.interp(fk, f, excess[c]) for c in range(N_Y)], axis=1), 0.0))
+    return irfft(rfft(white, axis=0) * gain, n=m, axis=0)[:n]
 
 
 def _gather_shaped(rows: _Rows, rng: np.random.Generator, n: int, f: np.ndarray, excess: np.ndarray, dt: float,

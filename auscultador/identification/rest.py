@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .coloured import add_transpose_product
 from .problem import Blocks
 
 #: Rest: the smoothed encoder's speed (m/s) and acceleration (m/s²) below these, and a group's advance within
@@ -292,11 +293,7 @@ class SampleBlocks:
             e = np.add.reduceat(eta[s_lo:s_hi] * f[:, :, None], starts, axis=0)
             if gi.size:
                 e[gi] = np.einsum("kba,kbj->kaj", L, e[gi])
-            part = np.matmul(J.transpose(0, 2, 1), e)                     # (nodes, c, k)
-            part = np.ascontiguousarray(np.moveaxis(part, 2, 0))          # draw-major: ravels without copies
-            flat = cols.ravel()
-            for j in range(k):
-                out[:, j] += np.bincount(flat, part[j].ravel(), minlength=n_unknowns)
+            add_transpose_product(out, J, cols, e)
         return out
 
     def apply(self, d: np.ndarray) -> np.ndarray:
