@@ -174,16 +174,24 @@ def fit_white_gm(f: np.ndarray, q: np.ndarray, dt: float, dof: float, tau_max: f
             "lr": float(lr), "bins": int(keep.sum()), "trimmed": int((~keep).sum()), "white_only": w0}
 
 
-def add_transpose_product(out: np.ndarray, J: np.ndarray, cols: np.ndarray, e: np.ndarray) -> None:
+def transpose_index(cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The unknowns blocks on ``cols`` (m, c) touch, and each entry's place among them (m, c), for
+    :func:`add_transpose_product` (worth keeping: the passes over a fit's sections use the same)."""
+    touched, local = np.unique(cols, return_inverse=True)
+    return touched, local.reshape(cols.shape).astype(np.int32 if len(touched) < 2**31 else np.int64)
+
+
+def add_transpose_product(out: np.ndarray, J: np.ndarray, cols: np.ndarray, e: np.ndarray,
+                          index: tuple[np.ndarray, np.ndarray] | None = None) -> None:
     """``out`` (unknowns, k) += Jᵀ e for blocks J (m, rows, c) on unknowns ``cols`` (m, c) and draws e
-    (m, rows, k): one sparse product on the unknowns the blocks touch. Only those rows of ``out`` are read and
-    written: a sum over the whole ``out`` per section (a bincount's ``minlength``) made a long run's passes
-    quadratic in its length (a 500 m run's 19 passes over its sections: 23 s)."""
+    (m, rows, k): one sparse product on the unknowns the blocks touch (``index``: :func:`transpose_index` of
+    ``cols``, made here if not given). Only those rows of ``out`` are read and written: a sum over the whole
+    ``out`` per section (a bincount's ``minlength``) made a long run's passes quadratic in its length (a 500 m
+    run's 19 passes over its sections: 23 s)."""
     m, rows, c = J.shape
     if not m:
         return
-    touched, local = np.unique(cols, return_inverse=True)
-    local = local.reshape(cols.shape)
+    touched, local = transpose_index(cols) if index is None else index
     M = sps.csc_matrix((np.ascontiguousarray(J, dtype=float).reshape(-1),
                         np.repeat(local, rows, axis=0).reshape(-1), np.arange(0, m * rows * c + 1, c)),
                        shape=(len(touched), m * rows))
@@ -212,8 +220,19 @@ class _Rows:
             return self.blocks.gather(eta, self.n_unknowns)
         k = eta.shape[2]
         out = np.zeros((self.n_unknowns, k))
+        # each section's index once per set of blocks (the σ's passes, the tests' and the result's, all read
+        # the same sections): kept on the blocks object when it takes attributes
+        cache = getattr(self.blocks, "_transpose_index", None)
+        if cache is None:
+            cache = {}
+            try:
+                self.blocks._transpose_index = cache
+            except AttributeError:
+                pass
         for lo, hi, b in self._sections():
-            add_transpose_product(out, b.J[:, :N_Y], b.cols, eta[lo:hi])
+            if lo not in cache:
+                cache[lo] = transpose_index(b.cols)
+            add_transpose_product(out, b.J[:, :N_Y], b.cols, eta[lo:hi], cache[lo])
         return out
 
     def apply(self, d: np.ndarray) -> np.ndarray:

@@ -58,6 +58,18 @@ def _threshold() -> int:
         return DEFAULT_THRESHOLD
 
 
+def _skip(views: list[memoryview], n: int) -> list[memoryview]:
+    """``views`` without their first ``n`` bytes (what a short write left to write)."""
+    out = []
+    for v in views:
+        if n >= len(v):
+            n -= len(v)
+            continue
+        out.append(v[n:])
+        n = 0
+    return out
+
+
 def _close(fh, path: str) -> None:
     try:
         fh.close()
@@ -84,7 +96,7 @@ class Spill:
         self.threshold = _threshold() if threshold is None else int(threshold)
         self.folder = folder
         self._memory: list[tuple[np.ndarray, ...] | None] = []
-        self._where: list[tuple] = []          # per record: ("m", index) or ("d", offset, [(dtype, shape)])
+        self._where: list[tuple] = []  # ("m", index) or ("d", start, bytes, [(dtype, shape, offset)])
         self._held = 0
         self._fh = None
         self._end = 0
@@ -116,33 +128,43 @@ class Spill:
             except OSError:
                 pass
             self._finalizer = weakref.finalize(self, _close, self._fh, path)
-        self._fh.seek(self._end)
-        meta = []
+        # one write and, later, one read a record (each array padded to 8 bytes): a system call per array of
+        # every factor step made a 500 m run's 0.5 M reads 8 s of its 130
+        meta, views, offset = [], [], 0
         for a in arrays:
-            view = memoryview(a.reshape(-1)).cast("B") if a.nbytes else memoryview(b"")
-            while len(view):                      # a raw write may take less than given
-                view = view[self._fh.write(view):]
-            meta.append((a.dtype.str, a.shape))
-        self._where.append(("d", self._end, meta))
-        self._end += size
+            meta.append((a.dtype.str, a.shape, offset))
+            if a.nbytes:
+                views.append(memoryview(a.reshape(-1)).cast("B"))
+            pad = -a.nbytes % 8
+            if pad:
+                views.append(memoryview(bytes(pad)))
+            offset += a.nbytes + pad
+        fd = self._fh.fileno()
+        done = 0
+        while done < offset:                      # a write may take less than given
+            done += os.pwritev(fd, _skip(views, done), self._end + done)
+        self._where.append(("d", self._end, offset, meta))
+        self._end += offset
         return len(self._where) - 1
 
     def __getitem__(self, i: int) -> tuple[np.ndarray, ...]:
         w = self._where[i]
         if w[0] == "m":
             return self._memory[w[1]]
-        _, offset, meta = w
+        _, start, size, meta = w
+        buf = bytearray(size)
+        view, done = memoryview(buf), 0
+        fd = self._fh.fileno()
+        while done < size:                         # a read may return less than asked
+            got = os.preadv(fd, [view[done:]], start + done)
+            if not got:
+                raise OSError(f"spill file ended early (record {i})")
+            done += got
         out = []
-        self._fh.seek(offset)
-        for dtype, shape in meta:
-            a = np.empty(shape, dtype=np.dtype(dtype))
-            view, done = (memoryview(a.reshape(-1)).cast("B") if a.nbytes else None), 0
-            while done < a.nbytes:               # a raw read may return less than asked
-                got = self._fh.readinto(view[done:])
-                if not got:
-                    raise OSError(f"spill file ended early (record {i})")
-                done += got
-            out.append(a)
+        for dtype, shape, offset in meta:
+            dt = np.dtype(dtype)
+            count = int(np.prod(shape, dtype=np.int64))
+            out.append(np.frombuffer(buf, dtype=dt, count=count, offset=offset).reshape(shape))
         return tuple(out)
 
     def close(self) -> None:
