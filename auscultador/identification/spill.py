@@ -152,19 +152,24 @@ class Spill:
         if w[0] == "m":
             return self._memory[w[1]]
         _, start, size, meta = w
-        buf = bytearray(size)
-        view, done = memoryview(buf), 0
+        # a scatter read into each array's own memory (one buffer for the record, sliced, took 6x longer: a
+        # fresh large allocation is page-faulted in, while the arrays' own are mostly small)
+        out, views = [], []
+        for dtype, shape, _offset in meta:
+            a = np.empty(shape, dtype=np.dtype(dtype))
+            out.append(a)
+            if a.nbytes:
+                views.append(memoryview(a.reshape(-1)).cast("B"))
+            pad = -a.nbytes % 8
+            if pad:
+                views.append(memoryview(bytearray(pad)))
         fd = self._fh.fileno()
+        done = 0
         while done < size:                         # a read may return less than asked
-            got = os.preadv(fd, [view[done:]], start + done)
+            got = os.preadv(fd, _skip(views, done), start + done)
             if not got:
                 raise OSError(f"spill file ended early (record {i})")
             done += got
-        out = []
-        for dtype, shape, offset in meta:
-            dt = np.dtype(dtype)
-            count = int(np.prod(shape, dtype=np.int64))
-            out.append(np.frombuffer(buf, dtype=dt, count=count, offset=offset).reshape(shape))
         return tuple(out)
 
     def close(self) -> None:
