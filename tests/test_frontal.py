@@ -119,8 +119,15 @@ def test_frontal_front_does_not_grow_with_a_standstill():
     assert fronts[1][1] > 3 * fronts[0][1]
 
 
-def test_spill_round_trips_records_in_memory_and_on_disk(tmp_path):
+@pytest.mark.parametrize("vectored", [True, False], ids=["preadv", "plain"])
+def test_spill_round_trips_records_in_memory_and_on_disk(tmp_path, monkeypatch, vectored):
+    """Records come back as written (dtype, shape, values, padding to 8 bytes between arrays), with the
+    vectored positional calls and, on a system without them, with plain reads and writes."""
     from auscultador.identification.spill import Spill
+
+    if not vectored:
+        for name in ("pwritev", "preadv", "pwrite", "readv"):
+            monkeypatch.delattr(os, name, raising=False)
 
     rng = np.random.default_rng(1)
     records = [(rng.standard_normal((3, 4)), np.arange(5), np.zeros((0, 2)), np.array([True, False]))

@@ -58,6 +58,30 @@ def _threshold() -> int:
         return DEFAULT_THRESHOLD
 
 
+def _pwritev(fd: int, views: list[memoryview], offset: int) -> int:
+    """``os.pwritev`` where the system has it, else one ``pwrite`` (or seek and write) of the first view."""
+    if hasattr(os, "pwritev"):
+        return os.pwritev(fd, views, offset)
+    if hasattr(os, "pwrite"):
+        return os.pwrite(fd, views[0], offset)
+    os.lseek(fd, offset, os.SEEK_SET)
+    return os.write(fd, views[0])
+
+
+def _preadv(fd: int, views: list[memoryview], offset: int) -> int:
+    """``os.preadv`` where the system has it, else a read into the first view."""
+    if hasattr(os, "preadv"):
+        return os.preadv(fd, views, offset)
+    os.lseek(fd, offset, os.SEEK_SET)
+    return os.readv(fd, views[:1]) if hasattr(os, "readv") else _read_into(fd, views[0])
+
+
+def _read_into(fd: int, view: memoryview) -> int:
+    data = os.read(fd, len(view))
+    view[:len(data)] = data
+    return len(data)
+
+
 def _skip(views: list[memoryview], n: int) -> list[memoryview]:
     """``views`` without their first ``n`` bytes (what a short write left to write)."""
     out = []
@@ -142,7 +166,7 @@ class Spill:
         fd = self._fh.fileno()
         done = 0
         while done < offset:                      # a write may take less than given
-            done += os.pwritev(fd, _skip(views, done), self._end + done)
+            done += _pwritev(fd, _skip(views, done), self._end + done)
         self._where.append(("d", self._end, offset, meta))
         self._end += offset
         return len(self._where) - 1
@@ -166,7 +190,7 @@ class Spill:
         fd = self._fh.fileno()
         done = 0
         while done < size:                         # a read may return less than asked
-            got = os.preadv(fd, _skip(views, done), start + done)
+            got = _preadv(fd, _skip(views, done), start + done)
             if not got:
                 raise OSError(f"spill file ended early (record {i})")
             done += got
