@@ -198,3 +198,23 @@ def test_draws_a_few_at_a_time_give_the_same_sigma(monkeypatch):
     few = run()
     for a, b in zip(whole, few, strict=True):
         np.testing.assert_allclose(b, a, rtol=1e-10, atol=1e-14)
+
+
+def test_the_exact_border_covariance_is_what_the_draws_estimate():
+    """:func:`coloured.border_covariance_exact` (the "auto" tests' σ: p solves and a circulant product) against
+    2 000 draws of :func:`coloured.extra_border_covariance` on the same spectrum: within the draws' own scatter
+    (their variance estimate's relative σ is √(2/2000) = 3 %)."""
+    toy = _ToyBias(1500)
+    mask = np.ones((toy.n, N_Y), bool)
+    mask[::7, 3] = False                                   # missing samples are left out of both
+    f = np.fft.rfftfreq(4096, DT)
+    sp = {"f": f, "S": np.stack([coloured.white_gm_spectrum(f, 1.0, 0.25 * (1 + c % 3), 0.3, DT)
+                                 for c in range(N_Y)])}
+    exact = coloured.border_covariance_exact(toy.system, toy.layout, toy.blocks, sp, mask, DT, np.array([0]))
+    drawn = coloured.extra_border_covariance(toy.system, toy.layout, toy.blocks, sp, mask, DT,
+                                             np.random.default_rng(9), draws=2000)
+    assert exact.shape == (1, 1) and exact[0, 0] > 0
+    assert exact[0, 0] == pytest.approx(drawn[0, 0], rel=0.06)            # (1.4 % apart with this seed)
+    # white noise adds nothing
+    white = {"f": f, "S": np.ones((N_Y, len(f)))}
+    assert coloured.border_covariance_exact(toy.system, toy.layout, toy.blocks, white, mask, DT, [0]) is None

@@ -174,11 +174,17 @@ def fit_white_gm(f: np.ndarray, q: np.ndarray, dt: float, dof: float, tau_max: f
             "lr": float(lr), "bins": int(keep.sum()), "trimmed": int((~keep).sum()), "white_only": w0}
 
 
-def transpose_index(cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The unknowns blocks on ``cols`` (m, c) touch, and each entry's place among them (m, c), for
-    :func:`add_transpose_product` (worth keeping: the passes over a fit's sections use the same)."""
-    touched, local = np.unique(cols, return_inverse=True)
-    return touched, local.reshape(cols.shape).astype(np.int32 if len(touched) < 2**31 else np.int64)
+def transpose_index(cols: np.ndarray, n_unknowns: int) -> tuple[np.ndarray, np.ndarray]:
+    """The unknowns blocks on ``cols`` (m, c) touch (ascending), and each entry's place among them (m, c), for
+    :func:`add_transpose_product`. By a mark over the unknowns, not a sort: a section's m c entries cost
+    less than sorting them (a 500 m run's passes spent 8 s in ``np.unique``), and nothing is kept between passes
+    (kept, a 2 km run's indices were 0.1 GB)."""
+    mark = np.zeros(n_unknowns, dtype=bool)
+    mark[cols] = True
+    touched = np.flatnonzero(mark)
+    lookup = np.empty(n_unknowns, dtype=np.int64)
+    lookup[touched] = np.arange(len(touched))
+    return touched, lookup[cols]
 
 
 def add_transpose_product(out: np.ndarray, J: np.ndarray, cols: np.ndarray, e: np.ndarray,
@@ -191,7 +197,7 @@ def add_transpose_product(out: np.ndarray, J: np.ndarray, cols: np.ndarray, e: n
     m, rows, c = J.shape
     if not m:
         return
-    touched, local = transpose_index(cols) if index is None else index
+    touched, local = transpose_index(cols, len(out)) if index is None else index
     M = sps.csc_matrix((np.ascontiguousarray(J, dtype=float).reshape(-1),
                         np.repeat(local, rows, axis=0).reshape(-1), np.arange(0, m * rows * c + 1, c)),
                        shape=(len(touched), m * rows))
@@ -220,19 +226,8 @@ class _Rows:
             return self.blocks.gather(eta, self.n_unknowns)
         k = eta.shape[2]
         out = np.zeros((self.n_unknowns, k))
-        # each section's index once per set of blocks (the σ's passes, the tests' and the result's, all read
-        # the same sections): kept on the blocks object when it takes attributes
-        cache = getattr(self.blocks, "_transpose_index", None)
-        if cache is None:
-            cache = {}
-            try:
-                self.blocks._transpose_index = cache
-            except AttributeError:
-                pass
         for lo, hi, b in self._sections():
-            if lo not in cache:
-                cache[lo] = transpose_index(b.cols)
-            add_transpose_product(out, b.J[:, :N_Y], b.cols, eta[lo:hi], cache[lo])
+            add_transpose_product(out, b.J[:, :N_Y], b.cols, eta[lo:hi])
         return out
 
     def apply(self, d: np.ndarray) -> np.ndarray:
@@ -453,21 +448,28 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
     acc = acc_border = None
     acc_b = {}
     nc, ne = 2 * layout.n_t, layout.extra0
-    # draws solved at a time: the output grid's 4 columns a draw, band-passed (a few copies alive)
-    chunk = draws_per_pass(4 * 8 * N_CHANNELS * len(evaluate(np.zeros((layout.basis.n, N_CHANNELS)))), draws)
+    # draws solved at a time: as many as the solve's right-hand sides and solutions hold (each solve reads the
+    # whole factor twice: a 2 km run's 60 draws 5 at a time read it 24 times), mapped to the output grid a few
+    # at a time (its 4 columns a draw, band-passed, a few copies alive)
+    chunk = draws_per_pass(2 * 8 * n_unknowns, draws)
+    sub = draws_per_pass(4 * 8 * N_CHANNELS * len(evaluate(np.zeros((layout.basis.n, N_CHANNELS)))), draws)
     for k0 in range(0, draws, chunk):
-        k = min(chunk, draws - k0)
-        d = _solve_ids(system, layout, _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask, k))
+        d = _solve_ids(system, layout, _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask,
+                                                      min(chunk, draws - k0)))
         b = d[layout.n_A:]
         acc_border = b @ b.T if acc_border is None else acc_border + b @ b.T
-        # all k draws' coefficients side by side: (n_b, 4k), channel-major, so each call serves the chunk
-        x = evaluate(d[nc:ne].reshape(layout.basis.n, N_CHANNELS * k))
-        sq = np.sum(x.reshape(len(x), N_CHANNELS, k) ** 2, axis=2)
-        acc = sq if acc is None else acc + sq
-        for name, band in bands.items():
-            xb = band_pass(x, band)
-            sq = np.sum(xb.reshape(len(xb), N_CHANNELS, k) ** 2, axis=2)
-            acc_b[name] = sq if name not in acc_b else acc_b[name] + sq
+        for j0 in range(0, d.shape[1], sub):
+            dj = d[nc:ne, j0:j0 + sub]
+            k = dj.shape[1]
+            # the draws' coefficients side by side: (n_b, 4k), channel-major, so each call serves them all
+            x = evaluate(np.ascontiguousarray(dj).reshape(layout.basis.n, N_CHANNELS * k))
+            sq = np.sum(x.reshape(len(x), N_CHANNELS, k) ** 2, axis=2)
+            acc = sq if acc is None else acc + sq
+            for name, band in bands.items():
+                xb = band_pass(x, band)
+                sq = np.sum(xb.reshape(len(xb), N_CHANNELS, k) ** 2, axis=2)
+                acc_b[name] = sq if name not in acc_b else acc_b[name] + sq
+        del d
     return np.sqrt(acc / draws), {k: np.sqrt(v / draws) for k, v in acc_b.items()}, acc_border / draws
 
 
@@ -489,3 +491,35 @@ def extra_border_covariance(system, layout, blocks, spectrum: dict, mask: np.nda
         b = _solve_ids(system, layout, _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask, k))[layout.n_A:]
         acc += b @ b.T
     return acc / draws
+
+
+def border_covariance_exact(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: float,
+                            idx: np.ndarray) -> np.ndarray | None:
+    """(p, p) what the noise's excess adds to the covariance of the border unknowns ``idx`` (p of them), exact:
+    with X = H⁻¹ E (E their unit columns) and G = J X, it is Σ_c G_cᵀ M C_c M G_c, C_c the circulant of the
+    excess spectrum that :func:`shaped_noise` draws from (the same covariance :func:`extra_border_covariance`
+    estimates from its draws). p solves and p columns through the rows instead of 60 draws: for the "auto"
+    tests, which need one or two parameters' σ (a 2 km run's delay test took 57 s of draws). ``None`` if no
+    channel's noise exceeds the model's."""
+    excess = np.clip(spectrum["S"] - 1.0, 0.0, None)
+    idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
+    if not np.any(excess > 0.05) or not layout.n_bias or not idx.size:
+        return None
+    n = len(mask)
+    n_unknowns = layout.n_A + layout.n_bias
+    E = np.zeros((n_unknowns, idx.size))
+    E[layout.n_A + idx, np.arange(idx.size)] = 1.0
+    X = _solve_ids(system, layout, E)
+    G = _Rows(blocks, n_unknowns).apply(X) * mask[:, :, None]          # (n, 8, p), whitened, present rows
+    m = next_fast_len(int(1.1 * n) + 64, real=True)
+    fk = np.fft.rfftfreq(m, dt)
+    out = np.zeros((idx.size, idx.size))
+    for c in range(N_Y):
+        g = G[:, c, :]
+        if not np.any(g):
+            continue
+        spec = np.interp(fk, spectrum["f"], excess[c])[:, None]
+        cg = irfft(rfft(g, n=m, axis=0) * spec, n=m, axis=0)[:n]
+        out += g.T @ cg
+    return 0.5 * (out + out.T)
+

@@ -1298,6 +1298,19 @@ class Identifier:
         extra = self._coloured_corner(system) if coloured else None
         return cov if extra is None else cov + extra
 
+    def _test_covariance(self, system, idx: list[int]) -> np.ndarray:
+        """The covariance of the sensor parameters ``idx`` for the "auto" tests: the border's posterior plus what
+        the noise's excess over the model adds, that exactly (:func:`.coloured.border_covariance_exact`: a
+        solve a parameter, where the result's parameter σ takes :meth:`_coloured_corner`'s draws)."""
+        idx = np.asarray(idx)
+        cov = system.corner_covariance()[np.ix_(idx, idx)]
+        if not self.options.coloured_sigma_draws or getattr(self, "_last_fit", None) is None:
+            return cov
+        extra = coloured.border_covariance_exact(self._full(system), self._last_layout, self._last_fit[0],
+                                                 self._noise_spectrum(system), self.weights > 0, self.meas.dt,
+                                                 idx)
+        return cov if extra is None else cov + extra
+
     def _auto_tests(self, system, state: _State, stats: dict, delay: bool = True) -> bool:
         """The "auto" tests, once each: the encoder's (:meth:`_encoder_undetected`) and, unless ``delay`` is
         false, the logger delay's (:meth:`_delay_undetected`). Whether either pinned its parameters (the loop
@@ -1355,8 +1368,7 @@ class Identifier:
         i = sm.I_IMU_LAG
         if o.estimate_delay != "auto" or not self.sensor_prior.free[i] or system is None:
             return False
-        cov = self._parameter_covariance(system)
-        sd = float(np.sqrt(max(cov[i, i], 1e-300)))
+        sd = float(np.sqrt(max(self._test_covariance(system, [i])[0, 0], 1e-300)))
         z = float(state.params[i] / sd)
         pinned = z < o.delay_threshold
         stats["delay"] = {"value": float(state.params[i]), "sigma": sd, "z": round(z, 2), "pinned": pinned}
@@ -1383,8 +1395,7 @@ class Identifier:
             return False
         # correlated noise the white model does not carry also widens the encoder's σ: without it a coloured
         # run's encoder reads 3–4 σ off a true reading and the advance is "corrected" by it
-        cov = self._parameter_covariance(system)
-        sd = np.sqrt(np.maximum(np.diag(cov)[idx], 1e-300))
+        sd = np.sqrt(np.maximum(np.diag(self._test_covariance(system, idx)), 1e-300))
         # what the data's σ leaves out: a vehicle that is not its file moves the scale through the guide's
         # response to speed, by more the longer the straight it is read on, while the σ shrinks (200 m, true
         # encoder: 0.99915 ± 0.00058; 2 km: 0.99810 ± 0.00030 and 2.8 ± 0.6 cm, "worn" at 6.3 and 4.6 σ); the
@@ -1708,16 +1719,22 @@ def _band_sigma(system: BorderedBandedSystem, layout: Layout, s: np.ndarray, dra
     rng = np.random.default_rng(seed)
     acc = {name: np.zeros((len(s), N_CHANNELS)) for name in BANDS}
     done = 0
+    # as many draws a pass over the factor as their unknowns hold, mapped to the output grid a few at a time
+    # (its 4 columns a draw, band-passed, a few copies alive)
+    chunk = coloured.draws_per_pass(3 * 8 * (layout.n_A + layout.n_bias), draws)
+    sub = coloured.draws_per_pass(4 * 8 * N_CHANNELS * len(s), draws)
     while done < draws:
-        # as many draws a pass over the factor as the output grid's columns allow (band-passed, a few copies)
-        k = min(coloured.draws_per_pass(4 * 8 * N_CHANNELS * len(s), draws), draws - done)
-        d_pos, _ = system.sample(rng, k)
-        coeffs = layout.by_id(d_pos)[2 * layout.n_t:layout.extra0].reshape(layout.basis.n, N_CHANNELS * k)
-        x = layout.basis.evaluate(coeffs, s)                       # (len(s), 4k): channel-major per draw
-        for name, band in BANDS.items():
-            xb = band_pass(s, x, band)
-            acc[name] += np.sum(xb.reshape(len(s), N_CHANNELS, k) ** 2, axis=2)
-        done += k
+        d_pos, _ = system.sample(rng, min(chunk, draws - done))
+        c_all = layout.by_id(d_pos)[2 * layout.n_t:layout.extra0]
+        del d_pos
+        for j0 in range(0, c_all.shape[1], sub):
+            cj = np.ascontiguousarray(c_all[:, j0:j0 + sub])
+            k = cj.shape[1]
+            x = layout.basis.evaluate(cj.reshape(layout.basis.n, N_CHANNELS * k), s)   # (len(s), 4k)
+            for name, band in BANDS.items():
+                xb = band_pass(s, x, band)
+                acc[name] += np.sum(xb.reshape(len(s), N_CHANNELS, k) ** 2, axis=2)
+            done += k
     return {name: np.sqrt(v / draws) for name, v in acc.items()}
 
 

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .coloured import add_transpose_product, transpose_index
+from .coloured import add_transpose_product
 from .problem import Blocks
 
 #: Rest: the smoothed encoder's speed (m/s) and acceleration (m/s²) below these, and a group's advance within
@@ -293,10 +293,7 @@ class SampleBlocks:
             e = np.add.reduceat(eta[s_lo:s_hi] * f[:, :, None], starts, axis=0)
             if gi.size:
                 e[gi] = np.einsum("kba,kbj->kaj", L, e[gi])
-            cache = self.__dict__.setdefault("_transpose_index", {})
-            if _lo not in cache:
-                cache[_lo] = transpose_index(cols)
-            add_transpose_product(out, J, cols, e, cache[_lo])
+            add_transpose_product(out, J, cols, e)
         return out
 
     def apply(self, d: np.ndarray) -> np.ndarray:
