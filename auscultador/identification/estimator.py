@@ -1159,9 +1159,10 @@ class Identifier:
             done = not moved_params and (step < o.tolerance or predicted < o.tolerance or (
                 len(stats["iterations"]) > 1 and fixed
                 and stats["iterations"][-2]["cost"] - cost < o.cost_tolerance * cost))
-            # "auto" decides on the encoder once the estimate has settled to within 1 mm (the step after the
-            # first), once converged, or when the iterations run out before: a true-reading encoder is then
-            # pinned with one or two iterations more
+            # "auto" decides on the encoder after the first step (encoder_test="first", its columns' own
+            # linearization) or once the estimate has settled to within 1 mm, and on the delay once settled,
+            # converged, or when the iterations run out before: a true reading is then pinned (from the
+            # conditional mean) with an iteration or two more
             settled = it > 0 and step < SETTLED * o.tolerance
             first = it == 0 and o.encoder_test == "first"
             if (done or settled or it + 1 == limit or first) and self._auto_tests(
@@ -1384,10 +1385,9 @@ class Identifier:
         return pinned
 
     def _encoder_undetected(self, system, state: _State, stats: dict) -> bool:
-        """With ``estimate_encoder="auto"``, once converged: whether the encoder's scale and offset are both
-        within ``encoder_threshold`` σ of the nominal ones; if so they are pinned there (``state`` set to them and
-        held from now on).
-        Records the test in ``stats["encoder"]``."""
+        """With ``estimate_encoder="auto"``, after the first step or once settled (``encoder_test``): whether the
+        encoder's scale and offset are both within ``encoder_threshold`` σ of the nominal ones; if so they are
+        pinned there (``state`` set to them and held from now on). Records the test in ``stats["encoder"]``."""
         o = self.options
         idx = [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]
         if (o.estimate_encoder != "auto" or not self.sensor_prior.free[idx].all() or system is None
