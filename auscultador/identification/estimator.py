@@ -1331,7 +1331,10 @@ class Identifier:
         the tests pinned them: the Gaussian posterior's conditional mean, x + Σ_xp Σ_pp⁻¹ (p_pin − p̂), from
         the factor's columns of the pinned parameters. Without it, the iteration after a pin re-solved the
         moved problem from the unpinned estimate (a step of 0.18 mm on a 200 m run) and one more confirmed it;
-        from the conditional mean the next iteration confirms at once."""
+        from the conditional mean that step is 0.046 mm and, judged with the last step's contraction, the last
+        (4 iterations → 3). What it cannot carry is the nonlinear part of the pin's move: on runs whose first
+        step reads the encoder far from true (a stop halfway: 1.00109 and −2.4 cm on 100 m) the next step is
+        3.5 mm with or without it."""
         layout = self._last_layout
         if system is None or layout is None or not len(idx):
             return
