@@ -1319,7 +1319,7 @@ class Identifier:
         pinned = False
         before, free = state.params.copy(), self.sensor_prior.free.copy()
         if "encoder" not in stats:
-            pinned |= self._encoder_undetected(system, state, stats)
+            pinned |= self._encoder_undetected(system, state, stats, early=not delay)
         if delay and "delay" not in stats:
             pinned |= self._delay_undetected(system, state, stats)
         if pinned:
@@ -1387,10 +1387,15 @@ class Identifier:
                            "anti-alias filter?), the advance is corrected by it", 1e3 * state.params[i], 1e3 * sd)
         return pinned
 
-    def _encoder_undetected(self, system, state: _State, stats: dict) -> bool:
+    def _encoder_undetected(self, system, state: _State, stats: dict, early: bool = False) -> bool:
         """With ``estimate_encoder="auto"``, after the first step or once settled (``encoder_test``): whether the
         encoder's scale and offset are both within ``encoder_threshold`` σ of the nominal ones; if so they are
-        pinned there (``state`` set to them and held from now on). Records the test in ``stats["encoder"]``."""
+        pinned there (``state`` set to them and held from now on). Records the test in ``stats["encoder"]``.
+
+        ``early`` (after the first step) only pins, and only if the white-noise σ alone passes too: that first
+        residual's noise spectrum also holds what one step about the design leaves of the nonlinear misfit, and
+        on the 40 m `all` world it put the scale's σ at 0.0054 (0.0005 once settled) and pinned a wheel 0.47 %
+        worn (cross level 0.23 mm). A run that does not pass is not decided there: tested again once settled."""
         o = self.options
         idx = [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]
         if (o.estimate_encoder != "auto" or not self.sensor_prior.free[idx].all() or system is None
@@ -1407,6 +1412,14 @@ class Identifier:
         floor = np.asarray(o.encoder_test_floor, dtype=float) * min(1.0, travel / ENCODER_FLOOR_LENGTH)
         z = np.abs(state.params[idx] - self.sensor_prior.mean[idx]) / np.hypot(sd, floor)
         pinned = bool(np.all(z < o.encoder_threshold))
+        if early:
+            white = np.sqrt(np.maximum(np.diag(system.corner_covariance())[idx], 1e-300))
+            z_white = np.abs(state.params[idx] - self.sensor_prior.mean[idx]) / np.hypot(white, floor)
+            if not (pinned and np.all(z_white < o.encoder_threshold)):
+                logger.info("encoder: scale %.5f, start error %.4g m after the first step (z %.1f, %.1f; %.1f, "
+                            "%.1f with the white-noise σ): not decided there, tested again once settled",
+                            state.params[idx[0]], state.params[idx[1]], *z, *z_white)
+                return False
         stats["encoder"] = {"scale": float(state.params[idx[0]]), "scale_sigma": float(sd[0]),
                             "offset": float(state.params[idx[1]]), "offset_sigma": float(sd[1]),
                             "z": z.round(2).tolist(), "pinned": pinned, "test_floor": floor.tolist()}
