@@ -187,17 +187,16 @@ def transpose_index(cols: np.ndarray, n_unknowns: int) -> tuple[np.ndarray, np.n
     return touched, lookup[cols]
 
 
-def add_transpose_product(out: np.ndarray, J: np.ndarray, cols: np.ndarray, e: np.ndarray,
-                          index: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+def add_transpose_product(out: np.ndarray, J: np.ndarray, cols: np.ndarray, e: np.ndarray) -> None:
     """``out`` (unknowns, k) += Jᵀ e for blocks J (m, rows, c) on unknowns ``cols`` (m, c) and draws e
-    (m, rows, k): one sparse product on the unknowns the blocks touch (``index``: :func:`transpose_index` of
-    ``cols``, made here if not given). Only those rows of ``out`` are read and written: a sum over the whole
+    (m, rows, k): one sparse product on the unknowns the blocks touch (:func:`transpose_index`). Only those
+    rows of ``out`` are read and written: a sum over the whole
     ``out`` per section (a bincount's ``minlength``) made a long run's passes quadratic in its length (a 500 m
     run's 19 passes over its sections: 23 s)."""
     m, rows, c = J.shape
     if not m:
         return
-    touched, local = transpose_index(cols, len(out)) if index is None else index
+    touched, local = transpose_index(cols, len(out))
     M = sps.csc_matrix((np.ascontiguousarray(J, dtype=float).reshape(-1),
                         np.repeat(local, rows, axis=0).reshape(-1), np.arange(0, m * rows * c + 1, c)),
                        shape=(len(touched), m * rows))
@@ -402,12 +401,18 @@ def noise_excess(system, layout, blocks, residual: np.ndarray, mask: np.ndarray,
     return {"f": f, "S": S, "R": R.T, "Q": q.T, "fits": fits}
 
 
+def circular_length(n: int) -> int:
+    """The period of the circular noise over a run of ``n`` samples (:func:`shaped_noise` draws it,
+    :func:`border_covariance_exact` takes its covariance): a tenth longer than the run and a fast length. Its
+    wrap-around correlates the run's last samples with its first only through the tenth cut off, far beyond the
+    noise's correlation times; twice the run (a power of two, as before) cost 2-3x the transforms, the largest
+    share of the σ's time."""
+    return next_fast_len(int(1.1 * n) + 64, real=True)
+
+
 def shaped_noise(rng: np.random.Generator, n: int, f: np.ndarray, excess: np.ndarray, dt: float) -> np.ndarray:
     """(n, 8) Gaussian noise whose whitened PSD per channel is ``excess`` (8, nf) at frequencies ``f``."""
-    # a circular draw a tenth longer than the run (and a fast length): its wrap-around correlates the run's
-    # last samples with its first only through the tenth cut off, far beyond the noise's correlation times;
-    # twice the run (a power of two, as before) cost 2-3x the transforms, the largest share of the σ's time
-    m = next_fast_len(int(1.1 * n) + 64, real=True)
+    m = circular_length(n)
     fk = np.fft.rfftfreq(m, dt)
     white = rng.standard_normal((m, N_Y))
     gain = np.sqrt(np.maximum(np.stack([np.interp(fk, f, excess[c]) for c in range(N_Y)], axis=1), 0.0))
@@ -511,7 +516,7 @@ def border_covariance_exact(system, layout, blocks, spectrum: dict, mask: np.nda
     E[layout.n_A + idx, np.arange(idx.size)] = 1.0
     X = _solve_ids(system, layout, E)
     G = _Rows(blocks, n_unknowns).apply(X) * mask[:, :, None]          # (n, 8, p), whitened, present rows
-    m = next_fast_len(int(1.1 * n) + 64, real=True)
+    m = circular_length(n)
     fk = np.fft.rfftfreq(m, dt)
     out = np.zeros((idx.size, idx.size))
     for c in range(N_Y):

@@ -120,7 +120,7 @@ class Spill:
         self.threshold = _threshold() if threshold is None else int(threshold)
         self.folder = folder
         self._memory: list[tuple[np.ndarray, ...] | None] = []
-        self._where: list[tuple] = []  # ("m", index) or ("d", start, bytes, [(dtype, shape, offset)])
+        self._where: list[tuple] = []  # ("m", index) or ("d", start, bytes, [(dtype, shape)])
         self._held = 0
         self._fh = None
         self._end = 0
@@ -156,7 +156,7 @@ class Spill:
         # every factor step made a 500 m run's 0.5 M reads 8 s of its 130
         meta, views, offset = [], [], 0
         for a in arrays:
-            meta.append((a.dtype.str, a.shape, offset))
+            meta.append((a.dtype.str, a.shape))
             if a.nbytes:
                 views.append(memoryview(a.reshape(-1)).cast("B"))
             pad = -a.nbytes % 8
@@ -179,7 +179,7 @@ class Spill:
         # a scatter read into each array's own memory (one buffer for the record, sliced, took 6x longer: a
         # fresh large allocation is page-faulted in, while the arrays' own are mostly small)
         out, views = [], []
-        for dtype, shape, _offset in meta:
+        for dtype, shape in meta:
             a = np.empty(shape, dtype=np.dtype(dtype))
             out.append(a)
             if a.nbytes:
