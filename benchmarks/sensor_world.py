@@ -561,6 +561,12 @@ class World:
                  "misalignment_z": float(self.misalignment[2]), "lvdt_offset": self.lvdt_offset,
                  "inclinometer_lag": float(s.lag.get("inclinometer", 0.0))}
         truth.update({f"scale_{c}": float(k) for c, k in self.scale.items()})
+        # the logger's delay the estimator's imu_lag stands for: the anti-alias filter's group delay at low
+        # frequency (the same on every analog channel; the encoder is counted, not filtered)
+        f_low = 0.5
+        h = self.transfer("imu_ax", np.array([f_low]), logger_dt, dt)[0] * (
+            1.0 + 2j * np.pi * f_low * s.lag.get("imu_ax", 0.0))
+        truth["imu_lag"] = float(-np.angle(h) / (2 * np.pi * f_low))
         return WorldOutput(tl, out, truth, dict(self.biases), drift, events)
 
 

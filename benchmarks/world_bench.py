@@ -38,7 +38,7 @@ LOGGER_DT = 0.01
 INTERNAL_DT = 0.0025
 #: The sensor parameters the estimator reports (issue 19), in the world's truth under the same names.
 PARAMETER_NAMES = ("encoder_scale", "encoder_offset", *(f"scale_{c}" for c in IMU), "misalignment_x",
-                   "misalignment_y", "misalignment_z", "lvdt_offset", "inclinometer_lag")
+                   "misalignment_y", "misalignment_z", "lvdt_offset", "inclinometer_lag", "imu_lag")
 #: Worlds: the estimator's assumption, each imperfection alone, together, together without dropouts.
 WORLDS = ("as_assumed", "misalignment_scale", "bias_drift", "coloured", "vibration", "lag", "spikes", "dropouts",
           "quantization", "antialias", "lvdt_offset", "encoder", "all", "all_but_dropouts")
@@ -355,6 +355,7 @@ def run_world(sim: dict, world_name: str, folder: Path, verbose: bool = False) -
     rec["parameters"] = parameters_table(stats, out.truth, getattr(est, "biases", None) or {}, out.biases)
     # the encoder's "auto" test (its z against a true reading) and the drift rates the estimate used
     rec["encoder_test"] = stats.get("encoder")
+    rec["delay_test"] = stats.get("delay")
     rec["drift_rate"] = stats.get("bias_drift_rate")
     # the world's drift as realized (its increments' RMS per √s), what an estimated rate is compared with
     rec["drift_true"] = {c: float(np.sqrt(np.mean(np.diff(d) ** 2) / LOGGER_DT)) for c, d in out.drift.items()
@@ -400,6 +401,10 @@ def print_record(rec: dict) -> None:
     if enc:
         print(f"  encoder test: scale {enc['scale']:.5f} ± {enc['scale_sigma']:.5f}, offset {enc['offset']:.4g} ± "
               f"{enc['offset_sigma']:.2g} m, z {enc['z']}, pinned {enc['pinned']}")
+    dl = rec.get("delay_test")
+    if dl:
+        print(f"  delay test: {1e3 * dl['value']:.2f} ± {1e3 * dl['sigma']:.2f} ms, z {dl['z']}, pinned {dl['pinned']}"
+              f" (true {1e3 * rec['truth'].get('imu_lag', 0.0):.2f} ms)")
     rates = rec.get("drift_rate")
     if rates:
         print("  drift rates (file -> estimated ± σ): " + "; ".join(

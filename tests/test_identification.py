@@ -963,7 +963,8 @@ def test_an_encoder_that_slips_for_a_moment_is_found_and_undone(twin, estimate, 
 
 def test_a_pinned_encoder_and_delay_land_where_trusting_them_does(twin, estimate, vehicle):
     """"auto" pins the encoder after the first step and the delay once settled, each from the conditional mean
-    of the last linear step (:meth:`Identifier._condition_on_pins`): the estimate is then the fixed point of the
+    of the last linear step (:meth:`Identifier._condition_on_pins`; at convergence that linearization solved
+    again with the pin, its σ the held problem's): the estimate is then the fixed point of the
     problem with them held, as trusting the encoder and holding the delay from the start gives, to within the
     convergence tolerance (2e-5 m), not a point one step short of it."""
     assert estimate.stats["encoder"]["pinned"] and estimate.stats["delay"]["pinned"]
@@ -973,6 +974,9 @@ def test_a_pinned_encoder_and_delay_land_where_trusting_them_does(twin, estimate
     assert np.allclose(estimate.s, held.s)
     gap = np.abs(estimate.irregularities - held.irregularities).max()
     assert gap < 2e-5, gap
+    # σ is the held problem's (to within the coloured draws' Monte Carlo spread, a few percent here)
+    ratio = np.asarray(estimate.sigma) / np.asarray(held.sigma)
+    assert np.abs(ratio - 1).max() < 0.05, (ratio.min(), ratio.max())
     # and the conditioning is not a no-op: the first step's free encoder moved the estimate by more than that
     first = estimate.stats["iterations"][0]
     assert abs(first["encoder_scale"] - 1.0) > 0 or abs(first["encoder_offset"]) > 0

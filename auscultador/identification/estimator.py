@@ -40,6 +40,7 @@ from scipy.integrate import quad
 from threadpoolctl import threadpool_limits
 
 from ..errors import AuscultadorError, InputError, SimulationError
+from ..io.track_files import IRREGULARITY_NAMES
 from ..model import VehicleModel
 from ..ramps import blend_weight
 from ..sensors import ideal_readings
@@ -101,6 +102,9 @@ FRICTION_COMPILED = 10_000
 #: A step under this many ``tolerance`` s is one near the optimum: the encoder's "auto" test is made there, and the
 #: line search no longer judges it (see the loop).
 SETTLED = 50
+#: The delay's test runs once a step moves the delay by less than this fraction of its σ
+#: (:meth:`Identifier._delay_settled`).
+DELAY_SETTLED = 0.25
 #: Run length at which the encoder test's floor is whole (:attr:`IdentificationOptions.encoder_test_floor`), m.
 ENCODER_FLOOR_LENGTH = 1000.0
 
@@ -1114,28 +1118,23 @@ class Identifier:
                                                                                d_par, amp_now, rates_now)
             if rates_now:
                 self._rates_iteration = it
-            # each sample's own residual after the step (the groups' rows are their weighted means)
-            post = groups.expand_post(_post_step_residual(sensor, layout, self._last_delta),
-                                      _sensor_rows(sensor), residual, self.weights, node_rows, J_params,
-                                      node_rows.border, self._last_delta[3])
-            # coloured draws noise sample by sample: through the nodes' rows (:class:`.rest.SampleBlocks`)
-            self._last_fit = (groups.expand_blocks(sensor, residual, self.weights, node_rows, N_Y), post)
-            self._last_layout = layout
-            d_drift = self._last_delta[2].reshape(state.drift.shape)
-            new = _State(coeffs=state.coeffs + d_c, params=state.params + d_par, amplitude=amplitude,
-                         drift=state.drift + d_drift)
-            # the lag is a time constant: it stays ≥ 0
-            new.params[sm.I_LAG] = max(new.params[sm.I_LAG], 0.0)
+            ctx = (groups, sensor, layout, residual, node_rows, J_params)
+            post, new = self._finish_step(ctx, state, d_c, d_par, amplitude)
             # how far the estimate moved since the last iteration's (not from the smoothed linearization point)
-            step = float(np.abs(basis.evaluate(new.coeffs - previous, s_out)).max())
+            moved = np.abs(basis.evaluate(new.coeffs - previous, s_out))
+            at = np.unravel_index(int(np.argmax(moved)), moved.shape)
+            step = float(moved[at])
+            moved = None
             previous = new.coeffs
             chan = _channel_rms(post, self.weights, self.base_weights)
             record = {"cost": cost, "cost_parts": parts,
                       "residual_rms": dict(zip(FIT_CHANNELS, chan.round(3).tolist(), strict=True)),
-                      "step": step, "bandwidth": neq.bw, "unknowns": layout.n_A + layout.n_bias,
+                      "step": step, "step_at": [round(float(s_out[at[0]]), 2), IRREGULARITY_NAMES[at[1]]],
+                      "bandwidth": neq.bw, "unknowns": layout.n_A + layout.n_bias,
                       "amplitude_sweeps": sweeps, "encoder_scale": float(new.params[sm.I_ENC_SCALE]),
                       "encoder_offset": float(new.params[sm.I_ENC_OFFSET])}
             record["amplitude"] = new.amplitude.round(3).tolist()
+            record["imu_lag"] = float(new.params[sm.I_IMU_LAG])
             stats["iterations"].append(record)
             log = logger.info if o.verbose else logger.debug
             log("iteration %d: cost %.6g, residual RMS after the step (σ) %s, step %.3g mm, prior amplitude %s, "
@@ -1144,7 +1143,9 @@ class Identifier:
                 np.round(new.amplitude, 2).tolist(), new.params[sm.I_ENC_SCALE], new.params[sm.I_ENC_OFFSET],
                 1e3 * new.params[sm.I_IMU_LAG])
             moved_params = self._params_moved(new.params - state.params)
-            state = solved = new
+            delay_settled = self._delay_settled(system, new.params - state.params, stats) if it > 0 else False
+            lin, state = state, new
+            solved = new
             # costs are comparable once the amplitudes and the weights have stopped changing
             fixed = (o.prior_amplitude is not None or it > o.amplitude_iterations) and not (
                 self._estimate_rates and (self._drift_fit is None or it <= self._rates_iteration + 1))
@@ -1165,12 +1166,29 @@ class Identifier:
             # conditional mean) with an iteration or two more
             settled = it > 0 and step < SETTLED * o.tolerance
             first = it == 0 and o.encoder_test == "first"
-            if (done or settled or it + 1 == limit or first) and self._auto_tests(
-                    system, state, stats, delay=not first or done or it + 1 == limit):
+            precision = self.param_precision
+            if (done or settled or delay_settled or it + 1 == limit or first) and self._auto_tests(
+                    system, state, stats, delay=not first or done or it + 1 == limit,
+                    encoder=done or settled or it + 1 == limit or first):
                 # the encoder reads true: pinned there (by the test), converge on the nominal ones (a few more
                 # iterations from here), so that a good encoder costs the estimate nothing
                 # from the pin's conditional mean (_condition_on_pins): the next step continues the same
                 # contraction, judged with the last step
+                if it > 0 and (step < o.tolerance or predicted < o.tolerance) and not self._params_moved(
+                        new.params - lin.params) and halvings == 0:
+                    # converged but for the pin: the same linearization solved again with the pinned parameters
+                    # held (its step is the pin's conditional mean, and the factor is the pinned posterior's).
+                    # What a further iteration would add is the pin's nonlinear part: on a 200 m run with
+                    # a stop the delay pinned 2.6 σ from its estimate, that step was 0.010 mm for 0.062 before
+                    neq.add_corner_prior(self.param_precision - precision, lin.params - state.params)
+                    t0 = time.perf_counter()
+                    system, d_c, d_par = self._solve(neq, layout, lin, amplitude)
+                    self.timing["solve"] += time.perf_counter() - t0
+                    post, state = self._finish_step(ctx, lin, d_c, d_par, amplitude)
+                    solved = state
+                    record["pinned_solve"] = True
+                    stats["converged"] = True
+                    break
                 best, halvings = None, 0
                 previous = state.coeffs
                 limit = max(limit, it + 4)
@@ -1190,6 +1208,25 @@ class Identifier:
         survey = (lo_s, hi_s)
         s_out = np.arange(np.ceil(lo_s * 100) / 100, hi_s + 1e-9, 0.01)
         return self._result(state, basis, layout, system, s_out, survey, stats, wall0, self._sections(res_s))
+
+    def _finish_step(self, ctx: tuple, lin: _State, d_c: np.ndarray, d_par: np.ndarray, amplitude: np.ndarray
+                     ) -> tuple[np.ndarray, _State]:
+        """Each sample's residual after the step (the groups' rows are their weighted means) and the new iterate,
+        from the linearization point ``lin``; ``ctx`` the iteration's (groups, sensor blocks, layout, residual,
+        node rows, parameter Jacobian)."""
+        groups, sensor, layout, residual, node_rows, J_params = ctx
+        post = groups.expand_post(_post_step_residual(sensor, layout, self._last_delta),
+                                  _sensor_rows(sensor), residual, self.weights, node_rows, J_params,
+                                  node_rows.border, self._last_delta[3])
+        # coloured draws noise sample by sample: through the nodes' rows (:class:`.rest.SampleBlocks`)
+        self._last_fit = (groups.expand_blocks(sensor, residual, self.weights, node_rows, N_Y), post)
+        self._last_layout = layout
+        d_drift = self._last_delta[2].reshape(lin.drift.shape)
+        new = _State(coeffs=lin.coeffs + d_c, params=lin.params + d_par, amplitude=amplitude,
+                     drift=lin.drift + d_drift)
+        # the lag is a time constant: it stays ≥ 0
+        new.params[sm.I_LAG] = max(new.params[sm.I_LAG], 0.0)
+        return post, new
 
     def _update_rates(self, layout: Layout, zb, pairs: tuple[np.ndarray, np.ndarray], state: _State) -> bool:
         """One update of the drift rates from the last solve's posterior (its mean ``state.drift`` plus the
@@ -1312,13 +1349,26 @@ class Identifier:
                                                  idx)
         return cov if extra is None else cov + extra
 
-    def _auto_tests(self, system, state: _State, stats: dict, delay: bool = True) -> bool:
-        """The "auto" tests, once each: the encoder's (:meth:`_encoder_undetected`) and, unless ``delay`` is
-        false, the logger delay's (:meth:`_delay_undetected`). Whether either pinned its parameters (the loop
-        then converges again, from the conditional mean: :meth:`_condition_on_pins`)."""
+    def _delay_settled(self, system, d_params: np.ndarray, stats: dict) -> bool:
+        """Whether the logger delay's "auto" test may run before the irregularities have settled: the encoder
+        decided, and the last step moved the delay by less than ``DELAY_SETTLED`` of its (white-noise) σ. The
+        irregularities' largest step is a poor clock for it: on long runs the second step still moves a few
+        features by 1.5 mm (2 km) while the delay has stopped, and waiting for them cost one iteration more
+        (the test's pin is followed by one)."""
+        i = sm.I_IMU_LAG
+        if (self.options.estimate_delay != "auto" or "delay" in stats or "encoder" not in stats or system is None
+                or not self.sensor_prior.free[i]):
+            return False
+        sd = float(np.sqrt(max(system.corner_covariance()[i, i], 1e-300)))
+        return abs(float(d_params[i])) < DELAY_SETTLED * sd
+
+    def _auto_tests(self, system, state: _State, stats: dict, delay: bool = True, encoder: bool = True) -> bool:
+        """The "auto" tests, once each: the encoder's (:meth:`_encoder_undetected`, unless ``encoder`` is false)
+        and, unless ``delay`` is false, the logger delay's (:meth:`_delay_undetected`). Whether either pinned its
+        parameters (the loop then converges again, from the conditional mean: :meth:`_condition_on_pins`)."""
         pinned = False
         before, free = state.params.copy(), self.sensor_prior.free.copy()
-        if "encoder" not in stats:
+        if encoder and "encoder" not in stats:
             pinned |= self._encoder_undetected(system, state, stats, early=not delay)
         if delay and "delay" not in stats:
             pinned |= self._delay_undetected(system, state, stats)
