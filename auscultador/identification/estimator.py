@@ -1161,14 +1161,16 @@ class Identifier:
                 len(stats["iterations"]) > 1 and fixed
                 and stats["iterations"][-2]["cost"] - cost < o.cost_tolerance * cost))
             # "auto" decides on the encoder after the first step (encoder_test="first", its columns' own
-            # linearization) or once the estimate has settled to within 1 mm, and on the delay once settled,
-            # converged, or when the iterations run out before: a true reading is then pinned (from the
-            # conditional mean) with an iteration or two more
+            # linearization) or once the estimate has settled to within 1 mm, and on the delay once it has
+            # settled (_delay_settled), converged, or when the iterations run out before: a true reading is
+            # then pinned (from the conditional mean; at convergence by solving the last linearization again)
             settled = it > 0 and step < SETTLED * o.tolerance
             first = it == 0 and o.encoder_test == "first"
             precision = self.param_precision
+            # the delay's test waits for the delay itself to settle (on a slow run it still grows after the
+            # irregularities have settled: 0.7:40:1 antialias was tested and held at zero on its way to 3.7 ms)
             if (done or settled or delay_settled or it + 1 == limit or first) and self._auto_tests(
-                    system, state, stats, delay=not first or done or it + 1 == limit,
+                    system, state, stats, delay=delay_settled or done or it + 1 == limit,
                     encoder=done or settled or it + 1 == limit or first):
                 # the encoder reads true: pinned there (by the test), converge on the nominal ones (a few more
                 # iterations from here), so that a good encoder costs the estimate nothing
@@ -1350,11 +1352,12 @@ class Identifier:
         return cov if extra is None else cov + extra
 
     def _delay_settled(self, system, d_params: np.ndarray, stats: dict) -> bool:
-        """Whether the logger delay's "auto" test may run before the irregularities have settled: the encoder
-        decided, and the last step moved the delay by less than ``DELAY_SETTLED`` of its (white-noise) σ. The
-        irregularities' largest step is a poor clock for it: on long runs the second step still moves a few
-        features by 1.5 mm (2 km) while the delay has stopped, and waiting for them cost one iteration more
-        (the test's pin is followed by one)."""
+        """Whether the logger delay's "auto" test may run before convergence: the encoder decided, and the last
+        step moved the delay by less than ``DELAY_SETTLED`` of its (white-noise) σ. The irregularities' largest
+        step is a poor clock for it both ways: on long runs the second step still moves a few features by 1.5 mm
+        (2 km) while the delay has stopped; on slow or coloured ones the delay still grows after they have
+        settled (the 40 m `all_but_encoder` world was tested at 2.2 ± 1.6 ms on its way to 6 ms and held at
+        zero, a true 10 ms: cross level 0.048 mm and σ 3× short)."""
         i = sm.I_IMU_LAG
         if (self.options.estimate_delay != "auto" or "delay" in stats or "encoder" not in stats or system is None
                 or not self.sensor_prior.free[i]):
