@@ -140,7 +140,9 @@ def test_logs_are_identified_as_tasks_and_a_failure_stays_local(batch):
     # the two logs' noise differs and run-b's prior is another class: their estimates differ
     est_a = pd.read_csv(out / "cases" / "run-a" / "est.csv")
     est_b = pd.read_csv(out / "cases" / "run-b" / "est.csv")
-    assert not np.allclose(est_a["alignment"], est_b["alignment"])
+    both = est_a.merge(est_b, on="s", suffixes=("_a", "_b"))
+    assert len(both) > 0.9 * min(len(est_a), len(est_b))
+    assert not np.allclose(both["alignment_a"], both["alignment_b"])
 
 
 def test_estimate_is_the_one_identify_writes_alone(batch, alone):

@@ -1166,7 +1166,7 @@ class Identifier:
             # then pinned (from the conditional mean; at convergence by solving the last linearization again)
             settled = it > 0 and step < SETTLED * o.tolerance
             first = it == 0 and o.encoder_test == "first"
-            precision = self.param_precision
+            precision, free_before = self.param_precision, self.sensor_prior.free.copy()
             # the delay's test waits for the delay itself to settle (on a slow run it still grows after the
             # irregularities have settled: 0.7:40:1 antialias was tested and held at zero on its way to 3.7 ms)
             if (done or settled or delay_settled or it + 1 == limit or first) and self._auto_tests(
@@ -1176,18 +1176,26 @@ class Identifier:
                 # iterations from here), so that a good encoder costs the estimate nothing
                 # from the pin's conditional mean (_condition_on_pins): the next step continues the same
                 # contraction, judged with the last step
-                if it > 0 and (step < o.tolerance or predicted < o.tolerance) and not self._params_moved(
-                        new.params - lin.params) and halvings == 0:
-                    # converged but for the pin: the same linearization solved again with the pinned parameters
-                    # held (its step is the pin's conditional mean, and the factor is the pinned posterior's).
-                    # What a further iteration would add is the pin's nonlinear part: on a 200 m run with
-                    # a stop the delay pinned 2.6 σ from its estimate, that step was 0.010 mm for 0.062 before
+                only_delay = set(np.flatnonzero(free_before & ~self.sensor_prior.free)) <= {sm.I_IMU_LAG}
+                if it > 0 and only_delay and (step < o.tolerance or predicted < o.tolerance) and not \
+                        self._params_moved(new.params - lin.params) and halvings == 0:
+                    # converged but for the delay's pin: the same linearization solved again with it held (its
+                    # step is the pin's conditional mean, and the factor is the pinned posterior's). What a
+                    # further iteration would add is the pin's nonlinear part: on a 200 m run with a stop the
+                    # delay pinned 2.6 σ from its estimate, that step was 0.010 mm for 0.062 before. Not for the
+                    # encoder: its pin moves every feature by up to the scale's change times the run's length,
+                    # and the surveyed range with them (the last nominal run's)
                     neq.add_corner_prior(self.param_precision - precision, lin.params - state.params)
                     t0 = time.perf_counter()
                     system, d_c, d_par = self._solve(neq, layout, lin, amplitude)
                     self.timing["solve"] += time.perf_counter() - t0
                     post, state = self._finish_step(ctx, lin, d_c, d_par, amplitude)
                     solved = state
+                    # the surveyed range where the held delay places it (the last nominal run's had the free one)
+                    shift = state.params[sm.I_ENC_SCALE] * (self._jet(state.params)[:, 0] - self._jet(lin.params)[:, 0])
+                    if len(shift) == len(res_s):
+                        res_s = res_s.copy()
+                        res_s[:, 2:4] += shift[:, None]
                     record["pinned_solve"] = True
                     stats["converged"] = True
                     break
