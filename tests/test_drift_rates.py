@@ -43,7 +43,7 @@ def drifting(tmp_path_factory, vehicle):
         biases[c] = biases[c] + walk
     meas, folder, model, _ = simulated_record(root, vehicle, design, irr, profile, biases=biases)
     out = {"q": q, "track": model.track}
-    for rates in ("data", "file"):
+    for rates in ("data", "file", "auto"):
         out[rates] = identify(meas, folder, start=0.5, vehicle=vehicle,
                               options=IdentificationOptions(verbose=False, drift_rates=rates, band_sigma_draws=0,
                                                             coloured_sigma_draws=0))
@@ -78,3 +78,12 @@ def test_the_estimated_rates_lose_nothing(drifting):
     file = compare(drifting["file"], truth, trim=(1.0, 0.3))
     for name in ("cross_level", "vertical", "alignment", "gauge"):
         assert data[name]["rms"] <= (1.15 if name == "cross_level" else 1.05) * file[name]["rms"], name
+
+
+def test_auto_rates_are_the_datas_when_the_encoder_reads_true(drifting):
+    """``drift_rates="auto"`` on a true encoder (pinned by its test): the rates from the data, as ``"data"``."""
+    auto, data = drifting["auto"].stats, drifting["data"].stats
+    assert auto["encoder"]["pinned"] and not auto.get("drift_rates_reverted")
+    for c, r in auto["bias_drift_rate"].items():
+        assert r["estimated"] == data["bias_drift_rate"][c]["estimated"]
+        assert r["rate"] == pytest.approx(data["bias_drift_rate"][c]["rate"], rel=1e-6), c

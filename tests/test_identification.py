@@ -10,6 +10,7 @@ import pytest
 from scipy.integrate import quad
 
 import auscultador as au
+from auscultador.errors import InputError
 from auscultador.identification import IdentificationOptions, Measurements, band_pass, compare, identify
 from auscultador.identification.banded import BorderedBandedSystem
 from auscultador.identification.prior import CLASSES, track_class_prior
@@ -588,6 +589,24 @@ def worn_encoder_run(tmp_path_factory, vehicle):
     (root / "design").mkdir()
     shutil.copy(root / "track" / "trackInput.txt", root / "design" / "trackInput.txt")
     return {"meas": meas, "design": root / "design", "track": model.track, "start": 0.5 + 0.02}
+
+
+def test_drift_rates_on_auto_go_back_to_the_files_when_the_encoder_is_corrected(worn_encoder_run, vehicle):
+    """``drift_rates="auto"``: rates from the data, unless the encoder's test says it must be corrected; then the
+    file's (a freer drift trades with the encoder's scale), and the encoder is read as with the file's rates."""
+    run = worn_encoder_run
+    est = identify(run["meas"], run["design"], start=run["start"], vehicle=vehicle,
+                   options=IdentificationOptions(verbose=False, drift_rates="auto", band_sigma_draws=0,
+                                                 coloured_sigma_draws=0))
+    assert not est.stats["encoder"]["pinned"] and est.stats["drift_rates_reverted"]
+    rates = est.stats["bias_drift_rate"]
+    assert all(r["rate"] == r["file"] and not r["estimated"] for r in rates.values()), rates
+    par = est.stats["sensor_parameters"]
+    assert abs(par["encoder_scale"]["value"] - 1 / 1.006) < 4 * par["encoder_scale"]["sigma"] + 1e-4
+    assert est.stats["converged"]
+    with pytest.raises(InputError, match="drift_rates"):
+        identify(run["meas"], run["design"], start=run["start"], vehicle=vehicle,
+                 options=IdentificationOptions(verbose=False, drift_rates="sometimes"))
 
 
 def test_a_worn_encoder_is_detected_and_corrected(worn_encoder_run, vehicle):

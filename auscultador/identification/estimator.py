@@ -269,8 +269,8 @@ class Identifier:
             raise InputError(f"encoder_test must be 'first' or 'settled', got {o.encoder_test!r}")
         if o.encoder_columns not in ("design", "full"):
             raise InputError(f"encoder_columns must be 'design' or 'full', got {o.encoder_columns!r}")
-        if o.drift_rates not in ("data", "file"):
-            raise InputError(f"drift_rates must be 'data' or 'file', got {o.drift_rates!r}")
+        if o.drift_rates not in ("data", "file", "auto"):
+            raise InputError(f"drift_rates must be 'data', 'file' or 'auto', got {o.drift_rates!r}")
         if not (np.isfinite(o.drift_rate_max) and 1.0 <= o.drift_rate_max <= 1e4):
             raise InputError(f"drift_rate_max must be within 1 .. 1e4 (times the file's rates), got {o.drift_rate_max}")
         if not (isinstance(o.drift_rate_iteration, int) and o.drift_rate_iteration >= 0):
@@ -959,6 +959,7 @@ class Identifier:
         self._prior_reach = max(int(np.abs(q.row - q.col).max(initial=0)) for q in (Q.tocoo() for Q in self._Q))
         amp0 = 1.0 if o.prior_amplitude is None else float(o.prior_amplitude)
         self.drift = None
+        self._reverted = False
         if o.bias_drift:
             m_ = self.vehicle.sensor_model
             rates = np.array([m_["accelerometer_bias_drift"]] * 3 + [m_["gyroscope_bias_drift"]] * 3
@@ -976,9 +977,9 @@ class Identifier:
         self._rest_plan = rest_plan(groups, None if self.drift is None else self.drift.step)
         self._eliminate = o.solver == "banded" and len(self._rest_plan.chains) > 0
         self._elimination = None
-        self._estimate_rates = (o.drift_rates == "data" and self.drift is not None and self.drift.m > 1
+        self._estimate_rates = (o.drift_rates in ("data", "auto") and self.drift is not None and self.drift.m > 1
                                 and o.drift_rate_sweeps > 0 and not self._eliminate)
-        if o.drift_rates == "data" and self.drift is not None and self._eliminate:
+        if o.drift_rates in ("data", "auto") and self.drift is not None and self._eliminate:
             logger.info("the banded solver with standstills eliminated keeps the vehicle file's drift rates "
                         "(the frontal solver estimates them)")
         state = _State(coeffs=np.zeros((basis.n, N_CHANNELS)), params=self.sensor_prior.mean.copy(),
@@ -1176,7 +1177,8 @@ class Identifier:
                 # iterations from here), so that a good encoder costs the estimate nothing
                 # from the pin's conditional mean (_condition_on_pins): the next step continues the same
                 # contraction, judged with the last step
-                only_delay = set(np.flatnonzero(free_before & ~self.sensor_prior.free)) <= {sm.I_IMU_LAG}
+                only_delay = not self._reverted and set(
+                    np.flatnonzero(free_before & ~self.sensor_prior.free)) <= {sm.I_IMU_LAG}
                 if it > 0 and only_delay and (step < o.tolerance or predicted < o.tolerance) and not \
                         self._params_moved(new.params - lin.params) and halvings == 0:
                     # converged but for the delay's pin: the same linearization solved again with it held (its
@@ -1379,8 +1381,11 @@ class Identifier:
         parameters (the loop then converges again, from the conditional mean: :meth:`_condition_on_pins`)."""
         pinned = False
         before, free = state.params.copy(), self.sensor_prior.free.copy()
+        self._reverted = False
         if encoder and "encoder" not in stats:
             pinned |= self._encoder_undetected(system, state, stats, early=not delay)
+            # the drift's rates back to the file's (drift_rates="auto"): the loop goes on as after a pin
+            pinned |= self._reverted
         if delay and "delay" not in stats:
             pinned |= self._delay_undetected(system, state, stats)
         if pinned:
@@ -1495,7 +1500,24 @@ class Identifier:
             logger.warning("encoder: scale %.5f ± %.5f and start error %.4g ± %.2g m (%.1f and %.1f σ from a true "
                            "reading): the advance is corrected by them", state.params[idx[0]], sd[0],
                            state.params[idx[1]], sd[1], *z)
+            if o.drift_rates == "auto" and self.drift is not None and self._estimate_rates:
+                self._rates_to_file(stats)
         return pinned
+
+    def _rates_to_file(self, stats: dict) -> None:
+        """``drift_rates="auto"`` with an encoder that must be corrected: the drift rates go back to the vehicle
+        file's and are not estimated again. A drift free to follow the data trades with the encoder's scale and
+        start (imu_ax's drift against the longitudinal acceleration, the yaw gyro's against the curves'
+        positions): on 120 m with every imperfection a 0.41 % wear was read at 0.9935 ± 0.0015, features 0.25 m
+        off at the end and cross level 0.34 mm, against 0.04 mm with the file's rates."""
+        logger.info("drift rates: the encoder is corrected, so the drift keeps the vehicle file's rates (a freer "
+                    "drift trades with the encoder's scale)")
+        self._estimate_rates = False
+        self._reverted = True
+        self._drift_fit = None
+        self.drift.rates = self._drift_floor.copy()
+        self._drift_Q = self.drift.precision()
+        stats["drift_rates_reverted"] = True
 
     def _params_moved(self, d: np.ndarray, factor: float = 1.0) -> bool:
         """Whether a step moved a sensor parameter by more than ``factor`` tenths of its prior σ (the encoder's

@@ -138,16 +138,17 @@ class IdentificationOptions:
         steps of at most ``drift_spacing`` m of advance and ``drift_time_max`` s: :mod:`.drift`).
     drift_rates, drift_rate_iteration, drift_rate_sweeps, drift_rate_max
         ``"data"``: the drift rates estimated from the data (empirical Bayes on the drift steps' posterior,
-        :meth:`.drift.DriftSteps.rate_update`, never below the vehicle file's), once, on the linearization of
-        iteration ``drift_rate_iteration`` (0: the first, about the design alone; 1: about the first estimate,
-        whose misfit is no longer the track's nonlinearity), up to ``drift_rate_sweeps`` refactorizations;
-        ``"file"``: the vehicle file's rates as they are. The banded solver with standstills eliminated keeps
-        the file's. ``drift_rate_max``: the highest rate the data may set, in the file's rates (the updates start
-        there): whatever slow misfit the sensor model leaves (coloured noise above all) the drift takes up as far
-        as it is let (:data:`.drift.RATE_MAX`). Default ``"file"``: ``"data"`` makes the `bias_drift` world (drift
-        5–10 × the file's) right (cross level 0.055 -> 0.0075 mm on 40 m) but on 120 m with every imperfection the
-        freer drift traded with the worn encoder's scale (read 0.9929 for 0.9959) and cross level went 0.089 ->
-        0.382 mm; until the two are told apart the file's rates are the default.
+        :meth:`.drift.DriftSteps.rate_update`, never below the vehicle file's), once, on the linearization of iteration
+        ``drift_rate_iteration`` (0: the first, about the design alone; 1: about the first estimate, whose misfit is no
+        longer the track's nonlinearity), up to ``drift_rate_sweeps`` refactorizations; ``"file"``: the vehicle file's
+        rates as they are; ``"auto"``: from the data unless the encoder's "auto" test finds it must be corrected, then
+        the file's (:meth:`.Identifier._rates_to_file`). The banded solver with standstills eliminated keeps the file's.
+        ``drift_rate_max``: the highest rate the data may set, in the file's rates (the updates start there): whatever
+        slow misfit the sensor model leaves (coloured noise above all) the drift takes up as far as it is let
+        (:data:`.drift.RATE_MAX`). Default ``"file"``: ``"data"`` makes the `bias_drift` world (drift 5–10 × the file's)
+        right (cross level 0.055 -> 0.0075 mm on 40 m) but on 120 m with every imperfection the freer drift traded with
+        the worn encoder's scale (read 0.9929 for 0.9959) and cross level went 0.089 -> 0.382 mm; until the two are told
+        apart the file's rates are the default.
     condense_rest
         Condense the samples at rest (:mod:`.rest`): consecutive samples of a standstill, within one drift step
         and one second, become one node of the problem (one slip state, one weighted-mean sensor row per
