@@ -89,7 +89,9 @@ class IdentificationOptions:
         The logger's delay ``imu_lag`` (above): ``True`` estimate it, ``False`` hold it at zero, ``"auto"``
         (default) estimate it and hold it at zero, converging again, unless it comes out at least
         ``delay_threshold`` σ above zero (one-sided: a filter delays, it never advances; on true sensors the
-        free delay reads below zero, by more the slower the run).
+        free delay reads below zero, by more the slower the run). The test is made once the delay itself has
+        settled (its last step under a quarter of its σ) or at convergence; a pin at convergence is solved on
+        the same linearization, without a further iteration.
     undo_slips
         Look for the encoder's wheel slipping for a moment in the fit's imu_ax residual (:mod:`.slips`): if it
         did, take each episode's excess out of the encoder's reading and estimate again (the episodes in
@@ -148,7 +150,8 @@ class IdentificationOptions:
         (:data:`.drift.RATE_MAX`). Default ``"file"``: ``"data"`` makes the `bias_drift` world (drift 5–10 × the file's)
         right (cross level 0.055 -> 0.0075 mm on 40 m) but on 120 m with every imperfection the freer drift traded with
         the worn encoder's scale (read 0.9929 for 0.9959) and cross level went 0.089 -> 0.382 mm; until the two are told
-        apart the file's rates are the default.
+        apart the file's rates are the default. ``"auto"`` keeps both (bias_drift 0.0075, 120 m `all` 0.041 mm) but
+        its rate sweeps cost +54 % on a 500 m run.
     condense_rest
         Condense the samples at rest (:mod:`.rest`): consecutive samples of a standstill, within one drift step
         and one second, become one node of the problem (one slip state, one weighted-mean sensor row per
