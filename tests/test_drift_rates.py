@@ -45,8 +45,8 @@ def drifting(tmp_path_factory, vehicle):
     out = {"q": q, "track": model.track}
     for rates in ("data", "file", "auto"):
         out[rates] = identify(meas, folder, start=0.5, vehicle=vehicle,
-                              options=IdentificationOptions(verbose=False, drift_rates=rates, band_sigma_draws=0,
-                                                            coloured_sigma_draws=0))
+                              options=IdentificationOptions(verbose=False, drift_rates=rates, drift_rate_sweeps=8,
+                                                            band_sigma_draws=0, coloured_sigma_draws=0))
     return out
 
 
