@@ -105,6 +105,10 @@ SETTLED = 50
 #: The delay's test runs once a step moves the delay by less than this fraction of its σ
 #: (:meth:`Identifier._delay_settled`).
 DELAY_SETTLED = 0.25
+#: A delay pinned at convergence is solved on the same linearization only if the pin moves it by at most this
+#: many of its σ; a larger move leaves a nonlinear part that another iteration takes (0.7:40:1 as_assumed, the
+#: delay pinned from −4.8 ± 1.1 ms: cross level 0.0062 mm solved on the linearization against 0.0040 iterated).
+PIN_SOLVE_Z = 1.0
 #: Run length at which the encoder test's floor is whole (:attr:`IdentificationOptions.encoder_test_floor`), m.
 ENCODER_FLOOR_LENGTH = 1000.0
 
@@ -1178,7 +1182,8 @@ class Identifier:
                 # from the pin's conditional mean (_condition_on_pins): the next step continues the same
                 # contraction, judged with the last step
                 only_delay = not self._reverted and set(
-                    np.flatnonzero(free_before & ~self.sensor_prior.free)) <= {sm.I_IMU_LAG}
+                    np.flatnonzero(free_before & ~self.sensor_prior.free)) <= {sm.I_IMU_LAG} and abs(
+                    stats.get("delay", {}).get("z", np.inf)) <= PIN_SOLVE_Z
                 if it > 0 and only_delay and (step < o.tolerance or predicted < o.tolerance) and not \
                         self._params_moved(new.params - lin.params) and halvings == 0:
                     # converged but for the delay's pin: the same linearization solved again with it held (its

@@ -147,11 +147,12 @@ class IdentificationOptions:
         the file's (:meth:`.Identifier._rates_to_file`). The banded solver with standstills eliminated keeps the file's.
         ``drift_rate_max``: the highest rate the data may set, in the file's rates (the updates start there): whatever
         slow misfit the sensor model leaves (coloured noise above all) the drift takes up as far as it is let
-        (:data:`.drift.RATE_MAX`). Default ``"auto"`` with 3 sweeps: ``"data"`` makes the `bias_drift` world (drift 5–10
-        × the file's) right (cross level 0.055 -> 0.0075 mm on 40 m, where the file's rates read its true encoder as
-        worn and corrected it) but on 120 m with every imperfection the freer drift traded with the worn encoder's scale
+        (:data:`.drift.RATE_MAX`). Default ``"file"``: ``"data"`` makes the `bias_drift` world (drift 5–10 × the file's)
+        right (cross level 0.055 -> 0.0075 mm on 40 m at 1.2 m/s, where the file's rates read its true encoder as worn
+        and corrected it) but on 120 m with every imperfection the freer drift traded with the worn encoder's scale
         (read 0.9935 for 0.9959, cross level 0.041 -> 0.34 mm); ``"auto"`` keeps both (0.0075; 0.041) for +26 % on a 500
-        m run (the rate sweeps' refactorizations; 8 sweeps +37 %, the same figures).
+        m run with 3 sweeps, but at 0.7 m/s it left the worn-encoder world unconverged (cross level 0.036 against 0.023
+        mm) and gained nothing on its bias_drift world: not yet the default (benchmarks/README).
     condense_rest
         Condense the samples at rest (:mod:`.rest`): consecutive samples of a standstill, within one drift step
         and one second, become one node of the problem (one slip state, one weighted-mean sensor row per
@@ -250,10 +251,10 @@ class IdentificationOptions:
     bias_drift: bool = True
     drift_spacing: float = 0.25
     drift_time_max: float = 2.0
-    drift_rates: str = "auto"
+    drift_rates: str = "file"
     drift_rate_iteration: int = 1
     drift_rate_max: float = 5.0
-    drift_rate_sweeps: int = 3
+    drift_rate_sweeps: int = 8
     condense_rest: bool = True
     band_sigma_draws: int = 100
     coloured_sigma_draws: int = 60
