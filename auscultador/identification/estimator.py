@@ -1181,17 +1181,16 @@ class Identifier:
                 # iterations from here), so that a good encoder costs the estimate nothing
                 # from the pin's conditional mean (_condition_on_pins): the next step continues the same
                 # contraction, judged with the last step
-                only_delay = not self._reverted and set(
+                small_delay_pin = not self._reverted and set(
                     np.flatnonzero(free_before & ~self.sensor_prior.free)) <= {sm.I_IMU_LAG} and abs(
                     stats.get("delay", {}).get("z", np.inf)) <= PIN_SOLVE_Z
-                if it > 0 and only_delay and (step < o.tolerance or predicted < o.tolerance) and not \
+                if it > 0 and small_delay_pin and (step < o.tolerance or predicted < o.tolerance) and not \
                         self._params_moved(new.params - lin.params) and halvings == 0:
-                    # converged but for the delay's pin: the same linearization solved again with it held (its
-                    # step is the pin's conditional mean, and the factor is the pinned posterior's). What a
-                    # further iteration would add is the pin's nonlinear part: on a 200 m run with a stop the
-                    # delay pinned 2.6 σ from its estimate, that step was 0.010 mm for 0.062 before. Not for the
-                    # encoder: its pin moves every feature by up to the scale's change times the run's length,
-                    # and the surveyed range with them (the last nominal run's)
+                    # converged but for a delay pinned within PIN_SOLVE_Z σ of its estimate: the same
+                    # linearization solved again with it held (its step is the pin's conditional mean, and the
+                    # factor is the pinned posterior's); what a further iteration would add is the pin's
+                    # nonlinear part. Not for the encoder: its pin moves every feature by up to the scale's
+                    # change times the run's length, and the surveyed range with them (the last nominal run's)
                     neq.add_corner_prior(self.param_precision - precision, lin.params - state.params)
                     t0 = time.perf_counter()
                     system, d_c, d_par = self._solve(neq, layout, lin, amplitude)
