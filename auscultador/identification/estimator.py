@@ -963,7 +963,6 @@ class Identifier:
         self._prior_reach = max(int(np.abs(q.row - q.col).max(initial=0)) for q in (Q.tocoo() for Q in self._Q))
         amp0 = 1.0 if o.prior_amplitude is None else float(o.prior_amplitude)
         self.drift = None
-        self._reverted = False
         if o.bias_drift:
             m_ = self.vehicle.sensor_model
             rates = np.array([m_["accelerometer_bias_drift"]] * 3 + [m_["gyroscope_bias_drift"]] * 3
@@ -1171,7 +1170,8 @@ class Identifier:
             # then pinned (from the conditional mean; at convergence by solving the last linearization again)
             settled = it > 0 and step < SETTLED * o.tolerance
             first = it == 0 and o.encoder_test == "first"
-            precision, free_before = self.param_precision, self.sensor_prior.free.copy()
+            precision, free_before, rates_before = (self.param_precision, self.sensor_prior.free.copy(),
+                                                    self._estimate_rates)
             # the delay's test waits for the delay itself to settle (on a slow run it still grows after the
             # irregularities have settled: 0.7:40:1 antialias was tested and held at zero on its way to 3.7 ms)
             if (done or settled or delay_settled or it + 1 == limit or first) and self._auto_tests(
@@ -1181,7 +1181,7 @@ class Identifier:
                 # iterations from here), so that a good encoder costs the estimate nothing
                 # from the pin's conditional mean (_condition_on_pins): the next step continues the same
                 # contraction, judged with the last step
-                small_delay_pin = not self._reverted and set(
+                small_delay_pin = rates_before == self._estimate_rates and set(
                     np.flatnonzero(free_before & ~self.sensor_prior.free)) <= {sm.I_IMU_LAG} and abs(
                     stats.get("delay", {}).get("z", np.inf)) <= PIN_SOLVE_Z
                 if it > 0 and small_delay_pin and (step < o.tolerance or predicted < o.tolerance) and not \
@@ -1385,11 +1385,12 @@ class Identifier:
         parameters (the loop then converges again, from the conditional mean: :meth:`_condition_on_pins`)."""
         pinned = False
         before, free = state.params.copy(), self.sensor_prior.free.copy()
-        self._reverted = False
+        rates_before = self._estimate_rates
         if encoder and "encoder" not in stats:
             pinned |= self._encoder_undetected(system, state, stats, early=not delay)
-            # the drift's rates back to the file's (drift_rates="auto"): the loop goes on as after a pin
-            pinned |= self._reverted
+            # the drift's rates back to the file's (drift_rates="auto", _rates_to_file): the loop goes on as
+            # after a pin
+            pinned |= rates_before and not self._estimate_rates
         if delay and "delay" not in stats:
             pinned |= self._delay_undetected(system, state, stats)
         if pinned:
@@ -1517,7 +1518,6 @@ class Identifier:
         logger.info("drift rates: the encoder is corrected, so the drift keeps the vehicle file's rates (a freer "
                     "drift trades with the encoder's scale)")
         self._estimate_rates = False
-        self._reverted = True
         self._drift_fit = None
         self.drift.rates = self._drift_floor.copy()
         self._drift_Q = self.drift.precision()
