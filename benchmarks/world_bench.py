@@ -172,6 +172,36 @@ def evaluate(est, truth: np.ndarray) -> dict:
     return out
 
 
+def registration(est, truth_track) -> dict:
+    """How much of the error is where the features are: the estimate compared with the truth at
+    s + a + b (s − s₀), (a, b) fitted by least squares over the four irregularities (Gauss–Newton on the
+    truth's slopes). A constant a is a start error, b a scale error; what is left is the error of the
+    irregularities themselves. A diagnostic only: a field run knows neither."""
+    from auscultador.identification import band_pass
+
+    s = np.asarray(est.s, dtype=float)
+    keep = (s >= s[0] + TRIM[0]) & (s <= s[-1] - TRIM[1])
+    ss, x = s[keep], np.asarray(est.irregularities)[keep]
+    p = np.zeros(2)
+    h = 1e-4
+    for _ in range(6):
+        at = ss + p[0] + p[1] * (ss - ss[0])
+        T = truth_track.irregularities_at(at)
+        dT = (truth_track.irregularities_at(at + h) - truth_track.irregularities_at(at - h)) / (2 * h)
+        J = np.concatenate([dT.ravel()[:, None], (dT * (ss - ss[0])[:, None]).ravel()[:, None]], axis=1)
+        dp = np.linalg.lstsq(J, (x - T).ravel(), rcond=None)[0]
+        p += dp
+        if abs(dp[0]) < 1e-6 and abs(dp[1]) < 1e-8:
+            break
+    T = truth_track.irregularities_at(ss + p[0] + p[1] * (ss - ss[0]))
+    out = {"shift_m": float(p[0]), "scale": float(p[1])}
+    for i, n in enumerate(IRREGULARITIES):
+        out[n] = float(np.sqrt(np.mean((x[:, i] - T[:, i]) ** 2)))
+        out[f"{n}_0.3-2.5"] = float(np.sqrt(np.mean((band_pass(ss, x[:, i], BANDS[0])
+                                                      - band_pass(ss, T[:, i], BANDS[0])) ** 2)))
+    return out
+
+
 def fit_table(stats: dict) -> dict:
     """Per channel residual RMS (``stats["fit"]`` if there, else the last iteration's ``residual_rms``)."""
     fit = stats.get("fit")
@@ -346,6 +376,7 @@ def run_world(sim: dict, world_name: str, folder: Path, verbose: bool = False) -
     rec["time_per_metre"] = rec["wall"] / max(float(est.s[-1] - est.s[0]), 1e-9)
     truth = sim["truth_track"].irregularities_at(np.asarray(est.s, dtype=float))
     rec["errors"] = evaluate(est, truth)
+    rec["registered"] = registration(est, sim["truth_track"])
     stats = est.stats
     rec["converged"] = bool(stats.get("converged", False))
     rec["stopped"] = stats.get("stopped")
@@ -401,6 +432,11 @@ def print_record(rec: dict) -> None:
     if enc:
         print(f"  encoder test: scale {enc['scale']:.5f} ± {enc['scale_sigma']:.5f}, offset {enc['offset']:.4g} ± "
               f"{enc['offset_sigma']:.2g} m, z {enc['z']}, pinned {enc['pinned']}")
+    reg = rec.get("registered")
+    if reg:
+        print(f"  registered (truth at s + a + b (s - s0): a {1e3 * reg['shift_m']:.2f} mm, b {reg['scale']:.2e}): "
+              + ", ".join(f"{n} {1e3 * reg[n]:.4f}" for n in IRREGULARITIES) + " mm; cross level 0.3-2.5 "
+              f"{1e3 * reg['cross_level_0.3-2.5']:.4f} mm")
     dl = rec.get("delay_test")
     if dl:
         print(f"  delay test: {1e3 * dl['value']:.2f} ± {1e3 * dl['sigma']:.2f} ms, z {dl['z']}, pinned {dl['pinned']}"

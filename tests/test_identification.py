@@ -644,6 +644,33 @@ def test_a_worn_encoder_is_detected_and_corrected(worn_encoder_run, vehicle):
     assert np.all(est.sigma[steep, 0] >= np.abs(slope[steep, 0]) * least * 0.999)
 
 
+def test_a_held_encoder_offset_widens_sigma_by_its_response(twin, estimate, held, vehicle):
+    """What a pinned encoder may be off by enters σ through the estimate's response to it, computed from the
+    last factorization (the conditional mean's shift, plus the features' shift along the track). For the start
+    error that response is what moving ``start`` does to the held problem's fixed point: a finite difference of
+    two whole identifications, against the linear algebra."""
+    pin = estimate.stats["pinned_sigma"]
+    assert pin["parameters"][:2] == ["encoder_scale", "encoder_offset"] and "imu_lag" in pin["parameters"]
+    d = 2e-3
+    moved = identify(twin["meas"], twin["design"], start=0.5 + d, vehicle=vehicle,
+                     options=IdentificationOptions(verbose=False, estimate_encoder=False, estimate_delay=False,
+                                                   uncertainty=False))
+    s = held.s
+    inner = (s > s[0] + 0.5) & (s < min(s[-1], moved.s[-1]) - 0.5)
+    fd = np.column_stack([np.interp(s[inner], moved.s, moved.irregularities[:, i]) - held.irregularities[inner, i]
+                          for i in range(4)]) / d
+    fd_rms = np.sqrt(np.mean(fd**2, axis=0))
+    resp = np.array(list(pin["response_rms"]["encoder_offset"].values()))
+    # the irregularities' response to a start error is mostly their slope: of the order of their amplitude
+    # over their wavelength (1e-4..1e-3 here), far from zero
+    assert np.all(fd_rms > 1e-5), fd_rms
+    assert np.all(np.abs(resp / fd_rms - 1) < 0.15), (resp, fd_rms)
+    # what the pin may be off by (Σ + δδᵀ under the test's posterior) is at least the test's own variance
+    m = np.array(pin["second_moment"])
+    enc = estimate.stats["encoder"]
+    assert m[1, 1] >= enc["offset_sigma"] ** 2 * (1 - 1e-9) and m[0, 0] >= enc["scale_sigma"] ** 2 * (1 - 1e-9)
+
+
 def test_frontal_and_banded_solvers_give_the_same_estimate(twin, estimate, vehicle):
     """The frontal elimination is the banded Cholesky in another order: the same estimate, parameters and σ
     (the band-passed σ, from posterior draws through each factor, agree in their RMS). Compared with every
@@ -980,22 +1007,31 @@ def test_an_encoder_that_slips_for_a_moment_is_found_and_undone(twin, estimate, 
     assert error(fixed) - floor < 0.3 * (error(kept) - floor), (error(fixed), error(kept), floor)
 
 
-def test_a_pinned_encoder_and_delay_land_where_trusting_them_does(twin, estimate, vehicle):
+@pytest.fixture(scope="module")
+def held(twin, vehicle):
+    """The twin identified with the encoder trusted and no delay: what "auto" pins them to, from the start."""
+    return identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
+                    options=IdentificationOptions(verbose=False, estimate_encoder=False, estimate_delay=False))
+
+
+def test_a_pinned_encoder_and_delay_land_where_trusting_them_does(twin, estimate, held, vehicle):
     """"auto" pins the encoder after the first step and the delay once settled, each from the conditional mean
     of the last linear step (:meth:`Identifier._condition_on_pins`; at convergence that linearization solved
     again with the pin, its σ the held problem's): the estimate is then the fixed point of the
     problem with them held, as trusting the encoder and holding the delay from the start gives, to within the
     convergence tolerance (2e-5 m), not a point one step short of it."""
     assert estimate.stats["encoder"]["pinned"] and estimate.stats["delay"]["pinned"]
-    held = identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
-                    options=IdentificationOptions(verbose=False, estimate_encoder=False, estimate_delay=False))
     assert held.stats["converged"] and estimate.stats["converged"]
     assert np.allclose(estimate.s, held.s)
     gap = np.abs(estimate.irregularities - held.irregularities).max()
     assert gap < 2e-5, gap
-    # σ is the held problem's (to within the coloured draws' Monte Carlo spread, a few percent here)
-    ratio = np.asarray(estimate.sigma) / np.asarray(held.sigma)
-    assert np.abs(ratio - 1).max() < 0.05, (ratio.min(), ratio.max())
+    # σ is the held problem's widened by what the pins may be off by (Identifier._pinned_sigma), to within the
+    # coloured draws' Monte Carlo spread (a few percent here)
+    est_sd, held_sd = np.asarray(estimate.sigma), np.asarray(held.sigma)
+    assert np.all(est_sd >= 0.95 * held_sd), (est_sd / held_sd).min()
+    gained = np.array(list(estimate.stats["pinned_sigma"]["gained"].values()))
+    ratio = np.mean(est_sd**2, axis=0) / (np.mean(held_sd**2, axis=0) + gained**2)
+    assert np.abs(ratio - 1).max() < 0.1, ratio
     # and the conditioning is not a no-op: the first step's free encoder moved the estimate by more than that
     first = estimate.stats["iterations"][0]
     assert abs(first["encoder_scale"] - 1.0) > 0 or abs(first["encoder_offset"]) > 0

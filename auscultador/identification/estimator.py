@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sps
 from scipy.integrate import quad
+from scipy.stats import truncnorm
 from threadpoolctl import threadpool_limits
 
 from ..errors import AuscultadorError, InputError, SimulationError
@@ -362,6 +363,9 @@ class Identifier:
         self._friction: np.ndarray | None = None   # (n, 8) the readings' sensitivity to vehicle_friction
         self._enc_columns = None        # the encoder's columns about the design (:meth:`_design_encoder_columns`)
         self._attempt = (-1, 0)          # (iteration, try) of the nominal run under way (the test hook)
+        # the covariance each "auto" test read its parameters with, kept for σ once it holds them
+        # (:meth:`_pinned_sigma`)
+        self._pin_covariance: dict[tuple[int, ...], np.ndarray] = {}
 
     # ---- pieces of an iteration ---------------------------------------------------------------------------
     def encoder_position(self, s: np.ndarray, params: np.ndarray) -> np.ndarray:
@@ -1452,6 +1456,10 @@ class Identifier:
                         1e3 * state.params[i], 1e3 * sd, o.delay_threshold)
             self.sensor_prior.free[i] = False
             self.param_precision = self.sensor_prior.precision()
+            # what holding it at zero may be off by: the second moment of the test's posterior cut at zero (a
+            # delay is never negative): 0.33 ms for −4.8 ± 1.1 ms, 2.9 ms for 2.2 ± 1.6 ms
+            held = truncnorm.moment(2, -state.params[i] / sd, np.inf, loc=state.params[i], scale=sd)
+            self._pin_covariance[(i,)] = np.array([[float(held)]])
             state.params[i] = 0.0
         else:
             logger.warning("logger delay: %.2f ± %.2f ms: the channels are read that much after the encoder (an "
@@ -1474,7 +1482,8 @@ class Identifier:
             return False
         # correlated noise the white model does not carry also widens the encoder's σ: without it a coloured
         # run's encoder reads 3–4 σ off a true reading and the advance is "corrected" by it
-        sd = np.sqrt(np.maximum(np.diag(self._test_covariance(system, idx)), 1e-300))
+        test_cov = self._test_covariance(system, idx)
+        sd = np.sqrt(np.maximum(np.diag(test_cov), 1e-300))
         # what the data's σ leaves out: a vehicle that is not its file moves the scale through the guide's
         # response to speed, by more the longer the straight it is read on, while the σ shrinks (200 m, true
         # encoder: 0.99915 ± 0.00058; 2 km: 0.99810 ± 0.00030 and 2.8 ± 0.6 cm, "worn" at 6.3 and 4.6 σ); the
@@ -1500,6 +1509,9 @@ class Identifier:
                         sd[0], state.params[idx[1]], sd[1], o.encoder_threshold, *z, *floor)
             self.sensor_prior.free[idx] = False
             self.param_precision = self.sensor_prior.precision()
+            # what holding them at the nominal values may be off by, under the test's posterior: Σ + δδᵀ
+            miss = state.params[idx] - self.sensor_prior.mean[idx]
+            self._pin_covariance[tuple(idx)] = test_cov + np.outer(miss, miss)
             state.params[idx] = self.sensor_prior.mean[idx]
         else:
             logger.warning("encoder: scale %.5f ± %.5f and start error %.4g ± %.2g m (%.1f and %.1f σ from a true "
@@ -1656,6 +1668,8 @@ class Identifier:
         irr = basis.evaluate(state.coeffs, self.encoder_position(s_out, state.params))
         if sigma is not None and system is not None:
             sigma, band_sigma = self._position_sigma(system, state, s_out, irr, sigma, band_sigma, stats)
+            sigma, band_sigma = self._pinned_sigma(system, layout, basis, state, s_out, irr, sigma, band_sigma,
+                                                   stats)
         self._invalid_sections(stats, s_out, valid, sections or [], state, sigma, band_sigma)
         stats["wall_time"] = time.perf_counter() - wall0
         stats["timing"] = dict(self.timing)
@@ -1717,6 +1731,77 @@ class Identifier:
                                              * sd_s[:, None]) ** 2) for b, v in band_sigma.items()}
         mid = len(s_out) // 2
         stats["position_sigma"] = {"start_m": float(sd_s[0]), "middle_m": float(sd_s[mid]), "end_m": float(sd_s[-1])}
+        return sigma, band_sigma
+
+    def _pinned_sigma(self, system, layout, basis, state: _State, s_out: np.ndarray, irr: np.ndarray,
+                      sigma: np.ndarray, band_sigma: dict | None, stats: dict) -> tuple[np.ndarray, dict | None]:
+        """σ (unfiltered and per band) with the uncertainty of the parameters an "auto" test held (the encoder's
+        scale and offset, the logger delay): the held value is right only to what the test read it with, so σ²
+        gains r M rᵀ, M the second moment of the held value's miss under the test's posterior (Σ + δδᵀ, δ the
+        estimate's distance from the held value and Σ its covariance with the noise's excess; for the delay, that
+        posterior cut at zero), r the estimate's response to a unit move of the held
+        parameters at the last fit (the conditional mean's shift, the other unknowns following; for the encoder
+        also the features' shift along the track, minus the slope times [u − start, 1]). A test that could not
+        tell a 0.25 % worn wheel from a true one (0.7 m/s, 40 m, every imperfection: κ 0.9996 ± 0.0017) held it
+        at 1 and σ took the encoder as exact: cross level off by 11 σ. ``stats["pinned_sigma"]`` has the RMS
+        σ each irregularity gained (m), M, and the RMS of each parameter's response per irregularity (m per
+        unit)."""
+        held = [(list(k), c) for k, c in self._pin_covariance.items() if not self.sensor_prior.free[list(k)].any()]
+        if not self.options.pinned_sigma or not held or system is None or layout is None or len(s_out) < 3:
+            return sigma, band_sigma
+        idx = [i for k, _ in held for i in k]
+        cov = np.zeros((len(idx), len(idx)))
+        at = 0
+        for k, c in held:
+            cov[at:at + len(k), at:at + len(k)] = c
+            at += len(k)
+        full = self._full(system)
+        cols = []
+        for i in idx:
+            h = np.zeros(layout.n_bias)
+            h[i] = 1.0
+            cols.append(full.solve(np.zeros(layout.n_A), h))
+        S_pp = np.array([[c[1][j] for j in idx] for c in cols])
+        try:
+            gain = np.linalg.inv(S_pp)
+        except np.linalg.LinAlgError:
+            return sigma, band_sigma
+        k = len(idx)
+        d_pos = np.column_stack([c[0] for c in cols]) @ gain                  # (n_A, k): per unit move
+        d_c = np.ascontiguousarray(layout.by_id(d_pos)[2 * layout.n_t:layout.extra0])
+        u = self.encoder_position(s_out, state.params)
+        r = basis.evaluate(d_c.reshape(basis.n, N_CHANNELS * k), u).reshape(len(s_out), N_CHANNELS, k)
+        ds = float(s_out[1] - s_out[0])
+        shift = np.zeros((len(s_out), k))
+        for j, i in enumerate(idx):
+            if i == sm.I_ENC_SCALE:
+                shift[:, j] = u - self.start
+            elif i == sm.I_ENC_OFFSET:
+                shift[:, j] = 1.0
+
+        def total(est: np.ndarray, resp: np.ndarray) -> np.ndarray:
+            return resp - np.gradient(est, ds, axis=0)[:, :, None] * shift[:, None, :]
+
+        def widened(values: np.ndarray, est: np.ndarray, resp: np.ndarray) -> np.ndarray:
+            resp = total(est, resp)
+            return np.sqrt(values**2 + np.einsum("nci,ij,ncj->nc", resp, cov, resp))
+
+        before = sigma
+        sigma = widened(sigma, irr, r)
+        response = np.sqrt(np.mean(total(irr, r) ** 2, axis=0))               # (4, k)
+        if band_sigma is not None:
+            out = {}
+            for b, v in band_sigma.items():
+                rb = band_pass(s_out, r.reshape(len(s_out), N_CHANNELS * k), BANDS[b]).reshape(r.shape)
+                out[b] = widened(v, band_pass(s_out, irr, BANDS[b]), rb)
+            band_sigma = out
+        gained = np.sqrt(np.maximum(np.mean(sigma**2 - before**2, axis=0), 0.0))
+        stats["pinned_sigma"] = {
+            "parameters": [sm.NAMES[i] for i in idx],
+            "gained": {c: float(g) for c, g in zip(CHANNELS, gained, strict=True)},
+            "second_moment": cov.tolist(),
+            "response_rms": {sm.NAMES[i]: dict(zip(CHANNELS, response[:, j].tolist(), strict=True))
+                             for j, i in enumerate(idx)}}
         return sigma, band_sigma
 
     def _invalid_sections(self, stats: dict, s_out: np.ndarray, valid: np.ndarray, sections: list, state: _State,

@@ -167,6 +167,10 @@ class IdentificationOptions:
         Draws of what noise beyond the model (each channel's white + Gauss–Markov spectrum fitted to its
         residual where the fit leaves the noise there, lent between channels where it does not:
         :mod:`.coloured`) adds to σ (0: σ of the white-noise model only).
+    pinned_sigma
+        σ carries the uncertainty of the parameters an "auto" test held (the encoder's scale and offset, the
+        logger delay): the covariance the test read them with, through the estimate's response to them
+        (:meth:`.Identifier._pinned_sigma`). ``False``: a held parameter is taken as exact.
     max_iterations, tolerance, cost_tolerance
         Gauss–Newton stops when the estimate moves less than ``tolerance`` (m, largest change), when an
         iteration lowers the cost by less than the fraction ``cost_tolerance``, or after ``max_iterations``
@@ -258,6 +262,7 @@ class IdentificationOptions:
     condense_rest: bool = True
     band_sigma_draws: int = 100
     coloured_sigma_draws: int = 60
+    pinned_sigma: bool = True
     max_iterations: int = 8
     tolerance: float = 2e-5
     cost_tolerance: float = 5e-3
