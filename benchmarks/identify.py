@@ -293,7 +293,7 @@ def run_case(au, spec: CaseSpec, work: Path, args) -> dict:
     print(f"[{label}] identifying ...", flush=True)
     t0 = time.perf_counter()
     est = identify(case.measurements_csv, case.track_dir, case.start, vehicle=case.nominal_vehicle,
-                   options=IdentificationOptions(verbose=args.verbose))
+                   options=IdentificationOptions(verbose=args.verbose, **(args.identify_options or {})))
     wall = time.perf_counter() - t0
     rec["identify_wall"] = wall
     rec["identify_time_per_metre"] = wall / max(est.s[-1] - est.s[0], 1e-9)
@@ -401,7 +401,7 @@ def main(argv=None) -> int:
                     help="with --world: runs as SPEED:LENGTH:SEED,... (default 0.7:40:1,1.2:80:2,1.8:120:3; "
                     "--quick 1.2:40:2)")
     ap.add_argument("--identify-options", default=None, type=json.loads,
-                    help='with --world: IdentificationOptions fields as JSON, e.g. \'{"estimate_sensor_model": true}\'')
+                    help='IdentificationOptions fields as JSON, e.g. \'{"estimate_sensor_model": true}\'')
     args = ap.parse_args(argv)
     if args.world:
         return _main_world(args)

@@ -174,8 +174,8 @@ def evaluate(est, truth: np.ndarray) -> dict:
 
 def registration(est, truth_track) -> dict:
     """How much of the error is where the features are: the estimate compared with the truth at
-    s + a + b (s − s₀), (a, b) fitted by least squares over the four irregularities (Gauss–Newton on the
-    truth's slopes). A constant a is a start error, b a scale error; what is left is the error of the
+    s + a + b (s − s₀), (a, b) fitted by least squares over the four irregularities in the 0.3–2.5 m band
+    (Gauss–Newton on the truth's slopes). A constant a is a start error, b a scale error; what is left is the error of the
     irregularities themselves. A diagnostic only: a field run knows neither."""
     from auscultador.identification import band_pass
 
@@ -188,8 +188,10 @@ def registration(est, truth_track) -> dict:
         at = ss + p[0] + p[1] * (ss - ss[0])
         T = truth_track.irregularities_at(at)
         dT = (truth_track.irregularities_at(at + h) - truth_track.irregularities_at(at - h)) / (2 * h)
-        J = np.concatenate([dT.ravel()[:, None], (dT * (ss - ss[0])[:, None]).ravel()[:, None]], axis=1)
-        dp = np.linalg.lstsq(J, (x - T).ravel(), rcond=None)[0]
+        # in the 0.3-2.5 m band: the long waves' own errors (0.5-1 mm unfiltered) would set the shift
+        J = np.concatenate([band_pass(ss, dT, BANDS[0]).ravel()[:, None],
+                            band_pass(ss, dT * (ss - ss[0])[:, None], BANDS[0]).ravel()[:, None]], axis=1)
+        dp = np.linalg.lstsq(J, band_pass(ss, x - T, BANDS[0]).ravel(), rcond=None)[0]
         p += dp
         if abs(dp[0]) < 1e-6 and abs(dp[1]) < 1e-8:
             break
