@@ -175,8 +175,8 @@ def evaluate(est, truth: np.ndarray) -> dict:
 def registration(est, truth_track) -> dict:
     """How much of the error is where the features are: the estimate compared with the truth at
     s + a + b (s − s₀), (a, b) fitted by least squares over the four irregularities in the 0.3–2.5 m band
-    (Gauss–Newton on the truth's slopes). A constant a is a start error, b a scale error; what is left is the error of the
-    irregularities themselves. A diagnostic only: a field run knows neither."""
+    (Gauss–Newton on the truth's slopes). A constant a is a start error, b a scale error; what is left is the
+    error of the irregularities themselves. A diagnostic only: a field run knows neither."""
     from auscultador.identification import band_pass
 
     s = np.asarray(est.s, dtype=float)

@@ -80,7 +80,7 @@ def test_gauss_newton_converges(estimate):
     assert max(it[-1]["residual_rms"].values()) < 2.0
 
 
-def test_posterior_sigma_covers_the_error(twin, estimate):
+def test_posterior_sigma_covers_the_error(twin, estimate, held):
     assert estimate.sigma is not None and estimate.sigma.shape == estimate.irregularities.shape
     truth = twin["track"].irregularities_at(estimate.s)
     keep = estimate.s <= estimate.s[-1] - 0.3        # the last stretch only the front wheels saw, as compare trims
@@ -92,9 +92,13 @@ def test_posterior_sigma_covers_the_error(twin, estimate):
     assert np.all(inside.mean(axis=0) > 0.7), inside.mean(axis=0)
     z = [abs(estimate.biases[k] - b) / estimate.stats["bias_sigma"][k] for k, b in BIASES.items()]
     assert max(z) < 3.0, z
-    # directly measured channels are known far better than the inertially seen ones
-    med = np.median(estimate.sigma, axis=0)
+    # directly measured channels are known far better than the inertially seen ones, where the features stand
+    # is not in question (the encoder trusted); with "auto"'s pins the encoder's possible miss, on a straight
+    # that cannot show it (its test read κ to a few 0.1 %), moves every feature along the track, and σ widens
+    # most where the measured channels' own σ was smallest
+    med = np.median(held.sigma, axis=0)
     assert med[1] < 0.1 * med[0] and med[2] < 0.1 * med[3]
+    assert np.all(np.median(estimate.sigma, axis=0)[1:3] > 2 * med[1:3])
 
 
 def test_output_files_have_the_fixed_columns(estimate, tmp_path):
@@ -116,14 +120,20 @@ def test_output_files_have_the_fixed_columns(estimate, tmp_path):
     assert "0.3-2.5 m" in info["alignment_0.3_2.5m"]["description"]
 
 
-def test_band_sigma_is_below_the_unfiltered_sigma_and_positive(estimate):
+def test_band_sigma_is_below_the_unfiltered_sigma_and_positive(estimate, held):
     """A band-pass keeps part of the error's variance: its σ lies below the unfiltered one, and above zero
-    (the 3 m record is too short for the 2.5-7 m band to mean much: only its presence is checked)."""
+    (the 3 m record is too short for the 2.5-7 m band to mean much: only its presence is checked); shown on
+    the posterior's own draws (``held``: nothing pinned). With the pins' possible miss (``estimate``) σ is
+    mostly the band-passed features' shift along the track, on a record whose waves are all in the band (the
+    band-pass's detrending can then lift it a few percent above the unfiltered one at a point): the band's σ is
+    widened, never narrowed."""
     assert set(estimate.band_sigma) == {"0.3_2.5m", "2.5_7m"}
     keep = slice(50, -50)
-    for band in (estimate.band_sigma["0.3_2.5m"],):
-        med = np.median(band[keep], axis=0)
-        assert np.all(med > 0) and np.all(med < np.median(estimate.sigma[keep], axis=0)), med
+    med = np.median(held.band_sigma["0.3_2.5m"][keep], axis=0)
+    assert np.all(med > 0) and np.all(med < np.median(held.sigma[keep], axis=0)), med
+    widened = estimate.band_sigma["0.3_2.5m"][keep]
+    assert np.all(np.median(widened, axis=0) >= med)
+    assert np.all(np.median(widened, axis=0)[1:3] > 2 * med[1:3])
 
 
 def test_fit_statistics_say_the_fit_is_good(estimate):
@@ -723,8 +733,8 @@ def _cli(argv) -> tuple[int, str]:
     return code, err.getvalue()
 
 
-def test_a_section_whose_nominal_run_fails_is_left_out_and_the_rest_estimated(twin, estimate, vehicle, tmp_path,
-                                                                               inject_failure):
+def test_a_section_whose_nominal_run_fails_is_left_out_and_the_rest_estimated(twin, estimate, held, vehicle,
+                                                                               tmp_path, inject_failure):
     """The second nominal run fails (and fails again on its retry) when the vehicle reaches s = 2.40 m: the
     stretch under the vehicle is left out, marked valid = 0 with the prior's σ, named in a warning, and the rest
     is estimated as without the failure; the command exits 0."""
@@ -768,7 +778,8 @@ def test_a_section_whose_nominal_run_fails_is_left_out_and_the_rest_estimated(tw
     assert np.allclose(s[:n], estimate.s[:n])
     # (vertical: 3.2e-4 against up to 1.1e-4 near the run's end, where the undisturbed estimate has least data
     # and its coloured share is drawn: 2.97-3.1x from one set of draws to another)
-    assert np.all(sigma[:n][~est.valid[:n]] > 2.5 * estimate.sigma[:n][~est.valid[:n]])
+    # (against the σ the encoder trusted gives: --encoder trust here)
+    assert np.all(sigma[:n][~est.valid[:n]] > 2.5 * held.sigma[:n][~est.valid[:n]])
     # elsewhere, against the undisturbed estimate in its σ
     z = np.abs(est.irregularities[:n] - estimate.irregularities[:n]) / estimate.sigma[:n]
     before, after = est.valid[:n] & (s[:n] < lo), est.valid[:n] & (s[:n] > hi)

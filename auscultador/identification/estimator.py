@@ -1779,22 +1779,19 @@ class Identifier:
             elif i == sm.I_ENC_OFFSET:
                 shift[:, j] = 1.0
 
-        def total(est: np.ndarray, resp: np.ndarray) -> np.ndarray:
-            return resp - np.gradient(est, ds, axis=0)[:, :, None] * shift[:, None, :]
-
-        def widened(values: np.ndarray, est: np.ndarray, resp: np.ndarray) -> np.ndarray:
-            resp = total(est, resp)
+        def widened(values: np.ndarray, resp: np.ndarray) -> np.ndarray:
             return np.sqrt(values**2 + np.einsum("nci,ij,ncj->nc", resp, cov, resp))
 
+        # the whole response (the features' shift included) before a band-pass: the band-passed estimate's
+        # miss is the band-pass of the estimate's (the scale's shift grows along the run)
+        total = r - np.gradient(irr, ds, axis=0)[:, :, None] * shift[:, None, :]
         before = sigma
-        sigma = widened(sigma, irr, r)
-        response = np.sqrt(np.mean(total(irr, r) ** 2, axis=0))               # (4, k)
+        sigma = widened(sigma, total)
+        response = np.sqrt(np.mean(total**2, axis=0))               # (4, k)
         if band_sigma is not None:
-            out = {}
-            for b, v in band_sigma.items():
-                rb = band_pass(s_out, r.reshape(len(s_out), N_CHANNELS * k), BANDS[b]).reshape(r.shape)
-                out[b] = widened(v, band_pass(s_out, irr, BANDS[b]), rb)
-            band_sigma = out
+            flat = total.reshape(len(s_out), N_CHANNELS * k)
+            band_sigma = {b: widened(v, band_pass(s_out, flat, BANDS[b]).reshape(total.shape))
+                          for b, v in band_sigma.items()}
         gained = np.sqrt(np.maximum(np.mean(sigma**2 - before**2, axis=0), 0.0))
         stats["pinned_sigma"] = {
             "parameters": [sm.NAMES[i] for i in idx],
