@@ -1509,9 +1509,12 @@ class Identifier:
                         sd[0], state.params[idx[1]], sd[1], o.encoder_threshold, *z, *floor)
             self.sensor_prior.free[idx] = False
             self.param_precision = self.sensor_prior.precision()
-            # what holding them at the nominal values may be off by, under the test's posterior: Σ + δδᵀ
+            # what holding them at the nominal values may be off by, under the test's posterior: Σ + δδᵀ; after
+            # the first step with the white-noise Σ (which passed too): that residual's spectrum still holds the
+            # first step's nonlinear misfit (the 40 m `all_but_encoder` world: σ of the scale 0.0072 there)
             miss = state.params[idx] - self.sensor_prior.mean[idx]
-            self._pin_covariance[tuple(idx)] = test_cov + np.outer(miss, miss)
+            base = system.corner_covariance()[np.ix_(idx, idx)] if early else test_cov
+            self._pin_covariance[tuple(idx)] = base + np.outer(miss, miss)
             state.params[idx] = self.sensor_prior.mean[idx]
         else:
             logger.warning("encoder: scale %.5f ± %.5f and start error %.4g ± %.2g m (%.1f and %.1f σ from a true "
