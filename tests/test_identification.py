@@ -681,6 +681,40 @@ def test_a_held_encoder_offset_widens_sigma_by_its_response(twin, estimate, held
     assert m[1, 1] >= enc["offset_sigma"] ** 2 * (1 - 1e-9) and m[0, 0] >= enc["scale_sigma"] ** 2 * (1 - 1e-9)
 
 
+def test_a_lagging_inclinometer_is_fitted_to_its_noise(vehicle, tmp_path):
+    """An inclinometer with a first-order lag of 40 ms (its reading the lag of the true one, its noise after
+    it): the lag is found, and the inclinometer's residual after the step is its noise, with the step's change
+    of its reading taken through the lag (``lag_post``; the rows leave the lag out). Without that, the waves the
+    nominal run leaves out (nominal_wavelength_min) came back into the residual unlagged: 2.4 σ on a 40 m world
+    run with that lag alone, which the noise level's update then took for the sensor's noise."""
+    from auscultador.identification import sensor_model as sm
+    from auscultador.sensors import ideal_readings
+
+    design = curved_design(6.0, s_curve=7.0)
+    s = design[:, 0]
+    irr = sine_irregularities(s)
+    # cross level waves of 0.15 m too, which the nominal runs leave out (7 Hz at this speed, where the lag
+    # halves them)
+    irr[:, 2] += 2e-4 * np.sin(2 * np.pi * s / 0.15)
+    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
+    path, folder, _, res = simulated_record(tmp_path, vehicle, design, irr, smooth_start_profile(4.5, 1.0, 1.5, 0.5),
+                                            biases=BIASES)
+    meas = Measurements.from_csv(path)
+    ideal = np.asarray(ideal_readings(vehicle, res)["inclinometer"], dtype=float)
+    assert len(ideal) == len(meas.t)
+    channels = dict(meas.channels)
+    channels["inclinometer"] = channels["inclinometer"] + sm.first_order_lag(ideal, 0.04, meas.dt) - ideal
+    lagged = Measurements(t=meas.t, channels=channels)
+    fit, lag = {}, {}
+    for post in (True, False):
+        est = identify(lagged, folder, start=0.5, vehicle=vehicle,
+                       options=IdentificationOptions(verbose=False, lag_post=post, uncertainty=False))
+        fit[post] = est.stats["fit"]["inclinometer"]["rms"]
+        lag[post] = est.stats["sensor_parameters"]["inclinometer_lag"]
+    assert abs(lag[True]["value"] - 0.04) < 3 * lag[True]["sigma"] + 2e-3, lag
+    assert 0.7 < fit[True] < 1.3 and fit[False] > 1.2 * fit[True], fit
+
+
 def test_frontal_and_banded_solvers_give_the_same_estimate(twin, estimate, vehicle):
     """The frontal elimination is the banded Cholesky in another order: the same estimate, parameters and σ
     (the band-passed σ, from posterior draws through each factor, agree in their RMS). Compared with every

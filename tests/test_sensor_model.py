@@ -253,3 +253,26 @@ def test_drift_rate_update_reaches_the_evidence_maximum(factor):
     # the truth within the estimate's own 2.5σ (γ increments determined: σ = q/√(2γ))
     assert abs(rates[ch] - q_true) < 2.5 * sd[ch]
     assert 0 < gamma[ch] < d.m - 1
+
+
+def test_lag_adjoint_is_the_lags_transpose():
+    """Lᵀ of the inclinometer's lag (what Gauss–Newton's gradient takes the inclinometer's residual through):
+    ⟨L x, r⟩ = ⟨x, Lᵀ r⟩ for a record that starts at rest, and the gradient of ½‖y − L x‖² is −Lᵀ(y − L x)
+    (a finite difference of the cost, sample by sample)."""
+    rng = np.random.default_rng(7)
+    dt, tau, n = 0.01, 0.04, 400
+    x = np.concatenate([[0.0], rng.standard_normal(n - 1)])
+    r = rng.standard_normal(n)
+    lx = sm.first_order_lag(x, tau, dt)
+    assert abs(lx @ r - x @ sm.lag_adjoint(r, tau, dt)) < 1e-10 * np.abs(lx).sum()
+    y = rng.standard_normal(n)
+    grad = -sm.lag_adjoint(y - lx, tau, dt)
+    h = 1e-6
+    for k in (1, 50, 200, n - 1):
+        up, dn = x.copy(), x.copy()
+        up[k] += h
+        dn[k] -= h
+        cost = [0.5 * np.sum((y - sm.first_order_lag(v, tau, dt)) ** 2) for v in (up, dn)]
+        assert (cost[0] - cost[1]) / (2 * h) == pytest.approx(grad[k], rel=1e-5, abs=1e-9)
+    # it is not the lag itself: run forwards, the same residual gives another gradient
+    assert np.abs(sm.lag_adjoint(r, tau, dt) - sm.first_order_lag(r, tau, dt)).max() > 0.1

@@ -363,6 +363,7 @@ class Identifier:
         self._friction: np.ndarray | None = None   # (n, 8) the readings' sensitivity to vehicle_friction
         self._enc_columns = None        # the encoder's columns about the design (:meth:`_design_encoder_columns`)
         self._attempt = (-1, 0)          # (iteration, try) of the nominal run under way (the test hook)
+        self._lag_shift: np.ndarray | None = None     # (n,) see _lag_gradient
         # the covariance each "auto" test read its parameters with, kept for σ once it holds them
         # (:meth:`_pinned_sigma`)
         self._pin_covariance: dict[tuple[int, ...], np.ndarray] = {}
@@ -1105,8 +1106,8 @@ class Identifier:
             layout = Layout(groups.n_nodes, basis, z_keys, sm.N_PARAMETERS, drift_keys)
             # the previous iteration's blocks and normal equations go before this one's are made
             self._last_fit = neq = sensor = None
-            neq, sensor, node_rows = self._assemble(layout, model, res, lin_f, residual, J_params, state, dt,
-                                                    groups)
+            neq, sensor, node_rows = self._assemble(layout, model, res, lin_f, self._lag_gradient(residual, state),
+                                                    J_params, state, dt, groups)
             t0 = time.perf_counter()
             amplitude = state.amplitude
             amp_now = o.prior_amplitude is None and it < o.amplitude_iterations
@@ -1229,6 +1230,27 @@ class Identifier:
         s_out = np.arange(np.ceil(lo_s * 100) / 100, hi_s + 1e-9, 0.01)
         return self._result(state, basis, layout, system, s_out, survey, stats, wall0, self._sections(res_s))
 
+    def _lag_gradient(self, residual: np.ndarray, state: _State) -> np.ndarray:
+        """The residual the normal equations' right-hand side is made of: ``residual`` but for the
+        inclinometer's, which becomes Lᵀ(w² r) / w², L the inclinometer's first-order lag (its reading is the lag
+        of what the motion's sensitivities give, which the Jacobian leaves out: :func:`.sensor_model.map_motion_rows`)
+        and Lᵀ its adjoint, the lag run backwards in time. The step's matrix stays HᵀWH, without the lag (the
+        lag's rows would couple each sample with the 20 before it); the gradient is then the exact one,
+        (LH)ᵀ W r, so the iteration's fixed point is the least-squares one. Without it the fixed point solved
+        HᵀW r = 0 and the inclinometer kept a residual of 2.4 σ on a 40 ms lag (1.2 m/s, 40 m, a world with that
+        lag alone; 0.9 σ without the lag). Sets ``_lag_shift``, what it moved the whitened residual by."""
+        self._lag_shift = None
+        tau = float(state.params[sm.I_LAG])
+        if not self.options.lag_gradient or tau <= 1e-9:
+            return residual
+        w2 = self.weights[:, sm.INC] ** 2
+        r = residual[:, sm.INC]
+        back = sm.lag_adjoint(w2 * r, tau, self.meas.dt)
+        out = residual.copy()
+        out[:, sm.INC] = np.where(w2 > 0, back / np.where(w2 > 0, w2, 1.0), 0.0)
+        self._lag_shift = self.weights[:, sm.INC] * (r - out[:, sm.INC])
+        return out
+
     def _finish_step(self, ctx: tuple, lin: _State, d_c: np.ndarray, d_par: np.ndarray, amplitude: np.ndarray
                      ) -> tuple[np.ndarray, _State]:
         """Each sample's residual after the step (the groups' rows are their weighted means) and the new iterate,
@@ -1238,6 +1260,21 @@ class Identifier:
         post = groups.expand_post(_post_step_residual(sensor, layout, self._last_delta),
                                   _sensor_rows(sensor), residual, self.weights, node_rows, J_params,
                                   node_rows.border, self._last_delta[3])
+        if self._lag_shift is not None:
+            # the blocks' inclinometer residual was the gradient's (_lag_gradient): back to the residual's own
+            post[:, sm.INC] += self._lag_shift
+        tau = float(lin.params[sm.I_LAG])
+        if tau > 1e-9 and self.options.lag_post:
+            # the step's change of the inclinometer's reading, through its lag: the rows leave the lag out, and
+            # the step holds the waves the nominal run left out (nominal_wavelength_min), 6 Hz and up at 1.2 m/s,
+            # where a 40 ms lag halves them: without it the inclinometer's residual read 2.4 σ on a world with
+            # that lag alone (1.0 with the nominal run seeing every wave), its noise σ was widened to match
+            # (noise_eb) and its samples down-weighted
+            w = self.weights[:, sm.INC]
+            whitened = residual[:, sm.INC] * w
+            change = np.where(w > 0, (whitened - post[:, sm.INC]) / np.where(w > 0, w, 1.0), 0.0)
+            lagged = sm.first_order_lag(np.concatenate([[0.0], change]), tau, self.meas.dt)[1:]
+            post[:, sm.INC] = np.where(w > 0, whitened - w * lagged, post[:, sm.INC])
         # coloured draws noise sample by sample: through the nodes' rows (:class:`.rest.SampleBlocks`)
         self._last_fit = (groups.expand_blocks(sensor, residual, self.weights, node_rows, N_Y), post)
         self._last_layout = layout

@@ -167,6 +167,13 @@ class IdentificationOptions:
         Draws of what noise beyond the model (each channel's white + Gauss–Markov spectrum fitted to its
         residual where the fit leaves the noise there, lent between channels where it does not:
         :mod:`.coloured`) adds to σ (0: σ of the white-noise model only).
+    lag_gradient
+        The inclinometer's lag in the gradient of the normal equations (its adjoint applied to the inclinometer's
+        weighted residual: :meth:`.Identifier._lag_gradient`), so that Gauss–Newton converges to the least-squares
+        fit of the lagged reading; ``False``: the gradient of the lag-free rows, as the step's matrix.
+    lag_post
+        The residual after each step takes the inclinometer's reading change through its lag (the rows leave it
+        out): its fit statistics, robust weights and noise level are its own, not the lag-free rows'.
     pinned_sigma
         σ carries the uncertainty of the parameters an "auto" test held (the encoder's scale and offset, the
         logger delay): the covariance the test read them with, through the estimate's response to them
@@ -263,6 +270,8 @@ class IdentificationOptions:
     band_sigma_draws: int = 100
     coloured_sigma_draws: int = 60
     pinned_sigma: bool = True
+    lag_gradient: bool = False
+    lag_post: bool = True
     max_iterations: int = 8
     tolerance: float = 2e-5
     cost_tolerance: float = 5e-3

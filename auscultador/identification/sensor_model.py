@@ -157,6 +157,18 @@ def first_order_lag(y: np.ndarray, tau: float, dt: float) -> np.ndarray:
     return out
 
 
+def lag_adjoint(r: np.ndarray, tau: float, dt: float) -> np.ndarray:
+    """Lᵀ r, L the lag :func:`first_order_lag` applies to a record starting at rest (its start term, which
+    depends on the first sample alone, aside): the same filter run backwards in time."""
+    if tau <= 1e-9:
+        return np.array(r, dtype=float, copy=True)
+    from scipy.signal import lfilter
+
+    a = np.exp(-dt / tau)
+    b = [1 - tau / dt * (1 - a), tau / dt * (1 - a) - a]
+    return lfilter(b, [1.0, -a], np.asarray(r, dtype=float)[::-1])[::-1]
+
+
 def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Readings of a motion whose ideal readings are ``y_nom`` (n, 8) through the parameters ``params``, and
     their Jacobian (n, 8, N_PARAMETERS) with respect to the parameters (the encoder's columns are zero here:
