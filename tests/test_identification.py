@@ -1039,6 +1039,16 @@ def test_an_encoder_that_slips_for_a_moment_is_found_and_undone(twin, estimate, 
                     options=IdentificationOptions(undo_slips=False, **opts))
     (slip,) = fixed.stats["encoder_slips"]
     assert abs(slip["ratio"] - 0.02) < max(3 * slip["ratio_sigma"], 0.002), slip
+    # the estimate that found the slip computes no σ (it is thrown away); the one after the slip's undoing does
+    assert fixed.sigma is not None and "uncertainty_skipped" not in fixed.stats
+    from auscultador.identification.estimator import Identifier
+    from auscultador.io.track_files import TRACK_INPUT, read_track_input
+
+    probe = Identifier(vehicle, read_track_input(twin["design"] / TRACK_INPUT), 0.5, bad,
+                       IdentificationOptions(**opts), source=twin["design"])
+    probe.slip_probe = True
+    first = probe.run()
+    assert first.sigma is None and "encoder slips" in first.stats["uncertainty_skipped"]
     assert abs(slip["t_start"] - 2.6) < 0.1 and abs(slip["t_end"] - 3.2) < 0.1, slip
     excess = float(slipped[-1] - enc[-1])
     assert abs(slip["excess_m"] - excess) < 0.15 * excess, (slip, excess)

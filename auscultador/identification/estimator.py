@@ -364,6 +364,8 @@ class Identifier:
         self._enc_columns = None        # the encoder's columns about the design (:meth:`_design_encoder_columns`)
         self._attempt = (-1, 0)          # (iteration, try) of the nominal run under way (the test hook)
         self._lag_shift: np.ndarray | None = None     # (n,) see _lag_gradient
+        #: set by :func:`identify` when it will estimate again if the encoder slipped: σ is then not computed
+        self.slip_probe = False
         # the covariance each "auto" test read its parameters with, kept for σ once it holds them
         # (:meth:`_pinned_sigma`)
         self._pin_covariance: dict[tuple[int, ...], np.ndarray] = {}
@@ -1228,6 +1230,11 @@ class Identifier:
         lo_s, hi_s = max(res_s[:, 2:4].min(), basis.s0 + DEGREE * basis.h), res_s[:, 2:4].max()
         survey = (lo_s, hi_s)
         s_out = np.arange(np.ceil(lo_s * 100) / 100, hi_s + 1e-9, 0.01)
+        if self.slip_probe and o.uncertainty and self.encoder_slips():
+            # :func:`identify` estimates the record again with the slips taken out of the encoder's reading:
+            # this estimate's σ (a third of a run's time) would be thrown away
+            self.options = replace(o, uncertainty=False)
+            stats["uncertainty_skipped"] = "encoder slips found: estimated again without them"
         return self._result(state, basis, layout, system, s_out, survey, stats, wall0, self._sections(res_s))
 
     def _lag_gradient(self, residual: np.ndarray, state: _State) -> np.ndarray:
@@ -2068,6 +2075,7 @@ def identify(measurements: str | Path | Measurements, track: str | Path, start: 
         marks = Marks.read(marks, meas.t, enc - enc[np.isfinite(enc)][0])
     options = options or IdentificationOptions()
     ident = Identifier(vehicle, design, start, meas, options, source=folder, marks=marks)
+    ident.slip_probe = options.undo_slips
     result = ident.run()
     if options.undo_slips:
         slips = ident.encoder_slips()
