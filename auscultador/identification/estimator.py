@@ -1553,12 +1553,13 @@ class Identifier:
                         sd[0], state.params[idx[1]], sd[1], o.encoder_threshold, *z, *floor)
             self.sensor_prior.free[idx] = False
             self.param_precision = self.sensor_prior.precision()
-            # what holding them at the nominal values may be off by, under the test's posterior: Σ + δδᵀ; after
-            # the first step with the white-noise Σ (which passed too): that residual's spectrum still holds the
-            # first step's nonlinear misfit (the 40 m `all_but_encoder` world: σ of the scale 0.0072 there)
+            # what holding them at the nominal values may be off by, under the test's posterior: Σ + δδᵀ, Σ the
+            # test's own (after the first step its residual's spectrum still holds some of the first step's
+            # nonlinear misfit, so Σ is wide: the 40 m `all_but_encoder` world's scale σ 0.0072, cross level
+            # err/σ 0.09; the white-noise Σ gave 0.78 there, but 3.4 on the 0.7 m/s `all` world, whose 0.25 %
+            # wear the test held at 0.9995 ± 0.0015: 1.9 with the test's)
             miss = state.params[idx] - self.sensor_prior.mean[idx]
-            base = system.corner_covariance()[np.ix_(idx, idx)] if early else test_cov
-            self._pin_covariance[tuple(idx)] = base + np.outer(miss, miss)
+            self._pin_covariance[tuple(idx)] = test_cov + np.outer(miss, miss)
             state.params[idx] = self.sensor_prior.mean[idx]
         else:
             logger.warning("encoder: scale %.5f ± %.5f and start error %.4g ± %.2g m (%.1f and %.1f σ from a true "
