@@ -1715,9 +1715,12 @@ class Identifier:
             self.timing["uncertainty"] += time.perf_counter() - t0
         irr = basis.evaluate(state.coeffs, self.encoder_position(s_out, state.params))
         if sigma is not None and system is not None:
+            t0 = time.perf_counter()
             sigma, band_sigma = self._position_sigma(system, state, s_out, irr, sigma, band_sigma, stats)
             sigma, band_sigma = self._pinned_sigma(system, layout, basis, state, s_out, irr, sigma, band_sigma,
                                                    stats)
+            self.timing["position_sigma"] = time.perf_counter() - t0
+            self.timing["uncertainty"] += self.timing["position_sigma"]
         self._invalid_sections(stats, s_out, valid, sections or [], state, sigma, band_sigma)
         stats["wall_time"] = time.perf_counter() - wall0
         stats["timing"] = dict(self.timing)
