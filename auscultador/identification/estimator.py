@@ -1457,20 +1457,11 @@ class Identifier:
         layout = self._last_layout
         if system is None or layout is None or not len(idx):
             return
-        full = self._full(system)
-        n_A, m = layout.n_A, layout.n_bias
-        cols = []
-        for i in idx:
-            h = np.zeros(m)
-            h[i] = 1.0
-            cols.append(full.solve(np.zeros(n_A), h))
-        S_pp = np.array([[c[1][j] for j in idx] for c in cols])
-        try:
-            w = np.linalg.solve(S_pp, state.params[idx] - before[idx])
-        except np.linalg.LinAlgError:
+        unit = self._border_response(system, layout, idx)
+        if unit is None:
             return
-        d_pos = sum(wk * c[0] for wk, c in zip(w, cols, strict=True))
-        d_par = sum(wk * c[1] for wk, c in zip(w, cols, strict=True))
+        move = state.params[idx] - before[idx]
+        d_pos, d_par = unit[0] @ move, unit[1] @ move
         _, d_c, _ = layout.split(d_pos, d_par)
         pinned_values = state.params[idx].copy()
         state.coeffs = state.coeffs + d_c
@@ -1479,6 +1470,24 @@ class Identifier:
         state.params = before + d_par
         state.params[idx] = pinned_values
         state.params[sm.I_LAG] = max(state.params[sm.I_LAG], 0.0)
+
+    def _border_response(self, system, layout, idx) -> tuple[np.ndarray, np.ndarray] | None:
+        """How the solution moves when the border unknowns ``idx`` are moved by one unit each and the rest
+        follow (the Gaussian posterior's conditional mean): (band part (n_A, k) in position order, border part
+        (n_bias, k)), Σ_·p Σ_pp⁻¹ from the factor's columns of ``idx`` (k solves); ``None`` if Σ_pp is
+        singular."""
+        full = self._full(system)
+        cols = []
+        for i in idx:
+            h = np.zeros(layout.n_bias)
+            h[i] = 1.0
+            cols.append(full.solve(np.zeros(layout.n_A), h))
+        S_pp = np.array([[c[1][j] for j in idx] for c in cols])
+        try:
+            gain = np.linalg.inv(S_pp)
+        except np.linalg.LinAlgError:
+            return None
+        return np.column_stack([c[0] for c in cols]) @ gain, np.column_stack([c[1] for c in cols]) @ gain
 
     def _delay_undetected(self, system, state: _State, stats: dict) -> bool:
         """With ``estimate_delay="auto"``, once converged: whether the logger's delay ``imu_lag`` is less than
@@ -1806,19 +1815,11 @@ class Identifier:
         for k, c in held:
             cov[at:at + len(k), at:at + len(k)] = c
             at += len(k)
-        full = self._full(system)
-        cols = []
-        for i in idx:
-            h = np.zeros(layout.n_bias)
-            h[i] = 1.0
-            cols.append(full.solve(np.zeros(layout.n_A), h))
-        S_pp = np.array([[c[1][j] for j in idx] for c in cols])
-        try:
-            gain = np.linalg.inv(S_pp)
-        except np.linalg.LinAlgError:
+        unit = self._border_response(system, layout, idx)
+        if unit is None:
             return sigma, band_sigma
         k = len(idx)
-        d_pos = np.column_stack([c[0] for c in cols]) @ gain                  # (n_A, k): per unit move
+        d_pos = unit[0]
         d_c = np.ascontiguousarray(layout.by_id(d_pos)[2 * layout.n_t:layout.extra0])
         u = self.encoder_position(s_out, state.params)
         r = basis.evaluate(d_c.reshape(basis.n, N_CHANNELS * k), u).reshape(len(s_out), N_CHANNELS, k)
