@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sps
 from scipy.integrate import quad
+from scipy.linalg import block_diag
 from scipy.stats import truncnorm
 from threadpoolctl import threadpool_limits
 
@@ -1243,9 +1244,10 @@ class Identifier:
         of what the motion's sensitivities give, which the Jacobian leaves out: :func:`.sensor_model.map_motion_rows`)
         and Lᵀ its adjoint, the lag run backwards in time. The step's matrix stays HᵀWH, without the lag (the
         lag's rows would couple each sample with the 20 before it); the gradient is then the exact one,
-        (LH)ᵀ W r, so the iteration's fixed point is the least-squares one. Without it the fixed point solved
-        HᵀW r = 0 and the inclinometer kept a residual of 2.4 σ on a 40 ms lag (1.2 m/s, 40 m, a world with that
-        lag alone; 0.9 σ without the lag). Sets ``_lag_shift``, what it moved the whitened residual by."""
+        (LH)ᵀ W r, so the iteration's fixed point is the least-squares one (without it, HᵀW r = 0). It brings the
+        logger delay closer (40 m, 1.2 m/s, every imperfection: 6.0 -> 8.2 ms for 10.05) but the lag-free step
+        matrix overstates the short waves, and that run no longer converged in 12 iterations: an option, off
+        (benchmarks/README). Sets ``_lag_shift``, what it moved the whitened residual by."""
         self._lag_shift = None
         tau = float(state.params[sm.I_LAG])
         if not self.options.lag_gradient or tau <= 1e-9:
@@ -1810,17 +1812,12 @@ class Identifier:
         if not self.options.pinned_sigma or not held or system is None or layout is None or len(s_out) < 3:
             return sigma, band_sigma
         idx = [i for k, _ in held for i in k]
-        cov = np.zeros((len(idx), len(idx)))
-        at = 0
-        for k, c in held:
-            cov[at:at + len(k), at:at + len(k)] = c
-            at += len(k)
+        cov = block_diag(*(c for _, c in held))
         unit = self._border_response(system, layout, idx)
         if unit is None:
             return sigma, band_sigma
         k = len(idx)
-        d_pos = unit[0]
-        d_c = np.ascontiguousarray(layout.by_id(d_pos)[2 * layout.n_t:layout.extra0])
+        d_c = np.ascontiguousarray(layout.by_id(unit[0])[2 * layout.n_t:layout.extra0])
         u = self.encoder_position(s_out, state.params)
         r = basis.evaluate(d_c.reshape(basis.n, N_CHANNELS * k), u).reshape(len(s_out), N_CHANNELS, k)
         ds = float(s_out[1] - s_out[0])

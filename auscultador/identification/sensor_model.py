@@ -142,6 +142,13 @@ def imu_transform(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 DELAYED = 8
 
 
+def _lag_filter(tau: float, dt: float) -> tuple[list[float], list[float]]:
+    """(b, a) of a first-order lag of time constant ``tau`` sampled every ``dt``: the exact discretization for
+    an input linear between samples (first-order hold)."""
+    a = np.exp(-dt / tau)
+    return [1 - tau / dt * (1 - a), tau / dt * (1 - a) - a], [1.0, -a]
+
+
 def first_order_lag(y: np.ndarray, tau: float, dt: float) -> np.ndarray:
     """A first-order lag of time constant ``tau`` applied to ``y`` (n,) sampled every ``dt``, from rest at
     ``y[0]``; exact for an input linear between samples."""
@@ -149,11 +156,9 @@ def first_order_lag(y: np.ndarray, tau: float, dt: float) -> np.ndarray:
         return np.array(y, dtype=float, copy=True)
     from scipy.signal import lfilter, lfilter_zi
 
-    a = np.exp(-dt / tau)
-    # exact discretization for a piecewise-linear input (first-order hold)
-    b = [1 - tau / dt * (1 - a), tau / dt * (1 - a) - a]
+    b, a = _lag_filter(tau, dt)
     y = np.asarray(y, dtype=float)
-    out, _ = lfilter(b, [1.0, -a], y, zi=lfilter_zi(b, [1.0, -a]) * y[0])
+    out, _ = lfilter(b, a, y, zi=lfilter_zi(b, a) * y[0])
     return out
 
 
@@ -164,9 +169,8 @@ def lag_adjoint(r: np.ndarray, tau: float, dt: float) -> np.ndarray:
         return np.array(r, dtype=float, copy=True)
     from scipy.signal import lfilter
 
-    a = np.exp(-dt / tau)
-    b = [1 - tau / dt * (1 - a), tau / dt * (1 - a) - a]
-    return lfilter(b, [1.0, -a], np.asarray(r, dtype=float)[::-1])[::-1]
+    b, a = _lag_filter(tau, dt)
+    return lfilter(b, a, np.asarray(r, dtype=float)[::-1])[::-1]
 
 
 def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
