@@ -11,7 +11,9 @@ Short runs keep their records in memory (``threshold``: below that many bytes no
 
 :func:`bounded_heap` keeps freed arrays from staying in the process: glibc raises its threshold for serving
 large allocations from the heap each time one is freed, and the heap of many threads' freed Jacobians then stays
-resident (0.3 GB of a 50 m run's 0.5 GB).
+resident (0.3 GB of a 50 m run's 0.5 GB). The fixed threshold is 4 MB, not glibc's 128 kB: below it the frontal
+factor's fronts (0.4 MB, thousands a factorization) would each be a fresh map, page-faulted in and unmapped, and
+those faults were 40 % of a 200 m run's wall time (67.8 s against 45.6 s; peak 0.54 against 0.57 GB).
 """
 
 from __future__ import annotations
@@ -32,7 +34,11 @@ DEFAULT_THRESHOLD = 16 * 2**20
 _HEAP_SET = False
 
 
-def bounded_heap(threshold: int = 128 * 1024) -> bool:
+#: Allocations of this many bytes and more get their own memory maps (:func:`bounded_heap`).
+HEAP_MMAP_THRESHOLD = 4 * 2**20
+
+
+def bounded_heap(threshold: int = HEAP_MMAP_THRESHOLD) -> bool:
     """Serve allocations of ``threshold`` bytes and more by their own memory maps, returned to the system when
     freed (glibc's ``mallopt``: a fixed M_MMAP_THRESHOLD and M_TRIM_THRESHOLD instead of the dynamic ones),
     once per process; nothing elsewhere. Returns whether it was set."""
