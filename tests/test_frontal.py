@@ -140,6 +140,20 @@ def test_spill_round_trips_records_in_memory_and_on_disk(tmp_path, monkeypatch, 
         for a, b in zip(store[i], records[i], strict=True):
             assert a.dtype == b.dtype and a.shape == b.shape
             np.testing.assert_array_equal(a, b)
+    # the passes that read several records at once (a chunk smaller than one record, then all of them)
+    ahead = store.read_ahead(chunk=150)
+    for chunk in (1, 150, 10**6):
+        for reverse in (False, True):
+            got = list(store.records(reverse=reverse, chunk=chunk))
+            want = records[::-1] if reverse else records
+            assert len(got) == len(want)
+            for g, w in zip(got, want, strict=True):
+                for a, b in zip(g, w, strict=True):
+                    assert a.dtype == b.dtype and a.shape == b.shape
+                    np.testing.assert_array_equal(a, b)
+    for i in (1, 2, 3, 0, 3):
+        for a, b in zip(ahead[i], records[i], strict=True):
+            np.testing.assert_array_equal(a, b)
     # unlinked once open (a killed run leaves no file behind) where the system allows it
     assert len(list(tmp_path.iterdir())) == (0 if os.name == "posix" else 1)
     store.close()

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sps
-from scipy.linalg import cho_solve, lapack, solve_triangular
+from scipy.linalg import cho_solve, lapack
 from threadpoolctl import threadpool_limits
 
 from ..errors import AuscultadorError
@@ -185,9 +185,10 @@ class FrontalEquations(BorderRows):
         self._data["order"] = (home, first, last, shift, extra)
         return self._data["order"]
 
-    def _step_data(self, t: int, shift: int, extra: dict) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The data's (ids, JᵀJ) contributions to step ``t``."""
-        out = [self._records[i] for i in self._index.get(t - shift, ())]
+    def _step_data(self, t: int, shift: int, extra: dict, records=None) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The data's (ids, JᵀJ) contributions to step ``t`` (read through ``records``, default the store)."""
+        records = self._records if records is None else records
+        out = [records[i] for i in self._index.get(t - shift, ())]
         return out + extra.get(t, [])
 
     # ---- factorization ----------------------------------------------------------------------------------------
@@ -224,6 +225,7 @@ class FrontalEquations(BorderRows):
         front = np.zeros(0, dtype=np.int64)
         F = np.zeros((0, 0))
         factor = Spill()
+        records = self._records.read_ahead()
         front_max = 0
         for t in range(T + 1):
             new = act_order[a_bounds[t]:a_bounds[t + 1]]
@@ -235,24 +237,25 @@ class FrontalEquations(BorderRows):
             F2[:k, :k] = F
             slot[S] = np.arange(f)
             if t == 0 and self.corner.size:
-                b = slot[nA:]
-                F2[np.ix_(b, b)] += self.corner
-            for ids, M in self._step_data(t, shift, extra):
-                loc = slot[ids]
-                F2[np.ix_(loc, loc)] += M
+                _scatter_add(F2, slot[nA:], self.corner)
+            for ids, M in self._step_data(t, shift, extra, records):
+                _scatter_add(F2, slot[ids], M)
             a, z = s_bounds[t], s_bounds[t + 1]
             if z > a:
-                F2.ravel()[:] += np.bincount(slot[ri[a:z]] * f + slot[ci[a:z]], vals[a:z], minlength=f * f)
+                np.add.at(F2.ravel(), slot[ri[a:z]] * f + slot[ci[a:z]], vals[a:z])
             done = last[S] <= t
             iE, iR = np.flatnonzero(done), np.flatnonzero(~done)
-            A11 = F2[np.ix_(iE, iE)]
-            L11, info = lapack.dpotrf(A11, lower=1, clean=1, overwrite_a=1)
+            rows_E = F2[iE]
+            L11, info = lapack.dpotrf(rows_E[:, iE], lower=1, clean=1, overwrite_a=1)
             if info:
                 raise AuscultadorError(f"internal: the normal equations are not positive definite at step {t} "
                                        f"(front {f}, info {info})")
-            L21 = solve_triangular(L11, F2[np.ix_(iE, iR)], lower=True, check_finite=False).T
-            F = F2[np.ix_(iR, iR)] - L21 @ L21.T
-            factor.append(S[iE], S[iR], L11, L21)
+            L21 = _tri(L11, rows_E[:, iR]).T
+            F = F2[iR][:, iR]
+            F -= L21 @ L21.T
+            # L11 (Fortran order from LAPACK) kept as its C-ordered transpose: no copy now, and read back its
+            # transpose is Fortran-ordered again, which the triangular solves take as it is
+            factor.append(S[iE], S[iR], L11.T, L21)
             slot[S] = -1
             front = S[iR]
         if front.size:
@@ -273,22 +276,21 @@ class FrontalSystem:
 
     def _steps(self, reverse: bool = False):
         """The factor's steps, read one at a time (from disk for a long run)."""
-        n = len(self._factor)
-        for i in (range(n - 1, -1, -1) if reverse else range(n)):
-            yield _Step(*self._factor[i])
+        for record in self._factor.records(reverse):
+            yield _step(record)
 
     def _solve_ids(self, g: np.ndarray) -> np.ndarray:
         """A⁻¹ g, g (n,) or (n, k) in id order."""
         x = np.array(g, dtype=float, copy=True)
         for st in self._steps():
-            y = solve_triangular(st.L11, x[st.E], lower=True, check_finite=False)
+            y = _tri(st.L11, x[st.E])
             if st.R.size:
                 x[st.R] -= st.L21 @ y
             x[st.E] = y              # L⁻¹ g, in place: each step's entries are written once, then read back
         for st in self._steps(reverse=True):
             y = x[st.E]
             rhs = y - st.L21.T @ x[st.R] if st.R.size else y
-            x[st.E] = solve_triangular(st.L11, rhs, lower=True, trans="T", check_finite=False)
+            x[st.E] = _tri(st.L11, rhs, trans=1)
         return x
 
     def _back(self, w: np.ndarray) -> np.ndarray:
@@ -296,7 +298,7 @@ class FrontalSystem:
         x = np.zeros_like(w)
         for st in self._steps(reverse=True):
             rhs = w[st.E] - st.L21.T @ x[st.R] if st.R.size else w[st.E]
-            x[st.E] = solve_triangular(st.L11, rhs, lower=True, trans="T", check_finite=False)
+            x[st.E] = _tri(st.L11, rhs, trans=1)
         return x
 
     def solve(self, g: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -320,7 +322,7 @@ class FrontalSystem:
         m = lay.n_bias
         if not m:
             return np.zeros((0, 0))
-        last = _Step(*self._factor[len(self._factor) - 1])
+        last = _step(self._factor[len(self._factor) - 1])
         where = {int(i): p for p, i in enumerate(last.E)}
         idx = np.array([where[lay.n_A + b] for b in range(m)])
         # the last step eliminates everything left: its block of the inverse is (L11 L11ᵀ)⁻¹, exact for the
@@ -362,15 +364,21 @@ class FrontalSystem:
         slot = np.full(self.n, -1, dtype=np.int64)
         for st in self._steps(reverse=True):
             e = len(st.E)
-            Li = solve_triangular(st.L11, np.eye(e), lower=True, check_finite=False)
+            Li = lapack.dtrtri(st.L11, lower=1)[0] if e else np.zeros((0, 0))
             if st.R.size:
                 slot[ids] = np.arange(len(ids))
                 pr = slot[st.R]
                 slot[ids] = -1
-                ZRR = Z[np.ix_(pr, pr)]
+                ZRR = Z[pr][:, pr]
                 ZRE = -(ZRR @ st.L21) @ Li
                 ZEE = Li.T @ (Li - st.L21.T @ ZRE)
-                Z = np.block([[0.5 * (ZEE + ZEE.T), ZRE.T], [ZRE, ZRR]])
+                Z = np.empty((e + len(pr), e + len(pr)))
+                Z[:e, :e] = ZEE
+                Z[:e, :e] += ZEE.T
+                Z[:e, :e] *= 0.5
+                Z[:e, e:] = ZRE.T
+                Z[e:, :e] = ZRE
+                Z[e:, e:] = ZRR
             else:
                 Z = Li.T @ Li
                 Z = 0.5 * (Z + Z.T)
@@ -405,6 +413,31 @@ class FrontalSystem:
         r, c = np.nonzero(ok)
         lo = np.minimum(ja[r], jb[c])
         out[cha[r], np.abs(d[r, c]), lo] = Z[ce[r], ca[c]]
+
+
+def _step(record: tuple) -> _Step:
+    """A factor record (E, R, L11ᵀ, L21) as its step."""
+    E, R, L11T, L21 = record
+    return _Step(E, R, L11T.T, L21)
+
+
+def _tri(L: np.ndarray, b: np.ndarray, trans: int = 0) -> np.ndarray:
+    """L⁻¹ b (``trans`` 1: L⁻ᵀ b), L lower triangular: LAPACK's dtrtrs without scipy's checks, which cost ten
+    times the solve of a front's few dozen unknowns (a factor's solve is thousands of them)."""
+    if not b.size:
+        return np.zeros(b.shape)             # LAPACK calls an empty side an illegal argument
+    x, info = lapack.dtrtrs(L, b, lower=1, trans=trans)
+    if info:
+        raise AuscultadorError(f"internal: a singular factor block (dtrtrs info {info})")
+    return x
+
+
+def _scatter_add(F: np.ndarray, loc: np.ndarray, M: np.ndarray) -> None:
+    """F[loc, loc] += M (``loc`` distinct), row by row through one (len(loc), F's width) scratch: five times
+    faster than the same through ``np.ix_`` on a front of 214."""
+    rows = np.zeros((len(loc), F.shape[1]))
+    rows[:, loc] = M
+    F[loc] += rows
 
 
 def _group(J: np.ndarray, cols: np.ndarray, step: np.ndarray):

@@ -29,6 +29,9 @@ import numpy as np
 
 #: Bytes kept in memory before a store starts writing to disk (env ``AUSCULTADOR_SPILL_MB`` in MB).
 DEFAULT_THRESHOLD = 16 * 2**20
+#: Bytes of consecutive records :meth:`Spill.records` reads at once (under the heap's map threshold, so that
+#: the buffer is reused, not page-faulted in each time).
+READ_CHUNK = 2 * 2**20
 
 
 _HEAP_SET = False
@@ -202,9 +205,85 @@ class Spill:
             done += got
         return tuple(out)
 
+    def records(self, reverse: bool = False, chunk: int = READ_CHUNK):
+        """Every record in order (or in reverse), those on disk read ``chunk`` bytes of consecutive records at a
+        time: one system call for dozens of a frontal factor's small steps instead of one each (a solve reads
+        every step). The arrays of a chunk's records are views of one buffer."""
+        n = len(self._where)
+        batch: list[int] = []
+        size = 0
+        for i in (range(n - 1, -1, -1) if reverse else range(n)):
+            w = self._where[i]
+            if w[0] == "m":
+                yield from self._read_batch(batch)
+                batch, size = [], 0
+                yield self._memory[w[1]]
+                continue
+            batch.append(i)
+            size += w[2]
+            if size >= chunk:
+                yield from self._read_batch(batch)
+                batch, size = [], 0
+        yield from self._read_batch(batch)
+
+    def read_ahead(self, chunk: int = READ_CHUNK) -> _ReadAhead:
+        """Random access by index that reads ``chunk`` bytes of the records after a missed one with it (for a
+        pass that reads them mostly in order)."""
+        return _ReadAhead(self, chunk)
+
+    def _read_batch(self, batch: list[int]):
+        """The records ``batch`` (consecutive on disk, in either order) from one read."""
+        if not batch:
+            return
+        where = [self._where[i] for i in batch]
+        lo = min(w[1] for w in where)
+        hi = max(w[1] + w[2] for w in where)
+        buf = np.empty(hi - lo, dtype=np.uint8)
+        view = memoryview(buf)
+        fd = self._fh.fileno()
+        done = 0
+        while done < len(buf):                     # a read may return less than asked
+            got = _preadv(fd, [view[done:]], lo + done)
+            if not got:
+                raise OSError(f"spill file ended early (records {batch[0]}…{batch[-1]})")
+            done += got
+        for _, start, _, meta in where:
+            out, offset = [], start - lo
+            for dtype, shape in meta:
+                dt = np.dtype(dtype)
+                count = int(np.prod(shape, dtype=np.int64))
+                out.append(np.frombuffer(buf, dtype=dt, count=count, offset=offset).reshape(shape))
+                nbytes = count * dt.itemsize
+                offset += nbytes + (-nbytes % 8)
+            yield tuple(out)
+
     def close(self) -> None:
         """Drop every record (and the file)."""
         if self._fh is not None:
             self._finalizer()
             self._fh = None
         self._memory, self._where, self._held, self._end = [], [], 0, 0
+
+
+class _ReadAhead:
+    """:meth:`Spill.read_ahead`'s reader: a miss reads the record and those after it on disk, up to ``chunk``
+    bytes, and holds them until asked for (dropped at the next miss)."""
+
+    def __init__(self, spill: Spill, chunk: int):
+        self.spill, self.chunk = spill, chunk
+        self._held: dict[int, tuple[np.ndarray, ...]] = {}
+
+    def __getitem__(self, i: int) -> tuple[np.ndarray, ...]:
+        got = self._held.pop(i, None)
+        if got is not None:
+            return got
+        where = self.spill._where
+        if where[i][0] == "m":
+            return self.spill[i]
+        batch, size, j = [], 0, i
+        while j < len(where) and where[j][0] == "d" and (not batch or size < self.chunk):
+            batch.append(j)
+            size += where[j][2]
+            j += 1
+        self._held = dict(zip(batch, self.spill._read_batch(batch), strict=True))
+        return self._held.pop(i)
