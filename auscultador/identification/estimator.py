@@ -1130,6 +1130,9 @@ class Identifier:
                                                                                d_par, amp_now, rates_now)
             if rates_now:
                 self._rates_iteration = it
+            clamped = self._clamp_delay(system, layout, state, d_par)
+            if clamped:
+                d_c, d_par = self._last_delta[1], self._last_delta[3]
             ctx = (groups, sensor, layout, residual, node_rows, J_params)
             post, new = self._finish_step(ctx, state, d_c, d_par, amplitude)
             # how far the estimate moved since the last iteration's (not from the smoothed linearization point)
@@ -1189,9 +1192,11 @@ class Identifier:
                 # iterations from here), so that a good encoder costs the estimate nothing
                 # from the pin's conditional mean (_condition_on_pins): the next step continues the same
                 # contraction, judged with the last step
+                # (a delay the step held at its bound, _clamp_delay, is pinned where the step left it: the
+                # pin moves nothing, the solve again only makes the pinned posterior's factor)
                 small_delay_pin = rates_before == self._estimate_rates and set(
-                    np.flatnonzero(free_before & ~self.sensor_prior.free)) <= {sm.I_IMU_LAG} and abs(
-                    stats.get("delay", {}).get("z", np.inf)) <= PIN_SOLVE_Z
+                    np.flatnonzero(free_before & ~self.sensor_prior.free)) <= {sm.I_IMU_LAG} and (
+                    clamped or abs(stats.get("delay", {}).get("z", np.inf)) <= PIN_SOLVE_Z)
                 if it > 0 and small_delay_pin and (step < o.tolerance or predicted < o.tolerance) and not \
                         self._params_moved(new.params - lin.params) and halvings == 0:
                     # converged but for a delay pinned within PIN_SOLVE_Z σ of its estimate: the same
@@ -1237,6 +1242,35 @@ class Identifier:
             self.options = replace(o, uncertainty=False)
             stats["uncertainty_skipped"] = "encoder slips found: estimated again without them"
         return self._result(state, basis, layout, system, s_out, survey, stats, wall0, self._sections(res_s))
+
+    def _clamp_delay(self, system, layout, state: _State, d_par: np.ndarray) -> bool:
+        """Hold a free "auto" logger delay at its bound: if the step ``d_par`` from ``state`` takes it below
+        zero, the step becomes the posterior's conditional mean with the delay at zero (:meth:`_border_response`,
+        one solve), in ``self._last_delta``; the unclamped value is kept for the delay's test
+        (``_delay_unclamped``). A projected Gauss–Newton step on the bound the test would impose anyway: the
+        delay on true sensors reads below zero (−3.1 ± 0.8 ms on a 200 m run at 0.7 m/s), and pinned only at
+        convergence, 3–4 σ from where it stood, it cost a whole iteration more (its nonlinear part). Returns
+        whether it clamped."""
+        i = sm.I_IMU_LAG
+        self._delay_unclamped = None
+        if (self.options.estimate_delay != "auto" or not self.options.delay_clamp
+                or not self.sensor_prior.free[i]):
+            return False
+        value = float(state.params[i] + d_par[i])
+        if value >= 0.0:
+            return False
+        unit = self._border_response(system, layout, np.array([i]))
+        if unit is None:
+            return False
+        move = -value
+        d_pos, extra = unit[0][:, 0] * move, unit[1][:, 0] * move
+        s_z, s_c, _ = layout.split(d_pos, extra)
+        d_z, d_c, d_x, d_p = self._last_delta
+        d_p = d_p + extra
+        d_p[i] = -float(state.params[i])
+        self._last_delta = (d_z + s_z, d_c + s_c, d_x + layout.extra(d_pos), d_p)
+        self._delay_unclamped = value
+        return True
 
     def _lag_gradient(self, residual: np.ndarray, state: _State) -> np.ndarray:
         """The residual the normal equations' right-hand side is made of: ``residual`` but for the
@@ -1478,18 +1512,16 @@ class Identifier:
         follow (the Gaussian posterior's conditional mean): (band part (n_A, k) in position order, border part
         (n_bias, k)), Σ_·p Σ_pp⁻¹ from the factor's columns of ``idx`` (k solves); ``None`` if Σ_pp is
         singular."""
-        full = self._full(system)
-        cols = []
-        for i in idx:
-            h = np.zeros(layout.n_bias)
-            h[i] = 1.0
-            cols.append(full.solve(np.zeros(layout.n_A), h))
-        S_pp = np.array([[c[1][j] for j in idx] for c in cols])
+        idx = np.asarray(idx, dtype=np.int64)
+        h = np.zeros((layout.n_bias, len(idx)))
+        h[idx, np.arange(len(idx))] = 1.0
+        # the k columns in one pass over the factor
+        x, y = self._full(system).solve(np.zeros((layout.n_A, len(idx))), h)
         try:
-            gain = np.linalg.inv(S_pp)
+            gain = np.linalg.inv(y[idx])
         except np.linalg.LinAlgError:
             return None
-        return np.column_stack([c[0] for c in cols]) @ gain, np.column_stack([c[1] for c in cols]) @ gain
+        return x @ gain, y @ gain
 
     def _delay_undetected(self, system, state: _State, stats: dict) -> bool:
         """With ``estimate_delay="auto"``, once converged: whether the logger's delay ``imu_lag`` is less than
@@ -1503,17 +1535,19 @@ class Identifier:
         if o.estimate_delay != "auto" or not self.sensor_prior.free[i] or system is None:
             return False
         sd = float(np.sqrt(max(self._test_covariance(system, [i])[0, 0], 1e-300)))
-        z = float(state.params[i] / sd)
+        # a delay the last step held at zero (_clamp_delay) is tested where the step would have put it
+        value = float(state.params[i]) if getattr(self, "_delay_unclamped", None) is None else self._delay_unclamped
+        z = float(value / sd)
         pinned = z < o.delay_threshold
-        stats["delay"] = {"value": float(state.params[i]), "sigma": sd, "z": round(z, 2), "pinned": pinned}
+        stats["delay"] = {"value": value, "sigma": sd, "z": round(z, 2), "pinned": pinned}
         if pinned:
             logger.info("logger delay: %.2f ± %.2f ms is not %g σ above zero: taken as none",
-                        1e3 * state.params[i], 1e3 * sd, o.delay_threshold)
+                        1e3 * value, 1e3 * sd, o.delay_threshold)
             self.sensor_prior.free[i] = False
             self.param_precision = self.sensor_prior.precision()
             # what holding it at zero may be off by: the second moment of the test's posterior cut at zero (a
             # delay is never negative): 0.33 ms for −4.8 ± 1.1 ms, 2.9 ms for 2.2 ± 1.6 ms
-            held = truncnorm.moment(2, -state.params[i] / sd, np.inf, loc=state.params[i], scale=sd)
+            held = truncnorm.moment(2, -value / sd, np.inf, loc=value, scale=sd)
             self._pin_covariance[(i,)] = np.array([[float(held)]])
             state.params[i] = 0.0
         else:

@@ -174,6 +174,11 @@ class IdentificationOptions:
     lag_post
         The residual after each step takes the inclinometer's reading change through its lag (the rows leave it
         out): its fit statistics, robust weights and noise level are its own, not the lag-free rows'.
+    delay_clamp
+        With ``estimate_delay="auto"``, a step that would take the logger delay below zero holds it there (the
+        step's conditional mean with the delay at zero: :meth:`.Identifier._clamp_delay`), the bound the test
+        imposes at the end; the test still reads the unclamped value. ``False``: the delay moves freely until
+        its test.
     pinned_sigma
         σ carries the uncertainty of the parameters an "auto" test held (the encoder's scale and offset, the
         logger delay): the covariance the test read them with, through the estimate's response to them
@@ -272,6 +277,7 @@ class IdentificationOptions:
     pinned_sigma: bool = True
     lag_gradient: bool = False
     lag_post: bool = True
+    delay_clamp: bool = True
     max_iterations: int = 8
     tolerance: float = 2e-5
     cost_tolerance: float = 5e-3
