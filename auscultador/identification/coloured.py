@@ -58,6 +58,9 @@ FIT_BELOW = 0.25
 GM_SIGNIFICANCE = 13.8
 #: Bytes of shaped noise draws alive at once (:func:`extra_sigma`, :func:`extra_border_covariance`).
 NOISE_BYTES = 64 * 2**20
+#: The same for the σ's draws at the end of the run (:func:`extra_sigma`), where the resident set is below the
+#: iterations' peak (a 2 km run: 1.2–1.4 GB there against 1.8–2.0 GB in the iterations).
+SIGMA_NOISE_BYTES = 2 * NOISE_BYTES
 #: White draws through the estimator for the retained share R.
 RETENTION_DRAWS = 8
 
@@ -250,6 +253,11 @@ def _solve_ids(system, layout, g_id: np.ndarray) -> np.ndarray:
     """H⁻¹ g for right-hand sides g (unknowns, k) in id order; the solutions in id order. As many columns a
     solve as NOISE_BYTES holds: a solve keeps a few copies of its right-hand sides, and 20 columns of a 2 km
     run's 0.65 M unknowns are 0.1 GB each (its peak resident set was there)."""
+    direct = getattr(system, "solve_ids", None)
+    if direct is not None:
+        # the frontal factor solves in id order: no copies into the layout's position order and back (four of
+        # the right-hand sides were alive at once), so all the columns in one pass over the factor
+        return direct(g_id)
     out = np.empty_like(g_id)
     k = g_id.shape[1] if g_id.ndim > 1 else 1
     per = int(min(k, max(1, NOISE_BYTES // max(8 * len(g_id), 1))))
@@ -420,12 +428,12 @@ def shaped_noise(rng: np.random.Generator, n: int, f: np.ndarray, excess: np.nda
 
 
 def _gather_shaped(rows: _Rows, rng: np.random.Generator, n: int, f: np.ndarray, excess: np.ndarray, dt: float,
-                   mask: np.ndarray, k: int) -> np.ndarray:
+                   mask: np.ndarray, k: int, budget: int = NOISE_BYTES) -> np.ndarray:
     """Jᵀ η (unknowns, k) for ``k`` draws of :func:`shaped_noise`, as many draws a pass over the rows as
     :data:`NOISE_BYTES` holds: a long run's k draws of (n, 8) noise are not all alive at once (20 of a 2 km run
     would be 0.4 GB), and each pass reads the rows back (from disk, for a long run) once for several draws.
     The draws are the same, in the same order, however many a pass takes."""
-    per_pass = int(min(k, max(1, NOISE_BYTES // max(n * N_Y * 8, 1))))
+    per_pass = int(min(k, max(1, budget // max(n * N_Y * 8, 1))))
     out = []
     for j0 in range(0, k, per_pass):
         kk = min(per_pass, k - j0)
@@ -456,11 +464,13 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
     # draws solved at a time: as many as the solve's right-hand sides and solutions hold (each solve reads the
     # whole factor twice: a 2 km run's 60 draws 5 at a time read it 24 times), mapped to the output grid a few
     # at a time (its 4 columns a draw, band-passed, a few copies alive)
-    chunk = draws_per_pass(2 * 8 * n_unknowns, draws)
+    # (at the end of the run, where the resident set is below the iterations' peak: SIGMA_NOISE_BYTES, twice
+    # the iterations' budget, halves the passes over a long run's rows and factor)
+    chunk = int(min(draws, max(5, SIGMA_NOISE_BYTES // max(2 * 8 * n_unknowns, 1))))
     sub = draws_per_pass(4 * 8 * N_CHANNELS * len(evaluate(np.zeros((layout.basis.n, N_CHANNELS)))), draws)
     for k0 in range(0, draws, chunk):
         d = _solve_ids(system, layout, _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask,
-                                                      min(chunk, draws - k0)))
+                                                      min(chunk, draws - k0), budget=SIGMA_NOISE_BYTES))
         b = d[layout.n_A:]
         acc_border = b @ b.T if acc_border is None else acc_border + b @ b.T
         for j0 in range(0, d.shape[1], sub):

@@ -293,6 +293,12 @@ class FrontalSystem:
             x[st.E] = _tri(st.L11, rhs, trans=1)
         return x
 
+    def solve_ids(self, g: np.ndarray) -> np.ndarray:
+        """A⁻¹ g for right-hand sides g (n,) or (n, k) in id order (band unknowns, then the border); the
+        solution in id order."""
+        with threadpool_limits(**_ONE_THREAD):
+            return self._solve_ids(g)
+
     def _back(self, w: np.ndarray) -> np.ndarray:
         """L⁻ᵀ w (id order): a draw from N(0, A⁻¹) when w ~ N(0, I)."""
         x = np.zeros_like(w)
