@@ -99,8 +99,9 @@ SECTION = 2000
 FRICTION_STEP = 0.05
 #: Records of at least this many samples run the friction's difference compiled (its vehicle compiled once, ~4 s,
 #: then cached on disk like any vehicle's): interpreted, a run costs ~0.7 ms CPU per sample against ~0.07 ms
-#: compiled, 40 s on a 500 m record; shorter records (the tests') keep the interpreted run and no compilation.
-FRICTION_COMPILED = 10_000
+#: compiled, 40 s on a 500 m record, 6 s on a 40 m one at 0.7 m/s (5 600 samples, a third of its identify);
+#: shorter records (most of the tests') keep the interpreted run and no compilation.
+FRICTION_COMPILED = 2_000
 #: A step under this many ``tolerance`` s is one near the optimum: the encoder's "auto" test is made there, and the
 #: line search no longer judges it (see the loop).
 SETTLED = 50
