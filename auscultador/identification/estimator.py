@@ -1086,6 +1086,8 @@ class Identifier:
                 logger.info("iteration %d: cost %.6g rose above %.6g; keeping the previous estimate",
                             it + 1, cost, best_cost)
                 state = best[3]
+                # the rejected step's unclamped delay is not this iterate's (a clamped one stands at zero)
+                self._delay_unclamped = None
                 if self._auto_tests(system, state, stats):
                     # from the pin's conditional mean (_condition_on_pins): the next step continues the same
                     # contraction, judged with the last step
