@@ -433,11 +433,13 @@ def _gather_shaped(rows: _Rows, rng: np.random.Generator, n: int, f: np.ndarray,
     :data:`NOISE_BYTES` holds: a long run's k draws of (n, 8) noise are not all alive at once (20 of a 2 km run
     would be 0.4 GB), and each pass reads the rows back (from disk, for a long run) once for several draws.
     The draws are the same, in the same order, however many a pass takes."""
-    per_pass = int(min(k, max(1, budget // max(n * N_Y * 8, 1))))
+    # the draws held in single precision (a σ from 60 draws has a Monte Carlo error of 9 %; rounding at 1e-7
+    # changes nothing): twice the draws a pass over the rows, which a long run reads back from disk each pass
+    per_pass = int(min(k, max(1, budget // max(n * N_Y * 4, 1))))
     out = []
     for j0 in range(0, k, per_pass):
         kk = min(per_pass, k - j0)
-        eta = np.empty((n, N_Y, kk))
+        eta = np.empty((n, N_Y, kk), dtype=np.float32)
         for j in range(kk):
             eta[:, :, j] = shaped_noise(rng, n, f, excess, dt) * mask
         out.append(rows.gather(eta))
