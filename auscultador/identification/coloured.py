@@ -242,11 +242,12 @@ class _Rows:
         return out
 
 
-def draws_per_pass(bytes_per_draw: int, draws: int, least: int = 5) -> int:
-    """How many of ``draws`` draws to take through the factor at once: as many as :data:`NOISE_BYTES` holds of
-    ``bytes_per_draw`` each, at least ``least``. Each pass reads the whole factor (from disk on a long run): a
+def draws_per_pass(bytes_per_draw: int, draws: int, least: int = 5, budget: int = NOISE_BYTES) -> int:
+    """How many of ``draws`` draws to take through the factor at once: as many as ``budget`` bytes (default
+    :data:`NOISE_BYTES`) hold of ``bytes_per_draw`` each, at least ``least``. Each pass reads the whole factor
+    (from disk on a long run): a
     200 m run's 60 draws 5 at a time read it 24 times for the σ alone."""
-    return int(min(draws, max(least, NOISE_BYTES // max(int(bytes_per_draw), 1))))
+    return int(min(draws, max(least, budget // max(int(bytes_per_draw), 1))))
 
 
 def _solve_ids(system, layout, g_id: np.ndarray) -> np.ndarray:
@@ -468,7 +469,7 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
     # at a time (its 4 columns a draw, band-passed, a few copies alive)
     # (at the end of the run, where the resident set is below the iterations' peak: SIGMA_NOISE_BYTES, twice
     # the iterations' budget, halves the passes over a long run's rows and factor)
-    chunk = int(min(draws, max(5, SIGMA_NOISE_BYTES // max(2 * 8 * n_unknowns, 1))))
+    chunk = draws_per_pass(2 * 8 * n_unknowns, draws, budget=SIGMA_NOISE_BYTES)
     sub = draws_per_pass(4 * 8 * N_CHANNELS * len(evaluate(np.zeros((layout.basis.n, N_CHANNELS)))), draws)
     for k0 in range(0, draws, chunk):
         d = _solve_ids(system, layout, _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask,

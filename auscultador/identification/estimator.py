@@ -366,6 +366,7 @@ class Identifier:
         self._enc_columns = None        # the encoder's columns about the design (:meth:`_design_encoder_columns`)
         self._attempt = (-1, 0)          # (iteration, try) of the nominal run under way (the test hook)
         self._lag_shift: np.ndarray | None = None     # (n,) see _lag_gradient
+        self._delay_unclamped: float | None = None    # the last step's delay before _clamp_delay held it
         #: set by :func:`identify` when it will estimate again if the encoder slipped: σ is then not computed
         self.slip_probe = False
         # the covariance each "auto" test read its parameters with, kept for σ once it holds them
@@ -1513,8 +1514,8 @@ class Identifier:
     def _border_response(self, system, layout, idx) -> tuple[np.ndarray, np.ndarray] | None:
         """How the solution moves when the border unknowns ``idx`` are moved by one unit each and the rest
         follow (the Gaussian posterior's conditional mean): (band part (n_A, k) in position order, border part
-        (n_bias, k)), Σ_·p Σ_pp⁻¹ from the factor's columns of ``idx`` (k solves); ``None`` if Σ_pp is
-        singular."""
+        (n_bias, k)), Σ_·p Σ_pp⁻¹ from the factor's columns of ``idx`` (one solve of k columns); ``None`` if
+        Σ_pp is singular."""
         idx = np.asarray(idx, dtype=np.int64)
         h = np.zeros((layout.n_bias, len(idx)))
         h[idx, np.arange(len(idx))] = 1.0
@@ -1539,7 +1540,7 @@ class Identifier:
             return False
         sd = float(np.sqrt(max(self._test_covariance(system, [i])[0, 0], 1e-300)))
         # a delay the last step held at zero (_clamp_delay) is tested where the step would have put it
-        value = float(state.params[i]) if getattr(self, "_delay_unclamped", None) is None else self._delay_unclamped
+        value = float(state.params[i]) if self._delay_unclamped is None else self._delay_unclamped
         z = float(value / sd)
         pinned = z < o.delay_threshold
         stats["delay"] = {"value": value, "sigma": sd, "z": round(z, 2), "pinned": pinned}
