@@ -245,8 +245,7 @@ class _Rows:
 def draws_per_pass(bytes_per_draw: int, draws: int, least: int = 5, budget: int = NOISE_BYTES) -> int:
     """How many of ``draws`` draws to take through the factor at once: as many as ``budget`` bytes (default
     :data:`NOISE_BYTES`) hold of ``bytes_per_draw`` each, at least ``least``. Each pass reads the whole factor
-    (from disk on a long run): a
-    200 m run's 60 draws 5 at a time read it 24 times for the σ alone."""
+    (from disk on a long run): a 200 m run's 60 draws 5 at a time read it 24 times for the σ alone."""
     return int(min(draws, max(least, budget // max(int(bytes_per_draw), 1))))
 
 
