@@ -104,6 +104,32 @@ def test_frontal_draws_have_the_posterior_covariance(systems):
     np.testing.assert_allclose(P @ P.T, np.linalg.inv(s["M"]), rtol=1e-8, atol=1e-12)
 
 
+def test_frontal_draws_in_id_order_do_not_depend_on_how_many_a_call_takes(systems):
+    """``sample_ids`` is ``_back`` on each draw's own normals, in id order: 3 draws are the first 3 of 5; and
+    a solve in the right-hand sides' memory is the solve."""
+    sys_ = systems["system"]
+    five = sys_.sample_ids(np.random.default_rng(3), 5)
+    three = sys_.sample_ids(np.random.default_rng(3), 3)
+    np.testing.assert_allclose(three, five[:, :3], rtol=1e-10, atol=1e-13)     # the BLAS rounds k columns apart
+    rng = np.random.default_rng(3)
+    w = np.column_stack([rng.standard_normal(sys_.n) for _ in range(5)])
+    np.testing.assert_allclose(five, sys_._back(w), rtol=1e-10, atol=1e-13)
+    g = np.random.default_rng(4).standard_normal((sys_.n, 4))
+    ref = sys_.solve_ids(g)
+    same = g.copy()
+    out = sys_.solve_ids(same, overwrite=True)
+    assert out is same
+    np.testing.assert_allclose(out, ref, rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(systems["M"] @ _positions(systems["layout"], sys_.n, ref), _positions(
+        systems["layout"], sys_.n, g), rtol=1e-9, atol=1e-9)
+
+
+def _positions(lay, n, x_ids):
+    out = np.empty_like(x_ids)
+    out[np.concatenate([lay.position[:lay.n_A], np.arange(lay.n_A, n)])] = x_ids
+    return out
+
+
 def test_frontal_front_does_not_grow_with_a_standstill():
     """A standstill 10x longer leaves the largest front as it is (the band would grow with it)."""
     fronts = []

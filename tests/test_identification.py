@@ -333,6 +333,18 @@ def test_prior_on_coefficients_gives_the_spline_values_the_process_variance():
         assert vals[0] @ cov[np.ix_(idx, idx)] @ vals[0] == pytest.approx(prior.variance, rel=0.03)
 
 
+@pytest.mark.parametrize("kind", [CardinalBasis, IntegratedBasis])
+def test_basis_matrix_is_the_evaluation(kind):
+    """B @ c is :meth:`evaluate` (c, s), derivatives and points outside the basis (zero there) included."""
+    basis = kind.covering(0.0, 2.0, 0.05, 0.3)
+    rng = np.random.default_rng(5)
+    c = rng.standard_normal((basis.n, 7))
+    s = np.r_[np.linspace(-1.0, 3.5, 401), rng.uniform(-0.5, 2.5, 50)]
+    for nu in (0, 2):
+        np.testing.assert_allclose(basis.matrix(s, nu) @ c, basis.evaluate(c, s, nu), rtol=1e-12, atol=1e-12)
+    assert np.all(basis.matrix(np.array([-5.0, 9.0])) @ c == 0.0)
+
+
 def test_integrated_basis_is_the_derivative_of_degree_six_splines():
     # x = Σ d_k U_k' with U_k the degree-6 B-splines: x is the derivative of u = Σ d_k U_k (scipy's B-spline)
     from scipy.interpolate import BSpline

@@ -232,11 +232,11 @@ class _Rows:
             add_transpose_product(out, b.J[:, :N_Y], b.cols, eta[lo:hi])
         return out
 
-    def apply(self, d: np.ndarray) -> np.ndarray:
-        """J δ for solutions ``d`` (unknowns, k) in id order: (n, 8, k)."""
+    def apply(self, d: np.ndarray, dtype=np.float64) -> np.ndarray:
+        """J δ for solutions ``d`` (unknowns, k) in id order: (n, 8, k), stored as ``dtype``."""
         if hasattr(self.blocks, "apply"):
-            return self.blocks.apply(d)
-        out = np.zeros((self.n, N_Y, d.shape[1]))
+            return self.blocks.apply(d, dtype=dtype)
+        out = np.zeros((self.n, N_Y, d.shape[1]), dtype=dtype)
         for lo, hi, b in self._sections():
             out[lo:hi] = np.matmul(b.J[:, :N_Y], d[b.cols])
         return out
@@ -249,15 +249,16 @@ def draws_per_pass(bytes_per_draw: int, draws: int, least: int = 5, budget: int 
     return int(min(draws, max(least, budget // max(int(bytes_per_draw), 1))))
 
 
-def _solve_ids(system, layout, g_id: np.ndarray) -> np.ndarray:
-    """H⁻¹ g for right-hand sides g (unknowns, k) in id order; the solutions in id order. As many columns a
-    solve as NOISE_BYTES holds: a solve keeps a few copies of its right-hand sides, and 20 columns of a 2 km
-    run's 0.65 M unknowns are 0.1 GB each (its peak resident set was there)."""
+def _solve_ids(system, layout, g_id: np.ndarray, overwrite: bool = False) -> np.ndarray:
+    """H⁻¹ g for right-hand sides g (unknowns, k) in id order; the solutions in id order (``overwrite``: the
+    caller is done with ``g_id``, which a solver in id order may solve in place). As many columns a solve as
+    NOISE_BYTES holds: a solve keeps a few copies of its right-hand sides, and 20 columns of a 2 km run's 0.65 M
+    unknowns are 0.1 GB each (its peak resident set was there)."""
     direct = getattr(system, "solve_ids", None)
     if direct is not None:
         # the frontal factor solves in id order: no copies into the layout's position order and back (four of
         # the right-hand sides were alive at once), so all the columns in one pass over the factor
-        return direct(g_id)
+        return direct(g_id, overwrite=overwrite) if overwrite else direct(g_id)
     out = np.empty_like(g_id)
     k = g_id.shape[1] if g_id.ndim > 1 else 1
     per = int(min(k, max(1, NOISE_BYTES // max(8 * len(g_id), 1))))
@@ -280,20 +281,18 @@ def retained_share(system, layout, blocks, mask: np.ndarray, dt: float, rng: np.
     n = len(mask)
     rows = _Rows(blocks, layout.n_A + layout.n_bias)
     share = np.maximum(mask.mean(axis=0), 1e-9)
-    eps = rng.standard_normal((n, N_Y, draws))
-    eps *= mask[:, :, None]
-    d = _solve_ids(system, layout, rows.gather(eps))
-    # the residuals a few draws a pass (NOISE_BYTES): (n, 8, draws) arrays beyond the draws themselves would
-    # be 0.15 GB each at 2 km
-    per_pass = int(min(draws, max(1, NOISE_BYTES // max(n * N_Y * 8, 1))))
-    kept = 0.0
-    for k0 in range(0, draws, per_pass):
-        ks = slice(k0, min(k0 + per_pass, draws))
-        left = rows.apply(d[:, ks])
-        left *= mask[:, :, None]
-        np.subtract(eps[:, :, ks], left, out=left)
-        kept = kept + sum(_psd(left[:, :, k], dt, nperseg)[1] for k in range(left.shape[2]))
-        del left
+    # the draws and their residuals in single precision (a spectrum from 8 draws), all through the rows in one
+    # pass each way: in double precision, a few draws a pass, a 2 km run read its rows four times a call here
+    eps = np.empty((n, N_Y, draws), dtype=np.float32)
+    for k in range(draws):
+        eps[:, :, k] = rng.standard_normal((n, N_Y)) * mask
+    d = _solve_ids(system, layout, rows.gather(eps), overwrite=True)
+    left = rows.apply(d, dtype=np.float32)
+    del d
+    left *= mask[:, :, None]
+    np.subtract(eps, left, out=left)
+    del eps
+    kept = sum(_psd(left[:, :, k], dt, nperseg)[1] for k in range(draws))
     return np.maximum(kept / draws / share[None, :], 1e-12)
 
 
@@ -310,7 +309,7 @@ def _third_octaves(f: np.ndarray) -> list[np.ndarray]:
 
 def noise_excess(system, layout, blocks, residual: np.ndarray, mask: np.ndarray, dt: float,
                  rng: np.random.Generator, draws: int = RETENTION_DRAWS, segment: float = 8.0,
-                 factor: np.ndarray | None = None) -> dict:
+                 factor: np.ndarray | None = None, retained: np.ndarray | None = None) -> dict:
     """Each channel's whitened noise spectrum S(f) against the model's (1 = as the vehicle file says): white
     plus Gauss–Markov fitted where the fit leaves the noise in the residual, pooled over the channels for those
     whose noise the fit absorbs, with the narrow lines the residual shows (module docstring).
@@ -334,6 +333,9 @@ def noise_excess(system, layout, blocks, residual: np.ndarray, mask: np.ndarray,
     factor
         (8,) each channel's σ in the whitening over the vehicle file's (the empirical-Bayes widening; 1 if
         None): the Gauss–Markov part is lent between channels in units of the vehicle file's σ.
+    retained
+        R (nf, 8) of a factorization whose fit leaves the same share of the noise (the same weights, solved
+        again: the returned ``R`` of a call with the same ``segment``), instead of drawing it anew.
 
     Returns
     -------
@@ -347,7 +349,8 @@ def noise_excess(system, layout, blocks, residual: np.ndarray, mask: np.ndarray,
     nperseg = int(min(n, max(64, round(segment / dt))))
     x = np.where(mask, residual, 0.0)
     share = np.maximum(mask.mean(axis=0), 1e-9)
-    R = retained_share(system, layout, blocks, mask, dt, rng, nperseg, draws)
+    R = (retained if retained is not None and retained.shape == (nperseg // 2 + 1, N_Y)
+         else retained_share(system, layout, blocks, mask, dt, rng, nperseg, draws))
     # the fit and the lines on the segments' median: the residual's bursts (a wheel slip, an impact the robust
     # loss left) are not the stationary noise the sandwich spreads over the whole run; the upper bound on the
     # segments' mean (the expectation, bursts included)
@@ -444,7 +447,7 @@ def _gather_shaped(rows: _Rows, rng: np.random.Generator, n: int, f: np.ndarray,
             eta[:, :, j] = shaped_noise(rng, n, f, excess, dt) * mask
         out.append(rows.gather(eta))
         del eta
-    return np.concatenate(out, axis=1)
+    return out[0] if len(out) == 1 else np.concatenate(out, axis=1)
 
 
 def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: float, evaluate, bands: dict,
@@ -463,16 +466,20 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
     acc = acc_border = None
     acc_b = {}
     nc, ne = 2 * layout.n_t, layout.extra0
-    # draws solved at a time: as many as the solve's right-hand sides and solutions hold (each solve reads the
-    # whole factor twice: a 2 km run's 60 draws 5 at a time read it 24 times), mapped to the output grid a few
-    # at a time (its 4 columns a draw, band-passed, a few copies alive)
-    # (at the end of the run, where the resident set is below the iterations' peak: SIGMA_NOISE_BYTES, twice
-    # the iterations' budget, halves the passes over a long run's rows and factor)
-    chunk = draws_per_pass(2 * 8 * n_unknowns, draws, budget=SIGMA_NOISE_BYTES)
+    # draws at a time: as many as their noise (float32) and their Jᵀη columns hold in twice SIGMA_NOISE_BYTES
+    # (the end of the run, where the resident set is below the iterations' peak), each chunk through the rows
+    # in one pass and solved in place. Each pass reads the whole rows and factor (from disk on a long run): a
+    # 2 km run's 60 draws took 8 solves and as many passes over its rows. Mapped to the output grid a few at a
+    # time (its 4 columns a draw, band-passed, a few copies alive).
+    per_draw = 8 * n_unknowns + 4 * N_Y * n
+    chunk = draws_per_pass(per_draw, draws, budget=2 * SIGMA_NOISE_BYTES)
     sub = draws_per_pass(4 * 8 * N_CHANNELS * len(evaluate(np.zeros((layout.basis.n, N_CHANNELS)))), draws)
     for k0 in range(0, draws, chunk):
-        d = _solve_ids(system, layout, _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask,
-                                                      min(chunk, draws - k0), budget=SIGMA_NOISE_BYTES))
+        k_chunk = min(chunk, draws - k0)
+        g = _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask, k_chunk,
+                           budget=max(SIGMA_NOISE_BYTES, k_chunk * 4 * N_Y * n))
+        d = _solve_ids(system, layout, g, overwrite=True)
+        del g
         b = d[layout.n_A:]
         acc_border = b @ b.T if acc_border is None else acc_border + b @ b.T
         for j0 in range(0, d.shape[1], sub):

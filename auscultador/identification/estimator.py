@@ -1369,8 +1369,9 @@ class Identifier:
                 "white": fit["white"], "gm_variance": fit["gm_var"], "gm_tau": fit["tau"],
                 "fitted_on_own_residual": fit["own"], "gm_lent": fit["pooled"]}
             for i, (c, fit) in enumerate(zip(FIT_CHANNELS, spectrum["fits"], strict=True))}
+        B = basis.matrix(u_out)
         extra = coloured.extra_sigma(
-            self._full(system), layout, sensor, spectrum, mask, dt, lambda c: basis.evaluate(c, u_out), BANDS,
+            self._full(system), layout, sensor, spectrum, mask, dt, lambda c: B @ c, BANDS,
             lambda x, band: band_pass(s_out, x, band), rng, draws=self.options.coloured_sigma_draws)
         if extra is None:
             stats["coloured_sigma"] = False
@@ -1417,9 +1418,19 @@ class Identifier:
         if cached is not None and cached[0] is system:
             return cached[1]
         sensor, post = self._last_fit
-        spectrum = coloured.noise_excess(self._full(system), self._last_layout, sensor, post, self.weights > 0,
+        weights = self.weights
+        # the share of the noise the fit leaves (R: a solve and two passes over the rows, 14 s at 2 km) is the
+        # estimator's, not the iterate's: another factorization with the same weights (a pinned parameter
+        # solved again, the next iterate's linearization) leaves the same, to the draws' scatter. Drawn anew
+        # when the weights have moved (the noise's empirical-Bayes widening, the robust loss) by 2 % RMS.
+        kept = getattr(self, "_retained_cache", None)
+        retained = kept[1] if kept is not None and _weights_close(kept[0], weights) else None
+        spectrum = coloured.noise_excess(self._full(system), self._last_layout, sensor, post, weights > 0,
                                          self.meas.dt,
-                                         np.random.default_rng(20261221), factor=self.noise_factor)
+                                         np.random.default_rng(20261221), factor=self.noise_factor,
+                                         retained=retained)
+        if retained is None:
+            self._retained_cache = (weights, spectrum["R"].T)
         self._spectrum_cache = (system, spectrum)
         return spectrum
 
@@ -1983,6 +1994,17 @@ def _combine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(a**2 + b**2)
 
 
+def _weights_close(a: np.ndarray, b: np.ndarray, tol: float = 0.02) -> bool:
+    """Whether the weights ``b`` (n, 8) are those of ``a`` to ``tol`` RMS relative change in every channel (the
+    same samples weighted)."""
+    if a.shape != b.shape or not np.array_equal(a > 0, b > 0):
+        return False
+    on = a > 0
+    rel = np.where(on, (b - a) / np.where(on, a, 1.0), 0.0)
+    count = np.maximum(on.sum(axis=0), 1)
+    return bool(np.all(np.sqrt((rel ** 2).sum(axis=0) / count) <= tol))
+
+
 def _band_sigma(system: BorderedBandedSystem, layout: Layout, s: np.ndarray, draws: int,
                 seed: int = 20261220) -> dict[str, np.ndarray]:
     """σ of the band-passed estimates (:data:`.result.BANDS`) at ``s``, from ``draws`` posterior draws through
@@ -1992,17 +2014,26 @@ def _band_sigma(system: BorderedBandedSystem, layout: Layout, s: np.ndarray, dra
     acc = {name: np.zeros((len(s), N_CHANNELS)) for name in BANDS}
     done = 0
     # as many draws a pass over the factor as their unknowns hold, mapped to the output grid a few at a time
-    # (its 4 columns a draw, band-passed, a few copies alive)
-    chunk = coloured.draws_per_pass(3 * 8 * (layout.n_A + layout.n_bias), draws)
+    # (its 4 columns a draw, band-passed, a few copies alive). The frontal factor draws in id order in place:
+    # one copy of the draws alive instead of three (a 2 km run's 100 draws took 20 passes over its factor)
+    in_ids = getattr(system, "sample_ids", None)
+    n = layout.n_A + layout.n_bias
+    chunk = (coloured.draws_per_pass(8 * n, draws, budget=coloured.SIGMA_NOISE_BYTES) if in_ids is not None
+             else coloured.draws_per_pass(3 * 8 * n, draws))
     sub = coloured.draws_per_pass(4 * 8 * N_CHANNELS * len(s), draws)
+    B = layout.basis.matrix(s)
     while done < draws:
-        d_pos, _ = system.sample(rng, min(chunk, draws - done))
-        c_all = layout.by_id(d_pos)[2 * layout.n_t:layout.extra0]
-        del d_pos
+        k = min(chunk, draws - done)
+        if in_ids is not None:
+            c_all = in_ids(rng, k)[2 * layout.n_t:layout.extra0]
+        else:
+            d_pos, _ = system.sample(rng, k)
+            c_all = layout.by_id(d_pos)[2 * layout.n_t:layout.extra0]
+            del d_pos
         for j0 in range(0, c_all.shape[1], sub):
             cj = np.ascontiguousarray(c_all[:, j0:j0 + sub])
             k = cj.shape[1]
-            x = layout.basis.evaluate(cj.reshape(layout.basis.n, N_CHANNELS * k), s)   # (len(s), 4k)
+            x = B @ cj.reshape(layout.basis.n, N_CHANNELS * k)          # (len(s), 4k)
             for name, band in BANDS.items():
                 xb = band_pass(s, x, band)
                 acc[name] += np.sum(xb.reshape(len(s), N_CHANNELS, k) ** 2, axis=2)

@@ -279,9 +279,11 @@ class FrontalSystem:
         for record in self._factor.records(reverse):
             yield _step(record)
 
-    def _solve_ids(self, g: np.ndarray) -> np.ndarray:
-        """A⁻¹ g, g (n,) or (n, k) in id order."""
-        x = np.array(g, dtype=float, copy=True)
+    def _solve_ids(self, g: np.ndarray, overwrite: bool = False) -> np.ndarray:
+        """A⁻¹ g, g (n,) or (n, k) in id order (``overwrite``: in ``g``'s memory if it is a C-ordered float
+        array)."""
+        own = overwrite and g.dtype == np.float64 and g.flags.c_contiguous
+        x = g if own else np.array(g, dtype=float, copy=True)
         for st in self._steps():
             y = _tri(st.L11, x[st.E])
             if st.R.size:
@@ -293,26 +295,28 @@ class FrontalSystem:
             x[st.E] = _tri(st.L11, rhs, trans=1)
         return x
 
-    def solve_ids(self, g: np.ndarray) -> np.ndarray:
+    def solve_ids(self, g: np.ndarray, overwrite: bool = False) -> np.ndarray:
         """A⁻¹ g for right-hand sides g (n,) or (n, k) in id order (band unknowns, then the border); the
-        solution in id order."""
+        solution in id order. ``overwrite``: solved in ``g``'s memory (a C-ordered float array; else a copy),
+        so that a caller done with its right-hand sides holds one set of columns, not two (a 2 km run's σ draws:
+        8 MB a column)."""
         with threadpool_limits(**_ONE_THREAD):
-            return self._solve_ids(g)
+            return self._solve_ids(g, overwrite)
 
     def _back(self, w: np.ndarray) -> np.ndarray:
-        """L⁻ᵀ w (id order): a draw from N(0, A⁻¹) when w ~ N(0, I)."""
-        x = np.zeros_like(w)
+        """L⁻ᵀ w (id order), in ``w``'s memory: a draw from N(0, A⁻¹) when w ~ N(0, I). In place because each
+        id is written once, at its own step, after the ids left in its front (eliminated later) are final."""
         for st in self._steps(reverse=True):
-            rhs = w[st.E] - st.L21.T @ x[st.R] if st.R.size else w[st.E]
-            x[st.E] = _tri(st.L11, rhs, trans=1)
-        return x
+            rhs = w[st.E] - st.L21.T @ w[st.R] if st.R.size else w[st.E]
+            w[st.E] = _tri(st.L11, rhs, trans=1)
+        return w
 
     def solve(self, g: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The solution (x in position order, y) for right-hand sides g (position order) and h (border)."""
         lay = self.layout
         with threadpool_limits(**_ONE_THREAD):
             gi = np.concatenate([np.asarray(g)[lay.position[:lay.n_A]], np.asarray(h)])
-            x = self._solve_ids(gi)
+            x = self._solve_ids(gi, overwrite=True)
         return x[lay.order], x[lay.n_A:]
 
     def sample(self, rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -321,6 +325,16 @@ class FrontalSystem:
         with threadpool_limits(**_ONE_THREAD):
             x = self._back(rng.standard_normal((self.n, k)))
         return x[lay.order], x[lay.n_A:]
+
+    def sample_ids(self, rng: np.random.Generator, k: int) -> np.ndarray:
+        """``k`` draws from N(0, A⁻¹), (n, k) in id order, one set of columns alive (no copies into position
+        order and back). Each draw takes its own ``n`` normals from ``rng`` in turn, so the draws are the same
+        however many a call takes."""
+        w = np.empty((self.n, k))
+        for j in range(k):
+            w[:, j] = rng.standard_normal(self.n)
+        with threadpool_limits(**_ONE_THREAD):
+            return self._back(w)
 
     def corner_covariance(self) -> np.ndarray:
         """(m, m) the border unknowns' posterior covariance (from the last front, where they are eliminated)."""

@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sps
 from scipy.interpolate import BSpline
 
 from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, Sensitivities
@@ -67,6 +68,17 @@ class CardinalBasis:
         ok = (idx >= 0) & (idx < self.n)
         c = coeffs[np.clip(idx, 0, self.n - 1)] * ok[..., None]
         return np.einsum("...m,...mc->...c", vals, c)
+
+    def matrix(self, s: np.ndarray, nu: int = 0) -> sps.csr_matrix:
+        """The sparse (len(s), n) matrix B with B @ coeffs = :meth:`evaluate` (coeffs, s, nu), for many columns of
+        coefficients at the same ``s`` (the σ's draws: a product instead of a gather of every draw's
+        coefficients under every point)."""
+        s = np.asarray(s, dtype=float).ravel()
+        i0, vals = self.local(s, nu)
+        idx = i0[:, None] + np.arange(self.width)
+        ok = (idx >= 0) & (idx < self.n)
+        rows = np.broadcast_to(np.arange(len(s))[:, None], idx.shape)
+        return sps.csr_matrix((vals[ok], (rows[ok], idx[ok])), shape=(len(s), self.n))
 
     @property
     def centres(self) -> np.ndarray:

@@ -296,10 +296,11 @@ class SampleBlocks:
             add_transpose_product(out, J, cols, e)
         return out
 
-    def apply(self, d: np.ndarray) -> np.ndarray:
-        """J δ (n, 8, k) on the samples' rows for solutions ``d`` (unknowns, k) in id order."""
+    def apply(self, d: np.ndarray, dtype=np.float64) -> np.ndarray:
+        """J δ (n, 8, k) on the samples' rows for solutions ``d`` (unknowns, k) in id order, stored as
+        ``dtype``."""
         g = self.groups
-        out = np.zeros((self.n, self.n_rows, d.shape[1]))
+        out = np.zeros((self.n, self.n_rows, d.shape[1]), dtype=dtype)
         for lo, s_lo, s_hi, J, cols, gi, L, f in self._node_sections():
             node = np.matmul(J, d[cols])                                  # (nodes, 8, k), whitened
             if gi.size:
