@@ -36,6 +36,22 @@ def test_a_box_at_cruise_is_a_slip_and_one_in_the_ramp_is_not():
     assert find_slips(t, res, v, enc, acc) == []      # noise alone
 
 
+def test_impacts_of_opposite_sign_are_not_a_slip():
+    """Two single-sample spikes of 40 σ, opposite in sign and 3.8 s apart at cruise (a world run's false +0.27 %
+    slip) are no slip; a slip between them is still found, at its own size."""
+    t, res, v, enc, acc = _record(ramp_box=False, seed=1)
+    res = 0.02 * np.random.default_rng(3).standard_normal(len(t))
+    spiked = res.copy()
+    spiked[int(round(12.0 / 0.01))] += 40 * 0.02
+    spiked[int(round(15.8 / 0.01))] -= 40 * 0.02
+    assert find_slips(t, spiked, v, enc, acc) == []
+    t, res, v, enc, acc = _record(ramp_box=False)
+    res[int(round(12.0 / 0.01))] += 40 * 0.02
+    res[int(round(15.8 / 0.01))] -= 40 * 0.02
+    (slip,) = find_slips(t, res, v, enc, acc)
+    assert abs(slip.ratio - 0.015) < 3 * slip.ratio_sigma + 1e-3, slip
+
+
 def test_undoing_a_slip_gives_the_true_reading_back():
     t = np.arange(0.0, 10.0, 0.01)
     true = 1.2 * t

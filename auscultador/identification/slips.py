@@ -10,7 +10,8 @@ slip. :func:`find_slips` finds those boxes (a step detector on the integrated re
 :func:`undo_slips` takes each episode's excess out of the encoder's reading; :func:`~.estimator.identify` then
 estimates the corrected record again.
 
-The detector looks where the vehicle runs steadily (a ramp's residual has the same shape when a delay or a
+Single-sample impacts are taken out of the residual first (two of opposite sign are a box too). The detector
+looks where the vehicle runs steadily (a ramp's residual has the same shape when a delay or a
 scale error is left, see :func:`find_slips`), and needs it to move at some speed (r v above the residual's noise:
 on the 40 m world runs a 1 % slip at 0.7 m/s is 7 mm/s against a noise of ~1 mm/s over the window) and an imu_ax
 that is not missing there.
@@ -31,6 +32,8 @@ GUARD = 0.12
 #: The steady running slips are looked for in: |acceleration| below this, m/s² (and how far from an episode's
 #: edges the encoder's own acceleration is read inside it, s: its spline spreads the slip's speed step).
 STEADY, EDGE = 0.05, 0.2
+#: A residual sample this many robust σ off its 3-sample running median is an impact, not a slip's edge.
+IMPACT = 8.0
 #: Longest episode, s, and least slip ratio reported.
 LONGEST, LEAST = 10.0, 0.002
 
@@ -75,7 +78,7 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
     m = max(int(round(WINDOW / dt)), 2)
     if n < 4 * m:
         return []
-    r = np.where(np.isfinite(residual_ax), residual_ax, 0.0)
+    r = _without_impacts(np.where(np.isfinite(residual_ax), residual_ax, 0.0))
     v_gap = np.concatenate([[0.0], np.cumsum(r) * dt])[:n]      # the velocity the residual integrates to
     c = np.concatenate([[0.0], np.cumsum(v_gap)])
     k = np.arange(m, n - m)
@@ -128,6 +131,23 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
         out.append(Slip(t_start=float(t[a]), t_end=float(t[b]), ratio=float(ratio),
                         ratio_sigma=float(scale / np.sqrt(2.0) / v), excess=float(excess)))
     return out
+
+
+def _without_impacts(r: np.ndarray) -> np.ndarray:
+    """``r`` with its single-sample outliers (an impact: beyond :data:`IMPACT` robust σ of the residual's
+    departure from its 3-sample running median) replaced by that median. Integrated, an impact is a step, and
+    two of opposite sign seconds apart are a box: on a world run at 1.8 m/s with 36 spikes spread over the
+    channels, a pair on imu_ax 3.8 s apart read as a +0.27 % slip and moved every feature after it by 19 mm. A
+    slip's edge spreads over the encoder's smoothing (0.1 s), which the 3-sample median keeps (a 2-sample pulse
+    too)."""
+    from scipy.ndimage import median_filter
+
+    med = median_filter(r, size=3, mode="nearest")
+    dev = r - med
+    scale = 1.4826 * np.median(np.abs(dev))
+    if not np.isfinite(scale) or scale <= 0:
+        return r
+    return np.where(np.abs(dev) > IMPACT * scale, med, r)
 
 
 def _unsteady(acceleration: np.ndarray, a: int, b: int, m: int, edge: int) -> bool:
