@@ -1061,6 +1061,8 @@ def test_an_encoder_that_slips_for_a_moment_is_found_and_undone(twin, estimate, 
     probe.slip_probe = True
     first = probe.run()
     assert first.sigma is None and "encoder slips" in first.stats["uncertainty_skipped"]
+    # it stopped where it found them (after the second step), not at convergence
+    assert first.stats["slips_found_after"] == 2 and len(first.stats["iterations"]) == 2, first.stats["iterations"]
     assert abs(slip["t_start"] - 2.6) < 0.1 and abs(slip["t_end"] - 3.2) < 0.1, slip
     excess = float(slipped[-1] - enc[-1])
     assert abs(slip["excess_m"] - excess) < 0.15 * excess, (slip, excess)

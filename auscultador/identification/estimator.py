@@ -240,6 +240,14 @@ class _State:
         return self.params[sm.I_BIAS]
 
 
+#: The Gauss–Newton step (from 0) after which an estimate that will be made again without the encoder's slips
+#: (:func:`identify`) looks for them and stops if it finds them. After the second step the slips read as at
+#: convergence (world runs at 1.2 and 1.8 m/s: within 0.01–0.03 % of slip ratio; after the first, 0.1–0.2 %
+#: short, and cross level 0.0092 → 0.0129 mm at 1.8 m/s), and the slipped run costs 0.19–0.25 s/m instead of
+#: 0.26–0.40.
+SLIP_PROBE_STEP = 1
+
+
 class Identifier:
     """Whole-run Gauss–Newton identification (see the module docstring).
 
@@ -1165,6 +1173,11 @@ class Identifier:
             delay_settled = self._delay_settled(system, new.params - state.params, stats) if it > 0 else False
             lin, state = state, new
             solved = new
+            if it == SLIP_PROBE_STEP and self.slip_probe and o.uncertainty and self.encoder_slips():
+                # the encoder's slips show in this step's imu_ax residual already: :func:`identify` estimates the
+                # record again without them, so iterating on would only refine an estimate it throws away
+                stats["slips_found_after"] = it + 1
+                break
             # costs are comparable once the amplitudes and the weights have stopped changing
             fixed = (o.prior_amplitude is not None or it > o.amplitude_iterations) and not (
                 self._estimate_rates and (self._drift_fit is None or it <= self._rates_iteration + 1))
