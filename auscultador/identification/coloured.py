@@ -473,7 +473,9 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
     # time (its 4 columns a draw, band-passed, a few copies alive).
     per_draw = 8 * n_unknowns + 4 * N_Y * n
     chunk = draws_per_pass(per_draw, draws, budget=2 * SIGMA_NOISE_BYTES)
-    sub = draws_per_pass(4 * 8 * N_CHANNELS * len(evaluate(np.zeros((layout.basis.n, N_CHANNELS)))), draws)
+    # (at least one: a band-pass of k draws holds ~6 copies of their 4k columns, and at the least of five a 2 km
+    # run's were 0.2 GB on top of the chunk's solutions, the σ stage's peak)
+    sub = draws_per_pass(4 * 8 * N_CHANNELS * len(evaluate(np.zeros((layout.basis.n, N_CHANNELS)))), draws, least=1)
     for k0 in range(0, draws, chunk):
         k_chunk = min(chunk, draws - k0)
         g = _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask, k_chunk,

@@ -2033,7 +2033,7 @@ def _band_sigma(system: BorderedBandedSystem, layout: Layout, s: np.ndarray, dra
     n = layout.n_A + layout.n_bias
     chunk = (coloured.draws_per_pass(8 * n, draws, budget=coloured.SIGMA_NOISE_BYTES) if in_ids is not None
              else coloured.draws_per_pass(3 * 8 * n, draws))
-    sub = coloured.draws_per_pass(4 * 8 * N_CHANNELS * len(s), draws)
+    sub = coloured.draws_per_pass(4 * 8 * N_CHANNELS * len(s), draws, least=1)     # see coloured.extra_sigma
     B = layout.basis.matrix(s)
     while done < draws:
         k = min(chunk, draws - done)
