@@ -204,10 +204,8 @@ class FrontalEquations(BorderRows):
         if self.sparse:
             ri = np.concatenate([s[0] for s in self.sparse])
             ci = np.concatenate([s[1] for s in self.sparse])
-            vals = np.concatenate([s[2] for s in self.sparse])
         else:
             ri = ci = np.zeros(0, dtype=np.int64)
-            vals = np.zeros(0)
         sstep = np.maximum(home[ri], home[ci]) if ri.size else np.zeros(0, dtype=np.int64)
         np.minimum.at(first, ri, sstep)
         np.maximum.at(last, ri, sstep)
@@ -216,8 +214,14 @@ class FrontalEquations(BorderRows):
         T = int(last.max(initial=0))
         last[nA:] = T
         first[nA:] = 0
+        # the priors' entries put in step order one array at a time, the values only then gathered: a long run's
+        # priors hold millions of entries, and all of them reordered at once were the iterations' peak
         order = np.argsort(sstep, kind="stable")
-        ri, ci, vals, sstep = ri[order], ci[order], vals[order], sstep[order]
+        sstep = sstep[order]
+        ri = ri[order]
+        ci = ci[order]
+        vals = np.concatenate([s[2] for s in self.sparse])[order] if self.sparse else np.zeros(0)
+        del order
         s_bounds = np.searchsorted(sstep, np.arange(T + 2))
         act_order = np.argsort(first, kind="stable")
         a_bounds = np.searchsorted(first[act_order], np.arange(T + 2))
