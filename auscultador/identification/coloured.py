@@ -258,7 +258,7 @@ def _solve_ids(system, layout, g_id: np.ndarray, overwrite: bool = False) -> np.
     if direct is not None:
         # the frontal factor solves in id order: no copies into the layout's position order and back (four of
         # the right-hand sides were alive at once), so all the columns in one pass over the factor
-        return direct(g_id, overwrite=overwrite) if overwrite else direct(g_id)
+        return direct(g_id, overwrite=overwrite)
     out = np.empty_like(g_id)
     k = g_id.shape[1] if g_id.ndim > 1 else 1
     per = int(min(k, max(1, NOISE_BYTES // max(8 * len(g_id), 1))))
@@ -463,8 +463,7 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
     n = len(mask)
     n_unknowns = layout.n_A + layout.n_bias
     rows = _Rows(blocks, n_unknowns)
-    acc = acc_border = None
-    acc_b = {}
+    acc_border = None
     nc, ne = 2 * layout.n_t, layout.extra0
     # draws at a time: as many as their noise (float32) and their Jᵀη columns hold in twice SIGMA_NOISE_BYTES
     # (the end of the run, where the resident set is below the iterations' peak), each chunk through the rows
@@ -475,7 +474,9 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
     chunk = draws_per_pass(per_draw, draws, budget=2 * SIGMA_NOISE_BYTES)
     # (at least one: a band-pass of k draws holds ~6 copies of their 4k columns, and at the least of five a 2 km
     # run's were 0.2 GB on top of the chunk's solutions, the σ stage's peak)
-    sub = draws_per_pass(4 * 8 * N_CHANNELS * len(evaluate(np.zeros((layout.basis.n, N_CHANNELS)))), draws, least=1)
+    n_s = len(evaluate(np.zeros((layout.basis.n, N_CHANNELS))))
+    sub = draws_per_pass(4 * 8 * N_CHANNELS * n_s, draws, least=1)
+    acc = {name: np.zeros((n_s, N_CHANNELS)) for name in ("all", *bands)}
     for k0 in range(0, draws, chunk):
         k_chunk = min(chunk, draws - k0)
         g = _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask, k_chunk,
@@ -484,19 +485,26 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
         del g
         b = d[layout.n_A:]
         acc_border = b @ b.T if acc_border is None else acc_border + b @ b.T
-        for j0 in range(0, d.shape[1], sub):
-            dj = d[nc:ne, j0:j0 + sub]
-            k = dj.shape[1]
-            # the draws' coefficients side by side: (n_b, 4k), channel-major, so each call serves them all
-            x = evaluate(np.ascontiguousarray(dj).reshape(layout.basis.n, N_CHANNELS * k))
-            sq = np.sum(x.reshape(len(x), N_CHANNELS, k) ** 2, axis=2)
-            acc = sq if acc is None else acc + sq
-            for name, band in bands.items():
-                xb = band_pass(x, band)
-                sq = np.sum(xb.reshape(len(xb), N_CHANNELS, k) ** 2, axis=2)
-                acc_b[name] = sq if name not in acc_b else acc_b[name] + sq
+        add_squared_draws(acc, d[nc:ne], layout.basis.n, evaluate, bands, band_pass, sub)
         del d
-    return np.sqrt(acc / draws), {k: np.sqrt(v / draws) for k, v in acc_b.items()}, acc_border / draws
+    out = {k: np.sqrt(v / draws) for k, v in acc.items()}
+    return out.pop("all"), out, acc_border / draws
+
+
+def add_squared_draws(acc: dict, coeffs: np.ndarray, n_b: int, evaluate, bands: dict, band_pass, sub: int) -> None:
+    """Add the draws' squares on the output grid to ``acc`` ((n_s, 4) each): under ``"all"`` unfiltered (if
+    that key is there) and under each band's name band-passed; ``coeffs`` (4 n_b, k) the draws' coefficients in
+    id order, ``sub`` draws at a time (:func:`extra_sigma`'s and the band σ's)."""
+    for j0 in range(0, coeffs.shape[1], sub):
+        cj = coeffs[:, j0:j0 + sub]
+        k = cj.shape[1]
+        # the draws' coefficients side by side: (n_b, 4k), channel-major, so each call serves them all
+        x = evaluate(np.ascontiguousarray(cj).reshape(n_b, N_CHANNELS * k))
+        if "all" in acc:
+            acc["all"] += np.sum(x.reshape(len(x), N_CHANNELS, k) ** 2, axis=2)
+        for name, band in bands.items():
+            xb = band_pass(x, band)
+            acc[name] += np.sum(xb.reshape(len(xb), N_CHANNELS, k) ** 2, axis=2)
 
 
 

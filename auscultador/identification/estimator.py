@@ -375,6 +375,7 @@ class Identifier:
         self._attempt = (-1, 0)          # (iteration, try) of the nominal run under way (the test hook)
         self._lag_shift: np.ndarray | None = None     # (n,) see _lag_gradient
         self._delay_unclamped: float | None = None    # the last step's delay before _clamp_delay held it
+        self._retained_cache: tuple[np.ndarray, np.ndarray] | None = None    # (weights, R) (_noise_spectrum)
         #: set by :func:`identify` when it will estimate again if the encoder slipped: σ is then not computed
         self.slip_probe = False
         # the covariance each "auto" test read its parameters with, kept for σ once it holds them
@@ -1436,7 +1437,7 @@ class Identifier:
         # estimator's, not the iterate's: another factorization with the same weights (a pinned parameter
         # solved again, the next iterate's linearization) leaves the same, to the draws' scatter. Drawn anew
         # when the weights have moved (the noise's empirical-Bayes widening, the robust loss) by 2 % RMS.
-        kept = getattr(self, "_retained_cache", None)
+        kept = self._retained_cache
         retained = kept[1] if kept is not None and _weights_close(kept[0], weights) else None
         spectrum = coloured.noise_excess(self._full(system), self._last_layout, sensor, post, weights > 0,
                                          self.meas.dt,
@@ -2043,14 +2044,9 @@ def _band_sigma(system: BorderedBandedSystem, layout: Layout, s: np.ndarray, dra
             d_pos, _ = system.sample(rng, k)
             c_all = layout.by_id(d_pos)[2 * layout.n_t:layout.extra0]
             del d_pos
-        for j0 in range(0, c_all.shape[1], sub):
-            cj = np.ascontiguousarray(c_all[:, j0:j0 + sub])
-            k = cj.shape[1]
-            x = B @ cj.reshape(layout.basis.n, N_CHANNELS * k)          # (len(s), 4k)
-            for name, band in BANDS.items():
-                xb = band_pass(s, x, band)
-                acc[name] += np.sum(xb.reshape(len(s), N_CHANNELS, k) ** 2, axis=2)
-            done += k
+        coloured.add_squared_draws(acc, c_all, layout.basis.n, lambda c: B @ c, BANDS,
+                                   lambda x, band: band_pass(s, x, band), sub)
+        done += k
     return {name: np.sqrt(v / draws) for name, v in acc.items()}
 
 

@@ -325,10 +325,8 @@ class FrontalSystem:
 
     def sample(self, rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
         """``k`` draws (x (n_A, k) in position order, y (m, k)) from N(0, A⁻¹)."""
-        lay = self.layout
-        with threadpool_limits(**_ONE_THREAD):
-            x = self._back(rng.standard_normal((self.n, k)))
-        return x[lay.order], x[lay.n_A:]
+        x = self.sample_ids(rng, k)
+        return x[self.layout.order], x[self.layout.n_A:]
 
     def sample_ids(self, rng: np.random.Generator, k: int) -> np.ndarray:
         """``k`` draws from N(0, A⁻¹), (n, k) in id order, one set of columns alive (no copies into position
