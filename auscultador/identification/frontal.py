@@ -38,6 +38,8 @@ from .spill import Spill
 
 #: Knots of a margin coefficient step (only the prior sees them).
 _MARGIN_KNOTS = 8
+#: The integer type of the priors' entries' ids and steps.
+_ID = np.int32
 
 
 @dataclass
@@ -122,7 +124,9 @@ class FrontalEquations(BorderRows):
     def add_precision(self, ids: np.ndarray, Q, current: np.ndarray) -> None:
         """A Gaussian prior ½ (x + δ)ᵀ Q (x + δ) on band unknowns ``ids`` (Q sparse) at values ``current``."""
         Qc = sps.coo_matrix(Q)
-        ids = np.asarray(ids)
+        # 32-bit ids: a 2 km run's priors hold millions of entries, kept until the factorization (their
+        # ids count the unknowns, far below 2³¹)
+        ids = np.asarray(ids).astype(_ID, copy=False)
         self.sparse.append((ids[Qc.row], ids[Qc.col], Qc.data.astype(float)))
         np.add.at(self.g, ids, -(Q @ np.asarray(current, dtype=float)))
 
@@ -205,8 +209,11 @@ class FrontalEquations(BorderRows):
             ri = np.concatenate([s[0] for s in self.sparse])
             ci = np.concatenate([s[1] for s in self.sparse])
         else:
-            ri = ci = np.zeros(0, dtype=np.int64)
-        sstep = np.maximum(home[ri], home[ci]) if ri.size else np.zeros(0, dtype=np.int64)
+            ri = ci = np.zeros(0, dtype=_ID)
+        home_id = home.astype(_ID)          # the unknowns' steps: the entries' gathered in 32 bits too
+        sstep = home_id[ri]
+        np.maximum(sstep, home_id[ci], out=sstep)
+        del home_id
         np.minimum.at(first, ri, sstep)
         np.maximum.at(last, ri, sstep)
         np.minimum.at(first, ci, sstep)
