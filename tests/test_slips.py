@@ -1,27 +1,47 @@
-"""The slip detector (identification/slips.py) on residuals made by hand: a box in the integrated imu_ax residual
-is a slip where the vehicle runs steadily, and not in a ramp (where a delay left in the model makes one too)."""
+"""The slip detector (identification/slips.py) on residuals made by hand: the predicted imu_ax's pulses of an
+encoder reading that slips (its spline's smoothed acceleration) are a slip where the vehicle runs steadily, in
+white or coloured noise, and a box in a ramp is not (a delay left in the model makes one there)."""
 
 import numpy as np
+from scipy.signal import butter, lfilter
 
 from auscultador.identification.slips import Slip, find_slips, undo_slips
+from auscultador.track.splines import SplineBasis
 
 
-def _record(ramp_box: bool, seed: int = 0):
+def _spline_acceleration(t, reading, spacing=0.1):
+    """The encoder's smoothed acceleration, as the estimator drives the vehicle by it (encoder_spline)."""
+    basis = SplineBasis(t[0], t[-1], spacing)
+    return basis.evaluate(basis.fit(t, reading), t, 2)[:, 0]
+
+
+def _record(ramp_box: bool, seed: int = 0, speed: float = 1.2, ratio: float = 0.015, at=(10.0, 10.6),
+            length: float = 20.0, white: float = 0.02):
     dt = 0.01
-    t = np.arange(0.0, 20.0, dt)
-    v = np.clip(t / 2.0, 0.0, 1.0) * 1.2              # a 2 s ramp to 1.2 m/s
-    acc = np.where(t < 2.0, 0.6, 0.0)
+    t = np.arange(0.0, length, dt)
+    v = np.clip(t / 2.0, 0.0, 1.0) * speed              # a 2 s ramp to cruise
+    acc = np.where(t < 2.0, speed / 2.0, 0.0)
     enc = np.cumsum(v) * dt
     rng = np.random.default_rng(seed)
-    res = 0.02 * rng.standard_normal(len(t))          # the accelerometer's white noise, m/s²
-    box = np.zeros(len(t))
+    res = white * rng.standard_normal(len(t))         # the accelerometer's white noise, m/s²
     if ramp_box:
-        box[(t > 0.0) & (t < 2.0)] = -0.01 * 0.6      # a 10 ms delay left in the ramp: −τ a
+        # a 10 ms delay left in the ramp: −τ a, a box in the integrated residual
+        box = np.where((t > 0.0) & (t < 2.0), -0.01 * speed / 2.0, 0.0)
+        res = res + np.gradient(box, dt)
     else:
-        box[(t > 10.0) & (t < 10.6)] = -0.015 * 1.2   # a +1.5 % slip at cruise: −r v
-    # the residual's integral is the box: its derivative, pulses at the edges
-    res = res + np.gradient(box, dt)
+        # the wheel reads (1 + ratio) times the advance over the episode: the predicted imu_ax (the reading's
+        # smoothed acceleration) has the episode's pulses, the accelerometer none
+        inside = (t > at[0]) & (t < at[1])
+        read = np.cumsum(np.where(inside, 1.0 + ratio, 1.0) * v) * dt
+        res = res + _spline_acceleration(t, enc) - _spline_acceleration(t, read)
     return t, res, v, enc, acc
+
+
+def _coloured(n: int, seed: int, sigma: float, tau: float, dt: float = 0.01) -> np.ndarray:
+    """A first-order Gauss–Markov noise of standard deviation ``sigma`` and correlation time ``tau``."""
+    phi = np.exp(-dt / tau)
+    e = np.random.default_rng(seed).standard_normal(n) * sigma * np.sqrt(1 - phi**2)
+    return lfilter([1.0], [1.0, -phi], e)
 
 
 def test_a_box_at_cruise_is_a_slip_and_one_in_the_ramp_is_not():
@@ -50,6 +70,40 @@ def test_impacts_of_opposite_sign_are_not_a_slip():
     res[int(round(15.8 / 0.01))] -= 40 * 0.02
     (slip,) = find_slips(t, res, v, enc, acc)
     assert abs(slip.ratio - 0.015) < 3 * slip.ratio_sigma + 1e-3, slip
+
+
+def test_a_slip_in_a_coloured_residual_is_found_at_its_size():
+    """A 1.4 % slip at 0.7 m/s (9.8 mm/s) in an accelerometer residual whose noise is mostly coloured (a
+    Gauss–Markov part of 0.02 m/s² over 0.3 s on 0.01 white, like a world run with every imperfection): the
+    whitened detector finds it, at its size within its σ, and nothing where there is no slip (a plain window
+    difference of the integrated residual read that noise as 2.5 mm/s steps and found neither)."""
+    found = 0
+    for seed in range(4):
+        t, res, v, enc, acc = _record(False, seed=seed, speed=0.7, ratio=0.014, at=(20.0, 20.5), length=40.0,
+                                      white=0.01)
+        noise = _coloured(len(t), 100 + seed, 0.02, 0.3)
+        slips = find_slips(t, res + noise, v, enc, acc)
+        for slip in slips:
+            assert abs(slip.t_start - 20.0) < 0.05 and abs(slip.t_end - 20.5) < 0.05, slip
+            assert abs(slip.ratio - 0.014) < 3 * slip.ratio_sigma + 5e-4, slip
+        found += len(slips)
+        quiet = 0.01 * np.random.default_rng(50 + seed).standard_normal(len(t)) + noise
+        assert find_slips(t, quiet, v, enc, acc) == []
+    assert found >= 3
+
+
+def test_impacts_in_a_smooth_residual_are_taken_out():
+    """A smooth residual (mostly coloured: the middle of three samples is their median more than half of the
+    time, where the impacts' robust scale was zero and they were kept) with two impacts of opposite sign 3.8 s
+    apart: no slip."""
+    t, res, v, enc, acc = _record(False, seed=1)
+    # a vibration's residual: white noise through a 2 Hz low-pass, 0.01 m/s²
+    b, a = butter(2, 2.0, fs=100.0)
+    res = lfilter(b, a, np.random.default_rng(7).standard_normal(len(t)))
+    res = 0.01 * res / res.std() + 1e-4 * np.random.default_rng(3).standard_normal(len(t))
+    res[int(round(12.0 / 0.01))] += 0.4
+    res[int(round(15.8 / 0.01))] -= 0.4
+    assert find_slips(t, res, v, enc, acc) == []
 
 
 def test_undoing_a_slip_gives_the_true_reading_back():

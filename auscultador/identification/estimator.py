@@ -1456,7 +1456,8 @@ class Identifier:
         w = self.weights[:, 0]
         ok = w > 0
         residual = np.where(ok, fit[1][:, 0] / np.where(ok, w, 1.0), np.nan)
-        return find_slips(self.meas.t, residual, self.encoder_jet[:, 1], self.encoder_jet[:, 0], self.encoder_jet[:, 2])
+        return find_slips(self.meas.t, residual, self.encoder_jet[:, 1], self.encoder_jet[:, 0], self.encoder_jet[:, 2],
+                          spacing=self.options.encoder_spacing)
 
     def _parameter_covariance(self, system, coloured: bool = True) -> np.ndarray:
         """The sensor parameters' posterior covariance (the border's), with what the noise's excess over the

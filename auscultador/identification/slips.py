@@ -6,15 +6,18 @@ position after it that neither carries: every feature behind the slip is then pl
 slipped over. The accelerometer along the track does not slip. The estimator drives the vehicle by the encoder, so
 at the slip's start its predicted imu_ax has a pulse the measured one has not (the encoder's speed jumps by r v),
 and the opposite pulse where it ends: integrated over time, the imu_ax residual is a box of height −r v over the
-slip. :func:`find_slips` finds those boxes (a step detector on the integrated residual, edges paired by sign) and
-:func:`undo_slips` takes each episode's excess out of the encoder's reading; :func:`~.estimator.identify` then
-estimates the corrected record again.
+slip. :func:`find_slips` finds those boxes: at every sample, the generalized least-squares amplitude of an
+edge's pulse (:func:`edge_template`, the encoder spline's own response to a speed step) under the residual's own
+noise (an autoregression fitted to it whitens both: a coloured or drifting accelerometer is not white), the
+largest amplitudes beyond a threshold as edges, neighbouring edges of opposite sign paired; :func:`undo_slips`
+takes each episode's excess out of the encoder's reading; :func:`~.estimator.identify` then estimates the
+corrected record again.
 
 Single-sample impacts are taken out of the residual first (two of opposite sign are a box too). The detector
 looks where the vehicle runs steadily (a ramp's residual has the same shape when a delay or a
 scale error is left, see :func:`find_slips`), and needs it to move at some speed (r v above the residual's noise:
-on the 40 m world runs a 1 % slip at 0.7 m/s is 7 mm/s against a noise of ~1 mm/s over the window) and an imu_ax
-that is not missing there.
+on the 40 m world runs a 1 % slip at 0.7 m/s is 7 mm/s against an edge's σ of ~1 mm/s, white or whitened) and an
+imu_ax that is not missing there.
 """
 
 from __future__ import annotations
@@ -23,17 +26,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Half-width of the step detector's windows, s (a slip's edge is spread by the encoder's smoothing, 0.1 s).
+#: Shortest episode, and the margin kept from the record's ends, s.
 WINDOW = 0.3
+#: An edge suppresses the detector's response within this of it, s (its side lobes).
+SUPPRESS = 0.2
+#: Phases of an edge against the encoder spline's knots its template is made for.
+PHASES = 10
+#: Order of the autoregression that whitens the residual before the edges are looked for.
+AR_ORDER = 20
 #: Edges are taken beyond this many robust σ of the detector.
 THRESHOLD = 6.0
-#: How far from an edge the box's level is read, s.
-GUARD = 0.12
 #: The steady running slips are looked for in: |acceleration| below this, m/s² (and how far from an episode's
 #: edges the encoder's own acceleration is read inside it, s: its spline spreads the slip's speed step).
 STEADY, EDGE = 0.05, 0.2
 #: A residual sample this many robust σ off its 3-sample running median is an impact, not a slip's edge.
 IMPACT = 8.0
+#: MAD of a white residual's deviations from its 3-sample running median over the MAD of the nonzero ones.
+_WHITE_MAD_RATIO = 0.458
 #: Longest episode, s, and least slip ratio reported.
 LONGEST, LEAST = 10.0, 0.002
 
@@ -54,7 +63,7 @@ class Slip:
 
 
 def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encoder: np.ndarray,
-               acceleration: np.ndarray | None = None) -> list[Slip]:
+               acceleration: np.ndarray | None = None, spacing: float = 0.1) -> list[Slip]:
     """Slip episodes in the imu_ax residual (measured − predicted, m/s², NaN where missing or rejected).
 
     Parameters
@@ -71,6 +80,9 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
         (n,) the encoder's smoothed acceleration, m/s²: episodes where the vehicle speeds up or slows down
         (beyond :data:`STEADY`) are not taken, because there a logger's delay or a scale error the fit left
         makes the same box (−τ a or −δκ a, a 10 ms delay in a 0.5 m/s² ramp reads as a 1.4 % slip).
+    spacing
+        The knot spacing of the encoder's spline, s (``IdentificationOptions.encoder_spacing``): it shapes an
+        edge's pulse in the residual (:func:`edge_template`).
     """
     t = np.asarray(t, dtype=float)
     n = len(t)
@@ -79,58 +91,152 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
     if n < 4 * m:
         return []
     r = _without_impacts(np.where(np.isfinite(residual_ax), residual_ax, 0.0))
-    v_gap = np.concatenate([[0.0], np.cumsum(r) * dt])[:n]      # the velocity the residual integrates to
-    c = np.concatenate([[0.0], np.cumsum(v_gap)])
+    step = _edge_amplitudes(t, r, spacing)                       # each sample's edge: the speed step there
     k = np.arange(m, n - m)
-    after = (c[k + m] - c[k]) / m
-    before = (c[k] - c[k - m]) / m
-    step = np.zeros(n)
-    step[k] = after - before                                     # the window's step of v_gap at k
+    step[:m] = step[n - m:] = 0.0
     scale = 1.4826 * np.median(np.abs(step[k] - np.median(step[k])))
     if not np.isfinite(scale) or scale <= 0:
         return []
+    # edges: the largest amplitudes beyond the threshold, each suppressing what lies within SUPPRESS s of it
+    # (the whitened matched filter's response to one edge has lobes of either sign beside its peak, up to half
+    # of it where the residual's noise is strongly coloured)
+    radius = max(int(round(SUPPRESS / dt)), 1)
+    candidates = np.flatnonzero(np.abs(step) > THRESHOLD * scale)
+    taken = np.zeros(n, dtype=bool)
     edges = []
-    over = np.abs(step) > THRESHOLD * scale
-    i = 0
-    while i < n:
-        if not over[i]:
-            i += 1
-            continue
-        j = i
-        while j < n and over[j]:
-            j += 1
-        peak = i + int(np.argmax(np.abs(step[i:j])))
-        edges.append(peak)
-        i = j
-    out = []
-    used = set()
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
-        if a in used or np.sign(step[a]) == np.sign(step[b]) or t[b] - t[a] > LONGEST or b - a < m:
-            continue
+    for c in candidates[np.argsort(-np.abs(step[candidates]), kind="stable")]:
+        if not taken[c]:
+            edges.append(int(c))
+            taken[max(c - radius, 0):c + radius + 1] = True
+    edges = sorted(_centre(step, c) for c in edges)
+    edge = max(int(round(EDGE / dt)), 1)
+
+    def episode(a: int, b: int) -> Slip | None:
+        """The episode between edges a and b, if they make one."""
+        if np.sign(step[a]) == np.sign(step[b]) or t[b] - t[a] > LONGEST or b - a < m:
+            return None
         v = float(np.median(speed[a:b + 1]))
         if v <= 0:
-            continue
-        if acceleration is not None and _unsteady(acceleration, a, b, m, max(int(round(EDGE / dt)), 1)):
-            continue
+            return None
+        if acceleration is not None and _unsteady(acceleration, a, b, m, edge):
+            return None
         if abs(step[a] + step[b]) > 0.5 * abs(step[a] - step[b]):
-            continue
-        # the box's height: −r v over the episode against the level on both sides, away from the edges (the
-        # encoder's smoothing spreads them); from the edges' steps alone when the episode is too short
-        g = max(int(round(GUARD / dt)), 1)
-        if b - a > 2 * g + 2 and a - g - m >= 0 and b + g + m <= n:
-            inside = v_gap[a + g:b - g].mean()
-            outside = 0.5 * (v_gap[a - g - m:a - g].mean() + v_gap[b + g:b + g + m].mean())
-            height = inside - outside
-        else:
-            height = 0.5 * (step[a] - step[b])
-        ratio = -height / v
+            return None
+        # the box's height −r v from the edges' amplitudes (each the generalized least-squares fit of its pulse
+        # under the residual's noise: the level of the integrated residual inside against outside, as read
+        # before, wanders with a coloured noise by several of the edges' σ)
+        ratio = -0.5 * (step[a] - step[b]) / v
         if abs(ratio) < LEAST:
-            continue
-        used.update((a, b))
-        excess = ratio / (1.0 + ratio) * float(encoder[b] - encoder[a])
-        out.append(Slip(t_start=float(t[a]), t_end=float(t[b]), ratio=float(ratio),
-                        ratio_sigma=float(scale / np.sqrt(2.0) / v), excess=float(excess)))
-    return out
+            return None
+        return Slip(t_start=float(t[a]), t_end=float(t[b]), ratio=float(ratio),
+                    ratio_sigma=float(scale / np.sqrt(2.0) / v),
+                    excess=float(ratio / (1.0 + ratio) * float(encoder[b] - encoder[a])))
+
+    # neighbouring edges paired so that the pairs' weaker edges are strongest in all (a stray edge next to an
+    # episode, a lobe or the noise, pairs with one of its edges only if that beats the episode's own pair)
+    pairs = [episode(a, b) for a, b in zip(edges[:-1], edges[1:], strict=False)]
+    weight = [0.0 if p is None else min(abs(step[a]), abs(step[b]))
+              for p, a, b in zip(pairs, edges[:-1], edges[1:], strict=False)]
+    best = [0.0] * (len(edges) + 1)           # best[i]: the best pairing of the first i edges
+    choice = [False] * (len(edges) + 1)
+    for i in range(2, len(edges) + 1):
+        take = best[i - 2] + weight[i - 2] if pairs[i - 2] is not None else -1.0
+        best[i], choice[i] = (take, True) if take > best[i - 1] else (best[i - 1], False)
+    out = []
+    i = len(edges)
+    while i >= 2:
+        if choice[i]:
+            out.append(pairs[i - 2])
+            i -= 2
+        else:
+            i -= 1
+    return out[::-1]
+
+
+def _centre(step: np.ndarray, peak: int) -> int:
+    """The sample at the centroid of the main lobe (the run of one sign) around ``peak``, weighted by the
+    amplitudes: the lobe is ~0.2 s wide and its noise moves its largest sample by a few samples."""
+    sign = np.sign(step[peak])
+    lo = hi = peak
+    while lo > 0 and np.sign(step[lo - 1]) == sign:
+        lo -= 1
+    while hi < len(step) - 1 and np.sign(step[hi + 1]) == sign:
+        hi += 1
+    # the lobe's upper half only: its tails meet the side lobes
+    idx = np.arange(lo, hi + 1)
+    w = np.abs(step[idx])
+    keep = w >= 0.5 * w.max()
+    return int(round(float(np.sum(idx[keep] * w[keep]) / np.sum(w[keep]))))
+
+
+def edge_template(dt: float, spacing: float, phase: float, half_width: float = 1.0) -> np.ndarray:
+    """The predicted imu_ax's pulse where the encoder's reading speeds up by 1 m/s (its smoothed acceleration,
+    :func:`~.estimator.encoder_spline`'s quintic least-squares spline with knots ``spacing`` s apart, the step
+    ``phase`` × ``spacing`` s after a knot), on samples ``dt`` apart from −``half_width`` to ``half_width`` s:
+    (2 m + 1,), area 1 m/s. A slip's edge in the fit's residual is −r v times it: the accelerometer reads no
+    such pulse."""
+    from ..track.splines import SplineBasis
+
+    m = int(round(half_width / dt))
+    x = np.arange(-m, m + 1) * dt
+    # fitted well beyond the window, so that the basis' clamped ends do not shape the pulse
+    k = int(np.ceil(3.0 * half_width / spacing)) + 1
+    basis = SplineBasis(-phase * spacing - k * spacing, -phase * spacing + k * spacing, spacing)
+    xf = np.arange(-int(np.floor(k * spacing / dt)), int(np.floor(k * spacing / dt)) + 1) * dt
+    c = basis.fit(xf, np.maximum(xf, 0.0))
+    return basis.evaluate(c, x, 2)[:, 0]
+
+
+def _whitener(r: np.ndarray) -> np.ndarray:
+    """The autoregression (order :data:`AR_ORDER`, Yule–Walker on the residual with its largest values clipped:
+    the edges themselves, what impacts are left) whose filter whitens ``r``: ``a`` with a[0] = 1."""
+    from scipy.linalg import solve_toeplitz
+
+    n = len(r)
+    p = min(AR_ORDER, n // 20)
+    x = r - np.median(r)
+    lim = 4.0 * 1.4826 * np.median(np.abs(x))
+    if p < 1 or not np.isfinite(lim) or lim <= 0:
+        return np.ones(1)
+    x = np.clip(x, -lim, lim)
+    acov = np.array([np.dot(x[:n - j], x[j:]) / n for j in range(p + 1)])
+    if acov[0] <= 0:
+        return np.ones(1)
+    try:
+        return np.r_[1.0, -solve_toeplitz(acov[:p], acov[1:p + 1])]
+    except np.linalg.LinAlgError:
+        return np.ones(1)
+
+
+def _edge_amplitudes(t: np.ndarray, r: np.ndarray, spacing: float) -> np.ndarray:
+    """(n,) at each sample, the speed step (m/s) an edge there would make: the generalized least-squares
+    amplitude of :func:`edge_template` (the knots' phase of that sample) in ``r``, under the residual's own
+    noise (:func:`_whitener` whitens both). The residual's noise is rarely white: a coloured or drifting
+    accelerometer puts most of its power below 1 Hz, where a plain window difference of the integrated residual
+    reads it as steps (on a world run with every imperfection at 0.7 m/s its robust σ was 2.5 mm/s against 0.9
+    with white noise, and both slips, 10 and 13 mm/s, were missed); whitened, the detector weighs each
+    frequency by what the noise leaves of it."""
+    from scipy.signal import fftconvolve, lfilter
+
+    n = len(t)
+    dt = float(t[1] - t[0])
+    a = _whitener(r)
+    u = lfilter(a, [1.0], r)
+    # the knots' phase of each sample, in PHASES bins (the estimator's spline has its knots from t[0])
+    phase = np.mod((t - t[0]) / spacing, 1.0)
+    bins = np.minimum((phase * PHASES).astype(int), PHASES - 1)
+    amp = np.zeros(n)
+    for b in np.unique(bins):
+        template = edge_template(dt, spacing, (b + 0.5) / PHASES)
+        half = len(template) // 2
+        g = lfilter(a, [1.0], np.r_[template, np.zeros(len(a) - 1)])
+        # Σ_i u[k − half + i] g[i]: u correlated with g, the template centred at k
+        full = fftconvolve(u, g[::-1], mode="full")
+        idx = np.flatnonzero(bins == b)
+        at = idx - half + len(g) - 1
+        ok = (at >= 0) & (at < len(full))
+        amp[idx[ok]] = full[at[ok]] / float(np.dot(g, g))
+    return amp
 
 
 def _without_impacts(r: np.ndarray) -> np.ndarray:
@@ -144,7 +250,14 @@ def _without_impacts(r: np.ndarray) -> np.ndarray:
 
     med = median_filter(r, size=3, mode="nearest")
     dev = r - med
-    scale = 1.4826 * np.median(np.abs(dev))
+    # the middle of three samples is their median a third of the time in white noise and more than half of it
+    # in a smooth coloured residual, whose MAD of dev is then zero (impacts were kept, on a world run with every
+    # imperfection, and two of them read as a slip): the MAD of the nonzero deviations, scaled to the MAD of
+    # all of them in white noise
+    moved = np.abs(dev[dev != 0])
+    if not moved.size:
+        return r
+    scale = 1.4826 * _WHITE_MAD_RATIO * np.median(moved)
     if not np.isfinite(scale) or scale <= 0:
         return r
     return np.where(np.abs(dev) > IMPACT * scale, med, r)
