@@ -89,7 +89,15 @@ class IdentificationOptions:
         The logger's delay ``imu_lag`` (above): ``True`` estimate it, ``False`` hold it at zero, ``"auto"``
         (default) estimate it and hold it at zero, converging again, unless it comes out at least
         ``delay_threshold`` σ above zero (one-sided: a filter delays, it never advances; on true sensors the
-        free delay reads below zero, by more the slower the run). The test is made once the delay itself has
+        free delay reads below zero, by more the slower the run). That bias is the encoder's count step: on a
+        noise-free 40 m world run at 0.7 m/s the free delay reads −4.7 ms with the vehicle file's 0.1 mm step and
+        +0.06 ms with none, −15.6 ms with a 1 mm step; it comes through imu_ax (the same run without imu_ax:
+        −0.8 ms), whose delay signal (the jerk times the delay, ~5e-4 m/s²) is the size of what the quantized
+        reading leaves in the smoothed advance's acceleration (3e-4 m/s² RMS). Neither the advance's knot
+        spacing (0.2 s: unbiased at 0.1 mm, −6 ms at 1 mm) nor leaving imu_ax's delay column out (+3.8 ms on
+        true sensors, then taken as a delay) removes it; the held delay is unaffected (cross level 0.0040 mm
+        with the 0.1 mm step, 0.0041 with 1 mm), the anti-alias world's true 10 ms reads 3.8 / 7.6 / 7.8 ms at
+        0.7 / 1.2 / 1.8 m/s. The test is made once the delay itself has
         settled (its last step under a quarter of its σ) or at convergence; a pin at convergence is solved on
         the same linearization, without a further iteration.
     undo_slips
