@@ -390,6 +390,7 @@ def run_world(sim: dict, world_name: str, folder: Path, verbose: bool = False) -
     rec["encoder_test"] = stats.get("encoder")
     rec["delay_test"] = stats.get("delay")
     rec["encoder_slips"] = stats.get("encoder_slips")
+    rec["slip_passes"] = stats.get("slip_passes")
     rec["slips_true"] = [{"t_start": t0_, "duration": d_, "ratio": r_} for t0_, d_, r_ in out.events.get("slip", [])]
     rec["drift_rate"] = stats.get("bias_drift_rate")
     # the world's drift as realized (its increments' RMS per √s), what an estimated rate is compared with

@@ -116,3 +116,15 @@ def test_undoing_a_slip_gives_the_true_reading_back():
     back = undo_slips(t, read, [episode])
     assert np.abs(back - true).max() < 1e-9
     assert np.abs(read - true).max() > 0.014
+
+
+def test_a_slip_found_again_where_one_was_is_composed_with_it():
+    """What a first ratio left, found in the estimate without it, is the same episode: the ratios compose."""
+    from auscultador.identification.slips import merge_slips
+
+    first = Slip(t_start=10.0, t_end=10.5, ratio=0.012, ratio_sigma=0.001, excess=0.007)
+    rest = Slip(t_start=10.02, t_end=10.49, ratio=0.003, ratio_sigma=0.001, excess=0.0018)
+    other = Slip(t_start=30.0, t_end=30.5, ratio=-0.01, ratio_sigma=0.001, excess=-0.006)
+    (both, far) = merge_slips([first], [other, rest])
+    assert (both.t_start, both.t_end) == (10.0, 10.5) and far is other
+    assert abs(both.ratio - (1.012 * 1.003 - 1)) < 1e-12 and abs(both.excess - 0.0088) < 1e-12

@@ -76,7 +76,7 @@ from .problem import (
 )
 from .rest import Elimination, FullSystem, NodeRows, RestGroups, rest_plan
 from .result import BANDS, IdentificationResult, band_pass
-from .slips import Slip, find_slips, undo_slips
+from .slips import Slip, find_slips, merge_slips, undo_slips
 from .spill import Spill, bounded_heap
 
 logger = logging.getLogger(__name__)
@@ -246,6 +246,9 @@ class _State:
 #: short, and cross level 0.0092 → 0.0129 mm at 1.8 m/s), and the slipped run costs 0.19–0.25 s/m instead of
 #: 0.26–0.40.
 SLIP_PROBE_STEP = 1
+#: Estimates with the slips found so far taken out that look for more (:func:`identify`): on a world run at
+#: 1.8 m/s with every imperfection, the first estimate's second step showed one slip of two.
+SLIP_PASSES = 3
 
 
 class Identifier:
@@ -2159,13 +2162,23 @@ def identify(measurements: str | Path | Measurements, track: str | Path, start: 
     ident.slip_probe = options.undo_slips
     result = ident.run()
     if options.undo_slips:
-        slips = ident.encoder_slips()
-        if slips:
+        found, slips = ident.encoder_slips(), []
+        enc = meas.channels["encoder"]
+        passes = 0
+        while found:
             logger.warning("the encoder slipped: %s; estimating again with the slips taken out of its reading",
                            "; ".join(f"{1e2 * x.ratio:+.2f} ± {1e2 * x.ratio_sigma:.2f} % over t = {x.t_start:.2f} .. "
-                                     f"{x.t_end:.2f} s ({1e3 * x.excess:+.1f} mm)" for x in slips))
-            enc = undo_slips(meas.t, meas.channels["encoder"], slips)
+                                     f"{x.t_end:.2f} s ({1e3 * x.excess:+.1f} mm)" for x in found))
+            enc = undo_slips(meas.t, enc, found)
+            slips = merge_slips(slips, found)
             fixed = Measurements(t=meas.t, channels={**meas.channels, "encoder": enc}, source=meas.source)
-            result = Identifier(vehicle, design, start, fixed, options, source=folder, marks=marks).run()
+            passes += 1
+            # the estimate without them looks again (a slip the first estimate's second step did not show yet,
+            # what a ratio read short left), up to SLIP_PASSES times
+            ident = Identifier(vehicle, design, start, fixed, options, source=folder, marks=marks)
+            ident.slip_probe = passes < SLIP_PASSES
+            result = ident.run()
+            found = ident.encoder_slips() if ident.slip_probe else []
         result.stats["encoder_slips"] = [x.as_dict() for x in slips]
+        result.stats["slip_passes"] = passes
     return result

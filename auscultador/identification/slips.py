@@ -22,23 +22,25 @@ imu_ax that is not missing there.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
 
+logger = logging.getLogger(__name__)
+
 #: Shortest episode, and the margin kept from the record's ends, s.
 WINDOW = 0.3
-#: An edge suppresses the detector's response within this of it, s (its side lobes).
-SUPPRESS = 0.2
+#: An edge's response: its main lobe within NEAR s of it, its side lobes within SUPPRESS s and less than LOBE of it.
+NEAR, SUPPRESS, LOBE = 0.15, 0.4, 0.6
 #: Phases of an edge against the encoder spline's knots its template is made for.
 PHASES = 10
 #: Order of the autoregression that whitens the residual before the edges are looked for.
 AR_ORDER = 20
 #: Edges are taken beyond this many robust σ of the detector.
 THRESHOLD = 6.0
-#: The steady running slips are looked for in: |acceleration| below this, m/s² (and how far from an episode's
-#: edges the encoder's own acceleration is read inside it, s: its spline spreads the slip's speed step).
-STEADY, EDGE = 0.05, 0.2
+#: The steady running slips are looked for in: |acceleration| below this, m/s².
+STEADY = 0.05
 #: A residual sample this many robust σ off its 3-sample running median is an impact, not a slip's edge.
 IMPACT = 8.0
 #: MAD of a white residual's deviations from its 3-sample running median over the MAD of the nonzero ones.
@@ -97,19 +99,26 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
     scale = 1.4826 * np.median(np.abs(step[k] - np.median(step[k])))
     if not np.isfinite(scale) or scale <= 0:
         return []
-    # edges: the largest amplitudes beyond the threshold, each suppressing what lies within SUPPRESS s of it
-    # (the whitened matched filter's response to one edge has lobes of either sign beside its peak, up to half
-    # of it where the residual's noise is strongly coloured)
-    radius = max(int(round(SUPPRESS / dt)), 1)
+    # edges: the largest amplitudes beyond the threshold; within SUPPRESS s of an edge, what is less than LOBE
+    # of it is its response's lobe, not an edge (the whitened matched filter's response to one edge has lobes
+    # of either sign beside its peak: a third of a 25 σ edge's is beyond the threshold with white noise, half
+    # of it where the noise is coloured), and what is closer than NEAR s is its main lobe
+    radius, near = max(int(round(SUPPRESS / dt)), 1), max(int(round(NEAR / dt)), 1)
     candidates = np.flatnonzero(np.abs(step) > THRESHOLD * scale)
-    taken = np.zeros(n, dtype=bool)
     edges = []
     for c in candidates[np.argsort(-np.abs(step[candidates]), kind="stable")]:
-        if not taken[c]:
-            edges.append(int(c))
-            taken[max(c - radius, 0):c + radius + 1] = True
-    edges = sorted(_centre(step, c) for c in edges)
-    edge = max(int(round(EDGE / dt)), 1)
+        if any(abs(c - e) <= near or (abs(c - e) <= radius and abs(step[c]) < LOBE * abs(step[e])) for e in edges):
+            continue
+        edges.append(int(c))
+    # each edge placed at the centroid of its main lobe (the noise moves its largest sample by a few samples),
+    # its amplitude the largest one's (the filter's amplitude away from the peak is short by the template's
+    # autocorrelation there: 7 % two samples off)
+    peaks = {_centre(step, c): float(step[c]) for c in edges}
+    edges = sorted(peaks)
+    step = np.zeros(n)
+    step[edges] = [peaks[e] for e in edges]
+    logger.debug("slip detector: edge σ %.3g mm/s, edges %s", 1e3 * scale,
+                 ", ".join(f"{t[e]:.2f} s {step[e] / scale:+.1f}σ" for e in edges))
 
     def episode(a: int, b: int) -> Slip | None:
         """The episode between edges a and b, if they make one."""
@@ -118,14 +127,15 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
         v = float(np.median(speed[a:b + 1]))
         if v <= 0:
             return None
-        if acceleration is not None and _unsteady(acceleration, a, b, m, edge):
-            return None
         if abs(step[a] + step[b]) > 0.5 * abs(step[a] - step[b]):
             return None
         # the box's height −r v from the edges' amplitudes (each the generalized least-squares fit of its pulse
         # under the residual's noise: the level of the integrated residual inside against outside, as read
         # before, wanders with a coloured noise by several of the edges' σ)
-        ratio = -0.5 * (step[a] - step[b]) / v
+        height = 0.5 * (step[a] - step[b])
+        if acceleration is not None and _unsteady(acceleration, speed, a, b, m, dt):
+            return None
+        ratio = -height / v
         if abs(ratio) < LEAST:
             return None
         return Slip(t_start=float(t[a]), t_end=float(t[b]), ratio=float(ratio),
@@ -135,6 +145,7 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
     # neighbouring edges paired so that the pairs' weaker edges are strongest in all (a stray edge next to an
     # episode, a lobe or the noise, pairs with one of its edges only if that beats the episode's own pair)
     pairs = [episode(a, b) for a, b in zip(edges[:-1], edges[1:], strict=False)]
+    logger.debug("slip detector: pairs %s", pairs)
     weight = [0.0 if p is None else min(abs(step[a]), abs(step[b]))
               for p, a, b in zip(pairs, edges[:-1], edges[1:], strict=False)]
     best = [0.0] * (len(edges) + 1)           # best[i]: the best pairing of the first i edges
@@ -263,15 +274,36 @@ def _without_impacts(r: np.ndarray) -> np.ndarray:
     return np.where(np.abs(dev) > IMPACT * scale, med, r)
 
 
-def _unsteady(acceleration: np.ndarray, a: int, b: int, m: int, edge: int) -> bool:
+def _unsteady(acceleration: np.ndarray, speed: np.ndarray, a: int, b: int, m: int, dt: float) -> bool:
     """Whether the vehicle speeds up or slows down around or during the episode a … b: the encoder's
-    acceleration over the windows before and after it and inside it, ``edge`` samples away from its edges (there
-    the slip itself moves the encoder's speed, smoothed over its spline's knots)."""
+    acceleration over the windows of ``m`` samples before and after it (``m`` away from its edges, beyond its
+    own pulses), and its speed's change from the one window to the other against :data:`STEADY` over that
+    time. Not the acceleration inside: the episode's own edges ring there (at 1.8 m/s a 1.6 % slip's spline
+    rings 0.05 m/s² 0.2 s from its edges, which held a true slip for a ramp)."""
     n = len(acceleration)
-    parts = [acceleration[max(a - 2 * m, 0):max(a - m, 0)], acceleration[min(b + m, n):b + 2 * m],
-             acceleration[a + edge:max(b - edge, a + edge)]]
-    seen = np.concatenate(parts)
-    return bool(seen.size) and float(np.abs(seen).max()) > STEADY
+    before, after = slice(max(a - 2 * m, 0), max(a - m, 0)), slice(min(b + m, n), min(b + 2 * m, n))
+    seen = np.concatenate([acceleration[before], acceleration[after]])
+    if seen.size and float(np.abs(seen).max()) > STEADY:
+        return True
+    if before.stop > before.start and after.stop > after.start:
+        span = 0.5 * (after.start + after.stop - before.start - before.stop) * dt      # s between them
+        return abs(float(np.median(speed[after]) - np.median(speed[before]))) > STEADY * span
+    return False
+
+
+def merge_slips(known: list[Slip], new: list[Slip]) -> list[Slip]:
+    """``known`` with ``new`` added: a new episode that overlaps a known one (what the known one's ratio left,
+    found in the estimate without it) is composed with it, (1 + r) (1 + r'), the known one's times kept."""
+    out = list(known)
+    for s in new:
+        for i, k in enumerate(out):
+            if s.t_start < k.t_end and k.t_start < s.t_end:
+                out[i] = Slip(t_start=k.t_start, t_end=k.t_end, ratio=(1 + k.ratio) * (1 + s.ratio) - 1,
+                              ratio_sigma=s.ratio_sigma, excess=k.excess + s.excess)
+                break
+        else:
+            out.append(s)
+    return sorted(out, key=lambda x: x.t_start)
 
 
 def undo_slips(t: np.ndarray, encoder: np.ndarray, slips: list[Slip]) -> np.ndarray:
