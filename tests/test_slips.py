@@ -128,17 +128,3 @@ def test_a_slip_found_again_where_one_was_is_composed_with_it():
     (both, far) = merge_slips([first], [other, rest])
     assert (both.t_start, both.t_end) == (10.0, 10.5) and far is other
     assert abs(both.ratio - (1.012 * 1.003 - 1)) < 1e-12 and abs(both.excess - 0.0088) < 1e-12
-
-
-def test_what_is_left_of_a_known_slip_is_read_below_the_threshold():
-    """A 0.15 % slip left at a known episode (a first ratio read short) is far below the detector's 6 σ
-    (1.8 mm/s against an edge σ of ~0.9): found only as the known episode's rest, at its size within its σ;
-    nothing where none is left."""
-    t, res, v, enc, acc = _record(False, seed=4, ratio=0.0015)
-    assert find_slips(t, res, v, enc, acc) == []
-    known = (Slip(t_start=10.0, t_end=10.6, ratio=0.0135, ratio_sigma=0.0004, excess=0.0097),)
-    (rest,) = find_slips(t, res, v, enc, acc, known=known)
-    assert (rest.t_start, rest.t_end) == (10.0, 10.6)
-    assert abs(rest.ratio - 0.0015) < 3 * rest.ratio_sigma, rest
-    t, res, v, enc, acc = _record(False, seed=4, ratio=0.0)
-    assert find_slips(t, res, v, enc, acc, known=known) == []

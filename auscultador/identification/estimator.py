@@ -381,8 +381,6 @@ class Identifier:
         self._retained_cache: tuple[np.ndarray, np.ndarray] | None = None    # (weights, R) (_noise_spectrum)
         #: set by :func:`identify` when it will estimate again if the encoder slipped: σ is then not computed
         self.slip_probe = False
-        #: episodes already taken out of the reading (:func:`identify`): what is left of them is looked for too
-        self.known_slips: list[Slip] = []
         # the covariance each "auto" test read its parameters with, kept for σ once it holds them
         # (:meth:`_pinned_sigma`)
         self._pin_covariance: dict[tuple[int, ...], np.ndarray] = {}
@@ -1462,7 +1460,7 @@ class Identifier:
         ok = w > 0
         residual = np.where(ok, fit[1][:, 0] / np.where(ok, w, 1.0), np.nan)
         return find_slips(self.meas.t, residual, self.encoder_jet[:, 1], self.encoder_jet[:, 0], self.encoder_jet[:, 2],
-                          spacing=self.options.encoder_spacing, known=tuple(self.known_slips))
+                          spacing=self.options.encoder_spacing)
 
     def _parameter_covariance(self, system, coloured: bool = True) -> np.ndarray:
         """The sensor parameters' posterior covariance (the border's), with what the noise's excess over the
@@ -2179,7 +2177,6 @@ def identify(measurements: str | Path | Measurements, track: str | Path, start: 
             # what a ratio read short left), up to SLIP_PASSES times
             ident = Identifier(vehicle, design, start, fixed, options, source=folder, marks=marks)
             ident.slip_probe = passes < SLIP_PASSES
-            ident.known_slips = slips
             result = ident.run()
             found = ident.encoder_slips() if ident.slip_probe else []
         result.stats["encoder_slips"] = [x.as_dict() for x in slips]

@@ -45,8 +45,6 @@ STEADY = 0.05
 IMPACT = 8.0
 #: MAD of a white residual's deviations from its 3-sample running median over the MAD of the nonzero ones.
 _WHITE_MAD_RATIO = 0.458
-#: What is left of a known episode is an episode when it is this many of its σ.
-KNOWN_Z = 2.0
 #: Longest episode, s, and least slip ratio reported.
 LONGEST, LEAST = 10.0, 0.002
 
@@ -67,7 +65,7 @@ class Slip:
 
 
 def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encoder: np.ndarray,
-               acceleration: np.ndarray | None = None, spacing: float = 0.1, known: tuple = ()) -> list[Slip]:
+               acceleration: np.ndarray | None = None, spacing: float = 0.1) -> list[Slip]:
     """Slip episodes in the imu_ax residual (measured − predicted, m/s², NaN where missing or rejected).
 
     Parameters
@@ -87,10 +85,6 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
     spacing
         The knot spacing of the encoder's spline, s (``IdentificationOptions.encoder_spacing``): it shapes an
         edge's pulse in the residual (:func:`edge_template`).
-    known
-        Episodes already taken out of the reading: what is left of each at its own edges (the fit takes up a
-        tenth of an edge's pulse before its residual is read, so a first ratio reads short) is returned as an
-        episode too when it is :data:`KNOWN_Z` of its σ, however far below the detector's threshold.
     """
     t = np.asarray(t, dtype=float)
     n = len(t)
@@ -119,7 +113,6 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
     # each edge placed at the centroid of its main lobe (the noise moves its largest sample by a few samples),
     # its amplitude the largest one's (the filter's amplitude away from the peak is short by the template's
     # autocorrelation there: 7 % two samples off)
-    raw = step
     peaks = {_centre(step, c): float(step[c]) for c in edges}
     edges = sorted(peaks)
     step = np.zeros(n)
@@ -168,24 +161,7 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
             i -= 2
         else:
             i -= 1
-    out = out[::-1]
-    for s in known:
-        a, b = (int(np.clip(round((x - t[0]) / dt), 0, n - 1)) for x in (s.t_start, s.t_end))
-        if b - a < m or a < m or b >= n - m:
-            continue
-        # the amplitudes at the known edges: the filter's peak within a few samples of each
-        near = max(int(round(0.03 / dt)), 1)
-        amp_a = raw[a - near:a + near + 1][np.argmax(np.abs(raw[a - near:a + near + 1]))]
-        amp_b = raw[b - near:b + near + 1][np.argmax(np.abs(raw[b - near:b + near + 1]))]
-        v = float(np.median(speed[a:b + 1]))
-        if v <= 0 or any(x.t_start < s.t_end and s.t_start < x.t_end for x in out):
-            continue
-        ratio = -0.5 * (amp_a - amp_b) / v
-        sigma = scale / np.sqrt(2.0) / v
-        if abs(ratio) > KNOWN_Z * sigma:
-            out.append(Slip(t_start=s.t_start, t_end=s.t_end, ratio=float(ratio), ratio_sigma=float(sigma),
-                            excess=float(ratio / (1.0 + ratio) * float(encoder[b] - encoder[a]))))
-    return sorted(out, key=lambda x: x.t_start)
+    return out[::-1]
 
 
 def _centre(step: np.ndarray, peak: int) -> int:
