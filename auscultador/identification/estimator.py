@@ -381,6 +381,7 @@ class Identifier:
         self._retained_cache: tuple[np.ndarray, np.ndarray] | None = None    # (weights, R) (_noise_spectrum)
         #: set by :func:`identify` when it will estimate again if the encoder slipped: σ is then not computed
         self.slip_probe = False
+        self._slips_of: tuple | None = None       # (the fit, its slips): encoder_slips of that fit
         # the covariance each "auto" test read its parameters with, kept for σ once it holds them
         # (:meth:`_pinned_sigma`)
         self._pin_covariance: dict[tuple[int, ...], np.ndarray] = {}
@@ -1456,11 +1457,16 @@ class Identifier:
         fit = getattr(self, "_last_fit", None)
         if fit is None:
             return []
+        if self._slips_of is not None and self._slips_of[0] is fit:
+            # asked again of the same fit (the probe at the run's end, then identify)
+            return list(self._slips_of[1])
         w = self.weights[:, 0]
         ok = w > 0
         residual = np.where(ok, fit[1][:, 0] / np.where(ok, w, 1.0), np.nan)
-        return find_slips(self.meas.t, residual, self.encoder_jet[:, 1], self.encoder_jet[:, 0], self.encoder_jet[:, 2],
-                          spacing=self.options.encoder_spacing)
+        slips = find_slips(self.meas.t, residual, self.encoder_jet[:, 1], self.encoder_jet[:, 0],
+                           self.encoder_jet[:, 2], spacing=self.options.encoder_spacing)
+        self._slips_of = (fit, slips)
+        return list(slips)
 
     def _parameter_covariance(self, system, coloured: bool = True) -> np.ndarray:
         """The sensor parameters' posterior covariance (the border's), with what the noise's excess over the
