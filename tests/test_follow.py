@@ -140,7 +140,8 @@ def test_follow_writes_rows_behind_the_vehicle_while_the_file_grows_then_the_who
     for th in threads:
         th.start()
     code = _cli(["identify", "--follow", "--measurements", grow, "--track", record["design"], "--start", "0.5",
-                 "--out", tmp_path / "est.csv", "--lag", "0.3", "--every", "0.6", "--idle", "1.5", "--quiet"])
+                 "--out", tmp_path / "est.csv", "--lag", "0.3", "--every", "0.6", "--idle", "1.5", "--quiet",
+                 "--burn-in", "0.5", "--pace", "0"])
     done.set()
     for th in threads:
         th.join()
@@ -160,6 +161,7 @@ def test_follow_writes_rows_behind_the_vehicle_while_the_file_grows_then_the_who
     follow = json.loads((tmp_path / "est.csv.json").read_text())["stats"]["follow"]
     ups = [u for u in follow["updates"] if u["rows"]]
     assert ups and all(u["handed_to"] <= u["s_vehicle"] - 0.3 + 1e-9 for u in ups)
+    assert "window" in [u["kind"] for u in follow["updates"]], follow["updates"]
     assert not list(tmp_path.glob(".follow-*"))           # the scratch folder is gone
 
 
@@ -216,3 +218,116 @@ def test_an_update_that_fails_is_skipped_and_the_following_goes_on(tmp_path):
     assert len(calls) >= 3 and len(got) == len(calls) - 1         # the failed one wrote nothing, the rest went on
     s = np.concatenate([u.s for u in got])
     assert np.all(np.diff(s) > 0)
+
+
+# ---- windows: an update whose cost does not grow with the record -----------------------------------------------
+def _carry(meas: Measurements, start: float) -> dict:
+    from auscultador.identification import sensor_model as sm
+
+    params = np.zeros(sm.N_PARAMETERS)
+    params[sm.I_ENC_SCALE] = 1.0
+    return {"t": meas.t, "bias": np.zeros((len(meas.t), 7)), "params": params,
+            "param_sigma": np.zeros(sm.N_PARAMETERS), "free": np.zeros(sm.N_PARAMETERS, bool), "start": start}
+
+
+def _stand_in_carrying(meas: Measurements, start: float = 0.5) -> IdentificationResult:
+    """:func:`_stand_in` from ``start`` (rows from the rear wheels, 0.1 m behind G2), with a carry."""
+    s = np.round(np.arange(start - 0.1, start + 0.17 + Follower.advance(meas) + 1e-9, 0.01), 2)
+    return IdentificationResult(s=s, irregularities=np.tile(s[:, None], 4), stats={"converged": True},
+                                sigma=np.full((len(s), 4), 1e-4), carry=_carry(meas, start))
+
+
+def test_later_updates_are_windows_starting_burn_in_behind_the_last_row_handed_on():
+    from auscultador.identification import sensor_model as sm
+
+    windows = []
+
+    def window(meas, start, prior):
+        windows.append((start, len(meas.t), prior))
+        return _stand_in_carrying(meas, start)
+
+    f = Follower(_stand_in_carrying, lag=0.5, every=0.25, calibration_length=1.0, window=window, burn_in=1.0,
+                 pace=0.0)
+    handed = []
+    for n in range(200, 2000, 25):
+        m = _prefix(n)
+        if f.due(m):
+            before = f.handed_to
+            u = f.update(m)
+            if u.kind == "window":
+                start, rows, prior = windows[-1]
+                # the window starts where G2 was burn_in behind the last row handed on (the stand-in's encoder
+                # reads true: G2 at 0.5 + the advance), a sample's step apart
+                assert start == pytest.approx(before - 1.0, abs=0.011)
+                assert prior.mean[sm.I_ENC_SCALE] == 1.0 and not prior.free[sm.I_ENC_SCALE]   # carried, held
+            handed.append(u.s)
+    kinds = [u["kind"] for u in f.updates]
+    assert kinds[0] == "prefix" and kinds.count("window") >= 10
+    s = np.concatenate(handed)
+    assert np.all(np.diff(s) > 0) and np.allclose(np.diff(s), 0.01)        # in order, none twice, none skipped
+    # a window spans burn_in + lag + what was driven since the last update, however long the record is
+    spans = [rows for _, rows, _ in windows]
+    assert max(spans) <= (1.0 + 0.5 + 0.25 + 0.3) * 100 and max(spans[-5:]) <= max(spans[:5]) + 30
+
+
+def test_kept_up_means_the_updates_cost_does_not_grow():
+    f = Follower(_stand_in, lag=0.5, every=0.25, pace=2.0)
+    f.updates = [{"margin": m} for m in (1.0, 2.1, 1.9, 2.0, 2.2, 1.95)]
+    assert f.summary()["kept_up"] and not f.falling_behind()
+    # a prefix's cost grows with the record: each update takes longer than the last, its margin falls short
+    f.updates = [{"margin": m} for m in (1.0, 1.5, 1.4, 1.3, 1.2, 1.1)]
+    assert not f.summary()["kept_up"] and f.falling_behind()
+
+
+@pytest.fixture(scope="module")
+def long_record(tmp_path_factory, vehicle):
+    """A noisy 13 m run on a curved 16 m track: long enough for a window to start well past the calibration."""
+    root = tmp_path_factory.mktemp("follow_long")
+    design = curved_design(16.0, s_curve=8.0)
+    s = design[:, 0]
+    irr = sine_irregularities(s)
+    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
+    meas, folder, _, _ = simulated_record(root, vehicle, design, irr, smooth_start_profile(14.0, 1.0, 1.5, 0.5))
+    return Measurements.from_csv(meas), folder
+
+
+def test_a_window_agrees_with_the_whole_record_once_past_its_start(long_record, vehicle):
+    """A window of the record from t = 6 s, started from a 9 s prefix's posterior, against the whole record's
+    estimate of the same data: cross level and gauge within a fraction of σ from a metre past the window's start,
+    σ the whole record's within 15 %. With the vehicle file's prior instead, cross level is off by several σ (a
+    window has no calibration section: the inclinometer's bias and a constant cross level trade)."""
+    from auscultador.identification import IdentificationOptions, identify
+    from auscultador.identification.estimator import Identifier
+    from auscultador.identification.follow import window_options, window_prior, window_start
+    from auscultador.io.track_files import read_track_input
+
+    meas, folder = long_record
+    opts = IdentificationOptions(estimate_encoder=False, verbose=False, band_sigma_draws=0, coloured_sigma_draws=0)
+
+    def cut(a, b):
+        sel = (meas.t >= a - 1e-9) & (meas.t <= b + 1e-9)
+        return Measurements(t=meas.t[sel], channels={k: np.asarray(v)[sel] for k, v in meas.channels.items()},
+                            source=meas.source)
+
+    whole = identify(meas, folder, 0.5, options=opts)
+    prefix = identify(cut(0.0, 9.0), folder, 0.5, options=opts)
+    t_a = 6.0
+    prior, s_a = window_prior(prefix.carry, meas, t_a), window_start(prefix.carry, meas, t_a)
+    enc = meas.channels["encoder"]
+    assert s_a == pytest.approx(0.5 + np.interp(t_a, meas.t, enc) - enc[0], abs=2e-3)
+    design = read_track_input(folder / "trackInput.txt")
+    z = {}
+    for label, p in (("carried", prior), ("file", None)):
+        w = Identifier(vehicle, design, s_a, cut(t_a, meas.t[-1]), window_options(opts, prior), sensor_prior=p).run()
+        assert w.stats["converged"]
+        i = np.searchsorted(whole.s, w.s[0] - 1e-9)
+        assert np.allclose(whole.s[i:i + len(w.s)], w.s)
+        inner = (w.s >= s_a + 1.0) & (w.s <= w.s[-1] - 1.0)
+        ref, sd = whole.irregularities[i:i + len(w.s)][inner], whole.sigma[i:i + len(w.s)][inner]
+        z[label] = (np.abs(w.irregularities[inner] - ref) / sd).max(axis=0)
+        if label == "carried":
+            ratio = np.median(w.sigma[inner] / sd, axis=0)
+            assert np.all((ratio > 0.85) & (ratio < 1.15)), ratio
+    assert z["carried"][1] < 0.2 and z["carried"][2] < 0.3, z      # cross level, gauge
+    assert z["carried"][0] < 1.0, z                                 # alignment (its long waves: more data behind)
+    assert z["file"][1] > 2.0, z

@@ -14,8 +14,9 @@ from ._args import bounded_float, bounded_int, fail, finite_float, track_inputs
 #: yaw and roll modes reach 5 Hz), above 2 kHz a record of a minute outgrows the estimation's memory.
 RESAMPLE_HZ = (20.0, 2000.0)
 #: ``--follow``'s defaults: rows written 3 m behind the vehicle, an update per metre driven at most, a file that
-#: has not grown for 10 s has ended (a logger writes every ~0.1 s).
-FOLLOW_LAG, FOLLOW_EVERY, FOLLOW_IDLE = 3.0, 1.0, 10.0
+#: has not grown for 10 s has ended (a logger writes every ~0.1 s), windows from 8 m behind the last row written,
+#: an update at most every 2 of the last one's wall times of record (half the machine left to the logger).
+FOLLOW_LAG, FOLLOW_EVERY, FOLLOW_IDLE, FOLLOW_BURN_IN, FOLLOW_PACE = 3.0, 1.0, 10.0, 8.0, 2.0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -96,6 +97,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"with --follow: how far behind the vehicle a row is written, m (default {FOLLOW_LAG:g})")
     p.add_argument("--every", type=bounded_float(0.05, 1000.0, " m"), default=FOLLOW_EVERY, metavar="M",
                    help=f"with --follow: least distance driven between two updates, m (default {FOLLOW_EVERY:g})")
+    p.add_argument("--burn-in", type=bounded_float(0.0, 1000.0, " m"), default=FOLLOW_BURN_IN, metavar="M",
+                   help="with --follow: a window of the record is estimated from where G2 was M metres behind the "
+                        f"last row written (default {FOLLOW_BURN_IN:g}; benchmarks/README, follow.py)")
+    p.add_argument("--pace", type=bounded_float(0.0, 100.0, ""), default=FOLLOW_PACE, metavar="X",
+                   help="with --follow: the next update waits for X times the last one's wall time of record "
+                        f"(default {FOLLOW_PACE:g}: updates take at most 1/X of the record time; 0: back to back)")
     p.add_argument("--idle", type=bounded_float(0.1, 86400.0, " s"), default=FOLLOW_IDLE, metavar="S",
                    help="with --follow: a file that has not grown for S seconds has ended (default "
                         f"{FOLLOW_IDLE:g}; standard input ends at its end)")
@@ -226,7 +233,8 @@ def _follow(args: argparse.Namespace) -> int:
 
     from ..identification import Measurements, identify
     from ..identification.checks import precheck
-    from ..identification.follow import Follower, follow_record
+    from ..identification.estimator import Identifier
+    from ..identification.follow import Follower, follow_record, window_options
     from ..identification.result import ESTIMATE_COLUMNS
     from ..io.growing import GrowingRecord
     from ..io.track_files import TRACK_INPUT, read_track_input
@@ -270,8 +278,13 @@ def _follow(args: argparse.Namespace) -> int:
         return identify(meas, args.track, start, vehicle=vehicle, options=prefix_opts,
                         **({"marks": marks} if marks is not None else {}))
 
-    follower = Follower(estimate, lag=args.lag, every=args.every,
-                        calibration_length=opts.calibration_length)
+    def window(meas, s_a, prior):
+        # marks are the whole record's (a window's encoder starts from the last update's posterior)
+        return Identifier(vehicle, design, s_a, meas, window_options(prefix_opts, prior), source=args.track,
+                          sensor_prior=prior).run()
+
+    follower = Follower(estimate, lag=args.lag, every=args.every, calibration_length=opts.calibration_length,
+                        window=window, burn_in=args.burn_in, pace=args.pace)
     files: dict = {}
 
     def on_update(upd) -> None:
@@ -306,7 +319,8 @@ def _follow(args: argparse.Namespace) -> int:
     summary = follower.summary()
     if summary["kept_up"] is False:
         print(f"warning: --follow fell behind the vehicle (at most {summary['max_behind_m']:.1f} m behind, "
-              f"--lag {args.lag:g} m)", file=sys.stderr)
+              f"--lag {args.lag:g} m; updates took {1 / summary['margin_median']:.2f} of the record time they "
+              "added)", file=sys.stderr)
     if stdin:
         args.measurements = kept
     code = _run_whole(args, follow_stats=summary)

@@ -270,11 +270,14 @@ class Identifier:
         Where the design came from, for messages.
     marks
         Known positions (:class:`.marks.Marks`): they tie the encoder's scale and offset to the track.
+    sensor_prior
+        The sensor model's prior in place of the vehicle file's (:mod:`.follow`: a window's, from the estimate
+        of the record before it); its ``free`` flags are taken as they are.
     """
 
     def __init__(self, vehicle: VehicleParameters, design: np.ndarray, start: float, measurements: Measurements,
                  options: IdentificationOptions | None = None, source: Path | None = None,
-                 marks: Marks | None = None):
+                 marks: Marks | None = None, sensor_prior: sm.SensorPrior | None = None):
         self.vehicle = vehicle
         self.design = design
         self.start = float(start)
@@ -352,6 +355,8 @@ class Identifier:
             raise InputError(f"estimate_delay must be True, False or 'auto', got {o.estimate_delay!r}")
         if not o.estimate_delay or not o.estimate_sensor_model:
             self.sensor_prior.free[sm.I_IMU_LAG] = False
+        if sensor_prior is not None:
+            self.sensor_prior = sensor_prior
         limits = dict.fromkeys(CHANNELS, o.prior_wavelength_max)
         if o.vertical_wavelength_max is not None:
             limits["vertical"] = o.vertical_wavelength_max
@@ -1838,8 +1843,13 @@ class Identifier:
                    "unit": sm.UNITS[name], "estimated": bool(self.sensor_prior.free[i]),
                    "prior_sigma": float(self.sensor_prior.sigma[i])}
             for i, name in enumerate(sm.NAMES) if not name.startswith("bias_")}
+        bias = np.repeat(state.biases[None, :], len(self.meas.t), axis=0)
+        if self.drift is not None and state.drift.size:
+            bias = bias + state.drift[self.drift.step]
+        carry = {"t": np.asarray(self.meas.t, dtype=float), "bias": bias, "params": state.params.copy(),
+                 "param_sigma": sd, "free": self.sensor_prior.free.copy(), "start": self.start}
         return IdentificationResult(s=s_out, irregularities=irr, stats=stats, sigma=sigma, biases=biases,
-                                    band_sigma=band_sigma, valid=valid)
+                                    band_sigma=band_sigma, valid=valid, carry=carry)
 
     def _position_sigma(self, system, state: _State, s_out: np.ndarray, irr: np.ndarray, sigma: np.ndarray,
                         band_sigma: dict | None, stats: dict) -> tuple[np.ndarray, dict | None]:

@@ -1,17 +1,26 @@
 """Estimates while the vehicle drives (issue 20, item 4): the engine of ``identify --follow``.
 
-:class:`Follower` estimates the record read so far (a :class:`~auscultador.io.growing.GrowingRecord`'s
-snapshot) as a whole record, and hands on the rows the vehicle has left at least ``lag`` metres behind and that
-no earlier update handed on. Each update is the whole-record estimate of a prefix, so what it hands on is what
-``identify`` would write for that prefix: the data ahead of a row, more than ``lag`` metres of them, are what a
-final answer adds. When the record ends, the caller writes the whole record's answer (the ordinary ``identify``),
-which replaces what was handed on.
+:class:`Follower` hands on the rows the vehicle has left at least ``lag`` metres behind and that no earlier update
+handed on. Its first updates estimate the record read so far (a :class:`~auscultador.io.growing.GrowingRecord`'s
+snapshot) as a whole record. Once that would re-estimate more than ``burn_in`` metres the rows were already handed
+on for, an update is a *window*: the record from the time G2 was ``burn_in`` metres behind the last row handed on,
+estimated as a record of its own that starts in motion there (:func:`window_start`), without a calibration section,
+with the sensor model's prior taken from the last update's posterior (:func:`window_prior`: the biases at that
+time, the encoder's scale and the start's position with their σ, what it held still held). Its cost is that of
+the window, ``burn_in + lag`` metres plus what the vehicle drove since the last update, not of the record, so the
+estimate keeps up however long the survey.
 
-Updates run back to back: the next starts when the last has finished and the vehicle has moved ``every`` metres.
-Each update costs what the prefix's identification costs, which grows with the prefix: the estimate falls
-behind the vehicle on a long survey, and :class:`Follower` says so (``behind_m`` of each update, a warning once
-it is more than ``lag + 2 every`` metres behind). A fixed-lag smoother on the frontal solver's forward pass
-(its marginal on the current front is the filter's information) would make an update's cost constant.
+What a window hands on differs from the whole record's answer by what the data ahead still add (as a prefix's
+does) and by the window's start: its first metres have no data behind them, and ``burn_in`` is how far behind the
+rows handed on that start lies (benchmarks/README, "follow.py": from 2 m on alignment and cross level agree with a
+whole-record estimate of the same data within 0.1 σ, the vertical profile's long waves from 10–12 m on).
+
+Updates are paced: the next starts once the vehicle has driven ``every`` metres and the record has grown by
+``pace`` times the last update's wall time, so an update takes at most 1/``pace`` of the record time it adds
+while its cost stays the same (``margin`` of each update: record time added / wall time, ``pace`` when the cost
+is steady). Three updates running under 0.9 of that margin are a warning that the estimate is falling behind: the
+cost grows with what is estimated, as a prefix's does. When the record ends,
+the caller writes the whole record's answer (the ordinary ``identify``), which replaces what was handed on.
 """
 
 from __future__ import annotations
@@ -25,7 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import AuscultadorError, InputError
+from . import sensor_model as sm
 from .measurements import Measurements
+from .options import IdentificationOptions
 from .result import BANDS, OUTPUT_COLUMNS, SIGMA_COLUMNS, IdentificationResult
 
 logger = logging.getLogger(__name__)
@@ -51,6 +62,8 @@ class FollowUpdate:
         The names of ``sigma``'s table, ``s`` first.
     record_time
         The prefix's last time stamp, s.
+    kind
+        ``"prefix"`` (the record so far estimated whole) or ``"window"``.
     s_vehicle
         How far the front wheels had run at that time, m (the prefix estimate's last row).
     wall_s
@@ -67,10 +80,57 @@ class FollowUpdate:
     s_vehicle: float
     wall_s: float
     converged: bool
+    kind: str = "prefix"
+
+
+def window_start(carry: dict, meas: Measurements, t_a: float) -> float:
+    """Where G2 was at time ``t_a`` by the estimate ``carry`` (:attr:`.result.IdentificationResult.carry`) made on
+    the record ``meas`` (or a part of it starting at ``carry["t"][0]``): start + o + κ·(e(t_a) − e(t₀)), m."""
+    t, enc = meas.t, np.asarray(meas.channels["encoder"], dtype=float)
+    ok = np.isfinite(enc)
+    e = np.interp([carry["t"][0], t_a], t[ok], enc[ok])
+    p = carry["params"]
+    return float(carry["start"] + p[sm.I_ENC_OFFSET] + p[sm.I_ENC_SCALE] * (e[1] - e[0]))
+
+
+def window_prior(carry: dict, meas: Measurements, t_a: float) -> sm.SensorPrior:
+    """The sensor model's prior for a window of the record starting at ``t_a``: the estimate ``carry`` of the
+    record before it, as a Gaussian about its values with its σ (the biases at ``t_a``, drift included; the start
+    mark's error zero, with the σ of where ``carry`` places G2 then); what it held stays held, and so does the
+    vehicle's friction.
+
+    The window's data overlap what ``carry`` was estimated from, so this prior counts them twice: the window's
+    sensor parameters are a little too sure of themselves, but they move little over a window anyway."""
+    p, sd, free = carry["params"], np.nan_to_num(carry["param_sigma"]), carry["free"].copy()
+    mean = p.copy()
+    k = int(np.clip(np.searchsorted(carry["t"], t_a), 0, len(carry["t"]) - 1))
+    mean[sm.I_BIAS] = carry["bias"][k]
+    sigma = np.where(free, np.maximum(sd, 1e-9), 0.0)
+    t, enc = meas.t, np.asarray(meas.channels["encoder"], dtype=float)
+    ok = np.isfinite(enc)
+    e = np.interp([carry["t"][0], t_a], t[ok], enc[ok])
+    mean[sm.I_ENC_OFFSET] = 0.0
+    sigma[sm.I_ENC_OFFSET] = np.hypot(sd[sm.I_ENC_OFFSET], sd[sm.I_ENC_SCALE] * (e[1] - e[0])) + 1e-5
+    free[sm.I_ENC_OFFSET] = free[sm.I_ENC_OFFSET] or free[sm.I_ENC_SCALE]
+    # the vehicle's friction is held at its estimate: its column is a nominal run of its own, a fifth of a
+    # window's cost, and a window's data move it little
+    free[sm.I_FRICTION] = False
+    return sm.SensorPrior(mean=mean, sigma=sigma, free=free)
+
+
+def window_options(options: IdentificationOptions, prior: sm.SensorPrior) -> IdentificationOptions:
+    """``options`` for a window: no calibration section (the prior carries what it told), the decisions of the
+    estimate before it (the encoder's, the delay's) kept rather than tested again, and no search for the
+    encoder's slips (the whole record looks for them)."""
+    from dataclasses import replace
+
+    return replace(options, calibration_length=0.0, undo_slips=False,
+                   estimate_encoder=bool(prior.free[sm.I_ENC_SCALE]),
+                   estimate_delay=bool(prior.free[sm.I_IMU_LAG]))
 
 
 class Follower:
-    """Estimates a growing record's prefixes and hands on the rows left ``lag`` metres behind.
+    """Estimates a growing record's prefixes, then windows, and hands on the rows left ``lag`` metres behind.
 
     Parameters
     ----------
@@ -84,20 +144,38 @@ class Follower:
     calibration_length
         The calibration section ahead of the start mark, m: the first update waits until the vehicle is past
         it and ``lag + every`` beyond.
+    window
+        The estimation of a window, ``window(measurements, start, sensor_prior)`` (e.g. an
+        :class:`~.estimator.Identifier` with :func:`window_options`); ``None``: every update is a prefix.
+    burn_in
+        How far behind the last row handed on a window starts, m.
+    pace
+        The record time an update waits for, in the last update's wall times.
     """
 
     def __init__(self, estimate: Callable[[Measurements], IdentificationResult], lag: float = 3.0,
-                 every: float = 1.0, calibration_length: float = 1.0):
+                 every: float = 1.0, calibration_length: float = 1.0,
+                 window: Callable[[Measurements, float, sm.SensorPrior], IdentificationResult] | None = None,
+                 burn_in: float = 8.0, pace: float = 2.0):
         if not (np.isfinite(lag) and lag >= 0):
             raise InputError(f"--lag must be a distance >= 0 m, got {lag}")
         if not (np.isfinite(every) and every > 0):
             raise InputError(f"--every must be a distance > 0 m, got {every}")
+        if not (np.isfinite(burn_in) and burn_in >= 0):
+            raise InputError(f"the window's burn-in must be a distance >= 0 m, got {burn_in}")
+        if not (np.isfinite(pace) and pace >= 0):
+            raise InputError(f"the pace must be >= 0 (wall times), got {pace}")
         self.estimate = estimate
+        self.window = window
         self.lag = float(lag)
         self.every = float(every)
         self.calibration_length = float(calibration_length)
+        self.burn_in = float(burn_in)
+        self.pace = float(pace)
         self.handed_to = -np.inf        # arc length of the last row handed on
         self._advance_at_update = None
+        self._last = None               # (record time, wall) of the last update
+        self._carry: dict | None = None      # the last converged update's carry
         self.updates: list[dict] = []
         self.warned_behind = False
 
@@ -110,19 +188,51 @@ class Follower:
 
     def due(self, meas: Measurements) -> bool:
         """Whether ``meas`` is worth an update: past the calibration section and ``lag + every`` beyond at the
-        first, ``every`` metres further than the last update's at the others."""
+        first; at the others ``every`` metres further than the last update's and ``pace`` times its wall time
+        of record later."""
         a = self.advance(meas)
         if self._advance_at_update is None:
             return a >= self.calibration_length + self.lag + self.every
-        return a >= self._advance_at_update + self.every
+        t_last, wall = self._last
+        return a >= self._advance_at_update + self.every and meas.t[-1] - t_last >= self.pace * wall - 1e-9
+
+    def window_plan(self, meas: Measurements) -> tuple[float, float, sm.SensorPrior] | None:
+        """``(t_a, start, prior)`` of the window the next update of ``meas`` estimates, or ``None`` (a prefix: no
+        window estimation, no converged update yet, or one that would leave out less than ``burn_in`` metres)."""
+        carry = self._carry
+        if self.window is None or carry is None or not np.isfinite(self.handed_to):
+            return None
+        t, enc = meas.t, np.asarray(meas.channels["encoder"], dtype=float)
+        ok = np.isfinite(enc) & (t >= carry["t"][0])
+        if ok.sum() < 2:
+            return None
+        p = carry["params"]
+        s_g2 = carry["start"] + p[sm.I_ENC_OFFSET] + p[sm.I_ENC_SCALE] * (enc[ok] - enc[ok][0])
+        target = self.handed_to - self.burn_in
+        k = int(np.searchsorted(np.maximum.accumulate(s_g2), target))
+        if k >= ok.sum() or target - s_g2[0] < self.burn_in:
+            return None
+        t_a = float(t[ok][k])
+        return t_a, window_start(carry, meas, t_a), window_prior(carry, meas, t_a)
 
     def update(self, meas: Measurements) -> FollowUpdate:
-        """Estimate the prefix ``meas`` and return the rows to hand on (none if its fit did not converge)."""
+        """Estimate the prefix ``meas`` (or its window) and return the rows to hand on (none if its fit did not
+        converge)."""
         t0 = time.perf_counter()
         self._advance_at_update = self.advance(meas)
-        result = self.estimate(meas)
+        plan = self.window_plan(meas)
+        if plan is None:
+            kind, result = "prefix", self.estimate(meas)
+        else:
+            t_a, start, prior = plan
+            keep = meas.t >= t_a - 1e-9
+            sub = Measurements(t=meas.t[keep], channels={c: np.asarray(v)[keep] for c, v in meas.channels.items()},
+                               source=meas.source)
+            kind, result = "window", self.window(sub, start, prior)
         wall = time.perf_counter() - t0
         converged = bool(result.stats.get("converged"))
+        if converged and result.carry is not None:
+            self._carry = result.carry
         s = result.s
         s_vehicle = float(s[-1])
         take = (s > self.handed_to + 1e-9) & (s <= s_vehicle - self.lag + 1e-9) if converged else np.zeros(len(s),
@@ -135,24 +245,47 @@ class Follower:
             sigma = np.column_stack(cols)[take]
         if take.any():
             self.handed_to = float(s[take][-1])
+        record_time = float(meas.t[-1])
+        added = record_time - (self._last[0] if self._last is not None else float(meas.t[0]))
+        self._last = (record_time, wall)
         upd = FollowUpdate(s=s[take], estimate=est, sigma=sigma, sigma_columns=tuple(names),
-                           record_time=float(meas.t[-1]), s_vehicle=s_vehicle, wall_s=wall, converged=converged)
+                           record_time=record_time, s_vehicle=s_vehicle, wall_s=wall, converged=converged,
+                           kind=kind)
         self.updates.append({"record_time": upd.record_time, "s_vehicle": s_vehicle, "handed_to": self.handed_to,
-                             "rows": int(take.sum()), "wall_s": round(wall, 3), "converged": converged})
+                             "rows": int(take.sum()), "wall_s": round(wall, 3), "converged": converged,
+                             "kind": kind, "window_s": round(float(meas.t[-1] - (plan[0] if plan else meas.t[0])), 3),
+                             "margin": round(added / max(wall, 1e-9), 3)})
         return upd
 
     def behind(self, s_now: float) -> float:
         """How far the rows handed on trail a vehicle at ``s_now``, m (the lag included)."""
         return float(s_now - self.handed_to) if np.isfinite(self.handed_to) else float("inf")
 
+    def _steady(self) -> float:
+        """The margin of an update whose cost stays the same: ``pace`` (its wait), at least 1 (the record grows
+        while an update runs)."""
+        return max(self.pace, 1.0)
+
+    def falling_behind(self) -> bool:
+        """Whether the last three updates each took longer than their wait allowed (margin under 0.9 of
+        :meth:`_steady`): their cost grows, and the rows handed on trail the vehicle further each time."""
+        m = [u["margin"] for u in self.updates[1:]]
+        return len(m) >= 3 and max(m[-3:]) < 0.9 * self._steady()
+
     def summary(self) -> dict:
-        """The updates (``updates``) and how far behind the vehicle they stayed (``max_behind_m`` at the
-        updates' ends, ``kept_up``: never more than ``lag + 2 every`` behind after the first)."""
+        """The updates (``updates``), how far behind the vehicle they stayed (``max_behind_m`` at the updates'
+        ends) and their margins (``margin_median``, ``margin_min``: record time added / wall time, after the
+        first update); ``kept_up``: the median margin of the later half of the updates at least 0.9 of what an
+        update of constant cost has (``pace``, at least 1), so their cost does not grow with the record."""
         behind = [u["behind_m"] for u in self.updates[1:] if "behind_m" in u]
-        worst = max(behind) if behind else None
-        return {"lag_m": self.lag, "every_m": self.every, "updates": self.updates,
-                "max_behind_m": worst,
-                "kept_up": None if worst is None else bool(worst <= self.lag + 2 * self.every)}
+        margins = [u["margin"] for u in self.updates[1:]]
+        late = margins[len(margins) // 2:]
+        return {"lag_m": self.lag, "every_m": self.every, "burn_in_m": self.burn_in, "pace": self.pace,
+                "updates": self.updates,
+                "max_behind_m": max(behind) if behind else None,
+                "margin_median": float(np.median(margins)) if margins else None,
+                "margin_min": min(margins) if margins else None,
+                "kept_up": None if not late else bool(np.median(late) >= 0.9 * self._steady())}
 
 
 def follow_record(record, follower: Follower, read: Callable[[Path], Measurements], prefix: Path,
@@ -205,12 +338,11 @@ def follow_record(record, follower: Follower, read: Callable[[Path], Measurement
         s_now = upd.s_vehicle + _grown(record, prefix, read, meas)
         behind = follower.behind(s_now)
         follower.updates[-1]["behind_m"] = round(behind, 3)
-        if (len(follower.updates) > 1 and behind > follower.lag + 2 * follower.every
-                and not follower.warned_behind):
+        if follower.falling_behind() and not follower.warned_behind:
             follower.warned_behind = True
             logger.warning("follow: falling behind: the estimate is %.1f m behind the vehicle (lag %.1f m asked); "
-                           "the last update, of %.0f s of record, took %.1f s", behind, follower.lag,
-                           upd.record_time, upd.wall_s)
+                           "the last update (%s, %.0f s of record) took %.1f s, more than its wait allowed",
+                           behind, follower.lag, upd.kind, follower.updates[-1]["window_s"], upd.wall_s)
 
 
 def _grown(record, prefix: Path, read, meas: Measurements) -> float:

@@ -75,6 +75,11 @@ class IdentificationResult:
     #: (n,) bool: where the row is estimated (``False`` over a section a nominal run could not be integrated on:
     #: the prior's value and σ there); ``None``: every row.
     valid: np.ndarray | None = None
+    #: What an estimate of the record's continuation starts from (:mod:`.follow`'s windows): ``t`` (n,) the
+    #: samples' times, ``bias`` (n, 7) each biased channel's bias then (constant plus drift), ``params`` and
+    #: ``param_sigma`` (the sensor model's, :data:`.sensor_model.NAMES` order), ``free`` (which were estimated),
+    #: ``start`` (the estimate's start mark, m); not written to any file. ``None``: not kept.
+    carry: dict | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         self.valid = np.ones(len(self.s), dtype=bool) if self.valid is None else np.asarray(self.valid, dtype=bool)
