@@ -123,17 +123,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"run: {args.length:g} m at {args.speed:g} m/s, {facts['samples']} samples, {facts['t_end']:.1f} s of "
           f"record written at {args.rate:g}x real time ({'stdin' if args.stdin else 'a growing file'}); "
           f"--lag {args.lag:g} --every {args.every:g}")
-    print(f"{'t rec':>7} {'front s':>8} {'handed to':>9} {'behind m':>8} {'wall s':>7} {'rec s':>6}")
+    print(f"{'t rec':>7} {'front s':>8} {'handed to':>9} {'behind m':>8} {'wall s':>7} {'rec s':>6} {'kind':>6} "
+          f"{'window s':>8} {'margin':>6}")
     prev_t = 0.0
     for u in follow["updates"]:
         def num(v):
             return np.nan if v is None else v
         print(f"{u['record_time']:7.1f} {u['s_vehicle']:8.2f} {num(u['handed_to']):9.2f} "
-              f"{num(u.get('behind_m')):8.2f} {u['wall_s']:7.1f} {u['record_time'] - prev_t:6.1f}"
+              f"{num(u.get('behind_m')):8.2f} {u['wall_s']:7.1f} {u['record_time'] - prev_t:6.1f} "
+              f"{u.get('kind', ''):>6} {u.get('window_s', np.nan):8.1f} {u.get('margin', np.nan):6.2f}"
               + ("" if u["converged"] else "  not converged"))
         prev_t = u["record_time"]
     print(f"record ended -> whole record's answer: {finished - end:.1f} s; peak RSS {peak:.2f} GB; "
-          f"kept up: {follow['kept_up']} (max {follow['max_behind_m']} m behind)")
+          f"kept up: {follow['kept_up']} (max {follow['max_behind_m']} m behind; margin median "
+          f"{follow.get('margin_median')}, least {follow.get('margin_min')}, pace {follow.get('pace')})")
     # the last streamed state of --out before the final answer replaced it
     final_text = out.read_text()
     streamed = [text for _, text in seen if text != final_text and text.count("\n") > 1]

@@ -81,7 +81,7 @@ def test_the_follower_hands_each_row_on_once_lag_metres_behind_the_vehicle():
         if f.due(m):
             u = f.update(m)
             assert len(u.s) == 0 or u.s[-1] <= u.s_vehicle - 0.5 + 1e-9
-            assert np.array_equal(u.estimate[:, 0], u.s) and u.sigma.shape == (len(u.s), 4)
+            assert np.allclose(u.estimate[:, 0], u.s, rtol=0, atol=1e-12) and u.sigma.shape == (len(u.s), 4)
             handed.append(u.s)
     s = np.concatenate(handed)
     assert len(handed) >= 8 and np.all(np.diff(s) > 0)          # in order, none twice
@@ -331,3 +331,31 @@ def test_a_window_agrees_with_the_whole_record_once_past_its_start(long_record, 
     assert z["carried"][1] < 0.2 and z["carried"][2] < 0.3, z      # cross level, gauge
     assert z["carried"][0] < 1.0, z                                 # alignment (its long waves: more data behind)
     assert z["file"][1] > 2.0, z
+
+
+def test_rows_after_the_last_handed_on_are_faded_in_from_the_last_estimate():
+    """Each stand-in update reads 1 mm higher than the last: handed on as they come, the series would step by
+    1 mm at every seam; faded in over the blend, it rises smoothly and reaches the update's own value after it."""
+    calls = []
+
+    def rising(meas):
+        calls.append(1)
+        res = _stand_in(meas)
+        res.irregularities = np.zeros_like(res.irregularities) + 1e-3 * len(calls)
+        return res
+
+    for blend, most in ((0.0, 1e-3), (0.4, 1e-4)):
+        calls.clear()
+        f = Follower(rising, lag=0.5, every=0.25, blend=blend, pace=0.0)
+        rows = []
+        for n in range(175, 900, 25):
+            m = _prefix(n)
+            if f.due(m):
+                u = f.update(m)
+                rows.append(u.estimate[:, 0])
+        series = np.concatenate(rows)
+        steps = np.abs(np.diff(series)).max()
+        assert steps == pytest.approx(most) if blend == 0 else steps < most
+        # the rows follow the updates: within one update's change of the last one's value (its own beyond the
+        # blend, which these updates, 0.25 m apart, never pass)
+        assert 1e-3 * (len(calls) - 1) <= rows[-1][-1] <= 1e-3 * len(calls) + 1e-12

@@ -151,12 +151,15 @@ class Follower:
         How far behind the last row handed on a window starts, m.
     pace
         The record time an update waits for, in the last update's wall times.
+    blend
+        Over how many metres after the last row handed on an update's rows are faded in from the last update's
+        estimate of them (at most ``lag``), m.
     """
 
     def __init__(self, estimate: Callable[[Measurements], IdentificationResult], lag: float = 3.0,
                  every: float = 1.0, calibration_length: float = 1.0,
                  window: Callable[[Measurements, float, sm.SensorPrior], IdentificationResult] | None = None,
-                 burn_in: float = 8.0, pace: float = 2.0):
+                 burn_in: float = 8.0, pace: float = 2.0, blend: float = 2.5):
         if not (np.isfinite(lag) and lag >= 0):
             raise InputError(f"--lag must be a distance >= 0 m, got {lag}")
         if not (np.isfinite(every) and every > 0):
@@ -172,6 +175,8 @@ class Follower:
         self.calibration_length = float(calibration_length)
         self.burn_in = float(burn_in)
         self.pace = float(pace)
+        self.blend = float(blend)
+        self._ahead = None              # the last converged update's rows ahead of those it handed on
         self.handed_to = -np.inf        # arc length of the last row handed on
         self._advance_at_update = None
         self._last = None               # (record time, wall) of the last update
@@ -243,6 +248,8 @@ class Follower:
             names = SIGMA_COLUMNS if result.band_sigma else OUTPUT_COLUMNS
             cols = [result.sigma] + ([result.band_sigma[b] for b in BANDS] if result.band_sigma else [])
             sigma = np.column_stack(cols)[take]
+        if converged:
+            est, sigma = self._blend(s, take, est, sigma, result)
         if take.any():
             self.handed_to = float(s[take][-1])
         record_time = float(meas.t[-1])
@@ -256,6 +263,35 @@ class Follower:
                              "kind": kind, "window_s": round(float(meas.t[-1] - (plan[0] if plan else meas.t[0])), 3),
                              "margin": round(added / max(wall, 1e-9), 3)})
         return upd
+
+    def _blend(self, s, take, est, sigma, result):
+        """The rows handed on, the first ``blend`` metres after the last row handed on faded in from what the
+        last update left for them (a raised cosine): each update's estimate of those rows differs from the last
+        by what the data since added, and a step there would ring in the band-passed series. What this update
+        leaves for the next is its rows beyond those handed on, faded in the same way, so the series stays
+        continuous however short the updates are."""
+        cols = np.column_stack([result.irregularities, result.valid.astype(float)])
+        sig = None
+        if sigma is not None:
+            sig = np.column_stack([result.sigma] + ([result.band_sigma[b] for b in BANDS] if result.band_sigma
+                                                   else []))
+        after = s > self.handed_to + 1e-9
+        s_after, v_after = s[after], cols[after].copy()
+        g_after = None if sig is None else sig[after].copy()
+        last = self._ahead
+        width = min(self.blend, self.lag)
+        if last is not None and width > 0 and len(last[0]) and len(s_after):
+            j = np.clip(np.searchsorted(last[0], s_after - 1e-9), 0, len(last[0]) - 1)
+            ok = np.abs(last[0][j] - s_after) < 1e-6
+            w = (0.5 - 0.5 * np.cos(np.pi * np.clip((s_after - self.handed_to) / width, 0.0, 1.0)))[ok, None]
+            j = j[ok]
+            v_after[ok, :4] = (1 - w) * last[1][j, :4] + w * v_after[ok, :4]
+            v_after[ok, 4] = np.minimum(last[1][j, 4], v_after[ok, 4])
+            if g_after is not None and last[2] is not None and last[2].shape[1] == g_after.shape[1]:
+                g_after[ok] = (1 - w) * last[2][j] + w * g_after[ok]
+        handed = take[after]
+        self._ahead = (s_after[~handed], v_after[~handed], None if g_after is None else g_after[~handed])
+        return v_after[handed], None if g_after is None else g_after[handed]
 
     def behind(self, s_now: float) -> float:
         """How far the rows handed on trail a vehicle at ``s_now``, m (the lag included)."""
