@@ -40,6 +40,23 @@ def test_a_growing_file_is_read_line_by_line_and_ends_when_idle(tmp_path):
     assert (tmp_path / "prefix.csv").read_bytes() == src.read_bytes()
 
 
+def test_a_snapshot_of_the_tail_holds_the_header_and_the_rows_from_the_one_asked_for(tmp_path):
+    rows = [f"{k},{2 * k}\n".encode() for k in range(50)]
+    rec = GrowingRecord("-", tmp_path / "kept.csv", stream=io.BytesIO(b"t,a\n" + b"".join(rows))).start()
+    assert rec.wait(3.0)
+    for first in (0, 1, 17, 49):
+        n = rec.snapshot(tmp_path / "tail.csv", first_row=first)
+        assert (tmp_path / "tail.csv").read_bytes() == b"t,a\n" + b"".join(rows[first:])
+        assert n == len(b"t,a\n" + b"".join(rows[first:]))
+    rec.snapshot(tmp_path / "tail.csv", first_row=80)        # past the end: the header alone
+    assert (tmp_path / "tail.csv").read_bytes() == b"t,a\n"
+    # a last line without its newline is a row once the record has ended
+    rec = GrowingRecord("-", tmp_path / "k2.csv", stream=io.BytesIO(b"t,a\n0,1\n1,2")).start()
+    assert rec.wait(3.0)
+    rec.snapshot(tmp_path / "tail.csv", first_row=1)
+    assert (tmp_path / "tail.csv").read_bytes() == b"t,a\n1,2"
+
+
 def test_a_stream_ends_at_eof_and_a_shrinking_file_is_refused(tmp_path):
     rec = GrowingRecord("-", tmp_path / "kept.csv", stream=io.BytesIO(b"t,a\n0,1\n1,2")).start()
     assert rec.wait(3.0) and rec.complete_lines == 3

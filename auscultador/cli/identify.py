@@ -306,7 +306,7 @@ def _follow(args: argparse.Namespace) -> int:
     record.start()
     try:
         follow_record(record, follower, lambda p: Measurements.from_file(p, map=args.map, resample=args.resample),
-                      scratch / "prefix.csv", on_update, source=name)
+                      scratch / "prefix.csv", on_update, source=name, tails=not args.resample)
     except InputError as exc:
         return fail(exc)
     except KeyboardInterrupt:

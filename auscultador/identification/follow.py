@@ -181,6 +181,7 @@ class Follower:
         self._advance_at_update = None
         self._last = None               # (record time, wall) of the last update
         self._carry: dict | None = None      # the last converged update's carry
+        self._enc0: float | None = None      # the encoder's first reading of the record
         self.updates: list[dict] = []
         self.warned_behind = False
 
@@ -191,11 +192,31 @@ class Follower:
         enc = enc[np.isfinite(enc)]
         return float(enc.max() - enc[0]) if enc.size else 0.0
 
+    def _advance(self, meas: Measurements) -> float:
+        """How far the encoder has run since the record's start (``meas`` may be its tail, once the first
+        snapshot, the record from its start, was seen), m."""
+        enc = np.asarray(meas.channels["encoder"], dtype=float)
+        enc = enc[np.isfinite(enc)]
+        if not enc.size:
+            return 0.0
+        if self._enc0 is None:
+            self._enc0 = float(enc[0])
+        return float(enc.max() - self._enc0)
+
+    def needed_from(self) -> float | None:
+        """The earliest time the next update reads (a window's from the last update's carry on), or ``None``
+        (the record from its start: a prefix)."""
+        carry = self._carry
+        if self.window is None or carry is None or not np.isfinite(self.handed_to):
+            return None
+        s0 = carry["start"] + carry["params"][sm.I_ENC_OFFSET]
+        return float(carry["t"][0]) if self.handed_to - self.burn_in - s0 >= self.burn_in else None
+
     def due(self, meas: Measurements) -> bool:
         """Whether ``meas`` is worth an update: past the calibration section and ``lag + every`` beyond at the
         first; at the others ``every`` metres further than the last update's and ``pace`` times its wall time
         of record later."""
-        a = self.advance(meas)
+        a = self._advance(meas)
         if self._advance_at_update is None:
             return a >= self.calibration_length + self.lag + self.every
         t_last, wall = self._last
@@ -205,17 +226,14 @@ class Follower:
         """``(t_a, start, prior)`` of the window the next update of ``meas`` estimates, or ``None`` (a prefix: no
         window estimation, no converged update yet, or one that would leave out less than ``burn_in`` metres)."""
         carry = self._carry
-        if self.window is None or carry is None or not np.isfinite(self.handed_to):
+        if self.needed_from() is None:
             return None
         t, enc = meas.t, np.asarray(meas.channels["encoder"], dtype=float)
-        ok = np.isfinite(enc) & (t >= carry["t"][0])
-        if ok.sum() < 2:
-            return None
+        ok = np.isfinite(enc) & (t >= carry["t"][0] - 1e-9)
         p = carry["params"]
         s_g2 = carry["start"] + p[sm.I_ENC_OFFSET] + p[sm.I_ENC_SCALE] * (enc[ok] - enc[ok][0])
-        target = self.handed_to - self.burn_in
-        k = int(np.searchsorted(np.maximum.accumulate(s_g2), target))
-        if k >= ok.sum() or target - s_g2[0] < self.burn_in:
+        k = int(np.searchsorted(np.maximum.accumulate(s_g2), self.handed_to - self.burn_in))
+        if k >= ok.sum():
             return None
         t_a = float(t[ok][k])
         return t_a, window_start(carry, meas, t_a), window_prior(carry, meas, t_a)
@@ -224,9 +242,11 @@ class Follower:
         """Estimate the prefix ``meas`` (or its window) and return the rows to hand on (none if its fit did not
         converge)."""
         t0 = time.perf_counter()
-        self._advance_at_update = self.advance(meas)
+        self._advance_at_update = self._advance(meas)
         plan = self.window_plan(meas)
         if plan is None:
+            if self.needed_from() is not None:
+                raise AuscultadorError("follow: the record read does not reach back to the window's start")
             kind, result = "prefix", self.estimate(meas)
         else:
             t_a, start, prior = plan
@@ -326,7 +346,7 @@ class Follower:
 
 def follow_record(record, follower: Follower, read: Callable[[Path], Measurements], prefix: Path,
                   on_update: Callable[[FollowUpdate], None], source: str | Path | None = None,
-                  poll: float = 0.5) -> None:
+                  poll: float = 0.5, tails: bool = True) -> None:
     """Run ``follower`` over ``record`` until the record ends.
 
     Parameters
@@ -336,28 +356,32 @@ def follow_record(record, follower: Follower, read: Callable[[Path], Measurement
     follower
         The :class:`Follower`.
     read
-        Reads a prefix file (e.g. :meth:`Measurements.from_file` with the command's map).
+        Reads a snapshot file (e.g. :meth:`Measurements.from_file` with the command's map).
     prefix
-        Where the prefix snapshots go (overwritten at each update).
+        Where the snapshots go (overwritten at each update).
     on_update
         Called with each update (the caller appends its rows to its files).
     source
         The record's name in messages (a reader's error names the record's line, not the snapshot's).
     poll
         How long to wait for the record to grow, s.
+    tails
+        Whether a window's snapshot may be the record's tail, from the window's earliest sample on: what is
+        read then costs what the window does, not what the record does (a 2 km record is 2 s of reading each
+        time). It needs the reader to give one sample per data line (no resampling).
     """
     last_bytes = -1
+    row0, meas = 0, None          # the snapshot's first data row in the record, and what it read
     while not record.ended:
         n = record.complete_bytes
         if n == last_bytes or record.complete_lines < MIN_ROWS + 1:
             record.wait(poll)
             continue
         last_bytes = n
-        record.snapshot(prefix)
-        try:
-            meas = read(prefix)
-        except InputError as exc:
-            raise InputError(exc.reason, source or "<stdin>", exc.line, exc.key) from None
+        t_need = follower.needed_from() if tails and meas is not None else None
+        first = 0 if t_need is None else row0 + int(np.searchsorted(meas.t, t_need - 1e-9))
+        record.snapshot(prefix, first_row=first)
+        meas, row0 = _read(read, prefix, source, first), first
         if not follower.due(meas):
             record.wait(poll)
             continue
@@ -366,12 +390,12 @@ def follow_record(record, follower: Follower, read: Callable[[Path], Measurement
         except (AuscultadorError, np.linalg.LinAlgError) as exc:
             # a prefix the estimation refuses or fails on (too short for the knots, a nominal run that fails
             # at the prefix's end): nothing is written for it, and the whole record decides
-            logger.warning("follow: the record's first %.1f s were not estimated (%s)", meas.t[-1],
+            logger.warning("follow: the record up to %.1f s was not estimated (%s)", meas.t[-1],
                            str(exc).splitlines()[0])
             continue
         on_update(upd)
         # where the vehicle is now: the prefix's end moved on by what the record has grown since
-        s_now = upd.s_vehicle + _grown(record, prefix, read, meas)
+        s_now = upd.s_vehicle + _grown(record, prefix, read, meas, row0 if tails else None)
         behind = follower.behind(s_now)
         follower.updates[-1]["behind_m"] = round(behind, 3)
         if follower.falling_behind() and not follower.warned_behind:
@@ -381,11 +405,26 @@ def follow_record(record, follower: Follower, read: Callable[[Path], Measurement
                            behind, follower.lag, upd.kind, follower.updates[-1]["window_s"], upd.wall_s)
 
 
-def _grown(record, prefix: Path, read, meas: Measurements) -> float:
-    """How far the encoder has run since ``meas`` ended, m, from a fresh snapshot."""
+def _read(read, path: Path, source, first_row: int) -> Measurements:
+    """``read(path)``, a reader's error naming the record's line (the snapshot left out ``first_row`` rows)."""
     try:
-        record.snapshot(prefix)
+        return read(path)
+    except InputError as exc:
+        line = exc.line + first_row if exc.line is not None and exc.line > 1 else exc.line
+        raise InputError(exc.reason, source or "<stdin>", line, exc.key) from None
+
+
+def _grown(record, prefix: Path, read, meas: Measurements, row0: int | None) -> float:
+    """How far the encoder has run since ``meas`` ended, m, from a fresh snapshot (its tail from ``meas``'s last
+    rows, unless ``row0`` is ``None``)."""
+    first = 0 if row0 is None else max(row0 + len(meas.t) - 2 * MIN_ROWS, 0)
+    try:
+        record.snapshot(prefix, first_row=first)
         now = read(prefix)
     except InputError:
         return 0.0
-    return max(Follower.advance(now) - Follower.advance(meas), 0.0)
+    enc_now = np.asarray(now.channels["encoder"], dtype=float)
+    enc = np.asarray(meas.channels["encoder"], dtype=float)
+    if not (np.isfinite(enc_now).any() and np.isfinite(enc).any()):
+        return 0.0
+    return max(float(np.nanmax(enc_now) - np.nanmax(enc)), 0.0)

@@ -19,6 +19,7 @@ import shutil
 import sys
 import threading
 import time
+from array import array
 from pathlib import Path
 from typing import BinaryIO
 
@@ -57,6 +58,7 @@ class GrowingRecord:
         self._lock = threading.Lock()
         self._complete = 0          # bytes of the spool up to its last newline
         self._lines = 0             # complete lines in them
+        self._starts = array("q", [0])     # byte offset of every line's start (the last: the line under way)
         self._total = 0
         self._ended = False
         self._error: BaseException | None = None
@@ -99,6 +101,11 @@ class GrowingRecord:
         with self._lock:
             self._total += len(data)
             cut = data.rfind(b"\n")
+            base = self._total - len(data)
+            at = data.find(b"\n")
+            while at >= 0:
+                self._starts.append(base + at + 1)
+                at = data.find(b"\n", at + 1)
             if cut >= 0:
                 self._complete = self._total - len(data) + cut + 1
                 self._lines += data.count(b"\n")
@@ -172,14 +179,24 @@ class GrowingRecord:
             self._thread.join(timeout)
         return self.ended
 
-    def snapshot(self, dest: str | Path) -> int:
-        """Copy the complete lines so far to ``dest`` (atomically); returns the bytes copied."""
-        n = self.complete_bytes
-        self._raise()
+    def snapshot(self, dest: str | Path, first_row: int = 0) -> int:
+        """Copy the complete lines so far to ``dest`` (atomically), the header and the data rows from
+        ``first_row`` on (0: all; a row past the last complete one: the header alone); returns the bytes copied.
+        A snapshot of the record's tail costs what the tail does, however long the record has grown."""
+        with self._lock:
+            n = self._complete
+            self._raise()
+            complete_rows = max(self._lines - 1, 0)
+            head = self._starts[1] if len(self._starts) > 1 else n
+            k = min(max(int(first_row), 0), complete_rows)
+            skip = ((self._starts[1 + k] if 1 + k < len(self._starts) else n) - head) if k > 0 else 0
 
         def write(tmp: Path) -> None:
             with open(self.spool, "rb") as src, open(tmp, "wb") as dst:
-                left = n
+                if skip:
+                    dst.write(src.read(head))
+                    src.seek(head + skip)
+                left = n - skip
                 while left > 0:
                     block = src.read(min(left, 1 << 20))
                     if not block:
@@ -188,7 +205,7 @@ class GrowingRecord:
                     left -= len(block)
 
         atomic_write(dest, write)
-        return n
+        return n - skip
 
     def close(self, keep_spool: bool) -> None:
         """Stop caring for the thread (it is a daemon) and remove the spool unless ``keep_spool``."""
