@@ -50,6 +50,13 @@ def test_a_snapshot_of_the_tail_holds_the_header_and_the_rows_from_the_one_asked
         assert n == len(b"t,a\n" + b"".join(rows[first:]))
     rec.snapshot(tmp_path / "tail.csv", first_row=80)        # past the end: the header alone
     assert (tmp_path / "tail.csv").read_bytes() == b"t,a\n"
+    # while the record grows, a tail holds complete lines only (not the line under way)
+    src = tmp_path / "rec.csv"
+    src.write_bytes(b"t,a\n" + b"".join(rows[:20]) + b"20,4")
+    rec = GrowingRecord(src, tmp_path / "spool.csv", idle=5.0, poll=0.02).start()
+    time.sleep(0.2)
+    rec.snapshot(tmp_path / "tail.csv", first_row=5)
+    assert (tmp_path / "tail.csv").read_bytes() == b"t,a\n" + b"".join(rows[5:20])
     # a last line without its newline is a row once the record has ended
     rec = GrowingRecord("-", tmp_path / "k2.csv", stream=io.BytesIO(b"t,a\n0,1\n1,2")).start()
     assert rec.wait(3.0)

@@ -16,7 +16,7 @@ RESAMPLE_HZ = (20.0, 2000.0)
 #: ``--follow``'s defaults: rows written 3 m behind the vehicle, an update per metre driven at most, a file that
 #: has not grown for 10 s has ended (a logger writes every ~0.1 s), windows from 8 m behind the last row written,
 #: an update at most every 2 of the last one's wall times of record (half the machine left to the logger).
-FOLLOW_LAG, FOLLOW_EVERY, FOLLOW_IDLE, FOLLOW_BURN_IN, FOLLOW_PACE = 3.0, 1.0, 10.0, 8.0, 2.0
+FOLLOW_LAG, FOLLOW_EVERY, FOLLOW_IDLE, FOLLOW_BURN_IN, FOLLOW_PACE, FOLLOW_BLEND = 3.0, 1.0, 10.0, 8.0, 2.0, 2.5
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -103,6 +103,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pace", type=bounded_float(0.0, 100.0, ""), default=FOLLOW_PACE, metavar="X",
                    help="with --follow: the next update waits for X times the last one's wall time of record "
                         f"(default {FOLLOW_PACE:g}: updates take at most 1/X of the record time; 0: back to back)")
+    p.add_argument("--blend", type=bounded_float(0.0, 100.0, " m"), default=FOLLOW_BLEND, metavar="M",
+                   help="with --follow: an update's first M metres of rows are faded in from the last update's "
+                        f"estimate of them, so the series has no steps (at most --lag; default {FOLLOW_BLEND:g})")
     p.add_argument("--idle", type=bounded_float(0.1, 86400.0, " s"), default=FOLLOW_IDLE, metavar="S",
                    help="with --follow: a file that has not grown for S seconds has ended (default "
                         f"{FOLLOW_IDLE:g}; standard input ends at its end)")
@@ -284,7 +287,7 @@ def _follow(args: argparse.Namespace) -> int:
                           sensor_prior=prior).run()
 
     follower = Follower(estimate, lag=args.lag, every=args.every, calibration_length=opts.calibration_length,
-                        window=window, burn_in=args.burn_in, pace=args.pace)
+                        window=window, burn_in=args.burn_in, pace=args.pace, blend=args.blend)
     files: dict = {}
 
     def on_update(upd) -> None:

@@ -193,10 +193,11 @@ class GrowingRecord:
 
         def write(tmp: Path) -> None:
             with open(self.spool, "rb") as src, open(tmp, "wb") as dst:
+                left = n
                 if skip:
                     dst.write(src.read(head))
                     src.seek(head + skip)
-                left = n - skip
+                    left = n - head - skip
                 while left > 0:
                     block = src.read(min(left, 1 << 20))
                     if not block:
