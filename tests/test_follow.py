@@ -250,8 +250,10 @@ def _carry(meas: Measurements, start: float) -> dict:
 
     params = np.zeros(sm.N_PARAMETERS)
     params[sm.I_ENC_SCALE] = 1.0
+    enc = np.asarray(meas.channels["encoder"], dtype=float)
     return {"t": meas.t, "bias": np.zeros((len(meas.t), 7)), "params": params,
-            "param_sigma": np.zeros(sm.N_PARAMETERS), "free": np.zeros(sm.N_PARAMETERS, bool), "start": start}
+            "param_sigma": np.zeros(sm.N_PARAMETERS), "free": np.zeros(sm.N_PARAMETERS, bool), "start": start,
+            "s_g2": start + enc - enc[0]}
 
 
 def _stand_in_carrying(meas: Measurements, start: float = 0.5) -> IdentificationResult:
@@ -336,7 +338,7 @@ def test_a_window_agrees_with_the_whole_record_once_past_its_start(long_record, 
     whole = identify(meas, folder, 0.5, options=opts)
     prefix = identify(cut(0.0, 9.0), folder, 0.5, options=opts)
     t_a = 6.0
-    prior, s_a = window_prior(prefix.carry, meas, t_a), window_start(prefix.carry, meas, t_a)
+    prior, s_a = window_prior(prefix.carry, t_a), window_start(prefix.carry, t_a)
     enc = meas.channels["encoder"]
     assert s_a == pytest.approx(0.5 + np.interp(t_a, meas.t, enc) - enc[0], abs=2e-3)
     design = read_track_input(folder / "trackInput.txt")

@@ -236,7 +236,7 @@ def _follow(args: argparse.Namespace) -> int:
 
     from ..identification import Measurements, identify
     from ..identification.checks import precheck
-    from ..identification.estimator import Identifier
+    from ..identification.estimator import Identifier, estimate_undoing_slips
     from ..identification.follow import Follower, follow_record, window_options
     from ..identification.result import ESTIMATE_COLUMNS
     from ..io.growing import GrowingRecord
@@ -283,8 +283,10 @@ def _follow(args: argparse.Namespace) -> int:
 
     def window(meas, s_a, prior):
         # marks are the whole record's (a window's encoder starts from the last update's posterior)
-        return Identifier(vehicle, design, s_a, meas, window_options(prefix_opts, prior), source=args.track,
-                          sensor_prior=prior).run()
+        wopts = window_options(prefix_opts, prior)
+        return estimate_undoing_slips(
+            lambda m: Identifier(vehicle, design, s_a, m, wopts, source=args.track, sensor_prior=prior), meas,
+            wopts.undo_slips)
 
     follower = Follower(estimate, lag=args.lag, every=args.every, calibration_length=opts.calibration_length,
                         window=window, burn_in=args.burn_in, pace=args.pace, blend=args.blend)

@@ -1847,7 +1847,8 @@ class Identifier:
         if self.drift is not None and state.drift.size:
             bias = bias + state.drift[self.drift.step]
         carry = {"t": np.asarray(self.meas.t, dtype=float), "bias": bias, "params": state.params.copy(),
-                 "param_sigma": sd, "free": self.sensor_prior.free.copy(), "start": self.start}
+                 "param_sigma": sd, "free": self.sensor_prior.free.copy(), "start": self.start,
+                 "s_g2": self._profile(state.params)[:, 0].copy()}
         return IdentificationResult(s=s_out, irregularities=irr, stats=stats, sigma=sigma, biases=biases,
                                     band_sigma=band_sigma, valid=valid, carry=carry)
 
@@ -2174,10 +2175,30 @@ def identify(measurements: str | Path | Measurements, track: str | Path, start: 
         enc = np.asarray(meas.channels["encoder"], dtype=float)
         marks = Marks.read(marks, meas.t, enc - enc[np.isfinite(enc)][0])
     options = options or IdentificationOptions()
-    ident = Identifier(vehicle, design, start, meas, options, source=folder, marks=marks)
-    ident.slip_probe = options.undo_slips
+    return estimate_undoing_slips(
+        lambda m: Identifier(vehicle, design, start, m, options, source=folder, marks=marks), meas,
+        options.undo_slips)
+
+
+def estimate_undoing_slips(build, measurements: Measurements, undo: bool = True) -> IdentificationResult:
+    """``build(measurements).run()``, and, if ``undo``, again with the encoder's slips it found taken out of the
+    encoder's reading, up to :data:`SLIP_PASSES` estimates (``stats["encoder_slips"]``, ``stats["slip_passes"]``).
+
+    Parameters
+    ----------
+    build
+        Makes the :class:`Identifier` of a record (the measurements with the slips taken out, at the later
+        passes).
+    measurements
+        The record.
+    undo
+        Whether to look for slips (:attr:`IdentificationOptions.undo_slips`).
+    """
+    meas = measurements
+    ident = build(meas)
+    ident.slip_probe = undo
     result = ident.run()
-    if options.undo_slips:
+    if undo:
         found, slips = ident.encoder_slips(), []
         enc = meas.channels["encoder"]
         passes = 0
@@ -2191,7 +2212,7 @@ def identify(measurements: str | Path | Measurements, track: str | Path, start: 
             passes += 1
             # the estimate without them looks again (a slip the first estimate's second step did not show yet,
             # what a ratio read short left), up to SLIP_PASSES times
-            ident = Identifier(vehicle, design, start, fixed, options, source=folder, marks=marks)
+            ident = build(fixed)
             ident.slip_probe = passes < SLIP_PASSES
             result = ident.run()
             found = ident.encoder_slips() if ident.slip_probe else []

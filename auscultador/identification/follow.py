@@ -83,17 +83,13 @@ class FollowUpdate:
     kind: str = "prefix"
 
 
-def window_start(carry: dict, meas: Measurements, t_a: float) -> float:
-    """Where G2 was at time ``t_a`` by the estimate ``carry`` (:attr:`.result.IdentificationResult.carry`) made on
-    the record ``meas`` (or a part of it starting at ``carry["t"][0]``): start + o + κ·(e(t_a) − e(t₀)), m."""
-    t, enc = meas.t, np.asarray(meas.channels["encoder"], dtype=float)
-    ok = np.isfinite(enc)
-    e = np.interp([carry["t"][0], t_a], t[ok], enc[ok])
-    p = carry["params"]
-    return float(carry["start"] + p[sm.I_ENC_OFFSET] + p[sm.I_ENC_SCALE] * (e[1] - e[0]))
+def window_start(carry: dict, t_a: float) -> float:
+    """Where G2 was at time ``t_a`` by the estimate ``carry`` (:attr:`.result.IdentificationResult.carry`: its
+    advance, the encoder's reading through its scale, offset and the slips it took out), m."""
+    return float(np.interp(t_a, carry["t"], carry["s_g2"]))
 
 
-def window_prior(carry: dict, meas: Measurements, t_a: float) -> sm.SensorPrior:
+def window_prior(carry: dict, t_a: float) -> sm.SensorPrior:
     """The sensor model's prior for a window of the record starting at ``t_a``: the estimate ``carry`` of the
     record before it, as a Gaussian about its values with its σ (the biases at ``t_a``, drift included; the start
     mark's error zero, with the σ of where ``carry`` places G2 then); what it held stays held, and so does the
@@ -106,11 +102,9 @@ def window_prior(carry: dict, meas: Measurements, t_a: float) -> sm.SensorPrior:
     k = int(np.clip(np.searchsorted(carry["t"], t_a), 0, len(carry["t"]) - 1))
     mean[sm.I_BIAS] = carry["bias"][k]
     sigma = np.where(free, np.maximum(sd, 1e-9), 0.0)
-    t, enc = meas.t, np.asarray(meas.channels["encoder"], dtype=float)
-    ok = np.isfinite(enc)
-    e = np.interp([carry["t"][0], t_a], t[ok], enc[ok])
+    run = (window_start(carry, t_a) - carry["s_g2"][0]) / p[sm.I_ENC_SCALE]      # the encoder's run since
     mean[sm.I_ENC_OFFSET] = 0.0
-    sigma[sm.I_ENC_OFFSET] = np.hypot(sd[sm.I_ENC_OFFSET], sd[sm.I_ENC_SCALE] * (e[1] - e[0])) + 1e-5
+    sigma[sm.I_ENC_OFFSET] = np.hypot(sd[sm.I_ENC_OFFSET], sd[sm.I_ENC_SCALE] * run) + 1e-5
     free[sm.I_ENC_OFFSET] = free[sm.I_ENC_OFFSET] or free[sm.I_ENC_SCALE]
     # the vehicle's friction is held at its estimate: its column is a nominal run of its own, a fifth of a
     # window's cost, and a window's data move it little
@@ -119,12 +113,11 @@ def window_prior(carry: dict, meas: Measurements, t_a: float) -> sm.SensorPrior:
 
 
 def window_options(options: IdentificationOptions, prior: sm.SensorPrior) -> IdentificationOptions:
-    """``options`` for a window: no calibration section (the prior carries what it told), the decisions of the
-    estimate before it (the encoder's, the delay's) kept rather than tested again, and no search for the
-    encoder's slips (the whole record looks for them)."""
+    """``options`` for a window: no calibration section (the prior carries what it told) and the decisions of
+    the estimate before it (the encoder's, the delay's) kept rather than tested again."""
     from dataclasses import replace
 
-    return replace(options, calibration_length=0.0, undo_slips=False,
+    return replace(options, calibration_length=0.0,
                    estimate_encoder=bool(prior.free[sm.I_ENC_SCALE]),
                    estimate_delay=bool(prior.free[sm.I_IMU_LAG]))
 
@@ -209,8 +202,7 @@ class Follower:
         carry = self._carry
         if self.window is None or carry is None or not np.isfinite(self.handed_to):
             return None
-        s0 = carry["start"] + carry["params"][sm.I_ENC_OFFSET]
-        return float(carry["t"][0]) if self.handed_to - self.burn_in - s0 >= self.burn_in else None
+        return float(carry["t"][0]) if self.handed_to - self.burn_in - carry["s_g2"][0] >= self.burn_in else None
 
     def due(self, meas: Measurements) -> bool:
         """Whether ``meas`` is worth an update: past the calibration section and ``lag + every`` beyond at the
@@ -228,15 +220,12 @@ class Follower:
         carry = self._carry
         if self.needed_from() is None:
             return None
-        t, enc = meas.t, np.asarray(meas.channels["encoder"], dtype=float)
-        ok = np.isfinite(enc) & (t >= carry["t"][0] - 1e-9)
-        p = carry["params"]
-        s_g2 = carry["start"] + p[sm.I_ENC_OFFSET] + p[sm.I_ENC_SCALE] * (enc[ok] - enc[ok][0])
-        k = int(np.searchsorted(np.maximum.accumulate(s_g2), self.handed_to - self.burn_in))
-        if k >= ok.sum():
+        k = int(np.searchsorted(np.maximum.accumulate(carry["s_g2"]), self.handed_to - self.burn_in))
+        t = meas.t
+        if k >= len(carry["t"]) or carry["t"][k] < t[0] - 1e-9:
             return None
-        t_a = float(t[ok][k])
-        return t_a, window_start(carry, meas, t_a), window_prior(carry, meas, t_a)
+        t_a = float(t[min(int(np.searchsorted(t, carry["t"][k] - 1e-9)), len(t) - 1)])
+        return t_a, window_start(carry, t_a), window_prior(carry, t_a)
 
     def update(self, meas: Measurements) -> FollowUpdate:
         """Estimate the prefix ``meas`` (or its window) and return the rows to hand on (none if its fit did not

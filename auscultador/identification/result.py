@@ -78,7 +78,8 @@ class IdentificationResult:
     #: What an estimate of the record's continuation starts from (:mod:`.follow`'s windows): ``t`` (n,) the
     #: samples' times, ``bias`` (n, 7) each biased channel's bias then (constant plus drift), ``params`` and
     #: ``param_sigma`` (the sensor model's, :data:`.sensor_model.NAMES` order), ``free`` (which were estimated),
-    #: ``start`` (the estimate's start mark, m); not written to any file. ``None``: not kept.
+    #: ``start`` (the estimate's start mark, m), ``s_g2`` (n,) where it places G2 at each sample, m; not written
+    #: to any file. ``None``: not kept.
     carry: dict | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
