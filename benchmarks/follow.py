@@ -16,8 +16,10 @@ last row handed on, how far behind the vehicle that was, the update's wall time;
 to the whole record's answer; peak RSS of the command (``/usr/bin/time``-free: ``resource.getrusage`` of the
 child); and every row handed on while the record grew against the final answer: ``|streamed − final| / σ_final``
 per irregularity (max, 95th percentile, RMS) and by distance behind the vehicle at the time it was written.
-Targets (issue 20): every row within 0.1 σ of the final one; keeps up at 1.8 m/s with a 2× margin (an update's
-wall time at most half the record time it spans).
+Per update also its kind (``prefix``: the record so far; ``window``: the record's tail from ``--burn-in`` metres
+behind the last row written), the window's record time and the margin (record time added since the last update /
+the update's wall time; ``--pace``, 2 by default, when the updates' cost does not grow). Targets (issue 20): every
+row within 0.1 σ of the final one; keeps up at 1.8 m/s with a 2× margin.
 """
 
 from __future__ import annotations

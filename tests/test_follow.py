@@ -288,7 +288,10 @@ def test_later_updates_are_windows_starting_burn_in_behind_the_last_row_handed_o
                 assert prior.mean[sm.I_ENC_SCALE] == 1.0 and not prior.free[sm.I_ENC_SCALE]   # carried, held
             handed.append(u.s)
     kinds = [u["kind"] for u in f.updates]
-    assert kinds[0] == "prefix" and kinds.count("window") >= 10
+    # windows from the first whose start leaves out burn_in metres, every one after it too (each update moves on
+    # by less than burn_in)
+    first = kinds.index("window")
+    assert kinds[0] == "prefix" and set(kinds[first:]) == {"window"} and len(kinds) - first >= 10
     s = np.concatenate(handed)
     assert np.all(np.diff(s) > 0) and np.allclose(np.diff(s), 0.01)        # in order, none twice, none skipped
     # a window spans burn_in + lag + what was driven since the last update, however long the record is

@@ -175,6 +175,7 @@ class Follower:
         self._last = None               # (record time, wall) of the last update
         self._carry: dict | None = None      # the last converged update's carry
         self._enc0: float | None = None      # the encoder's first reading of the record
+        self._s_start: float | None = None   # where G2 started, m
         self.updates: list[dict] = []
         self.warned_behind = False
 
@@ -198,11 +199,12 @@ class Follower:
 
     def needed_from(self) -> float | None:
         """The earliest time the next update reads (a window's from the last update's carry on), or ``None``
-        (the record from its start: a prefix)."""
+        (the record from its start: a prefix, while a window would leave out less than ``burn_in`` metres of
+        it)."""
         carry = self._carry
-        if self.window is None or carry is None or not np.isfinite(self.handed_to):
+        if self.window is None or carry is None or self._s_start is None or not np.isfinite(self.handed_to):
             return None
-        return float(carry["t"][0]) if self.handed_to - self.burn_in - carry["s_g2"][0] >= self.burn_in else None
+        return float(carry["t"][0]) if self.handed_to - self.burn_in - self._s_start >= self.burn_in else None
 
     def due(self, meas: Measurements) -> bool:
         """Whether ``meas`` is worth an update: past the calibration section and ``lag + every`` beyond at the
@@ -247,6 +249,8 @@ class Follower:
         converged = bool(result.stats.get("converged"))
         if converged and result.carry is not None:
             self._carry = result.carry
+            if kind == "prefix":
+                self._s_start = float(result.carry["s_g2"][0])
         s = result.s
         s_vehicle = float(s[-1])
         take = (s > self.handed_to + 1e-9) & (s <= s_vehicle - self.lag + 1e-9) if converged else np.zeros(len(s),
