@@ -117,15 +117,22 @@ def test_the_follower_hands_each_row_on_once_lag_metres_behind_the_vehicle():
 
 
 # ---- the command, on a short twin -------------------------------------------------------------------------------
+def _twin(root, vehicle, length: float, s_curve: float, t_end: float, speed: float):
+    """A noisy run of the identification twin (sine irregularities after a calibration metre): its measurements'
+    path and design folder."""
+    design = curved_design(length, s_curve=s_curve)
+    s = design[:, 0]
+    irr = sine_irregularities(s)
+    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
+    meas, folder, _, _ = simulated_record(root, vehicle, design, irr, smooth_start_profile(t_end, speed, 1.5, 0.5))
+    return meas, folder
+
+
 @pytest.fixture(scope="module")
 def record(tmp_path_factory, vehicle):
     """A noisy run on a straight 6 m track (the identification twin's), as identify sees it."""
     root = tmp_path_factory.mktemp("follow")
-    design = curved_design(6.0, s_curve=7.0)
-    s = design[:, 0]
-    irr = sine_irregularities(s)
-    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
-    meas, _, _, _ = simulated_record(root, vehicle, design, irr, smooth_start_profile(4.5, 0.9, 1.5, 0.5))
+    meas, _ = _twin(root, vehicle, 6.0, 7.0, 4.5, 0.9)
     # the same record through plain identify: what --follow must end with
     _cli(["identify", "--measurements", meas, "--track", root / "design", "--start", "0.5", "--quiet",
           "--out", root / "plain.csv"])
@@ -311,12 +318,7 @@ def test_kept_up_means_the_updates_cost_does_not_grow():
 @pytest.fixture(scope="module")
 def long_record(tmp_path_factory, vehicle):
     """A noisy 13 m run on a curved 16 m track: long enough for a window to start well past the calibration."""
-    root = tmp_path_factory.mktemp("follow_long")
-    design = curved_design(16.0, s_curve=8.0)
-    s = design[:, 0]
-    irr = sine_irregularities(s)
-    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
-    meas, folder, _, _ = simulated_record(root, vehicle, design, irr, smooth_start_profile(14.0, 1.0, 1.5, 0.5))
+    meas, folder = _twin(tmp_path_factory.mktemp("follow_long"), vehicle, 16.0, 8.0, 14.0, 1.0)
     return Measurements.from_csv(meas), folder
 
 
