@@ -2,8 +2,9 @@
 
 :class:`Follower` hands on the rows the vehicle has left at least ``lag`` metres behind and that no earlier update
 handed on. Its first updates estimate the record read so far (a :class:`~auscultador.io.growing.GrowingRecord`'s
-snapshot) as a whole record. Once that would re-estimate more than ``burn_in`` metres the rows were already handed
-on for, an update is a *window*: the record from the time G2 was ``burn_in`` metres behind the last row handed on,
+snapshot) as a whole record. Once a window would leave out ``burn_in`` metres of the record, an update is a
+*window*: the record (its tail alone is read, :func:`follow_record`) from the time G2 was ``burn_in`` metres behind
+the last row handed on,
 estimated as a record of its own that starts in motion there (:func:`window_start`), without a calibration section,
 with the sensor model's prior taken from the last update's posterior (:func:`window_prior`: the biases at that
 time, the encoder's scale and the start's position with their σ, what it held still held). Its cost is that of
@@ -19,8 +20,9 @@ Updates are paced: the next starts once the vehicle has driven ``every`` metres 
 ``pace`` times the last update's wall time, so an update takes at most 1/``pace`` of the record time it adds
 while its cost stays the same (``margin`` of each update: record time added / wall time, ``pace`` when the cost
 is steady). Three updates running under 0.9 of that margin are a warning that the estimate is falling behind: the
-cost grows with what is estimated, as a prefix's does. When the record ends,
-the caller writes the whole record's answer (the ordinary ``identify``), which replaces what was handed on.
+cost grows with what is estimated, as a prefix's does. An update's first ``blend`` metres of rows are faded in
+from what the last update left for them, so the series has no steps at the seams. When the record ends, the
+caller writes the whole record's answer (the ordinary ``identify``), which replaces what was handed on.
 """
 
 from __future__ import annotations
