@@ -139,6 +139,21 @@ def record(tmp_path_factory, vehicle):
     return {"meas": meas, "design": root / "design", "root": root}
 
 
+def _logger(source, grow):
+    """A thread that writes ``source``'s lines to ``grow`` at about the real rate (100 rows, 1 s of record, per
+    0.8 s), the header and a row first (started by the caller)."""
+    lines = source.read_bytes().splitlines(keepends=True)
+    grow.write_bytes(b"".join(lines[:2]))
+
+    def write():
+        for k in range(2, len(lines), 25):
+            time.sleep(0.2)
+            with open(grow, "ab") as f:
+                f.write(b"".join(lines[k:k + 25]))
+
+    return threading.Thread(target=write)
+
+
 def _cli(argv) -> int:
     import contextlib
 
@@ -149,17 +164,10 @@ def _cli(argv) -> int:
 
 
 def test_follow_writes_rows_behind_the_vehicle_while_the_file_grows_then_the_whole_record(record, tmp_path):
-    lines = record["meas"].read_bytes().splitlines(keepends=True)
     grow = tmp_path / "growing.csv"
-    grow.write_bytes(b"".join(lines[:2]))
     seen = []
     done = threading.Event()
-
-    def logger():               # about the real rate: 100 rows (1 s of record) per 0.8 s
-        for k in range(2, len(lines), 25):
-            time.sleep(0.2)
-            with open(grow, "ab") as f:
-                f.write(b"".join(lines[k:k + 25]))
+    logger = _logger(record["meas"], grow)
 
     def reader():               # what a user tailing --out sees
         while not done.is_set():
@@ -167,7 +175,7 @@ def test_follow_writes_rows_behind_the_vehicle_while_the_file_grows_then_the_who
                 seen.append((tmp_path / "est.csv").read_text())
             time.sleep(0.05)
 
-    threads = [threading.Thread(target=logger), threading.Thread(target=reader)]
+    threads = [logger, threading.Thread(target=reader)]
     for th in threads:
         th.start()
     code = _cli(["identify", "--follow", "--measurements", grow, "--track", record["design"], "--start", "0.5",
@@ -194,6 +202,28 @@ def test_follow_writes_rows_behind_the_vehicle_while_the_file_grows_then_the_who
     assert ups and all(u["handed_to"] <= u["s_vehicle"] - 0.3 + 1e-9 for u in ups)
     assert "window" in [u["kind"] for u in follow["updates"]], follow["updates"]
     assert not list(tmp_path.glob(".follow-*"))           # the scratch folder is gone
+
+
+def test_follow_with_marks_passes_each_window_the_marks_within_it(record, tmp_path):
+    """Marks by encoder reading (counted from the record's first, as the file gives them) while windows are
+    estimated: the run goes through, windows and all, and ends with the whole record's answer with its marks."""
+    meas = Measurements.from_csv(record["meas"])
+    enc = np.asarray(meas.channels["encoder"], dtype=float)
+    reads = enc - enc[0]
+    marks = tmp_path / "marks.csv"
+    marks.write_text("encoder,s,sigma\n" + "".join(f"{r:.6f},{0.5 + r:.6f},0.003\n"
+                                                    for r in np.interp([1.5, 3.0, 4.2], meas.t, reads)))
+    logger = _logger(record["meas"], tmp_path / "growing.csv")
+    logger.start()
+    code = _cli(["identify", "--follow", "--measurements", tmp_path / "growing.csv", "--track", record["design"],
+                 "--start", "0.5", "--out", tmp_path / "est.csv", "--lag", "0.3", "--every", "0.6", "--idle", "1.5",
+                 "--quiet", "--burn-in", "0.5", "--pace", "0", "--marks", marks, "--encoder", "estimate"])
+    logger.join()
+    assert code == 0
+    side = json.loads((tmp_path / "est.csv.json").read_text())["stats"]
+    assert "window" in [u["kind"] for u in side["follow"]["updates"]]
+    enc_fit = side["sensor_parameters"]["encoder_offset"]
+    assert abs(enc_fit["value"]) < 3 * max(enc_fit["sigma"], 1e-3)
 
 
 def test_follow_reads_standard_input_and_keeps_the_record(record, tmp_path):

@@ -162,6 +162,16 @@ def test_marks_file_by_time_and_by_encoder(tmp_path):
     (tmp_path / "d.csv").write_text("when,s\n2.0,3.5\n")
     with pytest.raises(InputError, match="'t' or 'encoder'"):
         Marks.read(tmp_path / "d.csv", t, enc)
+    # a window of the record (identify --follow): marks before it and past it are dropped, by time or reading
+    w = (t >= 3.0) & (t <= 8.5)
+    m = Marks.read(tmp_path / "c.csv", t[w], enc[w], beyond_ok=True, before_ok=True)
+    assert len(m) == 0
+    m = Marks.read(tmp_path / "a.csv", t[w], enc[w], beyond_ok=True, before_ok=True)
+    np.testing.assert_allclose(m.t, [8.0])
+    m = Marks.read(tmp_path / "b.csv", t[w], enc[w], beyond_ok=True, before_ok=True)
+    assert len(m) == 0                               # readings 1.0 (t = 2 s) and 4.5 (t = 9 s) are outside
+    with pytest.raises(InputError, match="outside the record"):
+        Marks.read(tmp_path / "a.csv", t[w], enc[w], beyond_ok=True)
 
 
 def test_the_delays_column_is_minus_the_readings_rate_to_fourth_order():

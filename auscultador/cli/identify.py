@@ -239,6 +239,7 @@ def _follow(args: argparse.Namespace) -> int:
     from ..identification.estimator import Identifier, estimate_undoing_slips
     from ..identification.follow import Follower, follow_record, window_options
     from ..identification.result import ESTIMATE_COLUMNS
+    from ..identification.sensor_model import I_ENC_OFFSET, I_ENC_SCALE
     from ..io.growing import GrowingRecord
     from ..io.track_files import TRACK_INPUT, read_track_input
     from ..vehicle.parameters import load_vehicle
@@ -282,11 +283,18 @@ def _follow(args: argparse.Namespace) -> int:
                         **({"marks": marks} if marks is not None else {}))
 
     def window(meas, s_a, prior):
-        # marks are the whole record's (a window's encoder starts from the last update's posterior)
         wopts = window_options(prefix_opts, prior)
+        marks = None
+        if args.marks is not None and prior.free[[I_ENC_SCALE, I_ENC_OFFSET]].all():
+            from ..identification.marks import Marks
+
+            # the marks passed within the window (an encoder reading counts from the record's first)
+            enc = np.asarray(meas.channels["encoder"], dtype=float)
+            marks = Marks.read(args.marks, meas.t, enc - follower.encoder_start, beyond_ok=True, before_ok=True)
+            marks = marks if len(marks) else None
         return estimate_undoing_slips(
-            lambda m: Identifier(vehicle, design, s_a, m, wopts, source=args.track, sensor_prior=prior), meas,
-            wopts.undo_slips)
+            lambda m: Identifier(vehicle, design, s_a, m, wopts, source=args.track, marks=marks,
+                                 sensor_prior=prior), meas, wopts.undo_slips)
 
     follower = Follower(estimate, lag=args.lag, every=args.every, calibration_length=opts.calibration_length,
                         window=window, burn_in=args.burn_in, pace=args.pace, blend=args.blend)

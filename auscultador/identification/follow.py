@@ -188,6 +188,11 @@ class Follower:
         enc = enc[np.isfinite(enc)]
         return float(enc.max() - enc[0]) if enc.size else 0.0
 
+    @property
+    def encoder_start(self) -> float:
+        """The encoder's first reading of the record (NaN before the first snapshot was seen), m."""
+        return np.nan if self._enc0 is None else self._enc0
+
     def _advance(self, meas: Measurements) -> float:
         """How far the encoder has run since the record's start (``meas`` may be its tail, once the first
         snapshot, the record from its start, was seen), m."""

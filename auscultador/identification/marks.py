@@ -33,10 +33,12 @@ class Marks:
         return len(self.t)
 
     @classmethod
-    def read(cls, path: str | Path, t: np.ndarray, encoder: np.ndarray, beyond_ok: bool = False) -> Marks:
+    def read(cls, path: str | Path, t: np.ndarray, encoder: np.ndarray, beyond_ok: bool = False,
+             before_ok: bool = False) -> Marks:
         """Read a marks file; marks given by encoder reading are placed in time on the record (``t``,
         ``encoder``: the zeroed reading). ``beyond_ok``: marks past the record's end are dropped, not refused
-        (a record still being written, ``identify --follow``).
+        (a record still being written, ``identify --follow``); ``before_ok``: so are marks before its start
+        (a window of the record, ``encoder`` still zeroed at the record's start).
 
         Raises
         ------
@@ -64,8 +66,13 @@ class Marks:
         if bad.size:
             raise cols.error(f"sigma must be positive, got {sigma[bad[0]]:g}", int(bad[0]), "sigma")
         rows = np.arange(len(when))           # the file's rows (for messages) of the marks kept
+        keep = np.ones(len(when), dtype=bool)
         if beyond_ok:
-            rows = np.flatnonzero(when <= (np.max(encoder) if by == "encoder" else t[-1]))
+            keep &= when <= (np.max(encoder) if by == "encoder" else t[-1])
+        if before_ok:
+            keep &= when >= (encoder[0] if by == "encoder" else t[0])
+        if beyond_ok or before_ok:
+            rows = np.flatnonzero(keep)
             when, s, sigma = when[rows], s[rows], sigma[rows]
         if by == "encoder":
             inc = np.maximum.accumulate(encoder)
