@@ -13,7 +13,7 @@ estimate keeps up however long the survey.
 
 What a window hands on differs from the whole record's answer by what the data ahead still add (as a prefix's
 does) and by the window's start: its first metres have no data behind them, and ``burn_in`` is how far behind the
-rows handed on that start lies (benchmarks/README, "follow.py": from 2 m on alignment and cross level agree with a
+rows handed on that start lies (benchmarks/README, "follow.py": from 4 m on alignment and cross level agree with a
 whole-record estimate of the same data within 0.1 σ, the vertical profile's long waves from 10–12 m on).
 
 Updates are paced: the next starts once the vehicle has driven ``every`` metres and the record has grown by
