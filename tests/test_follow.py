@@ -178,8 +178,10 @@ def test_follow_writes_rows_behind_the_vehicle_while_the_file_grows_then_the_who
     threads = [logger, threading.Thread(target=reader)]
     for th in threads:
         th.start()
+    # (--idle 5: the record must not end while the first update, a prefix, runs on a slow machine, or there is
+    # no window)
     code = _cli(["identify", "--follow", "--measurements", grow, "--track", record["design"], "--start", "0.5",
-                 "--out", tmp_path / "est.csv", "--lag", "0.3", "--every", "0.6", "--idle", "1.5", "--quiet",
+                 "--out", tmp_path / "est.csv", "--lag", "0.3", "--every", "0.6", "--idle", "5", "--quiet",
                  "--burn-in", "0.5", "--pace", "0"])
     done.set()
     for th in threads:
@@ -216,7 +218,7 @@ def test_follow_with_marks_passes_each_window_the_marks_within_it(record, tmp_pa
     logger = _logger(record["meas"], tmp_path / "growing.csv")
     logger.start()
     code = _cli(["identify", "--follow", "--measurements", tmp_path / "growing.csv", "--track", record["design"],
-                 "--start", "0.5", "--out", tmp_path / "est.csv", "--lag", "0.3", "--every", "0.6", "--idle", "1.5",
+                 "--start", "0.5", "--out", tmp_path / "est.csv", "--lag", "0.3", "--every", "0.6", "--idle", "5",
                  "--quiet", "--burn-in", "0.5", "--pace", "0", "--marks", marks, "--encoder", "estimate"])
     logger.join()
     assert code == 0
@@ -288,7 +290,7 @@ def _carry(meas: Measurements, start: float) -> dict:
     params = np.zeros(sm.N_PARAMETERS)
     params[sm.I_ENC_SCALE] = 1.0
     enc = np.asarray(meas.channels["encoder"], dtype=float)
-    return {"t": meas.t, "bias": np.zeros((len(meas.t), 7)), "params": params,
+    return {"t": meas.t, "drift": None, "drift_step": None, "params": params,
             "param_sigma": np.zeros(sm.N_PARAMETERS), "free": np.zeros(sm.N_PARAMETERS, bool), "start": start,
             "s_g2": start + enc - enc[0]}
 

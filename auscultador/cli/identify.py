@@ -264,6 +264,17 @@ def _follow(args: argparse.Namespace) -> int:
     checked = []
     log = logging.getLogger("auscultador.follow")
 
+    def marks_within(meas, window: bool = False):
+        """The marks passed by the end of ``meas`` (and, for a window, after its start), or ``None``: an encoder
+        reading counts from the record's first."""
+        if args.marks is None:
+            return None
+        from ..identification.marks import Marks
+
+        enc = np.asarray(meas.channels["encoder"], dtype=float)
+        marks = Marks.read(args.marks, meas.t, enc - follower.encoder_start, beyond_ok=True, before_ok=window)
+        return marks if len(marks) else None
+
     def estimate(meas):
         if not checked:
             checked.append(True)
@@ -272,26 +283,13 @@ def _follow(args: argparse.Namespace) -> int:
             except InputError as exc:
                 log.warning("follow: the record's first %.1f s fail a pre-check (the whole record decides): %s",
                             meas.t[-1], exc)
-        marks = None
-        if args.marks is not None:
-            from ..identification.marks import Marks
-
-            enc = np.asarray(meas.channels["encoder"], dtype=float)
-            marks = Marks.read(args.marks, meas.t, enc - enc[np.isfinite(enc)][0], beyond_ok=True)
-            marks = marks if len(marks) else None
+        marks = marks_within(meas)
         return identify(meas, args.track, start, vehicle=vehicle, options=prefix_opts,
                         **({"marks": marks} if marks is not None else {}))
 
     def window(meas, s_a, prior):
         wopts = window_options(prefix_opts, prior)
-        marks = None
-        if args.marks is not None and prior.free[[I_ENC_SCALE, I_ENC_OFFSET]].all():
-            from ..identification.marks import Marks
-
-            # the marks passed within the window (an encoder reading counts from the record's first)
-            enc = np.asarray(meas.channels["encoder"], dtype=float)
-            marks = Marks.read(args.marks, meas.t, enc - follower.encoder_start, beyond_ok=True, before_ok=True)
-            marks = marks if len(marks) else None
+        marks = marks_within(meas, window=True) if prior.free[[I_ENC_SCALE, I_ENC_OFFSET]].all() else None
         return estimate_undoing_slips(
             lambda m: Identifier(vehicle, design, s_a, m, wopts, source=args.track, marks=marks,
                                  sensor_prior=prior), meas, wopts.undo_slips)

@@ -1843,10 +1843,9 @@ class Identifier:
                    "unit": sm.UNITS[name], "estimated": bool(self.sensor_prior.free[i]),
                    "prior_sigma": float(self.sensor_prior.sigma[i])}
             for i, name in enumerate(sm.NAMES) if not name.startswith("bias_")}
-        bias = np.repeat(state.biases[None, :], len(self.meas.t), axis=0)
-        if self.drift is not None and state.drift.size:
-            bias = bias + state.drift[self.drift.step]
-        carry = {"t": np.asarray(self.meas.t, dtype=float), "bias": bias, "params": state.params.copy(),
+        drifts = self.drift is not None and state.drift.size
+        carry = {"t": np.asarray(self.meas.t, dtype=float), "drift": state.drift.copy() if drifts else None,
+                 "drift_step": self.drift.step if drifts else None, "params": state.params.copy(),
                  "param_sigma": sd, "free": self.sensor_prior.free.copy(), "start": self.start,
                  "s_g2": self._profile(state.params)[:, 0].copy()}
         return IdentificationResult(s=s_out, irregularities=irr, stats=stats, sigma=sigma, biases=biases,

@@ -76,7 +76,8 @@ class IdentificationResult:
     #: the prior's value and σ there); ``None``: every row.
     valid: np.ndarray | None = None
     #: What an estimate of the record's continuation starts from (:mod:`.follow`'s windows): ``t`` (n,) the
-    #: samples' times, ``bias`` (n, 7) each biased channel's bias then (constant plus drift), ``params`` and
+    #: samples' times, ``drift`` (m, 7) the biases' drift steps and ``drift_step`` (n,) each sample's (``None``
+    #: without drift; the constant biases are in ``params``), ``params`` and
     #: ``param_sigma`` (the sensor model's, :data:`.sensor_model.NAMES` order), ``free`` (which were estimated),
     #: ``start`` (the estimate's start mark, m), ``s_g2`` (n,) where it places G2 at each sample, m; not written
     #: to any file. ``None``: not kept.

@@ -100,15 +100,13 @@ class GrowingRecord:
         out.flush()
         with self._lock:
             self._total += len(data)
-            cut = data.rfind(b"\n")
             base = self._total - len(data)
             at = data.find(b"\n")
             while at >= 0:
                 self._starts.append(base + at + 1)
                 at = data.find(b"\n", at + 1)
-            if cut >= 0:
-                self._complete = self._total - len(data) + cut + 1
-                self._lines += data.count(b"\n")
+            self._complete = self._starts[-1]
+            self._lines = len(self._starts) - 1
             self._last_growth = time.monotonic()
 
     def _read_stream(self, stream: BinaryIO, out) -> None:
