@@ -106,3 +106,67 @@ def test_integrators_are_bounded(model):
         sim.integrator(n, 0.01)
     assert len(sim._integrators) == Simulator.MAX_GRIDS
     assert (Simulator.MAX_GRIDS + 2, 0.01) in sim._integrators
+
+
+def _stop_profile(rest: float, v0: float = 0.5, ramp: float = 1.0, s0: float = 0.5, dt: float = 0.01):
+    """velProfile columns: up to ``v0`` in ``ramp`` s, 0.5 s at speed, down to rest in ``ramp`` s, ``rest`` s
+    standing, up again and 1 s at speed (quintic smoothsteps, their exact integrals)."""
+    def up(t):
+        u = np.clip(t / ramp, 0, 1)
+        v = v0 * u**3 * (10 - 15 * u + 6 * u**2)
+        a = v0 / ramp * 30 * u**2 * (1 - u) ** 2
+        s = np.where(t < ramp, v0 * ramp * (2.5 * u**4 - 3 * u**5 + u**6), v0 * (t - ramp / 2))
+        return s, v, a
+    t = np.arange(0.0, 2 * ramp + 0.5 + ramp + rest + ramp + 1.0 + 1e-9, dt)
+    s1, v1, a1 = up(t)
+    t_down = ramp + 0.5
+    s2, v2, a2 = up(t - t_down)
+    t_up = t_down + ramp + rest
+    s3, v3, a3 = up(t - t_up)
+    return np.column_stack([s0 + s1 - s2 + s3, v1 - v2 + v3, a1 - a2 + a3, t])
+
+
+@pytest.fixture(scope="module")
+def stop_model(vehicle, tmp_path_factory):
+    from auscultador.io.track_files import write_track
+
+    from .synthetic import curved_design, sine_irregularities
+    design = curved_design(8.0, s_curve=20.0)
+    write_track(tmp_path_factory.mktemp("stop"), design, sine_irregularities(design[:, 0]), _stop_profile(30.0))
+    return au.VehicleModel(vehicle, au.load_track(tmp_path_factory.getbasetemp() / "stop0", blend=False))
+
+
+def test_rest_spans_are_the_standstills_only():
+    from auscultador.simulation.chunks import rest_spans
+    dt = 0.01
+    adv = np.zeros((1000, 3))
+    adv[:300, 1] = 0.5                      # moving
+    adv[300:700, 0] = 1.0                   # 4 s still
+    adv[700:800, 1] = 1e-7                  # creeping: integrated
+    adv[800:, 0] = 2.0
+    adv[850, 2] = 1e-3                      # a bump: splits the last stretch below the minimum length
+    assert rest_spans(adv, dt) == [(300, 700)]
+    adv[300:700, 0] += np.linspace(0, 1e-6, 400)    # a standstill that moves a micrometre is not one
+    assert rest_spans(adv, dt) == []
+
+
+def test_a_standstill_is_held_once_settled_and_gives_the_integrated_run(stop_model):
+    """30 s standing: the rows integrated until every rate is within atol (~15 s of the slip's decay), the rest
+    held; the held rows on the constraints, at equilibrium, and the whole run the integrated one within IDAS's
+    accuracy (tighter than a reading's noise)."""
+    t_end = float(stop_model.track.t_range[1])
+    held = Simulator(stop_model, SolverOptions()).run(t_end=t_end)
+    full = Simulator(stop_model, SolverOptions(hold_at_rest=False)).run(t_end=t_end)
+    assert full.stats["held_rows"] == 0 and 800 < held.stats["held_rows"] < 2800
+    assert len(held) == len(full) and np.array_equal(held.t, full.t)
+    k = np.flatnonzero(np.all(np.diff(held.q, axis=0) == 0, axis=1))        # rows equal to the one before
+    assert len(k) >= held.stats["held_rows"] - 1
+    atol = SolverOptions().atol
+    for f in ("dq", "ds", "ddq", "dds"):
+        assert np.abs(getattr(held, f)[k + 1]).max() <= atol
+    assert held.stats["max_position_residual"] < 1e-9
+    np.testing.assert_allclose(held.q, full.q, atol=2e-5)
+    np.testing.assert_allclose(held.dq, full.dq, atol=1e-4)
+    # after driving off (the last 1.5 s): the same motion
+    off = held.t > t_end - 1.5
+    np.testing.assert_allclose(held.q[off], full.q[off], atol=2e-5)

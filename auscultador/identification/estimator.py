@@ -1428,12 +1428,13 @@ class Identifier:
         self._corner_cache = (key, extra)
         return extra
 
-    def _full(self, system):
+    def _full(self, system, layout: Layout | None = None):
         """``system`` solving the whole problem: with the banded solver's standstills eliminated
-        (:class:`.rest.Elimination`), their unknowns back-substituted (:class:`.rest.FullSystem`)."""
+        (:class:`.rest.Elimination`), their unknowns back-substituted (:class:`.rest.FullSystem`); ``layout``
+        the system's (default the last step's: a step being made has none yet)."""
         if getattr(self, "_elimination", None) is None:
             return system
-        return FullSystem(system, self._last_layout, self._elimination)
+        return FullSystem(system, self._last_layout if layout is None else layout, self._elimination)
 
     def _noise_spectrum(self, system) -> dict:
         """:func:`.coloured.noise_excess` at the last fit, once per factorization."""
@@ -1560,7 +1561,7 @@ class Identifier:
         h = np.zeros((layout.n_bias, len(idx)))
         h[idx, np.arange(len(idx))] = 1.0
         # the k columns in one pass over the factor
-        x, y = self._full(system).solve(np.zeros((layout.n_A, len(idx))), h)
+        x, y = self._full(system, layout).solve(np.zeros((layout.n_A, len(idx))), h)
         try:
             gain = np.linalg.inv(y[idx])
         except np.linalg.LinAlgError:

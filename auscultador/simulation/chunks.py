@@ -7,6 +7,11 @@ compiled row loop run with the GIL released). The rows are taken in order, each 
 next, so a run gives the same rows, warnings and errors as if each chunk were post-processed before the next were
 integrated; a chunk integrated beyond a lift-off is discarded. Interpreted runs post-process each chunk at once
 (their MX functions share evaluation memory, so they are not called from two threads).
+
+Where the prescribed advance stands still, the vehicle settles onto an equilibrium in a few seconds (its slowest
+mode, the support wheel's slip, relaxes in about 1.3 s on the thesis's vehicle); once every rate and acceleration is
+within the integration's tolerance, the standstill's remaining rows are that state held, not integrated
+(``SolverOptions.hold_at_rest``).
 """
 
 from __future__ import annotations
@@ -28,6 +33,12 @@ from .results import SimulationResult, concat_results, first_rows
 
 if TYPE_CHECKING:
     from .simulator import Simulator
+
+#: A standstill of the prescribed advance: speed (m/s), acceleration (m/s²) and travel (m) within these, for at
+#: least ``REST_MIN_TIME`` s (:func:`rest_spans`).
+REST_SPEED, REST_ACCELERATION, REST_TRAVEL, REST_MIN_TIME = 1e-9, 1e-9, 1e-9, 2.0
+#: At rest, seconds integrated between checks of whether the vehicle has settled.
+SETTLE_CHECK = 2.0
 
 LIFT_OFF_HINT = ("the run is not physically possible as modelled (bilateral contacts cannot pull); the rows up to "
                  "that time are in the error's 'partial' result; SolverOptions(physical_check='warn') (CLI: "
@@ -81,6 +92,23 @@ def chunk_plan(n_total: int, chunk: int, tail: int | None = None) -> list[int]:
     return [chunk] * (body // chunk) + ([body % chunk] if body % chunk else []) + ([tail] if tail else [])
 
 
+def rest_spans(advance: np.ndarray, dt: float, min_time: float = REST_MIN_TIME) -> list[tuple[int, int]]:
+    """Stretches ``[i, j)`` of output rows where the prescribed advance stands still: its speed and acceleration
+    within :data:`REST_SPEED` and :data:`REST_ACCELERATION` and its position within :data:`REST_TRAVEL` of the
+    stretch's first, for ``min_time`` s or more. ``advance`` (n, 3): [s_V, v_V, a_V] at the rows.
+
+    The bounds are tight: an advance that creeps, however slowly, is integrated (the smoothed encoder of a
+    standstill is flat to ~1e-12 m/s inside it)."""
+    s, v, a = np.asarray(advance, dtype=float).T
+    still = (np.abs(v) <= REST_SPEED) & (np.abs(a) <= REST_ACCELERATION)
+    edges = np.diff(np.r_[0, still.astype(np.int8), 0])
+    out = []
+    for i, j in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
+        if (j - i) * dt >= min_time and float(np.ptp(s[i:j])) <= REST_TRAVEL:
+            out.append((int(i), int(j)))
+    return out
+
+
 def _done(value) -> Future:
     f: Future = Future()
     f.set_result(value)
@@ -113,12 +141,17 @@ class ChunkLoop:
     def __init__(self, sim: Simulator, P: np.ndarray, dt: float, wall0: float, progress: bool = False):
         self.sim, self.P, self.dt, self.wall0, self.progress = sim, P, dt, wall0, progress
         self.rows: list[SimulationResult] = []
-        self.steps, self.n_rows, self.n_total = 0, 0, 0
+        self.steps, self.n_rows, self.n_total, self.held = 0, 0, 0, 0
         self.timing = {"integrate": 0.0, "post": 0.0, "post_wait": 0.0}
         self.warned: set[str] = set()
 
     def run(self, t0: float, n_total: int, state: tuple[np.ndarray, np.ndarray]) -> SimulationResult:
         """The rows at ``t0`` and the ``n_total`` output times after it, from IDAS's ``state = (x, z)`` at ``t0``.
+
+        Where the prescribed advance stands still (:func:`rest_spans`, with ``SolverOptions.hold_at_rest``),
+        the run is integrated :data:`SETTLE_CHECK` s at a time until the vehicle has settled (:meth:`_settled`),
+        and the rest of the standstill's rows are that state held; IDAS starts again from it where the vehicle
+        drives off.
 
         Raises
         ------
@@ -126,30 +159,27 @@ class ChunkLoop:
             As :meth:`Simulator.run`.
         """
         self.n_total = n_total
-        self.rows.append(self._post(np.array([t0]), state[0][None, :], state[1][None, :])[0])
-        done, t_chunk, pending = 0, t0, None
+        last = self._post(np.array([t0]), state[0][None, :], state[1][None, :])[0]
+        self.rows.append(last)
+        done, pending = 0, None
         pool = ThreadPoolExecutor(1, thread_name_prefix="auscultador-rows") \
             if self.sim._compiled and self.overlap else None
+        settle = max(1, int(round(SETTLE_CHECK / self.dt)))
         try:
-            for n in chunk_plan(n_total, self.sim.options.chunk, self.tail):
-                out, failure = self._integrate(state, t_chunk, n)
-                self._collect(pending)          # chunk k's rows before anything of chunk k+1
-                if failure is not None:
-                    raise self._idas_failure(state, t_chunk, n, *failure)
-                xs, zs = out
-                tc = t_chunk + np.arange(1, n + 1) * self.dt
-                t_chunk += n * self.dt
-                done += n
-                if done < n_total:
-                    # restart from the chunk's last row put back on the constraint manifold (IDAS output between
-                    # steps is interpolated); a consistent start needs no IDACalcIC, which can fail in a curve
-                    last = self._post(tc[-1:], xs[-1:], zs[-1:])[0]
-                    state = self.sim._reduced(np.r_[last.q[-1], last.s[-1]], np.r_[last.dq[-1], last.ds[-1]],
-                                              tc[-1], self.P)
-                    pending = _done(self._post(tc, xs, zs)) if pool is None else \
-                        pool.submit(self._post, tc, xs, zs, 1)
-                else:
-                    pending = _done(self._post(tc, xs, zs))      # the last chunk: every thread
+            for n_seg, at_rest in self._segments(t0, n_total):
+                plan = chunk_plan(n_seg, self.sim.options.chunk, self.tail) if not at_rest else None
+                left = n_seg
+                while left > 0:
+                    hold = at_rest and self._settled(last)
+                    n = left if hold else plan.pop(0) if plan is not None else min(settle, left)
+                    # times from the start, not a running sum: the same times however the run is cut
+                    tc = t0 + (done + np.arange(n + 1)) * self.dt
+                    if hold:
+                        state, pending, last = self._hold(last, tc, pending)
+                    else:
+                        state, pending, last = self._step(state, tc, pending, pool, done + n >= n_total)
+                    done += n
+                    left -= n
             self._collect(pending)
         finally:
             if pool is not None:
@@ -157,6 +187,59 @@ class ChunkLoop:
             if self.progress:
                 sys.stderr.write("\n")
         return self._result()
+
+    def _segments(self, t0: float, n_total: int) -> list[tuple[int, bool]]:
+        """The output rows as ``(rows, at_rest)`` stretches, in order (one moving stretch without standstills)."""
+        if not self.sim.options.hold_at_rest or n_total < 2:
+            return [(n_total, False)] if n_total > 0 else []
+        advance = self.sim.model.track.advance_at(t0 + np.arange(1, n_total + 1) * self.dt)
+        out, at = [], 0
+        for i, j in rest_spans(advance, self.dt):
+            if i > at:
+                out.append((i - at, False))
+            out.append((j - i, True))
+            at = j
+        if at < n_total:
+            out.append((n_total - at, False))
+        return out
+
+    def _settled(self, row: SimulationResult) -> bool:
+        """Whether the vehicle in the last row ``row`` is at rest: every coordinate's rate and acceleration within
+        the integration's ``atol`` (what is left of its decay, IDAS would not resolve)."""
+        tol = self.sim.options.atol
+        return all(float(np.abs(getattr(row, k)[-1]).max(initial=0.0)) <= tol for k in ("dq", "ds", "ddq", "dds"))
+
+    def _step(self, state, tc: np.ndarray, pending: Future | None, pool, final: bool):
+        """Integrate from ``state`` at ``tc[0]`` to the rows at ``tc[1:]``: the restart state, the chunk's pending
+        rows and its last row (put back on the constraint manifold; ``None`` after the run's last chunk)."""
+        t_chunk, tc, n = float(tc[0]), tc[1:], len(tc) - 1
+        out, failure = self._integrate(state, t_chunk, n)
+        self._collect(pending)          # chunk k's rows before anything of chunk k+1
+        if failure is not None:
+            raise self._idas_failure(state, t_chunk, n, *failure)
+        xs, zs = out
+        if final:
+            return state, _done(self._post(tc, xs, zs)), None     # the last chunk: every thread
+        # restart from the chunk's last row put back on the constraint manifold (IDAS output between
+        # steps is interpolated); a consistent start needs no IDACalcIC, which can fail in a curve
+        last = self._post(tc[-1:], xs[-1:], zs[-1:])[0]
+        state = self.sim._reduced(np.r_[last.q[-1], last.s[-1]], np.r_[last.dq[-1], last.ds[-1]], tc[-1], self.P)
+        pending = _done(self._post(tc, xs, zs)) if pool is None else pool.submit(self._post, tc, xs, zs, 1)
+        return state, pending, last
+
+    def _hold(self, last: SimulationResult, tc: np.ndarray, pending: Future | None):
+        """The rows at ``tc[1:]`` holding the settled row ``last`` (at ``tc[0]``): the restart state, nothing
+        pending, the last held row."""
+        self._collect(pending)
+        tc, n = tc[1:], len(tc) - 1
+        rows = {k: np.repeat(getattr(last, k)[-1:], n, axis=0) for k in ("q", "s", "dq", "ds", "ddq", "dds", "lam")}
+        part = SimulationResult(t=tc, **rows, stats=dict(last.stats))
+        self._collect(_done((part, 0.0)))
+        self.held += n
+        held = SimulationResult(**{k: getattr(part, k)[-1:] for k in ("t", "q", "s", "dq", "ds", "ddq", "dds",
+                                                                       "lam")}, stats=dict(last.stats))
+        state = self.sim._reduced(np.r_[held.q[-1], held.s[-1]], np.r_[held.dq[-1], held.ds[-1]], tc[-1], self.P)
+        return state, None, held
 
     # ---- steps --------------------------------------------------------------------------------------------------
     def _integrate(self, state, t_chunk: float, n: int):
@@ -265,6 +348,7 @@ class ChunkLoop:
         sim = self.sim
         result = concat_results(self.rows)
         result.stats.update(wall_time=time.perf_counter() - self.wall0, steps=self.steps, failed=False,
+                            held_rows=self.held,
                             integrate_time=self.timing["integrate"], post_time=self.timing["post"],
                             post_wait_time=self.timing["post_wait"], build_time=sim.build_time,
                             compile_time=sim.compile_time)

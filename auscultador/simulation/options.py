@@ -46,6 +46,12 @@ class SolverOptions:
         Bound of the support wheel's lateral slip |yS|, m.
     force_tolerance
         A vertical contact force below ``−force_tolerance`` (N) is a lift-off.
+    hold_at_rest
+        Where the prescribed advance stands still, rows are held instead of integrated once the vehicle has
+        settled (every coordinate's rate and acceleration within ``atol``): the state is then an equilibrium
+        that only its own decay, already below what IDAS resolves, would move
+        (:func:`~auscultador.simulation.chunks.rest_spans`). A standstill of minutes costs what its first
+        seconds cost.
     """
 
     rtol: float = 1e-5
@@ -61,3 +67,4 @@ class SolverOptions:
     physical_check: str = "error"
     max_slip: float = 0.02
     force_tolerance: float = 1e-6
+    hold_at_rest: bool = True
