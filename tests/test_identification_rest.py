@@ -185,3 +185,51 @@ def test_group_dynamics_match_the_chain_sample_by_sample():
     # a single sample is the plain interval
     np.testing.assert_allclose(dyn.M[1], np.eye(2))
     assert np.all(dyn.mean_cov[1] == 0)
+
+
+def test_group_dynamics_of_equal_groups_are_each_groups_own():
+    """Groups of equal F_z and size are computed once (a settled standstill's): every field as if each were
+    alone, mixed with groups of other sizes and single samples."""
+    dt, sigma = 0.01, 1e-3
+    Fz = np.array([[-20.5, -28.1], [-20.5, -28.1], [-30.0, -20.0], [-20.5, -28.1], [-25.0, -21.0],
+                   [-20.5, -28.1]])
+    count = np.array([7, 7, 5, 4, 1, 7])
+    dyn = group_dynamics(Fz, count, dt, sigma)
+    for k in range(len(count) - 1):
+        alone = group_dynamics(Fz[k:k + 2], count[k:k + 2], dt, sigma)
+        for f in ("M", "mu", "mean_cov"):
+            np.testing.assert_allclose(getattr(dyn, f)[k], getattr(alone, f)[0], rtol=1e-12, atol=1e-30)
+        for f in ("P", "g", "step_cov", "cross"):
+            np.testing.assert_allclose(getattr(dyn, f)[k], getattr(alone, f)[0], rtol=1e-12, atol=1e-30)
+
+
+def test_nodes_of_equal_rows_take_their_representatives_row():
+    """A node whose samples' parameter rows are equal (held nominal rows) is "uniform": its mean row is its
+    representative's, the mixed slices and index arrays still the weighted means, and nothing of it is
+    spread."""
+    from auscultador.identification import sensor_model as sm
+    t = 0.01 * np.arange(700)
+    s = np.where(t < 3.0, 0.0, 0.5 * (t - 3.0) ** 2)
+    jet = np.column_stack([s, np.where(t < 3.0, 0.0, t - 3.0), np.where(t < 3.0, 0.0, 1.0)])
+    g = RestGroups.from_advance(t, jet, (t // 2.0).astype(int))
+    rng = np.random.default_rng(6)
+    y = rng.normal(size=(700, 8))
+    big = np.flatnonzero(g.count > 1)
+    inside = np.flatnonzero((g.node >= big[1]) & (g.node <= big[2]))     # two nodes of equal rows, and
+    held = slice(inside[0] - 3, inside[-1] + 4)                           # the readings' rate's stencil
+    y[held] = y[inside[0]]
+    params = np.zeros(sm.N_PARAMETERS)
+    params[sm.I_ENC_SCALE] = 1.0
+    _, J = sm.predict_rows(y, params, 0.01)
+    uniform = g.uniform(J)
+    assert uniform[big[1]] and uniform[big[2]] and not uniform[big[0]] and not uniform[0]
+    w = rng.uniform(0.5, 2.0, size=(700, 8))
+    r = rng.normal(size=(700, 8))
+    rn, wn, Jn = g.condense(r, w, J)
+    from auscultador.identification.rest import NodeJacobian
+    plain = NodeJacobian(g, J, w**2, wn**2)                 # every node by its samples' means
+    for idx in (slice(0, g.n_nodes), slice(big[1] - 2, big[2] + 3), np.array([big[2], 0, big[1], big[0]])):
+        np.testing.assert_allclose(Jn[idx], plain[idx], rtol=1e-12, atol=1e-14)
+    dJ, dr = g.spread_rows(r, w, J, rn, Jn)
+    dJ_plain, _ = g.spread_rows(r, w, J, rn, plain)
+    assert len(dJ) < len(dJ_plain) and np.abs(dJ_plain[np.abs(dJ_plain).max(axis=1) > 1e-12]).size

@@ -89,3 +89,18 @@ def test_cli_simulate_with_sensors(curved_track_dir, tmp_path):
     assert proc.returncode == 0, proc.stderr
     header = out.read_text().splitlines()[0].split(",")
     assert header[-9:] == list(SENSORS)
+
+
+def test_repeated_rows_read_as_each_row_alone(vehicle, run_for_sensors):
+    """Rows equal to the one before (a standstill's held rows) are evaluated once: the readings are every row's
+    own."""
+    from auscultador.simulation.results import SimulationResult
+    r = run_for_sensors
+    k = np.r_[np.arange(50), np.full(300, 50), np.arange(51, 80), np.full(5, 80), 81]
+    rep = SimulationResult(t=0.01 * np.arange(len(k)), **{f: getattr(r, f)[k] for f in
+                                                          ("q", "s", "dq", "ds", "ddq", "dds", "lam")})
+    got = ideal_readings(vehicle, rep)
+    f = sensor_function(vehicle)
+    for i in (0, 49, 50, 200, 349, 350, 380, len(k) - 1):
+        y = np.asarray(f(r.q[k[i]], r.dq[k[i]], r.ddq[k[i]], r.s[k[i]])).ravel()
+        np.testing.assert_array_equal([got[c][i] for c in SENSORS[:8]], y)

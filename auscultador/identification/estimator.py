@@ -94,6 +94,8 @@ BAD_FIT_RMS, COLOURED_RATIO = 3.0, 4.0
 FAILURE_MARGIN, FAILURE_RAMP, MAX_FAILURES = 0.1, 0.05, 8
 #: Samples linearized and made into blocks at a time (the linearization's two threads take 1000 each).
 SECTION = 2000
+#: Groups at rest (:mod:`.rest`) per step of the frontal solver.
+REST_NODES_PER_STEP = 8
 #: The relative change of the vehicle's friction its column is differenced over (the vehicle file's tolerance is
 #: 10 %: the response is close to linear over it).
 FRICTION_STEP = 0.05
@@ -776,9 +778,12 @@ class Identifier:
         sensor = SensorBlocks(n, store=o.solver == "frontal")
         if o.solver == "frontal":
             clock = np.full(layout.n_A, -1, dtype=np.int64)
-            # steps of front_samples samples of the run, not nodes: a group at rest (100 samples) makes a step
-            # of its own rather than 32 of them (and their drift steps) one front
-            _, step = np.unique(groups.rep // o.front_samples, return_inverse=True)
+            # steps of front_samples nodes, a group at rest counting as front_samples / REST_NODES_PER_STEP:
+            # 32 groups (32 s and their 16 drift steps) in one front would make it large, one a step (the
+            # first way) made a standstill's cost its steps' own overhead
+            weight = np.where(groups.count > 1, o.front_samples / REST_NODES_PER_STEP, 1.0)
+            _, step = np.unique(np.floor((np.cumsum(weight) - weight) / o.front_samples + 1e-9),
+                                return_inverse=True)
             clock[:2 * layout.n_t] = np.repeat(step, 2)
             neq = FrontalEquations(layout, clock)
         lin_time = 0.0
@@ -1117,9 +1122,10 @@ class Identifier:
                 break
             halvings = 0
             best = (cost, state, residual, unfiltered)
-            z_keys = _z_keys(basis, self.encoder_position(res.s[:, 2:], state.params))
-            drift_keys = None if self.drift is None else self.drift.keys(z_keys)
-            z_keys = groups.node_rows(z_keys)           # a group's slip state goes where the group stands
+            # a group's slip state goes where the group stands (its samples' contacts are its first's)
+            z_keys = _z_keys(basis, self.encoder_position(groups.node_rows(res.s[:, 2:]), state.params))
+            drift_keys = None if self.drift is None else self.drift.keys(
+                z_keys[groups.node] if groups.condensed else z_keys)
             if self._eliminate:
                 # the eliminated unknowns at the end of the order, out of the band's way
                 z_keys = z_keys.copy()

@@ -388,8 +388,13 @@ def group_dynamics(Fz: np.ndarray, count: np.ndarray, dt: float, sigma_acc: floa
     mean_cov = np.zeros((m, 2, 2))
     xi_cov = np.zeros((m, 2, 2))
     sum_xi = np.zeros((m, 2, 2))            # Cov(Σ ξ / G, ξ_G−1)
-    idx = np.flatnonzero(count > 1)
-    if idx.size:
+    grouped = np.flatnonzero(count > 1)
+    if grouped.size:
+        # groups of equal F_z and size (a settled standstill's) have equal dynamics: each kind once
+        _, first, kind = np.unique(np.column_stack([Fz[grouped], count[grouped]]), axis=0, return_index=True,
+                                   return_inverse=True)
+        kind = kind.ravel()
+        idx = grouped[first]
         Ein, Gin = slip_transition(np.repeat(Fz[idx], 2, axis=0), dt)
         Ein, Gin = Ein[0::2], Gin[0::2]
         k, c = len(idx), count[idx]
@@ -413,11 +418,11 @@ def group_dynamics(Fz: np.ndarray, count: np.ndarray, dt: float, sigma_acc: floa
             sA += on[:, None, None] * A
             sb += on[:, None] * b
         cf = c.astype(float)
-        M[idx], mu[idx] = sA / cf[:, None, None], sb / cf[:, None]
-        A_last[idx], b_last[idx] = A, b
-        mean_cov[idx] = Pi[:, 2:, 2:] / cf[:, None, None] ** 2
-        xi_cov[idx] = Pi[:, :2, :2]
-        sum_xi[idx] = Pi[:, 2:, :2] / cf[:, None, None]
+        M[grouped], mu[grouped] = (sA / cf[:, None, None])[kind], (sb / cf[:, None])[kind]
+        A_last[grouped], b_last[grouped] = A[kind], b[kind]
+        mean_cov[grouped] = (Pi[:, 2:, 2:] / cf[:, None, None] ** 2)[kind]
+        xi_cov[grouped] = Pi[:, :2, :2][kind]
+        sum_xi[grouped] = (Pi[:, 2:, :2] / cf[:, None, None])[kind]
     Ek = E
     P = np.matmul(Ek, A_last[:-1])
     g = np.einsum("kab,kb->ka", Ek, b_last[:-1]) + 0.5 * G

@@ -135,7 +135,20 @@ class RestGroups:
         W2 = _sum_by(self.node, w2, m)
         safe = np.where(W2 > 0, W2, 1.0)
         r = _sum_by(self.node, w2 * residual, m) / safe
-        return r, np.sqrt(W2), NodeJacobian(self, J, w2, W2)
+        return r, np.sqrt(W2), NodeJacobian(self, J, w2, W2, self.uniform(J))
+
+    def uniform(self, J) -> np.ndarray:
+        """(m,) the nodes all of whose samples have the same rows of ``J`` (n, 8, k) (a settled standstill's,
+        whose nominal rows are held): their mean row is any one's, and nothing is left to spread."""
+        if hasattr(J, "same_as_previous"):
+            same = J.same_as_previous()
+        else:
+            J = np.asarray(J)
+            same = np.r_[False, np.all((J[1:] == J[:-1]).reshape(len(J) - 1, -1), axis=1)] if len(J) else \
+                np.zeros(0, dtype=bool)
+        same = same.copy()
+        same[self.rep] = True                   # a node's first sample has nothing before it to equal
+        return (_sum_by(self.node, same.astype(np.int64), self.n_nodes) == self.count) & (self.count > 1)
 
     def spread_rows(self, residual: np.ndarray, weights: np.ndarray, J: np.ndarray, r_node: np.ndarray,
                     J_node: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -146,6 +159,8 @@ class RestGroups:
         the cross term vanishing as J̄ and r̄ are the w²-weighted means."""
         k = J.shape[2]
         grouped = self.count[self.node] > 1
+        if isinstance(J_node, NodeJacobian):
+            grouped &= ~J_node.uniform[self.node]          # equal rows: w_k (J_k − J̄) is zero
         if not grouped.any():
             return np.zeros((0, k)), np.zeros(0)
         node = self.node[grouped]
@@ -174,6 +189,8 @@ class RestGroups:
         if J is not None and d_border is not None:
             # the grouped samples' own border rows (:meth:`spread_rows`)
             grouped = self.count[self.node] > 1
+            if isinstance(J_node, NodeJacobian):
+                grouped &= ~J_node.uniform[self.node]
             out[grouped] -= weights[grouped] * ((J[grouped] - J_node[self.node[grouped]]) @ d_border)
         return out
 
@@ -198,8 +215,10 @@ class NodeJacobian:
     (:class:`.sensor_model.ParameterJacobian`), and a long run's (m, 8, k) need never be whole. A channel
     missing in every sample of a node takes its representative's row (its weight is zero anyway)."""
 
-    def __init__(self, groups: RestGroups, J, w2: np.ndarray, W2: np.ndarray):
+    def __init__(self, groups: RestGroups, J, w2: np.ndarray, W2: np.ndarray, uniform: np.ndarray | None = None):
         self.groups, self.J, self.w2, self.W2 = groups, J, w2, W2
+        #: (m,) nodes whose samples' rows are equal (:meth:`RestGroups.uniform`): their representative's row
+        self.uniform = np.zeros(groups.n_nodes, dtype=bool) if uniform is None else uniform
         node = groups.node
         self.first = np.r_[np.flatnonzero(np.r_[True, node[1:] != node[:-1]]), len(node)]
         self.shape = (groups.n_nodes, *J.shape[1:])
@@ -208,6 +227,22 @@ class NodeJacobian:
         return self.shape[0]
 
     def __getitem__(self, idx) -> np.ndarray:
+        m = self.shape[0]
+        nodes = np.arange(m)[idx]
+        plain = self.uniform[nodes]
+        if plain.any():
+            # equal rows: the representative's; the others as below
+            out = np.empty((len(nodes), *self.shape[1:]))
+            if plain.all():
+                out[:] = self.J[self.groups.rep[nodes]]
+            else:
+                out[plain] = self.J[self.groups.rep[nodes[plain]]]
+                out[~plain] = self._mean_rows(nodes[~plain])
+            return out
+        return self._mean_rows(idx)
+
+    def _mean_rows(self, idx) -> np.ndarray:
+        """The w²-weighted mean rows of nodes ``idx`` (a slice or an index array) from their samples' rows."""
         m = self.shape[0]
         if isinstance(idx, slice) and idx.step in (None, 1):
             lo, hi, _ = idx.indices(m)

@@ -227,6 +227,17 @@ class ParameterJacobian:
     def __len__(self) -> int:
         return self.shape[0]
 
+    def same_as_previous(self) -> np.ndarray:
+        """(n,) whether each sample's row equals the one before (what it is made of does: a standstill's held
+        rows); the first sample's is ``False``."""
+        same = np.zeros(self.shape[0], dtype=bool)
+        if self.shape[0] > 1:
+            same[1:] = True
+            for x in (self.y_nom, self.rate, self.lag, *self.columns.values()):
+                x = np.asarray(x).reshape(len(x), -1)
+                same[1:] &= np.all(x[1:] == x[:-1], axis=1)
+        return same
+
     def __getitem__(self, rows) -> np.ndarray:
         fa, wg = self.y_nom[rows, :][:, ACC], self.y_nom[rows, :][:, GYR]
         n = len(fa)

@@ -53,9 +53,19 @@ def _sensor_function(vehicle: VehicleParameters) -> ca.Function:
 
 def ideal_readings(vehicle: VehicleParameters, result) -> dict[str, np.ndarray]:
     """Noise-free sensor channels of a run (a :class:`~auscultador.simulation.SimulationResult`)."""
-    n = len(result)
-    f = sensor_function(vehicle).map(n)
-    y = np.asarray(f(result.q.T, result.dq.T, result.ddq.T, result.s.T)).T
+    q, dq, ddq, s = result.q, result.dq, result.ddq, result.s
+    # a row equal to the one before (a standstill's held rows) reads the same: each distinct row once
+    same = np.ones(max(len(result) - 1, 0), dtype=bool)
+    for x in (q, dq, ddq, s):
+        same &= np.all(x[1:] == x[:-1], axis=1)
+    first = None
+    if same.any():
+        new = np.r_[True, ~same]
+        first, q, dq, ddq, s = np.cumsum(new) - 1, q[new], dq[new], ddq[new], s[new]
+    f = sensor_function(vehicle).map(len(q))
+    y = np.asarray(f(q.T, dq.T, ddq.T, s.T)).T
+    if first is not None:
+        y = y[first]
     out = {name: y[:, i] for i, name in enumerate(SENSORS[:8])}
     out["encoder"] = result.s[:, 5] - result.s[0, 5]
     return out
