@@ -291,39 +291,3 @@ def test_fuzz_estimate_and_sidecar_through_report(estimate_files, mutation):
             assert len(s) >= 8 and np.all(np.diff(s) > 0)
     finally:
         shutil.rmtree(work, ignore_errors=True)
-
-
-FIELD = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr), st.integers(-10**6, 10**6).map(str),
-                  st.sampled_from(["", " ", " 1.5 ", "1,5", '"2"', "x", "1e-3", "-0", "nan", "1 2"]))
-
-
-@fuzz(200)
-@given(rows=st.lists(st.lists(FIELD, min_size=2, max_size=4), min_size=1, max_size=6),
-       delim=st.sampled_from([",", ";", "\t"]), blank=st.booleans())
-def test_fuzz_csv_plain_path_reads_as_line_by_line(rows, delim, blank):
-    """The whole-file parse of a plain CSV (columnfiles._parse_plain) reads what the line-by-line reader reads,
-    or leaves the file to it: the same values, row line numbers and errors."""
-    from auscultador.io import columnfiles as cf
-    text = delim.join(["a", "b"]) + "\n" + "\n".join(delim.join(r) for r in rows) + ("\n\n" if blank else "\n")
-    with tempfile.TemporaryDirectory() as d:
-        path = Path(d) / "m.csv"
-        path.write_text(text)
-
-        def read():
-            try:
-                c = cf._read_csv(path, ["a", "b"])
-                return np.column_stack([c.data["a"], c.data["b"]]), c.lines.tolist()
-            except InputError as exc:
-                return str(exc)
-        fast = read()
-        original = cf._parse_plain
-        cf._parse_plain = lambda *a, **k: None
-        try:
-            slow = read()
-        finally:
-            cf._parse_plain = original
-    if isinstance(slow, str) or isinstance(fast, str):
-        assert fast == slow
-    else:
-        np.testing.assert_array_equal(fast[0], slow[0])
-        assert fast[1] == slow[1]

@@ -132,13 +132,9 @@ def _read_csv(path: Path, names: list[str]) -> Columns:
         raise InputError(f"missing column(s) {', '.join(missing)} (the header has: {', '.join(header)})", path,
                          line=1)
     idx = [header.index(n) for n in names]
+    rows, where = [], []
     # a ';' or tab delimited file may use decimal commas (European loggers)
     decimal_comma = delim != ","
-    fast = _parse_plain(lines, len(header), delim, decimal_comma)
-    if fast is not None:
-        data, where = fast
-        return Columns(path, "csv", {n: data[:, j].copy() for n, j in zip(names, idx, strict=True)}, where)
-    rows, where = [], []
     for lineno, line in enumerate(lines[1:], start=2):
         if not line.strip():
             continue
@@ -162,32 +158,6 @@ def _read_csv(path: Path, names: list[str]) -> Columns:
         raise InputError("no data rows", path)
     data = np.array(rows, dtype=float).reshape(len(rows), len(names))
     return Columns(path, "csv", {n: data[:, k] for k, n in enumerate(names)}, np.array(where))
-
-
-def _parse_plain(lines: list[str], n_fields: int, delim: str, decimal_comma: bool
-                 ) -> tuple[np.ndarray, np.ndarray] | None:
-    """Every field of a plain file's data lines at once: ``(rows, n_fields)`` and each row's line number, or
-    ``None`` for anything else (quotes, an empty field, a line of another length, a field that is not a
-    number), which the line-by-line reader then reads or names. Twenty times faster on a long record (15 µs a
-    line line by line: 4 s of a 2 km survey)."""
-    body = [(k, line) for k, line in enumerate(lines[1:], start=2) if line.strip()]
-    if not body:
-        return None
-    text = "\n".join(line for _, line in body)
-    if '"' in text:
-        return None
-    if any(line.count(delim) != n_fields - 1 for _, line in body):
-        return None
-    if decimal_comma:
-        text = text.replace(",", ".")
-    tokens = text.replace(delim, " ").split()
-    if len(tokens) != len(body) * n_fields:         # an empty field
-        return None
-    try:
-        data = np.array(tokens, dtype=float)
-    except ValueError:
-        return None
-    return data.reshape(len(body), n_fields), np.array([k for k, _ in body])
 
 
 def _read_mat(path: Path, names: list[str]) -> Columns:
