@@ -233,3 +233,40 @@ def test_nodes_of_equal_rows_take_their_representatives_row():
     dJ, dr = g.spread_rows(r, w, J, rn, Jn)
     dJ_plain, _ = g.spread_rows(r, w, J, rn, plain)
     assert len(dJ) < len(dJ_plain) and np.abs(dJ_plain[np.abs(dJ_plain).max(axis=1) > 1e-12]).size
+
+
+@pytest.fixture(scope="module")
+def long_standstill(tmp_path_factory, vehicle):
+    return _standstill_run(tmp_path_factory.mktemp("standstill25"), vehicle, 25.0)
+
+
+def test_held_nominal_rows_give_the_integrated_estimate(long_standstill, vehicle, monkeypatch):
+    """25 s at the mark: the nominal runs hold the standstill's rows once the vehicle has settled (about 14 s
+    at the nominal runs' tolerance), and the estimate, its σ and the sensor model are those of nominal runs
+    integrated through it."""
+    from auscultador.simulation.chunks import ChunkLoop
+    held_rows = []
+    hold = ChunkLoop._hold
+
+    def counted(self, last, tc, pending):
+        held_rows.append(len(tc) - 1)
+        return hold(self, last, tc, pending)
+    monkeypatch.setattr(ChunkLoop, "_hold", counted)
+    held = _identify(long_standstill, vehicle)
+    assert len(held_rows) >= 3 and min(held_rows) > 800         # every nominal run held 8 s or more
+    monkeypatch.undo()
+    full = _identify(long_standstill, vehicle, simulation=au.SolverOptions(rtol=1e-5, atol=1e-7,
+                                                                          physical_check="off",
+                                                                          hold_at_rest=False))
+    # within what the nominal runs' tolerance leaves: cutting the integrated run in chunks of 1000 rows instead of
+    # 2500 moves this estimate by 0.033 σ, holding by 0.023 σ (and tolerances a hundredth by 0.012 σ)
+    diff = np.abs(held.irregularities - full.irregularities) / full.sigma
+    assert diff.max() < 0.05, diff.max(axis=0)
+    # σ (its coloured part a Monte Carlo estimate through the residual's spectrum) by 2.6 % at most, the 1000-row
+    # chunks by 4.4 %
+    np.testing.assert_allclose(held.sigma, full.sigma, rtol=0.04)
+    mine, theirs = held.stats["sensor_parameters"], full.stats["sensor_parameters"]
+    for name, v in mine.items():
+        if v["estimated"]:
+            assert abs(v["value"] - theirs[name]["value"]) < 0.05 * v["sigma"], name
+    assert held.stats["rest"] == full.stats["rest"]
