@@ -270,3 +270,16 @@ def test_held_nominal_rows_give_the_integrated_estimate(long_standstill, vehicle
         if v["estimated"]:
             assert abs(v["value"] - theirs[name]["value"]) < 0.05 * v["sigma"], name
     assert held.stats["rest"] == full.stats["rest"]
+
+
+def test_sections_without_a_group_give_the_same_estimate(standstill, condensed, vehicle, monkeypatch):
+    """A condensed run made in sections of 150 nodes (the groups in the first few, the rest moving): the
+    sections without a group skip the groups' dynamics and sums, and the estimate and σ are the one-section
+    run's."""
+    from auscultador.identification import estimator
+    monkeypatch.setattr(estimator, "SECTION", 150)
+    cut = _identify(standstill, vehicle)
+    assert cut.stats["rest"] == condensed.stats["rest"]
+    d = np.abs(cut.irregularities - condensed.irregularities) / condensed.sigma
+    assert d.max() < 1e-3, d.max(axis=0)
+    np.testing.assert_allclose(cut.sigma, condensed.sigma, rtol=1e-4)

@@ -811,8 +811,9 @@ class Identifier:
             border_F[:, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = enc_F
             lin = replace(lin, Hz=sm.map_motion_rows(lin.Hz, state.params),
                           HG=sm.map_motion_rows(lin.HG, state.params))
-            dynamics = (group_dynamics(lin.Fz, groups.count[rows], dt, o.process_sigma) if groups.condensed
-                        else None)
+            # only a section that holds a group needs the groups' dynamics (a node of one sample is a sample)
+            dynamics = (group_dynamics(lin.Fz, groups.count[rows], dt, o.process_sigma)
+                        if groups.condensed and groups.count[lo:hi].max() > 1 else None)
             blocks = sample_blocks(layout, lin, residual[rows], weights[rows], border_H, border_F, dt,
                                    o.process_sigma, None if extra_cols is None else extra_cols[rows],
                                    None if extra_H is None else extra_H[rows], first=lo, dynamics=dynamics)

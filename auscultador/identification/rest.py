@@ -324,8 +324,10 @@ class SampleBlocks:
         k = eta.shape[2]
         out = np.zeros((n_unknowns, k))
         for _lo, s_lo, s_hi, J, cols, gi, L, f in self._node_sections():
-            starts = np.flatnonzero(np.r_[True, np.diff(g.node[s_lo:s_hi]) != 0])
-            e = np.add.reduceat(eta[s_lo:s_hi] * f[:, :, None], starts, axis=0)
+            e = eta[s_lo:s_hi] * f[:, :, None]
+            if s_hi - s_lo > len(J):            # a section holding a group: its samples' draws summed
+                starts = np.flatnonzero(np.r_[True, np.diff(g.node[s_lo:s_hi]) != 0])
+                e = np.add.reduceat(e, starts, axis=0)
             if gi.size:
                 e[gi] = np.einsum("kba,kbj->kaj", L, e[gi])
             add_transpose_product(out, J, cols, e)
@@ -340,7 +342,9 @@ class SampleBlocks:
             node = np.matmul(J, d[cols])                                  # (nodes, 8, k), whitened
             if gi.size:
                 node[gi] = np.einsum("kab,kbj->kaj", L, node[gi])
-            out[s_lo:s_hi] = node[g.node[s_lo:s_hi] - lo] * f[:, :, None]
+            if s_hi - s_lo > len(node):
+                node = node[g.node[s_lo:s_hi] - lo]
+            out[s_lo:s_hi] = node * f[:, :, None]
         return out
 
 
