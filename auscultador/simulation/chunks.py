@@ -35,8 +35,9 @@ if TYPE_CHECKING:
     from .simulator import Simulator
 
 #: A standstill of the prescribed advance: speed (m/s), acceleration (m/s²) and travel (m) within these, for at
-#: least ``REST_MIN_TIME`` s (:func:`rest_spans`).
-REST_SPEED, REST_ACCELERATION, REST_TRAVEL, REST_MIN_TIME = 1e-9, 1e-9, 1e-9, 2.0
+#: least ``REST_MIN_TIME`` s (:func:`rest_spans`). The acceleration's bound is the loosest: a smoothed encoder
+#: standing at 250 m reads 1.3e-9 m/s² of rounding (the speed, 4e-11 m/s).
+REST_SPEED, REST_ACCELERATION, REST_TRAVEL, REST_MIN_TIME = 1e-9, 1e-6, 1e-9, 2.0
 #: At rest, seconds integrated between checks of whether the vehicle has settled.
 SETTLE_CHECK = 2.0
 
