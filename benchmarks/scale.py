@@ -412,6 +412,10 @@ def main(argv: list[str] | None = None) -> int:
                   f"{v['runs']} runs)")
         else:
             print(f"  {label}: not judged (no run)")
+    if "s_per_rest_minute" in summ:
+        # a 2-minute stop is a few seconds against the single runs' scatter (±5 s on 200 m, ±10 s on 2 km here)
+        print("  (the standstill's figure here is two single runs' difference; benchmarks/standstill.py measures it "
+              "from alternating pairs)")
     for line in summ.get("not_completed", []):
         print(f"  not completed: {line}")
     print(f"total {info['total_wall']:.0f} s, load average {info.get('loadavg_start')} -> {info.get('loadavg_end')}")
