@@ -222,6 +222,21 @@ class _Rows:
         else:
             yield from self.blocks
 
+    @property
+    def m(self) -> int:
+        """Rows a draw is held on (:meth:`reduce`): the nodes' when samples share a node's rows."""
+        return self.blocks.n_nodes if hasattr(self.blocks, "gather_nodes") else self.n
+
+    def reduce(self, x: np.ndarray) -> np.ndarray:
+        """A draw on the samples' rows (n, 8) as :meth:`gather_reduced` takes it ((m, 8))."""
+        return self.blocks.reduce(x) if hasattr(self.blocks, "gather_nodes") else x
+
+    def gather_reduced(self, eta: np.ndarray) -> np.ndarray:
+        """Jᵀ η for draws made by :meth:`reduce` ((m, 8, k)): (unknowns, k) in id order."""
+        if hasattr(self.blocks, "gather_nodes"):
+            return self.blocks.gather_nodes(eta, self.n_unknowns)
+        return self.gather(eta)
+
     def gather(self, eta: np.ndarray) -> np.ndarray:
         """Jᵀ η for draws ``eta`` (n, 8, k): (unknowns, k) in id order."""
         if hasattr(self.blocks, "gather"):          # rows that share a node's (:class:`.rest.SampleBlocks`)
@@ -438,14 +453,16 @@ def _gather_shaped(rows: _Rows, rng: np.random.Generator, n: int, f: np.ndarray,
     The draws are the same, in the same order, however many a pass takes."""
     # the draws held in single precision (a σ from 60 draws has a Monte Carlo error of 9 %; rounding at 1e-7
     # changes nothing): twice the draws a pass over the rows, which a long run reads back from disk each pass
-    per_pass = int(min(k, max(1, budget // max(n * N_Y * 4, 1))))
+    # each draw held on the rows it is gathered by (a standstill's group: its samples' sum, :meth:`_Rows.reduce`)
+    m = rows.m
+    per_pass = int(min(k, max(1, budget // max(m * N_Y * 4, 1))))
     out = []
     for j0 in range(0, k, per_pass):
         kk = min(per_pass, k - j0)
-        eta = np.empty((n, N_Y, kk), dtype=np.float32)
+        eta = np.empty((m, N_Y, kk), dtype=np.float32)
         for j in range(kk):
-            eta[:, :, j] = shaped_noise(rng, n, f, excess, dt) * mask
-        out.append(rows.gather(eta))
+            eta[:, :, j] = rows.reduce(shaped_noise(rng, n, f, excess, dt) * mask)
+        out.append(rows.gather_reduced(eta))
         del eta
     return out[0] if len(out) == 1 else np.concatenate(out, axis=1)
 
@@ -470,7 +487,7 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
     # in one pass and solved in place. Each pass reads the whole rows and factor (from disk on a long run): a
     # 2 km run's 60 draws took 8 solves and as many passes over its rows. Mapped to the output grid a few at a
     # time (its 4 columns a draw, band-passed, a few copies alive).
-    per_draw = 8 * n_unknowns + 4 * N_Y * n
+    per_draw = 8 * n_unknowns + 4 * N_Y * rows.m
     chunk = draws_per_pass(per_draw, draws, budget=2 * SIGMA_NOISE_BYTES)
     # (at least one: a band-pass of k draws holds ~6 copies of their 4k columns, and at the least of five a 2 km
     # run's were 0.2 GB on top of the chunk's solutions, the σ stage's peak)
@@ -480,7 +497,7 @@ def extra_sigma(system, layout, blocks, spectrum: dict, mask: np.ndarray, dt: fl
     for k0 in range(0, draws, chunk):
         k_chunk = min(chunk, draws - k0)
         g = _gather_shaped(rows, rng, n, spectrum["f"], excess, dt, mask, k_chunk,
-                           budget=max(SIGMA_NOISE_BYTES, k_chunk * 4 * N_Y * n))
+                           budget=max(SIGMA_NOISE_BYTES, k_chunk * 4 * N_Y * rows.m))
         d = _solve_ids(system, layout, g, overwrite=True)
         del g
         b = d[layout.n_A:]

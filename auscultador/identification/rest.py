@@ -299,6 +299,7 @@ class SampleBlocks:
         self.groups, self.sensor, self.residual, self.weights = groups, sensor, residual, weights
         self.rows, self.n_rows = rows, n_rows
         self.n = len(groups.node)
+        self._f = None                  # (n, 8) each sample's scale f = w / W, made on first use
 
     def _node_sections(self):
         """Per section: its nodes' (lo, hi), samples (s_lo, s_hi), the nodes' whitened rows (a view), their
@@ -316,18 +317,34 @@ class SampleBlocks:
             yield (lo, s_lo, s_hi, b.J[:, :self.n_rows], b.cols, self.rows.grouped[sel] - lo,
                    self.rows.factor[sel], f)
 
+    @property
+    def n_nodes(self) -> int:
+        return self.groups.n_nodes
+
+    def reduce(self, x: np.ndarray) -> np.ndarray:
+        """Draws ``x`` (n, 8, …) on the samples' rows as the nodes take them (n_nodes, 8, …): each node's samples'
+        draws, each scaled by its f, summed. What :meth:`gather_nodes` takes: a draw held per node, not per
+        sample (a standstill's 100 samples a second are one row)."""
+        if self._f is None:
+            w_node = self.rows.weights[self.groups.node]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                self._f = np.where(w_node > 0, self.weights / np.where(w_node > 0, w_node, 1.0), 0.0)
+        f = self._f.reshape(self._f.shape + (1,) * (x.ndim - 2))
+        return np.add.reduceat(x * f, self.groups.rep, axis=0)
+
     def gather(self, eta: np.ndarray, n_unknowns: int) -> np.ndarray:
         """Jᵀ η (unknowns, k) for draws ``eta`` (n, 8, k) on the samples' rows: a node's samples share its rows,
-        so their draws are summed (each scaled by its f, then through the group's factor: (L J̃)ᵀ e = J̃ᵀ Lᵀ e)
-        before the node's whitened rows J̃ take them."""
-        g = self.groups
-        k = eta.shape[2]
+        so their draws are summed (each scaled by its f: :meth:`reduce`) before the node's rows take them
+        (:meth:`gather_nodes`)."""
+        return self.gather_nodes(self.reduce(eta), n_unknowns)
+
+    def gather_nodes(self, e_nodes: np.ndarray, n_unknowns: int) -> np.ndarray:
+        """Jᵀ η (unknowns, k) for draws already summed per node (:meth:`reduce`), (n_nodes, 8, k): through each
+        group's factor ((L J̃)ᵀ e = J̃ᵀ Lᵀ e), then the node's whitened rows J̃."""
+        k = e_nodes.shape[2]
         out = np.zeros((n_unknowns, k))
-        for _lo, s_lo, s_hi, J, cols, gi, L, f in self._node_sections():
-            e = eta[s_lo:s_hi] * f[:, :, None]
-            if s_hi - s_lo > len(J):            # a section holding a group: its samples' draws summed
-                starts = np.flatnonzero(np.r_[True, np.diff(g.node[s_lo:s_hi]) != 0])
-                e = np.add.reduceat(e, starts, axis=0)
+        for lo, _s_lo, _s_hi, J, cols, gi, L, _f in self._node_sections():
+            e = np.array(e_nodes[lo:lo + len(J)], dtype=float)
             if gi.size:
                 e[gi] = np.einsum("kba,kbj->kaj", L, e[gi])
             add_transpose_product(out, J, cols, e)
