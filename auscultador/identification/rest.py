@@ -227,8 +227,9 @@ class NodeJacobian:
         return self.shape[0]
 
     def __getitem__(self, idx) -> np.ndarray:
-        m = self.shape[0]
-        nodes = np.arange(m)[idx]
+        if not self.uniform.any():
+            return self._mean_rows(idx)
+        nodes = np.arange(self.shape[0])[idx]
         plain = self.uniform[nodes]
         if plain.any():
             # equal rows: the representative's; the others as below
@@ -301,6 +302,14 @@ class SampleBlocks:
         self.n = len(groups.node)
         self._f = None                  # (n, 8) each sample's scale f = w / W, made on first use
 
+    def _scale(self) -> np.ndarray:
+        """(n, 8) each sample's scale f = w / W from its weight to its node's, made once."""
+        if self._f is None:
+            w_node = self.rows.weights[self.groups.node]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                self._f = np.where(w_node > 0, self.weights / np.where(w_node > 0, w_node, 1.0), 0.0)
+        return self._f
+
     def _node_sections(self):
         """Per section: its nodes' (lo, hi), samples (s_lo, s_hi), the nodes' whitened rows (a view), their
         columns, the Cholesky factors of the section's groups (local indices, factors) and each sample's scale
@@ -308,47 +317,54 @@ class SampleBlocks:
         g = self.groups
         first = np.r_[np.flatnonzero(np.r_[True, g.node[1:] != g.node[:-1]]), self.n]
         sections = [(0, len(self.sensor.r), self.sensor)] if hasattr(self.sensor, "r") else self.sensor
+        f = self._scale()
         for lo, hi, b in sections:
             s_lo, s_hi = int(first[lo]), int(first[hi])
-            w_node = self.rows.weights[g.node[s_lo:s_hi]]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                f = np.where(w_node > 0, self.weights[s_lo:s_hi] / np.where(w_node > 0, w_node, 1.0), 0.0)
             sel = (self.rows.grouped >= lo) & (self.rows.grouped < hi)
             yield (lo, s_lo, s_hi, b.J[:, :self.n_rows], b.cols, self.rows.grouped[sel] - lo,
-                   self.rows.factor[sel], f)
+                   self.rows.factor[sel], f[s_lo:s_hi])
 
     @property
     def n_nodes(self) -> int:
         return self.groups.n_nodes
 
+    def _sum(self, x: np.ndarray, f: np.ndarray, lo: int, s_lo: int, count: int) -> np.ndarray:
+        """Draws ``x`` on the samples from ``s_lo`` on (each scaled by its ``f``) summed over the ``count`` nodes
+        from ``lo`` on."""
+        e = x * f.reshape(f.shape + (1,) * (x.ndim - 2))
+        if len(x) > count:                  # nodes holding several samples: their draws summed
+            e = np.add.reduceat(e, self.groups.rep[lo:lo + count] - s_lo, axis=0)
+        return e
+
     def reduce(self, x: np.ndarray) -> np.ndarray:
         """Draws ``x`` (n, 8, …) on the samples' rows as the nodes take them (n_nodes, 8, …): each node's samples'
         draws, each scaled by its f, summed. What :meth:`gather_nodes` takes: a draw held per node, not per
         sample (a standstill's 100 samples a second are one row)."""
-        if self._f is None:
-            w_node = self.rows.weights[self.groups.node]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                self._f = np.where(w_node > 0, self.weights / np.where(w_node > 0, w_node, 1.0), 0.0)
-        f = self._f.reshape(self._f.shape + (1,) * (x.ndim - 2))
-        return np.add.reduceat(x * f, self.groups.rep, axis=0)
+        return self._sum(x, self._scale(), 0, 0, self.n_nodes)
 
     def gather(self, eta: np.ndarray, n_unknowns: int) -> np.ndarray:
         """Jᵀ η (unknowns, k) for draws ``eta`` (n, 8, k) on the samples' rows: a node's samples share its rows,
-        so their draws are summed (each scaled by its f: :meth:`reduce`) before the node's rows take them
-        (:meth:`gather_nodes`)."""
-        return self.gather_nodes(self.reduce(eta), n_unknowns)
+        so their draws are summed (each scaled by its f, as :meth:`reduce`, a section at a time) before the
+        node's rows take them."""
+        out = np.zeros((n_unknowns, eta.shape[2]))
+        for lo, s_lo, s_hi, J, cols, gi, L, f in self._node_sections():
+            self._take(out, J, cols, gi, L, self._sum(eta[s_lo:s_hi], f, lo, s_lo, len(J)))
+        return out
 
     def gather_nodes(self, e_nodes: np.ndarray, n_unknowns: int) -> np.ndarray:
-        """Jᵀ η (unknowns, k) for draws already summed per node (:meth:`reduce`), (n_nodes, 8, k): through each
-        group's factor ((L J̃)ᵀ e = J̃ᵀ Lᵀ e), then the node's whitened rows J̃."""
-        k = e_nodes.shape[2]
-        out = np.zeros((n_unknowns, k))
+        """Jᵀ η (unknowns, k) for draws already summed per node (:meth:`reduce`), (n_nodes, 8, k)."""
+        out = np.zeros((n_unknowns, e_nodes.shape[2]))
         for lo, _s_lo, _s_hi, J, cols, gi, L, _f in self._node_sections():
-            e = np.array(e_nodes[lo:lo + len(J)], dtype=float)
-            if gi.size:
-                e[gi] = np.einsum("kba,kbj->kaj", L, e[gi])
-            add_transpose_product(out, J, cols, e)
+            self._take(out, J, cols, gi, L, np.array(e_nodes[lo:lo + len(J)], dtype=float))
         return out
+
+    @staticmethod
+    def _take(out: np.ndarray, J: np.ndarray, cols: np.ndarray, gi: np.ndarray, L: np.ndarray, e: np.ndarray):
+        """``out`` += J̃ᵀ Lᵀ e for a section's nodes' draws ``e``: through each group's factor ((L J̃)ᵀ e =
+        J̃ᵀ Lᵀ e), then the nodes' whitened rows J̃."""
+        if gi.size:
+            e[gi] = np.einsum("kba,kbj->kaj", L, e[gi])
+        add_transpose_product(out, J, cols, e)
 
     def apply(self, d: np.ndarray, dtype=np.float64) -> np.ndarray:
         """J δ (n, 8, k) on the samples' rows for solutions ``d`` (unknowns, k) in id order, stored as
