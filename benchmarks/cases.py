@@ -106,6 +106,10 @@ class CaseSpec:
         Time of the smooth start from rest to ``speed``, s.
     label
         Name of the case (default from the parameters).
+    bend_spacing
+        0: one S-bend after the first straight, straight to the end (the design places the run only there);
+        > 0: the S-bend repeated every ``bend_spacing`` metres, as far as the track goes (a design with curves
+        all along, as most lines have).
     """
 
     speed: float = 1.2
@@ -122,6 +126,7 @@ class CaseSpec:
     start: float = 0.5
     ramp_time: float = 2.0
     label: str = ""
+    bend_spacing: float = 0.0
 
     @property
     def name(self) -> str:
@@ -160,32 +165,47 @@ class CaseSpec:
         return (Defect("vertical", self.length - 6.0, -1e-3, 0.4, "dip"),
                 Defect("alignment", arc_mid, 0.8e-3, 1.0, "kink"))
 
+    def plan(self) -> list[tuple[str, str, float, float | None, str | None]]:
+        """The plan's elements as (name, kind, length, radius, turn)."""
+        fixed = sum(e[1] for e in _S_BEND)
+        names = ("clothoid_1", "arc_left", "clothoid_reverse", "arc_right", "clothoid_2")
+        out = [("straight_start", "straight", _STRAIGHT_START, None, None)]
+        at, k = _STRAIGHT_START, 0
+        while True:
+            out += [(f"{n}_{k}" if k else n, kind, length, radius, turn)
+                    for n, (kind, length, radius, turn) in zip(names, _S_BEND, strict=True)]
+            at += fixed
+            k += 1
+            gap = self.bend_spacing - fixed
+            if self.bend_spacing <= 0 or at + gap + fixed > self.length - 1.0:
+                break
+            out.append((f"straight_{k}", "straight", gap, None, None))
+            at += gap
+        out.append(("straight_end", "straight", self.length - at, None, None))
+        return out
+
     def segments(self) -> list[tuple[str, float, float]]:
         """The plan's elements as (name, s0, s1)."""
-        names = ["straight_start", "clothoid_1", "arc_left", "clothoid_reverse", "arc_right", "clothoid_2",
-                 "straight_end"]
-        lengths = [_STRAIGHT_START] + [e[1] for e in _S_BEND]
-        lengths.append(self.length - sum(lengths))
-        edges = np.cumsum([0.0] + lengths)
-        return [(n, float(edges[i]), float(edges[i + 1])) for i, n in enumerate(names)]
+        edges = np.cumsum([0.0] + [e[2] for e in self.plan()])
+        return [(e[0], float(edges[i]), float(edges[i + 1])) for i, e in enumerate(self.plan())]
 
 
 def track_toml(spec: CaseSpec) -> str:
     """The track definition (TOML) of a case."""
-    fixed = _STRAIGHT_START + sum(e[1] for e in _S_BEND)
     if spec.length < 40.0:
         raise ValueError(f"a benchmark track must be at least 40 m long, got {spec.length}")
+    if 0.0 < spec.bend_spacing < sum(e[1] for e in _S_BEND):
+        raise ValueError(f"bend_spacing {spec.bend_spacing} m is shorter than the S-bend")
     ramp_dist = 0.5 * spec.speed * spec.ramp_time
     hold = (spec.length - 1.0 - spec.start - ramp_dist) / spec.speed
     lines = [f"# benchmarks/cases.py: case {spec.name}", f'name = "{spec.name}"',
-             f'description = "identification benchmark case {spec.name}"', "ds = 0.01", "min_radius = 10.0", "",
-             "[[plan]]", 'type = "straight"', f"length = {_STRAIGHT_START}", ""]
-    for kind, length, radius, turn in _S_BEND:
-        lines += ["[[plan]]", f'type = "{kind}"', f"length = {length}"]
+             f'description = "identification benchmark case {spec.name}"', "ds = 0.01", "min_radius = 10.0", ""]
+    for _name, kind, length, radius, turn in spec.plan():
+        lines += ["[[plan]]", f'type = "{kind}"', f"length = {length:.9g}"]
         if radius is not None:
             lines += [f"radius = {radius}", f'turn = "{turn}"']
         lines.append("")
-    lines += ["[[plan]]", 'type = "straight"', f"length = {spec.length - fixed:.9g}", "",
+    lines += [
               "[irregularities]", 'type = "psd"', 'spectrum = "erri_b176"', f'level = "{spec.level}"',
               "scale = 10.0", f"amplitude_factor = {spec.amplitude_factor:g}",
               f"wavelength_min = {spec.wavelength_min:g}", f"wavelength_max = {spec.wavelength_max:g}",

@@ -3,7 +3,8 @@
 Usage::
 
     python benchmarks/identify.py [--quick] [--json PATH] [--cases NAME,...] [--no-identify] [--verbose] [--keep]
-    python benchmarks/identify.py --world [--quick] [--world-cases NAME,...] [--world-runs V:L:SEED,...] [--json PATH]
+    python benchmarks/identify.py --world [--quick] [--world-cases NAME,...] [--world-runs V:L:SEED[:BENDS],...]
+                                  [--json PATH]
 
 ``--world`` (issue 19, item 6; :mod:`benchmarks.world_bench`): the same true runs re-measured by sensors that are
 not the estimator's (:mod:`benchmarks.sensor_world`: misalignment, scale factors, drifting biases, coloured and
@@ -398,7 +399,8 @@ def main(argv=None) -> int:
     ap.add_argument("--world-cases", default=None, help="with --world: comma-separated worlds (default: every world, "
                     "--quick: as_assumed, coloured, lag, encoder, all, all_but_dropouts)")
     ap.add_argument("--world-runs", default=None,
-                    help="with --world: runs as SPEED:LENGTH:SEED,... (default 0.7:40:1,1.2:80:2,1.8:120:3; "
+                    help="with --world: runs as SPEED:LENGTH:SEED[:BENDS],... (BENDS: an S-bend every BENDS m; "
+                    "default 0.7:40:1,1.2:80:2,1.8:120:3; "
                     "--quick 1.2:40:2)")
     ap.add_argument("--identify-options", default=None, type=json.loads,
                     help='IdentificationOptions fields as JSON, e.g. \'{"estimate_sensor_model": true}\'')

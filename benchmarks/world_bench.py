@@ -53,18 +53,22 @@ TARGETS = {"bound_ratio": 1.2, "max_over_rms": 5.0, "gauge_cross_rms": 0.008e-3,
 
 @dataclass(frozen=True)
 class Run:
-    """A true run: the case's track and vehicle, its speed and length."""
+    """A true run: the case's track and vehicle, its speed and length; ``bends`` > 0: an S-bend every that many
+    metres (:attr:`benchmarks.cases.CaseSpec.bend_spacing`), else one at the start and straight to the end."""
 
     speed: float
     length: float
     seed: int
+    bends: float = 0.0
 
     @property
     def name(self) -> str:
-        return f"v{self.speed:g}_{self.length:g}m_seed{self.seed}"
+        tail = f"_bends{self.bends:g}" if self.bends > 0 else ""
+        return f"v{self.speed:g}_{self.length:g}m_seed{self.seed}{tail}"
 
     def case(self) -> CaseSpec:
-        return CaseSpec(speed=self.speed, seed=self.seed, length=self.length, biases=0.0, label=self.name)
+        return CaseSpec(speed=self.speed, seed=self.seed, length=self.length, biases=0.0, label=self.name,
+                        bend_spacing=self.bends)
 
 
 RUNS = (Run(0.7, 40.0, 1), Run(1.2, 80.0, 2), Run(1.8, 120.0, 3))
@@ -362,8 +366,12 @@ def run_world(sim: dict, world_name: str, folder: Path, verbose: bool = False) -
     rec = {"run": run.name, "world": world_name, "speed": run.speed, "length": run.length,
            "truth": out.truth, "events": {k: len(v) for k, v in out.events.items()}, "start_given": start_given,
            "start_true": sim["spec"].start}
+    # the unfiltered figures' bound: the band the true irregularities were synthesized in
+    whole = (sim["spec"].wavelength_min, sim["spec"].wavelength_max)
     rec["bound"] = coloured_wiener_bound(sim["nominal"], run.speed, world, duration=duration,
-                                         amplitude_factor=sim["spec"].amplitude_factor)
+                                         amplitude_factor=sim["spec"].amplitude_factor, bands=BANDS + (whole,))
+    for n in IRREGULARITIES:
+        rec["bound"][n]["all"] = rec["bound"][n].pop(label(whole))
     wb = wiener_bound(sim["nominal"], run.speed, PRIOR, amplitude_factor=sim["spec"].amplitude_factor)
     rec["bound_white"] = {n: {label(r["band"]): r["bound"] for r in rows} for n, rows in wb["irregularities"].items()}
     t0 = time.perf_counter()
@@ -464,9 +472,10 @@ def print_record(rec: dict) -> None:
 
 def print_summary(records: list[dict], pool: dict) -> None:
     b1, b2 = label(BANDS[0]), label(BANDS[1])
-    print("\nSummary (mm RMS, achieved / coloured-noise bound in brackets; gauge and cross level unfiltered):")
+    print("\nSummary (mm RMS, achieved / coloured-noise bound in brackets; gauge and cross level unfiltered, their "
+          "bound over the truth's band):")
     print(f"  {'run / world':40s} {'al ' + b1:>16s} {'vp ' + b1:>16s} {'al ' + b2:>16s} {'vp ' + b2:>16s} "
-          f"{'cl':>8s} {'ga':>8s}  targets")
+          f"{'cl':>16s} {'ga':>16s}  targets")
     for rec in records:
         name = f"{rec['run']} / {rec['world']}"
         if "errors" not in rec:
@@ -477,7 +486,8 @@ def print_summary(records: list[dict], pool: dict) -> None:
                  for b in (b1, b2) for n in ("alignment", "vertical")]
         npass = sum(c["pass"] for c in rec["targets"].values())
         print(f"  {name:40s} " + " ".join(f"{c:>16s}" for c in cells)
-              + f" {_mm(ev['cross_level']['all']['rms'])} {_mm(ev['gauge']['all']['rms'])}  "
+              + "".join(f" {_mm(ev[n]['all']['rms'])} ({ev[n]['all']['rms'] / bd[n]['all']:5.2f})"
+                        for n in ("cross_level", "gauge")) + "  "
               f"{npass}/{len(rec['targets'])} {'PASS' if rec['pass'] else 'MISS'}")
     print("\nPooled over runs: RMS error / RMS σ, within ±2σ (targets 0.8-1.25, 90-99.5 %; '-': no σ for it):")
     print(f"  {'world':20s} {'irregularity':12s} " + " ".join(f"{b:>20s}" for b in ("all", b1, b2)))
@@ -495,7 +505,7 @@ def print_summary(records: list[dict], pool: dict) -> None:
 def markdown_table(records: list[dict]) -> str:
     """The figures of every world as a Markdown table (for benchmarks/README.md)."""
     b1, b2 = label(BANDS[0]), label(BANDS[1])
-    lines = ["| run | world | al 0.3–2.5 RMS (max) / bound | vp 0.3–2.5 | al 2.5–7 | vp 2.5–7 | cl | ga | "
+    lines = ["| run | world | al 0.3–2.5 RMS (max) / bound | vp 0.3–2.5 | al 2.5–7 | vp 2.5–7 | cl (all) | ga (all) | "
              "err/σ al, cl, ga, vp | ±2σ % al, cl, ga, vp | s/m |", "|" + "---|" * 11]
     for rec in records:
         if "errors" not in rec:
@@ -513,7 +523,7 @@ def markdown_table(records: list[dict]) -> str:
                        for n in ("alignment", "cross_level", "gauge", "vertical"))
         lines.append(f"| {rec['run']} | {rec['world']} | {cell('alignment', b1)} | {cell('vertical', b1)} | "
                      f"{cell('alignment', b2)} | {cell('vertical', b2)} | "
-                     f"{ev['cross_level']['all']['rms'] * 1e3:.4f} | {ev['gauge']['all']['rms'] * 1e3:.4f} | {sr} | "
+                     f"{cell('cross_level', 'all')} | {cell('gauge', 'all')} | {sr} | "
                      f"{wi} | {rec['time_per_metre']:.2f} |")
     return "\n".join(lines)
 
@@ -530,8 +540,8 @@ def main_world(args, tmp_root: Path) -> int:
     if args.world_runs:
         runs = []
         for item in args.world_runs.split(","):
-            v, length, seed = item.split(":")
-            runs.append(Run(float(v), float(length), int(seed)))
+            v, length, seed, *bends = item.split(":")
+            runs.append(Run(float(v), float(length), int(seed), float(bends[0]) if bends else 0.0))
     print(f"world mode: runs {', '.join(r.name for r in runs)}; worlds {', '.join(worlds)}", flush=True)
     records, failures = [], []
     t_all = time.perf_counter()
