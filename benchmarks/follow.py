@@ -97,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         grow.write_bytes(b"")
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE if args.stdin else None, stderr=subprocess.PIPE, text=False)
     seen: list[tuple[float, str]] = []
+    seen_sigma: list[str] = []
     done = threading.Event()
 
     def watch():
@@ -104,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
             if out.exists():
                 try:
                     seen.append((time.monotonic(), out.read_text()))
+                    seen_sigma.append(sig.read_text() if sig.exists() else "")
                 except OSError:
                     pass
             time.sleep(0.2)
@@ -153,6 +155,20 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {name:12s} max {z[:, i].max():7.2f}  p95 {np.percentile(z[:, i], 95):7.2f}  "
                   f"RMS {np.sqrt(np.mean(z[:, i] ** 2)):7.2f}  within 0.1 sigma {100 * np.mean(z[:, i] <= 0.1):5.1f} %")
         report["z_max"] = dict(zip(NAMES, z.max(0).tolist(), strict=True))
+        # what the σ's themselves allow: for a Gaussian posterior the estimate from less data minus the one from
+        # all of it has variance σ_streamed² − σ_final², so |streamed − final| / σ_final is ~0.1 or less only where
+        # the data ahead no longer narrow σ (σ_streamed ≤ 1.005 σ_final)
+        sig_text = [txt for (_, o), txt in zip(seen, seen_sigma, strict=True) if o == streamed[-1] and txt]
+        if sig_text:
+            srows = np.loadtxt(sig_text[-1].splitlines()[1:], delimiter=",", ndmin=2)
+            if len(srows) == len(rows):
+                ratio = srows[ok, 1:5] / sigma[idx[ok], 1:5]
+                expect = np.sqrt(np.maximum(ratio**2 - 1.0, 0.0))
+                print("  expected from the sigmas, sqrt(sigma_streamed^2 / sigma_final^2 - 1): " + ", ".join(
+                    f"{name} p50 {np.percentile(expect[:, i], 50):.2f} p95 {np.percentile(expect[:, i], 95):.2f} "
+                    f"(sigma_streamed / sigma_final p50 {np.percentile(ratio[:, i], 50):.3f})"
+                    for i, name in enumerate(NAMES)))
+                report["z_expected_p95"] = dict(zip(NAMES, np.percentile(expect, 95, axis=0).tolist(), strict=True))
         # what a track engineer compares with limits: the 0.3-2.5 m band of the streamed series (seams and all)
         # against the final's, over the streamed range less a longest wavelength at each end
         from auscultador.identification.result import band_pass

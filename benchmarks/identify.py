@@ -400,7 +400,7 @@ def main(argv=None) -> int:
                     "--quick: as_assumed, coloured, lag, encoder, all, all_but_dropouts)")
     ap.add_argument("--world-runs", default=None,
                     help="with --world: runs as SPEED:LENGTH:SEED[:BENDS],... (BENDS: an S-bend every BENDS m; "
-                    "default 0.7:40:1,1.2:80:2,1.8:120:3; "
+                    "default 0.7:40:1,1.2:80:2,1.8:120:3,0.7:200:4:50; "
                     "--quick 1.2:40:2)")
     ap.add_argument("--identify-options", default=None, type=json.loads,
                     help='IdentificationOptions fields as JSON, e.g. \'{"estimate_sensor_model": true}\'')

@@ -71,7 +71,7 @@ class Run:
                         bend_spacing=self.bends)
 
 
-RUNS = (Run(0.7, 40.0, 1), Run(1.2, 80.0, 2), Run(1.8, 120.0, 3))
+RUNS = (Run(0.7, 40.0, 1), Run(1.2, 80.0, 2), Run(1.8, 120.0, 3), Run(0.7, 200.0, 4, 50.0))
 QUICK_RUNS = (Run(1.2, 40.0, 2),)
 
 

@@ -53,3 +53,21 @@ def test_s_bend_and_case_list(built):
         assert max(abs(f - 1) for f in s.mismatch_factors().values()) > 0.02
         b = s.bias_values()
         assert 0.015 <= abs(b["imu_az"]) <= 0.03 and 1.5e-4 <= abs(b["inclinometer"]) <= 3e-4
+
+
+def test_bends_repeat_along_the_track(tmp_path):
+    spec = CaseSpec(speed=1.2, seed=7, length=120.0, bend_spacing=40.0, defects=False)
+    plan = spec.plan()
+    assert sum(e[2] for e in plan) == pytest.approx(120.0)
+    assert [e[0] for e in plan].count("straight_1") == 1 and any(e[0] == "arc_left_2" for e in plan)
+    design = read_track_input(build_track_files(spec, tmp_path) / "trackInput.txt")
+    s, rho = design[:, 0], design[:, 4]
+    assert s[-1] == pytest.approx(120.0, abs=0.02)
+    for k in range(3):                       # each S-bend: left 1/15 then right 1/12, 40 m after the last
+        inside = (s >= 3.0 + 40.0 * k) & (s <= 3.0 + 40.0 * k + 26.0)
+        assert rho[inside].max() == pytest.approx(1 / 15.0, rel=1e-3)
+        assert rho[inside].min() == pytest.approx(-1 / 12.0, rel=1e-3)
+        between = (s > 3.0 + 40.0 * k + 26.0 + 0.05) & (s < 3.0 + 40.0 * (k + 1) - 0.05)
+        assert np.all(np.abs(rho[between]) < 1e-9)
+    with pytest.raises(ValueError, match="shorter than the S-bend"):
+        build_track_files(CaseSpec(length=60.0, bend_spacing=20.0), tmp_path / "short")
