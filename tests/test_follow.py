@@ -422,3 +422,55 @@ def test_rows_after_the_last_handed_on_are_faded_in_from_the_last_estimate():
         # the rows follow the updates: within one update's change of the last one's value (its own beyond the
         # blend, which these updates, 0.25 m apart, never pass)
         assert 1e-3 * (len(calls) - 1) <= rows[-1][-1] <= 1e-3 * len(calls) + 1e-12
+
+
+def test_a_window_carries_what_the_held_encoder_may_miss_in_its_sigma(long_record, vehicle):
+    """With the encoder's "auto" test holding a true encoder, the whole record's σ carries what the held reading
+    may miss (cross level and gauge most: their σ is otherwise a few µm). A window started from a prefix that
+    held it holds it too; its σ carries the prefix's miss, moved to the window's start (window_held): where the two
+    overlap, cross level's and gauge's are the prefix's own σ to 2 % (alignment's and the vertical's wider: the
+    window has no data behind it), and not below the whole record's (whose test read the encoder
+    with more data); without it the window's cross level σ is a tenth of the whole record's."""
+    from dataclasses import replace
+
+    from auscultador.identification import IdentificationOptions, identify
+    from auscultador.identification import sensor_model as sm
+    from auscultador.identification.estimator import Identifier
+    from auscultador.identification.follow import window_options, window_prior, window_start
+    from auscultador.io.track_files import read_track_input
+
+    meas, folder = long_record
+    opts = IdentificationOptions(estimate_encoder="auto", verbose=False, band_sigma_draws=0, coloured_sigma_draws=0)
+
+    def cut(a, b):
+        sel = (meas.t >= a - 1e-9) & (meas.t <= b + 1e-9)
+        return Measurements(t=meas.t[sel], channels={k: np.asarray(v)[sel] for k, v in meas.channels.items()},
+                            source=meas.source)
+
+    whole = identify(meas, folder, 0.5, options=opts)
+    prefix = identify(cut(0.0, 9.0), folder, 0.5, options=opts)
+    assert whole.stats["encoder"]["pinned"] and prefix.stats["encoder"]["pinned"]
+    key = (sm.I_ENC_SCALE, sm.I_ENC_OFFSET)
+    assert key in prefix.carry["held"]
+    t_a = 6.0
+    prior, s_a = window_prior(prefix.carry, t_a), window_start(prefix.carry, t_a)
+    assert not prior.free[list(key)].any()
+    run = (s_a - prefix.carry["s_g2"][0]) / prefix.carry["params"][sm.I_ENC_SCALE]
+    m, mw = prefix.carry["held"][key], prior.held[key]
+    assert mw[1, 1] == pytest.approx(m[1, 1] + 2 * run * m[0, 1] + run**2 * m[0, 0], rel=1e-9)
+    design = read_track_input(folder / "trackInput.txt")
+    ratio, to_prefix = {}, None
+    for label, p in (("carried", prior), ("without", replace(prior, held=None))):
+        w = Identifier(vehicle, design, s_a, cut(t_a, meas.t[-1]), window_options(opts, p), sensor_prior=p).run()
+        i = np.searchsorted(whole.s, w.s[0] - 1e-9)
+        inner = (w.s >= s_a + 1.0) & (w.s <= w.s[-1] - 1.0)
+        ratio[label] = np.median(w.sigma[inner] / whole.sigma[i:i + len(w.s)][inner], axis=0)
+        if label == "carried":
+            both = (w.s >= s_a + 1.0) & (w.s <= prefix.s[-1] - 1.0)
+            j = np.searchsorted(prefix.s, w.s[both] - 1e-9)
+            assert np.allclose(prefix.s[j], w.s[both])
+            to_prefix = np.median(w.sigma[both] / prefix.sigma[j], axis=0)
+    assert np.all(np.abs(to_prefix[1:3] - 1.0) < 0.02), to_prefix        # cross level, gauge: the same miss
+    assert np.all(to_prefix > 0.95), to_prefix              # alignment, vertical: no data behind the window
+    assert np.all(ratio["carried"] > 0.8), ratio
+    assert ratio["without"][1] < 0.2 and ratio["carried"][1] > 5 * ratio["without"][1], ratio

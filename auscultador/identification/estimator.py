@@ -391,7 +391,7 @@ class Identifier:
         self._slips_of: tuple | None = None       # (the fit, its slips): encoder_slips of that fit
         # the covariance each "auto" test read its parameters with, kept for σ once it holds them
         # (:meth:`_pinned_sigma`)
-        self._pin_covariance: dict[tuple[int, ...], np.ndarray] = {}
+        self._pin_covariance: dict[tuple[int, ...], np.ndarray] = dict(self.sensor_prior.held or {})
 
     # ---- pieces of an iteration ---------------------------------------------------------------------------
     def encoder_position(self, s: np.ndarray, params: np.ndarray) -> np.ndarray:
@@ -1855,7 +1855,9 @@ class Identifier:
         carry = {"t": np.asarray(self.meas.t, dtype=float), "drift": state.drift.copy() if drifts else None,
                  "drift_step": self.drift.step if drifts else None, "params": state.params.copy(),
                  "param_sigma": sd, "free": self.sensor_prior.free.copy(), "start": self.start,
-                 "s_g2": self._profile(state.params)[:, 0].copy()}
+                 "s_g2": self._profile(state.params)[:, 0].copy(),
+                 "held": {k: c.copy() for k, c in self._pin_covariance.items()
+                          if not self.sensor_prior.free[list(k)].any()}}
         return IdentificationResult(s=s_out, irregularities=irr, stats=stats, sigma=sigma, biases=biases,
                                     band_sigma=band_sigma, valid=valid, carry=carry)
 

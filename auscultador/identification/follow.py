@@ -112,7 +112,21 @@ def window_prior(carry: dict, t_a: float) -> sm.SensorPrior:
     # the vehicle's friction is held at its estimate: its column is a nominal run of its own, a fifth of a
     # window's cost, and a window's data move it little
     free[sm.I_FRICTION] = False
-    return sm.SensorPrior(mean=mean, sigma=sigma, free=free)
+    return sm.SensorPrior(mean=mean, sigma=sigma, free=free, held=window_held(carry, run))
+
+
+def window_held(carry: dict, run: float) -> dict:
+    """What the parameters ``carry`` held may miss, in a window starting ``run`` metres of encoder after its start:
+    a held encoder's scale miss δκ moves the window's start by δκ·run, so the pair's second moment M becomes
+    T M Tᵀ, T = [[1, 0], [run, 1]] (the window's σ then carries it as the whole record's does)."""
+    held = {}
+    for key, cov in (carry.get("held") or {}).items():
+        cov = np.array(cov, dtype=float)
+        if tuple(key) == (sm.I_ENC_SCALE, sm.I_ENC_OFFSET):
+            T = np.array([[1.0, 0.0], [run, 1.0]])
+            cov = T @ cov @ T.T
+        held[tuple(key)] = cov
+    return held
 
 
 def window_options(options: IdentificationOptions, prior: sm.SensorPrior) -> IdentificationOptions:

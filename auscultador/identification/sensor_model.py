@@ -67,11 +67,14 @@ ACC, GYR, LVDT, INC = slice(0, 3), slice(3, 6), 6, 7
 @dataclass(frozen=True)
 class SensorPrior:
     """Prior mean and standard deviation of every global parameter (arrays in :data:`NAMES` order), and which
-    of them are estimated (the others are held at their mean)."""
+    of them are estimated (the others are held at their mean). ``held``: for parameters held at a value an
+    earlier estimate's test chose, ``{indices: second moment of what that value may miss}`` (σ carries it:
+    :meth:`.estimator.Identifier._pinned_sigma`)."""
 
     mean: np.ndarray
     sigma: np.ndarray
     free: np.ndarray
+    held: dict | None = None
 
     @classmethod
     def from_vehicle(cls, vehicle: VehicleParameters, bias_sigma: tuple[float, float, float],
