@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/follow.py [--length 40] [--speed 1.8] [--lag 3] [--every 1] [--stdin] [--rate 1.0]
+    python benchmarks/follow.py [--length 40] [--speed 1.8] [--lag 10] [--every 1] [--stdin] [--rate 1.0]
                                 [--json PATH] [--keep DIR] [--identify-args ARGS]
 
 One run is built like :mod:`benchmarks.scale`'s (:func:`benchmarks.scale.build_run`: the benchmark's S-bend, ERRI
@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--length", type=float, default=40.0)
     ap.add_argument("--speed", type=float, default=1.8)
-    ap.add_argument("--lag", type=float, default=3.0)
+    ap.add_argument("--lag", type=float, default=10.0)
     ap.add_argument("--every", type=float, default=1.0)
     ap.add_argument("--rate", type=float, default=1.0, help="record time per wall second")
     ap.add_argument("--stdin", action="store_true")

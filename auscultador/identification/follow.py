@@ -166,7 +166,7 @@ class Follower:
         estimate of them (at most ``lag``), m.
     """
 
-    def __init__(self, estimate: Callable[[Measurements], IdentificationResult], lag: float = 3.0,
+    def __init__(self, estimate: Callable[[Measurements], IdentificationResult], lag: float = 10.0,
                  every: float = 1.0, calibration_length: float = 1.0,
                  window: Callable[[Measurements, float, sm.SensorPrior], IdentificationResult] | None = None,
                  burn_in: float = 8.0, pace: float = 2.0, blend: float = 2.5):
