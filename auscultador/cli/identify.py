@@ -13,11 +13,11 @@ from ._args import bounded_float, bounded_int, fail, finite_float, track_inputs
 #: Rates ``--resample`` accepts, Hz: below 20 Hz the IMU no longer resolves the vehicle's motion (the guide's
 #: yaw and roll modes reach 5 Hz), above 2 kHz a record of a minute outgrows the estimation's memory.
 RESAMPLE_HZ = (20.0, 2000.0)
-#: ``--follow``'s defaults: rows written 3 m behind the vehicle, an update per metre driven at most, a file that
+#: ``--follow``'s defaults: rows written 10 m behind the vehicle, an update per metre driven at most, a file that
 #: has not grown for 10 s has ended (a logger writes every ~0.1 s), windows from 8 m behind the last row written,
 #: an update at most every 2 of the last one's wall times of record (half the machine left to the logger).
-# --lag 10: the 0.3–2.5 m band of what is streamed is within 0.1–0.2 band σ of the whole record's answer at the
-# 95th percentile (0.4–0.7 at most) on 300 m at 1.8 m/s; with 3 m, 0.25–0.43 (1.1–2.1) (benchmarks/README, follow.py)
+# 10 m: the streamed 0.3–2.5 m band is then within 0.1–0.2 band σ of the whole record's answer at the 95th
+# percentile (0.4–0.7 at most) on 300 m at 1.8 m/s; with 3 m, 0.25–0.43 (1.1–2.1) (benchmarks/README, follow.py)
 FOLLOW_LAG, FOLLOW_EVERY, FOLLOW_IDLE, FOLLOW_BURN_IN, FOLLOW_PACE, FOLLOW_BLEND = 10.0, 1.0, 10.0, 8.0, 2.0, 2.5
 
 
