@@ -220,11 +220,26 @@ class WorldSpec:
     @classmethod
     def preset(cls, name: str, seed: int = 0) -> WorldSpec:
         """A named world: ``as_assumed`` (white noise, constant biases), one of :data:`IMPERFECTIONS` alone on
-        top of it, ``misalignment_scale``, ``all``, ``all_but_<imperfection>``, or imperfections joined by ``+``
-        (``lag+antialias``: those together on top of ``as_assumed``)."""
+        top of it, ``misalignment_scale``, ``all``, ``all_but_<imperfection>``, ``all*K`` (every imperfection K
+        times its size), or imperfections joined by ``+`` (``lag+antialias``: those together on top of
+        ``as_assumed``)."""
         base = cls(seed=seed)
         if name == "as_assumed":
             return base
+        if name.startswith("all*"):
+            # every imperfection at K times its size (``all*2``: a harsher world than the one tuned on)
+            try:
+                k = float(name[4:])
+            except ValueError:
+                raise ValueError(f"world {name!r}: all*K needs a number K") from None
+            w = cls.preset("all", seed)
+            return replace(w, misalignment=k * w.misalignment, scale=k * w.scale, bias_drift=k * w.bias_drift,
+                           coloured=k * w.coloured, vibration=tuple((f, b, k * a) for f, b, a in w.vibration),
+                           lag={c: k * v for c, v in w.lag.items()}, spikes=int(round(k * w.spikes)),
+                           dropouts=int(round(k * w.dropouts)), lvdt_offset=k * w.lvdt_offset,
+                           encoder_wear=k * w.encoder_wear,
+                           encoder_slip=(w.encoder_slip[0], k * w.encoder_slip[1], w.encoder_slip[2]),
+                           start_offset=k * w.start_offset)
         if "+" in name:
             # a combination on top of as_assumed, e.g. "lag+antialias" or "all_but_encoder+..." is refused:
             # each piece is one imperfection or misalignment_scale (to find which together make an error)

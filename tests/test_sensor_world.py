@@ -255,3 +255,18 @@ def test_imperfections_joined_by_plus_are_those_together_on_true_sensors():
                                       "encoder"))) == WorldSpec.preset("all")
     with pytest.raises(ValueError, match="'wobble'"):
         WorldSpec.preset("lag+wobble")
+
+
+def test_all_times_k_scales_every_imperfection():
+    """``all*K``: every imperfection of ``all`` K times its size (counts rounded), the rest as ``all``."""
+    one, two = WorldSpec.preset("all", seed=5), WorldSpec.preset("all*2", seed=5)
+    assert two.misalignment == 2 * one.misalignment and two.scale == 2 * one.scale
+    assert two.bias_drift == 2 * one.bias_drift and two.coloured == 2 * one.coloured
+    assert two.lag == {"inclinometer": 0.08} and two.spikes == 2 * one.spikes and two.dropouts == 2 * one.dropouts
+    assert [v[2] for v in two.vibration] == [2 * v[2] for v in one.vibration]
+    assert two.encoder_wear == 2 * one.encoder_wear and two.start_offset == 2 * one.start_offset
+    assert two.encoder_slip[1] == 2 * one.encoder_slip[1] and two.encoder_slip[0] == one.encoder_slip[0]
+    assert replace(WorldSpec.preset("all*1", seed=5)) == one
+    assert two.antialias == one.antialias and two.quantization and two.seed == 5
+    with pytest.raises(ValueError, match="needs a number"):
+        WorldSpec.preset("all*x")
