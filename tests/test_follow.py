@@ -347,6 +347,13 @@ def test_kept_up_means_the_updates_cost_does_not_grow():
     assert not f.summary()["kept_up"] and f.falling_behind()
 
 
+def _cut(meas, a: float, b: float) -> Measurements:
+    """The samples of ``meas`` from ``a`` to ``b`` s."""
+    sel = (meas.t >= a - 1e-9) & (meas.t <= b + 1e-9)
+    return Measurements(t=meas.t[sel], channels={k: np.asarray(v)[sel] for k, v in meas.channels.items()},
+                        source=meas.source)
+
+
 @pytest.fixture(scope="module")
 def long_record(tmp_path_factory, vehicle):
     """A noisy 13 m run on a curved 16 m track: long enough for a window to start well past the calibration."""
@@ -368,9 +375,7 @@ def test_a_window_agrees_with_the_whole_record_once_past_its_start(long_record, 
     opts = IdentificationOptions(estimate_encoder=False, verbose=False, band_sigma_draws=0, coloured_sigma_draws=0)
 
     def cut(a, b):
-        sel = (meas.t >= a - 1e-9) & (meas.t <= b + 1e-9)
-        return Measurements(t=meas.t[sel], channels={k: np.asarray(v)[sel] for k, v in meas.channels.items()},
-                            source=meas.source)
+        return _cut(meas, a, b)
 
     whole = identify(meas, folder, 0.5, options=opts)
     prefix = identify(cut(0.0, 9.0), folder, 0.5, options=opts)
@@ -443,9 +448,7 @@ def test_a_window_carries_what_the_held_encoder_may_miss_in_its_sigma(long_recor
     opts = IdentificationOptions(estimate_encoder="auto", verbose=False, band_sigma_draws=0, coloured_sigma_draws=0)
 
     def cut(a, b):
-        sel = (meas.t >= a - 1e-9) & (meas.t <= b + 1e-9)
-        return Measurements(t=meas.t[sel], channels={k: np.asarray(v)[sel] for k, v in meas.channels.items()},
-                            source=meas.source)
+        return _cut(meas, a, b)
 
     whole = identify(meas, folder, 0.5, options=opts)
     prefix = identify(cut(0.0, 9.0), folder, 0.5, options=opts)
