@@ -186,8 +186,9 @@ class CaseSpec:
 
     def segments(self) -> list[tuple[str, float, float]]:
         """The plan's elements as (name, s0, s1)."""
-        edges = np.cumsum([0.0] + [e[2] for e in self.plan()])
-        return [(e[0], float(edges[i]), float(edges[i + 1])) for i, e in enumerate(self.plan())]
+        plan = self.plan()
+        edges = np.cumsum([0.0] + [e[2] for e in plan])
+        return [(e[0], float(edges[i]), float(edges[i + 1])) for i, e in enumerate(plan)]
 
 
 def track_toml(spec: CaseSpec) -> str:

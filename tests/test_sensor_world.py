@@ -266,7 +266,7 @@ def test_all_times_k_scales_every_imperfection():
     assert [v[2] for v in two.vibration] == [2 * v[2] for v in one.vibration]
     assert two.encoder_wear == 2 * one.encoder_wear and two.start_offset == 2 * one.start_offset
     assert two.encoder_slip[1] == 2 * one.encoder_slip[1] and two.encoder_slip[0] == one.encoder_slip[0]
-    assert replace(WorldSpec.preset("all*1", seed=5)) == one
+    assert WorldSpec.preset("all*1", seed=5) == one
     assert two.antialias == one.antialias and two.quantization and two.seed == 5
     with pytest.raises(ValueError, match="needs a number"):
         WorldSpec.preset("all*x")

@@ -1856,8 +1856,7 @@ class Identifier:
                  "drift_step": self.drift.step if drifts else None, "params": state.params.copy(),
                  "param_sigma": sd, "free": self.sensor_prior.free.copy(), "start": self.start,
                  "s_g2": self._profile(state.params)[:, 0].copy(),
-                 "held": {k: c.copy() for k, c in self._pin_covariance.items()
-                          if not self.sensor_prior.free[list(k)].any()}}
+                 "held": {k: c.copy() for k, c in self._held_covariance().items()}}
         return IdentificationResult(s=s_out, irregularities=irr, stats=stats, sigma=sigma, biases=biases,
                                     band_sigma=band_sigma, valid=valid, carry=carry)
 
@@ -1888,6 +1887,10 @@ class Identifier:
         stats["position_sigma"] = {"start_m": float(sd_s[0]), "middle_m": float(sd_s[mid]), "end_m": float(sd_s[-1])}
         return sigma, band_sigma
 
+    def _held_covariance(self) -> dict[tuple[int, ...], np.ndarray]:
+        """The second moments of what the parameters still held may miss (:attr:`_pin_covariance`, those held)."""
+        return {k: c for k, c in self._pin_covariance.items() if not self.sensor_prior.free[list(k)].any()}
+
     def _pinned_sigma(self, system, layout, basis, state: _State, s_out: np.ndarray, irr: np.ndarray,
                       sigma: np.ndarray, band_sigma: dict | None, stats: dict) -> tuple[np.ndarray, dict | None]:
         """σ (unfiltered and per band) with the uncertainty of the parameters an "auto" test held (the encoder's
@@ -1901,7 +1904,7 @@ class Identifier:
         at 1 and σ took the encoder as exact: cross level off by 11 σ. ``stats["pinned_sigma"]`` has the RMS
         σ each irregularity gained (m), M, and the RMS of each parameter's response per irregularity (m per
         unit)."""
-        held = [(list(k), c) for k, c in self._pin_covariance.items() if not self.sensor_prior.free[list(k)].any()]
+        held = [(list(k), c) for k, c in self._held_covariance().items()]
         if not self.options.pinned_sigma or not held or system is None or layout is None or len(s_out) < 3:
             return sigma, band_sigma
         idx = [i for k, _ in held for i in k]
