@@ -695,10 +695,13 @@ def test_a_held_encoder_offset_widens_sigma_by_its_response(twin, estimate, held
 
 def test_a_lagging_inclinometer_is_fitted_to_its_noise(vehicle, tmp_path):
     """An inclinometer with a first-order lag of 40 ms (its reading the lag of the true one, its noise after
-    it): the lag is found, and the inclinometer's residual after the step is its noise, with the step's change
-    of its reading taken through the lag (``lag_post``; the rows leave the lag out). Without that, the waves the
-    nominal run leaves out (nominal_wavelength_min) came back into the residual unlagged: 2.4 σ on a 40 m world
-    run with that lag alone, which the noise level's update then took for the sensor's noise."""
+    it): the lag is found, the inclinometer's residual after the step is its noise, and cross level's short
+    waves (0.15 m: 7 Hz at this speed, where the lag halves them) are estimated as well as the lag allows. Its
+    rows are lagged (``lag_rows``: the basis where the contacts were over the lag's span). With lag-free rows
+    the step trusts the inclinometer in the waves its lag takes out: the residual comes back 2.4 σ on a 40 m
+    world run with that lag alone unless the step's change is taken through the lag afterwards (``lag_post``),
+    and the 0.1–0.3 m cross level error is 4 × what it is without the lag (0.0100 mm against 0.0024, 0.0035
+    with the rows lagged). Here the 0.15 m waves' error is 3.0 µm RMS with the rows lagged, 5.1 without."""
     from auscultador.identification import sensor_model as sm
     from auscultador.sensors import ideal_readings
 
@@ -717,14 +720,20 @@ def test_a_lagging_inclinometer_is_fitted_to_its_noise(vehicle, tmp_path):
     channels = dict(meas.channels)
     channels["inclinometer"] = channels["inclinometer"] + sm.first_order_lag(ideal, 0.04, meas.dt) - ideal
     lagged = Measurements(t=meas.t, channels=channels)
-    fit, lag = {}, {}
-    for post in (True, False):
+    fit, lag, err = {}, {}, {}
+    variants = {"rows": {}, "post": {"lag_rows": False}, "free": {"lag_rows": False, "lag_post": False}}
+    for name, opts in variants.items():
         est = identify(lagged, folder, start=0.5, vehicle=vehicle,
-                       options=IdentificationOptions(verbose=False, lag_post=post, uncertainty=False))
-        fit[post] = est.stats["fit"]["inclinometer"]["rms"]
-        lag[post] = est.stats["sensor_parameters"]["inclinometer_lag"]
-    assert abs(lag[True]["value"] - 0.04) < 3 * lag[True]["sigma"] + 2e-3, lag
-    assert 0.7 < fit[True] < 1.3 and fit[False] > 1.2 * fit[True], fit
+                       options=IdentificationOptions(verbose=False, uncertainty=False, **opts))
+        fit[name] = est.stats["fit"]["inclinometer"]["rms"]
+        lag[name] = est.stats["sensor_parameters"]["inclinometer_lag"]
+        # the short waves' error, away from the run's ends
+        short = band_pass(est.s, est.irregularities[:, 1] - np.interp(est.s, s, irr[:, 2]), (0.1, 0.3))
+        err[name] = float(np.sqrt(np.mean(short[(est.s > 2.0) & (est.s < 3.6)] ** 2)))
+    assert abs(lag["rows"]["value"] - 0.04) < 3 * lag["rows"]["sigma"] + 2e-3, lag
+    assert 0.7 < fit["rows"] < 1.3 and 0.7 < fit["post"] < 1.3, fit
+    assert fit["free"] > 1.2 * fit["rows"], fit
+    assert err["rows"] < 0.75 * min(err["post"], err["free"]), (err, fit)
 
 
 def test_frontal_and_banded_solvers_give_the_same_estimate(twin, estimate, vehicle):

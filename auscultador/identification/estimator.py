@@ -384,6 +384,7 @@ class Identifier:
         self._enc_columns = None        # the encoder's columns about the design (:meth:`_design_encoder_columns`)
         self._attempt = (-1, 0)          # (iteration, try) of the nominal run under way (the test hook)
         self._lag_shift: np.ndarray | None = None     # (n,) see _lag_gradient
+        self._lag_rows = False                          # the last assembly lagged the inclinometer's rows
         self._delay_unclamped: float | None = None    # the last step's delay before _clamp_delay held it
         self._retained_cache: tuple[np.ndarray, np.ndarray] | None = None    # (weights, R) (_noise_spectrum)
         #: set by :func:`identify` when it will estimate again if the encoder slipped: σ is then not computed
@@ -775,6 +776,7 @@ class Identifier:
         if self.drift is not None:
             # a group lies inside one drift step: its representative's step is every one's
             extra_cols, extra_H = (groups.node_rows(x) for x in self.drift.sample_columns(layout.extra0))
+        lag = self._lag_taps(res, state, dt, groups)
         sensor = SensorBlocks(n, store=o.solver == "frontal")
         if o.solver == "frontal":
             clock = np.full(layout.n_A, -1, dtype=np.int64)
@@ -801,6 +803,16 @@ class Identifier:
                      + np.einsum("ng,ngb->nb", lin.FG * kappa_scale, dG_enc))
             if o.encoder_columns == "design":
                 enc_H, enc_F = self._design_encoder_columns(rows, n, enc_H, enc_F)
+            lag_rows = None
+            if lag is not None:
+                # the inclinometer's rows through its lag: the coefficients' by the taps' contacts
+                # (sample_blocks), the encoder's (a border column, made section by section) by its own past
+                taps, h, s_enc, node_enc = lag
+                tap_samples = taps[rows]
+                lag_rows = (s_enc[tap_samples], h)
+                node_enc[rows] = enc_H[:, sm.INC]
+                enc_H = enc_H.copy()
+                enc_H[:, sm.INC] = np.einsum("k,nkb->nb", h, node_enc[groups.node[tap_samples]])
             border_H = J_params[rows].copy()
             border_H[:, :, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = sm.map_motion_rows(enc_H, state.params)
             if not self.sensor_prior.free[sm.I_IMU_LAG]:
@@ -816,7 +828,8 @@ class Identifier:
                         if groups.condensed and groups.count[lo:hi].max() > 1 else None)
             blocks = sample_blocks(layout, lin, residual[rows], weights[rows], border_H, border_F, dt,
                                    o.process_sigma, None if extra_cols is None else extra_cols[rows],
-                                   None if extra_H is None else extra_H[rows], first=lo, dynamics=dynamics)
+                                   None if extra_H is None else extra_H[rows], first=lo, dynamics=dynamics,
+                                   lag=lag_rows)
             if dynamics is not None:
                 mine = dynamics.grouped < hi - lo
                 grouped.append(lo + dynamics.grouped[mine])
@@ -1306,6 +1319,21 @@ class Identifier:
         self._delay_unclamped = value
         return True
 
+    def _lag_taps(self, res, state: _State, dt: float, groups: RestGroups):
+        """What :meth:`_assemble` lags the inclinometer's rows with (``IdentificationOptions.lag_rows``), or
+        ``None`` (no lag, or lag_rows off): each node's sample and the K before it (n_nodes, K + 1), the lag's
+        taps h (K + 1,), every sample's contacts in the encoder's coordinate (n_samples, 5), and room for the
+        nodes' inclinometer rows on the encoder's scale and offset (n_nodes, 2), filled as the sections are
+        made. Sets ``_lag_rows``."""
+        tau = max(float(state.params[sm.I_LAG]), 0.0)
+        h = sm.lag_taps(tau, dt) if self.options.lag_rows else np.ones(1)
+        self._lag_rows = len(h) > 1
+        if not self._lag_rows:
+            return None
+        taps = np.maximum(groups.rep[:, None] - np.arange(len(h))[None, :], 0)
+        s_enc = self.encoder_position(np.asarray(res.s[:, 2:], dtype=float), state.params)
+        return taps, h, s_enc, np.zeros((groups.n_nodes, 2))
+
     def _lag_gradient(self, residual: np.ndarray, state: _State) -> np.ndarray:
         """The residual the normal equations' right-hand side is made of: ``residual`` but for the
         inclinometer's, which becomes Lᵀ(w² r) / w², L the inclinometer's first-order lag (its reading is the lag
@@ -1318,7 +1346,7 @@ class Identifier:
         (benchmarks/README). Sets ``_lag_shift``, what it moved the whitened residual by."""
         self._lag_shift = None
         tau = float(state.params[sm.I_LAG])
-        if not self.options.lag_gradient or tau <= 1e-9:
+        if not self.options.lag_gradient or tau <= 1e-9 or self._lag_rows:
             return residual
         w2 = self.weights[:, sm.INC] ** 2
         r = residual[:, sm.INC]
@@ -1341,7 +1369,7 @@ class Identifier:
             # the blocks' inclinometer residual was the gradient's (_lag_gradient): back to the residual's own
             post[:, sm.INC] += self._lag_shift
         tau = float(lin.params[sm.I_LAG])
-        if tau > 1e-9 and self.options.lag_post:
+        if tau > 1e-9 and self.options.lag_post and not self._lag_rows:
             # the step's change of the inclinometer's reading, through its lag: the rows leave the lag out, and
             # the step holds the waves the nominal run left out (nominal_wavelength_min), 6 Hz and up at 1.2 m/s,
             # where a 40 ms lag halves them: without it the inclinometer's residual read 2.4 σ on a world with

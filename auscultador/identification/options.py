@@ -175,6 +175,14 @@ class IdentificationOptions:
         Draws of what noise beyond the model (each channel's white + Gauss–Markov spectrum fitted to its
         residual where the fit leaves the noise there, lent between channels where it does not:
         :mod:`.coloured`) adds to σ (0: σ of the white-noise model only).
+    lag_rows
+        The inclinometer's Jacobian rows taken through its first-order lag (:func:`.sensor_model.lag_taps`:
+        the coefficients' by the basis where the contacts were over the lag's span, the encoder's scale and
+        offset by their own past: :func:`.problem.sample_blocks`), as its residual is. ``False``: lag-free rows
+        (the residual still through the lag); on the 40 m world at 0.7 m/s with a 40 ms lag, cross level's
+        0.1–0.3 m waves then went wrong by 0.0100 mm RMS (0.0024 without the lag): the step trusted the
+        inclinometer in waves its lag takes out. With the rows lagged, ``lag_gradient`` and ``lag_post`` do
+        nothing (they stood in for it).
     lag_gradient
         The inclinometer's lag in the gradient of the normal equations (its adjoint applied to the inclinometer's
         weighted residual: :meth:`.Identifier._lag_gradient`), so that Gauss–Newton converges to the least-squares
@@ -283,6 +291,7 @@ class IdentificationOptions:
     band_sigma_draws: int = 100
     coloured_sigma_draws: int = 60
     pinned_sigma: bool = True
+    lag_rows: bool = True
     lag_gradient: bool = False
     lag_post: bool = True
     delay_clamp: bool = True

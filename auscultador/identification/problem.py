@@ -30,10 +30,28 @@ from scipy.interpolate import BSpline
 
 from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, Sensitivities
 from .result import odd_padded_filter
+from .sensor_model import INC as INCLINOMETER_ROW
 
 DEGREE = 5
 _CARDINAL = BSpline.basis_element(np.arange(DEGREE + 2), extrapolate=False)
 _CARDINAL_D = [_CARDINAL] + [_CARDINAL.derivative(k) for k in (1, 2, 3)]
+
+
+def _cardinal_pieces() -> np.ndarray:
+    """(4, DEGREE + 1, DEGREE + 1): per derivative ν, the monomial coefficients (in the knot interval's fraction
+    f, lowest power first) of the six pieces N⁽ν⁾(f + DEGREE − m), m = 0 … DEGREE, that are nonzero on one knot
+    interval: :meth:`CardinalBasis.local` evaluates them as polynomials (scipy's spline evaluation, called six
+    times per point, was most of the cost of a lagged inclinometer's rows)."""
+    f = 0.5 - 0.5 * np.cos(np.pi * (np.arange(DEGREE + 1) + 0.5) / (DEGREE + 1))      # Chebyshev points
+    V = np.vander(f, DEGREE + 1, increasing=True)
+    out = np.zeros((len(_CARDINAL_D), DEGREE + 1, DEGREE + 1))
+    for nu, spline in enumerate(_CARDINAL_D):
+        for m in range(DEGREE + 1):
+            out[nu, m] = np.linalg.solve(V, spline(f + DEGREE - m))
+    return out
+
+
+_PIECES = _cardinal_pieces()
 
 
 @dataclass(frozen=True)
@@ -58,8 +76,8 @@ class CardinalBasis:
         u = (np.asarray(s, dtype=float) - self.s0) / self.h
         i = np.floor(u).astype(int)
         f = u - i
-        vals = np.stack([_CARDINAL_D[nu](f + DEGREE - m) for m in range(DEGREE + 1)], axis=-1)
-        return i - DEGREE, np.nan_to_num(vals) / self.h**nu
+        powers = f[..., None] ** np.arange(DEGREE + 1)
+        return i - DEGREE, (powers @ _PIECES[nu].T) / self.h**nu
 
     def evaluate(self, coeffs: np.ndarray, s: np.ndarray, nu: int = 0) -> np.ndarray:
         """The splines (…, channels) with ``coeffs`` (n, channels) at ``s``; zero where ``s`` leaves the basis."""
@@ -216,21 +234,36 @@ def coefficient_window(basis: CardinalBasis, contacts: np.ndarray) -> tuple[np.n
 
 
 def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.ndarray, width: int,
-                          HG: np.ndarray) -> np.ndarray:
+                          HG: np.ndarray, taps: np.ndarray | None = None) -> np.ndarray:
     """Sensitivities to the coefficients of each sample's window: (n, rows, width, 4) from (n, rows, 60) jets.
 
     Per sample, the basis values (and their derivatives) of every contact and order are laid in one
     (width, contacts × orders) matrix B on the window, so the sensitivities are B times the jets' (contacts
-    × orders, rows × 4) in one batched product."""
+    × orders, rows × 4) in one batched product. With ``taps`` h (K + 1,), ``contacts`` is (n, K + 1, 5), the
+    contacts at K + 1 instants, and B is Σ_k h_k B(contacts_k) (a lagged reading's: :func:`sample_blocks`)."""
     n, rows = HG.shape[0], HG.shape[1]
     ko = N_CONTACTS * N_ORDERS
-    B = np.zeros((n, width, ko))
-    ar = np.arange(n)[:, None]
-    for k in range(N_CONTACTS):
-        for o in range(N_ORDERS):
-            i0, vals = basis.local(contacts[:, k], o)
-            # the basis functions under one contact are distinct within a sample
-            B[ar, i0[:, None] - lo[:, None] + np.arange(basis.width), k * N_ORDERS + o] = vals
+    if taps is None:
+        B = np.zeros((n, width, ko))
+        ar = np.arange(n)[:, None]
+        for k in range(N_CONTACTS):
+            for o in range(N_ORDERS):
+                i0, vals = basis.local(contacts[:, k], o)
+                # the basis functions under one contact are distinct within a sample
+                B[ar, i0[:, None] - lo[:, None] + np.arange(basis.width), k * N_ORDERS + o] = vals
+    else:
+        # the taps' basis functions overlap: summed by one bincount over (sample, window knot, column)
+        m = contacts.shape[1]
+        index, weight = [], []
+        ar = np.arange(n)[:, None, None]
+        for k in range(N_CONTACTS):
+            for o in range(N_ORDERS):
+                i0, vals = basis.local(contacts[:, :, k].ravel(), o)
+                knot = i0.reshape(n, m, 1) - lo[:, None, None] + np.arange(basis.width)
+                index.append(((ar * width + knot) * ko + k * N_ORDERS + o).ravel())
+                weight.append((vals.reshape(n, m, -1) * taps[None, :, None]).ravel())
+        B = np.bincount(np.concatenate(index), np.concatenate(weight), minlength=n * width * ko
+                        ).reshape(n, width, ko)
     # (n, rows, contacts, orders, 4) -> (n, contacts × orders, rows × 4)
     G = HG.reshape(n, rows, ko, N_CHANNELS).transpose(0, 2, 1, 3).reshape(n, ko, rows * N_CHANNELS)
     return np.matmul(B, G).reshape(n, width, rows, N_CHANNELS).transpose(0, 2, 1, 3)
@@ -239,7 +272,8 @@ def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.nda
 def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weights: np.ndarray,
                   border_H: np.ndarray, border_F: np.ndarray, dt: float, sigma_acc: float,
                   extra_cols: np.ndarray | None = None, extra_H: np.ndarray | None = None,
-                  first: int = 0, dynamics: GroupDynamics | None = None) -> Blocks:
+                  first: int = 0, dynamics: GroupDynamics | None = None,
+                  lag: tuple[np.ndarray, np.ndarray] | None = None) -> Blocks:
     """One block per sample k on (z_k, z_k+1; the coefficients under the vehicle then; the border unknowns).
 
     ``weights`` (n, 8) are each sample's and channel's 1/σ (zero for a missing sample, less than 1/σ where the
@@ -262,10 +296,17 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     over all the intervals in between, and the block's ten rows are whitened together by the Cholesky factor
     of their covariance (the process noise inside the group moves both its mean slip and the next state).
     ``first`` then counts nodes (blocks), not samples.
+
+    ``lag``: (contacts (n, K + 1, 5), taps h (K + 1,)), the contacts of each sample and of the K samples
+    before it and the taps of the inclinometer's first-order lag (:func:`.sensor_model.lag_taps`). The
+    inclinometer reads Σ_k h_k of what the motion gave k samples earlier, so its row on the coefficients is
+    Σ_k h_k H_G B(contacts_k): the basis taken where the contacts were, with the sensitivity H_G of the sample
+    itself (the vehicle's response changes over metres, the lag spans centimetres). The window then reaches
+    back to the taps' contacts. Its slip columns stay the sample's own.
     """
     n = len(residual)
     basis = layout.basis
-    lo, w0 = coefficient_window(basis, lin.contacts)
+    lo, w0 = coefficient_window(basis, lin.contacts if lag is None else lag[0].reshape(n, -1))
     nxt = np.minimum(np.arange(n) + 1, n - 1)
     lo_b = np.minimum(lo, lo[nxt])
     width = w0 + int(np.abs(lo[nxt] - lo).max())
@@ -281,6 +322,9 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     J[last, :N_Y, 2:4] = lin.Hz[last]
     rows = np.concatenate([lin.HG, lin.FG[:, None, :]], axis=1)
     Jp = irregularity_jacobian(basis, lin.contacts, lo, w0, rows)          # (n, 9, w0, 4)
+    if lag is not None:
+        Jp[:, INCLINOMETER_ROW] = irregularity_jacobian(basis, lag[0], lo, w0, rows[:, [INCLINOMETER_ROW]],
+                                                        taps=lag[1])[:, 0]
     Jp_sensor = Jp[:, :N_Y]
     grouped = np.zeros(0, dtype=np.int64) if dynamics is None else dynamics.grouped
     if grouped.size:

@@ -152,6 +152,28 @@ def _lag_filter(tau: float, dt: float) -> tuple[list[float], list[float]]:
     return [1 - tau / dt * (1 - a), tau / dt * (1 - a) - a], [1.0, -a]
 
 
+#: Share of a first-order lag's impulse response that :func:`lag_taps` keeps (the tail beyond it, a
+#: hundredth, is spread over the kept taps so that they still sum to the lag's unit gain at rest).
+LAG_TAPS_MASS = 0.99
+
+
+def lag_taps(tau: float, dt: float) -> np.ndarray:
+    """The impulse response h (K + 1,) of :func:`first_order_lag`, reading_i = Σ_k h_k input_(i−k), cut where
+    it holds :data:`LAG_TAPS_MASS` of the whole and scaled to sum 1 (``[1.0]`` for no lag): the taps the
+    inclinometer's Jacobian rows are lagged with (:func:`.problem.sample_blocks`)."""
+    if tau <= 1e-9:
+        return np.ones(1)
+    from scipy.signal import lfilter
+
+    b, a = _lag_filter(tau, dt)
+    # the lag's tail decays as e^(−k dt/τ): K taps leave e^(−K dt/τ) out
+    k = int(np.ceil(tau / dt * np.log(1.0 / (1.0 - LAG_TAPS_MASS)))) + 1
+    impulse = np.zeros(k + 1)
+    impulse[0] = 1.0
+    h = lfilter(b, a, impulse)
+    return h / h.sum()
+
+
 def first_order_lag(y: np.ndarray, tau: float, dt: float) -> np.ndarray:
     """A first-order lag of time constant ``tau`` applied to ``y`` (n,) sampled every ``dt``, from rest at
     ``y[0]``; exact for an input linear between samples."""
@@ -278,8 +300,8 @@ def time_derivative(y: np.ndarray, dt: float) -> np.ndarray:
 
 def map_motion_rows(H: np.ndarray, params: np.ndarray) -> np.ndarray:
     """The motion's sensitivities ``H`` (n, 8, k) of the ideal readings as the bought sensors see them: the IMU
-    rows through diag(1 + k) R(θ)ᵀ (the inclinometer's lag is left out of the Jacobian: tens of ms at the
-    speeds surveyed move a sensitivity by little, and the residual is taken through the exact lag)."""
+    rows through diag(1 + k) R(θ)ᵀ (the inclinometer's lag is not applied here: it mixes samples, and
+    :func:`.problem.sample_blocks` lags the inclinometer's rows with :func:`lag_taps`)."""
     TA, TG = imu_transform(params)
     out = H.copy()
     out[:, ACC] = np.einsum("ij,njk->nik", TA, H[:, ACC])
