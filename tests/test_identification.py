@@ -698,10 +698,11 @@ def test_a_lagging_inclinometer_is_fitted_to_its_noise(vehicle, tmp_path):
     it): the lag is found, the inclinometer's residual after the step is its noise, and cross level's short
     waves (0.15 m: 7 Hz at this speed, where the lag halves them) are estimated as well as the lag allows. Its
     rows are lagged (``lag_rows``: the basis where the contacts were over the lag's span). With lag-free rows
-    the step trusts the inclinometer in the waves its lag takes out: the residual comes back 2.4 σ on a 40 m
-    world run with that lag alone unless the step's change is taken through the lag afterwards (``lag_post``),
-    and the 0.1–0.3 m cross level error is 4 × what it is without the lag (0.0100 mm against 0.0024, 0.0035
-    with the rows lagged). Here the 0.15 m waves' error is 3.0 µm RMS with the rows lagged, 5.1 without."""
+    the step trusts the inclinometer in the waves its lag takes out: taking the step's change through the lag
+    afterwards (``lag_post``) fits the residual but leaves the 0.15 m waves biased towards the lag's halving
+    (28 µm RMS here); with neither, the residual stays 7 σ, empirical Bayes widens the inclinometer's σ as much
+    and the waves come from the IMU alone. With the rows lagged the residual is the inclinometer's noise and the
+    waves' error is that of the IMU-only estimate (1.8 µm RMS both), with the inclinometer still in the fit."""
     from auscultador.identification import sensor_model as sm
     from auscultador.sensors import ideal_readings
 
@@ -731,9 +732,9 @@ def test_a_lagging_inclinometer_is_fitted_to_its_noise(vehicle, tmp_path):
         short = band_pass(est.s, est.irregularities[:, 1] - np.interp(est.s, s, irr[:, 2]), (0.1, 0.3))
         err[name] = float(np.sqrt(np.mean(short[(est.s > 2.0) & (est.s < 3.6)] ** 2)))
     assert abs(lag["rows"]["value"] - 0.04) < 3 * lag["rows"]["sigma"] + 2e-3, lag
-    assert 0.7 < fit["rows"] < 1.3 and 0.7 < fit["post"] < 1.3, fit
-    assert fit["free"] > 1.2 * fit["rows"], fit
-    assert err["rows"] < 0.75 * min(err["post"], err["free"]), (err, fit)
+    assert 0.7 < fit["rows"] < 1.3, fit
+    assert fit["free"] > 1.2 * fit["rows"] and fit["post"] < 0.5 * fit["free"], fit
+    assert err["rows"] < 0.25 * err["post"] and err["rows"] < 1.25 * err["free"] and err["rows"] < 3e-6, (err, fit)
 
 
 def test_frontal_and_banded_solvers_give_the_same_estimate(twin, estimate, vehicle):

@@ -339,7 +339,7 @@ class Identifier:
             gone = [c for c, p in zip(FIT_CHANNELS, self.present.any(axis=0), strict=True) if not p]
             logger.warning("no reading at all on %s: the estimate no longer sees what only they see", ", ".join(gone))
         self.y_meas = np.where(self.present, y, 0.0)
-        self.noise_factor = np.ones(N_Y)            # empirical Bayes on each channel's σ (only ever widened)
+        self.noise_factor = np.ones(N_Y)            # empirical Bayes on each channel's σ (never below the file's)
         # the robust loss's weights (IRLS), started from a screen of isolated spikes so that the first step
         # does not fit them
         self.robust = _spike_screen(self.y_meas, self.present, self.base_weights, o.robust)
@@ -1733,10 +1733,16 @@ class Identifier:
                 x = r_unit[self.present[:, c], c]
                 if x.size < 20:
                     continue
-                spread = 1.4826 * float(np.median(np.abs(x - np.median(x))))
-                if spread > 1.25:
-                    self.noise_factor[c] *= spread
-                    r_unit[:, c] /= spread
+                # in the vehicle file's σ: once widened, a channel's σ follows its residual (never below the
+                # file's), so that a misfit of the first linearizations is not kept. A 40 ms inclinometer lag,
+                # estimated from zero, left the first step's residual of imu_wx and the inclinometer at 5-6 σ;
+                # kept, that widening cost cross level 3x at 1.8 m/s (0.0095 mm in the 0.3-2.5 m band, 0.0033
+                # with the lag known)
+                base = self.noise_factor[c] * 1.4826 * float(np.median(np.abs(x - np.median(x))))
+                if base > 1.25 or self.noise_factor[c] > 1.0:
+                    new = max(base, 1.0)
+                    r_unit[:, c] *= self.noise_factor[c] / new
+                    self.noise_factor[c] = new
         if o.robust:
             a = np.abs(r_unit)
             # quadratic within the threshold, Cauchy-like beyond (IRLS weight (c/r)²): an impact's influence

@@ -142,7 +142,8 @@ class IdentificationOptions:
         ``None``: plain least squares.
     noise_eb
         Widen a channel's noise σ to what its residual shows when that is clearly above the vehicle file's
-        (empirical Bayes; never narrowed): a wrong σ or vibration widens σ instead of fitting noise.
+        (empirical Bayes, over the first iterations; once widened, a channel's σ follows its residual, never
+        below the file's): a wrong σ or vibration widens σ instead of fitting noise.
     bias_drift, drift_spacing, drift_time_max
         Let the biases drift (a random walk in time at the vehicle file's ``*_bias_drift`` rates, carried as
         steps of at most ``drift_spacing`` m of advance and ``drift_time_max`` s: :mod:`.drift`).
