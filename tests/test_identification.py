@@ -263,6 +263,45 @@ def test_cardinal_basis_reproduces_polynomials_and_derivatives():
     np.testing.assert_allclose(basis.evaluate(coeffs, s, 2)[:, 0], 0.0, atol=1e-6)
 
 
+def test_cardinal_basis_pieces_are_scipys_b_splines():
+    # the polynomial pieces CardinalBasis.local evaluates are the uniform quintic B-spline and its derivatives
+    from scipy.interpolate import BSpline
+
+    basis = CardinalBasis(s0=-0.3, h=0.05, n=40)
+    s = np.random.default_rng(3).uniform(0.0, 1.4, 300)
+    knots = basis.s0 + basis.h * np.arange(basis.n + basis.width + 1)
+    for nu in range(4):
+        i0, vals = basis.local(s, nu)
+        for j in range(basis.width):
+            ref = np.array([BSpline.basis_element(knots[i + j:i + j + basis.width + 1], extrapolate=False)(x, nu)
+                            for i, x in zip(i0, s, strict=True)])
+            np.testing.assert_allclose(vals[:, j], ref, rtol=1e-9, atol=1e-9 * basis.h**-nu)
+    # a partition of unity whose derivatives sum to zero
+    np.testing.assert_allclose(basis.local(s)[1].sum(axis=1), 1.0, atol=1e-14)
+    np.testing.assert_allclose(basis.local(s, 2)[1].sum(axis=1), 0.0, atol=1e-9)
+
+
+def test_lagged_irregularity_rows_are_the_taps_sum_of_the_instants_rows():
+    # irregularity_jacobian with taps h is linear in the basis: Σ_k h_k (rows at the contacts of instant k)
+    from auscultador.identification.linearization import N_CHANNELS, N_CONTACTS, N_ORDERS
+    from auscultador.identification.problem import irregularity_jacobian
+
+    rng = np.random.default_rng(5)
+    basis = CardinalBasis.covering(0.0, 3.0, 0.05, 0.3)
+    n, rows, m = 7, 2, 4
+    h = np.array([0.4, 0.3, 0.2, 0.1])
+    contacts = 1.0 + rng.uniform(0.0, 0.2, (n, m, N_CONTACTS))
+    HG = rng.normal(size=(n, rows, N_CONTACTS * N_ORDERS * N_CHANNELS))
+    i0 = basis.local(contacts.min(axis=(1, 2)))[0]
+    lo = i0 - 2
+    width = int((basis.local(contacts.max(axis=(1, 2)))[0] - lo).max()) + basis.width + 2
+    lagged = irregularity_jacobian(basis, contacts, lo, width, HG, taps=h)
+    summed = sum(h[k] * irregularity_jacobian(basis, np.ascontiguousarray(contacts[:, k]), lo, width, HG)
+                 for k in range(m))
+    np.testing.assert_allclose(lagged, summed, rtol=1e-12, atol=1e-12)
+    assert np.abs(lagged).max() > 0.1
+
+
 def test_low_pass_of_the_coefficients_filters_the_spline():
     # a cardinal spline is its coefficients convolved with N: filtering them filters the function, and the
     # odd-reflection padding keeps a trend and a long wave intact up to the ends

@@ -286,3 +286,21 @@ def test_lag_adjoint_is_the_lags_transpose():
         assert (cost[0] - cost[1]) / (2 * h) == pytest.approx(grad[k], rel=1e-5, abs=1e-9)
     # it is not the lag itself: run forwards, the same residual gives another gradient
     assert np.abs(sm.lag_adjoint(r, tau, dt) - sm.first_order_lag(r, tau, dt)).max() > 0.1
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.02, 0.08])
+def test_lag_taps_are_the_lags_impulse_response(tau):
+    # the taps a lagged Jacobian row is made with: summing to 1 (a constant passes whole), holding what
+    # LAG_TAPS_MASS says of the impulse response, and their convolution is first_order_lag to that cut
+    dt = 0.01
+    h = sm.lag_taps(tau, dt)
+    assert h.sum() == pytest.approx(1.0, abs=1e-12) and np.all(h > 0)
+    t = np.arange(0.0, 6.0, dt)
+    x = np.sin(2 * np.pi * 1.5 * t) * np.minimum(t, 1.0)        # from rest, 1.5 Hz
+    conv = np.convolve(x, h)[:len(x)]
+    ref = sm.first_order_lag(x, tau, dt)
+    tol = (1.0 - sm.LAG_TAPS_MASS) * 2.5 if tau > 0 else 1e-15
+    assert np.max(np.abs(conv - ref)) < tol, (np.max(np.abs(conv - ref)), tol)
+    if tau > 0:
+        # the lag is in the taps: a 1.5 Hz wave is delayed by about τ
+        assert np.sum(h * np.arange(len(h)) * dt) == pytest.approx(tau, rel=0.15)
