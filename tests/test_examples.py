@@ -115,7 +115,7 @@ def test_readme_install_line_installs_what_the_tests_need():
     ci = (ROOT / ".ci" / "run").read_text()
     extras = re.search(r'pip install "\.\[([a-z,]+)\]"', install).group(1)
     assert extras == re.search(r'pip install --quiet "\.\[([a-z,]+)\]"', ci).group(1) == "test,notebooks"
-    assert test.strip() == "python -m pytest -q" and "python -m pytest -q" in ci
+    assert test.strip() == "python -m pytest -q -n 2" and "python -m pytest -q -n 2" in ci
     assert "apt-get install -y -q chromium chromium-driver" in ci
     assert "IPOPT" not in README and "../shared" not in README
 
