@@ -33,8 +33,6 @@ from .result import odd_padded_filter
 from .sensor_model import INC as INCLINOMETER_ROW
 
 DEGREE = 5
-_CARDINAL = BSpline.basis_element(np.arange(DEGREE + 2), extrapolate=False)
-_CARDINAL_D = [_CARDINAL] + [_CARDINAL.derivative(k) for k in (1, 2, 3)]
 
 
 def _cardinal_pieces() -> np.ndarray:
@@ -42,10 +40,12 @@ def _cardinal_pieces() -> np.ndarray:
     f, lowest power first) of the six pieces N⁽ν⁾(f + DEGREE − m), m = 0 … DEGREE, that are nonzero on one knot
     interval: :meth:`CardinalBasis.local` evaluates them as polynomials (scipy's spline evaluation, called six
     times per point, was most of the cost of a lagged inclinometer's rows)."""
+    cardinal = BSpline.basis_element(np.arange(DEGREE + 2), extrapolate=False)
+    derivatives = [cardinal] + [cardinal.derivative(k) for k in (1, 2, 3)]
     f = 0.5 - 0.5 * np.cos(np.pi * (np.arange(DEGREE + 1) + 0.5) / (DEGREE + 1))      # Chebyshev points
     V = np.vander(f, DEGREE + 1, increasing=True)
-    out = np.zeros((len(_CARDINAL_D), DEGREE + 1, DEGREE + 1))
-    for nu, spline in enumerate(_CARDINAL_D):
+    out = np.zeros((len(derivatives), DEGREE + 1, DEGREE + 1))
+    for nu, spline in enumerate(derivatives):
         for m in range(DEGREE + 1):
             out[nu, m] = np.linalg.solve(V, spline(f + DEGREE - m))
     return out
