@@ -1153,3 +1153,30 @@ def test_a_pinned_encoder_and_delay_land_where_trusting_them_does(twin, estimate
     # and the conditioning is not a no-op: the first step's free encoder moved the estimate by more than that
     first = estimate.stats["iterations"][0]
     assert abs(first["encoder_scale"] - 1.0) > 0 or abs(first["encoder_offset"]) > 0
+
+
+
+def test_a_pure_delay_is_read_whole_with_its_column_about_the_design(tmp_path):
+    """A 40 m run at 1.8 m/s on the benchmark's ERRI irregularities (`benchmarks/world_bench.py`, sensors as
+    the estimator assumes) with its analog channels read one sample (10 ms) late, the delay free and every wave
+    in the nominal runs (``nominal_wavelength_min=None``, where its column about each iterate errs most): with
+    the column about the design (``delay_column="design"``) the delay reads the 10 ms within 2σ and cross level
+    is at its noise floor. About each iterate the column also holds the irregularities' own rate, the step moves
+    them along the tangent of a shift, the prior charges the tangent's growth, and that false curvature held
+    the delay near where it started: 3.6 ms on this record after 8 iterations, cross level 0.040 mm against
+    0.0041."""
+    from auscultador.identification import Measurements
+    from benchmarks.sensor_world import ANALOG, World, WorldSpec
+    from benchmarks.world_bench import LOGGER_DT, Run, simulate_run
+
+    sim = simulate_run(Run(1.8, 40.0, 3), tmp_path)
+    out = World(WorldSpec.preset("as_assumed", seed=3), sim["nominal"]).measure(sim["result"], LOGGER_DT)
+    late = {c: (np.concatenate([v[:1], v[:-1]]) if c in ANALOG else v) for c, v in out.channels.items()}
+    est = identify(Measurements(t=out.t, channels=late), sim["design"], sim["spec"].start, vehicle=sim["nominal"],
+                   options=IdentificationOptions(verbose=False, estimate_delay=True, nominal_wavelength_min=None,
+                                                 band_sigma_draws=0, coloured_sigma_draws=0))
+    p = est.stats["sensor_parameters"]["imu_lag"]
+    assert abs(p["value"] - LOGGER_DT) < 2 * p["sigma"] and p["sigma"] < 2e-3, p
+    assert est.stats["converged"] and len(est.stats["iterations"]) <= 5
+    c = compare(est, sim["truth_track"].irregularities_at(est.s), trim=(0.5, 0.3))
+    assert c["cross_level"]["rms"] < 6e-6, c["cross_level"]

@@ -292,6 +292,8 @@ class Identifier:
             raise InputError(f"encoder_test must be 'first' or 'settled', got {o.encoder_test!r}")
         if o.encoder_columns not in ("design", "full"):
             raise InputError(f"encoder_columns must be 'design' or 'full', got {o.encoder_columns!r}")
+        if o.delay_column not in ("design", "full"):
+            raise InputError(f"delay_column must be 'design' or 'full', got {o.delay_column!r}")
         if o.drift_rates not in ("data", "file", "auto"):
             raise InputError(f"drift_rates must be 'data', 'file' or 'auto', got {o.drift_rates!r}")
         if not (np.isfinite(o.drift_rate_max) and 1.0 <= o.drift_rate_max <= 1e4):
@@ -1090,6 +1092,11 @@ class Identifier:
             ideal = ideal_readings(self.vehicle, res)
             y_nom = np.column_stack([ideal[c] for c in FIT_CHANNELS])
             y_pred, J_params = sm.predict_rows(y_nom, state.params, dt)     # rows made per section
+            if it == 0:
+                design_nominal = y_nom           # the first run is about the design alone
+            elif o.delay_column == "design" and self.sensor_prior.free[sm.I_IMU_LAG]:
+                # the delay's column about the design (IdentificationOptions.delay_column)
+                J_params.rate = sm.delay_rate(design_nominal, state.params, dt)
             if it == 0 and self.sensor_prior.free[sm.I_FRICTION]:
                 self._friction = self._friction_column(model, y_pred, state, dt)
             if self._friction is not None:

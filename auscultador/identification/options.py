@@ -134,6 +134,18 @@ class IdentificationOptions:
         long waves. With ``"full"``, true-reading encoders on 200 m straights at 0.7 m/s came out at κ = 0.9981
         and 0.9975 (3.4 and 4.4 σ; start errors 2.9 and 4.7 σ), and at 0.9971 (10 σ) on 2 km, which the "auto"
         test took for wear; with ``"design"`` at 0.9996 and 0.9991 (0.7 and 1.5 σ).
+    delay_column
+        Where the logger delay's column (the readings' rate, −ẏ) is taken: ``"design"`` (from the first
+        iteration's run, about the design alone, under the iterate's sensor parameters) or ``"full"`` (about
+        each iterate). At constant speed a delay is a shift of every irregularity by v τ, which their prior does
+        not resist: the cost is flat along it. About an iterate the column also holds the irregularities' own
+        rate, so the linearized step moves them along the tangent of that shift (c − v δτ c′) instead of shifting
+        them, and the prior charges the tangent's growth, v² δτ² c′ᵀ P c′, most for the shortest waves: false
+        curvature that holds the delay near where it starts (a record's analog channels moved 10 ms later read
+        2.1 ± 0.1 ms with every wave in the nominal runs, 8.2 ± 0.4 with the 0.2 m low-pass) and that creeps
+        at 0.8 per iteration. About the design the irregularities' fit given the delay is left to their own
+        columns, which are linear, and the delay is told by what a shift cannot make: the design's features,
+        the speed's changes and the longitudinal jerk against the encoder's.
     start_sigma
         Tolerance (1σ) of ``start``, m; ``None``: the vehicle file's ``encoder_offset_sigma``.
     robust
@@ -278,6 +290,7 @@ class IdentificationOptions:
     encoder_test_floor: tuple[float, float] = (1e-3, 0.01)
     encoder_test: str = "first"
     encoder_columns: str = "design"
+    delay_column: str = "design"
     start_sigma: float | None = None
     robust: float | None = 3.0
     noise_eb: bool = True

@@ -209,24 +209,38 @@ def predict(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarra
 def predict_rows(y_nom: np.ndarray, params: np.ndarray, dt: float) -> tuple[np.ndarray, ParameterJacobian]:
     """:func:`predict` with the Jacobian as a :class:`ParameterJacobian`, whose rows are made when asked for:
     the dense (n, 8, N_PARAMETERS) of a 2 km run would be 0.4 GB, mostly zeros."""
-    TA, TG = imu_transform(params)
-    y = np.empty_like(y_nom)
-    # the logger's delay acts through the advance (estimator._profile), not here
-    fa, wg = y_nom[:, ACC], y_nom[:, GYR]
-    y[:, ACC] = fa @ TA.T
-    y[:, GYR] = wg @ TG.T
-    y[:, LVDT] = y_nom[:, LVDT] + params[I_LVDT]
-    tau = max(float(params[I_LAG]), 0.0)
-    y[:, INC] = first_order_lag(y_nom[:, INC], tau, dt)
-    y[:, BIAS_OF_CHANNEL >= 0] += params[BIAS_OF_CHANNEL[BIAS_OF_CHANNEL >= 0]]
+    y = _readings(y_nom, params, dt)
     # the whole-run columns that need the run's neighbours (a derivative, a recursive filter), per sample
-    n = len(y_nom)
-    # the readings of the motion δτ later (the advance lags, estimator._profile): −ẏ δτ
-    rate = -time_derivative(y[:, :DELAYED], dt) if n > 1 else np.zeros((n, DELAYED))
+    tau = max(float(params[I_LAG]), 0.0)
     h = max(1e-4, 1e-3 * tau)
     lag = (first_order_lag(y_nom[:, INC], tau + h, dt) - first_order_lag(y_nom[:, INC], max(tau - h, 0), dt)) \
         / (tau + h - max(tau - h, 0))
-    return y, ParameterJacobian(y_nom, params, rate, lag)
+    return y, ParameterJacobian(y_nom, params, _rate(y, dt), lag)
+
+
+def delay_rate(y_nom: np.ndarray, params: np.ndarray, dt: float) -> np.ndarray:
+    """(n, DELAYED) the logger delay's column of the readings of a motion whose ideal readings are ``y_nom``,
+    through ``params``: what :func:`predict_rows` puts in :attr:`ParameterJacobian.rate` (the estimator takes
+    it about the design, ``IdentificationOptions.delay_column``)."""
+    return _rate(_readings(y_nom, params, dt), dt)
+
+
+def _readings(y_nom: np.ndarray, params: np.ndarray, dt: float) -> np.ndarray:
+    """The readings of :func:`predict` (without their Jacobian)."""
+    TA, TG = imu_transform(params)
+    y = np.empty_like(y_nom)
+    # the logger's delay acts through the advance (estimator._profile), not here
+    y[:, ACC] = y_nom[:, ACC] @ TA.T
+    y[:, GYR] = y_nom[:, GYR] @ TG.T
+    y[:, LVDT] = y_nom[:, LVDT] + params[I_LVDT]
+    y[:, INC] = first_order_lag(y_nom[:, INC], max(float(params[I_LAG]), 0.0), dt)
+    y[:, BIAS_OF_CHANNEL >= 0] += params[BIAS_OF_CHANNEL[BIAS_OF_CHANNEL >= 0]]
+    return y
+
+
+def _rate(y: np.ndarray, dt: float) -> np.ndarray:
+    """The readings of the motion δτ later (the advance lags, estimator._profile): −ẏ per unit δτ."""
+    return -time_derivative(y[:, :DELAYED], dt) if len(y) > 1 else np.zeros((len(y), DELAYED))
 
 
 class ParameterJacobian:
