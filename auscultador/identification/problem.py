@@ -489,15 +489,34 @@ def group_sensor_factor(Hz: np.ndarray, weights: np.ndarray, dyn: GroupDynamics)
 def slip_transition(Fz: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact discretization of δż = A δz + [0, 1]ᵀ u over each interval, A = [[0, 1], F_z] averaged over its
     two samples: E (n − 1, 2, 2) = exp(A dt) and Γ (n − 1, 2) = ∫₀^dt exp(A τ) dτ [0, 1]ᵀ (u held constant),
-    from one 3×3 matrix exponential per interval."""
-    from scipy.linalg import expm
-
+    from one 3×3 matrix exponential per interval (:func:`batch_expm`)."""
     M = np.zeros((len(Fz) - 1, 3, 3))
     M[:, 0, 1] = 1.0
     M[:, 1, :2] = 0.5 * (Fz[:-1] + Fz[1:])
     M[:, 1, 2] = 1.0
-    X = expm(M * dt)
+    X = batch_expm(M * dt)
     return X[:, :2, :2], X[:, :2, 2]
+
+
+def batch_expm(A: np.ndarray) -> np.ndarray:
+    """exp of each of the small matrices ``A`` (n, k, k): Taylor to degree 16 on A / 2ˢ, ‖A / 2ˢ‖₁ ≤ 1/2 (the
+    remainder below 1e-19 of the unit), squared back s times, s the largest any matrix needs. scipy's ``expm``
+    of a stack does the same per matrix in Python (1.2 s of a 40 m run's 23 s, for 3×3 matrices)."""
+    A = np.asarray(A, dtype=float)
+    if A.size == 0:
+        return A.copy()
+    norm = float(np.abs(A).sum(axis=-2).max())
+    s = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
+    X = A / 2.0 ** s
+    eye = np.broadcast_to(np.eye(A.shape[-1]), A.shape)
+    out = eye + X
+    term = X
+    for k in range(2, 17):
+        term = np.matmul(term, X) / k
+        out = out + term
+    for _ in range(s):
+        out = np.matmul(out, out)
+    return out
 
 
 def value_blocks(layout: Layout, s: np.ndarray, current: np.ndarray, sigma: float) -> Blocks:
