@@ -96,8 +96,9 @@ class IdentificationOptions:
         reading leaves in the smoothed advance's acceleration (3e-4 m/s² RMS). Neither the advance's knot
         spacing (0.2 s: unbiased at 0.1 mm, −6 ms at 1 mm) nor leaving imu_ax's delay column out (+3.8 ms on
         true sensors, then taken as a delay) removes it; the held delay is unaffected (cross level 0.0040 mm
-        with the 0.1 mm step, 0.0041 with 1 mm), the anti-alias world's true 10 ms reads 3.8 / 7.6 / 7.8 ms at
-        0.7 / 1.2 / 1.8 m/s. The test is made once the delay itself has
+        with the 0.1 mm step, 0.0041 with 1 mm). With the delay's column about the design (``delay_column``)
+        the anti-alias world's true 10 ms reads 4.0 / 9.1 / 9.5 ms at 0.7 / 1.2 / 1.8 m/s (3.8 / – / 7.8 about
+        each iterate). The test is made once the delay itself has
         settled (its last step under a quarter of its σ) or at convergence; a pin at convergence is solved on
         the same linearization, without a further iteration.
     undo_slips
