@@ -1277,8 +1277,9 @@ class Identifier:
                 limit = max(limit, it + 4)
                 continue
             if stats.get("delay", {}).get("pinned") is False:
-                # a delay kept converges slowly (a shift of every feature at constant speed, which only the
-                # ramps and the design's features tell from the track's own): four iterations more
+                # a delay kept may take longer (a shift of every feature at constant speed, which only the
+                # ramps and the design's features tell from the track's own): four iterations more. With its
+                # column about the design (delay_column) the benchmark's kept delays converge in 3-5
                 limit = max(limit, o.max_iterations + 4)
             if done:
                 stats["converged"] = True
