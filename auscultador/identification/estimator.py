@@ -1248,9 +1248,14 @@ class Identifier:
                 # contraction, judged with the last step
                 # (a delay the step held at its bound, _clamp_delay, is pinned where the step left it: the
                 # pin moves nothing, the solve again only makes the pinned posterior's factor)
+                # (with the delay's column about the design, only a pin that moves the features by less than
+                # 0.2 mm: that column leaves them where the free delay placed them, 1 mm at 0.58 ms and 1.8 m/s,
+                # 0.005 mm of cross level)
                 small_delay_pin = rates_before == self._estimate_rates and set(
                     np.flatnonzero(free_before & ~self.sensor_prior.free)) <= {sm.I_IMU_LAG} and (
-                    clamped or abs(stats.get("delay", {}).get("z", np.inf)) <= PIN_SOLVE_Z)
+                    clamped or abs(stats.get("delay", {}).get("z", np.inf)) <= PIN_SOLVE_Z) and (
+                    o.delay_column != "design"
+                    or abs(lin.params[sm.I_IMU_LAG] - state.params[sm.I_IMU_LAG]) * self._top_speed <= 2e-4)
                 if it > 0 and small_delay_pin and (step < o.tolerance or predicted < o.tolerance) and not \
                         self._params_moved(new.params - lin.params) and halvings == 0:
                     # converged but for a delay pinned within PIN_SOLVE_Z σ of its estimate: the same
@@ -1716,6 +1721,11 @@ class Identifier:
         self._drift_Q = self.drift.precision()
         stats["drift_rates_reverted"] = True
 
+    @property
+    def _top_speed(self) -> float:
+        """The advance's largest speed, m/s (at least 1 mm/s)."""
+        return max(float(np.max(np.abs(self.encoder_jet[:, 1]))), 1e-3)
+
     def _params_moved(self, d: np.ndarray, factor: float = 1.0) -> bool:
         """Whether a step moved a sensor parameter by more than ``factor`` tenths of its prior σ (the encoder's
         scale and offset by more than ``factor`` × 2e-5 and 0.2 mm: they move every feature of a long run)."""
@@ -1723,6 +1733,10 @@ class Identifier:
         tol = 0.1 * sig
         tol[sm.I_ENC_SCALE] = min(tol[sm.I_ENC_SCALE], 2e-5)
         tol[sm.I_ENC_OFFSET] = min(tol[sm.I_ENC_OFFSET], 2e-4)
+        if self.options.delay_column == "design":
+            # the delay's column leaves the irregularities where they are: the next nominal run moves them by
+            # v δτ, which they follow only then (an offset's tolerance along the track)
+            tol[sm.I_IMU_LAG] = min(tol[sm.I_IMU_LAG], 2e-4 / self._top_speed)
         tol = factor * tol
         return bool(np.any((np.abs(d) > tol) & self.sensor_prior.free))
 
