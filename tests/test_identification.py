@@ -1155,7 +1155,6 @@ def test_a_pinned_encoder_and_delay_land_where_trusting_them_does(twin, estimate
     assert abs(first["encoder_scale"] - 1.0) > 0 or abs(first["encoder_offset"]) > 0
 
 
-
 def test_a_pure_delay_is_read_whole_with_its_column_about_the_design(tmp_path):
     """A 40 m run at 1.8 m/s on the benchmark's ERRI irregularities (`benchmarks/world_bench.py`, sensors as
     the estimator assumes) with its analog channels read one sample (10 ms) late, the delay free and every wave

@@ -114,6 +114,9 @@ DELAY_SETTLED = 0.25
 #: many of its σ; a larger move leaves a nonlinear part that another iteration takes (0.7:40:1 as_assumed, the
 #: delay pinned from −4.8 ± 1.1 ms: cross level 0.0062 mm solved on the linearization against 0.0040 iterated).
 PIN_SOLVE_Z = 1.0
+#: How far along the track a step of the encoder's offset, or of the logger delay (v δτ, with its column about
+#: the design), may move every feature and still count as no move, m.
+FEATURE_SHIFT = 2e-4
 #: Run length at which the encoder test's floor is whole (:attr:`IdentificationOptions.encoder_test_floor`), m.
 ENCODER_FLOOR_LENGTH = 1000.0
 
@@ -1092,9 +1095,10 @@ class Identifier:
             ideal = ideal_readings(self.vehicle, res)
             y_nom = np.column_stack([ideal[c] for c in FIT_CHANNELS])
             y_pred, J_params = sm.predict_rows(y_nom, state.params, dt)     # rows made per section
+            design_column = o.delay_column == "design" and self.sensor_prior.free[sm.I_IMU_LAG]
             if it == 0:
-                design_nominal = y_nom           # the first run is about the design alone
-            elif o.delay_column == "design" and self.sensor_prior.free[sm.I_IMU_LAG]:
+                design_nominal = y_nom if design_column else None       # the first run: the design alone
+            elif design_column:
                 # the delay's column about the design (IdentificationOptions.delay_column)
                 J_params.rate = sm.delay_rate(design_nominal, state.params, dt)
             if it == 0 and self.sensor_prior.free[sm.I_FRICTION]:
@@ -1255,7 +1259,7 @@ class Identifier:
                     np.flatnonzero(free_before & ~self.sensor_prior.free)) <= {sm.I_IMU_LAG} and (
                     clamped or abs(stats.get("delay", {}).get("z", np.inf)) <= PIN_SOLVE_Z) and (
                     o.delay_column != "design"
-                    or abs(lin.params[sm.I_IMU_LAG] - state.params[sm.I_IMU_LAG]) * self._top_speed <= 2e-4)
+                    or abs(lin.params[sm.I_IMU_LAG] - state.params[sm.I_IMU_LAG]) <= self._delay_tolerance)
                 if it > 0 and small_delay_pin and (step < o.tolerance or predicted < o.tolerance) and not \
                         self._params_moved(new.params - lin.params) and halvings == 0:
                     # converged but for a delay pinned within PIN_SOLVE_Z σ of its estimate: the same
@@ -1722,9 +1726,9 @@ class Identifier:
         stats["drift_rates_reverted"] = True
 
     @property
-    def _top_speed(self) -> float:
-        """The advance's largest speed, m/s (at least 1 mm/s)."""
-        return max(float(np.max(np.abs(self.encoder_jet[:, 1]))), 1e-3)
+    def _delay_tolerance(self) -> float:
+        """The delay step, s, that moves the features by :data:`FEATURE_SHIFT` at the advance's top speed."""
+        return FEATURE_SHIFT / max(float(np.max(np.abs(self.encoder_jet[:, 1]))), 1e-3)
 
     def _params_moved(self, d: np.ndarray, factor: float = 1.0) -> bool:
         """Whether a step moved a sensor parameter by more than ``factor`` tenths of its prior σ (the encoder's
@@ -1732,11 +1736,11 @@ class Identifier:
         sig = np.where(self.sensor_prior.sigma > 0, self.sensor_prior.sigma, np.inf)
         tol = 0.1 * sig
         tol[sm.I_ENC_SCALE] = min(tol[sm.I_ENC_SCALE], 2e-5)
-        tol[sm.I_ENC_OFFSET] = min(tol[sm.I_ENC_OFFSET], 2e-4)
+        tol[sm.I_ENC_OFFSET] = min(tol[sm.I_ENC_OFFSET], FEATURE_SHIFT)
         if self.options.delay_column == "design":
             # the delay's column leaves the irregularities where they are: the next nominal run moves them by
             # v δτ, which they follow only then (an offset's tolerance along the track)
-            tol[sm.I_IMU_LAG] = min(tol[sm.I_IMU_LAG], 2e-4 / self._top_speed)
+            tol[sm.I_IMU_LAG] = min(tol[sm.I_IMU_LAG], self._delay_tolerance)
         tol = factor * tol
         return bool(np.any((np.abs(d) > tol) & self.sensor_prior.free))
 

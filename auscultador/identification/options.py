@@ -100,7 +100,8 @@ class IdentificationOptions:
         the anti-alias world's true 10 ms reads 4.0 / 9.1 / 9.5 ms at 0.7 / 1.2 / 1.8 m/s (3.8 / – / 7.8 about
         each iterate). The test is made once the delay itself has
         settled (its last step under a quarter of its σ) or at convergence; a pin at convergence is solved on
-        the same linearization, without a further iteration.
+        the same linearization, without a further iteration, if it moves the features by at most 0.2 mm
+        (v δτ; with ``delay_column="full"``, always).
     undo_slips
         Look for the encoder's wheel slipping for a moment in the fit's imu_ax residual (:mod:`.slips`): if it
         did, take each episode's excess out of the encoder's reading and estimate again (the episodes in
