@@ -186,6 +186,35 @@ def test_spill_round_trips_records_in_memory_and_on_disk(tmp_path, monkeypatch, 
     assert not list(tmp_path.iterdir())
 
 
+def test_a_run_that_fits_in_memory_keeps_its_records_there(tmp_path, monkeypatch):
+    """Inside run_threshold, a store keeps every record in memory when the run is expected to fit and spills past
+    the default threshold when it is not; the environment's AUSCULTADOR_SPILL_MB decides over both, and the
+    threshold is the run's only within it."""
+    from auscultador.identification import spill
+
+    monkeypatch.delenv("AUSCULTADOR_SPILL_MB", raising=False)
+    big = np.zeros(spill.DEFAULT_THRESHOLD // 8 + 1)          # one record above the default threshold
+    with spill.run_threshold(spill.RUN_IN_MEMORY // 2):
+        store = spill.Spill(folder=tmp_path)
+        store.append(big)
+        assert not store.on_disk
+        monkeypatch.setenv("AUSCULTADOR_SPILL_MB", "0")
+        forced = spill.Spill(folder=tmp_path)
+        forced.append(np.zeros(4))
+        assert forced.on_disk
+        monkeypatch.delenv("AUSCULTADOR_SPILL_MB")
+    with spill.run_threshold(2 * spill.RUN_IN_MEMORY) as threshold:
+        assert threshold == spill.DEFAULT_THRESHOLD
+        long_run = spill.Spill(folder=tmp_path)
+        long_run.append(big)
+        assert long_run.on_disk
+    assert spill.Spill(folder=tmp_path).threshold == spill.DEFAULT_THRESHOLD
+    np.testing.assert_array_equal(store[0][0], big)
+    np.testing.assert_array_equal(long_run[0][0], big)
+    for s in (store, forced, long_run):
+        s.close()
+
+
 def test_frontal_factor_on_disk_is_the_factor_in_memory(systems, monkeypatch):
     monkeypatch.setenv("AUSCULTADOR_SPILL_MB", "0")
     s = systems

@@ -74,10 +74,15 @@ class CardinalBasis:
     def local(self, s: np.ndarray, nu: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """First coefficient index (…,) and the six basis values' ``nu``-th derivative (…, 6) at ``s``."""
         u = (np.asarray(s, dtype=float) - self.s0) / self.h
-        i = np.floor(u).astype(int)
-        f = u - i
-        powers = f[..., None] ** np.arange(DEGREE + 1)
-        return i - DEGREE, (powers @ _PIECES[nu].T) / self.h**nu
+        i = np.floor(u)
+        f = (u - i)[..., None]
+        # Horner's scheme on every function's polynomial at once (half the time of the powers' matrix product)
+        pieces = _PIECES[nu] / self.h**nu
+        vals = np.broadcast_to(pieces[:, DEGREE], f.shape[:-1] + (DEGREE + 1,)).copy()
+        for k in range(DEGREE - 1, -1, -1):
+            vals *= f
+            vals += pieces[:, k]
+        return i.astype(int) - DEGREE, vals
 
     def evaluate(self, coeffs: np.ndarray, s: np.ndarray, nu: int = 0) -> np.ndarray:
         """The splines (…, channels) with ``coeffs`` (n, channels) at ``s``; zero where ``s`` leaves the basis."""

@@ -7,7 +7,9 @@ resident memory of ``identify`` no longer grows with the run's length. Plain ``w
 map): pages the kernel caches for the file are not the process's resident set, and it can drop them. The
 file is unlinked as soon as it is open, so that a run that is killed leaves nothing in the temporary folder.
 
-Short runs keep their records in memory (``threshold``: below that many bytes nothing is written).
+Short runs keep their records in memory (``threshold``: below that many bytes nothing is written), and a run
+whose records would all fit in :data:`RUN_IN_MEMORY` keeps every record in memory (:func:`run_threshold`): the
+writes and reads cost a 40 m run 15 % of its wall time, for memory that only a long run needs to bound.
 
 :func:`bounded_heap` keeps freed arrays from staying in the process: glibc raises its threshold for serving
 large allocations from the heap each time one is freed, and the heap of many threads' freed Jacobians then stays
@@ -23,6 +25,9 @@ import os
 import sys
 import tempfile
 import weakref
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +40,11 @@ READ_CHUNK = 2 * 2**20
 
 
 _HEAP_SET = False
+
+#: A run whose records total at most this many bytes keeps them all in memory (:func:`run_threshold`).
+RUN_IN_MEMORY = 512 * 2**20
+#: The threshold of the stores made inside :func:`run_threshold` (a context variable: a thread's own run).
+_RUN_THRESHOLD: ContextVar[int | None] = ContextVar("auscultador_spill_threshold", default=None)
 
 
 #: Allocations of this many bytes and more get their own memory maps (:func:`bounded_heap`).
@@ -57,10 +67,24 @@ def bounded_heap(threshold: int = HEAP_MMAP_THRESHOLD) -> bool:
     return _HEAP_SET
 
 
+@contextmanager
+def run_threshold(expected_bytes: float, in_memory: int = RUN_IN_MEMORY) -> Iterator[int]:
+    """Within it, new stores keep every record in memory if a run's records are expected to take at most
+    ``in_memory`` bytes, else the default threshold; ``AUSCULTADOR_SPILL_MB`` still decides if set. Yields the
+    threshold."""
+    threshold = 2**62 if expected_bytes <= in_memory else DEFAULT_THRESHOLD
+    token = _RUN_THRESHOLD.set(threshold)
+    try:
+        yield threshold
+    finally:
+        _RUN_THRESHOLD.reset(token)
+
+
 def _threshold() -> int:
     v = os.environ.get("AUSCULTADOR_SPILL_MB")
     if v is None:
-        return DEFAULT_THRESHOLD
+        run = _RUN_THRESHOLD.get()
+        return DEFAULT_THRESHOLD if run is None else run
     try:
         return max(int(float(v) * 2**20), 0)
     except ValueError:
@@ -119,8 +143,8 @@ class Spill:
     Parameters
     ----------
     threshold
-        Bytes held in memory before records go to a temporary file (default: ``AUSCULTADOR_SPILL_MB`` or
-        16 MB); 0: every record on disk.
+        Bytes held in memory before records go to a temporary file (default: ``AUSCULTADOR_SPILL_MB``, else
+        the run's (:func:`run_threshold`), else 16 MB); 0: every record on disk.
     folder
         Where the temporary file goes (default: the system's temporary folder).
     """
