@@ -186,33 +186,38 @@ def test_spill_round_trips_records_in_memory_and_on_disk(tmp_path, monkeypatch, 
     assert not list(tmp_path.iterdir())
 
 
-def test_a_run_that_fits_in_memory_keeps_its_records_there(tmp_path, monkeypatch):
-    """Inside run_threshold, a store keeps every record in memory when the run is expected to fit and spills past
-    the default threshold when it is not; the environment's AUSCULTADOR_SPILL_MB decides over both, and the
-    threshold is the run's only within it."""
+def test_a_run_keeps_in_memory_the_records_that_fit(tmp_path, monkeypatch):
+    """Inside run_memory, a kind of store keeps every record in memory when it and the kinds read more often fit
+    the run's memory and spills past the default threshold when they do not (a long run keeps only the factor
+    in memory, a longer one nothing); AUSCULTADOR_SPILL_MB decides over it, and outside it every store has the
+    default threshold."""
     from auscultador.identification import spill
 
     monkeypatch.delenv("AUSCULTADOR_SPILL_MB", raising=False)
+    per_sample = sum(spill.KIND_BYTES.values())
     big = np.zeros(spill.DEFAULT_THRESHOLD // 8 + 1)          # one record above the default threshold
-    with spill.run_threshold(spill.RUN_IN_MEMORY // 2):
-        store = spill.Spill(folder=tmp_path)
+
+    def kept(kind: str) -> bool:
+        store = spill.Spill(folder=tmp_path, kind=kind)
         store.append(big)
-        assert not store.on_disk
+        np.testing.assert_array_equal(store[0][0], big)
+        in_memory = not store.on_disk
+        store.close()
+        return in_memory
+
+    short = spill.RUN_IN_MEMORY // per_sample
+    only_factor = spill.RUN_IN_MEMORY // spill.KIND_BYTES["factor"]
+    with spill.run_memory(short):
+        assert all(kept(k) for k in spill.KIND_BYTES)
+        assert not kept(None)
         monkeypatch.setenv("AUSCULTADOR_SPILL_MB", "0")
-        forced = spill.Spill(folder=tmp_path)
-        forced.append(np.zeros(4))
-        assert forced.on_disk
+        assert not kept("factor")
         monkeypatch.delenv("AUSCULTADOR_SPILL_MB")
-    with spill.run_threshold(2 * spill.RUN_IN_MEMORY) as threshold:
-        assert threshold == spill.DEFAULT_THRESHOLD
-        long_run = spill.Spill(folder=tmp_path)
-        long_run.append(big)
-        assert long_run.on_disk
-    assert spill.Spill(folder=tmp_path).threshold == spill.DEFAULT_THRESHOLD
-    np.testing.assert_array_equal(store[0][0], big)
-    np.testing.assert_array_equal(long_run[0][0], big)
-    for s in (store, forced, long_run):
-        s.close()
+    with spill.run_memory(only_factor):
+        assert [kept(k) for k in spill.KIND_BYTES] == [True, False, False]
+    with spill.run_memory(only_factor + 1):
+        assert not any(kept(k) for k in spill.KIND_BYTES)
+    assert not kept("factor")
 
 
 def test_frontal_factor_on_disk_is_the_factor_in_memory(systems, monkeypatch):

@@ -77,7 +77,7 @@ from .problem import (
 from .rest import Elimination, FullSystem, NodeRows, RestGroups, rest_plan
 from .result import BANDS, IdentificationResult, band_pass
 from .slips import Slip, find_slips, merge_slips, undo_slips
-from .spill import Spill, bounded_heap, run_threshold
+from .spill import Spill, bounded_heap, run_memory
 
 logger = logging.getLogger(__name__)
 
@@ -147,7 +147,7 @@ class SensorBlocks:
     def __init__(self, n: int, store: bool = True):
         self.n = n
         self.sections: list[tuple[int, int]] = []
-        self._spill = Spill() if store else None
+        self._spill = Spill(kind="sensor_blocks") if store else None
         self._memory: list[Blocks] = []
 
     def append(self, lo: int, hi: int, blocks: Blocks) -> None:
@@ -251,9 +251,6 @@ class _State:
 #: short, and cross level 0.0092 → 0.0129 mm at 1.8 m/s), and the slipped run costs 0.19–0.25 s/m instead of
 #: 0.26–0.40.
 SLIP_PROBE_STEP = 1
-#: Bytes of records (sensor blocks, grouped normal equations, frontal factor) a sample of the run makes, at
-#: most, in the stores alive at once (:mod:`.spill`; 56 kB measured on a 200 m run at 0.7 m/s)
-RECORD_BYTES = 60_000
 #: Estimates with the slips found so far taken out that look for more (:func:`identify`): on a world run at
 #: 1.8 m/s with every imperfection, the first estimate's second step showed one slip of two.
 SLIP_PASSES = 3
@@ -986,8 +983,9 @@ class Identifier:
         # one BLAS thread throughout: the work is many small factorizations, which OpenBLAS's threads only
         # slow down; the linearization uses both cores through its own threads
         bounded_heap()          # freed Jacobians go back to the system (a long run's resident set stays flat)
-        # a run whose records fit in memory keeps them there (spill.run_threshold): only a long one writes them
-        with threadpool_limits(limits=1, user_api="blas"), run_threshold(RECORD_BYTES * len(self.meas.t)):
+        # the records that fit in memory for the run's length stay there (spill.run_memory): a long run writes
+        # them to disk
+        with threadpool_limits(limits=1, user_api="blas"), run_memory(len(self.meas.t)):
             return self._run()
 
     def _run(self) -> IdentificationResult:

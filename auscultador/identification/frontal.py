@@ -77,7 +77,7 @@ class FrontalEquations(BorderRows):
         big = np.iinfo(np.int64).max
         self._first = np.full(self.n, big)          # first and last step of a clocked block that sees each one
         self._last = np.full(self.n, -1)
-        self._records = Spill()                     # per step: (ids, JᵀJ on them), possibly several records
+        self._records = Spill(kind="normal_equations")     # per step: (ids, JᵀJ on them), possibly several
         self._index: dict[int, list[int]] = {}
         self.unclocked: list[Blocks] = []
         self.sparse: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []   # (row ids, col ids, values), both halves
@@ -235,7 +235,7 @@ class FrontalEquations(BorderRows):
         slot = np.full(n, -1, dtype=np.int64)
         front = np.zeros(0, dtype=np.int64)
         F = np.zeros((0, 0))
-        factor = Spill()
+        factor = Spill(kind="factor")
         records = self._records.read_ahead()
         front_max = 0
         for t in range(T + 1):

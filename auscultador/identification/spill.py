@@ -7,9 +7,11 @@ resident memory of ``identify`` no longer grows with the run's length. Plain ``w
 map): pages the kernel caches for the file are not the process's resident set, and it can drop them. The
 file is unlinked as soon as it is open, so that a run that is killed leaves nothing in the temporary folder.
 
-Short runs keep their records in memory (``threshold``: below that many bytes nothing is written), and a run
-whose records would all fit in :data:`RUN_IN_MEMORY` keeps every record in memory (:func:`run_threshold`): the
-writes and reads cost a 40 m run 15 % of its wall time, for memory that only a long run needs to bound.
+Short runs keep their records in memory (``threshold``: below that many bytes nothing is written). Within
+:func:`run_memory`, a store of a known kind keeps every record in memory if the kinds read most often per byte,
+its own included, fit in :data:`RUN_IN_MEMORY` for the run's length (:data:`KIND_BYTES`): the frontal factor,
+read at every solve, stays in memory up to ~200 m at 0.7 m/s, every store up to ~65 m. Writing and reading them
+cost a 40 m run 8 % of its wall time and a 200 m run 10 GB of reads, for memory only a long run must bound.
 
 :func:`bounded_heap` keeps freed arrays from staying in the process: glibc raises its threshold for serving
 large allocations from the heap each time one is freed, and the heap of many threads' freed Jacobians then stays
@@ -41,10 +43,15 @@ READ_CHUNK = 2 * 2**20
 
 _HEAP_SET = False
 
-#: A run whose records total at most this many bytes keeps them all in memory (:func:`run_threshold`).
+#: Bytes a run may keep in memory across the kinds of :data:`KIND_BYTES` (:func:`run_memory`).
 RUN_IN_MEMORY = 512 * 2**20
-#: The threshold of the stores made inside :func:`run_threshold` (a context variable: a thread's own run).
-_RUN_THRESHOLD: ContextVar[int | None] = ContextVar("auscultador_spill_threshold", default=None)
+#: Bytes per sample of the run each kind of store may hold, in the order they are kept in memory: the frontal
+#: factor (read at every solve: 10 GB over a 200 m run at 0.7 m/s; 6 kB a sample, three alive at once: its
+#: resident set grew by 0.49 GB with 0.17 GB factors in memory), the grouped normal equations (read at every
+#: factorization: 4 GB; 13 kB a sample), the sensor blocks (once an iteration; 11 kB a sample).
+KIND_BYTES = {"factor": 18_000, "normal_equations": 20_000, "sensor_blocks": 17_000}
+#: The number of samples of the run under way (:func:`run_memory`; a context variable: a thread's own run).
+_RUN_SAMPLES: ContextVar[int | None] = ContextVar("auscultador_spill_run_samples", default=None)
 
 
 #: Allocations of this many bytes and more get their own memory maps (:func:`bounded_heap`).
@@ -68,23 +75,27 @@ def bounded_heap(threshold: int = HEAP_MMAP_THRESHOLD) -> bool:
 
 
 @contextmanager
-def run_threshold(expected_bytes: float, in_memory: int = RUN_IN_MEMORY) -> Iterator[int]:
-    """Within it, new stores keep every record in memory if a run's records are expected to take at most
-    ``in_memory`` bytes, else the default threshold; ``AUSCULTADOR_SPILL_MB`` still decides if set. Yields the
-    threshold."""
-    threshold = 2**62 if expected_bytes <= in_memory else DEFAULT_THRESHOLD
-    token = _RUN_THRESHOLD.set(threshold)
+def run_memory(samples: int) -> Iterator[None]:
+    """Within it, the stores of a kind (:data:`KIND_BYTES`) are sized for a run of ``samples`` samples: a kind
+    keeps every record in memory if it and the kinds before it fit in :data:`RUN_IN_MEMORY`."""
+    token = _RUN_SAMPLES.set(int(samples))
     try:
-        yield threshold
+        yield
     finally:
-        _RUN_THRESHOLD.reset(token)
+        _RUN_SAMPLES.reset(token)
 
 
-def _threshold() -> int:
+def _threshold(kind: str | None = None) -> int:
+    """``AUSCULTADOR_SPILL_MB`` if set, else unlimited for a kind that fits the run's memory (:func:`run_memory`),
+    else :data:`DEFAULT_THRESHOLD`."""
     v = os.environ.get("AUSCULTADOR_SPILL_MB")
     if v is None:
-        run = _RUN_THRESHOLD.get()
-        return DEFAULT_THRESHOLD if run is None else run
+        samples = _RUN_SAMPLES.get()
+        if samples is None or kind not in KIND_BYTES:
+            return DEFAULT_THRESHOLD
+        kinds = list(KIND_BYTES)
+        through = sum(KIND_BYTES[k] for k in kinds[:kinds.index(kind) + 1])
+        return 2**62 if samples * through <= RUN_IN_MEMORY else DEFAULT_THRESHOLD
     try:
         return max(int(float(v) * 2**20), 0)
     except ValueError:
@@ -144,13 +155,15 @@ class Spill:
     ----------
     threshold
         Bytes held in memory before records go to a temporary file (default: ``AUSCULTADOR_SPILL_MB``, else
-        the run's (:func:`run_threshold`), else 16 MB); 0: every record on disk.
+        unlimited if ``kind`` fits the run's memory (:func:`run_memory`), else 16 MB); 0: every record on disk.
+    kind
+        What the store holds, a key of :data:`KIND_BYTES` (or ``None``).
     folder
         Where the temporary file goes (default: the system's temporary folder).
     """
 
-    def __init__(self, threshold: int | None = None, folder: str | Path | None = None):
-        self.threshold = _threshold() if threshold is None else int(threshold)
+    def __init__(self, threshold: int | None = None, folder: str | Path | None = None, kind: str | None = None):
+        self.threshold = _threshold(kind) if threshold is None else int(threshold)
         self.folder = folder
         self._memory: list[tuple[np.ndarray, ...] | None] = []
         self._where: list[tuple] = []  # ("m", index) or ("d", start, bytes, [(dtype, shape)])
