@@ -1123,6 +1123,22 @@ def test_an_encoder_that_slips_for_a_moment_is_found_and_undone(twin, estimate, 
     # most of what the slip cost is given back (the twin read true: its own error is the floor)
     floor = error(estimate)
     assert error(fixed) - floor < 0.3 * (error(kept) - floor), (error(fixed), error(kept), floor)
+    # the second estimate takes the first's prior amplitudes (no EM sweeps of its own), and it is the estimate of
+    # the corrected record made afresh but for a small part of its error
+    from auscultador.identification.slips import undo_slips
+
+    assert "amplitude" in fixed.stats["reused_from_slipped_estimate"]
+    assert fixed.stats["iterations"][0]["amplitude_sweeps"] == 0
+    np.testing.assert_allclose(fixed.stats["iterations"][0]["amplitude"], np.round(probe.reusable["amplitude"], 3))
+    corrected = Measurements(t=meas.t, channels={**bad.channels, "encoder": undo_slips(
+        meas.t, np.asarray(bad.channels["encoder"], dtype=float), probe.encoder_slips())})
+    afresh = identify(corrected, twin["design"], start=0.5, vehicle=vehicle,
+                      options=IdentificationOptions(undo_slips=False, **opts))
+    assert "reused_from_slipped_estimate" not in afresh.stats
+    assert afresh.stats["iterations"][0]["amplitude_sweeps"] > 0
+    trim = (afresh.s > afresh.s[0] + 1.0) & (afresh.s < afresh.s[-1] - 0.3)
+    diff = np.sqrt(np.mean((fixed.irregularities[trim] - afresh.irregularities[trim]) ** 2, axis=0))
+    assert diff.max() < 0.06 * error(afresh), (diff, error(afresh))      # 3 % measured (vertical)
 
 
 @pytest.fixture(scope="module")

@@ -394,6 +394,11 @@ class Identifier:
         self._retained_cache: tuple[np.ndarray, np.ndarray] | None = None    # (weights, R) (_noise_spectrum)
         #: set by :func:`identify` when it will estimate again if the encoder slipped: σ is then not computed
         self.slip_probe = False
+        #: what the estimate of the record with the encoder's slips left in (:func:`estimate_undoing_slips`)
+        #: hands on to the estimate without them: ``amplitude`` (4,) the prior amplitudes its EM sweeps
+        #: estimated; a run reads it (``reuse``) and leaves its own (``reusable``)
+        self.reuse: dict | None = None
+        self.reusable: dict = {}
         self._slips_of: tuple | None = None       # (the fit, its slips): encoder_slips of that fit
         # the covariance each "auto" test read its parameters with, kept for σ once it holds them
         # (:meth:`_pinned_sigma`)
@@ -1039,13 +1044,23 @@ class Identifier:
         if o.drift_rates in ("data", "auto") and self.drift is not None and self._eliminate:
             logger.info("the banded solver with standstills eliminated keeps the vehicle file's drift rates "
                         "(the frontal solver estimates them)")
+        # the prior amplitudes of the slips' first estimate (EM about the design): the slips are a few mm of
+        # the encoder's reading over half a second, which the amplitudes of a whole run's irregularities hardly
+        # see (world runs with slips: every figure within 1 %), and the EM sweeps were a tenth of the second
+        # estimate's time. Not the friction column: the slip's jump in speed is in its nominal run, and taken
+        # over it moved a 3 m run's alignment by 16 % of its error (the amplitudes alone: 2 %)
+        reuse = self.reuse or {}
+        amp_reused = o.prior_amplitude is None and reuse.get("amplitude") is not None
         state = _State(coeffs=np.zeros((basis.n, N_CHANNELS)), params=self.sensor_prior.mean.copy(),
-                       amplitude=np.full(N_CHANNELS, amp0),
+                       amplitude=(np.array(reuse["amplitude"], dtype=float) if amp_reused
+                                  else np.full(N_CHANNELS, amp0)),
                        drift=np.zeros((self.drift.m if self.drift is not None else 0, len(BIAS_CHANNELS))))
         survey = (res.s[:, 2:4].min(), res.s[:, 2:4].max())
         s_out = np.arange(np.ceil(survey[0] * 100) / 100, survey[1] + 1e-9, 0.01)
         stats: dict = {"iterations": [], "converged": False, "encoder_checks": list(self.encoder_notes),
                        "rest": groups.stats(dt)}
+        if amp_reused:
+            stats["reused_from_slipped_estimate"] = ["amplitude"]
         best = solved = None
         system = layout = None
         halvings = 0
@@ -1168,7 +1183,7 @@ class Identifier:
                                                     J_params, state, dt, groups)
             t0 = time.perf_counter()
             amplitude = state.amplitude
-            amp_now = o.prior_amplitude is None and it < o.amplitude_iterations
+            amp_now = o.prior_amplitude is None and it < o.amplitude_iterations and not amp_reused
             # the rates once, on a linearization about an estimate (the first, about the design alone, leaves a
             # slow misfit of the track's own nonlinearity that the drift took up: on a 24 s run with a standstill
             # imu_ax's rate came out at 130x the file's for a bias that did not drift), from the highest allowed
@@ -1185,6 +1200,8 @@ class Identifier:
                                                                                d_par, amp_now, rates_now)
             if rates_now:
                 self._rates_iteration = it
+            if amp_now:
+                self.reusable["amplitude"] = np.array(amplitude, dtype=float)
             clamped = self._clamp_delay(system, layout, state, d_par)
             if clamped:
                 d_c, d_par = self._last_delta[1], self._last_delta[3]
@@ -2286,7 +2303,9 @@ def estimate_undoing_slips(build, measurements: Measurements, undo: bool = True)
             passes += 1
             # the estimate without them looks again (a slip the first estimate's second step did not show yet,
             # what a ratio read short left), up to SLIP_PASSES times
+            reusable = ident.reusable
             ident = build(fixed)
+            ident.reuse = reusable
             ident.slip_probe = passes < SLIP_PASSES
             result = ident.run()
             found = ident.encoder_slips() if ident.slip_probe else []
