@@ -1061,6 +1061,7 @@ class Identifier:
                        "rest": groups.stats(dt)}
         if amp_reused:
             stats["reused_from_slipped_estimate"] = ["amplitude"]
+            self.reusable["amplitude"] = state.amplitude.copy()     # and on to a further pass
         best = solved = None
         system = layout = None
         halvings = 0
