@@ -43,6 +43,9 @@ READ_CHUNK = 2 * 2**20
 
 _HEAP_SET = False
 
+#: Allocations of this many bytes and more get their own memory maps (:func:`bounded_heap`).
+HEAP_MMAP_THRESHOLD = 4 * 2**20
+
 #: Bytes a run may keep in memory across the kinds of :data:`KIND_BYTES` (:func:`run_memory`).
 RUN_IN_MEMORY = 512 * 2**20
 #: Bytes per sample of the run each kind of store may hold, in the order they are kept in memory: the frontal
@@ -52,10 +55,6 @@ RUN_IN_MEMORY = 512 * 2**20
 KIND_BYTES = {"factor": 18_000, "normal_equations": 20_000, "sensor_blocks": 17_000}
 #: The number of samples of the run under way (:func:`run_memory`; a context variable: a thread's own run).
 _RUN_SAMPLES: ContextVar[int | None] = ContextVar("auscultador_spill_run_samples", default=None)
-
-
-#: Allocations of this many bytes and more get their own memory maps (:func:`bounded_heap`).
-HEAP_MMAP_THRESHOLD = 4 * 2**20
 
 
 def bounded_heap(threshold: int = HEAP_MMAP_THRESHOLD) -> bool:
@@ -156,10 +155,10 @@ class Spill:
     threshold
         Bytes held in memory before records go to a temporary file (default: ``AUSCULTADOR_SPILL_MB``, else
         unlimited if ``kind`` fits the run's memory (:func:`run_memory`), else 16 MB); 0: every record on disk.
-    kind
-        What the store holds, a key of :data:`KIND_BYTES` (or ``None``).
     folder
         Where the temporary file goes (default: the system's temporary folder).
+    kind
+        What the store holds, a key of :data:`KIND_BYTES` (or ``None``).
     """
 
     def __init__(self, threshold: int | None = None, folder: str | Path | None = None, kind: str | None = None):
