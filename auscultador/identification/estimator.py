@@ -1273,7 +1273,7 @@ class Identifier:
                 # (a delay the step held at its bound, _clamp_delay, is pinned where the step left it: the
                 # pin moves nothing, the solve again only makes the pinned posterior's factor)
                 # (with the delay's column about the design, only a pin that moves the features by less than
-                # 0.2 mm: that column leaves them where the free delay placed them, 1 mm at 0.58 ms and 1.8 m/s,
+                # FEATURE_SHIFT: that column leaves them where the free delay placed them, 1 mm at 0.58 ms and 1.8 m/s,
                 # 0.005 mm of cross level)
                 small_delay_pin = rates_before == self._estimate_rates and set(
                     np.flatnonzero(free_before & ~self.sensor_prior.free)) <= {sm.I_IMU_LAG} and (
@@ -1752,7 +1752,9 @@ class Identifier:
 
     def _params_moved(self, d: np.ndarray, factor: float = 1.0) -> bool:
         """Whether a step moved a sensor parameter by more than ``factor`` tenths of its prior σ (the encoder's
-        scale and offset by more than ``factor`` × 2e-5 and 0.2 mm: they move every feature of a long run)."""
+        scale and offset by more than ``factor`` × 2e-5 and :data:`FEATURE_SHIFT`, and, with the delay's column
+        about the design, the delay by more than ``factor`` × :attr:`_delay_tolerance`: they move every feature
+        of a long run)."""
         sig = np.where(self.sensor_prior.sigma > 0, self.sensor_prior.sigma, np.inf)
         tol = 0.1 * sig
         tol[sm.I_ENC_SCALE] = min(tol[sm.I_ENC_SCALE], 2e-5)

@@ -53,6 +53,8 @@ RUN_IN_MEMORY = 512 * 2**20
 #: resident set grew by 0.49 GB with 0.17 GB factors in memory), the grouped normal equations (read at every
 #: factorization: 4 GB; 13 kB a sample), the sensor blocks (once an iteration; 11 kB a sample).
 KIND_BYTES = {"factor": 18_000, "normal_equations": 20_000, "sensor_blocks": 17_000}
+#: The threshold of a store that keeps every record in memory.
+_UNLIMITED = 2**62
 #: The number of samples of the run under way (:func:`run_memory`; a context variable: a thread's own run).
 _RUN_SAMPLES: ContextVar[int | None] = ContextVar("auscultador_spill_run_samples", default=None)
 
@@ -94,7 +96,7 @@ def _threshold(kind: str | None = None) -> int:
             return DEFAULT_THRESHOLD
         kinds = list(KIND_BYTES)
         through = sum(KIND_BYTES[k] for k in kinds[:kinds.index(kind) + 1])
-        return 2**62 if samples * through <= RUN_IN_MEMORY else DEFAULT_THRESHOLD
+        return _UNLIMITED if samples * through <= RUN_IN_MEMORY else DEFAULT_THRESHOLD
     try:
         return max(int(float(v) * 2**20), 0)
     except ValueError:
