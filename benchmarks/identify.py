@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/identify.py [--quick] [--json PATH] [--cases NAME,...] [--no-identify] [--verbose] [--keep]
-    python benchmarks/identify.py --world [--quick] [--world-cases NAME,...] [--world-runs V:L:SEED[:BENDS],...]
+    python benchmarks/identify.py --world [--quick] [--world-cases NAME,...] [--world-runs V:L:SEED[:BENDS][:mMIS],...]
                                   [--json PATH]
 
 ``--world`` (issue 19, item 6; :mod:`benchmarks.world_bench`): the same true runs re-measured by sensors that are
@@ -399,7 +399,9 @@ def main(argv=None) -> int:
     ap.add_argument("--world-cases", default=None, help="with --world: comma-separated worlds (default: every world, "
                     "--quick: as_assumed, coloured, lag, encoder, all, all_but_dropouts)")
     ap.add_argument("--world-runs", default=None,
-                    help="with --world: runs as SPEED:LENGTH:SEED[:BENDS],... (BENDS: an S-bend every BENDS m; "
+                    help="with --world: runs as SPEED:LENGTH:SEED[:BENDS][:mMISMATCH],... "
+                    "(BENDS: an S-bend every BENDS m; "
+                    "MISMATCH: the data vehicle's largest relative difference from its file, default 0.05; "
                     "default 0.7:40:1,1.2:80:2,1.8:120:3,0.7:200:4:50; "
                     "--quick 1.2:40:2)")
     ap.add_argument("--identify-options", default=None, type=json.loads,

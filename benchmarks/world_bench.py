@@ -54,21 +54,26 @@ TARGETS = {"bound_ratio": 1.2, "max_over_rms": 5.0, "gauge_cross_rms": 0.008e-3,
 @dataclass(frozen=True)
 class Run:
     """A true run: the case's track and vehicle, its speed and length; ``bends`` > 0: an S-bend every that many
-    metres (:attr:`benchmarks.cases.CaseSpec.bend_spacing`), else one at the start and straight to the end."""
+    metres (:attr:`benchmarks.cases.CaseSpec.bend_spacing`), else one at the start and straight to the end;
+    ``mismatch``: the data vehicle's largest relative difference from the file's (0: the vehicle is its file, the
+    most issue 19's item 7 could give)."""
 
     speed: float
     length: float
     seed: int
     bends: float = 0.0
+    mismatch: float = 0.05
 
     @property
     def name(self) -> str:
         tail = f"_bends{self.bends:g}" if self.bends > 0 else ""
+        if self.mismatch != 0.05:
+            tail += f"_mis{self.mismatch:g}"
         return f"v{self.speed:g}_{self.length:g}m_seed{self.seed}{tail}"
 
     def case(self) -> CaseSpec:
         return CaseSpec(speed=self.speed, seed=self.seed, length=self.length, biases=0.0, label=self.name,
-                        bend_spacing=self.bends)
+                        bend_spacing=self.bends, mismatch=self.mismatch)
 
 
 RUNS = (Run(0.7, 40.0, 1), Run(1.2, 80.0, 2), Run(1.8, 120.0, 3), Run(0.7, 200.0, 4, 50.0))
@@ -540,8 +545,11 @@ def main_world(args, tmp_root: Path) -> int:
     if args.world_runs:
         runs = []
         for item in args.world_runs.split(","):
-            v, length, seed, *bends = item.split(":")
-            runs.append(Run(float(v), float(length), int(seed), float(bends[0]) if bends else 0.0))
+            v, length, seed, *rest = item.split(":")
+            mis = [float(x[1:]) for x in rest if x.startswith("m")]
+            bends = [float(x) for x in rest if not x.startswith("m")]
+            runs.append(Run(float(v), float(length), int(seed), bends[0] if bends else 0.0,
+                            mis[0] if mis else 0.05))
     print(f"world mode: runs {', '.join(r.name for r in runs)}; worlds {', '.join(worlds)}", flush=True)
     records, failures = [], []
     t_all = time.perf_counter()
