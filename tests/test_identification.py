@@ -318,6 +318,32 @@ def test_low_pass_of_the_coefficients_filters_the_spline():
     assert np.abs(basis.evaluate(coeffs, s)[:, 0] - kept[:, 0]).max() > 5e-5    # the short wave was there
 
 
+@pytest.mark.parametrize("kind", [CardinalBasis, IntegratedBasis])
+def test_a_shifted_spline_is_the_spline_moved_along(kind):
+    # the logger delay's transport (Identifier._transport): the coefficients moved by a shift that varies
+    # slowly along the track give the function moved by it, f(s) -> f(s − δ(s)), for waves of 8 knots and up
+    basis = kind.covering(0.0, 10.0, 0.025, 0.3)
+    s_fit = np.linspace(basis.s0 + 0.1, basis.s0 + basis.h * basis.n - 0.1, 6000)
+
+    def f(s):
+        return 1e-3 * np.sin(2 * np.pi * s / 2.0) + 4e-4 * np.sin(2 * np.pi * s / 0.2 + 1.0)
+
+    B = basis.matrix(s_fit).toarray()
+    coeffs = np.linalg.lstsq(B, f(s_fit), rcond=None)[0][:, None]
+    centres = CardinalBasis.centres.fget(basis)
+
+    def delta(s):
+        return 0.008 + 0.004 * np.sin(2 * np.pi * s / 25.0)     # 4-12 mm, a delay through a speed change
+
+    moved = basis.shifted(coeffs, delta(centres))
+    s = np.linspace(0.5, 9.5, 2001)
+    before = basis.evaluate(coeffs, s)[:, 0]
+    np.testing.assert_allclose(before, f(s), atol=2e-7)                     # the fit itself
+    np.testing.assert_allclose(basis.evaluate(moved, s)[:, 0], f(s - delta(s)), atol=3e-7)
+    assert np.abs(before - f(s - delta(s))).max() > 1e-4                    # and the move was there
+    np.testing.assert_array_equal(basis.shifted(coeffs, np.zeros(basis.n)), coeffs)
+
+
 def test_band_pass_keeps_the_band_only():
     s = np.arange(0, 20, 0.01)
     inside, outside = np.sin(2 * np.pi * s / 1.0), np.sin(2 * np.pi * s / 8.0) + 0.5 * s
@@ -1169,6 +1195,28 @@ def test_a_pinned_encoder_and_delay_land_where_trusting_them_does(twin, estimate
     # and the conditioning is not a no-op: the first step's free encoder moved the estimate by more than that
     first = estimate.stats["iterations"][0]
     assert abs(first["encoder_scale"] - 1.0) > 0 or abs(first["encoder_offset"]) > 0
+
+
+def test_the_irregularities_ride_with_the_delay_on_a_slow_run(tmp_path):
+    """A 40 m run at 1.0 m/s, sensors as the estimator assumes, its analog channels read one sample (10 ms) late,
+    the delay on "auto": the delay's column about the design makes a step in which the irregularities ride with
+    the delay, and the iterate carries them along (:meth:`Identifier._transport`). Left where they were, the
+    next nominal run saw them 5 mm off the data, the cost rose, the line search took the step back, and the
+    delay's test read it where it had stood: held at zero (1.3 ± 1.0 ms), cross level 0.035 mm."""
+    from auscultador.identification import Measurements
+    from benchmarks.sensor_world import ANALOG, World, WorldSpec
+    from benchmarks.world_bench import LOGGER_DT, Run, simulate_run
+
+    sim = simulate_run(Run(1.0, 40.0, 7), tmp_path)
+    out = World(WorldSpec.preset("as_assumed", seed=7), sim["nominal"]).measure(sim["result"], LOGGER_DT)
+    late = {c: (np.concatenate([v[:1], v[:-1]]) if c in ANALOG else v) for c, v in out.channels.items()}
+    est = identify(Measurements(t=out.t, channels=late), sim["design"], sim["spec"].start, vehicle=sim["nominal"],
+                   options=IdentificationOptions(verbose=False, band_sigma_draws=0, coloured_sigma_draws=0))
+    delay = est.stats["delay"]
+    assert not delay["pinned"] and delay["value"] > 4e-3, delay
+    assert est.stats["converged"]
+    c = compare(est, sim["truth_track"].irregularities_at(est.s), trim=(0.5, 0.3))
+    assert c["cross_level"]["rms"] < 0.02e-3, c["cross_level"]
 
 
 def test_a_pure_delay_is_read_whole_with_its_column_about_the_design(tmp_path):

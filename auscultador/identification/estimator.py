@@ -1012,6 +1012,7 @@ class Identifier:
         room = 3 * (self.sensor_prior.sigma[sm.I_ENC_OFFSET] * free[sm.I_ENC_OFFSET]
                     + self.sensor_prior.sigma[sm.I_ENC_SCALE] * free[sm.I_ENC_SCALE] * abs(self.encoder_jet[-1, 0]))
         basis = kind.covering(contacts.min() - room, contacts.max() + room, o.knot_spacing, MARGIN)
+        self._basis = basis
         # only ahead of the mark, as the calibration section is defined: the rear wheels stand behind it, on
         # track the run says nothing about beforehand (pinning it would bias the biases if it is not flat)
         lo_cal = self.start
@@ -1135,13 +1136,18 @@ class Identifier:
             cost = self._cost(residual, state, state.amplitude)
             parts = dict(self._cost_parts)
             best_cost = None if best is None else self._cost(best[2], best[1], state.amplitude)
-            if best is not None and cost > best_cost * (1 + 1e-6) and not (
-                    halvings == 0 and last_step < SETTLED * o.tolerance
-                    and not self._params_moved(unfiltered.params - best[3].params, factor=10.0)):
-                # (a step under SETTLED tolerances is taken whatever the cost says: the cost is the low-passed
-                # linearization point's, whose misfit of the estimate's shortest waves is most of it (100x the
-                # iterate's on a 12 m run) and moves by a percent from one iterate to the next however small the
-                # step; judged by it, converged runs stopped on a "rejected" step and were called failed)
+            rose = best is not None and cost > best_cost * (1 + 1e-6)
+            if rose and not (halvings == 0 and last_step < SETTLED * o.tolerance and (
+                    cost <= best_cost * (1 + o.cost_tolerance)
+                    or not self._params_moved(unfiltered.params - best[3].params, factor=10.0))):
+                # (a step under SETTLED tolerances is taken whatever the cost says if the cost rose by less than
+                # ``cost_tolerance`` (what counts as no change) or the step moved no sensor parameter by more
+                # than 10 tolerances: the cost is the low-passed linearization point's, whose misfit of the
+                # estimate's shortest waves is most of it (100x the iterate's on a 12 m run) and moves by a
+                # percent from one iterate to the next however small the step; judged by it, converged runs
+                # stopped on a "rejected" step and were called failed. On 80 m at 0.9 m/s a rise of 1.5e-5 held
+                # a delay of 3.8 ms, true 0, that the step was taking to zero: cross level 0.018 mm, not
+                # converged)
                 if halvings < 2:
                     # the full step overshot: try half of it from the best iterate (a backtracking line search)
                     halvings += 1
@@ -1327,6 +1333,26 @@ class Identifier:
             stats["uncertainty_skipped"] = "encoder slips found: estimated again without them"
         return self._result(state, basis, layout, system, s_out, survey, stats, wall0, self._sections(res_s))
 
+    def _transport(self, coeffs: np.ndarray, before: np.ndarray, after: np.ndarray) -> np.ndarray:
+        """The irregularities' coefficients carried along the track with the logger's delay, from the sensor
+        parameters ``before`` to ``after``.
+
+        The irregularities are estimated in the encoder's coordinate (:meth:`encoder_position`), so they ride
+        with its scale and offset already. A delay moves where the vehicle stood when a sample was taken,
+        u = start + e(t − τ); what the samples saw moves with it, c(u) -> c(u − δu), as the delay's column about
+        the design (``delay_column``) assumes: that column leaves out the irregularities' own rate, so the step
+        it makes is one in which they ride with the delay. Left where they were, the next nominal run saw them
+        v δτ off the data, its cost rose, the line search took the step back and the delay's test read the
+        delay where it had stood (a 40 m run at 1.0 m/s read one sample late: held at zero for a true 10 ms,
+        cross level 0.035 mm; carried: 5.8 ms kept, 0.015 mm)."""
+        if before[sm.I_IMU_LAG] == after[sm.I_IMU_LAG]:
+            return coeffs
+        e_before = self._jet(before)[:, 0]
+        du = self._jet(after)[:, 0] - e_before
+        basis = self._basis
+        centres = CardinalBasis.centres.fget(basis)
+        return basis.shifted(coeffs, np.interp(centres, self.start + np.maximum.accumulate(e_before), du))
+
     def _clamp_delay(self, system, layout, state: _State, d_par: np.ndarray) -> bool:
         """Hold a free "auto" logger delay at its bound: if the step ``d_par`` from ``state`` takes it below
         zero, the step becomes the posterior's conditional mean with the delay at zero (:meth:`_border_response`,
@@ -1423,6 +1449,7 @@ class Identifier:
         d_drift = self._last_delta[2].reshape(lin.drift.shape)
         new = _State(coeffs=lin.coeffs + d_c, params=lin.params + d_par, amplitude=amplitude,
                      drift=lin.drift + d_drift)
+        new.coeffs = self._transport(new.coeffs, lin.params, new.params)
         # the lag is a time constant: it stays ≥ 0
         new.params[sm.I_LAG] = max(new.params[sm.I_LAG], 0.0)
         return post, new
@@ -1623,6 +1650,7 @@ class Identifier:
         state.params = before + d_par
         state.params[idx] = pinned_values
         state.params[sm.I_LAG] = max(state.params[sm.I_LAG], 0.0)
+        state.coeffs = self._transport(state.coeffs, before, state.params)
 
     def _border_response(self, system, layout, idx) -> tuple[np.ndarray, np.ndarray] | None:
         """How the solution moves when the border unknowns ``idx`` are moved by one unit each and the rest

@@ -147,7 +147,9 @@ class IdentificationOptions:
         2.1 ± 0.1 ms with every wave in the nominal runs, 8.2 ± 0.4 with the 0.2 m low-pass) and that creeps
         at 0.8 per iteration. About the design the irregularities' fit given the delay is left to their own
         columns, which are linear, and the delay is told by what a shift cannot make: the design's features,
-        the speed's changes and the longitudinal jerk against the encoder's.
+        the speed's changes and the longitudinal jerk against the encoder's. The step such a column makes is
+        one in which the irregularities ride with the delay, so the iterate carries them along by the advance's
+        change, v δτ (:meth:`.estimator.Identifier._transport`).
     start_sigma
         Tolerance (1σ) of ``start``, m; ``None``: the vehicle file's ``encoder_offset_sigma``.
     robust

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sps
-from scipy.interpolate import BSpline
+from scipy.interpolate import BSpline, make_interp_spline
 
 from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, Sensitivities
 from .result import odd_padded_filter
@@ -108,6 +108,21 @@ class CardinalBasis:
         """Arc length of the centre of each function's support."""
         return self.s0 + self.h * (np.arange(self.n) + 0.5 * (DEGREE + 1))
 
+    def shifted(self, coeffs: np.ndarray, shift: np.ndarray) -> np.ndarray:
+        """Coefficients (n, channels) of the splines moved along by ``shift`` (n,) m, each function's own (a
+        shift that varies slowly along the track): f(s) -> f(s − δ(s)).
+
+        A cardinal spline is its coefficient sequence convolved with N, so moving the function by δ moves the
+        sequence by δ/h; the sequence is read between its entries by a quintic interpolating spline: within 3e-4
+        of a wave's amplitude for waves of 8 knots (0.2 m, the shortest the nominal runs see), 8e-5 at 16 knots,
+        5e-3 at 4."""
+        c = np.asarray(coeffs, dtype=float)
+        u = np.asarray(shift, dtype=float) / self.h
+        if not np.any(u):
+            return c.copy()
+        j = np.arange(self.n, dtype=float)
+        return make_interp_spline(j, c, k=DEGREE)(np.clip(j - u, 0.0, self.n - 1.0))
+
     def low_pass(self, coeffs: np.ndarray, wavelength: float) -> np.ndarray:
         """Coefficients (n, channels) of the splines without their waves shorter than ``wavelength`` (m).
 
@@ -156,6 +171,20 @@ class IntegratedBasis(CardinalBasis):
     def centres(self) -> np.ndarray:
         """Arc length of the centre of each function's support."""
         return self.s0 + self.h * (np.arange(self.n) - 1 + 0.5 * (DEGREE + 2))
+
+    def shifted(self, coeffs: np.ndarray, shift: np.ndarray) -> np.ndarray:
+        """:meth:`CardinalBasis.shifted` for x = u′: x's quintic coefficients (the differences of d) are moved and
+        summed back from u's first, moved, so that x itself is moved (moving u's coefficients would give
+        x(s − δ)(1 − δ′), a gain of 1 % where a delay moves the run through a speed change)."""
+        d = np.asarray(coeffs, dtype=float)
+        u = np.asarray(shift, dtype=float)
+        if not np.any(u):
+            return d.copy()
+        a = np.diff(d, axis=0)                      # B_j's coefficient of x, times h: between U_j and U_j+1
+        j = np.arange(len(a), dtype=float)
+        moved = make_interp_spline(j, a, k=DEGREE)(np.clip(j - 0.5 * (u[:-1] + u[1:]) / self.h, 0.0, len(a) - 1.0))
+        first = CardinalBasis.shifted(self, d, u)[:1]
+        return np.concatenate([first, first + np.cumsum(moved, axis=0)])
 
 
 @dataclass
