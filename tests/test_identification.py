@@ -1164,7 +1164,9 @@ def test_an_encoder_that_slips_for_a_moment_is_found_and_undone(twin, estimate, 
     assert afresh.stats["iterations"][0]["amplitude_sweeps"] > 0
     trim = (afresh.s > afresh.s[0] + 1.0) & (afresh.s < afresh.s[-1] - 0.3)
     diff = np.sqrt(np.mean((fixed.irregularities[trim] - afresh.irregularities[trim]) ** 2, axis=0))
-    assert diff.max() < 0.06 * error(afresh), (diff, error(afresh))      # 3 % measured (vertical)
+    # 6 % measured (alignment; 2 % before the irregularities rode with the delay's step), and no worse for it
+    assert diff.max() < 0.1 * error(afresh), (diff, error(afresh))
+    assert error(fixed) < 1.05 * error(afresh), (error(fixed), error(afresh))
 
 
 @pytest.fixture(scope="module")

@@ -227,7 +227,11 @@ class IdentificationOptions:
     uncertainty
         Compute the posterior standard deviations.
     encoder_spacing
-        Knot spacing in time of the smoothed advance, s.
+        Knot spacing in time of the smoothed advance, s. What the spline leaves of the counts' quantization
+        enters the delay's column and attenuates the delay like a regressor measured with noise: a record at
+        1.0 m/s read one sample late reads 5.8 ms with 0.1 s, 9.4 ms with 0.2 s or with an exact encoder. 0.2 s
+        blunts a slip's edge in the imu_ax residual (one of two 1.4 % slips missed at 1.2 m/s), so the default
+        stays at 0.1 s; 0.2 s suits records whose encoder does not slip (benchmarks/README, fifteenth session).
     compiled
         Compile the linearization to C once per vehicle (cached on disk).
     nominal_wavelength_min
