@@ -1106,6 +1106,25 @@ def test_the_loggers_delay_is_kept_only_where_the_data_show_one(twin, estimate, 
     assert error(auto) < 0.8 * error(held), (error(auto), error(held))
 
 
+def test_a_slip_is_found_through_a_smoother_advance(twin, vehicle):
+    """With the advance's spline at 0.2 s (``encoder_spacing``, which spreads a slip's edge), the slip detector
+    reads the imu_ax residual as the 0.1 s spline leaves it (``estimator.SLIP_SPACING``): the twin's 0.6 s, 2 %
+    slip is found where it is, its ratio read."""
+    from auscultador.identification import Measurements
+
+    meas = twin["meas"] if isinstance(twin["meas"], Measurements) else Measurements.from_csv(twin["meas"])
+    enc = np.asarray(meas.channels["encoder"], dtype=float)
+    inc = np.diff(enc, prepend=enc[0])
+    slipped = np.cumsum(np.where((meas.t > 2.6) & (meas.t <= 3.2), 1.02 * inc, inc)) + enc[0]
+    bad = Measurements(t=meas.t, channels={**meas.channels, "encoder": slipped})
+    est = identify(bad, twin["design"], start=0.5, vehicle=vehicle,
+                   options=IdentificationOptions(verbose=False, band_sigma_draws=0, coloured_sigma_draws=0,
+                                                 estimate_encoder=False, encoder_spacing=0.2))
+    (slip,) = est.stats["encoder_slips"]
+    assert abs(slip["t_start"] - 2.6) < 0.1 and abs(slip["t_end"] - 3.2) < 0.1, slip
+    assert abs(slip["ratio"] - 0.02) < max(3 * slip["ratio_sigma"], 0.002), slip
+
+
 def test_an_encoder_that_slips_for_a_moment_is_found_and_undone(twin, estimate, vehicle):
     """The twin's encoder reading 2 % long for 0.6 s (a wheel slipping) leaves every feature after it 11 mm
     off: the imu_ax residual shows the episode (the predicted acceleration's pulses at its edges, which the

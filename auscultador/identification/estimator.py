@@ -251,6 +251,9 @@ class _State:
 #: short, and cross level 0.0092 → 0.0129 mm at 1.8 m/s), and the slipped run costs 0.19–0.25 s/m instead of
 #: 0.26–0.40.
 SLIP_PROBE_STEP = 1
+#: Knot spacing in time (s) of the encoder's spline the slip detector reads the imu_ax residual with: a slip's
+#: edge is a speed step, which a smoother advance (``encoder_spacing``) spreads into the noise.
+SLIP_SPACING = 0.1
 #: Estimates with the slips found so far taken out that look for more (:func:`identify`): on a world run at
 #: 1.8 m/s with every imperfection, the first estimate's second step showed one slip of two.
 SLIP_PASSES = 3
@@ -1568,8 +1571,13 @@ class Identifier:
         w = self.weights[:, 0]
         ok = w > 0
         residual = np.where(ok, fit[1][:, 0] / np.where(ok, w, 1.0), np.nan)
-        slips = find_slips(self.meas.t, residual, self.encoder_jet[:, 1], self.encoder_jet[:, 0],
-                           self.encoder_jet[:, 2], spacing=self.options.encoder_spacing)
+        jet, spacing = self.encoder_jet, self.options.encoder_spacing
+        if spacing > SLIP_SPACING:
+            # imu_ax reads the advance's acceleration: the residual a sharper advance would have left, whose
+            # slip edges the smoother one blunts (0.2 s missed one of 1.2:80:2's two slips, −1.4 % for 0.5 s)
+            jet, spacing = encoder_jet(self.meas, SLIP_SPACING), SLIP_SPACING
+            residual = residual + (self.encoder_jet[:, 2] - jet[:, 2])
+        slips = find_slips(self.meas.t, residual, jet[:, 1], jet[:, 0], jet[:, 2], spacing=spacing)
         self._slips_of = (fit, slips)
         return list(slips)
 

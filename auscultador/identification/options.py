@@ -229,9 +229,12 @@ class IdentificationOptions:
     encoder_spacing
         Knot spacing in time of the smoothed advance, s. What the spline leaves of the counts' quantization
         enters the delay's column and attenuates the delay like a regressor measured with noise: a record at
-        1.0 m/s read one sample late reads 5.8 ms with 0.1 s, 9.4 ms with 0.2 s or with an exact encoder. 0.2 s
-        blunts a slip's edge in the imu_ax residual (one of two 1.4 % slips missed at 1.2 m/s), so the default
-        stays at 0.1 s; 0.2 s suits records whose encoder does not slip (benchmarks/README, fifteenth session).
+        1.0 m/s read one sample late reads 5.8 ms with 0.1 s, 9.4 ms with 0.2 s or with an exact encoder. The
+        slip detector reads the imu_ax residual as a 0.1 s spline would leave it (``estimator.SLIP_SPACING``):
+        a slip's edge is a speed step, which the smoother advance spreads out. 0.2 s is not the default yet:
+        on the world benchmark it reads every true delay (0.7–1.8 m/s) and betters 9 of 24 calls, but six
+        tests of short records (the follow mode's windows, standstills condensed, a worn encoder on a 10 m
+        twin) fail with it (benchmarks/README, fifteenth session).
     compiled
         Compile the linearization to C once per vehicle (cached on disk).
     nominal_wavelength_min
