@@ -231,10 +231,10 @@ class IdentificationOptions:
         enters the delay's column and attenuates the delay like a regressor measured with noise: a record at
         1.0 m/s read one sample late reads 5.8 ms with 0.1 s, 9.4 ms with 0.2 s or with an exact encoder. The
         slip detector reads the imu_ax residual as a 0.1 s spline would leave it (``estimator.SLIP_SPACING``):
-        a slip's edge is a speed step, which the smoother advance spreads out. 0.2 s is not the default yet:
-        on the world benchmark it reads every true delay (0.7–1.8 m/s) and betters 9 of 24 calls, but six
-        tests of short records (the follow mode's windows, standstills condensed, a worn encoder on a 10 m
-        twin) fail with it (benchmarks/README, fifteenth session).
+        a slip's edge is a speed step, which the smoother advance spreads out. 0.2 s is not the default yet.
+        On the world benchmark it reads every true delay (0.7–1.8 m/s), and 5 of 31 calls come out worse (by
+        where the encoder places the run). Six tests of short records fail with it: the follow mode's
+        windows, standstills condensed, a worn encoder on a 10 m twin (benchmarks/README, fifteenth session).
     compiled
         Compile the linearization to C once per vehicle (cached on disk).
     nominal_wavelength_min
