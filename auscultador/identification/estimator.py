@@ -1352,9 +1352,9 @@ class Identifier:
             return coeffs
         e_before = self._jet(before)[:, 0]
         du = self._jet(after)[:, 0] - e_before
-        # where each function stands along the run (at rest the reading repeats: the order stays non-decreasing)
-        return self._basis.shifted(coeffs, np.interp(self._basis.centres, self.start + np.maximum.accumulate(e_before),
-                                                     du))
+        # each sample's u along the run (at rest the reading repeats: kept non-decreasing for the interpolation)
+        u = self.start + np.maximum.accumulate(e_before)
+        return self._basis.shifted(coeffs, np.interp(self._basis.centres, u, du))
 
     def _clamp_delay(self, system, layout, state: _State, d_par: np.ndarray) -> bool:
         """Hold a free "auto" logger delay at its bound: if the step ``d_par`` from ``state`` takes it below
