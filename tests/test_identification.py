@@ -706,7 +706,7 @@ def test_a_worn_encoder_is_detected_and_corrected(worn_encoder_run, vehicle):
     trusted = identify(run["meas"], run["design"], start=run["start"], vehicle=vehicle,
                        options=IdentificationOptions(verbose=False, estimate_encoder=False))
     enc = est.stats["encoder"]
-    assert not enc["pinned"] and max(enc["z"]) > 3
+    assert not enc["pinned"] and enc["z_joint"] > 3
     par = est.stats["sensor_parameters"]
     assert abs(par["encoder_scale"]["value"] - 1 / 1.006) < 4 * par["encoder_scale"]["sigma"] + 1e-4
     assert abs(par["encoder_offset"]["value"] + 0.02) < 4 * par["encoder_offset"]["sigma"] + 2e-3

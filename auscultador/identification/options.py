@@ -114,7 +114,9 @@ class IdentificationOptions:
         run by 1-2 cm at its end (cross level 0.004 -> 0.026 mm); "auto" keeps those runs as they were and
         corrects a worn wheel (0.3 % and 3 cm: alignment 0.12 -> 0.018 mm, cross level 0.28 -> 0.027 mm).
     encoder_threshold
-        The z-score below which "auto" takes the encoder as exact.
+        The z-score below which "auto" takes the encoder as exact: the scale and the start error tested
+        together (their Mahalanobis distance, as the z of a one-by-one test with the same false-alarm rate,
+        :func:`.estimator.joint_z`).
     encoder_test_floor
         Least σ of the scale and of the start error (1, m) in "auto"'s z-scores (added in quadrature) on runs
         of 1 km and more, in proportion to the length below: what a vehicle that is not its file moves them by
@@ -326,7 +328,7 @@ class IdentificationOptions:
     amplitude_iterations: int = 1
     amplitude_sweeps: int = 3
     uncertainty: bool = True
-    encoder_spacing: float = 0.1
+    encoder_spacing: float = 0.2
     compiled: bool = True
     nominal_wavelength_min: float | None = 0.2
     simulation: SolverOptions | None = None
