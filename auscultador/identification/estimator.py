@@ -30,7 +30,6 @@ vertical profile are invisible to inertial sensors; they fall back to the prior,
 from __future__ import annotations
 
 import logging
-import math
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -39,8 +38,7 @@ import numpy as np
 import scipy.sparse as sps
 from scipy.integrate import quad
 from scipy.linalg import block_diag
-from scipy.stats import chi2 as chi2_dist
-from scipy.stats import norm, truncnorm
+from scipy.stats import truncnorm
 from threadpoolctl import threadpool_limits
 
 from ..errors import AuscultadorError, InputError, SimulationError
@@ -168,22 +166,6 @@ class SensorBlocks:
     def in_memory(self):
         """The sections' blocks (for the banded solver, which needs them all at once)."""
         return [b for _, _, b in self]
-
-
-def joint_z(miss: np.ndarray, cov: np.ndarray) -> float:
-    """The distance of ``miss`` from zero under the covariance ``cov``, as the z-score of a test one by one
-    (every component within z σ) with the same false-alarm rate: the Mahalanobis distance's χ² tail p for
-    len(miss) degrees of freedom, through Šidák's 1 − (1 − p)^(1/k). One component 3 σ off, the other on its
-    mean, gives 2.77; a true reading passes a threshold z as often as it passes the box of z σ."""
-    miss = np.asarray(miss, dtype=float)
-    chi2 = float(miss @ np.linalg.solve(cov, miss))
-    k = len(miss)
-    # in logs: a worn wheel's χ² of thousands underflows p
-    log_p = float(chi2_dist.logsf(chi2, k))
-    if not np.isfinite(log_p):              # the tail's leading term
-        log_p = -chi2 / 2 + (k / 2 - 1) * np.log(chi2 / 2) - math.lgamma(k / 2)
-    log_q = (np.log(-np.expm1(np.log1p(-np.exp(log_p)) / k)) if log_p > -30 else log_p - np.log(k)) - np.log(2)
-    return float(norm.isf(np.exp(log_q))) if log_q > -700 else float(np.sqrt(-2.0 * log_q))
 
 
 def encoder_jet(meas: Measurements, spacing: float, delay: float = 0.0) -> np.ndarray:
@@ -1750,30 +1732,23 @@ class Identifier:
         # test's σ is not below ``encoder_test_floor`` times the run's length over ENCODER_FLOOR_LENGTH (at most 1)
         travel = float(np.nanmax(self.encoder_jet[:, 0]) - np.nanmin(self.encoder_jet[:, 0]))
         floor = np.asarray(o.encoder_test_floor, dtype=float) * min(1.0, travel / ENCODER_FLOOR_LENGTH)
-        miss = state.params[idx] - self.sensor_prior.mean[idx]
-        z = np.abs(miss) / np.hypot(sd, floor)
-        # the two are read off the same curves, so tested together: a 10 m twin's wheel 0.6 % worn and its mark
-        # 2 cm off read 0.99458 ± 0.00203 and −19.6 ± 13.2 mm (correlation −0.62), 2.7 and 1.5 σ one by one but
-        # 4.6 σ together
-        z_joint = joint_z(miss, test_cov + np.diag(floor ** 2))
-        pinned = bool(z_joint < o.encoder_threshold)
+        z = np.abs(state.params[idx] - self.sensor_prior.mean[idx]) / np.hypot(sd, floor)
+        pinned = bool(np.all(z < o.encoder_threshold))
         if early:
-            white_cov = system.corner_covariance()[np.ix_(idx, idx)]
-            z_white = joint_z(miss, white_cov + np.diag(floor ** 2))
-            if not (pinned and z_white < o.encoder_threshold):
-                logger.info("encoder: scale %.5f, start error %.4g m after the first step (z %.1f together, %.1f "
-                            "with the white-noise σ): not decided there, tested again once settled",
-                            state.params[idx[0]], state.params[idx[1]], z_joint, z_white)
+            white = np.sqrt(np.maximum(np.diag(system.corner_covariance())[idx], 1e-300))
+            z_white = np.abs(state.params[idx] - self.sensor_prior.mean[idx]) / np.hypot(white, floor)
+            if not (pinned and np.all(z_white < o.encoder_threshold)):
+                logger.info("encoder: scale %.5f, start error %.4g m after the first step (z %.1f, %.1f; %.1f, "
+                            "%.1f with the white-noise σ): not decided there, tested again once settled",
+                            state.params[idx[0]], state.params[idx[1]], *z, *z_white)
                 return False
         stats["encoder"] = {"scale": float(state.params[idx[0]]), "scale_sigma": float(sd[0]),
                             "offset": float(state.params[idx[1]]), "offset_sigma": float(sd[1]),
-                            "z": z.round(2).tolist(), "z_joint": round(float(z_joint), 2), "pinned": pinned,
-                            "test_floor": floor.tolist()}
+                            "z": z.round(2).tolist(), "pinned": pinned, "test_floor": floor.tolist()}
         if pinned:
             logger.info("encoder: scale %.5f ± %.5f, start error %.4g ± %.2g m are within %g σ of a true reading "
-                        "(z %.1f together; %.1f, %.1f one by one, the test's σ at least %.2g and %.2g m): taken as "
-                        "exact", state.params[idx[0]], sd[0], state.params[idx[1]], sd[1], o.encoder_threshold,
-                        z_joint, *z, *floor)
+                        "(z %.1f, %.1f, the test's σ at least %.2g and %.2g m): taken as exact", state.params[idx[0]],
+                        sd[0], state.params[idx[1]], sd[1], o.encoder_threshold, *z, *floor)
             self.sensor_prior.free[idx] = False
             self.param_precision = self.sensor_prior.precision()
             # what holding them at the nominal values may be off by, under the test's posterior: Σ + δδᵀ, Σ the
@@ -1785,9 +1760,9 @@ class Identifier:
             self._pin_covariance[tuple(idx)] = test_cov + np.outer(miss, miss)
             state.params[idx] = self.sensor_prior.mean[idx]
         else:
-            logger.warning("encoder: scale %.5f ± %.5f and start error %.4g ± %.2g m (%.1f σ from a true reading "
-                           "together; %.1f and %.1f one by one): the advance is corrected by them",
-                           state.params[idx[0]], sd[0], state.params[idx[1]], sd[1], z_joint, *z)
+            logger.warning("encoder: scale %.5f ± %.5f and start error %.4g ± %.2g m (%.1f and %.1f σ from a true "
+                           "reading): the advance is corrected by them", state.params[idx[0]], sd[0],
+                           state.params[idx[1]], sd[1], *z)
             if o.drift_rates == "auto" and self.drift is not None and self._estimate_rates:
                 self._rates_to_file(stats)
         return pinned

@@ -114,9 +114,7 @@ class IdentificationOptions:
         run by 1-2 cm at its end (cross level 0.004 -> 0.026 mm); "auto" keeps those runs as they were and
         corrects a worn wheel (0.3 % and 3 cm: alignment 0.12 -> 0.018 mm, cross level 0.28 -> 0.027 mm).
     encoder_threshold
-        The z-score below which "auto" takes the encoder as exact: the scale and the start error tested
-        together (their Mahalanobis distance, as the z of a one-by-one test with the same false-alarm rate,
-        :func:`.estimator.joint_z`).
+        The z-score below which "auto" takes the encoder as exact.
     encoder_test_floor
         Least σ of the scale and of the start error (1, m) in "auto"'s z-scores (added in quadrature) on runs
         of 1 km and more, in proportion to the length below: what a vehicle that is not its file moves them by
@@ -233,10 +231,8 @@ class IdentificationOptions:
         enters the delay's column and attenuates the delay like a regressor measured with noise: a record at
         1.0 m/s read one sample late reads 5.8 ms with 0.1 s, 9.4 ms with 0.2 s or with an exact encoder. The
         slip detector reads the imu_ax residual as a 0.1 s spline would leave it (``estimator.SLIP_SPACING``):
-        a slip's edge is a speed step, which the smoother advance spreads out. 0.2 s is not the default yet.
-        On the world benchmark it reads every true delay (0.7–1.8 m/s), and 5 of 31 calls come out worse (by
-        where the encoder places the run). Six tests of short records fail with it: the follow mode's
-        windows, standstills condensed, a worn encoder on a 10 m twin (benchmarks/README, fifteenth session).
+        a slip's edge is a speed step, which the smoother advance spreads out (benchmarks/README, fifteenth and
+        sixteenth sessions).
     compiled
         Compile the linearization to C once per vehicle (cached on disk).
     nominal_wavelength_min
