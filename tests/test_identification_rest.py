@@ -68,7 +68,9 @@ def test_condensed_standstill_gives_the_sample_by_sample_estimate(standstill, co
     # with 0.1 s)
     assert rest["groups"] >= 3 and rest["samples_condensed"] > 200 and rest["nodes"] < rest["samples"] - 200
     assert ref.stats["rest"]["groups"] == 0
-    assert condensed.stats["iterations"][-1]["unknowns"] < ref.stats["iterations"][-1]["unknowns"] - 500
+    # a node's two slip states for every sample condensed into another's node
+    assert (ref.stats["iterations"][-1]["unknowns"] - condensed.stats["iterations"][-1]["unknowns"]
+            == 2 * (rest["samples"] - rest["nodes"]))
     diff = np.abs(condensed.irregularities - ref.irregularities) / ref.sigma
     assert diff.max() < 0.1, diff.max(axis=0)
     np.testing.assert_allclose(condensed.sigma, ref.sigma, rtol=0.02)
