@@ -1240,7 +1240,7 @@ class Identifier:
                 np.round(new.amplitude, 2).tolist(), new.params[sm.I_ENC_SCALE], new.params[sm.I_ENC_OFFSET],
                 1e3 * new.params[sm.I_IMU_LAG])
             moved_params = self._params_moved(new.params - state.params)
-            delay_settled = self._delay_settled(system, new.params - state.params, stats) if it > 0 else False
+            d_step_params = new.params - state.params
             lin, state = state, new
             solved = new
             if it == SLIP_PROBE_STEP and self.slip_probe and o.uncertainty and self.encoder_slips():
@@ -1268,13 +1268,17 @@ class Identifier:
             # then pinned (from the conditional mean; at convergence by solving the last linearization again)
             settled = it > 0 and step < SETTLED * o.tolerance
             first = it == 0 and o.encoder_test == "first"
+            encoder_now = done or settled or it + 1 == limit or first
+            # (an encoder decided in this round counts as decided for the delay: the two tests together)
+            delay_settled = it > 0 and self._delay_settled(system, d_step_params, stats,
+                                                           deciding_encoder=encoder_now and not first)
             precision, free_before, rates_before = (self.param_precision, self.sensor_prior.free.copy(),
                                                     self._estimate_rates)
             # the delay's test waits for the delay itself to settle (on a slow run it still grows after the
             # irregularities have settled: 0.7:40:1 antialias was tested and held at zero on its way to 3.7 ms)
             if (done or settled or delay_settled or it + 1 == limit or first) and self._auto_tests(
                     system, state, stats, delay=delay_settled or done or it + 1 == limit,
-                    encoder=done or settled or it + 1 == limit or first):
+                    encoder=encoder_now, early=first):
                 # the encoder reads true: pinned there (by the test), converge on the nominal ones (a few more
                 # iterations from here), so that a good encoder costs the estimate nothing
                 # from the pin's conditional mean (_condition_on_pins): the next step continues the same
@@ -1601,29 +1605,35 @@ class Identifier:
                                                  idx)
         return cov if extra is None else cov + extra
 
-    def _delay_settled(self, system, d_params: np.ndarray, stats: dict) -> bool:
-        """Whether the logger delay's "auto" test may run before convergence: the encoder decided, and the last
+    def _delay_settled(self, system, d_params: np.ndarray, stats: dict, deciding_encoder: bool = False) -> bool:
+        """Whether the logger delay's "auto" test may run before convergence: the encoder decided (or being
+        decided in the same round, ``deciding_encoder``), and the last
         step moved the delay by less than ``DELAY_SETTLED`` of its (white-noise) σ. The irregularities' largest
         step is a poor clock for it both ways: on long runs the second step still moves a few features by 1.5 mm
         (2 km) while the delay has stopped; on slow or coloured ones the delay still grows after they have
         settled (the 40 m `all_but_encoder` world was tested at 2.2 ± 1.6 ms on its way to 6 ms and held at
         zero, a true 10 ms: cross level 0.048 mm and σ 3× short)."""
         i = sm.I_IMU_LAG
-        if (self.options.estimate_delay != "auto" or "delay" in stats or "encoder" not in stats or system is None
-                or not self.sensor_prior.free[i]):
+        if (self.options.estimate_delay != "auto" or "delay" in stats or system is None
+                or ("encoder" not in stats and not deciding_encoder) or not self.sensor_prior.free[i]):
             return False
         sd = float(np.sqrt(max(system.corner_covariance()[i, i], 1e-300)))
         return abs(float(d_params[i])) < DELAY_SETTLED * sd
 
-    def _auto_tests(self, system, state: _State, stats: dict, delay: bool = True, encoder: bool = True) -> bool:
-        """The "auto" tests, once each: the encoder's (:meth:`_encoder_undetected`, unless ``encoder`` is false)
-        and, unless ``delay`` is false, the logger delay's (:meth:`_delay_undetected`). Whether either pinned its
-        parameters (the loop then converges again, from the conditional mean: :meth:`_condition_on_pins`)."""
+    def _auto_tests(self, system, state: _State, stats: dict, delay: bool = True, encoder: bool = True,
+                    early: bool = False) -> bool:
+        """The "auto" tests, once each: the encoder's (:meth:`_encoder_undetected`, unless ``encoder`` is false;
+        ``early``: after the first step, where it only pins) and, unless ``delay`` is false, the logger delay's
+        (:meth:`_delay_undetected`). Whether either pinned its parameters (the loop then converges again, from
+        the conditional mean: :meth:`_condition_on_pins`)."""
         pinned = False
         before, free = state.params.copy(), self.sensor_prior.free.copy()
         rates_before = self._estimate_rates
         if encoder and "encoder" not in stats:
-            pinned |= self._encoder_undetected(system, state, stats, early=not delay)
+            # (early only after the first step: once settled a worn wheel is decided there, not when the delay's
+            # test comes, which waits for the encoder; waiting for each other, a 200 m run decided both at
+            # convergence and took two iterations more)
+            pinned |= self._encoder_undetected(system, state, stats, early=early)
             # the drift's rates back to the file's (drift_rates="auto", _rates_to_file): the loop goes on as
             # after a pin
             pinned |= rates_before and not self._estimate_rates
