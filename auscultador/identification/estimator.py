@@ -1239,8 +1239,8 @@ class Identifier:
                 " ".join(f"{c} {v:.2f}" for c, v in zip(FIT_CHANNELS, chan, strict=True)), step * 1e3,
                 np.round(new.amplitude, 2).tolist(), new.params[sm.I_ENC_SCALE], new.params[sm.I_ENC_OFFSET],
                 1e3 * new.params[sm.I_IMU_LAG])
-            moved_params = self._params_moved(new.params - state.params)
             d_step_params = new.params - state.params
+            moved_params = self._params_moved(d_step_params)
             lin, state = state, new
             solved = new
             if it == SLIP_PROBE_STEP and self.slip_probe and o.uncertainty and self.encoder_slips():
@@ -1276,7 +1276,7 @@ class Identifier:
                                                     self._estimate_rates)
             # the delay's test waits for the delay itself to settle (on a slow run it still grows after the
             # irregularities have settled: 0.7:40:1 antialias was tested and held at zero on its way to 3.7 ms)
-            if (done or settled or delay_settled or it + 1 == limit or first) and self._auto_tests(
+            if (encoder_now or delay_settled) and self._auto_tests(
                     system, state, stats, delay=delay_settled or done or it + 1 == limit,
                     encoder=encoder_now, early=first):
                 # the encoder reads true: pinned there (by the test), converge on the nominal ones (a few more
