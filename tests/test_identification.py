@@ -284,7 +284,7 @@ def test_cardinal_basis_pieces_are_scipys_b_splines():
 def test_lagged_irregularity_rows_are_the_taps_sum_of_the_instants_rows():
     # irregularity_jacobian with taps h is linear in the basis: Σ_k h_k (rows at the contacts of instant k)
     from auscultador.identification.linearization import N_CHANNELS, N_CONTACTS, N_ORDERS
-    from auscultador.identification.problem import irregularity_jacobian
+    from auscultador.identification.problem import coefficient_window, irregularity_jacobian
 
     rng = np.random.default_rng(5)
     basis = CardinalBasis.covering(0.0, 3.0, 0.05, 0.3)
@@ -300,6 +300,16 @@ def test_lagged_irregularity_rows_are_the_taps_sum_of_the_instants_rows():
                  for k in range(m))
     np.testing.assert_allclose(lagged, summed, rtol=1e-12, atol=1e-12)
     assert np.abs(lagged).max() > 0.1
+    # as the run has them: each sample's taps are the samples before it (numbered, and found by value)
+    samples = 1.0 + np.sort(rng.uniform(0.0, 0.3, n + m - 1))[:, None] + rng.uniform(-0.05, 0.05, N_CONTACTS)
+    index = np.arange(m - 1, n + m - 1)[:, None] - np.arange(m)[None, :]
+    shared = samples[index]
+    lo, width = coefficient_window(basis, shared.reshape(n, -1))
+    summed = sum(h[k] * irregularity_jacobian(basis, np.ascontiguousarray(shared[:, k]), lo, width, HG)
+                 for k in range(m))
+    for idx in (index, None):
+        np.testing.assert_allclose(irregularity_jacobian(basis, shared, lo, width, HG, taps=h, index=idx), summed,
+                                   rtol=1e-12, atol=1e-12)
 
 
 def test_low_pass_of_the_coefficients_filters_the_spline():

@@ -822,7 +822,7 @@ class Identifier:
                 # (sample_blocks), the encoder's (a border column, made section by section) by its own past
                 taps, h, s_enc, node_enc = lag
                 tap_samples = taps[rows]
-                lag_rows = (s_enc[tap_samples], h)
+                lag_rows = (s_enc[tap_samples], h, tap_samples)
                 node_enc[rows] = enc_H[:, sm.INC]
                 enc_H = enc_H.copy()
                 enc_H[:, sm.INC] = np.einsum("k,nkb->nb", h, node_enc[groups.node[tap_samples]])

@@ -267,37 +267,77 @@ def coefficient_window(basis: CardinalBasis, contacts: np.ndarray) -> tuple[np.n
     return lo, width
 
 
+def _basis_matrix(basis: CardinalBasis, contacts: np.ndarray, lo: np.ndarray, width: int) -> np.ndarray:
+    """Per sample, the basis values (and derivatives) of every contact (n, 5) and order on its window of
+    ``width`` knots from ``lo`` (n,): (n, width, contacts × orders)."""
+    n = len(contacts)
+    ko = N_CONTACTS * N_ORDERS
+    B = np.zeros((n, width, ko))
+    ar = np.arange(n)[:, None]
+    for k in range(N_CONTACTS):
+        for o in range(N_ORDERS):
+            i0, vals = basis.local(contacts[:, k], o)
+            # the basis functions under one contact are distinct within a sample
+            B[ar, i0[:, None] - lo[:, None] + np.arange(basis.width), k * N_ORDERS + o] = vals
+    return B
+
+
+def _lagged_basis_matrix(basis: CardinalBasis, contacts: np.ndarray, lo: np.ndarray, width: int,
+                         taps: np.ndarray, index: np.ndarray | None) -> np.ndarray:
+    """Σ_k h_k B(contacts_k) of :func:`irregularity_jacobian` (n, width, contacts × orders).
+
+    A sample's taps are the contacts of the samples before it, the taps of its neighbours too: each distinct
+    contact set's basis values are made once (n + K sets, not n (K + 1): a 40 ms lag has 40 taps at 200 Hz), as
+    a sparse row on the absolute knots, and the taps' sums are one sparse product, L B with L[i, set] the
+    weight of that set in sample i's taps. Summing the taps' rows one by one (or binning every tap's values)
+    cost 0.6–0.8 s per 2000 samples with 43 taps; this, a tenth."""
+    n, m = contacts.shape[:2]
+    ko = N_CONTACTS * N_ORDERS
+    if index is None:
+        sets, index = np.unique(contacts.reshape(n * m, N_CONTACTS), axis=0, return_inverse=True)
+    else:
+        used, index = np.unique(index, return_inverse=True)
+        sets = np.empty((len(used), N_CONTACTS))
+        sets[index.ravel()] = contacts.reshape(n * m, N_CONTACTS)
+    index = index.reshape(n, m)
+    n_u = len(sets)
+    cols, vals = [], []
+    for k in range(N_CONTACTS):
+        for o in range(N_ORDERS):
+            i0, v = basis.local(sets[:, k], o)
+            cols.append((i0[:, None] + np.arange(basis.width)) * ko + k * N_ORDERS + o)
+            vals.append(v)
+    cols = np.concatenate(cols, axis=1)
+    vals = np.concatenate(vals, axis=1)
+    first = int(cols.min())
+    B_sets = sps.csr_matrix((vals.ravel(), (np.repeat(np.arange(n_u), cols.shape[1]), (cols - first).ravel())),
+                            shape=(n_u, int(cols.max()) - first + 1))
+    L = sps.csr_matrix((np.broadcast_to(taps, (n, m)).ravel(), (np.repeat(np.arange(n), m), index.ravel())),
+                       shape=(n, n_u))
+    P = (L @ B_sets).tocoo()
+    col = P.col + first
+    B = np.zeros((n, width, ko))
+    B[P.row, col // ko - lo[P.row], col % ko] = P.data
+    return B
+
+
 def irregularity_jacobian(basis: CardinalBasis, contacts: np.ndarray, lo: np.ndarray, width: int,
-                          HG: np.ndarray, taps: np.ndarray | None = None) -> np.ndarray:
+                          HG: np.ndarray, taps: np.ndarray | None = None,
+                          index: np.ndarray | None = None) -> np.ndarray:
     """Sensitivities to the coefficients of each sample's window: (n, rows, width, 4) from (n, rows, 60) jets.
 
     Per sample, the basis values (and their derivatives) of every contact and order are laid in one
     (width, contacts × orders) matrix B on the window, so the sensitivities are B times the jets' (contacts
     × orders, rows × 4) in one batched product. With ``taps`` h (K + 1,), ``contacts`` is (n, K + 1, 5), the
-    contacts at K + 1 instants, and B is Σ_k h_k B(contacts_k) (a lagged reading's: :func:`sample_blocks`)."""
+    contacts at K + 1 instants, and B is Σ_k h_k B(contacts_k) (a lagged reading's: :func:`sample_blocks`);
+    ``index`` (n, K + 1), if given, numbers the distinct contact sets among them (equal numbers, equal sets: a
+    sample's taps are the samples before it), found by value otherwise."""
     n, rows = HG.shape[0], HG.shape[1]
-    ko = N_CONTACTS * N_ORDERS
     if taps is None:
-        B = np.zeros((n, width, ko))
-        ar = np.arange(n)[:, None]
-        for k in range(N_CONTACTS):
-            for o in range(N_ORDERS):
-                i0, vals = basis.local(contacts[:, k], o)
-                # the basis functions under one contact are distinct within a sample
-                B[ar, i0[:, None] - lo[:, None] + np.arange(basis.width), k * N_ORDERS + o] = vals
+        B = _basis_matrix(basis, contacts, lo, width)
     else:
-        # the taps' basis functions overlap: summed by one bincount over (sample, window knot, column)
-        m = contacts.shape[1]
-        index, weight = [], []
-        ar = np.arange(n)[:, None, None]
-        for k in range(N_CONTACTS):
-            for o in range(N_ORDERS):
-                i0, vals = basis.local(contacts[:, :, k].ravel(), o)
-                knot = i0.reshape(n, m, 1) - lo[:, None, None] + np.arange(basis.width)
-                index.append(((ar * width + knot) * ko + k * N_ORDERS + o).ravel())
-                weight.append((vals.reshape(n, m, -1) * taps[None, :, None]).ravel())
-        B = np.bincount(np.concatenate(index), np.concatenate(weight), minlength=n * width * ko
-                        ).reshape(n, width, ko)
+        B = _lagged_basis_matrix(basis, contacts, lo, width, taps, index)
+    ko = N_CONTACTS * N_ORDERS
     # (n, rows, contacts, orders, 4) -> (n, contacts × orders, rows × 4)
     G = HG.reshape(n, rows, ko, N_CHANNELS).transpose(0, 2, 1, 3).reshape(n, ko, rows * N_CHANNELS)
     return np.matmul(B, G).reshape(n, width, rows, N_CHANNELS).transpose(0, 2, 1, 3)
@@ -331,8 +371,9 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     of their covariance (the process noise inside the group moves both its mean slip and the next state).
     ``first`` then counts nodes (blocks), not samples.
 
-    ``lag``: (contacts (n, K + 1, 5), taps h (K + 1,)), the contacts of each sample and of the K samples
-    before it and the taps of the inclinometer's first-order lag (:func:`.sensor_model.lag_taps`). The
+    ``lag``: (contacts (n, K + 1, 5), taps h (K + 1,)[, samples (n, K + 1)]), the contacts of each sample and
+    of the K samples before it, the taps of the inclinometer's first-order lag (:func:`.sensor_model.lag_taps`)
+    and, optionally, which samples those are (equal contacts: :func:`irregularity_jacobian`'s ``index``). The
     inclinometer reads Σ_k h_k of what the motion gave k samples earlier, so its row on the coefficients is
     Σ_k h_k H_G B(contacts_k): the basis taken where the contacts were, with the sensitivity H_G of the sample
     itself (the vehicle's response changes over metres, the lag spans centimetres). The window then reaches
@@ -358,7 +399,7 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     Jp = irregularity_jacobian(basis, lin.contacts, lo, w0, rows)          # (n, 9, w0, 4)
     if lag is not None:
         Jp[:, INCLINOMETER_ROW] = irregularity_jacobian(basis, lag[0], lo, w0, rows[:, [INCLINOMETER_ROW]],
-                                                        taps=lag[1])[:, 0]
+                                                        taps=lag[1], index=lag[2] if len(lag) > 2 else None)[:, 0]
     Jp_sensor = Jp[:, :N_Y]
     grouped = np.zeros(0, dtype=np.int64) if dynamics is None else dynamics.grouped
     if grouped.size:
