@@ -316,8 +316,11 @@ def _lagged_basis_matrix(basis: CardinalBasis, contacts: np.ndarray, lo: np.ndar
                        shape=(n, n_u))
     P = (L @ B_sets).tocoo()
     col = P.col + first
+    knot = col // ko - lo[P.row]
+    if P.nnz and (knot.min() < 0 or knot.max() >= width):
+        raise ValueError("internal: a lagged contact's basis functions leave its sample's window")
     B = np.zeros((n, width, ko))
-    B[P.row, col // ko - lo[P.row], col % ko] = P.data
+    B[P.row, knot, col % ko] = P.data
     return B
 
 
