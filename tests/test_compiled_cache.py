@@ -77,10 +77,12 @@ def test_parametric_model_runs_compiled_with_its_p(vehicle, model, rng):
     p = track.p0 * 1.5 + 2e-4 * rng.standard_normal(track.n_p) * (np.abs(track.p0).max() > 0)
     fast = Simulator(mp, SolverOptions(rtol=1e-9, atol=1e-11))
     ref = Simulator(mp, SolverOptions(rtol=1e-9, atol=1e-11, compiled=False))
-    a, b = fast.run(t_end=3.0, dt=0.05, p=p), ref.run(t_end=3.0, dt=0.05, p=p)
+    # 1 s: the uncompiled reference at these tolerances takes 4 s for it and 47 s for 3 s; p's effect is already
+    # 2.7 mm there, the two agree to 5e-10
+    a, b = fast.run(t_end=1.0, dt=0.05, p=p), ref.run(t_end=1.0, dt=0.05, p=p)
     assert fast._compiled
     np.testing.assert_allclose(np.c_[a.q, a.s], np.c_[b.q, b.s], atol=1e-8)
-    nominal = fast.run(t_end=3.0, dt=0.05)
+    nominal = fast.run(t_end=1.0, dt=0.05)
     assert np.abs(nominal.q - a.q).max() > 1e-5        # p really reaches the compiled residual
 
 
