@@ -1742,11 +1742,12 @@ class Identifier:
         # test's σ is not below ``encoder_test_floor`` times the run's length over ENCODER_FLOOR_LENGTH (at most 1)
         travel = float(np.nanmax(self.encoder_jet[:, 0]) - np.nanmin(self.encoder_jet[:, 0]))
         floor = np.asarray(o.encoder_test_floor, dtype=float) * min(1.0, travel / ENCODER_FLOOR_LENGTH)
-        z = np.abs(state.params[idx] - self.sensor_prior.mean[idx]) / np.hypot(sd, floor)
+        miss = state.params[idx] - self.sensor_prior.mean[idx]
+        z = np.abs(miss) / np.hypot(sd, floor)
         pinned = bool(np.all(z < o.encoder_threshold))
         if early:
             white = np.sqrt(np.maximum(np.diag(system.corner_covariance())[idx], 1e-300))
-            z_white = np.abs(state.params[idx] - self.sensor_prior.mean[idx]) / np.hypot(white, floor)
+            z_white = np.abs(miss) / np.hypot(white, floor)
             if not (pinned and np.all(z_white < o.encoder_threshold)):
                 logger.info("encoder: scale %.5f, start error %.4g m after the first step (z %.1f, %.1f; %.1f, "
                             "%.1f with the white-noise σ): not decided there, tested again once settled",
@@ -1766,7 +1767,6 @@ class Identifier:
             # nonlinear misfit, so Σ is wide: the 40 m `all_but_encoder` world's scale σ 0.0072, cross level
             # err/σ 0.09; the white-noise Σ gave 0.78 there, but 3.4 on the 0.7 m/s `all` world, whose 0.25 %
             # wear the test held at 0.9995 ± 0.0015: 1.9 with the test's)
-            miss = state.params[idx] - self.sensor_prior.mean[idx]
             self._pin_covariance[tuple(idx)] = test_cov + np.outer(miss, miss)
             state.params[idx] = self.sensor_prior.mean[idx]
         else:

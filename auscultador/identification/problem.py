@@ -350,7 +350,7 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
                   border_H: np.ndarray, border_F: np.ndarray, dt: float, sigma_acc: float,
                   extra_cols: np.ndarray | None = None, extra_H: np.ndarray | None = None,
                   first: int = 0, dynamics: GroupDynamics | None = None,
-                  lag: tuple[np.ndarray, np.ndarray] | None = None) -> Blocks:
+                  lag: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> Blocks:
     """One block per sample k on (z_k, z_k+1; the coefficients under the vehicle then; the border unknowns).
 
     ``weights`` (n, 8) are each sample's and channel's 1/σ (zero for a missing sample, less than 1/σ where the
@@ -374,9 +374,9 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     of their covariance (the process noise inside the group moves both its mean slip and the next state).
     ``first`` then counts nodes (blocks), not samples.
 
-    ``lag``: (contacts (n, K + 1, 5), taps h (K + 1,)[, samples (n, K + 1)]), the contacts of each sample and
+    ``lag``: (contacts (n, K + 1, 5), taps h (K + 1,), samples (n, K + 1)), the contacts of each sample and
     of the K samples before it, the taps of the inclinometer's first-order lag (:func:`.sensor_model.lag_taps`)
-    and, optionally, which samples those are (equal contacts: :func:`irregularity_jacobian`'s ``index``). The
+    and which samples those are (equal contacts: :func:`irregularity_jacobian`'s ``index``). The
     inclinometer reads Σ_k h_k of what the motion gave k samples earlier, so its row on the coefficients is
     Σ_k h_k H_G B(contacts_k): the basis taken where the contacts were, with the sensitivity H_G of the sample
     itself (the vehicle's response changes over metres, the lag spans centimetres). The window then reaches
@@ -402,7 +402,7 @@ def sample_blocks(layout: Layout, lin: Sensitivities, residual: np.ndarray, weig
     Jp = irregularity_jacobian(basis, lin.contacts, lo, w0, rows)          # (n, 9, w0, 4)
     if lag is not None:
         Jp[:, INCLINOMETER_ROW] = irregularity_jacobian(basis, lag[0], lo, w0, rows[:, [INCLINOMETER_ROW]],
-                                                        taps=lag[1], index=lag[2] if len(lag) > 2 else None)[:, 0]
+                                                        taps=lag[1], index=lag[2])[:, 0]
     Jp_sensor = Jp[:, :N_Y]
     grouped = np.zeros(0, dtype=np.int64) if dynamics is None else dynamics.grouped
     if grouped.size:
