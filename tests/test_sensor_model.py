@@ -304,3 +304,105 @@ def test_lag_taps_are_the_lags_impulse_response(tau):
     if tau > 0:
         # the lag is in the taps: a 1.5 Hz wave is delayed by about τ
         assert np.sum(h * np.arange(len(h)) * dt) == pytest.approx(tau, rel=0.15)
+
+
+def test_coloured_prior_is_the_gauss_markov_step_means():
+    """The Gauss–Markov part's prior over the steps: its inverse has the step means' variances and consecutive
+    covariances of a unit process (against the process's own kernel averaged over the steps, with a standstill's
+    long step among short ones), and its log determinant is the matrix's."""
+    from auscultador.identification.drift import coloured_logdet, coloured_precision
+
+    t = np.arange(0, 8, 0.01)
+    advance = np.where(t < 2, 0.0, 0.7 * (t - 2))                # 2 s at rest, then 0.7 m/s
+    d = DriftSteps(t, advance, np.zeros(7), spacing=0.25, time_max=2.0, moving_time=0.1,
+                   coloured=np.column_stack([np.ones(8), np.full(8, 0.3)]))
+    assert d.duration[0] == pytest.approx(2.0, abs=0.02) and np.all(d.duration[1:-1] <= 0.11 + 1e-9)
+    assert d.n_columns == 15 and d.n_unknowns == 15 * d.m
+    tau = 0.3
+    diag, off = coloured_precision(d.duration, tau)
+    P = np.diag(diag) + np.diag(off, 1) + np.diag(off, -1)
+    C = np.linalg.inv(P)
+    K = np.exp(-np.abs(t[:, None] - t[None, :]) / tau)
+    M = np.zeros((d.m, len(t)))
+    M[d.step, np.arange(len(t))] = 1.0
+    M /= M.sum(axis=1, keepdims=True)
+    exact = M @ K @ M.T
+    # the sample-held means (0.01 s samples) against the continuous ones the prior is written for
+    np.testing.assert_allclose(np.diag(C), np.diag(exact), atol=0.02)
+    np.testing.assert_allclose(np.diag(C, 1), np.diag(exact, 1), atol=0.02)
+    assert coloured_logdet(d.duration, tau) == pytest.approx(np.linalg.slogdet(P)[1], rel=1e-9)
+    # the prior's precision matrix carries it on each channel's own column, scaled by its σ²
+    d.coloured[3, 0] = 2.0
+    Q = d.precision().toarray()
+    idx = np.arange(d.m) * 15 + 7 + 3
+    np.testing.assert_allclose(Q[np.ix_(idx, idx)], P / 4.0, rtol=1e-12)
+
+
+def _coloured_posterior(d: DriftSteps, ybar: np.ndarray, counts: np.ndarray, chans: list[int]):
+    """Exact posterior of the Gauss–Markov columns ``chans`` observed through their steps' means of unit white
+    noise: mean (m, c) and the covariances of :meth:`DriftSteps.pairs` (no random walk carried)."""
+    mean = np.zeros((d.m, d.n_columns))
+    cov_pairs = []
+    Q = d.precision().tocsr()
+    for k, ch in enumerate(chans):
+        idx = np.arange(d.m) * d.n_columns + 7 + ch
+        cov = np.linalg.inv(np.diag(counts.astype(float)) + Q[idx][:, idx].toarray())
+        mean[:, 7 + ch] = cov @ (counts * ybar[k])
+        cov_pairs += [np.diag(cov), np.diag(cov, 1)]
+    return mean, np.concatenate(cov_pairs)
+
+
+def test_coloured_update_reaches_the_evidence_maximum():
+    """The pooled update's fixed point is the (σ, τ) that maximizes the evidence of the steps' chain read through
+    white noise (brute force over a grid), the truth within the sampling error of a 40 s record; white noise takes
+    σ down to where the part holds next to nothing."""
+    rng = np.random.default_rng(5)
+    dt = 0.01
+    t = np.arange(0, 40, dt)
+    chans = [0, 4]
+    sd_true, tau_true = 0.5, 0.3
+    d = DriftSteps(t, 0.7 * t, np.zeros(7), spacing=0.25, moving_time=0.1,
+                   coloured=np.column_stack([np.where(np.isin(np.arange(8), chans), 0.7, 0.0), np.full(8, 0.3)]))
+    counts = np.bincount(d.step)
+    phi = np.exp(-dt / tau_true)
+    ybar = []
+    for _ in chans:
+        g = np.zeros(len(t))
+        g[0] = sd_true * rng.standard_normal()
+        e = sd_true * np.sqrt(1 - phi**2) * rng.standard_normal(len(t))
+        for k in range(1, len(t)):
+            g[k] = phi * g[k - 1] + e[k]
+        ybar.append(np.bincount(d.step, g + rng.standard_normal(len(t))) / counts)
+    for updates in range(1, 30):  # noqa: B007 - the count is checked after the loop
+        mean, cov = _coloured_posterior(d, ybar, counts, chans)
+        new, gamma = d.coloured_update(mean, cov, np.ones(8), (0.02, 1.5))
+        done = np.all(np.abs(new[chans] / d.coloured[chans] - 1) < 1e-3)
+        d.coloured = new
+        if done:
+            break
+    assert done and updates <= 12
+    found = d.coloured[chans[0]].copy()
+    assert np.all(d.coloured[chans] == found) and np.all(d.coloured[[1, 2, 3, 5, 6, 7], 0] == 0)
+    best = None
+    # the evidence around the fixed point, on a grid 2 % and 4 % apart
+    for sd in found[0] * np.exp(np.linspace(-0.06, 0.06, 7)):
+        for tau in found[1] * np.exp(np.linspace(-0.12, 0.12, 7)):
+            d.coloured[chans] = sd, tau
+            ev = 0.0
+            for k, ch in enumerate(chans):
+                idx = np.arange(d.m) * d.n_columns + 7 + ch
+                C = np.linalg.inv(d.precision().tocsr()[idx][:, idx].toarray()) + np.diag(1.0 / counts)
+                ev += -0.5 * ybar[k] @ np.linalg.solve(C, ybar[k]) - 0.5 * np.linalg.slogdet(C)[1]
+            if best is None or ev > best[0]:
+                best = (ev, sd, tau)
+    assert found[0] == pytest.approx(best[1], rel=0.021) and found[1] == pytest.approx(best[2], rel=0.041)
+    assert found[0] == pytest.approx(sd_true, rel=0.2) and found[1] == pytest.approx(tau_true, rel=0.35)
+    assert np.all(gamma[chans] > 0.3 * d.m)
+    # white noise alone: σ comes down from the start (0.7) to a part of a few % of the white variance
+    d.coloured[chans] = 0.7, 0.3
+    white = [rng.standard_normal(len(t)) for _ in chans]
+    ybar = [np.bincount(d.step, w) / counts for w in white]
+    for _ in range(8):
+        mean, cov = _coloured_posterior(d, ybar, counts, chans)
+        d.coloured, gamma = d.coloured_update(mean, cov, np.ones(8), (0.02, 1.5))
+    assert d.coloured[chans[0], 0] < 0.2

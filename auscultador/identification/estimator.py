@@ -54,7 +54,7 @@ from ..vehicle.parameters import SENSOR_NAMES, VehicleParameters
 from . import coloured
 from . import sensor_model as sm
 from .banded import BorderedBandedSystem
-from .drift import DriftSteps
+from .drift import N_DRIFT, DriftSteps
 from .frontal import FrontalEquations
 from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, linearizer_for
 from .marks import Marks
@@ -308,6 +308,19 @@ class Identifier:
             raise InputError(f"drift_rate_iteration must be an integer >= 0, got {o.drift_rate_iteration!r}")
         if not (isinstance(o.drift_rate_sweeps, int) and 0 <= o.drift_rate_sweeps <= 100):
             raise InputError(f"drift_rate_sweeps must be an integer within 0 .. 100, got {o.drift_rate_sweeps!r}")
+        if not (isinstance(o.coloured_sweeps, int) and 0 <= o.coloured_sweeps <= 100):
+            raise InputError(f"coloured_sweeps must be an integer within 0 .. 100, got {o.coloured_sweeps!r}")
+        if not (isinstance(o.coloured_iterations, int) and 1 <= o.coloured_iterations <= 100):
+            raise InputError(f"coloured_iterations must be an integer within 1 .. 100, got {o.coloured_iterations!r}")
+        if not (np.isfinite(o.coloured_tau_max) and 0.0 < o.coloured_tau_max <= 10.0):
+            raise InputError(f"coloured_tau_max must be within 0 .. 10 s, got {o.coloured_tau_max}")
+        if not (np.isfinite(o.coloured_step_time) and 0.005 <= o.coloured_step_time <= o.drift_time_max):
+            raise InputError(f"coloured_step_time must be within 0.005 s .. drift_time_max, got {o.coloured_step_time}")
+        lo_sd, hi_sd = (float(v) for v in o.coloured_sd_range)
+        sd0, tau0 = (float(v) for v in o.coloured_start)
+        if not (0.0 < lo_sd <= sd0 <= hi_sd and np.isfinite(hi_sd) and 0.0 < tau0 <= 10.0):
+            raise InputError("coloured_start must be (σ within coloured_sd_range, τ within 0 .. 10 s) and "
+                             f"coloured_sd_range 0 < low <= high, got {o.coloured_start} and {o.coloured_sd_range}")
         if not (isinstance(o.front_samples, int) and 1 <= o.front_samples <= 4096):
             raise InputError(f"front_samples must be an integer within 1 .. 4096, got {o.front_samples!r}")
         if not (isinstance(o.linearize_every, int) and 1 <= o.linearize_every <= 1000):
@@ -338,8 +351,9 @@ class Identifier:
             raise InputError(f"the run (G2 from s = {s_v.min():.4g} to {s_v.max():.4g} m) does not fit the track "
                              f"[{lo:.4g}, {hi:.4g}] m (check --start and the encoder)", source)
         noise = [vehicle.noise[c] for c in FIT_CHANNELS]
+        self._noise_given = np.array([bool(nz.sigma or nz.quantization) for nz in noise])
         self.base_weights = np.array([1.0 / np.hypot(nz.sigma, nz.quantization / np.sqrt(12))
-                                      if (nz.sigma or nz.quantization) else 1e3 for nz in noise])
+                                      if given else 1e3 for nz, given in zip(noise, self._noise_given, strict=True)])
         y = np.column_stack([measurements.channels[c] for c in FIT_CHANNELS])
         # a missing sample (NaN) is missing for its channel only: weight zero
         self.present = np.isfinite(y)
@@ -1030,8 +1044,17 @@ class Identifier:
             m_ = self.vehicle.sensor_model
             rates = np.array([m_["accelerometer_bias_drift"]] * 3 + [m_["gyroscope_bias_drift"]] * 3
                              + [m_["inclinometer_bias_drift"]]) * self.sensor_prior.free[sm.I_BIAS]
-            if np.any(rates > 0):
-                self.drift = DriftSteps(self.meas.t, self.profile[:, 0], rates, o.drift_spacing, o.drift_time_max)
+            coloured = None
+            if o.coloured_states:
+                # a channel that is absent, or has no noise to speak of, carries none
+                white = 1.0 / self.base_weights
+                on = self.present.any(axis=0) & self._noise_given
+                coloured = np.column_stack([np.where(on, o.coloured_start[0] * white, 0.0),
+                                            np.full(len(white), float(o.coloured_start[1]))])
+            if np.any(rates > 0) or coloured is not None:
+                self.drift = DriftSteps(self.meas.t, self.profile[:, 0], rates, o.drift_spacing, o.drift_time_max,
+                                        moving_time=o.coloured_step_time if coloured is not None else None,
+                                        coloured=coloured)
                 self._drift_Q = self.drift.precision()
         # the file's rates: the floor of the rates estimated from the data (_amplitude_sweeps)
         self._drift_floor = None if self.drift is None else self.drift.rates.copy()
@@ -1045,6 +1068,9 @@ class Identifier:
         self._elimination = None
         self._estimate_rates = (o.drift_rates in ("data", "auto") and self.drift is not None and self.drift.m > 1
                                 and o.drift_rate_sweeps > 0 and not self._eliminate)
+        self._estimate_coloured = (self.drift is not None and self.drift.coloured is not None and self.drift.m > 2
+                                   and o.coloured_sweeps > 0 and not self._eliminate)
+        self._coloured_fit: dict | None = None
         if o.drift_rates in ("data", "auto") and self.drift is not None and self._eliminate:
             logger.info("the banded solver with standstills eliminated keeps the vehicle file's drift rates "
                         "(the frontal solver estimates them)")
@@ -1058,7 +1084,8 @@ class Identifier:
         state = _State(coeffs=np.zeros((basis.n, N_CHANNELS)), params=self.sensor_prior.mean.copy(),
                        amplitude=(np.array(reuse["amplitude"], dtype=float) if amp_reused
                                   else np.full(N_CHANNELS, amp0)),
-                       drift=np.zeros((self.drift.m if self.drift is not None else 0, len(BIAS_CHANNELS))))
+                       drift=np.zeros((self.drift.m, self.drift.n_columns) if self.drift is not None
+                                      else (0, len(BIAS_CHANNELS))))
         survey = (res.s[:, 2:4].min(), res.s[:, 2:4].max())
         s_out = np.arange(np.ceil(survey[0] * 100) / 100, survey[1] + 1e-9, 0.01)
         stats: dict = {"iterations": [], "converged": False, "encoder_checks": list(self.encoder_notes),
@@ -1202,13 +1229,17 @@ class Identifier:
             if rates_now:
                 self.drift.rates = o.drift_rate_max * self._drift_floor
                 self._drift_Q = self.drift.precision()
+            # the noise's Gauss–Markov parts once, with the rates (and for the same reason)
+            coloured_now = self._estimate_coloured and it >= o.drift_rate_iteration and (
+                self._coloured_fit is None or it <= o.drift_rate_iteration + o.coloured_iterations - 1)
             system, d_c, d_par = self._solve(neq, layout, state, amplitude)
             self.timing["solve"] += time.perf_counter() - t0
             sweeps = 0
-            if amp_now or rates_now:
+            if amp_now or rates_now or coloured_now:
                 system, d_c, d_par, amplitude, sweeps = self._amplitude_sweeps(neq, layout, state, system, d_c,
-                                                                               d_par, amp_now, rates_now)
-            if rates_now:
+                                                                               d_par, amp_now, rates_now,
+                                                                               coloured_now)
+            if rates_now or coloured_now:
                 self._rates_iteration = it
             if amp_now:
                 self.reusable["amplitude"] = np.array(amplitude, dtype=float)
@@ -1250,7 +1281,8 @@ class Identifier:
                 break
             # costs are comparable once the amplitudes and the weights have stopped changing
             fixed = (o.prior_amplitude is not None or it > o.amplitude_iterations) and not (
-                self._estimate_rates and (self._drift_fit is None or it <= self._rates_iteration + 1))
+                (self._estimate_rates or self._estimate_coloured) and (
+                    (self._drift_fit is None and self._coloured_fit is None) or it <= self._rates_iteration + 1))
             # what the remaining iterations would still move, from the contraction rate seen (as SUNDIALS's
             # Newton iterations judge convergence), the rate never taken below 0.1: about the smoothed
             # linearization point Gauss–Newton contracts by 0.03–0.06 here (a second step of 35–80 µm, a third
@@ -1456,6 +1488,9 @@ class Identifier:
         d_drift = self._last_delta[2].reshape(lin.drift.shape)
         new = _State(coeffs=lin.coeffs + d_c, params=lin.params + d_par, amplitude=amplitude,
                      drift=lin.drift + d_drift)
+        # what the noise's Gauss–Markov parts took of each channel (the slips' detector reads imu_ax with it)
+        self._last_coloured = (None if self.drift is None or self.drift.coloured is None
+                               else self.drift.coloured_at_samples(new.drift))
         new.coeffs = self._transport(new.coeffs, lin.params, new.params)
         # the lag is a time constant: it stays ≥ 0
         new.params[sm.I_LAG] = max(new.params[sm.I_LAG], 0.0)
@@ -1478,6 +1513,23 @@ class Identifier:
         logger.debug("drift rates (γ): %s", ", ".join(f"{c} {q:.3g} ({g:.1f})" for c, q, g, o_ in
                                                      zip(BIAS_CHANNELS, rates, gamma, on, strict=True) if o_))
         return bool(np.all(np.abs(rates[on] / old[on] - 1.0) < 0.03))
+
+    def _update_coloured(self, layout: Layout, zb, pairs: tuple[np.ndarray, np.ndarray], state: _State) -> bool:
+        """One update of the noise's Gauss–Markov parts from the last solve's posterior (as
+        :meth:`_update_rates`); returns whether every part's σ and τ moved by less than 3 %."""
+        cov = pair_covariance(layout, zb, *pairs)
+        mean = state.drift + self._last_delta[2].reshape(state.drift.shape)
+        old = self.drift.coloured.copy()
+        new, gamma = self.drift.coloured_update(mean, cov, 1.0 / self.base_weights, self.options.coloured_sd_range,
+                                                tau_max=self.options.coloured_tau_max)
+        self.drift.coloured = new
+        self._drift_Q = self.drift.precision()
+        self._coloured_fit = {"gamma": gamma, "updates": (self._coloured_fit or {}).get("updates", 0) + 1}
+        on = old[:, 0] > 0
+        logger.debug("coloured noise σ (white σ), τ (γ): %s", ", ".join(
+            f"{c} {sd * w:.3g} {tau:.3g} s ({g:.1f})" for c, (sd, tau), w, g, o_ in
+            zip(FIT_CHANNELS, new, self.base_weights, gamma, on, strict=True) if o_))
+        return bool(np.all(np.abs(new[on] / old[on] - 1.0) < 0.03))
 
     def _coloured_sigma(self, system, layout, basis, s_out, u_out, sigma, band_sigma, stats):
         """σ (unfiltered and per band) with what the noise's excess over the model adds (:mod:`.coloured`), and
@@ -1575,6 +1627,11 @@ class Identifier:
         w = self.weights[:, 0]
         ok = w > 0
         residual = np.where(ok, fit[1][:, 0] / np.where(ok, w, 1.0), np.nan)
+        coloured = getattr(self, "_last_coloured", None)
+        if coloured is not None:
+            # a slip is half a second of the advance's acceleration: within the Gauss–Markov part's reach, which
+            # took a third of it a round (three rounds read −4.0, −2.7, −1.9 mm of a −10.5 mm slip)
+            residual = residual + coloured[:, 0]
         jet, spacing = self.encoder_jet, self.options.encoder_spacing
         if spacing > SLIP_SPACING:
             # imu_ax reads the advance's acceleration: the residual a sharper advance would have left, whose
@@ -1876,18 +1933,21 @@ class Identifier:
             logger.warning("%s", m)
 
     def _amplitude_sweeps(self, neq: NormalEquations, layout: Layout, state: _State, system, d_c, d_bias,
-                          amplitudes: bool = True, rates: bool = False):
+                          amplitudes: bool = True, rates: bool = False, coloured: bool = False):
         """Empirical Bayes on one linearization: re-estimate the prior amplitudes (EM, up to
-        ``amplitude_sweeps``) and the drift rates (:meth:`.drift.DriftSteps.rate_update`, up to
-        ``drift_rate_sweeps``) from the posterior, refactorize, until both settle to 3 % or their sweeps run
-        out; ``amplitudes``, ``rates``: which of them. Returns the last system, step, amplitudes and the number of
-        sweeps."""
+        ``amplitude_sweeps``), the drift rates (:meth:`.drift.DriftSteps.rate_update`, up to
+        ``drift_rate_sweeps``) and the noise's Gauss–Markov parts (:meth:`.drift.DriftSteps.coloured_update`, up
+        to ``coloured_sweeps``) from the posterior, refactorize, until all settle to 3 % or their sweeps run
+        out; ``amplitudes``, ``rates``, ``coloured``: which of them. Returns the last system, step, amplitudes and
+        the number of sweeps."""
         o = self.options
         amplitude = state.amplitude
         amp_on = amplitudes and o.prior_amplitude is None
         rates_on = rates and self._estimate_rates
-        limit = max(o.amplitude_sweeps if amp_on else 0, o.drift_rate_sweeps if rates_on else 0)
-        pairs = self.drift.pairs(layout.extra0) if rates_on else None
+        coloured_on = coloured and self._estimate_coloured
+        limit = max(o.amplitude_sweeps if amp_on else 0, o.drift_rate_sweeps if rates_on else 0,
+                    o.coloured_sweeps if coloured_on else 0)
+        pairs = self.drift.pairs(layout.extra0) if rates_on or coloured_on else None
         self._rate_previous = None
         sweeps = 0
         while sweeps < limit:
@@ -1901,6 +1961,8 @@ class Identifier:
                 amplitude = new_amp
             if rates_on and sweeps < o.drift_rate_sweeps:
                 settled = self._update_rates(layout, zb, pairs, state) and settled
+            if coloured_on and sweeps < o.coloured_sweeps:
+                settled = self._update_coloured(layout, zb, pairs, state) and settled
             sweeps += 1
             t0 = time.perf_counter()
             system, d_c, d_bias = self._solve(neq, layout, state, amplitude)
@@ -1979,6 +2041,15 @@ class Identifier:
                    "unit": sm.UNITS[name], "estimated": bool(self.sensor_prior.free[i]),
                    "prior_sigma": float(self.sensor_prior.sigma[i])}
             for i, name in enumerate(sm.NAMES) if not name.startswith("bias_")}
+        if self.drift is not None and self.drift.coloured is not None:
+            fit = self._coloured_fit
+            stats["coloured_noise"] = {
+                c: {"sigma": float(self.drift.coloured[i, 0]), "tau": float(self.drift.coloured[i, 1]),
+                    "sigma_white": float(self.drift.coloured[i, 0] * self.base_weights[i]),
+                    "determined_steps": float(fit["gamma"][i]) if fit else 0.0,
+                    "estimated": bool(fit is not None and self.drift.coloured[i, 0] > 0),
+                    "rms": float(np.sqrt(np.mean(state.drift[:, N_DRIFT + i] ** 2))) if state.drift.size else 0.0}
+                for i, c in enumerate(FIT_CHANNELS)}
         drifts = self.drift is not None and state.drift.size
         carry = {"t": np.asarray(self.meas.t, dtype=float), "drift": state.drift.copy() if drifts else None,
                  "drift_step": self.drift.step if drifts else None, "params": state.params.copy(),

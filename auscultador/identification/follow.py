@@ -103,7 +103,7 @@ def window_prior(carry: dict, t_a: float) -> sm.SensorPrior:
     mean = p.copy()
     k = int(np.clip(np.searchsorted(carry["t"], t_a), 0, len(carry["t"]) - 1))
     if carry["drift"] is not None:
-        mean[sm.I_BIAS] += carry["drift"][carry["drift_step"][k]]
+        mean[sm.I_BIAS] += carry["drift"][carry["drift_step"][k], :len(sm.I_BIAS)]
     sigma = np.where(free, np.maximum(sd, 1e-9), 0.0)
     run = (window_start(carry, t_a) - carry["s_g2"][0]) / p[sm.I_ENC_SCALE]      # the encoder's run since
     mean[sm.I_ENC_OFFSET] = 0.0

@@ -178,6 +178,19 @@ class IdentificationOptions:
         (read 0.9935 for 0.9959, cross level 0.041 -> 0.34 mm); ``"auto"`` keeps both (0.0075; 0.041) for +26 % on a 500
         m run with 3 sweeps, but at 0.7 m/s it left the worn-encoder world unconverged (cross level 0.036 against 0.023
         mm) and gained nothing on its bias_drift world: not yet the default (benchmarks/README).
+    coloured_states, coloured_step_time, coloured_start, coloured_sd_range, coloured_sweeps, coloured_tau_max,
+    coloured_iterations
+        Carry each channel's noise beyond white as a first-order Gauss–Markov part, one unknown per drift step and
+        channel with its chain's prior (:mod:`.drift`): the fit weights the data by the noise they have, not by
+        white noise (generalized least squares in the band). While the vehicle moves the drift steps are then at
+        most ``coloured_step_time`` s long. The parts start at ``coloured_start`` (standard deviation in the
+        vehicle file's white σ, correlation time in s; small, so that the first step and the encoder's test
+        after it see white noise, as the vehicle file says) and are estimated from the data (empirical Bayes,
+        pooled over the channels: :meth:`.drift.DriftSteps.coloured_update`) on the linearizations of
+        ``coloured_iterations`` iterations from ``drift_rate_iteration`` on, up to ``coloured_sweeps``
+        refactorizations each, the standard deviation within ``coloured_sd_range`` (white σ) and the correlation
+        time below ``coloured_tau_max`` s. White noise takes them down to a few % of the white σ, where they hold
+        nothing.
     condense_rest
         Condense the samples at rest (:mod:`.rest`): consecutive samples of a standstill, within one drift step
         and one second, become one node of the problem (one slip state, one weighted-mean sensor row per
@@ -310,6 +323,13 @@ class IdentificationOptions:
     drift_rate_iteration: int = 1
     drift_rate_max: float = 5.0
     drift_rate_sweeps: int = 8
+    coloured_states: bool = True
+    coloured_step_time: float = 0.1
+    coloured_start: tuple[float, float] = (0.1, 0.3)
+    coloured_sd_range: tuple[float, float] = (0.02, 1.5)
+    coloured_sweeps: int = 2
+    coloured_tau_max: float = 1.0
+    coloured_iterations: int = 3
     condense_rest: bool = True
     band_sigma_draws: int = 100
     coloured_sigma_draws: int = 60
