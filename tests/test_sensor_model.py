@@ -316,7 +316,7 @@ def test_coloured_prior_is_the_gauss_markov_step_means():
     advance = np.where(t < 2, 0.0, 0.7 * (t - 2))                # 2 s at rest, then 0.7 m/s
     d = DriftSteps(t, advance, np.zeros(7), spacing=0.25, time_max=2.0, moving_time=0.1,
                    coloured=np.column_stack([np.ones(8), np.full(8, 0.3)]))
-    assert d.duration[0] == pytest.approx(2.0, abs=0.02) and np.all(d.duration[1:-1] <= 0.11 + 1e-9)
+    assert d.duration[0] == pytest.approx(2.0, abs=0.02) and np.all(np.abs(d.duration[1:-1] - 0.1) < 1e-9)
     assert d.n_columns == 15 and d.n_unknowns == 15 * d.m
     tau = 0.3
     diag, off = coloured_precision(d.duration, tau)

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sps
+from scipy.optimize import minimize_scalar
 
 from .sensor_model import BIAS_CHANNELS, BIAS_OF_CHANNEL, CHANNELS
 
@@ -43,6 +44,11 @@ MOVED = 1e-3
 #: (:class:`DriftSteps`' rates), and there it trades with the track's own long waves and the encoder's scale.
 TAU_MIN_STEPS = 1.0
 TAU_MAX = 1.0
+#: The fewest steps (while moving) whose Gauss–Markov parts the data may set: a shorter record cannot tell a
+#: part correlated over tenths of a second from the track's own waves (the parts stay where they start, small).
+#: On 3 m records the pooled estimate moved with which samples a failed nominal run left out, and the estimate
+#: with it by up to 0.5 σ.
+COLOURED_MIN_STEPS = 200
 #: The correlation times the update's profile likelihood is searched over, per decade.
 TAU_GRID_PER_DECADE = 12
 #: The rates' weak hyperprior: as many increments at the vehicle file's rate, added to those the data determine.
@@ -91,6 +97,9 @@ class DriftSteps:
         moving_time = time_max if moving_time is None else min(moving_time, time_max)
         step = np.zeros(len(t), dtype=np.int64)
         j, s0, t0 = 0, advance[0], t[0]
+        # times compared to a µs: a step of exactly n samples is n samples however the clock's roundoff falls
+        # (a record read as SI and through a logger's map, equal to 1e-12, had steps of 10 and 11 samples)
+        time_max, moving_time = time_max - 1e-6, moving_time - 1e-6
         for k in range(len(t)):
             moved = abs(advance[k] - s0)
             if moved >= spacing or t[k] - t0 >= time_max or (t[k] - t0 >= moving_time and moved > MOVED):
@@ -321,7 +330,7 @@ class DriftSteps:
 
         The correlation time is the EM step's: the expected complete-data likelihood of the steps' chains,
         the variance profiled out, maximized over a grid of τ (:data:`TAU_GRID_PER_DECADE`, within
-        [:data:`TAU_MIN_STEPS` mean steps, :data:`TAU_MAX`]) refined by a parabola. The variance, at that τ, is
+        [:data:`TAU_MIN_STEPS` mean steps, ``tau_max``]), then within the best point's bracket. The variance, at that τ, is
         MacKay's fixed point r² = Σ μᵀΛ₁μ/w² / Σ γ, γ = m − tr(Λ₁ Σ)/(r² w²) per channel (Λ₁ the chain's
         precision at unit variance, μ and Σ the posterior's mean and covariance, w the channel's white σ): EM's
         fixed point, reached in a few updates where the data hold little.
@@ -382,13 +391,13 @@ class DriftSteps:
         i = int(np.argmin(objs))
         tau = float(grid[i])
         if 0 < i < len(grid) - 1:
-            # the parabola through the grid's best and its neighbours, in log τ (the grid's steps are 20 %:
-            # an update that stays on them swings between two)
-            y0, y1, y2 = objs[i - 1:i + 2]
-            curv = y0 - 2.0 * y1 + y2
-            if curv > 0:
-                h = np.log(grid[1] / grid[0])
-                tau = float(grid[i] * np.exp(0.5 * h * (y0 - y2) / curv))
+            # the minimum itself within the grid's bracket (Brent's, in log τ): a parabola through three grid
+            # points moved by a percent when the best point changed from one to its neighbour, and a record read
+            # in two ways (SI and through a logger's map, equal to 1e-9) gave estimates 0.7 % of their RMS apart
+            found = minimize_scalar(lambda x: objective(float(np.exp(x))), method="bounded",
+                                    bounds=(np.log(grid[i - 1]), np.log(grid[i + 1])),
+                                    options={"xatol": 1e-6})
+            tau = float(np.exp(found.x))
         r2 = float(np.median([self.coloured[ch, 0] ** 2 / white[ch] ** 2 for ch, *_ in stats]))
         mp, tr, _ = sums(tau)
         g = np.clip(m - tr / r2, 1e-3 * m, m)

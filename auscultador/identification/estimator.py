@@ -54,7 +54,7 @@ from ..vehicle.parameters import SENSOR_NAMES, VehicleParameters
 from . import coloured
 from . import sensor_model as sm
 from .banded import BorderedBandedSystem
-from .drift import N_DRIFT, DriftSteps
+from .drift import COLOURED_MIN_STEPS, N_DRIFT, DriftSteps
 from .frontal import FrontalEquations
 from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, linearizer_for
 from .marks import Marks
@@ -1068,8 +1068,9 @@ class Identifier:
         self._elimination = None
         self._estimate_rates = (o.drift_rates in ("data", "auto") and self.drift is not None and self.drift.m > 1
                                 and o.drift_rate_sweeps > 0 and not self._eliminate)
-        self._estimate_coloured = (self.drift is not None and self.drift.coloured is not None and self.drift.m > 2
-                                   and o.coloured_sweeps > 0 and not self._eliminate)
+        self._estimate_coloured = (self.drift is not None and self.drift.coloured is not None
+                                   and self.drift.m >= COLOURED_MIN_STEPS and o.coloured_sweeps > 0
+                                   and not self._eliminate)
         self._coloured_fit: dict | None = None
         if o.drift_rates in ("data", "auto") and self.drift is not None and self._eliminate:
             logger.info("the banded solver with standstills eliminated keeps the vehicle file's drift rates "
