@@ -104,11 +104,10 @@ def test_standstill_unknowns_and_band_do_not_grow_with_its_length(standstill, co
     banded3, banded6 = (_identify(f, vehicle, solver="banded") for f in (standstill, longer))
     b3, b6 = banded3.stats["iterations"][-1]["bandwidth"], banded6.stats["iterations"][-1]["bandwidth"]
     assert b6 <= b3 + 8, (b3, b6)
-    # the banded solver with the standstills eliminated keeps the file's drift rates and the noise's
-    # Gauss–Markov parts where they start: compared with the frontal one on those
+    # the banded solver with the standstills eliminated keeps the file's drift rates: compared with the frontal
+    # one on those
     assert not any(r["estimated"] for r in banded3.stats["bias_drift_rate"].values())
-    assert not any(r["estimated"] for r in banded3.stats["coloured_noise"].values())
-    frontal = _identify(standstill, vehicle, drift_rates="file", coloured_sweeps=0)
+    frontal = _identify(standstill, vehicle, drift_rates="file")
     # the two solvers' roundoff through three Gauss-Newton steps, not the elimination (uncondensed their first
     # steps differ by 6e-6 on this run too; their estimates here by 0.011 σ at most)
     assert np.all(np.abs(banded3.irregularities - frontal.irregularities) < 0.03 * frontal.sigma)

@@ -1051,10 +1051,16 @@ class Identifier:
                 on = self.present.any(axis=0) & self._noise_given
                 coloured = np.column_stack([np.where(on, o.coloured_start[0] * white, 0.0),
                                             np.full(len(white), float(o.coloured_start[1]))])
-            if np.any(rates > 0) or coloured is not None:
+            if coloured is not None:
                 self.drift = DriftSteps(self.meas.t, self.profile[:, 0], rates, o.drift_spacing, o.drift_time_max,
-                                        moving_time=o.coloured_step_time if coloured is not None else None,
-                                        coloured=coloured)
+                                        moving_time=o.coloured_step_time, coloured=coloured)
+                if self.drift.m < COLOURED_MIN_STEPS:
+                    # too short a record to tell the parts from the track (COLOURED_MIN_STEPS): white noise,
+                    # and the drift's own steps
+                    coloured = self.drift = None
+            if self.drift is None and np.any(rates > 0):
+                self.drift = DriftSteps(self.meas.t, self.profile[:, 0], rates, o.drift_spacing, o.drift_time_max)
+            if self.drift is not None:
                 self._drift_Q = self.drift.precision()
         # the file's rates: the floor of the rates estimated from the data (_amplitude_sweeps)
         self._drift_floor = None if self.drift is None else self.drift.rates.copy()
