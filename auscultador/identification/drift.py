@@ -330,8 +330,8 @@ class DriftSteps:
 
         The correlation time is the EM step's: the expected complete-data likelihood of the steps' chains,
         the variance profiled out, maximized over a grid of τ (:data:`TAU_GRID_PER_DECADE`, within
-        [:data:`TAU_MIN_STEPS` mean steps, ``tau_max``]), then within the best point's bracket. The variance, at that τ, is
-        MacKay's fixed point r² = Σ μᵀΛ₁μ/w² / Σ γ, γ = m − tr(Λ₁ Σ)/(r² w²) per channel (Λ₁ the chain's
+        [:data:`TAU_MIN_STEPS` mean steps, ``tau_max``]), then within the best point's bracket. The variance, at
+        that τ, is MacKay's fixed point r² = Σ μᵀΛ₁μ/w² / Σ γ, γ = m − tr(Λ₁ Σ)/(r² w²) per channel (Λ₁ the chain's
         precision at unit variance, μ and Σ the posterior's mean and covariance, w the channel's white σ): EM's
         fixed point, reached in a few updates where the data hold little.
 
