@@ -39,7 +39,7 @@ N_COLOURED = len(CHANNELS)
 #: A step's advance above which the vehicle counts as moving in it (m): a step that moves is cut at
 #: ``moving_time``, one at rest only at ``time_max`` (a standstill's groups, :mod:`.rest`, stay long).
 MOVED = 1e-3
-#: The Gauss–Markov part's correlation time may go no lower than this many steps' mean duration (below it a
+#: The Gauss–Markov part's correlation time may go no lower than this many steps' median duration (below it a
 #: step's mean holds nothing of it) and no higher than :data:`TAU_MAX`, s: a slower part is the random walk's
 #: (:class:`DriftSteps`' rates), and there it trades with the track's own long waves and the encoder's scale.
 TAU_MIN_STEPS = 1.0
@@ -162,17 +162,6 @@ class DriftSteps:
         if self.coloured is None or drift.shape[1] <= N_DRIFT:
             return np.zeros((len(self.step), len(BIAS_OF_CHANNEL)))
         return drift[self.step][:, N_DRIFT:N_DRIFT + N_COLOURED]
-
-    def with_coloured(self, coloured: np.ndarray | None, drift: np.ndarray) -> np.ndarray:
-        """Carry (or stop carrying, ``None``) the Gauss–Markov columns; returns the steps' values ``drift``
-        with the columns added (at zero) or taken away."""
-        had = self.coloured is not None
-        self.coloured = None if coloured is None else np.array(coloured, dtype=float).reshape(N_COLOURED, 2)
-        if self.coloured is not None and not had:
-            return np.hstack([drift[:, :N_DRIFT], np.zeros((self.m, N_COLOURED))])
-        if self.coloured is None:
-            return drift[:, :N_DRIFT].copy()
-        return drift
 
     def precision(self) -> sps.csr_matrix:
         """The prior precision over the unknowns (step-major): the random walks' with the first step pinned at
@@ -330,7 +319,7 @@ class DriftSteps:
 
         The correlation time is the EM step's: the expected complete-data likelihood of the steps' chains,
         the variance profiled out, maximized over a grid of τ (:data:`TAU_GRID_PER_DECADE`, within
-        [:data:`TAU_MIN_STEPS` mean steps, ``tau_max``]), then within the best point's bracket. The variance, at
+        [:data:`TAU_MIN_STEPS` median steps, ``tau_max``]), then within the best point's bracket. The variance, at
         that τ, is MacKay's fixed point r² = Σ μᵀΛ₁μ/w² / Σ γ, γ = m − tr(Λ₁ Σ)/(r² w²) per channel (Λ₁ the chain's
         precision at unit variance, μ and Σ the posterior's mean and covariance, w the channel's white σ): EM's
         fixed point, reached in a few updates where the data hold little.
@@ -371,7 +360,7 @@ class DriftSteps:
                 stats.append((int(ch), mu * mu, mu[:-1] * mu[1:], var, cn))
         if not stats:
             return out, gamma
-        lo_tau = max(TAU_MIN_STEPS * float(np.mean(self.duration)), 1e-3)
+        lo_tau = max(TAU_MIN_STEPS * float(np.median(self.duration)), 1e-3)     # a standstill's long steps aside
         n_grid = max(int(np.ceil(np.log10(tau_max / lo_tau) * TAU_GRID_PER_DECADE)), 2)
         grid = np.geomspace(lo_tau, max(tau_max, 1.01 * lo_tau), n_grid)
 
