@@ -139,15 +139,15 @@ def record(tmp_path_factory, vehicle):
     return {"meas": meas, "design": root / "design", "root": root}
 
 
-def _logger(source, grow):
+def _logger(source, grow, pause: float = 0.2):
     """A thread that writes ``source``'s lines to ``grow`` at about the real rate (100 rows, 1 s of record, per
-    0.8 s), the header and a row first (started by the caller)."""
+    4 ``pause`` s: 0.8 s), the header and a row first (started by the caller)."""
     lines = source.read_bytes().splitlines(keepends=True)
     grow.write_bytes(b"".join(lines[:2]))
 
     def write():
         for k in range(2, len(lines), 25):
-            time.sleep(0.2)
+            time.sleep(pause)
             with open(grow, "ab") as f:
                 f.write(b"".join(lines[k:k + 25]))
 
@@ -215,7 +215,9 @@ def test_follow_with_marks_passes_each_window_the_marks_within_it(record, tmp_pa
     marks = tmp_path / "marks.csv"
     marks.write_text("encoder,s,sigma\n" + "".join(f"{r:.6f},{0.5 + r:.6f},0.003\n"
                                                     for r in np.interp([1.5, 3.0, 4.2], meas.t, reads)))
-    logger = _logger(record["meas"], tmp_path / "growing.csv")
+    # (at half the real rate: on the CI machine, its other worker busy, the first update, a prefix, once took the
+    # whole 3.6 s of the record's writing, and no window was left to estimate)
+    logger = _logger(record["meas"], tmp_path / "growing.csv", pause=0.4)
     logger.start()
     code = _cli(["identify", "--follow", "--measurements", tmp_path / "growing.csv", "--track", record["design"],
                  "--start", "0.5", "--out", tmp_path / "est.csv", "--lag", "0.3", "--every", "0.6", "--idle", "5",
