@@ -1236,7 +1236,9 @@ class Identifier:
             if rates_now:
                 self.drift.rates = o.drift_rate_max * self._drift_floor
                 self._drift_Q = self.drift.precision()
-            # the noise's Gauss–Markov parts once, with the rates (and for the same reason)
+            # the noise's Gauss–Markov parts from the rates' iteration on (for the same reason), on each of
+            # coloured_iterations linearizations: what the first estimate's misfit holds is not all noise (1.8:120:3
+            # `all` read 0.92 × white and 0.73 s from it alone, 0.54 and 0.38 s over three; truth 0.5 and 0.3 s)
             coloured_now = self._estimate_coloured and it >= o.drift_rate_iteration and (
                 self._coloured_fit is None or it <= o.drift_rate_iteration + o.coloured_iterations - 1)
             system, d_c, d_par = self._solve(neq, layout, state, amplitude)
