@@ -38,7 +38,7 @@ def coloured(tmp_path_factory, vehicle):
             g[k] = phi * g[k - 1] + e[k]
         parts[c] = g
     meas, folder, _, _ = simulated_record(root, vehicle, design, irr, profile, biases=parts)
-    opts = IdentificationOptions(verbose=False, band_sigma_draws=0, coloured_sigma_draws=0)
+    opts = IdentificationOptions(verbose=False, band_sigma_draws=0, coloured_sigma_draws=0, coloured_states=True)
     return identify(meas, folder, start=0.5, vehicle=vehicle, options=opts)
 
 

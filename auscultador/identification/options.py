@@ -190,7 +190,10 @@ class IdentificationOptions:
         ``coloured_iterations`` iterations from ``drift_rate_iteration`` on, up to ``coloured_sweeps``
         refactorizations each, the standard deviation within ``coloured_sd_range`` (white σ) and the correlation
         time below ``coloured_tau_max`` s. White noise takes them down to a few % of the white σ, where they hold
-        nothing.
+        nothing. Off by default: on the world benchmark they bring σ to its error (err/σ 0.5–0.6 → 0.9 at
+        1.8 m/s) and cross level from 0.045 to 0.025 mm on 1.2:80:2 `all`, but 1.8:120:3 `all` lost (0.090 → 0.155
+        mm through the encoder's scale), and a 200 m run takes 1.5 × the time and 1.8 × the peak memory
+        (benchmarks/README, eighteenth session).
     condense_rest
         Condense the samples at rest (:mod:`.rest`): consecutive samples of a standstill, within one drift step
         and one second, become one node of the problem (one slip state, one weighted-mean sensor row per
@@ -323,7 +326,7 @@ class IdentificationOptions:
     drift_rate_iteration: int = 1
     drift_rate_max: float = 5.0
     drift_rate_sweeps: int = 8
-    coloured_states: bool = True
+    coloured_states: bool = False
     coloured_step_time: float = 0.1
     coloured_start: tuple[float, float] = (0.1, 0.3)
     coloured_sd_range: tuple[float, float] = (0.02, 1.5)
