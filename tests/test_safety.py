@@ -270,6 +270,54 @@ def test_interrupted_write_leaves_old_file_and_no_temp(tmp_path):
     assert out.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["run.csv"]
 
 
+def test_table_and_sidecar_are_written_together(tmp_path):
+    """A signal after the table's temporary file is complete but before the sidecar's leaves both old and no
+    temporary; without one both are new; a SIGTERM that lands during the renames is delivered after them."""
+    import os
+    import signal
+
+    from auscultador.io.outputs import (
+        Terminated,
+        install_termination_handler,
+        restore_termination_handler,
+        written_together,
+    )
+
+    table, side = tmp_path / "run.csv", tmp_path / "run.csv.json"
+    table.write_text("old")
+    side.write_text("old side")
+    previous = install_termination_handler()
+    try:
+        with pytest.raises(Terminated):
+            with written_together():
+                atomic_write_text(table, "new")
+                os.kill(os.getpid(), signal.SIGTERM)  # the handler raises here, before the sidecar
+                atomic_write_text(side, "new side")
+        assert table.read_text() == "old" and side.read_text() == "old side"
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv", "run.csv.json"]
+
+        real_replace = os.replace
+        calls = []
+
+        def replace(a, b):
+            if not calls:
+                os.kill(os.getpid(), signal.SIGTERM)  # held off until both renames are done
+            calls.append(b)
+            real_replace(a, b)
+
+        with pytest.raises(Terminated):
+            with pytest.MonkeyPatch.context() as mp:
+                mp.setattr(os, "replace", replace)
+                with written_together():
+                    atomic_write_text(table, "new")
+                    atomic_write_text(side, "new side")
+        assert len(calls) == 2
+        assert table.read_text() == "new" and side.read_text() == "new side"
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv", "run.csv.json"]
+    finally:
+        restore_termination_handler(previous)
+
+
 def test_size_limit(monkeypatch):
     with pytest.raises(InputError, match="would write ~71.4 GB"):
         check_size(71.4e9, "run.csv")

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 from scipy.fft import irfft, next_fast_len, rfft
 
+from ..io.outputs import written_together
 from ..io.track_files import IRREGULARITY_NAMES, atomic_write_text
 from ..simulation.results import read_csv_columns
 
@@ -115,10 +116,11 @@ class IdentificationResult:
         estimated row, 0 on a section not estimated (:attr:`valid`)."""
         from ..io.sidecar import write_sidecar
 
-        _write_table(path, self.s, np.column_stack([self.irregularities, self.valid.astype(float)]),
-                     ESTIMATE_COLUMNS)
-        write_sidecar(path, estimate_column_info(ESTIMATE_COLUMNS), kind="identification estimate",
-                      extra={"stats": self.stats, "biases": self.biases}, **(provenance or {}))
+        with written_together():
+            _write_table(path, self.s, np.column_stack([self.irregularities, self.valid.astype(float)]),
+                         ESTIMATE_COLUMNS)
+            write_sidecar(path, estimate_column_info(ESTIMATE_COLUMNS), kind="identification estimate",
+                          extra={"stats": self.stats, "biases": self.biases}, **(provenance or {}))
         return Path(path)
 
     def sigma_to_csv(self, path: str | Path, provenance: dict | None = None) -> Path:
@@ -138,9 +140,11 @@ class IdentificationResult:
         if self.band_sigma:
             names = SIGMA_COLUMNS
             values = np.column_stack([self.sigma, *(self.band_sigma[b] for b in BANDS)])
-        _write_table(path, self.s, values, names)
-        write_sidecar(path, estimate_column_info(names, sigma=True),
-                      kind="posterior standard deviation of an identification estimate", **(provenance or {}))
+        with written_together():
+            _write_table(path, self.s, values, names)
+            write_sidecar(path, estimate_column_info(names, sigma=True),
+                          kind="posterior standard deviation of an identification estimate",
+                          **(provenance or {}))
         return Path(path)
 
     def columns(self) -> dict[str, np.ndarray]:

@@ -5,7 +5,9 @@ This module owns how the package opens files. :func:`read_input_text` reads an i
 file (a FIFO would block the command forever, a device could be endless). :func:`atomic_write` (and
 :func:`atomic_write_text`) write through a temporary file in the destination's folder and a rename, so a reader
 never sees half a file and an interrupted write (an exception, Ctrl-C, SIGTERM) leaves the old file intact and
-no temporary behind. A symlink is written through to its target; any other non-regular file (FIFO, device,
+no temporary behind. Inside :func:`written_together` a table and its sidecar are renamed into place together, at
+the end, with SIGTERM and SIGINT held off for the renames only: an interruption leaves both old or both new.
+A symlink is written through to its target; any other non-regular file (FIFO, device,
 socket, directory) is refused rather than replaced. New files get the usual permissions (``0666 & ~umask``,
 i.e. 0644), a replaced file keeps its own.
 
@@ -16,11 +18,12 @@ refuses an output estimated above a limit unless forced.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import stat
 import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 from ..errors import InputError
@@ -30,6 +33,9 @@ DEFAULT_SIZE_LIMIT = 2e9
 
 # Temporary files being written, removed on interruption even if the writer's frame never resumes.
 _PENDING: set[str] = set()
+
+# Inside written_together: the (temporary, target) renames held back until the group ends.
+_GROUP: list[list[tuple[str, Path]]] = []
 
 
 def _umask() -> int:
@@ -136,16 +142,58 @@ def atomic_write(path: str | Path, write: Callable[[Path], None], suffix: str = 
         mode = 0o666 & ~_umask()  # mkstemp makes 0600; give a new file the usual permissions
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=suffix)
     _PENDING.add(tmp)
+    held = False
     try:
         os.close(fd)
         write(Path(tmp))
         os.chmod(tmp, mode)
-        os.replace(tmp, target)
+        if _GROUP:
+            _GROUP[-1].append((tmp, target))
+            held = True
+        else:
+            os.replace(tmp, target)
     finally:
-        _PENDING.discard(tmp)
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
+        if not held:
+            _PENDING.discard(tmp)
+            if os.path.lexists(tmp):
+                os.unlink(tmp)
     return target
+
+
+@contextlib.contextmanager
+def written_together() -> Iterator[None]:
+    """Make the atomic writes inside the block one commit: each fills its temporary file as usual, and all are
+    renamed into place at the end, with SIGTERM and SIGINT held off during the renames (they are raised right
+    after, as :class:`Terminated` and ``KeyboardInterrupt``, by the handlers of
+    :func:`install_termination_handler`). An exception or signal inside the block leaves every destination as it was.
+
+    Used for a table and its sidecar, so that no interruption leaves a new table described by an old sidecar
+    (or none).
+    """
+    group: list[tuple[str, Path]] = []
+    _GROUP.append(group)
+    committed = False
+    try:
+        yield
+        _GROUP.pop()
+        # Held off by our own handlers (a process-wide signal mask would not do: any other thread can take the
+        # signal, and Python runs the handler in the main thread at its next instruction).
+        _HOLDING.append(len(_SIGNALLED))
+        try:
+            for tmp, target in group:
+                os.replace(tmp, target)
+            committed = True
+        finally:
+            first = _HOLDING.pop()
+        if not _HOLDING and len(_SIGNALLED) > first:
+            _raise_for(_SIGNALLED[first])
+    finally:
+        if _GROUP and _GROUP[-1] is group:
+            _GROUP.pop()
+        for tmp, _ in group:
+            _PENDING.discard(tmp)
+            if not committed and os.path.lexists(tmp):
+                os.unlink(tmp)
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:
@@ -175,20 +223,27 @@ class Terminated(BaseException):
 # callback raises there, but CasADi turns the exception into a failed residual; this record survives that.
 _SIGNALLED: list[int] = []
 
+# While non-empty, written_together is renaming: the handlers record a signal without raising (each entry is
+# len(_SIGNALLED) when the hold began).
+_HOLDING: list[int] = []
+
 
 def signalled() -> int | None:
     """The first SIGTERM or SIGINT received since :func:`install_termination_handler`, or ``None``."""
     return _SIGNALLED[0] if _SIGNALLED else None
 
 
-def raise_if_signalled() -> None:
-    """Raise :class:`Terminated` (SIGTERM) or ``KeyboardInterrupt`` (SIGINT) if one was received: called where
-    a failure may be a signal in disguise (an integration that failed), before writing what was computed."""
-    sig = signalled()
+def _raise_for(sig: int | None) -> None:
     if sig == signal.SIGTERM:
         raise Terminated()
     if sig == signal.SIGINT:
         raise KeyboardInterrupt()
+
+
+def raise_if_signalled() -> None:
+    """Raise :class:`Terminated` (SIGTERM) or ``KeyboardInterrupt`` (SIGINT) if one was received: called where
+    a failure may be a signal in disguise (an integration that failed), before writing what was computed."""
+    _raise_for(signalled())
 
 
 def install_termination_handler():
@@ -201,11 +256,13 @@ def install_termination_handler():
     """
     def on_term(signum, frame):  # noqa: ARG001
         _SIGNALLED.append(signum)
-        raise Terminated()
+        if not _HOLDING:
+            raise Terminated()
 
     def on_int(signum, frame):  # noqa: ARG001
         _SIGNALLED.append(signum)
-        raise KeyboardInterrupt()
+        if not _HOLDING:
+            raise KeyboardInterrupt()
 
     _SIGNALLED.clear()
     try:

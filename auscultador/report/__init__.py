@@ -132,7 +132,7 @@ def _errors(c: dict) -> dict:
 
 def _write_table(path: Path, rows: list[dict], info: dict, kind: str, extra: dict | None = None) -> Path:
     """A CSV of dict rows (text and numbers) and its sidecar."""
-    from ..io.outputs import atomic_write_text
+    from ..io.outputs import atomic_write_text, written_together
     from ..io.sidecar import write_sidecar
 
     names = list(info)
@@ -140,8 +140,9 @@ def _write_table(path: Path, rows: list[dict], info: dict, kind: str, extra: dic
     for r in rows:
         lines.append(",".join("" if r[k] is None else (f"{r[k]:.9g}" if isinstance(r[k], float) else str(r[k]))
                               for k in names))
-    atomic_write_text(path, "\n".join(lines) + "\n")
-    write_sidecar(path, info, kind=kind, extra=extra)
+    with written_together():
+        atomic_write_text(path, "\n".join(lines) + "\n")
+        write_sidecar(path, info, kind=kind, extra=extra)
     return path
 
 

@@ -116,13 +116,13 @@ def write_measurements(result, path, map=None, provenance: dict | None = None) -
         If the result has no sensor channels (call :func:`add_sensor_columns` first).
     """
     from ..io.columnfiles import write_csv
+    from ..io.outputs import written_together
     from ..io.sidecar import write_sidecar
     from .logmap import load_map, logger_columns
 
     lmap = load_map(map)
     channels = {name: result.extra[name] for name in SENSORS}
     cols = logger_columns(result.t, channels, lmap)
-    write_csv(path, cols, delimiter=lmap.delimiter)
     info = {}
     for c in ("t",) + SENSORS:
         m = lmap[c]
@@ -134,4 +134,7 @@ def write_measurements(result, path, map=None, provenance: dict | None = None) -
     prov = dict(provenance or {})
     if lmap.source is not None:
         prov.setdefault("inputs", {})["map"] = lmap.source
-    write_sidecar(path, info, kind="sensor record" if lmap.is_identity else "sensor record (logger map)", **prov)
+    with written_together():
+        write_csv(path, cols, delimiter=lmap.delimiter)
+        write_sidecar(path, info, kind="sensor record" if lmap.is_identity else "sensor record (logger map)",
+                      **prov)

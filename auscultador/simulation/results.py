@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..io.outputs import atomic_write, atomic_write_text
+from ..io.outputs import atomic_write, atomic_write_text, written_together
 from ..model.kinematics import Q_NAMES, S_NAMES
 from ..vehicle.parameters import SENSOR_DESCRIPTIONS, SENSOR_UNITS
 
@@ -158,10 +158,11 @@ class SimulationResult:
         buf = io.StringIO()
         buf.write(",".join(cols) + "\n")
         np.savetxt(buf, data, delimiter=",", fmt="%.15g")
-        atomic_write_text(path, buf.getvalue())
         stats = {k: v for k, v in self.stats.items() if isinstance(v, int | float | str)}
-        write_sidecar(path, self.column_info(), kind="simulation run", extra={"stats": stats},
-                      **(provenance or {}))
+        with written_together():
+            atomic_write_text(path, buf.getvalue())
+            write_sidecar(path, self.column_info(), kind="simulation run", extra={"stats": stats},
+                          **(provenance or {}))
         return Path(path)
 
     def to_mat(self, path: str | Path) -> Path:

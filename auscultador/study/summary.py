@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 
 from ..errors import InputError
-from ..io.outputs import atomic_write, atomic_write_text
+from ..io.outputs import atomic_write, atomic_write_text, written_together
 
 SUMMARY_CSV = "summary.csv"
 SUMMARY_PARQUET = "summary.parquet"
@@ -125,9 +125,10 @@ def write_summary(df, out: str | Path, axes: list[str]) -> tuple[Path, Path]:
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / SUMMARY_CSV, df.to_csv(index=False))
-    write_sidecar(out / SUMMARY_CSV, {c: describe_column(c, axes) for c in df.columns}, kind="study summary",
-                  options={"axes": list(axes)})
+    with written_together():
+        atomic_write_text(out / SUMMARY_CSV, df.to_csv(index=False))
+        write_sidecar(out / SUMMARY_CSV, {c: describe_column(c, axes) for c in df.columns},
+                      kind="study summary", options={"axes": list(axes)})
     atomic_write_text(out / AXES_FILE, json.dumps(list(axes)) + "\n")
     parquet = out / SUMMARY_PARQUET
     atomic_write(parquet, lambda tmp: df.to_parquet(tmp, index=False))
