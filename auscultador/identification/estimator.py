@@ -296,6 +296,8 @@ class Identifier:
             raise InputError(f"solver must be 'frontal' or 'banded', got {o.solver!r}")
         if o.encoder_test not in ("first", "settled"):
             raise InputError(f"encoder_test must be 'first' or 'settled', got {o.encoder_test!r}")
+        if o.amplitude_rule not in ("mackay", "em"):
+            raise InputError(f"amplitude_rule must be 'mackay' or 'em', got {o.amplitude_rule!r}")
         if o.encoder_columns not in ("design", "full"):
             raise InputError(f"encoder_columns must be 'design' or 'full', got {o.encoder_columns!r}")
         if o.delay_column not in ("design", "full"):
@@ -1965,7 +1967,8 @@ class Identifier:
             self.timing["uncertainty"] += time.perf_counter() - t0
             settled = True
             if amp_on and sweeps < o.amplitude_sweeps:
-                new_amp = em_amplitudes(layout, zb, self._Q, state.coeffs + d_c, amplitude)
+                new_amp = em_amplitudes(layout, zb, self._Q, state.coeffs + d_c, amplitude,
+                                        rule=o.amplitude_rule)
                 settled = bool(np.abs(new_amp / amplitude - 1).max() < 0.03) or sweeps + 1 == o.amplitude_sweeps
                 amplitude = new_amp
             if rates_on and sweeps < o.drift_rate_sweeps:

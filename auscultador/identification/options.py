@@ -240,6 +240,10 @@ class IdentificationOptions:
         Iterations that estimate the prior amplitudes (empirical Bayes: up to ``amplitude_sweeps`` EM updates
         on the iteration's linearization, each a refactorization); later ones keep them, so that Gauss–Newton
         converges on a fixed problem.
+    amplitude_rule
+        The amplitudes' update: ``"mackay"`` (MacKay's fixed point, α² = cᵀQc/γ) or ``"em"`` (α² = (cᵀQc +
+        tr(QΣ))/n). Same fixed point; EM gets only γ/n of the way there per sweep, and left gauge's amplitude
+        12 % short of it after its three (:func:`.posterior.em_amplitudes`).
     uncertainty
         Compute the posterior standard deviations.
     encoder_spacing
@@ -346,6 +350,7 @@ class IdentificationOptions:
     cost_tolerance: float = 5e-3
     amplitude_iterations: int = 1
     amplitude_sweeps: int = 3
+    amplitude_rule: str = "mackay"
     uncertainty: bool = True
     encoder_spacing: float = 0.2
     compiled: bool = True

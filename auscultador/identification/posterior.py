@@ -36,16 +36,36 @@ def _covariance(layout: Layout, zb):
     return zb
 
 
+#: Largest factor by which one MacKay update may change an amplitude (its fixed point is EM's; far from it, with
+#: few coefficients determined, q/γ can overshoot).
+MACKAY_MAX_FACTOR = 3.0
+
+
 def em_amplitudes(layout: Layout, zb, precisions: list[sps.spmatrix], coeffs: np.ndarray,
-                  amplitude: np.ndarray) -> np.ndarray:
-    """EM update of each channel's prior amplitude α (precision Q/α²): α² = (cᵀQc + tr(QΣ)) / n, clipped to
-    0.05 … 20, with ``coeffs`` (n, 4) the posterior mean and Σ from ``zb``."""
+                  amplitude: np.ndarray, rule: str = "em") -> np.ndarray:
+    """Empirical-Bayes update of each channel's prior amplitude α (precision Q/α²), clipped to 0.05 … 20, with
+    ``coeffs`` (n, 4) the posterior mean and Σ from ``zb``.
+
+    ``rule``: ``"em"``, α² = (cᵀQc + tr(QΣ)) / n; or ``"mackay"``, MacKay's fixed point α² = cᵀQc / γ with
+    γ = n − tr(QΣ)/α² the number of coefficients the data determine. Both have the evidence's maximum as their
+    fixed point, but EM moves by only γ/n of the way there per update: for gauge, whose short waves the data
+    hardly see (γ/n ≈ 0.4–0.55 on the benchmarks' runs), three EM updates from 1 left the amplitude at 1.79
+    against 2.03, where MacKay's is within 2 % after three (it is limited to a factor ``MACKAY_MAX_FACTOR`` per
+    update, and falls back to EM where γ is not positive)."""
     out = np.asarray(amplitude, dtype=float).copy()
     cov = _covariance(layout, zb)
+    n = layout.basis.n
     for c in range(N_CHANNELS):
         Q = precisions[c].tocoo()
         tr = float(np.sum(Q.data * cov(Q.row, Q.col, c)))
-        a2 = (coeffs[:, c] @ (precisions[c] @ coeffs[:, c]) + tr) / layout.basis.n
+        q = float(coeffs[:, c] @ (precisions[c] @ coeffs[:, c]))
+        a2 = (q + tr) / n
+        if rule == "mackay":
+            gamma = n - tr / max(out[c] ** 2, 1e-300)
+            if gamma > 0:
+                a2 = float(np.clip(q / gamma, out[c] ** 2 / MACKAY_MAX_FACTOR**2, out[c] ** 2 * MACKAY_MAX_FACTOR**2))
+        elif rule != "em":
+            raise ValueError(f"unknown amplitude rule {rule!r}")
         out[c] = float(np.clip(np.sqrt(max(a2, 0.0)), 0.05, 20.0))
     return out
 
