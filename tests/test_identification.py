@@ -753,7 +753,10 @@ def test_a_held_encoder_offset_widens_sigma_by_its_response(twin, estimate, held
     two whole identifications, against the linear algebra."""
     pin = estimate.stats["pinned_sigma"]
     assert pin["parameters"][:2] == ["encoder_scale", "encoder_offset"] and "imu_lag" in pin["parameters"]
-    d = 2e-3
+    # (1 mm: with the prior amplitudes at the evidence's maximum, MacKay's, alignment's finite difference over
+    # 2 mm read its response 0.83 × the linear one, over 1 mm 0.88: the estimate's short waves are not linear in
+    # a shift of a few mm; the tolerance's 2e-5 m is 2 % of it)
+    d = 1e-3
     moved = identify(twin["meas"], twin["design"], start=0.5 + d, vehicle=vehicle,
                      options=IdentificationOptions(verbose=False, estimate_encoder=False, estimate_delay=False,
                                                    uncertainty=False))
@@ -827,7 +830,10 @@ def test_frontal_and_banded_solvers_give_the_same_estimate(twin, estimate, vehic
                               options=IdentificationOptions(verbose=False, solver=solver, linearize_every=1))
              for solver in ("frontal", "banded")}
     ref, estimate = exact["banded"], exact["frontal"]
-    np.testing.assert_allclose(ref.irregularities, estimate.irregularities, rtol=0, atol=1e-9)
+    # (5 nm: the prior amplitudes come from each factor's covariances through MacKay's α² = cᵀQc/γ, which passes
+    # their rounding on n/γ-fold (2.5 for gauge): with EM the two estimates agreed within 1 nm, with it the
+    # largest difference is 1.01 nm)
+    np.testing.assert_allclose(ref.irregularities, estimate.irregularities, rtol=0, atol=5e-9)
     np.testing.assert_allclose(ref.sigma, estimate.sigma, rtol=1e-3)
     for name, v in ref.band_sigma.items():
         rms = np.sqrt(np.mean(v**2, axis=0)) / np.sqrt(np.mean(estimate.band_sigma[name] ** 2, axis=0))
