@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import logging
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -819,56 +820,42 @@ class Identifier:
             neq = FrontalEquations(layout, clock)
         lin_time = 0.0
         grouped, factors = [], []
-        for lo, hi in _sections(n, SECTION):
+        sections = list(_sections(n, SECTION))
+
+        # the next section linearized on a worker (one thread) while this one's blocks are made and added: those
+        # are one BLAS thread of products, which left the second core idle (compiled Jacobians only: CasADi's
+        # virtual machine is not shared across threads)
+        ahead = getattr(lin_f, "threads", 1) > 1 and len(sections) > 1
+
+        def linearize(k: int):
             # one node more than the section: its last block's slip dynamics reach into the next one
-            rows = slice(lo, min(hi + 1, n))
-            t1 = time.perf_counter()
-            lin = lin_f(model, _ResultRows(res, groups.rep[rows] if groups.condensed else rows),
-                        every=o.linearize_every, spacing=o.linearize_spacing)
-            lin_time += time.perf_counter() - t1
-            lin, dG_enc = self._encoder_frame(lin, state)
-            enc_H = np.matmul(lin.Ha, adv[rows]) + np.matmul(lin.HG * kappa_scale, dG_enc)
-            enc_F = (np.einsum("na,nab->nb", lin.Fa, adv[rows])
-                     + np.einsum("ng,ngb->nb", lin.FG * kappa_scale, dG_enc))
-            if o.encoder_columns == "design":
-                enc_H, enc_F = self._design_encoder_columns(rows, n, enc_H, enc_F)
-            lag_rows = None
-            if lag is not None:
-                # the inclinometer's rows through its lag: the coefficients' by the taps' contacts
-                # (sample_blocks), the encoder's (a border column, made section by section) by its own past
-                taps, h, s_enc, node_enc = lag
-                tap_samples = taps[rows]
-                lag_rows = (s_enc[tap_samples], h, tap_samples)
-                node_enc[rows] = enc_H[:, sm.INC]
-                enc_H = enc_H.copy()
-                enc_H[:, sm.INC] = np.einsum("k,nkb->nb", h, node_enc[groups.node[tap_samples]])
-            border_H = J_params[rows].copy()
-            border_H[:, :, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = sm.map_motion_rows(enc_H, state.params)
-            if not self.sensor_prior.free[sm.I_IMU_LAG]:
-                # held: its column (the readings' rate, large where the slip relaxes) would only add rounding
-                # to the border against its stiff prior (a 3 m twin's last steps stalled at 4e-5 m)
-                border_H[:, :, sm.I_IMU_LAG] = 0.0
-            border_F = np.zeros((len(lin.contacts), sm.N_PARAMETERS))
-            border_F[:, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = enc_F
-            lin = replace(lin, Hz=sm.map_motion_rows(lin.Hz, state.params),
-                          HG=sm.map_motion_rows(lin.HG, state.params))
-            # only a section that holds a group needs the groups' dynamics (a node of one sample is a sample)
-            dynamics = (group_dynamics(lin.Fz, groups.count[rows], dt, o.process_sigma)
-                        if groups.condensed and groups.count[lo:hi].max() > 1 else None)
-            blocks = sample_blocks(layout, lin, residual[rows], weights[rows], border_H, border_F, dt,
-                                   o.process_sigma, None if extra_cols is None else extra_cols[rows],
-                                   None if extra_H is None else extra_H[rows], first=lo, dynamics=dynamics,
-                                   lag=lag_rows)
-            if dynamics is not None:
-                mine = dynamics.grouped < hi - lo
-                grouped.append(lo + dynamics.grouped[mine])
-                factors.append(group_sensor_factor(lin.Hz, weights[rows], dynamics)[mine])
-            if hi < n:                  # the extra node's block belongs to the next section
-                blocks = Blocks(J=blocks.J[:-1], r=blocks.r[:-1], cols=blocks.cols[:-1])
-            sensor.append(lo, hi, blocks)
-            if o.solver == "frontal":
-                neq.add(blocks)
-            del lin, blocks
+            lo_, hi_ = sections[k]
+            rows_ = slice(lo_, min(hi_ + 1, n))
+            return lin_f(model, _ResultRows(res, groups.rep[rows_] if groups.condensed else rows_),
+                         every=o.linearize_every, spacing=o.linearize_spacing, threads=1 if ahead else None)
+
+        pool = ThreadPoolExecutor(max_workers=1) if ahead else None
+        pending = pool.submit(linearize, 0) if ahead else None
+        try:
+            for k, (lo, hi) in enumerate(sections):
+                rows = slice(lo, min(hi + 1, n))
+                t1 = time.perf_counter()
+                if ahead:
+                    lin = pending.result()
+                    pending = pool.submit(linearize, k + 1) if k + 1 < len(sections) else None
+                else:
+                    lin = linearize(k)
+                # (ahead: only the time this thread waited for it)
+                lin_time += time.perf_counter() - t1
+                self._section_blocks(layout, lin, state, rows, lo, hi, n, adv, kappa_scale, lag, groups,
+                                     J_params, residual, weights, extra_cols, extra_H, dt, sensor,
+                                     neq if o.solver == "frontal" else None, grouped, factors)
+                del lin
+        finally:
+            if pool is not None:
+                if pending is not None:
+                    pending.cancel()
+                pool.shutdown(wait=True)
         self.timing["linearize"] += lin_time
         self.timing["assemble"] += time.perf_counter() - t0 - lin_time
         node_rows = NodeRows(weights, np.concatenate(grouped) if grouped else np.zeros(0, dtype=np.int64),
@@ -928,6 +915,56 @@ class Identifier:
             J, r = self._mark_rows(state)
             neq.add_corner_rows(J, r)
         return neq, sensor, node_rows
+
+    def _section_blocks(self, layout: Layout, lin, state: _State, rows: slice, lo: int, hi: int, n: int, adv,
+                        kappa_scale, lag, groups: RestGroups, J_params, residual, weights, extra_cols, extra_H,
+                        dt: float, sensor: SensorBlocks, neq, grouped: list, factors: list) -> None:
+        """One section's residual blocks (:meth:`_assemble`), from its linearization ``lin``: the encoder's and
+        the border's columns, the blocks, kept in ``sensor`` and added to ``neq`` (the frontal equations, or
+        ``None``); the groups' rows appended to ``grouped`` and ``factors``."""
+        o = self.options
+        lin, dG_enc = self._encoder_frame(lin, state)
+        enc_H = np.matmul(lin.Ha, adv[rows]) + np.matmul(lin.HG * kappa_scale, dG_enc)
+        enc_F = (np.einsum("na,nab->nb", lin.Fa, adv[rows])
+                 + np.einsum("ng,ngb->nb", lin.FG * kappa_scale, dG_enc))
+        if o.encoder_columns == "design":
+            enc_H, enc_F = self._design_encoder_columns(rows, n, enc_H, enc_F)
+        lag_rows = None
+        if lag is not None:
+            # the inclinometer's rows through its lag: the coefficients' by the taps' contacts
+            # (sample_blocks), the encoder's (a border column, made section by section) by its own past
+            taps, h, s_enc, node_enc = lag
+            tap_samples = taps[rows]
+            lag_rows = (s_enc[tap_samples], h, tap_samples)
+            node_enc[rows] = enc_H[:, sm.INC]
+            enc_H = enc_H.copy()
+            enc_H[:, sm.INC] = np.einsum("k,nkb->nb", h, node_enc[groups.node[tap_samples]])
+        border_H = J_params[rows].copy()
+        border_H[:, :, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = sm.map_motion_rows(enc_H, state.params)
+        if not self.sensor_prior.free[sm.I_IMU_LAG]:
+            # held: its column (the readings' rate, large where the slip relaxes) would only add rounding
+            # to the border against its stiff prior (a 3 m twin's last steps stalled at 4e-5 m)
+            border_H[:, :, sm.I_IMU_LAG] = 0.0
+        border_F = np.zeros((len(lin.contacts), sm.N_PARAMETERS))
+        border_F[:, [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = enc_F
+        lin = replace(lin, Hz=sm.map_motion_rows(lin.Hz, state.params),
+                      HG=sm.map_motion_rows(lin.HG, state.params))
+        # only a section that holds a group needs the groups' dynamics (a node of one sample is a sample)
+        dynamics = (group_dynamics(lin.Fz, groups.count[rows], dt, o.process_sigma)
+                    if groups.condensed and groups.count[lo:hi].max() > 1 else None)
+        blocks = sample_blocks(layout, lin, residual[rows], weights[rows], border_H, border_F, dt,
+                               o.process_sigma, None if extra_cols is None else extra_cols[rows],
+                               None if extra_H is None else extra_H[rows], first=lo, dynamics=dynamics,
+                               lag=lag_rows)
+        if dynamics is not None:
+            mine = dynamics.grouped < hi - lo
+            grouped.append(lo + dynamics.grouped[mine])
+            factors.append(group_sensor_factor(lin.Hz, weights[rows], dynamics)[mine])
+        if hi < n:                  # the extra node's block belongs to the next section
+            blocks = Blocks(J=blocks.J[:-1], r=blocks.r[:-1], cols=blocks.cols[:-1])
+        sensor.append(lo, hi, blocks)
+        if neq is not None:
+            neq.add(blocks)
 
     def _design_encoder_columns(self, rows: slice, n: int, enc_H: np.ndarray, enc_F: np.ndarray):
         """The encoder's columns (sensor rows (k, 8, 2), slip rows (k, 2)) of the nodes ``rows`` as the first

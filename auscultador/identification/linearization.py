@@ -140,14 +140,16 @@ class Linearizer:
         # threads only around compiled code and numpy (CasADi's virtual machine is not shared across threads)
         self.threads = min(2, os.cpu_count() or 1) if self.lin.compiled and self.sens.compiled else 1
 
-    def __call__(self, model: VehicleModel, res, every: int = 1, spacing: float | None = None) -> Sensitivities:
+    def __call__(self, model: VehicleModel, res, every: int = 1, spacing: float | None = None,
+                 threads: int | None = None) -> Sensitivities:
         """Linearize ``model`` (the nominal track) about its run ``res``; chunked over samples.
 
         ``every`` > 1 evaluates the Jacobians (H_z, H_G, H_a, F_z, F_G, F_a) on every ``every``-th row of ``res``
         at most, on rows at most ``spacing`` m apart along the track where the vehicle moves faster (``None``:
         ``every`` alone), and on its last row, and interpolates them linearly in time between those rows; the
         nominal readings, the slip, the contacts and the irregularity jets stay exact at every row (see
-        :attr:`.options.IdentificationOptions.linearize_every`).
+        :attr:`.options.IdentificationOptions.linearize_every`). ``threads``: at most this many threads (default
+        :attr:`threads`).
         """
         if every < 1:
             raise ValueError(f"linearize every {every} samples: must be at least 1")
@@ -162,7 +164,8 @@ class Linearizer:
         # compiled Jacobians and numpy reductions on the anchors in threads (both release the GIL), so the two
         # cores share the work
         parts = [anchors[i:i + CHUNK] for i in range(0, len(anchors), CHUNK)]
-        with ThreadPoolExecutor(max_workers=max(1, min(self.threads, len(parts)))) as pool:
+        workers = self.threads if threads is None else min(self.threads, threads)
+        with ThreadPoolExecutor(max_workers=max(1, min(workers, len(parts)))) as pool:
             jac = list(pool.map(lambda rows: self._jacobians(res, rows, [a[rows] for a in args]), parts))
         jac = [np.concatenate(m, axis=0) for m in zip(*jac, strict=True)]
         if len(anchors) < n:
