@@ -150,11 +150,13 @@ class DriftSteps:
     def at_samples(self, drift: np.ndarray) -> np.ndarray:
         """(n, 8) what each fitted channel reads of the steps at each sample, from their values ``drift``
         (m, :attr:`n_columns`): its bias's drift, plus its Gauss–Markov part."""
-        out = np.zeros((len(self.step), len(BIAS_OF_CHANNEL)))
         rows = BIAS_OF_CHANNEL >= 0
-        out[:, rows] = drift[self.step][:, BIAS_OF_CHANNEL[rows]]
-        if self.coloured is not None:
-            out += drift[self.step][:, N_DRIFT:N_DRIFT + N_COLOURED]
+        # the steps' values gathered once per sample (an (n, columns) copy: 2 km of samples hold millions)
+        at = drift[self.step]
+        out = np.zeros((len(self.step), len(BIAS_OF_CHANNEL)))
+        out[:, rows] = at[:, BIAS_OF_CHANNEL[rows]]
+        if self.coloured is not None and drift.shape[1] > N_DRIFT:
+            out += at[:, N_DRIFT:N_DRIFT + N_COLOURED]
         return out
 
     def coloured_at_samples(self, drift: np.ndarray) -> np.ndarray:

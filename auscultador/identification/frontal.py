@@ -204,7 +204,9 @@ class FrontalEquations(BorderRows):
     def _factorize(self) -> FrontalSystem:
         home, first0, last0, shift, extra = self._order()
         n, nA = self.n, self.layout.n_A
-        first, last = first0.copy(), last0.copy()
+        # in the entries' step type: ufunc.at with values of another type takes a casting path 20 times slower
+        # (four passes over a 100 m run's 363 000 prior entries took 0.19 s a factorization, a quarter of it)
+        first, last = first0.astype(_ID), last0.astype(_ID)
         if self.sparse:
             ri = np.concatenate([s[0] for s in self.sparse])
             ci = np.concatenate([s[1] for s in self.sparse])
