@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sps
-from scipy.linalg import cho_solve, lapack
+from scipy.linalg import blas, cho_solve, lapack
 from threadpoolctl import threadpool_limits
 
 from ..errors import AuscultadorError
@@ -401,8 +401,9 @@ class FrontalSystem:
                 pr = slot[st.R]
                 slot[ids] = -1
                 ZRR = Z[pr][:, pr]
-                ZRE = -(ZRR @ st.L21) @ Li
-                ZEE = Li.T @ (Li - st.L21.T @ ZRE)
+                # the products with the triangular L11⁻¹ as such (BLAS dtrmm): half a full product's work
+                ZRE = blas.dtrmm(-1.0, Li, ZRR @ st.L21, side=1, lower=1)
+                ZEE = blas.dtrmm(1.0, Li, Li - st.L21.T @ ZRE, side=0, lower=1, trans_a=1)
                 Z = np.empty((e + len(pr), e + len(pr)))
                 Z[:e, :e] = ZEE
                 Z[:e, :e] += ZEE.T
