@@ -415,7 +415,7 @@ class Identifier:
         #: set by :func:`identify` when it will estimate again if the encoder slipped: σ is then not computed
         self.slip_probe = False
         #: what the estimate of the record with the encoder's slips left in (:func:`estimate_undoing_slips`)
-        #: hands on to the estimate without them: ``amplitude`` (4,) the prior amplitudes its EM sweeps
+        #: hands on to the estimate without them: ``amplitude`` (4,) the prior amplitudes its empirical-Bayes sweeps
         #: estimated; a run reads it (``reuse``) and leaves its own (``reusable``)
         self.reuse: dict | None = None
         self.reusable: dict = {}

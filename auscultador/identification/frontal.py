@@ -94,7 +94,7 @@ class FrontalEquations(BorderRows):
         """A copy that shares the data (never modified once added) and the elimination order, and copies what a
         prior adds."""
         out = FrontalEquations.__new__(FrontalEquations)
-        # the same dict: one elimination order for this object and its copies (the EM sweeps factorize copies)
+        # the same dict: one elimination order for this object and its copies (the amplitude sweeps factorize copies)
         out.__dict__.update(self.__dict__)
         out.sparse = list(self.sparse)
         out.corner = self.corner.copy()

@@ -237,9 +237,9 @@ class IdentificationOptions:
         iteration lowers the cost by less than the fraction ``cost_tolerance``, or after ``max_iterations``
         linearizations.
     amplitude_iterations, amplitude_sweeps
-        Iterations that estimate the prior amplitudes (empirical Bayes: up to ``amplitude_sweeps`` EM updates
-        on the iteration's linearization, each a refactorization); later ones keep them, so that Gauss–Newton
-        converges on a fixed problem.
+        Iterations that estimate the prior amplitudes (empirical Bayes: up to ``amplitude_sweeps`` updates by
+        ``amplitude_rule`` on the iteration's linearization, each a refactorization); later ones keep them, so
+        that Gauss–Newton converges on a fixed problem.
     amplitude_rule
         The amplitudes' update: ``"mackay"`` (MacKay's fixed point, α² = cᵀQc/γ) or ``"em"`` (α² = (cᵀQc +
         tr(QΣ))/n). Same fixed point; EM gets only γ/n of the way there per sweep, and left gauge's amplitude

@@ -1,8 +1,9 @@
 """What the posterior covariance gives, from the band of its inverse
 (:meth:`.banded.BorderedBandedSystem.inverse_band`, or the frontal factor's selected inverse,
 :meth:`.frontal.FrontalSystem.coefficient_covariance`): the covariances of coefficient pairs, each
-irregularity's standard deviation along the track, the empirical-Bayes (EM) update of the prior amplitudes, and
-the covariances of any unknown pairs the band holds (the drift steps' rates, :meth:`.drift.DriftSteps.rate_update`).
+irregularity's standard deviation along the track, the empirical-Bayes update of the prior amplitudes (MacKay's
+or EM), and the covariances of any unknown pairs the band holds (the drift steps' rates,
+:meth:`.drift.DriftSteps.rate_update`).
 """
 
 from __future__ import annotations
