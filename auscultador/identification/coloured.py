@@ -44,6 +44,7 @@ from scipy.signal import welch
 from scipy.stats import chi2
 
 from .linearization import N_CHANNELS, N_Y
+from .result import FFT_WORKERS
 
 #: Share of white noise the fit must leave in the residual at a frequency for that frequency to count in the
 #: spectrum's fit: below it the residual is as much the signal as the noise.
@@ -442,7 +443,7 @@ def shaped_noise(rng: np.random.Generator, n: int, f: np.ndarray, excess: np.nda
     fk = np.fft.rfftfreq(m, dt)
     white = rng.standard_normal((m, N_Y))
     gain = np.sqrt(np.maximum(np.stack([np.interp(fk, f, excess[c]) for c in range(N_Y)], axis=1), 0.0))
-    return irfft(rfft(white, axis=0) * gain, n=m, axis=0)[:n]
+    return irfft(rfft(white, axis=0, workers=FFT_WORKERS) * gain, n=m, axis=0, workers=FFT_WORKERS)[:n]
 
 
 def _gather_shaped(rows: _Rows, rng: np.random.Generator, n: int, f: np.ndarray, excess: np.ndarray, dt: float,

@@ -4,6 +4,7 @@ standard deviation, its files, and band-limited comparison against a known truth
 from __future__ import annotations
 
 import io
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,6 +21,9 @@ ESTIMATE_COLUMNS = (*OUTPUT_COLUMNS, "valid")
 #: The wavelength bands whose band-passed estimates get a σ of their own (the sigma table's
 #: ``<irregularity>_<band>`` columns), m.
 BANDS = {"0.3_2.5m": (0.3, 2.5), "2.5_7m": (2.5, 7.0)}
+#: Threads of the FFTs over many columns (the band σ's draws side by side): each column is transformed alone,
+#: so the result does not depend on it; two, as the linearization's.
+FFT_WORKERS = min(2, os.cpu_count() or 1)
 #: Columns of the sigma table: the unfiltered σ under the estimate's header, then each band's.
 SIGMA_COLUMNS = (*OUTPUT_COLUMNS, *(f"{name}_{band}" for band in BANDS for name in IRREGULARITY_NAMES))
 
@@ -253,7 +257,9 @@ def odd_padded_filter(y: np.ndarray, ds: float, pad: int, mask) -> np.ndarray:
     # with a large prime factor made each transform 5-8x slower (a 40 m run's band σ: 12 s of its 47)
     nfft = next_fast_len(2 * len(ext), real=True)
     k = np.fft.rfftfreq(nfft, ds)
-    return irfft(rfft(ext, nfft, axis=0) * mask(k)[:, None], nfft, axis=0)[pad:pad + n]
+    workers = FFT_WORKERS if ext.ndim > 1 and ext.shape[1] > 1 else 1
+    return irfft(rfft(ext, nfft, axis=0, workers=workers) * mask(k)[:, None], nfft, axis=0,
+                 workers=workers)[pad:pad + n]
 
 
 def compare(estimate: IdentificationResult, truth: np.ndarray, band: tuple[float, float] = (0.3, 2.5),
