@@ -217,6 +217,11 @@ def test_a_run_keeps_in_memory_the_records_that_fit(tmp_path, monkeypatch):
         assert [kept(k) for k in spill.KIND_BYTES] == [True, False, False]
     with spill.run_memory(only_factor + 1):
         assert not any(kept(k) for k in spill.KIND_BYTES)
+        # a standstill's samples condensed: the stores are sized by the nodes, until the run ends
+        spill.size_run(short)
+        assert all(kept(k) for k in spill.KIND_BYTES)
+    assert not kept("factor")
+    spill.size_run(short)                  # outside a run: nothing to size
     assert not kept("factor")
 
 

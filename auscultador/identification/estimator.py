@@ -78,7 +78,7 @@ from .problem import (
 from .rest import Elimination, FullSystem, NodeRows, RestGroups, rest_plan
 from .result import BANDS, IdentificationResult, band_pass
 from .slips import Slip, find_slips, merge_slips, undo_slips
-from .spill import Spill, bounded_heap, run_memory
+from .spill import Spill, bounded_heap, run_memory, size_run
 
 logger = logging.getLogger(__name__)
 
@@ -1109,6 +1109,7 @@ class Identifier:
                                           None if self.drift is None else self.drift.step)
                   if o.condense_rest else RestGroups.identity(len(self.meas.t)))
         self._rest_plan = rest_plan(groups, None if self.drift is None else self.drift.step)
+        size_run(groups.n_nodes)
         self._eliminate = o.solver == "banded" and len(self._rest_plan.chains) > 0
         self._elimination = None
         self._estimate_rates = (o.drift_rates in ("data", "auto") and self.drift is not None and self.drift.m > 1

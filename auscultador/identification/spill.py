@@ -86,6 +86,15 @@ def run_memory(samples: int) -> Iterator[None]:
         _RUN_SAMPLES.reset(token)
 
 
+def size_run(rows: int) -> None:
+    """Within :func:`run_memory`, size the stores made from now on for ``rows`` rows instead: the problem's
+    nodes once a standstill's samples are condensed (:mod:`.rest`), which is what the stores hold. Sized by the
+    samples, a 200 m run with a 20 s stop (30 658 samples, some 2 000 of them at rest, condensed to about 20
+    nodes) put its factor on disk where the same run without the stop (28 458) kept it in memory."""
+    if _RUN_SAMPLES.get() is not None:
+        _RUN_SAMPLES.set(int(rows))
+
+
 def _threshold(kind: str | None = None) -> int:
     """``AUSCULTADOR_SPILL_MB`` if set, else unlimited for a kind that fits the run's memory (:func:`run_memory`),
     else :data:`DEFAULT_THRESHOLD`."""
