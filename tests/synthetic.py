@@ -48,6 +48,16 @@ def sine_irregularities(s: np.ndarray, amplitude: float = 1e-3):
                             0.3 * amplitude * np.sin(w / 0.7), amplitude * np.cos(w / 1.7)])
 
 
+def ramped_sine_irregularities(s: np.ndarray, amplitude: float = 1e-3):
+    """:func:`sine_irregularities` blended in from zero over 1.5 ± 0.4 m (the calibration metre ahead of the
+    start mark stays smooth)."""
+    from auscultador.trackbuilder.irregularities import blend_weight
+
+    irr = sine_irregularities(s, amplitude)
+    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
+    return irr
+
+
 def write_test_track(folder, length=12.0, curve=True, irregular=True, t_end=10.0, v=1.0, s_start=0.5, radius=20.0):
     design = curved_design(length, radius=radius) if curve else curved_design(length, s_curve=length + 1)
     s = design[:, 0]

@@ -8,9 +8,13 @@ import pytest
 
 from auscultador.identification import IdentificationOptions, identify
 from auscultador.identification.estimator import FIT_CHANNELS
-from auscultador.ramps import blend_weight
 
-from .synthetic import curved_design, simulated_record, sine_irregularities, smooth_start_profile
+from .synthetic import (
+    curved_design,
+    ramped_sine_irregularities,
+    simulated_record,
+    smooth_start_profile,
+)
 
 #: The coloured part: its standard deviation in each channel's white σ, and its correlation time, s.
 PART, TAU = 0.6, 0.25
@@ -22,8 +26,7 @@ def coloured(tmp_path_factory, vehicle):
     root = tmp_path_factory.mktemp("coloured")
     design = curved_design(16.0, s_curve=7.0)
     s = design[:, 0]
-    irr = sine_irregularities(s)
-    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
+    irr = ramped_sine_irregularities(s)
     profile = smooth_start_profile(22.0, 0.7, 1.5, 0.5)
     t = profile[:, 3]
     rng = np.random.default_rng(23)

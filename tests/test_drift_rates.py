@@ -5,9 +5,13 @@ import numpy as np
 import pytest
 
 from auscultador.identification import IdentificationOptions, compare, identify
-from auscultador.ramps import blend_weight
 
-from .synthetic import curved_design, simulated_record, sine_irregularities, smooth_start_profile
+from .synthetic import (
+    curved_design,
+    ramped_sine_irregularities,
+    simulated_record,
+    smooth_start_profile,
+)
 
 BIASES = {"imu_ax": 0.03, "imu_ay": -0.02, "imu_az": 0.04, "imu_wx": 0.004, "imu_wy": -0.003, "imu_wz": 0.002,
           "inclinometer": 3e-4}
@@ -27,8 +31,7 @@ def drifting(tmp_path_factory, vehicle):
     root = tmp_path_factory.mktemp("drift")
     design = curved_design(8.0, s_curve=9.0)
     s = design[:, 0]
-    irr = sine_irregularities(s)
-    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
+    irr = ramped_sine_irregularities(s)
     moving = smooth_start_profile(8.0, 0.7, 1.5, 0.5)
     n_rest = int(round(HOLD / 0.01))
     rest = np.column_stack([np.full(n_rest, 0.5), np.zeros(n_rest), np.zeros(n_rest), np.arange(n_rest) * 0.01])

@@ -16,9 +16,13 @@ from auscultador.identification.follow import Follower
 from auscultador.identification.measurements import Measurements
 from auscultador.identification.result import IdentificationResult
 from auscultador.io.growing import GrowingRecord
-from auscultador.trackbuilder.irregularities import blend_weight
 
-from .synthetic import curved_design, simulated_record, sine_irregularities, smooth_start_profile
+from .synthetic import (
+    curved_design,
+    ramped_sine_irregularities,
+    simulated_record,
+    smooth_start_profile,
+)
 
 
 # ---- the growing record ---------------------------------------------------------------------------------------
@@ -122,8 +126,7 @@ def _twin(root, vehicle, length: float, s_curve: float, t_end: float, speed: flo
     path and design folder."""
     design = curved_design(length, s_curve=s_curve)
     s = design[:, 0]
-    irr = sine_irregularities(s)
-    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
+    irr = ramped_sine_irregularities(s)
     meas, folder, _, _ = simulated_record(root, vehicle, design, irr, smooth_start_profile(t_end, speed, 1.5, 0.5))
     return meas, folder
 

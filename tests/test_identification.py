@@ -19,7 +19,13 @@ from auscultador.io.track_files import write_track
 from auscultador.sensors import add_sensor_columns, write_measurements
 from auscultador.trackbuilder.irregularities import blend_weight
 
-from .synthetic import curved_design, simulated_record, sine_irregularities, smooth_start_profile
+from .synthetic import (
+    curved_design,
+    ramped_sine_irregularities,
+    simulated_record,
+    sine_irregularities,
+    smooth_start_profile,
+)
 
 BIASES = {"imu_ax": 0.03, "imu_ay": -0.02, "imu_az": 0.04, "imu_wx": 0.004, "imu_wy": -0.003, "imu_wz": 0.002,
           "inclinometer": 3e-4}
@@ -32,8 +38,7 @@ def twin(tmp_path_factory, vehicle):
     root = tmp_path_factory.mktemp("twin")
     design = curved_design(6.0, s_curve=7.0)
     s = design[:, 0]
-    irr = sine_irregularities(s)
-    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
+    irr = ramped_sine_irregularities(s)
     meas, folder, model, res = simulated_record(root, vehicle, design, irr, smooth_start_profile(4.5, 0.9, 1.5, 0.5),
                                                 biases=BIASES)
     return {"meas": meas, "design": folder, "track": model.track, "res": res}
@@ -679,8 +684,7 @@ def worn_encoder_run(tmp_path_factory, vehicle):
     root = tmp_path_factory.mktemp("worn")
     design = curved_design(16.0, s_curve=4.0, l_clothoid=2.0, radius=15.0)
     s = design[:, 0]
-    irr = sine_irregularities(s)
-    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
+    irr = ramped_sine_irregularities(s)
     write_track(root / "track", design, irr, smooth_start_profile(14.0, 1.0, 1.5, 0.5))
     model = au.VehicleModel(vehicle, au.load_track(root / "track", blend=False))
     res = au.simulate(model)
@@ -1088,8 +1092,7 @@ def test_the_vehicles_friction_is_estimated_where_the_guide_follows_a_curve(tmp_
     a difference of the nominal run, so this is the only check that it has the sign and size of the physics)."""
     design = curved_design(10.0, s_curve=2.5, l_clothoid=1.5, radius=8.0)
     s = design[:, 0]
-    irr = sine_irregularities(s, 3e-4)
-    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
+    irr = ramped_sine_irregularities(s, 3e-4)
     meas, folder, _, _ = simulated_record(tmp_path, vehicle, design, irr, smooth_start_profile(8.0, 1.1, 1.5, 0.5),
                                           seed=9, true_vehicle=vehicle.scaled(friction=0.9))
     est = identify(meas, folder, start=0.5, vehicle=vehicle,

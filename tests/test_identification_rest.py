@@ -14,9 +14,8 @@ from auscultador.identification.rest import RestGroups
 from auscultador.identification.result import BANDS
 from auscultador.io.track_files import write_track
 from auscultador.sensors import add_sensor_columns, write_measurements
-from auscultador.trackbuilder.irregularities import blend_weight
 
-from .synthetic import curved_design, sine_irregularities, smooth_start_profile
+from .synthetic import curved_design, ramped_sine_irregularities, smooth_start_profile
 
 BIASES = {"imu_ax": 0.03, "imu_wz": 0.002, "inclinometer": 3e-4}
 
@@ -26,8 +25,7 @@ def _standstill_run(root, vehicle, rest: float):
     ``rest`` s at its mark before it sets off."""
     design = curved_design(6.0, s_curve=7.0)
     s = design[:, 0]
-    irr = sine_irregularities(s)
-    irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
+    irr = ramped_sine_irregularities(s)
     run = smooth_start_profile(4.5, 0.9, 1.5, 0.5)
     n0 = int(round(rest / 0.01))
     still = np.column_stack([np.full(n0, 0.5), np.zeros(n0), np.zeros(n0), 0.01 * np.arange(n0)])
