@@ -1,4 +1,4 @@
-"""The prior amplitudes' empirical-Bayes update (:func:`auscultador.identification.posterior.em_amplitudes`) on a
+"""The prior amplitudes' empirical-Bayes update (:func:`auscultador.identification.posterior.update_amplitudes`) on a
 linear Gaussian problem small enough to solve densely: EM and MacKay's rule share the evidence's maximum as
 their fixed point, and MacKay's gets there in fewer updates when the data determine only part of the
 coefficients (as for gauge's short waves)."""
@@ -9,7 +9,7 @@ import numpy as np
 import scipy.sparse as sps
 
 from auscultador.identification.linearization import N_CHANNELS
-from auscultador.identification.posterior import em_amplitudes
+from auscultador.identification.posterior import update_amplitudes
 
 N = 120
 
@@ -53,7 +53,7 @@ def _iterate(rule, updates, problem):
     amp = np.ones(N_CHANNELS)
     for _ in range(updates):
         mean, cov = _posterior(Q, seen, noise, y, amp)
-        amp = em_amplitudes(layout, cov, [Q] * N_CHANNELS, mean, amp, rule=rule)
+        amp = update_amplitudes(layout, cov, [Q] * N_CHANNELS, mean, amp, rule=rule)
     return amp
 
 

@@ -61,7 +61,7 @@ from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, linearizer_for
 from .marks import Marks
 from .measurements import Measurements
 from .options import IdentificationOptions
-from .posterior import em_amplitudes, pair_covariance, posterior_sigma
+from .posterior import pair_covariance, posterior_sigma, update_amplitudes
 from .prior import CHANNELS, track_class_prior
 from .problem import (
     DEGREE,
@@ -820,7 +820,8 @@ class Identifier:
             neq = FrontalEquations(layout, clock)
         lin_time = 0.0
         grouped, factors = [], []
-        sections = list(_sections(n, SECTION))
+        # each section's nodes and one more: its last block's slip dynamics reach into the next one
+        sections = [(lo, hi, slice(lo, min(hi + 1, n))) for lo, hi in _sections(n, SECTION)]
 
         # the next section linearized on a worker (one thread) while this one's blocks are made and added: those
         # are one BLAS thread of products, which left the second core idle (compiled Jacobians only: CasADi's
@@ -828,17 +829,14 @@ class Identifier:
         ahead = getattr(lin_f, "threads", 1) > 1 and len(sections) > 1
 
         def linearize(k: int):
-            # one node more than the section: its last block's slip dynamics reach into the next one
-            lo_, hi_ = sections[k]
-            rows_ = slice(lo_, min(hi_ + 1, n))
+            rows_ = sections[k][2]
             return lin_f(model, _ResultRows(res, groups.rep[rows_] if groups.condensed else rows_),
                          every=o.linearize_every, spacing=o.linearize_spacing, threads=1 if ahead else None)
 
         pool = ThreadPoolExecutor(max_workers=1) if ahead else None
         pending = pool.submit(linearize, 0) if ahead else None
         try:
-            for k, (lo, hi) in enumerate(sections):
-                rows = slice(lo, min(hi + 1, n))
+            for k, (lo, hi, rows) in enumerate(sections):
                 t1 = time.perf_counter()
                 if ahead:
                     lin = pending.result()
@@ -2005,8 +2003,8 @@ class Identifier:
             self.timing["uncertainty"] += time.perf_counter() - t0
             settled = True
             if amp_on and sweeps < o.amplitude_sweeps:
-                new_amp = em_amplitudes(layout, zb, self._Q, state.coeffs + d_c, amplitude,
-                                        rule=o.amplitude_rule)
+                new_amp = update_amplitudes(layout, zb, self._Q, state.coeffs + d_c, amplitude,
+                                            rule=o.amplitude_rule)
                 settled = bool(np.abs(new_amp / amplitude - 1).max() < 0.03) or sweeps + 1 == o.amplitude_sweeps
                 amplitude = new_amp
             if rates_on and sweeps < o.drift_rate_sweeps:

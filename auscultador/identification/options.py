@@ -243,7 +243,7 @@ class IdentificationOptions:
     amplitude_rule
         The amplitudes' update: ``"mackay"`` (MacKay's fixed point, α² = cᵀQc/γ) or ``"em"`` (α² = (cᵀQc +
         tr(QΣ))/n). Same fixed point; EM gets only γ/n of the way there per sweep, and left gauge's amplitude
-        12 % short of it after three (:func:`.posterior.em_amplitudes`); MacKay's three are within 2 %. (Two
+        12 % short of it after three (:func:`.posterior.update_amplitudes`); MacKay's three are within 2 %. (Two
         gave the six world runs of benchmarks/README's nineteenth session the same figures, but moved a 25 s
         standstill's estimate by 0.054 σ between held and integrated nominal rows, three by less than 0.05.)
     uncertainty

@@ -42,7 +42,7 @@ def _covariance(layout: Layout, zb):
 MACKAY_MAX_FACTOR = 3.0
 
 
-def em_amplitudes(layout: Layout, zb, precisions: list[sps.spmatrix], coeffs: np.ndarray,
+def update_amplitudes(layout: Layout, zb, precisions: list[sps.spmatrix], coeffs: np.ndarray,
                   amplitude: np.ndarray, rule: str = "em") -> np.ndarray:
     """Empirical-Bayes update of each channel's prior amplitude α (precision Q/α²), clipped to 0.05 … 20, with
     ``coeffs`` (n, 4) the posterior mean and Σ from ``zb``.

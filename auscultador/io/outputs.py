@@ -174,8 +174,10 @@ def written_together() -> Iterator[None]:
     _GROUP.append(group)
     committed = False
     try:
-        yield
-        _GROUP.pop()
+        try:
+            yield
+        finally:
+            _GROUP.pop()
         # Held off by our own handlers (a process-wide signal mask would not do: any other thread can take the
         # signal, and Python runs the handler in the main thread at its next instruction).
         _HOLDING.append(len(_SIGNALLED))
@@ -188,8 +190,6 @@ def written_together() -> Iterator[None]:
         if not _HOLDING and len(_SIGNALLED) > first:
             _raise_for(_SIGNALLED[first])
     finally:
-        if _GROUP and _GROUP[-1] is group:
-            _GROUP.pop()
         for tmp, _ in group:
             _PENDING.discard(tmp)
             if not committed and os.path.lexists(tmp):
