@@ -61,7 +61,7 @@ from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, linearizer_for
 from .marks import Marks
 from .measurements import Measurements
 from .options import IdentificationOptions
-from .posterior import pair_covariance, posterior_sigma, update_amplitudes
+from .posterior import log_bayes_factor_nested, pair_covariance, posterior_sigma, update_amplitudes
 from .prior import CHANNELS, track_class_prior
 from .problem import (
     DEGREE,
@@ -299,6 +299,8 @@ class Identifier:
             raise InputError(f"encoder_test must be 'first' or 'settled', got {o.encoder_test!r}")
         if o.amplitude_rule not in ("mackay", "em"):
             raise InputError(f"amplitude_rule must be 'mackay' or 'em', got {o.amplitude_rule!r}")
+        if o.encoder_true_odds is not None and not (np.isfinite(o.encoder_true_odds) and o.encoder_true_odds > 0):
+            raise InputError(f"encoder_true_odds must be a positive number or None, got {o.encoder_true_odds!r}")
         if o.encoder_columns not in ("design", "full"):
             raise InputError(f"encoder_columns must be 'design' or 'full', got {o.encoder_columns!r}")
         if o.delay_column not in ("design", "full"):
@@ -1824,8 +1826,9 @@ class Identifier:
 
     def _encoder_undetected(self, system, state: _State, stats: dict, early: bool = False) -> bool:
         """With ``estimate_encoder="auto"``, after the first step or once settled (``encoder_test``): whether the
-        encoder's scale and offset are both within ``encoder_threshold`` σ of the nominal ones; if so they are
-        pinned there (``state`` set to them and held from now on). Records the test in ``stats["encoder"]``.
+        encoder's scale and offset are both within ``encoder_threshold`` σ of the nominal ones and the odds of a
+        true reading favour it (:meth:`_encoder_evidence`); if so they are pinned there (``state`` set to them and
+        held from now on). Records the test in ``stats["encoder"]``.
 
         ``early`` (after the first step) only pins, and only if the white-noise σ alone passes too: that first
         residual's noise spectrum also holds what one step about the design leaves of the nonlinear misfit, and
@@ -1848,22 +1851,27 @@ class Identifier:
         floor = np.asarray(o.encoder_test_floor, dtype=float) * min(1.0, travel / ENCODER_FLOOR_LENGTH)
         miss = state.params[idx] - self.sensor_prior.mean[idx]
         z = np.abs(miss) / np.hypot(sd, floor)
-        pinned = bool(np.all(z < o.encoder_threshold))
+        log_b = self._encoder_evidence(miss, test_cov, floor)
+        pinned = bool(np.all(z < o.encoder_threshold)) and log_b > 0
         if early:
-            white = np.sqrt(np.maximum(np.diag(system.corner_covariance())[idx], 1e-300))
+            white_cov = system.corner_covariance()[np.ix_(idx, idx)]
+            white = np.sqrt(np.maximum(np.diag(white_cov), 1e-300))
             z_white = np.abs(miss) / np.hypot(white, floor)
-            if not (pinned and np.all(z_white < o.encoder_threshold)):
-                logger.info("encoder: scale %.5f, start error %.4g m after the first step (z %.1f, %.1f; %.1f, "
-                            "%.1f with the white-noise σ): not decided there, tested again once settled",
-                            state.params[idx[0]], state.params[idx[1]], *z, *z_white)
+            log_b_white = self._encoder_evidence(miss, white_cov, floor)
+            if not (pinned and np.all(z_white < o.encoder_threshold) and log_b_white > 0):
+                logger.info("encoder: scale %.5f, start error %.4g m after the first step (z %.1f, %.1f, log odds "
+                            "%.1f; %.1f, %.1f, %.1f with the white-noise σ): not decided there, tested again once "
+                            "settled", state.params[idx[0]], state.params[idx[1]], *z, log_b, *z_white, log_b_white)
                 return False
         stats["encoder"] = {"scale": float(state.params[idx[0]]), "scale_sigma": float(sd[0]),
                             "offset": float(state.params[idx[1]]), "offset_sigma": float(sd[1]),
-                            "z": z.round(2).tolist(), "pinned": pinned, "test_floor": floor.tolist()}
+                            "z": z.round(2).tolist(), "log_odds_true": round(float(log_b), 2),
+                            "pinned": pinned, "test_floor": floor.tolist()}
         if pinned:
             logger.info("encoder: scale %.5f ± %.5f, start error %.4g ± %.2g m are within %g σ of a true reading "
-                        "(z %.1f, %.1f, the test's σ at least %.2g and %.2g m): taken as exact", state.params[idx[0]],
-                        sd[0], state.params[idx[1]], sd[1], o.encoder_threshold, *z, *floor)
+                        "(z %.1f, %.1f, the test's σ at least %.2g and %.2g m) and the data favour it (log odds "
+                        "%.1f): taken as exact", state.params[idx[0]], sd[0], state.params[idx[1]], sd[1],
+                        o.encoder_threshold, *z, *floor, log_b)
             self.sensor_prior.free[idx] = False
             self.param_precision = self.sensor_prior.precision()
             # what holding them at the nominal values may be off by, under the test's posterior: Σ + δδᵀ, Σ the
@@ -1875,11 +1883,27 @@ class Identifier:
             state.params[idx] = self.sensor_prior.mean[idx]
         else:
             logger.warning("encoder: scale %.5f ± %.5f and start error %.4g ± %.2g m (%.1f and %.1f σ from a true "
-                           "reading): the advance is corrected by them", state.params[idx[0]], sd[0],
-                           state.params[idx[1]], sd[1], *z)
+                           "reading, log odds %.1f): the advance is corrected by them", state.params[idx[0]], sd[0],
+                           state.params[idx[1]], sd[1], *z, log_b)
             if o.drift_rates == "auto" and self.drift is not None and self._estimate_rates:
                 self._rates_to_file(stats)
         return pinned
+
+    def _encoder_evidence(self, miss: np.ndarray, cov: np.ndarray, floor: np.ndarray) -> float:
+        """The log posterior odds that the encoder reads true (scale 1, start at the mark) against its prior's
+        spread (the vehicle file's ``encoder_scale_sigma`` and the start's tolerance), for the test's ``miss``
+        and covariance ``cov`` widened by ``floor`` in quadrature: Savage–Dickey's Bayes factor times
+        ``encoder_true_odds`` (+inf without those odds: the z-scores alone decide).
+
+        Why not the z-scores alone: on the `all` world at 1.0–1.5 m/s a wheel 0.37–0.4 % worn read z 2.6–3.0
+        (σ 0.11–0.15 %), passed a 3 σ test and was held at 1 (cross level 0.33–0.36 mm); the odds there were
+        e^−0.6 and e^−1.9, where every true encoder of the world runs read e^+0.7 or more."""
+        odds = self.options.encoder_true_odds
+        if odds is None:
+            return float("inf")
+        idx = [sm.I_ENC_SCALE, sm.I_ENC_OFFSET]
+        prior = np.diag(self.sensor_prior.sigma[idx] ** 2)
+        return log_bayes_factor_nested(miss, cov + np.diag(floor**2), prior) + float(np.log(odds))
 
     def _rates_to_file(self, stats: dict) -> None:
         """``drift_rates="auto"`` with an encoder that must be corrected: the drift rates go back to the vehicle

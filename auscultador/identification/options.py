@@ -114,7 +114,14 @@ class IdentificationOptions:
         run by 1-2 cm at its end (cross level 0.004 -> 0.026 mm); "auto" keeps those runs as they were and
         corrects a worn wheel (0.3 % and 3 cm: alignment 0.12 -> 0.018 mm, cross level 0.28 -> 0.027 mm).
     encoder_threshold
-        The z-score below which "auto" takes the encoder as exact.
+        The z-score below which "auto" may take the encoder as exact.
+    encoder_true_odds
+        Prior odds that the encoder reads true (its scale 1, the start at the mark) against the vehicle file's
+        prior for a worn wheel and the start's tolerance. "auto" takes the encoder as exact only where the
+        posterior odds, these times Savage–Dickey's Bayes factor, favour it as well (``stats["encoder"]
+        ["log_odds_true"]``). A z-score alone takes more of a worn wheel for true the better the data read it:
+        0.37–0.4 % worn wheels read at 2.6–3.0 σ (σ 0.11–0.15 %) passed the 3 σ test. ``None``: the z-scores
+        alone.
     encoder_test_floor
         Least σ of the scale and of the start error (1, m) in "auto"'s z-scores (added in quadrature) on runs
         of 1 km and more, in proportion to the length below: what a vehicle that is not its file moves them by
@@ -318,6 +325,7 @@ class IdentificationOptions:
     delay_threshold: float = 2.0
     estimate_encoder: bool | str = "auto"
     encoder_threshold: float = 3.0
+    encoder_true_odds: float | None = 1.0
     encoder_test_floor: tuple[float, float] = (1e-3, 0.01)
     encoder_test: str = "first"
     encoder_columns: str = "design"

@@ -105,3 +105,27 @@ def pair_covariance(layout: Layout, zb, a: np.ndarray, b: np.ndarray) -> np.ndar
     ok = d < zb.shape[0]
     out[ok] = zb[d[ok], lo[ok]]
     return out
+
+
+def log_bayes_factor_nested(miss: np.ndarray, posterior_cov: np.ndarray, prior_cov: np.ndarray) -> float:
+    """log B₀₁ of a point hypothesis θ = θ₀ (the prior's mean) against the Gaussian prior N(θ₀, ``prior_cov``),
+    from the Gaussian posterior under that prior: Savage–Dickey's density ratio, the posterior density at θ₀
+    over the prior's, ``miss`` the posterior mean minus θ₀. Positive favours θ₀.
+
+    Parameters
+    ----------
+    miss
+        ``(k,)`` posterior mean minus the point hypothesis.
+    posterior_cov
+        ``(k, k)`` posterior covariance (the prior included).
+    prior_cov
+        ``(k, k)`` the prior's covariance about θ₀.
+    """
+    miss = np.asarray(miss, dtype=float)
+    post = np.asarray(posterior_cov, dtype=float)
+    prior = np.asarray(prior_cov, dtype=float)
+    lp = np.linalg.cholesky(post)
+    w = np.linalg.solve(lp, miss)
+    log_det_post = 2.0 * np.sum(np.log(np.diag(lp)))
+    log_det_prior = 2.0 * np.sum(np.log(np.diag(np.linalg.cholesky(prior))))
+    return float(0.5 * (log_det_prior - log_det_post) - 0.5 * w @ w)
