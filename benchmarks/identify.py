@@ -402,7 +402,7 @@ def main(argv=None) -> int:
                     help="with --world: runs as SPEED:LENGTH:SEED[:BENDS][:mMISMATCH],... "
                     "(BENDS: an S-bend every BENDS m; "
                     "MISMATCH: the data vehicle's largest relative difference from its file, default 0.05; "
-                    "default 0.7:40:1,1.2:80:2,1.8:120:3,0.7:200:4:50; "
+                    "default 0.7:40:1,1.2:80:2,1.8:120:3,0.7:200:4:50,1.5:90:31,1.0:70:35; "
                     "--quick 1.2:40:2)")
     ap.add_argument("--identify-options", default=None, type=json.loads,
                     help='IdentificationOptions fields as JSON, e.g. \'{"estimate_sensor_model": true}\'')

@@ -76,7 +76,10 @@ class Run:
                         bend_spacing=self.bends, mismatch=self.mismatch)
 
 
-RUNS = (Run(0.7, 40.0, 1), Run(1.2, 80.0, 2), Run(1.8, 120.0, 3), Run(0.7, 200.0, 4, 50.0))
+# the last two were not tuned on: their worn wheels (0.4 % and 0.37 %) read at 2.6 and 3.0 σ, where a z-test alone
+# takes them for true (the encoder's odds, twentieth session)
+RUNS = (Run(0.7, 40.0, 1), Run(1.2, 80.0, 2), Run(1.8, 120.0, 3), Run(0.7, 200.0, 4, 50.0), Run(1.5, 90.0, 31),
+        Run(1.0, 70.0, 35))
 QUICK_RUNS = (Run(1.2, 40.0, 2),)
 
 
@@ -449,7 +452,8 @@ def print_record(rec: dict) -> None:
     enc = rec.get("encoder_test")
     if enc:
         print(f"  encoder test: scale {enc['scale']:.5f} ± {enc['scale_sigma']:.5f}, offset {enc['offset']:.4g} ± "
-              f"{enc['offset_sigma']:.2g} m, z {enc['z']}, pinned {enc['pinned']}")
+              f"{enc['offset_sigma']:.2g} m, z {enc['z']}, log odds of a true reading {enc.get('log_odds_true')}, "
+              f"pinned {enc['pinned']}")
     reg = rec.get("registered")
     if reg:
         print(f"  registered (truth at s + a + b (s - s0): a {1e3 * reg['shift_m']:.2f} mm, b {reg['scale']:.2e}): "
