@@ -1,7 +1,8 @@
-"""The encoder's "auto" decision by the odds of a true reading
-(:func:`auscultador.identification.posterior.log_bayes_factor_nested`, used by the estimator's encoder test):
-Savage–Dickey's ratio from the posterior equals the evidence ratio computed from the data directly, and the
-decision it gives separates a worn wheel that a 3 σ test took for true from a true one read as well."""
+"""The "auto" tests' odds: the encoder's of a true reading
+(:func:`auscultador.identification.posterior.log_bayes_factor_nested`) and the logger delay's of none. Savage–Dickey's
+ratio from the posterior equals the evidence ratio computed from the data directly (for the delay under a
+half-normal prior, by quadrature), and the encoder's decision separates a worn wheel that a 3 σ test took for true
+from a true one read as well."""
 
 from types import SimpleNamespace
 
@@ -56,3 +57,22 @@ def test_the_odds_free_a_worn_wheel_the_z_test_held_and_keep_a_true_one():
     # the test's floor widens the posterior like the data's σ does
     assert _odds([0.0029, -0.0213], [1e-4, 0.0201], floor=(0.00112, 0.0)) == pytest.approx(
         _odds([0.0029, -0.0213], [np.hypot(1e-4, 0.00112), 0.0201]))
+
+
+@pytest.mark.parametrize("d", [-1.5, 0.3, 2.0, 4.0])
+def test_the_delays_odds_are_the_evidence_ratio_under_a_half_normal_prior(d):
+    # one reading d = h τ + e, e ~ N(0, r²); H1: τ half-normal of σ P (a filter never advances); H0: τ = 0
+    from scipy.integrate import quad
+    from scipy.stats import norm
+
+    h, r, P = 1.7, 0.9, 2.5
+    h1 = quad(lambda tau: norm.pdf(d, h * tau, r) * 2.0 * norm.pdf(tau, 0.0, P), 0.0, np.inf)[0]
+    direct = np.log(norm.pdf(d, 0.0, r) / h1)
+    # the Gaussian posterior under the two-sided prior, as the estimator has it
+    s2 = 1.0 / (1.0 / P**2 + h**2 / r**2)
+    m = s2 * h * d / r**2
+    prior = np.zeros(sm.N_PARAMETERS)
+    prior[sm.I_IMU_LAG] = P
+    ident = SimpleNamespace(options=SimpleNamespace(delay_none_odds=1.0), sensor_prior=SimpleNamespace(sigma=prior))
+    got = Identifier._delay_evidence(ident, m / np.sqrt(s2), np.sqrt(s2))
+    assert got == pytest.approx(direct, abs=1e-7)

@@ -39,6 +39,7 @@ import numpy as np
 import scipy.sparse as sps
 from scipy.integrate import quad
 from scipy.linalg import block_diag
+from scipy.special import log_ndtr
 from scipy.stats import truncnorm
 from threadpoolctl import threadpool_limits
 
@@ -299,8 +300,10 @@ class Identifier:
             raise InputError(f"encoder_test must be 'first' or 'settled', got {o.encoder_test!r}")
         if o.amplitude_rule not in ("mackay", "em"):
             raise InputError(f"amplitude_rule must be 'mackay' or 'em', got {o.amplitude_rule!r}")
-        if o.encoder_true_odds is not None and not (np.isfinite(o.encoder_true_odds) and o.encoder_true_odds > 0):
-            raise InputError(f"encoder_true_odds must be a positive number or None, got {o.encoder_true_odds!r}")
+        for name in ("encoder_true_odds", "delay_none_odds"):
+            odds = getattr(o, name)
+            if odds is not None and not (np.isfinite(odds) and odds > 0):
+                raise InputError(f"{name} must be a positive number or None, got {odds!r}")
         if o.encoder_columns not in ("design", "full"):
             raise InputError(f"encoder_columns must be 'design' or 'full', got {o.encoder_columns!r}")
         if o.delay_column not in ("design", "full"):
@@ -1807,11 +1810,13 @@ class Identifier:
         # a delay the last step held at zero (_clamp_delay) is tested where the step would have put it
         value = float(state.params[i]) if self._delay_unclamped is None else self._delay_unclamped
         z = float(value / sd)
-        pinned = z < o.delay_threshold
-        stats["delay"] = {"value": value, "sigma": sd, "z": round(z, 2), "pinned": pinned}
+        log_b = self._delay_evidence(z, sd)
+        pinned = z < o.delay_threshold and log_b > 0
+        stats["delay"] = {"value": value, "sigma": sd, "z": round(z, 2), "log_odds_none": round(log_b, 2),
+                          "pinned": pinned}
         if pinned:
-            logger.info("logger delay: %.2f ± %.2f ms is not %g σ above zero: taken as none",
-                        1e3 * value, 1e3 * sd, o.delay_threshold)
+            logger.info("logger delay: %.2f ± %.2f ms is not %g σ above zero and the data favour none (log odds "
+                        "%.1f): taken as none", 1e3 * value, 1e3 * sd, o.delay_threshold, log_b)
             self.sensor_prior.free[i] = False
             self.param_precision = self.sensor_prior.precision()
             # what holding it at zero may be off by: the second moment of the test's posterior cut at zero (a
@@ -1820,9 +1825,23 @@ class Identifier:
             self._pin_covariance[(i,)] = np.array([[float(held)]])
             state.params[i] = 0.0
         else:
-            logger.warning("logger delay: %.2f ± %.2f ms: the channels are read that much after the encoder (an "
-                           "anti-alias filter?), the advance is corrected by it", 1e3 * state.params[i], 1e3 * sd)
+            logger.warning("logger delay: %.2f ± %.2f ms (log odds of none %.1f): the channels are read that much "
+                           "after the encoder (an anti-alias filter?), the advance is corrected by it",
+                           1e3 * state.params[i], 1e3 * sd, log_b)
         return pinned
+
+    def _delay_evidence(self, z: float, sd: float) -> float:
+        """The log posterior odds of no logger delay against the vehicle file's prior for one (``imu_lag_sigma``,
+        half-normal: a filter never advances), for a test that read it at ``z`` σ of ``sd``: Savage–Dickey's
+        ratio (the posterior cut at zero, its density there over the prior's) times ``delay_none_odds``
+        (+inf without those odds: the z-score alone decides). On the world runs with a 10 ms anti-alias delay
+        the test read 5.4–8.9 ms at z 1.3–2.0 where the σ was 2.7–5.5 ms, and held it at zero; the odds there
+        are e^−0.1 to e^−0.9, where every delay-free world run read e^+1.1 or more."""
+        odds = self.options.delay_none_odds
+        if odds is None:
+            return float("inf")
+        prior = float(self.sensor_prior.sigma[sm.I_IMU_LAG])
+        return float(np.log(prior / sd) - 0.5 * z * z - np.log(2.0) - log_ndtr(z) + np.log(odds))
 
     def _encoder_undetected(self, system, state: _State, stats: dict, early: bool = False) -> bool:
         """With ``estimate_encoder="auto"``, after the first step or once settled (``encoder_test``): whether the

@@ -102,6 +102,11 @@ class IdentificationOptions:
         settled (its last step under a quarter of its σ) or at convergence; a pin at convergence is solved on
         the same linearization, without a further iteration, if it moves the features by at most 0.2 mm
         (v δτ; with ``delay_column="full"``, always).
+    delay_none_odds
+        Prior odds of no logger delay against the vehicle file's prior for one (``imu_lag_sigma``). "auto" holds
+        the delay at zero only where the posterior odds, these times Savage–Dickey's Bayes factor, favour none
+        as well (``stats["delay"]["log_odds_none"]``): the z-score alone held 10 ms delays read at 5.4–8.9 ±
+        2.7–5.5 ms. ``None``: the z-score alone.
     undo_slips
         Look for the encoder's wheel slipping for a moment in the fit's imu_ax residual (:mod:`.slips`): if it
         did, take each episode's excess out of the encoder's reading and estimate again (the episodes in
@@ -323,6 +328,7 @@ class IdentificationOptions:
     estimate_delay: bool | str = "auto"
     undo_slips: bool = True
     delay_threshold: float = 2.0
+    delay_none_odds: float | None = 1.0
     estimate_encoder: bool | str = "auto"
     encoder_threshold: float = 3.0
     encoder_true_odds: float | None = 1.0
