@@ -121,6 +121,10 @@ PIN_SOLVE_Z = 1.0
 FEATURE_SHIFT = 2e-4
 #: Run length at which the encoder test's floor is whole (:attr:`IdentificationOptions.encoder_test_floor`), m.
 ENCODER_FLOOR_LENGTH = 1000.0
+#: The encoder test's odds (:meth:`Identifier._encoder_evidence`) free an encoder only from this z-score on: on
+#: a short record the scale's σ is wide (0.24 % on a 25 s standstill's few metres) and the start undetermined, so
+#: the prior's spread pays little and 1:1 odds would free a true encoder from 1.7 σ on, one record in eleven.
+ENCODER_ODDS_MIN_Z = 2.0
 
 
 def _sections(n: int, size: int) -> list[tuple[int, int]]:
@@ -1871,13 +1875,14 @@ class Identifier:
         miss = state.params[idx] - self.sensor_prior.mean[idx]
         z = np.abs(miss) / np.hypot(sd, floor)
         log_b = self._encoder_evidence(miss, test_cov, floor)
-        pinned = bool(np.all(z < o.encoder_threshold)) and log_b > 0
+        pinned = bool(np.all(z < o.encoder_threshold)) and (log_b > 0 or bool(np.all(z < ENCODER_ODDS_MIN_Z)))
         if early:
             white_cov = system.corner_covariance()[np.ix_(idx, idx)]
             white = np.sqrt(np.maximum(np.diag(white_cov), 1e-300))
             z_white = np.abs(miss) / np.hypot(white, floor)
             log_b_white = self._encoder_evidence(miss, white_cov, floor)
-            if not (pinned and np.all(z_white < o.encoder_threshold) and log_b_white > 0):
+            if not (pinned and np.all(z_white < o.encoder_threshold)
+                    and (log_b_white > 0 or np.all(z_white < ENCODER_ODDS_MIN_Z))):
                 logger.info("encoder: scale %.5f, start error %.4g m after the first step (z %.1f, %.1f, log odds "
                             "%.1f; %.1f, %.1f, %.1f with the white-noise σ): not decided there, tested again once "
                             "settled", state.params[idx[0]], state.params[idx[1]], *z, log_b, *z_white, log_b_white)

@@ -124,9 +124,9 @@ class IdentificationOptions:
         Prior odds that the encoder reads true (its scale 1, the start at the mark) against the vehicle file's
         prior for a worn wheel and the start's tolerance. "auto" takes the encoder as exact only where the
         posterior odds, these times Savage–Dickey's Bayes factor, favour it as well (``stats["encoder"]
-        ["log_odds_true"]``). A z-score alone takes more of a worn wheel for true the better the data read it:
-        0.37–0.4 % worn wheels read at 2.6–3.0 σ (σ 0.11–0.15 %) passed the 3 σ test. ``None``: the z-scores
-        alone.
+        ["log_odds_true"]``), or where both z-scores are under 2 (a short record's wide σ would otherwise free
+        true encoders from 1.7 σ on). 0.37–0.4 % worn wheels read at 2.6–3.0 σ (σ 0.11–0.15 %) passed the 3 σ
+        test alone. ``None``: the z-scores alone.
     encoder_test_floor
         Least σ of the scale and of the start error (1, m) in "auto"'s z-scores (added in quadrature) on runs
         of 1 km and more, in proportion to the length below: what a vehicle that is not its file moves them by
