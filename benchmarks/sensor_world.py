@@ -464,7 +464,11 @@ class World:
         if factor < 1 or abs(factor * dt - logger_dt) > 1e-9 * max(logger_dt, 1.0):
             raise ValueError(f"the run's step {dt:g} s does not divide the logger's {logger_dt:g} s")
         s = self.spec
+        # common random numbers: each kind of draw has a stream of its own, so that a world without one
+        # imperfection has every other one's numbers of the world with all of them (``all`` against
+        # ``all_but_vibration`` differs by the vibration alone, not by a new noise record)
         rng = np.random.default_rng([int(s.seed), 19_7])
+        vib_rng, spike_rng, dropout_rng, slip_rng = (np.random.default_rng([int(s.seed), 19_7, k]) for k in range(1, 5))
         n = len(t)
         y = {c: np.asarray(ideal[c], dtype=float).copy() for c in CHANNELS}
 
@@ -491,7 +495,7 @@ class World:
             sig = self.sigma[c]
             white = rng.standard_normal(n)
             col = rng.standard_normal(n)
-            vib = rng.standard_normal((len(s.vibration), n)) if s.vibration else np.zeros((0, n))
+            vib = vib_rng.standard_normal((len(s.vibration), n)) if s.vibration else np.zeros((0, n))
             drw = rng.standard_normal(n)
             y[c] = y[c] + self.biases.get(c, 0.0)
             if c == "lvdt":
@@ -527,9 +531,9 @@ class World:
         # 5. spikes, quantization, dropouts at the logger's rate
         if s.spikes:
             chans = IMU + ("lvdt",)
-            which = rng.integers(0, len(chans), s.spikes)
-            rows = rng.choice(np.arange(m // 20, m), size=s.spikes, replace=False)
-            sizes = _signed(rng, s.spike_size, s.spikes)
+            which = spike_rng.integers(0, len(chans), s.spikes)
+            rows = spike_rng.choice(np.arange(m // 20, m), size=s.spikes, replace=False)
+            sizes = _signed(spike_rng, s.spike_size, s.spikes)
             events["spikes"] = []
             for ci, r, a in zip(which, rows, sizes, strict=True):
                 c = chans[ci]
@@ -541,9 +545,9 @@ class World:
         if s.dropouts:
             events["dropouts"] = []
             for _ in range(s.dropouts):
-                c = ANALOG[int(rng.integers(0, len(ANALOG)))]
-                r0 = int(rng.integers(m // 10, m - s.dropout_length))
-                length = int(rng.integers(1, s.dropout_length + 1))
+                c = ANALOG[int(dropout_rng.integers(0, len(ANALOG)))]
+                r0 = int(dropout_rng.integers(m // 10, m - s.dropout_length))
+                length = int(dropout_rng.integers(1, s.dropout_length + 1))
                 out[c][r0:r0 + length] = np.nan
                 events["dropouts"].append((c, r0, length))
         # 6. the encoder: slip episodes, wear, its count step
@@ -558,8 +562,8 @@ class World:
             for _ in range(int(episodes)):
                 if len(moving) <= width:
                     break
-                r0 = int(moving[rng.integers(0, len(moving) - width)])
-                slip = float(_signed(rng, ratio))
+                r0 = int(moving[slip_rng.integers(0, len(moving) - width)])
+                slip = float(_signed(slip_rng, ratio))
                 r1 = min(r0 + width, m - 1)
                 inc = np.zeros(m)
                 inc[r0 + 1:r1 + 1] = slip * np.diff(enc)[r0:r1]

@@ -270,3 +270,27 @@ def test_all_times_k_scales_every_imperfection():
     assert two.antialias == one.antialias and two.quantization and two.seed == 5
     with pytest.raises(ValueError, match="needs a number"):
         WorldSpec.preset("all*x")
+
+
+def test_a_world_without_one_imperfection_keeps_every_other_ones_numbers():
+    """Common random numbers: ``all_but_X`` differs from ``all`` by X alone (vibration only on the IMU; spikes,
+    dropouts and slips where they were), so that a figure's change between them is X's, not a new record's."""
+    ideal = synthetic_ideal(60.0)
+
+    def measure(name):
+        return World(WorldSpec.preset(name, seed=3), _Vehicle()).measure(None, LOGGER_DT, ideal=ideal)
+
+    every = measure("all")
+    no_vib, no_spikes, no_drop = measure("all_but_vibration"), measure("all_but_spikes"), measure("all_but_dropouts")
+    for c in ("lvdt", "inclinometer", "encoder"):
+        np.testing.assert_array_equal(no_vib.channels[c], every.channels[c])
+    assert not np.allclose(np.nan_to_num(no_vib.channels["imu_ay"]), np.nan_to_num(every.channels["imu_ay"]))
+    assert no_vib.events == every.events
+    assert no_spikes.events["dropouts"] == every.events["dropouts"] and no_spikes.events["slip"] == every.events["slip"]
+    assert "spikes" not in no_spikes.events
+    assert no_drop.events["spikes"] == every.events["spikes"] and "dropouts" not in no_drop.events
+    # away from the spikes and dropouts, the channels are the same numbers
+    ok = np.isfinite(every.channels["imu_wz"]) & np.isfinite(no_spikes.channels["imu_wz"])
+    spiked = [r for c, r, _ in every.events["spikes"] if c == "imu_wz"]
+    ok[spiked] = False
+    np.testing.assert_array_equal(no_spikes.channels["imu_wz"][ok], every.channels["imu_wz"][ok])
