@@ -77,7 +77,8 @@ def _thesis_functions(v):
     # Friction (F_roz.m)
     HS = rS.jacobian(qv)
     args = (q, s, dq, ds, sTexp)
-    f = {name: sp.lambdify(args, expr, "numpy") for name, expr in
+    # common subexpressions and no docstring: printing the expressions whole took half of this fixture's 26 s
+    f = {name: sp.lambdify(args, expr, "numpy", cse=True, docstring_limit=0) for name, expr in
          dict(M=M, Qg=Qg, Qv=Qv, Qk=Qk, C=C, Cx=Cx, dCx=dCx, HS=HS, A3=A3).items()}
     return f
 
