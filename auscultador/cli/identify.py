@@ -471,7 +471,8 @@ def _print_summary(result, args: argparse.Namespace) -> None:
     if enc and enc.get("pinned"):
         print(f"encoder: reads true (scale {enc['scale']:.5f} ± {enc['scale_sigma']:.2g}, start error "
               f"{enc['offset'] * 1e3:.1f} ± {enc['offset_sigma'] * 1e3:.1f} mm are within 3σ of it, z "
-              f"{enc['z'][0]:.1f} and {enc['z'][1]:.1f}): taken as exact")
+              f"{enc['z'][0]:.1f} and {enc['z'][1]:.1f}" + _odds_text(enc.get("log_odds_true"))
+              + "): taken as exact")
     for slip in st.get("encoder_slips") or []:
         print(f"encoder slipped: {slip['ratio'] * 1e2:+.2f} ± {slip['ratio_sigma'] * 1e2:.2f} % over t = "
               f"{slip['t_start']:.2f} .. {slip['t_end']:.2f} s ({slip['excess_m'] * 1e3:+.1f} mm): taken out of "
@@ -485,6 +486,14 @@ def _print_summary(result, args: argparse.Namespace) -> None:
         print("fit, whitened residual RMS per channel (1 = the vehicle file's noise; down-weighted/missing "
               "samples): " + ", ".join(f"{c} {f['rms']:.2f} ({f['downweighted']}/{f['missing']})"
                                        for c, f in fit.items()))
+
+
+def _odds_text(log_odds) -> str:
+    """", odds 9:1 for it" for a test's log posterior odds (nothing if the z-scores alone decided)."""
+    if log_odds is None or not math.isfinite(log_odds):
+        return ""
+    odds = math.exp(min(log_odds, 50.0))
+    return f", odds {odds:.2g}:1 for it" if odds >= 1 else f", odds 1:{1 / odds:.2g} against it"
 
 
 def _print_trust(vehicle, speed) -> None:
