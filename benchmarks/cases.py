@@ -100,6 +100,9 @@ class CaseSpec:
     level, amplitude_factor, wavelength_min, wavelength_max
         ERRI B176 level, amplitude factor (2, as tracks/default.toml: vertical ≈ 1 mm RMS, 2–3 mm peaks) and
         synthesized band (m, on the 1:10 track).
+    spectrum, fra_class
+        The truth's spectrum: ``"erri_b176"`` (at ``level``; the estimator's prior class has the same formula)
+        or ``"fra"`` (of class ``fra_class``: a shape the prior does not assume).
     start
         G2's arc length at t = 0 (at rest), m.
     ramp_time
@@ -127,6 +130,8 @@ class CaseSpec:
     ramp_time: float = 2.0
     label: str = ""
     bend_spacing: float = 0.0
+    spectrum: str = "erri_b176"
+    fra_class: int = 4
 
     @property
     def name(self) -> str:
@@ -207,7 +212,8 @@ def track_toml(spec: CaseSpec) -> str:
             lines += [f"radius = {radius}", f'turn = "{turn}"']
         lines.append("")
     lines += [
-              "[irregularities]", 'type = "psd"', 'spectrum = "erri_b176"', f'level = "{spec.level}"',
+              "[irregularities]", 'type = "psd"', f'spectrum = "{spec.spectrum}"',
+              (f'level = "{spec.level}"' if spec.spectrum == "erri_b176" else f"class = {int(spec.fra_class)}"),
               "scale = 10.0", f"amplitude_factor = {spec.amplitude_factor:g}",
               f"wavelength_min = {spec.wavelength_min:g}", f"wavelength_max = {spec.wavelength_max:g}",
               f"seed = {int(spec.seed)}", f"blend_start = {spec.start + CALIBRATION_LENGTH:.9g}",

@@ -399,9 +399,10 @@ def main(argv=None) -> int:
     ap.add_argument("--world-cases", default=None, help="with --world: comma-separated worlds (default: every world, "
                     "--quick: as_assumed, coloured, lag, encoder, all, all_but_dropouts)")
     ap.add_argument("--world-runs", default=None,
-                    help="with --world: runs as SPEED:LENGTH:SEED[:BENDS][:mMISMATCH],... "
+                    help="with --world: runs as SPEED:LENGTH:SEED[:BENDS][:mMISMATCH][:fra],... "
                     "(BENDS: an S-bend every BENDS m; "
                     "MISMATCH: the data vehicle's largest relative difference from its file, default 0.05; "
+                    "fra: the truth's irregularities from the FRA spectrum, not the prior's ERRI B176; "
                     "default 0.7:40:1,1.2:80:2,1.8:120:3,0.7:200:4:50,1.5:90:31,1.0:70:35; "
                     "--quick 1.2:40:2)")
     ap.add_argument("--identify-options", default=None, type=json.loads,

@@ -56,24 +56,43 @@ class Run:
     """A true run: the case's track and vehicle, its speed and length; ``bends`` > 0: an S-bend every that many
     metres (:attr:`benchmarks.cases.CaseSpec.bend_spacing`), else one at the start and straight to the end;
     ``mismatch``: the data vehicle's largest relative difference from the file's (0: the vehicle is its file, the
-    most issue 19's item 7 could give)."""
+    most issue 19's item 7 could give); ``fra``: the truth's irregularities from the FRA spectrum (class 4), a
+    shape the estimator's prior (ERRI B176) does not assume, and the bound computed with it."""
 
     speed: float
     length: float
     seed: int
     bends: float = 0.0
     mismatch: float = 0.05
+    fra: bool = False
 
     @property
     def name(self) -> str:
         tail = f"_bends{self.bends:g}" if self.bends > 0 else ""
         if self.mismatch != 0.05:
             tail += f"_mis{self.mismatch:g}"
+        if self.fra:
+            tail += "_fra"
         return f"v{self.speed:g}_{self.length:g}m_seed{self.seed}{tail}"
+
+    @property
+    def truth_class(self) -> str:
+        """The track class of the truth's spectrum (what the bound is computed with)."""
+        return "fra_4" if self.fra else PRIOR
 
     def case(self) -> CaseSpec:
         return CaseSpec(speed=self.speed, seed=self.seed, length=self.length, biases=0.0, label=self.name,
-                        bend_spacing=self.bends, mismatch=self.mismatch)
+                        bend_spacing=self.bends, mismatch=self.mismatch,
+                        spectrum="fra" if self.fra else "erri_b176", fra_class=4)
+
+
+def parse_run(item: str) -> Run:
+    """``SPEED:LENGTH:SEED[:BENDS][:mMISMATCH][:fra]`` as a :class:`Run`."""
+    v, length, seed, *rest = item.split(":")
+    mis = [float(x[1:]) for x in rest if x.startswith("m")]
+    bends = [float(x) for x in rest if not x.startswith("m") and x != "fra"]
+    return Run(float(v), float(length), int(seed), bends[0] if bends else 0.0, mis[0] if mis else 0.05,
+               "fra" in rest)
 
 
 # the last two were not tuned on: their worn wheels (0.4 % and 0.37 %) read at 2.6 and 3.0 σ, where a z-test alone
@@ -377,10 +396,11 @@ def run_world(sim: dict, world_name: str, folder: Path, verbose: bool = False) -
     # the unfiltered figures' bound: the band the true irregularities were synthesized in
     whole = (sim["spec"].wavelength_min, sim["spec"].wavelength_max)
     rec["bound"] = coloured_wiener_bound(sim["nominal"], run.speed, world, duration=duration,
-                                         amplitude_factor=sim["spec"].amplitude_factor, bands=BANDS + (whole,))
+                                         amplitude_factor=sim["spec"].amplitude_factor, prior=run.truth_class,
+                                         bands=BANDS + (whole,))
     for n in IRREGULARITIES:
         rec["bound"][n]["all"] = rec["bound"][n].pop(label(whole))
-    wb = wiener_bound(sim["nominal"], run.speed, PRIOR, amplitude_factor=sim["spec"].amplitude_factor)
+    wb = wiener_bound(sim["nominal"], run.speed, run.truth_class, amplitude_factor=sim["spec"].amplitude_factor)
     rec["bound_white"] = {n: {label(r["band"]): r["bound"] for r in rows} for n, rows in wb["irregularities"].items()}
     t0 = time.perf_counter()
     try:
@@ -549,11 +569,7 @@ def main_world(args, tmp_root: Path) -> int:
     if args.world_runs:
         runs = []
         for item in args.world_runs.split(","):
-            v, length, seed, *rest = item.split(":")
-            mis = [float(x[1:]) for x in rest if x.startswith("m")]
-            bends = [float(x) for x in rest if not x.startswith("m")]
-            runs.append(Run(float(v), float(length), int(seed), bends[0] if bends else 0.0,
-                            mis[0] if mis else 0.05))
+            runs.append(parse_run(item))
     print(f"world mode: runs {', '.join(r.name for r in runs)}; worlds {', '.join(worlds)}", flush=True)
     records, failures = [], []
     t_all = time.perf_counter()

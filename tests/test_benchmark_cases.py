@@ -71,3 +71,30 @@ def test_bends_repeat_along_the_track(tmp_path):
         assert np.all(np.abs(rho[between]) < 1e-9)
     with pytest.raises(ValueError, match="shorter than the S-bend"):
         build_track_files(CaseSpec(length=60.0, bend_spacing=20.0), tmp_path / "short")
+
+
+def test_a_truth_from_another_spectrum_than_the_priors(built, tmp_path):
+    """``spectrum="fra"``: the same case's irregularities from the FRA spectrum (a shape the estimator's ERRI B176
+    prior does not assume), and the world benchmark's ``…:fra`` runs ask for it and bound with it."""
+    from benchmarks.world_bench import PRIOR, parse_run
+
+    spec, folder = built
+    fra = build_track_files(CaseSpec(speed=1.2, seed=7, spectrum="fra", fra_class=4), tmp_path)
+    erri_irr, fra_irr = read_track_irr(folder / "trackIrr.txt"), read_track_irr(fra / "trackIrr.txt")
+    np.testing.assert_array_equal(read_track_input(folder / "trackInput.txt"), read_track_input(fra / "trackInput.txt"))
+    assert erri_irr.shape == fra_irr.shape and not np.allclose(erri_irr[:, 1:], fra_irr[:, 1:])
+    # the shapes are not one another's multiples: gauge's share of variance in waves over 2.5 m is 0.53 in ERRI
+    # B176 and 0.37 in FRA on this track
+
+    def long_share(x):
+        y = x[x[:, 0] > 2.5, 3]
+        p = np.abs(np.fft.rfft(y - y.mean())) ** 2
+        k = np.fft.rfftfreq(len(y), d=x[1, 0] - x[0, 0])
+        return p[(k > 0) & (k < 1 / 2.5)].sum() / p[k > 0].sum()
+
+    assert long_share(erri_irr) - long_share(fra_irr) > 0.1
+    run = parse_run("1.0:70:35:fra")
+    assert run.fra and run.bends == 0.0 and run.name.endswith("_fra") and run.truth_class == "fra_4"
+    assert run.case().spectrum == "fra"
+    plain = parse_run("0.7:200:4:50:m0")
+    assert not plain.fra and plain.bends == 50.0 and plain.mismatch == 0.0 and plain.truth_class == PRIOR
