@@ -34,6 +34,8 @@ IRREGULARITIES = ("alignment", "cross_level", "gauge", "vertical")
 BANDS = ((0.3, 2.5), (2.5, 7.0))
 TRIM = (0.5, 0.3)
 PRIOR = "erri_b176_high"
+#: The FRA class of the runs whose truth is not the prior's spectrum (``Run.fra``).
+FRA_CLASS = 4
 LOGGER_DT = 0.01
 INTERNAL_DT = 0.0025
 #: The sensor parameters the estimator reports (issue 19), in the world's truth under the same names.
@@ -56,7 +58,7 @@ class Run:
     """A true run: the case's track and vehicle, its speed and length; ``bends`` > 0: an S-bend every that many
     metres (:attr:`benchmarks.cases.CaseSpec.bend_spacing`), else one at the start and straight to the end;
     ``mismatch``: the data vehicle's largest relative difference from the file's (0: the vehicle is its file, the
-    most issue 19's item 7 could give); ``fra``: the truth's irregularities from the FRA spectrum (class 4), a
+    most issue 19's item 7 could give); ``fra``: the truth's irregularities from the FRA spectrum (FRA_CLASS), a
     shape the estimator's prior (ERRI B176) does not assume, and the bound computed with it."""
 
     speed: float
@@ -78,12 +80,12 @@ class Run:
     @property
     def truth_class(self) -> str:
         """The track class of the truth's spectrum (what the bound is computed with)."""
-        return "fra_4" if self.fra else PRIOR
+        return f"fra_{FRA_CLASS}" if self.fra else PRIOR
 
     def case(self) -> CaseSpec:
         return CaseSpec(speed=self.speed, seed=self.seed, length=self.length, biases=0.0, label=self.name,
                         bend_spacing=self.bends, mismatch=self.mismatch,
-                        spectrum="fra" if self.fra else "erri_b176", fra_class=4)
+                        spectrum="fra" if self.fra else "erri_b176", fra_class=FRA_CLASS)
 
 
 def parse_run(item: str) -> Run:

@@ -51,7 +51,7 @@ def sine_irregularities(s: np.ndarray, amplitude: float = 1e-3):
 def ramped_sine_irregularities(s: np.ndarray, amplitude: float = 1e-3):
     """:func:`sine_irregularities` blended in from zero over 1.5 ± 0.4 m (the calibration metre ahead of the
     start mark stays smooth)."""
-    from auscultador.trackbuilder.irregularities import blend_weight
+    from auscultador.ramps import blend_weight
 
     irr = sine_irregularities(s, amplitude)
     irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]

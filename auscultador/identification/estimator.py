@@ -39,7 +39,6 @@ import numpy as np
 import scipy.sparse as sps
 from scipy.integrate import quad
 from scipy.linalg import block_diag
-from scipy.special import log_ndtr
 from scipy.stats import truncnorm
 from threadpoolctl import threadpool_limits
 
@@ -62,7 +61,13 @@ from .linearization import N_CHANNELS, N_CONTACTS, N_ORDERS, N_Y, linearizer_for
 from .marks import Marks
 from .measurements import Measurements
 from .options import IdentificationOptions
-from .posterior import log_bayes_factor_nested, pair_covariance, posterior_sigma, update_amplitudes
+from .posterior import (
+    log_bayes_factor_half_normal,
+    log_bayes_factor_nested,
+    pair_covariance,
+    posterior_sigma,
+    update_amplitudes,
+)
 from .prior import CHANNELS, track_class_prior
 from .problem import (
     DEGREE,
@@ -1844,8 +1849,7 @@ class Identifier:
         odds = self.options.delay_none_odds
         if odds is None:
             return float("inf")
-        prior = float(self.sensor_prior.sigma[sm.I_IMU_LAG])
-        return float(np.log(prior / sd) - 0.5 * z * z - np.log(2.0) - log_ndtr(z) + np.log(odds))
+        return log_bayes_factor_half_normal(z, sd, float(self.sensor_prior.sigma[sm.I_IMU_LAG])) + float(np.log(odds))
 
     def _encoder_undetected(self, system, state: _State, stats: dict, early: bool = False) -> bool:
         """With ``estimate_encoder="auto"``, after the first step or once settled (``encoder_test``): whether the
@@ -1875,14 +1879,18 @@ class Identifier:
         miss = state.params[idx] - self.sensor_prior.mean[idx]
         z = np.abs(miss) / np.hypot(sd, floor)
         log_b = self._encoder_evidence(miss, test_cov, floor)
-        pinned = bool(np.all(z < o.encoder_threshold)) and (log_b > 0 or bool(np.all(z < ENCODER_ODDS_MIN_Z)))
+
+        def reads_true(z_: np.ndarray, log_b_: float) -> bool:
+            # within the threshold, and the odds favour a true reading unless both z-scores are under 2
+            return bool(np.all(z_ < o.encoder_threshold) and (log_b_ > 0 or np.all(z_ < ENCODER_ODDS_MIN_Z)))
+
+        pinned = reads_true(z, log_b)
         if early:
             white_cov = system.corner_covariance()[np.ix_(idx, idx)]
             white = np.sqrt(np.maximum(np.diag(white_cov), 1e-300))
             z_white = np.abs(miss) / np.hypot(white, floor)
             log_b_white = self._encoder_evidence(miss, white_cov, floor)
-            if not (pinned and np.all(z_white < o.encoder_threshold)
-                    and (log_b_white > 0 or np.all(z_white < ENCODER_ODDS_MIN_Z))):
+            if not (pinned and reads_true(z_white, log_b_white)):
                 logger.info("encoder: scale %.5f, start error %.4g m after the first step (z %.1f, %.1f, log odds "
                             "%.1f; %.1f, %.1f, %.1f with the white-noise σ): not decided there, tested again once "
                             "settled", state.params[idx[0]], state.params[idx[1]], *z, log_b, *z_white, log_b_white)

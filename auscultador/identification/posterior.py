@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sps
+from scipy.special import log_ndtr
 
 from ..errors import AuscultadorError
 from .linearization import N_CHANNELS
@@ -43,7 +44,7 @@ MACKAY_MAX_FACTOR = 3.0
 
 
 def update_amplitudes(layout: Layout, zb, precisions: list[sps.spmatrix], coeffs: np.ndarray,
-                  amplitude: np.ndarray, rule: str = "em") -> np.ndarray:
+                      amplitude: np.ndarray, rule: str = "em") -> np.ndarray:
     """Empirical-Bayes update of each channel's prior amplitude α (precision Q/α²), clipped to 0.05 … 20, with
     ``coeffs`` (n, 4) the posterior mean and Σ from ``zb``.
 
@@ -129,3 +130,10 @@ def log_bayes_factor_nested(miss: np.ndarray, posterior_cov: np.ndarray, prior_c
     log_det_post = 2.0 * np.sum(np.log(np.diag(lp)))
     log_det_prior = 2.0 * np.sum(np.log(np.diag(np.linalg.cholesky(prior))))
     return float(0.5 * (log_det_prior - log_det_post) - 0.5 * w @ w)
+
+
+def log_bayes_factor_half_normal(z: float, sd: float, prior_sigma: float) -> float:
+    """log B₀₁ of θ = 0 against a half-normal prior of σ ``prior_sigma`` on θ ≥ 0, from a Gaussian posterior of
+    mean ``z``·``sd`` and σ ``sd`` (under the two-sided prior; cut at zero it is the half-normal's): Savage–Dickey's
+    ratio, the cut posterior's density at 0 over the prior's. Positive favours θ = 0."""
+    return float(np.log(prior_sigma / sd) - 0.5 * z * z - np.log(2.0) - log_ndtr(z))
