@@ -8,6 +8,8 @@
   what the test command needs, as ``.ci/run`` does.
 """
 
+import contextlib
+import io
 import json
 import re
 import runpy
@@ -22,6 +24,17 @@ import auscultador as au
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+def _report(*argv) -> tuple[int, str]:
+    """``auscultador report ARGV`` in this process (the command's imports are the worker's, paid once; the
+    identify fixture above runs the console command itself): its exit code and standard error."""
+    from auscultador.cli import main
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = main(["report", *(str(a) for a in argv)])
+    return code, err.getvalue()
 
 
 def _blocks(lang: str) -> list[str]:
@@ -77,17 +90,15 @@ def test_report_finds_sigma_through_the_sidecar(example_report):
     meta = json.loads((example_report / "est.csv.json").read_text())
     assert Path(meta["options"]["uncertainty_file"]) == (example_report / "sigma.csv").resolve()
     out = example_report / "again"
-    p = subprocess.run([sys.executable, "-m", "auscultador", "report", example_report / "est.csv", "--out", out,
-                        "--format", "png", "--dpi", "40"], capture_output=True, text=True)
-    assert p.returncode == 0, p.stderr
+    code, err = _report(example_report / "est.csv", "--out", out, "--format", "png", "--dpi", "40")
+    assert code == 0, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["inputs"]["uncertainty"]["path"] == str((example_report / "sigma.csv").resolve())
     assert not [n for n in summary["notes"] if "no posterior" in n]
     assert "trace_alignment_band" in (out / "survey.html").read_text()
     (example_report / "sigma.csv").rename(example_report / "moved.csv")
-    p = subprocess.run([sys.executable, "-m", "auscultador", "report", example_report / "est.csv", "--out",
-                        out / "without", "--format", "png", "--dpi", "40"], capture_output=True, text=True)
-    assert p.returncode == 0 and "the σ table the estimate's sidecar names is gone" in p.stderr, p.stderr
+    code, err = _report(example_report / "est.csv", "--out", out / "without", "--format", "png", "--dpi", "40")
+    assert code == 0 and "the σ table the estimate's sidecar names is gone" in err, err
     (example_report / "moved.csv").rename(example_report / "sigma.csv")
 
 
@@ -140,10 +151,9 @@ def test_report_with_sigma_table_limits_and_browser(example_report, tmp_path):
     assert peak > 0
     limits.write_text(f"scale = 10\n[gauge]\nalert = {0.5 * peak:.6g}\nintervention = {0.8 * peak:.6g}\n")
     out = tmp_path / "rep"
-    cli = [sys.executable, "-m", "auscultador", "report", est_path]
-    p = subprocess.run([*cli, "--uncertainty", sigma, "--limits", limits, "--out", out, "--format", "png",
-                        "--dpi", "40"], capture_output=True, text=True)
-    assert p.returncode == 0, p.stderr
+    code, err = _report(est_path, "--uncertainty", sigma, "--limits", limits, "--out", out, "--format", "png",
+                        "--dpi", "40")
+    assert code == 0, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["inputs"]["uncertainty"]["sha256"] == hashlib.sha256(sigma.read_bytes()).hexdigest()
     counts = summary["exceedance_counts"]
@@ -158,8 +168,8 @@ def test_report_with_sigma_table_limits_and_browser(example_report, tmp_path):
     # a σ table of another grid is refused, naming it
     bad = tmp_path / "bad_sigma.csv"
     bad.write_text("s,alignment,cross_level,gauge,vertical\n0,1,1,1,1\n1,1,1,1,1\n")
-    p = subprocess.run([*cli, "--uncertainty", bad, "--out", tmp_path / "rep2"], capture_output=True, text=True)
-    assert p.returncode == 2 and "bad_sigma.csv" in p.stderr and "grid" in p.stderr, p.stderr
+    code, err = _report(est_path, "--uncertainty", bad, "--out", tmp_path / "rep2")
+    assert code == 2 and "bad_sigma.csv" in err and "grid" in err, err
     with chromium_driver() as browser:
         _open(browser, out / "survey.html")
         assert not [e for e in browser.get_log("browser") if e["level"] in ("SEVERE", "WARNING")]

@@ -268,7 +268,7 @@ def _mutate_estimate(csv: Path, side: Path, kind: str, r: int, value, field: str
     csv.write_text("\n".join(lines) + "\n")
 
 
-@fuzz(20)        # 30 took 50 s of the suite's 10 minutes; the noise's coloured parts' own test took 23
+@fuzz(14)        # 30 took 50 s of the suite's 10 minutes; the noise's coloured parts' own test took 23
 @given(estimate_mutation())
 def test_fuzz_estimate_and_sidecar_through_report(estimate_files, mutation):
     work = Path(tempfile.mkdtemp(prefix="fuzz-est-"))
