@@ -1242,6 +1242,38 @@ def test_a_pinned_encoder_and_delay_land_where_trusting_them_does(twin, estimate
     assert abs(first["encoder_scale"] - 1.0) > 0 or abs(first["encoder_offset"]) > 0
 
 
+def test_a_held_parameter_widens_sigma_by_the_odds_that_it_is_wrong(twin, estimate, vehicle):
+    """With ``pinned_weight="odds"`` (the default) each held block's second moment enters σ² times the posterior
+    probability that the held value is wrong, 1/(1 + e^log_odds) from its test's odds: σ² is the squared miss
+    averaged over both hypotheses. ``"full"`` takes weight 1: the same estimate, σ gaining more, by no less than
+    the smallest weight and no more than the largest allows (σ² gains a positive sum over the blocks)."""
+    from auscultador.identification.posterior import alternative_probability
+
+    assert alternative_probability(0.0) == 0.5 and alternative_probability(np.inf) == 0.0
+    assert alternative_probability(np.log(3.0)) == pytest.approx(0.25)
+    pin = estimate.stats["pinned_sigma"]
+    enc, dl = estimate.stats["encoder"], estimate.stats["delay"]
+    assert enc["pinned"] and dl["pinned"] and enc["log_odds_true"] > 0 and dl["log_odds_none"] > 0
+    # the stats' odds are rounded to 0.01
+    want = {"encoder_scale": 1 / (1 + np.exp(enc["log_odds_true"])),
+            "encoder_offset": 1 / (1 + np.exp(enc["log_odds_true"])), "imu_lag": 1 / (1 + np.exp(dl["log_odds_none"]))}
+    weights = dict(zip(pin["parameters"], pin["weights"], strict=True))
+    for name, w in want.items():
+        assert weights[name] == pytest.approx(w, rel=0.01), (name, weights)
+    full = identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
+                    options=IdentificationOptions(verbose=False, pinned_weight="full"))
+    assert full.stats["pinned_sigma"]["weights"] == [1.0] * len(pin["parameters"])
+    np.testing.assert_array_equal(full.irregularities, estimate.irregularities)
+    g_odds = np.array(list(pin["gained"].values()))
+    g_full = np.array(list(full.stats["pinned_sigma"]["gained"].values()))
+    w = np.array(pin["weights"])
+    assert np.all(g_full > 0) and np.all(g_odds < g_full)
+    assert np.all(g_odds**2 >= 0.999 * w.min() * g_full**2) and np.all(g_odds**2 <= 1.001 * w.max() * g_full**2)
+    with pytest.raises(InputError, match="pinned_weight"):
+        identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
+                 options=IdentificationOptions(verbose=False, pinned_weight="half"))
+
+
 def test_the_irregularities_ride_with_the_delay_on_a_slow_run(tmp_path):
     """A 40 m run at 1.0 m/s, sensors as the estimator assumes, its analog channels read one sample (10 ms) late,
     the delay on "auto": the delay's column about the design makes a step in which the irregularities ride with

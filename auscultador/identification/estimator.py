@@ -62,6 +62,7 @@ from .marks import Marks
 from .measurements import Measurements
 from .options import IdentificationOptions
 from .posterior import (
+    alternative_probability,
     log_bayes_factor_half_normal,
     log_bayes_factor_nested,
     pair_covariance,
@@ -309,6 +310,8 @@ class Identifier:
             raise InputError(f"encoder_test must be 'first' or 'settled', got {o.encoder_test!r}")
         if o.amplitude_rule not in ("mackay", "em"):
             raise InputError(f"amplitude_rule must be 'mackay' or 'em', got {o.amplitude_rule!r}")
+        if o.pinned_weight not in ("odds", "full"):
+            raise InputError(f"pinned_weight must be 'odds' or 'full', got {o.pinned_weight!r}")
         for name in ("encoder_true_odds", "delay_none_odds"):
             odds = getattr(o, name)
             if odds is not None and not (np.isfinite(odds) and odds > 0):
@@ -437,6 +440,8 @@ class Identifier:
         # the covariance each "auto" test read its parameters with, kept for σ once it holds them
         # (:meth:`_pinned_sigma`)
         self._pin_covariance: dict[tuple[int, ...], np.ndarray] = dict(self.sensor_prior.held or {})
+        #: the weight of each held block's covariance in σ (:meth:`_wrong_weight`; a block without one: 1)
+        self._pin_weight: dict[tuple[int, ...], float] = {}
 
     # ---- pieces of an iteration ---------------------------------------------------------------------------
     def encoder_position(self, s: np.ndarray, params: np.ndarray) -> np.ndarray:
@@ -1832,6 +1837,7 @@ class Identifier:
             # delay is never negative): 0.33 ms for −4.8 ± 1.1 ms, 2.9 ms for 2.2 ± 1.6 ms
             held = truncnorm.moment(2, -value / sd, np.inf, loc=value, scale=sd)
             self._pin_covariance[(i,)] = np.array([[float(held)]])
+            self._pin_weight[(i,)] = self._wrong_weight(log_b)
             state.params[i] = 0.0
         else:
             logger.warning("logger delay: %.2f ± %.2f ms (log odds of none %.1f): the channels are read that much "
@@ -1912,6 +1918,7 @@ class Identifier:
             # err/σ 0.09; the white-noise Σ gave 0.78 there, but 3.4 on the 0.7 m/s `all` world, whose 0.25 %
             # wear the test held at 0.9995 ± 0.0015: 1.9 with the test's)
             self._pin_covariance[tuple(idx)] = test_cov + np.outer(miss, miss)
+            self._pin_weight[tuple(idx)] = self._wrong_weight(log_b)
             state.params[idx] = self.sensor_prior.mean[idx]
         else:
             logger.warning("encoder: scale %.5f ± %.5f and start error %.4g ± %.2g m (%.1f and %.1f σ from a true "
@@ -2194,6 +2201,14 @@ class Identifier:
         """The second moments of what the parameters still held may miss (:attr:`_pin_covariance`, those held)."""
         return {k: c for k, c in self._pin_covariance.items() if not self.sensor_prior.free[list(k)].any()}
 
+    def _wrong_weight(self, log_odds: float) -> float:
+        """The weight in σ of what a held parameter may miss, for a test whose log odds of the held value were
+        ``log_odds``: the posterior probability of the other hypothesis, 1/(1 + e^log_odds), with
+        ``pinned_weight="odds"``; 1 otherwise, or without odds (+inf: the z-score alone decided)."""
+        if self.options.pinned_weight != "odds" or not np.isfinite(log_odds):
+            return 1.0
+        return float(alternative_probability(log_odds))
+
     def _pinned_sigma(self, system, layout, basis, state: _State, s_out: np.ndarray, irr: np.ndarray,
                       sigma: np.ndarray, band_sigma: dict | None, stats: dict) -> tuple[np.ndarray, dict | None]:
         """σ (unfiltered and per band) with the uncertainty of the parameters an "auto" test held (the encoder's
@@ -2204,14 +2219,18 @@ class Identifier:
         parameters at the last fit (the conditional mean's shift, the other unknowns following; for the encoder
         also the features' shift along the track, minus the slope times [u − start, 1]). A test that could not
         tell a 0.25 % worn wheel from a true one (0.7 m/s, 40 m, every imperfection: κ 0.9996 ± 0.0017) held it
-        at 1 and σ took the encoder as exact: cross level off by 11 σ. ``stats["pinned_sigma"]`` has the RMS
-        σ each irregularity gained (m), M, and the RMS of each parameter's response per irregularity (m per
+        at 1 and σ took the encoder as exact: cross level off by 11 σ. M is weighted by the posterior probability
+        that the held value is wrong (:meth:`_wrong_weight`): σ² is the average of the squared miss over both
+        hypotheses. ``stats["pinned_sigma"]`` has the RMS σ each irregularity gained (m), the weights, M (before
+        them), and the RMS of each parameter's response per irregularity (m per
         unit)."""
         held = [(list(k), c) for k, c in self._held_covariance().items()]
         if not self.options.pinned_sigma or not held or system is None or layout is None or len(s_out) < 3:
             return sigma, band_sigma
         idx = [i for k, _ in held for i in k]
-        cov = block_diag(*(c for _, c in held))
+        second = block_diag(*(c for _, c in held))
+        weights = [self._pin_weight.get(tuple(k), 1.0) for k, _ in held for _i in k]
+        cov = block_diag(*(self._pin_weight.get(tuple(k), 1.0) * c for k, c in held))
         unit = self._border_response(system, layout, idx)
         if unit is None:
             return sigma, band_sigma
@@ -2243,8 +2262,9 @@ class Identifier:
         gained = np.sqrt(np.maximum(np.mean(sigma**2 - before**2, axis=0), 0.0))
         stats["pinned_sigma"] = {
             "parameters": [sm.NAMES[i] for i in idx],
+            "weights": weights,
             "gained": {c: float(g) for c, g in zip(CHANNELS, gained, strict=True)},
-            "second_moment": cov.tolist(),
+            "second_moment": second.tolist(),
             "response_rms": {sm.NAMES[i]: dict(zip(CHANNELS, response[:, j].tolist(), strict=True))
                              for j, i in enumerate(idx)}}
         return sigma, band_sigma

@@ -244,6 +244,14 @@ class IdentificationOptions:
         σ carries the uncertainty of the parameters an "auto" test held (the encoder's scale and offset, the
         logger delay): the covariance the test read them with, through the estimate's response to them
         (:meth:`.Identifier._pinned_sigma`). ``False``: a held parameter is taken as exact.
+    pinned_weight
+        ``"odds"``: that covariance weighted by the posterior probability that the held value is wrong, 1/(1 +
+        odds) with the test's odds of it (``log_odds_true``, ``log_odds_none``): σ² is then the average over
+        both hypotheses of the estimate's squared miss (Bayesian model averaging); on the truth drawn from the FRA
+        spectrum, whose slopes are 3–10× the ERRI track's, σ at full weight was 5–50× the error of every run
+        whose encoder and delay were true. ``"full"``: weight 1 (as if the held value were as likely wrong as
+        right), also where no odds were computed (``encoder_true_odds`` or ``delay_none_odds`` None) or a
+        parameter is held by the vehicle file.
     max_iterations, tolerance, cost_tolerance
         Gauss–Newton stops when the estimate moves less than ``tolerance`` (m, largest change), when an
         iteration lowers the cost by less than the fraction ``cost_tolerance``, or after ``max_iterations``
@@ -357,6 +365,7 @@ class IdentificationOptions:
     band_sigma_draws: int = 100
     coloured_sigma_draws: int = 60
     pinned_sigma: bool = True
+    pinned_weight: str = "odds"
     lag_rows: bool = True
     lag_gradient: bool = False
     lag_post: bool = True

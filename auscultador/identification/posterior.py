@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sps
-from scipy.special import log_ndtr
+from scipy.special import expit, log_ndtr
 
 from ..errors import AuscultadorError
 from .linearization import N_CHANNELS
@@ -137,3 +137,9 @@ def log_bayes_factor_half_normal(z: float, sd: float, prior_sigma: float) -> flo
     mean ``z``·``sd`` and σ ``sd`` (under the two-sided prior; cut at zero it is the half-normal's): Savage–Dickey's
     ratio, the cut posterior's density at 0 over the prior's. Positive favours θ = 0."""
     return float(np.log(prior_sigma / sd) - 0.5 * z * z - np.log(2.0) - log_ndtr(z))
+
+
+def alternative_probability(log_odds: float) -> float:
+    """The posterior probability of the alternative to a hypothesis whose log posterior odds are ``log_odds``
+    (the odds p/(1 − p) of it): 1/(1 + e^log_odds), without overflow (0 at +inf)."""
+    return float(expit(-float(log_odds)))
