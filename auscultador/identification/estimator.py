@@ -2166,7 +2166,8 @@ class Identifier:
                  "drift_step": self.drift.step if drifts else None, "params": state.params.copy(),
                  "param_sigma": sd, "free": self.sensor_prior.free.copy(), "start": self.start,
                  "s_g2": self._profile(state.params)[:, 0].copy(),
-                 "held": {k: c.copy() for k, c in self._held_covariance().items()}}
+                 # weighted as σ took them (_wrong_weight): a window that carries them is held by file
+                 "held": {k: self._pin_weight.get(k, 1.0) * c for k, c in self._held_covariance().items()}}
         return IdentificationResult(s=s_out, irregularities=irr, stats=stats, sigma=sigma, biases=biases,
                                     band_sigma=band_sigma, valid=valid, carry=carry)
 

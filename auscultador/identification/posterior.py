@@ -45,8 +45,9 @@ MACKAY_MAX_FACTOR = 3.0
 
 def update_amplitudes(layout: Layout, zb, precisions: list[sps.spmatrix], coeffs: np.ndarray,
                       amplitude: np.ndarray, rule: str = "em") -> np.ndarray:
-    """Empirical-Bayes update of each channel's prior amplitude α (precision Q/α²), clipped to 0.05 … 20, with
-    ``coeffs`` (n, 4) the posterior mean and Σ from ``zb``.
+    """Empirical-Bayes update of each channel's prior amplitude α (precision Q/α²), clipped to 0.05 … 200 (a
+    truth drawn from the FRA class 4 spectrum read gauge at 27 once 20 no longer held it), with ``coeffs`` (n, 4)
+    the posterior mean and Σ from ``zb``.
 
     ``rule``: ``"em"``, α² = (cᵀQc + tr(QΣ)) / n; or ``"mackay"``, MacKay's fixed point α² = cᵀQc / γ with
     γ = n − tr(QΣ)/α² the number of coefficients the data determine. Both have the evidence's maximum as their
@@ -68,7 +69,7 @@ def update_amplitudes(layout: Layout, zb, precisions: list[sps.spmatrix], coeffs
                 a2 = float(np.clip(q / gamma, out[c] ** 2 / MACKAY_MAX_FACTOR**2, out[c] ** 2 * MACKAY_MAX_FACTOR**2))
         elif rule != "em":
             raise ValueError(f"unknown amplitude rule {rule!r}")
-        out[c] = float(np.clip(np.sqrt(max(a2, 0.0)), 0.05, 20.0))
+        out[c] = float(np.clip(np.sqrt(max(a2, 0.0)), 0.05, 200.0))
     return out
 
 
