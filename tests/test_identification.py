@@ -1243,16 +1243,20 @@ def test_a_pinned_encoder_and_delay_land_where_trusting_them_does(twin, estimate
 
 
 def test_a_held_parameter_widens_sigma_by_the_odds_that_it_is_wrong(twin, estimate, vehicle):
-    """With ``pinned_weight="odds"`` (the default) each held block's second moment enters σ² times the posterior
-    probability that the held value is wrong, 1/(1 + e^log_odds) from its test's odds: σ² is the squared miss
-    averaged over both hypotheses. ``"full"`` takes weight 1: the same estimate, σ gaining more, by no less than
+    """With ``pinned_weight="odds"`` each held block's second moment enters σ² times the posterior probability
+    that the held value is wrong, 1/(1 + e^log_odds) from its test's odds: σ² is the squared miss averaged over
+    both hypotheses. ``"full"`` (the default) takes weight 1: the same estimate, σ gaining more, by no less than
     the smallest weight and no more than the largest allows (σ² gains a positive sum over the blocks)."""
     from auscultador.identification.posterior import alternative_probability
 
     assert alternative_probability(0.0) == 0.5 and alternative_probability(np.inf) == 0.0
     assert alternative_probability(np.log(3.0)) == pytest.approx(0.25)
-    pin = estimate.stats["pinned_sigma"]
-    enc, dl = estimate.stats["encoder"], estimate.stats["delay"]
+    full = estimate.stats["pinned_sigma"]
+    assert full["weights"] == [1.0] * len(full["parameters"])
+    odds = identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
+                    options=IdentificationOptions(verbose=False, pinned_weight="odds"))
+    pin = odds.stats["pinned_sigma"]
+    enc, dl = odds.stats["encoder"], odds.stats["delay"]
     assert enc["pinned"] and dl["pinned"] and enc["log_odds_true"] > 0 and dl["log_odds_none"] > 0
     # the stats' odds are rounded to 0.01
     want = {"encoder_scale": 1 / (1 + np.exp(enc["log_odds_true"])),
@@ -1260,12 +1264,9 @@ def test_a_held_parameter_widens_sigma_by_the_odds_that_it_is_wrong(twin, estima
     weights = dict(zip(pin["parameters"], pin["weights"], strict=True))
     for name, w in want.items():
         assert weights[name] == pytest.approx(w, rel=0.01), (name, weights)
-    full = identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
-                    options=IdentificationOptions(verbose=False, pinned_weight="full"))
-    assert full.stats["pinned_sigma"]["weights"] == [1.0] * len(pin["parameters"])
-    np.testing.assert_array_equal(full.irregularities, estimate.irregularities)
+    np.testing.assert_array_equal(odds.irregularities, estimate.irregularities)
     g_odds = np.array(list(pin["gained"].values()))
-    g_full = np.array(list(full.stats["pinned_sigma"]["gained"].values()))
+    g_full = np.array(list(full["gained"].values()))
     w = np.array(pin["weights"])
     assert np.all(g_full > 0) and np.all(g_odds < g_full)
     assert np.all(g_odds**2 >= 0.999 * w.min() * g_full**2) and np.all(g_odds**2 <= 1.001 * w.max() * g_full**2)

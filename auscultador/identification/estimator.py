@@ -2220,11 +2220,11 @@ class Identifier:
         parameters at the last fit (the conditional mean's shift, the other unknowns following; for the encoder
         also the features' shift along the track, minus the slope times [u − start, 1]). A test that could not
         tell a 0.25 % worn wheel from a true one (0.7 m/s, 40 m, every imperfection: κ 0.9996 ± 0.0017) held it
-        at 1 and σ took the encoder as exact: cross level off by 11 σ. M is weighted by the posterior probability
-        that the held value is wrong (:meth:`_wrong_weight`): σ² is the average of the squared miss over both
-        hypotheses. ``stats["pinned_sigma"]`` has the RMS σ each irregularity gained (m), the weights, M (before
-        them), and the RMS of each parameter's response per irregularity (m per
-        unit)."""
+        at 1 and σ took the encoder as exact: cross level off by 11 σ. With ``pinned_weight="odds"`` M is
+        weighted by the posterior probability that the held value is wrong (:meth:`_wrong_weight`): σ² is then
+        the squared miss averaged over both hypotheses. ``stats["pinned_sigma"]`` has the RMS σ each
+        irregularity gained (m), the weights, M (before them), and the RMS of each parameter's response per
+        irregularity (m per unit)."""
         held = [(list(k), c) for k, c in self._held_covariance().items()]
         if not self.options.pinned_sigma or not held or system is None or layout is None or len(s_out) < 3:
             return sigma, band_sigma

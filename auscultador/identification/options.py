@@ -245,13 +245,16 @@ class IdentificationOptions:
         logger delay): the covariance the test read them with, through the estimate's response to them
         (:meth:`.Identifier._pinned_sigma`). ``False``: a held parameter is taken as exact.
     pinned_weight
-        ``"odds"``: that covariance weighted by the posterior probability that the held value is wrong, 1/(1 +
-        odds) with the test's odds of it (``log_odds_true``, ``log_odds_none``): σ² is then the average over
-        both hypotheses of the estimate's squared miss (Bayesian model averaging); on the truth drawn from the FRA
-        spectrum, whose slopes are 3–10× the ERRI track's, σ at full weight was 5–50× the error of every run
-        whose encoder and delay were true. ``"full"``: weight 1 (as if the held value were as likely wrong as
-        right), also where no odds were computed (``encoder_true_odds`` or ``delay_none_odds`` None) or a
-        parameter is held by the vehicle file.
+        ``"full"`` (weight 1): that covariance as it is, as if the held value were wrong. ``"odds"``: weighted
+        by the posterior probability that the held value is wrong, 1/(1 + odds) with the test's odds of it
+        (``log_odds_true``, ``log_odds_none``), so that σ² is the estimate's squared miss averaged over both
+        hypotheses (Bayesian model averaging); weight 1 still where no odds were computed
+        (``encoder_true_odds`` or ``delay_none_odds`` None) or where the vehicle file holds the parameter. On
+        the world benchmark (benchmarks/README, twenty-first session) "odds" makes a true encoder's σ honest
+        (cross level's RMS error / RMS σ 0.05 → 0.6, and 0.02 → 0.1–0.16 on a track drawn from the FRA
+        spectrum), but the worn wheels the test cannot tell from true ones, held at odds of 4–11 to 1 while
+        0.25–0.4 % off, then get half the σ their error needs (cross level 1.23 → 2.13 pooled over the `all`
+        runs): the odds are overconfident where the scale is read 1–2 σ off, so "full" stays the default.
     max_iterations, tolerance, cost_tolerance
         Gauss–Newton stops when the estimate moves less than ``tolerance`` (m, largest change), when an
         iteration lowers the cost by less than the fraction ``cost_tolerance``, or after ``max_iterations``
@@ -365,7 +368,7 @@ class IdentificationOptions:
     band_sigma_draws: int = 100
     coloured_sigma_draws: int = 60
     pinned_sigma: bool = True
-    pinned_weight: str = "odds"
+    pinned_weight: str = "full"
     lag_rows: bool = True
     lag_gradient: bool = False
     lag_post: bool = True
