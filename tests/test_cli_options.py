@@ -90,3 +90,17 @@ def test_the_built_tracks_cache_is_bounded(tmp_path, monkeypatch):
     second = cache.shipped_track_dir("default")
     assert second.is_dir() and not first.exists()
     assert cache.clear_built_tracks() == 1 and not second.exists()
+
+
+@pytest.mark.parametrize("flag, want", [([], "full"), (["--held-sigma", "odds"], "odds")])
+def test_held_sigma_reaches_the_options(flag, want):
+    """`identify --held-sigma` sets IdentificationOptions.pinned_weight (the default "full"); anything else is
+    argparse's refusal."""
+    from auscultador.cli.identify import _options
+
+    parser = cli.build_parser("identify")
+    args = parser.parse_args(["identify", "--measurements", "m.csv", "--track", "t", *flag])
+    args.quiet, args.verbose = True, False
+    assert _options(args).pinned_weight == want
+    with pytest.raises(SystemExit):
+        parser.parse_args(["identify", "--measurements", "m.csv", "--held-sigma", "half"])

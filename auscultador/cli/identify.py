@@ -51,12 +51,18 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="known positions: CSV with s (G2's arc length, m) and t (s) or encoder (m), optionally "
                         "sigma (m, default 0.005); they tie the encoder's scale and offset to the track")
     p.add_argument("--encoder", choices=("auto", "estimate", "trust"), default="auto",
-                   help="the encoder's scale and start error: auto (estimated, kept where they differ from a "
-                        "true reading by more than 3 sigma; default), estimate (always), trust (never)")
+                   help="the encoder's scale and start error: auto (estimated, and taken as exact where they "
+                        "are within 3 sigma of a true reading and the data favour one; default), estimate "
+                        "(always), trust (never)")
     p.add_argument("--delay", choices=("auto", "estimate", "none"), default="auto",
                    help="the logger's delay of the analog channels against the encoder (an anti-alias filter): "
                         "auto (default: estimated, and taken as none unless it is 2 sigma above zero), "
                         "estimate, or none")
+    p.add_argument("--held-sigma", choices=("full", "odds"), default="full",
+                   help="what sigma carries of a parameter the auto tests took as exact (encoder, delay): full "
+                        "(default: its whole miss under the test's posterior) or odds (that miss times the "
+                        "posterior probability that the exact value is wrong: honest where it is right, too "
+                        "narrow where a worn wheel could not be told from a true one)")
     p.add_argument("--estimate-scale-factors", action="store_true",
                    help="also estimate the scale factors of imu_ax, imu_az and imu_wy (held at 1 by default: on "
                         "a level straight they trade with the encoder's scale, a bias and the vertical profile's "
@@ -431,7 +437,8 @@ def _options(args: argparse.Namespace):
 
     opts = IdentificationOptions(verbose=not args.quiet, start_sigma=args.start_sigma,
                                  estimate_encoder={"auto": "auto", "estimate": True, "trust": False}[args.encoder],
-                                 estimate_delay={"auto": "auto", "estimate": True, "none": False}[args.delay])
+                                 estimate_delay={"auto": "auto", "estimate": True, "none": False}[args.delay],
+                                 pinned_weight=args.held_sigma)
     if args.estimate_scale_factors:
         opts = replace(opts, hold_parameters=tuple(n for n in opts.hold_parameters if not n.startswith("scale_")))
     if args.marks is not None and args.encoder == "trust":
