@@ -8,7 +8,9 @@ calibration section (the metre after the start mark), so the estimate itself is 
 files, conversions and reports, not the estimator's accuracy.
 """
 
+import contextlib
 import hashlib
+import io
 import json
 import os
 import re
@@ -75,9 +77,22 @@ sign = -1
 START = 0.5
 
 
-def _cli(*args, cwd=None):
+def _console(*args, cwd=None):
+    """The console command itself, in a fresh interpreter."""
     return subprocess.run([sys.executable, "-m", "auscultador", *map(str, args)], capture_output=True, text=True,
                           cwd=cwd)
+
+
+def _cli(*args):
+    """The command in this process (what ``python -m auscultador`` runs, without a fresh interpreter's imports
+    and compilation per call: the identify fixture below runs the console command): its exit code and
+    standard error."""
+    from auscultador.cli import main
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = main([str(a) for a in args])
+    return SimpleNamespace(returncode=code, stderr=err.getvalue())
 
 
 @pytest.fixture(scope="module")
@@ -106,8 +121,8 @@ def logs(tmp_path_factory):
 def cli_estimate(logs):
     """`identify` on the logger file through the map, resampled to 100 Hz, with a report: est.csv and report/."""
     est_path, report = logs["root"] / "est.csv", logs["root"] / "report"
-    p = _cli("identify", "--measurements", logs["log"], "--map", logs["map"], "--resample", 100,
-             "--track", logs["design"], "--start", START, "--out", est_path, "--report", report, "--quiet")
+    p = _console("identify", "--measurements", logs["log"], "--map", logs["map"], "--resample", 100,
+                 "--track", logs["design"], "--start", START, "--out", est_path, "--report", report, "--quiet")
     assert p.returncode == 0, p.stderr
     return {"csv": est_path, "report": report, "estimate": IdentificationResult.from_csv(est_path)}
 
