@@ -260,7 +260,7 @@ def _mutate_vehicle(line: int, kind: str, factor: float, token: str) -> str:
     return "\n".join(lines)
 
 
-@fuzz(60)
+@fuzz(40)        # 60 took 24 s of the suite's 9 minutes (each accepted file builds and runs a model)
 @given(vehicle_mutation())
 def test_fuzz_vehicle_files(fuzz_track, mutation):
     work = Path(tempfile.mkdtemp(prefix="fuzz-vehicle-"))
