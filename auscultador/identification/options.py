@@ -250,11 +250,12 @@ class IdentificationOptions:
         (``log_odds_true``, ``log_odds_none``), so that σ² is the estimate's squared miss averaged over both
         hypotheses (Bayesian model averaging); weight 1 still where no odds were computed
         (``encoder_true_odds`` or ``delay_none_odds`` None) or where the vehicle file holds the parameter. On
-        the world benchmark (benchmarks/README, twenty-first session) "odds" makes a true encoder's σ honest
-        (cross level's RMS error / RMS σ 0.05 → 0.6, and 0.02 → 0.1–0.16 on a track drawn from the FRA
-        spectrum), but the worn wheels the test cannot tell from true ones, held at odds of 4–11 to 1 while
-        0.25–0.4 % off, then get half the σ their error needs (cross level 1.23 → 2.13 pooled over the `all`
-        runs): the odds are overconfident where the scale is read 1–2 σ off, so "full" stays the default.
+        the world benchmark (benchmarks/README, twenty-first session) "odds" brings a true encoder's σ near
+        its error (pooled RMS error / RMS σ, 0.3–2.5 m: alignment 0.56 → 1.01, gauge 0.28 → 0.92, cross level
+        0.05 → 0.42; 0.02 → 0.10–0.16 on a track drawn from the FRA spectrum), but the worn wheels the test
+        cannot tell from true ones, held at odds of 4–11 to 1 while 0.25–0.36 % off, then get about half the σ
+        their error needs (cross level 1.37 → 1.73 pooled over the `all` runs, 88 → 79 % within ±2σ): the odds
+        are overconfident where the scale is read 1.4–1.8 σ off, so "full" stays the default.
     max_iterations, tolerance, cost_tolerance
         Gauss–Newton stops when the estimate moves less than ``tolerance`` (m, largest change), when an
         iteration lowers the cost by less than the fraction ``cost_tolerance``, or after ``max_iterations``
