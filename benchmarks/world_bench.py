@@ -1,7 +1,8 @@
 """``identify.py --world``: the identification against sensors that are not the estimator's (issue 19, item 6).
 
 Each run (:data:`RUNS`) is one true vehicle (the nominal one off by ±5 %) on one true track (benchmarks/cases.py's
-S-bend, ERRI B176 high × 2, the 1 mm dip and 0.8 mm kink), simulated ONCE at the sensors' internal rate (400 Hz);
+S-bend, ERRI B176 high × 2 or, for the runs marked ``fra``, the FRA class 4 spectrum that the estimator's prior
+does not assume, the 1 mm dip and 0.8 mm kink), simulated ONCE at the sensors' internal rate (400 Hz);
 every world (:data:`WORLDS`, :class:`benchmarks.sensor_world.WorldSpec` presets: the estimator's own assumption,
 each imperfection alone, all together, all but dropouts) re-measures that same motion, so the differences between
 worlds are the sensors' alone. ``identify`` gets the NOMINAL vehicle, ``t`` and the nine channels at 100 Hz, the
@@ -99,8 +100,10 @@ def parse_run(item: str) -> Run:
 
 # the last two were not tuned on: their worn wheels (0.4 % and 0.37 %) read at 2.6 and 3.0 σ, where a z-test alone
 # takes them for true (the encoder's odds, twentieth session)
+# and the last three draw their truth from the FRA spectrum, not the prior's own ERRI B176 (twenty-first session:
+# a held true encoder's σ 5–50 × the error there, gauge 1.5–2.3 × its bound, a 0.36 % wear read 3.4 σ short)
 RUNS = (Run(0.7, 40.0, 1), Run(1.2, 80.0, 2), Run(1.8, 120.0, 3), Run(0.7, 200.0, 4, 50.0), Run(1.5, 90.0, 31),
-        Run(1.0, 70.0, 35))
+        Run(1.0, 70.0, 35), Run(0.7, 40.0, 1, fra=True), Run(1.2, 80.0, 2, fra=True), Run(1.5, 90.0, 31, fra=True))
 QUICK_RUNS = (Run(1.2, 40.0, 2),)
 
 
