@@ -333,6 +333,27 @@ def test_low_pass_of_the_coefficients_filters_the_spline():
     assert np.abs(basis.evaluate(coeffs, s)[:, 0] - kept[:, 0]).max() > 5e-5    # the short wave was there
 
 
+def test_nominal_runs_keep_the_short_waves_that_are_track():
+    """A channel whose waves below ``nominal_wavelength_min`` are above ``nominal_short_wave_rms`` keeps them in
+    the nominal run; one below it is low-passed; their RMS is the short waves' own (a sine's amplitude / √2)."""
+    from auscultador.identification.problem import nominal_coefficients
+
+    basis = CardinalBasis.covering(0.0, 10.0, 0.025, 0.3)
+    c = basis.centres
+    long_wave = 1e-3 * np.sin(2 * np.pi * c / 2.0)
+    coeffs = np.column_stack([long_wave + a * np.sin(2 * np.pi * c / 0.12) for a in (5e-6, 2e-5, 1e-4, 0.0)])
+    out, rms, keep = nominal_coefficients(basis, coeffs, 0.2, 4e-5)
+    assert keep.tolist() == [False, False, True, False]
+    # the 0.12 m wave's spline values are its coefficients smoothed by N (×0.65 at 4.8 knots); the long wave
+    # leaks 3 µm of RMS through the filter's ends on these 10 m
+    assert rms[2] == pytest.approx(0.65 * 1e-4 / np.sqrt(2), rel=0.1)
+    assert rms[3] < 4e-6 and rms[0] < rms[1] < rms[2]
+    np.testing.assert_array_equal(out[:, 2], coeffs[:, 2])
+    np.testing.assert_allclose(out[:, [0, 1, 3]], basis.low_pass(coeffs, 0.2)[:, [0, 1, 3]])
+    low, _, none = nominal_coefficients(basis, coeffs, 0.2, None)
+    assert not none.any() and np.allclose(low, basis.low_pass(coeffs, 0.2))
+
+
 @pytest.mark.parametrize("kind", [CardinalBasis, IntegratedBasis])
 def test_a_shifted_spline_is_the_spline_moved_along(kind):
     # the logger delay's transport (Identifier._transport): the coefficients moved by a shift that varies

@@ -79,6 +79,7 @@ from .problem import (
     NormalEquations,
     group_dynamics,
     group_sensor_factor,
+    nominal_coefficients,
     sample_blocks,
     value_blocks,
 )
@@ -442,6 +443,7 @@ class Identifier:
         self._pin_covariance: dict[tuple[int, ...], np.ndarray] = dict(self.sensor_prior.held or {})
         #: the weight of each held block's covariance in σ (:meth:`_wrong_weight`; a block without one: 1)
         self._pin_weight: dict[tuple[int, ...], float] = {}
+        self._short_waves_logged = False
 
     # ---- pieces of an iteration ---------------------------------------------------------------------------
     def encoder_position(self, s: np.ndarray, params: np.ndarray) -> np.ndarray:
@@ -983,6 +985,20 @@ class Identifier:
         if neq is not None:
             neq.add(blocks)
 
+    def _nominal_coefficients(self, basis, coeffs: np.ndarray, it: int) -> np.ndarray:
+        """The coefficients a nominal run is made with (:func:`.problem.nominal_coefficients`), the
+        irregularities that keep their short waves said once."""
+        o = self.options
+        low, rms, keep = nominal_coefficients(basis, coeffs, o.nominal_wavelength_min, o.nominal_short_wave_rms)
+        if keep.any() and not self._short_waves_logged:
+            self._short_waves_logged = True
+            logger.info("nominal runs keep the waves shorter than %g m of %s (RMS %s µm, above %g µm)",
+                        o.nominal_wavelength_min, ", ".join(c for c, k in zip(CHANNELS, keep, strict=True) if k),
+                        ", ".join(f"{1e6 * r:.1f}" for r in rms[keep]), 1e6 * o.nominal_short_wave_rms)
+        logger.debug("iteration %d: RMS of the waves shorter than %g m (µm): %s", it, o.nominal_wavelength_min,
+                     np.round(1e6 * rms, 2).tolist())
+        return low
+
     def _design_encoder_columns(self, rows: slice, n: int, enc_H: np.ndarray, enc_F: np.ndarray):
         """The encoder's columns (sensor rows (k, 8, 2), slip rows (k, 2)) of the nodes ``rows`` as the first
         linearization, about the design alone, made them: kept from it (``enc_H``, ``enc_F`` at the first call)
@@ -1181,7 +1197,7 @@ class Identifier:
                 if o.nominal_wavelength_min:
                     # linearize about the iterate less its shortest waves (see nominal_wavelength_min): the
                     # step below is solved from there, so nothing of the estimate is lost
-                    state = _State(coeffs=basis.low_pass(state.coeffs, o.nominal_wavelength_min),
+                    state = _State(coeffs=self._nominal_coefficients(basis, state.coeffs, it),
                                    params=state.params, amplitude=state.amplitude, drift=state.drift)
                 # the last run's rows go before the next is made (a 2 km run's are 0.2 GB): what the end
                 # needs of them is the positions

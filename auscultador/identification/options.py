@@ -287,6 +287,14 @@ class IdentificationOptions:
         estimate. The shortest waves of an estimate follow the sensor noise at the µm level, which changes no
         sensor's linearization but doubles IDAS's steps and their cost (11 400 steps against 3 000 on a 40 m
         run). ``None``: the estimate as it is.
+    nominal_short_wave_rms
+        An irregularity whose waves shorter than ``nominal_wavelength_min`` have an RMS above this (m) keeps them
+        in the nominal runs: they are then track, not noise, and a linearization point without them is not
+        where the iterate is, so the fixed point moves (a truth drawn from the FRA class 4 spectrum, whose gauge
+        is 11 × ERRI's: gauge 2.3 × its bound at 1.5 m/s with them cut, 1.07 × kept; cutting at 0.1 m instead:
+        1.53 ×). The default, 40 µm, lies between what the estimates of the ERRI B176 (high × 2) truths hold
+        there, 5–36 µm (cut, as before), and the FRA class 4 truth's 49–120 µm (kept): two tracks, so a
+        measured bracket rather than a law. ``None``: cut in every irregularity.
     simulation
         Options of the nominal runs (:class:`~auscultador.simulation.SolverOptions`, passed to IDAS); default:
         rtol 1e-5, atol 1e-7, compiled as ``compiled``, no lift-off check (an iterate may be unphysical on the
@@ -384,6 +392,7 @@ class IdentificationOptions:
     encoder_spacing: float = 0.2
     compiled: bool = True
     nominal_wavelength_min: float | None = 0.2
+    nominal_short_wave_rms: float | None = 4e-5
     simulation: SolverOptions | None = None
     solver: str = "frontal"
     front_samples: int = 32

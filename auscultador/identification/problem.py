@@ -187,6 +187,28 @@ class IntegratedBasis(CardinalBasis):
         return np.concatenate([first, first + np.cumsum(moved, axis=0)])
 
 
+def nominal_coefficients(basis: CardinalBasis, coeffs: np.ndarray, wavelength_min: float,
+                         short_wave_rms: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The coefficients (n, channels) a nominal run is made with: ``coeffs`` without their waves shorter than
+    ``wavelength_min`` (m; :meth:`CardinalBasis.low_pass`), except in the channels whose waves there have an
+    RMS above ``short_wave_rms`` (m), which keep them: they are then track, not the estimate's following of the
+    noise, and a linearization point without them is not where the iterate is, so the fixed point moves
+    (the FRA class 4 truth's gauge, 120 µm below 0.2 m: 2.3 × its bound at 1.5 m/s when cut, 1.07 × kept; the
+    ERRI truths' irregularities hold 5–36 µm there). ``None``: cut in every channel.
+
+    Returns
+    -------
+    coefficients, rms, keep
+        The coefficients, the RMS (channels,) of the waves cut or kept (m, at the functions' centres), and which
+        channels kept them.
+    """
+    low = basis.low_pass(coeffs, wavelength_min)
+    rms = np.sqrt(np.mean(basis.evaluate(coeffs - low, basis.centres) ** 2, axis=0))
+    keep = np.zeros(rms.shape, dtype=bool) if short_wave_rms is None else rms > short_wave_rms
+    low[:, keep] = np.asarray(coeffs, dtype=float)[:, keep]
+    return low, rms, keep
+
+
 @dataclass
 class Blocks:
     """Residual blocks: ``rows`` weighted residuals r and Jacobians J (r − J δ is what remains), each block on

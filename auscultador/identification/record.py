@@ -37,6 +37,7 @@ OPTION_RANGES: dict[str, tuple[float, float, str]] = {
     "vertical_wavelength_max": (1.0, 1000.0, " m"),
     "prior_wavelength_min": (0.02, 10.0, " m"),
     "nominal_wavelength_min": (0.0, 10.0, " m"),
+    "nominal_short_wave_rms": (0.0, 1e-3, " m"),
 }
 
 
