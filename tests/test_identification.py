@@ -818,7 +818,8 @@ def test_a_lagging_inclinometer_is_fitted_to_its_noise(vehicle, tmp_path):
     s = design[:, 0]
     irr = sine_irregularities(s)
     # cross level waves of 0.15 m too, which the nominal runs leave out (7 Hz at this speed, where the lag
-    # halves them)
+    # halves them): their 89 µm RMS would make the nominal runs keep them (nominal_short_wave_rms), so the test
+    # holds them out (nominal_short_wave_rms=None) to see the rows' lag at work in the step alone
     irr[:, 2] += 2e-4 * np.sin(2 * np.pi * s / 0.15)
     irr[:, 1:] *= blend_weight(s, 1.5, 0.4)[:, None]
     path, folder, _, res = simulated_record(tmp_path, vehicle, design, irr, smooth_start_profile(4.5, 1.0, 1.5, 0.5),
@@ -833,7 +834,8 @@ def test_a_lagging_inclinometer_is_fitted_to_its_noise(vehicle, tmp_path):
     variants = {"rows": {}, "post": {"lag_rows": False}, "free": {"lag_rows": False, "lag_post": False}}
     for name, opts in variants.items():
         est = identify(lagged, folder, start=0.5, vehicle=vehicle,
-                       options=IdentificationOptions(verbose=False, uncertainty=False, **opts))
+                       options=IdentificationOptions(verbose=False, uncertainty=False, nominal_short_wave_rms=None,
+                                                     **opts))
         fit[name] = est.stats["fit"]["inclinometer"]["rms"]
         lag[name] = est.stats["sensor_parameters"]["inclinometer_lag"]
         # the short waves' error, away from the run's ends
