@@ -226,10 +226,15 @@ def external_scheduler(tmp_path):
         start(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file",
                str(sched_file)], "scheduler")
         deadline = time.monotonic() + 60
-        while not sched_file.is_file() and time.monotonic() < deadline:
+        address = None
+        while address is None and time.monotonic() < deadline:
             assert procs[0].poll() is None, (tmp_path / "scheduler.log").read_text()
-            time.sleep(0.1)
-        address = json.loads(sched_file.read_text())["address"]
+            try:
+                # the scheduler writes its file in place: it can be there and still empty or partial
+                address = json.loads(sched_file.read_text())["address"]
+            except (FileNotFoundError, json.JSONDecodeError, KeyError):
+                time.sleep(0.1)
+        assert address, (tmp_path / "scheduler.log").read_text()
         for i in range(2):
             start(["worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--nworkers", "1",
                    "--no-dashboard", "--local-directory", str(tmp_path / f"w{i}")], f"worker{i}")
