@@ -1344,3 +1344,41 @@ def test_a_pure_delay_is_read_whole_with_its_column_about_the_design(tmp_path):
     assert est.stats["converged"] and len(est.stats["iterations"]) <= 5
     c = compare(est, sim["truth_track"].irregularities_at(est.s), trim=(0.5, 0.3))
     assert c["cross_level"]["rms"] < 6e-6, c["cross_level"]
+
+
+def test_the_delay_counts_as_settled_in_a_two_cycle_between_its_bound_and_a_value():
+    """A delay that the step holds at zero and the next step takes as far up again (a two-cycle that ran a 50 m
+    run with a 120 s standstill to its iteration limit) lets the delay's test run; a delay still on its way up
+    (steps of one sign) or one that swings past where it came from does not."""
+    from types import SimpleNamespace
+
+    from auscultador.identification import sensor_model as sm
+    from auscultador.identification.estimator import DELAY_SETTLED, Identifier
+
+    sd = 1.7e-3
+    cov = np.zeros((sm.N_PARAMETERS, sm.N_PARAMETERS))
+    cov[sm.I_IMU_LAG, sm.I_IMU_LAG] = sd**2
+    system = SimpleNamespace(corner_covariance=lambda: cov)
+    ident = Identifier.__new__(Identifier)
+    ident.options = IdentificationOptions(estimate_delay="auto")
+    ident.sensor_prior = SimpleNamespace(free=np.ones(sm.N_PARAMETERS, dtype=bool))
+
+    def steps(*moves):
+        ident._last_delay_step = 0.0
+        out = []
+        for m in moves:
+            d = np.zeros(sm.N_PARAMETERS)
+            d[sm.I_IMU_LAG] = m
+            out.append(ident._delay_settled(system, d, {"encoder": {}}))
+        return out
+
+    big = 3.0 * DELAY_SETTLED * sd
+    assert steps(-0.98e-3, 1.14e-3) == [False, True]          # down to the bound, back up: the cycle
+    assert steps(big, big) == [False, False]                  # still moving one way
+    assert steps(big, -2.0 * big) == [False, False]           # past where it came from: not a cycle
+    assert steps(big, 0.1 * DELAY_SETTLED * sd) == [False, True]   # settled the usual way
+    # without the encoder decided, nothing runs the test
+    ident._last_delay_step = big
+    d = np.zeros(sm.N_PARAMETERS)
+    d[sm.I_IMU_LAG] = -big
+    assert not ident._delay_settled(system, d, {})

@@ -443,6 +443,7 @@ class Identifier:
         self._pin_covariance: dict[tuple[int, ...], np.ndarray] = dict(self.sensor_prior.held or {})
         #: the weight of each held block's covariance in σ (:meth:`_wrong_weight`; a block without one: 1)
         self._pin_weight: dict[tuple[int, ...], float] = {}
+        self._last_delay_step = 0.0          # the delay's move in the step before (:meth:`_delay_settled`)
         self._short_waves_logged = False
 
     # ---- pieces of an iteration ---------------------------------------------------------------------------
@@ -1178,6 +1179,7 @@ class Identifier:
         halvings = 0
         previous = state.coeffs
         last_step = 0.0
+        self._last_delay_step = 0.0
         post = None             # the sensors' weighted residual after the last step (linear model)
         reweighted = None       # the residual the weights were last taken from
         limit = o.max_iterations
@@ -1747,17 +1749,27 @@ class Identifier:
     def _delay_settled(self, system, d_params: np.ndarray, stats: dict, deciding_encoder: bool = False) -> bool:
         """Whether the logger delay's "auto" test may run before convergence: the encoder decided (or being
         decided in the same round, ``deciding_encoder``), and the last
-        step moved the delay by less than ``DELAY_SETTLED`` of its (white-noise) σ. The irregularities' largest
+        step moved the delay by less than ``DELAY_SETTLED`` of its (white-noise) σ, or moved it back to within
+        that of where the step before had taken it from (a two-cycle). The irregularities' largest
         step is a poor clock for it both ways: on long runs the second step still moves a few features by 1.5 mm
         (2 km) while the delay has stopped; on slow or coloured ones the delay still grows after they have
         settled (the 40 m `all_but_encoder` world was tested at 2.2 ± 1.6 ms on its way to 6 ms and held at
-        zero, a true 10 ms: cross level 0.048 mm and σ 3× short)."""
+        zero, a true 10 ms: cross level 0.048 mm and σ 3× short).
+
+        Why the two-cycle: a delay that reads below zero is held at its bound by the step (:meth:`_clamp_delay`),
+        and from the bound the next step, whose delay column leaves out the irregularities' own rate, may take it
+        as far up again. A 50 m run that stood 120 s at its start went 0 → 1.15 → 0 ms six times over (the
+        irregularities 0.34 mm each way with it) until the iterations ran out, and the test then held it at zero
+        (−2.5 ± 1.7 ms): ten iterations instead of four."""
         i = sm.I_IMU_LAG
+        step, before = float(d_params[i]), self._last_delay_step
+        self._last_delay_step = step
         if (self.options.estimate_delay != "auto" or "delay" in stats or system is None
                 or ("encoder" not in stats and not deciding_encoder) or not self.sensor_prior.free[i]):
             return False
         sd = float(np.sqrt(max(system.corner_covariance()[i, i], 1e-300)))
-        return abs(float(d_params[i])) < DELAY_SETTLED * sd
+        cycle = step * before < 0.0 and abs(step + before) < DELAY_SETTLED * sd
+        return abs(step) < DELAY_SETTLED * sd or cycle
 
     def _auto_tests(self, system, state: _State, stats: dict, delay: bool = True, encoder: bool = True,
                     early: bool = False) -> bool:
@@ -2246,8 +2258,9 @@ class Identifier:
             return sigma, band_sigma
         idx = [i for k, _ in held for i in k]
         second = block_diag(*(c for _, c in held))
-        weights = [self._pin_weight.get(tuple(k), 1.0) for k, _ in held for _i in k]
-        cov = block_diag(*(self._pin_weight.get(tuple(k), 1.0) * c for k, c in held))
+        per_key = [self._pin_weight.get(tuple(k), 1.0) for k, _ in held]
+        weights = [w for w, (k, _) in zip(per_key, held, strict=True) for _i in k]
+        cov = block_diag(*(w * c for w, (_, c) in zip(per_key, held, strict=True)))
         unit = self._border_response(system, layout, idx)
         if unit is None:
             return sigma, band_sigma
