@@ -128,3 +128,33 @@ def test_a_slip_found_again_where_one_was_is_composed_with_it():
     (both, far) = merge_slips([first], [other, rest])
     assert (both.t_start, both.t_end) == (10.0, 10.5) and far is other
     assert abs(both.ratio - (1.012 * 1.003 - 1)) < 1e-12 and abs(both.excess - 0.0088) < 1e-12
+
+
+def _slipped(episodes, speed: float, length: float = 20.0, white: float = 0.02, seed: int = 0):
+    """A record at cruise after a 2 s ramp whose wheel slips over each (start, end, ratio) of ``episodes``;
+    the acceleration handed to the detector is the slipped reading's own smoothed one (the estimator's
+    encoder jet), whose slips ring in it."""
+    dt = 0.01
+    t = np.arange(0.0, length, dt)
+    v = np.clip(t / 2.0, 0.0, 1.0) * speed
+    enc = np.cumsum(v) * dt
+    factor = np.ones_like(t)
+    for a, b, r in episodes:
+        factor[(t > a) & (t < b)] = 1.0 + r
+    read = np.cumsum(factor * v) * dt
+    res = white * np.random.default_rng(seed).standard_normal(len(t))
+    res = res + _spline_acceleration(t, enc) - _spline_acceleration(t, read)
+    return t, res, v, read, _spline_acceleration(t, read)
+
+
+def test_slips_whose_pulses_ring_beside_them_are_found_at_their_sizes():
+    """A world run's two misses. A 1.8 % slip at 2 m/s rings 0.05 m/s² in the encoder's acceleration 0.3 s
+    after it, which read as a ramp (:data:`~.slips.STEADY`). Two slips of 1.6 and 1.2 % 0.12 s apart at 0.9 m/s
+    each stood in the other's window. Each is found now, at its size."""
+    for episodes, speed in (([(9.7, 10.2, -0.018)], 2.0), ([(5.26, 5.76, -0.016), (5.88, 6.38, -0.012)], 0.9)):
+        t, res, v, enc, acc = _slipped(episodes, speed)
+        found = find_slips(t, res, v, enc, acc)
+        assert len(found) == len(episodes), found
+        for slip, (a, b, r) in zip(found, episodes, strict=True):
+            assert abs(slip.t_start - a) < 0.05 and abs(slip.t_end - b) < 0.05, slip
+            assert abs(slip.ratio - r) < 3 * slip.ratio_sigma + 1e-3, (slip, r)

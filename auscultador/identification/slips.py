@@ -133,7 +133,8 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
         # under the residual's noise: the level of the integrated residual inside against outside, as read
         # before, wanders with a coloured noise by several of the edges' σ)
         height = 0.5 * (step[a] - step[b])
-        if acceleration is not None and _unsteady(acceleration, speed, a, b, m, dt):
+        if acceleration is not None and _unsteady(_without_edges(acceleration, t, step, (a, b), spacing), speed,
+                                                  a, b, m, dt, [e for e in edges if e not in (a, b)]):
             return None
         ratio = -height / v
         if abs(ratio) < LEAST:
@@ -274,19 +275,48 @@ def _without_impacts(r: np.ndarray) -> np.ndarray:
     return np.where(np.abs(dev) > IMPACT * scale, med, r)
 
 
-def _unsteady(acceleration: np.ndarray, speed: np.ndarray, a: int, b: int, m: int, dt: float) -> bool:
+def _without_edges(acceleration: np.ndarray, t: np.ndarray, step: np.ndarray, edges,
+                   spacing: float) -> np.ndarray:
+    """The encoder's acceleration without the pulses of ``edges``: each edge ``e`` is a speed step of −step[e]
+    in the encoder's reading, whose smoothed acceleration is that times :func:`edge_template` (the knots' phase
+    of the edge), ringing for some tenths of a second on either side. Left in, an episode's ringing made the
+    windows beside it look like a ramp: 0.0525 m/s² (against :data:`STEADY`'s 0.05) 0.3 s after a 1.8 % slip
+    at 2 m/s, and the slip was missed."""
+    if not edges:
+        return acceleration
+    n = len(t)
+    dt = float(t[1] - t[0])
+    out = np.array(acceleration, dtype=float, copy=True)
+    for e in edges:
+        phase = np.mod((t[e] - t[0]) / spacing, 1.0)
+        b = min(int(phase * PHASES), PHASES - 1)
+        template = edge_template(dt, spacing, (b + 0.5) / PHASES)
+        half = len(template) // 2
+        lo, hi = max(e - half, 0), min(e + half + 1, n)
+        out[lo:hi] += step[e] * template[lo - (e - half):hi - (e - half)]
+    return out
+
+
+def _unsteady(acceleration: np.ndarray, speed: np.ndarray, a: int, b: int, m: int, dt: float,
+              others=()) -> bool:
     """Whether the vehicle speeds up or slows down around or during the episode a … b: the encoder's
-    acceleration over the windows of ``m`` samples before and after it (``m`` away from its edges, beyond its
-    own pulses), and its speed's change from the one window to the other against :data:`STEADY` over that
-    time. Not the acceleration inside: the episode's own edges ring there (at 1.8 m/s a 1.6 % slip's spline
-    rings 0.05 m/s² 0.2 s from its edges, which held a true slip for a ramp)."""
+    acceleration (without the episode's own pulses: :func:`_without_edges`) over the windows of ``m`` samples
+    before and after it (``m`` away from its edges), and its speed's change from the one window to the other
+    against :data:`STEADY` over that time. Not the acceleration inside: the episode's own edges ring there (at
+    1.8 m/s a 1.6 % slip's spline rings 0.05 m/s² 0.2 s from its edges, which held a true slip for a ramp).
+    Samples within ``m`` of the ``others`` edges are left out of the windows: an edge there is another
+    episode's (or the noise's), and its pulse is not a ramp. Two slips 0.12 s apart at 0.9 m/s each stood in
+    the other's window (0.08–0.11 m/s²), and both were missed."""
     n = len(acceleration)
-    before, after = slice(max(a - 2 * m, 0), max(a - m, 0)), slice(min(b + m, n), min(b + 2 * m, n))
+    before, after = np.arange(max(a - 2 * m, 0), max(a - m, 0)), np.arange(min(b + m, n), min(b + 2 * m, n))
+    if len(others):
+        near = lambda idx: np.any(np.abs(idx[:, None] - np.asarray(others)[None, :]) <= m, axis=1)  # noqa: E731
+        before, after = before[~near(before)], after[~near(after)]
     seen = np.concatenate([acceleration[before], acceleration[after]])
     if seen.size and float(np.abs(seen).max()) > STEADY:
         return True
-    if before.stop > before.start and after.stop > after.start:
-        span = 0.5 * (after.start + after.stop - before.start - before.stop) * dt      # s between them
+    if before.size and after.size:
+        span = (after.mean() - before.mean()) * dt      # s between them
         return abs(float(np.median(speed[after]) - np.median(speed[before]))) > STEADY * span
     return False
 
