@@ -310,8 +310,8 @@ def _unsteady(acceleration: np.ndarray, speed: np.ndarray, a: int, b: int, m: in
     n = len(acceleration)
     before, after = np.arange(max(a - 2 * m, 0), max(a - m, 0)), np.arange(min(b + m, n), min(b + 2 * m, n))
     if len(others):
-        near = lambda idx: np.any(np.abs(idx[:, None] - np.asarray(others)[None, :]) <= m, axis=1)  # noqa: E731
-        before, after = before[~near(before)], after[~near(after)]
+        others = np.asarray(others)
+        before, after = (idx[np.all(np.abs(idx[:, None] - others[None, :]) > m, axis=1)] for idx in (before, after))
     seen = np.concatenate([acceleration[before], acceleration[after]])
     if seen.size and float(np.abs(seen).max()) > STEADY:
         return True
