@@ -1382,3 +1382,34 @@ def test_the_delay_counts_as_settled_in_a_two_cycle_between_its_bound_and_a_valu
     d = np.zeros(sm.N_PARAMETERS)
     d[sm.I_IMU_LAG] = -big
     assert not ident._delay_settled(system, d, {})
+
+
+def test_the_encoders_scale_and_offset_settle_against_their_own_sigma():
+    """A step that moves the start error by 0.5 mm counts as a move where the data hold it to 5 mm, and not
+    where they hold it to 34 mm (:data:`~.estimator.POSITION_SETTLED` of its σ); the scale likewise, and the
+    absolute floors hold without a σ."""
+    from types import SimpleNamespace
+
+    from auscultador.identification import sensor_model as sm
+    from auscultador.identification.estimator import FEATURE_SHIFT, POSITION_SETTLED, Identifier
+
+    ident = Identifier.__new__(Identifier)
+    ident.options = IdentificationOptions()
+    ident.encoder_jet = np.array([[0.0, 1.0, 0.0]])                 # 1 m/s: the delay's own tolerance
+    prior_sigma = np.full(sm.N_PARAMETERS, 1.0)
+    ident.sensor_prior = SimpleNamespace(sigma=prior_sigma, free=np.zeros(sm.N_PARAMETERS, dtype=bool))
+    ident.sensor_prior.free[[sm.I_ENC_SCALE, sm.I_ENC_OFFSET]] = True
+    step = np.zeros(sm.N_PARAMETERS)
+    step[sm.I_ENC_OFFSET] = 5e-4
+    sd = np.zeros(sm.N_PARAMETERS)
+    assert ident._params_moved(step)                              # beyond FEATURE_SHIFT
+    sd[sm.I_ENC_OFFSET] = 0.005
+    assert ident._params_moved(step, sd=sd)                       # 0.1 σ
+    sd[sm.I_ENC_OFFSET] = 0.034
+    assert not ident._params_moved(step, sd=sd)                   # 0.015 σ
+    step[sm.I_ENC_OFFSET] = 0.5 * FEATURE_SHIFT
+    assert not ident._params_moved(step)
+    step[sm.I_ENC_SCALE] = 3e-5
+    assert ident._params_moved(step)
+    sd[sm.I_ENC_SCALE] = 1.1 * 3e-5 / POSITION_SETTLED
+    assert not ident._params_moved(step, sd=sd)

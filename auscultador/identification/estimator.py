@@ -126,6 +126,9 @@ PIN_SOLVE_Z = 1.0
 #: How far along the track a step of the encoder's offset, or of the logger delay (v δτ, with its column about
 #: the design), may move every feature and still count as no move, m.
 FEATURE_SHIFT = 2e-4
+#: A step that moves the encoder's scale or offset by less than this share of its posterior σ has settled it
+#: (:meth:`Identifier._params_moved`).
+POSITION_SETTLED = 0.02
 #: Run length at which the encoder test's floor is whole (:attr:`IdentificationOptions.encoder_test_floor`), m.
 ENCODER_FLOOR_LENGTH = 1000.0
 #: The encoder test's odds (:meth:`Identifier._encoder_evidence`) free an encoder only from this z-score on: on
@@ -1355,7 +1358,8 @@ class Identifier:
                 np.round(new.amplitude, 2).tolist(), new.params[sm.I_ENC_SCALE], new.params[sm.I_ENC_OFFSET],
                 1e3 * new.params[sm.I_IMU_LAG])
             d_step_params = new.params - state.params
-            moved_params = self._params_moved(d_step_params)
+            moved_params = self._params_moved(d_step_params, sd=np.sqrt(np.maximum(np.diag(
+                system.corner_covariance()), 0.0)))
             lin, state = state, new
             solved = new
             if it == SLIP_PROBE_STEP and self.slip_probe and o.uncertainty and self.encoder_slips():
@@ -1991,15 +1995,24 @@ class Identifier:
         """The delay step, s, that moves the features by :data:`FEATURE_SHIFT` at the advance's top speed."""
         return FEATURE_SHIFT / max(float(np.max(np.abs(self.encoder_jet[:, 1]))), 1e-3)
 
-    def _params_moved(self, d: np.ndarray, factor: float = 1.0) -> bool:
+    def _params_moved(self, d: np.ndarray, factor: float = 1.0, sd: np.ndarray | None = None) -> bool:
         """Whether a step moved a sensor parameter by more than ``factor`` tenths of its prior σ (the encoder's
         scale and offset by more than ``factor`` × 2e-5 and :data:`FEATURE_SHIFT`, and, with the delay's column
         about the design, the delay by more than ``factor`` × :attr:`_delay_tolerance`: they move every feature
-        of a long run)."""
+        of a long run).
+
+        ``sd``: the border unknowns' posterior σ; the scale and offset then count as moved only beyond
+        :data:`POSITION_SETTLED` of theirs as well. Where the data hold the features' place to a few cm, a
+        step that still moves them by a few tenths of a mm changes nothing σ does not already carry
+        (:meth:`_position_sigma`): 0.7:40:1:fra `all` crept 0.2–0.5 mm a step in a start error of ± 34 mm for
+        three iterations after its cost had settled (9 iterations, 1.03 s/m)."""
         sig = np.where(self.sensor_prior.sigma > 0, self.sensor_prior.sigma, np.inf)
         tol = 0.1 * sig
         tol[sm.I_ENC_SCALE] = min(tol[sm.I_ENC_SCALE], 2e-5)
         tol[sm.I_ENC_OFFSET] = min(tol[sm.I_ENC_OFFSET], FEATURE_SHIFT)
+        if sd is not None:
+            for i in (sm.I_ENC_SCALE, sm.I_ENC_OFFSET):
+                tol[i] = max(tol[i], POSITION_SETTLED * float(sd[i]))
         if self.options.delay_column == "design":
             # the delay's column leaves the irregularities where they are: the next nominal run moves them by
             # v δτ, which they follow only then (an offset's tolerance along the track)
