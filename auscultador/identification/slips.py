@@ -22,6 +22,7 @@ imu_ax that is not missing there.
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass
 
@@ -220,6 +221,22 @@ def _whitener(r: np.ndarray) -> np.ndarray:
         return np.ones(1)
 
 
+def _phase_bins(times: np.ndarray, t0: float, spacing: float) -> np.ndarray:
+    """The knots' phase of each of ``times`` in :data:`PHASES` bins (the estimator's encoder spline has its
+    knots ``spacing`` s apart from the record's first sample ``t0``)."""
+    phase = np.mod((np.asarray(times, dtype=float) - t0) / spacing, 1.0)
+    return np.minimum((phase * PHASES).astype(int), PHASES - 1)
+
+
+@functools.lru_cache(maxsize=64)
+def _bin_template(dt: float, spacing: float, b: int) -> np.ndarray:
+    """:func:`edge_template` at the middle of phase bin ``b``, made once per (dt, spacing, bin): the detector
+    and its steadiness test ask for the same few (read only)."""
+    out = edge_template(dt, spacing, (b + 0.5) / PHASES)
+    out.flags.writeable = False
+    return out
+
+
 def _edge_amplitudes(t: np.ndarray, r: np.ndarray, spacing: float) -> np.ndarray:
     """(n,) at each sample, the speed step (m/s) an edge there would make: the generalized least-squares
     amplitude of :func:`edge_template` (the knots' phase of that sample) in ``r``, under the residual's own
@@ -234,12 +251,10 @@ def _edge_amplitudes(t: np.ndarray, r: np.ndarray, spacing: float) -> np.ndarray
     dt = float(t[1] - t[0])
     a = _whitener(r)
     u = lfilter(a, [1.0], r)
-    # the knots' phase of each sample, in PHASES bins (the estimator's spline has its knots from t[0])
-    phase = np.mod((t - t[0]) / spacing, 1.0)
-    bins = np.minimum((phase * PHASES).astype(int), PHASES - 1)
+    bins = _phase_bins(t, t[0], spacing)
     amp = np.zeros(n)
     for b in np.unique(bins):
-        template = edge_template(dt, spacing, (b + 0.5) / PHASES)
+        template = _bin_template(dt, spacing, int(b))
         half = len(template) // 2
         g = lfilter(a, [1.0], np.r_[template, np.zeros(len(a) - 1)])
         # Σ_i u[k − half + i] g[i]: u correlated with g, the template centred at k
@@ -287,10 +302,8 @@ def _without_edges(acceleration: np.ndarray, t: np.ndarray, step: np.ndarray, ed
     n = len(t)
     dt = float(t[1] - t[0])
     out = np.array(acceleration, dtype=float, copy=True)
-    for e in edges:
-        phase = np.mod((t[e] - t[0]) / spacing, 1.0)
-        b = min(int(phase * PHASES), PHASES - 1)
-        template = edge_template(dt, spacing, (b + 0.5) / PHASES)
+    for e, b in zip(edges, _phase_bins(t[list(edges)], t[0], spacing), strict=True):
+        template = _bin_template(dt, spacing, int(b))
         half = len(template) // 2
         lo, hi = max(e - half, 0), min(e + half + 1, n)
         out[lo:hi] += step[e] * template[lo - (e - half):hi - (e - half)]
