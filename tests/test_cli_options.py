@@ -104,3 +104,17 @@ def test_held_sigma_reaches_the_options(flag, want):
     assert _options(args).pinned_weight == want
     with pytest.raises(SystemExit):
         parser.parse_args(["identify", "--measurements", "m.csv", "--held-sigma", "half"])
+
+
+@pytest.mark.parametrize("flag, want", [([], "averaged"), (["--held-value", "nominal"], "nominal")])
+def test_held_value_reaches_the_options(flag, want):
+    """`identify --held-value` sets IdentificationOptions.pinned_value (the default "averaged"); anything else is
+    argparse's refusal."""
+    from auscultador.cli.identify import _options
+
+    parser = cli.build_parser("identify")
+    args = parser.parse_args(["identify", "--measurements", "m.csv", "--track", "t", *flag])
+    args.quiet, args.verbose = True, False
+    assert _options(args).pinned_value == want
+    with pytest.raises(SystemExit):
+        parser.parse_args(["identify", "--measurements", "m.csv", "--held-value", "one"])

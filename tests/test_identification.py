@@ -1242,12 +1242,21 @@ def held(twin, vehicle):
                     options=IdentificationOptions(verbose=False, estimate_encoder=False, estimate_delay=False))
 
 
-def test_a_pinned_encoder_and_delay_land_where_trusting_them_does(twin, estimate, held, vehicle):
+@pytest.fixture(scope="module")
+def estimate_nominal(twin, vehicle):
+    """The twin identified as by default, but with a held encoder held at the nominal values themselves."""
+    return identify(twin["meas"], twin["design"], start=0.5, vehicle=vehicle,
+                    options=IdentificationOptions(verbose=False, pinned_value="nominal"))
+
+
+def test_a_pinned_encoder_and_delay_land_where_trusting_them_does(twin, estimate_nominal, held, vehicle):
     """"auto" pins the encoder after the first step and the delay once settled, each from the conditional mean
     of the last linear step (:meth:`Identifier._condition_on_pins`; at convergence that linearization solved
     again with the pin, its σ the held problem's): the estimate is then the fixed point of the
     problem with them held, as trusting the encoder and holding the delay from the start gives, to within the
-    convergence tolerance (2e-5 m), not a point one step short of it."""
+    convergence tolerance (2e-5 m), not a point one step short of it (the encoder held at its nominal values:
+    ``pinned_value="nominal"``)."""
+    estimate = estimate_nominal
     assert estimate.stats["encoder"]["pinned"] and estimate.stats["delay"]["pinned"]
     assert held.stats["converged"] and estimate.stats["converged"]
     assert np.allclose(estimate.s, held.s)
@@ -1263,6 +1272,28 @@ def test_a_pinned_encoder_and_delay_land_where_trusting_them_does(twin, estimate
     # and the conditioning is not a no-op: the first step's free encoder moved the estimate by more than that
     first = estimate.stats["iterations"][0]
     assert abs(first["encoder_scale"] - 1.0) > 0 or abs(first["encoder_offset"]) > 0
+
+
+def test_a_held_encoder_is_held_at_its_mean_over_both_hypotheses(estimate, estimate_nominal):
+    """``pinned_value="averaged"`` (the default) holds an encoder the test could not tell from a true one at
+    nominal + (1 − p) × its reading's miss, p the posterior probability of a true reading from the test's log
+    odds; ``"nominal"`` at scale 1 and offset 0. The final estimate is the held problem's either way, and the
+    two differ by what the held values' difference moves."""
+    enc = estimate.stats["encoder"]
+    assert enc["pinned"] and np.isfinite(enc["log_odds_true"])
+    alt = 1.0 / (1.0 + np.exp(enc["log_odds_true"]))
+    miss = np.array([enc["scale"] - 1.0, enc["offset"]])
+    assert np.all(np.abs(miss) > 0)
+    # the stats' odds are rounded to 0.01: 1 % on the share
+    np.testing.assert_allclose(np.array(enc["held_at"]) - [1.0, 0.0], alt * miss, rtol=0.011)
+    assert estimate_nominal.stats["encoder"]["held_at"] == [1.0, 0.0]
+    assert estimate.stats["converged"] and estimate_nominal.stats["converged"]
+    # a scale moved by δκ and a start by δo move the features by at most |δκ| × the run + |δo|; each irregularity
+    # moves by at most its largest slope times that, with the convergence tolerance on top
+    shift = np.abs(alt * miss[0]) * (estimate.s[-1] - estimate.s[0]) + np.abs(alt * miss[1])
+    slope = np.abs(np.gradient(estimate_nominal.irregularities, estimate.s, axis=0)).max(axis=0)
+    gap = np.abs(estimate.irregularities - estimate_nominal.irregularities).max(axis=0)
+    assert np.all(gap <= 1.5 * slope * shift + 4e-5), (gap, slope * shift)
 
 
 def test_a_held_parameter_widens_sigma_by_the_odds_that_it_is_wrong(twin, estimate, vehicle):

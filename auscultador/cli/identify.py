@@ -63,6 +63,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "(default: its whole miss under the test's posterior) or odds (that miss times the "
                         "posterior probability that the exact value is wrong: honest where it is right, too "
                         "narrow where a worn wheel could not be told from a true one)")
+    p.add_argument("--held-value", choices=("averaged", "nominal"), default="averaged",
+                   help="where the auto test holds an encoder it cannot tell from a true one: averaged (default: "
+                        "the posterior mean over both hypotheses, the reading weighted by the odds of a worn "
+                        "wheel) or nominal (scale 1, offset 0)")
     p.add_argument("--estimate-scale-factors", action="store_true",
                    help="also estimate the scale factors of imu_ax, imu_az and imu_wy (held at 1 by default: on "
                         "a level straight they trade with the encoder's scale, a bias and the vertical profile's "
@@ -438,7 +442,7 @@ def _options(args: argparse.Namespace):
     opts = IdentificationOptions(verbose=not args.quiet, start_sigma=args.start_sigma,
                                  estimate_encoder={"auto": "auto", "estimate": True, "trust": False}[args.encoder],
                                  estimate_delay={"auto": "auto", "estimate": True, "none": False}[args.delay],
-                                 pinned_weight=args.held_sigma)
+                                 pinned_weight=args.held_sigma, pinned_value=args.held_value)
     if args.estimate_scale_factors:
         opts = replace(opts, hold_parameters=tuple(n for n in opts.hold_parameters if not n.startswith("scale_")))
     if args.marks is not None and args.encoder == "trust":

@@ -316,6 +316,8 @@ class Identifier:
             raise InputError(f"amplitude_rule must be 'mackay' or 'em', got {o.amplitude_rule!r}")
         if o.pinned_weight not in ("odds", "full"):
             raise InputError(f"pinned_weight must be 'odds' or 'full', got {o.pinned_weight!r}")
+        if o.pinned_value not in ("averaged", "nominal"):
+            raise InputError(f"pinned_value must be 'averaged' or 'nominal', got {o.pinned_value!r}")
         for name in ("encoder_true_odds", "delay_none_odds"):
             odds = getattr(o, name)
             if odds is not None and not (np.isfinite(odds) and odds > 0):
@@ -1892,8 +1894,9 @@ class Identifier:
     def _encoder_undetected(self, system, state: _State, stats: dict, early: bool = False) -> bool:
         """With ``estimate_encoder="auto"``, after the first step or once settled (``encoder_test``): whether the
         encoder's scale and offset are both within ``encoder_threshold`` σ of the nominal ones and the odds of a
-        true reading favour it (:meth:`_encoder_evidence`); if so they are pinned there (``state`` set to them and
-        held from now on). Records the test in ``stats["encoder"]``.
+        true reading favour it (:meth:`_encoder_evidence`); if so they are pinned (``state`` set and held from now
+        on) at the nominal values or, with ``pinned_value="averaged"``, at the posterior mean over both
+        hypotheses. Records the test in ``stats["encoder"]`` (``held_at``: the values held).
 
         ``early`` (after the first step) only pins, and only if the white-noise σ alone passes too: that first
         residual's noise spectrum also holds what one step about the design leaves of the nonlinear misfit, and
@@ -1937,21 +1940,29 @@ class Identifier:
                             "offset": float(state.params[idx[1]]), "offset_sigma": float(sd[1]),
                             "z": z.round(2).tolist(), "log_odds_true": round(float(log_b), 2),
                             "pinned": pinned, "test_floor": floor.tolist()}
+        # pinned_value="averaged": held at the posterior mean over both hypotheses, nominal + share × miss
+        averaged = pinned and o.pinned_value == "averaged" and np.isfinite(log_b)
+        share = alternative_probability(log_b) if averaged else 0.0
         if pinned:
             logger.info("encoder: scale %.5f ± %.5f, start error %.4g ± %.2g m are within %g σ of a true reading "
                         "(z %.1f, %.1f, the test's σ at least %.2g and %.2g m) and the data favour it (log odds "
-                        "%.1f): taken as exact", state.params[idx[0]], sd[0], state.params[idx[1]], sd[1],
-                        o.encoder_threshold, *z, *floor, log_b)
+                        "%.1f): held at %.5f and %.4g m", state.params[idx[0]], sd[0], state.params[idx[1]], sd[1],
+                        o.encoder_threshold, *z, *floor, log_b, *(self.sensor_prior.mean[idx] + share * miss))
             self.sensor_prior.free[idx] = False
             self.param_precision = self.sensor_prior.precision()
-            # what holding them at the nominal values may be off by, under the test's posterior: Σ + δδᵀ, Σ the
-            # test's own (after the first step its residual's spectrum still holds some of the first step's
-            # nonlinear misfit, so Σ is wide: the 40 m `all_but_encoder` world's scale σ 0.0072, cross level
-            # err/σ 0.09; the white-noise Σ gave 0.78 there, but 3.4 on the 0.7 m/s `all` world, whose 0.25 %
-            # wear the test held at 0.9995 ± 0.0015: 1.9 with the test's)
-            self._pin_covariance[tuple(idx)] = test_cov + np.outer(miss, miss)
+            # what holding them may be off by, under the test's posterior: Σ + (1 − share) δδᵀ (the mixture's
+            # second moment about the held value over the worn hypothesis' probability; Σ + δδᵀ held at the
+            # nominal values), Σ the test's own (after the first step its residual's spectrum still holds some
+            # of the first step's nonlinear misfit, so Σ is wide: the 40 m `all_but_encoder` world's scale σ
+            # 0.0072, cross level err/σ 0.09; the white-noise Σ gave 0.78 there, but 3.4 on the 0.7 m/s `all`
+            # world, whose 0.25 % wear the test held at 0.9995 ± 0.0015: 1.9 with the test's)
+            self._pin_covariance[tuple(idx)] = test_cov + (1.0 - share) * np.outer(miss, miss)
             self._pin_weight[tuple(idx)] = self._wrong_weight(log_b)
+            # the held value is the posterior mean over both hypotheses (a true reading, the test's own): the
+            # stiff prior that holds it (SensorPrior.precision) is centred there
+            self.sensor_prior.mean[idx] = self.sensor_prior.mean[idx] + share * miss
             state.params[idx] = self.sensor_prior.mean[idx]
+            stats["encoder"]["held_at"] = state.params[idx].tolist()
         else:
             logger.warning("encoder: scale %.5f ± %.5f and start error %.4g ± %.2g m (%.1f and %.1f σ from a true "
                            "reading, log odds %.1f): the advance is corrected by them", state.params[idx[0]], sd[0],
