@@ -833,9 +833,11 @@ def test_a_lagging_inclinometer_is_fitted_to_its_noise(vehicle, tmp_path):
     fit, lag, err = {}, {}, {}
     variants = {"rows": {}, "post": {"lag_rows": False}, "free": {"lag_rows": False, "lag_post": False}}
     for name, opts in variants.items():
+        # the encoder held at its nominal values where its test holds it: on 6 m its odds are e^0.7, and the
+        # average over both hypotheses (pinned_value="averaged") moves 0.15 m waves by 4 % of their length
         est = identify(lagged, folder, start=0.5, vehicle=vehicle,
                        options=IdentificationOptions(verbose=False, uncertainty=False, nominal_short_wave_rms=None,
-                                                     **opts))
+                                                     pinned_value="nominal", **opts))
         fit[name] = est.stats["fit"]["inclinometer"]["rms"]
         lag[name] = est.stats["sensor_parameters"]["inclinometer_lag"]
         # the short waves' error, away from the run's ends
@@ -865,9 +867,11 @@ def test_frontal_and_banded_solvers_give_the_same_estimate(twin, estimate, vehic
     for name, v in ref.band_sigma.items():
         rms = np.sqrt(np.mean(v**2, axis=0)) / np.sqrt(np.mean(estimate.band_sigma[name] ** 2, axis=0))
         np.testing.assert_allclose(rms, 1.0, atol=0.2)           # 100 draws each, a 6 m run
+    # (a held encoder, σ 0, is held at nominal + a share of its test's reading, which the two solvers' factors
+    # read alike to 1e-9)
     for name, p in ref.stats["sensor_parameters"].items():
         assert p["value"] == pytest.approx(estimate.stats["sensor_parameters"][name]["value"],
-                                           abs=max(1e-3 * p["sigma"], 1e-12))
+                                           abs=max(1e-3 * p["sigma"], 1e-8))
 
 
 # ---- a nominal run's failure stays local (issue 20, item 3) ---------------------------------------------------
