@@ -92,29 +92,19 @@ def test_the_built_tracks_cache_is_bounded(tmp_path, monkeypatch):
     assert cache.clear_built_tracks() == 1 and not second.exists()
 
 
-@pytest.mark.parametrize("flag, want", [([], "full"), (["--held-sigma", "odds"], "odds")])
-def test_held_sigma_reaches_the_options(flag, want):
-    """`identify --held-sigma` sets IdentificationOptions.pinned_weight (the default "full"); anything else is
-    argparse's refusal."""
+@pytest.mark.parametrize("flag, attr, want, bad", [
+    ([], "pinned_weight", "full", ["--held-sigma", "half"]),
+    (["--held-sigma", "odds"], "pinned_weight", "odds", ["--held-sigma", "half"]),
+    ([], "pinned_value", "averaged", ["--held-value", "one"]),
+    (["--held-value", "nominal"], "pinned_value", "nominal", ["--held-value", "one"])])
+def test_held_flags_reach_the_options(flag, attr, want, bad):
+    """`identify --held-sigma` sets IdentificationOptions.pinned_weight (the default "full") and `--held-value`
+    its pinned_value (the default "averaged"); anything else is argparse's refusal."""
     from auscultador.cli.identify import _options
 
     parser = cli.build_parser("identify")
     args = parser.parse_args(["identify", "--measurements", "m.csv", "--track", "t", *flag])
     args.quiet, args.verbose = True, False
-    assert _options(args).pinned_weight == want
+    assert getattr(_options(args), attr) == want
     with pytest.raises(SystemExit):
-        parser.parse_args(["identify", "--measurements", "m.csv", "--held-sigma", "half"])
-
-
-@pytest.mark.parametrize("flag, want", [([], "averaged"), (["--held-value", "nominal"], "nominal")])
-def test_held_value_reaches_the_options(flag, want):
-    """`identify --held-value` sets IdentificationOptions.pinned_value (the default "averaged"); anything else is
-    argparse's refusal."""
-    from auscultador.cli.identify import _options
-
-    parser = cli.build_parser("identify")
-    args = parser.parse_args(["identify", "--measurements", "m.csv", "--track", "t", *flag])
-    args.quiet, args.verbose = True, False
-    assert _options(args).pinned_value == want
-    with pytest.raises(SystemExit):
-        parser.parse_args(["identify", "--measurements", "m.csv", "--held-value", "one"])
+        parser.parse_args(["identify", "--measurements", "m.csv", *bad])

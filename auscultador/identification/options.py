@@ -258,8 +258,8 @@ class IdentificationOptions:
         are overconfident where the scale is read 1.4–1.8 σ off, so "full" stays the default.
     pinned_value
         Where the encoder's "auto" test holds the scale and offset it cannot tell from a true reading:
-        ``"averaged"`` (default) at their posterior mean over both hypotheses, nominal + (1 − p) × the test's
-        reading (p = 1/(1 + e^−log_odds_true), the probability of a true reading), so that a wheel the test
+        ``"averaged"`` (default) at their posterior mean over both hypotheses, nominal + (1 − p) × (the test's
+        reading − nominal) (p = 1/(1 + e^−log_odds_true), the probability of a true reading), so that a wheel the test
         could not tell from a true one is still corrected by as much as the odds allow; ``"nominal"`` at the
         true reading itself (scale 1, the mark's start). Where the odds are clear (a white-noise run: e^4.8 or
         more) the two differ by under 1e-5 of scale; on the `all` worlds that held worn wheels at odds of e^1.2
