@@ -3,6 +3,7 @@ encoder reading that slips (its spline's smoothed acceleration) are a slip where
 white or coloured noise, and a box in a ramp is not (a delay left in the model makes one there)."""
 
 import numpy as np
+import pytest
 from scipy.signal import butter, lfilter
 
 from auscultador.identification.slips import Slip, find_slips, undo_slips
@@ -158,3 +159,30 @@ def test_slips_whose_pulses_ring_beside_them_are_found_at_their_sizes():
         for slip, (a, b, r) in zip(found, episodes, strict=True):
             assert abs(slip.t_start - a) < 0.05 and abs(slip.t_end - b) < 0.05, slip
             assert abs(slip.ratio - r) < 3 * slip.ratio_sigma + 1e-3, (slip, r)
+
+
+def test_a_slip_in_a_ramp_is_found_and_a_delays_box_across_the_ramp_is_not():
+    """In a ramp a slip's edges are speed steps of r times the speed at each, so their sizes follow the speed;
+    the box a delay leaves across a ramp (−τ a) rises and falls by as much. A 1.5 % slip 0.6 … 1.4 s into a
+    2 s start ramp (0.36 → 0.84 m/s) is found at its size (the steady-running test alone refused it: a
+    start-ramp slip left in read a 1.8 m/s world's delay 2.1 ms for none); a 10 ms delay's box across a ramp
+    from 1 to 3 s is not a slip; :func:`~.slips._ramp_ratio` takes edges whose sizes follow the speed and
+    refuses equal ones and ones that do not."""
+    from auscultador.identification import slips as sl
+
+    t, res, v, enc, acc = _record(ramp_box=False, at=(0.6, 1.4))
+    (slip,) = find_slips(t, res, v, enc, acc)
+    assert abs(slip.ratio - 0.015) < 3 * slip.ratio_sigma + 5e-4, slip
+    assert abs(slip.t_start - 0.6) < 0.05 and abs(slip.t_end - 1.4) < 0.05, slip
+    assert sl._ramp_ratio(-0.015 * 0.36, 0.015 * 0.84, 0.36, 0.84, 1e-3) == pytest.approx(0.015)
+    assert sl._ramp_ratio(-0.006, 0.006, 0.6, 1.2, 1e-3) is None           # equal edges: a box, not a slip
+    assert sl._ramp_ratio(-0.006, 0.020, 0.6, 1.2, 1e-3) is None           # sizes that do not follow the speed
+    dt = 0.01
+    t = np.arange(0.0, 20.0, dt)
+    speed = 1.2
+    v = np.clip((t - 1.0) / 2.0, 0.0, 1.0) * speed
+    acc = np.where((t > 1.0) & (t < 3.0), speed / 2.0, 0.0)
+    enc = np.cumsum(v) * dt
+    box = np.where((t > 1.0) & (t < 3.0), -0.01 * speed / 2.0, 0.0)
+    res = 0.02 * np.random.default_rng(5).standard_normal(len(t)) + np.gradient(box, dt)
+    assert find_slips(t, res, v, enc, acc) == []

@@ -15,7 +15,8 @@ corrected record again.
 
 Single-sample impacts are taken out of the residual first (two of opposite sign are a box too). The detector
 looks where the vehicle runs steadily (a ramp's residual has the same shape when a delay or a
-scale error is left, see :func:`find_slips`), and needs it to move at some speed (r v above the residual's noise:
+scale error is left, see :func:`find_slips`), or in a ramp where the edges' sizes follow the speed as a slip's
+do and a leftover's do not (:func:`_ramp_ratio`), and needs it to move at some speed (r v above the residual's noise:
 on the 40 m world runs a 1 % slip at 0.7 m/s is 7 mm/s against an edge's σ of ~1 mm/s, white or whitened) and an
 imu_ax that is not missing there.
 """
@@ -81,8 +82,9 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
         (n,) the encoder's reading, m.
     acceleration
         (n,) the encoder's smoothed acceleration, m/s²: episodes where the vehicle speeds up or slows down
-        (beyond :data:`STEADY`) are not taken, because there a logger's delay or a scale error the fit left
-        makes the same box (−τ a or −δκ a, a 10 ms delay in a 0.5 m/s² ramp reads as a 1.4 % slip).
+        (beyond :data:`STEADY`) are taken only if their edges' sizes follow the speed (:func:`_ramp_ratio`),
+        because there a logger's delay or a scale error the fit left makes a box too (−τ a or −δκ a, a 10 ms
+        delay in a 0.5 m/s² ramp reads as a 1.4 % slip), one that rises and falls by as much.
     spacing
         The knot spacing of the encoder's spline, s (``IdentificationOptions.encoder_spacing``): it shapes an
         edge's pulse in the residual (:func:`edge_template`).
@@ -134,10 +136,13 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
         # under the residual's noise: the level of the integrated residual inside against outside, as read
         # before, wanders with a coloured noise by several of the edges' σ)
         height = 0.5 * (step[a] - step[b])
+        ratio = -height / v
         if acceleration is not None and _unsteady(_without_edges(acceleration, t, step, (a, b), spacing), speed,
                                                   a, b, m, dt, [e for e in edges if e not in (a, b)]):
-            return None
-        ratio = -height / v
+            ramp = _ramp_ratio(step[a], step[b], float(speed[a]), float(speed[b]), scale)
+            if ramp is None:
+                return None
+            ratio = ramp
         if abs(ratio) < LEAST:
             return None
         return Slip(t_start=float(t[a]), t_end=float(t[b]), ratio=float(ratio),
@@ -308,6 +313,22 @@ def _without_edges(acceleration: np.ndarray, t: np.ndarray, step: np.ndarray, ed
         lo, hi = max(e - half, 0), min(e + half + 1, n)
         out[lo:hi] += step[e] * template[lo - (e - half):hi - (e - half)]
     return out
+
+
+def _ramp_ratio(step_a: float, step_b: float, v_a: float, v_b: float, sd: float) -> float | None:
+    """The slip ratio of an episode in a ramp, or ``None`` if its edges do not tell it from what a delay or a
+    scale error leaves there. A slip's edges are speed steps of r times the speed at each (−r v_a, +r v_b: their
+    amplitudes follow the speed), while a box that the fit's leftovers draw along the ramp rises and falls by as
+    much (−τ Δa, −δκ Δv). So the episode is a slip if the two edges' ratios agree within 3 of their σ (each
+    edge's amplitude σ ``sd``) and the edges' sizes differ by more than 3 σ; its ratio is then the two
+    ratios' σ-weighted mean."""
+    if min(v_a, v_b) <= 0 or abs(step_a + step_b) <= 3.0 * np.sqrt(2.0) * sd:
+        return None
+    r_a, r_b = -step_a / v_a, step_b / v_b
+    w_a, w_b = v_a**2, v_b**2
+    if abs(r_a - r_b) > 3.0 * sd * np.sqrt(1.0 / w_a + 1.0 / w_b):
+        return None
+    return float((w_a * r_a + w_b * r_b) / (w_a + w_b))
 
 
 def _unsteady(acceleration: np.ndarray, speed: np.ndarray, a: int, b: int, m: int, dt: float,
