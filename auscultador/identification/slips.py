@@ -47,6 +47,8 @@ STEADY = 0.05
 IMPACT = 8.0
 #: MAD of a white residual's deviations from its 3-sample running median over the MAD of the nonzero ones.
 _WHITE_MAD_RATIO = 0.458
+#: In a ramp, how many σ the two edges' ratios may differ by, and their sizes must (:func:`_ramp_ratio`).
+RAMP_SIGMAS = 3.0
 #: Longest episode, s, and least slip ratio reported.
 LONGEST, LEAST = 10.0, 0.002
 
@@ -319,14 +321,14 @@ def _ramp_ratio(step_a: float, step_b: float, v_a: float, v_b: float, sd: float)
     """The slip ratio of an episode in a ramp, or ``None`` if its edges do not tell it from what a delay or a
     scale error leaves there. A slip's edges are speed steps of r times the speed at each (−r v_a, +r v_b: their
     amplitudes follow the speed), while a box that the fit's leftovers draw along the ramp rises and falls by as
-    much (−τ Δa, −δκ Δv). So the episode is a slip if the two edges' ratios agree within 3 of their σ (each
-    edge's amplitude σ ``sd``) and the edges' sizes differ by more than 3 σ; its ratio is then the two
-    ratios' σ-weighted mean."""
-    if min(v_a, v_b) <= 0 or abs(step_a + step_b) <= 3.0 * np.sqrt(2.0) * sd:
+    much (−τ Δa, −δκ Δv). So the episode is a slip if the two edges' ratios agree within :data:`RAMP_SIGMAS`
+    of their σ (each edge's amplitude σ ``sd``) and the edges' sizes differ by more than that; its ratio is then
+    the two ratios' σ-weighted mean."""
+    if min(v_a, v_b) <= 0 or abs(step_a + step_b) <= RAMP_SIGMAS * np.sqrt(2.0) * sd:
         return None
     r_a, r_b = -step_a / v_a, step_b / v_b
     w_a, w_b = v_a**2, v_b**2
-    if abs(r_a - r_b) > 3.0 * sd * np.sqrt(1.0 / w_a + 1.0 / w_b):
+    if abs(r_a - r_b) > RAMP_SIGMAS * sd * np.sqrt(1.0 / w_a + 1.0 / w_b):
         return None
     return float((w_a * r_a + w_b * r_b) / (w_a + w_b))
 
