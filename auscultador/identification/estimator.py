@@ -1943,11 +1943,12 @@ class Identifier:
         # pinned_value="averaged": held at the posterior mean over both hypotheses, nominal + share × miss
         averaged = pinned and o.pinned_value == "averaged" and np.isfinite(log_b)
         share = alternative_probability(log_b) if averaged else 0.0
+        held = self.sensor_prior.mean[idx] + share * miss
         if pinned:
             logger.info("encoder: scale %.5f ± %.5f, start error %.4g ± %.2g m are within %g σ of a true reading "
                         "(z %.1f, %.1f, the test's σ at least %.2g and %.2g m) and the data favour it (log odds "
                         "%.1f): held at %.5f and %.4g m", state.params[idx[0]], sd[0], state.params[idx[1]], sd[1],
-                        o.encoder_threshold, *z, *floor, log_b, *(self.sensor_prior.mean[idx] + share * miss))
+                        o.encoder_threshold, *z, *floor, log_b, *held)
             self.sensor_prior.free[idx] = False
             self.param_precision = self.sensor_prior.precision()
             # what holding them may be off by, under the test's posterior: Σ + (1 − share) δδᵀ (the mixture's
@@ -1960,8 +1961,8 @@ class Identifier:
             self._pin_weight[tuple(idx)] = self._wrong_weight(log_b)
             # the held value is the posterior mean over both hypotheses (a true reading, the test's own): the
             # stiff prior that holds it (SensorPrior.precision) is centred there
-            self.sensor_prior.mean[idx] = self.sensor_prior.mean[idx] + share * miss
-            state.params[idx] = self.sensor_prior.mean[idx]
+            self.sensor_prior.mean[idx] = held
+            state.params[idx] = held
             stats["encoder"]["held_at"] = state.params[idx].tolist()
         else:
             logger.warning("encoder: scale %.5f ± %.5f and start error %.4g ± %.2g m (%.1f and %.1f σ from a true "

@@ -258,13 +258,13 @@ class IdentificationOptions:
         are overconfident where the scale is read 1.4–1.8 σ off, so "full" stays the default.
     pinned_value
         Where the encoder's "auto" test holds the scale and offset it cannot tell from a true reading:
-        ``"averaged"`` (default) at their posterior mean over both hypotheses, nominal + (1 − p) × (the test's
-        reading − nominal) (p = 1/(1 + e^−log_odds_true), the probability of a true reading), so that a wheel the test
-        could not tell from a true one is still corrected by as much as the odds allow; ``"nominal"`` at the
-        true reading itself (scale 1, the mark's start). Where the odds are clear (a white-noise run: e^4.8 or
-        more) the two differ by under 1e-5 of scale; on the `all` worlds that held worn wheels at odds of e^1.2
-        to e^2.4 cross level went 0.269 → 0.241 and 0.119 → 0.101 mm (benchmarks/README, twenty-third
-        session).
+        ``"averaged"`` (default) at their posterior mean over both hypotheses: nominal + (1 − p) × the test's
+        reading's distance from nominal, p = 1/(1 + e^−log_odds_true) the probability of a true reading, so that
+        a wheel the test could not tell from a true one is still corrected by as much as the odds allow;
+        ``"nominal"`` at the true reading itself (scale 1, the mark's start). Where the odds are clear (a
+        white-noise run: e^4.8 or more) the two differ by under 1e-5 of scale; on the `all` worlds that held
+        worn wheels at odds of e^1.2 to e^2.4 cross level went 0.269 → 0.241 and 0.119 → 0.101 mm
+        (benchmarks/README, twenty-third session).
     max_iterations, tolerance, cost_tolerance
         Gauss–Newton stops when the estimate moves less than ``tolerance`` (m, largest change), when an
         iteration lowers the cost by less than the fraction ``cost_tolerance``, or after ``max_iterations``
