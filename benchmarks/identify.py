@@ -400,7 +400,8 @@ def main(argv=None) -> int:
                     "--quick: as_assumed, coloured, lag, encoder, all, all_but_dropouts)")
     ap.add_argument("--world-runs", default=None,
                     help="with --world: runs as SPEED:LENGTH:SEED[:BENDS][:mMISMATCH][:fra],... "
-                    "(BENDS: an S-bend every BENDS m; "
+                    "(SEED may be a range A-B: one run per seed; "
+                    "BENDS: an S-bend every BENDS m; "
                     "MISMATCH: the data vehicle's largest relative difference from its file, default 0.05; "
                     "fra: the truth's irregularities from the FRA spectrum, not the prior's ERRI B176; "
                     "default 0.7:40:1,1.2:80:2,1.8:120:3,0.7:200:4:50,1.5:90:31,1.0:70:35; "

@@ -98,6 +98,35 @@ def parse_run(item: str) -> Run:
                "fra" in rest)
 
 
+def parse_runs(items: str) -> list[Run]:
+    """Comma-separated :func:`parse_run` items, where a SEED may be a range ``A-B`` (both included): one run per
+    seed, the same speed, length and design with other irregularities, noise and imperfections. Six runs cannot
+    tell an honest σ from one 1.5 × short where the position dominates the error (their pooled RMS error / RMS σ
+    is then about the RMS of six z-scores, ±0.3); sixteen tracks make it ±0.18."""
+    runs = []
+    for item in (x.strip() for x in items.split(",") if x.strip()):
+        v, length, seed, *rest = item.split(":")
+        lo, sep, hi = seed.partition("-")
+        seeds = range(int(lo), int(hi) + 1) if sep else [int(seed)]
+        runs.extend(parse_run(":".join([v, length, str(k), *rest])) for k in seeds)
+    return runs
+
+
+def scale_calibration(records: list[dict]) -> dict:
+    """Per world: the encoder scale's z-scores (the "auto" test's reading against the world's truth, over its
+    σ), their RMS and mean over the runs. Where nothing else places the features, σ's honesty in every band is
+    this one's."""
+    out: dict = {}
+    for rec in records:
+        test = rec.get("encoder_test") or {}
+        truth = (rec.get("parameters") or {}).get("encoder_scale", {}).get("true")
+        if truth is None or not test.get("scale_sigma"):
+            continue
+        out.setdefault(rec["world"], []).append((float(test["scale"]) - float(truth)) / float(test["scale_sigma"]))
+    return {w: {"n": len(z), "rms": float(np.sqrt(np.mean(np.square(z)))), "mean": float(np.mean(z)),
+                "z": [float(x) for x in z]} for w, z in out.items()}
+
+
 # the last two were not tuned on: their worn wheels (0.4 % and 0.37 %) read at 2.6 and 3.0 σ, where a z-test alone
 # takes them for true (the encoder's odds, twentieth session)
 # and the last three draw their truth from the FRA spectrum, not the prior's own ERRI B176 (twenty-first session:
@@ -534,6 +563,11 @@ def print_summary(records: list[dict], pool: dict) -> None:
                 cells.append(f"{'-':>20s}" if r is None else
                              f"{r['sigma_ratio']:6.2f} {100 * r['within_2sigma']:6.1f} % {verdict}")
             print(f"  {key:20s} {n:12s} " + " ".join(cells))
+    calibration = scale_calibration(records)
+    if calibration:
+        print("\nThe encoder scale's z (the test's reading − truth, over its σ) over the runs: RMS (mean), n:")
+        for w, c in calibration.items():
+            print(f"  {w:20s} {c['rms']:5.2f} ({c['mean']:+.2f}), {c['n']}")
 
 
 def markdown_table(records: list[dict]) -> str:
@@ -572,9 +606,7 @@ def main_world(args, tmp_root: Path) -> int:
             WorldSpec.preset(w)            # raises on an unknown name
         worlds = tuple(want)
     if args.world_runs:
-        runs = []
-        for item in args.world_runs.split(","):
-            runs.append(parse_run(item))
+        runs = parse_runs(args.world_runs)
     print(f"world mode: runs {', '.join(r.name for r in runs)}; worlds {', '.join(worlds)}", flush=True)
     records, failures = [], []
     t_all = time.perf_counter()
@@ -613,6 +645,7 @@ def main_world(args, tmp_root: Path) -> int:
           f"refused or failed by identify; total {time.perf_counter() - t_all:.0f} s")
     if args.json:
         args.json.write_text(json.dumps({"records": records, "pooled": pool, "failures": failures,
-                                         "targets": TARGETS}, indent=1, default=float))
+                                         "scale_z": scale_calibration(records), "targets": TARGETS}, indent=1,
+                                        default=float))
         print(f"json -> {args.json}")
     return 1 if failures else 0

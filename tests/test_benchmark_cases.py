@@ -98,3 +98,18 @@ def test_a_truth_from_another_spectrum_than_the_priors(built, tmp_path):
     assert run.case().spectrum == "fra"
     plain = parse_run("0.7:200:4:50:m0")
     assert not plain.fra and plain.bends == 50.0 and plain.mismatch == 0.0 and plain.truth_class == PRIOR
+
+
+def test_world_runs_take_a_range_of_seeds_and_the_scales_z_is_summed_up():
+    """``--world-runs 1.0:70:50-53`` is four tracks of one design; the summary's z of the encoder scale is the
+    test's reading against the world's truth over its σ, per world."""
+    from benchmarks.world_bench import parse_runs, scale_calibration
+
+    runs = parse_runs("1.0:70:50-53:fra, 0.7:40:1")
+    assert [r.seed for r in runs] == [50, 51, 52, 53, 1]
+    assert all(r.fra and r.speed == 1.0 and r.length == 70.0 for r in runs[:4]) and not runs[4].fra
+    records = [{"world": "all", "encoder_test": {"scale": 1.0 + z * 1e-3, "scale_sigma": 1e-3},
+                "parameters": {"encoder_scale": {"true": 1.0}}} for z in (3.0, -1.0)]
+    records.append({"world": "all", "failed": "refused"})
+    cal = scale_calibration(records)["all"]
+    assert cal["n"] == 2 and np.isclose(cal["rms"], np.sqrt(5.0)) and np.isclose(cal["mean"], 1.0)
