@@ -174,7 +174,7 @@ def test_a_slip_in_a_ramp_is_found_and_a_delays_box_across_the_ramp_is_not():
     (slip,) = find_slips(t, res, v, enc, acc)
     assert abs(slip.ratio - 0.015) < 3 * slip.ratio_sigma + 5e-4, slip
     assert abs(slip.t_start - 0.6) < 0.05 and abs(slip.t_end - 1.4) < 0.05, slip
-    assert sl._ramp_ratio(-0.015 * 0.36, 0.015 * 0.84, 0.36, 0.84, 1e-3) == pytest.approx(0.015)
+    assert sl._ramp_ratio(-0.015 * 0.36, 0.015 * 0.84, 0.36, 0.84, 1e-3)[0] == pytest.approx(0.015)
     assert sl._ramp_ratio(-0.006, 0.006, 0.6, 1.2, 1e-3) is None           # equal edges: a box, not a slip
     assert sl._ramp_ratio(-0.006, 0.020, 0.6, 1.2, 1e-3) is None           # sizes that do not follow the speed
     dt = 0.01
@@ -186,3 +186,41 @@ def test_a_slip_in_a_ramp_is_found_and_a_delays_box_across_the_ramp_is_not():
     box = np.where((t > 1.0) & (t < 3.0), -0.01 * speed / 2.0, 0.0)
     res = 0.02 * np.random.default_rng(5).standard_normal(len(t)) + np.gradient(box, dt)
     assert find_slips(t, res, v, enc, acc) == []
+
+
+def _smooth_ramp_record(slip_at, ratio: float, delay: float, seed: int, speed: float = 1.5, ramp: float = 2.0,
+                        length: float = 12.0):
+    """A smoothstep start ramp to ``speed`` (the worlds' ramp), a logger delay ``delay`` the fit left in it (the
+    residual −τ ȧ), and a slip of ``ratio`` over ``slip_at`` (or none)."""
+    from auscultador.ramps import smoothstep, smoothstep_parts
+
+    dt = 0.01
+    t = np.arange(0.0, length, dt)
+    u = t / ramp
+    v = speed * smoothstep(u)
+    acc = speed / ramp * smoothstep_parts(u)[2]
+    enc = np.cumsum(v) * dt
+    res = 0.02 * np.random.default_rng(seed).standard_normal(len(t)) - delay * np.gradient(acc, dt)
+    read = enc
+    if slip_at is not None:
+        inside = (t > slip_at[0]) & (t < slip_at[1])
+        read = np.cumsum(np.where(inside, 1.0 + ratio, 1.0) * v) * dt
+        res = res + _spline_acceleration(t, enc) - _spline_acceleration(t, read)
+    # what the estimator gives the detector: the encoder's reading, its speed and smoothed acceleration
+    return t, res, np.gradient(read, dt), read, _spline_acceleration(t, read)
+
+
+def test_a_slip_across_a_ramps_end_is_found_by_its_steady_edge():
+    """A slip that starts in the ramp and ends at cruise, a 10 ms delay's leftover in the ramp beside it: its
+    end stands where the vehicle runs steadily, where no leftover makes an edge, and gives its ratio (1.5:90:31's
+    start-ramp slip in the world with every imperfection; refused before as a ramp's box whose edges' sizes
+    differ by only r Δv). The delay's leftover alone, whose edges are in the ramp, is still no slip."""
+    for seed in range(3):
+        t, res, v, enc, acc = _smooth_ramp_record((1.63, 2.13), 0.018, 0.01, seed)
+        (slip,) = find_slips(t, res, v, enc, acc)
+        assert abs(slip.ratio - 0.018) < 3 * slip.ratio_sigma + 5e-4, slip
+        assert abs(slip.t_start - 1.63) < 0.05 and abs(slip.t_end - 2.13) < 0.05, slip
+        t, res, v, enc, acc = _smooth_ramp_record(None, 0.0, 0.01, seed)
+        assert find_slips(t, res, v, enc, acc) == []
+        t, res, v, enc, acc = _smooth_ramp_record(None, 0.0, 0.03, seed)
+        assert find_slips(t, res, v, enc, acc) == []

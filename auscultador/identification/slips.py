@@ -14,11 +14,12 @@ takes each episode's excess out of the encoder's reading; :func:`~.estimator.ide
 corrected record again.
 
 Single-sample impacts are taken out of the residual first (two of opposite sign are a box too). The detector
-looks where the vehicle runs steadily (a ramp's residual has the same shape when a delay or a
-scale error is left, see :func:`find_slips`), or in a ramp where the edges' sizes follow the speed as a slip's
-do and a leftover's do not (:func:`_ramp_ratio`), and needs it to move at some speed (r v above the residual's noise:
-on the 40 m world runs a 1 % slip at 0.7 m/s is 7 mm/s against an edge's σ of ~1 mm/s, white or whitened) and an
-imu_ax that is not missing there.
+looks where the vehicle runs steadily (a ramp's residual has the same shape when a delay or a scale error is
+left, see :func:`find_slips`); in a ramp where the edges' sizes follow the speed as a slip's do and a leftover's
+do not (:func:`_ramp_ratio`), or where one edge is larger than a leftover can make there
+(:func:`_steady_edge_ratio`: a slip across a ramp's end). It needs the vehicle to move at some speed (r v above
+the residual's noise: on the 40 m world runs a 1 % slip at 0.7 m/s is 7 mm/s against an edge's σ of ~1 mm/s,
+white or whitened) and an imu_ax that is not missing there.
 """
 
 from __future__ import annotations
@@ -49,6 +50,9 @@ IMPACT = 8.0
 _WHITE_MAD_RATIO = 0.458
 #: In a ramp, how many σ the two edges' ratios may differ by, and their sizes must (:func:`_ramp_ratio`).
 RAMP_SIGMAS = 3.0
+#: The largest logger delay (s) and encoder scale error the fit may leave in a ramp, what bounds the edges they
+#: can make (:func:`_steady_edge_ratio`): 2.5 and 2 times the vehicle file's σ of each.
+LEFTOVER_DELAY, LEFTOVER_SCALE = 0.05, 0.02
 #: Longest episode, s, and least slip ratio reported.
 LONGEST, LEAST = 10.0, 0.002
 
@@ -138,17 +142,19 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
         # under the residual's noise: the level of the integrated residual inside against outside, as read
         # before, wanders with a coloured noise by several of the edges' σ)
         height = 0.5 * (step[a] - step[b])
-        ratio = -height / v
-        if acceleration is not None and _unsteady(_without_edges(acceleration, t, step, (a, b), spacing), speed,
-                                                  a, b, m, dt, [e for e in edges if e not in (a, b)]):
-            ramp = _ramp_ratio(step[a], step[b], float(speed[a]), float(speed[b]), scale)
-            if ramp is None:
-                return None
-            ratio = ramp
+        ratio, ratio_sigma = -height / v, scale / np.sqrt(2.0) / v
+        if acceleration is not None:
+            own = _without_edges(acceleration, t, step, (a, b), spacing)
+            if _unsteady(own, speed, a, b, m, dt, [e for e in edges if e not in (a, b)]):
+                ramp = _ramp_ratio(step[a], step[b], float(speed[a]), float(speed[b]), scale)
+                if ramp is None:
+                    ramp = _steady_edge_ratio(own, step, speed, a, b, near, scale)
+                if ramp is None:
+                    return None
+                ratio, ratio_sigma = ramp
         if abs(ratio) < LEAST:
             return None
-        return Slip(t_start=float(t[a]), t_end=float(t[b]), ratio=float(ratio),
-                    ratio_sigma=float(scale / np.sqrt(2.0) / v),
+        return Slip(t_start=float(t[a]), t_end=float(t[b]), ratio=float(ratio), ratio_sigma=float(ratio_sigma),
                     excess=float(ratio / (1.0 + ratio) * float(encoder[b] - encoder[a])))
 
     # neighbouring edges paired so that the pairs' weaker edges are strongest in all (a stray edge next to an
@@ -317,20 +323,45 @@ def _without_edges(acceleration: np.ndarray, t: np.ndarray, step: np.ndarray, ed
     return out
 
 
-def _ramp_ratio(step_a: float, step_b: float, v_a: float, v_b: float, sd: float) -> float | None:
-    """The slip ratio of an episode in a ramp, or ``None`` if its edges do not tell it from what a delay or a
-    scale error leaves there. A slip's edges are speed steps of r times the speed at each (−r v_a, +r v_b: their
-    amplitudes follow the speed), while a box that the fit's leftovers draw along the ramp rises and falls by as
-    much (−τ Δa, −δκ Δv). So the episode is a slip if the two edges' ratios agree within :data:`RAMP_SIGMAS`
-    of their σ (each edge's amplitude σ ``sd``) and the edges' sizes differ by more than that; its ratio is then
-    the two ratios' σ-weighted mean."""
+def _ramp_ratio(step_a: float, step_b: float, v_a: float, v_b: float, sd: float) -> tuple[float, float] | None:
+    """The slip ratio (and its σ) of an episode in a ramp, or ``None`` if its edges do not tell it from what a
+    delay or a scale error leaves there. A slip's edges are speed steps of r times the speed at each (−r v_a,
+    +r v_b: their amplitudes follow the speed), while a box that the fit's leftovers draw along the ramp rises
+    and falls by as much (−τ Δa, −δκ Δv). So the episode is a slip if the two edges' ratios agree within
+    :data:`RAMP_SIGMAS` of their σ (each edge's amplitude σ ``sd``) and the edges' sizes differ by more than
+    that; its ratio is then the two ratios' σ-weighted mean."""
     if min(v_a, v_b) <= 0 or abs(step_a + step_b) <= RAMP_SIGMAS * np.sqrt(2.0) * sd:
         return None
     r_a, r_b = -step_a / v_a, step_b / v_b
     w_a, w_b = v_a**2, v_b**2
     if abs(r_a - r_b) > RAMP_SIGMAS * sd * np.sqrt(1.0 / w_a + 1.0 / w_b):
         return None
-    return float((w_a * r_a + w_b * r_b) / (w_a + w_b))
+    return float((w_a * r_a + w_b * r_b) / (w_a + w_b)), float(sd / np.sqrt(w_a + w_b))
+
+
+def _steady_edge_ratio(acceleration: np.ndarray, step: np.ndarray, speed: np.ndarray, a: int, b: int, near: int,
+                       sd: float) -> tuple[float, float] | None:
+    """The slip ratio (and its σ) of an episode by the edges of it that nothing the fit leaves can make, or
+    ``None`` if both could be a leftover's. A delay or a scale error left in a ramp (−τ ȧ, −δκ a in the residual)
+    makes an edge only where the acceleration changes: within ``near`` samples of the edge it can make at most
+    :data:`LEFTOVER_DELAY` times the acceleration's range there (the encoder's, without the episode's own
+    pulses) plus :data:`LEFTOVER_SCALE` times the speed's. An edge beyond that by :data:`THRESHOLD` σ is the
+    slip's, and its size is r v there whatever the other edge carries. A slip across a ramp's end (1.5 m/s,
+    +1.8 % from 1.63 to 2.13 s of a 2 s start ramp) has its start in the ramp, where a 10 ms delay's leftover moved
+    it, and its end at cruise: the sizes differ by only r Δv (3.3 σ), and :func:`_ramp_ratio` refused it."""
+    found = []
+    for e, sign in ((a, -1.0), (b, 1.0)):
+        lo, hi = max(e - near, 0), e + near + 1
+        acc, v = acceleration[lo:hi], speed[lo:hi]
+        if not acc.size or speed[e] <= 0:
+            continue
+        leftover = LEFTOVER_DELAY * float(np.ptp(acc)) + LEFTOVER_SCALE * float(np.ptp(v))
+        if abs(step[e]) > leftover + THRESHOLD * sd:
+            found.append((sign * step[e] / float(speed[e]), float(speed[e]) ** 2))
+    if not found:
+        return None
+    w = sum(x[1] for x in found)
+    return float(sum(r * wi for r, wi in found) / w), float(sd / np.sqrt(w))
 
 
 def _unsteady(acceleration: np.ndarray, speed: np.ndarray, a: int, b: int, m: int, dt: float,
