@@ -88,9 +88,10 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
         (n,) the encoder's reading, m.
     acceleration
         (n,) the encoder's smoothed acceleration, m/s²: episodes where the vehicle speeds up or slows down
-        (beyond :data:`STEADY`) are taken only if their edges' sizes follow the speed (:func:`_ramp_ratio`),
-        because there a logger's delay or a scale error the fit left makes a box too (−τ a or −δκ a, a 10 ms
-        delay in a 0.5 m/s² ramp reads as a 1.4 % slip), one that rises and falls by as much.
+        (beyond :data:`STEADY`) are taken only if their edges' sizes follow the speed (:func:`_ramp_ratio`) or
+        one edge is larger than a leftover can make where it stands (:func:`_steady_edge_ratio`), because there
+        a logger's delay or a scale error the fit left makes a box too (−τ a or −δκ a, a 10 ms delay in a
+        0.5 m/s² ramp reads as a 1.4 % slip), one that rises and falls by as much.
     spacing
         The knot spacing of the encoder's spline, s (``IdentificationOptions.encoder_spacing``): it shapes an
         edge's pulse in the residual (:func:`edge_template`).
