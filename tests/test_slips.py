@@ -224,3 +224,22 @@ def test_a_slip_across_a_ramps_end_is_found_by_its_steady_edge():
         assert find_slips(t, res, v, enc, acc) == []
         t, res, v, enc, acc = _smooth_ramp_record(None, 0.0, 0.03, seed)
         assert find_slips(t, res, v, enc, acc) == []
+
+
+def test_a_stray_edge_inside_an_episode_does_not_hide_the_slip():
+    """A third, weaker edge between a slip's two (coloured noise or an impact the median left: 0.7:40:1 with every
+    imperfection doubled read +8.9 σ 0.14 s after a 2.9 % slip's −14.6 σ start) made neither neighbouring pair an
+    episode there (one too short, one of one sign), and the slip was missed; here, 0.3 s in, the start paired with
+    it into a slip of half the length. The slip's own edges pair across it."""
+    from auscultador.identification.slips import edge_template
+
+    t, res, v, enc, acc = _record(ramp_box=False)
+    (clean,) = find_slips(t, res, v, enc, acc)
+    dt = t[1] - t[0]
+    pulse = edge_template(dt, 0.1, 0.5)
+    k, half = int(round(10.3 / dt)), len(pulse) // 2
+    stray = res.copy()
+    stray[k - half:k + half + 1] += 0.8 * (0.015 * 1.2) * pulse
+    (slip,) = find_slips(t, stray, v, enc, acc)
+    assert abs(slip.t_start - 10.0) < 0.05 and abs(slip.t_end - 10.6) < 0.05, slip
+    assert abs(slip.ratio - clean.ratio) < 2 * slip.ratio_sigma, (slip, clean)

@@ -159,22 +159,32 @@ def find_slips(t: np.ndarray, residual_ax: np.ndarray, speed: np.ndarray, encode
                     excess=float(ratio / (1.0 + ratio) * float(encoder[b] - encoder[a])))
 
     # neighbouring edges paired so that the pairs' weaker edges are strongest in all (a stray edge next to an
-    # episode, a lobe or the noise, pairs with one of its edges only if that beats the episode's own pair)
+    # episode, a lobe or the noise, pairs with one of its edges only if that beats the episode's own pair); an
+    # edge weaker than both of its neighbours may be passed over, the two paired across it (a stray edge inside
+    # an episode: 0.7:40:1 with every imperfection doubled read +8.9 σ 0.14 s after a 2.9 % slip's −14.6 σ
+    # start, which made neither neighbouring pair an episode, and the slip was missed)
+    n_e = len(edges)
     pairs = [episode(a, b) for a, b in zip(edges[:-1], edges[1:], strict=False)]
-    logger.debug("slip detector: pairs %s", pairs)
-    weight = [0.0 if p is None else min(abs(step[a]), abs(step[b]))
-              for p, a, b in zip(pairs, edges[:-1], edges[1:], strict=False)]
-    best = [0.0] * (len(edges) + 1)           # best[i]: the best pairing of the first i edges
-    choice = [False] * (len(edges) + 1)
-    for i in range(2, len(edges) + 1):
-        take = best[i - 2] + weight[i - 2] if pairs[i - 2] is not None else -1.0
-        best[i], choice[i] = (take, True) if take > best[i - 1] else (best[i - 1], False)
+    across = [episode(a, c) if abs(step[b]) < min(abs(step[a]), abs(step[c])) else None
+              for a, b, c in zip(edges[:-2], edges[1:-1], edges[2:], strict=False)]
+    logger.debug("slip detector: pairs %s; across one %s", pairs, across)
+    best = [0.0] * (n_e + 1)                  # best[i]: the best pairing of the first i edges
+    choice = [0] * (n_e + 1)                  # how many edges its last pair takes (0: edge i − 1 left alone)
+    for i in range(2, n_e + 1):
+        best[i] = best[i - 1]
+        for span, found, first in ((2, pairs, i - 2), (3, across, i - 3)):
+            if first < 0 or found[first] is None:
+                continue
+            take = best[first] + min(abs(step[edges[first]]), abs(step[edges[i - 1]]))
+            if take > best[i]:
+                best[i], choice[i] = take, span
     out = []
-    i = len(edges)
+    i = n_e
     while i >= 2:
-        if choice[i]:
-            out.append(pairs[i - 2])
-            i -= 2
+        span = choice[i]
+        if span:
+            out.append((pairs if span == 2 else across)[i - span])
+            i -= span
         else:
             i -= 1
     return out[::-1]
