@@ -9,9 +9,9 @@ and the opposite pulse where it ends: integrated over time, the imu_ax residual 
 slip. :func:`find_slips` finds those boxes: at every sample, the generalized least-squares amplitude of an
 edge's pulse (:func:`edge_template`, the encoder spline's own response to a speed step) under the residual's own
 noise (an autoregression fitted to it whitens both: a coloured or drifting accelerometer is not white), the
-largest amplitudes beyond a threshold as edges, neighbouring edges of opposite sign paired; :func:`undo_slips`
-takes each episode's excess out of the encoder's reading; :func:`~.estimator.identify` then estimates the
-corrected record again.
+largest amplitudes beyond a threshold as edges, neighbouring edges of opposite sign paired (or two across a
+weaker one between them); :func:`undo_slips` takes each episode's excess out of the encoder's reading;
+:func:`~.estimator.identify` then estimates the corrected record again.
 
 Single-sample impacts are taken out of the residual first (two of opposite sign are a box too). The detector
 looks where the vehicle runs steadily (a ramp's residual has the same shape when a delay or a scale error is
