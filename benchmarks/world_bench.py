@@ -533,7 +533,7 @@ def print_record(rec: dict) -> None:
           + (", ".join(miss) if miss else "none"), flush=True)
 
 
-def print_summary(records: list[dict], pool: dict) -> None:
+def print_summary(records: list[dict], pool: dict, calibration: dict) -> None:
     b1, b2 = label(BANDS[0]), label(BANDS[1])
     print("\nSummary (mm RMS, achieved / coloured-noise bound in brackets; gauge and cross level unfiltered, their "
           "bound over the truth's band):")
@@ -563,7 +563,6 @@ def print_summary(records: list[dict], pool: dict) -> None:
                 cells.append(f"{'-':>20s}" if r is None else
                              f"{r['sigma_ratio']:6.2f} {100 * r['within_2sigma']:6.1f} % {verdict}")
             print(f"  {key:20s} {n:12s} " + " ".join(cells))
-    calibration = scale_calibration(records)
     if calibration:
         print("\nThe encoder scale's z (the test's reading − truth, over its σ) over the runs: RMS (mean), n:")
         for w, c in calibration.items():
@@ -635,7 +634,8 @@ def main_world(args, tmp_root: Path) -> int:
                 args.json.write_text(json.dumps({"records": records, "failures": failures}, indent=1,
                                                 default=float))
     pool = pooled(records)
-    print_summary(records, pool)
+    calibration = scale_calibration(records)
+    print_summary(records, pool, calibration)
     print("\n" + markdown_table(records))
     judged = [r for r in records if "targets" in r]
     pool_ok = all(r is not None and r["pass"] for bands in pool.get("ALL", {}).values() for r in bands.values())
@@ -645,7 +645,7 @@ def main_world(args, tmp_root: Path) -> int:
           f"refused or failed by identify; total {time.perf_counter() - t_all:.0f} s")
     if args.json:
         args.json.write_text(json.dumps({"records": records, "pooled": pool, "failures": failures,
-                                         "scale_z": scale_calibration(records), "targets": TARGETS}, indent=1,
+                                         "scale_z": calibration, "targets": TARGETS}, indent=1,
                                         default=float))
         print(f"json -> {args.json}")
     return 1 if failures else 0

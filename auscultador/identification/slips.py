@@ -344,10 +344,15 @@ def _ramp_ratio(step_a: float, step_b: float, v_a: float, v_b: float, sd: float)
     if min(v_a, v_b) <= 0 or abs(step_a + step_b) <= RAMP_SIGMAS * np.sqrt(2.0) * sd:
         return None
     r_a, r_b = -step_a / v_a, step_b / v_b
-    w_a, w_b = v_a**2, v_b**2
-    if abs(r_a - r_b) > RAMP_SIGMAS * sd * np.sqrt(1.0 / w_a + 1.0 / w_b):
+    if abs(r_a - r_b) > RAMP_SIGMAS * sd * np.sqrt(1.0 / v_a**2 + 1.0 / v_b**2):
         return None
-    return float((w_a * r_a + w_b * r_b) / (w_a + w_b)), float(sd / np.sqrt(w_a + w_b))
+    return _mean_ratio([(r_a, v_a), (r_b, v_b)], sd)
+
+
+def _mean_ratio(edges: list[tuple[float, float]], sd: float) -> tuple[float, float]:
+    """The σ-weighted mean of edges' ratios and its σ: each edge (ratio, speed) reads r = step / v, σ ``sd`` / v."""
+    w = [v * v for _, v in edges]
+    return float(sum(r * wi for (r, _), wi in zip(edges, w, strict=True)) / sum(w)), float(sd / np.sqrt(sum(w)))
 
 
 def _steady_edge_ratio(acceleration: np.ndarray, step: np.ndarray, speed: np.ndarray, a: int, b: int, near: int,
@@ -368,11 +373,8 @@ def _steady_edge_ratio(acceleration: np.ndarray, step: np.ndarray, speed: np.nda
             continue
         leftover = LEFTOVER_DELAY * float(np.ptp(acc)) + LEFTOVER_SCALE * float(np.ptp(v))
         if abs(step[e]) > leftover + THRESHOLD * sd:
-            found.append((sign * step[e] / float(speed[e]), float(speed[e]) ** 2))
-    if not found:
-        return None
-    w = sum(x[1] for x in found)
-    return float(sum(r * wi for r, wi in found) / w), float(sd / np.sqrt(w))
+            found.append((sign * step[e] / float(speed[e]), float(speed[e])))
+    return _mean_ratio(found, sd) if found else None
 
 
 def _unsteady(acceleration: np.ndarray, speed: np.ndarray, a: int, b: int, m: int, dt: float,
